@@ -1,0 +1,87 @@
+"""A content-addressed cache of results (folders of files plus a manifest with digests).
+
+``Cache.get_or_make(key, make)``: a hit is verified file by file against the SHA-256 digests in
+its manifest; a missing, partial or corrupt entry is rebuilt. An exclusive lock per key
+(``fcntl.flock``) makes two processes asking for the same entry at once compute it once and
+leave one good copy. Entries are built in a temporary folder and renamed into place.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from .mesh import CACHE_DIR
+
+__all__ = ["Cache", "sha256_file"]
+
+
+def sha256_file(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class Cache:
+    def __init__(self, kind: str, root: Path | None = None):
+        self.root = Path(root or CACHE_DIR) / kind
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def path(self, key: str) -> Path:
+        return self.root / key
+
+    @contextmanager
+    def lock(self, key: str):
+        lp = self.root / f".{key}.lock"
+        with open(lp, "a+") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+
+    def check(self, key: str) -> dict | None:
+        """The manifest of a valid entry, or None (missing, partial or corrupt)."""
+        d = self.path(key)
+        mf = d / "manifest.json"
+        try:
+            man = json.loads(mf.read_text())
+            for name, digest in man["files"].items():
+                if sha256_file(d / name) != digest:
+                    return None
+            return man
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def get_or_make(self, key: str, make, *, refresh: bool = False) -> tuple[Path, dict, bool]:
+        """Return (folder, manifest, hit). ``make(tmpdir) -> meta dict`` writes the files."""
+        with self.lock(key):
+            if not refresh:
+                man = self.check(key)
+                if man is not None:
+                    return self.path(key), man, True
+            tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=self.root))
+            try:
+                meta = make(tmp)
+                files = {p.name: sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file()}
+                man = {"key": key, "files": files, "meta": meta}
+                (tmp / "manifest.json").write_text(json.dumps(man, indent=2, sort_keys=True, default=str))
+                dst = self.path(key)
+                if dst.exists():
+                    old = dst.with_name(f".{key}.old.{os.getpid()}")
+                    os.replace(dst, old)
+                    os.replace(tmp, dst)
+                    shutil.rmtree(old, ignore_errors=True)
+                else:
+                    os.replace(tmp, dst)
+                return dst, man, False
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise

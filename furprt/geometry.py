@@ -1,0 +1,135 @@
+"""Fur geometry, defined once: skin, shells and fins as arrays, and as Mitsuba meshes.
+
+Layers k = 0..K-1 (paper's layer numbers 1..K) sit at heights h_k = k H / K along the vertex
+normals; k = 0 is the opaque skin, k >= 1 are translucent shells. Fins stand on every mesh
+edge, from the skin to the top shell, cut into K-1 strips whose corners are shell vertices,
+so every vertex of the fur mesh is a (layer, base vertex) pair and carries that pair's
+transfer. The fur mesh (shells + fins) is one Mitsuba mesh whose vertices carry:
+
+* ``vertex_skin`` (3): the skin point below the vertex (the hair pattern's argument),
+* ``vertex_fur`` (3): (height h, slab thickness d, 1 for fin vertices else 0),
+* vertex normals = the base surface normal (the hemisphere that lights a hair texel).
+
+Crossing a fur triangle, a ray passes with probability exp(-alpha rho d / |cos theta|) where
+theta is measured from the triangle's geometric normal ('physical'), or exp(-alpha rho d)
+('mask'). Both the ground truth's shell BSDF and the method's compositing and traced tau
+read these same attributes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .hair import HairParams
+from .mesh import Mesh, mesh_from_scene, unique_edges
+
+__all__ = ["FurGeometry", "build_geometry"]
+
+
+@dataclass
+class FurGeometry:
+    base: Mesh
+    K: int
+    H: float
+    d: float                 # shell spacing = slab thickness of a shell
+    d_fin: float
+    fins: bool
+    heights: np.ndarray      # (K,)
+    hair: HairParams
+    alpha: float
+    opacity: str
+    # fur mesh arrays
+    P: np.ndarray = field(repr=False, default=None)        # (n, 3) positions
+    N: np.ndarray = field(repr=False, default=None)        # (n, 3) normals (base normal)
+    T: np.ndarray = field(repr=False, default=None)        # (m, 3) faces
+    skin: np.ndarray = field(repr=False, default=None)     # (n, 3)
+    fur: np.ndarray = field(repr=False, default=None)      # (n, 3) (h, thickness, is_fin)
+    layer: np.ndarray = field(repr=False, default=None)    # (n,) layer index k of each fur vertex
+    vbase: np.ndarray = field(repr=False, default=None)    # (n,) base vertex of each fur vertex
+    n_shell_faces: int = 0
+
+    @property
+    def n_layers(self) -> int:
+        return self.K
+
+    def shell_positions(self, k: int) -> np.ndarray:
+        return self.base.V + self.heights[k] * self.base.N
+
+    # ----------------------------------------------------------------- Mitsuba meshes
+    def mitsuba_skin(self, bsdf=None):
+        from .jit import mi
+        return _mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
+
+    def mitsuba_fur(self, bsdf=None):
+        from .jit import mi
+        m = _mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
+        m.add_attribute("vertex_skin", 3, self.skin.astype(np.float32).ravel())
+        m.add_attribute("vertex_fur", 3, self.fur.astype(np.float32).ravel())
+        return m
+
+    def skin_scene(self):
+        """A Mitsuba scene holding only the skin (visibility V)."""
+        from .jit import mi
+        if getattr(self, "_skin_scene", None) is None:
+            self._skin_scene = mi.load_dict({"type": "scene", "skin": self.mitsuba_skin()})
+        return self._skin_scene
+
+    def fur_scene(self):
+        """A Mitsuba scene holding only the fur mesh (crossings for traced tau and compositing)."""
+        from .jit import mi
+        if getattr(self, "_fur_scene", None) is None:
+            self._fur_scene = mi.load_dict({"type": "scene", "fur": self.mitsuba_fur()})
+        return self._fur_scene
+
+
+def _mi_mesh(name, V, N, F, bsdf=None):
+    from .jit import mi
+    props = mi.Properties()
+    if bsdf is not None:
+        props["bsdf"] = bsdf
+    m = mi.Mesh(name, len(V), len(F), props=props, has_vertex_normals=True, has_vertex_texcoords=False)
+    p = mi.traverse(m)
+    p["vertex_positions"] = np.asarray(V, np.float32).ravel()
+    p["vertex_normals"] = np.asarray(N, np.float32).ravel()
+    p["faces"] = np.asarray(F, np.uint32).ravel()
+    p.update()
+    return m
+
+
+def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
+    """Build skin, shells and fins for a scene (``mesh`` overrides the scene's base mesh)."""
+    base = mesh if mesh is not None else mesh_from_scene(scene)
+    f = scene.fur
+    K, H = f.layers, f.length
+    d = H / K
+    heights = np.arange(K) * d
+    g = FurGeometry(base=base, K=K, H=H, d=d, d_fin=f.fin_thickness or d, fins=f.fins, heights=heights,
+                    hair=HairParams.from_scene(scene), alpha=f.alpha, opacity=f.opacity)
+    nV = base.n_vertices
+    P, N, S, A, L, B, T = [], [], [], [], [], [], []
+    off = 0
+    for k in range(1, K):
+        P.append(base.V + heights[k] * base.N); N.append(base.N); S.append(base.V)
+        A.append(np.stack([np.full(nV, heights[k]), np.full(nV, d), np.zeros(nV)], 1))
+        L.append(np.full(nV, k)); B.append(np.arange(nV))
+        T.append(base.F + off); off += nV
+    g.n_shell_faces = int(sum(len(t) for t in T))
+    if f.fins:
+        E = unique_edges(base.F)
+        a, b = E[:, 0], E[:, 1]
+        nE = len(E)
+        for k in range(K):                       # fin vertices: (edge end, layer k), layer 0 on the skin
+            for end in (a, b):
+                P.append(base.V[end] + heights[k] * base.N[end]); N.append(base.N[end]); S.append(base.V[end])
+                A.append(np.stack([np.full(nE, heights[k]), np.full(nE, g.d_fin), np.ones(nE)], 1))
+                L.append(np.full(nE, k)); B.append(end)
+        def vid(k, end):  # index of fin vertex
+            return off + (2 * k + end) * nE + np.arange(nE)
+        for k in range(K - 1):
+            a0, b0, a1, b1 = vid(k, 0), vid(k, 1), vid(k + 1, 0), vid(k + 1, 1)
+            T.append(np.stack([a0, b0, b1], 1)); T.append(np.stack([a0, b1, a1], 1))
+    g.P = np.concatenate(P); g.N = np.concatenate(N); g.skin = np.concatenate(S)
+    g.fur = np.concatenate(A); g.layer = np.concatenate(L).astype(np.int32); g.vbase = np.concatenate(B).astype(np.int32)
+    g.T = np.concatenate(T).astype(np.int32)
+    return g

@@ -1,0 +1,141 @@
+"""The hair pattern, defined once: hair density rho(p, h) at skin point p and height h.
+
+Used by the Dr.Jit method (transfer, compositing) and by the Mitsuba ground truth (the shell
+BSDF evaluates the same Dr.Jit function), so the two can differ only in the physics.
+
+Model ('hairs'): space is cut into cubic cells of side ``c`` (a fixed rotated lattice); each cell holds one hair whose
+axis passes through a random point of the cell (kept ``r_max`` away from the cell walls, so a
+point can only be inside its own cell's hair) and follows the surface normal. A hair has a
+random length ``l`` in ``[1 - length_jitter, 1] * H`` and radius ``r(h) = r0 (1 - taper h / l)``.
+A skin point p lies in the hair's cross-section at height h when ``|p - c_j| < r(h)``, with a
+soft edge of width ``EDGE * r0`` to avoid aliasing. Because the pattern is a solid texture of
+the skin position, it needs no texture coordinates (the bunny has none), and its statistics
+do not depend on the surface orientation. Hairs per unit skin area are ``2 r0 / c^3``, so the
+cell size follows from ``fur.density``. Coverage falls with height through the taper and the
+length spread: this is what makes the transfer vary smoothly over the layers.
+
+Model ('uniform'): rho = ``fur.coverage`` everywhere below the hair length.
+
+``density_np`` is an independent plain-numpy implementation used by the oracle tests.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["HairParams", "density_dr", "density_np", "EDGE"]
+
+#: Soft edge of a hair's cross-section, as a fraction of the root radius.
+EDGE = 0.25
+_OFFSET = 1 << 20           # keeps cell indices positive before the unsigned hash
+_GOLD = 0x9E3779B9
+#: Fixed rotation (and offset) of the hair lattice, so that no axis-aligned surface runs along
+#: the cell walls (where the margin leaves no hair). Rows of an orthonormal matrix.
+_R = np.array([[0.8191520442889918, 0.3213938048432697, 0.4752789076292823],
+               [-0.5735764363510461, 0.4590000000000000, 0.6786546452924960],
+               [0.0, -0.8283393630061014, 0.5601702263604580]])
+_R[1] = np.cross(_R[2], _R[0]); _R /= np.linalg.norm(_R, axis=1, keepdims=True)
+_R[2] = np.cross(_R[0], _R[1])
+_SHIFT = np.array([0.3711, 0.5923, 0.1377])
+
+
+@dataclass(frozen=True)
+class HairParams:
+    pattern: str
+    length: float           # H
+    radius: float           # r0
+    taper: float
+    length_jitter: float
+    cell: float             # c
+    seed: int
+    coverage: float
+
+    @classmethod
+    def from_scene(cls, scene) -> "HairParams":
+        f = scene.fur
+        cell = (2.0 * f.radius / f.density) ** (1.0 / 3.0)
+        return cls(f.pattern, f.length, f.radius, f.taper, f.length_jitter, cell, f.seed, f.coverage)
+
+    @property
+    def margin(self) -> float:
+        """Distance, in cell units, kept between a hair axis and the cell walls."""
+        return self.radius * (1 + 0.5 * EDGE) / self.cell
+
+
+# ------------------------------------------------------------------ Dr.Jit version
+
+def _mix_dr(x, dr, UInt32):
+    x = x ^ (x >> 16)
+    x = x * UInt32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * UInt32(0x846CA68B)
+    x = x ^ (x >> 16)
+    return x
+
+
+def density_dr(p, h, hp: HairParams):
+    """rho at skin point ``p`` (mi.Point3f / Vector3f) and height ``h`` (mi.Float); in [0, 1]."""
+    from .jit import dr, mi
+    Float, UInt32, Int32 = mi.Float, mi.UInt32, mi.Int32
+    if hp.pattern == "uniform":
+        return dr.select(h <= hp.length, Float(hp.coverage), Float(0.0))
+    inv_c = 1.0 / hp.cell
+    R = (_R * inv_c).tolist()
+    qx = R[0][0] * p[0] + R[0][1] * p[1] + R[0][2] * p[2] + float(_SHIFT[0])
+    qy = R[1][0] * p[0] + R[1][1] * p[1] + R[1][2] * p[2] + float(_SHIFT[1])
+    qz = R[2][0] * p[0] + R[2][1] * p[1] + R[2][2] * p[2] + float(_SHIFT[2])
+    fx, fy, fz = dr.floor(qx), dr.floor(qy), dr.floor(qz)
+    cx = UInt32(Int32(fx) + _OFFSET)
+    cy = UInt32(Int32(fy) + _OFFSET)
+    cz = UInt32(Int32(fz) + _OFFSET)
+    key = (UInt32(hp.seed) * UInt32(_GOLD)) ^ (cx * UInt32(0x85EBCA6B)) ^ (cy * UInt32(0xC2B2AE35)) ^ (cz * UInt32(0x27D4EB2F))
+    key = _mix_dr(key, dr, UInt32)
+    u = []
+    for i in range(4):
+        hi = _mix_dr(key + UInt32((i + 1) * _GOLD & 0xFFFFFFFF), dr, UInt32)
+        u.append(Float(hi >> 8) * (1.0 / 16777216.0))
+    m = hp.margin
+    dx = (qx - fx) - (m + (1 - 2 * m) * u[0])
+    dy = (qy - fy) - (m + (1 - 2 * m) * u[1])
+    dz = (qz - fz) - (m + (1 - 2 * m) * u[2])
+    dist = dr.sqrt(dx * dx + dy * dy + dz * dz) * hp.cell
+    length = hp.length * (1.0 - hp.length_jitter * u[3])
+    r = hp.radius * (1.0 - hp.taper * h / length)
+    rho = dr.clip((r - dist) / (EDGE * hp.radius) + 0.5, 0.0, 1.0)
+    return dr.select((h <= length) & (r > 0), rho, Float(0.0))
+
+
+# ------------------------------------------------------------------ numpy version
+
+def _mix_np(x):
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    x = x ^ (x >> np.uint32(16))
+    return x
+
+
+def density_np(p: np.ndarray, h, hp: HairParams) -> np.ndarray:
+    """Plain-numpy rho for points ``p`` (n, 3) at heights ``h`` (n,) or scalar (float64)."""
+    p = np.asarray(p, np.float64)
+    h = np.broadcast_to(np.asarray(h, np.float64), p.shape[:1])
+    if hp.pattern == "uniform":
+        return np.where(h <= hp.length, hp.coverage, 0.0)
+    with np.errstate(over="ignore"):
+        q = p @ (_R / hp.cell).T + _SHIFT
+        f = np.floor(q)
+        c = (f.astype(np.int64) + _OFFSET).astype(np.uint32)
+        key = (np.uint32(hp.seed) * np.uint32(_GOLD)) ^ (c[:, 0] * np.uint32(0x85EBCA6B)) \
+            ^ (c[:, 1] * np.uint32(0xC2B2AE35)) ^ (c[:, 2] * np.uint32(0x27D4EB2F))
+        key = _mix_np(key)
+        u = [(_mix_np(key + np.uint32((i + 1) * _GOLD & 0xFFFFFFFF)) >> np.uint32(8)).astype(np.float64) / 16777216.0
+             for i in range(4)]
+    m = hp.margin
+    feat = np.stack([m + (1 - 2 * m) * u[i] for i in range(3)], 1)
+    dist = np.linalg.norm((q - f) - feat, axis=1) * hp.cell
+    length = hp.length * (1.0 - hp.length_jitter * u[3])
+    r = hp.radius * (1.0 - hp.taper * h / length)
+    rho = np.clip((r - dist) / (EDGE * hp.radius) + 0.5, 0.0, 1.0)
+    return np.where((h <= length) & (r > 0), rho, 0.0)

@@ -1,0 +1,38 @@
+"""Display helpers: exposure, sRGB encoding, PNG output (for reports; EXR stays linear)."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+__all__ = ["to_srgb8", "png_bytes", "save_png", "false_colour"]
+
+
+def to_srgb8(img: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """Linear RGB -> 8-bit sRGB after scaling by 2**exposure (clipped)."""
+    x = np.clip(np.nan_to_num(np.asarray(img, np.float64) * 2.0 ** exposure), 0, 1)
+    x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def false_colour(err: np.ndarray, vmax: float | None = None) -> np.ndarray:
+    """Scalar map -> RGB in [0, 1] (magma colour map)."""
+    from matplotlib import colormaps
+    e = np.asarray(err, np.float64)
+    vmax = vmax or (np.nanpercentile(e, 99) if np.any(e > 0) else 1.0) or 1.0
+    return colormaps["magma"](np.clip(e / vmax, 0, 1))[..., :3]
+
+
+def png_bytes(rgb8_or_float: np.ndarray) -> bytes:
+    from matplotlib.image import imsave
+    a = rgb8_or_float
+    if a.dtype != np.uint8:
+        a = (np.clip(a, 0, 1) * 255 + 0.5).astype(np.uint8)
+    buf = io.BytesIO()
+    imsave(buf, a, format="png")
+    return buf.getvalue()
+
+
+def save_png(path, img: np.ndarray) -> None:
+    from .io import atomic_write_bytes
+    atomic_write_bytes(path, png_bytes(img))

@@ -1,0 +1,193 @@
+"""Atomic file writes and checked reads (npz, JSON, EXR through the OpenEXR package).
+
+Every write goes to a temporary file in the destination folder and is renamed over the
+target, so a reader never sees a half-written file and an interrupted write leaves the old
+file (or none). Damaged files raise :class:`~furprt.errors.InputError` naming the file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+           "load_npz_checked", "read_exr", "write_exr", "read_exr_header"]
+
+
+def _tmp_for(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    return fd, tmp
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    path = Path(path)
+    fd, tmp = _tmp_for(path)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_json(path, obj) -> Path:
+    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def atomic_write_npz(path, **arrays) -> Path:
+    """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks."""
+    path = Path(path)
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
+    fd, tmp = _tmp_for(path)
+    os.close(fd)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, __digest__=np.array(h.hexdigest()), **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_npz_checked(path, required=(), *, strict=False):
+    """Load an npz written by :func:`atomic_write_npz` and verify its digest.
+
+    Returns a dict, or None when the file is missing or corrupt (a cache miss), unless
+    ``strict`` is true, in which case a corrupt or missing file raises InputError.
+    """
+    path = Path(path)
+    if not path.is_file():
+        if strict:
+            raise InputError(f"{path}: file not found")
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+        digest = str(d.pop("__digest__"))
+        h = hashlib.sha256()
+        for k in sorted(d):
+            a = np.ascontiguousarray(d[k])
+            h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
+        if h.hexdigest() != digest:
+            raise ValueError("checksum mismatch")
+        missing = [k for k in required if k not in d]
+        if missing:
+            raise ValueError(f"missing arrays {missing}")
+        return d
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        if strict:
+            raise InputError(f"{path}: damaged or not a furprt file ({e})") from None
+        return None
+
+
+# ---------------------------------------------------------------------------- EXR
+
+def read_exr_header(path) -> dict:
+    import OpenEXR
+    with OpenEXR.File(str(path), header_only=True) as f:
+        return dict(f.header())
+
+
+def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = False) -> tuple[np.ndarray, dict]:
+    """Read an RGB(A) EXR with the OpenEXR package; return float32 (H, W, 3) and the header.
+
+    Never hands the file to Mitsuba's own loader (which can crash or hang on damaged files).
+    Raises InputError naming the file when it is damaged, has no RGB channels, or holds
+    non-finite or negative values (unless allowed).
+    """
+    path = str(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: file not found")
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"\x76\x2f\x31\x01":
+        raise InputError(f"{path}: not an OpenEXR file (bad magic number)")
+    import OpenEXR
+    try:
+        with OpenEXR.File(path, separate_channels=True) as f:
+            header = dict(f.header())
+            ch = f.channels()
+            names = list(ch.keys())
+            dw = header.get("dataWindow")
+            if dw is not None:
+                (x0, y0), (x1, y1) = np.asarray(dw[0]), np.asarray(dw[1])
+                npx = (int(x1) - int(x0) + 1) * (int(y1) - int(y0) + 1)
+                if npx <= 0 or npx > 1 << 28:
+                    raise InputError(f"{path}: implausible data window {dw}")
+            def get(n):
+                return np.asarray(ch[n].pixels, dtype=np.float32)
+            if all(n in ch for n in "RGB"):
+                rgb = np.stack([get("R"), get("G"), get("B")], -1)
+            elif "Y" in ch:
+                y = get("Y"); rgb = np.stack([y, y, y], -1)
+            elif len(names) == 1 and np.asarray(ch[names[0]].pixels).ndim == 3:
+                rgb = np.asarray(ch[names[0]].pixels, np.float32)[..., :3]
+            else:
+                raise InputError(f"{path}: expected R, G, B (or Y) channels, found {names}")
+    except InputError:
+        raise
+    except Exception as e:   # OpenEXR raises RuntimeError, ValueError, TypeError on damaged files
+        raise InputError(f"{path}: damaged or unreadable EXR ({type(e).__name__}: {e})") from None
+    if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
+        raise InputError(f"{path}: unexpected image shape {rgb.shape}")
+    bad = ~np.isfinite(rgb)
+    if bad.any() and not allow_nonfinite:
+        raise InputError(f"{path}: {int(bad.sum())} non-finite values (NaN or Inf); expected finite radiance "
+                         f"(set lighting.clamp = true to clamp them to 0)")
+    neg = rgb < 0
+    if neg.any() and not allow_negative:
+        raise InputError(f"{path}: {int(neg.sum())} negative values (min {float(np.nanmin(rgb)):.4g}); expected "
+                         f"non-negative radiance (set lighting.clamp = true to clamp them to 0)")
+    return rgb, header
+
+
+def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:
+    """Write float32 channels (an (H, W, 3) array means R, G, B) with string metadata, atomically."""
+    import OpenEXR
+    path = Path(path)
+    if isinstance(channels, np.ndarray):
+        a = np.asarray(channels, np.float32)
+        if a.ndim == 2:
+            channels = {"Y": a}
+        else:
+            channels = {n: a[..., i] for i, n in enumerate("RGB")}
+    chans = {k: OpenEXR.Channel(np.ascontiguousarray(v, dtype=np.float32)) for k, v in channels.items()}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in (metadata or {}).items():
+        header[f"furprt.{k}"] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+    fd, tmp = _tmp_for(path)
+    os.close(fd)
+    try:
+        with OpenEXR.File(header, chans) as f:
+            f.write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -1,0 +1,127 @@
+"""Lighting, defined once: the Mitsuba emitter (ground truth) and its SH projection (method).
+
+Lat-long maps follow Mitsuba's ``envmap`` exactly (measured, see tests): texel (row i,
+column j) of an H x W map holds the radiance towards theta_i = pi i / (H - 1) from +y and
+phi_j = 2 pi (j + 0.5) / W, the direction d = (sin theta sin phi, cos theta, -sin theta cos phi),
+bilinearly interpolated between texels. The projection integrates each texel over its own
+cell (exact per-texel solid angle dphi * (cos theta_lo - cos theta_hi); they sum to 4 pi).
+Rotation (degrees, right-handed about +y) and scale apply to both sides.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .io import read_exr
+from .sh import rotation_matrix_y, sh_eval_np, window
+
+__all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap"]
+
+
+def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
+    """Read and check a lat-long EXR; clamp negative/non-finite texels to 0 only if asked."""
+    rgb, _ = read_exr(path, allow_nonfinite=clamp, allow_negative=clamp)
+    if clamp:
+        rgb = np.where(np.isfinite(rgb), np.maximum(rgb, 0), 0).astype(np.float32)
+    H, W = rgb.shape[:2]
+    if H < 2 or W < 2:
+        raise InputError(f"{path}: a lat-long map needs at least 2 x 2 texels, got {W} x {H}")
+    return rgb
+
+
+def latlong_directions(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (H*W, 3) of texel centres and their cell solid angles (H*W,)."""
+    th = np.pi * np.arange(H) / (H - 1)
+    ph = 2 * np.pi * (np.arange(W) + 0.5) / W
+    dth = np.pi / (H - 1)
+    lo, hi = np.clip(th - dth / 2, 0, np.pi), np.clip(th + dth / 2, 0, np.pi)
+    w_row = (np.cos(lo) - np.cos(hi)) * (2 * np.pi / W)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack([np.sin(T) * np.sin(P), np.cos(T), -np.sin(T) * np.cos(P)], -1).reshape(-1, 3)
+    w = np.repeat(w_row, W)
+    return d, w
+
+
+def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scale: float = 1.0,
+                    chunk: int = 1 << 16) -> np.ndarray:
+    """SH coefficients (bands**2, 3) of a lat-long map, rotated about +y and scaled."""
+    H, W = rgb.shape[:2]
+    d, w = latlong_directions(H, W)
+    d = d @ rotation_matrix_y(rotation_deg).T
+    L = rgb.reshape(-1, 3).astype(np.float64) * (w * scale)[:, None]
+    out = np.zeros((bands * bands, 3))
+    for s in range(0, len(d), chunk):
+        out += sh_eval_np(d[s:s + chunk], bands).T @ L[s:s + chunk]
+    return out
+
+
+def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.ndarray:
+    """SH coefficients (bands**2, 3) of any Mitsuba emitter, by importance-sampled quadrature.
+
+    Uses the emitter's own ``sample_direction`` (weight = radiance / pdf), so the result
+    follows exactly the emitter the ground truth renders (orientation, sun, scale).
+    """
+    from .jit import dr, mi
+    s = mi.load_dict({"type": "independent"})
+    s.seed(seed, n)
+    it = dr.zeros(mi.Interaction3f, n)
+    ds, weight = emitter.sample_direction(it, s.next_2d())
+    dr.eval(ds.d, weight)
+    d = np.asarray(ds.d, np.float64).T
+    w = np.asarray(weight, np.float64).T
+    w[~np.isfinite(w)] = 0.0
+    out = np.zeros((bands * bands, 3))
+    chunk = 1 << 16
+    for i in range(0, n, chunk):
+        out += sh_eval_np(d[i:i + chunk], bands).T @ w[i:i + chunk]
+    return out / n
+
+
+@dataclass
+class Lighting:
+    kind: str
+    rgb: np.ndarray | None       # lat-long texels (H, W, 3) for 'envmap'
+    radiance: np.ndarray         # constant RGB
+    rotation: float
+    scale: float
+    sun_direction: list
+    turbidity: float
+    source: str = ""
+
+    @classmethod
+    def from_scene(cls, scene) -> "Lighting":
+        l = scene.lighting
+        rgb = load_envmap(l.path, l.clamp) if l.kind == "envmap" else None
+        return cls(l.kind, rgb, np.asarray(l.radiance, np.float64), l.rotation, l.scale,
+                   list(l.sun_direction), l.turbidity, l.path or l.kind)
+
+    def emitter_dict(self) -> dict:
+        """The Mitsuba emitter of this lighting (used by the ground truth)."""
+        from .jit import mi
+        rot = mi.ScalarTransform4f().rotate([0, 1, 0], self.rotation)
+        if self.kind == "constant":
+            return {"type": "constant", "radiance": {"type": "rgb", "value": (self.radiance * self.scale).tolist()}}
+        if self.kind == "envmap":
+            return {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(self.rgb, np.float32)),
+                    "scale": self.scale, "to_world": rot}
+        sd = np.asarray(self.sun_direction, np.float64)
+        sd = rotation_matrix_y(self.rotation) @ (sd / np.linalg.norm(sd))
+        return {"type": "sunsky", "sun_direction": sd.tolist(), "turbidity": self.turbidity,
+                "sun_scale": self.scale, "sky_scale": self.scale}
+
+    def emitter(self):
+        from .jit import mi
+        return mi.load_dict(self.emitter_dict())
+
+    def sh(self, bands: int, window_kind: str = "none", n_quadrature: int = 1 << 21) -> np.ndarray:
+        """SH coefficients (bands**2, 3) of the lighting, windowed if asked."""
+        if self.kind == "constant":
+            c = np.zeros((bands * bands, 3))
+            c[0] = self.radiance * self.scale * 2.0 * np.sqrt(np.pi)   # integral of L Y_00
+        elif self.kind == "envmap":
+            c = project_latlong(self.rgb, bands, self.rotation, self.scale)
+        else:
+            c = project_emitter(self.emitter(), bands, n_quadrature)
+        return c * window(bands, window_kind)[:, None]

@@ -1,0 +1,393 @@
+"""Scene specifications: TOML files in ``scenes/``, validated, with command-line overrides.
+
+A scene is the single source of truth for the mesh, the fur (shells, fins, hair pattern),
+the materials, the lighting, the camera, the ground-truth settings and the method's default
+parameters. Both the Dr.Jit method and the Mitsuba ground truth are built from it.
+
+Conventions: lengths are in scene units; angles in **degrees**; colours are **linear** RGB
+reflectances in [0, 1]; the up axis is +y and lighting rotation turns about it. Layers are
+numbered as in the paper, 1..K, where layer 1 is the skin (height 0) and layer k sits at
+height (k-1) * length / K.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import SpecError
+
+__all__ = ["SCHEMA", "Scene", "load_scene", "scene_names", "SCENES_DIR", "PROJECT_ROOT",
+           "parse_override", "file_digest"]
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+SCENES_DIR = PROJECT_ROOT / "scenes"
+
+
+@dataclass(frozen=True)
+class Field:
+    kind: str                      # int, float, bool, str, vec3, vec2i, rgb, rgb_or_list, intlist, path
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple | None = None
+    optional: bool = False         # may be absent (None)
+
+
+F = Field
+SCHEMA: dict[str, dict[str, Field]] = {
+    "scene": {
+        "name": F("str", "unnamed", "scene name, shown in reports"),
+        "description": F("str", "", "one line describing the scene"),
+    },
+    "mesh": {
+        "kind": F("str", "sphere", "procedural 'plane' or 'sphere', or 'file'", choices=("plane", "sphere", "file")),
+        "size": F("float", 2.0, "plane: side length; sphere: radius", lo=0, lo_open=True),
+        "resolution": F("int", 11, "plane: vertices per side; sphere: latitude rings", lo=2, hi=2048),
+        "path": F("path", None, "mesh file (OBJ/PLY), for kind = 'file'", optional=True),
+        "target_vertices": F("int", None, "decimate a file mesh to about this many vertices", lo=4, optional=True),
+        "target_faces": F("int", None, "decimate a file mesh to this many faces", lo=4, optional=True),
+        "normalize": F("bool", True, "file meshes: centre and scale to unit bounding radius"),
+    },
+    "fur": {
+        "layers": F("int", 16, "K: layers including the skin (layer 1)", lo=2, hi=64),
+        "length": F("float", 0.1, "H: hair length; layer k sits at (k-1) H / K", lo=0, lo_open=True),
+        "pattern": F("str", "hairs", "'hairs' (random tapered hairs) or 'uniform' (constant coverage)",
+                     choices=("hairs", "uniform")),
+        "density": F("float", 1100.0, "hairs per unit skin area", lo=0, lo_open=True),
+        "radius": F("float", 0.01, "hair radius at the root", lo=0, lo_open=True),
+        "taper": F("float", 0.8, "fraction by which the radius shrinks from root to tip", lo=0, hi=1),
+        "length_jitter": F("float", 0.4, "hair length varies in [1-j, 1] * length", lo=0, hi=0.99),
+        "coverage": F("float", 0.5, "'uniform' pattern: hair density rho everywhere", lo=0, hi=1),
+        "seed": F("int", 1, "seed of the hair pattern", lo=0, hi=2**31 - 1),
+        "alpha": F("float", 20.0, "attenuation coefficient alpha (per unit length in hair)", lo=0),
+        "opacity": F("str", "physical", "'physical': exp(-alpha rho d/|cos|); 'mask': exp(-alpha rho d)",
+                     choices=("physical", "mask")),
+        "fins": F("bool", False, "add fins (vertical slices of the same hair) on every mesh edge"),
+        "fin_thickness": F("float", None, "slab thickness a fin stands for (default: the shell spacing)",
+                           lo=0, lo_open=True, optional=True),
+    },
+    "materials": {
+        "skin_albedo": F("rgb", [0.6, 0.45, 0.35], "diffuse albedo of the skin (linear RGB)"),
+        "fur_albedo": F("rgb_or_list", [0.8, 0.6, 0.4], "fur albedo at the root, or one RGB per layer"),
+        "fur_albedo_tip": F("rgb", None, "fur albedo at the top layer (linear in height)", optional=True),
+    },
+    "lighting": {
+        "kind": F("str", "constant", "'envmap' (lat-long EXR), 'constant' or 'sunsky'",
+                  choices=("envmap", "constant", "sunsky")),
+        "path": F("path", None, "lat-long EXR file, for kind = 'envmap'", optional=True),
+        "radiance": F("rgb_any", [1.0, 1.0, 1.0], "constant: radiance (linear RGB)"),
+        "rotation": F("float", 0.0, "rotation of the lighting about +y, degrees"),
+        "scale": F("float", 1.0, "radiance scale", lo=0, lo_open=True),
+        "clamp": F("bool", False, "envmap: clamp negative and non-finite texels instead of refusing"),
+        "sun_direction": F("vec3", [0.3, 0.8, 0.5], "sunsky: direction towards the sun"),
+        "turbidity": F("float", 3.0, "sunsky: atmospheric turbidity", lo=1, hi=10),
+    },
+    "camera": {
+        "origin": F("vec3", [0.0, 2.0, 4.0], "camera position"),
+        "target": F("vec3", [0.0, 0.0, 0.0], "look-at point"),
+        "up": F("vec3", [0.0, 1.0, 0.0], "up vector"),
+        "fov": F("float", 35.0, "horizontal field of view, degrees", lo=0, hi=180, lo_open=True),
+        "resolution": F("vec2i", [64, 64], "image width and height in pixels"),
+    },
+    "groundtruth": {
+        "spp": F("int", 256, "samples per pixel", lo=1, hi=1 << 20),
+        "mode": F("str", "direct", "'direct' (single scattering) or 'full' (all bounces)",
+                  choices=("direct", "full")),
+        "seed": F("int", 0, "sampler seed", lo=0, hi=2**31 - 1),
+        "max_depth": F("int", 64, "'full' mode path depth", lo=3, hi=1024),
+        "passes": F("int", 8, "independent render passes (progress and variance)", lo=1, hi=4096),
+    },
+    "prt": {
+        "sh_bands": F("int", 4, "SH bands (order + 1); coefficients = bands^2", lo=1, hi=11),
+        "samples": F("int", 256, "directions per transfer point", lo=1, hi=1 << 16),
+        "subset": F("intlist", None, "layers (1-based) computed and fitted; absent = all", optional=True),
+        "poly_order": F("int", 3, "polynomial order of the layer fit; -1 = no compression", lo=-1, hi=32),
+        "tau": F("str", "planar", "'traced' or 'planar' attenuation", choices=("traced", "planar")),
+        "transfer_at": F("str", "vertices", "'vertices' (the method) or 'points' (per shading point)",
+                         choices=("vertices", "points")),
+        "pixel_samples": F("int", 4, "sub-pixel samples of the relighting renderer", lo=1, hi=4096),
+        "seed": F("int", 0, "seed of the transfer direction samples", lo=0, hi=2**31 - 1),
+        "window": F("str", "none", "SH windowing: 'none', 'hanning' or 'lanczos'",
+                    choices=("none", "hanning", "lanczos")),
+    },
+}
+
+
+def _where(source: str, key: str) -> str:
+    return f"{source}: key '{key}'"
+
+
+def _number(v, source, key, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise SpecError(f"{_where(source, key)}: expected {'an integer' if integer else 'a number'}, got {v!r}")
+    if integer and not isinstance(v, int):
+        if float(v).is_integer():
+            return int(v)
+        raise SpecError(f"{_where(source, key)}: expected an integer, got {v!r}")
+    if not integer and not math.isfinite(float(v)):
+        raise SpecError(f"{_where(source, key)}: expected a finite number, got {v!r}")
+    return int(v) if integer else float(v)
+
+
+def _check_range(x, f: Field, source, key):
+    if f.lo is not None and (x < f.lo or (f.lo_open and x == f.lo)):
+        raise SpecError(f"{_where(source, key)}: expected a value {'>' if f.lo_open else '>='} {f.lo}"
+                        f"{'' if f.hi is None else f' and <= {f.hi}'}, got {x!r}")
+    if f.hi is not None and x > f.hi:
+        raise SpecError(f"{_where(source, key)}: expected a value <= {f.hi}, got {x!r}")
+
+
+def _vec(v, n, source, key, integer=False):
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise SpecError(f"{_where(source, key)}: expected a list of {n} numbers, got {v!r}")
+    return [_number(x, source, key, integer) for x in v]
+
+
+def _coerce(f: Field, v, source, key, base_dir: Path):
+    if v is None:
+        if f.optional:
+            return None
+        raise SpecError(f"{_where(source, key)}: a value is required")
+    k = f.kind
+    if k == "int":
+        x = _number(v, source, key, integer=True); _check_range(x, f, source, key); return x
+    if k == "float":
+        x = _number(v, source, key); _check_range(x, f, source, key); return x
+    if k == "bool":
+        if not isinstance(v, bool):
+            raise SpecError(f"{_where(source, key)}: expected true or false, got {v!r}")
+        return v
+    if k == "str":
+        if not isinstance(v, str):
+            raise SpecError(f"{_where(source, key)}: expected a string, got {v!r}")
+        if f.choices and v not in f.choices:
+            raise SpecError(f"{_where(source, key)}: expected one of {', '.join(map(repr, f.choices))}, got {v!r}")
+        return v
+    if k == "path":
+        if not isinstance(v, str) or not v:
+            raise SpecError(f"{_where(source, key)}: expected a file path, got {v!r}")
+        p = Path(os.path.expanduser(v))
+        if not p.is_absolute():
+            p = (base_dir / p)
+        return str(p.resolve())
+    if k == "vec3":
+        x = _vec(v, 3, source, key)
+        if key.endswith("up") or key.endswith("sun_direction"):
+            if sum(c * c for c in x) == 0:
+                raise SpecError(f"{_where(source, key)}: expected a non-zero vector, got {v!r}")
+        return x
+    if k == "vec2i":
+        x = _vec(v, 2, source, key, integer=True)
+        if not all(1 <= c <= 8192 for c in x):
+            raise SpecError(f"{_where(source, key)}: expected two integers in 1..8192, got {v!r}")
+        return x
+    if k in ("rgb", "rgb_any"):
+        x = _vec(v, 3, source, key)
+        if k == "rgb" and not all(0 <= c <= 1 for c in x):
+            raise SpecError(f"{_where(source, key)}: expected three reflectances in [0, 1], got {v!r}")
+        if k == "rgb_any" and not all(c >= 0 for c in x):
+            raise SpecError(f"{_where(source, key)}: expected three non-negative values, got {v!r}")
+        return x
+    if k == "rgb_or_list":
+        if isinstance(v, (list, tuple)) and v and isinstance(v[0], (list, tuple)):
+            return [_coerce(Field("rgb", None, ""), c, source, key, base_dir) for c in v]
+        return _coerce(Field("rgb", None, ""), v, source, key, base_dir)
+    if k == "intlist":
+        if isinstance(v, str):
+            if v.strip().lower() == "all":
+                return None
+            try:
+                v = [int(s) for s in v.replace(";", ",").split(",") if s.strip()]
+            except ValueError:
+                raise SpecError(f"{_where(source, key)}: expected a comma-separated list of integers, got {v!r}")
+        if not isinstance(v, (list, tuple)) or not v:
+            raise SpecError(f"{_where(source, key)}: expected a non-empty list of integers, got {v!r}")
+        return [_number(c, source, key, integer=True) for c in v]
+    raise AssertionError(k)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise SpecError(f"override {text!r}: expected SECTION.KEY=VALUE")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key, value
+
+
+def file_digest(path: str, _cache: dict = {}) -> str:
+    """SHA-256 of a file's bytes (memoised by path, size and mtime)."""
+    st = os.stat(path)
+    k = (path, st.st_size, st.st_mtime_ns)
+    if k not in _cache:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        _cache[k] = h.hexdigest()
+    return _cache[k]
+
+
+class Scene:
+    """A validated scene: ``scene.fur.alpha`` style access, plus ``data`` (plain dict)."""
+
+    def __init__(self, data: dict, source: str):
+        self.data = data
+        self.source = source
+
+    def __getattr__(self, section):
+        data = self.__dict__.get("data")
+        if data is None or section not in data:
+            raise AttributeError(section)
+        return _Section(data[section])
+
+    @property
+    def name(self) -> str:
+        return self.data["scene"]["name"]
+
+    @property
+    def layer_heights(self) -> list[float]:
+        K, H = self.data["fur"]["layers"], self.data["fur"]["length"]
+        return [k * H / K for k in range(K)]
+
+    def with_overrides(self, overrides: dict[str, Any] | None = None, **sections) -> "Scene":
+        """A new scene with ``{'fur.alpha': 5}`` style overrides applied and re-validated."""
+        raw = copy.deepcopy(self.data)
+        for key, value in (overrides or {}).items():
+            sec, _, k = key.partition(".")
+            raw.setdefault(sec, {})[k] = value
+        for sec, vals in sections.items():
+            raw.setdefault(sec, {}).update(vals)
+        return _validate(raw, self.source + " (with overrides)", Path(self.source).parent if os.path.exists(self.source) else PROJECT_ROOT, absolute_paths=True)
+
+    def hash(self, keys: tuple[str, ...] | None = None) -> str:
+        """Content hash of the scene (or of some sections), including referenced files' bytes."""
+        d = {k: v for k, v in self.data.items() if keys is None or k in keys}
+        files = {}
+        for sec, fields in SCHEMA.items():
+            if keys is not None and sec not in keys:
+                continue
+            for k, f in fields.items():
+                if f.kind == "path" and d.get(sec, {}).get(k):
+                    p = d[sec][k]
+                    files[f"{sec}.{k}"] = file_digest(p) if os.path.isfile(p) else "missing"
+        blob = json.dumps({"spec": d, "files": files}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict:
+        return copy.deepcopy(self.data)
+
+
+class _Section:
+    def __init__(self, d):
+        self._d = d
+
+    def __getattr__(self, k):
+        try:
+            return self._d[k]
+        except KeyError:
+            raise AttributeError(k) from None
+
+
+def _validate(raw: dict, source: str, base_dir: Path, absolute_paths=False) -> Scene:
+    if not isinstance(raw, dict):
+        raise SpecError(f"{source}: expected a table of sections")
+    out: dict[str, dict] = {}
+    for sec in raw:
+        if sec not in SCHEMA:
+            raise SpecError(f"{source}: unknown section '{sec}'; valid sections: {', '.join(SCHEMA)}")
+        if not isinstance(raw[sec], dict):
+            raise SpecError(f"{source}: section '{sec}' must be a table")
+        for k in raw[sec]:
+            if k not in SCHEMA[sec]:
+                raise SpecError(f"{source}: unknown key '{sec}.{k}'; valid keys in [{sec}]: {', '.join(SCHEMA[sec])}")
+    for sec, fields in SCHEMA.items():
+        given = raw.get(sec, {})
+        out[sec] = {}
+        for k, f in fields.items():
+            v = given.get(k, f.default)
+            out[sec][k] = _coerce(f, v, source, f"{sec}.{k}", base_dir)
+    # cross-field checks
+    m, fur, mat, light = out["mesh"], out["fur"], out["materials"], out["lighting"]
+    if m["kind"] == "file" and not m["path"]:
+        raise SpecError(f"{source}: key 'mesh.path': required when mesh.kind = 'file'")
+    if m["kind"] == "file" and not os.path.isfile(m["path"]):
+        raise SpecError(f"{source}: key 'mesh.path': file not found: {m['path']}")
+    if light["kind"] == "envmap" and not light["path"]:
+        raise SpecError(f"{source}: key 'lighting.path': required when lighting.kind = 'envmap'")
+    if light["kind"] == "envmap" and not os.path.isfile(light["path"]):
+        raise SpecError(f"{source}: key 'lighting.path': file not found: {light['path']}")
+    K = fur["layers"]
+    fa = mat["fur_albedo"]
+    if isinstance(fa[0], list):
+        if len(fa) != K:
+            raise SpecError(f"{source}: key 'materials.fur_albedo': expected one RGB per layer "
+                            f"({K} for fur.layers = {K}), got {len(fa)}")
+        if mat["fur_albedo_tip"] is not None:
+            raise SpecError(f"{source}: key 'materials.fur_albedo_tip': not allowed with a per-layer fur_albedo list")
+    if fur["pattern"] == "hairs":
+        # one hair per jittered grid cell, hairs must not overlap a cell boundary
+        cell = (2.0 * fur["radius"] / fur["density"]) ** (1.0 / 3.0)
+        if cell < 2.5 * fur["radius"]:
+            dmax = 2.0 * fur["radius"] / (2.5 * fur["radius"]) ** 3
+            raise SpecError(f"{source}: key 'fur.density': {fur['density']} hairs per unit area is too dense for "
+                            f"fur.radius = {fur['radius']} (hairs would overlap); expected at most {dmax:.4g}")
+    sub = out["prt"]["subset"]
+    if sub is not None:
+        bad = [s for s in sub if not 1 <= s <= K]
+        if bad:
+            raise SpecError(f"{source}: key 'prt.subset': layers are numbered 1..{K} (1 = skin), got {bad}")
+        if len(set(sub)) != len(sub):
+            raise SpecError(f"{source}: key 'prt.subset': repeated layers in {sub}")
+        out["prt"]["subset"] = sorted(sub)
+    cam = out["camera"]
+    if cam["origin"] == cam["target"]:
+        raise SpecError(f"{source}: key 'camera.target': must differ from camera.origin")
+    return Scene(out, source)
+
+
+def scene_names() -> list[str]:
+    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+
+def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
+    """Load a scene by name (a file in ``scenes/``) or by path, apply overrides, validate.
+
+    ``overrides`` is a dict ``{'fur.alpha': 20}`` or a list of ``'fur.alpha=20'`` strings.
+    """
+    p = Path(name_or_path)
+    if not p.suffix and not p.exists():
+        p = SCENES_DIR / f"{name_or_path}.toml"
+    if not p.is_file():
+        raise SpecError(f"scene {name_or_path!r}: no such file; built-in scenes: {', '.join(scene_names())}")
+    try:
+        raw = tomllib.loads(p.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SpecError(f"{p}: not valid TOML: {e}") from None
+    if isinstance(overrides, list):
+        overrides = dict(parse_override(o) for o in overrides)
+    for key, value in (overrides or {}).items():
+        sec, dot, k = key.partition(".")
+        if not dot or not k:
+            raise SpecError(f"override {key!r}: expected SECTION.KEY")
+        if sec not in SCHEMA:
+            raise SpecError(f"override {key!r}: unknown section '{sec}'; valid sections: {', '.join(SCHEMA)}")
+        if k not in SCHEMA[sec]:
+            raise SpecError(f"override {key!r}: unknown key; valid keys in [{sec}]: {', '.join(SCHEMA[sec])}")
+        if isinstance(value, str) and SCHEMA[sec][k].kind == "path":
+            value = str(Path(os.path.expanduser(value)).resolve())  # CLI paths are relative to the cwd
+        raw.setdefault(sec, {})[k] = value
+    return _validate(raw, str(p), p.parent)

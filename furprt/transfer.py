@@ -1,0 +1,204 @@
+"""The transfer of the paper's eq. 2 with fur attenuation, vectorised in Dr.Jit.
+
+For a point x at height h above skin point s, with base normal n:
+
+    M_i(x) = 1/pi Integral Y_i(w) V(w) max(w.n, 0) exp(-alpha tau(w)) dw
+
+estimated with cosine-weighted directions (pdf = max(w.n, 0) / pi), so that
+M_i = 1/S sum_s Y_i(w_s) V(w_s) exp(-alpha tau(w_s)). Directions are a Hammersley set
+rotated per point (Cranley-Patterson, from a hash of the point index and the seed):
+deterministic, stratified, and decorrelated between points.
+
+* V: a Mitsuba ``ray_test`` against the skin alone.
+* tau ``traced``: every crossing of the real fur mesh (shells and fins) between x and the skin
+  or infinity, each adding rho d / |cos theta| (``physical``) or rho d (``mask``): the exact
+  counterpart of the ground truth's shadow rays (``direct`` mode).
+* tau ``planar``: locally flat shells: the ray crosses layer j > k at the skin point
+  s + (h_j - h) w_t / (w.n) (w_t: the tangential part of w). No ray casts; exact on a plane.
+
+All points and directions are one flat Dr.Jit array (point-major), so one kernel serves
+every vertex, layer and sample; alpha is an opaque (or differentiable) variable and the
+kernels are reused across calls that change it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .hair import density_dr
+from .jit import dr, mi
+from .sh import sh_eval_dr
+
+__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS"]
+
+TAU_MODES = ("traced", "planar")
+#: Ray origin offset, as a fraction of the shell spacing.
+RAY_EPS = 1e-3
+_GOLD = 0x9E3779B9
+
+
+def _hash(x):
+    x = x ^ (x >> 16)
+    x = x * mi.UInt32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * mi.UInt32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def _dirs(pt, s, S: int, seed: int, n):
+    """Cosine-weighted direction for sample s of point pt around normal n (world space)."""
+    h = _hash(pt * mi.UInt32(_GOLD) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
+    r1 = mi.Float(h >> 8) * (1.0 / 16777216.0)
+    r2 = mi.Float(_hash(h + mi.UInt32(_GOLD)) >> 8) * (1.0 / 16777216.0)
+    u1 = (mi.Float(s) + 0.5) * (1.0 / S) + r1
+    u1 = u1 - dr.floor(u1)
+    u2 = mi.radical_inverse_2(s, mi.UInt32(0)) + r2
+    u2 = u2 - dr.floor(u2)
+    local = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
+    return mi.Frame3f(n).to_world(local)
+
+
+def _crossing_optical_depth(rho, thickness, cos_abs, opacity: str):
+    if opacity == "mask":
+        return rho * thickness
+    return rho * thickness / dr.maximum(cos_abs, 1e-4)
+
+
+def _tau_planar(g, s, h, n, w):
+    cosn = dr.maximum(dr.dot(w, n), 1e-4)
+    wt = w - dr.dot(w, n) * n
+    tau = mi.Float(0.0)
+    d = g.d
+    # layers above h: j = floor(h / d + 0.5) + 1 .. K-1
+    j0 = mi.Int32(dr.floor(h / d + 0.5)) + 1
+    for j in range(1, g.K):
+        hj = float(g.heights[j])
+        act = mi.Int32(j) >= j0
+        q = s + ((hj - h) / cosn) * wt
+        rho = density_dr(q, mi.Float(hj), g.hair)
+        tau += dr.select(act, _crossing_optical_depth(rho, d, cosn, g.opacity), 0.0)
+    return tau
+
+
+def _fur_buffers(g):
+    """The fur mesh arrays (the very arrays the Mitsuba mesh was built from) as Dr.Jit buffers."""
+    if getattr(g, "_dr_buffers", None) is None:
+        g._dr_buffers = (mi.UInt32(g.T.astype(np.uint32).ravel()), mi.Float(g.P.astype(np.float32).ravel()),
+                         mi.Float(g.skin.astype(np.float32).ravel()), mi.Float(g.fur.astype(np.float32).ravel()))
+    return g._dr_buffers
+
+
+def fur_hit_attributes(g, prim, b1, b2, active=True):
+    """(skin point, fur attributes (h, d, is_fin), geometric normal) at a fur-mesh hit,
+    interpolated with the barycentrics exactly as Mitsuba's ``eval_attribute_3`` does."""
+    F, P, S, A = _fur_buffers(g)
+    b0 = 1.0 - b1 - b2
+    vs = [dr.gather(mi.UInt32, F, prim * 3 + c, active) for c in range(3)]
+    ps = [dr.gather(mi.Point3f, P, v, active) for v in vs]
+    skin = dr.fma(b0, dr.gather(mi.Point3f, S, vs[0], active), dr.fma(b1, dr.gather(mi.Point3f, S, vs[1], active),
+                                                                b2 * dr.gather(mi.Point3f, S, vs[2], active)))
+    fur = dr.fma(b0, dr.gather(mi.Vector3f, A, vs[0], active), dr.fma(b1, dr.gather(mi.Vector3f, A, vs[1], active),
+                                                                b2 * dr.gather(mi.Vector3f, A, vs[2], active)))
+    ng = dr.normalize(dr.cross(ps[1] - ps[0], ps[2] - ps[0]))
+    return skin, fur, ng, vs
+
+
+def _tau_traced(g, o, w, tmax, active, max_crossings: int):
+    """Sum of crossing optical depths along rays (o, w) up to tmax, over the fur mesh.
+
+    Wavefront loop with compaction: each pass traces only the rays still inside the fur."""
+    fur_scene = g.fur_scene()
+    eps = RAY_EPS * g.d
+    n_all = dr.width(o)
+    tau = dr.zeros(mi.Float, n_all)
+    ids = dr.compress(mi.Bool(active) | dr.zeros(mi.Bool, n_all))
+    origin = mi.Point3f(dr.gather(type(o), o, ids))
+    wd = mi.Vector3f(dr.gather(type(w), w, ids))
+    remaining = dr.gather(mi.Float, tmax, ids)
+    acc = dr.zeros(mi.Float, dr.width(ids))
+    for it in range(max_crossings):
+        if dr.width(ids) == 0:
+            break
+        ray = mi.Ray3f(origin, wd)
+        ray.maxt = remaining
+        pi = fur_scene.ray_intersect_preliminary(ray, coherent=False)
+        hit = pi.is_valid()
+        skin, fur, ng, _ = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
+        rho = density_dr(skin, fur.x, g.hair)
+        acc += dr.select(hit, _crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
+        origin = mi.Point3f(origin + wd * (pi.t + eps))
+        remaining = remaining - pi.t - eps
+        dr.eval(acc, origin, remaining, hit)
+        last = it == max_crossings - 1
+        done = ~hit | last
+        if dr.any(done):
+            dr.scatter(tau, acc, ids, done)
+            keep = dr.compress(~done)
+            ids = dr.gather(mi.UInt32, ids, keep)
+            origin = dr.gather(mi.Point3f, origin, keep)
+            wd = dr.gather(mi.Vector3f, wd, keep)
+            remaining = dr.gather(mi.Float, remaining, keep)
+            acc = dr.gather(mi.Float, acc, keep)
+            dr.eval(tau, ids, origin, wd, remaining, acc)
+    return tau
+
+
+def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
+                    max_crossings: int | None = None):
+    """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
+
+    ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
+    normals. ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
+    """
+    if tau not in TAU_MODES:
+        from .errors import ParameterError
+        raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
+    N = dr.width(h)
+    S = int(samples)
+    if alpha is None:
+        alpha = dr.opaque(mi.Float, g.alpha)
+    idx = dr.arange(mi.UInt32, N * S)
+    pt = idx // S
+    s_idx = idx - pt * S
+    sp = mi.Point3f(dr.gather(type(skin), skin, pt))
+    hp = dr.gather(mi.Float, h, pt)
+    npt = mi.Vector3f(dr.gather(type(n), n, pt))
+    w = _dirs(pt, s_idx, S, seed, npt)
+    o = sp + hp * npt + w * (RAY_EPS * g.d)
+    skin_scene = g.skin_scene()
+    si_skin = skin_scene.ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
+    visible = ~si_skin.is_valid()
+    if tau == "planar":
+        t = _tau_planar(g, sp, hp, npt, w)
+    else:
+        mc = max_crossings or (2 * g.K + (2 * g.K if g.fins else 0) + 4)
+        t = _tau_traced(g, o, w, dr.select(visible, dr.inf, si_skin.t), visible, mc)
+    weight = dr.select(visible, dr.exp(-alpha * t), 0.0)
+    if not dr.grad_enabled(weight):
+        dr.eval(weight, w)
+    Y = sh_eval_dr(w, bands)
+    inv = 1.0 / S
+    out = []
+    for y in Y:
+        out.append(dr.block_sum(y * weight, S) * inv)
+    dr.eval(out)
+    return out
+
+
+def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha: float | None = None,
+                       seed: int = 0, chunk_lanes: int = 1 << 24, progress=None) -> np.ndarray:
+    """numpy wrapper of :func:`transfer_points`: (N, 3) inputs -> (N, bands**2) float32."""
+    skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
+    h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
+    N = len(skin)
+    per = max(1, chunk_lanes // int(samples))
+    out = np.zeros((N, bands * bands), np.float32)
+    a = dr.opaque(mi.Float, g.alpha if alpha is None else float(alpha))
+    for s in range(0, N, per):
+        e = min(N, s + per)
+        M = transfer_points(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), bands=bands,
+                            samples=samples, tau=tau, alpha=a, seed=seed + 0 * s)
+        for i, m in enumerate(M):
+            out[s:e, i] = np.asarray(m)
+        if progress is not None:
+            progress(e - s)
+    return out

@@ -1,0 +1,117 @@
+"""The fur shell material: null (pass) with the crossing transmittance, else diffuse.
+
+A ray crossing a fur triangle passes with probability T = exp(-alpha rho d / |cos theta|)
+('physical'; theta from the triangle's geometric normal) or exp(-alpha rho d) ('mask'), with
+rho the shared hair pattern at the crossing's skin point and height (``furprt.hair``).
+Otherwise it scatters diffusely with the layer's albedo, lit from the hemisphere of the base
+surface normal (the shading normal), seen alike from either side: the hair texel model of the
+paper, whose transfer integrates max(w.n, 0). f = (1 - T) a / pi [wo . n > 0].
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from furprt.hair import density_dr
+from furprt.jit import dr, mi
+
+__all__ = ["FurBSDF", "fur_albedo_table"]
+
+_EPS_COS = 1e-4
+
+
+def fur_albedo_table(scene) -> np.ndarray:
+    """Albedo (K, 3) of every layer k = 0..K-1 (layer 0 is the skin's, for completeness)."""
+    m = scene.materials
+    K = scene.fur.layers
+    fa = np.asarray(m.fur_albedo, np.float64)
+    if fa.ndim == 2:
+        return fa
+    tip = np.asarray(m.fur_albedo_tip if m.fur_albedo_tip is not None else fa, np.float64)
+    t = np.arange(K) / max(K - 1, 1)
+    return (1 - t)[:, None] * fa[None] + t[:, None] * tip[None]
+
+
+def crossing_transmittance(alpha, rho, thickness, cos_abs, opacity: str):
+    """Transmittance of one fur crossing (Dr.Jit); shared by the BSDF and the method."""
+    if opacity == "mask":
+        return dr.exp(-alpha * rho * thickness)
+    return dr.exp(-alpha * rho * thickness / dr.maximum(cos_abs, _EPS_COS))
+
+
+class FurBSDF(mi.BSDF):
+    def __init__(self, props, geometry=None, albedo=None):
+        super().__init__(props)
+        self.g = geometry
+        self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T) if albedo is not None else None
+        self.K = geometry.K if geometry is not None else 1
+        self.mesh = None
+        null = mi.BSDFFlags.Null | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+        diff = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+        self.m_components = [null, diff]
+        self.m_flags = null | diff
+
+    # ---------------------------------------------------------------- helpers
+    def _T(self, si, active=True):
+        g = self.g
+        skin = self.mesh.eval_attribute_3("vertex_skin", si, active)
+        fur = self.mesh.eval_attribute_3("vertex_fur", si, active)
+        rho = density_dr(mi.Point3f(skin), fur.x, g.hair)
+        cos_abs = dr.abs(dr.dot(si.to_world(si.wi), si.n))
+        return crossing_transmittance(g.alpha, rho, fur.y, cos_abs, g.opacity), fur.x
+
+    def _albedo(self, h):
+        k = mi.UInt32(dr.clip(dr.round(h / self.g.d), 0, self.K - 1))
+        return dr.gather(mi.Color3f, self.albedo, k)
+
+    # ---------------------------------------------------------------- interface
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        T, h = self._T(si, active)
+        want_null = ctx.is_enabled(mi.BSDFFlags.Null, 0)
+        want_diff = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
+        p_null = dr.select(want_null & want_diff, T, dr.select(want_null, 1.0, 0.0))
+        is_null = sample1 < p_null
+        bs = dr.zeros(mi.BSDFSample3f)
+        wo_d = mi.warp.square_to_cosine_hemisphere(sample2)
+        bs.wo = dr.select(is_null, -si.wi, wo_d)
+        bs.eta = 1.0
+        bs.sampled_component = dr.select(is_null, mi.UInt32(0), mi.UInt32(1))
+        bs.sampled_type = dr.select(is_null, mi.UInt32(+mi.BSDFFlags.Null), mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
+        pd = mi.warp.square_to_cosine_hemisphere_pdf(wo_d)
+        bs.pdf = dr.select(is_null, p_null, (1.0 - p_null) * pd)
+        a = self._albedo(h)
+        w_null = dr.select(want_diff, 1.0, T)                  # T / p_null
+        w_diff = dr.select(want_null, 1.0, 1.0 - T)            # (1-T) a/pi cos / ((1-T) cos/pi)
+        weight = dr.select(is_null, mi.Color3f(w_null), a * w_diff)
+        ok = active & dr.select(is_null, want_null, want_diff & (wo_d.z > 0))
+        bs.pdf = dr.select(ok, bs.pdf, 0.0)
+        return bs, dr.select(ok, weight, mi.Color3f(0.0))
+
+    def eval(self, ctx, si, wo, active=True):
+        if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
+            return mi.Color3f(0.0)
+        T, h = self._T(si, active)
+        v = (1.0 - T) * dr.maximum(wo.z, 0.0) * dr.inv_pi
+        return dr.select(active, self._albedo(h) * v, mi.Color3f(0.0))
+
+    def pdf(self, ctx, si, wo, active=True):
+        if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
+            return mi.Float(0.0)
+        T, _ = self._T(si, active)
+        p_diff = dr.select(ctx.is_enabled(mi.BSDFFlags.Null, 0), 1.0 - T, 1.0)
+        return dr.select(active, p_diff * mi.warp.square_to_cosine_hemisphere_pdf(wo), 0.0)
+
+    def eval_pdf(self, ctx, si, wo, active=True):
+        return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+    def eval_null_transmission(self, si, active=True):
+        T, _ = self._T(si, active)
+        return dr.select(active, mi.Color3f(T), mi.Color3f(0.0))
+
+    def traverse(self, callback):
+        pass
+
+    def parameters_changed(self, keys):
+        pass
+
+    def to_string(self):
+        return f"FurBSDF[alpha={self.g.alpha}, opacity={self.g.opacity}]"

@@ -1,0 +1,30 @@
+"""``momentrgb``: wraps an integrator and records each sample's RGB and squared RGB as AOVs.
+
+With a box reconstruction filter every sample lands in exactly one pixel, so the film holds
+the per-pixel mean m1 and second moment m2, and the variance of the pixel mean is
+(m2 - m1^2) / spp. (Mitsuba's own ``moment`` integrator records XYZ, not RGB.)
+"""
+from __future__ import annotations
+
+from furprt.jit import mi
+
+__all__ = ["MomentRGB"]
+
+
+class MomentRGB(mi.SamplingIntegrator):
+    def __init__(self, props):
+        super().__init__(props)
+        self.nested = props["nested"]
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        L, valid, _ = self.nested.sample(scene, sampler, ray, medium, active)
+        return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z]
+
+    def aov_names(self):
+        return ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B"]
+
+    def to_string(self):
+        return f"MomentRGB[{self.nested}]"
+
+
+mi.register_integrator("momentrgb", lambda props: MomentRGB(props))
