@@ -23,6 +23,8 @@ from furprt.errors import ParameterError
 from furprt.io import read_exr, write_exr
 from furprt.provenance import versions
 
+from .scene import integrator_dict
+
 __all__ = ["GroundTruth", "render_groundtruth", "gt_cache_key", "relative_noise"]
 
 #: Sections of a scene that change the ground-truth image.
@@ -61,6 +63,7 @@ def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None) -> str:
     blob = json.dumps({"scene": scene.hash(IMAGE_SECTIONS), "mode": mode, "spp": spp, "seed": seed,
                        "passes": min(gt.passes, spp), "max_depth": gt.max_depth if mode == "full" else 2,
                        "res": list(resolution or scene.camera.resolution), "fmt": _GT_FORMAT,
+                       "integrator": integrator_dict(mode, gt.max_depth),
                        "mitsuba": versions().get("mitsuba"), "drjit": versions().get("drjit")}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 

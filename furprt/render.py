@@ -1,0 +1,282 @@
+"""The relighting renderer: stored transfer + lighting + colours -> image from the scene camera.
+
+Primary visibility is computed once per view (``View``): every camera sub-pixel ray is
+marched through the fur mesh (shells and fins) to the skin, recording each crossing (which
+fur vertices, barycentrics, optical depth before and at the crossing) and the skin hit. The
+compositing is front to back with the ground truth's opacity model: a crossing of optical
+depth od after an accumulated od_b contributes exp(-alpha od_b) (1 - exp(-alpha od)) times its
+radiance; the skin contributes exp(-alpha od_total) times its radiance. A point's radiance is
+albedo * (transfer . lighting), the transfer interpolated from its triangle's vertices
+('vertices', the method) or computed at the point itself ('points', approximation off).
+
+``View.bake`` folds transfer and weights into per-pixel transfer matrices G_b (P x bands^2),
+one per colour basis b (skin; fur root and tip, or one per layer), so that a relit frame is
+``sum_b colour_b * (G_b @ lighting)``: new lighting, rotation or colours cost only that
+product (``Frame.relight``). Everything is Dr.Jit and differentiable in the lighting
+coefficients, the colours and alpha.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundtruth.bsdf import fur_albedo_table
+from .camera import sensor_dict
+from .geometry import FurGeometry
+from .jit import dr, mi
+from .transfer import RAY_EPS, _crossing_optical_depth, _fur_buffers, fur_hit_attributes, transfer_points
+from .hair import density_dr
+
+__all__ = ["View", "Baked", "colour_basis"]
+
+
+def _hash(x):
+    x = x ^ (x >> 16)
+    x = x * mi.UInt32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * mi.UInt32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def colour_basis(scene):
+    """Colour basis of the fur albedo: (names, per-layer weights (B, K), colours (B, 3))."""
+    m = scene.materials
+    K = scene.fur.layers
+    fa = np.asarray(m.fur_albedo, np.float64)
+    if fa.ndim == 2:
+        return [f"layer{k + 1}" for k in range(K)], np.eye(K), fa
+    if m.fur_albedo_tip is None:
+        return ["fur"], np.ones((1, K)), fa[None]
+    t = np.arange(K) / max(K - 1, 1)
+    return ["fur_root", "fur_tip"], np.stack([1 - t, t]), np.stack([fa, np.asarray(m.fur_albedo_tip)])
+
+
+@dataclass
+class Records:
+    lane: np.ndarray        # (R,) sub-pixel lane
+    rows: np.ndarray        # (R, 3) rows of the (K * V) transfer table
+    bary: np.ndarray        # (R, 3)
+    od_before: np.ndarray   # (R,)
+    od_self: np.ndarray     # (R,) (0 for skin records)
+    layer: np.ndarray       # (R,) albedo layer (-1 = skin)
+    skin: np.ndarray        # (R, 3) skin point (for per-point transfer)
+    height: np.ndarray      # (R,)
+    normal: np.ndarray      # (R, 3) interpolated base normal
+
+
+class View:
+    """Fixed-view primary visibility of a scene (built once, reused by every relit frame)."""
+
+    def __init__(self, scene, g: FurGeometry, *, pixel_samples: int | None = None, seed: int = 0,
+                 resolution=None, max_crossings: int | None = None):
+        t0 = time.perf_counter()
+        self.scene, self.g = scene, g
+        W, H = resolution or scene.camera.resolution
+        self.W, self.H = int(W), int(H)
+        S = int(pixel_samples or scene.prt.pixel_samples)
+        self.S = S
+        P = self.W * self.H
+        sensor = mi.load_dict(sensor_dict(scene, 1, (self.W, self.H)))
+        lane = dr.arange(mi.UInt32, P * S)
+        pix = lane // S
+        sub = lane - pix * S
+        side = int(round(np.sqrt(S)))
+        hsh = _hash(lane * mi.UInt32(0x9E3779B9) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
+        r1 = mi.Float(hsh >> 8) * (1.0 / 16777216.0)
+        r2 = mi.Float(_hash(hsh + mi.UInt32(7)) >> 8) * (1.0 / 16777216.0)
+        if side * side == S:          # stratified jitter
+            jx = (mi.Float(sub % side) + r1) / side
+            jy = (mi.Float(sub // side) + r2) / side
+        else:
+            jx, jy = r1, r2
+        px = mi.Float(pix % self.W) + jx
+        py = mi.Float(pix // self.W) + jy
+        ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / self.W, py / self.H), mi.Point2f(0.5, 0.5))
+        o, w = mi.Point3f(ray.o), mi.Vector3f(ray.d)
+        # skin hit
+        pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=True)
+        skin_hit = pis.is_valid()
+        tmax = dr.select(skin_hit, pis.t, dr.inf)
+        recs = self._march(o, w, tmax, max_crossings or (4 * g.K + (4 * g.K if g.fins else 0) + 8))
+        # skin records
+        F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
+        Vb = mi.Float(g.base.V.astype(np.float32).ravel())
+        Nb = mi.Float(g.base.N.astype(np.float32).ravel())
+        ids = dr.compress(skin_hit)
+        prim = dr.gather(mi.UInt32, pis.prim_index, ids)
+        b1 = dr.gather(mi.Float, pis.prim_uv.x, ids); b2 = dr.gather(mi.Float, pis.prim_uv.y, ids)
+        vs = [dr.gather(mi.UInt32, F, prim * 3 + c) for c in range(3)]
+        b0 = 1.0 - b1 - b2
+        sp = b0 * dr.gather(mi.Point3f, Vb, vs[0]) + b1 * dr.gather(mi.Point3f, Vb, vs[1]) + b2 * dr.gather(mi.Point3f, Vb, vs[2])
+        sn = dr.normalize(b0 * dr.gather(mi.Vector3f, Nb, vs[0]) + b1 * dr.gather(mi.Vector3f, Nb, vs[1])
+                          + b2 * dr.gather(mi.Vector3f, Nb, vs[2]))
+        od_tot = dr.gather(mi.Float, self._od_total, ids)
+        n_s = dr.width(ids)
+        skin_rec = Records(np.asarray(ids), np.stack([np.asarray(v) for v in vs], 1).astype(np.int64),
+                           np.stack([np.asarray(b0), np.asarray(b1), np.asarray(b2)], 1), np.asarray(od_tot),
+                           np.zeros(n_s, np.float32), -np.ones(n_s, np.int64), np.asarray(sp).T, np.zeros(n_s, np.float32),
+                           np.asarray(sn).T)
+        self.records = _concat([recs, skin_rec])
+        self.n_fur_records = len(recs.lane)
+        self.n_skin_records = n_s
+        self.build_time_s = time.perf_counter() - t0
+
+    def _march(self, o, w, tmax, max_crossings) -> Records:
+        g = self.g
+        fur_scene = g.fur_scene()
+        eps = RAY_EPS * g.d
+        n_all = dr.width(o)
+        _, _, _, _ = _fur_buffers(g)
+        Nf = mi.Float(g.N.astype(np.float32).ravel())
+        self._od_total = dr.zeros(mi.Float, n_all)
+        ids = dr.arange(mi.UInt32, n_all)
+        origin, wd, remaining = mi.Point3f(o), mi.Vector3f(w), mi.Float(tmax)
+        acc = dr.zeros(mi.Float, n_all)
+        out = []
+        K, V = g.K, g.base.n_vertices
+        for it in range(max_crossings):
+            if dr.width(ids) == 0:
+                break
+            ray = mi.Ray3f(origin, wd)
+            ray.maxt = remaining
+            pi = g.fur_scene().ray_intersect_preliminary(ray, coherent=it == 0)
+            hit = pi.is_valid()
+            skin, fur, ng, vs = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
+            rho = density_dr(skin, fur.x, g.hair)
+            od = dr.select(hit, _crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
+            b1, b2 = pi.prim_uv.x, pi.prim_uv.y
+            b0 = 1.0 - b1 - b2
+            nrm = dr.normalize(b0 * dr.gather(mi.Vector3f, Nf, vs[0], hit) + b1 * dr.gather(mi.Vector3f, Nf, vs[1], hit)
+                               + b2 * dr.gather(mi.Vector3f, Nf, vs[2], hit))
+            dr.eval(od, skin, fur, nrm, hit)
+            sel = dr.compress(hit)
+            if dr.width(sel):
+                gat = lambda x: np.asarray(dr.gather(type(x), x, sel))
+                lay = np.asarray(g.layer, np.int64); vb = np.asarray(g.vbase, np.int64)
+                vv = np.stack([gat(v) for v in vs], 1).astype(np.int64)
+                out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
+                                   gat(acc), gat(od),
+                                   np.clip(np.rint(gat(fur.x) / g.d), 0, K - 1).astype(np.int64),
+                                   gat(skin).T, gat(fur.x), gat(nrm).T))
+            acc = acc + od
+            origin = mi.Point3f(origin + wd * (pi.t + eps))
+            remaining = remaining - pi.t - eps
+            done = ~hit | (it == max_crossings - 1)
+            dr.eval(acc, origin, remaining)
+            if dr.any(done):
+                dr.scatter(self._od_total, acc, ids, done)
+                keep = dr.compress(~done)
+                ids = dr.gather(mi.UInt32, ids, keep)
+                origin = mi.Point3f(dr.gather(mi.Point3f, origin, keep))
+                wd = mi.Vector3f(dr.gather(mi.Vector3f, wd, keep))
+                remaining = dr.gather(mi.Float, remaining, keep)
+                acc = dr.gather(mi.Float, acc, keep)
+                dr.eval(self._od_total, ids, origin, wd, remaining, acc)
+        if not out:
+            z = np.zeros(0)
+            return Records(z.astype(np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), z, z,
+                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)))
+        return _concat(out)
+
+    # ------------------------------------------------------------------------------
+    def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",
+             bands: int | None = None, samples: int | None = None, tau: str | None = None, seed: int = 0,
+             layers_dr=None) -> "Baked":
+        """Fold transfer and compositing weights into per-pixel matrices.
+
+        ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
+        mi.Float of size K*V (differentiable). Point mode computes the transfer at each
+        record's point (``bands``, ``samples``, ``tau``).
+        """
+        t0 = time.perf_counter()
+        g, r, scene = self.g, self.records, self.scene
+        alpha = dr.opaque(mi.Float, g.alpha) if alpha is None else alpha
+        lane = mi.UInt32(r.lane.astype(np.uint32))
+        pix = lane // self.S
+        wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \
+            dr.select(mi.Int32(r.layer.astype(np.int32)) < 0, 1.0, 1.0 - dr.exp(-alpha * mi.Float(r.od_self.astype(np.float32))))
+        wt = wt * (1.0 / self.S)
+        if transfer_at == "points":
+            n = bands * bands
+            Mrec = transfer_points(g, mi.Point3f(r.skin.astype(np.float32).T), mi.Float(r.height.astype(np.float32)),
+                                   mi.Vector3f(r.normal.astype(np.float32).T), bands=bands, samples=samples, tau=tau,
+                                   alpha=alpha, seed=seed)
+        else:
+            if layers_dr is None:
+                K, V, n = layers.shape
+                layers_dr = [mi.Float(np.ascontiguousarray(layers[:, :, i].ravel(), np.float32)) for i in range(n)]
+            n = len(layers_dr)
+            rows = [mi.UInt32(r.rows[:, t].astype(np.uint32)) for t in range(3)]
+            bs = [mi.Float(r.bary[:, t].astype(np.float32)) for t in range(3)]
+            Mrec = [sum(bs[t] * dr.gather(mi.Float, L, rows[t]) for t in range(3)) for L in layers_dr]
+        names, beta, colours = colour_basis(scene)
+        P = self.W * self.H
+        is_skin = r.layer < 0
+        G = {}
+        for bname, bw in [("skin", is_skin.astype(np.float32))] + \
+                [(nm, np.where(is_skin, 0.0, beta[b][np.maximum(r.layer, 0)]).astype(np.float32)) for b, nm in enumerate(names)]:
+            wb = wt * mi.Float(bw)
+            G[bname] = []
+            for i in range(n):
+                acc = dr.zeros(mi.Float, P)
+                dr.scatter_reduce(dr.ReduceOp.Add, acc, wb * Mrec[i], pix)
+                G[bname].append(acc)
+        dr.eval(G)
+        cols = {"skin": np.asarray(scene.materials.skin_albedo, np.float64)}
+        cols.update({nm: colours[b] for b, nm in enumerate(names)})
+        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0)
+
+
+def _concat(parts: list[Records]) -> Records:
+    return Records(*[np.concatenate([getattr(p, f) for p in parts]) for f in Records.__dataclass_fields__])
+
+
+class Baked:
+    """Per-pixel transfer matrices of one view; ``relight`` makes a frame."""
+
+    def __init__(self, W, H, n, G, colours, bake_time_s):
+        self.W, self.H, self.n, self.G, self.colours, self.bake_time_s = W, H, n, G, colours, bake_time_s
+        self._light = [dr.opaque(mi.Float, 0.0, 1) for _ in range(3 * n)]
+        self._col = {k: [dr.opaque(mi.Float, float(c), 1) for c in v] for k, v in colours.items()}
+
+    def relight_dr(self, light, colours: dict | None = None):
+        """Frame (TensorXf H x W x 3) for lighting ``light`` (list of 3*n mi.Float, or (n, 3) array)."""
+        if isinstance(light, np.ndarray):
+            for i in range(self.n):
+                for c in range(3):
+                    dr.make_opaque(self._light[3 * i + c])
+                    self._light[3 * i + c] = dr.opaque(mi.Float, float(light[i, c]), 1)
+            light = self._light
+        cols = {}
+        for k, v in self._col.items():
+            cv = (colours or {}).get(k)
+            if cv is None:
+                cols[k] = v
+            elif isinstance(cv, (list, tuple)) and isinstance(cv[0], mi.Float):
+                cols[k] = cv
+            else:
+                cols[k] = [dr.opaque(mi.Float, float(x), 1) for x in cv]
+        out = [0.0, 0.0, 0.0]
+        for k, Gs in self.G.items():
+            for c in range(3):
+                s = Gs[0] * light[c]
+                for i in range(1, self.n):
+                    s = dr.fma(Gs[i], light[3 * i + c], s)
+                out[c] = out[c] + cols[k][c] * s
+        img = mi.TensorXf(dr.ravel(mi.Vector3f(out[0], out[1], out[2]) if False else _interleave(out)), (self.H, self.W, 3))
+        return img
+
+    def relight(self, light: np.ndarray, colours: dict | None = None) -> np.ndarray:
+        img = self.relight_dr(np.asarray(light, np.float64), colours)
+        return np.asarray(img)
+
+
+def _interleave(ch):
+    n = dr.width(ch[0]) if not isinstance(ch[0], float) else 1
+    out = dr.zeros(mi.Float, 3 * n)
+    idx = dr.arange(mi.UInt32, n) * 3
+    for c in range(3):
+        dr.scatter(out, ch[c], idx + c)
+    return out
