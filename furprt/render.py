@@ -64,6 +64,7 @@ class Records:
     skin: np.ndarray        # (R, 3) skin point (for per-point transfer)
     height: np.ndarray      # (R,)
     normal: np.ndarray      # (R, 3) interpolated base normal
+    point: np.ndarray       # (R, 3) the crossing (or skin hit) point itself
 
 
 class View:
@@ -117,7 +118,7 @@ class View:
         skin_rec = Records(np.asarray(ids), np.stack([np.asarray(v) for v in vs], 1).astype(np.int64),
                            np.stack([np.asarray(b0), np.asarray(b1), np.asarray(b2)], 1), np.asarray(od_tot),
                            np.zeros(n_s, np.float32), -np.ones(n_s, np.int64), np.asarray(sp).T, np.zeros(n_s, np.float32),
-                           np.asarray(sn).T)
+                           np.asarray(sn).T, np.asarray(sp).T)
         self.records = _concat([recs, skin_rec])
         self.n_fur_records = len(recs.lane)
         self.n_skin_records = n_s
@@ -150,7 +151,8 @@ class View:
             b0 = 1.0 - b1 - b2
             nrm = dr.normalize(b0 * dr.gather(mi.Vector3f, Nf, vs[0], hit) + b1 * dr.gather(mi.Vector3f, Nf, vs[1], hit)
                                + b2 * dr.gather(mi.Vector3f, Nf, vs[2], hit))
-            dr.eval(od, skin, fur, nrm, hit)
+            xp = origin + wd * pi.t
+            dr.eval(od, skin, fur, nrm, hit, xp)
             sel = dr.compress(hit)
             if dr.width(sel):
                 gat = lambda x: np.asarray(dr.gather(type(x), x, sel))
@@ -159,7 +161,7 @@ class View:
                 out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
                                    gat(acc), gat(od),
                                    np.clip(np.rint(gat(fur.x) / g.d), 0, K - 1).astype(np.int64),
-                                   gat(skin).T, gat(fur.x), gat(nrm).T))
+                                   gat(skin).T, gat(fur.x), gat(nrm).T, gat(xp).T))
             acc = acc + od
             origin = mi.Point3f(origin + wd * (pi.t + eps))
             remaining = remaining - pi.t - eps
@@ -177,15 +179,17 @@ class View:
         if not out:
             z = np.zeros(0)
             return Records(z.astype(np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), z, z,
-                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)))
+                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)), np.zeros((0, 3)))
         return _concat(out)
 
     # ------------------------------------------------------------------------------
     def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",
              bands: int | None = None, samples: int | None = None, tau: str | None = None, seed: int = 0,
-             layers_dr=None) -> "Baked":
+             layers_dr=None, per_sample: bool = False) -> "Baked":
         """Fold transfer and compositing weights into per-pixel matrices.
 
+        ``per_sample``: keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so
+        that the renderer's own Monte Carlo variance can be measured.
         ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
         mi.Float of size K*V (differentiable). Point mode computes the transfer at each
         record's point (``bands``, ``samples``, ``tau``).
@@ -194,15 +198,16 @@ class View:
         g, r, scene = self.g, self.records, self.scene
         alpha = dr.opaque(mi.Float, g.alpha) if alpha is None else alpha
         lane = mi.UInt32(r.lane.astype(np.uint32))
-        pix = lane // self.S
+        pix = lane if per_sample else lane // self.S
         wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \
             dr.select(mi.Int32(r.layer.astype(np.int32)) < 0, 1.0, 1.0 - dr.exp(-alpha * mi.Float(r.od_self.astype(np.float32))))
-        wt = wt * (1.0 / self.S)
+        if not per_sample:
+            wt = wt * (1.0 / self.S)
         if transfer_at == "points":
             n = bands * bands
             Mrec = transfer_points(g, mi.Point3f(r.skin.astype(np.float32).T), mi.Float(r.height.astype(np.float32)),
                                    mi.Vector3f(r.normal.astype(np.float32).T), bands=bands, samples=samples, tau=tau,
-                                   alpha=alpha, seed=seed)
+                                   alpha=alpha, seed=seed, origin=mi.Point3f(r.point.astype(np.float32).T))
         else:
             if layers_dr is None:
                 K, V, n = layers.shape
@@ -212,7 +217,7 @@ class View:
             bs = [mi.Float(r.bary[:, t].astype(np.float32)) for t in range(3)]
             Mrec = [sum(bs[t] * dr.gather(mi.Float, L, rows[t]) for t in range(3)) for L in layers_dr]
         names, beta, colours = colour_basis(scene)
-        P = self.W * self.H
+        P = self.W * self.H * (self.S if per_sample else 1)
         is_skin = r.layer < 0
         G = {}
         for bname, bw in [("skin", is_skin.astype(np.float32))] + \
@@ -226,7 +231,7 @@ class View:
         dr.eval(G)
         cols = {"skin": np.asarray(scene.materials.skin_albedo, np.float64)}
         cols.update({nm: colours[b] for b, nm in enumerate(names)})
-        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0)
+        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, self.S if per_sample else 1)
 
 
 def _concat(parts: list[Records]) -> Records:
@@ -236,8 +241,9 @@ def _concat(parts: list[Records]) -> Records:
 class Baked:
     """Per-pixel transfer matrices of one view; ``relight`` makes a frame."""
 
-    def __init__(self, W, H, n, G, colours, bake_time_s):
+    def __init__(self, W, H, n, G, colours, bake_time_s, S=1):
         self.W, self.H, self.n, self.G, self.colours, self.bake_time_s = W, H, n, G, colours, bake_time_s
+        self.S = S
         self._light = [dr.opaque(mi.Float, 0.0, 1) for _ in range(3 * n)]
         self._col = {k: [dr.opaque(mi.Float, float(c), 1) for c in v] for k, v in colours.items()}
 
@@ -265,12 +271,20 @@ class Baked:
                 for i in range(1, self.n):
                     s = dr.fma(Gs[i], light[3 * i + c], s)
                 out[c] = out[c] + cols[k][c] * s
-        img = mi.TensorXf(dr.ravel(mi.Vector3f(out[0], out[1], out[2]) if False else _interleave(out)), (self.H, self.W, 3))
-        return img
+        shape = (self.H, self.W, 3) if self.S == 1 else (self.H, self.W, self.S, 3)
+        return mi.TensorXf(_interleave(out), shape)
 
     def relight(self, light: np.ndarray, colours: dict | None = None) -> np.ndarray:
+        """Frame as numpy (H, W, 3), or (H, W, S, 3) when baked per sample."""
         img = self.relight_dr(np.asarray(light, np.float64), colours)
         return np.asarray(img)
+
+    def relight_stats(self, light: np.ndarray, colours: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, variance of the mean) per pixel, from a per-sample bake."""
+        if self.S == 1:
+            raise ValueError("relight_stats needs a View.bake(..., per_sample=True)")
+        x = self.relight(light, colours).astype(np.float64)
+        return x.mean(2), x.var(2, ddof=1) / self.S
 
 
 def _interleave(ch):

@@ -143,11 +143,13 @@ def _tau_traced(g, o, w, tmax, active, max_crossings: int):
 
 
 def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
-                    max_crossings: int | None = None):
+                    max_crossings: int | None = None, origin=None):
     """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
 
     ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
-    normals. ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
+    normals. ``origin``: mi.Point3f positions of the points when they are not exactly
+    skin + h n (points inside a shell triangle lie on the interpolated shell, slightly lower).
+    ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
     """
     if tau not in TAU_MODES:
         from .errors import ParameterError
@@ -163,7 +165,8 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     hp = dr.gather(mi.Float, h, pt)
     npt = mi.Vector3f(dr.gather(type(n), n, pt))
     w = _dirs(pt, s_idx, S, seed, npt)
-    o = sp + hp * npt + w * (RAY_EPS * g.d)
+    base = sp + hp * npt if origin is None else mi.Point3f(dr.gather(type(origin), origin, pt))
+    o = base + w * (RAY_EPS * g.d)
     skin_scene = g.skin_scene()
     si_skin = skin_scene.ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
     visible = ~si_skin.is_valid()
