@@ -65,13 +65,18 @@ class Records:
     height: np.ndarray      # (R,)
     normal: np.ndarray      # (R, 3) interpolated base normal
     point: np.ndarray       # (R, 3) the crossing (or skin hit) point itself
+    gate: np.ndarray        # (R,) 1, or 0 where the skin is seen from below its shading normal
 
 
 class View:
-    """Fixed-view primary visibility of a scene (built once, reused by every relit frame)."""
+    """Fixed-view primary visibility of a scene (built once, reused by every relit frame).
+
+    ``pixel_samples`` sub-pixel rays per pixel (box filter), stratified when a square number
+    unless ``stratified=False``: i.i.d. positions, needed when the per-pixel variance of the
+    renderer itself is estimated from its samples (``Baked.relight_stats``)."""
 
     def __init__(self, scene, g: FurGeometry, *, pixel_samples: int | None = None, seed: int = 0,
-                 resolution=None, max_crossings: int | None = None):
+                 resolution=None, max_crossings: int | None = None, stratified: bool = True):
         t0 = time.perf_counter()
         self.scene, self.g = scene, g
         W, H = resolution or scene.camera.resolution
@@ -87,7 +92,8 @@ class View:
         hsh = _hash(lane * mi.UInt32(0x9E3779B9) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
         r1 = mi.Float(hsh >> 8) * (1.0 / 16777216.0)
         r2 = mi.Float(_hash(hsh + mi.UInt32(7)) >> 8) * (1.0 / 16777216.0)
-        if side * side == S:          # stratified jitter
+        self.stratified = stratified and side * side == S
+        if self.stratified:            # stratified jitter (lower error; use i.i.d. jitter to measure variance)
             jx = (mi.Float(sub % side) + r1) / side
             jy = (mi.Float(sub // side) + r2) / side
         else:
@@ -114,11 +120,14 @@ class View:
         sn = dr.normalize(b0 * dr.gather(mi.Vector3f, Nb, vs[0]) + b1 * dr.gather(mi.Vector3f, Nb, vs[1])
                           + b2 * dr.gather(mi.Vector3f, Nb, vs[2]))
         od_tot = dr.gather(mi.Float, self._od_total, ids)
+        # the skin is Mitsuba's one-sided 'diffuse': black when the viewer is below the shading normal
+        wv = mi.Vector3f(dr.gather(mi.Vector3f, w, ids))
+        gate = np.asarray(dr.select(dr.dot(-wv, sn) > 0, 1.0, 0.0), np.float32)
         n_s = dr.width(ids)
         skin_rec = Records(np.asarray(ids), np.stack([np.asarray(v) for v in vs], 1).astype(np.int64),
                            np.stack([np.asarray(b0), np.asarray(b1), np.asarray(b2)], 1), np.asarray(od_tot),
                            np.zeros(n_s, np.float32), -np.ones(n_s, np.int64), np.asarray(sp).T, np.zeros(n_s, np.float32),
-                           np.asarray(sn).T, np.asarray(sp).T)
+                           np.asarray(sn).T, np.asarray(sp).T, gate)
         self.records = _concat([recs, skin_rec])
         self.n_fur_records = len(recs.lane)
         self.n_skin_records = n_s
@@ -161,7 +170,8 @@ class View:
                 out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
                                    gat(acc), gat(od),
                                    np.clip(np.rint(gat(fur.x) / g.d), 0, K - 1).astype(np.int64),
-                                   gat(skin).T, gat(fur.x), gat(nrm).T, gat(xp).T))
+                                   gat(skin).T, gat(fur.x), gat(nrm).T, gat(xp).T,
+                                   np.ones(dr.width(sel), np.float32)))
             acc = acc + od
             origin = mi.Point3f(origin + wd * (pi.t + eps))
             remaining = remaining - pi.t - eps
@@ -179,7 +189,7 @@ class View:
         if not out:
             z = np.zeros(0)
             return Records(z.astype(np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), z, z,
-                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)), np.zeros((0, 3)))
+                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)), np.zeros((0, 3)), z)
         return _concat(out)
 
     # ------------------------------------------------------------------------------
@@ -201,6 +211,7 @@ class View:
         pix = lane if per_sample else lane // self.S
         wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \
             dr.select(mi.Int32(r.layer.astype(np.int32)) < 0, 1.0, 1.0 - dr.exp(-alpha * mi.Float(r.od_self.astype(np.float32))))
+        wt = wt * mi.Float(r.gate.astype(np.float32))
         if not per_sample:
             wt = wt * (1.0 / self.S)
         if transfer_at == "points":
