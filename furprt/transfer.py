@@ -28,7 +28,10 @@ from .hair import density_dr
 from .jit import dr, mi
 from .sh import sh_eval_dr
 
-__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS"]
+__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS"]
+
+#: Ray counts of the most recent calls (reset by the caller): 'visibility' and 'crossing' rays.
+STATS = {"visibility_rays": 0, "crossing_rays": 0}
 
 TAU_MODES = ("traced", "planar")
 #: Ray origin offset, as a fraction of the shell spacing.
@@ -120,6 +123,7 @@ def _tau_traced(g, o, w, tmax, active, max_crossings: int):
             break
         ray = mi.Ray3f(origin, wd)
         ray.maxt = remaining
+        STATS["crossing_rays"] += dr.width(ids)
         pi = fur_scene.ray_intersect_preliminary(ray, coherent=False)
         hit = pi.is_valid()
         skin, fur, ng, _ = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
@@ -169,6 +173,7 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     o = base + w * (RAY_EPS * g.d)
     skin_scene = g.skin_scene()
     si_skin = skin_scene.ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
+    STATS["visibility_rays"] += N * S
     visible = ~si_skin.is_valid()
     if tau == "planar":
         t = _tau_planar(g, sp, hp, npt, w)
