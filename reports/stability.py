@@ -1,0 +1,104 @@
+"""Stability study: sweeps where the method is known to fail, each case marked for its failure.
+
+Cases (each a small study in its own sub-folder, resumable like any study):
+
+* ``alpha``: alpha from 0 to near-opaque;
+* ``sh_ringing``: SH bands up to 10 under the ``sunsky`` sun, without and with windowing;
+* ``poly_overfit``: polynomial order up to the subset size minus one, and a subset of low
+  layers only (extrapolation above the highest fitted layer);
+* ``few_samples``: 1 to 16 direction samples;
+* ``grazing``: a camera a few degrees above the horizon;
+* ``thin_parts``: the bunny's ears close up (bunny scenes only);
+* ``tau_curved``: planar against traced tau.
+
+Failure modes: ``error`` (noise-corrected RMSE against the direct ground truth above
+``ERROR_BOUND`` times the mean reference radiance), ``nan_inf``, ``negative`` (negative
+radiance anywhere), ``ill_conditioned`` (fit condition number above ``COND_BOUND``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .study import Study
+
+__all__ = ["CASES", "run_stability", "failure_flags", "ERROR_BOUND", "COND_BOUND"]
+
+ERROR_BOUND = 0.10      # relative RMSE
+COND_BOUND = 1e3
+
+
+def CASES(scene_name: str, scene) -> dict:
+    paper = "1,4,7,10,13,16"
+    cam = scene.camera
+    o = np.asarray(cam.origin, float); t = np.asarray(cam.target, float)
+    dist = float(np.linalg.norm(o - t))
+    el = np.radians(4.0)
+    grazing = (t + dist * np.array([0.0, np.sin(el), np.cos(el)])).tolist()
+    cases = {
+        "alpha": dict(param="alpha", alphas=[0, 5, 20, 80, 300, 1000], subsets=[paper], poly_orders=[3]),
+        "sh_ringing": dict(param="sh_bands", sh_bands=[2, 4, 6, 8, 10], windows=["none", "hanning", "lanczos"],
+                           subsets=[paper], poly_orders=[3],
+                           overrides={"lighting.kind": "sunsky", "lighting.scale": 0.05}),
+        "poly_overfit": dict(param="poly_order", poly_orders=[0, 1, 2, 3, 4, 5], subsets=[paper, "1,4,7,10"]),
+        "few_samples": dict(param="samples", samples=[1, 2, 4, 16], subsets=[paper], poly_orders=[3]),
+        "grazing": dict(param="poly_order", poly_orders=[1, 3], subsets=[paper],
+                        overrides={"camera.origin": grazing}),
+        "tau_curved": dict(param="tau", taus=["planar", "traced"], subsets=[paper], poly_orders=[3]),
+    }
+    if "bunny" in scene_name:
+        cases["thin_parts"] = dict(param="tau", taus=["planar", "traced"], subsets=[paper], poly_orders=[3],
+                                   overrides={"camera.target": [-0.15, 0.75, 0.0], "camera.origin": [-0.15, 0.9, 1.6],
+                                              "camera.fov": 25.0})
+    return cases
+
+
+def failure_flags(row: dict) -> list[str]:
+    if not str(row.get("status", "")).startswith("ok"):
+        return ["invalid"]
+    flags = []
+    if row.get("nonfinite_pixels", 0) > 0:
+        flags.append("nan_inf")
+    if row.get("negative_pixels", 0) > 0:
+        flags.append("negative")
+    c = row.get("condition")
+    if c is not None and isinstance(c, float) and np.isfinite(c) and c > COND_BOUND:
+        flags.append("ill_conditioned")
+    ref = row.get("ref_mean")
+    e = row.get("direct_rmse_corrected", row.get("direct_rmse"))
+    if ref and e is not None and e > ERROR_BOUND * ref:
+        flags.append("error")
+    return flags
+
+
+def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_samples=4, overrides=None,
+                  progress=True, only=None) -> dict:
+    from furprt.spec import load_scene
+    from furprt.io import atomic_write_json
+    base = load_scene(scene_name, overrides or {})
+    out = Path(out)
+    summary = {"scene": scene_name, "error_bound_relative": ERROR_BOUND, "condition_bound": COND_BOUND, "cases": {}}
+    for name, spec in CASES(scene_name, base).items():
+        if only and name not in only:
+            continue
+        spec = dict(spec)
+        param = spec.pop("param")
+        ov = dict(overrides or {}); ov.update(spec.pop("overrides", {}))
+        st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, pixel_samples=pixel_samples,
+                   modes=("direct",), overrides=ov, progress=progress, frames=1, **spec)
+        rows = st.run()
+        from groundtruth import render_groundtruth
+        for r in rows:
+            if r.get("status") == "ok":
+                r["ref_mean"] = _ref_mean(out / name, r)
+            r["failures"] = failure_flags(r)
+        summary["cases"][name] = {"param": param, "rows": rows}
+    atomic_write_json(out / "stability.json", summary)
+    return summary
+
+
+def _ref_mean(folder, row):
+    from furprt.io import load_npz_checked
+    d = load_npz_checked(Path(folder) / "images" / f"gt-{row['scene']}-a{row['alpha']:g}-direct.npz")
+    return float(np.mean(d["mean"])) if d else None
