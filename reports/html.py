@@ -9,6 +9,7 @@ change of the linear images. Every user-provided string is HTML-escaped.
 from __future__ import annotations
 
 import base64
+import re
 import html
 import io
 import json
@@ -35,7 +36,8 @@ def _svg(fig) -> str:
     import matplotlib.pyplot as plt
     plt.close(fig)
     s = buf.getvalue()
-    return s[s.find("<svg"):]
+    s = re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
+    return s
 
 
 def _fig(w=5.4, h=3.4):
@@ -151,7 +153,7 @@ def _comparisons(folder, rows, picks):
         diff = np.abs(prt - gt).mean(-1)
         fm = flip_map(prt, gt)
         data[r["key"]] = {"gt": _img_payload(gt, norm), "prt": _img_payload(prt, norm)}
-        cap = (f"{E(label)}: {E(r['scene'])}, subset {E(r['subset'])}, order {r['poly_order']}, {r['sh_bands']} bands, "
+        cap = (f"{E(label)}: {E(r.get('scene_name', r['scene']))}, subset {E(r['subset'])}, order {r['poly_order']}, {r['sh_bands']} bands, "
                f"{r['samples']} samples, tau {E(r['tau'])}, RMSE {_fmt(_err(r))}, FLIP {_fmt(r.get('direct_flip'))}")
         blocks.append(f"""<div class="compare" data-key="{E(r['key'])}" data-showing="gt"><p>{cap}</p><div class="imgs">
 <div><div class="viewport"><div class="zoomable"><canvas data-img="ab"></canvas></div></div><div class="cap ab-label">A: ground truth</div>
@@ -246,7 +248,7 @@ def write_report(folder, out, *, stability=None) -> Path:
         if curve:
             s = equal_error_speedup(curve, _err(r), r["relight_ms"] / 1e3)
             r["equal_error_speedup"] = s["speedup"]; r["speedup_extrapolated"] = s["extrapolated"]
-    cols = ["scene", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "direct_rmse", "direct_rmse_floor",
+    cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "direct_rmse", "direct_rmse_floor",
             "direct_rmse_corrected", "direct_relmse", "direct_psnr", "direct_ssim", "direct_flip", "direct_delta_e_2000",
             "direct_z_pass", "full_rmse", "full_flip", "precompute_s", "relight_ms", "bytes", "condition",
             "equal_error_speedup"]
@@ -258,7 +260,7 @@ def write_report(folder, out, *, stability=None) -> Path:
         trs.append(f"<tr>{tds}</tr>")
     def summ(label, r):
         sp = r.get("equal_error_speedup")
-        return (f"<tr><td>{E(label)}</td><td>{E(r['scene'])}</td><td>{E(r['subset'])}</td><td>{r['poly_order']}</td>"
+        return (f"<tr><td>{E(label)}</td><td>{E(r.get('scene_name', r['scene']))}</td><td>{E(r['subset'])}</td><td>{r['poly_order']}</td>"
                 f"<td>{r['sh_bands']}</td><td>{r['samples']}</td><td>{E(r['tau'])}</td><td>{_fmt(_err(r))}</td>"
                 f"<td>{_fmt(r['direct_rmse_floor'])}</td><td>{_fmt(r.get('direct_flip'))}</td><td>{_fmt(r.get('full_rmse'))}</td>"
                 f"<td>{_fmt(r['relight_ms'])}</td><td>{_fmt(r['bytes'])}</td><td>{_fmt(sp) if sp else ''}</td></tr>")

@@ -221,7 +221,7 @@ class Study:
             for sub, order, bands, samples, alpha, tau, at, win in itertools.product(
                     self.subsets, self.poly_orders, self.sh_bands or [p.sh_bands], self.samples or [p.samples],
                     self.alphas or [sc.fur.alpha], self.taus or [p.tau], self.transfer_at, self.windows):
-                out.append(Config(sc.name if Path(name).suffix else name, sub, int(order), int(bands), int(samples),
+                out.append(Config(name, sub, int(order), int(bands), int(samples),
                                   float(alpha), tau, at, win))
         return out
 
@@ -264,7 +264,7 @@ class Study:
                 atomic_write_npz(imgdir / f"{cfg.key()}.npz", prt=img.astype(np.float32))
             except FurprtError as e:
                 row = dict(asdict(cfg), status=f"invalid: {e}")
-            row.update(key=cfg.key(), scene_hash=st.scene.hash(), gt_spp=st.gt[self.modes[0]].spp,
+            row.update(key=cfg.key(), scene_name=st.scene.name, scene_hash=st.scene.hash(), gt_spp=st.gt[self.modes[0]].spp,
                        gt_seed=st.scene.groundtruth.seed, prt_seed=st.scene.prt.seed,
                        pixel_samples=self.pixel_samples, resolution=f"{st.view.W}x{st.view.H}",
                        wall_s=time.perf_counter() - t0, versions=json.dumps(versions(), sort_keys=True),

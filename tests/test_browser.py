@@ -1,0 +1,81 @@
+"""The HTML report in a real headless browser (Debian's Chromium through Playwright)."""
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    from reports.cli import run_full_study
+    from reports.html import write_report
+    from reports.stability import run_stability
+    from reports.study import Study
+    out = tmp_path_factory.mktemp("study")
+    # a user-named scene: its name must come out escaped
+    src = (ROOT / "scenes" / "plane-121.toml").read_text().replace('name = "plane-121"', 'name = "pl<b>ane & \'x\'"')
+    src = src.replace('path = "../../shared', 'path = "%s/../shared' % ROOT)
+    scene = out / "pl<b>ane.toml"
+    scene.write_text(src)
+    st = Study([str(scene)], out=out, subsets="1,4,7,10,13,16;all", poly_orders="0-3", sh_bands="2",
+               samples="16", gt_spp=16, resolution=[16, 16], progress=False)
+    run_full_study(st, progress=False)
+    run_stability(str(scene), out / "stability", gt_spp=16, resolution=[12, 12], progress=False,
+                  only=("alpha", "poly_overfit"))
+    return write_report(out, out / "report")
+
+
+def test_report_is_self_contained_and_escaped(report):
+    html = report.read_text()
+    assert "pl<b>ane" not in html and "pl&lt;b&gt;ane &amp; &#x27;x&#x27;" in html
+    import re
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
+    for f in ("report.js", "report.css"):
+        assert (report.parent / f).is_file()
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian's chromium is not installed")
+def test_report_in_headless_chromium(report, tmp_path):
+    from playwright.sync_api import sync_playwright
+    errors, requests = [], []
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                              args=["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                                    "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        page = b.new_page(viewport={"width": 1300, "height": 2000})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("request", lambda r: requests.append(r.url))
+        page.goto(report.resolve().as_uri())
+        page.wait_for_function("document.body.dataset.ready === '1'", timeout=20000)
+        # charts rendered: inline SVGs with drawn paths and a non-zero size
+        n_svg = page.evaluate("document.querySelectorAll('.chart svg').length")
+        sizes = page.evaluate("Array.from(document.querySelectorAll('.chart svg')).map(s => s.getBoundingClientRect().width * s.querySelectorAll('path').length)")
+        assert n_svg >= 4 and all(s > 0 for s in sizes)
+        # the A/B toggle changes the image shown
+        cv = page.locator(".compare canvas[data-img=ab]").first
+        before = cv.evaluate("c => c.toDataURL()")
+        assert page.locator(".compare").first.get_attribute("data-showing") == "gt"
+        page.keyboard.press("t")
+        after = cv.evaluate("c => c.toDataURL()")
+        assert page.locator(".compare").first.get_attribute("data-showing") == "prt"
+        assert before != after
+        # exposure changes the pixels
+        page.evaluate("const s = document.getElementById('exposure'); s.value = 2; s.dispatchEvent(new Event('input'))")
+        assert cv.evaluate("c => c.toDataURL()") != after
+        # the table sorts
+        page.locator("#configs th").nth(2).click()
+        assert page.locator("#configs th").nth(2).get_attribute("data-order") == "asc"
+        # stability heat map present
+        assert page.locator("table.heat").count() >= 2
+        shot = tmp_path / "report.png"
+        page.screenshot(path=str(shot), full_page=True)
+        b.close()
+    assert shot.stat().st_size > 10000
+    assert not errors, errors
+    assert all(u.startswith(("file:", "data:")) for u in requests), [u for u in requests if not u.startswith(("file:", "data:"))]
