@@ -61,7 +61,20 @@ def _fmt(v):
     return E(str(v))
 
 
+def _slice(rows):
+    """Rows at one setting of the parameters other than subset and order: the largest SH order
+    and sample count, and the most common tau / alpha / window (so the lines do not zigzag)."""
+    from collections import Counter
+    if not rows:
+        return rows, ""
+    b = max(r["sh_bands"] for r in rows); s = max(r["samples"] for r in rows)
+    common = {k: Counter(r[k] for r in rows).most_common(1)[0][0] for k in ("tau", "alpha", "window", "scene", "transfer_at")}
+    out = [r for r in rows if r["sh_bands"] == b and r["samples"] == s and all(r[k] == v for k, v in common.items())]
+    return out, f"{b} bands, {s} samples, tau {common['tau']}, alpha {common['alpha']:g}"
+
+
 def _chart_poly(rows):
+    rows, label = _slice(rows)
     fig, ax = _fig()
     for sub in sorted({r["subset"] for r in rows}):
         rs = sorted((r for r in rows if r["subset"] == sub and r["poly_order"] >= 0), key=lambda r: r["poly_order"])
@@ -73,18 +86,19 @@ def _chart_poly(rows):
     fl = [r["direct_rmse_floor"] for r in rows]
     ax.axhline(np.mean(fl), color="grey", ls="--", lw=1, label="GT noise floor")
     ax.set_xlabel("polynomial order"); ax.set_ylabel("RMSE vs direct GT (noise-corrected)")
-    ax.set_title("error against polynomial order (dotted: uncompressed)"); ax.legend(fontsize=7)
+    ax.set_title(f"error against polynomial order (dotted: uncompressed)\n{label}", fontsize=9); ax.legend(fontsize=7)
     return _svg(fig)
 
 
 def _chart_subset(rows, K):
+    rows, label = _slice(rows)
     fig, ax = _fig()
     for order in sorted({r["poly_order"] for r in rows}):
         rs = [r for r in rows if r["poly_order"] == order]
         xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
         o = np.argsort(xs)
         ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs])[o], "o-", label="uncompressed" if order < 0 else f"order {order}")
-    ax.set_xlabel("layers in the subset"); ax.set_ylabel("RMSE vs direct GT"); ax.set_title("error against subset size")
+    ax.set_xlabel("layers in the subset"); ax.set_ylabel("RMSE vs direct GT"); ax.set_title(f"error against subset size\n{label}", fontsize=9)
     ax.legend(fontsize=7)
     return _svg(fig)
 
