@@ -159,7 +159,7 @@ def evaluate_config(state: _SceneState, cfg: Config, max_bands: int, modes, fram
             cond = float("nan")
             nbytes = int(Msub.nbytes)
         t_fit = time.perf_counter() - t0
-        t_pre = td.meta["transfer_time_s"] * (n / max_bands ** 2) ** 0 + t_fit
+        t_pre = td.meta["transfer_time_s"] + t_fit     # transfer measured at the sweep's largest SH order
         ubytes = int(g.K * g.base.n_vertices * n * 4)
         baked = state.view.bake(layers)
     light = state.light(cfg.sh_bands, cfg.window)
