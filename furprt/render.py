@@ -26,18 +26,10 @@ from groundtruth.bsdf import fur_albedo_table
 from .camera import sensor_dict
 from .geometry import FurGeometry
 from .jit import dr, mi
-from .transfer import RAY_EPS, _crossing_optical_depth, _fur_buffers, fur_hit_attributes, transfer_points
+from .transfer import RAY_EPS, _crossing_optical_depth, _fur_buffers, _hash, fur_hit_attributes, transfer_points
 from .hair import density_dr
 
 __all__ = ["View", "Baked", "colour_basis"]
-
-
-def _hash(x):
-    x = x ^ (x >> 16)
-    x = x * mi.UInt32(0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = x * mi.UInt32(0x846CA68B)
-    return x ^ (x >> 16)
 
 
 def colour_basis(scene):
