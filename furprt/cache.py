@@ -16,7 +16,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from .mesh import CACHE_DIR
+from . import mesh as _mesh
 
 __all__ = ["Cache", "sha256_file"]
 
@@ -31,7 +31,7 @@ def sha256_file(path) -> str:
 
 class Cache:
     def __init__(self, kind: str, root: Path | None = None):
-        self.root = Path(root or CACHE_DIR) / kind
+        self.root = Path(root or _mesh.CACHE_DIR) / kind
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path:

@@ -1,21 +1,16 @@
 import os
+import tempfile
 from pathlib import Path
+
+# tests never write into the source tree: every cache goes to a temporary folder, set before
+# any furprt module is imported
+os.environ["FURPRT_CACHE"] = tempfile.mkdtemp(prefix="furprt-test-cache-")
 
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = (ROOT / ".." / "shared" / "data").resolve()
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _cache_dir(tmp_path_factory):
-    # tests never write into the source tree
-    d = tmp_path_factory.mktemp("cache")
-    os.environ["FURPRT_CACHE"] = str(d)
-    import furprt.mesh as m
-    m.CACHE_DIR = d
-    yield d
 
 
 @pytest.fixture(scope="session")
