@@ -3,8 +3,8 @@ import tempfile
 from pathlib import Path
 
 # tests never write into the source tree: every cache goes to a temporary folder, set before
-# any furprt module is imported
-os.environ["FURPRT_CACHE"] = tempfile.mkdtemp(prefix="furprt-test-cache-")
+# any furprt module is imported (a child process of a test keeps the folder its test gave it)
+os.environ.setdefault("FURPRT_CACHE", tempfile.mkdtemp(prefix="furprt-test-cache-"))
 
 import numpy as np
 import pytest
