@@ -128,8 +128,12 @@ def cmd_render(args):
         img = baked.relight(light, cols)
     t_frame = (time.perf_counter() - t1) / reps
     out = Path(args.output or f"out/{scene.name}.prt.exr")
+    from .provenance import versions
     write_exr(out, img, {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer),
-                         "rotate_deg": args.rotate, "frame_time_s": t_frame})
+                         "transfer_meta": {k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
+                                                                       "samples", "alpha", "tau", "seed")},
+                         "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
+                         "pixel_samples": view.S, "frame_time_s": t_frame, "versions": versions()})
     s = {"image": str(out), "frame_time_s": t_frame, "view_setup_s": t_view, "resolution": [view.W, view.H],
          "pixel_samples": view.S, "crossings": view.n_fur_records}
     _emit(args, s, f"relit {scene.name} {view.W}x{view.H}: view setup {t_view:.3f} s, "

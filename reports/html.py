@@ -183,7 +183,7 @@ def _comparisons(folder, rows, picks):
 def _stability_section(stab, out):
     if not stab:
         return "<p>No stability study in these results (run <code>furprt study --stability SCENE</code>).</p>"
-    parts = [f"<p>Failure bounds: relative RMSE &gt; {stab['error_bound_relative']}, condition number &gt; "
+    parts = [f"<p>Failure bounds: RMSE &gt; {stab['error_bound_relative']} of the object's mean radiance, condition number &gt; "
              f"{stab['condition_bound']:g}, any NaN/Inf, any negative radiance. Click a cell for its image.</p>"]
     imgdir = out / "stability-images"
     imgdir.mkdir(exist_ok=True)

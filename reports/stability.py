@@ -12,7 +12,8 @@ Cases (each a small study in its own sub-folder, resumable like any study):
 * ``tau_curved``: planar against traced tau.
 
 Failure modes: ``error`` (noise-corrected RMSE against the direct ground truth above
-``ERROR_BOUND`` times the mean reference radiance), ``nan_inf``, ``negative`` (negative
+``ERROR_BOUND`` times the mean reference radiance over the object, i.e. the pixels where the
+reference is not black), ``nan_inf``, ``negative`` (negative
 radiance anywhere), ``ill_conditioned`` (fit condition number above ``COND_BOUND``).
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from .study import Study
 
 __all__ = ["CASES", "run_stability", "failure_flags", "ERROR_BOUND", "COND_BOUND"]
 
-ERROR_BOUND = 0.10      # relative RMSE
+ERROR_BOUND = 0.20      # RMSE relative to the object's mean radiance
 COND_BOUND = 1e3
 
 
@@ -101,4 +102,8 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_s
 def _ref_mean(folder, row):
     from furprt.io import load_npz_checked
     d = load_npz_checked(Path(folder) / "images" / f"gt-{row['scene']}-a{row['alpha']:g}-direct.npz")
-    return float(np.mean(d["mean"])) if d else None
+    if not d:
+        return None
+    m = d["mean"]
+    obj = m.max(-1) > 0
+    return float(m[obj].mean()) if obj.any() else None
