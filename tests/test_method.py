@@ -113,13 +113,13 @@ def _z_stats(scene, bake_kw, spp=512, ps=16):
     return z[m], mean, gt
 
 
-def test_converges_to_ground_truth_under_constant_light():
+@pytest.mark.parametrize("fins", [False, True])
+def test_converges_to_ground_truth_under_constant_light(fins):
     """All approximations off (per-point transfer, all layers, traced tau): PRT = direct GT within noise."""
-    s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "camera.resolution": [14, 14]})
+    s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "camera.resolution": [14, 14],
+                              "fur.fins": fins})
     z, mean, gt = _z_stats(s, dict(transfer_at="points", bands=1, samples=64, tau="traced"))
     n = z.size
-    sidak = 1 - (1 - 0.01) ** (1 / n)
-    from math import erfc, sqrt
     assert np.mean(np.abs(z) < 3.0) > 0.95
     assert abs(z.mean()) < 4 / np.sqrt(n)             # no bias beyond 4 standard errors
     assert 0.7 < z.std() < 1.3
