@@ -30,7 +30,7 @@ def _fig3(scene, folder):
                                                    "subset": [s + 1 for s in sub], "fits": fits})
 
 
-def run_full_study(study, *, speed=True, budget=True, fig3=True, progress=True) -> dict:
+def run_full_study(study, *, speed=True, budget=True, fig3=True, progress=True, pt_max_spp=1024) -> dict:
     """A study plus, in the same run, the path tracer's time-to-error curve, the error budget of
     the paper's configuration (or the first row) and the Fig. 3 data."""
     from furprt.io import atomic_write_json
@@ -48,8 +48,7 @@ def run_full_study(study, *, speed=True, budget=True, fig3=True, progress=True) 
         curves = {}
         for name in study.scenes:
             st = state if name == first else _SceneState(study, name, [r for r in ok if r["scene"] == name][0]["alpha"])
-            top = max(1, (st.gt["direct"].spp if "direct" in st.gt else 64) // 4)
-            spps = [s for s in (1, 2, 4, 8, 16, 32, 64, 128, 256) if s <= top]
+            spps = [2 ** i for i in range(0, 21) if 2 ** i <= pt_max_spp]
             curves[name] = path_tracer_curve(st.scene, st.gt["direct"], spps, progress=progress)
         atomic_write_json(study.out / "speed.json", curves)
     if budget:
@@ -88,7 +87,8 @@ def cmd_study(args, _load, _emit):
     st = Study(args.scene, out=out, subsets=args.subsets, poly_orders=args.poly_orders, sh_bands=args.sh_bands,
                samples=args.samples, alphas=args.alpha, taus=args.tau, gt_spp=args.gt_spp, resolution=res,
                overrides=ov, progress=not args.quiet)
-    info = run_full_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet)
+    info = run_full_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
+                          pt_max_spp=args.pt_max_spp)
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
     _emit(args, s, f"study: {info['ok']} of {info['rows']} configurations measured\n  -> {s['results']}")
 
@@ -213,6 +213,7 @@ def add_commands(sub, scene_args, _load, _emit):
     a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores)")
     a.add_argument("--stability", action="store_true", help="run the stability study of the first scene instead")
     a.add_argument("--no-speed", action="store_true", help="skip the path tracer's time-to-error curve")
+    a.add_argument("--pt-max-spp", type=int, default=1024, help="largest spp of the time-to-error curve (from 1, doubling)")
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
     a.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/study-SCENES)")
