@@ -25,13 +25,15 @@ def test_white_furnace(mode):
     assert np.mean(np.abs(z) < 4) > 0.95
 
 
-def test_shell_transmittance_matches_model():
-    """One shell: the BSDF's null fraction, sampled, equals exp(-alpha rho d / |cos theta|)."""
+@pytest.mark.parametrize("opacity", ["physical", "mask"])
+def test_shell_transmittance_matches_model(opacity):
+    """One shell: the BSDF's null fraction, sampled, equals exp(-alpha rho d / |cos theta|)
+    ('physical') or exp(-alpha rho d) ('mask', the real-time renderer's reading)."""
     from furprt.geometry import build_geometry
     from furprt.jit import dr, mi
     from groundtruth.scene import build_mitsuba_scene
     s = small("plane-121", **{"fur.layers": 2, "fur.pattern": "uniform", "fur.coverage": 0.7, "fur.alpha": 30.0,
-                              "lighting.kind": "constant", "prt.subset": "all"})
+                              "lighting.kind": "constant", "prt.subset": "all", "fur.opacity": opacity})
     ms, g = build_mitsuba_scene(s, "direct", 1)
     n = 200000
     for theta in (0.0, 30.0, 60.0, 75.0):
@@ -47,7 +49,7 @@ def test_shell_transmittance_matches_model():
         bs, w = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d())
         null = np.asarray(mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null), bool)
         measured = null.mean()
-        expected = np.exp(-30.0 * 0.7 * g.d / np.cos(t))
+        expected = np.exp(-30.0 * 0.7 * g.d / (np.cos(t) if opacity == "physical" else 1.0))
         se = np.sqrt(expected * (1 - expected) / n)
         assert abs(measured - expected) < 5 * se + 1e-4, (theta, measured, expected)
         Tn = np.asarray(bsdf.eval_null_transmission(si))[0]
