@@ -40,7 +40,7 @@ def test_metric_registry_and_noise_floor():
 
 
 STUDY = ["plane-121", "--subsets", "1,4,7,10,13,16;all", "--poly-orders", "0-6", "--sh-bands", "2",
-         "--samples", "16", "--gt-spp", "16", "--resolution", "16x16", "--no-speed", "--no-budget", "--quiet"]
+         "--samples", "256", "--gt-spp", "16", "--resolution", "16x16", "--no-speed", "--no-budget", "--quiet"]
 
 
 def test_study_survives_kill_and_resumes(tmp_path):
@@ -51,9 +51,9 @@ def test_study_survives_kill_and_resumes(tmp_path):
     jl = out / "results.jsonl"
     t0 = time.time()
     while time.time() - t0 < 240:
-        if jl.exists() and len(jl.read_text().splitlines()) >= 3:
+        if jl.exists() and jl.read_bytes().count(b"\n") >= 1:
             break
-        time.sleep(0.05)
+        time.sleep(0.005)
     os.kill(p.pid, signal.SIGKILL)
     p.wait()
     n_before = len(jl.read_text().splitlines())
