@@ -26,7 +26,7 @@ from groundtruth.bsdf import fur_albedo_table
 from .camera import sensor_dict
 from .geometry import FurGeometry
 from .jit import dr, mi
-from .transfer import RAY_EPS, _crossing_optical_depth, _fur_buffers, _hash, fur_hit_attributes, transfer_points
+from .transfer import RAY_EPS, _crossing_optical_depth, _hash, fur_hit_attributes, transfer_points
 from .hair import density_dr
 
 __all__ = ["View", "Baked", "colour_basis"]
@@ -130,7 +130,6 @@ class View:
         fur_scene = g.fur_scene()
         eps = RAY_EPS * g.d
         n_all = dr.width(o)
-        _, _, _, _ = _fur_buffers(g)
         Nf = mi.Float(g.N.astype(np.float32).ravel())
         self._od_total = dr.zeros(mi.Float, n_all)
         ids = dr.arange(mi.UInt32, n_all)
@@ -138,12 +137,13 @@ class View:
         acc = dr.zeros(mi.Float, n_all)
         out = []
         K, V = g.K, g.base.n_vertices
+        lay, vb = np.asarray(g.layer, np.int64), np.asarray(g.vbase, np.int64)
         for it in range(max_crossings):
             if dr.width(ids) == 0:
                 break
             ray = mi.Ray3f(origin, wd)
             ray.maxt = remaining
-            pi = g.fur_scene().ray_intersect_preliminary(ray, coherent=it == 0)
+            pi = fur_scene.ray_intersect_preliminary(ray, coherent=it == 0)
             hit = pi.is_valid()
             skin, fur, ng, vs = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
             rho = density_dr(skin, fur.x, g.hair)
@@ -157,7 +157,6 @@ class View:
             sel = dr.compress(hit)
             if dr.width(sel):
                 gat = lambda x: np.asarray(dr.gather(type(x), x, sel))
-                lay = np.asarray(g.layer, np.int64); vb = np.asarray(g.vbase, np.int64)
                 vv = np.stack([gat(v) for v in vs], 1).astype(np.int64)
                 out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
                                    gat(acc), gat(od),

@@ -147,7 +147,7 @@ def _tau_traced(g, o, w, tmax, active, max_crossings: int):
 
 
 def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
-                    max_crossings: int | None = None, origin=None):
+                    max_crossings: int | None = None, origin=None, index_offset: int = 0):
     """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
 
     ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
@@ -168,7 +168,7 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     sp = mi.Point3f(dr.gather(type(skin), skin, pt))
     hp = dr.gather(mi.Float, h, pt)
     npt = mi.Vector3f(dr.gather(type(n), n, pt))
-    w = _dirs(pt, s_idx, S, seed, npt)
+    w = _dirs(pt + index_offset, s_idx, S, seed, npt)   # directions depend on the global point index
     base = sp + hp * npt if origin is None else mi.Point3f(dr.gather(type(origin), origin, pt))
     o = base + w * (RAY_EPS * g.d)
     skin_scene = g.skin_scene()
@@ -204,7 +204,7 @@ def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alp
     for s in range(0, N, per):
         e = min(N, s + per)
         M = transfer_points(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), bands=bands,
-                            samples=samples, tau=tau, alpha=a, seed=seed + 0 * s)
+                            samples=samples, tau=tau, alpha=a, seed=seed, index_offset=s)
         for i, m in enumerate(M):
             out[s:e, i] = np.asarray(m)
         if progress is not None:

@@ -100,10 +100,13 @@ def run_checks(path=DEFAULT_THRESHOLDS, progress=False) -> tuple[list[dict], Pat
             failed_dir = failed_dir or Path(tempfile.mkdtemp(prefix="furprt-check-failed-"))
             name = c.get("name", f"check{i + 1}")
             gt = state.gt[modes[0]]
-            write_exr(failed_dir / f"{name}-prt.exr", img)
-            write_exr(failed_dir / f"{name}-gt.exr", gt.mean)
+            from furprt.provenance import versions
+            meta = {"check": name, "config": cfg.__dict__, "scene_hash": state.scene.hash(), "gt_spp": gt.spp,
+                    "gt_seed": state.scene.groundtruth.seed, "versions": versions()}
+            write_exr(failed_dir / f"{name}-prt.exr", img, meta)
+            write_exr(failed_dir / f"{name}-gt.exr", gt.mean, meta)
             err = np.abs(img - gt.mean).mean(-1)
-            write_exr(failed_dir / f"{name}-error.exr", err)
+            write_exr(failed_dir / f"{name}-error.exr", err, dict(meta, quantity="|PRT - GT| averaged over RGB"))
             s = max(float(np.percentile(gt.mean, 99)), 1e-6)
             save_png(failed_dir / f"{name}.png", np.concatenate(
                 [to_srgb8(gt.mean / s), to_srgb8(img / s), (false_colour(err) * 255).astype(np.uint8)], 1))
