@@ -110,11 +110,14 @@ def test_bad_envmaps_fail_cleanly(shared):
         assert res[str(f) + ":t"] < 10
 
 
-def test_cli_bad_envmap_exit_code(shared):
-    f = sorted((shared / "bad-inputs").glob("asan_heap-oob*"))[0]
-    t = time.time()
-    r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--envmap", str(f), "--spp", "1",
-                        "--quiet"], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert r.returncode == 2
-    assert str(f) in r.stderr and "Traceback" not in r.stderr
-    assert time.time() - t < 60
+def test_cli_every_bad_envmap_exits_cleanly(shared):
+    """`furprt gt --envmap FILE` for every damaged file: exit 2, the file named, no traceback, in seconds."""
+    files = sorted(p for p in (shared / "bad-inputs").iterdir() if not p.name.endswith(".rst"))
+    assert len(files) > 40
+    for f in files:
+        t = time.time()
+        r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--envmap", str(f), "--spp", "1",
+                            "--quiet"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert r.returncode == 2, (f.name, r.returncode, r.stderr[-500:])
+        assert str(f) in r.stderr and "Traceback" not in r.stderr, (f.name, r.stderr[-500:])
+        assert time.time() - t < 30, f.name
