@@ -1,7 +1,6 @@
 """Shared helpers of the benchmark scripts: where figures go and what they record."""
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 import time

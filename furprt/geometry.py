@@ -58,11 +58,9 @@ class FurGeometry:
 
     # ----------------------------------------------------------------- Mitsuba meshes
     def mitsuba_skin(self, bsdf=None):
-        from .jit import mi
         return _mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
 
     def mitsuba_fur(self, bsdf=None):
-        from .jit import mi
         m = _mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
         m.add_attribute("vertex_skin", 3, self.skin.astype(np.float32).ravel())
         m.add_attribute("vertex_fur", 3, self.fur.astype(np.float32).ravel())

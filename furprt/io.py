@@ -122,7 +122,6 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
     path = str(path)
     if not os.path.isfile(path):
         raise InputError(f"{path}: file not found")
-    size = os.path.getsize(path)
     with open(path, "rb") as fh:
         magic = fh.read(4)
     if magic != b"\x76\x2f\x31\x01":

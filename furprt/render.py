@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundtruth.bsdf import fur_albedo_table
 from .camera import sensor_dict
 from .geometry import FurGeometry
 from .jit import dr, mi
@@ -254,7 +253,6 @@ class Baked:
         if isinstance(light, np.ndarray):
             for i in range(self.n):
                 for c in range(3):
-                    dr.make_opaque(self._light[3 * i + c])
                     self._light[3 * i + c] = dr.opaque(mi.Float, float(light[i, c]), 1)
             light = self._light
         cols = {}

@@ -37,7 +37,7 @@ def sh_eval_dr(d, bands: int) -> list:
 
 def sh_eval_np(d: np.ndarray, bands: int) -> np.ndarray:
     """SH basis at unit directions ``d`` (n, 3): returns (n, bands**2) float64."""
-    from .jit import dr, mi
+    from .jit import mi
     d = np.asarray(d, np.float64)
     v = mi.Vector3f(np.ascontiguousarray(d.T, dtype=np.float32))
     Y = sh_eval_dr(v, bands)

@@ -19,7 +19,7 @@ import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .errors import SpecError
 
@@ -271,7 +271,8 @@ class Scene:
             raw.setdefault(sec, {})[k] = value
         for sec, vals in sections.items():
             raw.setdefault(sec, {}).update(vals)
-        return _validate(raw, self.source + " (with overrides)", Path(self.source).parent if os.path.exists(self.source) else PROJECT_ROOT, absolute_paths=True)
+        # paths in a validated scene are already absolute, so the base folder is never used
+        return _validate(raw, self.source + " (with overrides)", PROJECT_ROOT)
 
     def hash(self, keys: tuple[str, ...] | None = None) -> str:
         """Content hash of the scene (or of some sections), including referenced files' bytes."""
@@ -302,7 +303,7 @@ class _Section:
             raise AttributeError(k) from None
 
 
-def _validate(raw: dict, source: str, base_dir: Path, absolute_paths=False) -> Scene:
+def _validate(raw: dict, source: str, base_dir: Path) -> Scene:
     if not isinstance(raw, dict):
         raise SpecError(f"{source}: expected a table of sections")
     out: dict[str, dict] = {}

@@ -1,7 +1,6 @@
 """Build the Mitsuba ground-truth scene from a furprt scene spec (the single source of truth)."""
 from __future__ import annotations
 
-import numpy as np
 
 from furprt.camera import sensor_dict
 from furprt.geometry import FurGeometry, build_geometry

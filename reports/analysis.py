@@ -59,7 +59,6 @@ def equal_error_speedup(curve: list[dict], error: float, frame_time_s: float) ->
 def error_budget(state, cfg, modes=("direct", "full"), max_bands=None, metric="rmse") -> list[dict]:
     """Error of ``cfg`` and, one at a time, with each approximation turned off."""
     from .study import evaluate_config
-    K = state.g.K
     hi_bands = max(cfg.sh_bands + 4, 8)
     variants = [("configuration", cfg),
                 ("SH truncation", replace(cfg, sh_bands=min(hi_bands, 10))),

@@ -61,7 +61,6 @@ def load_thresholds(path) -> list[dict]:
 
 
 def run_checks(path=DEFAULT_THRESHOLDS, progress=False) -> tuple[list[dict], Path | None]:
-    from dataclasses import replace
     from .study import Config, Study, _SceneState, evaluate_config
     from furprt.io import write_exr
     from furprt.imaging import false_colour, save_png, to_srgb8

@@ -1,12 +1,13 @@
 """``furprt study | tune | check | report | demo`` (registered into the furprt CLI)."""
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from furprt.spec import parse_override
 
 __all__ = ["add_commands", "run_full_study"]
 
@@ -66,13 +67,12 @@ def run_full_study(study, *, speed=True, budget=True, fig3=True, progress=True, 
 
 
 def cmd_study(args, _load, _emit):
-    from furprt.spec import load_scene
     from .stability import run_stability
     from .study import Study
     if args.jobs:
         from furprt.jit import dr
         dr.set_thread_count(args.jobs)
-    ov = dict(__import__("furprt.spec", fromlist=["parse_override"]).parse_override(o) for o in args.overrides)
+    ov = dict(parse_override(o) for o in args.overrides)
     out = Path(args.output or f"out/study-{'-'.join(Path(s).stem for s in args.scene)}")
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     if args.stability:
@@ -95,7 +95,7 @@ def cmd_study(args, _load, _emit):
 
 def cmd_tune(args, _load, _emit):
     from furprt.errors import ParameterError
-    from .metrics import HIGHER_IS_BETTER, METRICS
+    from .metrics import METRICS
     from .study import Study
     bounds = []
     for b in args.max or []:
@@ -113,7 +113,7 @@ def cmd_tune(args, _load, _emit):
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     st = Study([args.scene], out=out, subsets=args.subsets, poly_orders=args.poly_orders, sh_bands=args.sh_bands,
                samples=args.samples, taus=args.tau, gt_spp=args.gt_spp, resolution=res,
-               overrides=dict(__import__("furprt.spec", fromlist=["parse_override"]).parse_override(o) for o in args.overrides),
+               overrides=dict(parse_override(o) for o in args.overrides),
                progress=not args.quiet, modes=("direct", "full"))
     rows = [r for r in st.run() if r.get("status") == "ok"]
     cost_key = {"bytes": "bytes", "precompute": "precompute_s", "relight": "relight_ms"}[args.cost]
@@ -199,7 +199,6 @@ def cmd_demo(args, _load, _emit):
 
 
 def add_commands(sub, scene_args, _load, _emit):
-    from furprt.spec import parse_override  # noqa: F401
     a = sub.add_parser("study", help="sweep configurations, measure every metric against both ground truths")
     a.add_argument("scene", nargs="+", help="scene names or TOML paths")
     a.add_argument("--subsets", default="1,4,7,10,13,16;all", help="';'-separated layer subsets (1-based) or 'all'")

@@ -154,7 +154,7 @@ def _png_uri(rgb) -> str:
     return "data:image/png;base64," + base64.b64encode(png_bytes(rgb)).decode()
 
 
-def _comparisons(folder, rows, picks):
+def _comparisons(folder, picks):
     from .metrics import flip_map
     data, blocks = {}, []
     for label, r in picks:
@@ -248,7 +248,7 @@ def write_report(folder, out, *, stability=None) -> Path:
     paper = [r for r in rows if r["subset"] == PAPER_SUBSET and r["poly_order"] == 3]
     worst = max(rows, key=_err)
     picks = [("best", best)] + ([("paper's configuration", paper[0])] if paper else []) + [("worst", worst)]
-    data, comparisons = _comparisons(folder, rows, picks)
+    data, comparisons = _comparisons(folder, picks)
     K = rows[0].get("K", 16)
     charts = [_chart_poly(rows), _chart_subset(rows, K), _chart_bytes(rows)]
     if speed:

@@ -89,7 +89,6 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_s
         st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, pixel_samples=pixel_samples,
                    modes=("direct",), overrides=ov, progress=progress, frames=1, **spec)
         rows = st.run()
-        from groundtruth import render_groundtruth
         for r in rows:
             if r.get("status") == "ok":
                 r["ref_mean"] = _ref_mean(out / name, r)

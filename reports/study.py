@@ -141,7 +141,7 @@ def evaluate_config(state: _SceneState, cfg: Config, max_bands: int, modes, fram
     else:
         tk = (cfg.tau, cfg.samples, cfg.subset)
         if tk not in state.transfers:
-            td = precompute(scene, geometry=g, subset=sub0 and [s + 1 for s in sub0], poly_order=-1,
+            td = precompute(scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
                             bands=max_bands, samples=cfg.samples, tau=cfg.tau)
             state.transfers[tk] = td
         td = state.transfers[tk]

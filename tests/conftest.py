@@ -6,7 +6,6 @@ from pathlib import Path
 # any furprt module is imported (a child process of a test keeps the folder its test gave it)
 os.environ.setdefault("FURPRT_CACHE", tempfile.mkdtemp(prefix="furprt-test-cache-"))
 
-import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent

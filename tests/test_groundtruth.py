@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 import time
@@ -18,7 +19,6 @@ def test_white_furnace(mode):
                            "materials.fur_albedo_tip": [a, a, a], "camera.origin": [0, 0, 2.2],
                            "camera.fov": 20.0})
     gt = render_groundtruth(s, mode, 64)
-    m = gt.variance.sum(-1) > 0
     centre = gt.mean[6:10, 6:10]
     z = (centre - a) / np.sqrt(gt.variance[6:10, 6:10] + 1e-12)
     assert np.abs(centre.mean() - a) < 0.01
@@ -29,7 +29,6 @@ def test_white_furnace(mode):
 def test_shell_transmittance_matches_model(opacity):
     """One shell: the BSDF's null fraction, sampled, equals exp(-alpha rho d / |cos theta|)
     ('physical') or exp(-alpha rho d) ('mask', the real-time renderer's reading)."""
-    from furprt.geometry import build_geometry
     from furprt.jit import dr, mi
     from groundtruth.scene import build_mitsuba_scene
     s = small("plane-121", **{"fur.layers": 2, "fur.pattern": "uniform", "fur.coverage": 0.7, "fur.alpha": 30.0,
@@ -82,7 +81,7 @@ def test_concurrent_requests_leave_one_good_entry(tmp_path):
             "from conftest import small\nfrom groundtruth import render_groundtruth\n"
             "g = render_groundtruth(small('plane-121', **{'lighting.kind': 'constant'}), 'direct', 4, seed=99)\n"
             "print(json.dumps({'hit': g.cache_hit, 'sum': float(g.mean.sum())}))") % (str(ROOT), str(ROOT / "tests"))
-    env = dict(__import__("os").environ, FURPRT_CACHE=str(tmp_path))
+    env = dict(os.environ, FURPRT_CACHE=str(tmp_path))
     ps = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env, text=True) for _ in range(2)]
     outs = [json.loads(p.communicate(timeout=300)[0].strip().splitlines()[-1]) for p in ps]
     assert sorted(o["hit"] for o in outs) == [False, True]

@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from furprt.hair import HairParams, density_dr, density_np
 from furprt.jit import mi

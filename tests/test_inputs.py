@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from furprt.errors import InputError, SpecError
+from furprt.errors import InputError
 from furprt.io import read_exr, write_exr
 from furprt.lighting import load_envmap
 from furprt.mesh import load_file_mesh

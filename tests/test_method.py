@@ -47,7 +47,6 @@ def test_transfer_matches_numpy_oracle(tau):
     rng = np.random.default_rng(0)
     idx = [60, 12, 0, 110]          # centre, interior, corner, edge
     for k in (0, 5, 12):
-        x = g.base.V[idx] + 0 * g.heights[k]
         M = transfer_points_np(g, g.base.V[idx], g.heights[k], g.base.N[idx], bands=2, samples=4096, tau=tau)
         for a, v in enumerate(idx):
             ref, se = _oracle(g, g.base.V[v], k, 200000, rng, tau == "traced", 1.0)
