@@ -19,8 +19,8 @@ def main():
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--quick", action="store_true", help="accepted for symmetry with bench_prt.py")
     args = ap.parse_args()
-    from furprt.spec import load_scene
-    from groundtruth import render_groundtruth
+    from furprt.model.spec import load_scene
+    from furprt.groundtruth import render_groundtruth
     rows = []
     for name in ("plane-121", "bunny-1000"):
         sc = load_scene(name, {"camera.resolution": [args.res, args.res]})

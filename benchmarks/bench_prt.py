@@ -39,11 +39,11 @@ def main():
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--frame-res", type=int, default=512)
     args = ap.parse_args()
-    from furprt.geometry import build_geometry
-    from furprt.lighting import Lighting
-    from furprt.precompute import precompute
-    from furprt.render import View
-    from furprt.spec import load_scene
+    from furprt.model.geometry import build_geometry
+    from furprt.model.lighting import Lighting
+    from furprt.method.precompute import precompute
+    from furprt.method.relight import View
+    from furprt.model.spec import load_scene
     reps = 2 if args.quick else 5
     rows = []
     for name, samples in (("plane-121", 200), ("bunny-1000", 800)):
@@ -55,7 +55,7 @@ def main():
                 t = time.perf_counter()
                 td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
                 cold = time.perf_counter() - t
-                from furprt.transfer import STATS
+                from furprt.method.transfer import STATS
                 ws = []
                 for _ in range(reps if tau == "planar" else 1):
                     STATS.update(visibility_rays=0, crossing_rays=0)
@@ -86,7 +86,7 @@ def main():
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view = time.perf_counter() - t
         t = time.perf_counter(); bk = view.bake(td.layers()); t_bake = time.perf_counter() - t
         L = Lighting.from_scene(sc).sh(4)
-        from furprt.sh import rotate_coeffs
+        from furprt.model.sh import rotate_coeffs
         t = time.perf_counter(); bk.relight(L); cold = time.perf_counter() - t
         ts = []
         for i in range(50):

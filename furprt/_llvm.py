@@ -2,12 +2,14 @@
 
 Dr.Jit loads libLLVM at run time. Debian's libLLVM 14 and 15 abort the process on the
 first Mitsuba render (``LLVM ERROR: Cannot select: ... fminimum``); 19 works (see
-``../shared/NOTES.md``). A ``DRJIT_LIBLLVM_PATH`` set by the user always wins.
+the project's measured notes). A ``DRJIT_LIBLLVM_PATH`` set by the user always wins.
 """
 from __future__ import annotations
 
 import glob
 import os
+
+from .errors import EnvironmentProblem
 
 __all__ = ["find_libllvm", "configure_libllvm", "LLVMNotFoundError", "MIN_LLVM_MAJOR"]
 
@@ -21,7 +23,7 @@ INSTALL_HINT = (
 )
 
 
-class LLVMNotFoundError(RuntimeError):
+class LLVMNotFoundError(EnvironmentProblem):
     """No usable libLLVM was found."""
 
 

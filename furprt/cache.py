@@ -8,7 +8,6 @@ leave one good copy. Entries are built in a temporary folder and renamed into pl
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import json
 import os
 import shutil
@@ -16,22 +15,23 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from . import mesh as _mesh
+from .io import sha256_file
 
-__all__ = ["Cache", "sha256_file"]
+__all__ = ["Cache", "sha256_file", "cache_root"]
 
 
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def cache_root() -> Path:
+    """The cache folder: ``FURPRT_CACHE`` if set, else the user's cache folder (platformdirs)."""
+    env = os.environ.get("FURPRT_CACHE")
+    if env:
+        return Path(os.path.expanduser(env))
+    import platformdirs
+    return Path(platformdirs.user_cache_dir("furprt", appauthor=False))
 
 
 class Cache:
     def __init__(self, kind: str, root: Path | None = None):
-        self.root = Path(root or _mesh.CACHE_DIR) / kind
+        self.root = Path(root or cache_root()) / kind
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path:

@@ -1,13 +1,30 @@
-"""Exceptions raised by the harness. Library code raises these; only the CLI exits."""
-__all__ = ["FurprtError", "SpecError", "InputError", "ParameterError", "CacheError"]
+"""Exceptions raised by the harness. Library code raises these; only the CLI exits.
+
+The CLI maps them to exit codes (``EXIT_CODES``): a bad input is 2, a problem of the
+environment (no usable LLVM, data missing while offline) is 3; anything else that escapes is
+an internal error (70).
+"""
+__all__ = ["FurprtError", "SpecError", "InputError", "ParameterError", "CacheError", "EnvironmentProblem",
+           "DataUnavailableError", "BoundExceeded", "EXIT_OK", "EXIT_BOUND", "EXIT_INPUT", "EXIT_ENVIRONMENT",
+           "EXIT_INTERNAL"]
+
+EXIT_OK = 0
+EXIT_BOUND = 1          # a bound was exceeded, or nothing was found
+EXIT_INPUT = 2          # bad input: scene, file, key, value
+EXIT_ENVIRONMENT = 3    # environment: no usable LLVM, missing data offline
+EXIT_INTERNAL = 70      # an unexpected exception (EX_SOFTWARE)
 
 
 class FurprtError(Exception):
-    """Base class of every error the harness reports to a user."""
+    """Base class of every error the harness reports to a user (exit 2 unless a subclass says)."""
+    exit_code = EXIT_INPUT
+    kind = "input"
+    hint = ""
 
 
 class SpecError(FurprtError):
     """A scene file or override is invalid (names the file, the key and what was expected)."""
+    kind = "spec"
 
 
 class InputError(FurprtError):
@@ -16,7 +33,26 @@ class InputError(FurprtError):
 
 class ParameterError(FurprtError):
     """A parameter combination is impossible (e.g. a polynomial order the subset cannot fit)."""
+    kind = "parameter"
 
 
 class CacheError(FurprtError):
     """A cache entry could not be written or read back."""
+    kind = "cache"
+
+
+class EnvironmentProblem(FurprtError):
+    """The machine lacks something the harness needs (a library, a data file while offline)."""
+    exit_code = EXIT_ENVIRONMENT
+    kind = "environment"
+
+
+class DataUnavailableError(EnvironmentProblem):
+    """A registry data file is neither present nor downloadable."""
+    kind = "data"
+
+
+class BoundExceeded(FurprtError):
+    """A regression bound was exceeded or no configuration met the bounds (exit 1)."""
+    exit_code = EXIT_BOUND
+    kind = "bound"

@@ -17,13 +17,43 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+__all__ = ["sha256_file", "file_digest", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
            "load_npz_checked", "read_exr", "write_exr", "read_exr_header"]
 
 
+def sha256_file(path) -> str:
+    """SHA-256 (hex) of a file's bytes, read now."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+_DIGESTS: dict = {}
+
+
+def file_digest(path) -> str:
+    """SHA-256 of a file's bytes, memoised by path, size and modification time."""
+    path = str(path)
+    st = os.stat(path)
+    k = (path, st.st_size, st.st_mtime_ns)
+    if k not in _DIGESTS:
+        _DIGESTS[k] = sha256_file(path)
+    return _DIGESTS[k]
+
+
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
 def _tmp_for(path: Path):
+    """A temporary file beside ``path``, with the mode a plain ``open`` would give (0666 & ~umask)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_umask())
     return fd, tmp
 
 

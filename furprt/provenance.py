@@ -19,7 +19,9 @@ def versions() -> dict:
         except PackageNotFoundError:
             pass
     from .jit import LIBLLVM
-    out["libllvm"] = os.path.basename(LIBLLVM)
+    out["libllvm"] = os.path.basename(LIBLLVM) if LIBLLVM else None
+    from .jit import VARIANT
+    out["variant"] = VARIANT
     return out
 
 

@@ -2,7 +2,8 @@
 
 A ray crossing a fur triangle passes with probability T = exp(-alpha rho d / |cos theta|)
 ('physical'; theta from the triangle's geometric normal) or exp(-alpha rho d) ('mask'), with
-rho the shared hair pattern at the crossing's skin point and height (``furprt.hair``).
+rho the shared hair pattern at the crossing's skin point and height (``furprt.model.hair``;
+the crossing optics is ``furprt.model.optics``, the same functions the method uses).
 Otherwise it scatters diffusely with the layer's albedo, lit from the hemisphere of the base
 surface normal (the shading normal), seen alike from either side: the hair texel model of the
 paper, whose transfer integrates max(w.n, 0). f = (1 - T) a / pi [wo . n > 0].
@@ -11,31 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from furprt.hair import density_dr
 from furprt.jit import dr, mi
+from furprt.model.hair import density_dr
+from furprt.model.optics import crossing_transmittance, layer_index
 
-__all__ = ["FurBSDF", "fur_albedo_table"]
-
-_EPS_COS = 1e-4
-
-
-def fur_albedo_table(scene) -> np.ndarray:
-    """Albedo (K, 3) of every layer k = 0..K-1 (layer 0 is the skin's, for completeness)."""
-    m = scene.materials
-    K = scene.fur.layers
-    fa = np.asarray(m.fur_albedo, np.float64)
-    if fa.ndim == 2:
-        return fa
-    tip = np.asarray(m.fur_albedo_tip if m.fur_albedo_tip is not None else fa, np.float64)
-    t = np.arange(K) / max(K - 1, 1)
-    return (1 - t)[:, None] * fa[None] + t[:, None] * tip[None]
-
-
-def crossing_transmittance(alpha, rho, thickness, cos_abs, opacity: str):
-    """Transmittance of one fur crossing (Dr.Jit); shared by the BSDF and the method."""
-    if opacity == "mask":
-        return dr.exp(-alpha * rho * thickness)
-    return dr.exp(-alpha * rho * thickness / dr.maximum(cos_abs, _EPS_COS))
+__all__ = ["FurBSDF"]
 
 
 class FurBSDF(mi.BSDF):
@@ -60,8 +41,7 @@ class FurBSDF(mi.BSDF):
         return crossing_transmittance(g.alpha, rho, fur.y, cos_abs, g.opacity), fur.x
 
     def _albedo(self, h):
-        k = mi.UInt32(dr.clip(dr.round(h / self.g.d), 0, self.K - 1))
-        return dr.gather(mi.Color3f, self.albedo, k)
+        return dr.gather(mi.Color3f, self.albedo, layer_index(h, self.g.d, self.K))
 
     # ---------------------------------------------------------------- interface
     def sample(self, ctx, si, sample1, sample2, active=True):

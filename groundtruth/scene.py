@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 
-from furprt.camera import sensor_dict
-from furprt.geometry import FurGeometry, build_geometry
+from furprt.model.camera import sensor_dict
+from furprt.model.geometry import FurGeometry, build_geometry
 from furprt.jit import mi
-from furprt.lighting import Lighting
+from furprt.model.lighting import Lighting
 
 from . import integrator as _integrator  # noqa: F401  (registers 'momentrgb')
-from .bsdf import FurBSDF, fur_albedo_table
+from furprt.model.optics import albedo_table
+
+from .bsdf import FurBSDF
 
 __all__ = ["integrator_dict", "build_mitsuba_scene", "MODES"]
 
@@ -41,7 +43,7 @@ def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None
         "skin": g.mitsuba_skin(bsdf=skin_bsdf),
     }
     if g.K > 1 and len(g.T):
-        bsdf = FurBSDF(mi.Properties(), geometry=g, albedo=fur_albedo_table(scene))
+        bsdf = FurBSDF(mi.Properties(), geometry=g, albedo=albedo_table(scene))
         fur = g.mitsuba_fur(bsdf=bsdf)
         bsdf.mesh = fur
         d["fur"] = fur

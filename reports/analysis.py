@@ -27,7 +27,7 @@ __all__ = ["path_tracer_curve", "equal_error_speedup", "error_budget"]
 
 def path_tracer_curve(scene, reference, spps=(1, 2, 4, 8, 16, 32, 64), mode="direct", metric="rmse",
                       progress=False) -> list[dict]:
-    from groundtruth import render_groundtruth
+    from furprt.groundtruth import render_groundtruth
     out = []
     for i, spp in enumerate(spps):
         gt = render_groundtruth(scene, mode, spp, seed=10_000 + i, progress=progress)

@@ -28,7 +28,12 @@ from .metrics import HIGHER_IS_BETTER, METRICS
 
 __all__ = ["load_thresholds", "run_checks", "DEFAULT_THRESHOLDS"]
 
-DEFAULT_THRESHOLDS = Path(__file__).resolve().parent.parent / "thresholds.toml"
+def _default_thresholds() -> Path:
+    from importlib.resources import files
+    return Path(str(files("furprt.reports") / "thresholds.toml"))
+
+
+DEFAULT_THRESHOLDS = _default_thresholds()
 _CFG_KEYS = {"subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "window"}
 
 
@@ -70,7 +75,7 @@ def run_checks(path=DEFAULT_THRESHOLDS, progress=False) -> tuple[list[dict], Pat
         st = Study([c["scene"]], out=tempfile.mkdtemp(prefix="furprt-check-"), gt_spp=c.get("gt_spp"),
                    resolution=c.get("resolution"), pixel_samples=c.get("pixel_samples", 4), modes=modes,
                    overrides=c.get("set", {}), progress=progress)
-        from furprt.spec import load_scene
+        from furprt.model.spec import load_scene
         sc = load_scene(c["scene"], st.overrides)
         cfgd = dict(subset="all", poly_order=sc.prt.poly_order, sh_bands=sc.prt.sh_bands, samples=sc.prt.samples,
                     tau=sc.prt.tau, alpha=sc.fur.alpha)

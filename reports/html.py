@@ -13,7 +13,6 @@ import re
 import html
 import io
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,15 @@ from .results import ResultsTable
 
 __all__ = ["write_report"]
 
-ASSETS = Path(__file__).resolve().parent / "assets"
+def _asset(name: str) -> bytes:
+    """A report asset (package data of ``furprt.reports``)."""
+    from importlib.resources import files
+    try:
+        return (files("furprt.reports") / "assets" / name).read_bytes()
+    except (FileNotFoundError, ModuleNotFoundError):
+        from furprt.errors import EnvironmentProblem
+        raise EnvironmentProblem(f"the report asset {name!r} is missing from this installation of furprt "
+                                 f"(package data furprt.reports/assets); reinstall furprt") from None
 E = html.escape
 PAPER_SUBSET = "1,4,7,10,13,16"
 
@@ -314,6 +321,7 @@ Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0
 <script src="report.js"></script>
 </body></html>
 """
+    from furprt.io import atomic_write_bytes
     for a in ("report.js", "report.css"):
-        shutil.copyfile(ASSETS / a, out / a)
+        atomic_write_bytes(out / a, _asset(a))
     return atomic_write_text(out / "index.html", page)

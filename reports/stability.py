@@ -75,7 +75,7 @@ def failure_flags(row: dict) -> list[str]:
 
 def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_samples=4, overrides=None,
                   progress=True, only=None) -> dict:
-    from furprt.spec import load_scene
+    from furprt.model.spec import load_scene
     from furprt.io import atomic_write_json
     base = load_scene(scene_name, overrides or {})
     out = Path(out)

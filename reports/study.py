@@ -3,7 +3,7 @@ alpha and tau, each configuration measured against the ``direct`` and ``full`` g
 
 Python API::
 
-    from reports.study import Study
+    from furprt.reports.study import Study
     st = Study(["plane-121"], out="out/study", subsets=["1,4,7,10,13,16", "all"], poly_orders=range(7))
     st.run()                 # resumable: rows already in out/study/results.jsonl are skipped
 
@@ -32,7 +32,7 @@ from furprt.provenance import git_commit, machine, versions
 from . import metrics as M
 from .results import ResultsTable
 
-__all__ = ["Config", "Study", "parse_range", "parse_subsets", "evaluate_config"]
+__all__ = ["Config", "Study", "run_study", "parse_range", "parse_subsets", "evaluate_config"]
 
 
 @dataclass(frozen=True)
@@ -98,11 +98,11 @@ class _SceneState:
     """Everything a scene needs once: ground truths, geometry, view, lighting, transfer cache."""
 
     def __init__(self, study, name, alpha):
-        from furprt.geometry import build_geometry
-        from furprt.lighting import Lighting
-        from furprt.render import View
-        from furprt.spec import load_scene
-        from groundtruth import render_groundtruth
+        from furprt.model.geometry import build_geometry
+        from furprt.model.lighting import Lighting
+        from furprt.method.relight import View
+        from furprt.model.spec import load_scene
+        from furprt.groundtruth import render_groundtruth
         ov = dict(study.overrides)
         ov["fur.alpha"] = float(alpha)
         if study.resolution:
@@ -124,8 +124,8 @@ class _SceneState:
 
 def evaluate_config(state: _SceneState, cfg: Config, max_bands: int, modes, frames: int = 5) -> tuple[dict, np.ndarray]:
     """Measure one configuration; returns (row, PRT image)."""
-    from furprt.compress import fit_layers, parse_subset
-    from furprt.precompute import precompute
+    from furprt.method.compress import fit_layers, parse_subset
+    from furprt.method.precompute import precompute
     g, scene = state.g, state.scene
     sub0 = parse_subset(None if cfg.subset == "all" else cfg.subset, g.K)
     if cfg.poly_order >= 0 and len(sub0) < cfg.poly_order + 1:
@@ -154,7 +154,7 @@ def evaluate_config(state: _SceneState, cfg: Config, max_bands: int, modes, fram
             cond = fit.condition
             nbytes = int(fit.coeffs.nbytes)
         else:
-            from furprt.precompute import TransferData
+            from furprt.method.precompute import TransferData
             layers = TransferData(dict(td.meta, subset=[s + 1 for s in sub0]), Msub, None).layers()
             cond = float("nan")
             nbytes = int(Msub.nbytes)
@@ -213,7 +213,7 @@ class Study:
                 raise ParameterError(f"tau {t!r}: expected traced or planar")
 
     def configs(self) -> list[Config]:
-        from furprt.spec import load_scene
+        from furprt.model.spec import load_scene
         out = []
         for name in self.scenes:
             sc = load_scene(name, self.overrides)
@@ -278,3 +278,56 @@ class Study:
             bar.close()
         table.export()
         return table.rows()
+
+
+def _fig3(scene, folder):
+    """Paper Fig. 3: transfer of the vertex whose M_0 varies most over the layers, with fits."""
+    from furprt.method.compress import fit_layers
+    from furprt.model.geometry import build_geometry
+    from furprt.io import atomic_write_json
+    from furprt.method.precompute import precompute
+    g = build_geometry(scene)
+    td = precompute(scene, geometry=g, subset="all", poly_order=-1, bands=1, samples=scene.prt.samples)
+    M = td.transfer[:, :, 0]
+    v = int(np.argmax(M.max(0) - M.min(0)))
+    sub = [0, 3, 6, 9, 12, 15] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
+    fits = {}
+    for order in (1, 3, 5):
+        if len(sub) >= order + 1:
+            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
+    atomic_write_json(Path(folder) / "fig3.json", {"vertex": v, "coeff": 0, "layers": M[:, v].tolist(),
+                                                   "subset": [s + 1 for s in sub], "fits": fits})
+
+
+def run_study(study, *, speed=True, budget=True, fig3=True, progress=True, pt_max_spp=1024) -> dict:
+    """A study plus, in the same run, the path tracer's time-to-error curve, the error budget of
+    the paper's configuration (or the first row) and the Fig. 3 data."""
+    from furprt.io import atomic_write_json
+    from .analysis import error_budget, path_tracer_curve
+    t0 = time.perf_counter()
+    rows = study.run()
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out = {"rows": len(rows), "ok": len(ok)}
+    if not ok:
+        return out
+    first = study.scenes[0]
+    state = _SceneState(study, first, ok[0]["alpha"])
+    if speed:
+        curves = {}
+        for name in study.scenes:
+            st = state if name == first else _SceneState(study, name, [r for r in ok if r["scene"] == name][0]["alpha"])
+            spps = [2 ** i for i in range(0, 21) if 2 ** i <= pt_max_spp]
+            curves[name] = path_tracer_curve(st.scene, st.gt["direct"], spps, progress=progress)
+        atomic_write_json(study.out / "speed.json", curves)
+    if budget:
+        rs = [r for r in ok if r["scene"] == first]
+        pick = [r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs
+        r = pick[0]
+        cfg = Config(r["scene"], r["subset"], r["poly_order"], r["sh_bands"], r["samples"], r["alpha"], r["tau"],
+                     r.get("transfer_at", "vertices"), r.get("window", "none"))
+        b = error_budget(state, cfg, study.modes)
+        atomic_write_json(study.out / "budget.json", {"config": cfg.__dict__, "rows": b})
+    if fig3:
+        _fig3(state.scene, study.out)
+    out["time_s"] = time.perf_counter() - t0
+    return out

@@ -2,25 +2,47 @@ import os
 import tempfile
 from pathlib import Path
 
-# tests never write into the source tree: every cache goes to a temporary folder, set before
-# any furprt module is imported (a child process of a test keeps the folder its test gave it)
+# Tests never write into the source tree and never download: every cache goes to a temporary
+# folder, set before any furprt module is imported (a child process of a test keeps the folder
+# its test gave it); data files come from FURPRT_DATA (CI: the shared data folder beside the
+# repository, when it is there).
+ROOT = Path(__file__).resolve().parent.parent
+_SHARED = (ROOT / ".." / "shared" / "data").resolve()
 os.environ.setdefault("FURPRT_CACHE", tempfile.mkdtemp(prefix="furprt-test-cache-"))
+if _SHARED.is_dir():
+    os.environ.setdefault("FURPRT_DATA", str(_SHARED))
+os.environ.setdefault("FURPRT_OFFLINE", "1")
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-SHARED = (ROOT / ".." / "shared" / "data").resolve()
+
+def data_path(key: str) -> Path:
+    """The local file of a registry key, or skip the test (with the reason) when it is absent."""
+    from furprt.data import locate
+    p, _ = locate(key)
+    if p is None:
+        pytest.skip(f"data file {key!r} is not present (FURPRT_DATA={os.environ.get('FURPRT_DATA') or 'unset'}, "
+                    f"downloads off); `furprt data fetch {key}` gets it")
+    return p
+
+
+def needs_data(*keys):
+    """Skip unless every registry key is present."""
+    for k in keys:
+        data_path(k)
 
 
 @pytest.fixture(scope="session")
-def shared():
-    if not SHARED.is_dir():
-        pytest.skip("../shared/data not present")
-    return SHARED
+def bad_inputs():
+    """The damaged EXR files of the shared data folder (test data only, not in the registry)."""
+    d = Path(os.environ.get("FURPRT_DATA", "")) / "bad-inputs"
+    if not os.environ.get("FURPRT_DATA") or not d.is_dir():
+        pytest.skip("no bad-inputs/ folder in FURPRT_DATA (the shared data folder is not beside the repository)")
+    return d
 
 
 def small(name, **ov):
-    from furprt.spec import load_scene
+    from furprt.model.spec import load_scene
     base = {"camera.resolution": [16, 16]}
     base.update(ov)
     return load_scene(name, base)

@@ -11,19 +11,19 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    from reports.cli import run_full_study
-    from reports.html import write_report
-    from reports.stability import run_stability
-    from reports.study import Study
+    from furprt.reports.study import run_study
+    from furprt.reports.html import write_report
+    from furprt.reports.stability import run_stability
+    from furprt.reports.study import Study
     out = tmp_path_factory.mktemp("study")
     # a user-named scene: its name must come out escaped
-    src = (ROOT / "scenes" / "plane-121.toml").read_text().replace('name = "plane-121"', 'name = "pl<b>ane & \'x\'"')
-    src = src.replace('path = "../../shared', 'path = "%s/../shared' % ROOT)
+    from furprt.model.spec import scene_file
+    src = scene_file("sphere").read_text().replace('name = "sphere"', 'name = "pl<b>ane & \'x\'"')
     scene = out / "pl<b>ane.toml"
     scene.write_text(src)
     st = Study([str(scene)], out=out, subsets="1,4,7,10,13,16;all", poly_orders="0-3", sh_bands="2",
                samples="16", gt_spp=16, resolution=[16, 16], progress=False)
-    run_full_study(st, progress=False)
+    run_study(st, progress=False)
     run_stability(str(scene), out / "stability", gt_spp=16, resolution=[12, 12], progress=False,
                   only=("alpha", "poly_overfit"))
     return write_report(out, out / "report")

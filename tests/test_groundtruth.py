@@ -12,7 +12,7 @@ from conftest import ROOT, small
 
 @pytest.mark.parametrize("mode", ["direct", "full"])
 def test_white_furnace(mode):
-    from groundtruth import render_groundtruth
+    from furprt.groundtruth import render_groundtruth
     a = 0.6
     s = small("sphere", **{"lighting.kind": "constant", "lighting.scale": 1.0, "fur.alpha": 0.0,
                            "materials.skin_albedo": [a, a, a], "materials.fur_albedo": [a, a, a],
@@ -30,7 +30,7 @@ def test_shell_transmittance_matches_model(opacity):
     """One shell: the BSDF's null fraction, sampled, equals exp(-alpha rho d / |cos theta|)
     ('physical') or exp(-alpha rho d) ('mask', the real-time renderer's reading)."""
     from furprt.jit import dr, mi
-    from groundtruth.scene import build_mitsuba_scene
+    from furprt.groundtruth.scene import build_mitsuba_scene
     s = small("plane-121", **{"fur.layers": 2, "fur.pattern": "uniform", "fur.coverage": 0.7, "fur.alpha": 30.0,
                               "lighting.kind": "constant", "prt.subset": "all", "fur.opacity": opacity})
     ms, g = build_mitsuba_scene(s, "direct", 1)
@@ -56,8 +56,8 @@ def test_shell_transmittance_matches_model(opacity):
 
 
 def test_determinism_and_cache(tmp_path):
-    from groundtruth import render_groundtruth
-    from groundtruth.render import gt_cache_key
+    from furprt.groundtruth import render_groundtruth
+    from furprt.groundtruth.render import gt_cache_key
     from furprt.cache import Cache
     s = small("plane-121", **{"lighting.kind": "constant"})
     a = render_groundtruth(s, "direct", 8, seed=5, refresh=True)
@@ -90,11 +90,11 @@ def test_concurrent_requests_leave_one_good_entry(tmp_path):
     assert len(entries) == 1
 
 
-def test_bad_envmaps_fail_cleanly(shared):
+def test_bad_envmaps_fail_cleanly(bad_inputs):
     """Every damaged EXR: a clear InputError naming the file, within seconds, no crash or hang."""
-    files = sorted(p for p in (shared / "bad-inputs").iterdir() if not p.name.endswith(".rst"))
+    files = sorted(p for p in bad_inputs.iterdir() if not p.name.endswith(".rst"))
     code = ("import sys, json, time; sys.path.insert(0, %r)\n"
-            "from furprt.errors import InputError\nfrom furprt.lighting import load_envmap\nres = {}\n"
+            "from furprt.errors import InputError\nfrom furprt.model.lighting import load_envmap\nres = {}\n"
             "for f in sys.argv[1:]:\n"
             "    t = time.time()\n"
             "    try:\n        load_envmap(f); res[f] = 'loaded'\n"
@@ -109,9 +109,9 @@ def test_bad_envmaps_fail_cleanly(shared):
         assert res[str(f) + ":t"] < 10
 
 
-def test_cli_every_bad_envmap_exits_cleanly(shared):
+def test_cli_every_bad_envmap_exits_cleanly(bad_inputs):
     """`furprt gt --envmap FILE` for every damaged file: exit 2, the file named, no traceback, in seconds."""
-    files = sorted(p for p in (shared / "bad-inputs").iterdir() if not p.name.endswith(".rst"))
+    files = sorted(p for p in bad_inputs.iterdir() if not p.name.endswith(".rst"))
     assert len(files) > 40
     for f in files:
         t = time.time()

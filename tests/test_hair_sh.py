@@ -1,10 +1,12 @@
 import numpy as np
 
-from furprt.hair import HairParams, density_dr, density_np
+from conftest import data_path
+
+from furprt.model.hair import HairParams, density_dr, density_np
 from furprt.jit import mi
-from furprt.lighting import latlong_directions, load_envmap, project_emitter, project_latlong
-from furprt.sh import rotate_coeffs, sh_eval_np, window
-from furprt.spec import load_scene
+from furprt.model.lighting import latlong_directions, load_envmap, project_emitter, project_latlong
+from furprt.model.sh import rotate_coeffs, sh_eval_np, window
+from furprt.model.spec import load_scene
 
 
 def test_hair_numpy_matches_drjit_and_falls_with_height():
@@ -29,7 +31,7 @@ def test_sh_orthonormal_by_quadrature():
 
 
 def test_constant_environment_exact_at_any_order():
-    from furprt.lighting import Lighting
+    from furprt.model.lighting import Lighting
     L = Lighting("constant", None, np.array([1.0, 0.5, 2.0]), 0.0, 1.0, [0, 1, 0], 3.0)
     for bands in (1, 3, 8):
         c = L.sh(bands)
@@ -38,9 +40,9 @@ def test_constant_environment_exact_at_any_order():
         assert np.all(c[1:] == 0)
 
 
-def test_latlong_orientation_matches_mitsuba_envmap(shared):
-    from furprt.lighting import Lighting
-    rgb = load_envmap(str(shared / "envmaps" / "OrientationLatLong.exr"))
+def test_latlong_orientation_matches_mitsuba_envmap():
+    from furprt.model.lighting import Lighting
+    rgb = load_envmap(str(data_path("openexr-orientation")))
     for rot in (0.0, 40.0):
         L = Lighting("envmap", rgb, np.ones(3), rot, 1.0, [0, 1, 0], 3.0)
         a = L.sh(4)
@@ -48,8 +50,8 @@ def test_latlong_orientation_matches_mitsuba_envmap(shared):
         assert np.abs(a - b).max() < 0.02 * np.abs(a).max()
 
 
-def test_rotation_equals_projecting_rotated_map(shared):
-    rgb = load_envmap(str(shared / "envmaps" / "KernerEnvLatLong.exr"))[::4, ::4]
+def test_rotation_equals_projecting_rotated_map():
+    rgb = load_envmap(str(data_path("kerner-parking-lot")))[::4, ::4]
     c0 = project_latlong(rgb, 6)
     for deg in (30.0, 135.0):
         assert np.allclose(rotate_coeffs(c0, deg), project_latlong(rgb, 6, deg), atol=1e-4 * np.abs(c0).max())

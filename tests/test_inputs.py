@@ -8,8 +8,8 @@ import pytest
 from conftest import ROOT
 from furprt.errors import InputError
 from furprt.io import read_exr, write_exr
-from furprt.lighting import load_envmap
-from furprt.mesh import load_file_mesh
+from furprt.model.lighting import load_envmap
+from furprt.model.mesh import load_file_mesh
 
 
 def _cli(*a):

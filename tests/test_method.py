@@ -5,16 +5,16 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, small
-from furprt.compress import fit_layers
+from conftest import ROOT, needs_data, small
+from furprt.method.compress import fit_layers
 from furprt.errors import InputError, ParameterError
-from furprt.geometry import build_geometry
-from furprt.hair import density_np
+from furprt.model.geometry import build_geometry
+from furprt.model.hair import density_np
 from furprt.jit import dr, mi
-from furprt.lighting import Lighting
-from furprt.precompute import load_transfer, precompute
-from furprt.render import View
-from furprt.transfer import transfer_points_np
+from furprt.model.lighting import Lighting
+from furprt.method.precompute import load_transfer, precompute
+from furprt.method.relight import View
+from furprt.method.transfer import transfer_points_np
 
 
 # ----------------------------------------------------------------- numpy oracle
@@ -100,7 +100,7 @@ def test_transfer_file_roundtrip_and_corruption(tmp_path):
 
 # ----------------------------------------------------------------- convergence proof
 def _z_stats(scene, bake_kw, spp=512, ps=16):
-    from groundtruth import render_groundtruth
+    from furprt.groundtruth import render_groundtruth
     g = build_geometry(scene)
     view = View(scene, g, pixel_samples=ps, stratified=False)
     bk = view.bake(per_sample=True, **bake_kw)
@@ -125,8 +125,9 @@ def test_converges_to_ground_truth_under_constant_light(fins):
     assert abs(mean.mean() / gt.mean.mean() - 1) < 0.01
 
 
-def test_error_falls_with_sh_order_under_envmap(shared):
-    from groundtruth import render_groundtruth
+def test_error_falls_with_sh_order_under_envmap():
+    needs_data("kerner-parking-lot")
+    from furprt.groundtruth import render_groundtruth
     s = small("plane-121", **{"prt.subset": "all", "camera.resolution": [16, 16]})
     g = build_geometry(s)
     gt = render_groundtruth(s, "direct", 256)
@@ -154,7 +155,7 @@ def test_ad_gradients_match_finite_differences():
     n = 4
     light = np.zeros((n, 3)); light[0] = 3.0; light[2] = 0.5
     V, N = g.base.V, g.base.N
-    from furprt.transfer import transfer_points
+    from furprt.method.transfer import transfer_points
 
     def image(alpha_val, l_scale=1.0, fur=None, grad=None):
         a = mi.Float(alpha_val)
@@ -223,7 +224,8 @@ def test_cli_help_precompute_render(tmp_path):
     j = json.loads(r.stdout)
     assert j["transfer"] == str(t) and j["bytes"] > 0
     img = tmp_path / "x.exr"
-    r = subprocess.run([sys.executable, "-m", "furprt.cli", "render", "plane-121", "--transfer", str(t), "--rotate", "30",
+    r = subprocess.run([sys.executable, "-m", "furprt.cli", "render", "plane-121", "--set", "lighting.kind=sunsky",
+                        "--transfer", str(t), "--rotate", "30",
                         "--fur-color", "0.2,0.3,0.4", "-o", str(img), "--json", "--set", "camera.resolution=[16,16]"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr

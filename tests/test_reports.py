@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT
 
 from furprt.errors import ParameterError
-from reports import metrics as M
+from furprt.reports import metrics as M
 
 
 def _cli(*args, **kw):
@@ -39,7 +39,7 @@ def test_metric_registry_and_noise_floor():
         M.compute(ref[:2], ref, var)
 
 
-STUDY = ["plane-121", "--subsets", "1,4,7,10,13,16;all", "--poly-orders", "0-6", "--sh-bands", "2",
+STUDY = ["plane-121", "--set", "lighting.kind=constant", "--subsets", "1,4,7,10,13,16;all", "--poly-orders", "0-6", "--sh-bands", "2",
          "--samples", "256", "--gt-spp", "16", "--resolution", "16x16", "--no-speed", "--no-budget", "--quiet"]
 
 
@@ -53,6 +53,7 @@ def test_study_survives_kill_and_resumes(tmp_path):
     while time.time() - t0 < 240:
         if jl.exists() and jl.read_bytes().count(b"\n") >= 1:
             break
+        assert p.poll() is None, f"the study exited ({p.returncode}) before writing its first row"
         time.sleep(0.005)
     os.kill(p.pid, signal.SIGKILL)
     p.wait()
@@ -83,7 +84,7 @@ def test_check_passes_and_fails_when_tightened(tmp_path):
     base = """[[check]]
 name = "tiny"
 scene = "plane-121"
-set = { "camera.resolution" = [12, 12] }
+set = { "camera.resolution" = [12, 12], "lighting.kind" = "sunsky", "lighting.scale" = 0.05 }
 gt_spp = 16
 config = { subset = "1,4,7,10,13,16", poly_order = 3, sh_bands = 2, samples = 16, tau = "planar" }
 bounds = { direct_rmse = %s, direct_psnr = %s }
@@ -107,7 +108,7 @@ bounds = { direct_rmse = %s, direct_psnr = %s }
 
 
 def test_tune_finds_cheapest_or_says_none(tmp_path):
-    args = ["tune", "plane-121", "--subsets", "1,16;all", "--poly-orders", "0-2", "--sh-bands", "1,2",
+    args = ["tune", "plane-121", "--set", "lighting.kind=constant", "--subsets", "1,16;all", "--poly-orders", "0-2", "--sh-bands", "1,2",
             "--samples", "16", "--gt-spp", "16", "--resolution", "12x12", "-o", str(tmp_path / "tune"), "--quiet"]
     r = _cli(*args, "--max", "rmse=1.0", "--json")
     assert r.returncode == 0, r.stderr

@@ -1,7 +1,9 @@
 import pytest
 
+from conftest import needs_data
+
 from furprt.errors import SpecError
-from furprt.spec import load_scene, parse_override, scene_names
+from furprt.model.spec import load_scene, parse_override, scene_names
 
 
 def test_builtin_scenes_load():
@@ -13,13 +15,14 @@ def test_builtin_scenes_load():
 
 
 def test_plane_121_matches_paper():
-    from furprt.geometry import build_geometry
+    from furprt.model.geometry import build_geometry
     g = build_geometry(load_scene("plane-121"))
     assert g.base.n_vertices == 121 and g.base.n_faces == 200   # 100 quads
 
 
-def test_bunny_decimated_to_paper_size(shared):
-    from furprt.mesh import mesh_from_scene
+def test_bunny_decimated_to_paper_size():
+    needs_data("stanford-bunny")
+    from furprt.model.mesh import mesh_from_scene
     m = mesh_from_scene(load_scene("bunny-1000"))
     # fast-simplification lands within a face of the target (NOTES.md: 986 vertices / 1959 faces)
     assert abs(m.n_faces - 1960) <= 2 and 950 <= m.n_vertices <= 1050

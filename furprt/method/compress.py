@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = ["PolyFit", "fit_layers", "layer_t", "parse_subset"]
 

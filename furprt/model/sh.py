@@ -24,20 +24,20 @@ def n_coeffs(bands: int) -> int:
 
 def _check_bands(bands: int):
     if not 1 <= bands <= MAX_BANDS:
-        from .errors import ParameterError
+        from ..errors import ParameterError
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS} (dr.sh_eval supports orders 0..10)")
 
 
 def sh_eval_dr(d, bands: int) -> list:
     """SH basis (list of bands**2 mi.Float) at unit directions ``d`` (mi.Vector3f)."""
-    from .jit import dr
+    from ..jit import dr
     _check_bands(bands)
     return dr.sh_eval(d, bands - 1)
 
 
 def sh_eval_np(d: np.ndarray, bands: int) -> np.ndarray:
     """SH basis at unit directions ``d`` (n, 3): returns (n, bands**2) float64."""
-    from .jit import mi
+    from ..jit import mi
     d = np.asarray(d, np.float64)
     v = mi.Vector3f(np.ascontiguousarray(d.T, dtype=np.float32))
     Y = sh_eval_dr(v, bands)
@@ -92,7 +92,7 @@ def window(bands: int, kind: str = "none") -> np.ndarray:
     'hanning': w_l = (1 + cos(pi l / bands)) / 2; 'lanczos' (sigma factors): w_l = sinc(l / bands).
     """
     if kind not in WINDOWS:
-        from .errors import ParameterError
+        from ..errors import ParameterError
         raise ParameterError(f"window {kind!r}: expected one of {', '.join(WINDOWS)}")
     l = np.repeat(np.arange(bands), [2 * l + 1 for l in range(bands)]).astype(np.float64)
     if kind == "none":

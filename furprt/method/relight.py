@@ -22,26 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import sensor_dict
-from .geometry import FurGeometry
-from .jit import dr, mi
-from .transfer import RAY_EPS, _crossing_optical_depth, _hash, fur_hit_attributes, transfer_points
-from .hair import density_dr
+from ..jit import dr, mi
+from ..model.camera import sensor_dict
+from ..model.geometry import FurGeometry
+from ..model.hair import density_dr
+from ..model.optics import colour_basis, crossing_optical_depth, layer_index_np
+from ..model.rng import mix32_dr, seed_key_dr, unit_float_dr
+from .transfer import RAY_EPS, fur_hit_attributes, transfer_points
 
-__all__ = ["View", "Baked", "colour_basis"]
-
-
-def colour_basis(scene):
-    """Colour basis of the fur albedo: (names, per-layer weights (B, K), colours (B, 3))."""
-    m = scene.materials
-    K = scene.fur.layers
-    fa = np.asarray(m.fur_albedo, np.float64)
-    if fa.ndim == 2:
-        return [f"layer{k + 1}" for k in range(K)], np.eye(K), fa
-    if m.fur_albedo_tip is None:
-        return ["fur"], np.ones((1, K)), fa[None]
-    t = np.arange(K) / max(K - 1, 1)
-    return ["fur_root", "fur_tip"], np.stack([1 - t, t]), np.stack([fa, np.asarray(m.fur_albedo_tip)])
+__all__ = ["View", "Baked"]
 
 
 @dataclass
@@ -80,9 +69,9 @@ class View:
         pix = lane // S
         sub = lane - pix * S
         side = int(round(np.sqrt(S)))
-        hsh = _hash(lane * mi.UInt32(0x9E3779B9) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
-        r1 = mi.Float(hsh >> 8) * (1.0 / 16777216.0)
-        r2 = mi.Float(_hash(hsh + mi.UInt32(7)) >> 8) * (1.0 / 16777216.0)
+        hsh = seed_key_dr(lane, seed)
+        r1 = unit_float_dr(hsh)
+        r2 = unit_float_dr(mix32_dr(hsh + mi.UInt32(7)))
         self.stratified = stratified and side * side == S
         if self.stratified:            # stratified jitter (lower error; use i.i.d. jitter to measure variance)
             jx = (mi.Float(sub % side) + r1) / side
@@ -146,7 +135,7 @@ class View:
             hit = pi.is_valid()
             skin, fur, ng, vs = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
             rho = density_dr(skin, fur.x, g.hair)
-            od = dr.select(hit, _crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
+            od = dr.select(hit, crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
             b1, b2 = pi.prim_uv.x, pi.prim_uv.y
             b0 = 1.0 - b1 - b2
             nrm = dr.normalize(b0 * dr.gather(mi.Vector3f, Nf, vs[0], hit) + b1 * dr.gather(mi.Vector3f, Nf, vs[1], hit)
@@ -159,7 +148,7 @@ class View:
                 vv = np.stack([gat(v) for v in vs], 1).astype(np.int64)
                 out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
                                    gat(acc), gat(od),
-                                   np.clip(np.rint(gat(fur.x) / g.d), 0, K - 1).astype(np.int64),
+                                   layer_index_np(gat(fur.x), g.d, K),
                                    gat(skin).T, gat(fur.x), gat(nrm).T, gat(xp).T,
                                    np.ones(dr.width(sel), np.float32)))
             acc = acc + od

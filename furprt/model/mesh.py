@@ -14,13 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io import atomic_write_npz, load_npz_checked
+from ..cache import cache_root
+from ..errors import InputError
+from ..io import atomic_write_npz, file_digest, load_npz_checked
 
-__all__ = ["Mesh", "plane", "sphere", "load_file_mesh", "mesh_from_scene", "vertex_normals", "unique_edges",
-           "CACHE_DIR"]
-
-CACHE_DIR = Path(os.environ.get("FURPRT_CACHE", Path(__file__).resolve().parent.parent / ".cache"))
+__all__ = ["Mesh", "plane", "sphere", "load_file_mesh", "mesh_from_scene", "vertex_normals", "unique_edges"]
 
 
 @dataclass
@@ -134,11 +132,10 @@ def sphere(radius: float = 1.0, resolution: int = 16) -> Mesh:
 def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: int | None = None,
                    normalize: bool = True) -> Mesh:
     """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise."""
-    from .spec import file_digest
     if not os.path.isfile(path):
         raise InputError(f"{path}: mesh file not found")
     key = hashlib.sha256(json.dumps([file_digest(path), target_faces, target_vertices, normalize, 2]).encode()).hexdigest()[:16]
-    cpath = CACHE_DIR / "meshes" / f"{Path(path).stem}-{key}.npz"
+    cpath = cache_root() / "meshes" / f"{Path(path).stem}-{key}.npz"
     cached = load_npz_checked(cpath, ("V", "F"))
     if cached is not None:
         return _check(cached["V"], cached["F"], f"{path} (cached {cpath})")
@@ -172,4 +169,4 @@ def mesh_from_scene(scene) -> Mesh:
         return plane(m.size, m.resolution)
     if m.kind == "sphere":
         return sphere(m.size, m.resolution)
-    return load_file_mesh(m.path, m.target_faces, m.target_vertices, m.normalize)
+    return load_file_mesh(scene.file("mesh.path"), m.target_faces, m.target_vertices, m.normalize)

@@ -24,9 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .hair import density_dr
-from .jit import dr, mi
-from .sh import sh_eval_dr
+from ..jit import dr, mi
+from ..model.hair import density_dr
+from ..model.optics import crossing_optical_depth
+from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
+from ..model.sh import sh_eval_dr
 
 __all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS"]
 
@@ -36,34 +38,19 @@ STATS = {"visibility_rays": 0, "crossing_rays": 0}
 TAU_MODES = ("traced", "planar")
 #: Ray origin offset, as a fraction of the shell spacing.
 RAY_EPS = 1e-3
-_GOLD = 0x9E3779B9
-
-
-def _hash(x):
-    x = x ^ (x >> 16)
-    x = x * mi.UInt32(0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = x * mi.UInt32(0x846CA68B)
-    return x ^ (x >> 16)
 
 
 def _dirs(pt, s, S: int, seed: int, n):
     """Cosine-weighted direction for sample s of point pt around normal n (world space)."""
-    h = _hash(pt * mi.UInt32(_GOLD) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
-    r1 = mi.Float(h >> 8) * (1.0 / 16777216.0)
-    r2 = mi.Float(_hash(h + mi.UInt32(_GOLD)) >> 8) * (1.0 / 16777216.0)
+    h = seed_key_dr(pt, seed)
+    r1 = unit_float_dr(h)
+    r2 = unit_float_dr(mix32_dr(h + mi.UInt32(GOLD)))
     u1 = (mi.Float(s) + 0.5) * (1.0 / S) + r1
     u1 = u1 - dr.floor(u1)
     u2 = mi.radical_inverse_2(s, mi.UInt32(0)) + r2
     u2 = u2 - dr.floor(u2)
     local = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
     return mi.Frame3f(n).to_world(local)
-
-
-def _crossing_optical_depth(rho, thickness, cos_abs, opacity: str):
-    if opacity == "mask":
-        return rho * thickness
-    return rho * thickness / dr.maximum(cos_abs, 1e-4)
 
 
 def _tau_planar(g, s, h, n, w):
@@ -78,7 +65,7 @@ def _tau_planar(g, s, h, n, w):
         act = mi.Int32(j) >= j0
         q = s + ((hj - h) / cosn) * wt
         rho = density_dr(q, mi.Float(hj), g.hair)
-        tau += dr.select(act, _crossing_optical_depth(rho, d, cosn, g.opacity), 0.0)
+        tau += dr.select(act, crossing_optical_depth(rho, d, cosn, g.opacity), 0.0)
     return tau
 
 
@@ -128,7 +115,7 @@ def _tau_traced(g, o, w, tmax, active, max_crossings: int):
         hit = pi.is_valid()
         skin, fur, ng, _ = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
         rho = density_dr(skin, fur.x, g.hair)
-        acc += dr.select(hit, _crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
+        acc += dr.select(hit, crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
         origin = mi.Point3f(origin + wd * (pi.t + eps))
         remaining = remaining - pi.t - eps
         dr.eval(acc, origin, remaining, hit)
@@ -156,7 +143,7 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
     """
     if tau not in TAU_MODES:
-        from .errors import ParameterError
+        from ..errors import ParameterError
         raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
     N = dr.width(h)
     S = int(samples)

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from .compress import PolyFit, fit_layers, parse_subset
-from .errors import InputError, ParameterError
-from .geometry import FurGeometry, build_geometry
-from .io import atomic_write_npz, load_npz_checked
-from .provenance import versions
+from ..errors import InputError, ParameterError
+from ..model.geometry import FurGeometry, build_geometry
+from ..io import atomic_write_npz, load_npz_checked
+from ..provenance import versions
 
 __all__ = ["TransferData", "precompute", "load_transfer", "FORMAT_VERSION"]
 
@@ -116,7 +116,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     if order >= 0 and len(subset0) < order + 1:
         raise ParameterError(f"poly_order = {order} needs at least {order + 1} layers in the subset, got "
                              f"{len(subset0)} ({[s + 1 for s in subset0]}); lower the order or add layers")
-    from .sh import MAX_BANDS
+    from ..model.sh import MAX_BANDS
     if not 1 <= bands <= MAX_BANDS:
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
     if samples < 1:

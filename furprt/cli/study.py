@@ -1,78 +1,23 @@
-"""``furprt study | tune | check | report | demo`` (registered into the furprt CLI)."""
+"""``furprt study | tune | report | demo``: error studies, tuning, reports and the main job."""
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from furprt.spec import parse_override
+from . import common_args, emit, load_scene_args, overrides_of, scene_args
 
-__all__ = ["add_commands", "run_full_study"]
-
-
-def _fig3(scene, folder):
-    """Paper Fig. 3: transfer of the vertex whose M_0 varies most over the layers, with fits."""
-    from furprt.compress import fit_layers
-    from furprt.geometry import build_geometry
-    from furprt.io import atomic_write_json
-    from furprt.precompute import precompute
-    g = build_geometry(scene)
-    td = precompute(scene, geometry=g, subset="all", poly_order=-1, bands=1, samples=scene.prt.samples)
-    M = td.transfer[:, :, 0]
-    v = int(np.argmax(M.max(0) - M.min(0)))
-    sub = [0, 3, 6, 9, 12, 15] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
-    fits = {}
-    for order in (1, 3, 5):
-        if len(sub) >= order + 1:
-            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
-    atomic_write_json(Path(folder) / "fig3.json", {"vertex": v, "coeff": 0, "layers": M[:, v].tolist(),
-                                                   "subset": [s + 1 for s in sub], "fits": fits})
+__all__ = ["add_commands"]
 
 
-def run_full_study(study, *, speed=True, budget=True, fig3=True, progress=True, pt_max_spp=1024) -> dict:
-    """A study plus, in the same run, the path tracer's time-to-error curve, the error budget of
-    the paper's configuration (or the first row) and the Fig. 3 data."""
-    from furprt.io import atomic_write_json
-    from .analysis import error_budget, path_tracer_curve
-    from .study import Config, _SceneState
-    t0 = time.perf_counter()
-    rows = study.run()
-    ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"rows": len(rows), "ok": len(ok)}
-    if not ok:
-        return out
-    first = study.scenes[0]
-    state = _SceneState(study, first, ok[0]["alpha"])
-    if speed:
-        curves = {}
-        for name in study.scenes:
-            st = state if name == first else _SceneState(study, name, [r for r in ok if r["scene"] == name][0]["alpha"])
-            spps = [2 ** i for i in range(0, 21) if 2 ** i <= pt_max_spp]
-            curves[name] = path_tracer_curve(st.scene, st.gt["direct"], spps, progress=progress)
-        atomic_write_json(study.out / "speed.json", curves)
-    if budget:
-        rs = [r for r in ok if r["scene"] == first]
-        pick = [r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs
-        r = pick[0]
-        cfg = Config(r["scene"], r["subset"], r["poly_order"], r["sh_bands"], r["samples"], r["alpha"], r["tau"],
-                     r.get("transfer_at", "vertices"), r.get("window", "none"))
-        b = error_budget(state, cfg, study.modes)
-        atomic_write_json(study.out / "budget.json", {"config": cfg.__dict__, "rows": b})
-    if fig3:
-        _fig3(state.scene, study.out)
-    out["time_s"] = time.perf_counter() - t0
-    return out
-
-
-def cmd_study(args, _load, _emit):
-    from .stability import run_stability
-    from .study import Study
+def cmd_study(args):
+    from furprt.reports.stability import run_stability
+    from furprt.reports.study import Study, run_study
     if args.jobs:
         from furprt.jit import dr
         dr.set_thread_count(args.jobs)
-    ov = dict(parse_override(o) for o in args.overrides)
+    ov = overrides_of(args)
     out = Path(args.output or f"out/study-{'-'.join(Path(s).stem for s in args.scene)}")
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     if args.stability:
@@ -81,22 +26,22 @@ def cmd_study(args, _load, _emit):
         n_fail = sum(1 for c in summary["cases"].values() for r in c["rows"] if r["failures"])
         s = {"stability": str(out / "stability" / "stability.json"), "cases": len(summary["cases"]),
              "failing_configurations": n_fail}
-        _emit(args, s, f"stability study of {args.scene[0]}: {len(summary['cases'])} cases, {n_fail} failing "
+        emit(args, s, f"stability study of {args.scene[0]}: {len(summary['cases'])} cases, {n_fail} failing "
                        f"configurations\n  -> {s['stability']}")
         return
     st = Study(args.scene, out=out, subsets=args.subsets, poly_orders=args.poly_orders, sh_bands=args.sh_bands,
                samples=args.samples, alphas=args.alpha, taus=args.tau, gt_spp=args.gt_spp, resolution=res,
                overrides=ov, progress=not args.quiet)
-    info = run_full_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
+    info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
                           pt_max_spp=args.pt_max_spp)
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
-    _emit(args, s, f"study: {info['ok']} of {info['rows']} configurations measured\n  -> {s['results']}")
+    emit(args, s, f"study: {info['ok']} of {info['rows']} configurations measured\n  -> {s['results']}")
 
 
-def cmd_tune(args, _load, _emit):
+def cmd_tune(args):
     from furprt.errors import ParameterError
-    from .metrics import METRICS
-    from .study import Study
+    from furprt.reports.metrics import METRICS
+    from furprt.reports.study import Study
     bounds = []
     for b in args.max or []:
         bounds.append(("max",) + _bound(b))
@@ -108,12 +53,12 @@ def cmd_tune(args, _load, _emit):
         name = m.split("_", 1)[1] if m.startswith(("direct_", "full_")) else m
         if name not in METRICS:
             raise ParameterError(f"unknown metric {m!r}; valid metrics: {', '.join(METRICS)} (optionally prefixed direct_ or full_)")
-    scene = _load(args)
+    scene = load_scene_args(args)
     out = Path(args.output or f"out/tune-{scene.name}")
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     st = Study([args.scene], out=out, subsets=args.subsets, poly_orders=args.poly_orders, sh_bands=args.sh_bands,
                samples=args.samples, taus=args.tau, gt_spp=args.gt_spp, resolution=res,
-               overrides=dict(parse_override(o) for o in args.overrides),
+               overrides=overrides_of(args),
                progress=not args.quiet, modes=("direct", "full"))
     rows = [r for r in st.run() if r.get("status") == "ok"]
     cost_key = {"bytes": "bytes", "precompute": "precompute_s", "relight": "relight_ms"}[args.cost]
@@ -132,15 +77,15 @@ def cmd_tune(args, _load, _emit):
     if not good:
         best = {col(m): min(r[col(m)] for r in rows) if k == "max" else max(r[col(m)] for r in rows) for k, m, v in bounds}
         s = {"found": False, "bounds": bdesc, "searched": len(rows), "best_values": best}
-        _emit(args, s, f"no configuration of the {len(rows)} searched meets {bdesc}; best values reached: {best}")
-        sys.exit(1)
+        emit(args, s, f"no configuration of the {len(rows)} searched meets {bdesc}; best values reached: {best}")
+        return 1
     r = good[0]
     keys = ["subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "bytes", "precompute_s", "relight_ms"]
     ev = {col(m): r[col(m)] for _, m, _ in bounds}
     ev.update({col(m) + "_floor": r.get(col(m) + "_floor") for _, m, _ in bounds})
     s = {"found": True, "bounds": bdesc, "cost": args.cost, "searched": len(rows), "meeting": len(good),
          "configuration": {k: r[k] for k in keys}, "evidence": ev, "results": str(out / "results.csv")}
-    _emit(args, s, f"cheapest by {args.cost} of {len(good)}/{len(rows)} configurations meeting {bdesc}:\n  " +
+    emit(args, s, f"cheapest by {args.cost} of {len(good)}/{len(rows)} configurations meeting {bdesc}:\n  " +
           ", ".join(f"{k}={r[k]}" for k in keys) + "\n  measured: " + ", ".join(f"{k}={v:.4g}" for k, v in ev.items() if v is not None))
 
 
@@ -155,52 +100,35 @@ def _bound(text):
         raise ParameterError(f"bound {text!r}: {v!r} is not a number") from None
 
 
-def cmd_check(args, _load, _emit):
-    from .check import DEFAULT_THRESHOLDS, run_checks
-    table, failed = run_checks(args.thresholds or DEFAULT_THRESHOLDS, progress=not args.quiet)
-    ok = all(r["ok"] for r in table)
-    s = {"ok": ok, "checks": table, "failed_images": str(failed) if failed else None}
-    lines = [f"{'check':34s} {'metric':22s} {'value':>10s} {'bound':>10s} {'margin':>10s} {'floor':>10s}  result"]
-    for r in table:
-        fl = r["noise_floor"]
-        lines.append(f"{r['check']:34s} {r['metric']:22s} {r['value']:10.4g} {r['bound']:10.4g} {r['margin']:10.3g} "
-                     f"{(fl if fl is not None else float('nan')):10.4g}  {'ok' if r['ok'] else 'EXCEEDED'}")
-    if failed:
-        lines.append(f"failing images (PRT, ground truth, error map): {failed}")
-    _emit(args, s, "\n".join(lines))
-    if not ok:
-        sys.exit(1)
-
-
-def cmd_report(args, _load, _emit):
-    from .html import write_report
+def cmd_report(args):
+    from furprt.reports.html import write_report
     out = Path(args.output or Path(args.results) / "report")
     p = write_report(args.results, out, stability=args.stability)
-    _emit(args, {"report": str(p)}, f"report written: {p}\n  open file://{p.resolve()}")
+    emit(args, {"report": str(p)}, f"report written: {p}\n  open file://{p.resolve()}")
 
 
-def cmd_demo(args, _load, _emit):
+def cmd_demo(args):
     """The main job: a default study of the built-in scene, its stability study, and the report."""
-    from .html import write_report
-    from .stability import run_stability
-    from .study import Study
+    from furprt.reports.html import write_report
+    from furprt.reports.stability import run_stability
+    from furprt.reports.study import Study, run_study
     t0 = time.perf_counter()
     out = Path(args.output or "out/demo")
     scene = args.scene
     st = Study([scene], out=out, subsets="1,4,7,10,13,16;1,6,11,16;1,16;all", poly_orders="0-5", sh_bands="2,4,6",
                samples="64,256", gt_spp=args.gt_spp, resolution=[args.res, args.res], progress=not args.quiet)
-    run_full_study(st, progress=not args.quiet)
+    run_study(st, progress=not args.quiet)
     run_stability(scene, out / "stability", gt_spp=min(args.gt_spp, 128), resolution=[max(24, args.res // 2)] * 2,
                   progress=not args.quiet)
     p = write_report(out, out / "report")
     dt = time.perf_counter() - t0
-    _emit(args, {"report": str(p), "time_s": dt, "results": str(out / "results.csv")},
+    emit(args, {"report": str(p), "time_s": dt, "results": str(out / "results.csv")},
           f"demo finished in {dt:.0f} s\n  report: {p}\n  open file://{p.resolve()}")
 
 
-def add_commands(sub, scene_args, _load, _emit):
+def add_commands(sub):
     a = sub.add_parser("study", help="sweep configurations, measure every metric against both ground truths")
-    a.add_argument("scene", nargs="+", help="scene names or TOML paths")
+    scene_args(a, many=True)
     a.add_argument("--subsets", default="1,4,7,10,13,16;all", help="';'-separated layer subsets (1-based) or 'all'")
     a.add_argument("--poly-orders", default="0-6", help="e.g. 0-6 or 1,3,5 (-1 = uncompressed)")
     a.add_argument("--sh-bands", help="e.g. 2-6 (default: the scene's)")
@@ -214,10 +142,8 @@ def add_commands(sub, scene_args, _load, _emit):
     a.add_argument("--no-speed", action="store_true", help="skip the path tracer's time-to-error curve")
     a.add_argument("--pt-max-spp", type=int, default=1024, help="largest spp of the time-to-error curve (from 1, doubling)")
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
-    a.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/study-SCENES)")
-    a.add_argument("--json", action="store_true"); a.add_argument("--quiet", action="store_true")
-    a.set_defaults(fn=lambda args: cmd_study(args, _load, _emit))
+    a.set_defaults(fn=cmd_study)
 
     a = sub.add_parser("tune", help="find the cheapest configuration that meets an error bound")
     scene_args(a)
@@ -229,24 +155,19 @@ def add_commands(sub, scene_args, _load, _emit):
     a.add_argument("--samples", default="32,128,512"); a.add_argument("--tau")
     a.add_argument("--gt-spp", type=int); a.add_argument("--resolution")
     a.add_argument("-o", "--output", metavar="DIR")
-    a.set_defaults(fn=lambda args: cmd_tune(args, _load, _emit))
-
-    a = sub.add_parser("check", help="CI regression thresholds on image error")
-    a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: thresholds.toml)")
-    a.add_argument("--json", action="store_true"); a.add_argument("--quiet", action="store_true")
-    a.set_defaults(fn=lambda args: cmd_check(args, _load, _emit))
+    a.set_defaults(fn=cmd_tune)
 
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
     a.add_argument("results", help="study folder (holding results.jsonl)")
     a.add_argument("-o", "--output", metavar="DIR", help="report folder (default: RESULTS/report)")
     a.add_argument("--stability", metavar="FILE", help="stability.json (default: RESULTS/stability/stability.json)")
-    a.add_argument("--json", action="store_true")
-    a.set_defaults(fn=lambda args: cmd_report(args, _load, _emit))
+    common_args(a, quiet=False)
+    a.set_defaults(fn=cmd_report)
 
     a = sub.add_parser("demo", help="the main job: default study + stability + report of the built-in scene")
     a.add_argument("--scene", default="sphere", help="scene (default: the built-in 'sphere')")
     a.add_argument("--gt-spp", type=int, default=256)
     a.add_argument("--res", type=int, default=64, help="image size of the study")
     a.add_argument("-o", "--output", metavar="DIR", help="folder (default: out/demo)")
-    a.add_argument("--json", action="store_true"); a.add_argument("--quiet", action="store_true")
-    a.set_defaults(fn=lambda args: cmd_demo(args, _load, _emit))
+    common_args(a)
+    a.set_defaults(fn=cmd_demo)

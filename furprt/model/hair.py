@@ -24,12 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rng import GOLD as _GOLD, mix32_dr, mix32_np, unit_float_dr, unit_float_np
+
 __all__ = ["HairParams", "density_dr", "density_np", "EDGE"]
 
 #: Soft edge of a hair's cross-section, as a fraction of the root radius.
 EDGE = 0.25
 _OFFSET = 1 << 20           # keeps cell indices positive before the unsigned hash
-_GOLD = 0x9E3779B9
 #: Fixed rotation (and offset) of the hair lattice, so that no axis-aligned surface runs along
 #: the cell walls (where the margin leaves no hair). Rows of an orthonormal matrix.
 _R = np.array([[0.8191520442889918, 0.3213938048432697, 0.4752789076292823],
@@ -65,18 +66,9 @@ class HairParams:
 
 # ------------------------------------------------------------------ Dr.Jit version
 
-def _mix_dr(x, dr, UInt32):
-    x = x ^ (x >> 16)
-    x = x * UInt32(0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = x * UInt32(0x846CA68B)
-    x = x ^ (x >> 16)
-    return x
-
-
 def density_dr(p, h, hp: HairParams):
     """rho at skin point ``p`` (mi.Point3f / Vector3f) and height ``h`` (mi.Float); in [0, 1]."""
-    from .jit import dr, mi
+    from ..jit import dr, mi
     Float, UInt32, Int32 = mi.Float, mi.UInt32, mi.Int32
     if hp.pattern == "uniform":
         return dr.select(h <= hp.length, Float(hp.coverage), Float(0.0))
@@ -90,11 +82,8 @@ def density_dr(p, h, hp: HairParams):
     cy = UInt32(Int32(fy) + _OFFSET)
     cz = UInt32(Int32(fz) + _OFFSET)
     key = (UInt32(hp.seed) * UInt32(_GOLD)) ^ (cx * UInt32(0x85EBCA6B)) ^ (cy * UInt32(0xC2B2AE35)) ^ (cz * UInt32(0x27D4EB2F))
-    key = _mix_dr(key, dr, UInt32)
-    u = []
-    for i in range(4):
-        hi = _mix_dr(key + UInt32((i + 1) * _GOLD & 0xFFFFFFFF), dr, UInt32)
-        u.append(Float(hi >> 8) * (1.0 / 16777216.0))
+    key = mix32_dr(key)
+    u = [unit_float_dr(mix32_dr(key + UInt32((i + 1) * _GOLD & 0xFFFFFFFF))) for i in range(4)]
     m = hp.margin
     dx = (qx - fx) - (m + (1 - 2 * m) * u[0])
     dy = (qy - fy) - (m + (1 - 2 * m) * u[1])
@@ -108,15 +97,6 @@ def density_dr(p, h, hp: HairParams):
 
 # ------------------------------------------------------------------ numpy version
 
-def _mix_np(x):
-    x = x ^ (x >> np.uint32(16))
-    x = x * np.uint32(0x7FEB352D)
-    x = x ^ (x >> np.uint32(15))
-    x = x * np.uint32(0x846CA68B)
-    x = x ^ (x >> np.uint32(16))
-    return x
-
-
 def density_np(p: np.ndarray, h, hp: HairParams) -> np.ndarray:
     """Plain-numpy rho for points ``p`` (n, 3) at heights ``h`` (n,) or scalar (float64)."""
     p = np.asarray(p, np.float64)
@@ -129,9 +109,8 @@ def density_np(p: np.ndarray, h, hp: HairParams) -> np.ndarray:
         c = (f.astype(np.int64) + _OFFSET).astype(np.uint32)
         key = (np.uint32(hp.seed) * np.uint32(_GOLD)) ^ (c[:, 0] * np.uint32(0x85EBCA6B)) \
             ^ (c[:, 1] * np.uint32(0xC2B2AE35)) ^ (c[:, 2] * np.uint32(0x27D4EB2F))
-        key = _mix_np(key)
-        u = [(_mix_np(key + np.uint32((i + 1) * _GOLD & 0xFFFFFFFF)) >> np.uint32(8)).astype(np.float64) / 16777216.0
-             for i in range(4)]
+        key = mix32_np(key)
+        u = [unit_float_np(mix32_np(key + np.uint32((i + 1) * _GOLD & 0xFFFFFFFF))) for i in range(4)]
     m = hp.margin
     feat = np.stack([m + (1 - 2 * m) * u[i] for i in range(3)], 1)
     dist = np.linalg.norm((q - f) - feat, axis=1) * hp.cell

@@ -11,7 +11,7 @@ __all__ = ["sensor_dict"]
 
 
 def sensor_dict(scene, spp: int = 1, resolution=None) -> dict:
-    from .jit import mi
+    from ..jit import mi
     c = scene.camera
     W, H = resolution or c.resolution
     return {

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .io import read_exr
+from ..errors import InputError
+from ..io import read_exr
 from .sh import rotation_matrix_y, sh_eval_np, window
 
 __all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap"]
@@ -63,7 +63,7 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
     Uses the emitter's own ``sample_direction`` (weight = radiance / pdf), so the result
     follows exactly the emitter the ground truth renders (orientation, sun, scale).
     """
-    from .jit import dr, mi
+    from ..jit import dr, mi
     s = mi.load_dict({"type": "independent"})
     s.seed(seed, n)
     it = dr.zeros(mi.Interaction3f, n)
@@ -93,13 +93,14 @@ class Lighting:
     @classmethod
     def from_scene(cls, scene) -> "Lighting":
         l = scene.lighting
-        rgb = load_envmap(l.path, l.clamp) if l.kind == "envmap" else None
+        path = scene.file("lighting.path") if l.kind == "envmap" else None
+        rgb = load_envmap(path, l.clamp) if path else None
         return cls(l.kind, rgb, np.asarray(l.radiance, np.float64), l.rotation, l.scale,
                    list(l.sun_direction), l.turbidity, l.path or l.kind)
 
     def emitter_dict(self) -> dict:
         """The Mitsuba emitter of this lighting (used by the ground truth)."""
-        from .jit import mi
+        from ..jit import mi
         rot = mi.ScalarTransform4f().rotate([0, 1, 0], self.rotation)
         if self.kind == "constant":
             return {"type": "constant", "radiance": {"type": "rgb", "value": (self.radiance * self.scale).tolist()}}
@@ -112,7 +113,7 @@ class Lighting:
                 "sun_scale": self.scale, "sky_scale": self.scale}
 
     def emitter(self):
-        from .jit import mi
+        from ..jit import mi
         return mi.load_dict(self.emitter_dict())
 
     def sh(self, bands: int, window_kind: str = "none", n_quadrature: int = 1 << 21) -> np.ndarray:

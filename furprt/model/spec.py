@@ -21,18 +21,24 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import SpecError
+from ..errors import SpecError
 
-__all__ = ["SCHEMA", "Scene", "load_scene", "scene_names", "SCENES_DIR", "PROJECT_ROOT",
-           "parse_override", "file_digest"]
+__all__ = ["SCHEMA", "Scene", "load_scene", "scene_names", "scene_file", "parse_override"]
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
-SCENES_DIR = PROJECT_ROOT / "scenes"
+
+def _scenes_dir():
+    """The built-in scenes: package data of ``furprt.scenes`` (read through importlib.resources)."""
+    from importlib.resources import files
+    try:
+        return files("furprt.scenes")
+    except ModuleNotFoundError:
+        raise SpecError("the package data 'furprt.scenes' is missing: this installation of furprt is "
+                        "incomplete; reinstall it (pip install --force-reinstall furprt)") from None
 
 
 @dataclass(frozen=True)
 class Field:
-    kind: str                      # int, float, bool, str, vec3, vec2i, rgb, rgb_or_list, intlist, path
+    kind: str                      # int, float, bool, str, vec3, vec2i, rgb, rgb_or_list, intlist, data
     default: Any
     doc: str
     lo: float | None = None
@@ -52,7 +58,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "kind": F("str", "sphere", "procedural 'plane' or 'sphere', or 'file'", choices=("plane", "sphere", "file")),
         "size": F("float", 2.0, "plane: side length; sphere: radius", lo=0, lo_open=True),
         "resolution": F("int", 11, "plane: vertices per side; sphere: latitude rings", lo=2, hi=2048),
-        "path": F("path", None, "mesh file (OBJ/PLY), for kind = 'file'", optional=True),
+        "path": F("data", None, "mesh for kind = 'file': a data registry key (`furprt data`) or an OBJ/PLY path",
+                  optional=True),
         "target_vertices": F("int", None, "decimate a file mesh to about this many vertices", lo=4, optional=True),
         "target_faces": F("int", None, "decimate a file mesh to this many faces", lo=4, optional=True),
         "normalize": F("bool", True, "file meshes: centre and scale to unit bounding radius"),
@@ -83,7 +90,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "lighting": {
         "kind": F("str", "constant", "'envmap' (lat-long EXR), 'constant' or 'sunsky'",
                   choices=("envmap", "constant", "sunsky")),
-        "path": F("path", None, "lat-long EXR file, for kind = 'envmap'", optional=True),
+        "path": F("data", None, "lat-long EXR for kind = 'envmap': a data registry key or a file path",
+                  optional=True),
         "radiance": F("rgb_any", [1.0, 1.0, 1.0], "constant: radiance (linear RGB)"),
         "rotation": F("float", 0.0, "rotation of the lighting about +y, degrees"),
         "scale": F("float", 1.0, "radiance scale", lo=0, lo_open=True),
@@ -172,9 +180,12 @@ def _coerce(f: Field, v, source, key, base_dir: Path):
         if f.choices and v not in f.choices:
             raise SpecError(f"{_where(source, key)}: expected one of {', '.join(map(repr, f.choices))}, got {v!r}")
         return v
-    if k == "path":
+    if k == "data":
         if not isinstance(v, str) or not v:
-            raise SpecError(f"{_where(source, key)}: expected a file path, got {v!r}")
+            raise SpecError(f"{_where(source, key)}: expected a data registry key or a file path, got {v!r}")
+        from ..data import is_key
+        if is_key(v):
+            return v
         p = Path(os.path.expanduser(v))
         if not p.is_absolute():
             p = (base_dir / p)
@@ -228,19 +239,6 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
-def file_digest(path: str, _cache: dict = {}) -> str:
-    """SHA-256 of a file's bytes (memoised by path, size and mtime)."""
-    st = os.stat(path)
-    k = (path, st.st_size, st.st_mtime_ns)
-    if k not in _cache:
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        _cache[k] = h.hexdigest()
-    return _cache[k]
-
-
 class Scene:
     """A validated scene: ``scene.fur.alpha`` style access, plus ``data`` (plain dict)."""
 
@@ -272,19 +270,45 @@ class Scene:
         for sec, vals in sections.items():
             raw.setdefault(sec, {}).update(vals)
         # paths in a validated scene are already absolute, so the base folder is never used
-        return _validate(raw, self.source + " (with overrides)", PROJECT_ROOT)
+        return _validate(raw, self.source + " (with overrides)", Path.cwd())
+
+    def file(self, name: str) -> str:
+        """Path of the data file a key such as ``'mesh.path'`` names: a registry key is fetched
+        (and verified) through :mod:`furprt.data`, a path is returned as it is."""
+        sec, _, k = name.partition(".")
+        v = self.data[sec][k]
+        if v is None:
+            raise SpecError(f"{self.source}: key '{name}' is not set")
+        from ..data import fetch, is_key
+        return str(fetch(v)) if is_key(v) else v
+
+    def data_keys(self) -> dict[str, str]:
+        """``{'mesh.path': 'stanford-bunny', ...}``: the registry keys this scene uses (where they apply)."""
+        from ..data import is_key
+        out = {}
+        if self.data["mesh"]["kind"] == "file" and is_key(self.data["mesh"]["path"]):
+            out["mesh.path"] = self.data["mesh"]["path"]
+        if self.data["lighting"]["kind"] == "envmap" and is_key(self.data["lighting"]["path"]):
+            out["lighting.path"] = self.data["lighting"]["path"]
+        return out
 
     def hash(self, keys: tuple[str, ...] | None = None) -> str:
-        """Content hash of the scene (or of some sections), including referenced files' bytes."""
+        """Content hash of the scene (or of some sections), including referenced files' bytes
+        (a registry key contributes its registered SHA-256, so no file need be present)."""
+        from ..data import entry, is_key
+        from ..io import file_digest
         d = {k: v for k, v in self.data.items() if keys is None or k in keys}
         files = {}
         for sec, fields in SCHEMA.items():
             if keys is not None and sec not in keys:
                 continue
             for k, f in fields.items():
-                if f.kind == "path" and d.get(sec, {}).get(k):
+                if f.kind == "data" and d.get(sec, {}).get(k):
                     p = d[sec][k]
-                    files[f"{sec}.{k}"] = file_digest(p) if os.path.isfile(p) else "missing"
+                    if is_key(p):
+                        files[f"{sec}.{k}"] = entry(p).sha256
+                    else:
+                        files[f"{sec}.{k}"] = file_digest(p) if os.path.isfile(p) else "missing"
         blob = json.dumps({"spec": d, "files": files}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -325,12 +349,14 @@ def _validate(raw: dict, source: str, base_dir: Path) -> Scene:
     m, fur, mat, light = out["mesh"], out["fur"], out["materials"], out["lighting"]
     if m["kind"] == "file" and not m["path"]:
         raise SpecError(f"{source}: key 'mesh.path': required when mesh.kind = 'file'")
-    if m["kind"] == "file" and not os.path.isfile(m["path"]):
-        raise SpecError(f"{source}: key 'mesh.path': file not found: {m['path']}")
+    if m["kind"] == "file" and not _is_key(m["path"]) and not os.path.isfile(m["path"]):
+        raise SpecError(f"{source}: key 'mesh.path': file not found: {m['path']} (nor a data registry key: "
+                        f"{_keys()})")
     if light["kind"] == "envmap" and not light["path"]:
         raise SpecError(f"{source}: key 'lighting.path': required when lighting.kind = 'envmap'")
-    if light["kind"] == "envmap" and not os.path.isfile(light["path"]):
-        raise SpecError(f"{source}: key 'lighting.path': file not found: {light['path']}")
+    if light["kind"] == "envmap" and not _is_key(light["path"]) and not os.path.isfile(light["path"]):
+        raise SpecError(f"{source}: key 'lighting.path': file not found: {light['path']} (nor a data registry key: "
+                        f"{_keys()})")
     K = fur["layers"]
     fa = mat["fur_albedo"]
     if isinstance(fa[0], list):
@@ -360,8 +386,24 @@ def _validate(raw: dict, source: str, base_dir: Path) -> Scene:
     return Scene(out, source)
 
 
+def _is_key(v) -> bool:
+    from ..data import is_key
+    return is_key(v)
+
+
+def _keys() -> str:
+    from ..data import REGISTRY
+    return ", ".join(sorted(REGISTRY))
+
+
 def scene_names() -> list[str]:
-    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+    """Names of the built-in scenes (package data ``furprt.scenes``)."""
+    return sorted(p.name[:-5] for p in _scenes_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def scene_file(name: str):
+    """The TOML text source of a built-in scene, as an importlib.resources Traversable."""
+    return _scenes_dir() / f"{name}.toml"
 
 
 def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
@@ -370,14 +412,18 @@ def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None =
     ``overrides`` is a dict ``{'fur.alpha': 20}`` or a list of ``'fur.alpha=20'`` strings.
     """
     p = Path(name_or_path)
+    builtin = False
     if not p.suffix and not p.exists():
-        p = SCENES_DIR / f"{name_or_path}.toml"
+        if name_or_path in scene_names():
+            p, builtin = scene_file(name_or_path), True
     if not p.is_file():
         raise SpecError(f"scene {name_or_path!r}: no such file; built-in scenes: {', '.join(scene_names())}")
     try:
         raw = tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise SpecError(f"{p}: not valid TOML: {e}") from None
+    source = f"scene '{name_or_path}'" if builtin else str(p)
+    base_dir = Path.cwd() if builtin else p.parent
     if isinstance(overrides, list):
         overrides = dict(parse_override(o) for o in overrides)
     for key, value in (overrides or {}).items():
@@ -388,7 +434,7 @@ def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None =
             raise SpecError(f"override {key!r}: unknown section '{sec}'; valid sections: {', '.join(SCHEMA)}")
         if k not in SCHEMA[sec]:
             raise SpecError(f"override {key!r}: unknown key; valid keys in [{sec}]: {', '.join(SCHEMA[sec])}")
-        if isinstance(value, str) and SCHEMA[sec][k].kind == "path":
+        if isinstance(value, str) and SCHEMA[sec][k].kind == "data" and not _is_key(value):
             value = str(Path(os.path.expanduser(value)).resolve())  # CLI paths are relative to the cwd
         raw.setdefault(sec, {})[k] = value
-    return _validate(raw, str(p), p.parent)
+    return _validate(raw, source, base_dir)

@@ -68,21 +68,21 @@ class FurGeometry:
 
     def skin_scene(self):
         """A Mitsuba scene holding only the skin (visibility V)."""
-        from .jit import mi
+        from ..jit import mi
         if getattr(self, "_skin_scene", None) is None:
             self._skin_scene = mi.load_dict({"type": "scene", "skin": self.mitsuba_skin()})
         return self._skin_scene
 
     def fur_scene(self):
         """A Mitsuba scene holding only the fur mesh (crossings for traced tau and compositing)."""
-        from .jit import mi
+        from ..jit import mi
         if getattr(self, "_fur_scene", None) is None:
             self._fur_scene = mi.load_dict({"type": "scene", "fur": self.mitsuba_fur()})
         return self._fur_scene
 
 
 def _mi_mesh(name, V, N, F, bsdf=None):
-    from .jit import mi
+    from ..jit import mi
     props = mi.Properties()
     if bsdf is not None:
         props["bsdf"] = bsdf

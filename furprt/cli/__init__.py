@@ -1,0 +1,158 @@
+"""``furprt`` command line (the library raises; only this package exits).
+
+Every command has ``--help``, ``--version``, ``--json`` (a machine-readable summary on stdout,
+and under ``--json`` an error is a JSON object ``{"error", "kind", "hint"}``) and ``--quiet``
+(no progress bars). Commands on a scene take SCENE (a built-in name or a TOML path),
+``--set SECTION.KEY=VALUE`` overrides and the shortcuts ``--envmap`` and ``--mesh``.
+
+Exit codes: 0 ok; 1 a bound was exceeded or nothing was found; 2 bad input; 3 a problem of
+the environment (no usable LLVM, data missing while offline); 70 an internal error (the
+traceback goes to a log file whose path is printed); 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from ..errors import EXIT_INTERNAL, EXIT_OK, FurprtError
+
+__all__ = ["main", "build_parser", "scene_args", "common_args", "load_scene_args", "emit"]
+
+
+def _version() -> str:
+    from .. import __version__
+    return f"furprt {__version__}"
+
+
+def common_args(p: argparse.ArgumentParser, *, quiet: bool = True):
+    """``--json``, ``--version`` (and ``--quiet``) on a (sub)command."""
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout (errors too)")
+    if quiet:
+        p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--version", action="version", version=_version())
+
+
+def scene_args(p: argparse.ArgumentParser, *, many: bool = False):
+    """SCENE, ``--set``, ``--envmap``, ``--mesh``, plus :func:`common_args`."""
+    if many:
+        p.add_argument("scene", nargs="+", help="scene names (see `furprt scenes`) or paths to TOML files")
+    else:
+        p.add_argument("scene", help="scene name (see `furprt scenes`) or path to a TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value (repeatable), e.g. --set fur.alpha=20")
+    p.add_argument("--envmap", metavar="PATH_OR_KEY",
+                   help="shortcut for --set lighting.kind=envmap --set lighting.path=PATH_OR_KEY")
+    p.add_argument("--mesh", metavar="PATH_OR_KEY", help="shortcut for --set mesh.kind=file --set mesh.path=PATH_OR_KEY")
+    common_args(p)
+
+
+def overrides_of(args) -> dict:
+    """The scene overrides of ``--set``, ``--envmap`` and ``--mesh`` as a dict."""
+    from ..model.spec import parse_override
+    ov = dict(parse_override(o) for o in args.overrides)
+    if getattr(args, "envmap", None):
+        ov["lighting.kind"] = "envmap"
+        ov["lighting.path"] = args.envmap
+    if getattr(args, "mesh", None):
+        ov["mesh.kind"] = "file"
+        ov["mesh.path"] = args.mesh
+    return ov
+
+
+def load_scene_args(args, name=None):
+    """The scene of ``args`` (or ``name``) with the command line's overrides applied."""
+    from ..model.spec import load_scene
+    return load_scene(name or args.scene, overrides_of(args))
+
+
+def emit(args, summary, human: str):
+    """Print ``summary`` as JSON under ``--json``, else the human-readable text."""
+    if getattr(args, "json", False):
+        print(json.dumps(summary, indent=2, sort_keys=True, default=str))
+    else:
+        print(human)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with usage errors as a JSON object when ``--json`` is on the command line."""
+
+    def error(self, message):
+        if "--json" in sys.argv[1:] or "--json" in (getattr(self, "_furprt_argv", None) or []):
+            print(json.dumps({"error": f"{self.prog}: {message}", "kind": "usage",
+                              "hint": f"see `{self.prog} --help`"}))
+            self.exit(2)
+        super().error(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="furprt", description="Validation harness for real-time fur rendering: shells + PRT "
+                "(Dr.Jit) against Mitsuba 3 path-traced ground truth.",
+                epilog="exit codes: 0 ok, 1 bound exceeded or nothing found, 2 bad input, 3 environment "
+                       "(no usable LLVM, missing data offline), 70 internal error")
+    p.add_argument("--version", action="version", version=_version())
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from . import check, data, render, study
+    render.add_commands(sub)
+    study.add_commands(sub)
+    check.add_commands(sub)
+    data.add_commands(sub)
+    return p
+
+
+def _log_internal(exc: BaseException) -> str:
+    """Write the traceback of an internal error to a log file; returns its path."""
+    from ..cache import cache_root
+    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    name = f"furprt-error-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+    for folder in (cache_root() / "logs", Path(os.environ.get("TMPDIR", "/tmp"))):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            p = folder / name
+            p.write_text(" ".join(sys.argv) + "\n\n" + text)
+            return str(p)
+        except OSError:
+            continue
+    return "(no writable folder for the log; traceback follows)\n" + text
+
+
+def _report_error(args, message: str, kind: str, hint: str = ""):
+    if getattr(args, "json", False):
+        print(json.dumps({"error": message, "kind": kind, "hint": hint}))
+    print(f"furprt: error: {message}" + (f"\n  hint: {hint}" if hint else ""), file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    """Run the CLI; returns the exit code."""
+    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser._furprt_argv = argv
+    for a in parser._subparsers._group_actions[0].choices.values():
+        a._furprt_argv = argv
+    args = parser.parse_args(argv)
+    try:
+        rc = args.fn(args)
+        return EXIT_OK if rc is None else int(rc)
+    except FurprtError as e:
+        _report_error(args, str(e), e.kind, e.hint)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("furprt: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:            # the reader went away (`furprt ... | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except Exception as e:    # an internal error: log the traceback, say where
+        log = _log_internal(e)
+        _report_error(args, f"internal error: {type(e).__name__}: {e}", "internal",
+                      f"this is a bug in furprt; the traceback is in {log}")
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

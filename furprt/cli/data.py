@@ -1,0 +1,70 @@
+"""``furprt data [fetch]`` and ``furprt cache info|clear``: the data registry and the cache."""
+from __future__ import annotations
+
+import shutil
+
+from . import common_args, emit
+
+__all__ = ["add_commands"]
+
+
+def _table(rows):
+    lines = [f"{'key':22s} {'where':12s} {'file':24s} path or URL"]
+    for r in rows:
+        lines.append(f"{r['key']:22s} {r['where']:12s} {r['file']:24s} {r['path'] or r['url']}")
+    return "\n".join(lines)
+
+
+def cmd_data(args):
+    from ..data import entry, fetch, status
+    if args.action == "fetch":
+        keys = args.keys or [r["key"] for r in status()]
+        for k in keys:
+            entry(k)                                   # an unknown key fails before any download
+        for k in keys:
+            fetch(k, progress=not args.quiet)
+    rows = status()
+    if args.keys:
+        rows = [r for r in rows if r["key"] in args.keys]
+    emit(args, rows, _table(rows))
+    if args.action == "list" and args.check and any(r["where"] in ("missing", "invalid") for r in rows):
+        return 1
+
+
+def _size(p):
+    return sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) if p.is_dir() else 0
+
+
+def cmd_cache(args):
+    from ..cache import cache_root
+    root = cache_root()
+    kinds = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    if args.action == "clear":
+        which = args.kinds or [k for k in kinds if k != "data" or args.all]
+        for k in which:
+            shutil.rmtree(root / k, ignore_errors=True)
+        info = {"root": str(root), "cleared": which}
+        emit(args, info, f"cleared {', '.join(which) or 'nothing'} in {root}"
+                         + ("" if args.all or "data" in which else " (downloaded data kept; --all removes it)"))
+        return
+    info = {"root": str(root), "entries": {k: {"bytes": _size(root / k),
+                                             "items": sum(1 for _ in (root / k).iterdir())} for k in kinds}}
+    lines = [f"cache: {root}"] + [f"  {k:14s} {v['items']:6d} items {v['bytes'] / 1e6:10.1f} MB"
+                                  for k, v in info["entries"].items()]
+    emit(args, info, "\n".join(lines))
+
+
+def add_commands(sub):
+    a = sub.add_parser("data", help="list the registry's data files and where each was found; `data fetch` fetches")
+    a.add_argument("action", nargs="?", choices=("list", "fetch"), default="list")
+    a.add_argument("keys", nargs="*", help="registry keys (default: all)")
+    a.add_argument("--check", action="store_true", help="exit 1 when a file is missing or invalid")
+    common_args(a)
+    a.set_defaults(fn=cmd_data)
+
+    a = sub.add_parser("cache", help="the cache folder (FURPRT_CACHE or the user's cache folder): info or clear")
+    a.add_argument("action", choices=("info", "clear"))
+    a.add_argument("kinds", nargs="*", help="parts to clear (groundtruth, meshes, data, ...; default: all but data)")
+    a.add_argument("--all", action="store_true", help="clear downloaded data too")
+    common_args(a, quiet=False)
+    a.set_defaults(fn=cmd_cache)

@@ -1,0 +1,71 @@
+"""Crossing optics and materials of the fur, defined once for the method and the ground truth.
+
+* A ray crossing a fur triangle (shell or fin) of slab thickness d where the hair density is
+  rho passes with probability T = exp(-alpha * od), the crossing's optical depth being
+  od = rho d / |cos theta| ('physical': theta from the triangle's geometric normal, the path
+  length through a slab) or od = rho d ('mask': the real-time renderer's alpha texture).
+* Layers are numbered k = 0..K-1 here (the paper's 1..K); a fur point at height h belongs to
+  layer round(h / d), clipped to 0..K-1.
+* The albedo of layer k ramps linearly from ``fur_albedo`` (root, k = 0) to
+  ``fur_albedo_tip`` (k = K - 1), or is given per layer. The method keeps the ramp as a colour
+  basis (root and tip weights per layer) so colours can change after the bake.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["EPS_COS", "crossing_optical_depth", "crossing_transmittance", "layer_index", "layer_index_np",
+           "colour_basis", "albedo_table"]
+
+#: Smallest |cos theta| of a crossing (a grazing crossing's path length is capped at d / EPS_COS).
+EPS_COS = 1e-4
+
+
+def crossing_optical_depth(rho, thickness, cos_abs, opacity: str):
+    """Optical depth (without alpha) of one fur crossing; Dr.Jit or numpy arrays."""
+    if opacity == "mask":
+        return rho * thickness
+    if isinstance(cos_abs, np.ndarray) or np.isscalar(cos_abs):
+        return rho * thickness / np.maximum(cos_abs, EPS_COS)
+    from ..jit import dr
+    return rho * thickness / dr.maximum(cos_abs, EPS_COS)
+
+
+def crossing_transmittance(alpha, rho, thickness, cos_abs, opacity: str):
+    """Probability that a ray passes one fur crossing: exp(-alpha * optical depth) (Dr.Jit)."""
+    from ..jit import dr
+    return dr.exp(-alpha * crossing_optical_depth(rho, thickness, cos_abs, opacity))
+
+
+def layer_index(h, d: float, K: int):
+    """Layer k (``mi.UInt32``) of a fur point at height ``h`` (``mi.Float``): round(h / d) in 0..K-1."""
+    from ..jit import dr, mi
+    return mi.UInt32(dr.clip(dr.round(h / d), 0, K - 1))
+
+
+def layer_index_np(h, d: float, K: int) -> np.ndarray:
+    """numpy twin of :func:`layer_index` (int64)."""
+    return np.clip(np.rint(np.asarray(h) / d), 0, K - 1).astype(np.int64)
+
+
+def colour_basis(scene):
+    """Colour basis of the fur albedo: (names, per-layer weights (B, K), colours (B, 3)).
+
+    The albedo of layer k is ``sum_b weights[b, k] * colours[b]``: one basis 'fur' for a
+    constant albedo, 'fur_root' and 'fur_tip' for the linear ramp, or one per layer.
+    """
+    m = scene.materials
+    K = scene.fur.layers
+    fa = np.asarray(m.fur_albedo, np.float64)
+    if fa.ndim == 2:
+        return [f"layer{k + 1}" for k in range(K)], np.eye(K), fa
+    if m.fur_albedo_tip is None:
+        return ["fur"], np.ones((1, K)), fa[None]
+    t = np.arange(K) / max(K - 1, 1)
+    return ["fur_root", "fur_tip"], np.stack([1 - t, t]), np.stack([fa, np.asarray(m.fur_albedo_tip, np.float64)])
+
+
+def albedo_table(scene) -> np.ndarray:
+    """Albedo (K, 3) of every layer k = 0..K-1 (from :func:`colour_basis`)."""
+    _, w, c = colour_basis(scene)
+    return w.T @ c
