@@ -5,7 +5,16 @@ import io
 
 import numpy as np
 
-__all__ = ["to_srgb8", "png_bytes", "save_png", "false_colour"]
+__all__ = ["LUMINANCE", "luminance", "to_srgb8", "png_bytes", "save_png", "false_colour"]
+
+#: Rec. 709 / sRGB weights of linear RGB for the luminance Y (the z-tests' scalar).
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+
+
+def luminance(img: np.ndarray) -> np.ndarray:
+    """Luminance Y = 0.2126 R + 0.7152 G + 0.0722 B of linear RGB (..., 3) -> (...)."""
+    a = np.asarray(img, np.float64)
+    return a[..., 0] * LUMINANCE[0] + a[..., 1] * LUMINANCE[1] + a[..., 2] * LUMINANCE[2]
 
 
 def to_srgb8(img: np.ndarray, exposure: float = 0.0) -> np.ndarray:

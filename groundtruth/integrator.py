@@ -1,11 +1,15 @@
-"""``momentrgb``: wraps an integrator and records each sample's RGB and squared RGB as AOVs.
+"""``momentrgb``: wraps an integrator and records each sample's RGB, squared RGB and squared
+luminance as AOVs.
 
 With a box reconstruction filter every sample lands in exactly one pixel, so the film holds
 the per-pixel mean m1 and second moment m2, and the variance of the pixel mean is
-(m2 - m1^2) / spp. (Mitsuba's own ``moment`` integrator records XYZ, not RGB.)
+(m2 - m1^2) / spp; the luminance's own second moment gives the variance of the pixel's
+luminance with the channels' covariance included (Y = ``furprt.imaging.LUMINANCE`` . RGB).
+(Mitsuba's own ``moment`` integrator records XYZ, not RGB.)
 """
 from __future__ import annotations
 
+from furprt.imaging import LUMINANCE
 from furprt.jit import mi
 
 __all__ = ["MomentRGB"]
@@ -18,10 +22,11 @@ class MomentRGB(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         L, valid, _ = self.nested.sample(scene, sampler, ray, medium, active)
-        return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z]
+        Y = L.x * LUMINANCE[0] + L.y * LUMINANCE[1] + L.z * LUMINANCE[2]
+        return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z, Y * Y]
 
     def aov_names(self):
-        return ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B"]
+        return ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B", "m2.Y"]
 
     def to_string(self):
         return f"MomentRGB[{self.nested}]"

@@ -20,6 +20,7 @@ import numpy as np
 
 from furprt.cache import Cache
 from furprt.errors import ParameterError
+from furprt.imaging import luminance
 from furprt.io import read_exr, write_exr
 from furprt.provenance import versions
 
@@ -29,13 +30,14 @@ __all__ = ["GroundTruth", "render_groundtruth", "gt_cache_key", "relative_noise"
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
-_GT_FORMAT = 3
+_GT_FORMAT = 4
 
 
 @dataclass
 class GroundTruth:
     mean: np.ndarray          # (H, W, 3) linear RGB
     variance: np.ndarray      # (H, W, 3) variance of the pixel mean
+    variance_lum: np.ndarray  # (H, W) variance of the pixel mean's luminance (channel covariance included)
     meta: dict
     mean_path: Path
     variance_path: Path
@@ -74,23 +76,26 @@ def _render_passes(scene, mode, spp, seed, resolution, progress):
     passes = max(1, min(scene.groundtruth.passes, spp))
     per = [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
     mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution)
-    s1 = s2 = None
+    s1 = s2 = s2y = None
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=spp, desc=f"ground truth {scene.name} [{mode}]", unit="spp", leave=False)
     for i, n in enumerate(per):
         img = np.asarray(mi.render(mscene, spp=n, seed=seed * 7919 + i), np.float64)
-        m1, m2 = img[..., 3:6], img[..., 6:9]
+        m1, m2, m2y = img[..., 3:6], img[..., 6:9], img[..., 9]
         s1 = m1 * n if s1 is None else s1 + m1 * n
         s2 = m2 * n if s2 is None else s2 + m2 * n
+        s2y = m2y * n if s2y is None else s2y + m2y * n
         if bar:
             bar.update(n)
     if bar:
         bar.close()
     mean = s1 / spp
     var = np.maximum(s2 / spp - mean * mean, 0.0) / spp
-    return mean.astype(np.float32), var.astype(np.float32)
+    Y = luminance(mean)
+    var_y = np.maximum(s2y / spp - Y * Y, 0.0) / spp
+    return mean.astype(np.float32), var.astype(np.float32), var_y.astype(np.float32)
 
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
@@ -106,19 +111,22 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
 
     def make(tmp: Path):
         t0 = time.perf_counter()
-        mean, var = _render_passes(scene, mode, spp, seed, resolution, progress)
+        mean, var, var_y = _render_passes(scene, mode, spp, seed, resolution, progress)
         dt = time.perf_counter() - t0
         meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "spp": spp, "seed": seed,
                 "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(dt, 4),
                 "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB"}
         write_exr(tmp / "mean.exr", mean, meta)
         write_exr(tmp / "variance.exr", var, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
+        write_exr(tmp / "variance-luminance.exr", var_y,
+                  dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
         return meta
 
     cache = Cache("groundtruth")
     folder, man, hit = cache.get_or_make(key, make, refresh=refresh)
     mean, _ = read_exr(folder / "mean.exr")
     var, _ = read_exr(folder / "variance.exr")
+    var_y = read_exr(folder / "variance-luminance.exr")[0][..., 0]
     mp, vp = folder / "mean.exr", folder / "variance.exr"
     if out_dir is not None:
         out = Path(out_dir); out.mkdir(parents=True, exist_ok=True)
@@ -128,4 +136,4 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
             shutil.copyfile(src, tmp)
             tmp.replace(dst)
         mp, vp = out / f"{stem}-mean.exr", out / f"{stem}-variance.exr"
-    return GroundTruth(mean, var, man["meta"], mp, vp, hit)
+    return GroundTruth(mean, var, var_y, man["meta"], mp, vp, hit)
