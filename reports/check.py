@@ -1,117 +1,295 @@
-"""CI regression thresholds: render at CI size, compare with bounds, fail loudly.
+"""CI regression thresholds: render at CI size, compare with a stored baseline, fail loudly.
 
 ``thresholds.toml`` holds ``[[check]]`` tables::
 
     [[check]]
-    name = "plane-paper"                 # shown in the table
+    name = "plane-paper-config"          # shown in the table, key of the baseline
     scene = "plane-121"
-    set = { "camera.resolution" = [32, 32] }
+    set = { "camera.resolution" = [32, 32] }   # scene overrides
     gt_spp = 64
     config = { subset = "1,4,7,10,13,16", poly_order = 3, sh_bands = 4, samples = 128, tau = "planar" }
-    bounds = { direct_rmse = 0.02, direct_z_pass = 0.5 }
+    metrics = ["direct_rmse", "direct_relmse"]   # bounded relative to the baseline
+    margin = 0.10                        # bound = baseline x (1 + margin), see below
+    bounds = { direct_z_pass = 0.99 }    # absolute bounds (optional)
 
-A bound is an upper bound, except for metrics where larger is better (psnr, ssim, z_pass),
-where it is a lower bound. ``margin`` is how far inside the bound the value is (negative:
-exceeded by that much).
+Every metric is the noise-corrected value over the object's pixels (both images' noise
+removed, :mod:`furprt.reports.metrics`). A baseline (``furprt check --update-baseline``)
+stores each check's values with their standard errors and provenance (commit, versions,
+scene hash, seeds, spp). The bound of a squared-error metric (rmse is bounded as MSE, relmse
+as itself) is baseline + max(margin x baseline, 3 sqrt(2) SE): the margin can never be set
+below what noise explains at 3 sigma (two independent renders of the same size, each with
+the baseline's standard error); the margin used is shown. A bound in ``bounds`` is absolute:
+an upper bound, or a lower bound for metrics where larger is better (psnr, ssim, z_pass).
+A check whose scene needs data that is not present is skipped, with the reason.
 """
 from __future__ import annotations
 
+import math
 import tempfile
+import time
 import tomllib
 from pathlib import Path
 
-import numpy as np
+from furprt.errors import ParameterError, SpecError
 
-from furprt.errors import SpecError
+from .metrics import CORRECTED, HIGHER_IS_BETTER, METRICS
 
-from .metrics import HIGHER_IS_BETTER, METRICS
+__all__ = ["load_thresholds", "run_checks", "default_thresholds", "default_baseline", "load_baseline",
+           "write_baseline", "NOISE_SIGMAS"]
 
-__all__ = ["load_thresholds", "run_checks", "DEFAULT_THRESHOLDS"]
+NOISE_SIGMAS = 3.0
+_CFG_KEYS = {"subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "window", "pixel_samples",
+             "seed"}
+_CHECK_KEYS = {"name", "scene", "set", "gt_spp", "config", "metrics", "margin", "bounds", "groups"}
 
-def _default_thresholds() -> Path:
+
+def default_thresholds() -> Path:
+    """The thresholds shipped with furprt (package data ``furprt.reports/thresholds.toml``)."""
     from importlib.resources import files
     return Path(str(files("furprt.reports") / "thresholds.toml"))
 
 
-DEFAULT_THRESHOLDS = _default_thresholds()
-_CFG_KEYS = {"subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "window"}
+def default_baseline(thresholds: Path) -> Path:
+    """The baseline file beside a thresholds file: ``<stem>.baseline.json``."""
+    thresholds = Path(thresholds)
+    return thresholds.with_name(thresholds.stem + ".baseline.json")
+
+
+def _metric_name(b, where):
+    mode, _, m = b.partition("_")
+    if mode not in ("direct", "full") or m not in METRICS:
+        raise SpecError(f"{where}: '{b}': expected direct_METRIC or full_METRIC with METRIC one of "
+                        f"{', '.join(METRICS)}")
+    return mode, m
 
 
 def load_thresholds(path) -> list[dict]:
+    """The validated ``[[check]]`` tables of a thresholds file."""
     path = Path(path)
     if not path.is_file():
         raise SpecError(f"{path}: thresholds file not found")
     try:
         doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise SpecError(f"{path}: not valid TOML: {e}") from None
     checks = doc.get("check")
     if not isinstance(checks, list) or not checks:
         raise SpecError(f"{path}: expected one or more [[check]] tables")
+    names = set()
     for i, c in enumerate(checks):
-        for k in ("scene", "config", "bounds"):
+        where = f"{path}: check {i + 1}"
+        bad = set(c) - _CHECK_KEYS
+        if bad:
+            raise SpecError(f"{where}: unknown keys {sorted(bad)}; valid: {sorted(_CHECK_KEYS)}")
+        for k in ("scene", "config"):
             if k not in c:
-                raise SpecError(f"{path}: check {i + 1}: key '{k}' is required")
+                raise SpecError(f"{where}: key '{k}' is required")
+        c.setdefault("name", f"check{i + 1}")
+        if c["name"] in names:
+            raise SpecError(f"{where}: name {c['name']!r} is used twice")
+        names.add(c["name"])
         bad = set(c["config"]) - _CFG_KEYS
         if bad:
-            raise SpecError(f"{path}: check {i + 1}: unknown config keys {sorted(bad)}; valid: {sorted(_CFG_KEYS)}")
+            raise SpecError(f"{where}: unknown config keys {sorted(bad)}; valid: {sorted(_CFG_KEYS)}")
+        c.setdefault("metrics", [])
+        c.setdefault("bounds", {})
+        if not c["metrics"] and not c["bounds"]:
+            raise SpecError(f"{where}: give 'metrics' (relative to the baseline) or 'bounds' (absolute)")
+        for m in c["metrics"]:
+            _, name = _metric_name(m, where)
+            if name not in CORRECTED or name == "psnr":
+                raise SpecError(f"{where}: metric '{m}': baseline-relative bounds are for noise-corrected error "
+                                f"metrics ({', '.join(sorted(CORRECTED - {'psnr'}))}); use 'bounds' for {name}")
         for b, v in c["bounds"].items():
-            mode, _, m = b.partition("_")
-            if mode not in ("direct", "full") or m not in METRICS:
-                raise SpecError(f"{path}: check {i + 1}: bound '{b}': expected direct_METRIC or full_METRIC with "
-                                f"METRIC one of {', '.join(METRICS)}")
-            if not isinstance(v, (int, float)):
-                raise SpecError(f"{path}: check {i + 1}: bound '{b}': expected a number, got {v!r}")
+            _metric_name(b, where)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise SpecError(f"{where}: bound '{b}': expected a number, got {v!r}")
+        m = c.get("margin", 0.10)
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or m < 0:
+            raise SpecError(f"{where}: margin: expected a number >= 0, got {m!r}")
+        c["margin"] = float(m)
     return checks
 
 
-def run_checks(path=DEFAULT_THRESHOLDS, progress=False) -> tuple[list[dict], Path | None]:
-    from .study import Config, Study, _SceneState, evaluate_config
-    from furprt.io import write_exr
-    from furprt.imaging import false_colour, save_png, to_srgb8
-    table, failed_dir = [], None
-    for i, c in enumerate(load_thresholds(path)):
-        modes = tuple(sorted({b.split("_", 1)[0] for b in c["bounds"]}))
-        st = Study([c["scene"]], out=tempfile.mkdtemp(prefix="furprt-check-"), gt_spp=c.get("gt_spp"),
-                   resolution=c.get("resolution"), pixel_samples=c.get("pixel_samples", 4), modes=modes,
-                   overrides=c.get("set", {}), progress=progress)
-        from furprt.model.spec import load_scene
-        sc = load_scene(c["scene"], st.overrides)
-        cfgd = dict(subset="all", poly_order=sc.prt.poly_order, sh_bands=sc.prt.sh_bands, samples=sc.prt.samples,
-                    tau=sc.prt.tau, alpha=sc.fur.alpha)
-        if sc.prt.subset:
-            cfgd["subset"] = ",".join(map(str, sc.prt.subset))
-        cfgd.update(c["config"])
-        if isinstance(cfgd["subset"], list):
-            cfgd["subset"] = ",".join(map(str, cfgd["subset"]))
-        cfg = Config(c["scene"], str(cfgd["subset"]), int(cfgd["poly_order"]), int(cfgd["sh_bands"]),
-                     int(cfgd["samples"]), float(cfgd["alpha"]), cfgd["tau"], cfgd.get("transfer_at", "vertices"),
-                     cfgd.get("window", "none"))
-        state = _SceneState(st, c["scene"], cfg.alpha)
-        row, img = evaluate_config(state, cfg, cfg.sh_bands, modes, frames=1)
-        ok_all = True
-        for b, bound in c["bounds"].items():
-            v = row[b]
-            m = b.split("_", 1)[1]
-            if m in HIGHER_IS_BETTER:
-                ok, margin = v >= bound, v - bound
-            else:
-                ok, margin = v <= bound, bound - v
-            ok_all &= bool(ok)
-            table.append({"check": c.get("name", f"check{i + 1}"), "metric": b, "value": v, "bound": bound,
-                          "margin": margin, "ok": bool(ok), "noise_floor": row.get(b + "_floor")})
-        if not ok_all:
-            failed_dir = failed_dir or Path(tempfile.mkdtemp(prefix="furprt-check-failed-"))
-            name = c.get("name", f"check{i + 1}")
-            gt = state.gt[modes[0]]
-            from furprt.provenance import versions
-            meta = {"check": name, "config": cfg.__dict__, "scene_hash": state.scene.hash(), "gt_spp": gt.spp,
-                    "gt_seed": state.scene.groundtruth.seed, "versions": versions()}
-            write_exr(failed_dir / f"{name}-prt.exr", img, meta)
-            write_exr(failed_dir / f"{name}-gt.exr", gt.mean, meta)
-            err = np.abs(img - gt.mean).mean(-1)
-            write_exr(failed_dir / f"{name}-error.exr", err, dict(meta, quantity="|PRT - GT| averaged over RGB"))
-            s = max(float(np.percentile(gt.mean, 99)), 1e-6)
-            save_png(failed_dir / f"{name}.png", np.concatenate(
-                [to_srgb8(gt.mean / s), to_srgb8(img / s), (false_colour(err) * 255).astype(np.uint8)], 1))
-    return table, failed_dir
+def load_baseline(path) -> dict:
+    """The stored baseline ({check name: {...}}), or {} when there is none."""
+    import json
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise SpecError(f"{path}: not a readable baseline ({e}); delete it and run `furprt check --update-baseline`") \
+            from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("checks"), dict):
+        raise SpecError(f"{path}: not a furprt baseline (expected an object with 'checks')")
+    return doc["checks"]
+
+
+def write_baseline(path, results: list[dict], previous: dict | None = None) -> Path:
+    """Store the measured values of ``results`` as the new baseline (with provenance)."""
+    from furprt.io import atomic_write_json
+    from furprt.provenance import git_commit, machine, versions
+    checks = dict(previous or {})
+    for r in results:
+        if r["status"] == "skipped":
+            continue
+        checks[r["check"]] = {"values": r["measured"], "provenance": dict(r["meta"], commit=git_commit(),
+                                                                             versions=versions(),
+                                                                             machine=machine()["cpu"],
+                                                                             date=time.strftime("%Y-%m-%d %H:%M:%S"))}
+    return atomic_write_json(path, {"format": 1, "checks": checks})
+
+
+def _sq(name, v):
+    """A metric value in the space its bound lives in (RMSE -> MSE)."""
+    return None if v is None else (v * v if name == "rmse" else v)
+
+
+def _sq_value(mv: dict, name: str) -> float:
+    """The corrected value in its bound's space; for RMSE the corrected MSE itself (may be < 0)."""
+    return mv["mse_corrected"] if name == "rmse" else mv["corrected"]
+
+
+def _bound_row(key, mv_now: dict, base: dict | None, margin: float) -> dict:
+    name = key.split("_", 1)[1]
+    val, se = mv_now["corrected"], mv_now["se_sq"]
+    row = {"metric": key, "value": val, "display": mv_now["display"], "noise_floor": mv_now["noise_floor"],
+           "kind": "baseline"}
+    if base is None:
+        row.update(bound=float("nan"), baseline=None, margin=float("nan"), ok=False, margin_used=None,
+                   note="no baseline: run `furprt check --update-baseline`")
+        return row
+    b, bse = base["corrected"], base["se_sq"]
+    b_sq = _sq_value(base, name)
+    noise = NOISE_SIGMAS * math.sqrt(2.0) * bse
+    extra = max(margin * max(b_sq, 0.0), noise)
+    bound_sq = max(b_sq, 0.0) + extra
+    bound = math.sqrt(bound_sq) if name == "rmse" else bound_sq
+    now_sq = _sq_value(mv_now, name)
+    ok = now_sq <= bound_sq
+    used = extra / b_sq if b_sq > 0 else float("inf")
+    row.update(bound=bound, baseline=b, margin=bound - val, ok=bool(ok), margin_used=used,
+               margin_asked=margin, noise_margin=(noise / b_sq if b_sq > 0 else float("inf")),
+               note=(f"bound = baseline + max({margin:.0%} of baseline, {NOISE_SIGMAS:g} sigma of noise)"
+                     + (" (noise-limited)" if noise > margin * max(b_sq, 0.0) else "")))
+    return row
+
+
+def _abs_row(key, mv_now: dict, bound: float) -> dict:
+    name = key.split("_", 1)[1]
+    v = mv_now["best"]
+    hib = name in HIGHER_IS_BETTER
+    ok = v >= bound if hib else v <= bound
+    return {"metric": key, "value": v, "display": mv_now["display"], "bound": bound, "baseline": None,
+            "margin": (v - bound) if hib else (bound - v), "ok": bool(ok), "noise_floor": mv_now["noise_floor"],
+            "kind": "absolute", "note": "lower bound" if hib else "upper bound"}
+
+
+def _measured(row, key) -> dict:
+    """The fields of one metric of a study row that a check and a baseline use."""
+    name = key.split("_", 1)[1]
+    corr = row.get(f"{key}_corrected")
+    se = row.get(f"{key}_se")
+    se_sq = row[f"{key}_mse_se"] if name == "rmse" else se
+    best = corr if corr is not None else row[key]
+    return {"value": row[key], "corrected": best, "se": se, "se_sq": se_sq, "best": best,
+            "mse_corrected": row.get(f"{key}_mse_corrected"),
+            "noise_floor": row.get(f"{key}_floor"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
+            "at_floor": bool(row.get(f"{key}_at_floor", False))}
+
+
+def _missing_data(scene_name, overrides) -> list[str]:
+    from furprt.data import locate
+    from furprt.model.spec import load_scene
+    sc = load_scene(scene_name, overrides)
+    return [k for k in sc.data_keys().values() if locate(k)[0] is None]
+
+
+def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
+               work_dir=None) -> list[dict]:
+    """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
+
+    Parameters
+    ----------
+    path : thresholds TOML (default: :func:`default_thresholds`).
+    baseline : baseline JSON (default: beside the thresholds); missing -> baseline bounds fail.
+    seed : offsets every seed (ground truth, transfer directions, pixel jitter): a new seed
+        changes only the noise.
+    only : names of the checks to run (default: all).
+    work_dir : folder for the studies (default: a temporary folder, removed afterwards).
+    """
+    from .config import Config
+    from .study import Study
+    from . import layout
+    from .metrics import Image
+    path = Path(path or default_thresholds())
+    checks = load_thresholds(path)
+    if only:
+        unknown = set(only) - {c["name"] for c in checks}
+        if unknown:
+            raise ParameterError(f"unknown check names {sorted(unknown)}; {path} has {[c['name'] for c in checks]}")
+        checks = [c for c in checks if c["name"] in only]
+    base_path = Path(baseline) if baseline else default_baseline(path)
+    base = load_baseline(base_path)
+    results = []
+    tmp = None
+    if work_dir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="furprt-check-")
+        work_dir = tmp.name
+    try:
+        for c in checks:
+            name = c["name"]
+            ov = dict(c.get("set", {}))
+            missing = _missing_data(c["scene"], ov)
+            if missing:
+                results.append({"check": name, "scene": c["scene"], "status": "skipped",
+                                "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
+                                "rows": [], "images": None, "meta": {}, "measured": {}})
+                continue
+            if seed:
+                from furprt.model.spec import load_scene
+                sc = load_scene(c["scene"], ov)
+                ov["groundtruth.seed"] = sc.groundtruth.seed + seed
+            modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
+            cfgd = dict(c["config"])
+            if "seed" in cfgd or seed:
+                from furprt.model.spec import load_scene
+                ov["prt.seed"] = int(cfgd.pop("seed", load_scene(c["scene"], ov).prt.seed)) + seed
+            st = Study([c["scene"]], out=Path(work_dir) / name, gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
+                       progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
+                       **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
+                           "poly_orders" if k == "poly_order" else "taus" if k == "tau" else
+                           "windows" if k == "window" else k): [v] for k, v in cfgd.items()})
+            rows = st.run()
+            r = rows[0]
+            if r["status"] != "ok":
+                raise ParameterError(f"{path}: check {name!r}: {r['status']}")
+            cfg = Config.from_row(r)
+            table, measured = [], {}
+            for key in c["metrics"]:
+                mv = _measured(r, key)
+                measured[key] = mv
+                table.append(_bound_row(key, mv, (base.get(name) or {}).get("values", {}).get(key), c["margin"]))
+            for key, bound in c["bounds"].items():
+                mv = _measured(r, key)
+                measured[key] = mv
+                table.append(_abs_row(key, mv, float(bound)))
+            ok = all(x["ok"] for x in table)
+            timg = layout.load_image(layout.config_image(st.out, r["key"]))
+            gimg = layout.load_image(layout.gt_image(st.out, r["gt_hash"], modes[0]))
+            from .metrics import object_mask
+            images = {"test": timg.mean, "reference": gimg.mean, "ref_var": gimg.var, "test_var": timg.var,
+                      "ref_var_lum": gimg.var_lum, "test_var_lum": timg.var_lum,
+                      "mask": object_mask(Image(timg.mean, timg.var, timg.var_lum, timg.coverage), gimg)}
+            meta = {"check": name, "scene": c["scene"], "scene_hash": r["scene_hash"], "gt_hash": r["gt_hash"],
+                    "gt_spp": r["gt_spp"], "gt_seed": r["gt_seed"], "gt_integrator": r["gt_integrator"],
+                    "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed,
+                    "object_pixels": r.get(f"{modes[0]}_object_pixels")}
+            results.append({"check": name, "scene": c["scene"], "status": "ok" if ok else "failed", "reason": None,
+                            "rows": table, "images": images, "meta": meta, "measured": measured})
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return results

@@ -1,28 +1,36 @@
 """HTML accuracy report: one self-contained folder that opens from file:// with no network.
 
 ``write_report(study_folder, out_folder)`` reads a study (results, images, speed curve, error
-budget, Fig. 3 data, stability summary) and writes ``index.html`` plus ``report.js`` and
-``report.css`` (shipped in the folder; no CDN). Charts are inline SVG made with matplotlib;
-comparison images are float data drawn on canvases, so the exposure slider is a true exposure
-change of the linear images. Every user-provided string is HTML-escaped.
+budget, Fig. 3 data, stability summary; file names from :mod:`furprt.reports.layout`) and
+writes ``index.html`` plus ``report.js`` and ``report.css`` (package data, no CDN). Charts are
+inline SVG made with matplotlib; comparison images are float data drawn on canvases, so the
+exposure slider is a true exposure change of the linear images. Every error figure says what
+it is (object pixels, against which ground truth, both images' noise) and a value that noise
+cannot resolve is shown as "at the noise floor (< X)". Every user-provided string is escaped.
 """
 from __future__ import annotations
 
 import base64
-import re
 import html
 import io
 import json
+import math
+import re
 from pathlib import Path
 
 import numpy as np
 
-from furprt.imaging import false_colour, png_bytes, to_srgb8
-from furprt.io import atomic_write_text, load_npz_checked
+from furprt.imaging import false_colour, luminance, png_bytes, to_srgb8
+from furprt.io import atomic_write_bytes, atomic_write_text
 
+from . import layout
 from .results import ResultsTable
 
 __all__ = ["write_report"]
+
+E = html.escape
+PAPER_SUBSET = "1,4,7,10,13,16"
+
 
 def _asset(name: str) -> bytes:
     """A report asset (package data of ``furprt.reports``)."""
@@ -33,8 +41,6 @@ def _asset(name: str) -> bytes:
         from furprt.errors import EnvironmentProblem
         raise EnvironmentProblem(f"the report asset {name!r} is missing from this installation of furprt "
                                  f"(package data furprt.reports/assets); reinstall furprt") from None
-E = html.escape
-PAPER_SUBSET = "1,4,7,10,13,16"
 
 
 def _svg(fig) -> str:
@@ -43,8 +49,7 @@ def _svg(fig) -> str:
     import matplotlib.pyplot as plt
     plt.close(fig)
     s = buf.getvalue()
-    s = re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
-    return s
+    return re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
 
 
 def _fig(w=5.4, h=3.4):
@@ -57,27 +62,51 @@ def _fig(w=5.4, h=3.4):
 
 
 def _err(r, mode="direct"):
+    """Corrected RMSE of a row (at the noise floor: its upper limit)."""
+    if r.get(f"{mode}_rmse_at_floor"):
+        return r.get(f"{mode}_rmse_upper")
     return r.get(f"{mode}_rmse_corrected", r.get(f"{mode}_rmse"))
 
 
+def _disp(r, key):
+    d = r.get(f"{key}_display")
+    if d is not None:
+        return E(str(d))
+    return _fmt(r.get(key))
+
+
 def _fmt(v):
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     if isinstance(v, float):
         if v != v:
             return "nan"
         return f"{v:.4g}"
+    if v is None:
+        return ""
     return E(str(v))
 
 
 def _slice(rows):
     """Rows at one setting of the parameters other than subset and order: the largest SH order
-    and sample count, and the most common tau / alpha / window (so the lines do not zigzag)."""
+    and sample count, and the most common tau / alpha / window / transfer mode."""
     from collections import Counter
     if not rows:
         return rows, ""
-    b = max(r["sh_bands"] for r in rows); s = max(r["samples"] for r in rows)
-    common = {k: Counter(r[k] for r in rows).most_common(1)[0][0] for k in ("tau", "alpha", "window", "scene", "transfer_at")}
+    b = max(r["sh_bands"] for r in rows)
+    s = max(r["samples"] for r in rows)
+    common = {k: Counter(r[k] for r in rows).most_common(1)[0][0] for k in ("tau", "alpha", "window", "scene",
+                                                                            "transfer_at")}
     out = [r for r in rows if r["sh_bands"] == b and r["samples"] == s and all(r[k] == v for k, v in common.items())]
-    return out, f"{b} bands, {s} samples, tau {common['tau']}, alpha {common['alpha']:g}"
+    return out, f"{b} bands, {s} samples, tau {common['tau']}, alpha {common['alpha']:g}, {common['transfer_at']}"
+
+
+def _floor_marks(ax, xs, rows):
+    """Hollow markers for values at the noise floor (their upper limit is plotted)."""
+    fx = [x for x, r in zip(xs, rows) if r.get("direct_rmse_at_floor")]
+    fy = [_err(r) for r in rows if r.get("direct_rmse_at_floor")]
+    if fx:
+        ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8, label="at noise floor (upper limit)")
 
 
 def _chart_poly(rows):
@@ -87,13 +116,18 @@ def _chart_poly(rows):
         rs = sorted((r for r in rows if r["subset"] == sub and r["poly_order"] >= 0), key=lambda r: r["poly_order"])
         if rs:
             ax.plot([r["poly_order"] for r in rs], [_err(r) for r in rs], "o-", label=f"subset {sub}")
+            _floor_marks(ax, [r["poly_order"] for r in rs], rs)
         nc = [r for r in rows if r["subset"] == sub and r["poly_order"] < 0]
         if nc:
             ax.axhline(_err(nc[0]), ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "k")
-    fl = [r["direct_rmse_floor"] for r in rows]
-    ax.axhline(np.mean(fl), color="grey", ls="--", lw=1, label="GT noise floor")
-    ax.set_xlabel("polynomial order"); ax.set_ylabel("RMSE vs direct GT (noise-corrected)")
-    ax.set_title(f"error against polynomial order (dotted: uncompressed)\n{label}", fontsize=9); ax.legend(fontsize=7)
+    if rows:
+        se = [math.sqrt(2 * r["direct_rmse_mse_se"]) for r in rows if r.get("direct_rmse_mse_se")]
+        if se:
+            ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1, label="noise floor of the corrected RMSE")
+    ax.set_xlabel("polynomial order")
+    ax.set_ylabel("RMSE vs direct GT (object px, noise-corrected)")
+    ax.set_title(f"error against polynomial order (dotted: no polynomial)\n{label}", fontsize=9)
+    ax.legend(fontsize=7)
     return _svg(fig)
 
 
@@ -104,29 +138,46 @@ def _chart_subset(rows, K):
         rs = [r for r in rows if r["poly_order"] == order]
         xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
         o = np.argsort(xs)
-        ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs])[o], "o-", label="uncompressed" if order < 0 else f"order {order}")
-    ax.set_xlabel("layers in the subset"); ax.set_ylabel("RMSE vs direct GT"); ax.set_title(f"error against subset size\n{label}", fontsize=9)
+        ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs], float)[o], "o-",
+                label="no polynomial" if order < 0 else f"order {order}")
+    ax.set_xlabel("layers in the subset")
+    ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
+    ax.set_title(f"error against subset size\n{label}", fontsize=9)
     ax.legend(fontsize=7)
     return _svg(fig)
 
 
 def _chart_bytes(rows):
+    rs = [r for r in rows if r.get("bytes") == r.get("bytes") and r.get("bytes")]
     fig, ax = _fig()
-    sc = ax.scatter([r["bytes"] for r in rows], [_err(r) for r in rows], c=[r["sh_bands"] for r in rows], cmap="viridis")
-    fig.colorbar(sc, ax=ax, label="SH bands")
-    ax.set_xscale("log"); ax.set_xlabel("stored bytes"); ax.set_ylabel("RMSE vs direct GT"); ax.set_title("bytes against error")
+    if rs:
+        sc = ax.scatter([r["bytes"] for r in rs], [_err(r) for r in rs], c=[r["sh_bands"] for r in rs], cmap="viridis")
+        fig.colorbar(sc, ax=ax, label="SH bands")
+        ax.set_xscale("log")
+    ax.set_xlabel("stored bytes")
+    ax.set_ylabel("RMSE vs direct GT (corrected)")
+    ax.set_title("bytes against error")
     return _svg(fig)
 
 
-def _chart_speed(rows, speed):
-    fig, ax = _fig()
-    for scene, curve in speed.items():
-        ax.plot([c["time_s"] for c in curve], [c["error_corrected"] for c in curve], "k.-", label=f"path tracer ({scene})")
+def _chart_speed(speed):
+    fig, ax = _fig(5.8, 3.8)
+    for scene, doc in speed.items():
+        curve = doc["curve"]
+        ax.plot([c["time_s"] for c in curve], [c["error"] for c in curve], "k.-", label=f"path tracer ({scene})")
         for c in curve:
-            ax.annotate(f"{c['spp']}", (c["time_s"], c["error_corrected"]), fontsize=6)
-    ax.scatter([r["relight_ms"] / 1e3 for r in rows], [_err(r) for r in rows], c="C1", label="PRT frame", zorder=3)
-    ax.set_xscale("log"); ax.set_yscale("log"); ax.set_xlabel("time per image (s)"); ax.set_ylabel("RMSE vs reference")
-    ax.set_title("speed against accuracy"); ax.legend(fontsize=7)
+            ax.annotate(f"{c['spp']}", (c["time_s"], c["error"]), fontsize=6)
+        rows = list(doc["rows"].values())
+        for cost, mk, col in (("fixed_view", "o", "C1"), ("new_view", "s", "C2"), ("first_image", "^", "C3")):
+            pts = [(s[cost]["prt_time_s"], s["prt_error"]) for s in rows if s[cost]["prt_time_s"] and s["prt_error"]]
+            if pts:
+                ax.scatter(*zip(*pts), marker=mk, c=col, label=f"PRT {cost.replace('_', ' ')}", zorder=3, s=18)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("time per image (s)")
+    ax.set_ylabel("RMSE vs reference (object px)")
+    ax.set_title("speed against accuracy")
+    ax.legend(fontsize=7)
     return _svg(fig)
 
 
@@ -138,16 +189,28 @@ def _chart_fig3(fig3):
     ax.plot(sub, [fig3["layers"][s - 1] for s in sub], "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
     for order, vals in fig3["fits"].items():
         ax.plot(k, vals, "-", label=f"order {order}")
-    ax.set_xlabel("layer (1 = skin)"); ax.set_ylabel(f"transfer M_{fig3['coeff']} of vertex {fig3['vertex']}")
-    ax.set_title("paper Fig. 3 re-made: transfer over the layers"); ax.legend(fontsize=7)
+    ax.set_xlabel("layer (1 = skin)")
+    ax.set_ylabel(f"transfer M_{fig3['coeff']} of vertex {fig3['vertex']}")
+    ax.set_title("paper Fig. 3 re-made: transfer over the layers")
+    ax.legend(fontsize=7)
     return _svg(fig)
 
 
 def _chart_budget(budget):
-    fig, ax = _fig(5.4, 3.0)
-    b = [x for x in budget if x["approximation"] != "configuration"]
-    ax.barh([x["approximation"] for x in b], [x["explained"] for x in b], color=["C0" if x["explained"] >= 0 else "C3" for x in b])
-    ax.set_xlabel("error removed by turning it off (RMSE)"); ax.set_title("error budget")
+    rows = [a for a in budget["approximations"] if a["status"] != "not applicable"]
+    fig, ax = _fig(5.8, 3.2)
+    names = [a["approximation"] for a in rows] + ["residual (all off)"]
+    vals = [a["shapley"] for a in rows] + [budget["residual_mse"]]
+    errs = [a["shapley_se"] for a in rows] + [budget["residual_mse_se"]]
+    y = np.arange(len(names))
+    ax.barh(y, vals, xerr=errs, color=["C0" if v >= 0 else "C3" for v in vals], alpha=0.85, label="Shapley share")
+    oat = [a["one_at_a_time"] for a in rows] + [float("nan")]
+    ax.plot(oat, y, "kx", label="one at a time")
+    ax.set_yticks(y, names)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("share of the squared error (MSE, noise-corrected)")
+    ax.set_title(f"error budget: total MSE {budget['total_mse']:.3g} (RMSE {budget['total_rmse']:.3g})", fontsize=9)
+    ax.legend(fontsize=7)
     return _svg(fig)
 
 
@@ -161,28 +224,34 @@ def _png_uri(rgb) -> str:
     return "data:image/png;base64," + base64.b64encode(png_bytes(rgb)).decode()
 
 
-def _comparisons(folder, picks):
-    from .metrics import flip_map
+def _comparisons(folder, picks, out):
+    from .metrics import flip_exposure, flip_map, object_mask, z_map
     data, blocks = {}, []
     for label, r in picks:
-        d = load_npz_checked(folder / "images" / f"{r['key']}.npz")
-        g = load_npz_checked(folder / "images" / f"gt-{r['scene']}-a{r['alpha']:g}-direct.npz")
-        if d is None or g is None:
+        t = layout.load_image(layout.config_image(folder, r["key"]))
+        g = layout.load_image(layout.gt_image(folder, r["gt_hash"], "direct"))
+        if t is None or g is None:
             continue
-        prt, gt = d["prt"], g["mean"]
-        norm = 1.0 / max(float(np.percentile(gt, 99)), 1e-6)
-        diff = np.abs(prt - gt).mean(-1)
-        fm = flip_map(prt, gt)
+        prt, gt = t.mean, g.mean
+        mask = object_mask(t, g)
+        norm = 1.0 / max(float(np.percentile(gt[mask], 99)) if mask.any() else 0.0, 1e-6)
+        diff = np.abs(luminance(prt) - luminance(gt))
+        exp = flip_exposure(gt[mask])
+        fm = flip_map(prt, gt, exp)
+        z = np.abs(z_map(t, g)) * mask
         data[r["key"]] = {"gt": _img_payload(gt, norm), "prt": _img_payload(prt, norm)}
-        cap = (f"{E(label)}: {E(r.get('scene_name', r['scene']))}, subset {E(r['subset'])}, order {r['poly_order']}, {r['sh_bands']} bands, "
-               f"{r['samples']} samples, tau {E(r['tau'])}, RMSE {_fmt(_err(r))}, FLIP {_fmt(r.get('direct_flip'))}")
+        cap = (f"{E(label)}: {E(r.get('scene_name', r['scene']))}, subset {E(r['subset'])}, order {r['poly_order']}, "
+               f"{r['sh_bands']} bands, {r['samples']} samples, tau {E(r['tau'])}, {E(r['transfer_at'])}: "
+               f"RMSE {_disp(r, 'direct_rmse')} over {r.get('direct_object_pixels', '?')} object pixels, "
+               f"FLIP {_fmt(r.get('direct_flip'))} (exposures {exp['startExposure']:.2f}..{exp['stopExposure']:.2f})")
         blocks.append(f"""<div class="compare" data-key="{E(r['key'])}" data-showing="gt"><p>{cap}</p><div class="imgs">
 <div><div class="viewport"><div class="zoomable"><canvas data-img="ab"></canvas></div></div><div class="cap ab-label">A: ground truth</div>
 <button class="ab-button">toggle A/B (key T)</button></div>
 <div><div class="viewport"><div class="zoomable"><canvas data-img="gt"></canvas></div></div><div class="cap">ground truth (direct)</div></div>
 <div><div class="viewport"><div class="zoomable"><canvas data-img="prt"></canvas></div></div><div class="cap">PRT</div></div>
-<div><div class="viewport"><div class="zoomable"><img alt="difference" src="{_png_uri(false_colour(diff))}"></div></div><div class="cap">|difference| (magma)</div></div>
-<div><div class="viewport"><div class="zoomable"><img alt="FLIP" src="{_png_uri(false_colour(fm, 1.0))}"></div></div><div class="cap">FLIP map (0..1)</div></div>
+<div><div class="viewport"><div class="zoomable"><img alt="difference" src="{_png_uri(false_colour(diff))}"></div></div><div class="cap">|luminance difference| (magma, 99th pct)</div></div>
+<div><div class="viewport"><div class="zoomable"><img class="flip" alt="FLIP" data-h="{fm.shape[0]}" data-w="{fm.shape[1]}" src="{_png_uri(false_colour(fm, 1.0))}"></div></div><div class="cap">FLIP map (0..1)</div></div>
+<div><div class="viewport"><div class="zoomable"><img alt="z" src="{_png_uri(false_colour(z, 6.0))}"></div></div><div class="cap">|z| on luminance (0..6; 3 = 3 sigma)</div></div>
 </div></div>""")
     return data, "\n".join(blocks)
 
@@ -190,17 +259,22 @@ def _comparisons(folder, picks):
 def _stability_section(stab, out):
     if not stab:
         return "<p>No stability study in these results (run <code>furprt study --stability SCENE</code>).</p>"
-    parts = [f"<p>Failure bounds: RMSE &gt; {stab['error_bound_relative']} of the object's mean radiance, condition number &gt; "
-             f"{stab['condition_bound']:g}, any NaN/Inf, any negative radiance. Click a cell for its image.</p>"]
+    parts = [f"<p>Failure bounds: corrected RMSE over the object &gt; {stab['error_bound_relative']} of the object's "
+             f"mean radiance, condition number &gt; {stab['condition_bound']:g}, any NaN/Inf, any negative radiance. "
+             f"Click a cell for its image.</p>"]
     imgdir = out / "stability-images"
     imgdir.mkdir(exist_ok=True)
     for case, c in stab["cases"].items():
         rows = c["rows"]
-        param = c["param"]
-        pcol = {"alpha": "alpha", "sh_bands": "sh_bands", "poly_order": "poly_order", "samples": "samples",
-                "tau": "tau"}[param]
+        pcol = c["param"]
         vals = sorted({r[pcol] for r in rows}, key=lambda v: (isinstance(v, str), v))
-        var = lambda r: f"{r['subset']} / {r['window']}" if case == "sh_ringing" else (f"subset {r['subset']}" if case == "poly_overfit" else r["tau"] if case != "tau_curved" else "tau")
+
+        def var(r):
+            if case == "sh_ringing":
+                return f"{r['subset']} / {r['window']}"
+            if case == "poly_overfit":
+                return f"subset {r['subset']}"
+            return "tau" if case == "tau_curved" else r["tau"]
         variants = sorted({var(r) for r in rows})
         head = "".join(f"<th>{E(str(v))}</th>" for v in vals)
         body = []
@@ -209,27 +283,125 @@ def _stability_section(stab, out):
             for v in vals:
                 rs = [r for r in rows if r[pcol] == v and var(r) == vr]
                 if not rs:
-                    cells.append("<td></td>"); continue
+                    cells.append("<td></td>")
+                    continue
                 r = rs[0]
                 fl = r.get("failures", [])
                 cls = "invalid" if "invalid" in fl else ("fail" if fl else "pass")
                 txt = ", ".join(fl) if fl else "ok"
                 link = ""
-                src = Path(r.get("_folder", "")) / "images" / f"{r['key']}.npz"
-                d = load_npz_checked(src) if r.get("status") == "ok" else None
-                if d is not None:
+                im = layout.load_image(layout.config_image(Path(stab["folders"][case]), r["key"])) \
+                    if r.get("status") == "ok" else None
+                if im is not None:
                     p = imgdir / f"{case}-{r['key']}.png"
-                    a = d["prt"]; s = max(float(np.nanpercentile(np.abs(a), 99)), 1e-6)
-                    p.write_bytes(png_bytes(to_srgb8(np.nan_to_num(a) / s)))
+                    a = im.mean
+                    s = max(float(np.nanpercentile(np.abs(a), 99)), 1e-6)
+                    atomic_write_bytes(p, png_bytes(to_srgb8(np.nan_to_num(a) / s)))
                     link = f' <a href="stability-images/{E(p.name)}">img</a>'
-                e = r.get("direct_rmse_corrected")
-                cells.append(f'<td class="{cls}" title="{E(str(r.get("status")))}">{E(txt)}<br>{_fmt(e) if e is not None else ""}{link}</td>')
+                cells.append(f'<td class="{cls}" title="{E(str(r.get("status")))}">{E(txt)}<br>'
+                             f'{_disp(r, "direct_rmse") if r.get("status") == "ok" else ""}{link}</td>')
             body.append(f"<tr><th>{E(str(vr))}</th>{''.join(cells)}</tr>")
-        parts.append(f"<h3>{E(case)} (swept: {E(param)})</h3><table class='heat'><tr><th></th>{head}</tr>{''.join(body)}</table>")
+        parts.append(f"<h3>{E(case)} (swept: {E(pcol)})</h3><table class='heat'><tr><th></th>{head}</tr>"
+                     f"{''.join(body)}</table>")
+    return "\n".join(parts)
+
+
+def _budget_section(budget):
+    if not budget:
+        return "<p>No error budget in these results.</p>"
+    rows = []
+    for a in budget["approximations"]:
+        if a["status"] == "not applicable":
+            rows.append(f"<tr><td>{E(a['approximation'])}</td><td>not applicable</td><td colspan=5>{E(a.get('why', ''))}"
+                        f"</td></tr>")
+            continue
+        share = a["shapley"] / budget["total_mse"] if budget["total_mse"] > 0 else float("nan")
+        rows.append(f"<tr><td>{E(a['approximation'])}</td><td>{E(a['status'])}: {E(a['off'])}</td>"
+                    f"<td>{_fmt(a['shapley'])} ± {_fmt(a['shapley_se'])}{' (at noise floor)' if a.get('at_floor') else ''}"
+                    f"</td><td>{share:.0%}</td><td>{_fmt(a['one_at_a_time'])}</td><td>{_fmt(a['interaction'])}</td></tr>")
+    rows.append(f"<tr><td>residual (every approximation off)</td><td>{E(budget['residual_note'])}</td>"
+                f"<td>{_fmt(budget['residual_mse'])} ± {_fmt(budget['residual_mse_se'])}</td><td></td><td></td><td></td></tr>")
+    rows.append(f"<tr><th>total</th><td>Shapley shares + residual = total (check: {budget['sum_check']:.2g})</td>"
+                f"<th>{_fmt(budget['total_mse'])} ± {_fmt(budget['total_mse_se'])}</th><td>100%</td><td></td><td></td></tr>")
+    ir = budget.get("interreflection") or {}
+    extra = ""
+    if ir:
+        extra = (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
+                 f"(multiple-scattering) ground truth against the direct one, MSE {_fmt(ir['mse'])}, RMSE "
+                 f"{E(ir['display'])}; full/direct mean ratio {ir['mean_full_over_direct']:.3f}.</p>")
+    return (f"<p>{E(budget['quantity'])}, at {budget['resolution'][0]}x{budget['resolution'][1]} "
+            f"({budget['object_pixels']} object pixels, ground truth {budget['gt_spp']} spp), configuration "
+            f"<code>{E(json.dumps(budget['config']))}</code>. Every approximation is switched on and off in all "
+            f"{2 ** sum(a['status'] != 'not applicable' for a in budget['approximations'])} combinations; the Shapley "
+            f"shares add up to the total exactly. 'One at a time' = error removed by switching only that one off; "
+            f"interaction = Shapley share minus it. Standard errors: bootstrap over pixels.</p>"
+            f"<table class='summary'><tr><th>approximation</th><th>off means</th><th>Shapley share (MSE)</th>"
+            f"<th>of total</th><th>one at a time</th><th>interaction</th></tr>{''.join(rows)}</table>"
+            f"<div class='chart'>{_chart_budget(budget)}</div>{extra}")
+
+
+def _speed_section(speed, rows):
+    if not speed:
+        return "<p>No speed measurement in these results.</p>"
+    parts = []
+    for scene, doc in speed.items():
+        pts = "".join(f"<tr><td>{c['spp']}</td><td>{c['time_s']:.3g}</td><td>{c['error']:.4g}"
+                      f"{' (at noise floor)' if c['at_floor'] else ''}</td><td>{c['predicted_error']:.4g}</td></tr>"
+                      for c in doc["curve"])
+        parts.append(f"<h3>{E(scene)}</h3><p>Path tracer: the reference's own renderer at 1..{doc['curve_top_spp']} "
+                     f"spp (a quarter of the reference's {doc['reference_spp']} spp), every point kept; error = RMSE "
+                     f"over object pixels with the reference's noise removed. {E(doc['note'])}</p>"
+                     f"<table class='summary'><tr><th>spp</th><th>time (s)</th><th>error</th><th>its own noise "
+                     f"predicts</th></tr>{pts}</table>")
+        body = []
+        by_key = {r["key"]: r for r in rows}
+        for key, s in doc["rows"].items():
+            r = by_key.get(key)
+            if r is None:
+                continue
+            cells = []
+            for cost in ("fixed_view", "new_view", "first_image"):
+                x = s[cost]
+                if x["speedup"] != x["speedup"]:
+                    cells.append("<td>n/a</td>")
+                    continue
+                mark = " (extrapolated)" if x["extrapolated"] else ""
+                low = " &ge; " if s["prt_error_at_floor"] else ""
+                cells.append(f"<td>{low}{x['speedup']:.3g}{mark}<br><small>[{x['low']:.2g}, {x['high']:.2g}]; PRT "
+                             f"{x['prt_time_s'] * 1e3:.3g} ms</small></td>")
+            body.append(f"<tr><td>{E(r['subset'])}</td><td>{r['poly_order']}</td><td>{r['sh_bands']}</td>"
+                        f"<td>{r['samples']}</td><td>{E(r['tau'])}</td><td>{_disp(r, 'direct_rmse')}</td>"
+                        f"<td>{s['pt_time']['time_s']:.3g}</td>{''.join(cells)}</tr>")
+        parts.append("<table class='summary sortable'><thead><tr><th>subset</th><th>order</th><th>bands</th><th>samples"
+                     "</th><th>tau</th><th>PRT error</th><th>path tracer s to equal error</th><th>speedup, fixed view "
+                     "(relight only)</th><th>speedup, new view (march + bake + frame)</th><th>speedup, first image "
+                     "(+ precompute)</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>")
     return "\n".join(parts)
 
 
 def write_report(folder, out, *, stability=None) -> Path:
+    """Write the HTML report of a study folder.
+
+    Parameters
+    ----------
+    folder : the study folder (``results.jsonl`` and the files of :mod:`furprt.reports.layout`).
+    out : the report folder (created; ``index.html``, ``report.js``, ``report.css``, images).
+    stability : a ``stability.json`` (default: the study's ``stability/stability.json``).
+
+    Returns
+    -------
+    Path of ``index.html``.
+
+    Examples
+    --------
+    >>> import furprt
+    >>> d = getfixture("tmp_path")
+    >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
+    ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    >>> _ = st.run()
+    >>> furprt.write_report(d, d / "report").name
+    'index.html'
+    """
     folder, out = Path(folder), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows_all = ResultsTable(folder).rows()
@@ -237,83 +409,80 @@ def write_report(folder, out, *, stability=None) -> Path:
     if not rows:
         from furprt.errors import InputError
         raise InputError(f"{folder}: no successful study rows to report")
+
     def load(name):
         p = folder / name
         return json.loads(p.read_text()) if p.is_file() else None
-    meta = load("study.json") or {}
-    speed = load("speed.json") or {}
-    budget = load("budget.json")
-    fig3 = load("fig3.json")
-    stab_path = Path(stability) if stability else folder / "stability" / "stability.json"
+    meta = load(layout.STUDY_JSON) or {}
+    speed = load(layout.SPEED_JSON) or {}
+    budget = load(layout.BUDGET_JSON)
+    fig3 = load(layout.FIG3_JSON)
+    stab_path = Path(stability) if stability else folder / layout.STABILITY / "stability.json"
     stab = json.loads(stab_path.read_text()) if stab_path.is_file() else None
     if stab:
-        for c in stab["cases"].values():
-            for r in c["rows"]:
-                r["_folder"] = str(stab_path.parent / next(k for k, v in stab["cases"].items() if v is c))
-    # picks
-    best = min(rows, key=_err)
-    paper = [r for r in rows if r["subset"] == PAPER_SUBSET and r["poly_order"] == 3]
-    worst = max(rows, key=_err)
+        stab["folders"] = {k: str(stab_path.parent / k) for k in stab["cases"]}
+    best = min(rows, key=lambda r: _err(r) if _err(r) is not None else float("inf"))
+    paper = [r for r in rows if r["subset"] == PAPER_SUBSET and r["poly_order"] == 3 and r["transfer_at"] == "vertices"]
+    worst = max(rows, key=lambda r: _err(r) if _err(r) is not None else -1)
     picks = [("best", best)] + ([("paper's configuration", paper[0])] if paper else []) + [("worst", worst)]
-    data, comparisons = _comparisons(folder, picks)
+    data, comparisons = _comparisons(folder, picks, out)
     K = rows[0].get("K", 16)
     charts = [_chart_poly(rows), _chart_subset(rows, K), _chart_bytes(rows)]
     if speed:
-        charts.append(_chart_speed(rows, speed))
+        charts.append(_chart_speed(speed))
     if fig3:
         charts.append(_chart_fig3(fig3))
-    # speedups
-    from .analysis import equal_error_speedup
-    for r in rows:
-        curve = speed.get(r["scene"])
-        if curve:
-            s = equal_error_speedup(curve, _err(r), r["relight_ms"] / 1e3)
-            r["equal_error_speedup"] = s["speedup"]; r["speedup_extrapolated"] = s["extrapolated"]
-    cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "direct_rmse", "direct_rmse_floor",
-            "direct_rmse_corrected", "direct_relmse", "direct_psnr", "direct_ssim", "direct_flip", "direct_delta_e_2000",
-            "direct_z_pass", "full_rmse", "full_flip", "precompute_s", "relight_ms", "bytes", "condition",
-            "equal_error_speedup"]
+    cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "transfer_at",
+            "direct_rmse_display", "direct_rmse", "direct_rmse_floor", "direct_rmse_significance", "direct_rmse_frame",
+            "direct_relmse_display", "direct_psnr_display", "direct_ssim", "direct_flip", "direct_delta_e_2000",
+            "direct_z_pass", "direct_z_pass_mean_z", "direct_prt_to_gt_variance", "full_rmse_display",
+            "precompute_s", "view_march_s", "bake_s", "relight_ms", "bytes", "condition", "direct_object_pixels"]
     cols = [c for c in cols if any(c in r for r in rows)]
-    head = "".join(f"<th>{E(c)}</th>" for c in cols)
+    head = "".join(f"<th>{E(c.replace('_display', ''))}</th>" for c in cols)
     trs = []
     for r in rows:
         tds = "".join(f'<td data-v="{E(str(r.get(c, "")))}">{_fmt(r.get(c, ""))}</td>' for c in cols)
         trs.append(f"<tr>{tds}</tr>")
+
     def summ(label, r):
-        sp = r.get("equal_error_speedup")
-        return (f"<tr><td>{E(label)}</td><td>{E(r.get('scene_name', r['scene']))}</td><td>{E(r['subset'])}</td><td>{r['poly_order']}</td>"
-                f"<td>{r['sh_bands']}</td><td>{r['samples']}</td><td>{E(r['tau'])}</td><td>{_fmt(_err(r))}</td>"
-                f"<td>{_fmt(r['direct_rmse_floor'])}</td><td>{_fmt(r.get('direct_flip'))}</td><td>{_fmt(r.get('full_rmse'))}</td>"
-                f"<td>{_fmt(r['relight_ms'])}</td><td>{_fmt(r['bytes'])}</td><td>{_fmt(sp) if sp else ''}</td></tr>")
-    summary = "".join(summ(l, r) for l, r in picks)
-    budget_html = ""
-    if budget:
-        cfg = budget["config"]
-        budget_html = (f"<p>Configuration: {E(json.dumps(cfg))}. Each row turns one approximation off; "
-                       f"'explained' is the RMSE it accounts for.</p><table class='summary'><tr><th>approximation</th>"
-                       f"<th>RMSE with it off</th><th>explained</th></tr>" +
-                       "".join(f"<tr><td>{E(b['approximation'])}</td><td>{_fmt(b['error'])}</td><td>{_fmt(b['explained'])}</td></tr>"
-                               for b in budget["rows"]) + "</table>" + f"<div class='chart'>{_chart_budget(budget['rows'])}</div>")
-    prov = {k: meta.get(k) for k in ("versions", "machine", "commit", "gt_spp", "resolution", "pixel_samples", "overrides")}
+        return (f"<tr><td>{E(label)}</td><td>{E(r.get('scene_name', r['scene']))}</td><td>{E(r['subset'])}</td>"
+                f"<td>{r['poly_order']}</td><td>{r['sh_bands']}</td><td>{r['samples']}</td><td>{E(r['tau'])}</td>"
+                f"<td>{_disp(r, 'direct_rmse')}</td><td>{_fmt(r['direct_rmse_floor'])}</td>"
+                f"<td>{_fmt(r.get('direct_flip'))}</td><td>{_disp(r, 'full_rmse')}</td><td>{_fmt(r['relight_ms'])}</td>"
+                f"<td>{_fmt(r.get('new_view_s'))}</td><td>{_fmt(r['bytes'])}</td></tr>")
+    summary = "".join(summ(lbl, r) for lbl, r in picks)
+    prov = {k: meta.get(k) for k in ("versions", "machine", "commit", "gt_spp", "resolution", "groups", "overrides",
+                                     "axes")}
     prov["scene_hashes"] = sorted({r["scene"] + ": " + r["scene_hash"] for r in rows})
-    prov["seeds"] = sorted({f"gt {r['gt_seed']}, prt {r['prt_seed']}" for r in rows})
+    prov["ground_truths"] = sorted({f"{r['gt_hash']}: {r['gt_integrator']}, {r['gt_spp']} spp, seed {r['gt_seed']}"
+                                    for r in rows})
+    prov["seeds"] = sorted({f"prt {r['seed']}" for r in rows})
     prov["total_wall_s"] = round(sum(r.get("wall_s", 0) for r in rows_all), 2)
+    npx = sorted({r.get("direct_object_pixels") for r in rows} - {None})
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>furprt accuracy report: {E(', '.join(meta.get('scenes', [])))}</title>
 <link rel="stylesheet" href="report.css"></head><body>
 <h1>furprt accuracy report</h1>
 <p>Scenes: {E(', '.join(meta.get('scenes', [])))}. {len(rows)} configurations ({len(rows_all) - len(rows)} invalid or failed).
-Errors are RMSE of linear radiance against the <b>direct</b> (single-scattering) Mitsuba ground truth, noise-corrected
-(the ground truth's own variance removed); the noise floor is what the ground truth's noise alone reads.</p>
+Unless said otherwise, an error is the <b>RMSE of linear radiance over the object's pixels</b> ({', '.join(map(str, npx))}
+of {rows[0].get('frame_pixels', '?')} pixels: where either image's coverage is non-zero) against the <b>direct</b>
+(single-scattering) Mitsuba ground truth, <b>noise-corrected</b>: the expected contribution of both images' Monte Carlo
+noise (the ground truth's, and the relit image's own, estimated from {meta.get('groups', '?')} independent view groups) is
+removed, and "± x" is its standard error. A value that cannot be told apart from noise (below twice its standard error)
+is shown as <i>at the noise floor (&lt; upper limit)</i>. The noise floor column is what the raw RMSE reads from the two
+images' noise alone. The <b>full</b> ground truth is multiple scattering of the same shell model (whose material is lit
+from the upper hemisphere of the base normal), not a different physical model.</p>
 <h2>Summary</h2>
 <table class="summary"><tr><th>which</th><th>scene</th><th>subset</th><th>order</th><th>bands</th><th>samples</th><th>tau</th>
-<th>RMSE</th><th>noise floor</th><th>FLIP</th><th>RMSE vs full GT</th><th>frame ms</th><th>bytes</th><th>equal-error speedup</th></tr>{summary}</table>
+<th>RMSE (corrected)</th><th>noise floor (raw)</th><th>FLIP</th><th>RMSE vs full GT</th><th>frame ms</th><th>new view s</th>
+<th>bytes</th></tr>{summary}</table>
 <h2>Charts</h2><div class="charts">{''.join(f'<div class="chart">{c}</div>' for c in charts)}</div>
 <h2>Image comparison</h2>
 <p>Exposure <input type="range" id="exposure" min="-6" max="6" step="0.5" value="0"> <span id="exposure-value">0.0</span> EV.
 Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0 resets.</p>
 {comparisons}
-<h2>Error budget</h2>{budget_html or '<p>No error budget in these results.</p>'}
+<h2>Speed against accuracy</h2>{_speed_section(speed, rows)}
+<h2>Error budget</h2>{_budget_section(budget)}
 <h2>Stability</h2>{_stability_section(stab, out)}
 <h2>All configurations</h2><div class="scroll"><table class="sortable" id="configs"><thead><tr>{head}</tr></thead><tbody>{''.join(trs)}</tbody></table></div>
 <h2>Provenance</h2><pre>{E(json.dumps(prov, indent=2, default=str))}</pre>
@@ -321,7 +490,6 @@ Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0
 <script src="report.js"></script>
 </body></html>
 """
-    from furprt.io import atomic_write_bytes
     for a in ("report.js", "report.css"):
         atomic_write_bytes(out / a, _asset(a))
     return atomic_write_text(out / "index.html", page)

@@ -1,82 +1,282 @@
-"""Image error metrics as a registry with a dispatcher, each aware of the reference's noise.
+"""Image error metrics as a registry with a dispatcher, each aware of both images' noise.
 
-``compute(test, ref_mean, ref_var, names=None)`` returns, per metric, the ``value``, the
-``noise_floor`` (what the metric reads when the test image is another independent sample of the
-reference, i.e. the reference's own Monte Carlo noise alone) and, where the metric allows, a
-``corrected`` value with the noise's expected contribution removed.
+``compute(test, reference, names=None, *, mask=None)`` compares two :class:`Image` (mean,
+variance of the pixel mean, variance of its luminance, coverage) over the **object's
+pixels** (by default the union of both images' coverage, see :func:`object_mask`; pass
+``whole_frame=True`` for the whole frame) and returns, per metric, a :class:`MetricValue`:
 
-Conventions: images are linear RGB (H, W, 3), float. Metrics are over all pixels.
+* ``value``: the metric as measured;
+* ``noise_floor``: what the metric reads when the test image differs from the reference only
+  by the two images' Monte Carlo noise (both variances);
+* where the metric allows, ``corrected`` (the noise's expected contribution removed) with its
+  standard error ``se``, ``significance`` (corrected squared error over its standard error, in
+  sigmas) and ``at_floor``: a corrected value below twice its standard error cannot be told
+  apart from noise; it is reported as "at the noise floor (< upper)", never clamped to 0.
 
-* ``rmse``: sqrt(mean (x - r)^2); corrected: sqrt(max(MSE - mean(var), 0)) since
-  E[(x - r)^2] = (x - mu)^2 + var for an unbiased reference r of mean mu.
-* ``relmse``: mean (x - r)^2 / (r^2 + 1e-2 m^2), m the reference mean (a relative MSE with a
-  floor, as in the path-tracing literature); corrected likewise.
-* ``psnr``: 20 log10(peak / RMSE), peak = the reference's 99.9th percentile; corrected from the
-  corrected RMSE.
-* ``ssim``: scikit-image SSIM on linear images, ``data_range`` = the same peak (never a default).
-* ``flip``: NVIDIA FLIP, HDR mode (``flip-evaluator``), mean of the error map.
-* ``delta_e_2000``: colour-science CIE 2000 on CIELAB from linear sRGB (D65 white), after a
-  common exposure mapping the reference's 99th-percentile luminance to Y = 1; mean over pixels.
-* ``z_pass``: fraction of pixels whose |x - r| / sqrt(var_r + var_x) < 3 (both variances of the
-  pixel mean); 0.9973 is what pure noise reads.
+Conventions: images are linear RGB (H, W, 3); variances are those of the pixel means
+(squared standard errors); accumulation in float64.
+
+* ``rmse``: sqrt(mean (x - r)^2) over object pixels and channels. With v = var_x + var_r,
+  E[(x - r)^2] = (mu_x - mu_r)^2 + v, so MSE_c = MSE - mean(v) is unbiased; its standard
+  error (Gaussian noise) is sqrt(sum(2 v^2 + 4 max(d^2 - v, 0) v)) / n.
+* ``relmse``: mean w (x - r)^2 with w = 1 / (r^2 + 1e-2 m^2), m the reference's object mean
+  (a relative MSE with a floor, as in the path-tracing literature); corrected likewise.
+* ``psnr``: 20 log10(peak / RMSE), peak = the reference's 99.9th percentile over the object;
+  corrected from the corrected RMSE ("> X dB" at the noise floor).
+* ``ssim``: scikit-image SSIM map of linear images (``data_range`` = the same peak, never a
+  default), averaged over object pixels.
+* ``flip``: NVIDIA FLIP, HDR mode (``flip-evaluator``), mean of the error map over object
+  pixels; its exposure range is computed once from the reference's object pixels (not from
+  a frame whose black background would shift it) and recorded in ``info``.
+* ``delta_e_2000``: colour-science CIE 2000 on CIELAB from linear sRGB (D65), after a common
+  exposure mapping the reference's 99th-percentile object luminance to Y = 1.
+* ``z_pass``: fraction of object pixels whose luminance z = (Y_x - Y_r) / sqrt(vY_x + vY_r)
+  is below 3 in magnitude (0.9973 is what noise alone reads); ``info`` has the mean z and its
+  bound 4 / sqrt(n).
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["METRICS", "compute", "metric", "Z_THRESHOLD", "HIGHER_IS_BETTER"]
+from furprt.imaging import LUMINANCE, luminance
+
+__all__ = ["Image", "MetricValue", "METRICS", "compute", "metric", "object_mask", "z_map", "flip_map",
+           "Z_THRESHOLD", "HIGHER_IS_BETTER", "CORRECTED", "DETECT_SIGMAS"]
 
 Z_THRESHOLD = 3.0
+#: A corrected value below DETECT_SIGMAS standard errors is "at the noise floor".
+DETECT_SIGMAS = 2.0
 _NOISE_DRAWS = 2
+_W2 = np.asarray(LUMINANCE) ** 2
 
 
-def _peak(ref):
-    p = float(np.percentile(ref, 99.9))
+@dataclass
+class Image:
+    """A rendered image and what is known of its noise.
+
+    Parameters
+    ----------
+    mean : (H, W, 3) linear RGB.
+    var : (H, W, 3) variance of the pixel mean per channel, or None (noise-free / unknown).
+    var_lum : (H, W) variance of the pixel mean's luminance (channel covariance included), or
+        None (then sum_c w_c^2 var_c is used, which ignores the covariance).
+    coverage : (H, W) fraction of the pixel's samples that hit the object, or None.
+    """
+    mean: np.ndarray
+    var: np.ndarray | None = None
+    var_lum: np.ndarray | None = None
+    coverage: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.mean = np.asarray(self.mean, np.float64)
+        if self.mean.ndim != 3 or self.mean.shape[-1] != 3:
+            from furprt.errors import ParameterError
+            raise ParameterError(f"image shape {self.mean.shape}: expected (H, W, 3)")
+        for name in ("var", "var_lum", "coverage"):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.asarray(a, np.float64)
+                want = self.mean.shape if name == "var" else self.mean.shape[:2]
+                if a.shape != want:
+                    from furprt.errors import ParameterError
+                    raise ParameterError(f"{name} shape {a.shape} differs from the image's {want}")
+                setattr(self, name, a)
+
+    @property
+    def variance(self) -> np.ndarray:
+        return np.zeros_like(self.mean) if self.var is None else self.var
+
+    @property
+    def variance_lum(self) -> np.ndarray:
+        if self.var_lum is not None:
+            return self.var_lum
+        return (self.variance * _W2).sum(-1)
+
+
+@dataclass
+class MetricValue:
+    """One metric of one comparison (see the module docstring for the fields' meaning)."""
+    name: str
+    value: float
+    noise_floor: float
+    corrected: float | None = None
+    se: float | None = None
+    significance: float | None = None
+    at_floor: bool = False
+    upper: float | None = None
+    pixels: int = 0
+    region: str = "object"
+    info: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> float:
+        """The corrected value where there is one, else the value."""
+        return self.value if self.corrected is None else self.corrected
+
+    def display(self) -> str:
+        """Human-readable value: "0.0123 ± 0.0004", or "at the noise floor (< 0.002)"."""
+        if self.corrected is None:
+            return f"{self.value:.4g} (noise floor {self.noise_floor:.3g})"
+        if self.at_floor:
+            rel = ">" if self.name in HIGHER_IS_BETTER else "<"
+            return f"at the noise floor ({rel} {self.upper:.3g})"
+        return f"{self.corrected:.4g} ± {self.se:.2g}" if self.se is not None and math.isfinite(self.se) \
+            else f"{self.corrected:.4g}"
+
+    def as_row(self, prefix: str) -> dict:
+        """Flat row fields ``{prefix}`` (value), ``{prefix}_floor``, ``_corrected``, ``_se``, ...."""
+        out = {prefix: self.value, f"{prefix}_floor": self.noise_floor, f"{prefix}_display": self.display(),
+               f"{prefix}_pixels": self.pixels}
+        if self.corrected is not None:
+            out.update({f"{prefix}_corrected": self.corrected, f"{prefix}_se": self.se,
+                        f"{prefix}_significance": self.significance, f"{prefix}_at_floor": self.at_floor,
+                        f"{prefix}_upper": self.upper})
+        for k, v in self.info.items():
+            out[f"{prefix}_{k}"] = v
+        return out
+
+
+# ------------------------------------------------------------------ helpers
+def object_mask(*images: Image, threshold: float = 0.0) -> np.ndarray:
+    """Object pixels: the union over images of coverage > threshold (an image without coverage
+    contributes its non-zero pixels)."""
+    m = None
+    for im in images:
+        part = im.coverage > threshold if im.coverage is not None else np.any(im.mean != 0, axis=-1)
+        m = part if m is None else (m | part)
+    return m
+
+
+def _peak(r):
+    p = float(np.percentile(r, 99.9)) if r.size else 0.0
     return p if p > 0 else 1.0
 
 
-def rmse(x, r, **_):
-    return float(np.sqrt(np.mean((x - r) ** 2)))
+def _sq_stats(d2, v, w=None):
+    """(mean, corrected mean, standard error of the corrected mean) of weighted squared errors."""
+    w = np.ones_like(d2) if w is None else w
+    n = d2.size
+    raw = float(np.mean(w * d2))
+    corr = float(np.mean(w * (d2 - v)))
+    bias2 = np.maximum(d2 - v, 0.0)
+    se = float(np.sqrt(np.sum(w * w * (2 * v * v + 4 * bias2 * v)))) / n
+    return raw, corr, se
 
 
-def _rel_den(r):
-    m = float(np.mean(r))
-    return r * r + 1e-2 * m * m + 1e-30
+def _rel_weight(r_obj, r_all=None):
+    m = float(np.mean(r_obj)) if r_obj.size else 0.0
+    return 1.0 / (r_obj * r_obj + 1e-2 * m * m + 1e-30)
 
 
-def relmse(x, r, **_):
-    return float(np.mean((x - r) ** 2 / _rel_den(r)))
+def z_map(test: Image, ref: Image) -> np.ndarray:
+    """Per-pixel z on luminance: (Y_test - Y_ref) / sqrt(vY_test + vY_ref) (0 where both are exact and equal)."""
+    d = luminance(test.mean) - luminance(ref.mean)
+    v = test.variance_lum + ref.variance_lum
+    z = d / np.sqrt(np.maximum(v, 1e-30))
+    return np.where((v <= 0) & (d == 0), 0.0, z)
 
 
-def psnr(x, r, **_):
-    e = rmse(x, r)
-    return float(20 * math.log10(_peak(r) / e)) if e > 0 else float("inf")
+def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
+    """FLIP's HDR exposure range computed from the reference's object pixels only."""
+    import flip_evaluator
+    a = np.maximum(np.asarray(ref_obj_pixels, np.float32), 0).reshape(1, -1, 3)
+    if a.shape[1] == 0 or not np.any(a > 0):
+        a = np.full((1, 4, 3), 1e-3, np.float32)
+    _, _, p = flip_evaluator.evaluate(a, a, "HDR", applyMagma=False, computeMeanError=False)
+    return {k: p[k] for k in ("startExposure", "stopExposure", "numExposures")}
 
 
-def ssim(x, r, **_):
+def flip_map(x, r, exposure: dict | None = None) -> np.ndarray:
+    """HDR-FLIP error map (H, W) of test ``x`` against reference ``r`` (linear RGB)."""
+    import flip_evaluator
+    err, _, _ = flip_evaluator.evaluate(np.maximum(r, 0).astype(np.float32), np.maximum(x, 0).astype(np.float32),
+                                        "HDR", applyMagma=False, computeMeanError=False,
+                                        parameters=dict(exposure or {}))
+    err = np.asarray(err)
+    return err.reshape(err.shape[0], err.shape[1])
+
+
+# ------------------------------------------------------------------ metrics
+# Each metric: f(ctx) -> MetricValue, where ctx holds the masked arrays.
+
+def _m_rmse(c):
+    raw, corr, se = _sq_stats(c["d2"], c["v"])
+    return _corrected("rmse", math.sqrt(raw), math.sqrt(float(np.mean(c["v"]))), corr, se, sqrt=True)
+
+
+def _m_relmse(c):
+    w = _rel_weight(c["r"])
+    raw, corr, se = _sq_stats(c["d2"], c["v"], w)
+    return _corrected("relmse", raw, float(np.mean(w * c["v"])), corr, se, sqrt=False)
+
+
+def _m_psnr(c):
+    raw, corr, se = _sq_stats(c["d2"], c["v"])
+    peak = c["peak"]
+    db = lambda mse: float(20 * math.log10(peak / math.sqrt(mse))) if mse > 0 else float("inf")
+    mv = MetricValue("psnr", db(raw), db(float(np.mean(c["v"]))))
+    mv.significance = corr / se if se > 0 else float("inf")
+    if corr > DETECT_SIGMAS * se:
+        mv.corrected = db(corr)
+        mv.se = float(20 / math.log(10) * 0.5 * se / corr)      # d(dB) = -10/ln10 dMSE/MSE
+    else:
+        mv.at_floor = True
+        mv.upper = db(max(corr, 0.0) + DETECT_SIGMAS * se)
+        mv.corrected = mv.upper
+        mv.se = float("nan")
+    mv.info["peak"] = peak
+    return mv
+
+
+def _corrected(name, value, floor, corr, se, *, sqrt):
+    mv = MetricValue(name, value, floor)
+    mv.significance = corr / se if se > 0 else (float("inf") if corr > 0 else 0.0)
+    detected = corr > DETECT_SIGMAS * se
+    if sqrt:
+        mv.info.update({"mse_corrected": corr, "mse_se": se})
+        if detected:
+            mv.corrected = math.sqrt(corr)
+            mv.se = se / (2 * mv.corrected)
+        else:
+            mv.at_floor = True
+            mv.upper = math.sqrt(max(corr, 0.0) + DETECT_SIGMAS * se)
+            mv.corrected = math.sqrt(max(corr, 0.0))
+            mv.se = float("nan")
+    else:
+        mv.corrected, mv.se = corr, se
+        if not detected:
+            mv.at_floor = True
+            mv.upper = max(corr, 0.0) + DETECT_SIGMAS * se
+    return mv
+
+
+def _ssim_mean(x, r, mask, peak):
     from skimage.metrics import structural_similarity
     H, W = r.shape[:2]
     win = min(7, H if H % 2 else H - 1, W if W % 2 else W - 1)
     if win < 3:
         return float("nan")
-    return float(structural_similarity(r.astype(np.float64), x.astype(np.float64), channel_axis=-1,
-                                       data_range=_peak(r), win_size=win))
+    _, smap = structural_similarity(r, x, channel_axis=-1, data_range=peak, win_size=win, full=True)
+    return float(np.mean(smap.mean(-1)[mask]))
 
 
-def flip(x, r, **_):
-    import flip_evaluator
-    err, mean, _ = flip_evaluator.evaluate(np.maximum(r, 0).astype(np.float32), np.maximum(x, 0).astype(np.float32),
-                                           "HDR", applyMagma=False)
-    return float(mean)
+def _m_ssim(c):
+    val = _ssim_mean(c["X"], c["R"], c["mask"], c["peak"])
+    floor = float(np.mean([_ssim_mean(y, c["R"], c["mask"], c["peak"]) for y in c["noisy"]]))
+    return MetricValue("ssim", val, floor)
 
 
-def flip_map(x, r):
-    import flip_evaluator
-    err, _, _ = flip_evaluator.evaluate(np.maximum(r, 0).astype(np.float32), np.maximum(x, 0).astype(np.float32),
-                                        "HDR", applyMagma=False)
-    return np.asarray(err)
+def _m_flip(c):
+    exp = c["flip_exposure"]
+    val = float(np.mean(flip_map(c["X"], c["R"], exp)[c["mask"]]))
+    floor = float(np.mean([np.mean(flip_map(y, c["R"], exp)[c["mask"]]) for y in c["noisy"]]))
+    mv = MetricValue("flip", val, floor)
+    mv.info.update({"start_exposure": exp["startExposure"], "stop_exposure": exp["stopExposure"],
+                    "num_exposures": exp["numExposures"]})
+    return mv
 
 
 def _lab(img, scale):
@@ -85,25 +285,37 @@ def _lab(img, scale):
     return colour.XYZ_to_Lab(xyz, colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
 
 
-def delta_e_2000(x, r, **_):
+def _de(x, r, scale):
     import colour
-    Y = 0.2126 * r[..., 0] + 0.7152 * r[..., 1] + 0.0722 * r[..., 2]
-    p = float(np.percentile(Y, 99))
-    scale = 1.0 / p if p > 0 else 1.0
     return float(np.mean(colour.delta_E(_lab(r, scale), _lab(x, scale), method="CIE 2000")))
 
 
-def z_pass(x, r, *, ref_var, test_var=None, **_):
-    v = ref_var + (0 if test_var is None else test_var)
-    z = np.abs(x - r) / np.sqrt(np.maximum(v, 1e-30))
-    z = np.where((v <= 0) & (x == r), 0.0, z)
-    return float(np.mean(z < Z_THRESHOLD))
+def _m_delta_e(c):
+    Y = luminance(c["r"])
+    p = float(np.percentile(Y, 99)) if Y.size else 0.0
+    scale = 1.0 / p if p > 0 else 1.0
+    val = _de(c["x"], c["r"], scale)
+    floor = float(np.mean([_de(y[c["mask"]], c["r"], scale) for y in c["noisy"]]))
+    return MetricValue("delta_e_2000", val, floor)
 
 
-METRICS = {"rmse": rmse, "relmse": relmse, "psnr": psnr, "ssim": ssim, "flip": flip,
-           "delta_e_2000": delta_e_2000, "z_pass": z_pass}
+def _m_z_pass(c):
+    z = c["z"]
+    n = z.size
+    mv = MetricValue("z_pass", float(np.mean(np.abs(z) < Z_THRESHOLD)) if n else float("nan"),
+                     math.erf(Z_THRESHOLD / math.sqrt(2)))
+    mv.info.update({"mean_z": float(np.mean(z)) if n else float("nan"),
+                    "mean_z_bound": 4.0 / math.sqrt(n) if n else float("nan"),
+                    "z_std": float(np.std(z)) if n else float("nan")})
+    return mv
+
+
+METRICS = {"rmse": _m_rmse, "relmse": _m_relmse, "psnr": _m_psnr, "ssim": _m_ssim, "flip": _m_flip,
+           "delta_e_2000": _m_delta_e, "z_pass": _m_z_pass}
 #: Metrics for which a larger value is better (bounds are lower bounds).
 HIGHER_IS_BETTER = {"psnr", "ssim", "z_pass"}
+#: Metrics with a noise-corrected value.
+CORRECTED = {"rmse", "relmse", "psnr"}
 
 
 def metric(name: str):
@@ -114,45 +326,64 @@ def metric(name: str):
     return METRICS[name]
 
 
-def _check(test, ref, var):
-    test, ref = np.asarray(test, np.float64), np.asarray(ref, np.float64)
-    if test.shape != ref.shape:
+def _as_image(a, what) -> Image:
+    if isinstance(a, Image):
+        return a
+    return Image(np.asarray(a, np.float64))
+
+
+def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False, seed: int = 0,
+            flip_exposure_params: dict | None = None) -> dict[str, MetricValue]:
+    """Every metric (or ``names``) of ``test`` against ``reference`` over the object's pixels.
+
+    Parameters
+    ----------
+    test, reference : Image (or (H, W, 3) arrays, taken as noise-free with unknown coverage).
+    names : metric names (default: all of ``METRICS``).
+    mask : (H, W) bool, the pixels compared; default :func:`object_mask` of both images.
+    whole_frame : compare every pixel of the frame (background included) instead.
+    seed : seed of the noise draws that estimate the floors of SSIM, FLIP and Delta E.
+    flip_exposure_params : FLIP exposure range; default computed from the reference's object pixels.
+
+    Returns
+    -------
+    dict of name -> MetricValue.
+    """
+    x, r = _as_image(test, "test"), _as_image(reference, "reference")
+    if x.mean.shape != r.mean.shape:
         from furprt.errors import ParameterError
-        raise ParameterError(f"image shapes differ: test {test.shape}, reference {ref.shape}")
-    if var is not None and np.shape(var) != ref.shape:
-        from furprt.errors import ParameterError
-        raise ParameterError(f"variance shape {np.shape(var)} differs from the reference's {ref.shape}")
-    for n, a in (("test", test), ("reference", ref)):
+        raise ParameterError(f"image shapes differ: test {x.mean.shape}, reference {r.mean.shape}")
+    for n, a in (("test", x.mean), ("reference", r.mean)):
         if not np.all(np.isfinite(a)):
             from furprt.errors import InputError
             raise InputError(f"{n} image has {int(np.sum(~np.isfinite(a)))} non-finite values")
-    return test, ref, (np.zeros_like(ref) if var is None else np.asarray(var, np.float64))
-
-
-def compute(test, ref_mean, ref_var=None, names=None, *, test_var=None, seed: int = 0) -> dict:
-    """Every metric (or ``names``) of ``test`` against the reference, with its noise floor."""
-    x, r, v = _check(test, ref_mean, ref_var)
     names = list(METRICS) if names is None else list(names)
     for n in names:
         metric(n)
-    rng = np.random.default_rng(seed)
-    noisy = [r + rng.normal(size=r.shape) * np.sqrt(v) for _ in range(_NOISE_DRAWS)]
+    if whole_frame:
+        m = np.ones(r.mean.shape[:2], bool)
+    elif mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != r.mean.shape[:2]:
+            from furprt.errors import ParameterError
+            raise ParameterError(f"mask shape {m.shape} differs from the image's {r.mean.shape[:2]}")
+    else:
+        m = object_mask(x, r)
+    if not m.any():
+        from furprt.errors import ParameterError
+        raise ParameterError("no object pixels to compare (empty mask: the object is not in view)")
+    v_all = x.variance + r.variance
+    ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],
+           "d2": (x.mean[m] - r.mean[m]) ** 2, "peak": _peak(r.mean[m]), "z": z_map(x, r)[m]}
+    if any(n in names for n in ("ssim", "flip", "delta_e_2000")):
+        rng = np.random.default_rng(seed)
+        ctx["noisy"] = [r.mean + rng.normal(size=r.mean.shape) * np.sqrt(v_all) for _ in range(_NOISE_DRAWS)]
+    if "flip" in names:
+        ctx["flip_exposure"] = flip_exposure_params or flip_exposure(r.mean[m])
     out = {}
-    mse_noise = float(np.mean(v))
     for n in names:
-        f = METRICS[n]
-        val = f(x, r, ref_var=v, test_var=test_var)
-        if n == "z_pass":
-            floor = math.erf(Z_THRESHOLD / math.sqrt(2))
-        else:
-            floor = float(np.mean([f(y, r, ref_var=v) for y in noisy]))
-        res = {"value": val, "noise_floor": floor}
-        if n == "rmse":
-            res["corrected"] = math.sqrt(max(val ** 2 - mse_noise, 0.0))
-        elif n == "relmse":
-            res["corrected"] = max(val - float(np.mean(v / _rel_den(r))), 0.0)
-        elif n == "psnr":
-            c = math.sqrt(max(rmse(x, r) ** 2 - mse_noise, 0.0))
-            res["corrected"] = float(20 * math.log10(_peak(r) / c)) if c > 0 else float("inf")
-        out[n] = res
+        mv = METRICS[n](ctx)
+        mv.pixels = int(m.sum())
+        mv.region = "frame" if whole_frame else "object"
+        out[n] = mv
     return out

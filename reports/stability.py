@@ -11,10 +11,10 @@ Cases (each a small study in its own sub-folder, resumable like any study):
 * ``thin_parts``: the bunny's ears close up (bunny scenes only);
 * ``tau_curved``: planar against traced tau.
 
-Failure modes: ``error`` (noise-corrected RMSE against the direct ground truth above
-``ERROR_BOUND`` times the mean reference radiance over the object, i.e. the pixels where the
-reference is not black), ``nan_inf``, ``negative`` (negative
-radiance anywhere), ``ill_conditioned`` (fit condition number above ``COND_BOUND``).
+Failure modes: ``error`` (noise-corrected RMSE over the object's pixels against the direct
+ground truth above ``ERROR_BOUND`` times the reference's mean radiance over the same pixels;
+at the noise floor its upper limit is compared), ``nan_inf``, ``negative`` (a pixel with negative radiance),
+``ill_conditioned`` (fit condition number above ``COND_BOUND``).
 """
 from __future__ import annotations
 
@@ -66,14 +66,14 @@ def failure_flags(row: dict) -> list[str]:
     c = row.get("condition")
     if c is not None and isinstance(c, float) and np.isfinite(c) and c > COND_BOUND:
         flags.append("ill_conditioned")
-    ref = row.get("ref_mean")
-    e = row.get("direct_rmse_corrected", row.get("direct_rmse"))
+    ref = row.get("direct_ref_mean")
+    e = row.get("direct_rmse_upper") if row.get("direct_rmse_at_floor") else row.get("direct_rmse_corrected")
     if ref and e is not None and e > ERROR_BOUND * ref:
         flags.append("error")
     return flags
 
 
-def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_samples=4, overrides=None,
+def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, overrides=None,
                   progress=True, only=None) -> dict:
     from furprt.model.spec import load_scene
     from furprt.io import atomic_write_json
@@ -86,23 +86,11 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, pixel_s
         spec = dict(spec)
         param = spec.pop("param")
         ov = dict(overrides or {}); ov.update(spec.pop("overrides", {}))
-        st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, pixel_samples=pixel_samples,
-                   modes=("direct",), overrides=ov, progress=progress, frames=1, **spec)
+        st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, modes=("direct",),
+                   overrides=ov, progress=progress, frames=1, **spec)
         rows = st.run()
         for r in rows:
-            if r.get("status") == "ok":
-                r["ref_mean"] = _ref_mean(out / name, r)
             r["failures"] = failure_flags(r)
         summary["cases"][name] = {"param": param, "rows": rows}
     atomic_write_json(out / "stability.json", summary)
     return summary
-
-
-def _ref_mean(folder, row):
-    from furprt.io import load_npz_checked
-    d = load_npz_checked(Path(folder) / "images" / f"gt-{row['scene']}-a{row['alpha']:g}-direct.npz")
-    if not d:
-        return None
-    m = d["mean"]
-    obj = m.max(-1) > 0
-    return float(m[obj].mean()) if obj.any() else None

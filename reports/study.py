@@ -1,62 +1,46 @@
 """Error studies: the cartesian sweep over layer subset, polynomial order, SH bands, samples,
-alpha and tau, each configuration measured against the ``direct`` and ``full`` ground truths.
+alpha, tau and transfer mode, each configuration measured against the ground truths.
 
-Python API::
+Per configuration one row: every metric of :mod:`furprt.reports.metrics` over the object's
+pixels (value, noise floor, noise-corrected value with its standard error) against the
+``direct`` and ``full`` ground truths, with both images' noise (the relit image's own
+variance comes from independent groups of stratified sub-pixel samples,
+:class:`furprt.method.estimate.ViewSet`); the costs measured separately (precompute, new view
+= camera-ray march + bake, fixed-view relight frame); bytes; provenance (scene and ground
+truth hashes, seeds, spp, integrator, versions, machine, commit). A configuration is a
+:class:`furprt.reports.config.Config`: unset sweep axes take the scene's ``[prt]`` values.
 
-    from furprt.reports.study import Study
-    st = Study(["plane-121"], out="out/study", subsets=["1,4,7,10,13,16", "all"], poly_orders=range(7))
-    st.run()                 # resumable: rows already in out/study/results.jsonl are skipped
-
-Per configuration one row: every metric (value, noise floor, corrected) against both ground
-truths, precompute time, relight time per frame, bytes, and provenance (scene hash, seeds,
-spp, versions, machine, commit). The transfer of a (scene, alpha, tau, samples, subset) is
-computed once at the largest SH order of the sweep and shared by the polynomial orders and
-lower orders (a prefix of the coefficients); its measured time is reported for each of them.
+The transfer of a (scene, alpha, tau, samples, seed, subset) is computed once at the sweep's
+largest SH order and shared by the polynomial orders and lower orders (a prefix of the
+coefficients); its measured time is reported for each of them (``precompute_bands`` says at
+which order it was measured).
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
-import statistics
 import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from furprt.errors import FurprtError, ParameterError
-from furprt.io import atomic_write_json, atomic_write_npz, load_npz_checked
+from furprt.io import atomic_write_json
 from furprt.provenance import git_commit, machine, versions
 
+from . import layout
 from . import metrics as M
+from .config import Config, parse_subsets
 from .results import ResultsTable
 
-__all__ = ["Config", "Study", "run_study", "parse_range", "parse_subsets", "evaluate_config"]
+__all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT"]
 
-
-@dataclass(frozen=True)
-class Config:
-    scene: str
-    subset: str          # "all" or "1,4,7"
-    poly_order: int      # -1: no compression
-    sh_bands: int
-    samples: int
-    alpha: float
-    tau: str
-    transfer_at: str = "vertices"
-    window: str = "none"
-
-    def key(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
-
-    @property
-    def n_subset(self) -> int | None:
-        return None if self.subset == "all" else len(self.subset.split(","))
+#: Version of the row format (part of every row's key: a new format measures again).
+STUDY_FORMAT = 2
 
 
 def parse_range(text, kind=int) -> list:
-    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; a list passes through."""
+    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; '-1,0-3' -> [-1, 0, 1, 2, 3]; a list passes through."""
     if isinstance(text, (list, tuple, range)):
         return [kind(x) for x in text]
     out = []
@@ -64,56 +48,62 @@ def parse_range(text, kind=int) -> list:
         part = part.strip()
         if not part:
             continue
-        if "-" in part[1:]:
-            a, b = part.split("-", 1) if not part.startswith("-") else ("-" + part[1:].split("-", 1)[0], part[1:].split("-", 1)[1])
-            out.extend(range(int(a), int(b) + 1))
-        else:
-            out.append(kind(part))
+        neg = part.startswith("-")
+        body = part[1:] if neg else part
+        try:
+            if "-" in body and kind is int:
+                a, b = body.split("-", 1)
+                out.extend(range(int(("-" if neg else "") + a), int(b) + 1))
+            else:
+                out.append(kind(part))
+        except ValueError:
+            raise ParameterError(f"list {text!r}: {part!r} is not a number or a range like 0-6") from None
     if not out:
         raise ParameterError(f"empty list {text!r}")
     return out
 
 
-def parse_subsets(text) -> list[str]:
-    """'1,4,7,10,13,16;1,6,11,16;all' -> ['1,4,7,10,13,16', '1,6,11,16', 'all']."""
-    if isinstance(text, (list, tuple)):
-        items = list(text)
-    else:
-        items = [s.strip() for s in str(text).split(";") if s.strip()]
-    out = []
-    for s in items:
-        if isinstance(s, (list, tuple)):
-            s = ",".join(str(int(x)) for x in s)
-        s = str(s).replace(" ", "")
-        if s.lower() != "all":
-            try:
-                s = ",".join(str(x) for x in sorted(int(v) for v in s.split(",")))
-            except ValueError:
-                raise ParameterError(f"subset {s!r}: expected layer numbers like 1,4,7 or 'all'") from None
-        out.append(s.lower() if s.lower() == "all" else s)
-    return out
+def _view_key(scene, pixel_samples, groups, resolution) -> str:
+    """What a view depends on: mesh, fur geometry (not alpha), camera, sampling."""
+    fur = {k: v for k, v in scene.data["fur"].items() if k != "alpha"}
+    return json.dumps([scene.hash(("mesh", "camera")), fur, pixel_samples, groups, resolution], sort_keys=True,
+                      default=str)
 
 
-class _SceneState:
-    """Everything a scene needs once: ground truths, geometry, view, lighting, transfer cache."""
+class SceneState:
+    """Everything one (scene, alpha) of a study needs once: scene, geometry, ground truths,
+    lighting, transfers; views are shared between alphas through the study's cache."""
 
-    def __init__(self, study, name, alpha):
+    def __init__(self, study, cfg: Config):
         from furprt.model.geometry import build_geometry
         from furprt.model.lighting import Lighting
-        from furprt.method.relight import View
-        from furprt.model.spec import load_scene
         from furprt.groundtruth import render_groundtruth
-        ov = dict(study.overrides)
-        ov["fur.alpha"] = float(alpha)
-        if study.resolution:
-            ov["camera.resolution"] = list(study.resolution)
-        self.scene = load_scene(name, ov)
+        base = study.base_scene(cfg.scene)
+        self.scene = cfg.scene_for(base)
         self.g = build_geometry(self.scene)
-        self.gt = {m: render_groundtruth(self.scene, m, study.gt_spp, progress=study.progress) for m in study.modes}
-        self.view = View(self.scene, self.g, pixel_samples=study.pixel_samples)
+        self.gt, self.gt_images = {}, {}
+        for m in study.modes:
+            gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
+            self.gt[m] = gt
+            self.gt_images[m] = M.Image(gt.mean, gt.variance, getattr(gt, "variance_lum", None),
+                                        getattr(gt, "coverage", None))
+        g0 = self.gt[study.modes[0]]
+        self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
+                                      g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
         self.lighting = Lighting.from_scene(self.scene)
         self._light = {}
         self.transfers = {}
+        self.study = study
+
+    def views(self, pixel_samples: int):
+        st = self.study
+        k = _view_key(self.scene, pixel_samples, st.groups, st.resolution) + str(st.view_seed)
+        if k not in st._views:
+            from furprt.method.estimate import ViewSet
+            st._views.clear()                     # one view set at a time (memory)
+            st._views[k] = ViewSet(self.scene, self.g, groups=st.groups, pixel_samples=pixel_samples,
+                                   seed=st.view_seed)
+        return st._views[k]
 
     def light(self, bands, window):
         k = (bands, window)
@@ -122,152 +112,268 @@ class _SceneState:
         return self._light[k]
 
 
-def evaluate_config(state: _SceneState, cfg: Config, max_bands: int, modes, frames: int = 5) -> tuple[dict, np.ndarray]:
-    """Measure one configuration; returns (row, PRT image)."""
-    from furprt.method.compress import fit_layers, parse_subset
-    from furprt.method.precompute import precompute
-    g, scene = state.g, state.scene
-    sub0 = parse_subset(None if cfg.subset == "all" else cfg.subset, g.K)
-    if cfg.poly_order >= 0 and len(sub0) < cfg.poly_order + 1:
-        raise ParameterError(f"poly_order = {cfg.poly_order} needs at least {cfg.poly_order + 1} layers, "
-                             f"subset {cfg.subset} has {len(sub0)}")
-    row = asdict(cfg)
+def _relit(state: SceneState, cfg: Config, max_bands: int):
+    """The relit image of ``cfg`` with its variance, and the costs; returns (Image, info)."""
+    from furprt.method.compress import fit_layers
+    from furprt.method.precompute import TransferData, precompute
+    g = state.g
+    sub0 = cfg.layers(g.K)
+    cfg.check_fit(g.K)
+    n = cfg.sh_bands ** 2
+    views = state.views(cfg.pixel_samples)
+    info = {}
     if cfg.transfer_at == "points":
+        from furprt.method.estimate import record_transfer
         t0 = time.perf_counter()
-        baked = state.view.bake(transfer_at="points", bands=cfg.sh_bands, samples=cfg.samples, tau=cfg.tau)
-        t_pre = time.perf_counter() - t0
-        nbytes = ubytes = float("nan")
-        cond = float("nan")
+        layers0 = None if (cfg.subset == "all" and cfg.poly_order < 0) else tuple(sub0)
+        bands = max(max_bands, cfg.sh_bands)
+
+        def fn(view):
+            # the transfer at each height is computed once per view at the sweep's largest order and shared
+            # by every subset, polynomial and lower order (a prefix of the coefficients)
+            if not hasattr(view, "transfer_cache"):
+                view.transfer_cache = {}
+            cache = view.transfer_cache
+            return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
+                                   layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:n]
+        baked = views.bake(record_transfer_fn=fn)
+        info.update(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
+                    uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
+                    precompute_note="per-point transfer of one view (no precompute: approximation off)")
     else:
-        tk = (cfg.tau, cfg.samples, cfg.subset)
+        tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
         if tk not in state.transfers:
-            td = precompute(scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
-                            bands=max_bands, samples=cfg.samples, tau=cfg.tau)
-            state.transfers[tk] = td
+            state.transfers[tk] = precompute(state.scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
+                                             bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed)
         td = state.transfers[tk]
-        n = cfg.sh_bands ** 2
         Msub = td.transfer[:, :, :n]
         t0 = time.perf_counter()
         if cfg.poly_order >= 0:
             fit = fit_layers(Msub, sub0, g.K, cfg.poly_order)
             layers = fit.evaluate()
-            cond = fit.condition
-            nbytes = int(fit.coeffs.nbytes)
+            cond, nbytes = fit.condition, int(fit.coeffs.nbytes)
         else:
-            from furprt.method.precompute import TransferData
             layers = TransferData(dict(td.meta, subset=[s + 1 for s in sub0]), Msub, None).layers()
-            cond = float("nan")
-            nbytes = int(Msub.nbytes)
+            cond, nbytes = float("nan"), int(Msub.nbytes)
         t_fit = time.perf_counter() - t0
-        t_pre = td.meta["transfer_time_s"] + t_fit     # transfer measured at the sweep's largest SH order
-        ubytes = int(g.K * g.base.n_vertices * n * 4)
-        baked = state.view.bake(layers)
+        info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
+                    uncompressed_bytes=int(g.K * g.base.n_vertices * n * 4), condition=cond,
+                    transfer_rays=td.meta["rays"])
+        baked = views.bake(layers)
     light = state.light(cfg.sh_bands, cfg.window)
-    img = baked.relight(light)
-    ts = []
-    for _ in range(frames):
-        t = time.perf_counter(); baked.relight(light); ts.append(time.perf_counter() - t)
-    row.update(precompute_s=t_pre, relight_ms=statistics.median(ts) * 1e3, bytes=nbytes, uncompressed_bytes=ubytes,
-               condition=cond, n_vertices=g.base.n_vertices, K=g.K)
-    row["negative_pixels"] = int(np.sum(img < 0))
-    row["nonfinite_pixels"] = int(np.sum(~np.isfinite(img)))
-    row["min_value"] = float(np.nanmin(img)) if np.isfinite(img).any() else float("nan")
-    safe = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+    mean, var, var_lum = baked.relight_stats(light)
+    info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,
+                relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3, groups=views.groups,
+                pixel_samples_total=views.groups * views.S)
+    return M.Image(mean, var, var_lum, views.coverage), info
+
+
+def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
+                    metric_names=None) -> tuple[dict, M.Image]:
+    """Measure one configuration: (row fields, relit Image)."""
+    img, info = _relit(state, cfg, max_bands)
+    row = cfg.as_dict()
+    row.update(info)
+    row.update(n_vertices=state.g.base.n_vertices, K=state.g.K)
+    x = img.mean
+    row["negative_pixels"] = int(np.sum(np.any(x < 0, -1)))
+    row["nonfinite_pixels"] = int(np.sum(~np.all(np.isfinite(x), -1)))
+    row["min_value"] = float(np.nanmin(x)) if np.isfinite(x).any() else float("nan")
+    safe = M.Image(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage)
     for mode in modes:
-        gt = state.gt[mode]
-        res = M.compute(safe, gt.mean, gt.variance)
-        for mname, r in res.items():
-            row[f"{mode}_{mname}"] = r["value"]
-            row[f"{mode}_{mname}_floor"] = r["noise_floor"]
-            if "corrected" in r:
-                row[f"{mode}_{mname}_corrected"] = r["corrected"]
+        ref = state.gt_images[mode]
+        mask = M.object_mask(safe, ref)
+        res = M.compute(safe, ref, metric_names, mask=mask)
+        for name, mv in res.items():
+            row.update(mv.as_row(f"{mode}_{name}"))
+        fr = M.compute(safe, ref, ["rmse"], whole_frame=True)["rmse"]
+        row[f"{mode}_rmse_frame"] = fr.value
+        row[f"{mode}_rmse_frame_corrected"] = fr.corrected
+        if whole_frame and metric_names != ["rmse"]:
+            for name, mv in M.compute(safe, ref, metric_names, whole_frame=True).items():
+                row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
+                            for k, v in mv.as_row(f"{mode}_{name}").items()})
+        obj = mask
+        row[f"{mode}_object_pixels"] = int(obj.sum())
+        gv = ref.variance_lum[obj].mean()
+        pv = safe.variance_lum[obj].mean()
+        row[f"{mode}_gt_var_lum"] = float(gv)
+        row["prt_var_lum"] = float(pv)
+        row[f"{mode}_prt_to_gt_variance"] = float(pv / gv) if gv > 0 else float("nan")
+        row[f"{mode}_ref_mean"] = float(ref.mean[obj].mean())
+    row["frame_pixels"] = int(x.shape[0] * x.shape[1])
     return row, img
 
 
 class Study:
-    def __init__(self, scenes, *, out, subsets=("1,4,7,10,13,16", "all"), poly_orders=(3,), sh_bands=None,
-                 samples=None, alphas=None, taus=None, transfer_at=("vertices",), windows=("none",),
-                 gt_spp=None, resolution=None, pixel_samples=4, modes=("direct", "full"), overrides=None,
-                 progress=True, frames=5):
+    """A resumable sweep of method configurations over one or more scenes.
+
+    Parameters
+    ----------
+    scenes : scene names or TOML paths.
+    out : the study folder (see :mod:`furprt.reports.layout`); rows already there are kept.
+    subsets, poly_orders, sh_bands, samples, alphas, taus, transfer_at, windows, pixel_samples :
+        the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
+    gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
+    resolution : (W, H) image size (None = the scene's camera).
+    groups : independent view groups of the relit image (its variance has groups - 1 dof).
+    modes : ground truths to compare with ("direct", "full").
+    overrides : scene overrides ``{"section.key": value}`` applied to every scene.
+    progress : show progress bars (tqdm.auto).
+    frames : relight repetitions timed per configuration.
+    whole_frame : also record every metric over the whole frame (RMSE always is).
+    view_seed : seed of the relighting renderer's sub-pixel jitter.
+
+    Examples
+    --------
+    >>> import furprt
+    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16;all", poly_orders="1,3",
+    ...                   sh_bands=[2], samples=[16], gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    >>> len(st.configs())
+    4
+    >>> rows = st.run()
+    >>> sorted({r["status"] for r in rows}), "direct_rmse_corrected" in rows[0]
+    (['ok'], True)
+    """
+
+    def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
+                 taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
+                 groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
+                 whole_frame: bool = False, view_seed: int = 0):
+        from furprt.method.estimate import DEFAULT_GROUPS
+        if isinstance(scenes, str):
+            scenes = [scenes]
         self.scenes = list(scenes)
+        if not self.scenes:
+            raise ParameterError("a study needs at least one scene")
         self.out = Path(out)
-        self.subsets = parse_subsets(subsets)
-        self.poly_orders = parse_range(poly_orders)
-        self.sh_bands = None if sh_bands is None else parse_range(sh_bands)
-        self.samples = None if samples is None else parse_range(samples)
-        self.alphas = None if alphas is None else parse_range(alphas, float)
-        self.taus = None if taus is None else ([taus] if isinstance(taus, str) else list(taus))
-        if isinstance(self.taus, list) and len(self.taus) == 1 and "," in self.taus[0]:
-            self.taus = self.taus[0].split(",")
-        self.transfer_at = list(transfer_at)
-        self.windows = list(windows)
-        self.gt_spp = gt_spp
-        self.resolution = resolution
-        self.pixel_samples = pixel_samples
+        self.axes = {
+            "subset": None if subsets is None else parse_subsets(subsets),
+            "poly_order": None if poly_orders is None else parse_range(poly_orders),
+            "sh_bands": None if sh_bands is None else parse_range(sh_bands),
+            "samples": None if samples is None else parse_range(samples),
+            "alpha": None if alphas is None else parse_range(alphas, float),
+            "tau": None if taus is None else _words(taus),
+            "transfer_at": None if transfer_at is None else _words(transfer_at),
+            "window": None if windows is None else _words(windows),
+            "pixel_samples": None if pixel_samples is None else parse_range(pixel_samples),
+        }
+        self.gt_spp = None if gt_spp is None else int(gt_spp)
+        if self.gt_spp is not None and self.gt_spp < 1:
+            raise ParameterError(f"gt_spp = {gt_spp}: expected at least 1")
+        self.resolution = None if resolution is None else [int(x) for x in resolution]
+        self.groups = int(groups or DEFAULT_GROUPS)
         self.modes = tuple(modes)
+        for m in self.modes:
+            if m not in ("direct", "full"):
+                raise ParameterError(f"mode {m!r}: expected direct or full")
         self.overrides = dict(overrides or {})
+        if self.resolution:
+            self.overrides["camera.resolution"] = list(self.resolution)
         self.progress = progress
-        self.frames = frames
-        for t in self.taus or []:
-            if t not in ("traced", "planar"):
-                raise ParameterError(f"tau {t!r}: expected traced or planar")
+        self.frames = int(frames)
+        self.whole_frame = whole_frame
+        self.view_seed = int(view_seed)
+        self._bases = {}
+        self._views = {}
+        for name in self.scenes:              # validate every scene and axis value now (bad input fails early)
+            self.base_scene(name)
+        self.configs()
+
+    def base_scene(self, name):
+        """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
+        if name not in self._bases:
+            from furprt.model.spec import load_scene
+            self._bases[name] = load_scene(name, self.overrides)
+        return self._bases[name]
 
     def configs(self) -> list[Config]:
-        from furprt.model.spec import load_scene
+        """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row)."""
         out = []
+        keys = list(self.axes)
         for name in self.scenes:
-            sc = load_scene(name, self.overrides)
-            p = sc.prt
-            for sub, order, bands, samples, alpha, tau, at, win in itertools.product(
-                    self.subsets, self.poly_orders, self.sh_bands or [p.sh_bands], self.samples or [p.samples],
-                    self.alphas or [sc.fur.alpha], self.taus or [p.tau], self.transfer_at, self.windows):
-                out.append(Config(name, sub, int(order), int(bands), int(samples),
-                                  float(alpha), tau, at, win))
+            base = self.base_scene(name)
+            vals = [self.axes[k] or [None] for k in keys]
+            for combo in itertools.product(*vals):
+                d = {k: v for k, v in zip(keys, combo) if v is not None}
+                # an impossible fit (order >= layers in the subset) is kept: it becomes an 'invalid' row
+                cfg = Config.from_scene(base, name=name, check=False, **d)
+                if cfg not in out:
+                    out.append(cfg)
         return out
 
+    def context(self, cfg: Config) -> list:
+        """What a row's key depends on besides the configuration."""
+        base = self.base_scene(cfg.scene)
+        return [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
+                self.resolution, self.view_seed]
+
+    def rows(self) -> list[dict]:
+        """The result rows in the folder (each with ``study_folder``)."""
+        return ResultsTable(self.out).rows()
+
+    def dataframe(self):
+        """The result rows as a pandas DataFrame (needs the optional dependency pandas).
+
+        Returns
+        -------
+        pandas.DataFrame, one row per configuration.
+        """
+        try:
+            import pandas as pd
+        except ModuleNotFoundError:
+            from furprt.errors import EnvironmentProblem
+            raise EnvironmentProblem("Study.dataframe() needs pandas: pip install 'furprt[pandas]'") from None
+        return pd.DataFrame(self.rows())
+
+    def describe(self) -> dict:
+        return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
+                "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
+                "whole_frame": self.whole_frame, "view_seed": self.view_seed, "format": STUDY_FORMAT}
+
     def run(self, callback=None) -> list[dict]:
+        """Measure every configuration not yet in the folder; returns all rows (resumable)."""
         table = ResultsTable(self.out)
         done = table.done_keys()
         cfgs = self.configs()
-        todo = [c for c in cfgs if c.key() not in done]
+        todo = [c for c in cfgs if c.key(*self.context(c)) not in done]
         max_bands = {}
         for c in cfgs:
             max_bands[c.scene] = max(max_bands.get(c.scene, 0), c.sh_bands)
-        atomic_write_json(self.out / "study.json", {
-            "scenes": self.scenes, "subsets": self.subsets, "poly_orders": self.poly_orders,
-            "sh_bands": self.sh_bands, "samples": self.samples, "alphas": self.alphas, "taus": self.taus,
-            "transfer_at": self.transfer_at, "windows": self.windows, "gt_spp": self.gt_spp,
-            "resolution": self.resolution, "pixel_samples": self.pixel_samples, "modes": self.modes,
-            "overrides": self.overrides, "n_configs": len(cfgs), "versions": versions(), "machine": machine(),
-            "commit": git_commit()})
+        atomic_write_json(self.out / layout.STUDY_JSON, dict(self.describe(), n_configs=len(cfgs),
+                                                            versions=versions(), machine=machine(),
+                                                            commit=git_commit()))
         bar = None
         if self.progress:
-            from tqdm import tqdm
+            from tqdm.auto import tqdm
             bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
-        imgdir = self.out / "images"
-        for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.tau, c.samples, c.subset, c.poly_order)):
+        for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
+                                               c.transfer_at, c.poly_order)):
             sk = (cfg.scene, cfg.alpha)
             if sk not in states:
                 states.clear()
-                states[sk] = _SceneState(self, cfg.scene, cfg.alpha)
+                states[sk] = SceneState(self, cfg)
                 st = states[sk]
-                for m, gt in st.gt.items():
-                    p = imgdir / f"gt-{cfg.scene}-a{cfg.alpha:g}-{m}.npz"
-                    if load_npz_checked(p) is None:
-                        atomic_write_npz(p, mean=gt.mean.astype(np.float32), variance=gt.variance.astype(np.float32))
+                for m, img in st.gt_images.items():
+                    p = layout.gt_image(self.out, st.gt_hash, m)
+                    if layout.load_image(p) is None:
+                        layout.save_image(p, img)
             st = states[sk]
             t0 = time.perf_counter()
+            key = cfg.key(*self.context(cfg))
             try:
-                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, self.frames)
+                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame)
                 row["status"] = "ok"
-                atomic_write_npz(imgdir / f"{cfg.key()}.npz", prt=img.astype(np.float32))
+                layout.save_image(layout.config_image(self.out, key), img)
             except FurprtError as e:
-                row = dict(asdict(cfg), status=f"invalid: {e}")
-            row.update(key=cfg.key(), scene_name=st.scene.name, scene_hash=st.scene.hash(), gt_spp=st.gt[self.modes[0]].spp,
-                       gt_seed=st.scene.groundtruth.seed, prt_seed=st.scene.prt.seed,
-                       pixel_samples=self.pixel_samples, resolution=f"{st.view.W}x{st.view.H}",
-                       wall_s=time.perf_counter() - t0, versions=json.dumps(versions(), sort_keys=True),
+                row = dict(cfg.as_dict(), status=f"invalid: {e}")
+            gt0 = st.gt[self.modes[0]]
+            row.update(key=key, scene_name=st.scene.name, scene_hash=st.scene.hash(), gt_hash=st.gt_hash,
+                       gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
+                       gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
+                       f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
+                       study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
                        machine=machine()["cpu"], commit=git_commit())
             table.append(row)
             if callback:
@@ -280,54 +386,85 @@ class Study:
         return table.rows()
 
 
+def _words(v) -> list[str]:
+    if isinstance(v, str):
+        return [w.strip() for w in v.split(",") if w.strip()]
+    return list(v)
+
+
 def _fig3(scene, folder):
     """Paper Fig. 3: transfer of the vertex whose M_0 varies most over the layers, with fits."""
     from furprt.method.compress import fit_layers
-    from furprt.model.geometry import build_geometry
-    from furprt.io import atomic_write_json
     from furprt.method.precompute import precompute
+    from furprt.model.geometry import build_geometry
     g = build_geometry(scene)
     td = precompute(scene, geometry=g, subset="all", poly_order=-1, bands=1, samples=scene.prt.samples)
-    M = td.transfer[:, :, 0]
-    v = int(np.argmax(M.max(0) - M.min(0)))
+    Mt = td.transfer[:, :, 0]
+    v = int(np.argmax(Mt.max(0) - Mt.min(0)))
     sub = [0, 3, 6, 9, 12, 15] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
     fits = {}
     for order in (1, 3, 5):
         if len(sub) >= order + 1:
             fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
-    atomic_write_json(Path(folder) / "fig3.json", {"vertex": v, "coeff": 0, "layers": M[:, v].tolist(),
-                                                   "subset": [s + 1 for s in sub], "fits": fits})
+    atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
+                                                        "subset": [s + 1 for s in sub], "fits": fits})
 
 
-def run_study(study, *, speed=True, budget=True, fig3=True, progress=True, pt_max_spp=1024) -> dict:
-    """A study plus, in the same run, the path tracer's time-to-error curve, the error budget of
-    the paper's configuration (or the first row) and the Fig. 3 data."""
-    from furprt.io import atomic_write_json
-    from .analysis import error_budget, path_tracer_curve
+def _pick_budget_row(rows, scene):
+    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
+    return ([r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs or [None])[0]
+
+
+def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
+              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
+    """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
+    comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
+
+    Parameters
+    ----------
+    study : the :class:`Study` (run first, resumable).
+    speed : measure the path tracer's time-to-error curve (1 spp doubling up to ``pt_fraction``
+        of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
+    budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
+    fig3 : the transfer of one vertex over the layers with its polynomial fits.
+
+    Returns
+    -------
+    dict with the number of rows and ok rows, the files written and the time taken (s).
+
+    Examples
+    --------
+    >>> import furprt
+    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16", poly_orders=[1],
+    ...                   sh_bands=[2], samples=[16], gt_spp=8, resolution=[8, 8], progress=False)
+    >>> info = furprt.run_study(st, budget=False, fig3=False, progress=False)
+    >>> info["ok"], sorted(info["files"])
+    (1, ['results.csv', 'results.json', 'speed.json'])
+    """
     t0 = time.perf_counter()
     rows = study.run()
     ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"rows": len(rows), "ok": len(ok)}
+    out = {"rows": len(rows), "ok": len(ok), "files": ["results.csv", "results.json"]}
     if not ok:
         return out
     first = study.scenes[0]
-    state = _SceneState(study, first, ok[0]["alpha"])
     if speed:
-        curves = {}
+        from .speed import speed_study
+        doc = {}
         for name in study.scenes:
-            st = state if name == first else _SceneState(study, name, [r for r in ok if r["scene"] == name][0]["alpha"])
-            spps = [2 ** i for i in range(0, 21) if 2 ** i <= pt_max_spp]
-            curves[name] = path_tracer_curve(st.scene, st.gt["direct"], spps, progress=progress)
-        atomic_write_json(study.out / "speed.json", curves)
+            r = _pick_budget_row(ok, name) or [x for x in ok if x["scene"] == name][0]
+            doc[name] = speed_study(study, Config.from_row(r), ok, fraction=pt_fraction, progress=progress)
+        atomic_write_json(study.out / layout.SPEED_JSON, doc)
+        out["files"].append(layout.SPEED_JSON)
     if budget:
-        rs = [r for r in ok if r["scene"] == first]
-        pick = [r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs
-        r = pick[0]
-        cfg = Config(r["scene"], r["subset"], r["poly_order"], r["sh_bands"], r["samples"], r["alpha"], r["tau"],
-                     r.get("transfer_at", "vertices"), r.get("window", "none"))
-        b = error_budget(state, cfg, study.modes)
-        atomic_write_json(study.out / "budget.json", {"config": cfg.__dict__, "rows": b})
+        from .budget import error_budget
+        r = _pick_budget_row(ok, first)
+        if r is not None:
+            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
+            atomic_write_json(study.out / layout.BUDGET_JSON, b)
+            out["files"].append(layout.BUDGET_JSON)
     if fig3:
-        _fig3(state.scene, study.out)
+        _fig3(study.base_scene(first), study.out)
+        out["files"].append(layout.FIG3_JSON)
     out["time_s"] = time.perf_counter() - t0
     return out

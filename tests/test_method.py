@@ -218,7 +218,7 @@ def test_cli_help_precompute_render(tmp_path):
         assert r.returncode == 0 and "usage" in r.stdout
     t = tmp_path / "t.npz"
     r = subprocess.run([sys.executable, "-m", "furprt.cli", "precompute", "plane-121", "--samples", "16", "--sh-bands", "2",
-                        "-o", str(t), "--json", "--quiet", "--set", "camera.resolution=[16,16]"],
+                        "-o", str(t), "--json", "--quiet"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     j = json.loads(r.stdout)

@@ -65,9 +65,20 @@ def overrides_of(args) -> dict:
 
 
 def load_scene_args(args, name=None):
-    """The scene of ``args`` (or ``name``) with the command line's overrides applied."""
+    """The scene of ``args`` (or ``name``) with the command line's overrides applied; an override
+    of a key the running command does not read is refused."""
     from ..model.spec import load_scene
-    return load_scene(name or args.scene, overrides_of(args))
+    ov = overrides_of(args)
+    scene = load_scene(name or args.scene, ov)
+    check_override_keys(args, ov, scene)
+    return scene
+
+
+def check_override_keys(args, ov: dict, scene=None) -> None:
+    """Refuse ``--set`` keys the running command does not read."""
+    from ..model.spec import check_overrides_read
+    mode = getattr(args, "transfer_at", None) or (scene.prt.transfer_at if scene is not None else "vertices")
+    check_overrides_read(args.command, ov, transfer_at=mode)
 
 
 def emit(args, summary, human: str):

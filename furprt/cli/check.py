@@ -1,31 +1,88 @@
 """``furprt check``: CI regression thresholds on image error."""
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 from . import common_args, emit
 
 __all__ = ["add_commands"]
 
 
+def _table(results) -> str:
+    lines = [f"{'check':28s} {'metric':18s} {'value':>26s} {'bound':>10s} {'baseline':>10s} {'margin used':>11s}  result"]
+    for r in results:
+        if r["status"] == "skipped":
+            lines.append(f"{r['check']:28s} {'-':18s} {'':>26s} {'':>10s} {'':>10s} {'':>11s}  skipped: {r['reason']}")
+            continue
+        for x in r["rows"]:
+            mu = x.get("margin_used")
+            mu = "" if mu is None else (f"{mu:.0%}" if mu == mu and mu != float("inf") else "inf")
+            base = x.get("baseline")
+            lines.append(f"{r['check']:28s} {x['metric']:18s} {x['display']:>26s} {x['bound']:10.4g} "
+                         f"{(base if base is not None else float('nan')):10.4g} {mu:>11s}  "
+                         f"{'ok' if x['ok'] else 'EXCEEDED'}" + (f"  ({x['note']})" if not x["ok"] and x.get("note")
+                                                                 else ""))
+    return "\n".join(lines)
+
+
+def _summary(results):
+    out = []
+    for r in results:
+        d = {k: v for k, v in r.items() if k not in ("images", "measured")}
+        out.append(d)
+    return out
+
+
 def cmd_check(args):
-    from furprt.reports.check import DEFAULT_THRESHOLDS, run_checks
-    table, failed = run_checks(args.thresholds or DEFAULT_THRESHOLDS, progress=not args.quiet)
-    ok = all(r["ok"] for r in table)
-    s = {"ok": ok, "checks": table, "failed_images": str(failed) if failed else None}
-    lines = [f"{'check':34s} {'metric':22s} {'value':>10s} {'bound':>10s} {'margin':>10s} {'floor':>10s}  result"]
-    for r in table:
-        fl = r["noise_floor"]
-        lines.append(f"{r['check']:34s} {r['metric']:22s} {r['value']:10.4g} {r['bound']:10.4g} {r['margin']:10.3g} "
-                     f"{(fl if fl is not None else float('nan')):10.4g}  {'ok' if r['ok'] else 'EXCEEDED'}")
-    if failed:
-        lines.append(f"failing images (PRT, ground truth, error map): {failed}")
-    emit(args, s, "\n".join(lines))
-    if not ok:
-        return 1
+    from ..reports.check import default_baseline, default_thresholds, load_baseline, run_checks, write_baseline
+    th = Path(args.thresholds) if args.thresholds else default_thresholds()
+    bl = Path(args.baseline) if args.baseline else default_baseline(th)
+    results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None)
+    written = {}
+    if args.update_baseline:
+        written["baseline"] = str(write_baseline(bl, results, load_baseline(bl)))
+        # with the new baseline every baseline bound is re-evaluated against it
+        results = run_checks(th, baseline=bl, progress=False, seed=args.seed, only=args.only or None) \
+            if args.verify else results
+    failed = [r for r in results if r["status"] == "failed"]
+    if args.out:
+        from ..reports.ci import write_failure_images
+        out = Path(args.out)
+        written["images"] = [str(p) for r in failed for p in write_failure_images(out, r)]
+    if args.junit:
+        from ..reports.ci import write_junit
+        written["junit"] = str(write_junit(args.junit, results))
+    if os.environ.get("GITHUB_STEP_SUMMARY"):
+        from ..reports.ci import append_step_summary
+        append_step_summary(results)
+        written["step_summary"] = os.environ["GITHUB_STEP_SUMMARY"]
+    ok = not failed and not (args.require_data and any(r["status"] == "skipped" for r in results))
+    text = _table(results)
+    if args.update_baseline:
+        text += f"\nbaseline written: {written['baseline']}"
+    if failed and not args.out:
+        text += "\nfailing images: rerun with --out DIR to write them (EXR and PNG: test, reference, difference, z map)"
+    elif written.get("images"):
+        text += f"\nfailing images written to {args.out}"
+    emit(args, {"ok": ok, "thresholds": str(th), "baseline": str(bl), "checks": _summary(results), "written": written},
+         text)
+    if args.update_baseline and not args.verify:
+        return 0
+    return 0 if ok else 1
 
 
 def add_commands(sub):
-    a = sub.add_parser("check", help="CI regression thresholds on image error")
-    a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: thresholds.toml)")
+    a = sub.add_parser("check", help="CI regression thresholds on image error (relative to a stored baseline)")
+    a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: the one shipped with furprt)")
+    a.add_argument("--baseline", metavar="FILE", help="baseline JSON (default: THRESHOLDS' stem + .baseline.json)")
+    a.add_argument("--update-baseline", action="store_true",
+                   help="store the measured values as the new baseline (with provenance) and exit 0")
+    a.add_argument("--verify", action="store_true", help="with --update-baseline: check again against it")
+    a.add_argument("--out", metavar="DIR", help="write the failing checks' images here (EXR and PNG)")
+    a.add_argument("--junit", metavar="FILE", help="write JUnit XML")
+    a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
+    a.add_argument("--only", action="append", metavar="NAME", help="run only this check (repeatable)")
+    a.add_argument("--require-data", action="store_true", help="a check skipped for missing data fails")
     common_args(a)
     a.set_defaults(fn=cmd_check)
-

@@ -77,7 +77,7 @@ def cmd_precompute(args):
 
 
 def cmd_render(args):
-    from ..errors import InputError
+    from ..errors import InputError, ParameterError
     from ..io import write_exr
     from ..method.precompute import load_transfer
     from ..method.relight import View
@@ -86,16 +86,37 @@ def cmd_render(args):
     from ..model.sh import rotate_coeffs
     from ..provenance import versions
     scene = load_scene_args(args)
-    td = load_transfer(args.transfer)
+    p = scene.prt
+    mode = args.transfer_at or p.transfer_at
     g = build_geometry(scene)
-    if td.meta["n_vertices"] != g.base.n_vertices or td.K != g.K:
-        raise InputError(f"{args.transfer}: transfer has {td.meta['n_vertices']} vertices and {td.K} layers, "
-                         f"scene {scene.name} has {g.base.n_vertices} and {g.K}")
+    td = None
+    if args.transfer:
+        td = load_transfer(args.transfer)
+        if td.meta["n_vertices"] != g.base.n_vertices or td.K != g.K:
+            raise InputError(f"{args.transfer}: transfer has {td.meta['n_vertices']} vertices and {td.K} layers, "
+                             f"scene {scene.name} has {g.base.n_vertices} and {g.K}")
+    elif mode == "vertices":
+        raise ParameterError("render with vertex transfer needs --transfer FILE (from `furprt precompute`); "
+                             "--transfer-at points computes the transfer per shading point instead")
+    if mode == "points":
+        # the approximation-off reference: transfer at every shading point (all layers, no polynomial)
+        src = "transfer file" if td is not None else "scene"
+        bands = args.sh_bands or (td.bands if td is not None else p.sh_bands)
+        samples = args.samples or (int(td.meta["samples"]) if td is not None else p.samples)
+        tau = args.tau or (td.meta["tau"] if td is not None else p.tau)
+        seed = int(td.meta["seed"]) if td is not None else p.seed
+    else:
+        src = "transfer file"
+        bands, samples, tau, seed = td.bands, int(td.meta["samples"]), td.meta["tau"], int(td.meta["seed"])
     t0 = time.perf_counter()
     view = View(scene, g)
-    baked = view.bake(td.layers())
+    t_march = time.perf_counter() - t0
+    if mode == "points":
+        baked = view.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed)
+    else:
+        baked = view.bake(td.layers())
     t_view = time.perf_counter() - t0
-    light = Lighting.from_scene(scene).sh(td.bands, scene.prt.window)
+    light = Lighting.from_scene(scene).sh(bands, p.window)
     if args.rotate:
         light = rotate_coeffs(light, args.rotate)
     cols = {}
@@ -110,15 +131,18 @@ def cmd_render(args):
         img = baked.relight(light, cols)
     t_frame = (time.perf_counter() - t1) / reps
     out = Path(args.output or f"out/{scene.name}.prt.exr")
-    write_exr(out, img, {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer),
-                         "transfer_meta": {k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
-                                                                       "samples", "alpha", "tau", "seed")},
-                         "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
-                         "pixel_samples": view.S, "frame_time_s": t_frame, "versions": versions()})
-    s = {"image": str(out), "frame_time_s": t_frame, "view_setup_s": t_view, "resolution": [view.W, view.H],
-         "pixel_samples": view.S, "crossings": view.n_fur_records}
-    emit(args, s, f"relit {scene.name} {view.W}x{view.H}: view setup {t_view:.3f} s, "
-                  f"{t_frame * 1e3:.2f} ms per frame\n  -> {out}")
+    used = {"transfer_at": mode, "sh_bands": bands, "samples": samples, "tau": tau, "seed": seed,
+            "window": p.window, "pixel_samples": view.S, "parameters_from": src}
+    write_exr(out, img, {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
+                         "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order",
+                                                                        "sh_bands", "samples", "alpha", "tau", "seed")}
+                                           if td is not None else None),
+                         "used": used, "rotate_deg": args.rotate, "fur_color": args.fur_color,
+                         "skin_color": args.skin_color, "frame_time_s": t_frame, "versions": versions()})
+    s = {"image": str(out), "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
+         "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used}
+    emit(args, s, f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
+                  f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame\n  -> {out}")
 
 
 def add_commands(sub):
@@ -146,9 +170,15 @@ def add_commands(sub):
     a.add_argument("-o", "--output", metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)")
     a.set_defaults(fn=cmd_precompute)
 
-    a = sub.add_parser("render", help="relight a stored transfer from the scene camera")
+    a = sub.add_parser("render", help="relight a stored transfer (or per-point transfer) from the scene camera")
     scene_args(a)
-    a.add_argument("--transfer", required=True, metavar="FILE", help="file written by `furprt precompute`")
+    a.add_argument("--transfer", metavar="FILE", help="file written by `furprt precompute` (vertex transfer)")
+    a.add_argument("--transfer-at", choices=("vertices", "points"),
+                   help="'vertices' (the method, needs --transfer) or 'points' (transfer per shading point, the "
+                        "approximation-off reference) (default: the scene's prt.transfer_at)")
+    a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the file's, else the scene's)")
+    a.add_argument("--samples", type=int, help="points mode: directions per point (default: the file's, else the scene's)")
+    a.add_argument("--tau", choices=("traced", "planar"), help="points mode: tau (default: the file's, else the scene's)")
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")
     a.add_argument("--fur-color", type=_rgb, metavar="R,G,B", help="fur albedo (linear RGB)")
     a.add_argument("--skin-color", type=_rgb, metavar="R,G,B", help="skin albedo (linear RGB)")

@@ -25,21 +25,11 @@ def layer_t(layers: np.ndarray, K: int) -> np.ndarray:
 
 
 def parse_subset(subset, K: int) -> list[int]:
-    """1-based layer list (or None / 'all') -> sorted 0-based layer indices, validated."""
-    if subset is None or (isinstance(subset, str) and subset.strip().lower() == "all"):
-        return list(range(K))
-    if isinstance(subset, str):
-        try:
-            subset = [int(s) for s in subset.replace(";", ",").split(",") if s.strip()]
-        except ValueError:
-            raise ParameterError(f"subset {subset!r}: expected comma-separated layer numbers 1..{K} or 'all'") from None
-    sub = sorted(int(s) for s in subset)
-    bad = [s for s in sub if not 1 <= s <= K]
-    if bad or not sub:
-        raise ParameterError(f"subset {subset}: layers are numbered 1..{K} (1 = skin), got {bad or 'nothing'}")
-    if len(set(sub)) != len(sub):
-        raise ParameterError(f"subset {subset}: repeated layers")
-    return [s - 1 for s in sub]
+    """1-based layer list (or None / 'all') -> sorted 0-based layer indices, validated
+    (by the scene schema's parser, :func:`furprt.model.spec.parse_subset`)."""
+    from ..model.spec import parse_subset as _parse
+    sub = _parse(subset, K, where="subset")
+    return list(range(K)) if sub is None else [x - 1 for x in sub]
 
 
 @dataclass

@@ -174,14 +174,15 @@ class View:
     # ------------------------------------------------------------------------------
     def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",
              bands: int | None = None, samples: int | None = None, tau: str | None = None, seed: int = 0,
-             layers_dr=None, per_sample: bool = False) -> "Baked":
+             layers_dr=None, per_sample: bool = False, record_transfer=None) -> "Baked":
         """Fold transfer and compositing weights into per-pixel matrices.
 
         ``per_sample``: keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so
         that the renderer's own Monte Carlo variance can be measured.
         ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
         mi.Float of size K*V (differentiable). Point mode computes the transfer at each
-        record's point (``bands``, ``samples``, ``tau``).
+        record's point (``bands``, ``samples``, ``tau``), unless ``record_transfer`` (a list of n
+        mi.Float, one value per record, in ``self.records`` order) gives it.
         """
         t0 = time.perf_counter()
         g, r, scene = self.g, self.records, self.scene
@@ -193,7 +194,10 @@ class View:
         wt = wt * mi.Float(r.gate.astype(np.float32))
         if not per_sample:
             wt = wt * (1.0 / self.S)
-        if transfer_at == "points":
+        if record_transfer is not None:
+            Mrec = list(record_transfer)
+            n = len(Mrec)
+        elif transfer_at == "points":
             n = bands * bands
             Mrec = transfer_points(g, mi.Point3f(r.skin.astype(np.float32).T), mi.Float(r.height.astype(np.float32)),
                                    mi.Vector3f(r.normal.astype(np.float32).T), bands=bands, samples=samples, tau=tau,

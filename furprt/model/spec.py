@@ -23,7 +23,8 @@ from typing import Any
 
 from ..errors import SpecError
 
-__all__ = ["SCHEMA", "Scene", "load_scene", "scene_names", "scene_file", "parse_override"]
+__all__ = ["SCHEMA", "Scene", "load_scene", "scene_names", "scene_file", "parse_override", "parse_subset",
+           "format_subset", "coerce_value", "SCENE_COMMANDS", "readers", "reads", "check_overrides_read"]
 
 
 def _scenes_dir():
@@ -130,6 +131,56 @@ SCHEMA: dict[str, dict[str, Field]] = {
 }
 
 
+#: The commands that take a scene, and which of them read each key (as their default; an explicit
+#: flag overrides it). ``render:points`` = only ``render --transfer-at points``. ``--set`` of a key the
+#: running command does not read is refused (see :func:`check_overrides_read`).
+SCENE_COMMANDS = ("gt", "precompute", "render", "study", "tune")
+_IMAGE = ("gt", "render", "study", "tune")
+_SECTION_READERS = {
+    "scene": SCENE_COMMANDS, "mesh": SCENE_COMMANDS, "fur": SCENE_COMMANDS,
+    "materials": _IMAGE, "lighting": _IMAGE, "camera": _IMAGE,
+    "groundtruth": ("gt", "study", "tune"),
+    "prt": ("study", "tune"),
+}
+_KEY_READERS = {
+    "groundtruth.mode": ("gt",),
+    "prt.sh_bands": ("precompute", "render:points", "study", "tune"),
+    "prt.samples": ("precompute", "render:points", "study", "tune"),
+    "prt.tau": ("precompute", "render:points", "study", "tune"),
+    "prt.seed": ("precompute", "render:points", "study", "tune"),
+    "prt.subset": ("precompute", "study", "tune"),
+    "prt.poly_order": ("precompute", "study", "tune"),
+    "prt.transfer_at": ("render", "study", "tune"),
+    "prt.pixel_samples": ("render", "study", "tune"),
+    "prt.window": ("render", "study", "tune"),
+}
+_NOT_READ_WHY = {
+    "groundtruth.mode": "study and tune compare with both modes (study --modes chooses)",
+}
+
+
+def readers(key: str) -> tuple[str, ...]:
+    """The commands that read scene key ``'section.key'`` (``render:points``: render in points mode)."""
+    sec = key.partition(".")[0]
+    return _KEY_READERS.get(key, _SECTION_READERS.get(sec, ()))
+
+
+def reads(command: str, key: str, *, transfer_at: str = "vertices") -> bool:
+    """Whether ``command`` (in the given render mode) reads scene key ``key``."""
+    r = readers(key)
+    return command in r or (command == "render" and transfer_at == "points" and "render:points" in r)
+
+
+def check_overrides_read(command: str, keys, *, transfer_at: str = "vertices") -> None:
+    """Refuse overrides of keys ``command`` does not read (SpecError naming the key and its readers)."""
+    for key in keys:
+        if not reads(command, key, transfer_at=transfer_at):
+            who = ", ".join(r.replace("render:points", "render --transfer-at points") for r in readers(key)) or "none"
+            why = _NOT_READ_WHY.get(key, "")
+            raise SpecError(f"override {key!r}: `furprt {command}` does not read it"
+                            + (f" ({why})" if why else "") + f"; it is read by: {who}")
+
+
 def _where(source: str, key: str) -> str:
     return f"{source}: key '{key}'"
 
@@ -213,17 +264,49 @@ def _coerce(f: Field, v, source, key, base_dir: Path):
             return [_coerce(Field("rgb", None, ""), c, source, key, base_dir) for c in v]
         return _coerce(Field("rgb", None, ""), v, source, key, base_dir)
     if k == "intlist":
-        if isinstance(v, str):
-            if v.strip().lower() == "all":
-                return None
-            try:
-                v = [int(s) for s in v.replace(";", ",").split(",") if s.strip()]
-            except ValueError:
-                raise SpecError(f"{_where(source, key)}: expected a comma-separated list of integers, got {v!r}")
-        if not isinstance(v, (list, tuple)) or not v:
-            raise SpecError(f"{_where(source, key)}: expected a non-empty list of integers, got {v!r}")
-        return [_number(c, source, key, integer=True) for c in v]
+        return parse_subset(v, None, where=_where(source, key))
     raise AssertionError(k)
+
+
+def parse_subset(value, K: int | None = None, *, where: str = "subset") -> list[int] | None:
+    """The one parser of a layer subset: 1-based layer numbers, sorted; None means all layers.
+
+    Accepts ``None``, ``"all"``, ``"1,4,7"`` or a list of integers. With ``K``, checks that the
+    layers are in 1..K. Raises SpecError naming ``where`` otherwise.
+
+    >>> parse_subset("16,1, 4"), parse_subset("all"), format_subset([1, 4, 16])
+    ([1, 4, 16], None, '1,4,16')
+    """
+    if value is None or (isinstance(value, str) and value.strip().lower() == "all"):
+        return None
+    if isinstance(value, str):
+        try:
+            value = [int(s) for s in value.replace(";", ",").split(",") if s.strip()]
+        except ValueError:
+            raise SpecError(f"{where}: expected a comma-separated list of layer numbers or 'all', got {value!r}") from None
+    if not isinstance(value, (list, tuple)) or not value:
+        raise SpecError(f"{where}: expected a non-empty list of layer numbers or 'all', got {value!r}")
+    sub = [_number(c, where, "subset", integer=True) if not isinstance(c, int) or isinstance(c, bool) else c
+           for c in value]
+    if len(set(sub)) != len(sub):
+        raise SpecError(f"{where}: repeated layers in {sorted(sub)}")
+    if K is not None:
+        bad = [x for x in sub if not 1 <= x <= K]
+        if bad:
+            raise SpecError(f"{where}: layers are numbered 1..{K} (1 = skin), got {bad}")
+    return sorted(sub)
+
+
+def format_subset(sub) -> str:
+    """Canonical text of a subset: 'all' or '1,4,7'."""
+    return "all" if sub is None else ",".join(str(int(x)) for x in sub)
+
+
+def coerce_value(section: str, key: str, value, source: str = "value"):
+    """Validate one value as the schema's ``section.key`` (type, range, choices)."""
+    if section not in SCHEMA or key not in SCHEMA[section]:
+        raise SpecError(f"{source}: unknown key '{section}.{key}'")
+    return _coerce(SCHEMA[section][key], value, source, f"{section}.{key}", Path.cwd())
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -242,9 +325,11 @@ def parse_override(text: str) -> tuple[str, Any]:
 class Scene:
     """A validated scene: ``scene.fur.alpha`` style access, plus ``data`` (plain dict)."""
 
-    def __init__(self, data: dict, source: str):
+    def __init__(self, data: dict, source: str, source_name: str | None = None):
         self.data = data
         self.source = source
+        #: the name or path the scene was loaded by (what a study row records)
+        self.source_name = source_name or source
 
     def __getattr__(self, section):
         data = self.__dict__.get("data")
@@ -270,7 +355,9 @@ class Scene:
         for sec, vals in sections.items():
             raw.setdefault(sec, {}).update(vals)
         # paths in a validated scene are already absolute, so the base folder is never used
-        return _validate(raw, self.source + " (with overrides)", Path.cwd())
+        out = _validate(raw, self.source + " (with overrides)", Path.cwd())
+        out.source_name = self.source_name
+        return out
 
     def file(self, name: str) -> str:
         """Path of the data file a key such as ``'mesh.path'`` names: a registry key is fetched
@@ -372,14 +459,7 @@ def _validate(raw: dict, source: str, base_dir: Path) -> Scene:
             dmax = 2.0 * fur["radius"] / (2.5 * fur["radius"]) ** 3
             raise SpecError(f"{source}: key 'fur.density': {fur['density']} hairs per unit area is too dense for "
                             f"fur.radius = {fur['radius']} (hairs would overlap); expected at most {dmax:.4g}")
-    sub = out["prt"]["subset"]
-    if sub is not None:
-        bad = [s for s in sub if not 1 <= s <= K]
-        if bad:
-            raise SpecError(f"{source}: key 'prt.subset': layers are numbered 1..{K} (1 = skin), got {bad}")
-        if len(set(sub)) != len(sub):
-            raise SpecError(f"{source}: key 'prt.subset': repeated layers in {sub}")
-        out["prt"]["subset"] = sorted(sub)
+    out["prt"]["subset"] = parse_subset(out["prt"]["subset"], K, where=f"{source}: key 'prt.subset'")
     cam = out["camera"]
     if cam["origin"] == cam["target"]:
         raise SpecError(f"{source}: key 'camera.target': must differ from camera.origin")
@@ -437,4 +517,6 @@ def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None =
         if isinstance(value, str) and SCHEMA[sec][k].kind == "data" and not _is_key(value):
             value = str(Path(os.path.expanduser(value)).resolve())  # CLI paths are relative to the cwd
         raw.setdefault(sec, {})[k] = value
-    return _validate(raw, source, base_dir)
+    out = _validate(raw, source, base_dir)
+    out.source_name = str(name_or_path)
+    return out

@@ -1,0 +1,181 @@
+"""The relit image with its own noise: independent groups of stratified sub-pixel samples.
+
+The relighting renderer samples each pixel with ``pixel_samples`` stratified sub-pixel rays
+(:class:`~furprt.method.relight.View`). Its image is a Monte Carlo estimate of the pixel
+mean (hair-scale coverage, silhouettes, fins), so it has a variance of its own, which every
+comparison with the ground truth must count. A :class:`ViewSet` renders ``groups``
+independent stratified views (seeds 0..G-1); the image is their mean, and the variance of
+that mean is estimated per pixel from the G group images (G - 1 degrees of freedom), per
+channel and for the luminance (channel covariance included).
+
+:func:`record_transfer` computes the transfer at every record (crossing or skin hit) of a
+view itself, the approximation-off counterpart of vertex interpolation: at the record's own
+height (all layers, no polynomial), or at the heights of a layer subset (same skin point and
+normal) reconstructed at the record's height by the same polynomial or linear interpolation
+the vertex method uses, so that each approximation can be switched off on its own.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..imaging import luminance
+from ..jit import dr, mi
+from .relight import View
+from .transfer import transfer_points
+
+__all__ = ["ViewSet", "BakedSet", "record_transfer", "DEFAULT_GROUPS"]
+
+#: Independent view groups of a relit image (variance with G - 1 degrees of freedom).
+DEFAULT_GROUPS = 4
+
+
+class ViewSet:
+    """``groups`` independent stratified views of a scene's camera.
+
+    Parameters
+    ----------
+    scene : the scene (camera, fur).
+    g : its FurGeometry.
+    groups : number of independent views (>= 2 for a variance).
+    pixel_samples : stratified sub-pixel samples of each view (a square number stratifies).
+    resolution : (W, H) or None for the scene camera's.
+    seed : base seed; view i uses seed * 1000 + i.
+    """
+
+    def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int = 4, resolution=None,
+                 seed: int = 0):
+        if groups < 1:
+            from ..errors import ParameterError
+            raise ParameterError(f"groups = {groups}: expected >= 1")
+        self.scene, self.g, self.groups = scene, g, int(groups)
+        self.views = [View(scene, g, pixel_samples=pixel_samples, seed=seed * 1000 + i, resolution=resolution)
+                      for i in range(self.groups)]
+        v0 = self.views[0]
+        self.W, self.H, self.S = v0.W, v0.H, v0.S
+        #: seconds to build one view (camera rays and their march through the fur)
+        self.march_s = float(np.median([v.build_time_s for v in self.views]))
+        self.coverage = np.mean([_coverage(v) for v in self.views], axis=0)
+
+    def bake(self, layers=None, *, record_transfer_fn=None, **kw) -> "BakedSet":
+        """Bake every view: ``layers`` (K, V, n) vertex transfer, or ``record_transfer_fn(view)`` ->
+        per-record transfer (list of mi.Float), or View.bake's points mode through ``kw``."""
+        bakes = []
+        for v in self.views:
+            rt = record_transfer_fn(v) if record_transfer_fn is not None else None
+            bakes.append(v.bake(layers, record_transfer=rt, **kw))
+        return BakedSet(bakes, self.coverage)
+
+
+class BakedSet:
+    """The baked views of a :class:`ViewSet`; relights into (mean, variance) images."""
+
+    def __init__(self, bakes, coverage):
+        self.bakes = bakes
+        self.coverage = coverage
+        #: seconds to bake one view
+        self.bake_s = float(np.median([b.bake_time_s for b in bakes]))
+
+    def images(self, light, colours=None) -> np.ndarray:
+        """(G, H, W, 3) relit images of the groups."""
+        return np.stack([b.relight(light, colours) for b in self.bakes]).astype(np.float64)
+
+    def relight_stats(self, light, colours=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(mean (H, W, 3), variance of the mean (H, W, 3), variance of its luminance (H, W)).
+
+        The variances are None for a single group."""
+        x = self.images(light, colours)
+        G = len(x)
+        mean = x.mean(0)
+        if G < 2:
+            return mean, None, None
+        var = x.var(0, ddof=1) / G
+        var_lum = luminance(x).var(0, ddof=1) / G
+        return mean, var, var_lum
+
+    def frame_time(self, light, colours=None, reps: int = 5) -> float:
+        """Median seconds of one relit frame of one view (the method's real-time cost)."""
+        b = self.bakes[0]
+        b.relight(light, colours)
+        ts = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            b.relight(light, colours)
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts))
+
+
+def _coverage(view) -> np.ndarray:
+    """Fraction of a view's sub-pixel rays that hit skin or fur, per pixel (H, W)."""
+    lanes = np.unique(view.records.lane)
+    hits = np.bincount(lanes // view.S, minlength=view.W * view.H)
+    return (hits / view.S).reshape(view.H, view.W)
+
+
+def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
+                    layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23, cache: dict | None = None) -> list:
+    """Transfer at every record of ``view`` (list of bands**2 mi.Float, one value per record).
+
+    Parameters
+    ----------
+    layers0 : 0-based layers of a subset, or None for the record's own height (no layers).
+    poly_order : with a subset: the Legendre order fitted over the subset's heights and evaluated
+        at the record's height (t = 2 h / (d (K - 1)) - 1, as :mod:`furprt.method.compress`), or
+        -1 for linear interpolation between the subset's layers.
+    cache : a dict kept by the caller for the same view: the transfer at each height is computed
+        once and shared by every subset and polynomial that uses it.
+    """
+    from numpy.polynomial import legendre
+    from .compress import fit_layers, layer_t
+    r = view.records
+    N = len(r.lane)
+    n = bands * bands
+    a = dr.opaque(mi.Float, g.alpha if alpha is None else float(alpha))
+
+    cache = {} if cache is None else cache
+
+    def run(heights, origins, offset):
+        ck = (offset, bands, samples, tau, seed, float(g.alpha if alpha is None else alpha))
+        if ck in cache:
+            return cache[ck]
+        out = np.zeros((N, n), np.float32)
+        per = max(1, chunk_lanes // int(samples))
+        for s in range(0, N, per):
+            e = min(N, s + per)
+            M = transfer_points(g, mi.Point3f(r.skin[s:e].astype(np.float32).T),
+                                mi.Float(heights[s:e].astype(np.float32)),
+                                mi.Vector3f(r.normal[s:e].astype(np.float32).T), bands=bands, samples=samples,
+                                tau=tau, alpha=a, seed=seed, origin=mi.Point3f(origins[s:e].astype(np.float32).T),
+                                index_offset=offset + s)
+            for i, m in enumerate(M):
+                out[s:e, i] = np.asarray(m)
+        cache[ck] = out
+        return out
+
+    h = np.asarray(r.height, np.float64)
+    if layers0 is None or len(layers0) == g.K and poly_order < 0:
+        M = run(h, np.asarray(r.point, np.float64), 0)
+    else:
+        layers0 = list(layers0)
+        nrm = np.asarray(r.normal, np.float64)
+        Ms = []
+        for j in layers0:
+            hj = float(g.heights[j])
+            Ms.append(run(np.full(N, hj), np.asarray(r.point, np.float64) + (hj - h)[:, None] * nrm, (j + 1) * N))
+        Msub = np.stack(Ms)                                   # (L, N, n)
+        u = h / g.d                                           # continuous layer coordinate
+        if poly_order >= 0:
+            fit = fit_layers(Msub, layers0, g.K, poly_order)
+            B = legendre.legvander(layer_t(u, g.K), poly_order)          # (N, p+1)
+            M = np.einsum("np,pnc->nc", B, fit.coeffs.astype(np.float64)).astype(np.float32)
+        else:
+            lay = np.asarray(layers0, np.float64)
+            idx = np.clip(np.searchsorted(lay, u, side="right") - 1, 0, len(lay) - 2) if len(lay) > 1 else np.zeros(N, int)
+            if len(lay) == 1:
+                M = Msub[0]
+            else:
+                t = np.clip((u - lay[idx]) / (lay[idx + 1] - lay[idx]), 0.0, 1.0)
+                rows = np.arange(N)
+                M = ((1 - t)[:, None] * Msub[idx, rows] + t[:, None] * Msub[idx + 1, rows]).astype(np.float32)
+    return [mi.Float(np.ascontiguousarray(M[:, i])) for i in range(n)]

@@ -1,0 +1,157 @@
+"""The configuration of the method in one study row: built once from the scene and the sweep.
+
+``Config.from_scene(scene, **sweep)`` takes every unset parameter from the scene's ``[prt]``
+section (and ``fur.alpha``): the scene keys are the defaults of every command, and a sweep
+value or an explicit flag overrides them. ``Config.from_row(row)`` reads it back from a result
+row; ``config.scene_for(base)`` is the one place where a configuration becomes a scene (the
+alpha and the ``[prt]`` values applied to the study's base scene).
+
+>>> from furprt.model.spec import load_scene
+>>> cfg = Config.from_scene(load_scene("sphere"), poly_order=2)
+>>> (cfg.subset, cfg.poly_order, cfg.sh_bands, cfg.tau)
+('1,4,7,10,13,16', 2, 6, 'traced')
+>>> Config.from_row(cfg.as_dict()) == cfg
+True
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, fields, replace
+
+from furprt.errors import ParameterError
+from furprt.model.spec import SCHEMA, format_subset, parse_subset
+
+__all__ = ["Config", "PRT_KEYS", "parse_subsets"]
+
+#: The ``[prt]`` keys a Config carries (plus ``fur.alpha``).
+PRT_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "transfer_at", "window", "pixel_samples", "seed")
+
+
+@dataclass(frozen=True)
+class Config:
+    """One configuration of the method.
+
+    Parameters
+    ----------
+    scene : the scene as the study names it (built-in name or TOML path).
+    subset : "all" or the 1-based layers computed and fitted, e.g. "1,4,7,10,13,16".
+    poly_order : order of the layer polynomial; -1 = no polynomial (the computed layers, linearly
+        interpolated between subset layers).
+    sh_bands : SH bands (bands^2 coefficients).
+    samples : transfer directions per point.
+    alpha : attenuation coefficient (per unit length in hair).
+    tau : "traced" or "planar".
+    transfer_at : "vertices" (the method) or "points" (per shading point, approximation off).
+    window : SH window ("none", "hanning", "lanczos").
+    pixel_samples : sub-pixel samples per pixel and per group of the relighting renderer.
+    seed : seed of the transfer's direction samples.
+    """
+    scene: str
+    subset: str
+    poly_order: int
+    sh_bands: int
+    samples: int
+    alpha: float
+    tau: str
+    transfer_at: str = "vertices"
+    window: str = "none"
+    pixel_samples: int = 4
+    seed: int = 0
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def from_scene(cls, scene, name: str | None = None, *, check: bool = True, **values) -> "Config":
+        """The scene's ``[prt]`` defaults (and ``fur.alpha``), with ``values`` overriding them.
+
+        Values are validated as the scene's own keys are (same ranges and choices); a subset
+        that cannot determine the polynomial is a ParameterError.
+        """
+        bad = set(values) - set(PRT_KEYS) - {"alpha"}
+        if bad:
+            raise ParameterError(f"unknown configuration keys {sorted(bad)}; valid: {', '.join(PRT_KEYS + ('alpha',))}")
+        p = scene.data["prt"]
+        K = scene.data["fur"]["layers"]
+        d = {k: p[k] for k in PRT_KEYS}
+        d["alpha"] = scene.data["fur"]["alpha"]
+        for k, v in values.items():
+            if v is not None:
+                d[k] = v
+        sub = parse_subset(d["subset"], K, where="subset")
+        d["subset"] = format_subset(sub)
+        for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed"):
+            d[k] = _check_field(k, d[k], int)
+        d["alpha"] = float(_check_field("alpha", d["alpha"], float, section="fur"))
+        for k in ("tau", "transfer_at", "window"):
+            _check_field(k, d[k], str)
+        cfg = cls(scene=name or scene.source_name, **d)
+        if check:
+            cfg.check_fit(K)
+        return cfg
+
+    @classmethod
+    def from_row(cls, row: dict) -> "Config":
+        """The configuration a result row was measured with."""
+        try:
+            return cls(**{f.name: row[f.name] for f in fields(cls)})
+        except KeyError as e:
+            raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
+
+    def with_(self, **changes) -> "Config":
+        return replace(self, **changes)
+
+    # ---------------------------------------------------------------- properties
+    def layers(self, K: int) -> list[int]:
+        """0-based layers of the subset (all K for 'all')."""
+        sub = parse_subset(self.subset, K, where="subset")
+        return list(range(K)) if sub is None else [s - 1 for s in sub]
+
+    def check_fit(self, K: int) -> None:
+        n = len(self.layers(K))
+        if self.poly_order >= 0 and n < self.poly_order + 1:
+            raise ParameterError(f"poly_order = {self.poly_order} needs at least {self.poly_order + 1} layers in the "
+                                 f"subset, got {n} ({self.subset}); lower the order or add layers")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def key(self, *context) -> str:
+        """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings)."""
+        blob = json.dumps([asdict(self), list(context)], sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    @staticmethod
+    def hash_of(*parts) -> str:
+        """A 16-hex-digit content hash of JSON-able parts."""
+        return hashlib.sha256(json.dumps(list(parts), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def scene_for(self, base):
+        """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied."""
+        ov = {f"prt.{k}": getattr(self, k) for k in PRT_KEYS}
+        ov["prt.subset"] = None if self.subset == "all" else [int(s) for s in self.subset.split(",")]
+        ov["fur.alpha"] = self.alpha
+        return base.with_overrides(ov)
+
+    def label(self) -> str:
+        return (f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
+                f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
+
+
+def _check_field(k, v, kind, section="prt"):
+    """Validate one value against the scene schema's field (range, choices)."""
+    from furprt.model.spec import coerce_value
+    return coerce_value(section, k, v, source="configuration")
+
+
+def parse_subsets(text, K: int | None = None) -> list[str]:
+    """'1,4,7,10,13,16;1,6,11,16;all' -> ['1,4,7,10,13,16', '1,6,11,16', 'all'] (each canonical).
+
+    Each item is parsed by the scene schema's subset parser (:func:`furprt.model.spec.parse_subset`).
+    """
+    if isinstance(text, (list, tuple)):
+        items = list(text)
+    else:
+        items = [s.strip() for s in str(text).split(";") if s.strip()]
+    if not items:
+        raise ParameterError(f"subsets {text!r}: expected ';'-separated layer lists or 'all'")
+    return [format_subset(parse_subset(s, K, where="subset")) for s in items]

@@ -1,0 +1,102 @@
+"""The layout of a study folder: the one module that spells its file names.
+
+::
+
+    STUDY/
+      study.json              the sweep, the settings, provenance
+      results.jsonl           one row per configuration (also results.csv, results.json)
+      images/<key>.npz        the relit image of a row: mean, var, var_lum, coverage
+      images/gt-<hash>-<mode>.npz   a ground truth: mean, var, var_lum, coverage (if any)
+      speed.json              the path tracer's time-to-error curve(s)
+      budget.json             the error budget
+      fig3.json               the paper's Fig. 3 data
+      stability/<case>/       the stability study, one study folder per case
+      report/                 the HTML report
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["STUDY_JSON", "RESULTS", "SPEED_JSON", "BUDGET_JSON", "FIG3_JSON", "STABILITY", "REPORT",
+           "images_dir", "config_image", "gt_image", "save_image", "load_image", "load_images"]
+
+STUDY_JSON = "study.json"
+RESULTS = "results.jsonl"
+SPEED_JSON = "speed.json"
+BUDGET_JSON = "budget.json"
+FIG3_JSON = "fig3.json"
+STABILITY = "stability"
+REPORT = "report"
+
+
+def images_dir(folder) -> Path:
+    return Path(folder) / "images"
+
+
+def config_image(folder, key: str) -> Path:
+    """The relit image of the row with ``key``."""
+    return images_dir(folder) / f"{key}.npz"
+
+
+def gt_image(folder, gt_hash: str, mode: str) -> Path:
+    """The ground truth of a scene (by the hash of what changes its image) and mode."""
+    return images_dir(folder) / f"gt-{gt_hash}-{mode}.npz"
+
+
+def save_image(path, image) -> Path:
+    """Store a :class:`furprt.reports.metrics.Image` (atomically, with a digest)."""
+    from furprt.io import atomic_write_npz
+    arrays = {"mean": np.asarray(image.mean, np.float32)}
+    for k in ("var", "var_lum", "coverage"):
+        a = getattr(image, k)
+        if a is not None:
+            arrays[k] = np.asarray(a, np.float32)
+    return atomic_write_npz(path, **arrays)
+
+
+def load_image(path):
+    """A stored image as a :class:`furprt.reports.metrics.Image`, or None when missing or corrupt."""
+    from furprt.io import load_npz_checked
+    from .metrics import Image
+    d = load_npz_checked(path, ("mean",))
+    if d is None:
+        return None
+    return Image(d["mean"], d.get("var"), d.get("var_lum"), d.get("coverage"))
+
+
+def load_images(row: dict, folder=None, mode: str = "direct") -> dict:
+    """The images behind a result row, as numpy arrays.
+
+    Parameters
+    ----------
+    row : a result row (``Study.rows()`` / ``results.json``).
+    folder : the study folder; default the folder the row was written in (``row["study_folder"]``).
+    mode : which ground truth ("direct" or "full").
+
+    Returns
+    -------
+    dict with ``test`` (H, W, 3), ``test_var`` (H, W, 3) and ``test_var_lum`` (H, W) of the relit
+    image, ``reference``, ``ref_var``, ``ref_var_lum`` of the ground truth, and ``mask`` (H, W)
+    the object pixels the row's metrics were computed over.
+
+    Examples
+    --------
+    >>> import furprt
+    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16", poly_orders=[1],
+    ...                   sh_bands=[2], samples=[16], gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    >>> row = st.run()[0]
+    >>> im = furprt.load_images(row)
+    >>> im["test"].shape, im["reference"].shape, im["mask"].dtype
+    ((8, 8, 3), (8, 8, 3), dtype('bool'))
+    """
+    from furprt.errors import InputError
+    from .metrics import object_mask
+    folder = Path(folder or row.get("study_folder") or ".")
+    t = load_image(config_image(folder, row["key"]))
+    g = load_image(gt_image(folder, row["gt_hash"], mode))
+    if t is None or g is None:
+        raise InputError(f"{folder}: the images of row {row['key']} ({mode}) are missing or damaged")
+    return {"test": t.mean, "test_var": t.var, "test_var_lum": t.var_lum, "reference": g.mean, "ref_var": g.var,
+            "ref_var_lum": g.var_lum, "mask": object_mask(t, g)}

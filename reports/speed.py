@@ -1,0 +1,130 @@
+"""Speed against accuracy: the path tracer's time-to-error curve and honest equal-error speedups.
+
+* :func:`path_tracer_curve`: the ground truth rendered at 1, 2, 4, ... spp (independent
+  seeds), up to ``fraction`` (a quarter) of the reference's spp, so that the reference's own
+  noise stays small against the curve's. Each point keeps its time and its error against the
+  reference over the object's pixels: the RMSE with the reference's noise removed (the path
+  tracer's own noise *is* its error), its standard error, and the error its own variance
+  predicts. No point is dropped; a point whose error cannot be told from the reference's
+  noise is marked ``at_floor``.
+* :func:`equal_error_time`: the path-tracer time at which its error equals a given error:
+  log-log interpolation inside the measured curve, else extrapolation with the Monte Carlo
+  law MSE = c / t, c fitted on every point (its spread gives the uncertainty), marked
+  ``extrapolated``.
+* :func:`speed_study`: the method's costs measured separately (fixed-view relight frame, new
+  view = camera-ray march + bake, precompute) and the equal-error speedup for a fixed view,
+  a new view and a first image (precompute + new view + frame).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import metrics as M
+
+__all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study"]
+
+
+def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: float = 0.25, mode: str = "direct",
+                      progress: bool = False, seed0: int = 10_000) -> list[dict]:
+    """Time-to-error points of the ground truth of ``scene`` against ``reference``."""
+    from furprt.groundtruth import render_groundtruth
+    top = max(1, int(ref_spp * fraction))
+    spps = [2 ** i for i in range(0, 30) if 2 ** i <= top]
+    render_groundtruth(scene, mode, 1, seed=seed0 - 1, progress=False)          # warm the kernels
+    out = []
+    for i, spp in enumerate(spps):
+        gt = render_groundtruth(scene, mode, spp, seed=seed0 + i, progress=progress)
+        pt = M.Image(gt.mean, None, None, getattr(gt, "coverage", None))     # its own noise counts as error
+        mv = M.compute(pt, reference, ["rmse"])["rmse"]
+        m = M.object_mask(pt, reference)
+        out.append({"spp": spp, "time_s": float(gt.meta["render_time_s"]), "error": mv.best,
+                    "error_raw": mv.value, "error_se": mv.se, "at_floor": bool(mv.at_floor),
+                    "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))), "seed": seed0 + i,
+                    "reference_noise": float(np.sqrt(np.mean(reference.variance[m])))})
+    return out
+
+
+def _fit_c(curve):
+    """c of MSE = c / t over the curve's points (log-space mean), with its log-space spread."""
+    pts = [(p["time_s"], p["error"]) for p in curve if p["error"] > 0 and p["time_s"] > 0]
+    if not pts:
+        return float("nan"), float("nan")
+    logc = np.log([e * e * t for t, e in pts])
+    sd = float(np.std(logc, ddof=1)) if len(logc) > 1 else float("nan")
+    return float(np.exp(np.mean(logc))), sd / math.sqrt(len(logc)) if len(logc) > 1 else float("nan")
+
+
+def equal_error_time(curve: list[dict], error: float) -> dict:
+    """Path-tracer time to reach ``error``: {time_s, low, high, extrapolated, method}."""
+    if not (error > 0) or not curve:
+        return {"time_s": float("nan"), "low": float("nan"), "high": float("nan"), "extrapolated": True,
+                "method": "undefined (error not positive)"}
+    pts = sorted((p["time_s"], p["error"]) for p in curve if p["error"] > 0 and not p.get("at_floor"))
+    c, slog = _fit_c(curve)
+    if len(pts) >= 2:
+        lt = np.log([p[0] for p in pts])
+        le = np.log([p[1] for p in pts])
+        order = np.argsort(le)
+        le_s, lt_s = le[order], lt[order]
+        x = math.log(error)
+        if le_s[0] <= x <= le_s[-1]:
+            t = float(np.exp(np.interp(x, le_s, lt_s)))
+            spread = float(np.std(lt - np.log(c / np.exp(le) ** 2))) if np.isfinite(c) else 0.0
+            return {"time_s": t, "low": t * math.exp(-spread), "high": t * math.exp(spread), "extrapolated": False,
+                    "method": "log-log interpolation of the measured curve"}
+    t = c / (error * error)
+    k = math.exp(2 * slog) if np.isfinite(slog) else float("nan")
+    return {"time_s": t, "low": t / k, "high": t * k, "extrapolated": True,
+            "method": "extrapolated with MSE = c / t (c fitted on every point; low/high: 2 standard errors of log c)"}
+
+
+def speedups(curve: list[dict], error: float, costs: dict) -> dict:
+    """Equal-error speedups for each PRT cost in ``costs`` ({'fixed_view': s, 'new_view': s, ...})."""
+    tt = equal_error_time(curve, error)
+    out = {"pt_time": tt}
+    for name, cost in costs.items():
+        if cost and cost > 0 and np.isfinite(tt["time_s"]):
+            out[name] = {"speedup": tt["time_s"] / cost, "low": tt["low"] / cost, "high": tt["high"] / cost,
+                         "prt_time_s": cost, "extrapolated": tt["extrapolated"]}
+        else:
+            out[name] = {"speedup": float("nan"), "low": float("nan"), "high": float("nan"), "prt_time_s": cost,
+                         "extrapolated": tt["extrapolated"]}
+    return out
+
+
+def prt_costs(row: dict) -> dict:
+    """The method's costs of a row (seconds): fixed view, new view, first image."""
+    frame = row["relight_ms"] / 1e3
+    new_view = row["view_march_s"] + row["bake_s"] + frame
+    pre = row.get("precompute_s")
+    first = new_view + pre if pre is not None and np.isfinite(pre) else float("nan")
+    return {"fixed_view": frame, "new_view": new_view, "first_image": first}
+
+
+def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = False) -> dict:
+    """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene."""
+    from .study import SceneState
+    state = SceneState(study, cfg)
+    ref = state.gt_images["direct"]
+    ref_spp = state.gt["direct"].spp
+    curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
+    c, slog = _fit_c(curve)
+    per_row = {}
+    for r in rows:
+        if r.get("scene") != cfg.scene or r.get("alpha") != cfg.alpha or r.get("status") != "ok":
+            continue
+        e = r.get("direct_rmse_corrected")
+        at_floor = bool(r.get("direct_rmse_at_floor"))
+        err = r.get("direct_rmse_upper") if at_floor else e
+        s = speedups(curve, err, prt_costs(r))
+        s["prt_error"] = err
+        s["prt_error_at_floor"] = at_floor
+        per_row[r["key"]] = s
+    return {"config": cfg.as_dict(), "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
+            "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
+            "rows": per_row,
+            "note": ("PRT error = noise-corrected RMSE over object pixels (its bias against the truth); at the noise "
+                     "floor the upper bound is used, so the speedup is then a lower bound. Path tracer error = its "
+                     "RMSE with only the reference's noise removed.")}

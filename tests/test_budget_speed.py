@@ -1,0 +1,78 @@
+"""The error budget adds up (Shapley values), and the speed comparison says what it compares."""
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from furprt.reports.budget import shapley
+from furprt.reports.speed import equal_error_time, path_tracer_curve, speedups
+
+
+def test_shapley_values_sum_to_the_total_and_split_interactions_evenly():
+    names = ["a", "b", "c"]
+    rng = np.random.default_rng(0)
+    v = {frozenset(s): float(rng.random()) for k in range(4) for s in itertools.combinations(names, k)}
+    phi = shapley(v, names)
+    assert sum(phi.values()) == pytest.approx(v[frozenset(names)] - v[frozenset()], abs=1e-12)
+    # an additive game: each player gets exactly its own part
+    add = {frozenset(s): sum({"a": 1.0, "b": 2.0, "c": 4.0}[x] for x in s) for k in range(4)
+           for s in itertools.combinations(names, k)}
+    assert shapley(add, names) == pytest.approx({"a": 1.0, "b": 2.0, "c": 4.0})
+    # a pure interaction (error only when a and b are both on) is shared equally
+    inter = {A: (1.0 if {"a", "b"} <= A else 0.0) for A in add}
+    assert shapley(inter, names) == pytest.approx({"a": 0.5, "b": 0.5, "c": 0.0})
+
+
+def test_equal_error_time_interpolates_inside_and_marks_extrapolation():
+    curve = [{"spp": 2 ** i, "time_s": 0.1 * 2 ** i, "error": 0.1 / math.sqrt(2 ** i), "at_floor": False}
+             for i in range(6)]
+    inside = equal_error_time(curve, 0.1 / math.sqrt(8))
+    assert not inside["extrapolated"] and inside["time_s"] == pytest.approx(0.8, rel=1e-6)
+    outside = equal_error_time(curve, 0.001)
+    assert outside["extrapolated"] and outside["time_s"] == pytest.approx(0.1 * (0.1 / 0.001) ** 2, rel=1e-6)
+    assert outside["low"] <= outside["time_s"] <= outside["high"]
+    s = speedups(curve, 0.001, {"fixed_view": 0.001, "new_view": 0.5, "first_image": float("nan")})
+    assert s["fixed_view"]["extrapolated"] and s["fixed_view"]["speedup"] == pytest.approx(1000 / 0.001 * 1e-3 * 1e3,
+                                                                                           rel=1e-6)
+    assert s["new_view"]["speedup"] == pytest.approx(s["fixed_view"]["speedup"] * 0.001 / 0.5)
+    assert math.isnan(s["first_image"]["speedup"])
+
+
+def test_path_tracer_curve_stops_at_a_quarter_of_the_reference_and_keeps_every_point():
+    from conftest import small
+    from furprt.groundtruth import render_groundtruth
+    from furprt.reports.metrics import Image
+    sc = small("sphere", **{"camera.resolution": [12, 12]})
+    ref = render_groundtruth(sc, "direct", 64)
+    curve = path_tracer_curve(sc, Image(ref.mean, ref.variance, ref.variance_lum), 64)
+    assert [p["spp"] for p in curve] == [1, 2, 4, 8, 16]
+    errs = [p["error"] for p in curve]
+    assert errs[0] > errs[-1] and all(p["time_s"] > 0 for p in curve)
+    # the path tracer's error is its own noise: what its variance predicts (within sampling error)
+    for p in curve[1:]:
+        assert p["error"] == pytest.approx(p["predicted_error"], rel=0.5)
+
+
+def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
+    from furprt.reports.budget import error_budget
+    from furprt.reports.study import Study
+    st = Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1], sh_bands=[2], samples=[8], taus=["planar"],
+               gt_spp=32, resolution=[10, 10], progress=False, frames=1)
+    cfg = st.configs()[0]
+    b = error_budget(st, cfg, resolution=[10, 10])
+    ap = {a["approximation"]: a for a in b["approximations"]}
+    assert set(ap) == {"SH truncation", "transfer sampling", "layer subset", "polynomial order", "planar tau",
+                       "vertex interpolation"}
+    assert all(a["status"] in ("removed", "reduced") for a in ap.values())
+    assert ap["SH truncation"]["status"] == "reduced" and "4 bands" in ap["SH truncation"]["off"]
+    total = sum(a["shapley"] for a in ap.values()) + b["residual_mse"]
+    assert total == pytest.approx(b["total_mse"], rel=1e-9, abs=1e-15) and abs(b["sum_check"]) < 1e-12
+    assert b["evaluations"] == 2 ** 6          # 32 sets at S, and S/2 for the 32 with sampling off
+    for a in ap.values():
+        assert a["interaction"] == pytest.approx(a["shapley"] - a["one_at_a_time"])
+    combos = {tuple(c["on"]): c for c in b["combinations"]}
+    off = combos[()]["config"]
+    assert off["transfer_at"] == "points" and off["subset"] == "all" and off["poly_order"] == -1
+    assert off["tau"] == "traced" and off["sh_bands"] == 4
+    assert "interreflection" in b and b["interreflection"]["mean_full_over_direct"] > 1

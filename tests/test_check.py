@@ -1,0 +1,98 @@
+"""CI thresholds detect regressions: relative to a stored baseline, never inside the noise."""
+import json
+
+import numpy as np
+import pytest
+
+from furprt.reports import check as C
+
+TOML = """
+[[check]]
+name = "sphere-small"
+scene = "sphere"
+set = {{ "camera.resolution" = [24, 24] }}
+gt_spp = 128
+config = {{ subset = "1,4,7,10,13,16", poly_order = 3, sh_bands = 4, samples = 32, tau = "traced" }}
+metrics = ["direct_rmse"]
+margin = {margin}
+"""
+
+
+@pytest.fixture()
+def thresholds(tmp_path):
+    p = tmp_path / "t.toml"
+    p.write_text(TOML.format(margin=0.10))
+    return p
+
+
+def _inject(monkeypatch, factor):
+    """A regression in the method: every relit image scaled by ``factor``."""
+    from furprt.method import estimate
+    orig = estimate.BakedSet.relight_stats
+
+    def scaled(self, light, colours=None):
+        m, v, vl = orig(self, light, colours)
+        return m * factor, None if v is None else v * factor ** 2, None if vl is None else vl * factor ** 2
+    monkeypatch.setattr(estimate.BakedSet, "relight_stats", scaled)
+
+
+def test_baseline_then_regression_fails_and_new_seed_passes(thresholds, tmp_path, monkeypatch):
+    base = tmp_path / "t.baseline.json"
+    res = C.run_checks(thresholds)                     # no baseline yet: a baseline bound cannot pass
+    assert res[0]["status"] == "failed" and "no baseline" in res[0]["rows"][0]["note"]
+    C.write_baseline(base, res)
+    doc = json.loads(base.read_text())
+    prov = doc["checks"]["sphere-small"]["provenance"]
+    assert prov["gt_spp"] == 128 and "commit" in prov and "versions" in prov and prov["scene_hash"]
+    ok = C.run_checks(thresholds)
+    assert ok[0]["status"] == "ok", ok[0]["rows"]
+    row = ok[0]["rows"][0]
+    assert row["bound"] > row["baseline"] and row["margin_used"] >= 0.10
+    # noise alone (every seed changed) stays inside the bound
+    seeded = C.run_checks(thresholds, seed=11)
+    assert seeded[0]["status"] == "ok", seeded[0]["rows"]
+    assert seeded[0]["rows"][0]["value"] != row["value"]
+    # a 5 % error in the method is caught
+    _inject(monkeypatch, 1.05)
+    bad = C.run_checks(thresholds)
+    assert bad[0]["status"] == "failed", bad[0]["rows"]
+    assert bad[0]["rows"][0]["value"] > bad[0]["rows"][0]["bound"]
+    im = bad[0]["images"]
+    assert im["test"].shape == im["reference"].shape == (24, 24, 3) and im["mask"].any()
+
+
+def test_margin_cannot_go_below_the_noise(tmp_path):
+    p = tmp_path / "t.toml"
+    p.write_text(TOML.format(margin=0.0))
+    res = C.run_checks(p)
+    C.write_baseline(tmp_path / "t.baseline.json", res)
+    again = C.run_checks(p, seed=5)
+    row = again[0]["rows"][0]
+    assert row["margin_used"] > 0 and "noise-limited" in row["note"]
+    assert again[0]["status"] == "ok", row
+
+
+def test_missing_data_is_skipped_with_the_reason(tmp_path, monkeypatch):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setenv("FURPRT_DATA", str(empty))
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path / "cache"))
+    p = tmp_path / "t.toml"
+    p.write_text(TOML.format(margin=0.1).replace('scene = "sphere"', 'scene = "plane-121"'))
+    res = C.run_checks(p)
+    assert res[0]["status"] == "skipped" and "kerner-parking-lot" in res[0]["reason"]
+
+
+@pytest.mark.parametrize("body, msg", [
+    ('[[check]]\nscene = "sphere"\nconfig = {}\nmetrics = ["direct_bogus"]\n', "direct_bogus"),
+    ('[[check]]\nscene = "sphere"\nconfig = {}\nmetrics = ["direct_ssim"]\n', "use 'bounds' for ssim"),
+    ('[[check]]\nscene = "sphere"\nconfig = { nope = 1 }\nbounds = { direct_rmse = 1 }\n', "unknown config keys"),
+    ('[[check]]\nscene = "sphere"\nconfig = {}\n', "give 'metrics'"),
+    ('[[check]]\nscene = "sphere"\nconfig = {}\nmetrics = ["direct_rmse"]\nmargin = -1\n', "margin"),
+])
+def test_bad_thresholds_name_the_problem(tmp_path, body, msg):
+    from furprt.errors import SpecError
+    p = tmp_path / "t.toml"
+    p.write_text(body)
+    with pytest.raises(SpecError, match=msg):
+        C.load_thresholds(p)
