@@ -15,7 +15,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from .io import sha256_file
+from .io import _umask, sha256_file
 
 __all__ = ["Cache", "sha256_file", "cache_root"]
 
@@ -68,6 +68,7 @@ class Cache:
                 if man is not None:
                     return self.path(key), man, True
             tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=self.root))
+            os.chmod(tmp, 0o777 & ~_umask())       # mkdtemp's 0700, as a plain mkdir would make it
             try:
                 meta = make(tmp)
                 files = {p.name: sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file()}

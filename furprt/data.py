@@ -12,7 +12,12 @@ a path outside the project. A key is looked up, in this order:
 
 Set ``FURPRT_OFFLINE=1`` to forbid downloads, ``FURPRT_DATA_URL`` to fetch from a mirror
 (the file name is appended to it). A file found in ``FURPRT_DATA`` or the cache is verified
-too: a wrong hash is an error naming the file.
+too: a wrong hash in ``FURPRT_DATA`` is an error naming the file; a damaged copy in the cache is
+deleted and fetched again.
+
+>>> from furprt.data import REGISTRY
+>>> sorted(REGISTRY)
+['kerner-parking-lot', 'openexr-orientation', 'stanford-bunny']
 """
 from __future__ import annotations
 
@@ -22,11 +27,12 @@ from pathlib import Path
 
 from .errors import DataUnavailableError, InputError
 
-__all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status", "data_dir", "data_cache_dir"]
+__all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status", "data_dir", "data_cache_dir", "url_of"]
 
 
 @dataclass(frozen=True)
 class DataFile:
+    """One registry entry: a file by key, where it lives in ``FURPRT_DATA``, where it comes from."""
     key: str
     filename: str
     subdir: str            # folder inside FURPRT_DATA (meshes/, envmaps/)
@@ -59,54 +65,168 @@ REGISTRY: dict[str, DataFile] = {d.key: d for d in (
 
 
 def is_key(value) -> bool:
-    """True when ``value`` names a registry entry."""
+    """Whether ``value`` names a registry entry (a scene's data field may hold a key or a path).
+
+    Parameters
+    ----------
+    value : object
+        A scene field's value, e.g. ``mesh.path``.
+
+    Returns
+    -------
+    bool
+        True for a registry key, False for anything else (a path, a number, None).
+
+    Examples
+    --------
+    >>> from furprt.data import is_key
+    >>> is_key("stanford-bunny"), is_key("meshes/own.obj")
+    (True, False)
+    """
     return isinstance(value, str) and value in REGISTRY
 
 
 def entry(key: str) -> DataFile:
-    """The registry entry of ``key``; an unknown key is an error listing the valid ones."""
+    """The registry entry of ``key``.
+
+    Parameters
+    ----------
+    key : str
+        A registry key (``furprt data`` lists them).
+
+    Returns
+    -------
+    DataFile
+        File name, folder inside ``FURPRT_DATA``, canonical URL, SHA-256, licence.
+
+    Raises
+    ------
+    InputError
+        ``key`` is not in the registry (the message lists the valid keys; exit 2).
+
+    Examples
+    --------
+    >>> from furprt.data import entry
+    >>> entry("kerner-parking-lot").filename
+    'KernerEnvLatLong.exr'
+    >>> entry("bunny")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: data key 'bunny' is not in the registry; known keys: kerner-parking-lot, openexr-orientation, stanford-bunny
+    """
     if key not in REGISTRY:
-        raise InputError(f"data key {key!r} is not in the registry; known keys: {', '.join(sorted(REGISTRY))}")
+        raise InputError(f"data key {key!r} is not in the registry; known keys: {', '.join(sorted(REGISTRY))}",
+                         hint="`furprt data` lists the registry; a scene field may also hold a file path")
     return REGISTRY[key]
 
 
 def data_dir() -> Path | None:
-    """The ``FURPRT_DATA`` folder, or None when unset; a value that is not a folder is an error."""
+    """The ``FURPRT_DATA`` folder.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The folder (``~`` expanded), or None when ``FURPRT_DATA`` is unset or empty.
+
+    Raises
+    ------
+    InputError
+        ``FURPRT_DATA`` is set but is not a folder (exit 2).
+
+    Examples
+    --------
+    >>> import os
+    >>> from furprt.data import data_dir
+    >>> data_dir() is None or data_dir().is_dir()
+    True
+    """
     v = os.environ.get("FURPRT_DATA")
     if not v:
         return None
     p = Path(os.path.expanduser(v))
     if not p.is_dir():
-        raise InputError(f"FURPRT_DATA={v!r} is not a folder; point it at a folder of data files or unset it")
+        raise InputError(f"FURPRT_DATA={v!r} is not a folder",
+                         hint="point FURPRT_DATA at a folder of data files (as meshes/ and envmaps/ or flat), "
+                              "or unset it to use the cache folder and downloads")
     return p
 
 
 def data_cache_dir() -> Path:
-    """Where downloaded data files are kept: ``<cache>/data``."""
+    """Where downloaded data files are kept.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<cache>/data``, with ``<cache>`` from :func:`furprt.cache.cache_root` (``FURPRT_CACHE``
+        or the user's cache folder). The folder may not exist yet.
+
+    Examples
+    --------
+    >>> from furprt.data import data_cache_dir
+    >>> data_cache_dir().name
+    'data'
+    """
     from .cache import cache_root
     return cache_root() / "data"
 
 
-def _verified(path: Path, d: DataFile) -> Path:
+def _matches(path: Path, d: DataFile) -> bool:
     from .io import file_digest
-    got = file_digest(path)
-    if got != d.sha256:
-        raise InputError(f"{path}: SHA-256 {got} does not match the registry's {d.sha256} for data key "
-                         f"{d.key!r}; replace the file (or delete it to download it again)")
-    return path
+    return file_digest(path) == d.sha256
+
+
+def _umask_mode(path) -> None:
+    from .io import file_mode
+    os.chmod(path, file_mode())
 
 
 def locate(key: str) -> tuple[Path | None, str]:
-    """(path, where) of a present file: where is 'FURPRT_DATA', 'cache' or 'missing'. No download."""
+    """Where the verified file of ``key`` is on this machine; never downloads.
+
+    Looks in ``FURPRT_DATA`` (``<subdir>/<filename>``, then ``<filename>``), then in the cache
+    folder. A cached file whose SHA-256 does not match (damaged) is deleted and counts as missing.
+
+    Parameters
+    ----------
+    key : str
+        A registry key.
+
+    Returns
+    -------
+    path : pathlib.Path or None
+        The file, verified against its SHA-256; None when it is missing.
+    where : str
+        ``'FURPRT_DATA'``, ``'cache'`` or ``'missing'``.
+
+    Raises
+    ------
+    InputError
+        Unknown key; ``FURPRT_DATA`` not a folder; a file in ``FURPRT_DATA`` whose SHA-256 does
+        not match the registry (named, never used).
+
+    Examples
+    --------
+    >>> from furprt.data import locate
+    >>> path, where = locate("stanford-bunny")
+    >>> where in ("FURPRT_DATA", "cache", "missing") and (path is None) == (where == "missing")
+    True
+    """
     d = entry(key)
     root = data_dir()
     if root is not None:
         for p in (root / d.subdir / d.filename, root / d.filename):
             if p.is_file():
-                return _verified(p, d), "FURPRT_DATA"
+                if not _matches(p, d):
+                    from .io import file_digest
+                    raise InputError(f"{p}: SHA-256 {file_digest(p)} does not match the registry's {d.sha256} for "
+                                     f"data key {key!r}",
+                                     hint=f"replace it with the file from {d.url}, or remove it from FURPRT_DATA")
+                return p, "FURPRT_DATA"
     p = data_cache_dir() / d.filename
     if p.is_file():
-        return _verified(p, d), "cache"
+        if _matches(p, d):
+            return p, "cache"
+        p.unlink(missing_ok=True)        # a damaged cached copy: never used, fetched again
     return None, "missing"
 
 
@@ -115,43 +235,106 @@ def _offline() -> bool:
 
 
 def url_of(d: DataFile) -> str:
+    """The URL ``d`` is downloaded from: ``FURPRT_DATA_URL/<filename>`` (a mirror) or its canonical URL."""
     base = os.environ.get("FURPRT_DATA_URL")
     return (base.rstrip("/") + "/" + d.filename) if base else d.url
 
 
 def fetch(key: str, *, progress: bool = False) -> Path:
-    """Path of the verified file of ``key``, downloading it into the cache if needed.
+    """The verified local file of ``key``, downloaded into the cache folder if needed.
 
-    Raises DataUnavailableError (exit 3) when it is missing and cannot be downloaded, naming
-    the key, the URL and ``FURPRT_DATA``.
+    Parameters
+    ----------
+    key : str
+        A registry key.
+    progress : bool, optional
+        Show a progress bar while downloading (keyword only; default False).
+
+    Returns
+    -------
+    pathlib.Path
+        The file in ``FURPRT_DATA`` or the cache folder; its SHA-256 matches the registry's.
+
+    Raises
+    ------
+    InputError
+        Unknown key, ``FURPRT_DATA`` not a folder, a file there with a wrong hash, or a
+        downloaded file whose SHA-256 does not match (it is deleted, never used); exit 2.
+    DataUnavailableError
+        The file is missing and downloads are off (``FURPRT_OFFLINE``) or failed; the message
+        names the key, the URL and ``FURPRT_DATA`` (exit 3).
+
+    Examples
+    --------
+    >>> from furprt.data import fetch
+    >>> fetch("stanford-bunny").name                 # doctest: +SKIP
+    'stanford-bunny.obj'
+    >>> fetch("bunny")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: data key 'bunny' is not in the registry; known keys: ...
     """
     path, _ = locate(key)
     if path is not None:
         return path
     d = entry(key)
     url = url_of(d)
-    hint = (f"data file {d.filename!r} (key {key!r}) is not present: put it in FURPRT_DATA "
-            f"(currently {os.environ.get('FURPRT_DATA') or 'unset'}) or allow a download from {url}")
+    where = os.environ.get("FURPRT_DATA")
+    msg = (f"data file {d.filename!r} (key {key!r}) is not present in FURPRT_DATA "
+           f"({where if where else 'unset'}) nor in the cache {data_cache_dir()}")
+    hint = (f"put {d.subdir}/{d.filename} into FURPRT_DATA, or run `furprt data fetch {key}` where {url} "
+            f"can be reached")
     if _offline():
-        raise DataUnavailableError(hint + " (downloads are disabled: FURPRT_OFFLINE is set)")
+        raise DataUnavailableError(f"{msg}, and downloads are disabled (FURPRT_OFFLINE is set); its URL is {url}",
+                                   hint=hint)
     import pooch
+    if not progress:
+        pooch.get_logger().setLevel("WARNING")
     folder = data_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
     try:
-        got = pooch.retrieve(url, known_hash=f"sha256:{d.sha256}", fname=d.filename, path=folder,
-                             progressbar=progress)
-    except ValueError as e:          # pooch: hash mismatch (the downloaded file is removed)
-        tmp = folder / d.filename
-        if tmp.exists():
-            tmp.unlink()
-        raise InputError(f"download of {url} for data key {key!r} was refused: {e}") from None
-    except Exception as e:           # requests' connection errors, HTTP errors
-        raise DataUnavailableError(f"{hint}; the download failed ({type(e).__name__}: {e})") from None
-    return _verified(Path(got), d)
+        got = Path(pooch.retrieve(url, known_hash=f"sha256:{d.sha256}", fname=d.filename, path=folder,
+                                  progressbar=progress))
+    except ValueError as e:          # pooch: hash mismatch (its temporary file is already removed)
+        (folder / d.filename).unlink(missing_ok=True)
+        raise InputError(f"the file downloaded from {url} for data key {key!r} does not match the registry's SHA-256 "
+                         f"{d.sha256}; it was deleted ({e})",
+                         hint="the server sends a different file: check FURPRT_DATA_URL (a mirror) or the "
+                              "registry entry") from None
+    except Exception as e:           # requests' connection and HTTP errors
+        raise DataUnavailableError(f"{msg}; the download from {url} failed ({type(e).__name__}: {e})",
+                                   hint=hint) from None
+    if not _matches(got, d):         # never trust a file that is not verified here
+        got.unlink(missing_ok=True)
+        raise InputError(f"{got}: downloaded from {url} but its SHA-256 does not match the registry's; deleted")
+    _umask_mode(got)                 # pooch writes through a private (0600) temporary file
+    return got
 
 
 def status() -> list[dict]:
-    """Every registry file with where it was found (no download)."""
+    """Every registry file with where it was found on this machine; never downloads.
+
+    Returns
+    -------
+    list of dict
+        One dict per key, sorted by key: ``key``, ``file``, ``where`` (``'FURPRT_DATA'``,
+        ``'cache'``, ``'missing'`` or ``'invalid'``), ``path`` (or None), ``url`` (canonical),
+        ``download_url`` (``FURPRT_DATA_URL`` applied), ``sha256``, ``licence``,
+        ``description``, and ``error`` when ``where`` is ``'invalid'``.
+
+    Raises
+    ------
+    InputError
+        ``FURPRT_DATA`` is set but is not a folder.
+
+    Examples
+    --------
+    >>> from furprt.data import status
+    >>> [(r["key"], r["file"]) for r in status()]          # doctest: +NORMALIZE_WHITESPACE
+    [('kerner-parking-lot', 'KernerEnvLatLong.exr'), ('openexr-orientation', 'OrientationLatLong.exr'),
+     ('stanford-bunny', 'stanford-bunny.obj')]
+    """
+    data_dir()                       # a FURPRT_DATA that is not a folder is an error for the whole listing
     out = []
     for key, d in sorted(REGISTRY.items()):
         try:
@@ -160,6 +343,6 @@ def status() -> list[dict]:
         except InputError as e:
             path, where, err = None, "invalid", str(e)
         out.append({"key": key, "file": d.filename, "where": where, "path": str(path) if path else None,
-                    "url": d.url, "sha256": d.sha256, "licence": d.licence, "description": d.description,
-                    **({"error": err} if err else {})})
+                    "url": d.url, "download_url": url_of(d), "sha256": d.sha256, "licence": d.licence,
+                    "description": d.description, **({"error": err} if err else {})})
     return out

@@ -21,6 +21,11 @@ class FurprtError(Exception):
     kind = "input"
     hint = ""
 
+    def __init__(self, message: str = "", *, hint: str | None = None):
+        super().__init__(message)
+        if hint is not None:
+            self.hint = hint             # what to do about it (shown by the CLI, and under --json)
+
 
 class SpecError(FurprtError):
     """A scene file or override is invalid (names the file, the key and what was expected)."""

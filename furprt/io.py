@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["sha256_file", "file_digest", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+__all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
            "load_npz_checked", "read_exr", "write_exr", "read_exr_header"]
 
 
@@ -44,16 +44,33 @@ def file_digest(path) -> str:
 
 
 def _umask() -> int:
-    m = os.umask(0o022)
+    """The process's umask, read without changing it where the system allows (Linux)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    m = os.umask(0o022)                 # elsewhere: the classic read-by-setting (restored at once)
     os.umask(m)
     return m
 
 
+def file_mode() -> int:
+    """The mode a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    return 0o666 & ~_umask()
+
+
 def _tmp_for(path: Path):
-    """A temporary file beside ``path``, with the mode a plain ``open`` would give (0666 & ~umask)."""
+    """A temporary file beside ``path``, with the mode a plain ``open`` would give (0666 & ~umask).
+
+    ``tempfile.mkstemp`` creates files readable by their owner only; an output renamed from it
+    would keep that mode, so the user's umask is applied here instead.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    os.fchmod(fd, 0o666 & ~_umask())
+    os.fchmod(fd, file_mode())
     return fd, tmp
 
 

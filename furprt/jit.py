@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 
 from ._llvm import configure_libllvm
-from .jit_variants import DEFAULT_VARIANT, SUPPORTED_VARIANTS
+from .jit_variants import DEFAULT_VARIANT, SUPPORTED_VARIANTS, set_mitsuba_variant
 
 __all__ = ["dr", "mi", "VARIANT", "LIBLLVM", "SUPPORTED_VARIANTS", "DEFAULT_VARIANT"]
 
@@ -31,9 +31,7 @@ def _choose(mi) -> str:
         raise EnvironmentProblem(f"FURPRT_VARIANT={want!r}: furprt runs on {', '.join(SUPPORTED_VARIANTS)}")
     if cur is None:
         v = want or DEFAULT_VARIANT
-        if v not in mi.variants():
-            raise EnvironmentProblem(f"Mitsuba variant {v!r} is not available; this Mitsuba has {mi.variants()}")
-        mi.set_variant(v)
+        set_mitsuba_variant(mi, v)
         return v
     if want is not None and cur != want:
         raise EnvironmentProblem(f"Mitsuba's variant is {cur!r} but FURPRT_VARIANT asks for {want!r}; set one of them "

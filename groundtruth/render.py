@@ -79,7 +79,7 @@ def _render_passes(scene, mode, spp, seed, resolution, progress):
     s1 = s2 = s2y = None
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm.auto import tqdm
         bar = tqdm(total=spp, desc=f"ground truth {scene.name} [{mode}]", unit="spp", leave=False)
     for i, n in enumerate(per):
         img = np.asarray(mi.render(mscene, spp=n, seed=seed * 7919 + i), np.float64)

@@ -62,7 +62,7 @@ class ResultsTable:
 
     def append(self, row: dict) -> None:
         line = (json.dumps(row, sort_keys=True, default=str) + "\n").encode()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)  # mode & ~umask
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
             os.write(fd, line)

@@ -242,7 +242,7 @@ class Study:
             "commit": git_commit()})
         bar = None
         if self.progress:
-            from tqdm import tqdm
+            from tqdm.auto import tqdm
             bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
         imgdir = self.out / "images"

@@ -82,7 +82,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with usage errors as a JSON object when ``--json`` is on the command line."""
 
     def error(self, message):
-        if "--json" in sys.argv[1:] or "--json" in (getattr(self, "_furprt_argv", None) or []):
+        argv = getattr(self, "_furprt_argv", None)
+        if "--json" in (sys.argv[1:] if argv is None else argv):
             print(json.dumps({"error": f"{self.prog}: {message}", "kind": "usage",
                               "hint": f"see `{self.prog} --help`"}))
             self.exit(2)
@@ -104,41 +105,68 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _log_internal(exc: BaseException) -> str:
-    """Write the traceback of an internal error to a log file; returns its path."""
-    from ..cache import cache_root
+def _log_internal(exc: BaseException, argv) -> str:
+    """Write the traceback of an internal error to a log file (atomically); returns its path."""
     text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    from .. import __version__
+    head = f"furprt {__version__}: furprt {' '.join(argv)}\n\n"
     name = f"furprt-error-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
-    for folder in (cache_root() / "logs", Path(os.environ.get("TMPDIR", "/tmp"))):
+    folders = []
+    try:
+        from ..cache import cache_root
+        folders.append(cache_root() / "logs")
+    except Exception:                  # noqa: BLE001 - the log must be written even if this fails
+        pass
+    folders.append(Path(os.environ.get("TMPDIR") or "/tmp"))
+    for folder in folders:
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            p = folder / name
-            p.write_text(" ".join(sys.argv) + "\n\n" + text)
-            return str(p)
+            from ..io import atomic_write_text
+            return str(atomic_write_text(folder / name, head + text))
         except OSError:
             continue
     return "(no writable folder for the log; traceback follows)\n" + text
 
 
-def _report_error(args, message: str, kind: str, hint: str = ""):
-    if getattr(args, "json", False):
+def _report_error(as_json: bool, message: str, kind: str, hint: str = ""):
+    if as_json:
         print(json.dumps({"error": message, "kind": kind, "hint": hint}))
     print(f"furprt: error: {message}" + (f"\n  hint: {hint}" if hint else ""), file=sys.stderr)
 
 
 def main(argv=None) -> int:
-    """Run the CLI; returns the exit code."""
-    parser = build_parser()
-    argv = sys.argv[1:] if argv is None else list(argv)
-    parser._furprt_argv = argv
-    for a in parser._subparsers._group_actions[0].choices.values():
-        a._furprt_argv = argv
-    args = parser.parse_args(argv)
+    """Run the CLI and return its exit code (the ``furprt`` script exits with it).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``furprt`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 ok, 1 bound exceeded or nothing found, 2 bad input, 3 environment, 70 internal error,
+        130 interrupted (``--help`` and ``--version`` return 0).
+
+    Examples
+    --------
+    >>> from furprt.cli import main
+    >>> main(["data", "no-such-key"])                              # doctest: +SKIP
+    2
+    """
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    as_json = "--json" in argv
     try:
+        parser = build_parser()
+        parser._furprt_argv = argv
+        for a in parser._subparsers._group_actions[0].choices.values():
+            a._furprt_argv = argv
+        args = parser.parse_args(argv)
         rc = args.fn(args)
         return EXIT_OK if rc is None else int(rc)
+    except SystemExit as e:            # argparse: --help, --version (0) and usage errors (2)
+        return e.code if isinstance(e.code, int) else (EXIT_OK if e.code is None else 2)
     except FurprtError as e:
-        _report_error(args, str(e), e.kind, e.hint)
+        _report_error(as_json, str(e), e.kind, e.hint)
         return e.exit_code
     except KeyboardInterrupt:
         print("furprt: interrupted", file=sys.stderr)
@@ -148,8 +176,8 @@ def main(argv=None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except Exception as e:    # an internal error: log the traceback, say where
-        log = _log_internal(e)
-        _report_error(args, f"internal error: {type(e).__name__}: {e}", "internal",
+        log = _log_internal(e, argv)
+        _report_error(as_json, f"internal error: {type(e).__name__}: {e}", "internal",
                       f"this is a bug in furprt; the traceback is in {log}")
         return EXIT_INTERNAL
 

@@ -131,7 +131,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     h = np.repeat(g.heights[subset0], nV)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm.auto import tqdm
         bar = tqdm(total=len(h), desc=f"transfer {scene.name}", unit="pt", leave=False)
     t0 = time.perf_counter()
     M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, seed=seed,

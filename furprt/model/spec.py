@@ -397,8 +397,30 @@ def _keys() -> str:
 
 
 def scene_names() -> list[str]:
-    """Names of the built-in scenes (package data ``furprt.scenes``)."""
-    return sorted(p.name[:-5] for p in _scenes_dir().iterdir() if p.name.endswith(".toml"))
+    """Names of the built-in scenes.
+
+    Returns
+    -------
+    list of str
+        Sorted names of the TOML files in the package data ``furprt.scenes`` (``scenes/`` in
+        the repository), each loadable with :func:`load_scene`.
+
+    Raises
+    ------
+    SpecError
+        The package data is missing (an incomplete installation; exit 2).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import scene_names
+    >>> scene_names()
+    ['bunny-1000', 'plane-121', 'sphere']
+    """
+    names = sorted(p.name[:-5] for p in _scenes_dir().iterdir() if p.name.endswith(".toml"))
+    if not names:
+        raise SpecError("the package data 'furprt.scenes' holds no scene files (*.toml): this installation of furprt "
+                        "is incomplete; reinstall it (pip install --force-reinstall furprt)")
+    return names
 
 
 def scene_file(name: str):
@@ -407,9 +429,45 @@ def scene_file(name: str):
 
 
 def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
-    """Load a scene by name (a file in ``scenes/``) or by path, apply overrides, validate.
+    """Load a scene by name or path, apply overrides, and validate it.
 
-    ``overrides`` is a dict ``{'fur.alpha': 20}`` or a list of ``'fur.alpha=20'`` strings.
+    Parameters
+    ----------
+    name_or_path : str
+        A built-in scene name (:func:`scene_names`) or the path of a scene TOML file. Relative
+        data paths in a file are relative to that file; a data field may also hold a registry
+        key (:mod:`furprt.data`), fetched only when the file is needed.
+    overrides : dict or list of str, optional
+        ``{'fur.alpha': 20, 'camera.resolution': [32, 32]}`` or ``['fur.alpha=20']`` (values in
+        TOML syntax). Units as in the schema: lengths in scene units, angles in degrees,
+        colours linear RGB; a relative path given here is relative to the working folder.
+
+    Returns
+    -------
+    Scene
+        The validated scene: sections as attributes (``scene.fur.alpha``), ``hash()``,
+        ``with_overrides()``, ``file('mesh.path')``, ``data_keys()``.
+
+    Raises
+    ------
+    SpecError
+        Unknown scene, invalid TOML, unknown section or key, a value out of range, a missing
+        file (the message names the file, the key and what was expected; exit 2).
+
+    Examples
+    --------
+    >>> from furprt import load_scene
+    >>> s = load_scene("sphere", {"fur.alpha": 10})
+    >>> s.fur.alpha, s.fur.layers
+    (10.0, 16)
+    >>> load_scene("plane-121", ["camera.resolution=[16, 16]"]).camera.resolution
+    [16, 16]
+    >>> load_scene("plane-121").data_keys()
+    {'lighting.path': 'kerner-parking-lot'}
+    >>> load_scene("sphere", {"fur.alpha": -1})
+    Traceback (most recent call last):
+    ...
+    furprt.errors.SpecError: scene 'sphere': key 'fur.alpha': expected a value >= 0, got -1.0
     """
     p = Path(name_or_path)
     builtin = False
