@@ -52,8 +52,15 @@ def scene_args(p: argparse.ArgumentParser, *, many: bool = False):
 
 
 def overrides_of(args) -> dict:
-    """The scene overrides of ``--set``, ``--envmap`` and ``--mesh`` as a dict."""
-    from ..model.spec import parse_override
+    """The scene overrides of ``--set``, ``--envmap`` and ``--mesh`` as a dict.
+
+    A file path given for a data field (``--mesh own.obj``, ``--set lighting.path=x.exr``) is
+    made absolute here, relative to the working folder, so the overrides a study records
+    still name the same file when it is resumed or reported from another folder; a registry
+    key stays a key.
+    """
+    from ..data import is_key
+    from ..model.spec import SCHEMA, parse_override
     ov = dict(parse_override(o) for o in args.overrides)
     if getattr(args, "envmap", None):
         ov["lighting.kind"] = "envmap"
@@ -61,6 +68,11 @@ def overrides_of(args) -> dict:
     if getattr(args, "mesh", None):
         ov["mesh.kind"] = "file"
         ov["mesh.path"] = args.mesh
+    for k, v in ov.items():
+        sec, _, key = k.partition(".")
+        f = SCHEMA.get(sec, {}).get(key)
+        if f is not None and f.kind == "data" and isinstance(v, str) and v and not is_key(v):
+            ov[k] = str(Path(os.path.expanduser(v)).resolve())
     return ov
 
 
