@@ -235,7 +235,30 @@ def _offline() -> bool:
 
 
 def url_of(d: DataFile) -> str:
-    """The URL ``d`` is downloaded from: ``FURPRT_DATA_URL/<filename>`` (a mirror) or its canonical URL."""
+    """The URL a registry file is downloaded from.
+
+    Parameters
+    ----------
+    d : DataFile
+        A registry entry (:func:`entry`).
+
+    Returns
+    -------
+    str
+        ``FURPRT_DATA_URL`` + ``/<filename>`` when that mirror base URL is set, else the
+        entry's canonical URL.
+
+    Examples
+    --------
+    >>> import os
+    >>> from furprt.data import entry, url_of
+    >>> os.environ["FURPRT_DATA_URL"] = "http://mirror.example/furprt/"
+    >>> url_of(entry("stanford-bunny"))
+    'http://mirror.example/furprt/stanford-bunny.obj'
+    >>> del os.environ["FURPRT_DATA_URL"]
+    >>> url_of(entry("stanford-bunny")).startswith("https://raw.githubusercontent.com/")
+    True
+    """
     base = os.environ.get("FURPRT_DATA_URL")
     return (base.rstrip("/") + "/" + d.filename) if base else d.url
 
