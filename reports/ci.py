@@ -105,8 +105,8 @@ def z_map(images: dict) -> np.ndarray:
     >>> import numpy as np
     >>> im = {"test": np.full((1, 2, 3), 0.6), "reference": np.full((1, 2, 3), 0.5),
     ...       "ref_var": np.full((1, 2, 3), 0.01), "test_var": None, "mask": np.array([[True, False]])}
-    >>> np.round(z_map(im), 4)   # 0.1 / sqrt(0.01 * sum(LUMINANCE^2))
-    array([[1.334, 0.   ]])
+    >>> [round(float(z), 4) for z in z_map(im)[0]]       # 0.1 / sqrt(0.01 * sum(LUMINANCE^2)), masked
+    [1.334, 0.0]
     """
     test, ref, ref_var, test_var, mask = _check_images("z_map", images)
     dy = luminance(test) - luminance(ref)

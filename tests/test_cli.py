@@ -98,10 +98,14 @@ def test_furprt_data_env_and_missing_data_offline(tmp_path, monkeypatch, capsys)
         assert "is not a folder" in json.loads(capsys.readouterr().out)["error"]
 
 
-def test_no_usable_llvm_exits_3():
-    r = _sub("precompute", "sphere", "--samples", "4", env={"DRJIT_LIBLLVM_PATH": "/nonexistent/libLLVM.so"})
+def test_no_usable_llvm_or_variant_exits_3(tmp_path):
+    r = _sub("precompute", "sphere", "--samples", "4", env={"DRJIT_LIBLLVM_PATH": "/nonexistent/libLLVM.so"},
+             cwd=tmp_path)
     assert r.returncode == 3, r.stderr
     assert "DRJIT_LIBLLVM_PATH='/nonexistent/libLLVM.so' does not exist" in r.stderr and "Traceback" not in r.stderr
+    r = _sub("precompute", "sphere", "--samples", "4", "--json", env={"FURPRT_VARIANT": "scalar_rgb"}, cwd=tmp_path)
+    assert r.returncode == 3 and json.loads(r.stdout)["kind"] == "environment", r.stderr
+    assert "FURPRT_VARIANT='scalar_rgb'" in r.stderr and not list(tmp_path.iterdir())
 
 
 def test_internal_error_exit_70_with_log(monkeypatch, tmp_path, capsys):
