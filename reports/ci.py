@@ -58,12 +58,6 @@ def safe_name(name: str) -> str:
     return s or "check"
 
 
-def _channels_y_var(var: np.ndarray) -> np.ndarray:
-    """Variance of the luminance from per-channel variances (channels taken as uncorrelated)."""
-    w2 = np.square(np.asarray(LUMINANCE, np.float64))
-    return np.asarray(var, np.float64) @ w2
-
-
 def _check_images(name: str, im: dict) -> tuple[np.ndarray, ...]:
     try:
         test, ref, ref_var = (np.asarray(im[k], np.float64) for k in ("test", "reference", "ref_var"))
@@ -83,22 +77,22 @@ def _check_images(name: str, im: dict) -> tuple[np.ndarray, ...]:
 
 
 def z_map(images: dict) -> np.ndarray:
-    """Per-pixel z score of the test image's luminance against the reference's.
+    """Per-pixel z score of the test image's luminance against the reference's, 0 outside the mask.
+
+    The one definition is :func:`furprt.reports.metrics.z_map` (both variances, the luminance's
+    own variance with the channel covariance where the images carry it, ``ref_var_lum`` /
+    ``test_var_lum``, else sum_c LUMINANCE_c^2 var_c).
 
     Parameters
     ----------
     images : dict
-        ``test``, ``reference``, ``ref_var`` (H, W, 3) linear RGB and variances of the pixel
-        means; ``test_var`` (H, W, 3) or None (a noiseless test image); ``mask`` (H, W) bool
-        (pixels outside it get 0).
+        ``test``, ``reference``, ``ref_var`` (H, W, 3); optional ``test_var`` (H, W, 3),
+        ``ref_var_lum``, ``test_var_lum`` (H, W); ``mask`` (H, W) bool.
 
     Returns
     -------
     numpy.ndarray
-        (H, W) float64: ``z = (Y_test - Y_ref) / sqrt(var_ref_Y + var_test_Y)``, with
-        :func:`furprt.imaging.luminance` for Y and ``var_Y = sum_c LUMINANCE_c^2 var_c``
-        (channel covariances taken as zero). Where both variances are 0, z is 0 if the
-        luminances agree and +-inf otherwise.
+        (H, W) float64.
 
     Examples
     --------
@@ -108,11 +102,9 @@ def z_map(images: dict) -> np.ndarray:
     >>> [round(float(z), 4) for z in z_map(im)[0]]       # 0.1 / sqrt(0.01 * sum(LUMINANCE^2)), masked
     [1.334, 0.0]
     """
+    from .metrics import Image, z_map as _z
     test, ref, ref_var, test_var, mask = _check_images("z_map", images)
-    dy = luminance(test) - luminance(ref)
-    var = _channels_y_var(ref_var) + (0.0 if test_var is None else _channels_y_var(test_var))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = np.where(var > 0, dy / np.sqrt(np.maximum(var, 0.0)), np.where(dy == 0, 0.0, np.sign(dy) * np.inf))
+    z = _z(Image(test, test_var, images.get("test_var_lum")), Image(ref, ref_var, images.get("ref_var_lum")))
     return np.where(mask, z, 0.0)
 
 

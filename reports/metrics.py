@@ -172,11 +172,12 @@ def _rel_weight(r_obj, r_all=None):
 
 
 def z_map(test: Image, ref: Image) -> np.ndarray:
-    """Per-pixel z on luminance: (Y_test - Y_ref) / sqrt(vY_test + vY_ref) (0 where both are exact and equal)."""
+    """Per-pixel z on luminance: (Y_test - Y_ref) / sqrt(vY_test + vY_ref); where both variances are
+    0, z is 0 if the luminances agree and +-inf otherwise (never NaN)."""
     d = luminance(test.mean) - luminance(ref.mean)
     v = test.variance_lum + ref.variance_lum
-    z = d / np.sqrt(np.maximum(v, 1e-30))
-    return np.where((v <= 0) & (d == 0), 0.0, z)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(v > 0, d / np.sqrt(np.maximum(v, 0.0)), np.where(d == 0, 0.0, np.sign(d) * np.inf))
 
 
 def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
@@ -186,7 +187,10 @@ def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
     if a.shape[1] == 0 or not np.any(a > 0):
         a = np.full((1, 4, 3), 1e-3, np.float32)
     _, _, p = flip_evaluator.evaluate(a, a, "HDR", applyMagma=False, computeMeanError=False)
-    return {k: p[k] for k in ("startExposure", "stopExposure", "numExposures")}
+    out = {k: p[k] for k in ("startExposure", "stopExposure", "numExposures")}
+    # flip-evaluator aborts the process when start > stop: never hand it such a range
+    out["stopExposure"] = max(out["stopExposure"], out["startExposure"])
+    return out
 
 
 def flip_map(x, r, exposure: dict | None = None) -> np.ndarray:

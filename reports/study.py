@@ -223,6 +223,7 @@ class Study:
     frames : relight repetitions timed per configuration.
     whole_frame : also record every metric over the whole frame (RMSE always is).
     view_seed : seed of the relighting renderer's sub-pixel jitter.
+    metrics : metric names to compute (default: all of :data:`furprt.reports.metrics.METRICS`).
 
     Examples
     --------
@@ -239,7 +240,7 @@ class Study:
     def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
-                 whole_frame: bool = False, view_seed: int = 0):
+                 whole_frame: bool = False, view_seed: int = 0, metrics=None):
         from furprt.method.estimate import DEFAULT_GROUPS
         if isinstance(scenes, str):
             scenes = [scenes]
@@ -274,6 +275,10 @@ class Study:
         self.frames = int(frames)
         self.whole_frame = whole_frame
         self.view_seed = int(view_seed)
+        self.metrics = None if metrics is None else _words(metrics)
+        if self.metrics is not None:
+            for m in self.metrics:
+                M.metric(m)
         self._bases = {}
         self._views = {}
         for name in self.scenes:              # validate every scene and axis value now (bad input fails early)
@@ -306,7 +311,7 @@ class Study:
         """What a row's key depends on besides the configuration."""
         base = self.base_scene(cfg.scene)
         return [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
-                self.resolution, self.view_seed]
+                self.resolution, self.view_seed, self.metrics]
 
     def rows(self) -> list[dict]:
         """The result rows in the folder (each with ``study_folder``)."""
@@ -329,7 +334,8 @@ class Study:
     def describe(self) -> dict:
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
-                "whole_frame": self.whole_frame, "view_seed": self.view_seed, "format": STUDY_FORMAT}
+                "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
+                "format": STUDY_FORMAT}
 
     def run(self, callback=None) -> list[dict]:
         """Measure every configuration not yet in the folder; returns all rows (resumable)."""
@@ -363,7 +369,8 @@ class Study:
             t0 = time.perf_counter()
             key = cfg.key(*self.context(cfg))
             try:
-                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame)
+                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
+                                           metric_names=self.metrics)
                 row["status"] = "ok"
                 layout.save_image(layout.config_image(self.out, key), img)
             except FurprtError as e:

@@ -96,3 +96,32 @@ def test_bad_thresholds_name_the_problem(tmp_path, body, msg):
     p.write_text(body)
     with pytest.raises(SpecError, match=msg):
         C.load_thresholds(p)
+
+
+def test_cli_failing_check_writes_junit_images_and_exits_1(tmp_path):
+    import subprocess
+    import sys
+    import xml.etree.ElementTree as ET
+    from conftest import ROOT
+    p = tmp_path / "t.toml"
+    p.write_text('[[check]]\nname = "tiny"\nscene = "sphere"\nset = { "camera.resolution" = [12, 12] }\ngt_spp = 16\n'
+                 'config = { subset = "1,16", poly_order = 0, sh_bands = 2, samples = 8 }\n'
+                 'bounds = { direct_rmse = 1e-9, direct_ssim = 0.0 }\n')
+    cli = [sys.executable, "-m", "furprt.cli", "check", "--thresholds", str(p), "--quiet"]
+    r = subprocess.run(cli + ["--junit", str(tmp_path / "j.xml"), "--out", str(tmp_path / "img"), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, env=dict(__import__("os").environ,
+                                                                           GITHUB_STEP_SUMMARY=str(tmp_path / "s.md")))
+    assert r.returncode == 1, r.stderr
+    j = json.loads(r.stdout)
+    assert not j["ok"] and j["checks"][0]["status"] == "failed"
+    case = ET.parse(tmp_path / "j.xml").getroot().find(".//testcase")
+    fail = case.find("failure")
+    assert fail is not None and "direct_rmse" in fail.get("message", "") + (fail.text or "")
+    names = sorted(x.name for x in (tmp_path / "img").iterdir())
+    assert any(n.endswith(".exr") for n in names) and any(n.endswith(".png") for n in names)
+    assert any("z" in n for n in names) and any("difference" in n or "diff" in n for n in names)
+    assert "direct_rmse" in (tmp_path / "s.md").read_text()
+    # the same thresholds with reachable bounds pass
+    p.write_text(p.read_text().replace("direct_rmse = 1e-9", "direct_rmse = 1.0"))
+    r = subprocess.run(cli, capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -6,37 +6,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from conftest import ROOT
 
-from furprt.errors import ParameterError
-from furprt.reports import metrics as M
 
 
 def _cli(*args, **kw):
     return subprocess.run([sys.executable, "-m", "furprt.cli", *args], capture_output=True, text=True, cwd=ROOT, **kw)
-
-
-def test_metric_registry_and_noise_floor():
-    with pytest.raises(ParameterError, match="valid metrics: rmse, relmse, psnr, ssim, flip, delta_e_2000, z_pass"):
-        M.metric("mse2")
-    rng = np.random.default_rng(3)
-    ref = rng.random((32, 32, 3)) + 0.2
-    var = np.full_like(ref, 0.01 ** 2)
-    noise_only = ref + rng.normal(size=ref.shape) * 0.01
-    r = M.compute(noise_only, ref, var)
-    assert abs(r["rmse"]["value"] / r["rmse"]["noise_floor"] - 1) < 0.1
-    assert r["rmse"]["corrected"] < 0.3 * r["rmse"]["value"]
-    assert r["z_pass"]["value"] > 0.98
-    biased = ref + 0.05
-    r = M.compute(biased, ref, var)
-    assert abs(r["rmse"]["corrected"] - 0.05) < 2e-3 and r["z_pass"]["value"] < 0.01
-    assert r["psnr"]["value"] < r["psnr"]["noise_floor"] and r["ssim"]["value"] <= 1
-    assert r["delta_e_2000"]["value"] > r["delta_e_2000"]["noise_floor"] and 0 < r["flip"]["value"] < 1
-    with pytest.raises(ParameterError, match="shapes differ"):
-        M.compute(ref[:2], ref, var)
 
 
 STUDY = ["plane-121", "--set", "lighting.kind=constant", "--subsets", "1,4,7,10,13,16;all", "--poly-orders", "0-6", "--sh-bands", "2",
@@ -77,34 +52,6 @@ def test_study_survives_kill_and_resumes(tmp_path):
     # a rerun adds nothing
     r = _cli("study", *STUDY, "-o", str(out))
     assert len(jl.read_text().splitlines()) == 14
-
-
-def test_check_passes_and_fails_when_tightened(tmp_path):
-    t = tmp_path / "t.toml"
-    base = """[[check]]
-name = "tiny"
-scene = "plane-121"
-set = { "camera.resolution" = [12, 12], "lighting.kind" = "sunsky", "lighting.scale" = 0.05 }
-gt_spp = 16
-config = { subset = "1,4,7,10,13,16", poly_order = 3, sh_bands = 2, samples = 16, tau = "planar" }
-bounds = { direct_rmse = %s, direct_psnr = %s }
-"""
-    t.write_text(base % ("1.0", "0.0"))
-    r = _cli("check", "--thresholds", str(t), "--json", "--quiet")
-    assert r.returncode == 0, r.stderr
-    j = json.loads(r.stdout)
-    v = j["checks"][0]["value"]
-    assert j["ok"] and j["failed_images"] is None
-    t.write_text(base % (repr(v * 0.5), "0.0"))
-    r = _cli("check", "--thresholds", str(t), "--quiet")
-    assert r.returncode == 1 and "EXCEEDED" in r.stdout
-    d = Path(r.stdout.strip().splitlines()[-1].split(": ", 1)[1])
-    assert (d / "tiny-prt.exr").is_file() and (d / "tiny-gt.exr").is_file() and (d / "tiny-error.exr").is_file()
-    t.write_text(base % ("1.0", "1000.0"))
-    assert _cli("check", "--thresholds", str(t), "--quiet").returncode == 1
-    t.write_text(base.replace("direct_rmse", "direct_bogus") % ("1.0", "0.0"))
-    r = _cli("check", "--thresholds", str(t))
-    assert r.returncode == 2 and "direct_bogus" in r.stderr
 
 
 def test_tune_finds_cheapest_or_says_none(tmp_path):

@@ -35,7 +35,7 @@ def test_bunny_decimated_to_paper_size():
     ({"fur.layers": 2.5}, "key 'fur.layers': expected an integer"),
     ({"fur.opacity": "foo"}, "expected one of 'physical', 'mask'"),
     ({"materials.skin_albedo": [1, 2, 3]}, "expected three reflectances in [0, 1]"),
-    ({"prt.subset": [0, 3]}, "layers are numbered 1..16"),
+    ({"prt.subset": [0, 3]}, "layers are numbered from 1"),
     ({"fur.density": 1e6}, "too dense"),
     ({"lighting.kind": "envmap"}, "key 'lighting.path': required"),
     ({"bogus.key": 1}, "unknown section 'bogus'"),

@@ -89,7 +89,8 @@ def load_scene_args(args, name=None):
 def check_override_keys(args, ov: dict, scene=None) -> None:
     """Refuse ``--set`` keys the running command does not read."""
     from ..model.spec import check_overrides_read
-    mode = getattr(args, "transfer_at", None) or (scene.prt.transfer_at if scene is not None else "vertices")
+    mode = (getattr(args, "transfer_at", None) or ov.get("prt.transfer_at")
+            or (scene.prt.transfer_at if scene is not None else "vertices"))
     check_overrides_read(args.command, ov, transfer_at=mode)
 
 
@@ -126,6 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_commands(sub)
     data.add_commands(sub)
     return p
+
+
+def _check_overrides_early(args) -> None:
+    """Refuse ``--set`` keys the command does not read before it does any work."""
+    from ..model.spec import SCENE_COMMANDS
+    if args.command not in SCENE_COMMANDS:
+        return
+    ov = overrides_of(args)
+    if not ov:
+        return
+    if args.command == "render" and not getattr(args, "transfer_at", None) and "prt.transfer_at" not in ov:
+        load_scene_args(args)            # the scene's own prt.transfer_at decides what render reads
+        return
+    check_override_keys(args, ov)
 
 
 def _log_internal(exc: BaseException, argv) -> str:
@@ -184,6 +199,7 @@ def main(argv=None) -> int:
         for a in parser._subparsers._group_actions[0].choices.values():
             a._furprt_argv = argv
         args = parser.parse_args(argv)
+        _check_overrides_early(args)
         rc = args.fn(args)
         return EXIT_OK if rc is None else int(rc)
     except SystemExit as e:            # argparse: --help, --version (0) and usage errors (2)

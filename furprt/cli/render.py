@@ -90,6 +90,9 @@ def cmd_render(args):
     mode = args.transfer_at or p.transfer_at
     g = build_geometry(scene)
     td = None
+    if args.transfer and mode == "points":
+        raise ParameterError("--transfer FILE is not used with --transfer-at points (the transfer is computed at "
+                             "every shading point from the scene's prt.sh_bands, prt.samples, prt.tau, prt.seed)")
     if args.transfer:
         td = load_transfer(args.transfer)
         if td.meta["n_vertices"] != g.base.n_vertices or td.K != g.K:
@@ -99,13 +102,17 @@ def cmd_render(args):
         raise ParameterError("render with vertex transfer needs --transfer FILE (from `furprt precompute`); "
                              "--transfer-at points computes the transfer per shading point instead")
     if mode == "points":
-        # the approximation-off reference: transfer at every shading point (all layers, no polynomial)
-        src = "transfer file" if td is not None else "scene"
-        bands = args.sh_bands or (td.bands if td is not None else p.sh_bands)
-        samples = args.samples or (int(td.meta["samples"]) if td is not None else p.samples)
-        tau = args.tau or (td.meta["tau"] if td is not None else p.tau)
-        seed = int(td.meta["seed"]) if td is not None else p.seed
+        # the approximation-off reference: transfer at every shading point (all layers, no polynomial),
+        # with the scene's (or the flags') bands, samples, tau and seed; a transfer file is not needed
+        src = "scene"
+        bands = args.sh_bands or p.sh_bands
+        samples = args.samples or p.samples
+        tau = args.tau or p.tau
+        seed = p.seed
     else:
+        if args.sh_bands or args.samples or args.tau:
+            raise ParameterError("--sh-bands, --samples and --tau choose the per-point transfer of "
+                                 "--transfer-at points; with vertex transfer the transfer file decides them")
         src = "transfer file"
         bands, samples, tau, seed = td.bands, int(td.meta["samples"]), td.meta["tau"], int(td.meta["seed"])
     t0 = time.perf_counter()
@@ -172,13 +179,14 @@ def add_commands(sub):
 
     a = sub.add_parser("render", help="relight a stored transfer (or per-point transfer) from the scene camera")
     scene_args(a)
-    a.add_argument("--transfer", metavar="FILE", help="file written by `furprt precompute` (vertex transfer)")
+    a.add_argument("--transfer", metavar="FILE", help="file written by `furprt precompute` (vertex transfer; "
+                                                     "not used with --transfer-at points)")
     a.add_argument("--transfer-at", choices=("vertices", "points"),
                    help="'vertices' (the method, needs --transfer) or 'points' (transfer per shading point, the "
                         "approximation-off reference) (default: the scene's prt.transfer_at)")
-    a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the file's, else the scene's)")
-    a.add_argument("--samples", type=int, help="points mode: directions per point (default: the file's, else the scene's)")
-    a.add_argument("--tau", choices=("traced", "planar"), help="points mode: tau (default: the file's, else the scene's)")
+    a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the scene's prt.sh_bands)")
+    a.add_argument("--samples", type=int, help="points mode: directions per point (default: the scene's prt.samples)")
+    a.add_argument("--tau", choices=("traced", "planar"), help="points mode: tau (default: the scene's prt.tau)")
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")
     a.add_argument("--fur-color", type=_rgb, metavar="R,G,B", help="fur albedo (linear RGB)")
     a.add_argument("--skin-color", type=_rgb, metavar="R,G,B", help="skin albedo (linear RGB)")

@@ -31,7 +31,7 @@ def _study_from_args(args, scenes, **extra):
               alphas=getattr(args, "alpha", None), taus=args.tau, transfer_at=getattr(args, "transfer_at", None),
               windows=getattr(args, "window", None), pixel_samples=getattr(args, "pixel_samples", None),
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
-              progress=not args.quiet)
+              progress=not args.quiet, groups=args.groups, metrics=args.metrics)
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -61,8 +61,20 @@ def cmd_study(args):
     emit(args, s, f"study: {info['ok']} of {info['rows']} configurations measured\n  -> {s['results']}")
 
 
-_TUNE_SPACE = {"subsets": "1,16;1,6,11,16;1,4,7,10,13,16;all", "poly_orders": "0-5", "sh_bands": "1-6",
+_TUNE_SPACE = {"subsets": "1,K;1,K/3,2K/3,K;1,4,7,...,K;all", "poly_orders": "0-5", "sh_bands": "1-6",
                "samples": "32,128,512"}
+
+
+def _tune_subsets(K: int) -> str:
+    """The default subsets of tune for K layers: the ends, 4 evenly spread, every 3rd layer, all."""
+    cands = [[1, K], sorted({1, round(1 + (K - 1) / 3), round(1 + 2 * (K - 1) / 3), K}),
+             sorted(set(range(1, K + 1, 3)) | {K})]
+    out = []
+    for c in cands:
+        t = ",".join(map(str, c))
+        if t not in out and len(c) < K:
+            out.append(t)
+    return ";".join(out + ["all"])
 _COST = {"bytes": "bytes", "precompute": "precompute_s", "relight": "relight_ms", "new-view": "new_view_s"}
 
 
@@ -101,10 +113,11 @@ def cmd_tune(args):
     from ..reports.config import Config
     from ..reports.study import parse_range
     base = Config.from_scene(load_scene_args(args), check=False)
+    K = load_scene_args(args).fur.layers
     for flag, key, kind in (("subsets", "subset", None), ("poly_orders", "poly_order", int),
                             ("sh_bands", "sh_bands", int), ("samples", "samples", int)):
         if getattr(args, flag) is None:
-            dflt = _TUNE_SPACE[flag]
+            dflt = _tune_subsets(K) if flag == "subsets" else _TUNE_SPACE[flag]
             own = getattr(base, key)
             if kind is None:
                 vals = dflt.split(";") + ([own] if own not in dflt.split(";") else [])
@@ -218,6 +231,8 @@ def _sweep_args(a, *, defaults: dict):
     a.add_argument("--pixel-samples", help="sub-pixel samples per view group (default: the scene's)")
     a.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
     a.add_argument("--resolution", help="WxH image size (default: the scene's camera)")
+    a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
+    a.add_argument("--metrics", help="metrics to compute, e.g. rmse,flip (default: all)")
 
 
 def add_commands(sub):

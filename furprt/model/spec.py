@@ -143,6 +143,7 @@ _SECTION_READERS = {
     "prt": ("study", "tune"),
 }
 _KEY_READERS = {
+    "scene.description": (),
     "groundtruth.mode": ("gt",),
     "prt.sh_bands": ("precompute", "render:points", "study", "tune"),
     "prt.samples": ("precompute", "render:points", "study", "tune"),
@@ -155,6 +156,7 @@ _KEY_READERS = {
     "prt.window": ("render", "study", "tune"),
 }
 _NOT_READ_WHY = {
+    "scene.description": "it is shown by `furprt scenes`; no command's output depends on it",
     "groundtruth.mode": "study and tune compare with both modes (study --modes chooses)",
 }
 
@@ -290,10 +292,10 @@ def parse_subset(value, K: int | None = None, *, where: str = "subset") -> list[
            for c in value]
     if len(set(sub)) != len(sub):
         raise SpecError(f"{where}: repeated layers in {sorted(sub)}")
-    if K is not None:
-        bad = [x for x in sub if not 1 <= x <= K]
-        if bad:
-            raise SpecError(f"{where}: layers are numbered 1..{K} (1 = skin), got {bad}")
+    bad = [x for x in sub if not 1 <= x <= (K or x)]
+    if bad:
+        rng = f"1..{K}" if K is not None else "from 1"
+        raise SpecError(f"{where}: layers are numbered {rng} (1 = skin), got {bad}")
     return sorted(sub)
 
 
@@ -459,7 +461,9 @@ def _validate(raw: dict, source: str, base_dir: Path) -> Scene:
             dmax = 2.0 * fur["radius"] / (2.5 * fur["radius"]) ** 3
             raise SpecError(f"{source}: key 'fur.density': {fur['density']} hairs per unit area is too dense for "
                             f"fur.radius = {fur['radius']} (hairs would overlap); expected at most {dmax:.4g}")
-    out["prt"]["subset"] = parse_subset(out["prt"]["subset"], K, where=f"{source}: key 'prt.subset'")
+    # the subset's range (1..K) is checked where it is used (precompute, study, tune): a command that does
+    # not read prt.subset (gt, render) must accept a scene whose fur.layers was overridden
+    out["prt"]["subset"] = parse_subset(out["prt"]["subset"], None, where=f"{source}: key 'prt.subset'")
     cam = out["camera"]
     if cam["origin"] == cam["target"]:
         raise SpecError(f"{source}: key 'camera.target': must differ from camera.origin")
