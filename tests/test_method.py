@@ -112,41 +112,6 @@ def _z_stats(scene, bake_kw, spp=512, ps=16):
     return z[m], mean, gt
 
 
-@pytest.mark.parametrize("fins", [False, True])
-def test_converges_to_ground_truth_under_constant_light(fins):
-    """All approximations off (per-point transfer, all layers, traced tau): PRT = direct GT within noise."""
-    s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "camera.resolution": [14, 14],
-                              "fur.fins": fins})
-    z, mean, gt = _z_stats(s, dict(transfer_at="points", bands=1, samples=64, tau="traced"))
-    n = z.size
-    assert np.mean(np.abs(z) < 3.0) > 0.95
-    assert abs(z.mean()) < 4 / np.sqrt(n)             # no bias beyond 4 standard errors
-    assert 0.7 < z.std() < 1.3
-    assert abs(mean.mean() / gt.mean.mean() - 1) < 0.01
-
-
-def test_error_falls_with_sh_order_under_envmap():
-    needs_data("kerner-parking-lot")
-    from furprt.groundtruth import render_groundtruth
-    s = small("plane-121", **{"prt.subset": "all", "camera.resolution": [16, 16]})
-    g = build_geometry(s)
-    gt = render_groundtruth(s, "direct", 256)
-    view = View(s, g, pixel_samples=4)
-    light = Lighting.from_scene(s)
-    errs = []
-    for bands in (1, 2, 4, 6):
-        td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=bands, samples=256, tau="traced")
-        img = view.bake(td.layers()).relight(light.sh(bands))
-        errs.append(float(np.sqrt(np.mean((img - gt.mean) ** 2))))
-    # band 1 alone can overshoot (ringing of linear SH); from there the error falls with the order
-    assert errs[1] > errs[2] > errs[3] and errs[3] < 0.6 * min(errs[0], errs[1]), errs
-    errs_s = []
-    for samples in (4, 32, 256):
-        td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=4, samples=samples, tau="traced")
-        errs_s.append(float(np.sqrt(np.mean((view.bake(td.layers()).relight(light.sh(4)) - gt.mean) ** 2))))
-    assert errs_s[0] > errs_s[1] > errs_s[2], errs_s
-
-
 # ----------------------------------------------------------------- differentiability
 def test_ad_gradients_match_finite_differences():
     s = small("sphere", **{"camera.resolution": [10, 10], "lighting.kind": "constant", "prt.subset": "all"})

@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import read_exr
+from ..errors import InputError, ParameterError
+from ..io import read_exr, write_exr
 from .sh import rotation_matrix_y, sh_eval_np, window
 
-__all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap"]
+__all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
+           "bandlimited_latlong", "write_bandlimited_envmap"]
 
 
 def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
@@ -42,6 +43,97 @@ def latlong_directions(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
     d = np.stack([np.sin(T) * np.sin(P), np.cos(T), -np.sin(T) * np.cos(P)], -1).reshape(-1, 3)
     w = np.repeat(w_row, W)
     return d, w
+
+
+def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarray:
+    """A lat-long environment map (H, W, 3) float32 holding a band-limited radiance function.
+
+    Texel (i, j) holds ``sum_k coeffs[k] Y_k(d_ij)`` at its direction ``d_ij`` of
+    :func:`latlong_directions` (Mitsuba's ``envmap`` convention, +y up), so Mitsuba reads the
+    function back exactly at every texel; between texels it interpolates bilinearly, which is
+    not band-limited: its error falls as the square of the texel spacing (see Notes).
+
+    Parameters
+    ----------
+    coeffs : array_like, shape (bands**2, 3)
+        Linear RGB radiance coefficients in Dr.Jit's real orthonormal SH basis
+        (:mod:`furprt.model.sh`: index l (l + 1) + m, Condon-Shortley phase folded in), the
+        same basis :meth:`Lighting.sh` projects onto; radiance in the scene's units (W/(m^2 sr)
+        per channel, linear).
+    height, width : int
+        Map size in texels; ``height >= 2``, ``width >= 2``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (height, width, 3), float32
+        The radiance per texel, row 0 towards +y (theta = 0), row ``height - 1`` towards -y.
+
+    Raises
+    ------
+    ParameterError
+        If the shape is wrong, a coefficient is not finite, or the function is not positive
+        at every texel (an environment map must be positive, and Mitsuba's importance
+        sampling needs it; bilinear interpolation of positive texels stays positive, so the
+        map as rendered is positive everywhere).
+
+    Notes
+    -----
+    Measured (tests/test_convergence.py): for an order-2 map with radiance 0.2-1.2, a 128 x 256
+    map read back through Mitsuba's ``envmap`` at random directions differs from the function
+    by at most about 1e-4 relative, and :meth:`Lighting.sh` of the map differs from
+    ``coeffs`` by about 1e-4 of ``coeffs[0]``: far below the ground truth's per-pixel noise.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> c = np.zeros((4, 3)); c[0] = 2 * np.sqrt(np.pi)       # radiance 1 everywhere
+    >>> m = bandlimited_latlong(c, 8, 16)
+    >>> m.shape, bool(np.allclose(m, 1.0, atol=1e-6))
+    ((8, 16, 3), True)
+    """
+    c = np.asarray(coeffs, np.float64)
+    bands = int(round(np.sqrt(c.shape[0]))) if c.ndim == 2 else 0
+    if c.ndim != 2 or c.shape[1] != 3 or bands * bands != c.shape[0] or bands < 1:
+        raise ParameterError(f"bandlimited_latlong: coeffs must have shape (bands**2, 3), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ParameterError("bandlimited_latlong: coeffs must be finite")
+    if int(height) < 2 or int(width) < 2:
+        raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
+    H, W = int(height), int(width)
+    d, _ = latlong_directions(H, W)
+    # radiance at every texel direction: the SH expansion, evaluated in float64
+    rgb = (sh_eval_np(d, bands) @ c).reshape(H, W, 3)
+    lo = rgb.min()
+    if not lo > 0:
+        i, j, ch = np.unravel_index(np.argmin(rgb), rgb.shape)
+        raise ParameterError(f"bandlimited_latlong: the function is not positive everywhere: {lo:.4g} at texel "
+                             f"(row {i}, column {j}, channel {'RGB'[ch]}); raise coeffs[0] (the constant term)")
+    return rgb.astype(np.float32)
+
+
+def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width: int = 256):
+    """Write :func:`bandlimited_latlong` as a lat-long EXR (atomic) for a scene's ``lighting.path``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The EXR file to write.
+    coeffs : array_like, shape (bands**2, 3)
+        As for :func:`bandlimited_latlong`; they are recorded in the file's metadata.
+    height, width : int
+        Map size (default 128 x 256: interpolation error about 1e-4, see
+        :func:`bandlimited_latlong`).
+
+    Returns
+    -------
+    pathlib.Path
+        The written file; a scene uses it with ``lighting.kind = "envmap"`` and
+        ``lighting.path = <path>``.
+    """
+    rgb = bandlimited_latlong(coeffs, height, width)
+    c = np.asarray(coeffs, np.float64)
+    return write_exr(path, rgb, {"quantity": "band-limited lat-long radiance (linear RGB)",
+                                 "sh_basis": "drjit real orthonormal, index l(l+1)+m", "sh_coeffs": c.tolist()})
 
 
 def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scale: float = 1.0,

@@ -1,0 +1,376 @@
+"""The convergence proof: the instrument is proven before it measures.
+
+With every approximation off (per-point transfer, all layers, traced tau, light the SH basis
+holds exactly) the method must equal the matching ground truth (``direct``) within noise;
+where one of the paper's approximations is on, the error it adds is measured and attributed
+to it. The criterion, everywhere: a per-pixel z-score on luminance over the object's pixels,
+
+    z = (Y_prt - Y_gt) / sqrt(var Y_prt + var Y_gt)      (Y: Rec. 709 luminance of linear RGB)
+
+with at least ``PASS_FRACTION`` of the pixels below ``Z_LIMIT`` and |mean z| below
+``MEAN_Z_SE`` / sqrt(n) (no bias beyond 4 standard errors). var Y_gt is the ground truth's own
+luminance variance of the pixel mean (channel covariance included); var Y_prt is estimated from
+the relighting renderer's i.i.d. sub-pixel samples (``View(stratified=False)``, per-sample bake).
+
+Scenes: the paper's plane (``plane-121``) made large (size 8, 41 x 41 vertices, the same 0.2
+cell) so that the camera sees no open boundary; a close-up of the furry sphere (no silhouette
+in view) where the light's rotation about +y shows: on a horizontal plane a rotation about its
+own normal is invisible (measured: rotated and unrotated ground truths differ by 0.16 sigma
+rms), so only a tilted surface can prove rotation and orientation.
+"""
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from conftest import needs_data, small
+from furprt.errors import ParameterError
+from furprt.imaging import luminance
+from furprt.jit import dr, mi
+from furprt.method.precompute import precompute
+from furprt.method.relight import View
+from furprt.model.geometry import build_geometry
+from furprt.model.lighting import Lighting, bandlimited_latlong, latlong_directions, write_bandlimited_envmap
+from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np
+
+#: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
+PASS_FRACTION = 0.99
+Z_LIMIT = 3.0
+#: |mean z| must stay below MEAN_Z_SE / sqrt(n pixels): no bias beyond 4 standard errors.
+MEAN_Z_SE = 4.0
+
+#: The paper's plane, large: boundary out of the camera's view (checked in each test).
+BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}
+#: The furry unit sphere seen from 2.2 units along a tilted direction with a 25 degree field of
+#: view: the sphere fills the image (no silhouette), normals 0-24 degrees off the view axis.
+SPHERE_CLOSE_UP = {"camera.origin": (2.2 * np.array([0.8, 0.5, 1.0]) / np.linalg.norm([0.8, 0.5, 1.0])).tolist(),
+                   "camera.fov": 25.0}
+#: Map size for the band-limited light: bilinear interpolation error about 1e-4 (measured below).
+MAP_H, MAP_W = 128, 256
+#: Image size, the relighting renderer's i.i.d. sub-pixel samples, per-point transfer directions,
+#: and ground-truth samples per pixel of the per-point tests. 400 pixels: the 99 % rule allows 4
+#: pixels beyond 3 sigma where a normal z expects 1.1; 32 sub-pixel samples estimate the PRT's
+#: variance well enough (31 degrees of freedom) that z stays close to normal in its tails.
+PIXELS, SUBPIXEL, DIRECTIONS, GT_SPP = 20, 32, 32, 512
+
+
+# ----------------------------------------------------------------- statistics
+def view_coverage(view: View) -> np.ndarray:
+    """Fraction (H, W) of each pixel's sub-pixel rays that meet the object (a fur or skin record)."""
+    hit = np.zeros(view.W * view.H * view.S, bool)
+    hit[view.records.lane] = True
+    return hit.reshape(view.H, view.W, view.S).mean(2)
+
+
+def object_mask(gt, y_prt: np.ndarray, y_gt: np.ndarray, view: View | None = None) -> np.ndarray:
+    """Pixels the object covers: the ground truth's coverage AOV when it has one, else pixels
+    that the relighting renderer's rays meet or where either image is non-zero (the background
+    is black in both renderers)."""
+    cov = getattr(gt, "coverage", None)
+    if cov is not None:
+        return np.asarray(cov, np.float64).reshape(y_gt.shape) > 0
+    m = (y_prt > 0) | (y_gt > 0)
+    if view is not None:
+        m |= view_coverage(view) > 0
+    return m
+
+
+def prt_luminance(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, variance of the mean) of the luminance per pixel, from per-sample frames (H, W, S, 3)."""
+    y = luminance(samples)
+    S = y.shape[2]
+    return y.mean(2), y.var(2, ddof=1) / S
+
+
+@dataclasses.dataclass
+class ZStats:
+    z: np.ndarray          # z of every pixel in the region
+    ratio: float           # mean PRT luminance / mean GT luminance over the region
+
+    @property
+    def n(self) -> int:
+        return int(self.z.size)
+
+    @property
+    def pass_fraction(self) -> float:
+        return float(np.mean(np.abs(self.z) < Z_LIMIT))
+
+    @property
+    def mean_z(self) -> float:
+        return float(self.z.mean())
+
+    @property
+    def mean_z_limit(self) -> float:
+        return MEAN_Z_SE / np.sqrt(self.n)
+
+    def converged(self) -> bool:
+        return self.pass_fraction >= PASS_FRACTION and abs(self.mean_z) < self.mean_z_limit
+
+    def __str__(self):
+        return (f"n = {self.n}, {100 * self.pass_fraction:.2f} % of |z| < {Z_LIMIT} (need {100 * PASS_FRACTION:.0f} %), "
+                f"mean z = {self.mean_z:+.3f} (limit {self.mean_z_limit:.3f}), max |z| = {np.abs(self.z).max():.2f}, "
+                f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} %")
+
+
+def z_stats(samples: np.ndarray, gt, region: np.ndarray) -> ZStats:
+    """Luminance z of a per-sample PRT frame (H, W, S, 3) against a ground truth, over ``region``."""
+    y_p, v_p = prt_luminance(samples.astype(np.float64))
+    y_g, v_g = luminance(gt.mean), np.asarray(gt.variance_lum, np.float64)
+    v = (v_p + v_g)[region]
+    assert np.all(v > 0), f"{int(np.sum(v <= 0))} object pixels have zero variance in both renderers"
+    return ZStats((y_p[region] - y_g[region]) / np.sqrt(v), float(y_p[region].mean() / y_g[region].mean()))
+
+
+def assert_converged(st: ZStats, what: str):
+    assert st.pass_fraction >= PASS_FRACTION, f"{what}: only {100 * st.pass_fraction:.2f} % of pixels within " \
+                                              f"{Z_LIMIT} sigma, {100 * (PASS_FRACTION - st.pass_fraction):.2f} % short; {st}"
+    assert abs(st.mean_z) < st.mean_z_limit, f"{what}: mean z {st.mean_z:+.3f} exceeds {st.mean_z_limit:.3f} " \
+                                             f"by {abs(st.mean_z) - st.mean_z_limit:.3f}; {st}"
+
+
+def skin_distance_to_plane_edge(view: View, half_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel: the smallest distance of its skin points from the plane's open boundary, and the
+    fraction of its sub-pixel rays that reach the skin."""
+    r = view.records
+    sk = r.layer < 0
+    pix = r.lane[sk] // view.S
+    d = half_size - np.max(np.abs(r.skin[sk][:, [0, 2]]), axis=1)
+    out = np.full(view.W * view.H, np.inf)
+    np.minimum.at(out, pix, d)
+    frac = np.bincount(pix, minlength=view.W * view.H) / view.S
+    return out.reshape(view.H, view.W), frac.reshape(view.H, view.W)
+
+
+def _gt(scene, spp):
+    from furprt.groundtruth import render_groundtruth
+    return render_groundtruth(scene, "direct", spp)
+
+
+def _report(name, st: ZStats, t0):
+    print(f"[convergence] {name}: {st}; {time.perf_counter() - t0:.1f} s")
+
+
+# ----------------------------------------------------------------- band-limited light
+def _light_polynomial(d: np.ndarray) -> np.ndarray:
+    """A positive quadratic radiance (n, 3) of unit directions: brighter above (+y) and towards
+    +x, a saddle in x^2 - z^2 and an x y term, warmer towards +x: order 2 (degree-2 polynomials
+    of a unit vector are exactly the SH bands 0..2). Radiance 0.35 .. 1.9."""
+    x, y, z = d.T
+    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
+    return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
+
+
+def _unit(n, seed):
+    d = np.random.default_rng(seed).normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def light_coeffs() -> np.ndarray:
+    """SH coefficients (9, 3) of ``_light_polynomial`` (exact: least squares on a span that holds it)."""
+    d = _unit(4000, 0)
+    Y = sh_eval_np(d, 3)
+    c, *_ = np.linalg.lstsq(Y, _light_polynomial(d), rcond=None)
+    assert np.abs(Y @ c - _light_polynomial(d)).max() < 1e-5      # the polynomial is in the span
+    return c
+
+
+@pytest.fixture(scope="module")
+def bandlimited_map(tmp_path_factory):
+    return write_bandlimited_envmap(tmp_path_factory.mktemp("envmap") / "bandlimited.exr", light_coeffs(), MAP_H, MAP_W)
+
+
+def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
+    """Both renderers read the map as the function it was built from, rotated alike.
+
+    Measured (128 x 256): Mitsuba's ``envmap`` (bilinear between texels) against the function at
+    20,000 random directions: max relative error 1.1e-4 (4.5e-4 at 64 x 128, 1.8e-3 at 32 x 64:
+    it falls as the texel spacing squared); ``Lighting.sh`` of the map against the analytic
+    coefficients: 5.1e-5 of the constant term, band 3 (absent from the function) 2.9e-5. The
+    ground truth's per-pixel noise in the tests below is 2-3 %: the map is band-limited to far
+    below the noise."""
+    c = light_coeffs()
+    s = small("plane-121", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map)})
+    light = Lighting.from_scene(s)
+    d = _unit(20000, 1)
+    for rot in (0.0, 37.0):
+        lt = dataclasses.replace(light, rotation=rot)
+        em = lt.emitter()
+        si = dr.zeros(mi.SurfaceInteraction3f, len(d))
+        si.wi = mi.Vector3f(-d.T.astype(np.float32))             # an envmap is seen along -wi
+        seen = np.asarray(em.eval(si), np.float64).T
+        want = _light_polynomial(d @ rotation_matrix_y(rot))     # rotated map: L(R^-1 d), R^-1 = R^T
+        err = np.abs(seen - want).max() / want.max()
+        assert err < 3e-4, (rot, err)
+        sh = lt.sh(4)
+        assert np.abs(sh[:9] - rotate_coeffs(c, rot)).max() < 2e-4 * c[0].max(), rot
+        assert np.abs(sh[9:]).max() < 1e-4 * c[0].max(), rot
+    # the map is the function at every texel, positive; a function negative somewhere is refused
+    m = bandlimited_latlong(c, 16, 32)
+    assert np.allclose(m.reshape(-1, 3), _light_polynomial(latlong_directions(16, 32)[0]), atol=1e-5)
+    neg = c.copy(); neg[0] *= 0.2
+    with pytest.raises(ParameterError, match="not positive everywhere"):
+        bandlimited_latlong(neg, 16, 32)
+    with pytest.raises(ParameterError, match=r"shape \(bands\*\*2, 3\)"):
+        bandlimited_latlong(c[:8], 16, 32)
+    with pytest.raises(ParameterError, match="2 x 2"):
+        bandlimited_latlong(c, 1, 32)
+
+
+@pytest.mark.parametrize("rotation, bands", [(0.0, 3), (37.0, 4)], ids=["unrotated-3bands", "rot37-4bands"])
+def test_converges_under_bandlimited_light(bandlimited_map, rotation, bands):
+    """Order-2 light, PRT with 3 or 4 bands (both hold it exactly), per-point transfer, all
+    layers, traced tau, on the tilted close-up of the sphere: PRT = direct GT within noise,
+    unrotated and rotated by 37 degrees. The same bake relit with the light turned a further 37
+    degrees fails the criteria: the test sees the light's orientation and rotation.
+
+    Measured (16 x 16, 512 spp GT, 16 i.i.d. sub-pixel samples, 64 directions; shared 2-core
+    machine): see the report printed with ``-s``."""
+    t0 = time.perf_counter()
+    s = small("sphere", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "lighting.rotation": rotation,
+                           "prt.subset": "all", "camera.resolution": [PIXELS, PIXELS], **SPHERE_CLOSE_UP})
+    g = build_geometry(s)
+    view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
+    assert np.all(view_coverage(view) == 1.0), "the sphere must fill the view (no silhouette)"
+    bk = view.bake(per_sample=True, transfer_at="points", bands=bands, samples=DIRECTIONS, tau="traced")
+    light = Lighting.from_scene(s)
+    x = bk.relight(light.sh(bands))
+    gt = _gt(s, GT_SPP)
+    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+    st = z_stats(x, gt, mask)
+    _report(f"band-limited light, rotation {rotation}, {bands} bands", st, t0)
+    assert_converged(st, f"band-limited light rotated {rotation} deg")
+    # the light turned a further 37 degrees is seen: both criteria fail
+    wrong = z_stats(bk.relight(dataclasses.replace(light, rotation=rotation + 37.0).sh(bands)), gt, mask)
+    _report(f"  the same, light turned to {rotation + 37.0} deg", wrong, t0)
+    assert wrong.pass_fraction < PASS_FRACTION and abs(wrong.mean_z) > 4 * wrong.mean_z_limit, str(wrong)
+
+
+# ----------------------------------------------------------------- constant light
+@pytest.mark.parametrize("fins", [False, True], ids=["shells", "shells+fins"])
+def test_converges_under_constant_light(fins):
+    """All approximations off (per-point transfer, all layers, traced tau, 1 band holds constant
+    light): on the large plane (no open boundary in view) PRT = direct GT within noise, with and
+    without fins; the image means agree within 1 %."""
+    t0 = time.perf_counter()
+    s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "fur.fins": fins,
+                              "camera.resolution": [PIXELS, PIXELS], **BIG_PLANE})
+    g = build_geometry(s)
+    view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
+    dist, frac = skin_distance_to_plane_edge(view, s.mesh.size / 2)
+    assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
+    bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced")
+    x = bk.relight(Lighting.from_scene(s).sh(1))
+    gt = _gt(s, GT_SPP)
+    st = z_stats(x, gt, object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view))
+    _report(f"constant light, fins={fins}", st, t0)
+    assert_converged(st, f"constant light, fins = {fins}")
+    assert abs(st.ratio - 1) < 0.01, st
+
+
+# ----------------------------------------------------------------- vertex transfer
+def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
+    """The method with vertex transfer (the paper's; planar tau, exact on a plane without fins)
+    on the large plane with the ``uniform`` pattern (no hair-scale variation, which vertex
+    transfer cannot show), under the band-limited light: vertex interpolation is then exact and
+    PRT = direct GT within noise. All 16 layers, uncompressed: the paper's layer subset and cubic
+    add an error of their own, measured here on the same view without ground-truth noise and
+    attributed to the compression (per layer up to 4.6 % on this plane; on the image a mean
+    shift of about +0.4 %, which exceeds 4 standard errors at this noise level: the compressed
+    method alone would fail the z criteria, measured mean z +0.36 against a limit of 0.25).
+
+    Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
+    of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
+    t0 = time.perf_counter()
+    s = small("plane-121", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "fur.pattern": "uniform",
+                              "camera.resolution": [PIXELS, PIXELS], **BIG_PLANE})
+    g = build_geometry(s)
+    view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
+    dist, frac = skin_distance_to_plane_edge(view, s.mesh.size / 2)
+    assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
+    L = Lighting.from_scene(s).sh(3)
+    full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
+    x = view.bake(full.layers(), per_sample=True).relight(L)
+    gt = _gt(s, 2 * GT_SPP)
+    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+    st = z_stats(x, gt, mask)
+    _report("vertex transfer, all layers, planar tau, uniform pattern", st, t0)
+    assert_converged(st, "vertex transfer away from open boundaries")
+    # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
+    paper = precompute(s, geometry=g, bands=3, samples=512)
+    assert paper.meta["subset"] == [1, 4, 7, 10, 13, 16]
+    y_full = prt_luminance(x)[0][mask]
+    y_paper = prt_luminance(view.bake(paper.layers(), per_sample=True).relight(L))[0][mask]
+    shift = y_paper.mean() / y_full.mean() - 1
+    print(f"[convergence] paper's subset + cubic against all layers: mean shift {100 * shift:+.2f} %, "
+          f"per pixel max {100 * np.abs(y_paper / y_full - 1).max():.2f} %")
+    assert 0 < abs(shift) < 0.01, shift
+
+
+def test_vertex_transfer_is_biased_at_an_open_boundary():
+    """A property of vertex transfer on open meshes, not an error of the instrument.
+
+    With traced tau a vertex on the plane's edge sees less fur above it along outward directions
+    (rays leave through the side), so its transfer is higher, and linear interpolation spreads
+    that over the whole cell next to the edge; a shading point in that cell sees the fur it
+    really has. On the paper's plane (size 2, its edges in view), ``uniform`` pattern, constant
+    light, all layers, traced tau, 24 x 24, 512 spp, measured: vertex transfer +21 % in the
+    pixels whose skin lies within half a cell of the edge (mean z +7.4), +0.1 % where it lies
+    more than 0.5 from it (within noise); per-point transfer within noise everywhere (mean
+    +0.07 % over all object pixels, silhouette included)."""
+    t0 = time.perf_counter()
+    s = small("plane-121", **{"lighting.kind": "constant", "fur.pattern": "uniform", "prt.subset": "all",
+                              "camera.resolution": [24, 24]})
+    g = build_geometry(s)
+    half, cell = s.mesh.size / 2, s.mesh.size / (s.mesh.resolution - 1)
+    view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
+    dist, frac = skin_distance_to_plane_edge(view, half)
+    L = Lighting.from_scene(s).sh(1)
+    vt = precompute(s, geometry=g, subset="all", poly_order=-1, bands=1, samples=256, tau="traced")
+    # the mechanism: an edge vertex's skin-layer transfer exceeds an interior vertex's
+    V = g.base.V
+    edge = np.max(np.abs(V[:, [0, 2]]), 1) > half - 1e-6
+    inner = np.max(np.abs(V[:, [0, 2]]), 1) < half - 2 * cell
+    t_edge, t_inner = vt.layers()[0, edge, 0].mean(), vt.layers()[0, inner, 0].mean()
+    assert t_edge > 1.2 * t_inner, (t_edge, t_inner)
+    x_v = view.bake(vt.layers(), per_sample=True).relight(L)
+    x_p = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced").relight(L)
+    gt = _gt(s, GT_SPP)
+    on_skin = frac == 1.0                    # every sub-pixel ray reaches the skin: no silhouette
+    near = on_skin & (dist < cell / 2)
+    centre = on_skin & (dist > 0.5)
+    assert near.sum() >= 20 and centre.sum() >= 50, (near.sum(), centre.sum())
+    v_near, v_centre, p_all = z_stats(x_v, gt, near), z_stats(x_v, gt, centre), z_stats(x_p, gt, on_skin)
+    obj = object_mask(gt, prt_luminance(x_p)[0], luminance(gt.mean), view)
+    p_sil = z_stats(x_p, gt, obj & ~on_skin)
+    _report("open boundary, vertex transfer, within half a cell of the edge", v_near, t0)
+    _report("open boundary, vertex transfer, centre", v_centre, t0)
+    _report("open boundary, per-point transfer, every pixel on the skin", p_all, t0)
+    _report("open boundary, per-point transfer, silhouette pixels (not asserted)", p_sil, t0)
+    print(f"[convergence] edge vertex transfer / interior: {t_edge / t_inner:.3f}")
+    assert v_near.ratio > 1.10 and v_near.mean_z > 10 * v_near.mean_z_limit, str(v_near)
+    assert_converged(v_centre, "vertex transfer in the plane's centre")
+    assert_converged(p_all, "per-point transfer over the whole plane, cells at the edge included")
+
+
+# ----------------------------------------------------------------- SH order under a real map
+def test_error_falls_with_sh_order_under_envmap():
+    needs_data("kerner-parking-lot")
+    from furprt.groundtruth import render_groundtruth
+    s = small("plane-121", **{"prt.subset": "all", "camera.resolution": [16, 16]})
+    g = build_geometry(s)
+    gt = render_groundtruth(s, "direct", 256)
+    view = View(s, g, pixel_samples=4)
+    light = Lighting.from_scene(s)
+    errs = []
+    for bands in (1, 2, 4, 6):
+        td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=bands, samples=256, tau="traced")
+        img = view.bake(td.layers()).relight(light.sh(bands))
+        errs.append(float(np.sqrt(np.mean((img - gt.mean) ** 2))))
+    # band 1 alone can overshoot (ringing of linear SH); from there the error falls with the order
+    assert errs[1] > errs[2] > errs[3] and errs[3] < 0.6 * min(errs[0], errs[1]), errs
+    errs_s = []
+    for samples in (4, 32, 256):
+        td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=4, samples=samples, tau="traced")
+        errs_s.append(float(np.sqrt(np.mean((view.bake(td.layers()).relight(light.sh(4)) - gt.mean) ** 2))))
+    assert errs_s[0] > errs_s[1] > errs_s[2], errs_s
