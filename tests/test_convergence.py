@@ -209,7 +209,7 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
     m = bandlimited_latlong(c, 16, 32)
     assert np.allclose(m.reshape(-1, 3), _light_polynomial(latlong_directions(16, 32)[0]), atol=1e-5)
     neg = c.copy(); neg[0] *= 0.2
-    with pytest.raises(ParameterError, match="not positive everywhere"):
+    with pytest.raises(ParameterError, match="not positive at every texel"):
         bandlimited_latlong(neg, 16, 32)
     with pytest.raises(ParameterError, match=r"shape \(bands\*\*2, 3\)"):
         bandlimited_latlong(c[:8], 16, 32)
@@ -217,31 +217,63 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
         bandlimited_latlong(c, 1, 32)
 
 
+def _sphere_scene(bandlimited_map, rotation):
+    return small("sphere", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "lighting.rotation": rotation,
+                              "prt.subset": "all", "camera.resolution": [PIXELS, PIXELS], **SPHERE_CLOSE_UP})
+
+
+#: Bands of the sphere's bake: the per-pixel transfer does not depend on the light, so one
+#: bake serves every rotation, and its first 9 coefficients are exactly a 3-band bake's.
+SPHERE_BAKE_BANDS = 4
+
+
+@pytest.fixture(scope="module")
+def sphere_bake(bandlimited_map):
+    """(view, per-sample bake) of the sphere close-up: per-point transfer, all layers, traced tau."""
+    t0 = time.perf_counter()
+    s = _sphere_scene(bandlimited_map, 0.0)
+    view = View(s, build_geometry(s), pixel_samples=SUBPIXEL, stratified=False)
+    bk = view.bake(per_sample=True, transfer_at="points", bands=SPHERE_BAKE_BANDS, samples=DIRECTIONS, tau="traced")
+    print(f"[convergence] sphere close-up bake: {time.perf_counter() - t0:.1f} s")
+    return view, bk
+
+
+def _padded(L, bands):
+    """Lighting coefficients (n, 3) zero-padded to ``bands`` bands."""
+    out = np.zeros((bands * bands, 3))
+    out[:len(L)] = L
+    return out
+
+
 @pytest.mark.parametrize("rotation, bands", [(0.0, 3), (37.0, 4)], ids=["unrotated-3bands", "rot37-4bands"])
-def test_converges_under_bandlimited_light(bandlimited_map, rotation, bands):
-    """Order-2 light, PRT with 3 or 4 bands (both hold it exactly), per-point transfer, all
-    layers, traced tau, on the tilted close-up of the sphere: PRT = direct GT within noise,
+def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotation, bands):
+    """Order-2 light, PRT with 3 or 4 bands (both hold it exactly; one 4-band bake, relit with 3
+    bands zero-padded or 4), per-point transfer, all layers, traced tau, on the tilted close-up
+    of the sphere: PRT = direct GT within noise,
     unrotated and rotated by 37 degrees. The same bake relit with the light turned a further 37
     degrees fails the criteria: the test sees the light's orientation and rotation.
 
-    Measured (16 x 16, 512 spp GT, 16 i.i.d. sub-pixel samples, 64 directions; shared 2-core
-    machine): see the report printed with ``-s``."""
+    Measured (20 x 20, 512 spp, 32 sub-pixel samples, 32 directions): unrotated 99.75 % within
+    3 sigma, mean z +0.125 (limit 0.200), mean +0.43 %; rotated 99.75 %, +0.147, +0.51 %; the
+    light 37 degrees off: 6.5 % and 77.5 % within 3 sigma, mean z -5.4 and -1.75. The positive
+    mean z belongs to the ground truth's seed 0: with seeds 1, 2, 3 (unrotated) it reads +0.006,
+    +0.041, +0.053; at 8 x 8 and 8192 spp the mean ratio is -0.12 % +- 0.18 % (hairs) and
+    +0.17 % +- 0.09 % (``uniform``)."""
     t0 = time.perf_counter()
-    s = small("sphere", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "lighting.rotation": rotation,
-                           "prt.subset": "all", "camera.resolution": [PIXELS, PIXELS], **SPHERE_CLOSE_UP})
-    g = build_geometry(s)
-    view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
+    s = _sphere_scene(bandlimited_map, rotation)
+    view, bk = sphere_bake
     assert np.all(view_coverage(view) == 1.0), "the sphere must fill the view (no silhouette)"
-    bk = view.bake(per_sample=True, transfer_at="points", bands=bands, samples=DIRECTIONS, tau="traced")
     light = Lighting.from_scene(s)
-    x = bk.relight(light.sh(bands))
+    assert light.rotation == rotation
+    x = bk.relight(_padded(light.sh(bands), SPHERE_BAKE_BANDS))
     gt = _gt(s, GT_SPP)
     mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
     st = z_stats(x, gt, mask)
     _report(f"band-limited light, rotation {rotation}, {bands} bands", st, t0)
     assert_converged(st, f"band-limited light rotated {rotation} deg")
     # the light turned a further 37 degrees is seen: both criteria fail
-    wrong = z_stats(bk.relight(dataclasses.replace(light, rotation=rotation + 37.0).sh(bands)), gt, mask)
+    wrong = z_stats(bk.relight(_padded(dataclasses.replace(light, rotation=rotation + 37.0).sh(bands), SPHERE_BAKE_BANDS)),
+                    gt, mask)
     _report(f"  the same, light turned to {rotation + 37.0} deg", wrong, t0)
     assert wrong.pass_fraction < PASS_FRACTION and abs(wrong.mean_z) > 4 * wrong.mean_z_limit, str(wrong)
 
@@ -251,7 +283,11 @@ def test_converges_under_bandlimited_light(bandlimited_map, rotation, bands):
 def test_converges_under_constant_light(fins):
     """All approximations off (per-point transfer, all layers, traced tau, 1 band holds constant
     light): on the large plane (no open boundary in view) PRT = direct GT within noise, with and
-    without fins; the image means agree within 1 %."""
+    without fins; the image means agree within 1 %.
+
+    Measured (20 x 20, 512 spp, 32 sub-pixel samples, 32 directions): shells 100 % within 3
+    sigma, mean z +0.075 (limit 0.200), mean +0.26 %; with fins 99.75 %, -0.006, +0.01 %. Three
+    other seeds (shells): 99.75-100 %, mean z -0.069 .. +0.032."""
     t0 = time.perf_counter()
     s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "fur.fins": fins,
                               "camera.resolution": [PIXELS, PIXELS], **BIG_PLANE})
@@ -276,8 +312,11 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     PRT = direct GT within noise. All 16 layers, uncompressed: the paper's layer subset and cubic
     add an error of their own, measured here on the same view without ground-truth noise and
     attributed to the compression (per layer up to 4.6 % on this plane; on the image a mean
-    shift of about +0.4 %, which exceeds 4 standard errors at this noise level: the compressed
-    method alone would fail the z criteria, measured mean z +0.36 against a limit of 0.25).
+    shift of +0.41 %, more than 4 standard errors at 16 x 16 and 1024 spp, where the compressed
+    method reads mean z +0.36 against a limit of 0.25: the compression's error, not noise).
+
+    Measured (20 x 20, 1024 spp, 32 sub-pixel samples): all layers 99.25 % within 3 sigma,
+    mean z +0.073 (limit 0.200), mean +0.13 %.
 
     Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
     of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
@@ -299,8 +338,10 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
     paper = precompute(s, geometry=g, bands=3, samples=512)
     assert paper.meta["subset"] == [1, 4, 7, 10, 13, 16]
+    x_paper = view.bake(paper.layers(), per_sample=True).relight(L)
+    _report("  the paper's subset + cubic (not asserted against the GT)", z_stats(x_paper, gt, mask), t0)
     y_full = prt_luminance(x)[0][mask]
-    y_paper = prt_luminance(view.bake(paper.layers(), per_sample=True).relight(L))[0][mask]
+    y_paper = prt_luminance(x_paper)[0][mask]
     shift = y_paper.mean() / y_full.mean() - 1
     print(f"[convergence] paper's subset + cubic against all layers: mean shift {100 * shift:+.2f} %, "
           f"per pixel max {100 * np.abs(y_paper / y_full - 1).max():.2f} %")
@@ -313,11 +354,18 @@ def test_vertex_transfer_is_biased_at_an_open_boundary():
     With traced tau a vertex on the plane's edge sees less fur above it along outward directions
     (rays leave through the side), so its transfer is higher, and linear interpolation spreads
     that over the whole cell next to the edge; a shading point in that cell sees the fur it
-    really has. On the paper's plane (size 2, its edges in view), ``uniform`` pattern, constant
-    light, all layers, traced tau, 24 x 24, 512 spp, measured: vertex transfer +21 % in the
-    pixels whose skin lies within half a cell of the edge (mean z +7.4), +0.1 % where it lies
-    more than 0.5 from it (within noise); per-point transfer within noise everywhere (mean
-    +0.07 % over all object pixels, silhouette included)."""
+    really has. The paper's plane (size 2, its edges in view), ``uniform`` pattern, constant
+    light, all layers, traced tau, 24 x 24, 512 spp, measured: the skin-layer transfer of the
+    edge vertices is 4.6 times the interior's; vertex-transfer PRT reads +19 % (mean z +6.9,
+    limit 0.63, 40 pixels) where the skin lies within half a cell of the edge and +0.26 % (mean
+    z +0.105, limit 0.40, 99 pixels: within noise) more than 0.5 from it; per-point transfer
+    is within noise on every pixel whose sub-pixel rays all reach the skin, the edge cells
+    included (420 pixels, 100 % within 3 sigma, mean z +0.005, mean -0.03 %).
+
+    Not asserted: the 56 silhouette pixels (fur seen edge-on beyond the skin, partial
+    coverage): today's ``volpath`` ground truth is not silhouette-correct, and a pixel that
+    the PRT's 32 rays miss but the ground truth grazes has no PRT variance (with 16 rays: 92.6 %
+    within 3 sigma, max |z| 8.2; with 32: 100 %, mean +1.2 %)."""
     t0 = time.perf_counter()
     s = small("plane-121", **{"lighting.kind": "constant", "fur.pattern": "uniform", "prt.subset": "all",
                               "camera.resolution": [24, 24]})

@@ -78,10 +78,13 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
 
     Notes
     -----
-    Measured (tests/test_convergence.py): for an order-2 map with radiance 0.2-1.2, a 128 x 256
-    map read back through Mitsuba's ``envmap`` at random directions differs from the function
-    by at most about 1e-4 relative, and :meth:`Lighting.sh` of the map differs from
-    ``coeffs`` by about 1e-4 of ``coeffs[0]``: far below the ground truth's per-pixel noise.
+    Measured (``tests/test_convergence.py``, an order-2 map of radiance 0.35 .. 1.9): read back
+    through Mitsuba's ``envmap`` at 200,000 random directions, the map differs from the function
+    by at most 1.8e-3 (32 x 64), 4.5e-4 (64 x 128), 1.1e-4 (128 x 256) or 2.8e-5 (256 x 512) of
+    its maximum; :meth:`Lighting.sh` of the map (per-texel cell integration) differs from
+    ``coeffs`` by 8.6e-4, 2.1e-4, 5.1e-5 and 1.3e-5 of the constant term, and finds 4.9e-4 ..
+    7.3e-6 in band 3, which the function lacks. Both fall as the texel spacing squared; at
+    128 x 256 they are far below a ground truth's per-pixel noise of ~1 %.
 
     Examples
     --------
@@ -101,12 +104,12 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
         raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
     H, W = int(height), int(width)
     d, _ = latlong_directions(H, W)
-    # radiance at every texel direction: the SH expansion, evaluated in float64
+    # radiance at every texel direction: Dr.Jit's SH basis (float32), summed in float64
     rgb = (sh_eval_np(d, bands) @ c).reshape(H, W, 3)
     lo = rgb.min()
     if not lo > 0:
         i, j, ch = np.unravel_index(np.argmin(rgb), rgb.shape)
-        raise ParameterError(f"bandlimited_latlong: the function is not positive everywhere: {lo:.4g} at texel "
+        raise ParameterError(f"bandlimited_latlong: the function is not positive at every texel: {lo:.4g} at texel "
                              f"(row {i}, column {j}, channel {'RGB'[ch]}); raise coeffs[0] (the constant term)")
     return rgb.astype(np.float32)
 
