@@ -74,12 +74,14 @@ def _tmp_for(path: Path):
     return fd, tmp
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
+def _atomic(path, write) -> Path:
+    """Write ``path`` atomically: ``write(fh)`` fills a temporary file beside it, which is fsynced and
+    renamed over ``path``; on any error the temporary file is removed and ``path`` is untouched."""
     path = Path(path)
     fd, tmp = _tmp_for(path)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -88,6 +90,10 @@ def atomic_write_bytes(path, data: bytes) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    return _atomic(path, lambda fh: fh.write(data))
 
 
 def atomic_write_text(path, text: str) -> Path:
@@ -105,19 +111,7 @@ def atomic_write_npz(path, **arrays) -> Path:
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
         h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-    fd, tmp = _tmp_for(path)
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, __digest__=np.array(h.hexdigest()), **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return _atomic(path, lambda fh: np.savez(fh, __digest__=np.array(h.hexdigest()), **arrays))
 
 
 def load_npz_checked(path, required=(), *, strict=False):
@@ -152,6 +146,19 @@ def load_npz_checked(path, required=(), *, strict=False):
 
 
 # ---------------------------------------------------------------------------- EXR
+
+def read_toml(path, what: str = "file") -> dict:
+    """A TOML file as a dict; a missing or invalid file is a SpecError naming it."""
+    import tomllib
+    from .errors import SpecError
+    p = Path(path) if not hasattr(path, "read_text") else path
+    if not p.is_file():
+        raise SpecError(f"{p}: {what} not found")
+    try:
+        return tomllib.loads(p.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SpecError(f"{p}: not valid TOML: {e}") from None
+
 
 def read_exr_header(path) -> dict:
     import OpenEXR

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 from furprt.errors import ParameterError, SpecError
@@ -65,13 +64,9 @@ def _metric_name(b, where):
 
 def load_thresholds(path) -> list[dict]:
     """The validated ``[[check]]`` tables of a thresholds file."""
+    from furprt.io import read_toml
     path = Path(path)
-    if not path.is_file():
-        raise SpecError(f"{path}: thresholds file not found")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise SpecError(f"{path}: not valid TOML: {e}") from None
+    doc = read_toml(path, "thresholds file")
     checks = doc.get("check")
     if not isinstance(checks, list) or not checks:
         raise SpecError(f"{path}: expected one or more [[check]] tables")

@@ -191,7 +191,7 @@ def _fingerprint(cmd, j, out):
         arr = td.fit.coeffs if td.fit is not None else td.transfer
         return _digest(arr), td.meta["scene"], td.meta["subset"], td.meta["poly_order"]
     if cmd == "render":
-        m, h = read_exr(j["image"])
+        m, h = read_exr(j["image"], allow_negative=True)      # SH ringing may make a relit pixel negative
         return _digest(m), h.get("furprt.scene")
     rows = json.loads(((out / ("st" if cmd == "study" else "tu")) / "results.json").read_text())
     keep = ("scene_name", "key", "direct_rmse", "full_rmse", "bytes", "subset", "poly_order", "sh_bands", "samples",
@@ -204,10 +204,16 @@ def test_every_key_is_covered():
     assert set(VARIANTS) == set(ALL_KEYS), (set(ALL_KEYS) ^ set(VARIANTS))
 
 
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """One folder for every command's outputs (memoised runs refer to each other's files)."""
+    return tmp_path_factory.mktemp("schema-runs")
+
+
 @pytest.mark.parametrize("key", ALL_KEYS)
-def test_key_is_read_or_refused(key, files, tmp_path_factory, capsys):
+def test_key_is_read_or_refused(key, files, work, capsys):
     ctx, value = VARIANTS[key]
-    tmp = tmp_path_factory.mktemp("schema")
+    tmp = work
     for cmd in SCENE_COMMANDS:
         mode = "points" if key in ("prt.sh_bands", "prt.samples", "prt.tau", "prt.seed") else "vertices"
         base = {**BASE, **ctx}

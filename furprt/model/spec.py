@@ -560,10 +560,8 @@ def load_scene(name_or_path: str, overrides: dict[str, Any] | list[str] | None =
             p, builtin = scene_file(name_or_path), True
     if not p.is_file():
         raise SpecError(f"scene {name_or_path!r}: no such file; built-in scenes: {', '.join(scene_names())}")
-    try:
-        raw = tomllib.loads(p.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise SpecError(f"{p}: not valid TOML: {e}") from None
+    from ..io import read_toml
+    raw = read_toml(p, "scene file")
     source = f"scene '{name_or_path}'" if builtin else str(p)
     base_dir = Path.cwd() if builtin else p.parent
     if isinstance(overrides, list):

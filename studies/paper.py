@@ -1,0 +1,39 @@
+"""Error study of the paper's cases: the Fig. 4 plane (121 vertices, 200 samples) and the Fig. 5
+bunny (986 vertices, 800 samples), at the scenes' own cameras: the paper's layer subset against
+all layers, polynomial orders 0-6 and no polynomial, planar and traced tau, against both ground
+truths, with the path tracer's time-to-error curve, the error budget and the report.
+
+    python studies/paper.py [plane-121] [bunny-1000] [-o out/paper] [--gt-spp N] [--resolution WxH]
+
+Interrupt it at any time: a rerun resumes where it stopped. The scenes need their data files
+(`furprt data fetch`).
+"""
+import argparse
+from pathlib import Path
+
+CASES = {"plane-121": 200, "bunny-1000": 800}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scenes", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("-o", "--output", default="out/paper")
+    ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
+    ap.add_argument("--resolution", help="WxH (default: the scene's camera)")
+    ap.add_argument("--budget-resolution", default="48x48")
+    args = ap.parse_args()
+    from furprt.reports.html import write_report
+    from furprt.reports.study import Study, run_study
+    res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
+    bres = [int(x) for x in args.budget_resolution.split("x")]
+    for scene in args.scenes:
+        out = Path(args.output) / scene
+        st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
+                   sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
+        info = run_study(st, budget_resolution=bres)
+        print(scene, info)
+        print("report:", write_report(out, out / "report"))
+
+
+if __name__ == "__main__":
+    main()
