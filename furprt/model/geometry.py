@@ -24,7 +24,12 @@ import numpy as np
 from .hair import HairParams
 from .mesh import Mesh, mesh_from_scene, unique_edges
 
-__all__ = ["FurGeometry", "build_geometry"]
+__all__ = ["FurGeometry", "build_geometry", "FIN_TRIANGLES"]
+
+#: The two triangles of the fin strip of edge (a, b), a < b, between layers k and k + 1, as
+#: (edge end, layer offset) corners: (a_k, b_k, b_k+1) and (a_k, b_k+1, a_k+1). The marcher's
+#: cells (furprt.method.march) read the same split.
+FIN_TRIANGLES = (((0, 0), (1, 0), (1, 1)), ((0, 0), (1, 1), (0, 1)))
 
 
 @dataclass
@@ -48,6 +53,7 @@ class FurGeometry:
     layer: np.ndarray = field(repr=False, default=None)    # (n,) layer index k of each fur vertex
     vbase: np.ndarray = field(repr=False, default=None)    # (n,) base vertex of each fur vertex
     n_shell_faces: int = 0
+    edges: np.ndarray = field(repr=False, default=None)    # (nE, 2) unique base edges (a < b), the fins' order
 
     @property
     def n_layers(self) -> int:
@@ -113,8 +119,9 @@ def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
         L.append(np.full(nV, k)); B.append(np.arange(nV))
         T.append(base.F + off); off += nV
     g.n_shell_faces = int(sum(len(t) for t in T))
+    E = unique_edges(base.F)
+    g.edges = E
     if f.fins:
-        E = unique_edges(base.F)
         a, b = E[:, 0], E[:, 1]
         nE = len(E)
         for k in range(K):                       # fin vertices: (edge end, layer k), layer 0 on the skin
@@ -125,8 +132,8 @@ def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
         def vid(k, end):  # index of fin vertex
             return off + (2 * k + end) * nE + np.arange(nE)
         for k in range(K - 1):
-            a0, b0, a1, b1 = vid(k, 0), vid(k, 1), vid(k + 1, 0), vid(k + 1, 1)
-            T.append(np.stack([a0, b0, b1], 1)); T.append(np.stack([a0, b1, a1], 1))
+            for tri in FIN_TRIANGLES:
+                T.append(np.stack([vid(k + dk, end) for end, dk in tri], 1))
     g.P = np.concatenate(P); g.N = np.concatenate(N); g.skin = np.concatenate(S)
     g.fur = np.concatenate(A); g.layer = np.concatenate(L).astype(np.int32); g.vbase = np.concatenate(B).astype(np.int32)
     g.T = np.concatenate(T).astype(np.int32)
