@@ -329,9 +329,18 @@ def _cell_exit(c, o, w, f, s, t_min, skip_iv=None, active=True):
 class _Ctx:
     """What every kernel of one march reads."""
 
-    def __init__(self, g, c, o, w, tmax, eps, rec):
+    def __init__(self, g, c, o, w, tmax, eps, rec, start_gv=None):
         self.g, self.c, self.o, self.w, self.tmax, self.eps, self.rec = g, c, o, w, tmax, eps, rec
         self.tab = _tables()
+        # the grid vertex a ray starts at (NONE if none): a triangle through it is no crossing
+        self.start_gv = start_gv if start_gv is not None else dr.full(mi.UInt32, NONE, dr.width(tmax))
+
+    def not_start(self, gv):
+        """False where the triangle (grid vertices gv) passes through the ray's start vertex: a
+        planar triangle through the origin cannot be crossed at t > 0 (Embree may report such
+        grazing self-hits in float)."""
+        sg = self.start_gv
+        return (gv[0] != sg) & (gv[1] != sg) & (gv[2] != sg)
 
 
 def _crossing_od(ctx, gv, bary, ng, fin, active):
@@ -389,7 +398,7 @@ def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, los
         base = dr.select(i % 3 == 0, A, dr.select(i % 3 == 1, B, C))
         gv.append(lay * nV + base)
     ng = dr.normalize(dr.cross(e1, e2))
-    rec = inside & real & (t > st["t_last"] + ctx.eps)
+    rec = inside & real & (t > st["t_last"] + ctx.eps) & ctx.not_start(gv)
     od = _crossing_od(ctx, gv, bary, ng, wall, rec)
     _record(ctx, st, lane, gv, bary, t, od, wall, rec)
     # next cell
@@ -513,7 +522,7 @@ def _trace(ctx, lane, st):
     ng = dr.normalize(dr.cross(P[1] - P[0], P[2] - P[0]))
     bary = [1.0 - b1 - b2, b1, b2]
     wall = kind == 1
-    real = ~wall | c.fins
+    real = (~wall | c.fins) & ctx.not_start(gv)
     rec = hit & real
     od = _crossing_od(ctx, gv, bary, ng, wall, rec)
     _record(ctx, st, lane, gv, bary, t, od, wall, rec)
@@ -621,8 +630,11 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
     n = dr.width(lane)
     if n == 0:
         return tau_all, cnt_all
+    sgv = None
+    if vertex is not None:
+        sgv = dr.gather(mi.UInt32, layer, lane) * c.nV + dr.gather(mi.UInt32, vertex, lane)
     ctx = _Ctx(g, c, mi.Point3f(dr.gather(type(o), o, lane)), mi.Vector3f(dr.gather(type(w), w, lane)),
-               dr.gather(mi.Float, tmax, lane), eps, R)
+               dr.gather(mi.Float, tmax, lane), eps, R, sgv)
     st = {"mode": dr.full(mi.UInt32, _QUERY, n), "f": dr.zeros(mi.UInt32, n), "s": dr.zeros(mi.UInt32, n),
           "t_cur": dr.zeros(mi.Float, n), "t_last": dr.full(mi.Float, -eps, n), "tau": dr.zeros(mi.Float, n),
           "n": dr.zeros(mi.UInt32, n), "steps": dr.zeros(mi.UInt32, n), "t_q": dr.full(mi.Float, -dr.inf, n)}
@@ -665,7 +677,7 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
             lane = dr.gather(mi.UInt32, lane, keep)
             st = {k: dr.gather(type(v), v, keep) for k, v in st.items()}
             ctx = _Ctx(g, c, dr.gather(mi.Point3f, ctx.o, keep), dr.gather(mi.Vector3f, ctx.w, keep),
-                       dr.gather(mi.Float, ctx.tmax, keep), eps, R)
-            dr.eval(st, lane, ctx.o, ctx.w, ctx.tmax)
+                       dr.gather(mi.Float, ctx.tmax, keep), eps, R, dr.gather(mi.UInt32, ctx.start_gv, keep))
+            dr.eval(st, lane, ctx.o, ctx.w, ctx.tmax, ctx.start_gv)
     dr.eval(tau_all, cnt_all)
     return tau_all, cnt_all

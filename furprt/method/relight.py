@@ -25,10 +25,10 @@ import numpy as np
 from ..jit import dr, mi
 from ..model.camera import sensor_dict
 from ..model.geometry import FurGeometry
-from ..model.hair import density_dr
-from ..model.optics import colour_basis, crossing_optical_depth, layer_index_np
+from ..model.optics import colour_basis, layer_index_np
 from ..model.rng import mix32_dr, seed_key_dr, unit_float_dr
-from .transfer import RAY_EPS, fur_hit_attributes, transfer_points
+from .march import march
+from .transfer import transfer_points
 
 __all__ = ["View", "Baked"]
 
@@ -50,6 +50,10 @@ class Records:
 
 class View:
     """Fixed-view primary visibility of a scene (built once, reused by every relit frame).
+
+    The camera rays go through the one fur marcher (:func:`furprt.method.march.march`) with
+    per-crossing records; ``max_crossings`` is an optional cap (none by default; rays stopped by
+    it are counted in ``march_stats['truncated']``).
 
     ``pixel_samples`` sub-pixel rays per pixel (box filter), stratified when a square number
     unless ``stratified=False``: i.i.d. positions, needed when the per-pixel variance of the
@@ -86,7 +90,7 @@ class View:
         pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=True)
         skin_hit = pis.is_valid()
         tmax = dr.select(skin_hit, pis.t, dr.inf)
-        recs = self._march(o, w, tmax, max_crossings or (4 * g.K + (4 * g.K if g.fins else 0) + 8))
+        recs = self._march(o, w, tmax, max_crossings)
         # skin records
         F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
         Vb = mi.Float(g.base.V.astype(np.float32).ravel())
@@ -113,63 +117,24 @@ class View:
         self.n_skin_records = n_s
         self.build_time_s = time.perf_counter() - t0
 
-    def _march(self, o, w, tmax, max_crossings) -> Records:
+    def _march(self, o, w, tmax, max_crossings=None) -> Records:
+        """Every fur crossing of the camera rays before the skin (the one fur marcher)."""
         g = self.g
-        fur_scene = g.fur_scene()
-        eps = RAY_EPS * g.d
-        n_all = dr.width(o)
-        Nf = mi.Float(g.N.astype(np.float32).ravel())
-        self._od_total = dr.zeros(mi.Float, n_all)
-        ids = dr.arange(mi.UInt32, n_all)
-        origin, wd, remaining = mi.Point3f(o), mi.Vector3f(w), mi.Float(tmax)
-        acc = dr.zeros(mi.Float, n_all)
-        out = []
-        K, V = g.K, g.base.n_vertices
-        lay, vb = np.asarray(g.layer, np.int64), np.asarray(g.vbase, np.int64)
-        for it in range(max_crossings):
-            if dr.width(ids) == 0:
-                break
-            ray = mi.Ray3f(origin, wd)
-            ray.maxt = remaining
-            pi = fur_scene.ray_intersect_preliminary(ray, coherent=it == 0)
-            hit = pi.is_valid()
-            skin, fur, ng, vs = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
-            rho = density_dr(skin, fur.x, g.hair)
-            od = dr.select(hit, crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
-            b1, b2 = pi.prim_uv.x, pi.prim_uv.y
-            b0 = 1.0 - b1 - b2
-            nrm = dr.normalize(b0 * dr.gather(mi.Vector3f, Nf, vs[0], hit) + b1 * dr.gather(mi.Vector3f, Nf, vs[1], hit)
-                               + b2 * dr.gather(mi.Vector3f, Nf, vs[2], hit))
-            xp = origin + wd * pi.t
-            dr.eval(od, skin, fur, nrm, hit, xp)
-            sel = dr.compress(hit)
-            if dr.width(sel):
-                gat = lambda x: np.asarray(dr.gather(type(x), x, sel))
-                vv = np.stack([gat(v) for v in vs], 1).astype(np.int64)
-                out.append(Records(gat(ids), lay[vv] * V + vb[vv], np.stack([gat(b0), gat(b1), gat(b2)], 1),
-                                   gat(acc), gat(od),
-                                   layer_index_np(gat(fur.x), g.d, K),
-                                   gat(skin).T, gat(fur.x), gat(nrm).T, gat(xp).T,
-                                   np.ones(dr.width(sel), np.float32)))
-            acc = acc + od
-            origin = mi.Point3f(origin + wd * (pi.t + eps))
-            remaining = remaining - pi.t - eps
-            done = ~hit | (it == max_crossings - 1)
-            dr.eval(acc, origin, remaining)
-            if dr.any(done):
-                dr.scatter(self._od_total, acc, ids, done)
-                keep = dr.compress(~done)
-                ids = dr.gather(mi.UInt32, ids, keep)
-                origin = mi.Point3f(dr.gather(mi.Point3f, origin, keep))
-                wd = mi.Vector3f(dr.gather(mi.Vector3f, wd, keep))
-                remaining = dr.gather(mi.Float, remaining, keep)
-                acc = dr.gather(mi.Float, acc, keep)
-                dr.eval(self._od_total, ids, origin, wd, remaining, acc)
-        if not out:
-            z = np.zeros(0)
-            return Records(z.astype(np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), z, z,
-                           z.astype(np.int64), np.zeros((0, 3)), z, np.zeros((0, 3)), np.zeros((0, 3)), z)
-        return _concat(out)
+        r = march(g, o, w, tmax, records=True, max_crossings=max_crossings)
+        self.march_stats = r.stats
+        self._od_total = r.tau
+        c = r.records
+        V = g.base.n_vertices
+        vb, lay = c.gv % V, c.gv // V
+        b = c.bary.astype(np.float64)
+        skin = np.einsum("ri,rij->rj", b, np.asarray(g.base.V)[vb])
+        nrm = np.einsum("ri,rij->rj", b, np.asarray(g.base.N)[vb])
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
+        height = np.einsum("ri,ri->r", b, np.asarray(g.heights)[lay])
+        on, wn = np.asarray(o).T, np.asarray(w).T
+        point = on[c.lane] + wn[c.lane] * c.t[:, None]
+        return Records(c.lane, c.gv, b, c.od_before, c.od, layer_index_np(height, g.d, g.K), skin, height, nrm,
+                       point, np.ones(len(c.lane), np.float32))
 
     # ------------------------------------------------------------------------------
     def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",

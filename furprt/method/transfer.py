@@ -12,9 +12,11 @@ deterministic, stratified, and decorrelated between points.
 * V: a Mitsuba ``ray_test`` against the skin alone.
 * tau ``traced``: every crossing of the real fur mesh (shells and fins) between x and the skin
   or infinity, each adding rho d / |cos theta| (``physical``) or rho d (``mask``): the exact
-  counterpart of the ground truth's shadow rays (``direct`` mode).
-* tau ``planar``: locally flat shells: the ray crosses layer j > k at the skin point
-  s + (h_j - h) w_t / (w.n) (w_t: the tangential part of w). No ray casts; exact on a plane.
+  counterpart of the ground truth's shadow rays (``direct`` mode), found by the one fur marcher
+  (:mod:`furprt.method.march`), with no cap on the number of crossings.
+* tau ``planar``: locally flat shells: the ray crosses every layer j strictly above the point
+  (h_j > h) at the skin point s + (h_j - h) w_t / (w.n) (w_t: the tangential part of w). No ray
+  casts; exact on a plane.
 
 All points and directions are one flat Dr.Jit array (point-major), so one kernel serves
 every vertex, layer and sample; alpha is an opaque (or differentiable) variable and the
@@ -29,15 +31,17 @@ from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth
 from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
+from .march import RAY_EPS, march
 
-__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS"]
+__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
 
-#: Ray counts of the most recent calls (reset by the caller): 'visibility' and 'crossing' rays.
-STATS = {"visibility_rays": 0, "crossing_rays": 0}
+#: Counts of the calls since the caller last reset them: 'visibility_rays' (skin queries),
+#: 'crossing_rays' (Embree queries of the fur marcher: envelope and fur mesh), 'walk_steps'
+#: (analytic cell steps), 'locate_candidates' (cells tried around a start vertex), 'truncated'
+#: (rays stopped by a cap: 0 without one).
+STATS = {"visibility_rays": 0, "crossing_rays": 0, "walk_steps": 0, "locate_candidates": 0, "truncated": 0}
 
 TAU_MODES = ("traced", "planar")
-#: Ray origin offset, as a fraction of the shell spacing.
-RAY_EPS = 1e-3
 
 
 def _dirs(pt, s, S: int, seed: int, n):
@@ -53,13 +57,24 @@ def _dirs(pt, s, S: int, seed: int, n):
     return mi.Frame3f(n).to_world(local)
 
 
+def first_layer_above(h, d: float, K: int):
+    """Index j of the first layer strictly above height ``h`` (mi.Float): h_j = j d > h.
+
+    A point exactly on layer k (h = k d, up to float rounding of h and d) starts at k + 1;
+    a point between layers k and k + 1 starts at k + 1 too."""
+    q = h / d
+    k = dr.round(q)
+    on_layer = dr.abs(q - k) <= 1e-4                   # on layer k (float rounding of h = k d)
+    return mi.Int32(dr.select(on_layer, k + 1, dr.floor(q) + 1))
+
+
 def _tau_planar(g, s, h, n, w):
     cosn = dr.maximum(dr.dot(w, n), 1e-4)
     wt = w - dr.dot(w, n) * n
     tau = mi.Float(0.0)
     d = g.d
-    # layers above h: j = floor(h / d + 0.5) + 1 .. K-1
-    j0 = mi.Int32(dr.floor(h / d + 0.5)) + 1
+    # layers strictly above h: j = first_layer_above(h) .. K-1
+    j0 = first_layer_above(h, d, g.K)
     for j in range(1, g.K):
         hj = float(g.heights[j])
         act = mi.Int32(j) >= j0
@@ -92,55 +107,27 @@ def fur_hit_attributes(g, prim, b1, b2, active=True):
     return skin, fur, ng, vs
 
 
-def _tau_traced(g, o, w, tmax, active, max_crossings: int):
-    """Sum of crossing optical depths along rays (o, w) up to tmax, over the fur mesh.
-
-    Wavefront loop with compaction: each pass traces only the rays still inside the fur."""
-    fur_scene = g.fur_scene()
-    eps = RAY_EPS * g.d
-    n_all = dr.width(o)
-    tau = dr.zeros(mi.Float, n_all)
-    ids = dr.compress(mi.Bool(active) | dr.zeros(mi.Bool, n_all))
-    origin = mi.Point3f(dr.gather(type(o), o, ids))
-    wd = mi.Vector3f(dr.gather(type(w), w, ids))
-    remaining = dr.gather(mi.Float, tmax, ids)
-    acc = dr.zeros(mi.Float, dr.width(ids))
-    for it in range(max_crossings):
-        if dr.width(ids) == 0:
-            break
-        ray = mi.Ray3f(origin, wd)
-        ray.maxt = remaining
-        STATS["crossing_rays"] += dr.width(ids)
-        pi = fur_scene.ray_intersect_preliminary(ray, coherent=False)
-        hit = pi.is_valid()
-        skin, fur, ng, _ = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
-        rho = density_dr(skin, fur.x, g.hair)
-        acc += dr.select(hit, crossing_optical_depth(rho, fur.y, dr.abs(dr.dot(wd, ng)), g.opacity), 0.0)
-        origin = mi.Point3f(origin + wd * (pi.t + eps))
-        remaining = remaining - pi.t - eps
-        dr.eval(acc, origin, remaining, hit)
-        last = it == max_crossings - 1
-        done = ~hit | last
-        if dr.any(done):
-            dr.scatter(tau, acc, ids, done)
-            keep = dr.compress(~done)
-            ids = dr.gather(mi.UInt32, ids, keep)
-            origin = dr.gather(mi.Point3f, origin, keep)
-            wd = dr.gather(mi.Vector3f, wd, keep)
-            remaining = dr.gather(mi.Float, remaining, keep)
-            acc = dr.gather(mi.Float, acc, keep)
-            dr.eval(tau, ids, origin, wd, remaining, acc)
-    return tau
+def _tau_traced(g, o, w, tmax, active, vertex=None, layer=None, max_crossings=None):
+    """Sum of crossing optical depths along rays (o, w) up to tmax (the fur marcher, no records)."""
+    r = march(g, o, w, tmax, active, vertex=vertex, layer=layer, max_crossings=max_crossings)
+    STATS["crossing_rays"] += r.stats["envelope_queries"] + r.stats["fur_queries"]
+    for k in ("walk_steps", "locate_candidates", "truncated"):
+        STATS[k] += r.stats[k]
+    return r.tau
 
 
 def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
-                    max_crossings: int | None = None, origin=None, index_offset: int = 0):
+                    max_crossings: int | None = None, origin=None, index_offset: int = 0, vertex=None, layer=None):
     """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
 
     ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
     normals. ``origin``: mi.Point3f positions of the points when they are not exactly
     skin + h n (points inside a shell triangle lie on the interpolated shell, slightly lower).
     ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
+    ``vertex``, ``layer``: mi.UInt32 per point when every point is the fur-grid vertex (layer,
+    vertex) (precompute): traced tau then finds each ray's first cell around that vertex.
+    ``max_crossings``: an optional cap on the crossings of one ray (counted in
+    ``STATS['truncated']``); default none.
     """
     if tau not in TAU_MODES:
         from ..errors import ParameterError
@@ -165,8 +152,10 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     if tau == "planar":
         t = _tau_planar(g, sp, hp, npt, w)
     else:
-        mc = max_crossings or (2 * g.K + (2 * g.K if g.fins else 0) + 4)
-        t = _tau_traced(g, o, w, dr.select(visible, dr.inf, si_skin.t), visible, mc)
+        vx = ly = None
+        if vertex is not None:
+            vx, ly = dr.gather(mi.UInt32, vertex, pt), dr.gather(mi.UInt32, layer, pt)
+        t = _tau_traced(g, o, w, dr.select(visible, dr.inf, si_skin.t), visible, vx, ly, max_crossings)
     weight = dr.select(visible, dr.exp(-alpha * t), 0.0)
     if not dr.grad_enabled(weight):
         dr.eval(weight, w)
@@ -179,6 +168,23 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
     return out
 
 
+def _grid_vertices(g, skin, h, n):
+    """(vertex, layer) uint32 arrays when every point is exactly a fur-grid vertex: its skin point
+    and normal are a base vertex's and its height a layer's (float32); else None."""
+    V = np.asarray(g.base.V, np.float32)
+    Nb = np.asarray(g.base.N, np.float32)
+    H = np.asarray(g.heights, np.float32)
+    key = {tuple(v): i for i, v in enumerate(map(tuple, V))}
+    vid = np.fromiter((key.get(tuple(p), -1) for p in map(tuple, skin)), np.int64, len(skin))
+    if np.any(vid < 0) or not np.array_equal(Nb[vid], n):
+        return None
+    lay = np.searchsorted(H, h)
+    lay = np.minimum(lay, len(H) - 1)
+    if not np.array_equal(H[lay], h):
+        return None
+    return vid.astype(np.uint32), lay.astype(np.uint32)
+
+
 def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha: float | None = None,
                        seed: int = 0, chunk_lanes: int = 1 << 24, progress=None) -> np.ndarray:
     """numpy wrapper of :func:`transfer_points`: (N, 3) inputs -> (N, bands**2) float32."""
@@ -188,10 +194,12 @@ def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alp
     per = max(1, chunk_lanes // int(samples))
     out = np.zeros((N, bands * bands), np.float32)
     a = dr.opaque(mi.Float, g.alpha if alpha is None else float(alpha))
+    grid = _grid_vertices(g, skin, h, n) if tau == "traced" else None
     for s in range(0, N, per):
         e = min(N, s + per)
+        vk = {} if grid is None else {"vertex": mi.UInt32(grid[0][s:e]), "layer": mi.UInt32(grid[1][s:e])}
         M = transfer_points(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), bands=bands,
-                            samples=samples, tau=tau, alpha=a, seed=seed, index_offset=s)
+                            samples=samples, tau=tau, alpha=a, seed=seed, index_offset=s, **vk)
         for i, m in enumerate(M):
             out[s:e, i] = np.asarray(m)
         if progress is not None:
