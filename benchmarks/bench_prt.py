@@ -3,8 +3,17 @@
 Prints a table and writes ``benchmarks/results/prt.{json,md}``. Usage:
     python benchmarks/bench_prt.py [--quick]
 Cold = first call in this process (kernel compilation, unless Dr.Jit's on-disk kernel cache
-already holds it); warm = median of repeated calls. Paper figures (Table 2): plane 2.3 h
+already holds it, and for traced tau the fur's cell complex, built once per geometry:
+``cells_s``); warm = median of repeated calls. Paper figures (Table 2): plane 2.3 h
 without the polynomial, 70 s with it; bunny 13.5 h; data 3 MB / 788 KB / 11.5 MB.
+
+Traced tau goes through the one fur marcher (furprt.method.march): analytic cell steps
+(``walk_steps``, ``locate_candidates``) and Embree queries (``crossing_queries``: envelope and
+fur mesh, where the shells fold). ``queries`` = skin visibility rays + crossing queries: the
+rays the case actually casts; ``ray_bound_s`` = queries / measured ray_test throughput. The
+old wavefront loop cast one fur-mesh query per crossing plus one (``old_queries``); the
+alternative ``march_embree`` (the same queries in one symbolic loop, no cell walk) is timed on
+the bunny's all-layer case for comparison (``alternatives``).
 """
 from __future__ import annotations
 
@@ -34,6 +43,29 @@ def ray_test_throughput(g, n=1 << 22, reps=3):
     return n / statistics.median(ts[1:])
 
 
+def closest_hit_throughput(scene, n=1 << 21, reps=2, seed=1):
+    """Closest-hit queries per second of random rays from points near the surface (Mitsuba scene)."""
+    import numpy as np
+    from furprt.jit import dr, mi
+    bb = scene.bbox()
+    lo, hi = np.array(bb.min), np.array(bb.max)
+    rng = np.random.default_rng(seed)
+    o = (lo + (hi - lo) * rng.random((n, 3))).astype(np.float32)
+    d = rng.normal(size=(n, 3)).astype(np.float32); d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ray = mi.Ray3f(mi.Point3f(o.T), mi.Vector3f(d.T))
+    dr.eval(ray)
+    ts = []
+    for _ in range(reps + 1):
+        t = time.perf_counter(); p = scene.ray_intersect_preliminary(ray, coherent=False); dr.eval(p.t); dr.sync_thread()
+        ts.append(time.perf_counter() - t)
+    return n / statistics.median(ts[1:])
+
+
+LOAD0 = None
+OLD_QUERIES = {("bunny-1000", "all"): 129811277 - 12620800, ("bunny-1000", "1,4,7,10,13,16"): 48439982 - 4732800,
+               ("plane-121", "all"): 3153922 - 387200, ("plane-121", "1,4,7,10,13,16"): 1181847 - 145200}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -45,44 +77,83 @@ def main():
     from furprt.method.relight import View
     from furprt.model.spec import load_scene
     reps = 2 if args.quick else 5
+    global LOAD0
+    import os
+    LOAD0 = os.getloadavg()
     rows = []
+    import numpy as np
+    from furprt.jit import dr, mi
+    from furprt.method import transfer as T
+    from furprt.method.march import fur_cells, march_embree
+    alternatives = []
+    thr_hits = {}
     for name, samples in (("plane-121", 200), ("bunny-1000", 800)):
         sc = load_scene(name)
         g = build_geometry(sc)
         thr = ray_test_throughput(g)
+        if name == "bunny-1000":
+            thr_hits = {"skin_closest_hit_per_s": round(closest_hit_throughput(g.skin_scene())),
+                        "fur_closest_hit_per_s": round(closest_hit_throughput(g.fur_scene()))}
         for tau in ("planar", "traced"):
             for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
                 t = time.perf_counter()
+                cells_s = 0.0
+                if tau == "traced" and getattr(g, "_march_cells", None) is None:
+                    fur_cells(g)
+                    cells_s = time.perf_counter() - t
                 td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
                 cold = time.perf_counter() - t
-                from furprt.method.transfer import STATS
                 ws = []
-                for _ in range(reps if tau == "planar" else 1):
-                    STATS.update(visibility_rays=0, crossing_rays=0)
+                for _ in range(reps if tau == "planar" else 2):
+                    T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0, truncated=0)
                     t = time.perf_counter()
                     td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
                     ws.append(time.perf_counter() - t)
                 warm = statistics.median(ws)
                 rays = td.meta["rays"]
-                all_rays = STATS["visibility_rays"] + STATS["crossing_rays"]
-                bound = rays / thr
-                bound_all = all_rays / thr
+                queries = T.STATS["visibility_rays"] + T.STATS["crossing_rays"]
                 paper = PAPER[name]
                 rows.append({"scene": name, "vertices": td.meta["n_vertices"], "tau": tau,
                              "layers": "all 16" if subset == "all" else "6 (1,4,..,16)",
-                             "poly_order": order, "samples": samples, "cold_s": cold, "warm_s": warm,
-                             "vis_rays": rays, "ray_bound_s": bound, "warm/bound": warm / bound,
-                             "all_rays": all_rays, "warm/all_ray_bound": warm / bound_all,
+                             "poly_order": order, "samples": samples, "cold_s": cold, "cells_s": cells_s,
+                             "warm_s": warm, "cold/warm": cold / warm, "vis_rays": rays,
+                             "crossing_queries": T.STATS["crossing_rays"], "walk_steps": T.STATS["walk_steps"],
+                             "locate_candidates": T.STATS["locate_candidates"], "truncated": T.STATS["truncated"],
+                             "queries": queries, "old_queries": OLD_QUERIES[(name, subset)] + rays if tau == "traced" else rays,
+                             "ray_bound_s": queries / thr, "warm/bound": warm * thr / queries,
                              "bytes": td.nbytes,
                              "paper_s": paper.get("precompute_s_no_poly" if order < 0 else "precompute_s_poly", float("nan")),
                              "paper_bytes": paper.get("bytes_no_poly" if order < 0 else "bytes_poly", float("nan"))})
                 print(rows[-1], flush=True)
+        if name == "bunny-1000":
+            # the alternative: the same crossings by Embree queries in one symbolic loop (no cell walk)
+            from furprt.method.transfer import _dirs, RAY_EPS
+            V, N = g.base.V, g.base.N
+            K = g.K
+            sk, nn, hh = np.tile(V, (K, 1)), np.tile(N, (K, 1)), np.repeat(g.heights, len(V))
+            S = samples
+            lane = dr.arange(mi.UInt32, len(hh) * S); pt = lane // S
+            sp = dr.gather(mi.Point3f, mi.Point3f(sk.T.astype(np.float32)), pt)
+            npt = dr.gather(mi.Vector3f, mi.Vector3f(nn.T.astype(np.float32)), pt)
+            hp = dr.gather(mi.Float, mi.Float(hh.astype(np.float32)), pt)
+            w = _dirs(pt, lane - pt * S, S, 0, npt)
+            o = sp + hp * npt + w * (RAY_EPS * g.d)
+            vis = ~g.skin_scene().ray_test(mi.Ray3f(o, w), coherent=False)
+            dr.eval(o, w, vis)
+            t = time.perf_counter(); _, q = march_embree(g, o, w, None, vis); dr.sync_thread(); a_cold = time.perf_counter() - t
+            t = time.perf_counter(); _, q = march_embree(g, o, w, None, vis); dr.sync_thread(); a_warm = time.perf_counter() - t
+            alternatives.append({"scene": name, "layers": "all 16", "method": "march_embree (one symbolic loop of "
+                                 "fur-mesh queries)", "tau_s_cold": a_cold, "tau_s_warm": a_warm, "queries": q,
+                                 "ray_bound_s": q / thr, "warm/bound": a_warm * thr / q})
+            print(alternatives[-1], flush=True)
+            del o, w, vis, sp, npt, hp, lane, pt
     # relighting, fixed view, fins on
     frame = []
     for name in ("bunny-1000", "plane-121"):
         sc = load_scene(name, {"fur.fins": True, "camera.resolution": [args.frame_res, args.frame_res]})
         g = build_geometry(sc)
         td = precompute(sc, geometry=g, samples=200, bands=4, tau="planar")
+        t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view_cold = time.perf_counter() - t
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view = time.perf_counter() - t
         t = time.perf_counter(); bk = view.bake(td.layers()); t_bake = time.perf_counter() - t
         L = Lighting.from_scene(sc).sh(4)
@@ -93,7 +164,10 @@ def main():
             Li = rotate_coeffs(L, 7.0 * i)
             t = time.perf_counter(); bk.relight(Li); ts.append(time.perf_counter() - t)
         frame.append({"scene": name, "resolution": f"{args.frame_res}x{args.frame_res}", "layers": sc.fur.layers,
-                      "fins": True, "crossings": view.n_fur_records, "view_setup_s": t_view, "bake_s": t_bake,
+                      "fins": True, "crossings": view.n_fur_records, "view_setup_cold_s": t_view_cold,
+                      "view_setup_s": t_view, "bake_s": t_bake, "view_plus_bake_s": t_view + t_bake,
+                      "march_queries": view.march_stats["envelope_queries"] + view.march_stats["fur_queries"],
+                      "march_walk_steps": view.march_stats["walk_steps"], "truncated": view.march_stats["truncated"],
                       "frame_cold_ms": cold * 1e3, "frame_warm_ms_median": statistics.median(ts) * 1e3,
                       "frame_warm_ms_max": max(ts) * 1e3})
         print(frame[-1], flush=True)
@@ -101,10 +175,12 @@ def main():
     print(table(rows))
     print()
     print(table(frame))
-    record("prt", rows, {"relight": frame, "ray_test_throughput_rays_per_s": round(thr),
-                         "note": "ray bound = visibility rays of the case / measured skin ray_test throughput; "
-                                 "traced tau also casts one ray per fur crossing: all_rays counts them, "
-                                 "warm/all_ray_bound compares with the time those rays alone take at ray_test speed"})
+    import os
+    record("prt", rows, {"relight": frame, "alternatives": alternatives, "ray_test_throughput_rays_per_s": round(thr),
+                         **thr_hits, "load_before": LOAD0, "load_after": os.getloadavg(),
+                         "note": "queries = skin visibility rays + the marcher's Embree queries (envelope, fur mesh); "
+                                 "ray_bound_s = queries / ray_test throughput; walk steps are analytic (no BVH); "
+                                 "old_queries: what the old wavefront loop cast (one fur query per crossing + 1)"})
 
 
 if __name__ == "__main__":

@@ -45,11 +45,13 @@ from ..model.geometry import FIN_TRIANGLES
 from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth
 
-__all__ = ["march", "Crossings", "MarchResult", "RAY_EPS", "fur_cells"]
+__all__ = ["march", "march_embree", "fur_hit_attributes", "Crossings", "MarchResult", "RAY_EPS", "fur_cells"]
 
 #: Ray origin offset and the skip distance after a crossing, as a fraction of the shell spacing.
 RAY_EPS = 1e-3
 NONE = 0xFFFFFFFF
+#: Rounds of separate walk and query kernels before the lanes left finish in one combined loop.
+_BULK_ROUNDS = 3
 # lane modes
 _WALK, _OUTSIDE, _QUERY, _DONE = 0, 1, 2, 3
 
@@ -278,6 +280,29 @@ def _transversal(T, a, d, delta, L):
     return ok & inside & (t > delta) & (t < L - delta)
 
 
+def _fur_buffers(g):
+    """The fur mesh arrays (the very arrays the Mitsuba mesh was built from) as Dr.Jit buffers."""
+    if getattr(g, "_dr_buffers", None) is None:
+        g._dr_buffers = (mi.UInt32(g.T.astype(np.uint32).ravel()), mi.Float(g.P.astype(np.float32).ravel()),
+                         mi.Float(g.skin.astype(np.float32).ravel()), mi.Float(g.fur.astype(np.float32).ravel()))
+    return g._dr_buffers
+
+
+def fur_hit_attributes(g, prim, b1, b2, active=True):
+    """(skin point, fur attributes (h, d, is_fin), geometric normal) at a fur-mesh hit,
+    interpolated with the barycentrics exactly as Mitsuba's ``eval_attribute_3`` does."""
+    F, P, S, A = _fur_buffers(g)
+    b0 = 1.0 - b1 - b2
+    vs = [dr.gather(mi.UInt32, F, prim * 3 + c, active) for c in range(3)]
+    ps = [dr.gather(mi.Point3f, P, v, active) for v in vs]
+    skin = dr.fma(b0, dr.gather(mi.Point3f, S, vs[0], active), dr.fma(b1, dr.gather(mi.Point3f, S, vs[1], active),
+                                                                b2 * dr.gather(mi.Point3f, S, vs[2], active)))
+    fur = dr.fma(b0, dr.gather(mi.Vector3f, A, vs[0], active), dr.fma(b1, dr.gather(mi.Vector3f, A, vs[1], active),
+                                                                b2 * dr.gather(mi.Vector3f, A, vs[2], active)))
+    ng = dr.normalize(dr.cross(ps[1] - ps[0], ps[2] - ps[0]))
+    return skin, fur, ng, vs
+
+
 # ----------------------------------------------------------------------------- kernels
 def _tables():
     tri, _, sign, _, _ = _slots()
@@ -417,7 +442,7 @@ def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, los
     st["t_cur"] = dr.select(inside, t, st["t_cur"])
 
 
-_KEYS = ("mode", "f", "s", "t_cur", "t_last", "tau", "n", "steps", "t_q")
+_KEYS = ("mode", "f", "s", "t_cur", "t_last", "tau", "n", "steps", "t_q", "qe", "qf", "capped")
 
 
 def _walk(ctx, lane, st, max_steps):
@@ -438,6 +463,32 @@ def _walk(ctx, lane, st, max_steps):
         return tuple(d[k] for k in _KEYS)
 
     out = dr.while_loop(tuple(st[k] for k in _KEYS), cond, body, label="furprt-walk")
+    return dict(zip(_KEYS, out))
+
+
+def _combined(ctx, lane, st, max_steps, max_crossings):
+    """Symbolic loop doing both cell steps and Embree queries until every lane is done (one
+    kernel: for the few lanes left after the bulk rounds, which would otherwise need many)."""
+    c = ctx.c
+
+    def cond(*x):
+        return x[0] != _DONE
+
+    def body(*x):
+        d = dict(zip(_KEYS, x))
+        act = d["mode"] == _WALK
+        t, slot, u, v, e1, e2, A, B, C = _cell_exit(c, ctx.o, ctx.w, d["f"], d["s"], d["t_cur"], None, act)
+        _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act, mi.UInt32(_QUERY))
+        d["steps"] = dr.select(act, d["steps"] + 1, d["steps"])
+        d["mode"] = dr.select((d["mode"] == _WALK) & (d["steps"] >= max_steps), mi.UInt32(_QUERY), d["mode"])
+        _trace(ctx, lane, d)
+        if max_crossings is not None:
+            cap = (d["mode"] != _DONE) & (d["n"] >= max_crossings)
+            d["capped"] = dr.select(cap, 1, d["capped"])
+            d["mode"] = dr.select(cap, mi.UInt32(_DONE), d["mode"])
+        return tuple(d[k] for k in _KEYS)
+
+    out = dr.while_loop(tuple(st[k] for k in _KEYS), cond, body, label="furprt-march-tail")
     return dict(zip(_KEYS, out))
 
 
@@ -554,7 +605,8 @@ def _trace(ctx, lane, st):
     st["s"] = dr.select(hit & ~out, ns_, st["s"])
     st["t_cur"] = dr.select(hit, t, st["t_cur"])
     st["t_q"] = dr.select(hit, t, st["t_q"])
-    return dr.count(outm)[0], dr.count(qm)[0]
+    st["qe"] = dr.select(outm, st["qe"] + 1, st["qe"])
+    st["qf"] = dr.select(qm, st["qf"] + 1, st["qf"])
 
 
 def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: bool = False,
@@ -599,7 +651,7 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     eps = float(RAY_EPS * g.d)
     stats = dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
                  fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, walk_budget=0,
-                 time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0)
+                 time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
     res = _run(g, c, o, w, tmax, active, vertex, layer, eps, None, max_crossings, max_steps, stats)
     tau, count = res
     recs = None
@@ -637,7 +689,8 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
                dr.gather(mi.Float, tmax, lane), eps, R, sgv)
     st = {"mode": dr.full(mi.UInt32, _QUERY, n), "f": dr.zeros(mi.UInt32, n), "s": dr.zeros(mi.UInt32, n),
           "t_cur": dr.zeros(mi.Float, n), "t_last": dr.full(mi.Float, -eps, n), "tau": dr.zeros(mi.Float, n),
-          "n": dr.zeros(mi.UInt32, n), "steps": dr.zeros(mi.UInt32, n), "t_q": dr.full(mi.Float, -dr.inf, n)}
+          "n": dr.zeros(mi.UInt32, n), "steps": dr.zeros(mi.UInt32, n), "t_q": dr.full(mi.Float, -dr.inf, n),
+          "qe": dr.zeros(mi.UInt32, n), "qf": dr.zeros(mi.UInt32, n), "capped": dr.zeros(mi.UInt32, n)}
     if vertex is not None:
         vx = dr.gather(mi.UInt32, vertex, lane)
         ly = dr.gather(mi.UInt32, layer, lane)
@@ -648,29 +701,39 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
         dr.sync_thread()
         stats["time_locate_s"] += time.perf_counter() - t_
         stats["locate_candidates"] += int(dr.sum(cand)[0])
+    bulk = 0
     while True:
         t_ = time.perf_counter()
-        st = _walk(ctx, lane, st, max_steps)
-        dr.eval(st)
-        dr.sync_thread()
-        t1_ = time.perf_counter()
-        ne, nq = _trace(ctx, lane, st)
-        dr.eval(st)
-        dr.sync_thread()
-        stats["time_walk_s"] += t1_ - t_
-        stats["time_trace_s"] += time.perf_counter() - t1_
-        stats["envelope_queries"] += int(ne)
-        stats["fur_queries"] += int(nq)
+        if bulk < _BULK_ROUNDS:
+            # bulk rounds: a walk kernel, then one query per lane that needs one (compacted after)
+            st = _walk(ctx, lane, st, max_steps)
+            dr.eval(st)
+            dr.sync_thread()
+            t1_ = time.perf_counter()
+            _trace(ctx, lane, st)
+            if max_crossings is not None:
+                cap = (st["mode"] != _DONE) & (st["n"] >= max_crossings)
+                st["capped"] = dr.select(cap, 1, st["capped"])
+                st["mode"] = dr.select(cap, mi.UInt32(_DONE), st["mode"])
+            dr.eval(st)
+            dr.sync_thread()
+            stats["time_walk_s"] += t1_ - t_
+            stats["time_trace_s"] += time.perf_counter() - t1_
+        else:
+            # the lanes left: one kernel to the end
+            st = _combined(ctx, lane, st, max_steps, max_crossings)
+            dr.eval(st)
+            dr.sync_thread()
+            stats["time_tail_s"] += time.perf_counter() - t_
+        bulk += 1
         stats["rounds"] += 1
         done = st["mode"] == _DONE
-        if max_crossings is not None:
-            capped = ~done & (st["n"] >= max_crossings)
-            stats["truncated"] += int(dr.count(capped)[0])
-            done |= capped
         if dr.any(done):
             dr.scatter(tau_all, st["tau"], lane, done)
             dr.scatter(cnt_all, st["n"], lane, done)
-            stats["walk_steps"] += int(dr.sum(dr.select(done, st["steps"], 0))[0])
+            for k_, key in (("walk_steps", "steps"), ("envelope_queries", "qe"), ("fur_queries", "qf"),
+                            ("truncated", "capped")):
+                stats[k_] += int(dr.sum(dr.select(done, st[key], 0))[0])
             keep = dr.compress(~done)
             if dr.width(keep) == 0:
                 break
@@ -681,3 +744,28 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
             dr.eval(st, lane, ctx.o, ctx.w, ctx.tmax, ctx.start_gv)
     dr.eval(tau_all, cnt_all)
     return tau_all, cnt_all
+
+
+def march_embree(g, o, w, tmax=None, active=None):
+    """Alternative kept for comparison (benchmarks): tau by Embree closest-hit queries over the
+    whole fur mesh in one symbolic loop (no cell walk). Returns (tau, queries)."""
+    fs = g.fur_scene()
+    eps = float(RAY_EPS * g.d)
+    n = dr.width(o)
+    tmax = dr.full(mi.Float, dr.inf, n) if tmax is None else tmax
+    active = dr.full(mi.Bool, True, n) if active is None else mi.Bool(active)
+
+    def body(org, rem, acc, act, q):
+        ray = mi.Ray3f(org, w)
+        ray.maxt = rem
+        pi = fs.ray_intersect_preliminary(ray, coherent=False, active=act)
+        hit = act & pi.is_valid()
+        skin, fur, ng, _ = fur_hit_attributes(g, pi.prim_index, pi.prim_uv.x, pi.prim_uv.y, hit)
+        od = crossing_optical_depth(density_dr(skin, fur.x, g.hair), fur.y, dr.abs(dr.dot(w, ng)), g.opacity)
+        return (dr.select(hit, org + w * (pi.t + eps), org), dr.select(hit, rem - pi.t - eps, rem),
+                dr.select(hit, acc + od, acc), hit, q + 1)
+
+    st = dr.while_loop((mi.Point3f(o), mi.Float(tmax), dr.zeros(mi.Float, n), active, dr.zeros(mi.UInt32, n)),
+                       lambda org, rem, acc, act, q: act, body, label="furprt-embree-march")
+    dr.eval(st[2], st[4])
+    return st[2], int(dr.sum(st[4])[0])

@@ -31,7 +31,7 @@ from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth
 from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
-from .march import RAY_EPS, march
+from .march import RAY_EPS, fur_hit_attributes, march
 
 __all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
 
@@ -82,29 +82,6 @@ def _tau_planar(g, s, h, n, w):
         rho = density_dr(q, mi.Float(hj), g.hair)
         tau += dr.select(act, crossing_optical_depth(rho, d, cosn, g.opacity), 0.0)
     return tau
-
-
-def _fur_buffers(g):
-    """The fur mesh arrays (the very arrays the Mitsuba mesh was built from) as Dr.Jit buffers."""
-    if getattr(g, "_dr_buffers", None) is None:
-        g._dr_buffers = (mi.UInt32(g.T.astype(np.uint32).ravel()), mi.Float(g.P.astype(np.float32).ravel()),
-                         mi.Float(g.skin.astype(np.float32).ravel()), mi.Float(g.fur.astype(np.float32).ravel()))
-    return g._dr_buffers
-
-
-def fur_hit_attributes(g, prim, b1, b2, active=True):
-    """(skin point, fur attributes (h, d, is_fin), geometric normal) at a fur-mesh hit,
-    interpolated with the barycentrics exactly as Mitsuba's ``eval_attribute_3`` does."""
-    F, P, S, A = _fur_buffers(g)
-    b0 = 1.0 - b1 - b2
-    vs = [dr.gather(mi.UInt32, F, prim * 3 + c, active) for c in range(3)]
-    ps = [dr.gather(mi.Point3f, P, v, active) for v in vs]
-    skin = dr.fma(b0, dr.gather(mi.Point3f, S, vs[0], active), dr.fma(b1, dr.gather(mi.Point3f, S, vs[1], active),
-                                                                b2 * dr.gather(mi.Point3f, S, vs[2], active)))
-    fur = dr.fma(b0, dr.gather(mi.Vector3f, A, vs[0], active), dr.fma(b1, dr.gather(mi.Vector3f, A, vs[1], active),
-                                                                b2 * dr.gather(mi.Vector3f, A, vs[2], active)))
-    ng = dr.normalize(dr.cross(ps[1] - ps[0], ps[2] - ps[0]))
-    return skin, fur, ng, vs
 
 
 def _tau_traced(g, o, w, tmax, active, vertex=None, layer=None, max_crossings=None):
