@@ -305,7 +305,8 @@ def fur_hit_attributes(g, prim, b1, b2, active=True):
 
 # ----------------------------------------------------------------------------- kernels
 def _tables():
-    tri, _, sign, _, _ = _slots()
+    """The cell faces' vertex triples as a Dr.Jit table (slot * 3 + j)."""
+    tri = _slots()[0]
     return mi.UInt32(np.array(tri, np.uint32).ravel())
 
 
