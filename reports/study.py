@@ -135,7 +135,7 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
                 view.transfer_cache = {}
             cache = view.transfer_cache
             return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
-                                   layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:n]
+                                   layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
         baked = views.bake(record_transfer_fn=fn)
         info.update(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
                     uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,

@@ -114,8 +114,9 @@ def _coverage(view) -> np.ndarray:
 
 
 def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
-                    layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23, cache: dict | None = None) -> list:
-    """Transfer at every record of ``view`` (list of bands**2 mi.Float, one value per record).
+                    layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23,
+                    cache: dict | None = None) -> np.ndarray:
+    """Transfer at every record of ``view``: (R, bands**2) float32, in ``view.records`` order.
 
     Parameters
     ----------
@@ -178,4 +179,4 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha=None, 
                 t = np.clip((u - lay[idx]) / (lay[idx + 1] - lay[idx]), 0.0, 1.0)
                 rows = np.arange(N)
                 M = ((1 - t)[:, None] * Msub[idx, rows] + t[:, None] * Msub[idx + 1, rows]).astype(np.float32)
-    return [mi.Float(np.ascontiguousarray(M[:, i])) for i in range(n)]
+    return M

@@ -146,8 +146,8 @@ class View:
         that the renderer's own Monte Carlo variance can be measured.
         ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
         mi.Float of size K*V (differentiable). Point mode computes the transfer at each
-        record's point (``bands``, ``samples``, ``tau``), unless ``record_transfer`` (a list of n
-        mi.Float, one value per record, in ``self.records`` order) gives it.
+        record's point (``bands``, ``samples``, ``tau``), unless ``record_transfer`` (an (R, n)
+        numpy array, or a list of n mi.Float, one value per record in ``self.records`` order) gives it.
         """
         t0 = time.perf_counter()
         g, r, scene = self.g, self.records, self.scene
@@ -159,7 +159,12 @@ class View:
         wt = wt * mi.Float(r.gate.astype(np.float32))
         if not per_sample:
             wt = wt * (1.0 / self.S)
-        if record_transfer is not None:
+        R = len(r.lane)
+        Mflat = None            # the records' transfer, coefficient-major: Mflat[i * R + rec]
+        if record_transfer is not None and isinstance(record_transfer, np.ndarray):
+            n = record_transfer.shape[1]
+            Mflat = mi.Float(np.ascontiguousarray(record_transfer.T, np.float32).ravel())
+        elif record_transfer is not None:
             Mrec = list(record_transfer)
             n = len(Mrec)
         elif transfer_at == "points":
@@ -167,26 +172,48 @@ class View:
             Mrec = transfer_points(g, mi.Point3f(r.skin.astype(np.float32).T), mi.Float(r.height.astype(np.float32)),
                                    mi.Vector3f(r.normal.astype(np.float32).T), bands=bands, samples=samples, tau=tau,
                                    alpha=alpha, seed=seed, origin=mi.Point3f(r.point.astype(np.float32).T))
+        elif layers_dr is None:
+            # vertex transfer from a numpy table: one upload, one kernel interpolating every coefficient
+            K, V, n = layers.shape
+            Lflat = mi.Float(np.ascontiguousarray(layers.reshape(K * V, n), np.float32).ravel())
+            j = dr.arange(mi.UInt32, n * R)
+            ci = j // R
+            rec = j - ci * R
+            Mflat = dr.zeros(mi.Float, n * R)
+            for t in range(3):
+                row = dr.gather(mi.UInt32, mi.UInt32(r.rows[:, t].astype(np.uint32)), rec)
+                bt = dr.gather(mi.Float, mi.Float(r.bary[:, t].astype(np.float32)), rec)
+                Mflat = dr.fma(bt, dr.gather(mi.Float, Lflat, row * n + ci), Mflat)
         else:
-            if layers_dr is None:
-                K, V, n = layers.shape
-                layers_dr = [mi.Float(np.ascontiguousarray(layers[:, :, i].ravel(), np.float32)) for i in range(n)]
             n = len(layers_dr)
             rows = [mi.UInt32(r.rows[:, t].astype(np.uint32)) for t in range(3)]
             bs = [mi.Float(r.bary[:, t].astype(np.float32)) for t in range(3)]
             Mrec = [sum(bs[t] * dr.gather(mi.Float, L, rows[t]) for t in range(3)) for L in layers_dr]
+        if Mflat is None:       # a list of per-coefficient arrays (differentiable path): flatten it
+            ar = dr.arange(mi.UInt32, R)
+            Mflat = dr.zeros(mi.Float, n * R)
+            for i in range(n):
+                dr.scatter(Mflat, Mrec[i], ar + i * R)
         names, beta, colours = colour_basis(scene)
         P = self.W * self.H * (self.S if per_sample else 1)
         is_skin = r.layer < 0
+        # each basis needs one scatter-reduce per chunk of coefficients (not one per coefficient)
+        per = max(1, (1 << 25) // max(R, 1))          # coefficients per scatter (<= 32 M lanes)
         G = {}
         for bname, bw in [("skin", is_skin.astype(np.float32))] + \
                 [(nm, np.where(is_skin, 0.0, beta[b][np.maximum(r.layer, 0)]).astype(np.float32)) for b, nm in enumerate(names)]:
             wb = wt * mi.Float(bw)
             G[bname] = []
-            for i in range(n):
-                acc = dr.zeros(mi.Float, P)
-                dr.scatter_reduce(dr.ReduceOp.Add, acc, wb * Mrec[i], pix)
-                G[bname].append(acc)
+            for c0 in range(0, n, per):
+                m = min(per, n - c0)
+                j = dr.arange(mi.UInt32, m * R)
+                ci = j // R                              # coefficient (within the chunk) of each lane
+                rec = j - ci * R                         # record of each lane
+                val = dr.gather(mi.Float, wb, rec) * dr.gather(mi.Float, Mflat, rec + (ci + c0) * R)
+                acc = dr.zeros(mi.Float, m * P)
+                dr.scatter_reduce(dr.ReduceOp.Add, acc, val, ci * P + dr.gather(mi.UInt32, pix, rec))
+                pp = dr.arange(mi.UInt32, P)
+                G[bname].extend(dr.gather(mi.Float, acc, pp + k * P) for k in range(m))
         dr.eval(G)
         cols = {"skin": np.asarray(scene.materials.skin_albedo, np.float64)}
         cols.update({nm: colours[b] for b, nm in enumerate(names)})
