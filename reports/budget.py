@@ -110,8 +110,7 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     W, H = base.camera.resolution
     res = list(resolution) if resolution else [min(W, 48), min(H, 48)]
     bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
-                modes=("direct", "full"), overrides={k: v for k, v in study.overrides.items()
-                                                     if k != "camera.resolution"}, progress=False, frames=1)
+                modes=("direct", "full"), overrides=study.overrides, progress=False, frames=1)
     state = SceneState(bst, cfg)
     if cfg.samples < 2:
         from furprt.errors import ParameterError

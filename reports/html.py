@@ -395,7 +395,8 @@ def write_report(folder, out, *, stability=None) -> Path:
     Examples
     --------
     >>> import furprt
-    >>> d = getfixture("tmp_path")
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp())
     >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
     ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
     >>> _ = st.run()

@@ -84,7 +84,7 @@ def load_images(row: dict, folder=None, mode: str = "direct") -> dict:
     Examples
     --------
     >>> import furprt
-    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16", poly_orders=[1],
+    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16", poly_orders=[1],
     ...                   sh_bands=[2], samples=[16], gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
     >>> row = st.run()[0]
     >>> im = furprt.load_images(row)

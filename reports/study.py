@@ -80,6 +80,8 @@ class SceneState:
         from furprt.groundtruth import render_groundtruth
         base = study.base_scene(cfg.scene)
         self.scene = cfg.scene_for(base)
+        #: the hash of the study's scene with this alpha (the [prt] values are the row's own fields)
+        self.scene_hash = base.with_overrides({"fur.alpha": cfg.alpha}).hash()
         self.g = build_geometry(self.scene)
         self.gt, self.gt_images = {}, {}
         for m in study.modes:
@@ -228,7 +230,7 @@ class Study:
     Examples
     --------
     >>> import furprt
-    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16;all", poly_orders="1,3",
+    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16;all", poly_orders="1,3",
     ...                   sh_bands=[2], samples=[16], gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
     >>> len(st.configs())
     4
@@ -269,8 +271,6 @@ class Study:
             if m not in ("direct", "full"):
                 raise ParameterError(f"mode {m!r}: expected direct or full")
         self.overrides = dict(overrides or {})
-        if self.resolution:
-            self.overrides["camera.resolution"] = list(self.resolution)
         self.progress = progress
         self.frames = int(frames)
         self.whole_frame = whole_frame
@@ -289,7 +289,10 @@ class Study:
         """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
         if name not in self._bases:
             from furprt.model.spec import load_scene
-            self._bases[name] = load_scene(name, self.overrides)
+            ov = dict(self.overrides)
+            if self.resolution:
+                ov["camera.resolution"] = list(self.resolution)
+            self._bases[name] = load_scene(name, ov)
         return self._bases[name]
 
     def configs(self) -> list[Config]:
@@ -320,9 +323,23 @@ class Study:
     def dataframe(self):
         """The result rows as a pandas DataFrame (needs the optional dependency pandas).
 
+        Parameters
+        ----------
+        (none: the rows already in the study folder)
+
         Returns
         -------
-        pandas.DataFrame, one row per configuration.
+        pandas.DataFrame, one row per configuration, one column per row field.
+
+        Examples
+        --------
+        >>> import furprt
+        >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,16", poly_orders=[0, 1],
+        ...                   sh_bands=[1], samples=[8], gt_spp=2, resolution=[6, 6], modes=["direct"], progress=False)
+        >>> _ = st.run()
+        >>> df = st.dataframe()
+        >>> len(df), sorted(df["poly_order"])
+        (2, [0, 1])
         """
         try:
             import pandas as pd
@@ -376,7 +393,7 @@ class Study:
             except FurprtError as e:
                 row = dict(cfg.as_dict(), status=f"invalid: {e}")
             gt0 = st.gt[self.modes[0]]
-            row.update(key=key, scene_name=st.scene.name, scene_hash=st.scene.hash(), gt_hash=st.gt_hash,
+            row.update(key=key, scene_name=st.scene.name, scene_hash=st.scene_hash, gt_hash=st.gt_hash,
                        gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
                        gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
                        f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
@@ -442,7 +459,7 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     Examples
     --------
     >>> import furprt
-    >>> st = furprt.Study(["sphere"], out=getfixture("tmp_path"), subsets="1,4,7,10,13,16", poly_orders=[1],
+    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16", poly_orders=[1],
     ...                   sh_bands=[2], samples=[16], gt_spp=8, resolution=[8, 8], progress=False)
     >>> info = furprt.run_study(st, budget=False, fig3=False, progress=False)
     >>> info["ok"], sorted(info["files"])

@@ -29,6 +29,32 @@ def report(tmp_path_factory):
     return write_report(out, out / "report")
 
 
+def test_report_flip_png_is_flip_evaluators_map(report):
+    """The FLIP map in the report has the image's shape and is flip-evaluator's map over the object,
+    with the exposure range computed from the reference's object pixels."""
+    import base64
+    import io
+    import json
+    import re
+    import numpy as np
+    from matplotlib.image import imread
+    from furprt.imaging import false_colour
+    from furprt.reports import layout
+    from furprt.reports.metrics import flip_exposure, flip_map, object_mask
+    html = report.read_text()
+    key = re.search(r'<div class="compare" data-key="([0-9a-f]+)"', html).group(1)
+    src = re.search(r'data-key="%s".*?<img class="flip" alt="FLIP" data-h="(\d+)" data-w="(\d+)" '
+                    r'src="data:image/png;base64,([^"]+)"' % key, html, re.S)
+    png = imread(io.BytesIO(base64.b64decode(src.group(3))))[..., :3]
+    folder = report.parent.parent
+    row = next(r for r in json.loads((folder / "results.json").read_text()) if r["key"] == key)
+    t = layout.load_image(layout.config_image(folder, key))
+    g = layout.load_image(layout.gt_image(folder, row["gt_hash"], "direct"))
+    fm = flip_map(t.mean, g.mean, flip_exposure(g.mean[object_mask(t, g)]))
+    assert png.shape == fm.shape + (3,) == (16, 16, 3) and (int(src.group(1)), int(src.group(2))) == fm.shape
+    assert np.abs(png - false_colour(fm, 1.0)).max() <= 1.5 / 255
+
+
 def test_report_is_self_contained_and_escaped(report):
     html = report.read_text()
     assert "pl<b>ane" not in html and "pl&lt;b&gt;ane &amp; &#x27;x&#x27;" in html

@@ -125,3 +125,21 @@ def test_cli_failing_check_writes_junit_images_and_exits_1(tmp_path):
     p.write_text(p.read_text().replace("direct_rmse = 1e-9", "direct_rmse = 1.0"))
     r = subprocess.run(cli, capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_tune_warns_when_a_bound_is_below_the_noise_floor(tmp_path):
+    import subprocess
+    import sys
+    from conftest import ROOT
+    args = [sys.executable, "-m", "furprt.cli", "tune", "sphere", "--subsets", "1,16", "--poly-orders", "1",
+            "--sh-bands", "2", "--samples", "8", "--gt-spp", "8", "--resolution", "10x10", "-o", str(tmp_path / "t"),
+            "--quiet", "--json", "--metrics", "rmse", "--groups", "2"]
+    r = subprocess.run(args + ["--max", "rmse=1e-6"], capture_output=True, text=True, cwd=ROOT)
+    j = json.loads(r.stdout)
+    assert r.returncode == 1 and not j["found"]
+    w = " ".join(j["warnings"])
+    assert "below what the ground truth's noise resolves at 8 spp" in w and "--gt-spp" in w
+    need = int(w.split("--gt-spp ")[1].split(")")[0])
+    assert need > 8 * 100
+    r = subprocess.run(args + ["--max", "rmse=1.0"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and json.loads(r.stdout)["warnings"] == []

@@ -53,7 +53,7 @@ def test_bad_input_exit_2_with_json_error_objects(capsys, tmp_path, monkeypatch)
     assert main(["precompute", "nosuchscene", "--json"]) == 2
     err = json.loads(capsys.readouterr().out)
     assert set(err) == {"error", "kind", "hint"} and err["kind"] == "spec" and "built-in scenes: " in err["error"]
-    assert main(["precompute", "sphere", "--envmap", "no-such-key", "--json"]) == 2
+    assert main(["gt", "sphere", "--envmap", "no-such-key", "--json"]) == 2
     err = json.loads(capsys.readouterr().out)
     assert "no-such-key" in err["error"] and "kerner-parking-lot" in err["error"]      # names the valid keys
     assert main(["data", "fetch", "no-such-key"]) == 2

@@ -422,3 +422,32 @@ def test_error_falls_with_sh_order_under_envmap():
         td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=4, samples=samples, tau="traced")
         errs_s.append(float(np.sqrt(np.mean((view.bake(td.layers()).relight(light.sh(4)) - gt.mean) ** 2))))
     assert errs_s[0] > errs_s[1] > errs_s[2], errs_s
+
+
+def test_cli_render_points_matches_the_direct_ground_truth(tmp_path):
+    """`furprt render --transfer-at points` is the approximation-off reference: under constant light it
+    equals `furprt gt` within both images' noise (per-pixel z on luminance over object pixels)."""
+    import json
+    import subprocess
+    import sys
+    from conftest import ROOT
+    from furprt.io import read_exr
+    ov = ["--set", "lighting.kind=constant", "--set", "camera.resolution=[14,14]", "--set", "fur.fins=false"]
+    cli = [sys.executable, "-m", "furprt.cli"]
+    r = subprocess.run(cli + ["render", "plane-121", *ov, "--transfer-at", "points", "--tau", "traced", "--samples", "64",
+                              "--set", "prt.pixel_samples=16", "--groups", "4", "-o", str(tmp_path / "p.exr"), "--json",
+                              "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    assert j["transfer_at"] == "points" and j["parameters_from"] == "scene" and j["groups"] == 4
+    g = subprocess.run(cli + ["gt", "plane-121", *ov, "--spp", "512", "--out", str(tmp_path), "--json", "--quiet"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert g.returncode == 0, g.stderr
+    gj = json.loads(g.stdout)
+    from furprt.reports.metrics import Image, compute
+    t = Image(read_exr(j["image"])[0], read_exr(j["variance"])[0], read_exr(j["variance_luminance"])[0][..., 0],
+              read_exr(j["coverage"])[0][..., 0])
+    ref = Image(read_exr(gj["mean"])[0], read_exr(gj["variance"])[0])
+    res = compute(t, ref, ["z_pass", "rmse"])
+    assert res["z_pass"].value >= 0.99 and abs(res["z_pass"].info["mean_z"]) < res["z_pass"].info["mean_z_bound"], res
+    assert res["rmse"].at_floor, res["rmse"].display()

@@ -5,6 +5,8 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import common_args, emit, load_scene_args, scene_args
 
 __all__ = ["add_commands"]
@@ -80,7 +82,6 @@ def cmd_render(args):
     from ..errors import InputError, ParameterError
     from ..io import write_exr
     from ..method.precompute import load_transfer
-    from ..method.relight import View
     from ..model.geometry import build_geometry
     from ..model.lighting import Lighting
     from ..model.sh import rotate_coeffs
@@ -115,38 +116,49 @@ def cmd_render(args):
                                  "--transfer-at points; with vertex transfer the transfer file decides them")
         src = "transfer file"
         bands, samples, tau, seed = td.bands, int(td.meta["samples"]), td.meta["tau"], int(td.meta["seed"])
+    from ..method.estimate import ViewSet
+    if args.groups < 1:
+        raise ParameterError(f"--groups {args.groups}: expected >= 1")
     t0 = time.perf_counter()
-    view = View(scene, g)
-    t_march = time.perf_counter() - t0
+    views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples)
+    view = views.views[0]
+    t_march = views.march_s
     if mode == "points":
-        baked = view.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed)
+        baked = views.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed)
     else:
-        baked = view.bake(td.layers())
-    t_view = time.perf_counter() - t0
+        baked = views.bake(td.layers())
+    t_view = t_march + baked.bake_s
     light = Lighting.from_scene(scene).sh(bands, p.window)
     if args.rotate:
         light = rotate_coeffs(light, args.rotate)
     cols = {}
     if args.fur_color:
-        cols = {k: args.fur_color for k in baked.colours if k != "skin"}
+        cols = {k: args.fur_color for k in baked.bakes[0].colours if k != "skin"}
     if args.skin_color:
         cols["skin"] = args.skin_color
-    img = baked.relight(light, cols)          # cold
-    t1 = time.perf_counter()
-    reps = 20
-    for _ in range(reps):
-        img = baked.relight(light, cols)
-    t_frame = (time.perf_counter() - t1) / reps
+    img, var, var_lum = baked.relight_stats(light, cols)
+    t_frame = baked.frame_time(light, cols, reps=20)
     out = Path(args.output or f"out/{scene.name}.prt.exr")
     used = {"transfer_at": mode, "sh_bands": bands, "samples": samples, "tau": tau, "seed": seed,
-            "window": p.window, "pixel_samples": view.S, "parameters_from": src}
-    write_exr(out, img, {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
-                         "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order",
-                                                                        "sh_bands", "samples", "alpha", "tau", "seed")}
-                                           if td is not None else None),
-                         "used": used, "rotate_deg": args.rotate, "fur_color": args.fur_color,
-                         "skin_color": args.skin_color, "frame_time_s": t_frame, "versions": versions()})
-    s = {"image": str(out), "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
+            "window": p.window, "pixel_samples": view.S, "groups": views.groups, "parameters_from": src}
+    meta = {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
+            "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
+                                                           "samples", "alpha", "tau", "seed")} if td is not None else None),
+            "used": used, "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
+            "frame_time_s": t_frame, "versions": versions(),
+            "quantity": f"relit image: mean of {views.groups} view groups of {view.S} sub-pixel samples"}
+    write_exr(out, img, meta)
+    files = {"image": str(out)}
+    stem = out.with_suffix("")
+    files["coverage"] = str(write_exr(stem.with_name(stem.name + ".coverage.exr"), views.coverage.astype(np.float32),
+                                      dict(meta, quantity="fraction of the sub-pixel rays that hit skin or fur")))
+    if var is not None:
+        files["variance"] = str(write_exr(stem.with_name(stem.name + ".variance.exr"), var,
+                                          dict(meta, quantity="variance of the pixel mean (from the view groups)")))
+        files["variance_luminance"] = str(write_exr(stem.with_name(stem.name + ".variance-luminance.exr"),
+                                                    var_lum.astype(np.float32),
+                                                    dict(meta, quantity="variance of the pixel mean's luminance")))
+    s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
          "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used}
     emit(args, s, f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
                   f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame\n  -> {out}")
@@ -187,6 +199,8 @@ def add_commands(sub):
     a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the scene's prt.sh_bands)")
     a.add_argument("--samples", type=int, help="points mode: directions per point (default: the scene's prt.samples)")
     a.add_argument("--tau", choices=("traced", "planar"), help="points mode: tau (default: the scene's prt.tau)")
+    a.add_argument("--groups", type=int, default=1,
+                   help="independent view groups (>= 2 also writes the image's variance EXRs) (default: 1)")
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")
     a.add_argument("--fur-color", type=_rgb, metavar="R,G,B", help="fur albedo (linear RGB)")
     a.add_argument("--skin-color", type=_rgb, metavar="R,G,B", help="skin albedo (linear RGB)")
