@@ -168,10 +168,20 @@ def _chart_speed(speed):
         for c in curve:
             ax.annotate(f"{c['spp']}", (c["time_s"], c["error"]), fontsize=6)
         rows = list(doc["rows"].values())
+        c = doc.get("mse_time_constant")
+        errs = [s["prt_error"] for s in rows if s["prt_error"]]
+        if c and c == c and errs and curve:
+            # the Monte Carlo law MSE = c / t beyond the measured curve, where speedups are extrapolated
+            lo = min(min(errs), curve[-1]["error"])
+            es = np.geomspace(curve[-1]["error"], lo, 20)
+            ax.plot(c / es ** 2, es, "k--", lw=0.8, label="extrapolated: MSE = c / t")
         for cost, mk, col in (("fixed_view", "o", "C1"), ("new_view", "s", "C2"), ("first_image", "^", "C3")):
-            pts = [(s[cost]["prt_time_s"], s["prt_error"]) for s in rows if s[cost]["prt_time_s"] and s["prt_error"]]
+            pts = [(s[cost]["prt_time_s"], s["prt_error"], s[cost]["extrapolated"]) for s in rows
+                   if s[cost]["prt_time_s"] and s["prt_error"]]
             if pts:
-                ax.scatter(*zip(*pts), marker=mk, c=col, label=f"PRT {cost.replace('_', ' ')}", zorder=3, s=18)
+                ax.scatter([p[0] for p in pts], [p[1] for p in pts], marker=mk, c=col, s=18, zorder=3,
+                           label=f"PRT {cost.replace('_', ' ')}" + (" (speedup extrapolated)" if any(p[2] for p in pts)
+                                                                    else ""))
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("time per image (s)")

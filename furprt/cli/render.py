@@ -47,6 +47,27 @@ def cmd_scenes(args):
     emit(args, rows, "\n".join(lines))
 
 
+def cmd_keys(args):
+    from ..model.spec import SCENE_COMMANDS, SCHEMA, readers
+    rows = []
+    for sec, fields in SCHEMA.items():
+        for k, f in fields.items():
+            key = f"{sec}.{k}"
+            r = readers(key)
+            rows.append({"key": key, "default": f.default, "doc": f.doc, "choices": list(f.choices or []) or None,
+                         "read_by": [x.replace("render:points", "render (points)") for x in r]})
+    if args.markdown:
+        lines = ["| key | default | read by | meaning |", "|---|---|---|---|"]
+        for r in rows:
+            d = "" if r["default"] is None else f"`{r['default']}`"
+            lines.append(f"| `{r['key']}` | {d} | {', '.join(r['read_by']) or '(none)'} | {r['doc']} |")
+        text = "\n".join(lines)
+    else:
+        text = "\n".join(f"{r['key']:26s} {str(r['default']):22.22s} {', '.join(r['read_by']) or '(none)':48s} {r['doc']}"
+                         for r in rows)
+    emit(args, rows, text)
+
+
 def cmd_gt(args):
     from ..groundtruth import render_groundtruth
     scene = load_scene_args(args)
@@ -168,6 +189,11 @@ def add_commands(sub):
     a = sub.add_parser("scenes", help="list the built-in scenes and whether their data is present")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_scenes)
+
+    a = sub.add_parser("keys", help="every scene key: default, meaning, and which commands read it")
+    a.add_argument("--markdown", action="store_true", help="a Markdown table")
+    common_args(a, quiet=False)
+    a.set_defaults(fn=cmd_keys)
 
     a = sub.add_parser("gt", help="render the ground truth (mean and variance EXR), cached")
     scene_args(a)
