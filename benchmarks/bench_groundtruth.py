@@ -1,42 +1,136 @@
-"""Benchmark of the ground truth: plane-121 and bunny-1000 at 256x256, both modes.
+"""Benchmark of the ground truth: both integrators, every estimator, plane-121, sphere, bunny-1000.
 
-Prints samples per second and the mean relative noise (standard error / mean) at the spp used
-and scaled to 1 spp (noise x sqrt(spp)); writes ``benchmarks/results/groundtruth.{json,md}``.
-    python benchmarks/bench_groundtruth.py [--spp 64]
+For each scene (256 x 256 by default) and mode (direct, full) every configuration (``volpath``
+and each estimator of the ``furprt`` integrator) renders ``--spp`` samples per pixel in
+``--passes`` passes, **round-robin** (pass i of every configuration, then pass i + 1), all in
+one process, so that a change of the machine's load touches every configuration alike.
+
+Definitions (the same for both integrators):
+
+* time: the wall time of the passes after the first (kernel compilation happens in the
+  first), scaled to all passes: time = mean(pass 2..P) * P; ``compile_s`` = first pass - that
+  mean. samples/s = W * H * spp / time.
+* object pixels: pixels that the ``furprt`` renders' coverage marks (some camera ray hits
+  the skin or the fur) or where any render's mean is > 0, restricted to pixels whose
+  reference luminance Y_ref > 0; Y_ref = mean luminance over the ``furprt`` renders of the
+  scene and mode (all unbiased estimates of the same image; one common denominator so that
+  a noisy mean does not bias a configuration's relative variance).
+* relvar: mean over the object pixels of var(Y) / (Y_ref^2 + e^2), var(Y) = the variance of
+  the pixel mean's luminance (``variance-luminance``: per-sample second moment, channels'
+  covariance included), e = ``REL_EPS`` * (mean of Y_ref over the object pixels): the
+  relative MSE of the rendering literature, whose small floor keeps a handful of pixels in
+  deep shadow (Y_ref ~ 1e-4 of the mean, reached by rare sun paths: heavy-tailed in both
+  integrators) from deciding the figure. ``relvar_1spp`` = relvar * spp (per sample).
+  ``relvar_interior`` / ``relvar_silhouette``: the same over pixels of coverage 1 / between
+  0 and 1 (where the partial coverage of a pixel adds variance no estimator can remove).
+* efficiency = 1 / (time * relvar); ``eff_vs_volpath`` = efficiency / volpath's efficiency
+  for the same scene and mode.
+
+Writes ``benchmarks/results/groundtruth.{json,md}``. Usage:
+    python benchmarks/bench_groundtruth.py [--res 256] [--spp 64] [--passes 8] [--scenes ...]
 """
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import time
 
+import numpy as np
+
 from _common import record, table
+
+SCENES = ("plane-121", "sphere", "bunny-1000")
+#: Floor of the relative variance's denominator, as a fraction of the mean object luminance.
+REL_EPS = 0.01
+MODES = ("direct", "full")
+
+
+def configurations():
+    from furprt.groundtruth.furpath import ESTIMATORS
+    return [("volpath", None)] + [("furprt", e) for e in ESTIMATORS]
+
+
+def run_scene(name, mode, res, spp, passes, seed=1):
+    from furprt.groundtruth.render import MomentAccumulator
+    from furprt.groundtruth.scene import build_mitsuba_scene
+    from furprt.imaging import luminance
+    from furprt.model.geometry import build_geometry
+    from furprt.model.lighting import Lighting
+    from furprt.model.spec import load_scene
+    sc = load_scene(name, {"camera.resolution": [res, res]})
+    g, light = build_geometry(sc), Lighting.from_scene(sc)
+    per = spp // passes
+    accs = {}
+    for integ, est in configurations():
+        ms, _ = build_mitsuba_scene(sc, mode, per, geometry=g, lighting=light, integrator=integ, estimator=est)
+        accs[(integ, est)] = MomentAccumulator(ms)
+    for i in range(passes):
+        for k, acc in accs.items():
+            acc.add_pass(per, seed * 7919 + i)
+        print(f"  {name} {mode}: pass {i + 1}/{passes}", flush=True)
+    res_ = {k: a.result() for k, a in accs.items()}
+    fur = [r for (integ, _), r in res_.items() if integ == "furprt"]
+    cov = np.mean([r.coverage for r in fur], axis=0)
+    Y_ref = np.mean([luminance(r.mean) for r in fur], axis=0)
+    any_mean = np.any([luminance(r.mean) > 0 for r in res_.values()], axis=0)
+    obj = ((cov > 0) | any_mean) & (Y_ref > 0)
+    interior, sil = obj & (cov >= 1), obj & (cov > 0) & (cov < 1)
+    rows = []
+    for (integ, est), r in res_.items():
+        pt = r.stats["pass_times_s"]
+        warm = float(np.mean(pt[1:])) if len(pt) > 1 else pt[0]
+        t = warm * len(pt)
+        rv = r.variance_lum / (Y_ref ** 2 + (REL_EPS * Y_ref[obj].mean()) ** 2)
+        row = {"scene": name, "mode": mode, "integrator": integ, "estimator": est or "-", "res": f"{res}x{res}",
+               "spp": per * passes, "time_s": t, "compile_s": max(pt[0] - warm, 0.0),
+               "Msamples_per_s": res * res * per * passes / t / 1e6,
+               "rays_per_sample": r.stats.get("rays_per_sample", float("nan")),
+               "capped_walks": r.stats.get("capped_walks", 0),
+               "relvar": float(rv[obj].mean()), "relvar_1spp": float(rv[obj].mean()) * per * passes,
+               "relvar_interior": float(rv[interior].mean()) if interior.any() else float("nan"),
+               "relvar_silhouette": float(rv[sil].mean()) if sil.any() else float("nan"),
+               "object_px": int(obj.sum()), "mean_Y": float(luminance(r.mean)[obj].mean())}
+        row["efficiency"] = 1.0 / (t * row["relvar"])
+        rows.append(row)
+    vol = next(r for r in rows if r["integrator"] == "volpath")
+    for r in rows:
+        r["eff_vs_volpath"] = r["efficiency"] / vol["efficiency"]
+        r["speed_vs_volpath"] = r["Msamples_per_s"] / vol["Msamples_per_s"]
+    return rows
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--quick", action="store_true", help="accepted for symmetry with bench_prt.py")
+    ap.add_argument("--passes", type=int, default=8)
+    ap.add_argument("--scenes", nargs="+", default=list(SCENES))
+    ap.add_argument("--modes", nargs="+", default=list(MODES))
+    ap.add_argument("--quick", action="store_true", help="64 x 64, 16 spp, 4 passes")
     args = ap.parse_args()
-    from furprt.model.spec import load_scene
-    from furprt.groundtruth import render_groundtruth
+    if args.quick:
+        args.res, args.spp, args.passes = 64, 16, 4
+    if args.spp % args.passes:
+        ap.error(f"--spp {args.spp} must be a multiple of --passes {args.passes}")
+    load = os.getloadavg()
     rows = []
-    for name in ("plane-121", "bunny-1000"):
-        sc = load_scene(name, {"camera.resolution": [args.res, args.res]})
-        for mode in ("direct", "full"):
-            render_groundtruth(sc, mode, 1, seed=123, refresh=True)       # warm the kernels
-            t = time.perf_counter()
-            gt = render_groundtruth(sc, mode, args.spp, seed=1, refresh=True, progress=True)
-            dt = time.perf_counter() - t
-            s = gt.summary()
-            rows.append({"scene": name, "mode": mode, "res": f"{args.res}x{args.res}", "spp": args.spp,
-                         "time_s": dt, "Msamples_per_s": args.res * args.res * args.spp / dt / 1e6,
-                         "rel_noise": s["mean_relative_noise"],
-                         "rel_noise_1spp": s["mean_relative_noise"] * math.sqrt(args.spp)})
-            print(rows[-1], flush=True)
+    t0 = time.perf_counter()
+    for name in args.scenes:
+        for mode in args.modes:
+            rows += run_scene(name, mode, args.res, args.spp, args.passes)
+            print(table([r for r in rows if r["scene"] == name and r["mode"] == mode]), flush=True)
     print(table(rows))
-    record("groundtruth", rows, {"note": "rel_noise = mean per-pixel standard error / mean pixel value"})
+    from furprt.groundtruth.scene import DEFAULT_ESTIMATOR
+    bunny = [r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == "direct" and r["integrator"] == "furprt"]
+    ratio = next((r["eff_vs_volpath"] for r in bunny if r["estimator"] == DEFAULT_ESTIMATOR), None)
+    record("groundtruth", rows, {
+        "note": "efficiency = 1 / (time x mean relative variance of the pixel mean's luminance over object pixels); "
+                "see the script's docstring for every definition",
+        "default_estimator": DEFAULT_ESTIMATOR,
+        "bunny_direct_efficiency_ratio": ratio,
+        "load_average_at_start": [round(x, 2) for x in load],
+        "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
+        "wall_s": round(time.perf_counter() - t0, 1)})
 
 
 if __name__ == "__main__":

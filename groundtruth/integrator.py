@@ -1,5 +1,5 @@
 """``momentrgb``: wraps an integrator and records each sample's RGB, squared RGB and squared
-luminance as AOVs.
+luminance as AOVs, followed by the nested integrator's own AOVs (e.g. ``furprt``'s coverage).
 
 With a box reconstruction filter every sample lands in exactly one pixel, so the film holds
 the per-pixel mean m1 and second moment m2, and the variance of the pixel mean is
@@ -12,7 +12,10 @@ from __future__ import annotations
 from furprt.imaging import LUMINANCE
 from furprt.jit import mi
 
-__all__ = ["MomentRGB"]
+__all__ = ["MomentRGB", "MOMENT_AOVS"]
+
+#: The moment AOVs, in order (the nested integrator's AOVs follow them).
+MOMENT_AOVS = ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B", "m2.Y"]
 
 
 class MomentRGB(mi.SamplingIntegrator):
@@ -21,12 +24,12 @@ class MomentRGB(mi.SamplingIntegrator):
         self.nested = props["nested"]
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        L, valid, _ = self.nested.sample(scene, sampler, ray, medium, active)
+        L, valid, aovs = self.nested.sample(scene, sampler, ray, medium, active)
         Y = L.x * LUMINANCE[0] + L.y * LUMINANCE[1] + L.z * LUMINANCE[2]
-        return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z, Y * Y]
+        return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z, Y * Y] + list(aovs)
 
     def aov_names(self):
-        return ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B", "m2.Y"]
+        return MOMENT_AOVS + list(self.nested.aov_names())
 
     def to_string(self):
         return f"MomentRGB[{self.nested}]"

@@ -1,11 +1,14 @@
-"""Render the ground truth: mean image and per-pixel variance of that mean, cached, as EXR.
+"""Render the ground truth: mean image, per-pixel variance of that mean and coverage, cached, as EXR.
 
 ``render_groundtruth(scene, mode, spp)`` renders in independent passes (progress bar; seeds
-``seed * 7919 + pass``); each pass records per-sample RGB moments (``momentrgb``), so the
-variance of the pixel mean is (E[x^2] - E[x]^2) / spp_total (the squared standard error;
-a z-score is |x - mean| / sqrt(variance)). Results live in a content-addressed cache keyed
-by everything that changes the image, with EXR metadata: scene hash, mode, spp, seed,
-versions, render time.
+``seed * 7919 + pass``), each pass one ``mi.render`` call (one kernel: the integrators loop
+symbolically); each pass records per-sample RGB moments (``momentrgb``), so the variance of
+the pixel mean is (E[x^2] - E[x]^2) / spp_total (the squared standard error; a z-score is
+|x - mean| / sqrt(variance)). The ``furprt`` integrator also records the coverage: the
+fraction of a pixel's samples whose camera ray hits the skin or the fur. Results live in a
+content-addressed cache keyed by everything that changes the image (scene, mode, spp, seed,
+resolution, the integrator with its estimator and version), with EXR metadata: scene hash,
+mode, integrator, spp, seed, versions, render time.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +27,16 @@ from furprt.imaging import luminance
 from furprt.io import read_exr, write_exr
 from furprt.provenance import versions
 
-from .scene import integrator_dict
+from .scene import INTEGRATORS, MODES, check_choice, integrator_dict
 
-__all__ = ["GroundTruth", "render_groundtruth", "gt_cache_key", "relative_noise"]
+__all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", "render_moments", "pass_sizes",
+           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS"]
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
-_GT_FORMAT = 4
+_GT_FORMAT = 5
+#: Integrators that write a coverage AOV.
+COVERAGE_INTEGRATORS = ("furprt",)
 
 
 @dataclass
@@ -42,16 +48,46 @@ class GroundTruth:
     mean_path: Path
     variance_path: Path
     cache_hit: bool
+    coverage: np.ndarray | None = None        # (H, W) float32 in [0, 1]; None for 'volpath'
+    variance_lum_path: Path | None = None
+    coverage_path: Path | None = None
 
     @property
     def spp(self) -> int:
         return int(self.meta["spp"])
 
+    @property
+    def integrator(self) -> str:
+        return self.meta["integrator"]
+
+    def require_coverage(self) -> np.ndarray:
+        """The coverage (H, W), or a ParameterError if this integrator records none."""
+        if self.coverage is None:
+            raise ParameterError(f"coverage: the ground truth of integrator {self.integrator!r} has no coverage AOV; "
+                                 f"integrators with coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
+        return self.coverage
+
     def summary(self) -> dict:
-        return {"mean": str(self.mean_path), "variance": str(self.variance_path), "spp": self.spp,
-                "mode": self.meta["mode"], "time": self.meta["render_time_s"],
-                "mean_relative_noise": relative_noise(self.mean, self.variance),
-                "scene_hash": self.meta["scene_hash"], "seed": self.meta["seed"], "cache_hit": self.cache_hit}
+        out = {"mean": str(self.mean_path), "variance": str(self.variance_path),
+               "variance_luminance": str(self.variance_lum_path) if self.variance_lum_path else None,
+               "coverage": str(self.coverage_path) if self.coverage_path else None,
+               "spp": self.spp, "mode": self.meta["mode"], "integrator": self.integrator,
+               "estimator": self.meta.get("estimator"), "time": self.meta["render_time_s"],
+               "mean_relative_noise": relative_noise(self.mean, self.variance),
+               "scene_hash": self.meta["scene_hash"], "seed": self.meta["seed"], "cache_hit": self.cache_hit}
+        out["files"] = [v for v in (out["mean"], out["variance"], out["variance_luminance"], out["coverage"]) if v]
+        return out
+
+
+@dataclass
+class Moments:
+    """One uncached render: the arrays of a :class:`GroundTruth` plus counters."""
+    mean: np.ndarray
+    variance: np.ndarray
+    variance_lum: np.ndarray
+    coverage: np.ndarray | None
+    time_s: float                 # wall time of the passes (kernel compilation included)
+    stats: dict = field(default_factory=dict)   # pass_times_s; rays_per_sample, capped_walks (furprt)
 
 
 def relative_noise(mean: np.ndarray, variance: np.ndarray) -> float:
@@ -60,80 +96,202 @@ def relative_noise(mean: np.ndarray, variance: np.ndarray) -> float:
     return float(np.mean(np.sqrt(np.maximum(variance, 0)))) / m if m > 0 else float("nan")
 
 
-def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None) -> str:
+def _check(scene, mode, spp, integrator):
+    check_choice("mode", mode, MODES)
+    check_choice("integrator", integrator, INTEGRATORS)
+    if isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or spp < 1:
+        raise ParameterError(f"spp = {spp!r}: expected an integer of at least 1")
+
+
+def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
+                 estimator: str | None = None) -> str:
+    """Content address of a ground truth: everything that changes its numbers."""
+    from .furpath import VERSION
+    integrator = integrator or scene.groundtruth.integrator
     gt = scene.groundtruth
     blob = json.dumps({"scene": scene.hash(IMAGE_SECTIONS), "mode": mode, "spp": spp, "seed": seed,
-                       "passes": min(gt.passes, spp), "max_depth": gt.max_depth if mode == "full" else 2,
-                       "res": list(resolution or scene.camera.resolution), "fmt": _GT_FORMAT,
-                       "integrator": integrator_dict(mode, gt.max_depth),
+                       "passes": min(gt.passes, spp), "res": list(resolution or scene.camera.resolution),
+                       "fmt": _GT_FORMAT, "integrator": integrator_dict(scene, mode, integrator, estimator),
+                       "furprt_version": VERSION if integrator == "furprt" else None,
                        "mitsuba": versions().get("mitsuba"), "drjit": versions().get("drjit")}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def _render_passes(scene, mode, spp, seed, resolution, progress):
-    from furprt.jit import mi
-    from .scene import build_mitsuba_scene
+class MomentAccumulator:
+    """Sums the per-sample moments of the passes of one Mitsuba scene (built by
+    :func:`furprt.groundtruth.scene.build_mitsuba_scene`, wrapped in ``momentrgb``).
+
+    ``add_pass(n, seed)`` renders n samples per pixel (one ``mi.render``: one kernel) and
+    returns its wall time; ``result()`` gives the :class:`Moments` of all passes so far.
+    """
+
+    def __init__(self, mscene):
+        from .integrator import MOMENT_AOVS
+        self.mscene = mscene
+        names = MOMENT_AOVS + list(mscene.integrator().nested.aov_names())
+        self.ch = {n: 3 + i for i, n in enumerate(names)}
+        self.spp = 0
+        self.sums = {}
+        self.pass_times = []
+
+    def add_pass(self, n: int, seed: int) -> float:
+        from furprt.jit import mi
+        t = time.perf_counter()
+        img = np.asarray(mi.render(self.mscene, spp=n, seed=seed), np.float64)
+        dt = time.perf_counter() - t
+        ch = self.ch
+        parts = {"s1": img[..., ch["m1.R"]:ch["m1.B"] + 1], "s2": img[..., ch["m2.R"]:ch["m2.B"] + 1],
+                 "s2y": img[..., ch["m2.Y"]]}
+        if "coverage" in ch:
+            parts.update(cov=img[..., ch["coverage"]], rays=np.sum(img[..., ch["rays"]]),
+                         capped=np.sum(img[..., ch["capped"]]))
+        for k, v in parts.items():
+            self.sums[k] = self.sums.get(k, 0.0) + v * n
+        self.spp += n
+        self.pass_times.append(dt)
+        return dt
+
+    def result(self) -> Moments:
+        spp, S = self.spp, self.sums
+        mean = S["s1"] / spp
+        var = np.maximum(S["s2"] / spp - mean * mean, 0.0) / spp
+        Y = luminance(mean)
+        var_y = np.maximum(S["s2y"] / spp - Y * Y, 0.0) / spp
+        stats = {"pass_times_s": [round(t, 4) for t in self.pass_times]}
+        cov = None
+        if "cov" in S:
+            n_samples = spp * mean.shape[0] * mean.shape[1]
+            stats.update(rays_per_sample=float(S["rays"]) / n_samples, capped_walks=int(round(float(S["capped"]))))
+            cov = np.clip(S["cov"] / spp, 0, 1).astype(np.float32)
+        return Moments(mean.astype(np.float32), var.astype(np.float32), var_y.astype(np.float32), cov,
+                       float(sum(self.pass_times)), stats)
+
+
+def pass_sizes(scene, spp: int) -> list[int]:
+    """Samples per pixel of each pass: ``groundtruth.passes`` passes (at most spp), as equal as possible."""
     passes = max(1, min(scene.groundtruth.passes, spp))
-    per = [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
-    mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution)
-    s1 = s2 = s2y = None
+    return [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
+
+
+def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "furprt", estimator: str | None = None,
+                   resolution=None, progress: bool = False, fur: bool = True) -> Moments:
+    """Render without the cache: mean, variance of the mean, luminance variance, coverage.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    mode : {'direct', 'full'}
+    spp : int
+        Total samples per pixel, split into ``groundtruth.passes`` passes.
+    seed : int
+        Pass i uses the sampler seed ``seed * 7919 + i``.
+    integrator : {'furprt', 'volpath'}
+    estimator : str, optional
+        'furprt' only (see ``furpath.ESTIMATORS``).
+    resolution : (int, int), optional
+    progress : bool
+        Show a progress bar.
+    fur : bool
+        False renders the skin alone (no fur mesh).
+
+    Returns
+    -------
+    Moments
+        ``time_s`` is the wall time of the passes (kernel compilation included); ``stats``
+        holds each pass's time and, for 'furprt', ``rays_per_sample`` and ``capped_walks``.
+    """
+    from .scene import build_mitsuba_scene
+    _check(scene, mode, spp, integrator)
+    per = pass_sizes(scene, spp)
+    mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
+                                    estimator=estimator, fur=fur)
+    acc = MomentAccumulator(mscene)
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=spp, desc=f"ground truth {scene.name} [{mode}]", unit="spp", leave=False)
+        bar = tqdm(total=spp, desc=f"ground truth {scene.name} [{mode}, {integrator}]", unit="spp", leave=False)
     for i, n in enumerate(per):
-        img = np.asarray(mi.render(mscene, spp=n, seed=seed * 7919 + i), np.float64)
-        m1, m2, m2y = img[..., 3:6], img[..., 6:9], img[..., 9]
-        s1 = m1 * n if s1 is None else s1 + m1 * n
-        s2 = m2 * n if s2 is None else s2 + m2 * n
-        s2y = m2y * n if s2y is None else s2y + m2y * n
+        acc.add_pass(n, seed * 7919 + i)
         if bar:
             bar.update(n)
     if bar:
         bar.close()
-    mean = s1 / spp
-    var = np.maximum(s2 / spp - mean * mean, 0.0) / spp
-    Y = luminance(mean)
-    var_y = np.maximum(s2y / spp - Y * Y, 0.0) / spp
-    return mean.astype(np.float32), var.astype(np.float32), var_y.astype(np.float32)
+    return acc.result()
 
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
-                       resolution=None, out_dir=None, progress: bool = False, refresh: bool = False) -> GroundTruth:
-    """Render (or fetch from the cache) the ground truth of ``scene``."""
+                       integrator: str | None = None, resolution=None, out_dir=None, progress: bool = False,
+                       refresh: bool = False) -> GroundTruth:
+    """Render (or fetch from the cache) the ground truth of ``scene``.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    mode : {'direct', 'full'}, optional
+        Default: ``groundtruth.mode``.
+    spp, seed : int, optional
+        Default: ``groundtruth.spp`` and ``groundtruth.seed``.
+    integrator : {'furprt', 'volpath'}, optional
+        Default: ``groundtruth.integrator``.
+    resolution : (int, int), optional
+        Default: the scene camera's.
+    out_dir : path, optional
+        Also copy the EXR files there, as ``gt-SCENE-MODE-INTEGRATOR-SPPspp-{mean,variance,
+        variance-luminance,coverage}.exr``.
+    progress, refresh : bool
+        Progress bar; render again even when cached.
+
+    Returns
+    -------
+    GroundTruth
+    """
     mode = mode or scene.groundtruth.mode
-    spp = int(spp or scene.groundtruth.spp)
+    integrator = integrator or scene.groundtruth.integrator
+    spp = scene.groundtruth.spp if spp is None else spp
     seed = scene.groundtruth.seed if seed is None else int(seed)
-    if spp < 1:
-        raise ParameterError(f"spp = {spp}: expected at least 1")
-    key = gt_cache_key(scene, mode, spp, seed, resolution)
+    _check(scene, mode, spp, integrator)
+    spp = int(spp)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator)
     scene_hash = scene.hash(IMAGE_SECTIONS)
 
     def make(tmp: Path):
-        t0 = time.perf_counter()
-        mean, var, var_y = _render_passes(scene, mode, spp, seed, resolution, progress)
-        dt = time.perf_counter() - t0
-        meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "spp": spp, "seed": seed,
-                "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(dt, 4),
-                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB"}
-        write_exr(tmp / "mean.exr", mean, meta)
-        write_exr(tmp / "variance.exr", var, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
-        write_exr(tmp / "variance-luminance.exr", var_y,
+        r = render_moments(scene, mode, spp, seed, integrator=integrator, resolution=resolution, progress=progress)
+        nested = integrator_dict(scene, mode, integrator)["nested"]
+        meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
+                "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
+                "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
+                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
+        if integrator == "furprt":
+            from .furpath import VERSION
+            meta["integrator_version"] = VERSION
+        write_exr(tmp / "mean.exr", r.mean, meta)
+        write_exr(tmp / "variance.exr", r.variance, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
+        write_exr(tmp / "variance-luminance.exr", r.variance_lum,
                   dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
+        if r.coverage is not None:
+            write_exr(tmp / "coverage.exr", r.coverage,
+                      dict(meta, quantity="fraction of the pixel's samples whose camera ray hits the skin or the fur"))
         return meta
 
     cache = Cache("groundtruth")
     folder, man, hit = cache.get_or_make(key, make, refresh=refresh)
-    mean, _ = read_exr(folder / "mean.exr")
-    var, _ = read_exr(folder / "variance.exr")
-    var_y = read_exr(folder / "variance-luminance.exr")[0][..., 0]
-    mp, vp = folder / "mean.exr", folder / "variance.exr"
+    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
+             "variance-luminance": folder / "variance-luminance.exr"}
+    if integrator in COVERAGE_INTEGRATORS:
+        files["coverage"] = folder / "coverage.exr"
+    mean, _ = read_exr(files["mean"])
+    var, _ = read_exr(files["variance"])
+    var_y = read_exr(files["variance-luminance"])[0][..., 0]
+    cov = read_exr(files["coverage"])[0][..., 0] if "coverage" in files else None
     if out_dir is not None:
-        out = Path(out_dir); out.mkdir(parents=True, exist_ok=True)
-        stem = f"gt-{scene.name}-{mode}-{spp}spp"
-        for src, dst in ((mp, out / f"{stem}-mean.exr"), (vp, out / f"{stem}-variance.exr")):
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"gt-{scene.name}-{mode}-{integrator}-{spp}spp"
+        for k, src in list(files.items()):
+            dst = out / f"{stem}-{k}.exr"
             tmp = dst.with_name("." + dst.name + ".tmp")
             shutil.copyfile(src, tmp)
             tmp.replace(dst)
-        mp, vp = out / f"{stem}-mean.exr", out / f"{stem}-variance.exr"
-    return GroundTruth(mean, var, var_y, man["meta"], mp, vp, hit)
+            files[k] = dst
+    return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
+                       variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))

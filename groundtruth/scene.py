@@ -1,50 +1,118 @@
-"""Build the Mitsuba ground-truth scene from a furprt scene spec (the single source of truth)."""
+"""Build the Mitsuba ground-truth scene from a furprt scene spec (the single source of truth).
+
+Two integrators render it (``groundtruth.integrator``):
+
+* ``'furprt'`` (default, ``furpath.py``): continues rays through shell crossings along the ray,
+  shadow rays multiply the shells' null transmission, one scattering vertex per segment chosen
+  by its expected contribution; writes a coverage AOV.
+* ``'volpath'``: Mitsuba's own volumetric path tracer, kept as an independent cross-check
+  (null passes are not counted as bounces and its shadow rays walk through null components,
+  see NOTES.md; it offsets every continuation along the surface normal, which biases the
+  silhouette at grazing incidence).
+
+Modes: ``'direct'`` (single scattering of the environment light attenuated through the shells
+and blocked by the skin: volpath's max_depth 2) and ``'full'`` (all bounces up to
+``groundtruth.max_depth`` segments). Emitters seen directly (also through the fur) are hidden:
+the background is black in both renderers, and the fur at the silhouette composites over black.
+"""
 from __future__ import annotations
 
-
+from furprt.errors import ParameterError
+from furprt.jit import mi
 from furprt.model.camera import sensor_dict
 from furprt.model.geometry import FurGeometry, build_geometry
-from furprt.jit import mi
 from furprt.model.lighting import Lighting
+from furprt.model.optics import RAY_EPS, albedo_table
 
+from . import furpath as _furpath  # noqa: F401  (registers 'furprt')
 from . import integrator as _integrator  # noqa: F401  (registers 'momentrgb')
-from furprt.model.optics import albedo_table
-
 from .bsdf import FurBSDF
+from .furpath import ESTIMATORS, MODES
 
-__all__ = ["integrator_dict", "build_mitsuba_scene", "MODES"]
+__all__ = ["integrator_dict", "build_mitsuba_scene", "MODES", "INTEGRATORS", "ESTIMATORS", "DEFAULT_ESTIMATOR",
+           "check_choice"]
 
-MODES = ("direct", "full")
+INTEGRATORS = ("furprt", "volpath")
+#: The estimator of the 'furprt' integrator (the most efficient measured, see benchmarks/).
+DEFAULT_ESTIMATOR = "select"
 
 
-def integrator_dict(mode: str, max_depth: int = 64) -> dict:
-    """'direct': volpath with max_depth 2 (null passes are not counted as bounces, and shadow
-    rays walk through null components, see NOTES.md): single scattering of the environment
-    light attenuated through the shells and blocked by the skin. 'full': all bounces. Emitters seen directly (also through the fur) are hidden: the background is
-    black in both renderers, and the fur at the silhouette composites over black."""
-    if mode not in MODES:
-        from furprt.errors import ParameterError
-        raise ParameterError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
-    depth = 2 if mode == "direct" else max_depth
-    return {"type": "momentrgb", "nested": {"type": "volpath", "max_depth": depth, "rr_depth": max(depth, 5),
-                                            "hide_emitters": True}}
+def check_choice(what: str, value, choices) -> str:
+    """``value`` if it is one of ``choices``, else a ParameterError naming both."""
+    if value not in choices:
+        raise ParameterError(f"{what} {value!r}: expected one of {', '.join(map(repr, choices))}")
+    return value
+
+
+def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str | None = None) -> dict:
+    """The Mitsuba integrator (wrapped in ``momentrgb``) rendering ``scene`` in ``mode``.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Gives the shell spacing (the continuation offset ``RAY_EPS * length / layers``) and
+        ``groundtruth.max_depth`` (full mode).
+    mode : {'direct', 'full'}
+    integrator : {'furprt', 'volpath'}
+    estimator : str, optional
+        'furprt' only: one of ``ESTIMATORS`` (default ``DEFAULT_ESTIMATOR``).
+
+    Returns
+    -------
+    dict
+        A ``mi.load_dict`` description; plain data (it is part of the cache key).
+    """
+    check_choice("mode", mode, MODES)
+    check_choice("integrator", integrator, INTEGRATORS)
+    depth = 2 if mode == "direct" else int(scene.groundtruth.max_depth)
+    if integrator == "volpath":
+        if estimator is not None:
+            raise ParameterError(f"estimator {estimator!r}: only the 'furprt' integrator has estimators")
+        nested = {"type": "volpath", "max_depth": depth, "rr_depth": max(depth, 5), "hide_emitters": True}
+    else:
+        est = check_choice("estimator", estimator or DEFAULT_ESTIMATOR, ESTIMATORS)
+        spacing = float(scene.fur.length) / int(scene.fur.layers)
+        nested = {"type": "furprt", "mode": mode, "estimator": est, "max_depth": depth, "rr_depth": 5,
+                  "ray_eps": RAY_EPS * spacing, "max_crossings": 4096}
+    return {"type": "momentrgb", "nested": nested}
 
 
 def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None = None,
-                        lighting: Lighting | None = None, resolution=None):
+                        lighting: Lighting | None = None, resolution=None, *, integrator: str = "furprt",
+                        estimator: str | None = None, fur: bool = True):
+    """The Mitsuba scene of ``scene`` and its geometry.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    mode : {'direct', 'full'}
+    spp : int
+        Samples per pixel of the sensor's sampler (``mi.render`` may override it).
+    geometry, lighting : optional
+        Prebuilt geometry and lighting of ``scene``.
+    resolution : (int, int), optional
+        Film width and height (default: the scene camera's).
+    integrator, estimator : see :func:`integrator_dict`.
+    fur : bool
+        False: the skin alone, without any fur mesh (the reference of the transparency test).
+
+    Returns
+    -------
+    (mi.Scene, FurGeometry)
+    """
     g = geometry or build_geometry(scene)
     light = lighting or Lighting.from_scene(scene)
     skin_bsdf = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": list(scene.materials.skin_albedo)}})
     d = {
         "type": "scene",
-        "integrator": integrator_dict(mode, scene.groundtruth.max_depth),
+        "integrator": integrator_dict(scene, mode, integrator, estimator),
         "sensor": sensor_dict(scene, spp, resolution),
         "emitter": light.emitter_dict(),
         "skin": g.mitsuba_skin(bsdf=skin_bsdf),
     }
-    if g.K > 1 and len(g.T):
+    if fur and g.K > 1 and len(g.T):
         bsdf = FurBSDF(mi.Properties(), geometry=g, albedo=albedo_table(scene))
-        fur = g.mitsuba_fur(bsdf=bsdf)
-        bsdf.mesh = fur
-        d["fur"] = fur
+        fur_mesh = g.mitsuba_fur(bsdf=bsdf)
+        bsdf.mesh = fur_mesh
+        d["fur"] = fur_mesh
     return mi.load_dict(d), g

@@ -7,21 +7,25 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT, small
+from conftest import ROOT, needs_data, small
 
 
+@pytest.mark.parametrize("integrator", ["furprt", "volpath"])
 @pytest.mark.parametrize("mode", ["direct", "full"])
-def test_white_furnace(mode):
+def test_white_furnace(mode, integrator):
     from furprt.groundtruth import render_groundtruth
     a = 0.6
     s = small("sphere", **{"lighting.kind": "constant", "lighting.scale": 1.0, "fur.alpha": 0.0,
                            "materials.skin_albedo": [a, a, a], "materials.fur_albedo": [a, a, a],
                            "materials.fur_albedo_tip": [a, a, a], "camera.origin": [0, 0, 2.2],
                            "camera.fov": 20.0})
-    gt = render_groundtruth(s, mode, 64)
+    gt = render_groundtruth(s, mode, 512 if integrator == "furprt" else 64, integrator=integrator)
+    assert gt.meta["integrator"] == integrator
     centre = gt.mean[6:10, 6:10]
     z = (centre - a) / np.sqrt(gt.variance[6:10, 6:10] + 1e-12)
-    assert np.abs(centre.mean() - a) < 0.01
+    se = np.sqrt(gt.variance[6:10, 6:10].sum()) / centre.size
+    assert se < 0.003                                   # the test can see a 2 % error
+    assert np.abs(centre.mean() - a) < max(4 * se, 1e-4), (centre.mean(), se)
     assert np.mean(np.abs(z) < 4) > 0.95
 
 
@@ -120,3 +124,129 @@ def test_cli_every_bad_envmap_exits_cleanly(bad_inputs):
         assert r.returncode == 2, (f.name, r.returncode, r.stderr[-500:])
         assert str(f) in r.stderr and "Traceback" not in r.stderr, (f.name, r.stderr[-500:])
         assert time.time() - t < 30, f.name
+
+
+# ----------------------------------------------------------------- the furprt integrator
+
+def test_integrator_in_cache_key_meta_and_outputs(tmp_path):
+    """Each integrator has its own cache entry; metadata names it; coverage for 'furprt' only."""
+    from furprt.groundtruth import render_groundtruth
+    from furprt.groundtruth.render import gt_cache_key
+    from furprt.io import read_exr
+    s = small("sphere", **{"lighting.kind": "constant"})
+    assert gt_cache_key(s, "direct", 8, 1, integrator="furprt") != gt_cache_key(s, "direct", 8, 1, integrator="volpath")
+    assert gt_cache_key(s, "direct", 8, 1) == gt_cache_key(s, "direct", 8, 1, integrator="furprt")  # the default
+    assert gt_cache_key(s, "direct", 8, 1, integrator="furprt", estimator="select") != \
+        gt_cache_key(s, "direct", 8, 1, integrator="furprt", estimator="analog")
+    f = render_groundtruth(s, "direct", 8, seed=1, out_dir=tmp_path)
+    v = render_groundtruth(s, "direct", 8, seed=1, integrator="volpath", out_dir=tmp_path)
+    assert not f.cache_hit and not v.cache_hit
+    assert f.meta["integrator"] == "furprt" and f.meta["estimator"] and f.meta["integrator_version"] >= 1
+    assert v.meta["integrator"] == "volpath" and v.coverage is None and v.coverage_path is None
+    assert f.coverage.shape == (16, 16) and f.coverage.dtype == np.float32
+    assert 0.0 <= f.coverage.min() and f.coverage.max() == 1.0 and f.coverage[0, 0] == 0.0   # sky in the corner
+    assert f.meta["capped_walks"] == 0 and f.meta["rays_per_sample"] > 1
+    for p in f.summary()["files"]:
+        _, meta = read_exr(p)
+        assert meta["furprt.integrator"] == "furprt", p
+    cov, _ = read_exr(f.coverage_path)
+    assert np.array_equal(cov[..., 0], f.coverage)
+    with pytest.raises(Exception, match="no coverage AOV"):
+        v.require_coverage()
+    assert f.require_coverage() is f.coverage
+
+
+@pytest.mark.parametrize("bad, match", [({"mode": "bogus"}, "mode 'bogus': expected one of 'direct', 'full'"),
+                                        ({"integrator": "path"}, "integrator 'path': expected one of 'furprt', 'volpath'"),
+                                        ({"spp": 0}, "spp = 0: expected an integer of at least 1")])
+def test_bad_arguments_raise_and_write_nothing(bad, match, tmp_path, monkeypatch):
+    from furprt.errors import ParameterError
+    from furprt.groundtruth import render_groundtruth
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path / "cache"))
+    kw = {"mode": "direct", "spp": 4, **bad}
+    with pytest.raises(ParameterError, match=match):
+        render_groundtruth(small("sphere"), kw.pop("mode"), kw.pop("spp"), **kw, out_dir=tmp_path / "out")
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.exr"))
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("args, match", [(["--integrator", "nope"], "invalid choice: 'nope'"),
+                                         (["--mode", "indirect"], "invalid choice: 'indirect'"),
+                                         (["--spp", "0"], "spp = 0"),
+                                         (["--integrator", "volpath", "--coverage"], "no coverage AOV"),
+                                         (["--set", "groundtruth.integrator=mc"], "'furprt', 'volpath', got 'mc'")])
+def test_cli_gt_bad_input_exits_2_without_cache_entry(args, match, tmp_path):
+    env = dict(os.environ, FURPRT_CACHE=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--set", "camera.resolution=[8,8]",
+                        "--quiet", "--out", str(tmp_path / "out"), *args], capture_output=True, text=True, env=env,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-800:])
+    assert match in r.stderr and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert not (tmp_path / "cache" / "groundtruth").exists() or not any((tmp_path / "cache" / "groundtruth").iterdir())
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_gt_writes_mean_variance_coverage(tmp_path):
+    from furprt.io import read_exr
+    env = dict(os.environ, FURPRT_CACHE=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--set", "camera.resolution=[8,8]",
+                        "--spp", "4", "--coverage", "--json", "--quiet", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr[-800:]
+    s = json.loads(r.stdout)
+    names = sorted(os.path.basename(p) for p in s["files"])
+    assert names == sorted(f"gt-sphere-direct-furprt-4spp-{k}.exr" for k in
+                           ("mean", "variance", "variance-luminance", "coverage")), names
+    for p in s["files"]:
+        a, meta = read_exr(p)
+        assert a.shape[:2] == (8, 8) and meta["furprt.integrator"] == "furprt" and "furprt.quantity" in meta
+
+
+def test_no_walk_reaches_the_crossing_cap_on_the_bunny():
+    """The walks' safety bound (max_crossings) is never reached: every crossing is counted."""
+    needs_data("stanford-bunny", "kerner-parking-lot")
+    from furprt.groundtruth.render import render_moments
+    s = small("bunny-1000", **{"camera.resolution": [24, 24], "fur.fins": True})
+    for mode in ("direct", "full"):
+        r = render_moments(s, mode, 8, 3)
+        assert r.stats["capped_walks"] == 0, (mode, r.stats)
+        assert r.stats["rays_per_sample"] > 2
+
+
+def test_crossing_cap_is_counted():
+    """...and a walk that does reach it is counted, not silently truncated."""
+    from furprt.jit import mi
+    from furprt.groundtruth.scene import build_mitsuba_scene, integrator_dict
+    s = small("sphere", **{"lighting.kind": "constant"})
+    ms, _ = build_mitsuba_scene(s, "direct", 4)
+    d = integrator_dict(s, "direct")
+    d["nested"]["max_crossings"] = 2
+    img = np.asarray(mi.render(ms, spp=4, integrator=mi.load_dict(d)))
+    assert img[..., -1].sum() > 0                          # the 'capped' AOV
+
+
+@pytest.mark.parametrize("name, mode", [("plane-121", "direct"), ("sphere", "direct"), ("bunny-1000", "direct"),
+                                        ("sphere", "full")])
+def test_furprt_and_volpath_agree_on_interior_pixels(name, mode):
+    """The independent cross-check: Mitsuba's volpath and the furprt integrator, each scene's own
+    lighting (Kerner map; the sphere's sun and sky), 16 x 16, 128 spp each (64 in full mode;
+    independent seeds),
+    on the pixels the object covers fully (coverage 1): a per-pixel z-test on luminance (97 %
+    within 3 sigma; the sun makes the per-pixel noise heavy-tailed) and no bias beyond 4
+    standard errors in the mean luminance."""
+    if name != "sphere":
+        needs_data("kerner-parking-lot")
+    if name == "bunny-1000":
+        needs_data("stanford-bunny")
+    from furprt.groundtruth.render import render_moments
+    from furprt.imaging import luminance
+    s = small(name, **{"camera.resolution": [16, 16]})
+    spp = 128 if mode == "direct" else 64
+    a = render_moments(s, mode, spp, 1, integrator="furprt")
+    b = render_moments(s, mode, spp, 2, integrator="volpath")
+    inner = a.coverage >= 1
+    Ya, Yb, v = luminance(a.mean)[inner], luminance(b.mean)[inner], (a.variance_lum + b.variance_lum)[inner]
+    z = (Ya - Yb) / np.sqrt(v)
+    assert inner.sum() >= 60
+    assert np.mean(np.abs(z) < 3) >= 0.97, np.mean(np.abs(z) < 3)
+    assert abs(Ya.sum() - Yb.sum()) < 4 * np.sqrt(v.sum()), (Ya.sum() / Yb.sum() - 1, np.sqrt(v.sum()) / Yb.sum())

@@ -236,17 +236,3 @@ def test_cli_help_precompute_render(tmp_path):
     r = subprocess.run([sys.executable, "-m", "furprt.cli", "precompute", "plane-121", "--poly-order", "7"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "poly_order = 7 needs at least 8 layers" in r.stderr and "Traceback" not in r.stderr
-
-
-def test_curved_surface_interior_converges():
-    """Sphere (curved, traced tau, hairs): away from the silhouette the PRT matches within noise.
-
-    At the silhouette the ground truth itself is off by a few percent: Mitsuba offsets a ray by
-    about 2e-4 scene units along the normal at every null crossing (measured, see README)."""
-    s = small("sphere", **{"lighting.kind": "constant", "prt.subset": "all", "camera.resolution": [16, 16],
-                           "camera.origin": [0, 0, 2.6], "camera.fov": 60.0})
-    z, mean, gt = _z_stats(s, dict(transfer_at="points", bands=1, samples=64, tau="traced"), spp=512, ps=16)
-    yy, xx = np.mgrid[0:16, 0:16]
-    inner = np.hypot(yy - 7.5, xx - 7.5) < 5.5
-    assert np.mean(np.abs(z) < 3) > 0.9
-    assert abs(mean[inner].mean() / gt.mean[inner].mean() - 1) < 0.01

@@ -47,15 +47,25 @@ def cmd_scenes(args):
 
 def cmd_gt(args):
     from ..groundtruth import render_groundtruth
+    from ..groundtruth.render import COVERAGE_INTEGRATORS
+    from ..errors import ParameterError
     scene = load_scene_args(args)
     if args.mode:
         scene = scene.with_overrides({"groundtruth.mode": args.mode})
-    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, out_dir=args.out or "out",
+    integrator = args.integrator or scene.groundtruth.integrator
+    if args.coverage and integrator not in COVERAGE_INTEGRATORS:
+        raise ParameterError(f"--coverage: integrator {integrator!r} has no coverage AOV; integrators with "
+                             f"coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
+    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, out_dir=args.out or "out",
                             progress=not args.quiet, refresh=args.refresh)
     s = gt.summary()
-    emit(args, s, f"ground truth {scene.name} [{s['mode']}], {s['spp']} spp, {s['time']:.2f} s "
-                  f"({'cached' if gt.cache_hit else 'rendered'}), mean relative noise {s['mean_relative_noise']:.4f}\n"
-                  f"  mean:     {s['mean']}\n  variance: {s['variance']}")
+    lines = [f"ground truth {scene.name} [{s['mode']}, {s['integrator']}], {s['spp']} spp, {s['time']:.2f} s "
+             f"({'cached' if gt.cache_hit else 'rendered'}), mean relative noise {s['mean_relative_noise']:.4f}",
+             f"  mean:               {s['mean']}", f"  variance:           {s['variance']}",
+             f"  variance-luminance: {s['variance_luminance']}"]
+    if s["coverage"]:
+        lines.append(f"  coverage:           {s['coverage']}")
+    emit(args, s, "\n".join(lines))
 
 
 def cmd_precompute(args):
@@ -126,9 +136,14 @@ def add_commands(sub):
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_scenes)
 
-    a = sub.add_parser("gt", help="render the ground truth (mean and variance EXR), cached")
+    a = sub.add_parser("gt", help="render the ground truth (mean, variance, coverage EXR), cached")
     scene_args(a)
     a.add_argument("--mode", choices=("direct", "full"), help="single scattering or all bounces")
+    a.add_argument("--integrator", choices=("furprt", "volpath"),
+                   help="furprt (default: continues rays along the ray, writes coverage) or volpath (Mitsuba's, "
+                        "the independent cross-check); default: the scene's groundtruth.integrator")
+    a.add_argument("--coverage", action="store_true",
+                   help="require the coverage EXR (an error for an integrator without a coverage AOV)")
     a.add_argument("--spp", type=int, help="samples per pixel (default: the scene's)")
     a.add_argument("--seed", type=int, help="sampler seed (default: the scene's)")
     a.add_argument("--out", metavar="DIR", help="folder for the EXR files (default: out/)")

@@ -14,11 +14,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["EPS_COS", "crossing_optical_depth", "crossing_transmittance", "layer_index", "layer_index_np",
+__all__ = ["EPS_COS", "RAY_EPS", "crossing_optical_depth", "crossing_transmittance", "layer_index", "layer_index_np",
            "colour_basis", "albedo_table"]
 
 #: Smallest |cos theta| of a crossing (a grazing crossing's path length is capped at d / EPS_COS).
 EPS_COS = 1e-4
+#: A ray continues past a fur crossing (or leaves a scattering point) from the crossing point
+#: moved RAY_EPS * shell spacing along the ray's own direction, never along the surface normal,
+#: so transparent shells change nothing at any angle (the method and the ground truth alike).
+RAY_EPS = 1e-3
 
 
 def crossing_optical_depth(rho, thickness, cos_abs, opacity: str):

@@ -113,6 +113,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "seed": F("int", 0, "sampler seed", lo=0, hi=2**31 - 1),
         "max_depth": F("int", 64, "'full' mode path depth", lo=3, hi=1024),
         "passes": F("int", 8, "independent render passes (progress and variance)", lo=1, hi=4096),
+        "integrator": F("str", "furprt", "'furprt' (continues rays along the ray, coverage AOV) or 'volpath' "
+                        "(Mitsuba's, the independent cross-check)", choices=("furprt", "volpath")),
     },
     "prt": {
         "sh_bands": F("int", 4, "SH bands (order + 1); coefficients = bands^2", lo=1, hi=11),
