@@ -23,6 +23,8 @@ Definitions (the same for both integrators):
   integrators) from deciding the figure. ``relvar_1spp`` = relvar * spp (per sample).
   ``relvar_interior`` / ``relvar_silhouette``: the same over pixels of coverage 1 / between
   0 and 1 (where the partial coverage of a pixel adds variance no estimator can remove).
+* cost: ``us_per_sample`` (time / samples) and, for ``furprt``, ``rays_per_sample`` (the
+  intersection queries of a sample, over all its walks: the work that bounds the speed).
 * efficiency = 1 / (time * relvar); ``eff_vs_volpath`` = efficiency / volpath's efficiency
   for the same scene and mode.
 
@@ -84,6 +86,7 @@ def run_scene(name, mode, res, spp, passes, seed=1):
         row = {"scene": name, "mode": mode, "integrator": integ, "estimator": est or "-", "res": f"{res}x{res}",
                "spp": per * passes, "time_s": t, "compile_s": max(pt[0] - warm, 0.0),
                "Msamples_per_s": res * res * per * passes / t / 1e6,
+               "us_per_sample": t / (res * res * per * passes) * 1e6,
                "rays_per_sample": r.stats.get("rays_per_sample", float("nan")),
                "capped_walks": r.stats.get("capped_walks", 0),
                "relvar": float(rv[obj].mean()), "relvar_1spp": float(rv[obj].mean()) * per * passes,

@@ -86,7 +86,7 @@ class _Walk:
     n: mi.UInt32                          # crossings
     rays: mi.UInt32                       # intersection queries
     capped: mi.Bool                       # stopped by the safety bound
-    hit: mi.Bool                          # the first query hit a surface
+    hit: mi.Bool                          # some query hit a surface (camera: coverage)
     active: mi.Bool
     c_sum: mi.Float                       # sum of the selection weights (analog: 1 once stopped)
     v_pi: mi.PreliminaryIntersection3f    # the selected vertex ...

@@ -250,3 +250,24 @@ def test_furprt_and_volpath_agree_on_interior_pixels(name, mode):
     assert inner.sum() >= 60
     assert np.mean(np.abs(z) < 3) >= 0.97, np.mean(np.abs(z) < 3)
     assert abs(Ya.sum() - Yb.sum()) < 4 * np.sqrt(v.sum()), (Ya.sum() / Yb.sum() - 1, np.sqrt(v.sum()) / Yb.sum())
+
+
+@pytest.mark.parametrize("mode", ["direct", "full"])
+def test_one_kernel_per_pass(mode):
+    """Each pass of the furprt integrator is one kernel over all its samples (symbolic loops)."""
+    from furprt.jit import dr, mi
+    from furprt.groundtruth.scene import build_mitsuba_scene
+    s = small("sphere", **{"camera.resolution": [8, 8]})
+    ms, _ = build_mitsuba_scene(s, mode, 4)
+    dr.eval(mi.render(ms, spp=4, seed=0))
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        dr.eval(mi.render(ms, spp=4, seed=1))
+        dr.sync_thread()
+        h = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    jit = [k for k in h if k["type"] == dr.KernelType.JIT]
+    # one kernel over the 8 x 8 x 4 samples, one over the film's pixels (development)
+    assert sorted(k["size"] for k in jit) == [8 * 8 * 4, 8 * 8 * 13], [(k["type"], k["size"]) for k in h]

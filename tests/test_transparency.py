@@ -15,11 +15,17 @@ constant light, the scene's own camera at 32 x 32:
   positions, so the coverage noise cancels); its standard error comes from the spread of the
   8 passes' paired ring means.
 
-What Mitsuba's ``volpath`` reads in the same test (it continues every null crossing along the
-surface normal; measured 2026-12-13 on this code, same scenes and settings):
+What Mitsuba's ``volpath`` reads in the same test (it continues every null crossing from a
+point offset along the surface normal; measured 2026-12-13 with this test's settings, its
+object pixels being those the skin covers):
 
-* sphere: z-test pass fraction 0.96 (ring pixels alone 0.80), ring mean +9.2 % (+- 0.2 %);
-* bunny: z-test pass fraction 0.97, ring mean +5.6 % (+- 0.3 %).
+* sphere: z-test 0.994 of 485 object pixels within 3 sigma (0.989 of the 93 ring pixels),
+  ring mean +3.98 % (+- 0.48 %): fails the ring bound by 8 standard errors;
+* bunny: z-test 0.997 of 333 (0.991 of 108), ring mean +3.15 % (+- 0.61 %): fails by 5.
+  (At 48 x 48 and 512 spp on the sphere the issue measured +10.5 % over the ring and 5 % of
+  its pixels failing the z-test.) The ``furprt`` integrator draws no random number at a
+  crossing that cannot scatter, so its paired renders agree sample for sample: ring mean
+  within 1e-8.
 """
 import numpy as np
 import pytest
