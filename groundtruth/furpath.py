@@ -262,14 +262,14 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         bs, _ = bsdf.sample(self.ctx, si, sampler.next_1d(active), sampler.next_2d(active), active & ~use_e)
         wd = dr.select(use_e, ds.d, si.to_world(bs.wo))
         f, pdf_b = bsdf.eval_pdf(self.ctx, si, si.to_local(wd), active)
-        _, pdf_e = self._escape(scene, si, wd, active)
+        Le, pdf_e = self._escape(scene, si, wd, active)
         # Weight of the direction: f cos / q with q the mixture density
         q = 0.5 * (pdf_e + pdf_b)
         active = active & (q > 0) & (dr.max(f) > 0)
         weight = dr.select(active, f / q, 0.0)
         w = self._walk(scene, sampler, si.p + wd * self.ray_eps, wd, dr.inf, si.shape, si.prim_index, active, select)
+        # The environment through the segment's shells ('analog': by chance)
         esc = w.tr if select != "analog" else dr.select(w.c_sum > 0, 0.0, w.tr / dr.maximum(w.pp, 1e-30))
-        Le, _ = self._escape(scene, si, wd, active & (dr.max(esc) > 0))
         return weight * esc * Le, weight, wd, w, active, w.rays, w.capped
 
     def _vertex_si(self, w: _Walk, d, active):
@@ -280,8 +280,8 @@ class FurPathIntegrator(mi.SamplingIntegrator):
     def _check_emitters(self, scene):
         for e in scene.emitters():
             if not mi.has_flag(e.flags(), mi.EmitterFlags.Infinite) or mi.has_flag(e.flags(), mi.EmitterFlags.Delta):
-                raise ParameterError(f"integrator 'furprt': emitter {e} is not an environment emitter without a delta "
-                                     f"component (expected 'constant', 'envmap' or 'sunsky')")
+                raise ParameterError(f"integrator 'furprt': emitter {str(e).split('[')[0]!r} is not an environment "
+                                     f"emitter without a delta component (expected 'constant', 'envmap' or 'sunsky')")
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         self._check_emitters(scene)
