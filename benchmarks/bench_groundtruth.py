@@ -125,7 +125,7 @@ def main():
     print(table(rows))
     from furprt.groundtruth.scene import DEFAULT_ESTIMATOR
     bunny = [r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == "direct" and r["integrator"] == "furprt"]
-    ratio = next((r["eff_vs_volpath"] for r in bunny if r["estimator"] == DEFAULT_ESTIMATOR), None)
+    ratio = next((r["eff_vs_volpath"] for r in bunny if r["estimator"] == DEFAULT_ESTIMATOR["direct"]), None)
     record("groundtruth", rows, {
         "note": "efficiency = 1 / (time x mean relative variance of the pixel mean's luminance over object pixels); "
                 "see the script's docstring for every definition",

@@ -19,7 +19,8 @@ crossing transmittance, 0 for the opaque skin) or scatters with the material's `
   combined by multiple importance sampling (power heuristic), so both the near-delta sun of
   ``sunsky`` and a smooth map converge. Where a segment scatters is the ``estimator``:
 
-  - ``'select'`` (default): the segment walks to its end (skin or escape) and picks *one*
+  - ``'select-mix'`` (the default in 'full' mode): the segment walks to its end (skin or
+    escape) and picks *one*
     scattering vertex among its crossings with probability proportional to its expected
     reflectance c_k = Y(prod_{j<k} T_j * pi f_k(wi, n)) (weighted reservoir sampling in one
     pass; f_k(wi, n) = (1 - T_k) a_k / pi for a shell, a / pi on the lit side of the skin);
@@ -27,8 +28,10 @@ crossing transmittance, 0 for the opaque skin) or scatters with the material's `
     the mixture q = (p_emitter + p_material) / 2 and walked once: it brings the environment
     light through the shells with weight f / q (one-sample MIS, balance heuristic) and, in
     'full' mode, the next vertex. One walk per vertex: O(K) material calls per sample.
-  - ``'select-nee'``: the same vertex; NEE (a shadow walk) and a material sample (a second
-    walk) combined with the power heuristic. Two walks per vertex.
+  - ``'select-nee'`` (the default in 'direct' mode): the same vertex; NEE (a shadow walk)
+    and a material sample (a second walk) combined with the power heuristic. Two walks per
+    vertex: 1.4x the cost of 'select-mix' and half its variance in direct mode (the better
+    trade there), the reverse in full mode (benchmarks/results/groundtruth.md).
   - ``'all'``: the camera (and every bounce) segment does NEE at *every* crossing that can
     scatter (weight prod_{j<k} T_j), the placement ``volpath`` uses; the material sample
     continues from one selected vertex as in 'select-nee'. O(K^2) material calls per sample.
@@ -57,7 +60,7 @@ from furprt.jit import dr, mi
 __all__ = ["FurPathIntegrator", "MODES", "ESTIMATORS", "VERSION"]
 
 MODES = ("direct", "full")
-ESTIMATORS = ("select", "select-nee", "all", "analog")
+ESTIMATORS = ("select-mix", "select-nee", "all", "analog")
 #: Changes whenever the integrator's numbers change (part of the ground-truth cache key).
 VERSION = 1
 
@@ -101,7 +104,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
     def __init__(self, props):
         super().__init__(props)
         self.mode = props.get("mode", "direct")
-        self.estimator = props.get("estimator", "select")
+        self.estimator = props.get("estimator", "select-nee" if props.get("mode", "direct") == "direct" else "select-mix")
         if self.mode not in MODES:
             raise ParameterError(f"integrator 'furprt': mode {self.mode!r}: expected one of {', '.join(MODES)}")
         if self.estimator not in ESTIMATORS:
@@ -117,7 +120,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
                                  f"(>= 1), ray_eps {self.ray_eps} (> 0), max_crossings {self.max_crossings} (>= 1)")
         #: where segments scatter ('select', 'all', 'analog') and whether a vertex draws one mixture direction
         self.placement = "select" if self.estimator.startswith("select") else self.estimator
-        self.mix = self.estimator == "select"
+        self.mix = self.estimator == "select-mix"
         # scattering only: a walk has already decided that the ray stops at this vertex
         self.ctx = mi.BSDFContext()
         self.ctx.type_mask = int(mi.BSDFFlags.All) & ~int(mi.BSDFFlags.Null)

@@ -33,8 +33,9 @@ __all__ = ["integrator_dict", "build_mitsuba_scene", "MODES", "INTEGRATORS", "ES
            "check_choice"]
 
 INTEGRATORS = ("furprt", "volpath")
-#: The estimator of the 'furprt' integrator (the most efficient measured, see benchmarks/).
-DEFAULT_ESTIMATOR = "select"
+#: The estimator of the 'furprt' integrator in each mode: the most efficient measured on the
+#: three scenes (benchmarks/results/groundtruth.md).
+DEFAULT_ESTIMATOR = {"direct": "select-nee", "full": "select-mix"}
 
 
 def check_choice(what: str, value, choices) -> str:
@@ -55,7 +56,7 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
     mode : {'direct', 'full'}
     integrator : {'furprt', 'volpath'}
     estimator : str, optional
-        'furprt' only: one of ``ESTIMATORS`` (default ``DEFAULT_ESTIMATOR``).
+        'furprt' only: one of ``ESTIMATORS`` (default ``DEFAULT_ESTIMATOR[mode]``).
 
     Returns
     -------
@@ -70,7 +71,7 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
             raise ParameterError(f"estimator {estimator!r}: only the 'furprt' integrator has estimators")
         nested = {"type": "volpath", "max_depth": depth, "rr_depth": max(depth, 5), "hide_emitters": True}
     else:
-        est = check_choice("estimator", estimator or DEFAULT_ESTIMATOR, ESTIMATORS)
+        est = check_choice("estimator", estimator or DEFAULT_ESTIMATOR[mode], ESTIMATORS)
         spacing = float(scene.fur.length) / int(scene.fur.layers)
         nested = {"type": "furprt", "mode": mode, "estimator": est, "max_depth": depth, "rr_depth": 5,
                   "ray_eps": RAY_EPS * spacing, "max_crossings": 4096}

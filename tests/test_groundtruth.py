@@ -136,7 +136,7 @@ def test_integrator_in_cache_key_meta_and_outputs(tmp_path):
     s = small("sphere", **{"lighting.kind": "constant"})
     assert gt_cache_key(s, "direct", 8, 1, integrator="furprt") != gt_cache_key(s, "direct", 8, 1, integrator="volpath")
     assert gt_cache_key(s, "direct", 8, 1) == gt_cache_key(s, "direct", 8, 1, integrator="furprt")  # the default
-    assert gt_cache_key(s, "direct", 8, 1, integrator="furprt", estimator="select") != \
+    assert gt_cache_key(s, "direct", 8, 1, integrator="furprt", estimator="select-mix") != \
         gt_cache_key(s, "direct", 8, 1, integrator="furprt", estimator="analog")
     f = render_groundtruth(s, "direct", 8, seed=1, out_dir=tmp_path)
     v = render_groundtruth(s, "direct", 8, seed=1, integrator="volpath", out_dir=tmp_path)
