@@ -102,6 +102,42 @@ def run_scene(name, mode, res, spp, passes, seed=1):
     return rows
 
 
+def footprint_share(name, mode, estimator, res=128, spp=64, seed=3):
+    """Share of the per-sample relative variance that the pixel footprint causes (partial
+    coverage, hair pattern inside the pixel): 1 - relvar(every sample of a pixel at one fixed
+    random sub-pixel position) / relvar(i.i.d. positions, as rendered). The rest is the light
+    and vertex estimate, the part an estimator can change. relvar as in ``run_scene``, each
+    pixel against its own mean."""
+    from furprt.jit import dr, mi
+    from furprt.groundtruth.scene import build_mitsuba_scene
+    from furprt.imaging import LUMINANCE
+    from furprt.model.spec import load_scene
+    sc = load_scene(name, {"camera.resolution": [res, res]})
+    ms, _ = build_mitsuba_scene(sc, mode, spp, estimator=estimator)
+    integ, sensor = ms.integrator().nested, ms.sensors()[0]
+    n = res * res * spp
+    pix = dr.arange(mi.UInt32, n) // spp
+    out = {}
+    for fixed in (False, True):
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n)
+        jx, jy = sampler.next_1d(), sampler.next_1d()
+        if fixed:
+            per_pixel = mi.load_dict({"type": "independent"})
+            per_pixel.seed(seed + 1, res * res)
+            jx, jy = dr.gather(mi.Float, per_pixel.next_1d(), pix), dr.gather(mi.Float, per_pixel.next_1d(), pix)
+        ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((mi.Float(pix % res) + jx) / res,
+                                                        (mi.Float(pix // res) + jy) / res), mi.Point2f(0.5, 0.5))
+        L, _, _ = integ.sample(ms, sampler, ray, None, mi.Bool(True))
+        Y = np.asarray(L.x * LUMINANCE[0] + L.y * LUMINANCE[1] + L.z * LUMINANCE[2], np.float64).reshape(-1, spp)
+        m, v = Y.mean(1), Y.var(1)
+        o = m > 0
+        out[fixed] = float(np.mean(v[o] / (m[o] ** 2 + (REL_EPS * m[o].mean()) ** 2)))
+    return {"scene": name, "mode": mode, "estimator": estimator, "res": f"{res}x{res}", "spp": spp,
+            "relvar_1spp_jittered": out[False], "relvar_1spp_fixed_position": out[True],
+            "footprint_share": 1.0 - out[True] / out[False]}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spp", type=int, default=64)
@@ -124,12 +160,17 @@ def main():
             print(table([r for r in rows if r["scene"] == name and r["mode"] == mode]), flush=True)
     print(table(rows))
     from furprt.groundtruth.scene import DEFAULT_ESTIMATOR
+    foot = []
+    if "bunny-1000" in args.scenes and not args.quick:
+        foot = [footprint_share("bunny-1000", "direct", e) for e in ("select-nee", "select-mix")]
+        print(table(foot))
     bunny = [r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == "direct" and r["integrator"] == "furprt"]
     ratio = next((r["eff_vs_volpath"] for r in bunny if r["estimator"] == DEFAULT_ESTIMATOR["direct"]), None)
     record("groundtruth", rows, {
         "note": "efficiency = 1 / (time x mean relative variance of the pixel mean's luminance over object pixels); "
                 "see the script's docstring for every definition",
         "default_estimator": DEFAULT_ESTIMATOR,
+        "footprint": foot,
         "bunny_direct_efficiency_ratio": ratio,
         "load_average_at_start": [round(x, 2) for x in load],
         "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
