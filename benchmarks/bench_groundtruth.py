@@ -166,7 +166,23 @@ def main():
         print(table(foot))
     bunny = [r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == "direct" and r["integrator"] == "furprt"]
     ratio = next((r["eff_vs_volpath"] for r in bunny if r["estimator"] == DEFAULT_ESTIMATOR["direct"]), None)
+    bounds = []
+    for mode in args.modes:
+        best = max((r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == mode and r["integrator"] == "furprt"),
+                   key=lambda r: r["efficiency"], default=None)
+        vol = next((r for r in rows if r["scene"] == "bunny-1000" and r["mode"] == mode
+                    and r["integrator"] == "volpath"), None)
+        if best and vol:
+            bounds.append(f"bunny {mode}: best estimator {best['estimator']} at {best['eff_vs_volpath']:.1f}x volpath's "
+                          f"efficiency = {best['speed_vs_volpath']:.1f}x the speed ({best['us_per_sample']:.2f} vs "
+                          f"{vol['us_per_sample']:.2f} us per sample; {best['rays_per_sample']:.1f} intersection queries "
+                          f"per sample) x {vol['relvar'] / best['relvar']:.2f}x lower relative variance")
+    for f in foot:
+        bounds.append(f"bunny direct {f['estimator']}: {f['footprint_share']:.0%} of the per-sample variance is the pixel "
+                      f"footprint (partial coverage, hair pattern inside the pixel), which no light or vertex estimator "
+                      f"removes; the rest is the estimate of the light")
     record("groundtruth", rows, {
+        "bounds": bounds,
         "note": "efficiency = 1 / (time x mean relative variance of the pixel mean's luminance over object pixels); "
                 "see the script's docstring for every definition",
         "default_estimator": DEFAULT_ESTIMATOR,
