@@ -447,7 +447,8 @@ def test_cli_render_points_matches_the_direct_ground_truth(tmp_path):
     from furprt.reports.metrics import Image, compute
     t = Image(read_exr(j["image"])[0], read_exr(j["variance"])[0], read_exr(j["variance_luminance"])[0][..., 0],
               read_exr(j["coverage"])[0][..., 0])
-    ref = Image(read_exr(gj["mean"])[0], read_exr(gj["variance"])[0])
+    ref = Image(read_exr(gj["mean"])[0], read_exr(gj["variance"])[0], read_exr(gj["variance_luminance"])[0][..., 0],
+                read_exr(gj["coverage"])[0][..., 0])
     res = compute(t, ref, ["z_pass", "rmse"])
     assert res["z_pass"].value >= 0.99 and abs(res["z_pass"].info["mean_z"]) < res["z_pass"].info["mean_z_bound"], res
     assert res["rmse"].at_floor, res["rmse"].display()

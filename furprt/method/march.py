@@ -43,12 +43,10 @@ import numpy as np
 from ..jit import dr, mi
 from ..model.geometry import FIN_TRIANGLES
 from ..model.hair import density_dr
-from ..model.optics import crossing_optical_depth
+from ..model.optics import RAY_EPS, crossing_optical_depth
 
 __all__ = ["march", "march_embree", "fur_hit_attributes", "Crossings", "MarchResult", "RAY_EPS", "fur_cells"]
 
-#: Ray origin offset and the skip distance after a crossing, as a fraction of the shell spacing.
-RAY_EPS = 1e-3
 NONE = 0xFFFFFFFF
 #: Rounds of separate walk and query kernels before the lanes left finish in one combined loop.
 _BULK_ROUNDS = 3
