@@ -25,6 +25,9 @@ class FurBSDF(mi.BSDF):
         self.g = geometry
         self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T) if albedo is not None else None
         self.K = geometry.K if geometry is not None else 1
+        # changing numbers as opaque values: the material's kernels compile once for every scene
+        self.alpha_dr = dr.opaque(mi.Float, geometry.alpha if geometry is not None else 0.0)
+        self.d_dr = dr.opaque(mi.Float, geometry.d if geometry is not None else 1.0)
         self.mesh = None
         null = mi.BSDFFlags.Null | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
         diff = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
@@ -38,10 +41,10 @@ class FurBSDF(mi.BSDF):
         fur = self.mesh.eval_attribute_3("vertex_fur", si, active)
         rho = density_dr(mi.Point3f(skin), fur.x, g.hair)
         cos_abs = dr.abs(dr.dot(si.to_world(si.wi), si.n))
-        return crossing_transmittance(g.alpha, rho, fur.y, cos_abs, g.opacity), fur.x
+        return crossing_transmittance(self.alpha_dr, rho, fur.y, cos_abs, g.opacity), fur.x
 
     def _albedo(self, h):
-        return dr.gather(mi.Color3f, self.albedo, layer_index(h, self.g.d, self.K))
+        return dr.gather(mi.Color3f, self.albedo, layer_index(h, self.d_dr, self.K))
 
     # ---------------------------------------------------------------- interface
     def sample(self, ctx, si, sample1, sample2, active=True):

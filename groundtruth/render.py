@@ -34,7 +34,7 @@ __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", 
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
-_GT_FORMAT = 5
+_GT_FORMAT = 6
 #: Integrators that write a coverage AOV.
 COVERAGE_INTEGRATORS = ("furprt",)
 
@@ -113,7 +113,8 @@ def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integra
                        "passes": min(gt.passes, spp), "res": list(resolution or scene.camera.resolution),
                        "fmt": _GT_FORMAT, "integrator": integrator_dict(scene, mode, integrator, estimator),
                        "furprt_version": VERSION if integrator == "furprt" else None,
-                       "mitsuba": versions().get("mitsuba"), "drjit": versions().get("drjit")}, sort_keys=True)
+                       "furprt": versions().get("furprt"), "mitsuba": versions().get("mitsuba"),
+                       "drjit": versions().get("drjit")}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 

@@ -102,11 +102,13 @@ def _slice(rows):
 
 
 def _floor_marks(ax, xs, rows):
-    """Hollow markers for values at the noise floor (their upper limit is plotted)."""
+    """Hollow markers for values at the noise floor (their upper limit is plotted); one legend entry."""
     fx = [x for x, r in zip(xs, rows) if r.get("direct_rmse_at_floor")]
     fy = [_err(r) for r in rows if r.get("direct_rmse_at_floor")]
     if fx:
-        ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8, label="at noise floor (upper limit)")
+        first = not any(ln.get_label().startswith("at noise floor") for ln in ax.lines)
+        ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8,
+                label="at noise floor (upper limit)" if first else "_nolegend_")
 
 
 def _chart_poly(rows):
@@ -356,7 +358,7 @@ def _speed_section(speed, rows):
     parts = []
     for scene, doc in speed.items():
         pts = "".join(f"<tr><td>{c['spp']}</td><td>{c['time_s']:.3g}</td><td>{c['error']:.4g}"
-                      f"{' (at noise floor)' if c['at_floor'] else ''}</td><td>{c['predicted_error']:.4g}</td></tr>"
+                      f"{' (at noise floor)' if c['at_floor'] else ''}</td><td>{_fmt(c['predicted_error'])}</td></tr>"
                       for c in doc["curve"])
         parts.append(f"<h3>{E(scene)}</h3><p>Path tracer: the reference's own renderer at 1..{doc['curve_top_spp']} "
                      f"spp (a quarter of the reference's {doc['reference_spp']} spp), every point kept; error = RMSE "
@@ -365,7 +367,7 @@ def _speed_section(speed, rows):
                      f"predicts</th></tr>{pts}</table>")
         body = []
         by_key = {r["key"]: r for r in rows}
-        for key, s in doc["rows"].items():
+        for key, s in sorted(doc["rows"].items(), key=lambda kv: -(kv[1]["prt_error"] or 0)):
             r = by_key.get(key)
             if r is None:
                 continue

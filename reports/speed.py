@@ -41,7 +41,9 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
         m = M.object_mask(pt, reference)
         out.append({"spp": spp, "time_s": float(gt.meta["render_time_s"]), "error": mv.best,
                     "error_raw": mv.value, "error_se": mv.se, "at_floor": bool(mv.at_floor),
-                    "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))), "seed": seed0 + i,
+                    # at 1 spp a pixel's variance cannot be estimated from its one sample
+                    "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))) if spp > 1 else None,
+                    "seed": seed0 + i,
                     "reference_noise": float(np.sqrt(np.mean(reference.variance[m])))})
     return out
 

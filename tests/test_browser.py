@@ -23,7 +23,7 @@ def report(tmp_path_factory):
     scene.write_text(src)
     st = Study([str(scene)], out=out, subsets="1,4,7,10,13,16;all", poly_orders="0-3", sh_bands="2",
                samples="16", gt_spp=16, resolution=[16, 16], progress=False)
-    run_study(st, progress=False, budget_resolution=[8, 8])
+    run_study(st, progress=False, budget_resolution=[6, 6])
     run_stability(str(scene), out / "stability", gt_spp=16, resolution=[12, 12], progress=False,
                   only=("alpha", "poly_overfit"))
     return write_report(out, out / "report")

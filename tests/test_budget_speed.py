@@ -50,7 +50,8 @@ def test_path_tracer_curve_stops_at_a_quarter_of_the_reference_and_keeps_every_p
     errs = [p["error"] for p in curve]
     assert errs[0] > errs[-1] and all(p["time_s"] > 0 for p in curve)
     # the path tracer's error is its own noise: what its variance predicts (within sampling error)
-    for p in curve[1:]:
+    assert curve[0]["predicted_error"] is None             # one sample: no variance estimate
+    for p in curve[3:]:                 # from 8 spp on, where a pixel's variance estimate is meaningful
         assert p["error"] == pytest.approx(p["predicted_error"], rel=0.5)
 
 

@@ -114,16 +114,28 @@ def test_bad_envmaps_fail_cleanly(bad_inputs):
 
 
 def test_cli_every_bad_envmap_exits_cleanly(bad_inputs):
-    """`furprt gt --envmap FILE` for every damaged file: exit 2, the file named, no traceback, in seconds."""
+    """`furprt gt --envmap FILE` for every damaged file: exit 2, the file named, no traceback, in seconds.
+
+    One child process runs the CLI's ``main`` on every file in turn (a crash or hang of any file still
+    fails the test through the child's exit code and the timeout), instead of one process per file."""
     files = sorted(p for p in bad_inputs.iterdir() if not p.name.endswith(".rst"))
     assert len(files) > 40
+    code = ("import contextlib, io, json, sys, time\nfrom furprt.cli import main\nres = {}\n"
+            "for f in sys.argv[1:]:\n"
+            "    err = io.StringIO(); t = time.time()\n"
+            "    with contextlib.redirect_stderr(err):\n"
+            "        rc = main(['gt', 'sphere', '--envmap', f, '--spp', '1', '--quiet'])\n"
+            "    res[f] = [rc, err.getvalue(), time.time() - t]\n"
+            "print(json.dumps(res))")
+    r = subprocess.run([sys.executable, "-c", code, *map(str, files)], capture_output=True, text=True, timeout=300,
+                       cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
     for f in files:
-        t = time.time()
-        r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--envmap", str(f), "--spp", "1",
-                            "--quiet"], capture_output=True, text=True, timeout=60, cwd=ROOT)
-        assert r.returncode == 2, (f.name, r.returncode, r.stderr[-500:])
-        assert str(f) in r.stderr and "Traceback" not in r.stderr, (f.name, r.stderr[-500:])
-        assert time.time() - t < 30, f.name
+        rc, err, dt = res[str(f)]
+        assert rc == 2, (f.name, rc, err[-500:])
+        assert str(f) in err and "Traceback" not in err, (f.name, err[-500:])
+        assert dt < 30, f.name
 
 
 # ----------------------------------------------------------------- the furprt integrator

@@ -54,8 +54,11 @@ class ViewSet:
                       for i in range(self.groups)]
         v0 = self.views[0]
         self.W, self.H, self.S = v0.W, v0.H, v0.S
-        #: seconds to build one view (camera rays and their march through the fur)
-        self.march_s = float(np.median([v.build_time_s for v in self.views]))
+        times = [v.build_time_s for v in self.views]
+        #: seconds to build one view (camera rays and their march through the fur): warm (kernels
+        #: compiled by the first view), and the first view's own time (cold when first in the process)
+        self.march_s = float(np.median(times[1:] if len(times) > 1 else times))
+        self.march_first_s = float(times[0])
         self.coverage = np.mean([_coverage(v) for v in self.views], axis=0)
 
     def bake(self, layers=None, *, record_transfer_fn=None, **kw) -> "BakedSet":

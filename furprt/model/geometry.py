@@ -110,6 +110,8 @@ def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
     heights = np.arange(K) * d
     g = FurGeometry(base=base, K=K, H=H, d=d, d_fin=f.fin_thickness or d, fins=f.fins, heights=heights,
                     hair=HairParams.from_scene(scene), alpha=f.alpha, opacity=f.opacity)
+    from .hair import jit_params
+    jit_params(g.hair)          # the pattern's opaque numbers, made here, outside any symbolic loop
     nV = base.n_vertices
     P, N, S, A, L, B, T = [], [], [], [], [], [], []
     off = 0

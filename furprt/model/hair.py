@@ -66,32 +66,54 @@ class HairParams:
 
 # ------------------------------------------------------------------ Dr.Jit version
 
+_JIT: dict = {}
+
+
+def jit_params(hp: HairParams) -> dict:
+    """The pattern's numbers as opaque Dr.Jit values (one set per HairParams), so that every kernel
+    reading the hair pattern compiles once whatever the scene's fur. Call it outside symbolic loops
+    first (``build_geometry`` does)."""
+    if hp not in _JIT:
+        from ..jit import dr, mi
+        f = lambda x: dr.opaque(mi.Float, float(x))
+        _JIT[hp] = {"inv_c": f(1.0 / hp.cell), "cell": f(hp.cell), "margin": f(hp.margin),
+                    "one_m2": f(1 - 2 * hp.margin), "length": f(hp.length), "jitter": f(hp.length_jitter),
+                    "radius": f(hp.radius), "taper": f(hp.taper), "edge_r": f(EDGE * hp.radius),
+                    "coverage": f(hp.coverage),
+                    "seed_key": dr.opaque(mi.UInt32, (hp.seed * _GOLD) & 0xFFFFFFFF)}
+    return _JIT[hp]
+
+
 def density_dr(p, h, hp: HairParams):
     """rho at skin point ``p`` (mi.Point3f / Vector3f) and height ``h`` (mi.Float); in [0, 1]."""
     from ..jit import dr, mi
     Float, UInt32, Int32 = mi.Float, mi.UInt32, mi.Int32
+    j = jit_params(hp)
     if hp.pattern == "uniform":
-        return dr.select(h <= hp.length, Float(hp.coverage), Float(0.0))
-    inv_c = 1.0 / hp.cell
-    R = (_R * inv_c).tolist()
-    qx = R[0][0] * p[0] + R[0][1] * p[1] + R[0][2] * p[2] + float(_SHIFT[0])
-    qy = R[1][0] * p[0] + R[1][1] * p[1] + R[1][2] * p[2] + float(_SHIFT[1])
-    qz = R[2][0] * p[0] + R[2][1] * p[1] + R[2][2] * p[2] + float(_SHIFT[2])
+        return dr.select(h <= j["length"], Float(j["coverage"]), Float(0.0))
+    R = _R.tolist()
+    inv_c = j["inv_c"]
+    # lattice coordinates: rotated skin point in cell units
+    qx = (R[0][0] * p[0] + R[0][1] * p[1] + R[0][2] * p[2]) * inv_c + float(_SHIFT[0])
+    qy = (R[1][0] * p[0] + R[1][1] * p[1] + R[1][2] * p[2]) * inv_c + float(_SHIFT[1])
+    qz = (R[2][0] * p[0] + R[2][1] * p[1] + R[2][2] * p[2]) * inv_c + float(_SHIFT[2])
     fx, fy, fz = dr.floor(qx), dr.floor(qy), dr.floor(qz)
     cx = UInt32(Int32(fx) + _OFFSET)
     cy = UInt32(Int32(fy) + _OFFSET)
     cz = UInt32(Int32(fz) + _OFFSET)
-    key = (UInt32(hp.seed) * UInt32(_GOLD)) ^ (cx * UInt32(0x85EBCA6B)) ^ (cy * UInt32(0xC2B2AE35)) ^ (cz * UInt32(0x27D4EB2F))
+    # the cell's hair: a random axis point (kept off the walls) and a random length
+    key = j["seed_key"] ^ (cx * UInt32(0x85EBCA6B)) ^ (cy * UInt32(0xC2B2AE35)) ^ (cz * UInt32(0x27D4EB2F))
     key = mix32_dr(key)
     u = [unit_float_dr(mix32_dr(key + UInt32((i + 1) * _GOLD & 0xFFFFFFFF))) for i in range(4)]
-    m = hp.margin
-    dx = (qx - fx) - (m + (1 - 2 * m) * u[0])
-    dy = (qy - fy) - (m + (1 - 2 * m) * u[1])
-    dz = (qz - fz) - (m + (1 - 2 * m) * u[2])
-    dist = dr.sqrt(dx * dx + dy * dy + dz * dz) * hp.cell
-    length = hp.length * (1.0 - hp.length_jitter * u[3])
-    r = hp.radius * (1.0 - hp.taper * h / length)
-    rho = dr.clip((r - dist) / (EDGE * hp.radius) + 0.5, 0.0, 1.0)
+    m, k = j["margin"], j["one_m2"]
+    dx = (qx - fx) - (m + k * u[0])
+    dy = (qy - fy) - (m + k * u[1])
+    dz = (qz - fz) - (m + k * u[2])
+    dist = dr.sqrt(dx * dx + dy * dy + dz * dz) * j["cell"]
+    length = j["length"] * (1.0 - j["jitter"] * u[3])
+    # tapered radius at height h, soft edge of EDGE * r0
+    r = j["radius"] * (1.0 - j["taper"] * h / length)
+    rho = dr.clip((r - dist) / j["edge_r"] + 0.5, 0.0, 1.0)
     return dr.select((h <= length) & (r > 0), rho, Float(0.0))
 
 

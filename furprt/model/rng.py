@@ -51,6 +51,8 @@ def unit_float_np(x: np.ndarray) -> np.ndarray:
 
 
 def seed_key_dr(index, seed: int):
-    """Key of element ``index`` (``mi.UInt32``) under ``seed``: mix32(index * GOLD ^ seed * 0x85EBCA6B)."""
-    from ..jit import mi
-    return mix32_dr(index * mi.UInt32(GOLD) ^ mi.UInt32(seed * 0x85EBCA6B & 0xFFFFFFFF))
+    """Key of element ``index`` (``mi.UInt32``) under ``seed``: mix32(index * GOLD ^ seed * 0x85EBCA6B).
+
+    The seed enters as an opaque value, so kernels compile once for every seed."""
+    from ..jit import dr, mi
+    return mix32_dr(index * mi.UInt32(GOLD) ^ dr.opaque(mi.UInt32, seed * 0x85EBCA6B & 0xFFFFFFFF))
