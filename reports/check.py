@@ -16,9 +16,12 @@ Every metric is the noise-corrected value over the object's pixels (both images'
 removed, :mod:`furprt.reports.metrics`). A baseline (``furprt check --update-baseline``)
 stores each check's values with their standard errors and provenance (commit, versions,
 scene hash, seeds, spp). The bound of a squared-error metric (rmse is bounded as MSE, relmse
-as itself) is baseline + max(margin x baseline, 3 sqrt(2) SE): the margin can never be set
-below what noise explains at 3 sigma (two independent renders of the same size, each with
-the baseline's standard error); the margin used is shown. A bound in ``bounds`` is absolute:
+as itself) is baseline + max(margin x baseline, 3 sqrt(2) max(SE, seed SD)): the margin can
+never be set below what noise explains at 3 sigma (two independent renders of the same size,
+each with the baseline's standard error, or each with the spread of the metric over the
+baseline's seeds: ``--update-baseline`` reruns every check with ``--baseline-seeds`` seed
+offsets, and that spread includes the method's own sampling of the transfer, which the
+images' variances do not hold); the margin used is shown. A bound in ``bounds`` is absolute:
 an upper bound, or a lower bound for metrics where larger is better (psnr, ssim, z_pass).
 A check whose scene needs data that is not present is skipped, with the reason.
 """
@@ -122,18 +125,36 @@ def load_baseline(path) -> dict:
     return doc["checks"]
 
 
-def write_baseline(path, results: list[dict], previous: dict | None = None) -> Path:
-    """Store the measured values of ``results`` as the new baseline (with provenance)."""
+def write_baseline(path, results: list[dict], previous: dict | None = None, replicas: list[list[dict]] = ()) -> Path:
+    """Store the measured values of ``results`` as the new baseline (with provenance).
+
+    ``replicas``: the same checks run with other seed offsets (``run_checks(seed=k)``). Their
+    spread is every source of run-to-run noise at once (the ground truth's, the relit image's
+    and the method's own sampling of the transfer, which a fixed seed freezes into one image but
+    a new seed redraws); it is stored per metric (``seed_sd``, in the bound's space) and the bound
+    is then never inside it.
+    """
     from furprt.io import atomic_write_json
     from furprt.provenance import git_commit, machine, versions
     checks = dict(previous or {})
     for r in results:
         if r["status"] == "skipped":
             continue
-        checks[r["check"]] = {"values": r["measured"], "provenance": dict(r["meta"], commit=git_commit(),
-                                                                             versions=versions(),
-                                                                             machine=machine()["cpu"],
-                                                                             date=time.strftime("%Y-%m-%d %H:%M:%S"))}
+        values = {k: dict(v) for k, v in r["measured"].items()}
+        reps = [x for rep in replicas for x in rep if x["check"] == r["check"] and x["status"] != "skipped"]
+        for key, mv in values.items():
+            name = key.split("_", 1)[1]
+            if name not in CORRECTED or name == "psnr":
+                continue
+            sq = [_sq_value(mv, name)] + [_sq_value(x["measured"][key], name) for x in reps if key in x["measured"]]
+            if len(sq) >= 3:
+                import statistics
+                mv["seed_values"] = sq
+                mv["seed_sd"] = float(statistics.stdev(sq))
+        checks[r["check"]] = {"values": values, "provenance": dict(r["meta"], commit=git_commit(),
+                                                                 versions=versions(), machine=machine()["cpu"],
+                                                                 seeds=1 + len(reps),
+                                                                 date=time.strftime("%Y-%m-%d %H:%M:%S"))}
     return atomic_write_json(path, {"format": 1, "checks": checks})
 
 
@@ -158,7 +179,8 @@ def _bound_row(key, mv_now: dict, base: dict | None, margin: float) -> dict:
         return row
     b, bse = base["corrected"], base["se_sq"]
     b_sq = _sq_value(base, name)
-    noise = NOISE_SIGMAS * math.sqrt(2.0) * bse
+    seed_sd = base.get("seed_sd") or 0.0
+    noise = NOISE_SIGMAS * math.sqrt(2.0) * max(bse, seed_sd)
     extra = max(margin * max(b_sq, 0.0), noise)
     bound_sq = max(b_sq, 0.0) + extra
     bound = math.sqrt(bound_sq) if name == "rmse" else bound_sq
@@ -167,7 +189,9 @@ def _bound_row(key, mv_now: dict, base: dict | None, margin: float) -> dict:
     used = extra / b_sq if b_sq > 0 else float("inf")
     row.update(bound=bound, baseline=b, margin=bound - val, ok=bool(ok), margin_used=used,
                margin_asked=margin, noise_margin=(noise / b_sq if b_sq > 0 else float("inf")),
-               note=(f"bound = baseline + max({margin:.0%} of baseline, {NOISE_SIGMAS:g} sigma of noise)"
+               seed_sd=seed_sd or None,
+               note=(f"bound = baseline + max({margin:.0%} of baseline, {NOISE_SIGMAS:g} sigma of noise"
+                     + (", noise from the spread over seeds" if seed_sd > bse else "") + ")"
                      + (" (noise-limited)" if noise > margin * max(b_sq, 0.0) else "")))
     return row
 
@@ -177,9 +201,14 @@ def _abs_row(key, mv_now: dict, bound: float) -> dict:
     v = mv_now["best"]
     hib = name in HIGHER_IS_BETTER
     ok = v >= bound if hib else v <= bound
+    note = "lower bound" if hib else "upper bound"
+    fl, fse = mv_now.get("noise_floor"), mv_now.get("floor_se")
+    if hib and fl is not None and fse is not None and math.isfinite(fl) and bound > fl - 3 * fse:
+        # noise alone reads `fl` +- `fse`: a bound above fl - 3 SE fails on noise (often, above fl)
+        note += f"; inside the noise (floor {fl:.4g} +- {fse:.2g}): can fail on noise alone"
     return {"metric": key, "value": v, "display": mv_now["display"], "bound": bound, "baseline": None,
             "margin": (v - bound) if hib else (bound - v), "ok": bool(ok), "noise_floor": mv_now["noise_floor"],
-            "kind": "absolute", "note": "lower bound" if hib else "upper bound"}
+            "kind": "absolute", "note": note}
 
 
 def _measured(row, key) -> dict:
@@ -191,7 +220,7 @@ def _measured(row, key) -> dict:
     best = corr if corr is not None else row[key]
     return {"value": row[key], "corrected": best, "se": se, "se_sq": se_sq, "best": best,
             "mse_corrected": row.get(f"{key}_mse_corrected"),
-            "noise_floor": row.get(f"{key}_floor"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
+            "noise_floor": row.get(f"{key}_floor"), "floor_se": row.get(f"{key}_floor_se"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
             "at_floor": bool(row.get(f"{key}_at_floor", False))}
 
 

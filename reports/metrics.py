@@ -31,8 +31,11 @@ Conventions: images are linear RGB (H, W, 3); variances are those of the pixel m
 * ``delta_e_2000``: colour-science CIE 2000 on CIELAB from linear sRGB (D65), after a common
   exposure mapping the reference's 99th-percentile object luminance to Y = 1.
 * ``z_pass``: fraction of object pixels whose luminance z = (Y_x - Y_r) / sqrt(vY_x + vY_r)
-  is below 3 in magnitude (0.9973 is what noise alone reads); ``info`` has the mean z and its
-  bound 4 / sqrt(n).
+  is below 3 in magnitude. Its noise floor is what noise alone reads: 0.9973 when both
+  variances are exact; with estimated variances z is Student-t with the Welch-Satterthwaite
+  degrees of freedom of each pixel (e.g. 0.94 for a method variance from 4 groups), and the
+  floor is the mean of P(|t| < 3) over the object's pixels. ``info`` has the mean z, its bound
+  4 / sqrt(n), the standard error of the pass fraction and the median degrees of freedom.
 """
 from __future__ import annotations
 
@@ -44,7 +47,7 @@ import numpy as np
 from furprt.imaging import LUMINANCE, luminance
 
 __all__ = ["Image", "MetricValue", "METRICS", "compute", "metric", "object_mask", "z_map", "flip_map",
-           "Z_THRESHOLD", "HIGHER_IS_BETTER", "CORRECTED", "DETECT_SIGMAS"]
+           "Z_THRESHOLD", "z_pass_floor", "HIGHER_IS_BETTER", "CORRECTED", "DETECT_SIGMAS"]
 
 Z_THRESHOLD = 3.0
 #: A corrected value below DETECT_SIGMAS standard errors is "at the noise floor".
@@ -64,11 +67,16 @@ class Image:
     var_lum : (H, W) variance of the pixel mean's luminance (channel covariance included), or
         None (then sum_c w_c^2 var_c is used, which ignores the covariance).
     coverage : (H, W) fraction of the pixel's samples that hit the object, or None.
+    dof : degrees of freedom of the variance estimate (``groups - 1`` for the method's
+        independent view groups, ``spp - 1`` for the ground truth); inf when it is known exactly.
+        With few degrees of freedom z is Student-t distributed, and ``z_pass``'s noise floor
+        says so.
     """
     mean: np.ndarray
     var: np.ndarray | None = None
     var_lum: np.ndarray | None = None
     coverage: np.ndarray | None = None
+    dof: float = math.inf
 
     def __post_init__(self):
         self.mean = np.asarray(self.mean, np.float64)
@@ -303,14 +311,35 @@ def _m_delta_e(c):
     return MetricValue("delta_e_2000", val, floor)
 
 
+def z_pass_floor(vx, vr, dof_x=math.inf, dof_r=math.inf, threshold: float = Z_THRESHOLD):
+    """Per-pixel probability that noise alone gives |z| < ``threshold``, when z's denominator uses
+    the variance estimates ``vx``, ``vr`` (luminance) of ``dof_x``, ``dof_r`` degrees of freedom
+    (Welch-Satterthwaite; a pixel with no variance at all counts as 1)."""
+    from scipy.stats import t as student_t
+    vx, vr = np.asarray(vx, np.float64), np.asarray(vr, np.float64)
+    v = vx + vr
+    den = np.zeros_like(v)
+    for a, d in ((vx, dof_x), (vr, dof_r)):
+        if math.isfinite(d):
+            den = den + a * a / max(float(d), 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = np.where(den > 0, v * v / den, np.inf)
+    p = np.where(np.isfinite(nu), 2.0 * student_t.cdf(threshold, np.where(np.isfinite(nu), nu, 1.0)) - 1.0,
+                 math.erf(threshold / math.sqrt(2)))
+    return np.where(v > 0, p, 1.0), nu
+
+
 def _m_z_pass(c):
     z = c["z"]
     n = z.size
-    mv = MetricValue("z_pass", float(np.mean(np.abs(z) < Z_THRESHOLD)) if n else float("nan"),
-                     math.erf(Z_THRESHOLD / math.sqrt(2)))
+    p, nu = c["z_floor"]
+    floor = float(np.mean(p)) if n else math.erf(Z_THRESHOLD / math.sqrt(2))
+    mv = MetricValue("z_pass", float(np.mean(np.abs(z) < Z_THRESHOLD)) if n else float("nan"), floor)
     mv.info.update({"mean_z": float(np.mean(z)) if n else float("nan"),
                     "mean_z_bound": 4.0 / math.sqrt(n) if n else float("nan"),
-                    "z_std": float(np.std(z)) if n else float("nan")})
+                    "z_std": float(np.std(z)) if n else float("nan"),
+                    "floor_se": float(np.sqrt(np.sum(p * (1 - p)))) / n if n else float("nan"),
+                    "median_dof": float(np.median(nu)) if n else float("nan")})
     return mv
 
 
@@ -379,6 +408,9 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     v_all = x.variance + r.variance
     ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],
            "d2": (x.mean[m] - r.mean[m]) ** 2, "peak": _peak(r.mean[m]), "z": z_map(x, r)[m]}
+    if "z_pass" in names:
+        p, nu = z_pass_floor(x.variance_lum[m], r.variance_lum[m], x.dof, r.dof)
+        ctx["z_floor"] = (p, nu)
     if any(n in names for n in ("ssim", "flip", "delta_e_2000")):
         rng = np.random.default_rng(seed)
         ctx["noisy"] = [r.mean + rng.normal(size=r.mean.shape) * np.sqrt(v_all) for _ in range(_NOISE_DRAWS)]

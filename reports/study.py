@@ -88,7 +88,7 @@ class SceneState:
             gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
             self.gt[m] = gt
             self.gt_images[m] = M.Image(gt.mean, gt.variance, getattr(gt, "variance_lum", None),
-                                        getattr(gt, "coverage", None))
+                                        getattr(gt, "coverage", None), dof=max(int(gt.spp) - 1, 1))
         g0 = self.gt[study.modes[0]]
         self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
                                       g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
@@ -167,7 +167,7 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
     info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,
                 relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3, groups=views.groups,
                 pixel_samples_total=views.groups * views.S)
-    return M.Image(mean, var, var_lum, views.coverage), info
+    return M.Image(mean, var, var_lum, views.coverage, dof=max(views.groups - 1, 1)), info
 
 
 def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
@@ -181,7 +181,7 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
     row["negative_pixels"] = int(np.sum(np.any(x < 0, -1)))
     row["nonfinite_pixels"] = int(np.sum(~np.all(np.isfinite(x), -1)))
     row["min_value"] = float(np.nanmin(x)) if np.isfinite(x).any() else float("nan")
-    safe = M.Image(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage)
+    safe = M.Image(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage, img.dof)
     for mode in modes:
         ref = state.gt_images[mode]
         mask = M.object_mask(safe, ref)

@@ -143,3 +143,28 @@ def test_tune_warns_when_a_bound_is_below_the_noise_floor(tmp_path):
     assert need > 8 * 100
     r = subprocess.run(args + ["--max", "rmse=1.0"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0 and json.loads(r.stdout)["warnings"] == []
+
+
+def _result(check, mse, se_sq=1e-8):
+    mv = {"value": mse ** 0.5, "corrected": mse ** 0.5, "se": None, "se_sq": se_sq, "best": mse ** 0.5,
+          "mse_corrected": mse, "noise_floor": 0.0, "display": "x", "at_floor": False}
+    return {"check": check, "status": "ok", "measured": {"direct_rmse": mv}, "meta": {}, "rows": []}
+
+
+def test_baseline_stores_the_spread_over_seeds_and_the_bound_stays_outside_it(tmp_path):
+    """The method's own sampling (redrawn by a new seed, frozen by a fixed one) is in no image
+    variance; the spread over the baseline's seeds is, and a bound never sits inside it."""
+    path = tmp_path / "b.json"
+    mses = [1.0e-5, 1.3e-5, 0.8e-5, 1.2e-5]
+    C.write_baseline(path, [_result("c", mses[0])], replicas=[[_result("c", m)] for m in mses[1:]])
+    doc = json.loads(path.read_text())["checks"]["c"]
+    base = doc["values"]["direct_rmse"]
+    assert doc["provenance"]["seeds"] == 4 and base["seed_values"] == mses
+    assert base["seed_sd"] == pytest.approx(np.std(mses, ddof=1))
+    row = C._bound_row("direct_rmse", _result("c", 1.0e-5)["measured"]["direct_rmse"], base, 0.10)
+    assert row["bound"] ** 2 == pytest.approx(1e-5 + C.NOISE_SIGMAS * 2 ** 0.5 * np.std(mses, ddof=1))
+    assert "spread over seeds" in row["note"] and "noise-limited" in row["note"]
+    # a replica inside the spread passes; without the spread (SE only) the same value would fail
+    assert C._bound_row("direct_rmse", _result("c", 1.3e-5)["measured"]["direct_rmse"], base, 0.10)["ok"]
+    no_spread = {k: v for k, v in base.items() if k not in ("seed_sd", "seed_values")}
+    assert not C._bound_row("direct_rmse", _result("c", 1.3e-5)["measured"]["direct_rmse"], no_spread, 0.10)["ok"]

@@ -1,6 +1,9 @@
 """Every number means what its label says: masks, both noises, standard errors, noise floors, FLIP."""
+import math
+
 import numpy as np
 import pytest
+from scipy.stats import t as student_t
 
 from conftest import small
 from furprt.errors import ParameterError
@@ -121,3 +124,21 @@ def test_masked_error_holds_when_the_camera_moves_back(tmp_path):
     se = np.hypot(near["direct_rmse_se"], far["direct_rmse_se"])
     assert abs(e_n - e_f) < 4 * se, (e_n, e_f, se)
     assert far["direct_rmse_frame_corrected"] < 0.7 * near["direct_rmse_frame_corrected"]
+
+
+def test_z_pass_floor_follows_the_variance_estimates_degrees_of_freedom():
+    """A method variance from 4 groups (3 dof) makes z Student-t: noise alone passes ~0.94, not
+    0.997, and the floor says so; with the variance known exactly the floor is 0.9973."""
+    rng = np.random.default_rng(3)
+    H = W = 120
+    g = rng.normal(1.0, 0.1, (4, H, W, 1)) * np.ones(3)          # 4 independent group means
+    mean = g.mean(0)
+    var = g.var(0, ddof=1) / 4
+    ref = M.Image(np.ones((H, W, 3)), np.full((H, W, 3), 1e-12), dof=math.inf)
+    est = M.compute(M.Image(mean, var, var[..., 0], dof=3), ref, ["z_pass"])["z_pass"]
+    assert abs(est.noise_floor - (2 * student_t.cdf(3, 3) - 1)) < 1e-3
+    assert abs(est.value - est.noise_floor) < 4 * est.info["floor_se"], est
+    assert est.value < 0.97                                     # the normal floor would call this a failure
+    exact = M.compute(M.Image(mean, np.full((H, W, 3), 0.01 / 4), np.full((H, W), 0.01 / 4)), ref, ["z_pass"])["z_pass"]
+    assert abs(exact.noise_floor - math.erf(3 / math.sqrt(2))) < 1e-6
+    assert abs(exact.value - exact.noise_floor) < 4 * exact.info["floor_se"] + 1e-3

@@ -41,7 +41,12 @@ def cmd_check(args):
     results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None)
     written = {}
     if args.update_baseline:
-        written["baseline"] = str(write_baseline(bl, results, load_baseline(bl)))
+        if args.baseline_seeds < 1:
+            from ..errors import ParameterError
+            raise ParameterError(f"--baseline-seeds {args.baseline_seeds}: expected at least 1")
+        replicas = [run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed + k, only=args.only or None)
+                    for k in range(1, args.baseline_seeds)]
+        written["baseline"] = str(write_baseline(bl, results, load_baseline(bl), replicas))
         # with the new baseline every baseline bound is re-evaluated against it
         results = run_checks(th, baseline=bl, progress=False, seed=args.seed, only=args.only or None) \
             if args.verify else results
@@ -79,6 +84,9 @@ def add_commands(sub):
     a.add_argument("--update-baseline", action="store_true",
                    help="store the measured values as the new baseline (with provenance) and exit 0")
     a.add_argument("--verify", action="store_true", help="with --update-baseline: check again against it")
+    a.add_argument("--baseline-seeds", type=int, default=5, metavar="N",
+                   help="with --update-baseline: run every check with N seed offsets and store the metrics' "
+                        "spread, so that no bound sits inside the run-to-run noise (default 5)")
     a.add_argument("--out", metavar="DIR", help="write the failing checks' images here (EXR and PNG)")
     a.add_argument("--junit", metavar="FILE", help="write JUnit XML")
     a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
