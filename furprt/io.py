@@ -74,22 +74,29 @@ def _tmp_for(path: Path):
     return fd, tmp
 
 
-def _atomic(path, write) -> Path:
-    """Write ``path`` atomically: ``write(fh)`` fills a temporary file beside it, which is fsynced and
+def _replace_from_tmp(path: Path, fill) -> Path:
+    """``fill(fd, tmp)`` writes a temporary file beside ``path`` (and closes ``fd``), which is then
     renamed over ``path``; on any error the temporary file is removed and ``path`` is untouched."""
-    path = Path(path)
     fd, tmp = _tmp_for(path)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
+        fill(fd, tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def _atomic(path, write) -> Path:
+    """Write ``path`` atomically: ``write(fh)`` fills a temporary file beside it, which is fsynced and
+    renamed over ``path``; on any error the temporary file is removed and ``path`` is untouched."""
+    def fill(fd, tmp):
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return _replace_from_tmp(Path(path), fill)
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
@@ -233,14 +240,8 @@ def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (metadata or {}).items():
         header[f"furprt.{k}"] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
-    fd, tmp = _tmp_for(path)
-    os.close(fd)
-    try:
+    def fill(fd, tmp):
+        os.close(fd)
         with OpenEXR.File(header, chans) as f:
             f.write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return _replace_from_tmp(path, fill)

@@ -8,7 +8,12 @@ from pathlib import Path
 # repository, when it is there).
 ROOT = Path(__file__).resolve().parent.parent
 _SHARED = (ROOT / ".." / "shared" / "data").resolve()
-os.environ.setdefault("FURPRT_CACHE", tempfile.mkdtemp(prefix="furprt-test-cache-"))
+if "FURPRT_CACHE" not in os.environ:
+    _OWN_CACHE = tempfile.mkdtemp(prefix="furprt-test-cache-")
+    os.environ["FURPRT_CACHE"] = _OWN_CACHE
+    import atexit
+    import shutil
+    atexit.register(shutil.rmtree, _OWN_CACHE, True)      # the suite leaves nothing behind in /tmp
 if _SHARED.is_dir():
     os.environ.setdefault("FURPRT_DATA", str(_SHARED))
 os.environ.setdefault("FURPRT_OFFLINE", "1")

@@ -60,7 +60,7 @@ def cmd_keys(args):
         lines = ["| key | default | read by | meaning |", "|---|---|---|---|"]
         for r in rows:
             d = "" if r["default"] is None else f"`{r['default']}`"
-            lines.append(f"| `{r['key']}` | {d} | {', '.join(r['read_by']) or '(none)'} | {r['doc']} |")
+            lines.append(f"| `{r['key']}` | {d} | {', '.join(r['read_by']) or '(none)'} | {r['doc'].replace('|', chr(92) + '|')} |")
         text = "\n".join(lines)
     else:
         text = "\n".join(f"{r['key']:26s} {str(r['default']):22.22s} {', '.join(r['read_by']) or '(none)':48s} {r['doc']}"

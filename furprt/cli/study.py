@@ -212,7 +212,12 @@ def cmd_demo(args):
                   resolution=[max(24, W // 4)] * 2, progress=not args.quiet)
     p = write_report(out, out / "report")
     dt = time.perf_counter() - t0
-    emit(args, {"report": str(p), "time_s": dt, "results": str(out / "results.csv")},
+    from ..io import atomic_write_json
+    from ..provenance import git_commit, machine, versions
+    atomic_write_json(out / "run.json", {"command": "furprt demo", "scene": args.scene, "time_s": dt,
+                                         "commit": git_commit(), "versions": versions(), "machine": machine(),
+                                         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())})
+    emit(args, {"report": str(p), "time_s": dt, "results": str(out / "results.csv"), "run": str(out / "run.json")},
          f"demo finished in {dt:.0f} s\n  report: {p}\n  open file://{p.resolve()}")
 
 

@@ -1,0 +1,258 @@
+"""Write the README's figures from the recorded results, never by hand.
+
+Reads ``benchmarks/results/groundtruth.json`` and ``prt.json`` (the benchmark scripts),
+``out/paper/<scene>/`` (``studies/paper.py``) and ``out/demo/run.json`` (``furprt demo --json``),
+and replaces every block of the README between ``<!-- figures:NAME -->`` and
+``<!-- /figures:NAME -->`` with a table made from them; a block whose source is missing is
+left as it is and reported.
+
+    python studies/readme_figures.py [--readme README.md] [--paper out/paper] [--check]
+
+``--check`` writes nothing and exits 1 when a block differs from what the results give.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _f(x, nd=3):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return "-"
+    if not math.isfinite(x):
+        return "-"
+    return f"{x:.{nd}g}"
+
+
+def _prov(doc):
+    return (f"_{doc.get('command', '?')} — commit {doc.get('commit', '?')}, {doc.get('date', '?')}, "
+            f"{doc.get('machine', '?')}; load average {doc.get('load_average_at_start') or doc.get('load_before')}_")
+
+
+def gt_block(res: Path):
+    p = res / "groundtruth.json"
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    rows = d["rows"]
+    out = ["| scene | mode | volpath M samples/s | furprt estimator | furprt M samples/s | "
+           "relative variance per sample (volpath / furprt) | efficiency vs volpath |", "|---|---|---|---|---|---|---|"]
+    default = d.get("default_estimator", {})
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        for mode in ("direct", "full"):
+            vp = [r for r in rows if r["scene"] == scene and r["mode"] == mode and r["integrator"] == "volpath"]
+            fp = [r for r in rows if r["scene"] == scene and r["mode"] == mode and r["integrator"] == "furprt"
+                  and r["estimator"] == default.get(mode)]
+            if not vp or not fp:
+                continue
+            v, f = vp[0], fp[0]
+            out.append(f"| {scene} | {mode} | {_f(v['Msamples_per_s'])} | {f['estimator']} | {_f(f['Msamples_per_s'])} | "
+                       f"{_f(v['relvar_1spp'])} / {_f(f['relvar_1spp'])} | **{_f(f['eff_vs_volpath'])}x** |")
+    out.append("")
+    out.append("Every estimator tried, with its cost per sample and variance (what bounds it):")
+    out.append("")
+    out += [f"* {b}" for b in d.get("bounds", [])]
+    out.append("")
+    out.append(_prov(d) + f" — {d.get('rows', [{}])[0].get('res', '?')}, {rows[0].get('spp')} spp. "
+               "Full table: `benchmarks/results/groundtruth.md`.")
+    return "\n".join(out)
+
+
+def prt_block(res: Path):
+    p = res / "prt.json"
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    out = ["| case | tau | layers | samples | warm s | cold s | paper | queries (M) | warm / ray bound | bytes |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        paper = "-" if not math.isfinite(float(r.get("paper_s") or float("nan"))) else f"{_f(r['paper_s'])} s"
+        out.append(f"| {r['scene']} ({r['vertices']} v) | {r['tau']} | {r['layers']}"
+                   f"{'' if r['poly_order'] < 0 else ' + order ' + str(r['poly_order'])} | {r['samples']} | "
+                   f"**{_f(r['warm_s'])}** | {_f(r['cold_s'])} | {paper} | {_f(r['queries'] / 1e6)} | "
+                   f"{_f(r['warm/bound'])} | {r['bytes']} |")
+    out.append("")
+    out.append("| view (512x512, 16 layers + fins) | new view: march + bake, warm s | cold s | "
+               "fixed-view frame, median ms | max ms | truncated rays |")
+    out.append("|---|---|---|---|---|---|")
+    for v in d.get("relight", []):
+        out.append(f"| {v['scene']} | **{_f(v['view_plus_bake_s'])}** ({_f(v['view_setup_s'])} + {_f(v['bake_s'])}) | "
+                   f"{_f(v['view_setup_cold_s'])} | **{_f(v['frame_warm_ms_median'])}** | {_f(v['frame_warm_ms_max'])} | "
+                   f"{v['truncated']} |")
+    out.append("")
+    out.append(f"Ray bound = the case's queries at the `ray_test` throughput measured in the same run "
+               f"({_f(d['ray_test_throughput_rays_per_s'] / 1e6)} M rays/s).")
+    out.append("")
+    out.append(_prov(d) + ". Full table: `benchmarks/results/prt.md`.")
+    return "\n".join(out)
+
+
+def _rows(folder: Path):
+    p = folder / "results.csv"
+    if not p.is_file():
+        return []
+    with p.open() as fh:
+        return [r for r in csv.DictReader(fh) if r.get("status") == "ok"]
+
+
+def paper_block(paper: Path):
+    scenes = [s for s in ("plane-121", "bunny-1000") if _rows(paper / s)]
+    if not scenes:
+        return None
+    out = ["Noise-corrected RMSE of linear radiance over the object's pixels against the `direct` ground "
+           "truth (single scattering, the method's own model), its standard error, and the noise floor "
+           "(the RMSE that both images' noise alone would read); \"at floor\" = within 2 standard errors "
+           "of zero (then the upper bound is shown). Last column: the same configuration against the "
+           "`full` ground truth (all bounces).", "",
+           "| scene, tau | subset | order 0 | order 1 | order 2 | order 3 | order 6 | no polynomial | "
+           "order 3 vs `full` | noise floor | pixels | GT spp |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in scenes:
+        rows = _rows(paper / s)
+        for tau in ("planar", "traced"):
+            for sub in ("1,4,7,10,13,16", "all"):
+                sel = {int(r["poly_order"]): r for r in rows if r["tau"] == tau and r["subset"] == sub}
+                if not sel:
+                    continue
+
+                def cell(o, mode="direct"):
+                    r = sel.get(o)
+                    if r is None:
+                        return "refused" if o == 6 and sub != "all" else "-"
+                    return r[f"{mode}_rmse_display"]
+                any_r = next(iter(sel.values()))
+                out.append(f"| {s}, {tau} | {sub} | {cell(0)} | {cell(1)} | {cell(2)} | {cell(3)} | {cell(6)} | "
+                           f"{cell(-1)} | {cell(3, 'full')} | {_f(any_r['direct_rmse_floor'])} | "
+                           f"{any_r['direct_rmse_pixels']} of {any_r['frame_pixels']} | {any_r['gt_spp']} |")
+    out.append("")
+    for s in scenes:
+        rows = _rows(paper / s)
+        r0 = next((r for r in rows if r["tau"] == "planar" and r["subset"] == "1,4,7,10,13,16"
+                   and r["poly_order"] == "3"), None)
+        ra = next((r for r in rows if r["tau"] == "planar" and r["subset"] == "all" and r["poly_order"] == "-1"), None)
+        if r0 and ra:
+            out.append(f"* {s} ({r0['resolution']}): paper configuration {int(float(r0['bytes'])) // 1024} KB, "
+                       f"precompute {_f(r0['precompute_s'])} s; all layers without compression "
+                       f"{int(float(ra['bytes'])) // 1024} KB, {_f(ra['precompute_s'])} s (planar tau).")
+    for s in scenes:
+        b = paper / s / "budget.json"
+        if b.is_file():
+            out.append("")
+            out.append(budget_block(s, json.loads(b.read_text())))
+    for s in scenes:
+        sp = paper / s / "speed.json"
+        if sp.is_file():
+            out.append("")
+            out.append(speed_block(s, json.loads(sp.read_text()), rows=_rows(paper / s)))
+    st = paper / scenes[0] / "study.json"
+    if st.is_file():
+        j = json.loads(st.read_text())
+        out.append("")
+        out.append(f"_`python studies/paper.py` — commit {j.get('commit', '?')}, {j.get('date', j.get('created', '?'))}; "
+                   f"results in `out/paper/<scene>/results.csv`, reports in `out/paper/<scene>/report/`._")
+    return "\n".join(out)
+
+
+def budget_block(scene, b):
+    c = b.get("config", {})
+    label = f"subset {c.get('subset')}, order {c.get('poly_order')}, {c.get('sh_bands')} bands, {c.get('tau')} tau"
+    res = "x".join(str(x) for x in b.get("resolution", []))
+    lines = [f"Error budget of {scene} ({res}, {b.get('object_pixels')} object pixels, ground truth {b.get('gt_spp')} spp; "
+             f"{label}): {b.get('quantity')}, split into Shapley shares over all {b.get('evaluations')} on/off "
+             f"combinations (shares + residual = total, by construction; ± bootstrap standard error).", "",
+             "| approximation | turned off as | share of MSE | ± SE | one at a time | |", "|---|---|---|---|---|---|"]
+    for a in b.get("approximations", []):
+        lines.append(f"| {a['approximation']} | {a['off']} | {_f(a['shapley'])} | {_f(a.get('shapley_se'))} | "
+                     f"{_f(a.get('one_at_a_time'))} | {'within noise' if a.get('at_floor') else a.get('status', '')} |")
+    lines.append(f"| residual (everything off) | {b.get('residual_note', '')} | {_f(b.get('residual_mse'))} | "
+                 f"{_f(b.get('residual_mse_se'))} | | |")
+    lines.append(f"| **total** | | **{_f(b.get('total_mse'))}** | {_f(b.get('total_mse_se'))} | | "
+                 f"sum check {_f(b.get('sum_check'))} |")
+    ir = b.get("interreflection") or {}
+    if ir:
+        lines.append("")
+        lines.append(f"Missing interreflection ({ir.get('note')}): RMSE {ir.get('display')}, the `full` image is "
+                     f"{_f(ir.get('mean_full_over_direct'))}x the `direct` one on average.")
+    return "\n".join(lines)
+
+
+def speed_block(scene, sp, rows):
+    d = sp.get(scene, sp)
+    cfg = d.get("config", {})
+    key = next((r["key"] for r in rows if all(str(r.get(k)) == str(v) for k, v in cfg.items()
+                                               if k in ("subset", "poly_order", "tau", "sh_bands"))), None)
+    row = (d.get("rows") or {}).get(key) if key else None
+    if row is None and d.get("rows"):
+        row = next(iter(d["rows"].values()))
+    if not row:
+        return f"Speed ({scene}): no row."
+    parts = []
+    for k, label in (("fixed_view", "fixed view (relight only)"), ("new_view", "new view (march + bake + relight)"),
+                     ("first_image", "first image (precompute + view + relight)")):
+        x = row.get(k)
+        if x:
+            parts.append(f"{label}: **{_f(x['speedup'])}x** (PRT {_f(x['prt_time_s'])} s; range {_f(x['low'])}-"
+                         f"{_f(x['high'])}{', extrapolated below the measured curve' if x.get('extrapolated') else ''})")
+    return (f"Equal-error speedup, {scene}, paper configuration (PRT error {_f(row.get('prt_error'))}; path tracer "
+            f"measured 1 to {d.get('curve_top_spp')} spp against a {d.get('reference_spp')} spp reference): "
+            + "; ".join(parts) + ".")
+
+
+def demo_block(out: Path):
+    p = out / "demo" / "run.json"
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    return (f"Measured: `./dev demo` took **{d['time_s'] / 60:.1f} min** on this 2-core machine with an empty cache "
+            f"(commit {d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup.")
+
+
+def keys_block():
+    import subprocess
+    r = subprocess.run([sys.executable, "-m", "furprt", "keys", "--markdown"], capture_output=True, text=True)
+    return r.stdout.strip() if r.returncode == 0 else None
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    ap.add_argument("--paper", default=str(ROOT / "out" / "paper"))
+    ap.add_argument("--out", default=str(ROOT / "out"))
+    ap.add_argument("--check", action="store_true")
+    a = ap.parse_args(argv)
+    res = ROOT / "benchmarks" / "results"
+    blocks = {"groundtruth": gt_block(res), "prt": prt_block(res), "paper": paper_block(Path(a.paper)),
+              "demo": demo_block(Path(a.out)), "keys": keys_block()}
+    readme = Path(a.readme)
+    text = readme.read_text()
+    new = text
+    for name, body in blocks.items():
+        pat = re.compile(rf"(<!-- figures:{name} -->\n)(.*?)(<!-- /figures:{name} -->)", re.S)
+        if not pat.search(new):
+            print(f"no block {name!r} in {readme}", file=sys.stderr)
+            continue
+        if body is None:
+            print(f"{name}: no results, block left as it is", file=sys.stderr)
+            continue
+        new = pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), new)
+    if a.check:
+        return 0 if new == text else 1
+    if new != text:
+        tmp = readme.with_suffix(".md.tmp")
+        tmp.write_text(new)
+        tmp.replace(readme)
+        print(f"updated {readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
