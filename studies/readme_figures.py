@@ -34,8 +34,14 @@ def _f(x, nd=3):
 
 
 def _prov(doc):
-    return (f"_{doc.get('command', '?')} — commit {doc.get('commit', '?')}, {doc.get('date', '?')}, "
-            f"{doc.get('machine', '?')}; load average {doc.get('load_average_at_start') or doc.get('load_before')}_")
+    m = doc.get("machine", "?")
+    if isinstance(m, dict):
+        m = f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores"
+    load = doc.get("load_average_at_start") or doc.get("load_before") or []
+    load = ", ".join(f"{x:.2f}" for x in load)
+    return (f"_`{doc.get('command', '?')}` — commit {doc.get('commit', '?')}, {doc.get('date', '?')}, "
+            f"{m}, {', '.join(f'{k} {v}' for k, v in (doc.get('versions') or {}).items())}; "
+            f"load average at start {load}_")
 
 
 def gt_block(res: Path):
@@ -58,7 +64,7 @@ def gt_block(res: Path):
             out.append(f"| {scene} | {mode} | {_f(v['Msamples_per_s'])} | {f['estimator']} | {_f(f['Msamples_per_s'])} | "
                        f"{_f(v['relvar_1spp'])} / {_f(f['relvar_1spp'])} | **{_f(f['eff_vs_volpath'])}x** |")
     out.append("")
-    out.append("Every estimator tried, with its cost per sample and variance (what bounds it):")
+    out.append("What bounds the ratio (every estimator tried — select-nee, select-mix, all, analog — with its cost per sample and variance is in the full table):")
     out.append("")
     out += [f"* {b}" for b in d.get("bounds", [])]
     out.append("")
@@ -157,7 +163,9 @@ def paper_block(paper: Path):
     if st.is_file():
         j = json.loads(st.read_text())
         out.append("")
-        out.append(f"_`python studies/paper.py` — commit {j.get('commit', '?')}, {j.get('date', j.get('created', '?'))}; "
+        m = j.get("machine") or {}
+        out.append(f"_`python studies/paper.py` — commit {j.get('commit', '?')}, {m.get('cpu', '?')}, "
+                   f"{m.get('cores', '?')} cores; "
                    f"results in `out/paper/<scene>/results.csv`, reports in `out/paper/<scene>/report/`._")
     return "\n".join(out)
 
@@ -212,8 +220,8 @@ def demo_block(out: Path):
     if not p.is_file():
         return None
     d = json.loads(p.read_text())
-    return (f"Measured: `./dev demo` took **{d['time_s'] / 60:.1f} min** on this 2-core machine with an empty cache "
-            f"(commit {d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup.")
+    return (f"Measured: `./dev demo` took **{d['time_s'] / 60:.1f} min** on this 2-core machine with an empty cache and "
+            f"no compiled Dr.Jit kernels (commit {d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup.")
 
 
 def keys_block():
