@@ -27,7 +27,7 @@ from pathlib import Path
 
 from .errors import DataUnavailableError, InputError
 
-__all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status", "data_dir", "data_cache_dir", "url_of"]
+__all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status", "data_dir", "data_dir_problem", "data_cache_dir", "url_of"]
 
 
 @dataclass(frozen=True)
@@ -149,6 +149,16 @@ def data_dir() -> Path | None:
                          hint="point FURPRT_DATA at a folder of data files (as meshes/ and envmaps/ or flat), "
                               "or unset it to use the cache folder and downloads")
     return p
+
+
+def data_dir_problem() -> str | None:
+    """Why ``FURPRT_DATA`` cannot be used (with the hint), or None; for listings that report it
+    instead of failing."""
+    try:
+        data_dir()
+    except InputError as e:
+        return f"{e} ({e.hint})" if getattr(e, "hint", None) else str(e)
+    return None
 
 
 def data_cache_dir() -> Path:
@@ -345,10 +355,8 @@ def status() -> list[dict]:
         ``download_url`` (``FURPRT_DATA_URL`` applied), ``sha256``, ``licence``,
         ``description``, and ``error`` when ``where`` is ``'invalid'``.
 
-    Raises
-    ------
-    InputError
-        ``FURPRT_DATA`` is set but is not a folder.
+    A ``FURPRT_DATA`` that is not a folder does not stop the listing (it is how a user finds
+    the problem): every key not in the cache is then ``'invalid'`` with that error.
 
     Examples
     --------
@@ -357,7 +365,6 @@ def status() -> list[dict]:
     [('kerner-parking-lot', 'KernerEnvLatLong.exr'), ('openexr-orientation', 'OrientationLatLong.exr'),
      ('stanford-bunny', 'stanford-bunny.obj')]
     """
-    data_dir()                       # a FURPRT_DATA that is not a folder is an error for the whole listing
     out = []
     for key, d in sorted(REGISTRY.items()):
         try:

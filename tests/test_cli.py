@@ -89,13 +89,26 @@ def test_furprt_data_env_and_missing_data_offline(tmp_path, monkeypatch, capsys)
         err = json.loads(capsys.readouterr().out)
         assert err["kind"] == "data" and "'kerner-parking-lot'" in err["error"] and str(empty) in err["error"]
         assert "https://raw.githubusercontent.com/" in err["error"] and "FURPRT_DATA" in err["hint"]
-    # FURPRT_DATA that is not a folder: exit 2 for every command that looks data up
+    # FURPRT_DATA that is not a folder (or does not exist): exit 2 for every command that needs a
+    # data file; the listings list, mark what is unavailable and warn (how a user finds the problem)
     f = tmp_path / "file"
     f.write_text("x")
-    monkeypatch.setenv("FURPRT_DATA", str(f))
-    for cmd in (["scenes"], ["data"], ["data", "fetch"], ["gt", "plane-121", "--spp", "1"]):
-        assert main(cmd + ["--json"]) == 2, cmd
-        assert "is not a folder" in json.loads(capsys.readouterr().out)["error"]
+    for bad in (f, tmp_path / "none"):
+        monkeypatch.setenv("FURPRT_DATA", str(bad))
+        for cmd in (["data", "fetch"], ["gt", "plane-121", "--spp", "1"]):
+            assert main(cmd + ["--json"]) == 2, cmd
+            assert "is not a folder" in json.loads(capsys.readouterr().out)["error"]
+        assert main(["scenes", "--json"]) == 0
+        cap = capsys.readouterr()
+        rows = {r["name"]: r for r in json.loads(cap.out)}
+        assert rows["sphere"]["ready"] and not rows["bunny-1000"]["ready"]
+        assert "is not a folder" in rows["bunny-1000"]["data"]["mesh.path"]["where"]
+        assert "warning: FURPRT_DATA=" in cap.err and "is not a folder" in cap.err
+        assert main(["scenes"]) == 0
+        assert "[data unavailable: stanford-bunny, kerner-parking-lot (see the warning)]" in capsys.readouterr().out
+        assert main(["data", "--json"]) == 0
+        cap = capsys.readouterr()
+        assert all(r["where"] in ("invalid", "cache") for r in json.loads(cap.out)) and "is not a folder" in cap.err
 
 
 def test_no_usable_llvm_or_variant_exits_3(tmp_path):

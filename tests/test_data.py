@@ -172,8 +172,9 @@ def test_lookup_order_and_bad_furprt_data(tmp_path, monkeypatch):
     monkeypatch.setenv("FURPRT_DATA", str(f))
     with pytest.raises(InputError, match=r"FURPRT_DATA='.*afile' is not a folder"):
         D.locate(d.key)
-    with pytest.raises(InputError, match="is not a folder"):
-        D.status()
+    st = [r for r in D.status() if r["key"] == d.key][0]         # a listing reports it instead
+    assert st["where"] == "invalid" and "is not a folder" in st["error"]
+    assert "is not a folder" in D.data_dir_problem()
     with pytest.raises(InputError, match="data key 'nope' is not in the registry; known keys: .*stanford-bunny"):
         D.fetch("nope")
 

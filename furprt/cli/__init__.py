@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..errors import EXIT_INTERNAL, EXIT_OK, FurprtError
 
-__all__ = ["main", "build_parser", "scene_args", "common_args", "load_scene_args", "emit"]
+__all__ = ["main", "build_parser", "scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir"]
 
 
 def _version() -> str:
@@ -92,6 +92,13 @@ def check_override_keys(args, ov: dict, scene=None) -> None:
     mode = (getattr(args, "transfer_at", None) or ov.get("prt.transfer_at")
             or (scene.prt.transfer_at if scene is not None else "vertices"))
     check_overrides_read(args.command, ov, transfer_at=mode)
+
+
+def warn_data_dir(problem: str | None) -> None:
+    """A listing reports an unusable ``FURPRT_DATA`` on stderr and goes on (a command that needs
+    a data file fails on it, exit 2)."""
+    if problem:
+        print(f"furprt: warning: {problem}", file=sys.stderr)
 
 
 def emit(args, summary, human: str):

@@ -23,6 +23,9 @@ def cmd_data(args):
             entry(k)                                   # an unknown key fails before any download
         for k in keys:
             fetch(k, progress=not args.quiet)
+    from . import warn_data_dir
+    from ..data import data_dir_problem
+    warn_data_dir(data_dir_problem())
     rows = status()
     if args.keys:
         rows = [r for r in rows if r["key"] in args.keys]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import common_args, emit, load_scene_args, scene_args
+from . import common_args, emit, load_scene_args, scene_args, warn_data_dir
 
 __all__ = ["add_commands"]
 
@@ -23,10 +23,10 @@ def _rgb(text: str):
 
 
 def cmd_scenes(args):
-    from ..data import data_dir, locate
+    from ..data import data_dir_problem, locate
     from ..errors import InputError
     from ..model.spec import load_scene, scene_names
-    data_dir()                          # a FURPRT_DATA that is not a folder is an error, not a 'missing'
+    warn_data_dir(data_dir_problem())
     rows = []
     for n in scene_names():
         s = load_scene(n)
@@ -34,7 +34,7 @@ def cmd_scenes(args):
         for field, key in s.data_keys().items():
             try:
                 path, where = locate(key)
-            except InputError as e:     # a FURPRT_DATA file with a wrong hash: shown, not fatal for a listing
+            except InputError as e:     # a bad FURPRT_DATA or a file with a wrong hash: shown, not fatal
                 path, where = None, f"invalid ({e})"
             data[field] = {"key": key, "where": where, "path": str(path) if path else None}
         missing = [v["key"] for v in data.values() if v["path"] is None]
@@ -42,7 +42,9 @@ def cmd_scenes(args):
                      "ready": not missing})
     lines = []
     for r in rows:
-        mark = "" if r["ready"] else f"   [data missing: {', '.join(r['data_missing'])}; `furprt data fetch`]"
+        bad = [v["key"] for v in r["data"].values() if v["where"].startswith("invalid")]
+        mark = ("" if r["ready"] else f"   [data unavailable: {', '.join(bad)} (see the warning)]" if bad
+                else f"   [data missing: {', '.join(r['data_missing'])}; `furprt data fetch`]")
         lines.append(f"{r['name']:14s} {r['description']}{mark}")
     emit(args, rows, "\n".join(lines))
 
