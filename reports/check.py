@@ -28,6 +28,7 @@ A check whose scene needs data that is not present is skipped, with the reason.
 from __future__ import annotations
 
 import math
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -148,7 +149,6 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
                 continue
             sq = [_sq_value(mv, name)] + [_sq_value(x["measured"][key], name) for x in reps if key in x["measured"]]
             if len(sq) >= 3:
-                import statistics
                 mv["seed_values"] = sq
                 mv["seed_sd"] = float(statistics.stdev(sq))
         checks[r["check"]] = {"values": values, "provenance": dict(r["meta"], commit=git_commit(),
