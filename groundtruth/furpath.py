@@ -61,6 +61,11 @@ __all__ = ["FurPathIntegrator", "MODES", "ESTIMATORS", "VERSION"]
 
 MODES = ("direct", "full")
 ESTIMATORS = ("select-mix", "select-nee", "all", "analog")
+#: The estimator in each mode: the most efficient measured on the three scenes
+#: (benchmarks/results/groundtruth.md).
+DEFAULT_ESTIMATOR = {"direct": "select-nee", "full": "select-mix"}
+#: Crossings a walk may make before it is counted as capped (never reached in the tests).
+MAX_CROSSINGS = 4096
 #: Changes whenever the integrator's numbers change (part of the ground-truth cache key).
 VERSION = 1
 
@@ -104,7 +109,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
     def __init__(self, props):
         super().__init__(props)
         self.mode = props.get("mode", "direct")
-        self.estimator = props.get("estimator", "select-nee" if props.get("mode", "direct") == "direct" else "select-mix")
+        self.estimator = props.get("estimator", DEFAULT_ESTIMATOR.get(self.mode, "select-mix"))
         if self.mode not in MODES:
             raise ParameterError(f"integrator 'furprt': mode {self.mode!r}: expected one of {', '.join(MODES)}")
         if self.estimator not in ESTIMATORS:
@@ -114,7 +119,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         self.max_depth = 2 if self.mode == "direct" else depth
         self.rr_depth = int(props.get("rr_depth", 5))
         self.ray_eps = float(props.get("ray_eps", 1e-5))
-        self.max_crossings = int(props.get("max_crossings", 4096))
+        self.max_crossings = int(props.get("max_crossings", MAX_CROSSINGS))
         if self.max_depth < 2 or self.rr_depth < 1 or not self.ray_eps > 0 or self.max_crossings < 1:
             raise ParameterError(f"integrator 'furprt': max_depth {self.max_depth} (>= 2), rr_depth {self.rr_depth} "
                                  f"(>= 1), ray_eps {self.ray_eps} (> 0), max_crossings {self.max_crossings} (>= 1)")

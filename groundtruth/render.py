@@ -30,13 +30,20 @@ from furprt.provenance import versions
 from .scene import INTEGRATORS, MODES, check_choice, integrator_dict
 
 __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", "render_moments", "pass_sizes",
-           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS"]
+           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage"]
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
 _GT_FORMAT = 6
 #: Integrators that write a coverage AOV.
 COVERAGE_INTEGRATORS = ("furprt",)
+
+
+def check_coverage(integrator: str, where: str = "coverage") -> None:
+    """A ParameterError (naming ``where``) unless ``integrator`` records a coverage AOV."""
+    if integrator not in COVERAGE_INTEGRATORS:
+        raise ParameterError(f"{where}: integrator {integrator!r} has no coverage AOV; integrators with "
+                             f"coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
 
 
 @dataclass
@@ -62,9 +69,7 @@ class GroundTruth:
 
     def require_coverage(self) -> np.ndarray:
         """The coverage (H, W), or a ParameterError if this integrator records none."""
-        if self.coverage is None:
-            raise ParameterError(f"coverage: the ground truth of integrator {self.integrator!r} has no coverage AOV; "
-                                 f"integrators with coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
+        check_coverage(self.integrator)
         return self.coverage
 
     def summary(self) -> dict:

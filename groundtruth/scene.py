@@ -27,15 +27,12 @@ from furprt.model.optics import RAY_EPS, albedo_table
 from . import furpath as _furpath  # noqa: F401  (registers 'furprt')
 from . import integrator as _integrator  # noqa: F401  (registers 'momentrgb')
 from .bsdf import FurBSDF
-from .furpath import ESTIMATORS, MODES
+from .furpath import DEFAULT_ESTIMATOR, ESTIMATORS, MAX_CROSSINGS, MODES
 
 __all__ = ["integrator_dict", "build_mitsuba_scene", "MODES", "INTEGRATORS", "ESTIMATORS", "DEFAULT_ESTIMATOR",
            "check_choice"]
 
 INTEGRATORS = ("furprt", "volpath")
-#: The estimator of the 'furprt' integrator in each mode: the most efficient measured on the
-#: three scenes (benchmarks/results/groundtruth.md).
-DEFAULT_ESTIMATOR = {"direct": "select-nee", "full": "select-mix"}
 
 
 def check_choice(what: str, value, choices) -> str:
@@ -74,7 +71,7 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
         est = check_choice("estimator", estimator or DEFAULT_ESTIMATOR[mode], ESTIMATORS)
         spacing = float(scene.fur.length) / int(scene.fur.layers)
         nested = {"type": "furprt", "mode": mode, "estimator": est, "max_depth": depth, "rr_depth": 5,
-                  "ray_eps": RAY_EPS * spacing, "max_crossings": 4096}
+                  "ray_eps": RAY_EPS * spacing, "max_crossings": MAX_CROSSINGS}
     return {"type": "momentrgb", "nested": nested}
 
 

@@ -65,7 +65,7 @@ def shapley(v: dict, names: list[str]) -> dict:
     return out
 
 
-def _applicable(cfg, K) -> list[str]:
+def _applicable(cfg) -> list[str]:
     out = ["SH truncation", "transfer sampling"]
     if cfg.subset != "all":
         out.append("layer subset")
@@ -117,7 +117,7 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
         raise ParameterError(f"error budget of {cfg.samples} sample: the 1/S extrapolation needs at least 2")
     sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
     off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
-    names = _applicable(cfg, state.g.K)
+    names = _applicable(cfg)
     ref = state.gt_images["direct"]
     values, errs, cache = {}, {}, {}
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]

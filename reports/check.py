@@ -158,11 +158,6 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
     return atomic_write_json(path, {"format": 1, "checks": checks})
 
 
-def _sq(name, v):
-    """A metric value in the space its bound lives in (RMSE -> MSE)."""
-    return None if v is None else (v * v if name == "rmse" else v)
-
-
 def _sq_value(mv: dict, name: str) -> float:
     """The corrected value in its bound's space; for RMSE the corrected MSE itself (may be < 0)."""
     return mv["mse_corrected"] if name == "rmse" else mv["corrected"]
@@ -224,10 +219,8 @@ def _measured(row, key) -> dict:
             "at_floor": bool(row.get(f"{key}_at_floor", False))}
 
 
-def _missing_data(scene_name, overrides) -> list[str]:
+def _missing_data(sc) -> list[str]:
     from furprt.data import locate
-    from furprt.model.spec import load_scene
-    sc = load_scene(scene_name, overrides)
     return [k for k in sc.data_keys().values() if locate(k)[0] is None]
 
 
@@ -246,8 +239,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     """
     from .config import Config
     from .study import Study
+    from furprt.model.spec import load_scene
     from . import layout
-    from .metrics import Image
     path = Path(path or default_thresholds())
     checks = load_thresholds(path)
     if only:
@@ -266,21 +259,19 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         for c in checks:
             name = c["name"]
             ov = dict(c.get("set", {}))
-            missing = _missing_data(c["scene"], ov)
+            sc = load_scene(c["scene"], ov)
+            missing = _missing_data(sc)
             if missing:
                 results.append({"check": name, "scene": c["scene"], "status": "skipped",
                                 "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
                                 "rows": [], "images": None, "meta": {}, "measured": {}})
                 continue
             if seed:
-                from furprt.model.spec import load_scene
-                sc = load_scene(c["scene"], ov)
                 ov["groundtruth.seed"] = sc.groundtruth.seed + seed
             modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
             cfgd = dict(c["config"])
             if "seed" in cfgd or seed:
-                from furprt.model.spec import load_scene
-                ov["prt.seed"] = int(cfgd.pop("seed", load_scene(c["scene"], ov).prt.seed)) + seed
+                ov["prt.seed"] = int(cfgd.pop("seed", sc.prt.seed)) + seed
             st = Study([c["scene"]], out=Path(work_dir) / name, gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
                        progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
                        **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
@@ -301,12 +292,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                 measured[key] = mv
                 table.append(_abs_row(key, mv, float(bound)))
             ok = all(x["ok"] for x in table)
-            timg = layout.load_image(layout.config_image(st.out, r["key"]))
-            gimg = layout.load_image(layout.gt_image(st.out, r["gt_hash"], modes[0]))
-            from .metrics import object_mask
-            images = {"test": timg.mean, "reference": gimg.mean, "ref_var": gimg.var, "test_var": timg.var,
-                      "ref_var_lum": gimg.var_lum, "test_var_lum": timg.var_lum,
-                      "mask": object_mask(Image(timg.mean, timg.var, timg.var_lum, timg.coverage), gimg)}
+            images = layout.load_images(r, st.out, modes[0])
             meta = {"check": name, "scene": c["scene"], "scene_hash": r["scene_hash"], "gt_hash": r["gt_hash"],
                     "gt_spp": r["gt_spp"], "gt_seed": r["gt_seed"], "gt_integrator": r["gt_integrator"],
                     "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed,

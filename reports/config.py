@@ -20,7 +20,7 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 
 from furprt.errors import ParameterError
-from furprt.model.spec import SCHEMA, format_subset, parse_subset
+from furprt.model.spec import format_subset, parse_subset
 
 __all__ = ["Config", "PRT_KEYS", "parse_subsets"]
 
@@ -80,10 +80,10 @@ class Config:
         sub = parse_subset(d["subset"], K, where="subset")
         d["subset"] = format_subset(sub)
         for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed"):
-            d[k] = _check_field(k, d[k], int)
-        d["alpha"] = float(_check_field("alpha", d["alpha"], float, section="fur"))
+            d[k] = _check_field(k, d[k])
+        d["alpha"] = float(_check_field("alpha", d["alpha"], section="fur"))
         for k in ("tau", "transfer_at", "window"):
-            _check_field(k, d[k], str)
+            _check_field(k, d[k])
         cfg = cls(scene=name or scene.source_name, **d)
         if check:
             cfg.check_fit(K)
@@ -103,8 +103,8 @@ class Config:
     # ---------------------------------------------------------------- properties
     def layers(self, K: int) -> list[int]:
         """0-based layers of the subset (all K for 'all')."""
-        sub = parse_subset(self.subset, K, where="subset")
-        return list(range(K)) if sub is None else [s - 1 for s in sub]
+        from furprt.method.compress import parse_subset as layers0
+        return layers0(self.subset, K)
 
     def check_fit(self, K: int) -> None:
         n = len(self.layers(K))
@@ -117,8 +117,7 @@ class Config:
 
     def key(self, *context) -> str:
         """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings)."""
-        blob = json.dumps([asdict(self), list(context)], sort_keys=True, default=str)
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        return self.hash_of(asdict(self), list(context))
 
     @staticmethod
     def hash_of(*parts) -> str:
@@ -137,7 +136,7 @@ class Config:
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
 
 
-def _check_field(k, v, kind, section="prt"):
+def _check_field(k, v, section="prt"):
     """Validate one value against the scene schema's field (range, choices)."""
     from furprt.model.spec import coerce_value
     return coerce_value(section, k, v, source="configuration")

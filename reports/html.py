@@ -24,7 +24,7 @@ from furprt.imaging import false_colour, luminance, png_bytes, to_srgb8
 from furprt.io import atomic_write_bytes, atomic_write_text
 
 from . import layout
-from .results import ResultsTable
+from .results import ResultsTable, certified_rmse
 
 __all__ = ["write_report"]
 
@@ -61,11 +61,7 @@ def _fig(w=5.4, h=3.4):
     return fig, ax
 
 
-def _err(r, mode="direct"):
-    """Corrected RMSE of a row (at the noise floor: its upper limit)."""
-    if r.get(f"{mode}_rmse_at_floor"):
-        return r.get(f"{mode}_rmse_upper")
-    return r.get(f"{mode}_rmse_corrected", r.get(f"{mode}_rmse"))
+_err = certified_rmse
 
 
 def _disp(r, key):

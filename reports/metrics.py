@@ -174,7 +174,7 @@ def _sq_stats(d2, v, w=None):
     return raw, corr, se
 
 
-def _rel_weight(r_obj, r_all=None):
+def _rel_weight(r_obj):
     m = float(np.mean(r_obj)) if r_obj.size else 0.0
     return 1.0 / (r_obj * r_obj + 1e-2 * m * m + 1e-30)
 
@@ -359,7 +359,7 @@ def metric(name: str):
     return METRICS[name]
 
 
-def _as_image(a, what) -> Image:
+def _as_image(a) -> Image:
     if isinstance(a, Image):
         return a
     return Image(np.asarray(a, np.float64))
@@ -382,7 +382,7 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     -------
     dict of name -> MetricValue.
     """
-    x, r = _as_image(test, "test"), _as_image(reference, "reference")
+    x, r = _as_image(test), _as_image(reference)
     if x.mean.shape != r.mean.shape:
         from furprt.errors import ParameterError
         raise ParameterError(f"image shapes differ: test {x.mean.shape}, reference {r.mean.shape}")
@@ -407,8 +407,9 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
         raise ParameterError("no object pixels to compare (empty mask: the object is not in view)")
     v_all = x.variance + r.variance
     ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],
-           "d2": (x.mean[m] - r.mean[m]) ** 2, "peak": _peak(r.mean[m]), "z": z_map(x, r)[m]}
+           "d2": (x.mean[m] - r.mean[m]) ** 2, "peak": _peak(r.mean[m])}
     if "z_pass" in names:
+        ctx["z"] = z_map(x, r)[m]
         p, nu = z_pass_floor(x.variance_lum[m], r.variance_lum[m], x.dof, r.dof)
         ctx["z_floor"] = (p, nu)
     if any(n in names for n in ("ssim", "flip", "delta_e_2000")):

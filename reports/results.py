@@ -16,7 +16,16 @@ from pathlib import Path
 
 from furprt.io import atomic_write_json, atomic_write_text
 
-__all__ = ["ResultsTable"]
+__all__ = ["ResultsTable", "certified_rmse"]
+
+
+def certified_rmse(row: dict, mode: str = "direct"):
+    """The RMSE a row can be held to: its noise-corrected value, or at the noise floor its upper
+    limit (the raw value for a row without a corrected one)."""
+    if row.get(f"{mode}_rmse_at_floor"):
+        return row.get(f"{mode}_rmse_upper")
+    c = row.get(f"{mode}_rmse_corrected")
+    return row.get(f"{mode}_rmse") if c is None else c
 
 
 class ResultsTable:

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from . import metrics as M
+from .results import certified_rmse
 
 __all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study"]
 
@@ -36,7 +37,7 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
     out = []
     for i, spp in enumerate(spps):
         gt = render_groundtruth(scene, mode, spp, seed=seed0 + i, progress=progress)
-        pt = M.Image(gt.mean, None, None, getattr(gt, "coverage", None))     # its own noise counts as error
+        pt = M.Image(gt.mean, None, None, gt.coverage)     # its own noise counts as error
         mv = M.compute(pt, reference, ["rmse"])["rmse"]
         m = M.object_mask(pt, reference)
         out.append({"spp": spp, "time_s": float(gt.meta["render_time_s"]), "error": mv.best,
@@ -117,9 +118,8 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     for r in rows:
         if r.get("scene") != cfg.scene or r.get("alpha") != cfg.alpha or r.get("status") != "ok":
             continue
-        e = r.get("direct_rmse_corrected")
         at_floor = bool(r.get("direct_rmse_at_floor"))
-        err = r.get("direct_rmse_upper") if at_floor else e
+        err = certified_rmse(r)
         s = speedups(curve, err, prt_costs(r))
         s["prt_error"] = err
         s["prt_error_at_floor"] = at_floor

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .results import certified_rmse
 from .study import Study
 
 __all__ = ["CASES", "run_stability", "failure_flags", "ERROR_BOUND", "COND_BOUND"]
@@ -67,7 +68,7 @@ def failure_flags(row: dict) -> list[str]:
     if c is not None and isinstance(c, float) and np.isfinite(c) and c > COND_BOUND:
         flags.append("ill_conditioned")
     ref = row.get("direct_ref_mean")
-    e = row.get("direct_rmse_upper") if row.get("direct_rmse_at_floor") else row.get("direct_rmse_corrected")
+    e = certified_rmse(row)
     if ref and e is not None and e > ERROR_BOUND * ref:
         flags.append("error")
     return flags

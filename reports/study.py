@@ -87,8 +87,8 @@ class SceneState:
         for m in study.modes:
             gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
             self.gt[m] = gt
-            self.gt_images[m] = M.Image(gt.mean, gt.variance, getattr(gt, "variance_lum", None),
-                                        getattr(gt, "coverage", None), dof=max(int(gt.spp) - 1, 1))
+            self.gt_images[m] = M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
+                                        dof=max(int(gt.spp) - 1, 1))
         g0 = self.gt[study.modes[0]]
         self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
                                       g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))

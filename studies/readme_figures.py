@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import re
@@ -102,6 +103,7 @@ def prt_block(res: Path):
     return "\n".join(out)
 
 
+@functools.lru_cache(maxsize=None)
 def _rows(folder: Path):
     p = folder / "results.csv"
     if not p.is_file():

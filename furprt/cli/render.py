@@ -72,15 +72,13 @@ def cmd_keys(args):
 
 def cmd_gt(args):
     from ..groundtruth import render_groundtruth
-    from ..groundtruth.render import COVERAGE_INTEGRATORS
-    from ..errors import ParameterError
+    from ..groundtruth.render import check_coverage
     scene = load_scene_args(args)
     if args.mode:
         scene = scene.with_overrides({"groundtruth.mode": args.mode})
     integrator = args.integrator or scene.groundtruth.integrator
-    if args.coverage and integrator not in COVERAGE_INTEGRATORS:
-        raise ParameterError(f"--coverage: integrator {integrator!r} has no coverage AOV; integrators with "
-                             f"coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
+    if args.coverage:
+        check_coverage(integrator, "--coverage")
     gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, out_dir=args.out or "out",
                             progress=not args.quiet, refresh=args.refresh)
     s = gt.summary()

@@ -112,8 +112,9 @@ def cmd_tune(args):
     from . import load_scene_args
     from ..reports.config import Config
     from ..reports.study import parse_range
-    base = Config.from_scene(load_scene_args(args), check=False)
-    K = load_scene_args(args).fur.layers
+    sc = load_scene_args(args)
+    base = Config.from_scene(sc, check=False)
+    K = sc.fur.layers
     for flag, key, kind in (("subsets", "subset", None), ("poly_orders", "poly_order", int),
                             ("sh_bands", "sh_bands", int), ("samples", "samples", int)):
         if getattr(args, flag) is None:
