@@ -152,8 +152,24 @@ def data_dir() -> Path | None:
 
 
 def data_dir_problem() -> str | None:
-    """Why ``FURPRT_DATA`` cannot be used (with the hint), or None; for listings that report it
-    instead of failing."""
+    """Why ``FURPRT_DATA`` cannot be used, for listings that report it instead of failing.
+
+    Returns
+    -------
+    str or None
+        The error of :func:`data_dir` with its hint, or None when ``FURPRT_DATA`` is unset or a
+        folder.
+
+    Examples
+    --------
+    >>> import os
+    >>> from furprt.data import data_dir_problem
+    >>> old = os.environ.pop("FURPRT_DATA", None)
+    >>> os.environ["FURPRT_DATA"] = "/no/such/folder"
+    >>> data_dir_problem().startswith("FURPRT_DATA='/no/such/folder' is not a folder")
+    True
+    >>> _ = os.environ.pop("FURPRT_DATA") if old is None else os.environ.update(FURPRT_DATA=old)
+    """
     try:
         data_dir()
     except InputError as e:
