@@ -101,6 +101,7 @@ def test_marcher_matches_old_loop_on_the_bunny(bunny):
     n = dr.width(o)
     r = march(g, o, w, tmax, vis, vertex=vx, layer=ly, records=True)
     assert r.stats["truncated"] == 0
+    assert r.stats["unsafe_walked"] > 0         # folded cells are walked with their entering triangles
     tau_old, rec_old = _old_march(g, o, w, tmax, vis)
     tau_new = np.asarray(r.tau)
     c_old = _by_lane(rec_old[:, 0], n)
@@ -135,6 +136,42 @@ def test_marcher_matches_old_loop_on_the_bunny(bunny):
     rn = np.isin(r.records.lane, ok)
     assert np.allclose(r.records.t[rn], ro[:, 1], rtol=1e-4, atol=1e-5)
     assert np.mean(np.isclose(r.records.od[rn], ro[:, 2], rtol=1e-3, atol=1e-6)) > 0.9995
+
+
+def test_intruder_lists_hold_every_triangle_entering_a_walked_cell(bunny):
+    """Brute force (every fur triangle whose box meets the cell's, the same separating-axis test)
+    on a sample of the unsafe cells that are walked: the lists miss at most 1 pair in 1000."""
+    from furprt.method.march import _MAX_INTRUDERS, _sat_overlap, _slots, fur_cells
+    _, g = bunny
+    c = fur_cells(g)
+    off = np.asarray(c.int_off).astype(np.int64)
+    prims = np.asarray(c.int_prim).astype(np.int64)[:off[-1]]
+    walked = np.nonzero(np.asarray(c.walk_ok) & ~np.asarray(c.safe))[0]
+    assert len(walked) > 100 and np.all(np.diff(off)[walked] <= _MAX_INTRUDERS)
+    cells = np.random.default_rng(0).choice(walked, 200, replace=False)
+    nV, nf = c.nV, c.nf
+    P = c.grid_np.reshape(-1, 3).astype(np.float64)
+    Tgv = (g.layer.astype(np.int64) * nV + g.vbase)[g.T]
+    TP = P[Tgv]
+    tri, _, _, tets, _ = _slots()
+    missing = total = 0
+    for cell in cells:
+        s_, f = divmod(int(cell), nf)
+        cv = np.concatenate([s_ * nV + c.Fs[f], (s_ + 1) * nV + c.Fs[f]])
+        X = P[cv]
+        box = np.all((TP.min(1) <= X.max(0)) & (TP.max(1) >= X.min(0)), 1)
+        own = {tuple(sorted(cv[list(t)])) for t in tri}
+        cand = [p for p in np.nonzero(box)[0] if tuple(sorted(Tgv[p])) not in own]
+        scale = float(np.max(P.max(0) - P.min(0)))
+        hit = np.zeros(len(cand), bool)
+        for tt in tets:
+            hit |= _sat_overlap(np.repeat(X[list(tt)][None], len(cand), 0), TP[cand], 1e-9 * scale)
+        brute = set(np.asarray(cand)[hit].tolist())
+        mine = set(prims[off[cell]:off[cell + 1]].tolist())
+        assert mine <= set(cand)
+        missing += len(brute - mine)
+        total += len(brute)
+    assert total > 200 and missing <= 1e-3 * total
 
 
 def test_marcher_matches_old_loop_for_camera_rays(bunny):

@@ -176,6 +176,36 @@ def test_relight_is_linear_and_colours_need_no_rebake():
     assert np.all(z == 0)
 
 
+def test_bake_and_frame_match_the_records_summed_in_numpy():
+    """The baked matrices hold only pixels with a record; the frame equals the compositing sum
+    over the view's records done in numpy (background exactly 0)."""
+    from furprt.model.optics import albedo_table
+    s = small("sphere", **{"camera.resolution": [24, 20]})
+    g = build_geometry(s)
+    td = precompute(s, geometry=g, samples=16, bands=2)
+    view = View(s, g, pixel_samples=4)
+    bk = view.bake(td.layers())
+    r = view.records
+    pix = r.lane // view.S
+    assert np.array_equal(np.asarray(bk.pixels), np.unique(pix))
+    assert 0 < len(np.asarray(bk.pixels)) < view.W * view.H          # a background is in view
+    L = Lighting.from_scene(s).sh(2)
+    K, V, n = td.layers().shape
+    Ltab = td.layers().reshape(K * V, n).astype(np.float64)
+    M = np.einsum("ri,rin->rn", r.bary, Ltab[r.rows])                 # transfer at each record
+    a = g.alpha
+    wt = np.exp(-a * r.od_before) * np.where(r.layer < 0, 1.0, 1.0 - np.exp(-a * r.od_self)) * r.gate / view.S
+    alb = np.where(r.layer[:, None] < 0, np.asarray(s.materials.skin_albedo, np.float64),
+                   albedo_table(s)[np.maximum(r.layer, 0)])
+    rad = wt[:, None] * alb * (M @ L)
+    ref = np.zeros((view.W * view.H, 3))
+    np.add.at(ref, pix, rad)
+    img = bk.relight(L).reshape(-1, 3)
+    assert np.allclose(img, ref, rtol=1e-4, atol=1e-6)
+    bg = np.setdiff1d(np.arange(view.W * view.H), pix)
+    assert len(bg) and np.all(img[bg] == 0)
+
+
 # ----------------------------------------------------------------- CLI
 def test_cli_help_precompute_render(tmp_path):
     for cmd in ([], ["gt"], ["precompute"], ["render"]):

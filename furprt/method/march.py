@@ -23,12 +23,17 @@ skin). The marcher therefore walks the fur's own cell complex analytically:
 * a ray from a mesh vertex (precompute) finds its first cell among the cells around the vertex;
   any other ray, a ray that left the fur through the top shell or an open boundary, and a ray
   in a cell flagged unsafe ask Embree for the next crossing: the envelope (top shell and
-  boundary walls) when outside the fur, the whole fur mesh otherwise.
+  boundary walls) when outside the fur (a camera ray from outside the box around every cell
+  starts so), the whole fur mesh otherwise.
 * a cell is safe when its tetrahedra are positively oriented and no edge of the complex crosses
   one of its faces (checked once per geometry with Embree segment queries): then no other
   triangle can lie inside it and the walk is exact. Where the shells fold (concave regions
-  tighter than the fur length, fur of two parts of the mesh interpenetrating) cells are unsafe
-  and the marcher falls back to Embree queries there.
+  tighter than the fur length, fur of two parts of the mesh interpenetrating) cells are unsafe.
+  An unsafe cell whose tetrahedra are still positive is walked all the same, with the fur
+  triangles that enter it (found from those edge / face crossings and kept by a
+  separating-axis test, :func:`_intruder_lists`) tested at every step: a ray inside the cell
+  crosses them before it leaves. Inverted cells, and cells entered by more than
+  ``_MAX_INTRUDERS`` triangles, fall back to Embree queries.
 
 Per-crossing records (``records=True``) are written in a second pass at offsets from the first
 pass's counts: deterministic, grouped by ray, in order along each ray.
@@ -50,6 +55,11 @@ __all__ = ["march", "march_embree", "fur_hit_attributes", "Crossings", "MarchRes
 NONE = 0xFFFFFFFF
 #: Rounds of separate walk and query kernels before the lanes left finish in one combined loop.
 _BULK_ROUNDS = 3
+#: Unsafe (positive) cells with at most this many fur triangles entering them are walked with
+#: those triangles tested at every step; the others fall back to Embree queries. Measured on
+#: the bunny's paper configuration (benchmarks/results/prt.notes.md): 0 (all unsafe cells by
+#: Embree) 7.05 s, 16: 5.65 s, 32: 5.32 s, no limit: 5.78 s.
+_MAX_INTRUDERS = 32
 # lane modes
 _WALK, _OUTSIDE, _QUERY, _DONE = 0, 1, 2, 3
 
@@ -168,7 +178,7 @@ class _Cells:
                 m = len(bE)
                 env_code.append(np.stack([np.ones(m), bE, np.full(m, s), np.full(m, half)], 1))
         # and every face of an unsafe cell: with folds, inner layers can stick out of the top shell
-        self.safe_np = _safe_cells(self)
+        self.safe_np, positive, crossings = _safe_cells(self)
         tri, _, _, _, _ = _slots()
         us, uf = np.nonzero(~self.safe_np)
         cvu = np.concatenate([us[:, None] * nV + Fs[uf], (us[:, None] + 1) * nV + Fs[uf]], 1)
@@ -186,6 +196,19 @@ class _Cells:
         mesh = _mi_mesh("envelope", Pm, np.zeros_like(Pm) + [0, 0, 1], np.arange(3 * len(env_gv)).reshape(-1, 3))
         self.envelope = mi.load_dict({"type": "scene", "envelope": mesh})
         self.safe = mi.Bool(self.safe_np.ravel())
+        # unsafe cells that are positive are walked too, testing the fur triangles that enter them
+        walk_np = positive & ~self.safe_np
+        off, prims = _intruder_lists(self, g, walk_np.ravel(), crossings)
+        # a cell with a long list stays with Embree: every lane of a SIMD packet waits for the longest
+        walk_np &= (np.diff(off) <= _MAX_INTRUDERS).reshape(walk_np.shape)
+        keep = np.repeat(walk_np.ravel(), np.diff(off))
+        off = np.concatenate([[0], np.cumsum(np.where(walk_np.ravel(), np.diff(off), 0))])
+        prims = prims[keep]
+        self.walk_ok_np = self.safe_np | walk_np
+        self.walk_ok = mi.Bool(self.walk_ok_np.ravel())
+        self.int_off, self.int_prim = u32(off), u32(np.append(prims, 0))     # (one pad entry: never empty)
+        self.n_intruders = len(prims)
+        self.n_walk_unsafe = int(np.sum(walk_np))
         self.n_unsafe = int(np.sum(~self.safe_np))
         # grid vertices all of whose cells are safe (rays from them find their first cell locally)
         vsafe = np.ones((K, nV), bool)
@@ -194,6 +217,10 @@ class _Cells:
             vsafe[s_, vv] = False
             vsafe[s_ + 1, vv] = False
         self.vsafe = mi.Bool(vsafe.ravel())
+        # a box around every cell: a ray starting outside it starts outside the fur (envelope query)
+        gf = grid.reshape(-1, 3)
+        pad = 1e-3 * float(np.max(gf.max(0) - gf.min(0)))
+        self.box_lo, self.box_hi = mi.Point3f(*[float(x) for x in gf.min(0) - pad]), mi.Point3f(*[float(x) for x in gf.max(0) + pad])
 
 
 def fur_cells(g) -> _Cells:
@@ -205,8 +232,11 @@ def fur_cells(g) -> _Cells:
     return c
 
 
-def _safe_cells(c: _Cells) -> np.ndarray:
-    """(K - 1, nf) bool: cells whose tetrahedra are positive and whose faces no edge of the complex crosses.
+def _safe_cells(c: _Cells):
+    """(safe, positive, crossings): (K - 1, nf) bool arrays of the cells whose tetrahedra are
+    positive and whose faces no edge of the complex crosses (safe), and of the cells whose
+    tetrahedra are positive; and the crossings found, as (faces (n, 3), edges (n, 2)) of grid
+    vertices.
 
     Every face of the complex (layer triangles and walls, real or virtual) goes into one Embree
     scene; every edge is cast as a segment against it (all hits, its end points' neighbourhoods
@@ -219,7 +249,8 @@ def _safe_cells(c: _Cells) -> np.ndarray:
     X = P[np.stack([cv[:, :, list(t)] for t in tets], 2)]                              # (K-1, nf, 3, 4, 3)
     vol = np.einsum("...i,...i->...", np.cross(X[..., 1, :] - X[..., 0, :], X[..., 2, :] - X[..., 0, :]),
                     X[..., 3, :] - X[..., 0, :]) * c.sigma_np[None, :, None] * np.array(tsign)
-    safe = np.all(vol > 0, axis=2).ravel()
+    positive = np.all(vol > 0, axis=2).ravel()
+    safe = positive.copy()
     faces = np.stack([cv[:, :, list(t)] for t in tri], 2).reshape(-1, 3)             # (cells * 8, 3)
     cell_of = np.repeat(np.arange((c.K - 1) * c.nf), 8)
     uk, inv = np.unique(np.sort(faces, 1), axis=0, return_inverse=True)
@@ -259,7 +290,122 @@ def _safe_cells(c: _Cells) -> np.ndarray:
     bf[bad_f] = True
     bf |= np.isin(fe, bad_e).any(1)
     safe[cell_of[bf[inv]]] = False
-    return safe.reshape(c.K - 1, c.nf)
+    shape = (c.K - 1, c.nf)
+    return safe.reshape(shape), positive.reshape(shape), (uk[bad_f], np.stack([bad_e // len(P), bad_e % len(P)], 1))
+
+
+def _intruder_lists(c: _Cells, g, cells: np.ndarray, crossings):
+    """CSR lists (offsets over all cells, fur-mesh prims) of the fur triangles meeting the
+    interior of each cell flagged in ``cells`` (positive, unsafe); empty for the others.
+
+    A triangle T meets the interior of a cell Y only if an edge of T crosses a face of Y, an
+    edge of Y crosses T, or T lies inside Y (then an edge from a vertex of T crosses a face of
+    Y). Every such edge / face crossing is among ``crossings`` (found by :func:`_safe_cells`),
+    so the candidates are: for a crossed face of Y, every fur triangle at an end of the crossing
+    edge; for a crossing edge of Y, the crossed face. A separating-axis test (float64, against
+    Y's three tetrahedra, touching excluded) keeps those that enter Y."""
+    K, nV, nf = c.K, c.nV, c.nf
+    nc = (K - 1) * nf
+    NP = K * nV
+    P = c.grid_np.reshape(-1, 3).astype(np.float64)
+    Tgv = (np.asarray(g.layer, np.int64) * nV + np.asarray(g.vbase, np.int64))[np.asarray(g.T)]
+    key3 = lambda a: (a[:, 0] * NP + a[:, 1]) * NP + a[:, 2]
+    pk = key3(np.sort(Tgv, 1))
+    porder = np.argsort(pk)
+    pks = pk[porder]
+    tri, _, _, tets, _ = _slots()
+    s_ = np.arange(K - 1)[:, None, None]
+    cv = np.concatenate([s_ * nV + c.Fs[None], (s_ + 1) * nV + c.Fs[None]], 2).reshape(nc, 6)
+    cand = np.nonzero(cells)[0]
+    empty = (np.zeros(nc + 1, np.int64), np.zeros(0, np.int64))
+    faces, edges = crossings
+    if not len(cand) or not len(faces):
+        return empty
+
+    def csr(keys, vals, n):
+        o = np.argsort(keys, kind="stable")
+        off = np.zeros(n + 1, np.int64)
+        np.add.at(off, keys + 1, 1)
+        return np.cumsum(off), vals[o]
+
+    def expand(off, vals, q):
+        cnt = off[q + 1] - off[q]
+        rep = np.repeat(np.arange(len(q)), cnt)
+        start = np.repeat(off[q], cnt)
+        return rep, vals[start + np.arange(len(rep)) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
+
+    # cells around each grid vertex (candidate cells only), fur prims at each grid vertex
+    cc = cv[cand]
+    v_off, v_cell = csr(cc.ravel(), np.repeat(cand, 6), NP)
+    p_off, p_prim = csr(Tgv.ravel(), np.repeat(np.arange(len(Tgv)), 3), NP)
+    pairs = []
+    # (a) a crossed face of Y: Y holds all three of its vertices; candidates at the edge's ends
+    r, ycell = expand(v_off, v_cell, faces[:, 0])
+    ym = np.stack([np.any(cv[ycell] == faces[r, j, None], 1) for j in range(3)], 1).all(1)
+    r, ycell = r[ym], ycell[ym]
+    for end in (0, 1):
+        rr, prim = expand(p_off, p_prim, edges[r, end])
+        pairs.append(np.stack([ycell[rr], prim], 1))
+    # (b) a crossing edge of Y: Y holds both its ends; the candidate is the crossed face (if real)
+    fk = key3(np.sort(faces, 1))
+    pos = np.minimum(np.searchsorted(pks, fk), len(pks) - 1)
+    real = pks[pos] == fk
+    fprim = porder[pos]
+    r, ycell = expand(v_off, v_cell, edges[:, 0])
+    ym = np.any(cv[ycell] == edges[r, 1, None], 1) & real[r]
+    pairs.append(np.stack([ycell[ym], fprim[r[ym]]], 1))
+    pairs = np.concatenate(pairs)
+    m = len(Tgv)
+    u = np.unique(pairs[:, 0] * m + pairs[:, 1])
+    pairs = np.stack([u // m, u % m], 1)
+    # boxes that overlap
+    X6, T3 = P[cv[pairs[:, 0]]], P[Tgv[pairs[:, 1]]]
+    box = np.all((T3.min(1) <= X6.max(1)) & (T3.max(1) >= X6.min(1)), 1)
+    pairs = pairs[box]
+    # not the cell's own faces
+    own = np.sort(np.stack([cv[pairs[:, 0]][:, list(t)] for t in tri], 1), 2)       # (n, 8, 3)
+    st = np.sort(Tgv[pairs[:, 1]], 1)
+    pairs = pairs[~np.any(np.all(own == st[:, None, :], 2), 1)]
+    scale = float(np.max(P.max(0) - P.min(0)))
+    X = P[cv[pairs[:, 0]]]
+    TP = P[Tgv[pairs[:, 1]]]
+    meets = _sat_overlap(np.concatenate([X[:, list(tt)] for tt in tets]), np.concatenate([TP] * len(tets)),
+                         1e-9 * scale).reshape(len(tets), -1).any(0)
+    pairs = pairs[meets]
+    off, prims = csr(pairs[:, 0], pairs[:, 1], nc)
+    return off, prims
+
+
+def _sat_overlap(X, T, tol):
+    """(P,) bool: tetrahedra X (P, 4, 3) and triangles T (P, 3, 3) overlap by more than ``tol``
+    along every candidate separating axis (face normals of both, cross products of their edges;
+    float64); a pair is dropped at the first axis that separates it."""
+    def axes():
+        for a, b, c_ in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
+            yield lambda x, t, a=a, b=b, c_=c_: np.cross(x[:, b] - x[:, a], x[:, c_] - x[:, a])
+        yield lambda x, t: np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            for k, l in ((0, 1), (1, 2), (2, 0)):
+                yield lambda x, t, i=i, j=j, k=k, l=l: np.cross(x[:, j] - x[:, i], t[:, l] - t[:, k])
+
+    alive = np.arange(len(X))
+    for axf in axes():
+        x, t = X[alive], T[alive]
+        ax = axf(x, t)
+        nrm = np.sqrt(np.einsum("pi,pi->p", ax, ax))
+        px = [np.einsum("pj,pj->p", x[:, i], ax) for i in range(4)]
+        pt = [np.einsum("pj,pj->p", t[:, i], ax) for i in range(3)]
+        xlo = np.minimum(np.minimum(px[0], px[1]), np.minimum(px[2], px[3]))
+        xhi = np.maximum(np.maximum(px[0], px[1]), np.maximum(px[2], px[3]))
+        tlo = np.minimum(np.minimum(pt[0], pt[1]), pt[2])
+        thi = np.maximum(np.maximum(pt[0], pt[1]), pt[2])
+        sep = ((xhi <= tlo + tol * nrm) | (thi <= xlo + tol * nrm)) & (nrm > 1e-12)
+        alive = alive[~sep]
+        if not len(alive):
+            break
+    ok = np.zeros(len(X), bool)
+    ok[alive] = True
+    return ok
 
 
 def _transversal(T, a, d, delta, L):
@@ -433,12 +579,69 @@ def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, los
     out = (top & (s + 1 >= K - 1)) | (wall & (nb == NONE))
     mode = dr.select(out, mi.UInt32(_OUTSIDE), mi.UInt32(_WALK))
     mode = dr.select(skin_hit, mi.UInt32(_DONE), mode)
-    safe = dr.gather(mi.Bool, c.safe, ns_ * c.nf + nf_, inside & (mode == _WALK))
-    mode = dr.select((mode == _WALK) & ~safe, mi.UInt32(_QUERY), mode)
+    walk_ok = dr.gather(mi.Bool, c.walk_ok, ns_ * c.nf + nf_, inside & (mode == _WALK))
+    mode = dr.select((mode == _WALK) & ~walk_ok, mi.UInt32(_QUERY), mode)
     st["mode"] = dr.select(active, dr.select(inside, mode, dr.select(found, mi.UInt32(_DONE), lost)), st["mode"])
     st["f"] = dr.select(inside, nf_, f)
     st["s"] = dr.select(inside, ns_, s)
     st["t_cur"] = dr.select(inside, t, st["t_cur"])
+
+
+def _step(ctx, d, lane, act):
+    """One step of lanes ``act`` in their cell: the nearest of the cell's exit and the fur
+    triangles entering it (positive unsafe cells only); record it, and move on or stay."""
+    c = ctx.c
+    t, slot, u, v, e1, e2, A, B, C = _cell_exit(c, ctx.o, ctx.w, d["f"], d["s"], d["t_cur"], None, act)
+    t_exit = dr.select(slot != NONE, t, dr.inf)
+    prim, ti, ui, vi = _intruder_hit(ctx, d, t_exit, act)
+    ih = act & (prim != NONE)
+    _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act & ~ih, mi.UInt32(_QUERY))
+    # a fur triangle inside the cell: a crossing; the lane stays in the cell
+    gv = [dr.gather(mi.UInt32, c.T_gv, prim * 3 + j, ih) for j in range(3)]
+    P = [dr.gather(mi.Point3f, c.grid, x, ih) for x in gv]
+    ng = dr.normalize(dr.cross(P[1] - P[0], P[2] - P[0]))
+    bary = [1.0 - ui - vi, ui, vi]
+    inside = ih & (ti < ctx.tmax)
+    fin = prim >= c.n_shell
+    rec = inside & ctx.not_start(gv)
+    od = _crossing_od(ctx, gv, bary, ng, fin, rec)
+    _record(ctx, d, lane, gv, bary, ti, od, fin, rec)
+    d["t_cur"] = dr.select(ih, ti, d["t_cur"])
+    d["mode"] = dr.select(ih & ~inside, mi.UInt32(_DONE), d["mode"])
+
+
+def _intruder_hit(ctx, d, t_exit, act):
+    """Nearest crossing before ``t_exit`` (and past the last crossing + eps) with the fur
+    triangles listed for the lanes' cells: (prim or NONE, t, u, v)."""
+    c = ctx.c
+    ci = d["s"] * c.nf + d["f"]
+    j0 = dr.gather(mi.UInt32, c.int_off, ci, act)
+    j1 = dr.gather(mi.UInt32, c.int_off, ci + 1, act)
+    lo = dr.maximum(d["t_cur"], d["t_last"] + ctx.eps)
+    o, w = ctx.o, ctx.w
+    n = dr.width(j0)
+
+    def cond(j, *_):
+        return j < j1
+
+    def body(j, bt, bp, bu, bv):
+        prim = dr.gather(mi.UInt32, c.int_prim, j)
+        X = [dr.gather(mi.Point3f, c.grid, dr.gather(mi.UInt32, c.T_gv, prim * 3 + k)) for k in range(3)]
+        e1, e2 = X[1] - X[0], X[2] - X[0]
+        pv = dr.cross(w, e2)
+        inv = dr.rcp(dr.dot(e1, pv))
+        tv = o - X[0]
+        u = dr.dot(tv, pv) * inv
+        qv = dr.cross(tv, e1)
+        v = dr.dot(w, qv) * inv
+        t = dr.dot(e2, qv) * inv
+        ok = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > lo) & (t < bt)
+        return (j + 1, dr.select(ok, t, bt), dr.select(ok, prim, bp), dr.select(ok, u, bu), dr.select(ok, v, bv))
+
+    _, bt, bp, bu, bv = dr.while_loop((mi.UInt32(j0), mi.Float(t_exit), dr.full(mi.UInt32, NONE, n),
+                                       dr.zeros(mi.Float, n), dr.zeros(mi.Float, n)), cond, body,
+                                      label="furprt-intruders")
+    return bp, bt, bu, bv
 
 
 _KEYS = ("mode", "f", "s", "t_cur", "t_last", "tau", "n", "steps", "t_q", "qe", "qf", "capped")
@@ -454,8 +657,7 @@ def _walk(ctx, lane, st, max_steps):
     def body(*x):
         d = dict(zip(_KEYS, x))
         act = d["mode"] == _WALK
-        t, slot, u, v, e1, e2, A, B, C = _cell_exit(c, ctx.o, ctx.w, d["f"], d["s"], d["t_cur"], None, act)
-        _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act, mi.UInt32(_QUERY))
+        _step(ctx, d, lane, act)
         d["steps"] = d["steps"] + 1
         # a lane past its step budget goes on with Embree queries
         d["mode"] = dr.select((d["mode"] == _WALK) & (d["steps"] >= max_steps), mi.UInt32(_QUERY), d["mode"])
@@ -476,8 +678,7 @@ def _combined(ctx, lane, st, max_steps, max_crossings):
     def body(*x):
         d = dict(zip(_KEYS, x))
         act = d["mode"] == _WALK
-        t, slot, u, v, e1, e2, A, B, C = _cell_exit(c, ctx.o, ctx.w, d["f"], d["s"], d["t_cur"], None, act)
-        _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act, mi.UInt32(_QUERY))
+        _step(ctx, d, lane, act)
         d["steps"] = dr.select(act, d["steps"] + 1, d["steps"])
         d["mode"] = dr.select((d["mode"] == _WALK) & (d["steps"] >= max_steps), mi.UInt32(_QUERY), d["mode"])
         _trace(ctx, lane, d)
@@ -595,9 +796,9 @@ def _trace(ctx, lane, st):
     near_f = dr.select(wall, dr.select(to1, f2, f1), fid)
     near_s = dr.select(wall, ls, dr.select(up, ls - 1, ls))
     near_safe = dr.gather(mi.Bool, c.safe, near_s * nf + near_f, hit & out & (near_f != NONE))
-    safe = dr.gather(mi.Bool, c.safe, ns_ * nf + nf_, hit & ~out)
+    walk_ok = dr.gather(mi.Bool, c.walk_ok, ns_ * nf + nf_, hit & ~out)
     mode_n = dr.select(out, dr.select(near_safe, mi.UInt32(_OUTSIDE), mi.UInt32(_QUERY)),
-                       dr.select(safe, mi.UInt32(_WALK), mi.UInt32(_QUERY)))
+                       dr.select(walk_ok, mi.UInt32(_WALK), mi.UInt32(_QUERY)))
     st["mode"] = dr.select(act, dr.select(hit, mode_n, dr.select(to_query, mi.UInt32(_QUERY), mi.UInt32(_DONE))), mode)
     st["t_cur"] = dr.select(to_query, t0, st["t_cur"])
     st["f"] = dr.select(hit & ~out, nf_, st["f"])
@@ -649,7 +850,8 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
         active = dr.full(mi.Bool, True, n_all)
     eps = float(RAY_EPS * g.d)
     stats = dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
-                 fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, walk_budget=0,
+                 fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, unsafe_walked=c.n_walk_unsafe,
+                 walk_budget=0,
                  time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
     res = _run(g, c, o, w, tmax, active, vertex, layer, eps, None, max_crossings, max_steps, stats)
     tau, count = res
@@ -686,7 +888,9 @@ def _run(g, c, o, w, tmax, active, vertex, layer, eps, R, max_crossings, max_ste
         sgv = dr.gather(mi.UInt32, layer, lane) * c.nV + dr.gather(mi.UInt32, vertex, lane)
     ctx = _Ctx(g, c, mi.Point3f(dr.gather(type(o), o, lane)), mi.Vector3f(dr.gather(type(w), w, lane)),
                dr.gather(mi.Float, tmax, lane), eps, R, sgv)
-    st = {"mode": dr.full(mi.UInt32, _QUERY, n), "f": dr.zeros(mi.UInt32, n), "s": dr.zeros(mi.UInt32, n),
+    # a ray from outside the fur's box enters it through the envelope; any other asks the fur mesh
+    out_box = dr.any((ctx.o < c.box_lo) | (ctx.o > c.box_hi))
+    st = {"mode": dr.select(out_box, mi.UInt32(_OUTSIDE), mi.UInt32(_QUERY)), "f": dr.zeros(mi.UInt32, n), "s": dr.zeros(mi.UInt32, n),
           "t_cur": dr.zeros(mi.Float, n), "t_last": dr.full(mi.Float, -eps, n), "tau": dr.zeros(mi.Float, n),
           "n": dr.zeros(mi.UInt32, n), "steps": dr.zeros(mi.UInt32, n), "t_q": dr.full(mi.Float, -dr.inf, n),
           "qe": dr.zeros(mi.UInt32, n), "qf": dr.zeros(mi.UInt32, n), "capped": dr.zeros(mi.UInt32, n)}

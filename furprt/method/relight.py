@@ -18,8 +18,6 @@ coefficients, the colours and alpha.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..jit import dr, mi
@@ -33,19 +31,33 @@ from .transfer import transfer_points
 __all__ = ["View", "Baked"]
 
 
-@dataclass
 class Records:
-    lane: np.ndarray        # (R,) sub-pixel lane
-    rows: np.ndarray        # (R, 3) rows of the (K * V) transfer table
-    bary: np.ndarray        # (R, 3)
-    od_before: np.ndarray   # (R,)
-    od_self: np.ndarray     # (R,) (0 for skin records)
-    layer: np.ndarray       # (R,) albedo layer (-1 = skin)
-    skin: np.ndarray        # (R, 3) skin point (for per-point transfer)
-    height: np.ndarray      # (R,)
-    normal: np.ndarray      # (R, 3) interpolated base normal
-    point: np.ndarray       # (R, 3) the crossing (or skin hit) point itself
-    gate: np.ndarray        # (R,) 1, or 0 where the skin is seen from below its shading normal
+    """The records of a view (fur crossings, then skin hits), one row each.
+
+    Eager (every bake reads them): ``lane`` (sub-pixel lane), ``rows`` (R, 3) rows of the
+    (K * V) transfer table, ``bary`` (R, 3), ``od_before``, ``od_self`` (0 for skin records),
+    ``layer`` (albedo layer, -1 = skin), ``gate`` (1, or 0 where the skin is seen from below its
+    shading normal) and ``height``. Computed on first use (only per-point transfer reads them):
+    ``skin`` (R, 3) skin point, ``normal`` (R, 3) interpolated base normal and ``point`` (R, 3)
+    the crossing (or skin hit) point itself."""
+
+    EAGER = ("lane", "rows", "bary", "od_before", "od_self", "layer", "gate", "height")
+
+    def __init__(self, parts):
+        for k in self.EAGER:
+            setattr(self, k, np.concatenate([p[k] for p in parts]))
+        self._lazy = [p["geometry"] for p in parts]
+        self._geom = None
+
+    def _geometry(self):
+        if self._geom is None:
+            outs = [f() for f in self._lazy]
+            self._geom = tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
+        return self._geom
+
+    skin = property(lambda self: self._geometry()[0])
+    normal = property(lambda self: self._geometry()[1])
+    point = property(lambda self: self._geometry()[2])
 
 
 class View:
@@ -108,16 +120,17 @@ class View:
         wv = mi.Vector3f(dr.gather(mi.Vector3f, w, ids))
         gate = np.asarray(dr.select(dr.dot(-wv, sn) > 0, 1.0, 0.0), np.float32)
         n_s = dr.width(ids)
-        skin_rec = Records(np.asarray(ids), np.stack([np.asarray(v) for v in vs], 1).astype(np.int64),
-                           np.stack([np.asarray(b0), np.asarray(b1), np.asarray(b2)], 1), np.asarray(od_tot),
-                           np.zeros(n_s, np.float32), -np.ones(n_s, np.int64), np.asarray(sp).T, np.zeros(n_s, np.float32),
-                           np.asarray(sn).T, np.asarray(sp).T, gate)
-        self.records = _concat([recs, skin_rec])
-        self.n_fur_records = len(recs.lane)
+        skin_part = {"lane": np.asarray(ids), "rows": np.stack([np.asarray(v) for v in vs], 1).astype(np.int64),
+                     "bary": np.stack([np.asarray(b0), np.asarray(b1), np.asarray(b2)], 1), "od_before": np.asarray(od_tot),
+                     "od_self": np.zeros(n_s, np.float32), "layer": -np.ones(n_s, np.int64), "gate": gate,
+                     "height": np.zeros(n_s, np.float32),
+                     "geometry": lambda: (np.asarray(sp).T, np.asarray(sn).T, np.asarray(sp).T)}
+        self.records = Records([recs, skin_part])
+        self.n_fur_records = len(recs["lane"])
         self.n_skin_records = n_s
         self.build_time_s = time.perf_counter() - t0
 
-    def _march(self, o, w, tmax, max_crossings=None) -> Records:
+    def _march(self, o, w, tmax, max_crossings=None) -> dict:
         """Every fur crossing of the camera rays before the skin (the one fur marcher)."""
         g = self.g
         r = march(g, o, w, tmax, records=True, max_crossings=max_crossings)
@@ -125,16 +138,20 @@ class View:
         self._od_total = r.tau
         c = r.records
         V = g.base.n_vertices
-        vb, lay = c.gv % V, c.gv // V
         b = c.bary.astype(np.float64)
-        skin = np.einsum("ri,rij->rj", b, np.asarray(g.base.V)[vb])
-        nrm = np.einsum("ri,rij->rj", b, np.asarray(g.base.N)[vb])
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
-        height = np.einsum("ri,ri->r", b, np.asarray(g.heights)[lay])
-        on, wn = np.asarray(o).T, np.asarray(w).T
-        point = on[c.lane] + wn[c.lane] * c.t[:, None]
-        return Records(c.lane, c.gv, b, c.od_before, c.od, layer_index_np(height, g.d, g.K), skin, height, nrm,
-                       point, np.ones(len(c.lane), np.float32))
+        height = np.einsum("ri,ri->r", b, np.asarray(g.heights)[c.gv // V])
+
+        def geometry():
+            vb = c.gv % V
+            skin = np.einsum("ri,rij->rj", b, np.asarray(g.base.V)[vb])
+            nrm = np.einsum("ri,rij->rj", b, np.asarray(g.base.N)[vb])
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-20)
+            on, wn = np.asarray(o).T, np.asarray(w).T
+            return skin, nrm, on[c.lane] + wn[c.lane] * c.t[:, None]
+
+        return {"lane": c.lane, "rows": c.gv, "bary": b, "od_before": c.od_before, "od_self": c.od,
+                "layer": layer_index_np(height, g.d, g.K), "gate": np.ones(len(c.lane), np.float32),
+                "height": height, "geometry": geometry}
 
     # ------------------------------------------------------------------------------
     def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",
@@ -152,8 +169,8 @@ class View:
         t0 = time.perf_counter()
         g, r, scene = self.g, self.records, self.scene
         alpha = dr.opaque(mi.Float, g.alpha) if alpha is None else alpha
-        lane = mi.UInt32(r.lane.astype(np.uint32))
-        pix = lane if per_sample else lane // self.S
+        covered, cpix = self._covered(per_sample)
+        pix = mi.UInt32(cpix)
         wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \
             dr.select(mi.Int32(r.layer.astype(np.int32)) < 0, 1.0, 1.0 - dr.exp(-alpha * mi.Float(r.od_self.astype(np.float32))))
         wt = wt * mi.Float(r.gate.astype(np.float32))
@@ -195,7 +212,7 @@ class View:
             for i in range(n):
                 dr.scatter(Mflat, Mrec[i], ar + i * R)
         names, beta, colours = colour_basis(scene)
-        P = self.W * self.H * (self.S if per_sample else 1)
+        P = len(covered)        # only pixels with a record: the rest of the frame is 0
         is_skin = r.layer < 0
         # each basis needs one scatter-reduce per chunk of coefficients (not one per coefficient)
         per = max(1, (1 << 25) // max(R, 1))          # coefficients per scatter (<= 32 M lanes)
@@ -217,19 +234,31 @@ class View:
         dr.eval(G)
         cols = {"skin": np.asarray(scene.materials.skin_albedo, np.float64)}
         cols.update({nm: colours[b] for b, nm in enumerate(names)})
-        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, self.S if per_sample else 1)
+        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, self.S if per_sample else 1,
+                     mi.UInt32(covered.astype(np.uint32)))
 
-
-def _concat(parts: list[Records]) -> Records:
-    return Records(*[np.concatenate([getattr(p, f) for p in parts]) for f in Records.__dataclass_fields__])
+    def _covered(self, per_sample: bool):
+        """(pixels with at least one record, each record's index among them); per sub-pixel
+        sample when ``per_sample``. Kept per view."""
+        cache = self.__dict__.setdefault("_covered_cache", {})
+        if per_sample not in cache:
+            lane = self.records.lane
+            pix = lane if per_sample else lane // self.S
+            mask = np.zeros(self.W * self.H * (self.S if per_sample else 1), bool)
+            mask[pix] = True
+            remap = np.cumsum(mask) - 1
+            cache[per_sample] = (np.flatnonzero(mask), remap[pix].astype(np.uint32))
+        return cache[per_sample]
 
 
 class Baked:
     """Per-pixel transfer matrices of one view; ``relight`` makes a frame."""
 
-    def __init__(self, W, H, n, G, colours, bake_time_s, S=1):
+    def __init__(self, W, H, n, G, colours, bake_time_s, S=1, pixels=None):
         self.W, self.H, self.n, self.G, self.colours, self.bake_time_s = W, H, n, G, colours, bake_time_s
         self.S = S
+        #: the frame pixels (or sub-pixel samples) the matrices G hold; every other one is 0
+        self.pixels = pixels if pixels is not None else dr.arange(mi.UInt32, W * H * S)
         self._light = [dr.opaque(mi.Float, 0.0, 1) for _ in range(3 * n)]
         self._col = {k: [dr.opaque(mi.Float, float(c), 1) for c in v] for k, v in colours.items()}
 
@@ -257,7 +286,7 @@ class Baked:
                     s = dr.fma(Gs[i], light[3 * i + c], s)
                 out[c] = out[c] + cols[k][c] * s
         shape = (self.H, self.W, 3) if self.S == 1 else (self.H, self.W, self.S, 3)
-        return mi.TensorXf(_interleave(out), shape)
+        return mi.TensorXf(_interleave(out, self.pixels, self.W * self.H * self.S), shape)
 
     def relight(self, light: np.ndarray, colours: dict | None = None) -> np.ndarray:
         """Frame as numpy (H, W, 3), or (H, W, S, 3) when baked per sample."""
@@ -272,10 +301,10 @@ class Baked:
         return x.mean(2), x.var(2, ddof=1) / self.S
 
 
-def _interleave(ch):
-    n = dr.width(ch[0]) if not isinstance(ch[0], float) else 1
-    out = dr.zeros(mi.Float, 3 * n)
-    idx = dr.arange(mi.UInt32, n) * 3
+def _interleave(ch, pixels, n_all):
+    """RGB of the pixels ``pixels`` into an interleaved frame of n_all pixels (0 elsewhere)."""
+    out = dr.zeros(mi.Float, 3 * n_all)
+    idx = pixels * 3
     for c in range(3):
         dr.scatter(out, ch[c], idx + c)
     return out
