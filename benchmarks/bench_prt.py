@@ -119,6 +119,7 @@ def main():
                              "warm_s": warm, "cold/warm": cold / warm, "vis_rays": rays,
                              "crossing_queries": T.STATS["crossing_rays"], "walk_steps": T.STATS["walk_steps"],
                              "locate_candidates": T.STATS["locate_candidates"], "truncated": T.STATS["truncated"],
+                             "unsafe_walked": fur_cells(g).n_walk_unsafe if tau == "traced" else 0,
                              "queries": queries, "old_queries": OLD_QUERIES[(name, subset)] + rays if tau == "traced" else rays,
                              "ray_bound_s": queries / thr, "warm/bound": warm * thr / queries,
                              "bytes": td.nbytes,
@@ -147,6 +148,24 @@ def main():
                                  "ray_bound_s": q / thr, "warm/bound": a_warm * thr / q})
             print(alternatives[-1], flush=True)
             del o, w, vis, sp, npt, hp, lane, pt
+            # the marcher before unsafe cells were walked (every unsafe cell by Embree queries)
+            from furprt.method import march as M
+            keep_max, keep_cells = M._MAX_INTRUDERS, g._march_cells
+            M._MAX_INTRUDERS = 0
+            g._march_cells = None
+            fur_cells(g)
+            for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
+                ws = []
+                for _ in range(2):
+                    T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0, truncated=0)
+                    t = time.perf_counter()
+                    precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau="traced")
+                    ws.append(time.perf_counter() - t)
+                alternatives.append({"scene": name, "layers": subset, "method": "marcher with every unsafe cell by "
+                                     "Embree (_MAX_INTRUDERS = 0, the previous marcher)", "tau_s_warm": statistics.median(ws),
+                                     "crossing_queries": T.STATS["crossing_rays"], "walk_steps": T.STATS["walk_steps"]})
+                print(alternatives[-1], flush=True)
+            M._MAX_INTRUDERS, g._march_cells = keep_max, keep_cells
     # relighting, fixed view, fins on
     frame = []
     for name in ("bunny-1000", "plane-121"):

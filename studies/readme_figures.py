@@ -95,6 +95,13 @@ def prt_block(res: Path):
         out.append(f"| {v['scene']} | **{_f(v['view_plus_bake_s'])}** ({_f(v['view_setup_s'])} + {_f(v['bake_s'])}) | "
                    f"{_f(v['view_setup_cold_s'])} | **{_f(v['frame_warm_ms_median'])}** | {_f(v['frame_warm_ms_max'])} | "
                    f"{v['truncated']} |")
+    alts = d.get("alternatives", [])
+    if alts:
+        out.append("")
+        out.append("Alternatives timed in the same run (bunny-1000, traced, 800 directions):")
+        out.append("")
+        for a in alts:
+            out.append(f"* {a['method']}, layers {a['layers']}: {_f(a['tau_s_warm'])} s warm")
     out.append("")
     out.append(f"Ray bound = the case's queries at the `ray_test` throughput measured in the same run "
                f"({_f(d['ray_test_throughput_rays_per_s'] / 1e6)} M rays/s).")

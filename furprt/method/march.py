@@ -198,7 +198,8 @@ class _Cells:
         self.safe = mi.Bool(self.safe_np.ravel())
         # unsafe cells that are positive are walked too, testing the fur triangles that enter them
         walk_np = positive & ~self.safe_np
-        off, prims = _intruder_lists(self, g, walk_np.ravel(), crossings)
+        off, prims = _intruder_lists(self, g, walk_np.ravel() if _MAX_INTRUDERS > 0 else walk_np.ravel() & False,
+                                     crossings)
         # a cell with a long list stays with Embree: every lane of a SIMD packet waits for the longest
         walk_np &= (np.diff(off) <= _MAX_INTRUDERS).reshape(walk_np.shape)
         keep = np.repeat(walk_np.ravel(), np.diff(off))
@@ -549,12 +550,14 @@ def _record(ctx, st, lane, gv, bary, t, od, fin, ok):
     st["t_last"] = dr.select(ok, t, st["t_last"])
 
 
-def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, lost):
-    """Leave cell (f, s) through face ``slot`` at t: record a real crossing, move to the next cell."""
+def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, lost, intruder=None):
+    """Leave cell (f, s) through face ``slot`` at t: record a real crossing, move to the next cell.
+
+    ``intruder`` = (prim, t, u, v): lanes where prim is not NONE cross that fur triangle inside
+    the cell first instead; they record it and stay in the cell."""
     g, c = ctx.g, ctx.c
     K, nV = c.K, c.nV
     found = active & (slot != NONE)
-    inside = found & (t < ctx.tmax)
     wall = slot >= 2
     q = (slot - 2) >> 1
     skin_hit = (slot == 0) & (s == 0)
@@ -567,20 +570,40 @@ def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, los
         lay = s + i // 3
         base = dr.select(i % 3 == 0, A, dr.select(i % 3 == 1, B, C))
         gv.append(lay * nV + base)
-    ng = dr.normalize(dr.cross(e1, e2))
+    ng = dr.cross(e1, e2)
+    fin = wall
+    ih = False
+    if intruder is not None:
+        prim, ti, ui, vi = intruder
+        ih = active & (prim != NONE)
+        gvi = [dr.gather(mi.UInt32, c.T_gv, prim * 3 + j, ih) for j in range(3)]
+        Pi = [dr.gather(mi.Point3f, c.grid, x, ih) for x in gvi]
+        gv = [dr.select(ih, a_, b_) for a_, b_ in zip(gvi, gv)]
+        bary = [dr.select(ih, a_, b_) for a_, b_ in zip([1.0 - ui - vi, ui, vi], bary)]
+        ng = dr.select(ih, dr.cross(Pi[1] - Pi[0], Pi[2] - Pi[0]), ng)
+        t = dr.select(ih, ti, t)
+        fin = dr.select(ih, prim >= c.n_shell, wall)
+        real = real | ih
+        found = found | ih
+    inside = found & (t < ctx.tmax)
+    ng = dr.normalize(ng)
     rec = inside & real & (t > st["t_last"] + ctx.eps) & ctx.not_start(gv)
-    od = _crossing_od(ctx, gv, bary, ng, wall, rec)
-    _record(ctx, st, lane, gv, bary, t, od, wall, rec)
-    # next cell
-    nb = dr.gather(mi.UInt32, c.face_nb, f * 3 + q, inside & wall)
+    od = _crossing_od(ctx, gv, bary, ng, fin, rec)
+    _record(ctx, st, lane, gv, bary, t, od, fin, rec)
+    # next cell (a lane that crossed a triangle inside the cell stays in it)
+    nb = dr.gather(mi.UInt32, c.face_nb, f * 3 + q, inside & wall & ~ih)
     top = slot == 1
     nf_ = dr.select(wall, nb, f)
     ns_ = dr.select(slot == 0, s - 1, dr.select(top, s + 1, s))
     out = (top & (s + 1 >= K - 1)) | (wall & (nb == NONE))
     mode = dr.select(out, mi.UInt32(_OUTSIDE), mi.UInt32(_WALK))
     mode = dr.select(skin_hit, mi.UInt32(_DONE), mode)
-    walk_ok = dr.gather(mi.Bool, c.walk_ok, ns_ * c.nf + nf_, inside & (mode == _WALK))
+    walk_ok = dr.gather(mi.Bool, c.walk_ok, ns_ * c.nf + nf_, inside & (mode == _WALK) & ~ih)
     mode = dr.select((mode == _WALK) & ~walk_ok, mi.UInt32(_QUERY), mode)
+    if intruder is not None:
+        mode = dr.select(ih, mi.UInt32(_WALK), mode)
+        nf_ = dr.select(ih, f, nf_)
+        ns_ = dr.select(ih, s, ns_)
     st["mode"] = dr.select(active, dr.select(inside, mode, dr.select(found, mi.UInt32(_DONE), lost)), st["mode"])
     st["f"] = dr.select(inside, nf_, f)
     st["s"] = dr.select(inside, ns_, s)
@@ -589,25 +612,13 @@ def _apply_exit(ctx, st, lane, f, s, t, slot, u, v, e1, e2, A, B, C, active, los
 
 def _step(ctx, d, lane, act):
     """One step of lanes ``act`` in their cell: the nearest of the cell's exit and the fur
-    triangles entering it (positive unsafe cells only); record it, and move on or stay."""
+    triangles entering it (walked unsafe cells only); record it, and move on or stay."""
     c = ctx.c
     t, slot, u, v, e1, e2, A, B, C = _cell_exit(c, ctx.o, ctx.w, d["f"], d["s"], d["t_cur"], None, act)
-    t_exit = dr.select(slot != NONE, t, dr.inf)
-    prim, ti, ui, vi = _intruder_hit(ctx, d, t_exit, act)
-    ih = act & (prim != NONE)
-    _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act & ~ih, mi.UInt32(_QUERY))
-    # a fur triangle inside the cell: a crossing; the lane stays in the cell
-    gv = [dr.gather(mi.UInt32, c.T_gv, prim * 3 + j, ih) for j in range(3)]
-    P = [dr.gather(mi.Point3f, c.grid, x, ih) for x in gv]
-    ng = dr.normalize(dr.cross(P[1] - P[0], P[2] - P[0]))
-    bary = [1.0 - ui - vi, ui, vi]
-    inside = ih & (ti < ctx.tmax)
-    fin = prim >= c.n_shell
-    rec = inside & ctx.not_start(gv)
-    od = _crossing_od(ctx, gv, bary, ng, fin, rec)
-    _record(ctx, d, lane, gv, bary, ti, od, fin, rec)
-    d["t_cur"] = dr.select(ih, ti, d["t_cur"])
-    d["mode"] = dr.select(ih & ~inside, mi.UInt32(_DONE), d["mode"])
+    intr = None
+    if c.n_walk_unsafe:
+        intr = _intruder_hit(ctx, d, dr.select(slot != NONE, t, dr.inf), act)
+    _apply_exit(ctx, d, lane, d["f"], d["s"], t, slot, u, v, e1, e2, A, B, C, act, mi.UInt32(_QUERY), intr)
 
 
 def _intruder_hit(ctx, d, t_exit, act):
