@@ -148,25 +148,39 @@ def main():
                                  "ray_bound_s": q / thr, "warm/bound": a_warm * thr / q})
             print(alternatives[-1], flush=True)
             del o, w, vis, sp, npt, hp, lane, pt
-            # the marcher before unsafe cells were walked (every unsafe cell by Embree queries)
+            # the marcher before unsafe cells were walked (every unsafe cell by Embree queries), timed
+            # alternately with the current one (the machine's speed drifts within a run)
             from furprt.method import march as M
             keep_max, keep_cells = M._MAX_INTRUDERS, g._march_cells
             M._MAX_INTRUDERS = 0
             g._march_cells = None
-            fur_cells(g)
+            prev_cells = fur_cells(g)
             for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
-                ws = []
+                ts = {"current": [], "previous": []}
+                q = {}
                 for _ in range(2):
-                    T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0, truncated=0)
-                    t = time.perf_counter()
-                    precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau="traced")
-                    ws.append(time.perf_counter() - t)
-                alternatives.append({"scene": name, "layers": subset, "method": "marcher with every unsafe cell by "
-                                     "Embree (_MAX_INTRUDERS = 0, the previous marcher)", "tau_s_warm": statistics.median(ws),
-                                     "crossing_queries": T.STATS["crossing_rays"], "walk_steps": T.STATS["walk_steps"]})
+                    for which, cells in (("current", keep_cells), ("previous", prev_cells)):
+                        g._march_cells = cells
+                        T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0,
+                                       truncated=0)
+                        t = time.perf_counter()
+                        precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4,
+                                   tau="traced")
+                        ts[which].append(time.perf_counter() - t)
+                        q[which] = (T.STATS["crossing_rays"], T.STATS["walk_steps"])
+                cur, prev = statistics.median(ts["current"]), statistics.median(ts["previous"])
+                alternatives.append({"scene": name, "layers": subset, "method": "the previous marcher (every unsafe "
+                                     "cell by Embree queries, _MAX_INTRUDERS = 0), timed alternately with the current",
+                                     "tau_s_warm": prev, "current_s_warm": cur, "previous/current": prev / cur,
+                                     "crossing_queries": q["previous"][0], "walk_steps": q["previous"][1],
+                                     "current_crossing_queries": q["current"][0], "current_walk_steps": q["current"][1]})
                 print(alternatives[-1], flush=True)
             M._MAX_INTRUDERS, g._march_cells = keep_max, keep_cells
-    # relighting, fixed view, fins on
+    # relighting, fixed view, fins on (the precompute cases' memory handed back first)
+    import gc
+    del g, td, sc
+    gc.collect()
+    dr.flush_malloc_cache()
     frame = []
     for name in ("bunny-1000", "plane-121"):
         sc = load_scene(name, {"fur.fins": True, "camera.resolution": [args.frame_res, args.frame_res]})

@@ -101,7 +101,9 @@ def prt_block(res: Path):
         out.append("Alternatives timed in the same run (bunny-1000, traced, 800 directions):")
         out.append("")
         for a in alts:
-            out.append(f"* {a['method']}, layers {a['layers']}: {_f(a['tau_s_warm'])} s warm")
+            cur = (f" (the current marcher alternately in the same loop: {_f(a['current_s_warm'])} s; "
+                   f"previous / current = {_f(a['previous/current'])}x)") if "current_s_warm" in a else ""
+            out.append(f"* {a['method']}, layers {a['layers']}: {_f(a['tau_s_warm'])} s warm{cur}")
     out.append("")
     out.append(f"Ray bound = the case's queries at the `ray_test` throughput measured in the same run "
                f"({_f(d['ray_test_throughput_rays_per_s'] / 1e6)} M rays/s).")

@@ -198,8 +198,9 @@ class _Cells:
         self.safe = mi.Bool(self.safe_np.ravel())
         # unsafe cells that are positive are walked too, testing the fur triangles that enter them
         walk_np = positive & ~self.safe_np
-        off, prims = _intruder_lists(self, g, walk_np.ravel() if _MAX_INTRUDERS > 0 else walk_np.ravel() & False,
-                                     crossings)
+        if _MAX_INTRUDERS <= 0:
+            walk_np[:] = False
+        off, prims = _intruder_lists(self, g, walk_np.ravel(), crossings)
         # a cell with a long list stays with Embree: every lane of a SIMD packet waits for the longest
         walk_np &= (np.diff(off) <= _MAX_INTRUDERS).reshape(walk_np.shape)
         keep = np.repeat(walk_np.ravel(), np.diff(off))
