@@ -61,6 +61,16 @@ def closest_hit_throughput(scene, n=1 << 21, reps=2, seed=1):
     return n / statistics.median(ts[1:])
 
 
+def _timed_precompute(sc, g, subset, order, samples, tau):
+    """(seconds, transfer) of one precompute, the marcher's counters (transfer.STATS) reset first."""
+    from furprt.method import transfer as T
+    from furprt.method.precompute import precompute
+    T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0, truncated=0)
+    t = time.perf_counter()
+    td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
+    return time.perf_counter() - t, td
+
+
 LOAD0 = None
 OLD_QUERIES = {("bunny-1000", "all"): 129811277 - 12620800, ("bunny-1000", "1,4,7,10,13,16"): 48439982 - 4732800,
                ("plane-121", "all"): 3153922 - 387200, ("plane-121", "1,4,7,10,13,16"): 1181847 - 145200}
@@ -105,10 +115,8 @@ def main():
                 cold = time.perf_counter() - t
                 ws = []
                 for _ in range(reps if tau == "planar" else 2):
-                    T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0, truncated=0)
-                    t = time.perf_counter()
-                    td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
-                    ws.append(time.perf_counter() - t)
+                    dt, td = _timed_precompute(sc, g, subset, order, samples, tau)
+                    ws.append(dt)
                 warm = statistics.median(ws)
                 rays = td.meta["rays"]
                 queries = T.STATS["visibility_rays"] + T.STATS["crossing_rays"]
@@ -161,12 +169,8 @@ def main():
                 for _ in range(2):
                     for which, cells in (("current", keep_cells), ("previous", prev_cells)):
                         g._march_cells = cells
-                        T.STATS.update(visibility_rays=0, crossing_rays=0, walk_steps=0, locate_candidates=0,
-                                       truncated=0)
-                        t = time.perf_counter()
-                        precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4,
-                                   tau="traced")
-                        ts[which].append(time.perf_counter() - t)
+                        dt, _ = _timed_precompute(sc, g, subset, order, samples, "traced")
+                        ts[which].append(dt)
                         q[which] = (T.STATS["crossing_rays"], T.STATS["walk_steps"])
                 cur, prev = statistics.median(ts["current"]), statistics.median(ts["previous"])
                 alternatives.append({"scene": name, "layers": subset, "method": "the previous marcher (every unsafe "

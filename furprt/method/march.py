@@ -56,9 +56,10 @@ NONE = 0xFFFFFFFF
 #: Rounds of separate walk and query kernels before the lanes left finish in one combined loop.
 _BULK_ROUNDS = 3
 #: Unsafe (positive) cells with at most this many fur triangles entering them are walked with
-#: those triangles tested at every step; the others fall back to Embree queries. Measured on
-#: the bunny's paper configuration (benchmarks/results/prt.notes.md): 0 (all unsafe cells by
-#: Embree) 7.05 s, 16: 5.65 s, 32: 5.32 s, no limit: 5.78 s.
+#: those triangles tested at every step; the others fall back to Embree queries (0: none
+#: walked, the previous marcher). Tuned on the bunny's paper configuration, one process: 0
+#: 7.05 s, 16: 5.65 s, 32: 5.32 s, no limit: 5.78 s; alternately with 0 in the recorded run, 32
+#: is 1.15x faster there and 0.93x (slower) with all 16 layers (benchmarks/results/prt.notes.md).
 _MAX_INTRUDERS = 32
 # lane modes
 _WALK, _OUTSIDE, _QUERY, _DONE = 0, 1, 2, 3
@@ -166,8 +167,12 @@ class _Cells:
         self.edge_v, self.edge_f, self.edge_opp = u32(E), u32(edge_f), u32(opp)
         self.ring_off, self.ring_f = u32(ring_off), u32(vf[:, 1])
         self.max_valence = int(np.max(np.diff(ring_off)))
-        # fur-mesh prim -> grid vertices (for Embree hits)
-        self.T_gv = u32((np.asarray(g.layer, np.int64) * nV + np.asarray(g.vbase, np.int64))[np.asarray(g.T)])
+        # fur-mesh prim -> grid vertices (for Embree hits and the intruder lists)
+        self.T_gv_np = (np.asarray(g.layer, np.int64) * nV + np.asarray(g.vbase, np.int64))[np.asarray(g.T)]
+        self.T_gv = u32(self.T_gv_np)
+        # every cell's six grid vertices: (K - 1, nf, 6), layer s then s + 1, each A < B < C
+        s_ = np.arange(K - 1)[:, None, None]
+        self.cell_v_np = np.concatenate([s_ * nV + Fs[None], (s_ + 1) * nV + Fs[None]], 2)
         # envelope: top shell and the walls of boundary edges, as their own Mitsuba scene
         bE = np.nonzero(edge_f[:, 1] < 0)[0]
         env_gv = [(K - 1) * nV + F]                                # top shell, base order (as the fur mesh)
@@ -197,20 +202,10 @@ class _Cells:
         self.envelope = mi.load_dict({"type": "scene", "envelope": mesh})
         self.safe = mi.Bool(self.safe_np.ravel())
         # unsafe cells that are positive are walked too, testing the fur triangles that enter them
-        walk_np = positive & ~self.safe_np
-        if _MAX_INTRUDERS <= 0:
-            walk_np[:] = False
-        off, prims = _intruder_lists(self, g, walk_np.ravel(), crossings)
-        # a cell with a long list stays with Embree: every lane of a SIMD packet waits for the longest
-        walk_np &= (np.diff(off) <= _MAX_INTRUDERS).reshape(walk_np.shape)
-        keep = np.repeat(walk_np.ravel(), np.diff(off))
-        off = np.concatenate([[0], np.cumsum(np.where(walk_np.ravel(), np.diff(off), 0))])
-        prims = prims[keep]
-        self.walk_ok_np = self.safe_np | walk_np
-        self.walk_ok = mi.Bool(self.walk_ok_np.ravel())
+        walked, off, prims = _intruder_lists(self, (positive & ~self.safe_np).ravel(), crossings, _MAX_INTRUDERS)
+        self.walk_ok = mi.Bool(self.safe_np.ravel() | walked)
         self.int_off, self.int_prim = u32(off), u32(np.append(prims, 0))     # (one pad entry: never empty)
-        self.n_intruders = len(prims)
-        self.n_walk_unsafe = int(np.sum(walk_np))
+        self.n_walk_unsafe = int(np.sum(walked))
         self.n_unsafe = int(np.sum(~self.safe_np))
         # grid vertices all of whose cells are safe (rays from them find their first cell locally)
         vsafe = np.ones((K, nV), bool)
@@ -246,8 +241,7 @@ def _safe_cells(c: _Cells):
     cells of the face and of the edge unsafe."""
     P = c.grid_np.reshape(-1, 3).astype(np.float64)
     tri, _, _, tets, tsign = _slots()
-    s = np.arange(c.K - 1)[:, None, None]
-    cv = np.concatenate([s * c.nV + c.Fs[None], (s + 1) * c.nV + c.Fs[None]], 2)      # (K-1, nf, 6)
+    cv = c.cell_v_np                                                                   # (K-1, nf, 6)
     X = P[np.stack([cv[:, :, list(t)] for t in tets], 2)]                              # (K-1, nf, 3, 4, 3)
     vol = np.einsum("...i,...i->...", np.cross(X[..., 1, :] - X[..., 0, :], X[..., 2, :] - X[..., 0, :]),
                     X[..., 3, :] - X[..., 0, :]) * c.sigma_np[None, :, None] * np.array(tsign)
@@ -296,9 +290,11 @@ def _safe_cells(c: _Cells):
     return safe.reshape(shape), positive.reshape(shape), (uk[bad_f], np.stack([bad_e // len(P), bad_e % len(P)], 1))
 
 
-def _intruder_lists(c: _Cells, g, cells: np.ndarray, crossings):
-    """CSR lists (offsets over all cells, fur-mesh prims) of the fur triangles meeting the
-    interior of each cell flagged in ``cells`` (positive, unsafe); empty for the others.
+def _intruder_lists(c: _Cells, cells: np.ndarray, crossings, cap: int):
+    """(walked, offsets, prims): the cells flagged in ``cells`` (positive, unsafe) met by at
+    most ``cap`` fur triangles (none when cap <= 0), and CSR lists over all cells of the fur
+    triangles meeting the interior of each walked cell (empty for the others: a cell with a
+    longer list stays with Embree, as every lane of a SIMD packet waits for the longest).
 
     A triangle T meets the interior of a cell Y only if an edge of T crosses a face of Y, an
     edge of Y crosses T, or T lies inside Y (then an edge from a vertex of T crosses a face of
@@ -310,19 +306,17 @@ def _intruder_lists(c: _Cells, g, cells: np.ndarray, crossings):
     nc = (K - 1) * nf
     NP = K * nV
     P = c.grid_np.reshape(-1, 3).astype(np.float64)
-    Tgv = (np.asarray(g.layer, np.int64) * nV + np.asarray(g.vbase, np.int64))[np.asarray(g.T)]
+    Tgv = c.T_gv_np
     key3 = lambda a: (a[:, 0] * NP + a[:, 1]) * NP + a[:, 2]
     pk = key3(np.sort(Tgv, 1))
     porder = np.argsort(pk)
     pks = pk[porder]
     tri, _, _, tets, _ = _slots()
-    s_ = np.arange(K - 1)[:, None, None]
-    cv = np.concatenate([s_ * nV + c.Fs[None], (s_ + 1) * nV + c.Fs[None]], 2).reshape(nc, 6)
-    cand = np.nonzero(cells)[0]
-    empty = (np.zeros(nc + 1, np.int64), np.zeros(0, np.int64))
+    cv = c.cell_v_np.reshape(nc, 6)
+    cand = np.nonzero(cells)[0] if cap > 0 else np.zeros(0, np.int64)
     faces, edges = crossings
     if not len(cand) or not len(faces):
-        return empty
+        return cells & (cap > 0), np.zeros(nc + 1, np.int64), np.zeros(0, np.int64)
 
     def csr(keys, vals, n):
         o = np.argsort(keys, kind="stable")
@@ -374,8 +368,11 @@ def _intruder_lists(c: _Cells, g, cells: np.ndarray, crossings):
     meets = _sat_overlap(np.concatenate([X[:, list(tt)] for tt in tets]), np.concatenate([TP] * len(tets)),
                          1e-9 * scale).reshape(len(tets), -1).any(0)
     pairs = pairs[meets]
+    count = np.bincount(pairs[:, 0], minlength=nc)
+    walked = cells & (count <= cap)
+    pairs = pairs[walked[pairs[:, 0]]]
     off, prims = csr(pairs[:, 0], pairs[:, 1], nc)
-    return off, prims
+    return walked, off, prims
 
 
 def _sat_overlap(X, T, tol):
@@ -456,6 +453,20 @@ def _tables():
     return mi.UInt32(np.array(tri, np.uint32).ravel())
 
 
+def _ray_triangle(o, w, p0, p1, p2):
+    """Moller-Trumbore: (det, u, v, t, e1, e2) of ray (o, w) against triangle (p0, p1, p2)."""
+    e1, e2 = p1 - p0, p2 - p0
+    pv = dr.cross(w, e2)
+    det = dr.dot(e1, pv)
+    inv = dr.rcp(det)
+    tv = o - p0
+    u = dr.dot(tv, pv) * inv
+    qv = dr.cross(tv, e1)
+    v = dr.dot(w, qv) * inv
+    t = dr.dot(e2, qv) * inv
+    return det, u, v, t, e1, e2
+
+
 def _cell_exit(c, o, w, f, s, t_min, skip_iv=None, active=True):
     """First face (smallest t > t_min) through which the ray leaves cell (f, s).
 
@@ -475,17 +486,8 @@ def _cell_exit(c, o, w, f, s, t_min, skip_iv=None, active=True):
     best_e1 = dr.zeros(mi.Vector3f, dr.width(f))
     best_e2 = dr.zeros(mi.Vector3f, dr.width(f))
     for k, (i0, i1, i2) in enumerate(tri):
-        # Moller-Trumbore against the cell's face k; keep it if the ray leaves the cell through it
-        p0 = X[i0]
-        e1, e2 = X[i1] - p0, X[i2] - p0
-        pv = dr.cross(w, e2)
-        det = dr.dot(e1, pv)
-        inv = dr.rcp(det)
-        tv = o - p0
-        u = dr.dot(tv, pv) * inv
-        qv = dr.cross(tv, e1)
-        v = dr.dot(w, qv) * inv
-        t = dr.dot(e2, qv) * inv
+        # the cell's face k; kept if the ray leaves the cell through it
+        det, u, v, t, e1, e2 = _ray_triangle(o, w, X[i0], X[i1], X[i2])
         ok = (det * (sg * sign[k]) > 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > t_min) & (t < best_t)
         if skip_iv is not None:
             ok &= (skip_iv != i0) & (skip_iv != i1) & (skip_iv != i2)
@@ -639,14 +641,7 @@ def _intruder_hit(ctx, d, t_exit, act):
     def body(j, bt, bp, bu, bv):
         prim = dr.gather(mi.UInt32, c.int_prim, j)
         X = [dr.gather(mi.Point3f, c.grid, dr.gather(mi.UInt32, c.T_gv, prim * 3 + k)) for k in range(3)]
-        e1, e2 = X[1] - X[0], X[2] - X[0]
-        pv = dr.cross(w, e2)
-        inv = dr.rcp(dr.dot(e1, pv))
-        tv = o - X[0]
-        u = dr.dot(tv, pv) * inv
-        qv = dr.cross(tv, e1)
-        v = dr.dot(w, qv) * inv
-        t = dr.dot(e2, qv) * inv
+        _, u, v, t, _, _ = _ray_triangle(o, w, *X)
         ok = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > lo) & (t < bt)
         return (j + 1, dr.select(ok, t, bt), dr.select(ok, prim, bp), dr.select(ok, u, bu), dr.select(ok, v, bv))
 

@@ -126,6 +126,7 @@ class View:
                      "height": np.zeros(n_s, np.float32),
                      "geometry": lambda: (np.asarray(sp).T, np.asarray(sn).T, np.asarray(sp).T)}
         self.records = Records([recs, skin_part])
+        self._covered_cache = {}
         self.n_fur_records = len(recs["lane"])
         self.n_skin_records = n_s
         self.build_time_s = time.perf_counter() - t0
@@ -240,7 +241,7 @@ class View:
     def _covered(self, per_sample: bool):
         """(pixels with at least one record, each record's index among them); per sub-pixel
         sample when ``per_sample``. Kept per view."""
-        cache = self.__dict__.setdefault("_covered_cache", {})
+        cache = self._covered_cache
         if per_sample not in cache:
             lane = self.records.lane
             pix = lane if per_sample else lane // self.S
