@@ -361,6 +361,18 @@ def _speed_section(speed, rows):
                      f"over object pixels with the reference's noise removed. {E(doc['note'])}</p>"
                      f"<table class='summary'><tr><th>spp</th><th>time (s)</th><th>error</th><th>its own noise "
                      f"predicts</th></tr>{pts}</table>")
+        same = doc.get("same_run")
+        if same:
+            cells = "".join(f"<li>{label}: <b>{'&ge; ' if same['prt_error_at_floor'] else ''}"
+                            f"{same[k]['speedup']:.3g}x</b>{' (extrapolated)' if same[k]['extrapolated'] else ''} "
+                            f"[{same[k]['low']:.2g}, {same[k]['high']:.2g}]; PRT {same[k]['prt_time_s']:.3g} s "
+                            f"(the study's row: {same['prt_time_drift'][k]:.2f}x that)</li>"
+                            for k, label in (("fixed_view", "fixed view"), ("new_view", "new view"),
+                                             ("first_image", "first image")) if same[k]["speedup"] == same[k]["speedup"])
+            parts.append(f"<p>Headline configuration, both sides timed in this run (path tracer "
+                         f"{E(' to '.join(doc.get('curve_timed') or []))}, PRT at {E(same['prt_timed_at'])}):</p>"
+                         f"<ul>{cells}</ul><p>The table below divides this run's path-tracer times by each row's PRT "
+                         f"times from the study run that measured it.</p>")
         body = []
         by_key = {r["key"]: r for r in rows}
         for key, s in sorted(doc["rows"].items(), key=lambda kv: -(kv[1]["prt_error"] or 0)):

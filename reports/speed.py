@@ -14,10 +14,18 @@
 * :func:`speed_study`: the method's costs measured separately (fixed-view relight frame, new
   view = camera-ray march + bake, precompute) and the equal-error speedup for a fixed view,
   a new view and a first image (precompute + new view + frame).
+
+Both sides of a speedup are timed in the same run: the curve is rendered again (never read
+from the ground-truth cache, whose ``render_time_s`` may come from another run on a busier or
+quieter machine), and the headline configuration's PRT costs are measured again right after
+it (``same_run``). The study's other rows keep the PRT times of the run that measured them
+(``rows``, with their ``timed_at``); ``prt_time_drift`` says how far the headline row's
+study timings are from the same-run ones.
 """
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -29,14 +37,18 @@ __all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study"]
 
 def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: float = 0.25, mode: str = "direct",
                       progress: bool = False, seed0: int = 10_000) -> list[dict]:
-    """Time-to-error points of the ground truth of ``scene`` against ``reference``."""
+    """Time-to-error points of the ground truth of ``scene`` against ``reference``.
+
+    Every point is rendered now (``refresh``: the cache's entry is replaced by the same image,
+    deterministic in its seed), so its ``time_s`` is this run's, with its ``timed_at`` (UTC)."""
     from furprt.groundtruth import render_groundtruth
     top = max(1, int(ref_spp * fraction))
     spps = [2 ** i for i in range(0, 30) if 2 ** i <= top]
     render_groundtruth(scene, mode, 1, seed=seed0 - 1, progress=False)          # warm the kernels
     out = []
     for i, spp in enumerate(spps):
-        gt = render_groundtruth(scene, mode, spp, seed=seed0 + i, progress=progress)
+        stamp = _utc()
+        gt = render_groundtruth(scene, mode, spp, seed=seed0 + i, progress=progress, refresh=True)
         pt = M.Image(gt.mean, None, None, gt.coverage)     # its own noise counts as error
         mv = M.compute(pt, reference, ["rmse"])["rmse"]
         m = M.object_mask(pt, reference)
@@ -44,9 +56,13 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
                     "error_raw": mv.value, "error_se": mv.se, "at_floor": bool(mv.at_floor),
                     # at 1 spp a pixel's variance cannot be estimated from its one sample
                     "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))) if spp > 1 else None,
-                    "seed": seed0 + i,
+                    "seed": seed0 + i, "timed_at": stamp,
                     "reference_noise": float(np.sqrt(np.mean(reference.variance[m])))})
     return out
+
+
+def _utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 def _fit_c(curve):
@@ -107,26 +123,53 @@ def prt_costs(row: dict) -> dict:
 
 
 def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = False) -> dict:
-    """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene."""
-    from .study import SceneState
+    """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene.
+
+    ``same_run``: the speedups of ``cfg`` (the headline configuration) with its PRT costs
+    measured again right after the curve, so that both sides come from this run."""
+    from .study import SceneState, _relit
     state = SceneState(study, cfg)
     ref = state.gt_images["direct"]
     ref_spp = state.gt["direct"].spp
     curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
+    curve_end = _utc()
     c, slog = _fit_c(curve)
     per_row = {}
-    for r in rows:
-        if r.get("scene") != cfg.scene or r.get("alpha") != cfg.alpha or r.get("status") != "ok":
-            continue
+    head_key = cfg.key(*study.context(cfg))
+    head = None
+    mine = [r for r in rows if r.get("scene") == cfg.scene and r.get("alpha") == cfg.alpha and r.get("status") == "ok"]
+    for r in mine:
         at_floor = bool(r.get("direct_rmse_at_floor"))
         err = certified_rmse(r)
         s = speedups(curve, err, prt_costs(r))
         s["prt_error"] = err
         s["prt_error_at_floor"] = at_floor
+        s["prt_timed_at"] = r.get("timed_at")
         per_row[r["key"]] = s
+        if r["key"] == head_key:
+            head = r
+    same = None
+    if head is not None:
+        # the headline configuration's costs again, now (precompute, view and frame all measured afresh)
+        max_bands = max(int(r["sh_bands"]) for r in mine)
+        stamp = _utc()
+        state.study._views.clear()
+        _, info = _relit(state, cfg, max_bands)
+        costs = prt_costs(info)
+        study_costs = prt_costs(head)
+        same = speedups(curve, certified_rmse(head), costs)
+        same.update(key=head["key"], prt_error=certified_rmse(head), prt_error_at_floor=bool(head.get("direct_rmse_at_floor")),
+                    prt_timed_at=stamp,
+                    prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
+                                    for k in costs},
+                    note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
+                         "row's time / this run's")
     return {"config": cfg.as_dict(), "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
             "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
-            "rows": per_row,
+            "curve_timed": [curve[0]["timed_at"], curve_end] if curve else None,
+            "rows": per_row, "same_run": same,
             "note": ("PRT error = noise-corrected RMSE over object pixels (its bias against the truth); at the noise "
                      "floor the upper bound is used, so the speedup is then a lower bound. Path tracer error = its "
-                     "RMSE with only the reference's noise removed.")}
+                     "RMSE with only the reference's noise removed. The path tracer is timed in this run; the rows' "
+                     "PRT times are those of the run that measured each row (prt_timed_at); same_run re-times the "
+                     "headline configuration next to the curve.")}

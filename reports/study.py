@@ -398,7 +398,8 @@ class Study:
                        gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
                        f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
                        study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
-                       machine=machine()["cpu"], commit=git_commit())
+                       machine=machine()["cpu"], commit=git_commit(),
+                       timed_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             table.append(row)
             if callback:
                 callback(row)

@@ -214,6 +214,14 @@ def speed_block(scene, sp, rows):
         row = next(iter(d["rows"].values()))
     if not row:
         return f"Speed ({scene}): no row."
+    same = d.get("same_run")
+    when = ""
+    if same:
+        row = same
+        t = d.get("curve_timed") or ["?", "?"]
+        when = (f"; path tracer and PRT both timed in the speed study's run, {t[0]} to {same.get('prt_timed_at')}"
+                f" (the study's own row of this configuration took "
+                f"{_f(same['prt_time_drift']['new_view'])}x this run's new-view time)")
     parts = []
     for k, label in (("fixed_view", "fixed view (relight only)"), ("new_view", "new view (march + bake + relight)"),
                      ("first_image", "first image (precompute + view + relight)")):
@@ -222,7 +230,7 @@ def speed_block(scene, sp, rows):
             parts.append(f"{label}: **{_f(x['speedup'])}x** (PRT {_f(x['prt_time_s'])} s; range {_f(x['low'])}-"
                          f"{_f(x['high'])}{', extrapolated below the measured curve' if x.get('extrapolated') else ''})")
     return (f"Equal-error speedup, {scene}, paper configuration (PRT error {_f(row.get('prt_error'))}; path tracer "
-            f"measured 1 to {d.get('curve_top_spp')} spp against a {d.get('reference_spp')} spp reference): "
+            f"measured 1 to {d.get('curve_top_spp')} spp against a {d.get('reference_spp')} spp reference{when}): "
             + "; ".join(parts) + ".")
 
 

@@ -55,6 +55,27 @@ def test_path_tracer_curve_stops_at_a_quarter_of_the_reference_and_keeps_every_p
         assert p["error"] == pytest.approx(p["predicted_error"], rel=0.5)
 
 
+def test_path_tracer_curve_is_timed_in_this_run_not_read_from_the_cache(monkeypatch):
+    # the curve's times are what the speedups divide: a cached render_time_s from another run (another
+    # machine load) must not be used, so every point is rendered again even when the cache holds it
+    from conftest import small
+    from furprt.groundtruth import render, render_groundtruth
+    from furprt.reports.metrics import Image
+    sc = small("sphere", **{"camera.resolution": [8, 8]})
+    ref = render_groundtruth(sc, "direct", 16)
+    image = Image(ref.mean, ref.variance, ref.variance_lum)
+    first = path_tracer_curve(sc, image, 16)                     # fills the cache
+    calls = []
+    real = render.render_moments
+    monkeypatch.setattr(render, "render_moments", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    again = path_tracer_curve(sc, image, 16)
+    assert calls == [p["spp"] for p in again]                    # the warm-up render stays cached
+    assert [p["spp"] for p in again] == [p["spp"] for p in first] == [1, 2, 4]
+    assert all(p["timed_at"] >= first[0]["timed_at"] for p in again)
+    # the same seeds give the same images: only the times are new
+    assert [p["error"] for p in again] == [p["error"] for p in first]
+
+
 def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
     from furprt.reports.budget import error_budget
     from furprt.reports.study import Study
@@ -77,3 +98,23 @@ def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
     assert off["transfer_at"] == "points" and off["subset"] == "all" and off["poly_order"] == -1
     assert off["tau"] == "traced" and off["sh_bands"] == 4
     assert "interreflection" in b and b["interreflection"]["mean_full_over_direct"] > 1
+
+
+def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tmp_path):
+    import json
+    from furprt.reports.study import Study, run_study
+    st = Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1, 2], sh_bands=[2], samples=[8],
+               taus=["planar"], gt_spp=8, resolution=[8, 8], progress=False, frames=1)
+    run_study(st, budget=False, fig3=False, progress=False)
+    doc = json.loads((tmp_path / "speed.json").read_text())["sphere"]
+    rows = {r["key"]: r for r in st.rows()}
+    same = doc["same_run"]
+    assert same["key"] in rows and same["key"] in doc["rows"]
+    t0, t1 = doc["curve_timed"]
+    assert t0 <= t1 <= same["prt_timed_at"]                        # measured right after the curve, in this run
+    assert all(p["timed_at"] >= rows[same["key"]]["timed_at"] for p in doc["curve"])
+    for cost in ("fixed_view", "new_view", "first_image"):
+        x = same[cost]
+        assert x["prt_time_s"] > 0 and x["speedup"] == pytest.approx(same["pt_time"]["time_s"] / x["prt_time_s"])
+        assert same["prt_time_drift"][cost] > 0
+    assert all(s["prt_timed_at"] == rows[k]["timed_at"] for k, s in doc["rows"].items())
