@@ -4,7 +4,10 @@ Prints a table and writes ``benchmarks/results/prt.{json,md}``. Usage:
     python benchmarks/bench_prt.py [--quick]
 Cold = first call in this process (kernel compilation, unless Dr.Jit's on-disk kernel cache
 already holds it, and for traced tau the fur's cell complex, built once per geometry:
-``cells_s``); warm = median of repeated calls. Paper figures (Table 2): plane 2.3 h
+``cells_s``, built here without the disk cache); warm = median of repeated calls. A new view's
+cold cost is also measured in fresh processes (``fresh_process_view``): with nothing cached (an
+empty Dr.Jit kernel cache and cell cache: a user's first run), with the kernels cached but not
+the cell complex, and with both cached (every later run on that geometry). Paper figures (Table 2): plane 2.3 h
 without the polynomial, 70 s with it; bunny 13.5 h; data 3 MB / 788 KB / 11.5 MB.
 
 Traced tau goes through the one fur marcher (furprt.method.march): analytic cell steps
@@ -71,6 +74,52 @@ def _timed_precompute(sc, g, subset, order, samples, tau):
     return time.perf_counter() - t, td
 
 
+_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from furprt.model.geometry import build_geometry
+from furprt.method.relight import View
+from furprt.model.spec import load_scene
+sc = load_scene(sys.argv[1], {"fur.fins": True, "camera.resolution": [int(sys.argv[2])] * 2})
+g = build_geometry(sc)
+t_load = time.perf_counter() - t0
+t = time.perf_counter(); View(sc, g, pixel_samples=1); cold = time.perf_counter() - t
+t = time.perf_counter(); View(sc, g, pixel_samples=1); warm = time.perf_counter() - t
+print(json.dumps({"import_and_load_s": t_load, "view_cold_s": cold, "view_warm_s": warm,
+                  "cells": g._march_cells.analysis}))
+"""
+
+
+def fresh_process_view(name, res):
+    """A new view in fresh processes: nothing cached, kernels cached, kernels and cells cached."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    from furprt.cache import cache_root
+    out = []
+    with tempfile.TemporaryDirectory(prefix="bench-prt-") as tmp:
+        env = dict(os.environ, FURPRT_CACHE=os.path.join(tmp, "cache"))
+        if not env.get("FURPRT_DATA"):
+            env["FURPRT_DATA"] = str(cache_root() / "data")     # the data files this process already has
+        # Dr.Jit keeps its LLVM kernel cache in $HOME/.drjit: another HOME is an empty one
+        cases = (("nothing cached (empty kernel and cell caches)", dict(env, HOME=os.path.join(tmp, "home"))),
+                 ("kernels cached, cell cache empty", dict(env, FURPRT_CACHE=os.path.join(tmp, "cache2"))),
+                 ("kernels and cells cached", dict(env, FURPRT_CACHE=os.path.join(tmp, "cache2"))))
+        for label, e in cases:
+            t = time.perf_counter()
+            r = subprocess.run([sys.executable, "-c", _CHILD, name, str(res)], env=e, capture_output=True, text=True)
+            if r.returncode:
+                raise RuntimeError(f"fresh-process view ({label}) failed:\n{r.stderr[-2000:]}")
+            d = json.loads(r.stdout.strip().splitlines()[-1])
+            d.update(case=label, process_s=time.perf_counter() - t, cells_cached=d.pop("cells")["cached"],
+                     **{"cold/warm": d["view_cold_s"] / d["view_warm_s"]})
+            out.append(d)
+            print(name, d, flush=True)
+    return out
+
+
 LOAD0 = None
 OLD_QUERIES = {("bunny-1000", "all"): 129811277 - 12620800, ("bunny-1000", "1,4,7,10,13,16"): 48439982 - 4732800,
                ("plane-121", "all"): 3153922 - 387200, ("plane-121", "1,4,7,10,13,16"): 1181847 - 145200}
@@ -109,7 +158,7 @@ def main():
                 t = time.perf_counter()
                 cells_s = 0.0
                 if tau == "traced" and getattr(g, "_march_cells", None) is None:
-                    fur_cells(g)
+                    fur_cells(g, cache=False)
                     cells_s = time.perf_counter() - t
                 td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
                 cold = time.perf_counter() - t
@@ -162,7 +211,7 @@ def main():
             keep_max, keep_cells = M._MAX_INTRUDERS, g._march_cells
             M._MAX_INTRUDERS = 0
             g._march_cells = None
-            prev_cells = fur_cells(g)
+            prev_cells = fur_cells(g, cache=False)
             for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
                 ts = {"current": [], "previous": []}
                 q = {}
@@ -190,6 +239,8 @@ def main():
         sc = load_scene(name, {"fur.fins": True, "camera.resolution": [args.frame_res, args.frame_res]})
         g = build_geometry(sc)
         td = precompute(sc, geometry=g, samples=200, bands=4, tau="planar")
+        # the cell complex timed on its own (built, no disk cache); fresh processes below show the rest
+        t = time.perf_counter(); fur_cells(g, cache=False); t_cells = time.perf_counter() - t
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view_cold = time.perf_counter() - t
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view = time.perf_counter() - t
         t = time.perf_counter(); bk = view.bake(td.layers()); t_bake = time.perf_counter() - t
@@ -201,19 +252,21 @@ def main():
             Li = rotate_coeffs(L, 7.0 * i)
             t = time.perf_counter(); bk.relight(Li); ts.append(time.perf_counter() - t)
         frame.append({"scene": name, "resolution": f"{args.frame_res}x{args.frame_res}", "layers": sc.fur.layers,
-                      "fins": True, "crossings": view.n_fur_records, "view_setup_cold_s": t_view_cold,
+                      "fins": True, "crossings": view.n_fur_records, "cells_s": t_cells,
+                      "view_setup_cold_s": t_view_cold,
                       "view_setup_s": t_view, "bake_s": t_bake, "view_plus_bake_s": t_view + t_bake,
                       "march_queries": view.march_stats["envelope_queries"] + view.march_stats["fur_queries"],
                       "march_walk_steps": view.march_stats["walk_steps"], "truncated": view.march_stats["truncated"],
                       "frame_cold_ms": cold * 1e3, "frame_warm_ms_median": statistics.median(ts) * 1e3,
                       "frame_warm_ms_max": max(ts) * 1e3})
         print(frame[-1], flush=True)
+    fresh = fresh_process_view("bunny-1000", args.frame_res)
     print()
     print(table(rows))
     print()
     print(table(frame))
     import os
-    record("prt", rows, {"relight": frame, "alternatives": alternatives, "ray_test_throughput_rays_per_s": round(thr),
+    record("prt", rows, {"relight": frame, "fresh_process_view": fresh, "alternatives": alternatives, "ray_test_throughput_rays_per_s": round(thr),
                          **thr_hits, "load_before": LOAD0, "load_after": os.getloadavg(),
                          "note": "queries = skin visibility rays + the marcher's Embree queries (envelope, fur mesh); "
                                  "ray_bound_s = queries / ray_test throughput; walk steps are analytic (no BVH); "

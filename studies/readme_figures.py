@@ -88,13 +88,23 @@ def prt_block(res: Path):
                    f"**{_f(r['warm_s'])}** | {_f(r['cold_s'])} | {paper} | {_f(r['queries'] / 1e6)} | "
                    f"{_f(r['warm/bound'])} | {r['bytes']} |")
     out.append("")
-    out.append("| view (512x512, 16 layers + fins) | new view: march + bake, warm s | cold s | "
-               "fixed-view frame, median ms | max ms | truncated rays |")
-    out.append("|---|---|---|---|---|---|")
+    out.append("| view (512x512, 16 layers + fins) | new view: march + bake, warm s | cold s (cell complex "
+               "built first) | cell complex, built s | fixed-view frame, median ms | max ms | truncated rays |")
+    out.append("|---|---|---|---|---|---|---|")
     for v in d.get("relight", []):
         out.append(f"| {v['scene']} | **{_f(v['view_plus_bake_s'])}** ({_f(v['view_setup_s'])} + {_f(v['bake_s'])}) | "
-                   f"{_f(v['view_setup_cold_s'])} | **{_f(v['frame_warm_ms_median'])}** | {_f(v['frame_warm_ms_max'])} | "
-                   f"{v['truncated']} |")
+                   f"{_f(v['view_setup_cold_s'])} | {_f(v.get('cells_s'))} | **{_f(v['frame_warm_ms_median'])}** | "
+                   f"{_f(v['frame_warm_ms_max'])} | {v['truncated']} |")
+    fresh = d.get("fresh_process_view", [])
+    if fresh:
+        out.append("")
+        out.append("A new bunny view (512x512, 16 layers + fins, march only) in a fresh process:")
+        out.append("")
+        out.append("| what is cached | first view s | second view s | cold / warm | scene load s |")
+        out.append("|---|---|---|---|---|")
+        for f in fresh:
+            out.append(f"| {f['case']} | **{_f(f['view_cold_s'])}** | {_f(f['view_warm_s'])} | {_f(f['cold/warm'])} | "
+                       f"{_f(f['import_and_load_s'])} |")
     alts = d.get("alternatives", [])
     if alts:
         out.append("")

@@ -284,3 +284,41 @@ def test_planar_tau_equals_traced_between_layers_on_a_plane(frac):
         # the crossings counted: exactly the layers strictly above h
         cnt = np.asarray(r.count)[keep]
         assert np.all(cnt == g.K - 1 - k), (k, frac, np.unique(cnt))
+
+
+def test_cell_analysis_is_kept_in_the_disk_cache_and_a_bad_entry_is_rebuilt(tmp_path, monkeypatch):
+    """The slow part of the cell complex (safe cells, intruder lists) comes back from the disk
+    cache bit for bit; a corrupt file, or a valid file with the wrong arrays, is rebuilt."""
+    import json
+    from furprt.io import sha256_file
+    from furprt.method.march import fur_cells
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path))
+    sc = small("sphere", **{"fur.fins": True})
+
+    def arrays(cache=True):
+        c = fur_cells(build_geometry(sc), cache=cache)
+        return c, (c.safe_np.copy(), np.asarray(c.walk_ok), np.asarray(c.int_off), np.asarray(c.int_prim))
+
+    c0, ref = arrays(cache=False)
+    assert not c0.analysis["cached"] and not (tmp_path / "cells").exists()
+    c1, a1 = arrays()
+    c2, a2 = arrays()
+    assert (c1.analysis["cached"], c2.analysis["cached"]) == (False, True) and c1.analysis["key"] == c0.analysis["key"]
+    for a in (a1, a2):
+        assert all(np.array_equal(x, y) for x, y in zip(ref, a))
+    entry = tmp_path / "cells" / c0.analysis["key"]
+    (entry / "analysis.npz").write_bytes(b"not an npz")                          # corrupt: digest mismatch
+    c3, a3 = arrays()
+    assert not c3.analysis["cached"] and all(np.array_equal(x, y) for x, y in zip(ref, a3))
+    with open(entry / "analysis.npz", "wb") as fh:                                # right digest, wrong arrays
+        np.savez(fh, safe=np.ones((2, 2), bool), walked=np.zeros(4, bool), off=np.zeros(5, np.int64),
+                 prims=np.zeros(0, np.int64))
+    man = json.loads((entry / "manifest.json").read_text())
+    man["files"]["analysis.npz"] = sha256_file(entry / "analysis.npz")
+    (entry / "manifest.json").write_text(json.dumps(man))
+    c4, a4 = arrays()
+    assert not c4.analysis["cached"] and all(np.array_equal(x, y) for x, y in zip(ref, a4))
+    # another list cap is another entry
+    from furprt.method import march as M
+    monkeypatch.setattr(M, "_MAX_INTRUDERS", 0)
+    assert arrays()[0].analysis["key"] != c0.analysis["key"]

@@ -118,7 +118,7 @@ class MarchResult:
 class _Cells:
     """The fur's cell complex as Dr.Jit buffers (built once per geometry, see :func:`fur_cells`)."""
 
-    def __init__(self, g):
+    def __init__(self, g, cache: bool = True):
         F = np.asarray(g.base.F, np.int64)
         V, N = np.asarray(g.base.V, np.float64), np.asarray(g.base.N, np.float64)
         K, nV, nf = g.K, len(V), len(F)
@@ -183,7 +183,7 @@ class _Cells:
                 m = len(bE)
                 env_code.append(np.stack([np.ones(m), bE, np.full(m, s), np.full(m, half)], 1))
         # and every face of an unsafe cell: with folds, inner layers can stick out of the top shell
-        self.safe_np, positive, crossings = _safe_cells(self)
+        self.safe_np, walked, off, prims, self.analysis = _cell_analysis(self, E, cache)
         tri, _, _, _, _ = _slots()
         us, uf = np.nonzero(~self.safe_np)
         cvu = np.concatenate([us[:, None] * nV + Fs[uf], (us[:, None] + 1) * nV + Fs[uf]], 1)
@@ -202,7 +202,6 @@ class _Cells:
         self.envelope = mi.load_dict({"type": "scene", "envelope": mesh})
         self.safe = mi.Bool(self.safe_np.ravel())
         # unsafe cells that are positive are walked too, testing the fur triangles that enter them
-        walked, off, prims = _intruder_lists(self, (positive & ~self.safe_np).ravel(), crossings, _MAX_INTRUDERS)
         self.walk_ok = mi.Bool(self.safe_np.ravel() | walked)
         self.int_off, self.int_prim = u32(off), u32(np.append(prims, 0))     # (one pad entry: never empty)
         self.n_walk_unsafe = int(np.sum(walked))
@@ -220,13 +219,73 @@ class _Cells:
         self.box_lo, self.box_hi = mi.Point3f(*[float(x) for x in gf.min(0) - pad]), mi.Point3f(*[float(x) for x in gf.max(0) + pad])
 
 
-def fur_cells(g) -> _Cells:
-    """The cell complex of a geometry (built once and kept on it)."""
+def fur_cells(g, *, cache: bool = True) -> _Cells:
+    """The cell complex of a geometry (built once and kept on it).
+
+    Its slow part, which cells are safe and which fur triangles enter the others (seconds on
+    the bunny), is kept in the disk cache (``furprt.cache``, kind ``cells``) under a hash of
+    everything it depends on; ``cache=False`` computes it and leaves the cache alone."""
     c = getattr(g, "_march_cells", None)
     if c is None:
-        c = _Cells(g)
+        c = _Cells(g, cache)
         g._march_cells = c
     return c
+
+
+#: Bump when _safe_cells or _intruder_lists change what they compute (it is part of the cache key).
+_ANALYSIS_VERSION = 1
+
+
+def _cell_analysis(c: _Cells, E, cache: bool):
+    """(safe (K-1, nf), walked (cells,), offsets, prims, info) from :func:`_safe_cells` and
+    :func:`_intruder_lists`, through the disk cache. The key hashes the float32 grid, the faces,
+    edges and fur prims, the list cap, this code's version and Mitsuba's (Embree finds the
+    crossings). A corrupt or partial entry is rebuilt (``Cache`` checks every file's digest)."""
+    import hashlib
+
+    def compute():
+        safe, positive, crossings = _safe_cells(c)
+        walked, off, prims = _intruder_lists(c, (positive & ~safe).ravel(), crossings, _MAX_INTRUDERS)
+        return safe, walked, off, prims
+
+    h = hashlib.sha256()
+    for a in (c.grid_np, c.Fs, E, c.T_gv_np):
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    h.update(repr((c.K, c.nV, c.fins, c.n_shell, _MAX_INTRUDERS, _ANALYSIS_VERSION, mi.__version__)).encode())
+    key = h.hexdigest()[:32]
+    t0 = time.perf_counter()
+    if not cache:
+        safe, walked, off, prims = compute()
+        return safe, walked, off, prims, {"key": key, "cached": False, "time_s": time.perf_counter() - t0}
+    from ..cache import Cache
+
+    def make(tmp):
+        safe, walked, off, prims = compute()
+        with open(tmp / "analysis.npz", "wb") as fh:
+            np.savez(fh, safe=safe, walked=walked, off=off, prims=prims)
+        return {"what": "fur cell complex: safe cells and intruder lists", "shape": list(safe.shape),
+                "max_intruders": _MAX_INTRUDERS, "version": _ANALYSIS_VERSION, "mitsuba": mi.__version__}
+
+    def load(folder):
+        try:
+            with np.load(folder / "analysis.npz") as z:
+                out = z["safe"], z["walked"], z["off"], z["prims"]
+        except (OSError, ValueError, KeyError):
+            return None
+        nc = (c.K - 1) * c.nf
+        ok = (out[0].shape == (c.K - 1, c.nf) and out[1].shape == (nc,) and out[2].shape == (nc + 1,)
+              and int(out[2][-1]) == len(out[3]))
+        return out if ok else None
+
+    cells = Cache("cells")
+    folder, _, hit = cells.get_or_make(key, make)
+    out = load(folder)
+    if out is None:             # digests fine but not this complex's arrays (a hand-edited entry): rebuilt
+        folder, _, hit = cells.get_or_make(key, make, refresh=True)
+        out = load(folder)
+    return (*out, {"key": key, "cached": hit, "time_s": time.perf_counter() - t0})
 
 
 def _safe_cells(c: _Cells):
