@@ -164,7 +164,8 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
                                     for k in costs},
                     note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
                          "row's time / this run's")
-    return {"config": cfg.as_dict(), "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
+    from furprt.provenance import git_commit, machine
+    return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
             "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
             "curve_timed": [curve[0]["timed_at"], curve_end] if curve else None,
             "rows": per_row, "same_run": same,

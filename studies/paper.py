@@ -4,6 +4,7 @@ all layers, polynomial orders 0-6 and no polynomial, planar and traced tau, agai
 truths, with the path tracer's time-to-error curve, the error budget and the report.
 
     python studies/paper.py [plane-121] [bunny-1000] [-o out/paper] [--gt-spp N] [--resolution WxH]
+                            [--budget-resolution WxH] [--no-budget] [--no-fig3]
 
 Interrupt it at any time: a rerun resumes where it stopped. The scenes need their data files
 (`furprt data fetch`).
@@ -21,6 +22,8 @@ def main():
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
     ap.add_argument("--resolution", help="WxH (default: the scene's camera)")
     ap.add_argument("--budget-resolution", default="48x48")
+    ap.add_argument("--no-budget", action="store_true", help="keep the folder's error budget (do not recompute it)")
+    ap.add_argument("--no-fig3", action="store_true", help="keep the folder's Fig. 3 data")
     args = ap.parse_args()
     from furprt.reports.html import write_report
     from furprt.reports.study import Study, run_study
@@ -30,7 +33,7 @@ def main():
         out = Path(args.output) / scene
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
-        info = run_study(st, budget_resolution=bres)
+        info = run_study(st, budget_resolution=bres, budget=not args.no_budget, fig3=not args.no_fig3)
         print(scene, info)
         print("report:", write_report(out, out / "report"))
 

@@ -185,7 +185,11 @@ def paper_block(paper: Path):
         j = json.loads(st.read_text())
         out.append("")
         m = j.get("machine") or {}
-        out.append(f"_`python studies/paper.py` — commit {j.get('commit', '?')}, {m.get('cpu', '?')}, "
+        row_commits = sorted({r.get("commit", "?") for sc_ in scenes for r in _rows(paper / sc_)})
+        sp_commits = sorted({json.loads((paper / sc_ / "speed.json").read_text()).get(sc_, {}).get("commit", "?")
+                             for sc_ in scenes if (paper / sc_ / "speed.json").is_file()})
+        out.append(f"_`python studies/paper.py` — rows measured at commit {', '.join(row_commits)}, speed study "
+                   f"(curve and same-run PRT) at commit {', '.join(sp_commits) or '-'}; {m.get('cpu', '?')}, "
                    f"{m.get('cores', '?')} cores; "
                    f"results in `out/paper/<scene>/results.csv`, reports in `out/paper/<scene>/report/`._")
     return "\n".join(out)

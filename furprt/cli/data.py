@@ -67,7 +67,7 @@ def add_commands(sub):
 
     a = sub.add_parser("cache", help="the cache folder (FURPRT_CACHE or the user's cache folder): info or clear")
     a.add_argument("action", choices=("info", "clear"))
-    a.add_argument("kinds", nargs="*", help="parts to clear (groundtruth, meshes, data, ...; default: all but data)")
+    a.add_argument("kinds", nargs="*", help="parts to clear (groundtruth, cells, meshes, data, ...; default: all but data)")
     a.add_argument("--all", action="store_true", help="clear downloaded data too")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_cache)
