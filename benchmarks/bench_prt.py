@@ -13,7 +13,8 @@ without the polynomial, 70 s with it; bunny 13.5 h; data 3 MB / 788 KB / 11.5 MB
 Traced tau goes through the one fur marcher (furprt.method.march): analytic cell steps
 (``walk_steps``, ``locate_candidates``) and Embree queries (``crossing_queries``: envelope and
 fur mesh, where the shells fold). ``queries`` = skin visibility rays + crossing queries: the
-rays the case actually casts; ``ray_bound_s`` = queries / measured ray_test throughput. The
+rays the case actually casts; ``ray_bound_s`` = queries / the ray_test throughput measured
+right before and after the case's warm calls (their mean; both recorded). The
 old wavefront loop cast one fur-mesh query per crossing plus one (``old_queries``); the
 alternative ``march_embree`` (the same queries in one symbolic loop, no cell walk) is timed on
 the bunny's all-layer case for comparison (``alternatives``).
@@ -163,9 +164,13 @@ def main():
                 td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
                 cold = time.perf_counter() - t
                 ws = []
+                # the machine's speed drifts: ray_test measured right before and after the warm calls
+                thr_before = ray_test_throughput(g, reps=2)
                 for _ in range(reps if tau == "planar" else 2):
                     dt, td = _timed_precompute(sc, g, subset, order, samples, tau)
                     ws.append(dt)
+                thr_after = ray_test_throughput(g, reps=2)
+                thr_row = 0.5 * (thr_before + thr_after)
                 warm = statistics.median(ws)
                 rays = td.meta["rays"]
                 queries = T.STATS["visibility_rays"] + T.STATS["crossing_rays"]
@@ -178,7 +183,8 @@ def main():
                              "locate_candidates": T.STATS["locate_candidates"], "truncated": T.STATS["truncated"],
                              "unsafe_walked": fur_cells(g).n_walk_unsafe if tau == "traced" else 0,
                              "queries": queries, "old_queries": OLD_QUERIES[(name, subset)] + rays if tau == "traced" else rays,
-                             "ray_bound_s": queries / thr, "warm/bound": warm * thr / queries,
+                             "ray_bound_s": queries / thr_row, "warm/bound": warm * thr_row / queries,
+                             "ray_test_M_per_s (before, after)": f"{thr_before / 1e6:.1f}, {thr_after / 1e6:.1f}",
                              "bytes": td.nbytes,
                              "paper_s": paper.get("precompute_s_no_poly" if order < 0 else "precompute_s_poly", float("nan")),
                              "paper_bytes": paper.get("bytes_no_poly" if order < 0 else "bytes_poly", float("nan"))})

@@ -79,14 +79,15 @@ def prt_block(res: Path):
     if not p.is_file():
         return None
     d = json.loads(p.read_text())
-    out = ["| case | tau | layers | samples | warm s | cold s | paper | queries (M) | warm / ray bound | bytes |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| case | tau | layers | samples | warm s | cold s | paper | queries (M) | warm / ray bound | "
+           "ray_test M/s (before, after) | bytes |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in d["rows"]:
         paper = "-" if not math.isfinite(float(r.get("paper_s") or float("nan"))) else f"{_f(r['paper_s'])} s"
         out.append(f"| {r['scene']} ({r['vertices']} v) | {r['tau']} | {r['layers']}"
                    f"{'' if r['poly_order'] < 0 else ' + order ' + str(r['poly_order'])} | {r['samples']} | "
                    f"**{_f(r['warm_s'])}** | {_f(r['cold_s'])} | {paper} | {_f(r['queries'] / 1e6)} | "
-                   f"{_f(r['warm/bound'])} | {r['bytes']} |")
+                   f"{_f(r['warm/bound'])} | {r.get('ray_test_M_per_s (before, after)', '-')} | {r['bytes']} |")
     out.append("")
     out.append("| view (512x512, 16 layers + fins) | new view: march + bake, warm s | cold s (cell complex "
                "built first) | cell complex, built s | fixed-view frame, median ms | max ms | truncated rays |")
@@ -115,8 +116,9 @@ def prt_block(res: Path):
                    f"previous / current = {_f(a['previous/current'])}x)") if "current_s_warm" in a else ""
             out.append(f"* {a['method']}, layers {a['layers']}: {_f(a['tau_s_warm'])} s warm{cur}")
     out.append("")
-    out.append(f"Ray bound = the case's queries at the `ray_test` throughput measured in the same run "
-               f"({_f(d['ray_test_throughput_rays_per_s'] / 1e6)} M rays/s).")
+    out.append(f"Ray bound = the case's queries at the `ray_test` throughput measured right before and after "
+               f"its warm calls (their mean; {_f(d['ray_test_throughput_rays_per_s'] / 1e6)} M rays/s at the start "
+               f"of the run).")
     out.append("")
     out.append(_prov(d) + ". Full table: `benchmarks/results/prt.md`.")
     return "\n".join(out)
