@@ -101,19 +101,27 @@ def fresh_process_view(name, res):
     from furprt.cache import cache_root
     out = []
     with tempfile.TemporaryDirectory(prefix="bench-prt-") as tmp:
-        env = dict(os.environ, FURPRT_CACHE=os.path.join(tmp, "cache"))
+        kern = os.path.join(tmp, "drjit")                 # Dr.Jit's kernel cache (DRJIT_CACHE_DIR): empty at first
+        for d in ("cache1", "cache2", "drjit"):
+            os.makedirs(os.path.join(tmp, d))
+        env = dict(os.environ, DRJIT_CACHE_DIR=kern, FURPRT_OFFLINE="1")
         if not env.get("FURPRT_DATA"):
             env["FURPRT_DATA"] = str(cache_root() / "data")     # the data files this process already has
-        # Dr.Jit keeps its LLVM kernel cache in $HOME/.drjit: another HOME is an empty one
-        cases = (("nothing cached (empty kernel and cell caches)", dict(env, HOME=os.path.join(tmp, "home"))),
+        cases = (("nothing cached (empty kernel and cell caches)", dict(env, FURPRT_CACHE=os.path.join(tmp, "cache1"))),
                  ("kernels cached, cell cache empty", dict(env, FURPRT_CACHE=os.path.join(tmp, "cache2"))),
                  ("kernels and cells cached", dict(env, FURPRT_CACHE=os.path.join(tmp, "cache2"))))
         for label, e in cases:
             t = time.perf_counter()
-            r = subprocess.run([sys.executable, "-c", _CHILD, name, str(res)], env=e, capture_output=True, text=True)
-            if r.returncode:
-                raise RuntimeError(f"fresh-process view ({label}) failed:\n{r.stderr[-2000:]}")
-            d = json.loads(r.stdout.strip().splitlines()[-1])
+            try:
+                r = subprocess.run([sys.executable, "-c", _CHILD, name, str(res)], env=e, capture_output=True,
+                                   text=True, timeout=900)
+                if r.returncode:
+                    raise RuntimeError(f"exit {r.returncode}: {r.stderr[-1500:]}")
+                d = json.loads(r.stdout.strip().splitlines()[-1])
+            except (subprocess.TimeoutExpired, RuntimeError, ValueError, IndexError) as err:
+                out.append({"case": label, "error": f"{type(err).__name__}: {err}"})
+                print(name, out[-1], flush=True)
+                continue
             d.update(case=label, process_s=time.perf_counter() - t, cells_cached=d.pop("cells")["cached"],
                      **{"cold/warm": d["view_cold_s"] / d["view_warm_s"]})
             out.append(d)

@@ -373,6 +373,9 @@ def _speed_section(speed, rows):
                          f"{E(' to '.join(doc.get('curve_timed') or []))}, PRT at {E(same['prt_timed_at'])}):</p>"
                          f"<ul>{cells}</ul><p>The table below divides this run's path-tracer times by each row's PRT "
                          f"times from the study run that measured it.</p>")
+        elif doc.get("same_run_note"):
+            parts.append(f"<p>No same-run timing: {E(doc['same_run_note'])}. The table divides this run's "
+                         f"path-tracer times by each row's PRT times from the study run that measured it.</p>")
         body = []
         by_key = {r["key"]: r for r in rows}
         for key, s in sorted(doc["rows"].items(), key=lambda kv: -(kv[1]["prt_error"] or 0)):

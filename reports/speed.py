@@ -39,20 +39,22 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
                       progress: bool = False, seed0: int = 10_000) -> list[dict]:
     """Time-to-error points of the ground truth of ``scene`` against ``reference``.
 
-    Every point is rendered now (``refresh``: the cache's entry is replaced by the same image,
-    deterministic in its seed), so its ``time_s`` is this run's, with its ``timed_at`` (UTC)."""
-    from furprt.groundtruth import render_groundtruth
+    Every point is rendered now, without the ground-truth cache (a cached render's time may come
+    from another run, on a busier or quieter machine): its ``time_s`` is this run's, with its
+    ``timed_at`` (UTC). The images are the cache's for the same seeds (deterministic)."""
+    from furprt.groundtruth import render
+    integrator = scene.groundtruth.integrator
     top = max(1, int(ref_spp * fraction))
     spps = [2 ** i for i in range(0, 30) if 2 ** i <= top]
-    render_groundtruth(scene, mode, 1, seed=seed0 - 1, progress=False)          # warm the kernels
+    render.render_moments(scene, mode, 1, seed0 - 1, integrator=integrator)          # warm the kernels
     out = []
     for i, spp in enumerate(spps):
         stamp = _utc()
-        gt = render_groundtruth(scene, mode, spp, seed=seed0 + i, progress=progress, refresh=True)
+        gt = render.render_moments(scene, mode, spp, seed0 + i, integrator=integrator, progress=progress)
         pt = M.Image(gt.mean, None, None, gt.coverage)     # its own noise counts as error
         mv = M.compute(pt, reference, ["rmse"])["rmse"]
         m = M.object_mask(pt, reference)
-        out.append({"spp": spp, "time_s": float(gt.meta["render_time_s"]), "error": mv.best,
+        out.append({"spp": spp, "time_s": float(gt.time_s), "error": mv.best,
                     "error_raw": mv.value, "error_se": mv.se, "at_floor": bool(mv.at_floor),
                     # at 1 spp a pixel's variance cannot be estimated from its one sample
                     "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))) if spp > 1 else None,
@@ -151,7 +153,7 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     same = None
     if head is not None:
         # the headline configuration's costs again, now (precompute, view and frame all measured afresh)
-        max_bands = max(int(r["sh_bands"]) for r in mine)
+        max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
         stamp = _utc()
         state.study._views.clear()
         _, info = _relit(state, cfg, max_bands)
@@ -165,7 +167,9 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
                     note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
                          "row's time / this run's")
     from furprt.provenance import git_commit, machine
-    return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
+    same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
+                                               "study: nothing re-timed")
+    return {"config": cfg.as_dict(), "commit": git_commit(), "same_run_note": same_note, "machine": machine()["cpu"], "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
             "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
             "curve_timed": [curve[0]["timed_at"], curve_end] if curve else None,
             "rows": per_row, "same_run": same,

@@ -104,6 +104,9 @@ def prt_block(res: Path):
         out.append("| what is cached | first view s | second view s | cold / warm | scene load s |")
         out.append("|---|---|---|---|---|")
         for f in fresh:
+            if "error" in f:
+                out.append(f"| {f['case']} | failed: {f['error'][:120]} | | | |")
+                continue
             out.append(f"| {f['case']} | **{_f(f['view_cold_s'])}** | {_f(f['view_warm_s'])} | {_f(f['cold/warm'])} | "
                        f"{_f(f['import_and_load_s'])} |")
     alts = d.get("alternatives", [])

@@ -55,25 +55,31 @@ def test_path_tracer_curve_stops_at_a_quarter_of_the_reference_and_keeps_every_p
         assert p["error"] == pytest.approx(p["predicted_error"], rel=0.5)
 
 
-def test_path_tracer_curve_is_timed_in_this_run_not_read_from_the_cache(monkeypatch):
+def test_path_tracer_curve_is_timed_in_this_run_not_read_from_the_cache(monkeypatch, tmp_path):
     # the curve's times are what the speedups divide: a cached render_time_s from another run (another
-    # machine load) must not be used, so every point is rendered again even when the cache holds it
+    # machine load) must not be used, so every point is rendered in the call, and the cache is left alone
     from conftest import small
+    from furprt.cache import Cache
     from furprt.groundtruth import render, render_groundtruth
     from furprt.reports.metrics import Image
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path))
     sc = small("sphere", **{"camera.resolution": [8, 8]})
     ref = render_groundtruth(sc, "direct", 16)
     image = Image(ref.mean, ref.variance, ref.variance_lum)
-    first = path_tracer_curve(sc, image, 16)                     # fills the cache
+    cached = render_groundtruth(sc, "direct", 2, seed=10_001)          # what the curve's 2 spp point renders
+    entries = sorted(p.name for p in Cache("groundtruth").root.iterdir())
     calls = []
     real = render.render_moments
     monkeypatch.setattr(render, "render_moments", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
-    again = path_tracer_curve(sc, image, 16)
-    assert calls == [p["spp"] for p in again]                    # the warm-up render stays cached
-    assert [p["spp"] for p in again] == [p["spp"] for p in first] == [1, 2, 4]
-    assert all(p["timed_at"] >= first[0]["timed_at"] for p in again)
-    # the same seeds give the same images: only the times are new
-    assert [p["error"] for p in again] == [p["error"] for p in first]
+    curve = path_tracer_curve(sc, image, 16)
+    assert [p["spp"] for p in curve] == [1, 2, 4]
+    assert calls == [1, 1, 2, 4]                                   # a warm-up render, then every point
+    assert sorted(p.name for p in Cache("groundtruth").root.iterdir()) == entries
+    assert all(p["timed_at"] for p in curve) and all(p["time_s"] > 0 for p in curve)
+    # the same seed gives the cache's image: only the time is new
+    pt = Image(cached.mean, None, None, cached.coverage)
+    from furprt.reports import metrics as M
+    assert curve[1]["error"] == pytest.approx(M.compute(pt, image, ["rmse"])["rmse"].best, rel=1e-6)
 
 
 def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
@@ -100,16 +106,24 @@ def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
     assert "interreflection" in b and b["interreflection"]["mean_full_over_direct"] > 1
 
 
-def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tmp_path):
+def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tmp_path, monkeypatch):
     import json
-    from furprt.reports.study import Study, run_study
-    st = Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1, 2], sh_bands=[2], samples=[8],
-               taus=["planar"], gt_spp=8, resolution=[8, 8], progress=False, frames=1)
-    run_study(st, budget=False, fig3=False, progress=False)
+    from furprt.reports import study as S
+    from furprt.reports.speed import prt_costs
+    st = S.Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1, 2], sh_bands=[2], samples=[8],
+                 taus=["planar"], gt_spp=8, resolution=[8, 8], progress=False, frames=1)
+    st.run()
+    n_rows = len(st.rows())
+    relit = []
+    real = S._relit
+    monkeypatch.setattr(S, "_relit", lambda *a, **k: relit.append(a[1].key(*st.context(a[1]))) or real(*a, **k))
+    S.run_study(st, budget=False, fig3=False, progress=False)     # the rows resume; only the speed study runs
     doc = json.loads((tmp_path / "speed.json").read_text())["sphere"]
     rows = {r["key"]: r for r in st.rows()}
     same = doc["same_run"]
+    assert len(rows) == n_rows and relit == [same["key"]]           # measured again: once, the headline row
     assert same["key"] in rows and same["key"] in doc["rows"]
+    assert same["new_view"]["prt_time_s"] != prt_costs(rows[same["key"]])["new_view"]
     t0, t1 = doc["curve_timed"]
     assert t0 <= t1 <= same["prt_timed_at"]                        # measured right after the curve, in this run
     assert all(p["timed_at"] >= rows[same["key"]]["timed_at"] for p in doc["curve"])

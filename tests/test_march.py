@@ -318,7 +318,27 @@ def test_cell_analysis_is_kept_in_the_disk_cache_and_a_bad_entry_is_rebuilt(tmp_
     (entry / "manifest.json").write_text(json.dumps(man))
     c4, a4 = arrays()
     assert not c4.analysis["cached"] and all(np.array_equal(x, y) for x, y in zip(ref, a4))
-    # another list cap is another entry
+    # another geometry or list cap is another entry
+    keys = {c0.analysis["key"]}
+    for ov in ({"fur.fins": False}, {"fur.fins": True, "fur.length": 0.9 * sc.fur.length}):
+        keys.add(fur_cells(build_geometry(small("sphere", **ov))).analysis["key"])
     from furprt.method import march as M
     monkeypatch.setattr(M, "_MAX_INTRUDERS", 0)
-    assert arrays()[0].analysis["key"] != c0.analysis["key"]
+    keys.add(arrays()[0].analysis["key"])
+    assert len(keys) == 4
+
+
+def test_cell_cache_holds_the_bunnys_unsafe_cells_and_intruder_lists(bunny, tmp_path, monkeypatch):
+    """On a geometry with folds (the sphere has none): the cached analysis is the computed one."""
+    from furprt.method.march import _cell_analysis, fur_cells
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path))
+    _, g = bunny
+    c = fur_cells(g)
+    E = np.asarray(g.edges, np.int64)
+    ref = _cell_analysis(c, E, cache=False)
+    made, back = _cell_analysis(c, E, cache=True), _cell_analysis(c, E, cache=True)
+    assert (made[4]["cached"], back[4]["cached"]) == (False, True)
+    assert np.sum(~ref[0]) > 1000 and np.sum(ref[1]) > 1000 and len(ref[3]) > 10000
+    for got in (made, back):
+        assert all(np.array_equal(x, y) for x, y in zip(ref[:4], got[:4]))
+    assert np.array_equal(c.safe_np, ref[0]) and np.array_equal(np.asarray(c.walk_ok), c.safe_np.ravel() | ref[1])

@@ -232,33 +232,46 @@ def fur_cells(g, *, cache: bool = True) -> _Cells:
     return c
 
 
-#: Bump when _safe_cells or _intruder_lists change what they compute (it is part of the cache key).
-_ANALYSIS_VERSION = 1
+#: Part of the cell cache's key, with the source of every function the analysis runs: bump it
+#: when the analysis changes through something else (a helper of another module).
+_ANALYSIS_VERSION = 2
+
+
+def _analysis_key(c: _Cells, E) -> str:
+    """What the cell analysis depends on: the float32 grid, the faces, their orientation signs,
+    the edges and the fur prims (in order), the list cap, the source of the functions that
+    compute it, and the Mitsuba / Dr.Jit versions and variant (Embree or OptiX finds the
+    crossings)."""
+    import hashlib
+    import inspect
+    import drjit
+    h = hashlib.sha256()
+    for a in (c.grid_np, c.Fs, c.sigma_np, E, c.T_gv_np):
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    for fn in (_safe_cells, _intruder_lists, _sat_overlap, _transversal, _slots, _cell_analysis):
+        h.update(inspect.getsource(fn).encode())
+    h.update(repr((c.K, c.nV, c.fins, c.n_shell, _MAX_INTRUDERS, _ANALYSIS_VERSION, mi.__version__,
+                   drjit.__version__, mi.variant())).encode())
+    return h.hexdigest()[:32]
 
 
 def _cell_analysis(c: _Cells, E, cache: bool):
     """(safe (K-1, nf), walked (cells,), offsets, prims, info) from :func:`_safe_cells` and
-    :func:`_intruder_lists`, through the disk cache. The key hashes the float32 grid, the faces,
-    edges and fur prims, the list cap, this code's version and Mitsuba's (Embree finds the
-    crossings). A corrupt or partial entry is rebuilt (``Cache`` checks every file's digest)."""
-    import hashlib
-
+    :func:`_intruder_lists`, through the disk cache (key: :func:`_analysis_key`). A corrupt or
+    partial entry, or one whose arrays do not fit this complex, is rebuilt; where the cache
+    cannot be written the analysis is computed without it."""
     def compute():
         safe, positive, crossings = _safe_cells(c)
         walked, off, prims = _intruder_lists(c, (positive & ~safe).ravel(), crossings, _MAX_INTRUDERS)
         return safe, walked, off, prims
 
-    h = hashlib.sha256()
-    for a in (c.grid_np, c.Fs, E, c.T_gv_np):
-        a = np.ascontiguousarray(a)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(a.tobytes())
-    h.update(repr((c.K, c.nV, c.fins, c.n_shell, _MAX_INTRUDERS, _ANALYSIS_VERSION, mi.__version__)).encode())
-    key = h.hexdigest()[:32]
+    key = _analysis_key(c, E)
     t0 = time.perf_counter()
+    info = lambda cached: {"key": key, "cached": cached, "time_s": time.perf_counter() - t0}
     if not cache:
-        safe, walked, off, prims = compute()
-        return safe, walked, off, prims, {"key": key, "cached": False, "time_s": time.perf_counter() - t0}
+        return (*compute(), info(False))
     from ..cache import Cache
 
     def make(tmp):
@@ -268,24 +281,34 @@ def _cell_analysis(c: _Cells, E, cache: bool):
         return {"what": "fur cell complex: safe cells and intruder lists", "shape": list(safe.shape),
                 "max_intruders": _MAX_INTRUDERS, "version": _ANALYSIS_VERSION, "mitsuba": mi.__version__}
 
+    nc = (c.K - 1) * c.nf
+    n_prims = len(c.T_gv_np)
+
     def load(folder):
         try:
             with np.load(folder / "analysis.npz") as z:
-                out = z["safe"], z["walked"], z["off"], z["prims"]
-        except (OSError, ValueError, KeyError):
+                safe, walked, off, prims = z["safe"], z["walked"], z["off"], z["prims"]
+        except (OSError, ValueError, KeyError, EOFError):
             return None
-        nc = (c.K - 1) * c.nf
-        ok = (out[0].shape == (c.K - 1, c.nf) and out[1].shape == (nc,) and out[2].shape == (nc + 1,)
-              and int(out[2][-1]) == len(out[3]))
-        return out if ok else None
+        ok = (safe.shape == (c.K - 1, c.nf) and safe.dtype == bool and walked.shape == (nc,)
+              and walked.dtype == bool and off.shape == (nc + 1,) and off.dtype.kind in "iu"
+              and prims.dtype.kind in "iu" and int(off[0]) == 0 and int(off[-1]) == len(prims)
+              and bool(np.all(np.diff(off) >= 0))
+              and (len(prims) == 0 or (int(prims.min()) >= 0 and int(prims.max()) < n_prims)))
+        return (safe, walked, off, prims) if ok else None
 
-    cells = Cache("cells")
-    folder, _, hit = cells.get_or_make(key, make)
-    out = load(folder)
-    if out is None:             # digests fine but not this complex's arrays (a hand-edited entry): rebuilt
-        folder, _, hit = cells.get_or_make(key, make, refresh=True)
+    try:
+        cells = Cache("cells")
+        folder, _, hit = cells.get_or_make(key, make)
         out = load(folder)
-    return (*out, {"key": key, "cached": hit, "time_s": time.perf_counter() - t0})
+        if out is None:         # digests fine but not this complex's arrays (a hand-edited entry): rebuilt
+            folder, _, hit = cells.get_or_make(key, make, refresh=True)
+            out = load(folder)
+    except OSError:             # a cache folder that cannot be written: computed here, not kept
+        out, hit = None, False
+    if out is None:             # (also an entry replaced by another process between build and read)
+        out, hit = compute(), False
+    return (*out, info(hit))
 
 
 def _safe_cells(c: _Cells):
