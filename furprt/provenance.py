@@ -4,9 +4,10 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
+import time
 from functools import lru_cache
 
-__all__ = ["versions", "machine", "git_commit"]
+__all__ = ["versions", "machine", "git_commit", "utc_stamp"]
 
 
 @lru_cache(None)
@@ -49,3 +50,8 @@ def git_commit() -> str:
         return (r.stdout.strip() or "unknown") + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def utc_stamp() -> str:
+    """Now, UTC, ISO 8601 to the second (``2026-12-13T14:03:27Z``): when a figure was measured."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())

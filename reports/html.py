@@ -371,11 +371,12 @@ def _speed_section(speed, rows):
                                              ("first_image", "first image")) if same[k]["speedup"] == same[k]["speedup"])
             parts.append(f"<p>Headline configuration, both sides timed in this run (path tracer "
                          f"{E(' to '.join(doc.get('curve_timed') or []))}, PRT at {E(same['prt_timed_at'])}):</p>"
-                         f"<ul>{cells}</ul><p>The table below divides this run's path-tracer times by each row's PRT "
-                         f"times from the study run that measured it.</p>")
+                         f"<ul>{cells}</ul>")
         elif doc.get("same_run_note"):
-            parts.append(f"<p>No same-run timing: {E(doc['same_run_note'])}. The table divides this run's "
-                         f"path-tracer times by each row's PRT times from the study run that measured it.</p>")
+            parts.append(f"<p>No same-run timing: {E(doc['same_run_note'])}.</p>")
+        if "same_run" in doc:
+            parts.append("<p>The table below divides this run's path-tracer times by each row's PRT times from the "
+                         "study run that measured it.</p>")
         body = []
         by_key = {r["key"]: r for r in rows}
         for key, s in sorted(doc["rows"].items(), key=lambda kv: -(kv[1]["prt_error"] or 0)):

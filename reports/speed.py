@@ -25,9 +25,10 @@ study timings are from the same-run ones.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
+
+from furprt.provenance import git_commit, machine, utc_stamp as _utc
 
 from . import metrics as M
 from .results import certified_rmse
@@ -61,10 +62,6 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
                     "seed": seed0 + i, "timed_at": stamp,
                     "reference_noise": float(np.sqrt(np.mean(reference.variance[m])))})
     return out
-
-
-def _utc() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 def _fit_c(curve):
@@ -159,17 +156,18 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
         _, info = _relit(state, cfg, max_bands)
         costs = prt_costs(info)
         study_costs = prt_costs(head)
-        same = speedups(curve, certified_rmse(head), costs)
-        same.update(key=head["key"], prt_error=certified_rmse(head), prt_error_at_floor=bool(head.get("direct_rmse_at_floor")),
+        err = per_row[head_key]["prt_error"]
+        same = speedups(curve, err, costs)
+        same.update(key=head_key, prt_error=err, prt_error_at_floor=per_row[head_key]["prt_error_at_floor"],
                     prt_timed_at=stamp,
                     prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
                                     for k in costs},
                     note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
                          "row's time / this run's")
-    from furprt.provenance import git_commit, machine
     same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
                                                "study: nothing re-timed")
-    return {"config": cfg.as_dict(), "commit": git_commit(), "same_run_note": same_note, "machine": machine()["cpu"], "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
+    return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "same_run_note": same_note,
+            "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
             "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
             "curve_timed": [curve[0]["timed_at"], curve_end] if curve else None,
             "rows": per_row, "same_run": same,

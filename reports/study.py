@@ -26,7 +26,7 @@ import numpy as np
 
 from furprt.errors import FurprtError, ParameterError
 from furprt.io import atomic_write_json
-from furprt.provenance import git_commit, machine, versions
+from furprt.provenance import git_commit, machine, utc_stamp, versions
 
 from . import layout
 from . import metrics as M
@@ -399,7 +399,7 @@ class Study:
                        f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
                        study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
                        machine=machine()["cpu"], commit=git_commit(),
-                       timed_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+                       timed_at=utc_stamp())
             table.append(row)
             if callback:
                 callback(row)
