@@ -18,7 +18,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
-           "load_npz_checked", "read_exr", "write_exr", "read_exr_header"]
+           "load_npz_checked", "read_exr", "write_exr", "read_exr_header", "check_writable"]
 
 
 def sha256_file(path) -> str:
@@ -97,6 +97,74 @@ def _atomic(path, write) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
     return _replace_from_tmp(Path(path), fill)
+
+
+def check_writable(path, *, folder: bool, what: str = "output", error=InputError, hint: str | None = None) -> Path:
+    """Check, before any work, that ``path`` can be written; nothing is left behind.
+
+    The nearest existing folder on the way to ``path`` must be a folder in which a file can be
+    created: a temporary file is created there and removed at once (the only test that holds
+    for root, read-only mounts and pseudo file systems alike). Folders that do not exist yet
+    are not created.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The output: a folder (``folder=True``, created when written) or a file (written
+        atomically through a temporary file beside it, so its folder must be writable).
+    folder : bool
+        Whether ``path`` names a folder.
+    what : str
+        How the message names the output (e.g. ``"--out"``).
+    error : type
+        The :class:`~furprt.errors.FurprtError` subclass raised (``InputError``, exit 2; an
+        output of the environment such as the cache raises ``EnvironmentProblem``, exit 3).
+    hint : str, optional
+        What to do about it (default: give ``what`` a writable path).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path`` made absolute.
+
+    Raises
+    ------
+    InputError (or ``error``)
+        Naming ``path`` and why it cannot be written (a file where a folder is needed, a folder
+        where a file is needed, no permission, a read-only or pseudo file system).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> check_writable(d + "/new/sub", folder=True).name
+    'sub'
+    >>> check_writable("/proc/nope", folder=True)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: output /proc/nope: cannot be written: cannot create a file in /proc (No such file or directory)
+    """
+    p = Path(os.path.abspath(os.path.expanduser(str(path))))
+    hint = hint or (f"give {what} a path you can write to" if what.startswith("-")
+                    else "choose a folder you can write to with -o/--out")
+    if p.exists():
+        if folder and not p.is_dir():
+            raise error(f"{what} {p}: is a file, expected a folder", hint=hint)
+        if not folder and p.is_dir():
+            raise error(f"{what} {p}: is a folder, expected a file name", hint=hint)
+    probe = p if folder and p.is_dir() else p.parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise error(f"{what} {p}: cannot be written: {probe} is a file, not a folder", hint=hint)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".furprt-probe-", dir=probe)
+    except OSError as e:
+        raise error(f"{what} {p}: cannot be written: cannot create a file in {probe} ({e.strerror})",
+                    hint=hint) from None
+    os.close(fd)
+    os.unlink(tmp)
+    return p
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:

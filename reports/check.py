@@ -151,7 +151,8 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
             if len(sq) >= 3:
                 mv["seed_values"] = sq
                 mv["seed_sd"] = float(statistics.stdev(sq))
-        checks[r["check"]] = {"values": values, "provenance": dict(r["meta"], commit=git_commit(),
+        prov = {k: v for k, v in r["meta"].items() if k != "time_s"}     # a run's duration is not provenance
+        checks[r["check"]] = {"values": values, "provenance": dict(prov, commit=git_commit(),
                                                                  versions=versions(), machine=machine()["cpu"],
                                                                  seeds=1 + len(reps),
                                                                  date=time.strftime("%Y-%m-%d %H:%M:%S"))}
@@ -257,6 +258,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         work_dir = tmp.name
     try:
         for c in checks:
+            t0 = time.perf_counter()                 # the check's measured duration (meta["time_s"], JUnit)
             name = c["name"]
             ov = dict(c.get("set", {}))
             sc = load_scene(c["scene"], ov)
@@ -264,7 +266,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             if missing:
                 results.append({"check": name, "scene": c["scene"], "status": "skipped",
                                 "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
-                                "rows": [], "images": None, "meta": {}, "measured": {}})
+                                "rows": [], "images": None, "meta": {"time_s": time.perf_counter() - t0},
+                                "measured": {}})
                 continue
             if seed:
                 ov["groundtruth.seed"] = sc.groundtruth.seed + seed
@@ -296,7 +299,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             meta = {"check": name, "scene": c["scene"], "scene_hash": r["scene_hash"], "gt_hash": r["gt_hash"],
                     "gt_spp": r["gt_spp"], "gt_seed": r["gt_seed"], "gt_integrator": r["gt_integrator"],
                     "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed,
-                    "object_pixels": r.get(f"{modes[0]}_object_pixels")}
+                    "object_pixels": r.get(f"{modes[0]}_object_pixels"), "time_s": time.perf_counter() - t0}
             results.append({"check": name, "scene": c["scene"], "status": "ok" if ok else "failed", "reason": None,
                             "rows": table, "images": images, "meta": meta, "measured": measured})
     finally:

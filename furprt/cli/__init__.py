@@ -3,7 +3,9 @@
 Every command has ``--help``, ``--version``, ``--json`` (a machine-readable summary on stdout,
 and under ``--json`` an error is a JSON object ``{"error", "kind", "hint"}``) and ``--quiet``
 (no progress bars). Commands on a scene take SCENE (a built-in name or a TOML path),
-``--set SECTION.KEY=VALUE`` overrides and the shortcuts ``--envmap`` and ``--mesh``.
+``--set SECTION.KEY=VALUE`` overrides (values in TOML) and the shortcuts ``--envmap`` and
+``--mesh``; every command that renders takes ``--resolution WxH``; every command that writes
+takes ``-o/--out`` (checked for writability before any work).
 
 Exit codes: 0 ok; 1 a bound was exceeded or nothing was found; 2 bad input; 3 a problem of
 the environment (no usable LLVM, data missing while offline); 70 an internal error (the
@@ -19,9 +21,10 @@ import time
 import traceback
 from pathlib import Path
 
-from ..errors import EXIT_INTERNAL, EXIT_OK, FurprtError
+from ..errors import EXIT_INTERNAL, EXIT_OK, EnvironmentProblem, FurprtError, InputError, ParameterError
 
-__all__ = ["main", "build_parser", "scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir"]
+__all__ = ["main", "build_parser", "scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir",
+           "out_arg", "resolution_arg", "parse_resolution"]
 
 
 def _version() -> str:
@@ -44,11 +47,80 @@ def scene_args(p: argparse.ArgumentParser, *, many: bool = False):
     else:
         p.add_argument("scene", help="scene name (see `furprt scenes`) or path to a TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene value (repeatable), e.g. --set fur.alpha=20")
+                   help="override a scene value (repeatable); VALUE is TOML, strings may be bare: "
+                        "--set fur.alpha=20 --set camera.resolution=[32,32] --set fur.pattern=uniform")
     p.add_argument("--envmap", metavar="PATH_OR_KEY",
                    help="shortcut for --set lighting.kind=envmap --set lighting.path=PATH_OR_KEY")
     p.add_argument("--mesh", metavar="PATH_OR_KEY", help="shortcut for --set mesh.kind=file --set mesh.path=PATH_OR_KEY")
     common_args(p)
+
+
+def out_arg(p: argparse.ArgumentParser, *, metavar: str, help: str, folder: bool, default="out",
+            dest: str = "output"):
+    """``-o/--out``: the one spelling of a command's output (file or folder). The old long
+    spelling ``--output`` still works (a hidden alias, for scripts).
+
+    Parameters
+    ----------
+    p : the (sub)command's parser.
+    metavar, help : as for ``add_argument``.
+    folder : whether the output is a folder (else a file, written with siblings in its folder).
+    default : the folder written when the option is not given (or ``f(args)`` giving it).
+    dest : the attribute of the parsed arguments.
+
+    The command's ``writes`` default lists the output, which :func:`main` checks for
+    writability before the command does any work.
+    """
+    p.add_argument("-o", "--out", dest=dest, metavar=metavar, help=help)
+    p.add_argument("--output", dest=dest, metavar=metavar, help=argparse.SUPPRESS)
+
+    def writes(args):
+        v = getattr(args, dest)
+        if v:
+            return [(v, folder, "-o/--out")]
+        return [(default(args) if callable(default) else default, True, "output folder")]
+    p.set_defaults(writes=writes)
+
+
+def parse_resolution(text):
+    """The one parser of ``--resolution WxH``: ``'32x24'`` -> ``[32, 24]`` (None -> None).
+
+    Parameters
+    ----------
+    text : str or None
+        ``WxH`` with sizes in 1..8192.
+
+    Returns
+    -------
+    list of int or None
+        ``[W, H]``, the value of ``camera.resolution``.
+
+    Raises
+    ------
+    ParameterError
+        Not of the form WxH, or a size out of range (exit 2).
+
+    Examples
+    --------
+    >>> parse_resolution("32x24"), parse_resolution(None)
+    ([32, 24], None)
+    """
+    if not text:
+        return None
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        eg = text.replace(",", "x") if "," in text else "256x256"
+        raise ParameterError(f"--resolution {text!r}: expected WxH, e.g. {eg}") from None
+    if not (1 <= w <= 8192 and 1 <= h <= 8192):
+        raise ParameterError(f"--resolution {text!r}: expected sizes in 1..8192")
+    return [w, h]
+
+
+def resolution_arg(p: argparse.ArgumentParser, *, dest: str = "resolution"):
+    """``--resolution WxH`` (parsed by :func:`parse_resolution`, it sets ``camera.resolution``)."""
+    p.add_argument("--resolution", dest=dest, metavar="WxH",
+                   help="image size, sets camera.resolution (default: the scene's camera)")
 
 
 def overrides_of(args) -> dict:
@@ -68,6 +140,8 @@ def overrides_of(args) -> dict:
     if getattr(args, "mesh", None):
         ov["mesh.kind"] = "file"
         ov["mesh.path"] = args.mesh
+    if getattr(args, "scene_resolution", None):    # gt, render: --resolution is camera.resolution
+        ov["camera.resolution"] = parse_resolution(args.scene_resolution)
     for k, v in ov.items():
         sec, _, key = k.partition(".")
         f = SCHEMA.get(sec, {}).get(key)
@@ -150,6 +224,53 @@ def _check_overrides_early(args) -> None:
     check_override_keys(args, ov)
 
 
+def _outputs(args) -> list[tuple[Path, bool, str]]:
+    """The outputs the command will write, ``(path, is_folder, flag)``, from its ``writes`` default."""
+    fn = getattr(args, "writes", None)
+    return [(Path(os.path.abspath(os.path.expanduser(str(p)))), folder, flag)
+            for p, folder, flag in (fn(args) if fn else []) if p]
+
+
+def _check_outputs_early(outs) -> None:
+    """Refuse an output that cannot be written before the command does any work (exit 2)."""
+    from ..io import check_writable
+    for path, folder, flag in outs:
+        check_writable(path, folder=folder, what=flag)
+
+
+def _os_error(exc: BaseException, outs) -> FurprtError | None:
+    """An OSError on the user's output (exit 2) or of the environment (a full disk, the cache:
+    exit 3) as the error to report; None for anything else (an internal error)."""
+    import errno
+    seen = set()
+    e = exc
+    while e is not None and not isinstance(e, OSError) and id(e) not in seen:
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    if not isinstance(e, OSError) or isinstance(e, BrokenPipeError):
+        return None
+    names = [Path(os.path.abspath(str(f))) for f in (e.filename, e.filename2) if f]
+    what = f"{names[0]}: {e.strerror or e}" if names else str(e)
+    for path, folder, flag in outs:
+        root = path if folder else path.parent
+        for n in names:
+            # the output, a file in its folder, or a folder on the way to it that could not be created
+            if n == path or n == root or root in n.parents or (n in root.parents and not n.exists()):
+                return InputError(f"cannot write {flag} {path}: {what}",
+                                  hint="choose a folder you can write to (-o/--out) or free space there")
+    if e.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
+        return EnvironmentProblem(f"cannot write {what}", hint="free disk space, or write elsewhere")
+    try:
+        from ..cache import cache_root
+        cache = Path(os.path.abspath(cache_root()))
+    except Exception:                  # noqa: BLE001 - no cache folder: not a cache error
+        return None
+    if any(n == cache or cache in n.parents for n in names):
+        return EnvironmentProblem(f"the cache folder cannot be written: {what}",
+                                  hint="set FURPRT_CACHE to a writable folder")
+    return None
+
+
 def _log_internal(exc: BaseException, argv) -> str:
     """Write the traceback of an internal error to a log file (atomically); returns its path."""
     text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
@@ -200,6 +321,7 @@ def main(argv=None) -> int:
     """
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     as_json = "--json" in argv
+    outs = []
     try:
         parser = build_parser()
         parser._furprt_argv = argv
@@ -207,6 +329,8 @@ def main(argv=None) -> int:
             a._furprt_argv = argv
         args = parser.parse_args(argv)
         _check_overrides_early(args)
+        outs = _outputs(args)
+        _check_outputs_early(outs)
         rc = args.fn(args)
         return EXIT_OK if rc is None else int(rc)
     except SystemExit as e:            # argparse: --help, --version (0) and usage errors (2)
@@ -222,6 +346,10 @@ def main(argv=None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except Exception as e:    # an internal error: log the traceback, say where
+        fe = _os_error(e, outs)        # ... unless it is the user's output or the environment
+        if fe is not None:
+            _report_error(as_json, str(fe), fe.kind, fe.hint)
+            return fe.exit_code
         log = _log_internal(e, argv)
         _report_error(as_json, f"internal error: {type(e).__name__}: {e}", "internal",
                       f"this is a bug in furprt; the traceback is in {log}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from . import common_args, emit
+from . import common_args, emit, out_arg
 
 __all__ = ["add_commands"]
 
@@ -77,6 +77,16 @@ def cmd_check(args):
     return 0 if ok else 1
 
 
+def _writes(args):
+    """What ``furprt check`` writes (checked before any work): --out, --junit, the baseline."""
+    out = [(args.out, True, "-o/--out"), (args.junit, False, "--junit")]
+    if args.update_baseline:
+        from ..reports.check import default_baseline, default_thresholds
+        th = Path(args.thresholds) if args.thresholds else default_thresholds()
+        out.append((Path(args.baseline) if args.baseline else default_baseline(th), False, "--baseline"))
+    return [o for o in out if o[0]]
+
+
 def add_commands(sub):
     a = sub.add_parser("check", help="CI regression thresholds on image error (relative to a stored baseline)")
     a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: the one shipped with furprt)")
@@ -87,10 +97,10 @@ def add_commands(sub):
     a.add_argument("--baseline-seeds", type=int, default=5, metavar="N",
                    help="with --update-baseline: run every check with N seed offsets and store the metrics' "
                         "spread, so that no bound sits inside the run-to-run noise (default 5)")
-    a.add_argument("--out", metavar="DIR", help="write the failing checks' images here (EXR and PNG)")
-    a.add_argument("--junit", metavar="FILE", help="write JUnit XML")
+    out_arg(a, metavar="DIR", help="write the failing checks' images here (EXR and PNG)", folder=True, dest="out")
+    a.add_argument("--junit", metavar="FILE", help="write JUnit XML (each check's measured duration)")
     a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
     a.add_argument("--only", action="append", metavar="NAME", help="run only this check (repeatable)")
     a.add_argument("--require-data", action="store_true", help="a check skipped for missing data fails")
     common_args(a)
-    a.set_defaults(fn=cmd_check)
+    a.set_defaults(fn=cmd_check, writes=_writes)

@@ -21,6 +21,12 @@ def cmd_data(args):
         keys = args.keys or [r["key"] for r in status()]
         for k in keys:
             entry(k)                                   # an unknown key fails before any download
+        from ..data import data_cache_dir, locate
+        if any(locate(k)[0] is None for k in keys):    # a download goes to the cache: writable? (exit 3)
+            from ..errors import EnvironmentProblem
+            from ..io import check_writable
+            check_writable(data_cache_dir(), folder=True, what="the data cache folder", error=EnvironmentProblem,
+                           hint="set FURPRT_CACHE to a folder you can write to")
         for k in keys:
             fetch(k, progress=not args.quiet)
     from . import warn_data_dir

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import common_args, emit, load_scene_args, scene_args, warn_data_dir
+from . import common_args, emit, load_scene_args, out_arg, resolution_arg, scene_args, warn_data_dir
 
 __all__ = ["add_commands"]
 
@@ -215,7 +215,8 @@ def add_commands(sub):
                    help="require the coverage EXR (an error for an integrator without a coverage AOV)")
     a.add_argument("--spp", type=int, help="samples per pixel (default: the scene's)")
     a.add_argument("--seed", type=int, help="sampler seed (default: the scene's)")
-    a.add_argument("--out", metavar="DIR", help="folder for the EXR files (default: out/)")
+    resolution_arg(a, dest="scene_resolution")
+    out_arg(a, metavar="DIR", help="folder for the EXR files (default: out/)", folder=True, dest="out")
     a.add_argument("--refresh", action="store_true", help="render again even if cached")
     a.set_defaults(fn=cmd_gt)
 
@@ -227,7 +228,7 @@ def add_commands(sub):
     a.add_argument("--samples", type=int, help="directions per vertex and layer")
     a.add_argument("--tau", choices=("traced", "planar"), help="fur attenuation mode")
     a.add_argument("--seed", type=int, help="seed of the direction samples")
-    a.add_argument("-o", "--output", metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)")
+    out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
 
     a = sub.add_parser("render", help="relight a stored transfer (or per-point transfer) from the scene camera")
@@ -245,5 +246,7 @@ def add_commands(sub):
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")
     a.add_argument("--fur-color", type=_rgb, metavar="R,G,B", help="fur albedo (linear RGB)")
     a.add_argument("--skin-color", type=_rgb, metavar="R,G,B", help="skin albedo (linear RGB)")
-    a.add_argument("-o", "--output", metavar="FILE", help="EXR image (default: out/SCENE.prt.exr)")
+    resolution_arg(a, dest="scene_resolution")
+    out_arg(a, metavar="FILE", help="EXR image, with its coverage (and variance) EXRs beside it "
+            "(default: out/SCENE.prt.exr)", folder=False)
     a.set_defaults(fn=cmd_render)

@@ -5,22 +5,13 @@ import math
 import time
 from pathlib import Path
 
-from . import common_args, emit, overrides_of, scene_args
+import argparse
+import sys
+
+from . import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
+from . import parse_resolution as _resolution
 
 __all__ = ["add_commands"]
-
-
-def _resolution(text):
-    if not text:
-        return None
-    from ..errors import ParameterError
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise ParameterError(f"--resolution {text!r}: expected WxH, e.g. 256x256") from None
-    if not (1 <= w <= 8192 and 1 <= h <= 8192):
-        raise ParameterError(f"--resolution {text!r}: expected sizes in 1..8192")
-    return [w, h]
 
 
 def _study_from_args(args, scenes, **extra):
@@ -203,7 +194,13 @@ def cmd_demo(args):
     from ..reports.study import Study, run_study
     t0 = time.perf_counter()
     out = Path(args.output or "out/demo")
-    res = [args.res, args.res] if args.res else None
+    res = _resolution(args.resolution)
+    if args.res:
+        from ..errors import ParameterError
+        if res:
+            raise ParameterError("give --resolution WxH only (--res N is its deprecated spelling)")
+        print(f"furprt: warning: --res is deprecated; use --resolution {args.res}x{args.res}", file=sys.stderr)
+        res = [args.res, args.res]
     st = Study([args.scene], out=out, subsets="1,4,7,10,13,16;1,6,11,16;1,16;all", poly_orders="0-5",
                sh_bands="2,4,6", samples="64,256", gt_spp=args.gt_spp, resolution=res, progress=not args.quiet)
     run_study(st, progress=not args.quiet)
@@ -236,7 +233,7 @@ def _sweep_args(a, *, defaults: dict):
     a.add_argument("--window", help="SH windows, e.g. none,hanning (default: the scene's)")
     a.add_argument("--pixel-samples", help="sub-pixel samples per view group (default: the scene's)")
     a.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
-    a.add_argument("--resolution", help="WxH image size (default: the scene's camera)")
+    resolution_arg(a)
     a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
     a.add_argument("--metrics", help="metrics to compute, e.g. rmse,flip (default: all)")
 
@@ -253,7 +250,7 @@ def add_commands(sub):
     a.add_argument("--no-speed", action="store_true", help="skip the path tracer's time-to-error curve")
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
     a.add_argument("--budget-resolution", help="WxH of the error budget's images (default: at most 48x48)")
-    a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/study-SCENES)")
+    out_arg(a, metavar="DIR", help="results folder (default: out/study-SCENES)", folder=True)
     a.set_defaults(fn=cmd_study)
 
     a = sub.add_parser("tune", help="find the cheapest configuration that meets an error bound")
@@ -265,12 +262,13 @@ def add_commands(sub):
     a.epilog = ("search space by default: subsets " + _TUNE_SPACE["subsets"] + ", orders " + _TUNE_SPACE["poly_orders"]
                 + ", bands " + _TUNE_SPACE["sh_bands"] + ", samples " + _TUNE_SPACE["samples"]
                 + ", each with the scene's own [prt] value added")
-    a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/tune-SCENE)")
+    out_arg(a, metavar="DIR", help="results folder (default: out/tune-SCENE)", folder=True)
     a.set_defaults(fn=cmd_tune)
 
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
     a.add_argument("results", help="study folder (holding results.jsonl)")
-    a.add_argument("-o", "--output", metavar="DIR", help="report folder (default: RESULTS/report)")
+    out_arg(a, metavar="DIR", help="report folder (default: RESULTS/report)", folder=True,
+            default=lambda args: Path(args.results) / "report")
     a.add_argument("--stability", metavar="FILE", help="stability.json (default: RESULTS/stability/stability.json)")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_report)
@@ -278,7 +276,8 @@ def add_commands(sub):
     a = sub.add_parser("demo", help="the main job: default study + stability + report of the built-in scene")
     a.add_argument("--scene", default="sphere", help="scene (default: the built-in 'sphere')")
     a.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
-    a.add_argument("--res", type=int, help="image size of the study (default: the scene's camera)")
-    a.add_argument("-o", "--output", metavar="DIR", help="folder (default: out/demo)")
+    resolution_arg(a)
+    a.add_argument("--res", type=int, help=argparse.SUPPRESS)      # deprecated: --resolution NxN
+    out_arg(a, metavar="DIR", help="folder (default: out/demo)", folder=True)
     common_args(a)
     a.set_defaults(fn=cmd_demo)

@@ -211,7 +211,12 @@ def _check_range(x, f: Field, source, key):
 
 def _vec(v, n, source, key, integer=False):
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise SpecError(f"{_where(source, key)}: expected a list of {n} numbers, got {v!r}")
+        hint = None
+        if isinstance(v, str) and "," in v:       # `--set camera.resolution=32,32`: a bare comma list is a string
+            parts = [x.strip() for x in v.split(",")]
+            hint = (f"values are TOML and a list needs brackets: write [{', '.join(parts)}] "
+                    f"(--set {key}=[{','.join(parts)}]; in a scene file {key.partition('.')[2]} = [{', '.join(parts)}])")
+        raise SpecError(f"{_where(source, key)}: expected a list of {n} numbers, got {v!r}", hint=hint)
     return [_number(x, source, key, integer) for x in v]
 
 
