@@ -212,7 +212,12 @@ class Study:
 
     Parameters
     ----------
-    scenes : scene names or TOML paths.
+    scenes : scene names, TOML paths or :class:`~furprt.model.spec.Scene` objects (what
+        :func:`furprt.load_scene` returns, overrides included), or one of these. A scene object
+        is studied as it is and keyed by the name or path it was loaded by (``source_name``),
+        so its rows are those of ``furprt study NAME --set ...`` with the same values; its
+        source, its overrides relative to that source and its full contents are recorded in
+        ``study.json`` (``scene_sources``).
     out : the study folder (see :mod:`furprt.reports.layout`); rows already there are kept.
     subsets, poly_orders, sh_bands, samples, alphas, taus, transfer_at, windows, pixel_samples :
         the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
@@ -237,6 +242,11 @@ class Study:
     >>> rows = st.run()
     >>> sorted({r["status"] for r in rows}), "direct_rmse_corrected" in rows[0]
     (['ok'], True)
+    >>> sc = furprt.load_scene("sphere", {"fur.alpha": 10, "camera.resolution": [8, 8]})
+    >>> st = furprt.Study(sc, out=__import__("tempfile").mkdtemp(), subsets="1,16", poly_orders=[1], sh_bands=[2],
+    ...                   samples=[16], gt_spp=4, modes=["direct"], progress=False)
+    >>> st.scenes, sorted(st.describe()["scene_sources"]["sphere"]["overrides"].items())
+    (['sphere'], [('camera.resolution', [8, 8]), ('fur.alpha', 10.0)])
     """
 
     def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
@@ -244,9 +254,29 @@ class Study:
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None):
         from furprt.method.estimate import DEFAULT_GROUPS
-        if isinstance(scenes, str):
+        from furprt.model.spec import Scene
+        if isinstance(scenes, (str, Path, Scene)):
             scenes = [scenes]
-        self.scenes = list(scenes)
+        self._given = {}                      # name -> the Scene object given for it
+        self.scenes = []
+        for sc in scenes:
+            if isinstance(sc, Scene):
+                name = sc.source_name
+                old = self._given.get(name)
+                if (old is not None and old.hash() != sc.hash()) or (old is None and name in self.scenes):
+                    raise ParameterError(f"two different scenes named {name!r} in one study",
+                                         hint="sweep alpha with the study's alphas, or give each variant its own "
+                                              "scene.name in its own TOML file")
+                self._given[name] = sc
+            elif isinstance(sc, (str, Path)):
+                name = str(sc)
+                if name in self._given:
+                    raise ParameterError(f"scene {name!r} given both by name and as a scene object")
+            else:
+                raise ParameterError(f"scene {sc!r}: expected a scene name, a TOML path or a Scene "
+                                     f"(furprt.load_scene), got {type(sc).__name__}")
+            if name not in self.scenes:
+                self.scenes.append(name)
         if not self.scenes:
             raise ParameterError("a study needs at least one scene")
         self.out = Path(out)
@@ -292,8 +322,27 @@ class Study:
             ov = dict(self.overrides)
             if self.resolution:
                 ov["camera.resolution"] = list(self.resolution)
-            self._bases[name] = load_scene(name, ov)
+            given = self._given.get(name)
+            if given is None:
+                self._bases[name] = load_scene(name, ov)
+            else:
+                self._bases[name] = given.with_overrides(ov) if ov else given
         return self._bases[name]
+
+    def _scene_sources(self) -> dict:
+        """For each scene given as an object: its source, its overrides relative to the source as
+        loaded now (None if the source cannot be loaded) and its full contents (what was studied)."""
+        from furprt.model.spec import load_scene
+        out = {}
+        for name, sc in self._given.items():
+            try:
+                src = load_scene(name).data
+                ov = {f"{sec}.{k}": v for sec, d in sc.data.items() for k, v in d.items()
+                      if src.get(sec, {}).get(k) != v}
+            except FurprtError:
+                ov = None
+            out[name] = {"source": name, "overrides": ov, "scene": sc.to_dict(), "hash": sc.hash()}
+        return out
 
     def configs(self) -> list[Config]:
         """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row)."""
@@ -352,7 +401,7 @@ class Study:
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
-                "format": STUDY_FORMAT}
+                "format": STUDY_FORMAT, **({"scene_sources": self._scene_sources()} if self._given else {})}
 
     def run(self, callback=None) -> list[dict]:
         """Measure every configuration not yet in the folder; returns all rows (resumable)."""

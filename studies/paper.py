@@ -18,7 +18,8 @@ CASES = {"plane-121": 200, "bunny-1000": 800}
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenes", nargs="*", default=list(CASES), choices=list(CASES))
-    ap.add_argument("-o", "--output", default="out/paper")
+    ap.add_argument("-o", "--out", dest="output", default="out/paper", help="folder (default: %(default)s)")
+    ap.add_argument("--output", dest="output", help=argparse.SUPPRESS)     # the old spelling
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
     ap.add_argument("--resolution", help="WxH (default: the scene's camera)")
     ap.add_argument("--budget-resolution", default="48x48")
