@@ -1,12 +1,11 @@
 """``furprt study | tune | report | demo``: error studies, tuning, reports and the main job."""
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 import time
 from pathlib import Path
-
-import argparse
-import sys
 
 from . import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
 from . import parse_resolution as _resolution
