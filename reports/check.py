@@ -209,13 +209,15 @@ def _abs_row(key, mv_now: dict, bound: float) -> dict:
 def _measured(row, key) -> dict:
     """The fields of one metric of a study row that a check and a baseline use."""
     name = key.split("_", 1)[1]
-    corr = row.get(f"{key}_corrected")
+    # row columns (furprt.reports.columns): `key` is the corrected value where the metric has one,
+    # `key`_raw the raw one; the stored fields keep the metric module's names (value = raw)
+    raw = f"{key}_raw" if name in CORRECTED else key
     se = row.get(f"{key}_se")
     se_sq = row[f"{key}_mse_se"] if name == "rmse" else se
-    best = corr if corr is not None else row[key]
-    return {"value": row[key], "corrected": best, "se": se, "se_sq": se_sq, "best": best,
-            "mse_corrected": row.get(f"{key}_mse_corrected"),
-            "noise_floor": row.get(f"{key}_floor"), "floor_se": row.get(f"{key}_floor_se"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
+    best = row[key]
+    return {"value": row[raw], "corrected": best, "se": se, "se_sq": se_sq, "best": best,
+            "mse_corrected": row.get(f"{key}_mse"),
+            "noise_floor": row.get(f"{raw}_floor"), "floor_se": row.get(f"{raw}_floor_se"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
             "at_floor": bool(row.get(f"{key}_at_floor", False))}
 
 

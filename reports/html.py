@@ -458,7 +458,8 @@ def write_report(folder, out, *, stability=None) -> Path:
     if fig3:
         charts.append(_chart_fig3(fig3))
     cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "transfer_at",
-            "direct_rmse_display", "direct_rmse", "direct_rmse_floor", "direct_rmse_significance", "direct_rmse_frame",
+            "direct_rmse_display", "direct_rmse_se", "direct_rmse_raw", "direct_rmse_raw_floor", "direct_rmse_significance",
+            "direct_rmse_frame",
             "direct_relmse_display", "direct_psnr_display", "direct_ssim", "direct_flip", "direct_delta_e_2000",
             "direct_z_pass", "direct_z_pass_mean_z", "direct_prt_to_gt_variance", "full_rmse_display",
             "precompute_s", "view_march_s", "bake_s", "relight_ms", "bytes", "condition", "direct_object_pixels"]
@@ -472,7 +473,7 @@ def write_report(folder, out, *, stability=None) -> Path:
     def summ(label, r):
         return (f"<tr><td>{E(label)}</td><td>{E(r.get('scene_name', r['scene']))}</td><td>{E(r['subset'])}</td>"
                 f"<td>{r['poly_order']}</td><td>{r['sh_bands']}</td><td>{r['samples']}</td><td>{E(r['tau'])}</td>"
-                f"<td>{_disp(r, 'direct_rmse')}</td><td>{_fmt(r['direct_rmse_floor'])}</td>"
+                f"<td>{_disp(r, 'direct_rmse')}</td><td>{_fmt(r['direct_rmse_raw_floor'])}</td>"
                 f"<td>{_fmt(r.get('direct_flip'))}</td><td>{_disp(r, 'full_rmse')}</td><td>{_fmt(r['relight_ms'])}</td>"
                 f"<td>{_fmt(r.get('new_view_s'))}</td><td>{_fmt(r['bytes'])}</td></tr>")
     summary = "".join(summ(lbl, r) for lbl, r in picks)

@@ -135,16 +135,10 @@ class MetricValue:
             else f"{self.corrected:.4g}"
 
     def as_row(self, prefix: str) -> dict:
-        """Flat row fields ``{prefix}`` (value), ``{prefix}_floor``, ``_corrected``, ``_se``, ...."""
-        out = {prefix: self.value, f"{prefix}_floor": self.noise_floor, f"{prefix}_display": self.display(),
-               f"{prefix}_pixels": self.pixels}
-        if self.corrected is not None:
-            out.update({f"{prefix}_corrected": self.corrected, f"{prefix}_se": self.se,
-                        f"{prefix}_significance": self.significance, f"{prefix}_at_floor": self.at_floor,
-                        f"{prefix}_upper": self.upper})
-        for k, v in self.info.items():
-            out[f"{prefix}_{k}"] = v
-        return out
+        """Flat row fields: ``{prefix}`` (the corrected value where there is one, else the value),
+        ``{prefix}_se`` (its standard error), ``{prefix}_raw``, ... (:func:`furprt.reports.columns.metric_fields`)."""
+        from .columns import metric_fields
+        return metric_fields(self, prefix)
 
 
 # ------------------------------------------------------------------ helpers

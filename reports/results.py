@@ -1,5 +1,8 @@
 """The tidy results table: JSON lines appended atomically, a CSV and a JSON export beside it.
 
+The columns are documented in :mod:`furprt.reports.columns` (``furprt keys --columns``); rows
+of an older naming are read under the current names.
+
 Each row is appended with one ``write`` on an ``O_APPEND`` descriptor under an exclusive lock
 and fsynced, so concurrent writers never interleave and a killed run loses at most the row it
 was writing. On open, a torn last line (a run killed mid-write) is cut off, so an interrupted
@@ -20,12 +23,11 @@ __all__ = ["ResultsTable", "certified_rmse"]
 
 
 def certified_rmse(row: dict, mode: str = "direct"):
-    """The RMSE a row can be held to: its noise-corrected value, or at the noise floor its upper
-    limit (the raw value for a row without a corrected one)."""
+    """The RMSE a row can be held to: its noise-corrected value ``{mode}_rmse``, or at the noise
+    floor its upper limit ``{mode}_rmse_upper``."""
     if row.get(f"{mode}_rmse_at_floor"):
         return row.get(f"{mode}_rmse_upper")
-    c = row.get(f"{mode}_rmse_corrected")
-    return row.get(f"{mode}_rmse") if c is None else c
+    return row.get(f"{mode}_rmse")
 
 
 class ResultsTable:
@@ -56,12 +58,14 @@ class ResultsTable:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
     def rows(self) -> list[dict]:
+        """The rows, each under the current column names (:func:`furprt.reports.columns.upgrade_row`)."""
+        from .columns import upgrade_row
         if not self.path.exists():
             return []
         out = []
         for ln in self.path.read_text().splitlines():
             try:
-                out.append(json.loads(ln))
+                out.append(upgrade_row(json.loads(ln)))
             except ValueError:
                 continue
         return out

@@ -30,12 +30,15 @@ from furprt.provenance import git_commit, machine, utc_stamp, versions
 
 from . import layout
 from . import metrics as M
+from .columns import ROW_FORMAT
 from .config import Config, parse_subsets
 from .results import ResultsTable
 
 __all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT"]
 
-#: Version of the row format (part of every row's key: a new format measures again).
+#: Version of the row format (part of every row's key: a new format measures again). The columns'
+#: naming (:data:`furprt.reports.columns.ROW_FORMAT`) is not part of it: a row of an older naming
+#: holds the same quantities and is translated on read (:func:`furprt.reports.columns.upgrade_row`).
 STUDY_FORMAT = 2
 
 
@@ -189,8 +192,8 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
         for name, mv in res.items():
             row.update(mv.as_row(f"{mode}_{name}"))
         fr = M.compute(safe, ref, ["rmse"], whole_frame=True)["rmse"]
-        row[f"{mode}_rmse_frame"] = fr.value
-        row[f"{mode}_rmse_frame_corrected"] = fr.corrected
+        row.update({f"{mode}_rmse_frame": fr.corrected, f"{mode}_rmse_frame_se": fr.se,
+                    f"{mode}_rmse_frame_raw": fr.value})
         if whole_frame and metric_names != ["rmse"]:
             for name, mv in M.compute(safe, ref, metric_names, whole_frame=True).items():
                 row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
@@ -235,7 +238,7 @@ class Study:
     >>> len(st.configs())
     4
     >>> rows = st.run()
-    >>> sorted({r["status"] for r in rows}), "direct_rmse_corrected" in rows[0]
+    >>> sorted({r["status"] for r in rows}), "direct_rmse_raw" in rows[0]
     (['ok'], True)
     """
 
@@ -393,7 +396,8 @@ class Study:
             except FurprtError as e:
                 row = dict(cfg.as_dict(), status=f"invalid: {e}")
             gt0 = st.gt[self.modes[0]]
-            row.update(key=key, scene_name=st.scene.name, scene_hash=st.scene_hash, gt_hash=st.gt_hash,
+            row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
+                       gt_hash=st.gt_hash,
                        gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
                        gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
                        f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,

@@ -129,11 +129,14 @@ def prt_block(res: Path):
 
 @functools.lru_cache(maxsize=None)
 def _rows(folder: Path):
+    """The ok rows of a study folder's results.csv, under the current column names (a results.csv
+    written before the naming rule of :mod:`furprt.reports.columns` is translated)."""
+    from furprt.reports.columns import upgrade_row
     p = folder / "results.csv"
     if not p.is_file():
         return []
     with p.open() as fh:
-        return [r for r in csv.DictReader(fh) if r.get("status") == "ok"]
+        return [upgrade_row(r) for r in csv.DictReader(fh) if r.get("status") == "ok"]
 
 
 def paper_block(paper: Path):
@@ -163,7 +166,7 @@ def paper_block(paper: Path):
                     return r[f"{mode}_rmse_display"]
                 any_r = next(iter(sel.values()))
                 out.append(f"| {s}, {tau} | {sub} | {cell(0)} | {cell(1)} | {cell(2)} | {cell(3)} | {cell(6)} | "
-                           f"{cell(-1)} | {cell(3, 'full')} | {_f(any_r['direct_rmse_floor'])} | "
+                           f"{cell(-1)} | {cell(3, 'full')} | {_f(any_r['direct_rmse_raw_floor'])} | "
                            f"{any_r['direct_rmse_pixels']} of {any_r['frame_pixels']} | {any_r['gt_spp']} |")
     out.append("")
     for s in scenes:

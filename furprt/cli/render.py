@@ -50,6 +50,10 @@ def cmd_scenes(args):
 
 
 def cmd_keys(args):
+    if args.columns:
+        from ..reports.columns import COLUMNS, as_table
+        emit(args, [c.as_dict() for c in COLUMNS], as_table("markdown" if args.markdown else "text"))
+        return
     from ..model.spec import SCENE_COMMANDS, SCHEMA, readers
     rows = []
     for sec, fields in SCHEMA.items():
@@ -202,6 +206,8 @@ def add_commands(sub):
 
     a = sub.add_parser("keys", help="every scene key: default, meaning, and which commands read it")
     a.add_argument("--markdown", action="store_true", help="a Markdown table")
+    a.add_argument("--columns", action="store_true",
+                   help="every column of a study's result rows instead: meaning, unit, pixels and reference")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_keys)
 

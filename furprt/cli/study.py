@@ -84,13 +84,12 @@ def _col(m):
 
 def _certain(r, kind, m):
     """The value of metric ``m`` in row ``r`` that a bound of ``kind`` can be certified against:
-    the corrected value, or at the noise floor its upper (max) or lower (min) limit."""
+    the row's ``m`` (the corrected value where there is one), or at the noise floor its upper (max)
+    or lower (min) limit."""
     c = _col(m)
-    if r.get(f"{c}_corrected") is None:
-        return r[c]
     if r.get(f"{c}_at_floor"):
         return r[f"{c}_upper"]
-    return r[f"{c}_corrected"]
+    return r[c]
 
 
 def cmd_tune(args):
@@ -167,7 +166,8 @@ def cmd_tune(args):
     for _, m, _ in bounds:
         c = _col(m)
         ev[c] = r.get(f"{c}_display", r[c])
-        ev[c + "_floor"] = r.get(f"{c}_floor")
+        floor = f"{c}_raw_floor" if f"{c}_raw_floor" in r else f"{c}_floor"      # the noise floor's own column
+        ev[floor] = r.get(floor)
     s = {"found": True, "bounds": bdesc, "cost": args.cost, "searched": len(rows), "meeting": len(good),
          "configuration": {k: r[k] for k in keys}, "evidence": ev, "results": str(out / "results.csv"),
          "warnings": warnings}
