@@ -120,10 +120,10 @@ def test_masked_error_holds_when_the_camera_moves_back(tmp_path):
         res[name] = st.run()[0]
     near, far = res["near"], res["far"]
     assert far["direct_object_pixels"] < 0.4 * near["direct_object_pixels"]
-    e_n, e_f = near["direct_rmse_corrected"], far["direct_rmse_corrected"]
+    e_n, e_f = near["direct_rmse"], far["direct_rmse"]
     se = np.hypot(near["direct_rmse_se"], far["direct_rmse_se"])
     assert abs(e_n - e_f) < 4 * se, (e_n, e_f, se)
-    assert far["direct_rmse_frame_corrected"] < 0.7 * near["direct_rmse_frame_corrected"]
+    assert far["direct_rmse_frame"] < 0.7 * near["direct_rmse_frame"]
 
 
 def test_z_pass_floor_follows_the_variance_estimates_degrees_of_freedom():
