@@ -12,7 +12,8 @@ A study row (``results.jsonl``, ``results.csv``, ``results.json``, :meth:`Study.
   ``R_M``, ``R_M_raw_floor`` the noise floor of ``R_M_raw`` (what the raw value reads when the
   images differ only by noise), ``R_M_floor`` the noise floor of a metric without a corrected
   value, ``R_M_floor_se`` the standard error of that floor; the raw value has no standard
-  error, so there is no ``R_M_raw_se``;
+  error, so there is no ``R_M_raw_se``; for RMSE, ``R_rmse_mse`` is the noise-corrected MSE
+  and ``R_rmse_mse_se`` its standard error;
 * ``R_M_frame...``: the same columns over the whole frame (background included) instead of the
   object's pixels (RMSE always; every metric with ``whole_frame=True``).
 
@@ -25,7 +26,7 @@ No column name ends in ``_corrected``: rows written before this rule (row format
 >>> sorted(c for c in names(refs=["direct"], metrics=["rmse"]) if c.startswith("direct_rmse"))[:4]
 ['direct_rmse', 'direct_rmse_at_floor', 'direct_rmse_display', 'direct_rmse_frame']
 >>> upgrade_row({"direct_rmse": 0.2, "direct_rmse_corrected": 0.1, "direct_rmse_floor": 0.05})
-{'direct_rmse_raw': 0.2, 'direct_rmse': 0.1, 'direct_rmse_raw_floor': 0.05, 'row_format': 2}
+{'direct_rmse': 0.1, 'direct_rmse_raw': 0.2, 'direct_rmse_raw_floor': 0.05, 'row_format': 2}
 """
 from __future__ import annotations
 
@@ -33,8 +34,8 @@ from dataclasses import dataclass
 
 from .metrics import CORRECTED, METRICS, MetricValue
 
-__all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "names", "row_names", "upgrade_row",
-           "as_table"]
+__all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "names", "row_names",
+           "upgrade_row", "as_table"]
 
 #: The naming of the row's columns (written into every row as ``row_format``).
 ROW_FORMAT = 3
@@ -102,7 +103,8 @@ _METRIC_DOC = {
              {"peak": ("peak", "the PSNR's peak: the reference's 99.9th percentile over the pixels", _RAD)}),
     "ssim": ("SSIM of the linear images (data range = the PSNR's peak), averaged over the pixels", "1", {}),
     "flip": ("HDR-FLIP error, mean of the error map over the pixels", "1",
-             {"start_exposure": ("start_exposure", "FLIP's start exposure (from the reference's pixels compared)", "EV"),
+             {"start_exposure": ("start_exposure", "FLIP's start exposure (from the reference's pixels compared)",
+                                 "EV"),
               "stop_exposure": ("stop_exposure", "FLIP's stop exposure", "EV"),
               "num_exposures": ("num_exposures", "FLIP's number of exposures", "1")}),
     "delta_e_2000": ("CIE Delta E 2000 (CIELAB from linear sRGB, D65, after a common exposure)", "Delta E 2000", {}),
@@ -276,6 +278,11 @@ def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("v
     Returns
     -------
     set of column names.
+
+    Examples
+    --------
+    >>> sorted(n for n in names(refs=["direct"], metrics=["flip"]) if n.startswith("direct_flip"))[:3]
+    ['direct_flip', 'direct_flip_display', 'direct_flip_floor']
     """
     metrics = list(METRICS) if metrics is None else list(metrics)
     ta = {transfer_at} if isinstance(transfer_at, str) else set(transfer_at)
@@ -289,7 +296,22 @@ def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("v
 
 
 def row_names(row: dict, *, refs=REFS, metrics=None, whole_frame: bool = False) -> set[str]:
-    """The columns :data:`COLUMNS` says ``row`` (of a study with these settings) has."""
+    """The columns :data:`COLUMNS` says ``row`` (of a study with these settings) has.
+
+    Parameters
+    ----------
+    row : a result row (its ``status`` and ``transfer_at`` decide).
+    refs, metrics, whole_frame : the study's settings, as in :func:`names`.
+
+    Returns
+    -------
+    set of column names.
+
+    Examples
+    --------
+    >>> sorted(row_names({"status": "invalid: poly_order = 5 ..."}))[:3]
+    ['alpha', 'commit', 'gt_hash']
+    """
     return names(refs=refs, metrics=metrics, whole_frame=whole_frame, transfer_at=row.get("transfer_at", "vertices"),
                  ok=row.get("status") == "ok")
 
@@ -306,6 +328,11 @@ def upgrade_row(row: dict) -> dict:
     Returns
     -------
     dict: the row with the current names (``row_format`` 2 for a translated row).
+
+    Examples
+    --------
+    >>> upgrade_row({"direct_rmse_frame": 0.3, "direct_rmse_frame_corrected": 0.2})
+    {'direct_rmse_frame': 0.2, 'direct_rmse_frame_raw': 0.3, 'row_format': 2}
     """
     if "row_format" in row or not any(k.endswith("_corrected") for k in row):
         return row
@@ -326,7 +353,24 @@ def upgrade_row(row: dict) -> dict:
 
 
 def as_table(fmt: str = "text") -> str:
-    """:data:`COLUMNS` as text (``fmt`` = "text") or a Markdown table ("markdown")."""
+    """:data:`COLUMNS` as a table (what ``furprt keys --columns`` prints).
+
+    Parameters
+    ----------
+    fmt : "text" (aligned columns) or "markdown".
+
+    Returns
+    -------
+    str.
+
+    Examples
+    --------
+    >>> as_table("markdown").splitlines()[0]
+    '| column | meaning | unit | over | present |'
+    """
+    if fmt not in ("text", "markdown"):
+        from furprt.errors import ParameterError
+        raise ParameterError(f"table format {fmt!r}: expected text or markdown")
     if fmt == "markdown":
         esc = lambda s: s.replace("|", "\\|")
         lines = ["| column | meaning | unit | over | present |", "|---|---|---|---|---|"]

@@ -7,7 +7,8 @@ pixels (value, noise floor, noise-corrected value with its standard error) again
 variance comes from independent groups of stratified sub-pixel samples,
 :class:`furprt.method.estimate.ViewSet`); the costs measured separately (precompute, new view
 = camera-ray march + bake, fixed-view relight frame); bytes; provenance (scene and ground
-truth hashes, seeds, spp, integrator, versions, machine, commit). A configuration is a
+truth hashes, seeds, spp, integrator, versions, machine, commit); every column is listed in
+:mod:`furprt.reports.columns` (``furprt keys --columns``). A configuration is a
 :class:`furprt.reports.config.Config`: unset sweep axes take the scene's ``[prt]`` values.
 
 The transfer of a (scene, alpha, tau, samples, seed, subset) is computed once at the sweep's

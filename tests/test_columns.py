@@ -164,3 +164,43 @@ def test_keys_columns_prints_the_table(capsys):
     assert text.splitlines()[0].startswith("column") and "{ref}_rmse_raw_floor" in text
     assert main(["keys", "--markdown"]) == 0                              # without --columns: the scene keys
     assert "{ref}_rmse" not in capsys.readouterr().out
+
+
+def test_the_check_reads_the_same_measurement_as_from_the_older_naming():
+    """`furprt check` and its stored baseline (reports/thresholds.baseline.json) keep their fields
+    (value = raw, corrected, se, se_sq, ...): read from a row of the new naming they are what the
+    check read from a format-2 row, at and above the noise floor."""
+    from furprt.reports import check as K
+
+    def measured_format2(row, key):          # reports/check.py's _measured before the naming rule
+        name = key.split("_", 1)[1]
+        corr, se = row.get(f"{key}_corrected"), row.get(f"{key}_se")
+        best = corr if corr is not None else row[key]
+        return {"value": row[key], "corrected": best, "se": se, "se_sq": row[f"{key}_mse_se"] if name == "rmse" else se,
+                "best": best, "mse_corrected": row.get(f"{key}_mse_corrected"), "noise_floor": row.get(f"{key}_floor"),
+                "floor_se": row.get(f"{key}_floor_se"), "display": row.get(f"{key}_display", f"{row[key]:.4g}"),
+                "at_floor": bool(row.get(f"{key}_at_floor", False))}
+    rng = np.random.default_rng(2)
+    seen_floor = set()
+    for bias in (0.05, 0.0):
+        ref = M.Image(rng.random((12, 12, 3)), np.full((12, 12, 3), 1e-4))
+        test = M.Image(ref.mean + bias + rng.normal(size=(12, 12, 3)) * 0.01, np.full((12, 12, 3), 1e-4))
+        old, new = {}, {}
+        for n, mv in M.compute(test, ref).items():
+            old.update(_format2(mv, f"direct_{n}"))
+            new.update(C.metric_fields(mv, f"direct_{n}"))
+        for n in M.METRICS:
+            a, b = measured_format2(old, f"direct_{n}"), K._measured(new, f"direct_{n}")
+            assert a.keys() == b.keys()
+            for k in a:
+                assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (bias, n, k, a[k], b[k])
+            seen_floor.add(b["at_floor"])
+            if n in M.CORRECTED:
+                assert b["value"] != b["corrected"]                  # raw and corrected are told apart
+    assert seen_floor == {True, False}
+
+
+def test_module_examples_pass():
+    import doctest
+    res = doctest.testmod(C, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert res.attempted >= 6 and res.failed == 0, res
