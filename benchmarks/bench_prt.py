@@ -257,7 +257,7 @@ def main():
         t = time.perf_counter(); fur_cells(g, cache=False); t_cells = time.perf_counter() - t
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view_cold = time.perf_counter() - t
         t = time.perf_counter(); view = View(sc, g, pixel_samples=1); t_view = time.perf_counter() - t
-        t = time.perf_counter(); bk = view.bake(td.layers()); t_bake = time.perf_counter() - t
+        t = time.perf_counter(); bk = view.bake(td.layers(), alpha=sc.fur.alpha); t_bake = time.perf_counter() - t
         L = Lighting.from_scene(sc).sh(4)
         from furprt.model.sh import rotate_coeffs
         t = time.perf_counter(); bk.relight(L); cold = time.perf_counter() - t

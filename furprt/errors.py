@@ -4,7 +4,8 @@ The CLI maps them to exit codes (``EXIT_CODES``): a bad input is 2, a problem of
 environment (no usable LLVM, data missing while offline) is 3; anything else that escapes is
 an internal error (70).
 """
-__all__ = ["FurprtError", "SpecError", "InputError", "ParameterError", "CacheError", "EnvironmentProblem",
+__all__ = ["FurprtError", "SpecError", "InputError", "StaleInputError", "ParameterError", "CacheError",
+           "EnvironmentProblem",
            "DataUnavailableError", "BoundExceeded", "EXIT_OK", "EXIT_BOUND", "EXIT_INPUT", "EXIT_ENVIRONMENT",
            "EXIT_INTERNAL"]
 
@@ -34,6 +35,18 @@ class SpecError(FurprtError):
 
 class InputError(FurprtError):
     """An input file (image, mesh, transfer) is missing, damaged or out of range."""
+
+
+class StaleInputError(InputError):
+    """An input made from other values than the ones it is used with: a transfer computed for
+    other scene keys, a CI baseline made from another check definition (names each differing
+    key and both values; exit 2)."""
+    kind = "stale"
+
+    def __init__(self, message: str = "", *, hint: str | None = None, keys: dict | None = None):
+        super().__init__(message, hint=hint)
+        #: ``{key: [recorded value, current value]}`` (empty when the input records nothing to check)
+        self.keys = dict(keys or {})
 
 
 class ParameterError(FurprtError):

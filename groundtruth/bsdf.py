@@ -20,13 +20,20 @@ __all__ = ["FurBSDF"]
 
 
 class FurBSDF(mi.BSDF):
-    def __init__(self, props, geometry=None, albedo=None):
+    """The shell material of ``geometry`` with attenuation ``alpha`` (the scene's ``fur.alpha``:
+    the geometry carries none) and per-layer ``albedo`` ((K, 3) table)."""
+
+    def __init__(self, props, geometry=None, albedo=None, alpha: float | None = None):
         super().__init__(props)
+        if geometry is not None and alpha is None:
+            from furprt.errors import ParameterError
+            raise ParameterError("FurBSDF(geometry=...) needs alpha (the scene's fur.alpha); the geometry has none")
         self.g = geometry
+        self.alpha_value = float(alpha) if alpha is not None else 0.0
         self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T) if albedo is not None else None
         self.K = geometry.K if geometry is not None else 1
         # changing numbers as opaque values: the material's kernels compile once for every scene
-        self.alpha_dr = dr.opaque(mi.Float, geometry.alpha if geometry is not None else 0.0)
+        self.alpha_dr = dr.opaque(mi.Float, self.alpha_value)
         self.d_dr = dr.opaque(mi.Float, geometry.d if geometry is not None else 1.0)
         self.mesh = None
         null = mi.BSDFFlags.Null | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
@@ -97,4 +104,4 @@ class FurBSDF(mi.BSDF):
         pass
 
     def to_string(self):
-        return f"FurBSDF[alpha={self.g.alpha}, opacity={self.g.opacity}]"
+        return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity if self.g is not None else None}]"

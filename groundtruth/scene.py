@@ -109,7 +109,7 @@ def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None
         "skin": g.mitsuba_skin(bsdf=skin_bsdf),
     }
     if fur and g.K > 1 and len(g.T):
-        bsdf = FurBSDF(mi.Properties(), geometry=g, albedo=albedo_table(scene))
+        bsdf = FurBSDF(mi.Properties(), geometry=g, albedo=albedo_table(scene), alpha=scene.fur.alpha)
         fur_mesh = g.mitsuba_fur(bsdf=bsdf)
         bsdf.mesh = fur_mesh
         d["fur"] = fur_mesh

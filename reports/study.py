@@ -64,7 +64,7 @@ def parse_range(text, kind=int) -> list:
 
 
 def _view_key(scene, pixel_samples, groups, resolution) -> str:
-    """What a view depends on: mesh, fur geometry (not alpha), camera, sampling."""
+    """What a view depends on: mesh, fur geometry (not alpha: every bake passes its own), camera, sampling."""
     fur = {k: v for k, v in scene.data["fur"].items() if k != "alpha"}
     return json.dumps([scene.hash(("mesh", "camera")), fur, pixel_samples, groups, resolution], sort_keys=True,
                       default=str)
@@ -82,6 +82,8 @@ class SceneState:
         self.scene = cfg.scene_for(base)
         #: the hash of the study's scene with this alpha (the [prt] values are the row's own fields)
         self.scene_hash = base.with_overrides({"fur.alpha": cfg.alpha}).hash()
+        #: this state's alpha (its ground truths'); every transfer and bake of it is given this value
+        self.alpha = float(cfg.alpha)
         self.g = build_geometry(self.scene)
         self.gt, self.gt_images = {}, {}
         for m in study.modes:
@@ -119,6 +121,10 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
     from furprt.method.compress import fit_layers
     from furprt.method.precompute import TransferData, precompute
     g = state.g
+    if float(cfg.alpha) != state.alpha:
+        raise ParameterError(f"configuration alpha {cfg.alpha:g} evaluated against a scene state (ground truths) "
+                             f"of alpha {state.alpha:g}")
+    alpha = state.alpha          # passed to every transfer and bake: the shared views carry no alpha
     sub0 = cfg.layers(g.K)
     cfg.check_fit(g.K)
     n = cfg.sh_bands ** 2
@@ -136,9 +142,9 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
             if not hasattr(view, "transfer_cache"):
                 view.transfer_cache = {}
             cache = view.transfer_cache
-            return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
-                                   layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
-        baked = views.bake(record_transfer_fn=fn)
+            return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=alpha,
+                                   seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
+        baked = views.bake(record_transfer_fn=fn, alpha=alpha)
         info.update(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
                     uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
                     precompute_note="per-point transfer of one view (no precompute: approximation off)")
@@ -146,7 +152,8 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
         tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
         if tk not in state.transfers:
             state.transfers[tk] = precompute(state.scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
-                                             bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed)
+                                             bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
+                                             alpha=alpha)
         td = state.transfers[tk]
         Msub = td.transfer[:, :, :n]
         t0 = time.perf_counter()
@@ -161,7 +168,7 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
         info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
                     uncompressed_bytes=int(g.K * g.base.n_vertices * n * 4), condition=cond,
                     transfer_rays=td.meta["rays"])
-        baked = views.bake(layers)
+        baked = views.bake(layers, alpha=alpha)
     light = state.light(cfg.sh_bands, cfg.window)
     mean, var, var_lum = baked.relight_stats(light)
     info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,

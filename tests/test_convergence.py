@@ -233,7 +233,8 @@ def sphere_bake(bandlimited_map):
     t0 = time.perf_counter()
     s = _sphere_scene(bandlimited_map, 0.0)
     view = View(s, build_geometry(s), pixel_samples=SUBPIXEL, stratified=False)
-    bk = view.bake(per_sample=True, transfer_at="points", bands=SPHERE_BAKE_BANDS, samples=DIRECTIONS, tau="traced")
+    bk = view.bake(per_sample=True, transfer_at="points", bands=SPHERE_BAKE_BANDS, samples=DIRECTIONS, tau="traced",
+                   alpha=s.fur.alpha)
     print(f"[convergence] sphere close-up bake: {time.perf_counter() - t0:.1f} s")
     return view, bk
 
@@ -295,7 +296,7 @@ def test_converges_under_constant_light(fins):
     view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
     dist, frac = skin_distance_to_plane_edge(view, s.mesh.size / 2)
     assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
-    bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced")
+    bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced", alpha=s.fur.alpha)
     x = bk.relight(Lighting.from_scene(s).sh(1))
     gt = _gt(s, GT_SPP)
     st = z_stats(x, gt, object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view))
@@ -329,7 +330,7 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
     L = Lighting.from_scene(s).sh(3)
     full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
-    x = view.bake(full.layers(), per_sample=True).relight(L)
+    x = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha).relight(L)
     gt = _gt(s, 2 * GT_SPP)
     mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
     st = z_stats(x, gt, mask)
@@ -338,7 +339,7 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
     paper = precompute(s, geometry=g, bands=3, samples=512)
     assert paper.meta["subset"] == [1, 4, 7, 10, 13, 16]
-    x_paper = view.bake(paper.layers(), per_sample=True).relight(L)
+    x_paper = view.bake(paper.layers(), per_sample=True, alpha=s.fur.alpha).relight(L)
     _report("  the paper's subset + cubic (not asserted against the GT)", z_stats(x_paper, gt, mask), t0)
     y_full = prt_luminance(x)[0][mask]
     y_paper = prt_luminance(x_paper)[0][mask]
@@ -381,8 +382,9 @@ def test_vertex_transfer_is_biased_at_an_open_boundary():
     inner = np.max(np.abs(V[:, [0, 2]]), 1) < half - 2 * cell
     t_edge, t_inner = vt.layers()[0, edge, 0].mean(), vt.layers()[0, inner, 0].mean()
     assert t_edge > 1.2 * t_inner, (t_edge, t_inner)
-    x_v = view.bake(vt.layers(), per_sample=True).relight(L)
-    x_p = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced").relight(L)
+    x_v = view.bake(vt.layers(), per_sample=True, alpha=s.fur.alpha).relight(L)
+    x_p = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced",
+                    alpha=s.fur.alpha).relight(L)
     gt = _gt(s, GT_SPP)
     on_skin = frac == 1.0                    # every sub-pixel ray reaches the skin: no silhouette
     near = on_skin & (dist < cell / 2)
@@ -413,14 +415,15 @@ def test_error_falls_with_sh_order_under_envmap():
     errs = []
     for bands in (1, 2, 4, 6):
         td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=bands, samples=256, tau="traced")
-        img = view.bake(td.layers()).relight(light.sh(bands))
+        img = view.bake(td.layers(), alpha=s.fur.alpha).relight(light.sh(bands))
         errs.append(float(np.sqrt(np.mean((img - gt.mean) ** 2))))
     # band 1 alone can overshoot (ringing of linear SH); from there the error falls with the order
     assert errs[1] > errs[2] > errs[3] and errs[3] < 0.6 * min(errs[0], errs[1]), errs
     errs_s = []
     for samples in (4, 32, 256):
         td = precompute(s, geometry=g, subset="all", poly_order=-1, bands=4, samples=samples, tau="traced")
-        errs_s.append(float(np.sqrt(np.mean((view.bake(td.layers()).relight(light.sh(4)) - gt.mean) ** 2))))
+        img = view.bake(td.layers(), alpha=s.fur.alpha).relight(light.sh(4))
+        errs_s.append(float(np.sqrt(np.mean((img - gt.mean) ** 2))))
     assert errs_s[0] > errs_s[1] > errs_s[2], errs_s
 
 

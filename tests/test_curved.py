@@ -28,7 +28,7 @@ def test_curved_surface_converges_including_silhouette():
                            "camera.origin": [0, 0, 2.6], "camera.fov": 60.0})
     g = build_geometry(s)
     view = View(s, g, pixel_samples=128, stratified=False)
-    bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=16, tau="traced")
+    bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=16, tau="traced", alpha=s.fur.alpha)
     mean, var = bk.relight_stats(Lighting.from_scene(s).sh(1))
     gt = render_groundtruth(s, "direct", 2048, integrator="furprt")
     ring = (gt.coverage > 0) & (gt.coverage < 1)

@@ -199,11 +199,12 @@ def test_marcher_matches_old_loop_for_camera_rays(bunny):
 def test_no_truncation_and_a_cap_is_counted(bunny):
     """Traced tau marches to the end on the bunny (0 truncated rays); a cap, when asked for, is counted."""
     from furprt.method import transfer as T
-    _, g = bunny
+    s, g = bunny
     idx = np.arange(0, g.base.n_vertices, 7)
     for k in (0, 8):
         T.STATS.update(truncated=0)
-        T.transfer_points_np(g, g.base.V[idx], g.heights[k], g.base.N[idx], bands=1, samples=64, tau="traced")
+        T.transfer_points_np(g, g.base.V[idx], g.heights[k], g.base.N[idx], bands=1, samples=64, tau="traced",
+                             alpha=s.fur.alpha)
         assert T.STATS["truncated"] == 0
     from furprt.method.march import march
     o, w, tmax, vis, vx, ly = _vertex_rays(g, n_vert=40, S=4)

@@ -18,7 +18,7 @@ from furprt.method.transfer import transfer_points_np
 
 
 # ----------------------------------------------------------------- numpy oracle
-def _oracle(g, x, k, n_dirs, rng, traced: bool, half: float):
+def _oracle(g, x, k, n_dirs, rng, traced: bool, half: float, alpha: float):
     """Plain numpy transfer (SH band 0 and 1) of a plane vertex x at layer k.
 
     Written without the Dr.Jit code: uniform hemisphere sampling (not cosine), crossings of
@@ -34,7 +34,7 @@ def _oracle(g, x, k, n_dirs, rng, traced: bool, half: float):
         q[:, 1] = 0.0
         rho = density_np(q, g.heights[j], g.hair)
         tau += np.where(inside, rho * g.d / w[:, 1], 0.0)
-    f = np.exp(-g.alpha * tau) * w[:, 1] / np.pi * (2 * np.pi)   # (1/pi) cos / pdf
+    f = np.exp(-alpha * tau) * w[:, 1] / np.pi * (2 * np.pi)   # (1/pi) cos / pdf
     Y = np.stack([np.full(n_dirs, 0.5 / np.sqrt(np.pi)), np.sqrt(3 / (4 * np.pi)) * w[:, 1]], 1)  # Y00, Y1(y)
     vals = Y * f[:, None]
     return vals.mean(0), vals.std(0) / np.sqrt(n_dirs)
@@ -47,9 +47,10 @@ def test_transfer_matches_numpy_oracle(tau):
     rng = np.random.default_rng(0)
     idx = [60, 12, 0, 110]          # centre, interior, corner, edge
     for k in (0, 5, 12):
-        M = transfer_points_np(g, g.base.V[idx], g.heights[k], g.base.N[idx], bands=2, samples=4096, tau=tau)
+        M = transfer_points_np(g, g.base.V[idx], g.heights[k], g.base.N[idx], bands=2, samples=4096, tau=tau,
+                               alpha=s.fur.alpha)
         for a, v in enumerate(idx):
-            ref, se = _oracle(g, g.base.V[v], k, 200000, rng, tau == "traced", 1.0)
+            ref, se = _oracle(g, g.base.V[v], k, 200000, rng, tau == "traced", 1.0, s.fur.alpha)
             # dr.sh_eval's Y_1,0 term for +y is index 1 (y); compare Y00 and |Y1y|
             assert abs(M[a, 0] - ref[0]) < 5 * se[0] + 3e-3, (tau, k, v, M[a, 0], ref[0])
             assert abs(abs(M[a, 1]) - abs(ref[1])) < 5 * se[1] + 3e-3, (tau, k, v, M[a, 1], ref[1])
@@ -58,7 +59,8 @@ def test_transfer_matches_numpy_oracle(tau):
 def test_alpha_zero_top_layer_is_unshadowed():
     s = small("plane-121", **{"fur.alpha": 0.0, "prt.subset": "all"})
     g = build_geometry(s)
-    M = transfer_points_np(g, g.base.V[:5], g.heights[3], g.base.N[:5], bands=1, samples=64, tau="traced")
+    M = transfer_points_np(g, g.base.V[:5], g.heights[3], g.base.N[:5], bands=1, samples=64, tau="traced",
+                           alpha=s.fur.alpha)
     assert np.allclose(M[:, 0], 0.5 / np.sqrt(np.pi), atol=1e-5)
 
 
@@ -103,7 +105,7 @@ def _z_stats(scene, bake_kw, spp=512, ps=16):
     from furprt.groundtruth import render_groundtruth
     g = build_geometry(scene)
     view = View(scene, g, pixel_samples=ps, stratified=False)
-    bk = view.bake(per_sample=True, **bake_kw)
+    bk = view.bake(per_sample=True, alpha=scene.fur.alpha, **bake_kw)
     L = Lighting.from_scene(scene).sh(bake_kw.get("bands", 1))
     mean, var = bk.relight_stats(L)
     gt = render_groundtruth(scene, "direct", spp)
@@ -168,7 +170,7 @@ def test_relight_is_linear_and_colours_need_no_rebake():
     s = small("plane-121", **{"lighting.kind": "constant"})
     g = build_geometry(s)
     td = precompute(s, geometry=g, samples=16, bands=2)
-    bk = View(s, g, pixel_samples=1).bake(td.layers())
+    bk = View(s, g, pixel_samples=1).bake(td.layers(), alpha=s.fur.alpha)
     L = Lighting.from_scene(s).sh(2)
     a, b = bk.relight(L), bk.relight(2 * L)
     assert np.allclose(b, 2 * a, rtol=1e-5, atol=1e-7)
@@ -184,7 +186,7 @@ def test_bake_and_frame_match_the_records_summed_in_numpy():
     g = build_geometry(s)
     td = precompute(s, geometry=g, samples=16, bands=2)
     view = View(s, g, pixel_samples=4)
-    bk = view.bake(td.layers())
+    bk = view.bake(td.layers(), alpha=s.fur.alpha)
     r = view.records
     pix = r.lane // view.S
     assert np.array_equal(np.asarray(bk.pixels), np.unique(pix))
@@ -193,7 +195,7 @@ def test_bake_and_frame_match_the_records_summed_in_numpy():
     K, V, n = td.layers().shape
     Ltab = td.layers().reshape(K * V, n).astype(np.float64)
     M = np.einsum("ri,rin->rn", r.bary, Ltab[r.rows])                 # transfer at each record
-    a = g.alpha
+    a = s.fur.alpha
     wt = np.exp(-a * r.od_before) * np.where(r.layer < 0, 1.0, 1.0 - np.exp(-a * r.od_self)) * r.gate / view.S
     alb = np.where(r.layer[:, None] < 0, np.asarray(s.materials.skin_albedo, np.float64),
                    albedo_table(s)[np.maximum(r.layer, 0)])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -112,7 +113,7 @@ def cmd_precompute(args):
 def cmd_render(args):
     from ..errors import InputError, ParameterError
     from ..io import write_exr
-    from ..method.precompute import load_transfer
+    from ..method.precompute import SETTINGS_KEYS, check_current, load_transfer
     from ..model.geometry import build_geometry
     from ..model.lighting import Lighting
     from ..model.sh import rotate_coeffs
@@ -122,11 +123,25 @@ def cmd_render(args):
     mode = args.transfer_at or p.transfer_at
     g = build_geometry(scene)
     td = None
+    stale, check = {}, None
+    if args.allow_stale and not args.transfer:
+        raise ParameterError("--allow-stale applies to a --transfer FILE; none was given")
     if args.transfer and mode == "points":
         raise ParameterError("--transfer FILE is not used with --transfer-at points (the transfer is computed at "
                              "every shading point from the scene's prt.sh_bands, prt.samples, prt.tau, prt.seed)")
     if args.transfer:
         td = load_transfer(args.transfer)
+        # the scene keys the transfer was made from (mesh, fur, alpha) against this scene's
+        diff = check_current(td.meta, scene, source=args.transfer, allow_stale=args.allow_stale)
+        check = "unchecked" if diff is None else "stale" if diff else "current"
+        stale = diff or {}
+        if check == "stale":
+            print(f"furprt: warning: {args.transfer}: stale transfer used (--allow-stale): "
+                  + "; ".join(f"{k} = {a!r} in the transfer, {b!r} in the scene" for k, (a, b) in stale.items()),
+                  file=sys.stderr)
+        elif check == "unchecked":
+            print(f"furprt: warning: {args.transfer}: the transfer records no scene keys; used unchecked "
+                  "(--allow-stale)", file=sys.stderr)
         if td.meta["n_vertices"] != g.base.n_vertices or td.K != g.K:
             raise InputError(f"{args.transfer}: transfer has {td.meta['n_vertices']} vertices and {td.K} layers, "
                              f"scene {scene.name} has {g.base.n_vertices} and {g.K}")
@@ -155,9 +170,10 @@ def cmd_render(args):
     view = views.views[0]
     t_march = views.march_s
     if mode == "points":
-        baked = views.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed)
+        baked = views.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed,
+                           alpha=scene.fur.alpha)
     else:
-        baked = views.bake(td.layers())
+        baked = views.bake(td.layers(), alpha=scene.fur.alpha)
     t_view = t_march + baked.bake_s
     light = Lighting.from_scene(scene).sh(bands, p.window)
     if args.rotate:
@@ -171,11 +187,14 @@ def cmd_render(args):
     t_frame = baked.frame_time(light, cols, reps=20)
     out = Path(args.output or f"out/{scene.name}.prt.exr")
     used = {"transfer_at": mode, "sh_bands": bands, "samples": samples, "tau": tau, "seed": seed,
-            "window": p.window, "pixel_samples": view.S, "groups": views.groups, "parameters_from": src}
+            "window": p.window, "pixel_samples": view.S, "groups": views.groups, "parameters_from": src,
+            "alpha": scene.fur.alpha}
+    settings = {k: td.meta.get(k) for k in SETTINGS_KEYS} if td is not None else None
     meta = {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
             "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
                                                            "samples", "alpha", "tau", "seed")} if td is not None else None),
-            "used": used, "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
+            "used": used, "transfer_check": check, "stale": stale,
+            "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
             "frame_time_s": t_frame, "versions": versions(),
             "quantity": f"relit image: mean of {views.groups} view groups of {view.S} sub-pixel samples"}
     write_exr(out, img, meta)
@@ -190,9 +209,15 @@ def cmd_render(args):
                                                     var_lum.astype(np.float32),
                                                     dict(meta, quantity="variance of the pixel mean's luminance")))
     s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
-         "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used}
-    emit(args, s, f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
-                  f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame\n  -> {out}")
+         "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used,
+         "transfer_settings": settings, "transfer_check": check, "stale": stale}
+    lines = [f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
+             f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame"]
+    if settings is not None:
+        lines.append(f"  transfer {args.transfer} ({check}"
+                     + (f": {', '.join(stale)} differ" if stale else "") + "): "
+                     + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS))
+    emit(args, s, "\n".join(lines + [f"  -> {out}"]))
 
 
 def add_commands(sub):
@@ -234,6 +259,9 @@ def add_commands(sub):
     scene_args(a)
     a.add_argument("--transfer", metavar="FILE", help="file written by `furprt precompute` (vertex transfer; "
                                                      "not used with --transfer-at points)")
+    a.add_argument("--allow-stale", action="store_true",
+                   help="use a --transfer FILE made for other scene values (mesh, fur, alpha) than this scene's, "
+                        "or one that records none; a warning names the keys (default: refuse, exit 2)")
     a.add_argument("--transfer-at", choices=("vertices", "points"),
                    help="'vertices' (the method, needs --transfer) or 'points' (transfer per shading point, the "
                         "approximation-off reference) (default: the scene's prt.transfer_at)")

@@ -23,7 +23,7 @@ import numpy as np
 from ..imaging import luminance
 from ..jit import dr, mi
 from .relight import View
-from .transfer import transfer_points
+from .transfer import alpha_dr, transfer_points
 
 __all__ = ["ViewSet", "BakedSet", "record_transfer", "DEFAULT_GROUPS"]
 
@@ -61,13 +61,14 @@ class ViewSet:
         self.march_first_s = float(times[0])
         self.coverage = np.mean([_coverage(v) for v in self.views], axis=0)
 
-    def bake(self, layers=None, *, record_transfer_fn=None, **kw) -> "BakedSet":
+    def bake(self, layers=None, *, alpha, record_transfer_fn=None, **kw) -> "BakedSet":
         """Bake every view: ``layers`` (K, V, n) vertex transfer, or ``record_transfer_fn(view)`` ->
-        per-record transfer (list of mi.Float), or View.bake's points mode through ``kw``."""
+        per-record transfer (list of mi.Float), or View.bake's points mode through ``kw``; the
+        compositing (and any per-point transfer) uses ``alpha`` (required)."""
         bakes = []
         for v in self.views:
             rt = record_transfer_fn(v) if record_transfer_fn is not None else None
-            bakes.append(v.bake(layers, record_transfer=rt, **kw))
+            bakes.append(v.bake(layers, alpha=alpha, record_transfer=rt, **kw))
         return BakedSet(bakes, self.coverage)
 
 
@@ -116,13 +117,14 @@ def _coverage(view) -> np.ndarray:
     return (hits / view.S).reshape(view.H, view.W)
 
 
-def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
+def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float, seed: int = 0,
                     layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23,
                     cache: dict | None = None) -> np.ndarray:
     """Transfer at every record of ``view``: (R, bands**2) float32, in ``view.records`` order.
 
     Parameters
     ----------
+    alpha : the attenuation coefficient (required: the geometry and the view carry none).
     layers0 : 0-based layers of a subset, or None for the record's own height (no layers).
     poly_order : with a subset: the Legendre order fitted over the subset's heights and evaluated
         at the record's height (t = 2 h / (d (K - 1)) - 1, as :mod:`furprt.method.compress`), or
@@ -135,12 +137,13 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha=None, 
     r = view.records
     N = len(r.lane)
     n = bands * bands
-    a = dr.opaque(mi.Float, g.alpha if alpha is None else float(alpha))
+    alpha = float(alpha)
+    a = alpha_dr(alpha)
 
     cache = {} if cache is None else cache
 
     def run(heights, origins, offset):
-        ck = (offset, bands, samples, tau, seed, float(g.alpha if alpha is None else alpha))
+        ck = (offset, bands, samples, tau, seed, alpha)
         if ck in cache:
             return cache[ck]
         out = np.zeros((N, n), np.float32)

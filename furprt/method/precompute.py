@@ -4,7 +4,11 @@ File format (``.npz``, written atomically, arrays checked by a SHA-256 digest st
 
 * ``meta``: JSON string: format version, scene name and hash, K, layer heights, subset
   (1-based), poly_order (-1 = uncompressed), sh_bands, samples, alpha, tau, seed, timings,
-  condition number, bytes, versions;
+  condition number, bytes, versions, and ``depends``: the scene keys the transfer was made
+  from (every ``mesh.*`` and ``fur.*`` value, flattened, alpha included, plus the SHA-256 of
+  each data file they name as ``KEY@sha256``), so that a reader can refuse a transfer that
+  no longer matches its scene (:func:`stale_keys`). A file written before ``depends`` was
+  recorded still loads; :func:`stale_keys` then says it cannot be checked (None);
 * ``transfer``: float32 (len(subset), V, bands^2), when uncompressed (the computed layers);
 * ``coeffs``: float32 (poly_order + 1, V, bands^2), Legendre coefficients, when compressed.
 
@@ -21,14 +25,136 @@ from pathlib import Path
 import numpy as np
 
 from .compress import PolyFit, fit_layers, parse_subset
-from ..errors import InputError, ParameterError
+from ..errors import InputError, ParameterError, StaleInputError
 from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
 from ..provenance import versions
 
-__all__ = ["TransferData", "precompute", "load_transfer", "FORMAT_VERSION"]
+__all__ = ["TransferData", "precompute", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
+           "stale_keys", "check_current", "SETTINGS_KEYS"]
 
 FORMAT_VERSION = 1
+
+#: The scene sections a transfer depends on (lighting, materials, camera and [prt] do not change it;
+#: the transfer's own [prt] settings are recorded as its settings, :data:`SETTINGS_KEYS`).
+DEPENDS_SECTIONS = ("mesh", "fur")
+
+#: The transfer's own settings, recorded in its meta (reported by a reader, never compared with a scene's).
+SETTINGS_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "seed", "alpha")
+
+
+def transfer_depends(scene) -> dict:
+    """The scene keys a transfer of ``scene`` depends on, flattened: ``{"fur.alpha": 25.0, ...}``.
+
+    Every value of the :data:`DEPENDS_SECTIONS` sections, as JSON would store it, plus
+    ``"SECTION.KEY@sha256"`` for each data file those sections name (the file's content, or
+    the registry's digest of a registry key).
+
+    Parameters
+    ----------
+    scene : a validated :class:`furprt.model.spec.Scene`.
+
+    Returns
+    -------
+    dict of flattened key -> value (JSON-able).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> from furprt.method.precompute import transfer_depends
+    >>> d = transfer_depends(load_scene("sphere", {"fur.alpha": 5}))
+    >>> d["fur.alpha"], d["mesh.kind"]
+    (5.0, 'sphere')
+    """
+    from ..data import entry, is_key
+    from ..io import file_digest
+    from ..model.spec import SCHEMA
+    out = {}
+    for sec in DEPENDS_SECTIONS:
+        for k, v in scene.data.get(sec, {}).items():
+            out[f"{sec}.{k}"] = v
+            f = SCHEMA.get(sec, {}).get(k)
+            if f is not None and f.kind == "data" and v:
+                out[f"{sec}.{k}@sha256"] = (entry(v).sha256 if is_key(v) else
+                                            file_digest(v) if Path(v).is_file() else "missing")
+    return json.loads(json.dumps(out, sort_keys=True, default=str))
+
+
+def stale_keys(meta: dict, scene) -> dict | None:
+    """The keys whose value in a transfer's record differs from ``scene``'s.
+
+    Parameters
+    ----------
+    meta : the transfer's meta (:attr:`TransferData.meta`).
+    scene : the scene it is about to be used with.
+
+    Returns
+    -------
+    ``{key: [value in the transfer, value in the scene]}`` (empty when the transfer is current;
+    a key missing on one side has the value None there), or None when the transfer records no
+    ``depends`` (written before furprt recorded them): it cannot be checked.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> from furprt.method.precompute import stale_keys, transfer_depends
+    >>> meta = {"depends": transfer_depends(load_scene("sphere"))}
+    >>> stale_keys(meta, load_scene("sphere", {"fur.alpha": 5}))
+    {'fur.alpha': [25.0, 5.0]}
+    >>> stale_keys(meta, load_scene("sphere")), stale_keys({}, load_scene("sphere"))
+    ({}, None)
+    """
+    rec = meta.get("depends")
+    if not isinstance(rec, dict):
+        return None
+    now = transfer_depends(scene)
+    return {k: [rec.get(k), now.get(k)] for k in sorted(set(rec) | set(now)) if rec.get(k) != now.get(k)}
+
+
+def check_current(meta: dict, scene, *, source="transfer", allow_stale: bool = False) -> dict | None:
+    """Refuse a transfer made from other scene keys than ``scene``'s (see :func:`stale_keys`).
+
+    Parameters
+    ----------
+    meta : the transfer's meta.
+    scene : the scene it is about to be used with.
+    source : the file (named in the message).
+    allow_stale : return the differences instead of raising.
+
+    Returns
+    -------
+    ``{}`` when the transfer is current; with ``allow_stale``, the differing keys
+    ``{key: [transfer value, scene value]}``, or None when the file records none (unchecked).
+
+    Raises
+    ------
+    StaleInputError
+        (without ``allow_stale``) naming each differing key and both values, or saying that the
+        file records no scene keys.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> from furprt.method.precompute import check_current, transfer_depends
+    >>> meta = {"depends": transfer_depends(load_scene("sphere"))}
+    >>> check_current(meta, load_scene("sphere", {"fur.alpha": 5}), source="t.npz")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.StaleInputError: t.npz: transfer made for other scene values than scene 'sphere': fur.alpha = 25.0 in the transfer, 5.0 in the scene
+    """
+    diff = stale_keys(meta, scene)
+    hint = (f"compute it again for this scene (`furprt precompute {scene.source_name} ...` with the same --set "
+            f"values), or pass --allow-stale to use it anyway")
+    if diff is None:
+        if allow_stale:
+            return None
+        raise StaleInputError(f"{source}: the transfer records no scene keys (written before furprt recorded "
+                              f"them), so it cannot be checked against scene {scene.name!r}", hint=hint)
+    if diff and not allow_stale:
+        raise StaleInputError(f"{source}: transfer made for other scene values than scene {scene.name!r}: "
+                              + "; ".join(f"{k} = {a!r} in the transfer, {b!r} in the scene"
+                                          for k, (a, b) in diff.items()), hint=hint, keys=diff)
+    return diff
 
 
 @dataclass
@@ -103,8 +229,13 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
     Defaults come from the scene's ``[prt]`` section. ``poly_order = -1`` stores the computed
-    layers uncompressed.
+    layers uncompressed. ``alpha`` defaults to the scene's ``fur.alpha``; another value is
+    computed (and recorded) as the scene with that ``fur.alpha``. ``geometry`` (built from the
+    scene's mesh and fur, alpha aside) is read, never changed.
     """
+    if alpha is not None and float(alpha) != float(scene.fur.alpha):
+        scene = scene.with_overrides({"fur.alpha": float(alpha)})
+    alpha = float(scene.fur.alpha)
     p = scene.prt
     g = geometry or build_geometry(scene)
     subset0 = parse_subset(p.subset if subset is None else subset, g.K)
@@ -121,8 +252,6 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
     if samples < 1:
         raise ParameterError(f"samples = {samples}: expected >= 1")
-    if alpha is not None:
-        g.alpha = float(alpha)
     from .transfer import transfer_points_np
     V, N = g.base.V, g.base.N
     nV = len(V)
@@ -134,7 +263,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         from tqdm.auto import tqdm
         bar = tqdm(total=len(h), desc=f"transfer {scene.name}", unit="pt", leave=False)
     t0 = time.perf_counter()
-    M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, seed=seed,
+    M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
                            progress=(bar.update if bar else None))
     t_transfer = time.perf_counter() - t0
     if bar:
@@ -142,9 +271,10 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     M = M.reshape(len(subset0), nV, bands * bands)
     meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
             "K": g.K, "heights": g.heights.tolist(), "subset": [s + 1 for s in subset0], "poly_order": order,
-            "sh_bands": bands, "samples": samples, "alpha": g.alpha, "tau": tau, "seed": seed,
+            "sh_bands": bands, "samples": samples, "alpha": alpha, "tau": tau, "seed": seed,
             "n_vertices": nV, "rays": int(len(h) * samples), "transfer_time_s": round(t_transfer, 4),
-            "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions()}
+            "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
+            "depends": transfer_depends(scene)}
     if order < 0:
         td = TransferData(meta, M, None)
     else:

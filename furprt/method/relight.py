@@ -26,7 +26,7 @@ from ..model.geometry import FurGeometry
 from ..model.optics import colour_basis, layer_index_np
 from ..model.rng import mix32_dr, seed_key_dr, unit_float_dr
 from .march import march
-from .transfer import transfer_points
+from .transfer import alpha_dr, transfer_points
 
 __all__ = ["View", "Baked"]
 
@@ -155,11 +155,14 @@ class View:
                 "height": height, "geometry": geometry}
 
     # ------------------------------------------------------------------------------
-    def bake(self, layers: np.ndarray | None = None, *, alpha=None, transfer_at: str = "vertices",
+    def bake(self, layers: np.ndarray | None = None, *, alpha, transfer_at: str = "vertices",
              bands: int | None = None, samples: int | None = None, tau: str | None = None, seed: int = 0,
              layers_dr=None, per_sample: bool = False, record_transfer=None) -> "Baked":
         """Fold transfer and compositing weights into per-pixel matrices.
 
+        ``alpha`` (required): the attenuation coefficient of the compositing weights (and of the
+        per-point transfer): a number (made opaque) or an mi.Float (opaque or with gradients).
+        The view holds no alpha, so one view serves every alpha of a sweep.
         ``per_sample``: keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so
         that the renderer's own Monte Carlo variance can be measured.
         ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
@@ -169,7 +172,7 @@ class View:
         """
         t0 = time.perf_counter()
         g, r, scene = self.g, self.records, self.scene
-        alpha = dr.opaque(mi.Float, g.alpha) if alpha is None else alpha
+        alpha = alpha_dr(alpha)
         covered, cpix = self._covered(per_sample)
         pix = mi.UInt32(cpix)
         wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \

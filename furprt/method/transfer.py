@@ -33,7 +33,7 @@ from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
 from .march import RAY_EPS, fur_hit_attributes, march
 
-__all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
+__all__ = ["transfer_points", "transfer_points_np", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
 
 #: Counts of the calls since the caller last reset them: 'visibility_rays' (skin queries),
 #: 'crossing_rays' (Embree queries of the fur marcher: envelope and fur mesh), 'walk_steps'
@@ -42,6 +42,38 @@ __all__ = ["transfer_points", "transfer_points_np", "TAU_MODES", "RAY_EPS", "STA
 STATS = {"visibility_rays": 0, "crossing_rays": 0, "walk_steps": 0, "locate_candidates": 0, "truncated": 0}
 
 TAU_MODES = ("traced", "planar")
+
+
+def alpha_dr(alpha):
+    """alpha as a Dr.Jit ``mi.Float``: an ``mi.Float`` passes through (opaque, or with gradients);
+    a number becomes an opaque value, so that kernels compile once for every alpha.
+
+    Parameters
+    ----------
+    alpha : float or mi.Float
+        The attenuation coefficient (``scene.fur.alpha``); there is no default: the geometry
+        does not carry one.
+
+    Returns
+    -------
+    mi.Float
+
+    Examples
+    --------
+    >>> from furprt.method.transfer import alpha_dr
+    >>> float(alpha_dr(25)[0])
+    25.0
+    """
+    if isinstance(alpha, mi.Float):
+        return alpha
+    if alpha is None or isinstance(alpha, bool):
+        from ..errors import ParameterError
+        raise ParameterError(f"alpha = {alpha!r}: expected a number >= 0 (the scene's fur.alpha)")
+    a = float(alpha)
+    if not a >= 0:
+        from ..errors import ParameterError
+        raise ParameterError(f"alpha = {alpha!r}: expected a number >= 0 (the scene's fur.alpha)")
+    return dr.opaque(mi.Float, a)
 
 
 def _dirs(pt, s, S: int, seed: int, n):
@@ -93,14 +125,14 @@ def _tau_traced(g, o, w, tmax, active, vertex=None, layer=None, max_crossings=No
     return r.tau
 
 
-def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=None, seed: int = 0,
+def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha, seed: int = 0,
                     max_crossings: int | None = None, origin=None, index_offset: int = 0, vertex=None, layer=None):
     """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
 
     ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
     normals. ``origin``: mi.Point3f positions of the points when they are not exactly
     skin + h n (points inside a shell triangle lie on the interpolated shell, slightly lower).
-    ``alpha``: mi.Float (opaque or with gradients); default: the scene's alpha.
+    ``alpha`` (required): mi.Float (opaque or with gradients) or a number (made opaque).
     ``vertex``, ``layer``: mi.UInt32 per point when every point is the fur-grid vertex (layer,
     vertex) (precompute): traced tau then finds each ray's first cell around that vertex.
     ``max_crossings``: an optional cap on the crossings of one ray (counted in
@@ -111,8 +143,7 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha=
         raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
     N = dr.width(h)
     S = int(samples)
-    if alpha is None:
-        alpha = dr.opaque(mi.Float, g.alpha)
+    alpha = alpha_dr(alpha)
     idx = dr.arange(mi.UInt32, N * S)
     pt = idx // S
     s_idx = idx - pt * S
@@ -162,15 +193,15 @@ def _grid_vertices(g, skin, h, n):
     return vid.astype(np.uint32), lay.astype(np.uint32)
 
 
-def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha: float | None = None,
+def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha: float,
                        seed: int = 0, chunk_lanes: int = 1 << 24, progress=None) -> np.ndarray:
-    """numpy wrapper of :func:`transfer_points`: (N, 3) inputs -> (N, bands**2) float32."""
+    """numpy wrapper of :func:`transfer_points`: (N, 3) inputs -> (N, bands**2) float32 (``alpha`` required)."""
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     N = len(skin)
     per = max(1, chunk_lanes // int(samples))
     out = np.zeros((N, bands * bands), np.float32)
-    a = dr.opaque(mi.Float, g.alpha if alpha is None else float(alpha))
+    a = alpha_dr(alpha)
     grid = _grid_vertices(g, skin, h, n) if tau == "traced" else None
     for s in range(0, N, per):
         e = min(N, s + per)

@@ -13,7 +13,9 @@ transfer. The fur mesh (shells + fins) is one Mitsuba mesh whose vertices carry:
 Crossing a fur triangle, a ray passes with probability exp(-alpha rho d / |cos theta|) where
 theta is measured from the triangle's geometric normal ('physical'), or exp(-alpha rho d)
 ('mask'). Both the ground truth's shell BSDF and the method's compositing and traced tau
-read these same attributes.
+read these same attributes. alpha is not part of the geometry: every consumer (the transfer,
+the bake, the shell BSDF) takes it as an argument, so one geometry (and the camera views
+built on it) serves every alpha of a sweep.
 """
 from __future__ import annotations
 
@@ -42,7 +44,6 @@ class FurGeometry:
     fins: bool
     heights: np.ndarray      # (K,)
     hair: HairParams
-    alpha: float
     opacity: str
     # fur mesh arrays
     P: np.ndarray = field(repr=False, default=None)        # (n, 3) positions
@@ -109,7 +110,7 @@ def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
     d = H / K
     heights = np.arange(K) * d
     g = FurGeometry(base=base, K=K, H=H, d=d, d_fin=f.fin_thickness or d, fins=f.fins, heights=heights,
-                    hair=HairParams.from_scene(scene), alpha=f.alpha, opacity=f.opacity)
+                    hair=HairParams.from_scene(scene), opacity=f.opacity)
     from .hair import jit_params
     jit_params(g.hair)          # the pattern's opaque numbers, made here, outside any symbolic loop
     nV = base.n_vertices
