@@ -24,6 +24,14 @@ offsets, and that spread includes the method's own sampling of the transfer, whi
 images' variances do not hold); the margin used is shown. A bound in ``bounds`` is absolute:
 an upper bound, or a lower bound for metrics where larger is better (psnr, ssim, z_pass).
 A check whose scene needs data that is not present is skipped, with the reason.
+
+A baseline entry records what it was made from (:data:`DEFINITION_KEYS`: the scene hash of the
+check's scene with its overrides, the configuration, the ground truth's spp and seed, the
+resolution, the view groups, at the entry's seed offset). A check whose definition no longer
+gives those values is refused (:class:`~furprt.errors.StaleInputError`, naming the check and
+each differing key, exit 2) instead of being compared with a baseline of something else;
+``furprt check --update-baseline`` measures it again. An entry written before a key was
+recorded (``groups`` in the shipped baseline) is compared on the keys it has.
 """
 from __future__ import annotations
 
@@ -33,17 +41,20 @@ import tempfile
 import time
 from pathlib import Path
 
-from furprt.errors import ParameterError, SpecError
+from furprt.errors import ParameterError, SpecError, StaleInputError
 
 from .metrics import CORRECTED, HIGHER_IS_BETTER, METRICS
 
 __all__ = ["load_thresholds", "run_checks", "default_thresholds", "default_baseline", "load_baseline",
-           "write_baseline", "NOISE_SIGMAS"]
+           "write_baseline", "check_definition", "stale_entries", "NOISE_SIGMAS", "DEFINITION_KEYS"]
 
 NOISE_SIGMAS = 3.0
 _CFG_KEYS = {"subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "window", "pixel_samples",
              "seed"}
 _CHECK_KEYS = {"name", "scene", "set", "gt_spp", "config", "metrics", "margin", "bounds", "groups"}
+
+#: What a baseline entry's values were made from (its provenance keys compared with the check's definition).
+DEFINITION_KEYS = ("scene_hash", "config", "gt_spp", "gt_seed", "resolution", "groups")
 
 
 def default_thresholds() -> Path:
@@ -158,6 +169,87 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
     return atomic_write_json(path, {"format": 1, "checks": checks})
 
 
+def _check_overrides(c, sc, seed: int = 0) -> tuple[dict, dict]:
+    """(scene overrides, configuration values) of check ``c`` at seed offset ``seed`` (``sc``: its scene)."""
+    ov = dict(c.get("set", {}))
+    if seed:
+        ov["groundtruth.seed"] = sc.groundtruth.seed + seed
+    cfgd = dict(c["config"])
+    if "seed" in cfgd or seed:
+        ov["prt.seed"] = int(cfgd.pop("seed", sc.prt.seed)) + seed
+    return ov, cfgd
+
+
+def check_definition(c: dict, seed: int = 0) -> dict:
+    """What check ``c`` (a validated ``[[check]]`` table) measures, as its baseline records it.
+
+    Parameters
+    ----------
+    c : one check of :func:`load_thresholds`.
+    seed : the seed offset (every seed moved by it, as :func:`run_checks` does).
+
+    Returns
+    -------
+    dict with the :data:`DEFINITION_KEYS`: ``scene_hash`` (the check's scene with its overrides
+    and the configuration's alpha, as a study row's), ``config`` (the configuration, scene
+    defaults filled in), ``gt_spp``, ``gt_seed``, ``resolution`` ("WxH"), ``groups``.
+
+    Examples
+    --------
+    >>> from furprt.reports.check import check_definition
+    >>> c = {"scene": "sphere", "set": {"camera.resolution": [24, 24]}, "gt_spp": 64, "config": {"samples": 32}}
+    >>> d = check_definition(c)
+    >>> d["config"]["samples"], d["gt_spp"], d["resolution"], d["groups"]
+    (32, 64, '24x24', 4)
+    >>> check_definition(c, seed=2)["gt_seed"] - d["gt_seed"]
+    2
+    """
+    from furprt.method.estimate import DEFAULT_GROUPS
+    from furprt.model.spec import load_scene
+    from .config import Config
+    ov, cfgd = _check_overrides(c, load_scene(c["scene"], dict(c.get("set", {}))), seed)
+    base = load_scene(c["scene"], ov)
+    cfg = Config.from_scene(base, name=c["scene"], check=False, **cfgd)
+    W, H = base.camera.resolution
+    return {"scene_hash": base.with_overrides({"fur.alpha": cfg.alpha}).hash(), "config": cfg.as_dict(),
+            "gt_spp": int(c.get("gt_spp") or base.groundtruth.spp), "gt_seed": base.groundtruth.seed,
+            "resolution": f"{W}x{H}", "groups": int(c.get("groups") or DEFAULT_GROUPS)}
+
+
+def stale_entries(checks: list[dict], base: dict) -> dict:
+    """The baseline entries that no longer match their check's definition.
+
+    Parameters
+    ----------
+    checks : validated checks (:func:`load_thresholds`).
+    base : the stored baseline (:func:`load_baseline`).
+
+    Returns
+    -------
+    ``{check name: {key: [value in the baseline, value of the definition now]}}``; a ``config``
+    field is named ``config.FIELD``; only the keys an entry records are compared.
+    """
+    out = {}
+    for c in checks:
+        prov = (base.get(c["name"]) or {}).get("provenance")
+        if not isinstance(prov, dict):
+            continue
+        now = check_definition(c, int(prov.get("seed_offset") or 0))
+        diff = {}
+        for k in DEFINITION_KEYS:
+            if k not in prov:
+                continue
+            if k == "config" and isinstance(prov[k], dict):
+                for f in sorted(set(prov[k]) | set(now[k])):
+                    if prov[k].get(f) != now[k].get(f):
+                        diff[f"config.{f}"] = [prov[k].get(f), now[k].get(f)]
+            elif prov[k] != now[k]:
+                diff[k] = [prov[k], now[k]]
+        if diff:
+            out[c["name"]] = diff
+    return out
+
+
 def _sq_value(mv: dict, name: str) -> float:
     """The corrected value in its bound's space; for RMSE the corrected MSE itself (may be < 0)."""
     return mv["mse_corrected"] if name == "rmse" else mv["corrected"]
@@ -225,7 +317,7 @@ def _missing_data(sc) -> list[str]:
 
 
 def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
-               work_dir=None) -> list[dict]:
+               work_dir=None, refuse_stale: bool = True) -> list[dict]:
     """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
 
     Parameters
@@ -236,6 +328,13 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         changes only the noise.
     only : names of the checks to run (default: all).
     work_dir : folder for the studies (default: a temporary folder, removed afterwards).
+    refuse_stale : refuse (before any rendering) baseline entries made from another definition of
+        their check (:func:`stale_entries`); False when the baseline is about to be rewritten.
+
+    Raises
+    ------
+    StaleInputError
+        A baseline entry no longer matches its check (names each check, key and both values).
     """
     from .config import Config
     from .study import Study
@@ -250,6 +349,15 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         checks = [c for c in checks if c["name"] in only]
     base_path = Path(baseline) if baseline else default_baseline(path)
     base = load_baseline(base_path)
+    stale = stale_entries(checks, base) if refuse_stale else {}
+    if stale:
+        raise StaleInputError(
+            f"{base_path}: baseline made from another definition of " + "; ".join(
+                f"check {n!r} (" + ", ".join(f"{k} = {a!r} in the baseline, {b!r} now" for k, (a, b) in d.items()) + ")"
+                for n, d in stale.items()),
+            hint="measure the changed checks again with `furprt check --update-baseline` (add --only NAME for one), "
+                 "or restore their definition in " + str(path),
+            keys={f"{n}:{k}": v for n, d in stale.items() for k, v in d.items()})
     results = []
     tmp = None
     if work_dir is None:
@@ -266,12 +374,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                                 "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
                                 "rows": [], "images": None, "meta": {}, "measured": {}})
                 continue
-            if seed:
-                ov["groundtruth.seed"] = sc.groundtruth.seed + seed
+            ov, cfgd = _check_overrides(c, sc, seed)
             modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
-            cfgd = dict(c["config"])
-            if "seed" in cfgd or seed:
-                ov["prt.seed"] = int(cfgd.pop("seed", sc.prt.seed)) + seed
             st = Study([c["scene"]], out=Path(work_dir) / name, gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
                        progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
                        **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
@@ -295,7 +399,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             images = layout.load_images(r, st.out, modes[0])
             meta = {"check": name, "scene": c["scene"], "scene_hash": r["scene_hash"], "gt_hash": r["gt_hash"],
                     "gt_spp": r["gt_spp"], "gt_seed": r["gt_seed"], "gt_integrator": r["gt_integrator"],
-                    "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed,
+                    "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed, "groups": st.groups,
                     "object_pixels": r.get(f"{modes[0]}_object_pixels")}
             results.append({"check": name, "scene": c["scene"], "status": "ok" if ok else "failed", "reason": None,
                             "rows": table, "images": images, "meta": meta, "measured": measured})

@@ -38,13 +38,16 @@ def cmd_check(args):
     from ..reports.check import default_baseline, default_thresholds, load_baseline, run_checks, write_baseline
     th = Path(args.thresholds) if args.thresholds else default_thresholds()
     bl = Path(args.baseline) if args.baseline else default_baseline(th)
-    results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None)
+    # --update-baseline rewrites the entries it runs, so a stale one is measured again, not refused
+    results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None,
+                         refuse_stale=not args.update_baseline)
     written = {}
     if args.update_baseline:
         if args.baseline_seeds < 1:
             from ..errors import ParameterError
             raise ParameterError(f"--baseline-seeds {args.baseline_seeds}: expected at least 1")
-        replicas = [run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed + k, only=args.only or None)
+        replicas = [run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed + k, only=args.only or None,
+                               refuse_stale=False)
                     for k in range(1, args.baseline_seeds)]
         written["baseline"] = str(write_baseline(bl, results, load_baseline(bl), replicas))
         # with the new baseline every baseline bound is re-evaluated against it
