@@ -17,14 +17,17 @@ which order it was measured).
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from furprt.errors import FurprtError, ParameterError
+from furprt.errors import FurprtError, InputError, ParameterError
 from furprt.io import atomic_write_json
 from furprt.provenance import git_commit, machine, utc_stamp, versions
 
@@ -33,10 +36,17 @@ from . import metrics as M
 from .config import Config, parse_subsets
 from .results import ResultsTable
 
-__all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT"]
+__all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT", "ROW_SETTINGS",
+           "invalid_reasons"]
 
 #: Version of the row format (part of every row's key: a new format measures again).
 STUDY_FORMAT = 2
+
+#: The settings that give a study's rows their meaning (:meth:`Study.settings`): every row of a
+#: folder was measured with the same ones, and a rerun with others is refused.
+ROW_SETTINGS = ("format", "gt_spp", "resolution", "modes", "groups", "view_seed", "metrics", "whole_frame",
+                "overrides", "scene_hash")
+_PER_SCENE = ("gt_spp", "resolution", "scene_hash")
 
 
 def parse_range(text, kind=int) -> list:
@@ -226,6 +236,21 @@ class Study:
     whole_frame : also record every metric over the whole frame (RMSE always is).
     view_seed : seed of the relighting renderer's sub-pixel jitter.
     metrics : metric names to compute (default: all of :data:`furprt.reports.metrics.METRICS`).
+    new : start afresh: at the first :meth:`run`, an existing study in ``out`` is moved aside,
+        the whole folder in one rename, to ``OUT.replaced-YYYYmmddTHHMMSSZ`` beside it (nothing
+        is deleted; an interrupted move leaves either the old folder or the moved one).
+    extend : add the configurations of a grown sweep (more subsets, orders, bands, samples,
+        alphas, taus, ... or scenes) to the folder's study; its row settings must be equal.
+
+    A study folder holds one study. Rerunning into it with the same settings resumes (rows
+    already measured are kept, none is measured twice). Settings that change what a row means
+    (:data:`ROW_SETTINGS`: ground-truth spp, resolution, modes, groups, view seed, metrics,
+    whole_frame, overrides, the scenes' hashes, the row format) must equal the folder's, else
+    a :class:`~furprt.errors.ParameterError` names each differing setting with its old and new
+    value (``new=True`` starts afresh instead). A sweep that is a part of the folder's (fewer
+    values) resumes and :meth:`run` returns its rows only; a sweep with configurations the
+    folder's study lacks is refused unless ``extend=True``. ``study.json`` records the
+    folder's settings, its sweep (the union of the runs' sweeps) and the history of the runs.
 
     Examples
     --------
@@ -242,8 +267,12 @@ class Study:
     def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
-                 whole_frame: bool = False, view_seed: int = 0, metrics=None):
+                 whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
+                 extend: bool = False):
         from furprt.method.estimate import DEFAULT_GROUPS
+        if new and extend:
+            raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
+        self.new, self.extend = bool(new), bool(extend)
         if isinstance(scenes, str):
             scenes = [scenes]
         self.scenes = list(scenes)
@@ -281,9 +310,12 @@ class Study:
                 M.metric(m)
         self._bases = {}
         self._views = {}
+        self.last_run = None                  # the history entry of the latest run() (see study.json)
         for name in self.scenes:              # validate every scene and axis value now (bad input fails early)
             self.base_scene(name)
         self.configs()
+        if not self.new:
+            self._check_folder()              # a rerun with other settings fails before anything is rendered
 
     def base_scene(self, name):
         """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
@@ -354,8 +386,140 @@ class Study:
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
                 "format": STUDY_FORMAT}
 
+    def settings(self) -> dict:
+        """The settings that give this study's rows their meaning (:data:`ROW_SETTINGS`).
+
+        Returns
+        -------
+        dict with ``format``, ``modes``, ``groups``, ``view_seed``, ``metrics``, ``whole_frame``,
+        ``overrides``, and per scene (a dict by scene name) the ground truth's ``gt_spp``, the
+        ``resolution`` ("WxH") and the ``scene_hash`` of the scene with the study's overrides.
+
+        Examples
+        --------
+        >>> import furprt
+        >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), gt_spp=4, resolution=[8, 8],
+        ...                   progress=False)
+        >>> s = st.settings()
+        >>> s["gt_spp"], s["resolution"], s["modes"]
+        ({'sphere': 4}, {'sphere': '8x8'}, ['direct', 'full'])
+        """
+        bases = {n: self.base_scene(n) for n in self.scenes}
+        return _jsonable({"format": STUDY_FORMAT,
+                          "gt_spp": {n: int(self.gt_spp or b.groundtruth.spp) for n, b in bases.items()},
+                          "resolution": {n: "{}x{}".format(*b.camera.resolution) for n, b in bases.items()},
+                          "modes": list(self.modes), "groups": self.groups, "view_seed": self.view_seed,
+                          "metrics": self.metrics, "whole_frame": bool(self.whole_frame), "overrides": self.overrides,
+                          "scene_hash": {n: b.hash() for n, b in bases.items()}})
+
+    def _folder(self):
+        """What the folder holds: (study.json or None, its row settings, its sweep's configuration keys,
+        its sweep's values per axis); a folder of an older furprt (study.json without ``settings``) is
+        read from its study.json and its rows."""
+        p = self.out / layout.STUDY_JSON
+        doc = None
+        if p.is_file():
+            try:
+                doc = json.loads(p.read_text())
+            except (OSError, ValueError) as e:
+                raise InputError(f"{p}: not a readable study description ({e})",
+                                 hint="rerun with --new (Study(new=True)) to move the folder aside and start afresh") from None
+        rows = _read_rows(self.out / layout.RESULTS)
+        if doc is None and not rows:
+            return None, {}, set(), {}
+        doc = doc or {}
+        if "settings" in doc:
+            return doc, doc["settings"], set(doc.get("configurations", [])), doc.get("sweep", {})
+        old = {k: doc[k] for k in ("modes", "groups", "view_seed", "metrics", "whole_frame", "overrides") if k in doc}
+        if "format" in doc:
+            old["format"] = doc["format"]
+        for k, col in (("gt_spp", "gt_spp"), ("resolution", "resolution")):
+            per = {}
+            for r in rows:
+                if col in r and "scene" in r:
+                    per.setdefault(r["scene"], set()).add(r[col])
+            old[k] = {n: (v.pop() if len(v) == 1 else "mixed: " + ", ".join(sorted(map(str, v))))
+                      for n, v in per.items()}
+        cfgs = [c for c in (_config_of(r) for r in rows) if c is not None]
+        return doc, _jsonable(old), {c.key() for c in cfgs}, _sweep_of(cfgs)
+
+    def _check_folder(self):
+        """Refuse a rerun that would mix studies in the folder; returns :meth:`_folder`'s answer and
+        the configurations of this sweep the folder's lacks."""
+        doc, old, keys, sweep = self._folder()
+        if doc is None:
+            return doc, old, keys, sweep, []
+        new = self.settings()
+        diffs = []
+        for k in ROW_SETTINGS:
+            if k not in old:
+                continue
+            if k in _PER_SCENE:
+                a = old[k] if isinstance(old[k], dict) else {}
+                diffs += [(f"{k} ({n})", a[n], new[k][n]) for n in self.scenes if n in a and a[n] != new[k][n]]
+            elif old[k] != new[k]:
+                diffs.append((k, old[k], new[k]))
+        if any(d[0] == "overrides" or d[0].startswith("resolution") for d in diffs):
+            diffs = [d for d in diffs if not d[0].startswith("scene_hash")]   # explained by those
+        if diffs:
+            raise ParameterError(
+                f"{self.out}: the folder holds a study whose rows were measured with other settings: "
+                + "; ".join(f"{k}: {_show(a)} in the folder, {_show(b)} now" for k, a, b in diffs)
+                + " (a study folder holds one study: its rows would not be comparable)",
+                hint=f"rerun with --new (Study(new=True)) to move {self.out} aside and start afresh, or write to "
+                     f"another folder (-o); --extend (extend=True) adds sweep values only to a study of equal settings")
+        cfgs = self.configs()
+        grown = [c for c in cfgs if c.key() not in keys]
+        if grown and not self.extend:
+            added = {k: sorted({getattr(c, k) for c in grown} - set(map(_hashable, sweep.get(k, []))), key=str)
+                     for k in _SWEEP_FIELDS}
+            what = "; ".join(f"{k} {', '.join(map(str, v))}" for k, v in added.items() if v)
+            raise ParameterError(
+                f"{self.out}: {len(grown)} of the {len(cfgs)} configurations asked for {'is' if len(grown) == 1 else 'are'} "
+                f"not in the folder's study "
+                f"({len(keys)} configurations)" + (f": new values {what}" if what else ": new combinations of its values"),
+                hint="rerun with --extend (Study(extend=True)) to add them to the study, or --new (Study(new=True)) "
+                     "to move the folder aside and start afresh; a sweep within the folder's resumes as it is")
+        return doc, old, keys, sweep, grown
+
+    def _move_aside(self) -> Path | None:
+        """Rename the folder (if it holds a study) to ``OUT.replaced-STAMP`` beside it; returns the new path."""
+        if not ((self.out / layout.STUDY_JSON).exists() or (self.out / layout.RESULTS).exists()):
+            return None
+        stamp = utc_stamp().replace("-", "").replace(":", "")
+        dst = self.out.with_name(f"{self.out.name}.replaced-{stamp}")
+        i = 1
+        while dst.exists():
+            i += 1
+            dst = self.out.with_name(f"{self.out.name}.replaced-{stamp}-{i}")
+        try:
+            os.rename(self.out, dst)           # one rename: the old study is either here or there, whole
+        except OSError as e:
+            raise InputError(f"{self.out}: could not move the old study aside to {dst} ({e})") from None
+        return dst
+
     def run(self, callback=None) -> list[dict]:
-        """Measure every configuration not yet in the folder; returns all rows (resumable)."""
+        """Measure every configuration of the sweep not yet in the folder (resumable).
+
+        Returns
+        -------
+        list of dict: the rows of this study's configurations (measured now or before), in the
+        order they were written; :meth:`rows` gives every row of the folder.
+
+        Raises
+        ------
+        ParameterError
+            The folder holds a study of other row settings, or (without ``extend``) a smaller
+            sweep (see the class docstring).
+        """
+        replaced = None
+        if self.new:
+            replaced = self._move_aside()
+            self.new = False                   # the next run() of this object resumes its own rows
+            doc, keys, sweep = None, set(), {}
+        else:
+            doc, _, keys, sweep, _ = self._check_folder()
+        how = "new" if replaced else ("first" if doc is None else "extend" if self.extend else "resume")
         table = ResultsTable(self.out)
         done = table.done_keys()
         cfgs = self.configs()
@@ -363,9 +527,21 @@ class Study:
         max_bands = {}
         for c in cfgs:
             max_bands[c.scene] = max(max_bands.get(c.scene, 0), c.sh_bands)
-        atomic_write_json(self.out / layout.STUDY_JSON, dict(self.describe(), n_configs=len(cfgs),
-                                                            versions=versions(), machine=machine(),
-                                                            commit=git_commit()))
+        all_keys = sorted(set(keys) | {c.key() for c in cfgs})
+        mine = _sweep_of(cfgs)
+        union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
+                 for k in _SWEEP_FIELDS}
+        history = list((doc or {}).get("history", []))
+        entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
+                 "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
+                 "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
+                 "commit": git_commit(), "versions": versions(), "machine": machine()["cpu"]}
+        history.append(entry)
+        self.last_run = entry                  # this run's entry of the history (updated as rows are measured)
+        doc = dict(self.describe(), axes=_jsonable(union), sweep=_jsonable(union), settings=self.settings(),
+                   configurations=all_keys, n_configs=len(all_keys), versions=versions(), machine=machine(),
+                   commit=git_commit(), history=history)
+        atomic_write_json(self.out / layout.STUDY_JSON, doc)
         bar = None
         if self.progress:
             from tqdm.auto import tqdm
@@ -401,6 +577,8 @@ class Study:
                        machine=machine()["cpu"], commit=git_commit(),
                        timed_at=utc_stamp())
             table.append(row)
+            entry["measured"] += 1
+            entry["ok" if row["status"] == "ok" else "invalid"] += 1
             if callback:
                 callback(row)
             if bar:
@@ -408,7 +586,77 @@ class Study:
         if bar:
             bar.close()
         table.export()
-        return table.rows()
+        entry["finished"] = utc_stamp()
+        atomic_write_json(self.out / layout.STUDY_JSON, doc)
+        wanted = {c.key(*self.context(c)) for c in cfgs}
+        return [r for r in table.rows() if r.get("key") in wanted]
+
+
+#: The fields of a configuration that a sweep varies (the scene included).
+_SWEEP_FIELDS = tuple(f.name for f in dataclasses.fields(Config))
+
+
+def _jsonable(x):
+    """``x`` as it reads back from JSON (tuples as lists), for comparisons with a stored study.json."""
+    return json.loads(json.dumps(x, sort_keys=True, default=str))
+
+
+def _hashable(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _show(v) -> str:
+    return json.dumps(v, sort_keys=True, default=str) if isinstance(v, (dict, list)) or v is None else str(v)
+
+
+def _read_rows(path: Path) -> list[dict]:
+    """The rows of a results.jsonl, read without repairing it (a torn or bad line is skipped)."""
+    if not path.is_file():
+        return []
+    out = []
+    for ln in path.read_text().splitlines():
+        try:
+            out.append(json.loads(ln))
+        except ValueError:
+            continue
+    return out
+
+
+def _config_of(row):
+    try:
+        return Config.from_row(row)
+    except (FurprtError, TypeError):
+        return None
+
+
+def _sweep_of(cfgs) -> dict:
+    """The values each configuration field takes over ``cfgs``."""
+    return {k: sorted({getattr(c, k) for c in cfgs}, key=str) for k in _SWEEP_FIELDS}
+
+
+def invalid_reasons(rows) -> dict:
+    """How many rows failed for each reason: ``{reason: count}``, most frequent first.
+
+    Parameters
+    ----------
+    rows : result rows (:meth:`Study.run`); those with status ``ok`` are not counted.
+
+    Returns
+    -------
+    dict mapping each non-ok status (without its ``invalid: `` prefix) to its number of rows.
+
+    Examples
+    --------
+    >>> invalid_reasons([{"status": "ok"}, {"status": "invalid: too few layers"}, {"status": "invalid: too few layers"}])
+    {'too few layers': 2}
+    """
+    n = {}
+    for r in rows:
+        st = str(r.get("status", "?"))
+        if st != "ok":
+            k = st.split(": ", 1)[1] if st.startswith("invalid: ") else st
+            n[k] = n.get(k, 0) + 1
+    return dict(sorted(n.items(), key=lambda kv: -kv[1]))
 
 
 def _words(v) -> list[str]:
@@ -455,7 +703,11 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
 
     Returns
     -------
-    dict with the number of rows and ok rows, the files written and the time taken (s).
+    dict with the number of rows (``rows``: this study's configurations), of ok and invalid
+    rows, the invalid rows' reasons by count (``reasons``, :func:`invalid_reasons`), the rows
+    measured by this run (``measured_now``), the files written and the time taken (s). A study
+    with no ok row returns normally (its rows are recorded, and nothing else is measured);
+    the caller decides (``furprt study`` exits 1).
 
     Examples
     --------
@@ -469,8 +721,10 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     t0 = time.perf_counter()
     rows = study.run()
     ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"rows": len(rows), "ok": len(ok), "files": ["results.csv", "results.json"]}
+    out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),
+           "measured_now": study.last_run["measured"], "files": ["results.csv", "results.json"]}
     if not ok:
+        out["time_s"] = time.perf_counter() - t0
         return out
     first = study.scenes[0]
     if speed:
