@@ -242,8 +242,10 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     resolution : (int, int), optional
         Default: the scene camera's.
     out_dir : path, optional
-        Also copy the EXR files there, as ``gt-SCENE-MODE-INTEGRATOR-SPPspp-{mean,variance,
-        variance-luminance,coverage}.exr``.
+        Also copy the EXR files there, as ``gt-SCENE-MODE-INTEGRATOR[-ESTIMATOR]-WxH-SPPspp-seedS-KEY-
+        {mean,variance,variance-luminance,coverage}.exr``, KEY the first 8 digits of the cache key
+        (:func:`gt_cache_key`: whatever else changes the image), so ground truths of different
+        settings written to one folder keep their own files.
     progress, refresh : bool
         Progress bar; render again even when cached.
 
@@ -292,7 +294,10 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"gt-{scene.name}-{mode}-{integrator}-{spp}spp"
+        est = man["meta"].get("estimator")
+        W, H = man["meta"].get("resolution") or list(resolution or scene.camera.resolution)
+        stem = (f"gt-{scene.name}-{mode}-{integrator}" + (f"-{est}" if est else "")
+                + f"-{W}x{H}-{spp}spp-seed{seed}-{key[:8]}")
         for k, src in list(files.items()):
             dst = out / f"{stem}-{k}.exr"
             tmp = dst.with_name("." + dst.name + ".tmp")

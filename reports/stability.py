@@ -75,11 +75,31 @@ def failure_flags(row: dict) -> list[str]:
 
 
 def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, overrides=None,
-                  progress=True, only=None) -> dict:
+                  progress=True, only=None, new: bool = False, extend: bool = False) -> dict:
+    """The stability cases of ``scene_name``, one study folder per case under ``out``.
+
+    Parameters
+    ----------
+    scene_name : the scene (built-in name or TOML path).
+    out : the stability folder (``out/<case>/`` per case, ``out/stability.json``).
+    gt_spp, resolution, overrides, progress : as for :class:`~furprt.reports.study.Study`.
+    only : the cases to run (default: all).
+    new : move ``out`` aside first, whole, to ``OUT.replaced-STAMP``
+        (:func:`furprt.reports.study.move_aside`), and start afresh.
+    extend : passed to each case's Study; without ``new``, a case folder measured with other
+        row settings is refused (a ParameterError naming them).
+
+    Returns
+    -------
+    dict: the scene, the bounds and per case its parameter and rows (each with ``failures``).
+    """
     from furprt.model.spec import load_scene
     from furprt.io import atomic_write_json
+    from .study import move_aside
     base = load_scene(scene_name, overrides or {})
     out = Path(out)
+    if new:
+        move_aside(out)
     summary = {"scene": scene_name, "error_bound_relative": ERROR_BOUND, "condition_bound": COND_BOUND, "cases": {}}
     for name, spec in CASES(scene_name, base).items():
         if only and name not in only:
@@ -88,7 +108,7 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, overrid
         param = spec.pop("param")
         ov = dict(overrides or {}); ov.update(spec.pop("overrides", {}))
         st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, modes=("direct",),
-                   overrides=ov, progress=progress, frames=1, **spec)
+                   overrides=ov, progress=progress, frames=1, extend=extend, **spec)
         rows = st.run()
         for r in rows:
             r["failures"] = failure_flags(r)

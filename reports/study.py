@@ -37,7 +37,7 @@ from .config import Config, parse_subsets
 from .results import ResultsTable
 
 __all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT", "ROW_SETTINGS",
-           "invalid_reasons"]
+           "invalid_reasons", "move_aside"]
 
 #: Version of the row format (part of every row's key: a new format measures again).
 STUDY_FORMAT = 2
@@ -486,17 +486,7 @@ class Study:
         """Rename the folder (if it holds a study) to ``OUT.replaced-STAMP`` beside it; returns the new path."""
         if not ((self.out / layout.STUDY_JSON).exists() or (self.out / layout.RESULTS).exists()):
             return None
-        stamp = utc_stamp().replace("-", "").replace(":", "")
-        dst = self.out.with_name(f"{self.out.name}.replaced-{stamp}")
-        i = 1
-        while dst.exists():
-            i += 1
-            dst = self.out.with_name(f"{self.out.name}.replaced-{stamp}-{i}")
-        try:
-            os.rename(self.out, dst)           # one rename: the old study is either here or there, whole
-        except OSError as e:
-            raise InputError(f"{self.out}: could not move the old study aside to {dst} ({e})") from None
-        return dst
+        return move_aside(self.out)
 
     def run(self, callback=None) -> list[dict]:
         """Measure every configuration of the sweep not yet in the folder (resumable).
@@ -590,6 +580,42 @@ class Study:
         atomic_write_json(self.out / layout.STUDY_JSON, doc)
         wanted = {c.key(*self.context(c)) for c in cfgs}
         return [r for r in table.rows() if r.get("key") in wanted]
+
+
+def move_aside(folder) -> Path | None:
+    """Rename ``folder`` (when it exists and is not empty) to ``FOLDER.replaced-YYYYmmddTHHMMSSZ``
+    beside it, in one rename: an interruption leaves it either here or there, whole.
+
+    Parameters
+    ----------
+    folder : path of the folder to move aside.
+
+    Returns
+    -------
+    pathlib.Path of the moved folder, or None when there was nothing to move.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp()) / "s"; d.mkdir(); _ = (d / "study.json").write_text("{}")
+    >>> moved = move_aside(d)
+    >>> d.exists(), moved.name.startswith("s.replaced-"), (moved / "study.json").is_file()
+    (False, True, True)
+    """
+    folder = Path(folder)
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return None
+    stamp = utc_stamp().replace("-", "").replace(":", "")
+    dst = folder.with_name(f"{folder.name}.replaced-{stamp}")
+    i = 1
+    while dst.exists():
+        i += 1
+        dst = folder.with_name(f"{folder.name}.replaced-{stamp}-{i}")
+    try:
+        os.rename(folder, dst)
+    except OSError as e:
+        raise InputError(f"{folder}: could not move it aside to {dst} ({e})") from None
+    return dst
 
 
 #: The fields of a configuration that a sweep varies (the scene included).

@@ -207,11 +207,41 @@ def test_cli_gt_writes_mean_variance_coverage(tmp_path):
     assert r.returncode == 0, r.stderr[-800:]
     s = json.loads(r.stdout)
     names = sorted(os.path.basename(p) for p in s["files"])
-    assert names == sorted(f"gt-sphere-direct-furprt-4spp-{k}.exr" for k in
-                           ("mean", "variance", "variance-luminance", "coverage")), names
+    from furprt.groundtruth.render import gt_cache_key
+    from furprt.model.spec import load_scene
+    sc = load_scene("sphere", {"camera.resolution": [8, 8]})
+    key = gt_cache_key(sc, "direct", 4, sc.groundtruth.seed, integrator="furprt")[:8]
+    stem = f"gt-sphere-direct-furprt-{s['estimator']}-8x8-4spp-seed{sc.groundtruth.seed}-{key}"
+    assert names == sorted(f"{stem}-{k}.exr" for k in ("mean", "variance", "variance-luminance", "coverage")), names
     for p in s["files"]:
         a, meta = read_exr(p)
         assert a.shape[:2] == (8, 8) and meta["furprt.integrator"] == "furprt" and "furprt.quantity" in meta
+
+
+def test_gt_out_files_of_other_settings_are_kept_side_by_side(tmp_path, monkeypatch):
+    """Ground truths of another resolution, spp or seed written to one folder keep their own files; the same
+    settings again write the same names (one file per setting, no duplicates)."""
+    from furprt.groundtruth import render_groundtruth
+    from furprt.io import read_exr
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "d"
+    runs = {"8x8": (small("sphere", **{"camera.resolution": [8, 8]}), 4, 0),
+            "12x12": (small("sphere", **{"camera.resolution": [12, 12]}), 4, 0),
+            "spp": (small("sphere", **{"camera.resolution": [8, 8]}), 2, 0),
+            "seed": (small("sphere", **{"camera.resolution": [8, 8]}), 4, 5)}
+    files = {}
+    for name, (sc, spp, seed) in runs.items():
+        gt = render_groundtruth(sc, "direct", spp, seed, out_dir=out)
+        files[name] = gt.summary()["files"]
+    assert len({p for v in files.values() for p in v}) == 4 * len(runs)       # nobody overwrote anybody
+    assert sorted(str(p) for p in out.iterdir()) == sorted(p for v in files.values() for p in v)
+    assert "-8x8-4spp-seed0-" in files["8x8"][0] and "-12x12-4spp-seed0-" in files["12x12"][0]
+    assert "-8x8-2spp-" in files["spp"][0] and "-seed5-" in files["seed"][0]
+    for name, (sc, spp, seed) in runs.items():          # each file still holds its own ground truth
+        a, meta = read_exr(files[name][0])
+        assert a.shape[:2] == tuple(sc.camera.resolution[::-1]) and int(meta["furprt.spp"]) == spp, name
+    again = render_groundtruth(runs["8x8"][0], "direct", 4, 0, out_dir=out)
+    assert again.cache_hit and again.summary()["files"] == files["8x8"] and len(list(out.iterdir())) == 4 * len(runs)
 
 
 def test_no_walk_reaches_the_crossing_cap_on_the_bunny():

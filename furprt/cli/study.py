@@ -31,7 +31,8 @@ def _study_from_args(args, scenes, **extra):
               alphas=getattr(args, "alpha", None), taus=args.tau, transfer_at=getattr(args, "transfer_at", None),
               windows=getattr(args, "window", None), pixel_samples=getattr(args, "pixel_samples", None),
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
-              progress=not args.quiet, groups=args.groups, metrics=args.metrics)
+              progress=not args.quiet, groups=args.groups, metrics=args.metrics,
+              new=getattr(args, "new", False), extend=getattr(args, "extend", False))
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -46,7 +47,7 @@ def cmd_study(args):
     if args.stability:
         summary = run_stability(args.scene[0], out / "stability", gt_spp=args.gt_spp,
                                 resolution=_resolution(args.resolution), overrides=overrides_of(args),
-                                progress=not args.quiet)
+                                progress=not args.quiet, new=args.new, extend=args.extend)
         n_fail = sum(1 for c in summary["cases"].values() for r in c["rows"] if r["failures"])
         s = {"stability": str(out / "stability" / "stability.json"), "cases": len(summary["cases"]),
              "failing_configurations": n_fail}
@@ -58,7 +59,36 @@ def cmd_study(args):
     info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
                      budget_resolution=_resolution(args.budget_resolution))
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
-    emit(args, s, f"study: {info['ok']} of {info['rows']} configurations measured\n  -> {s['results']}")
+    line = f"study: {info['ok']} of {info['rows']} configurations measured"
+    if info["invalid"]:
+        line += f": {info['invalid']} invalid ({_reasons(info['reasons'])})"
+    emit(args, s, f"{line}\n  -> {s['results']}")
+    if not info["ok"]:
+        return 1                               # nothing measured: the reasons are above (and in the CSV)
+
+
+def _reasons(reasons: dict, most: int = 3) -> str:
+    """'2: reason A; 1: reason B' (the ``most`` most frequent, then how many more)."""
+    items = list(reasons.items())
+    text = "; ".join(f"{n}: {k}" for k, n in items[:most])
+    return text + (f"; and {len(items) - most} other reasons" if len(items) > most else "")
+
+
+_FOLDER_HELP = ("A folder holds one study: a rerun with the same settings resumes (rows already there are not "
+                "measured again; a sweep within the folder's resumes and reports its own rows). A rerun whose row "
+                "settings differ (ground-truth spp, resolution, modes, groups, metrics, --whole-frame, --set "
+                "overrides, the scene files) is refused with exit 2, naming each; so is a grown sweep without "
+                "--extend. study.json records the settings, the sweep and the history of the runs.")
+
+
+def _folder_args(a):
+    g = a.add_mutually_exclusive_group()
+    g.add_argument("--new", action="store_true",
+                   help="start afresh: move an existing study in the folder aside, whole, to DIR.replaced-STAMP "
+                        "(one rename, nothing deleted; with --stability: DIR/stability)")
+    g.add_argument("--extend", action="store_true",
+                   help="add a grown sweep's configurations (more subsets, orders, bands, samples, alphas, taus, "
+                        "scenes) to the folder's study; its row settings must be equal")
 
 
 _TUNE_SPACE = {"subsets": "1,K;1,K/3,2K/3,K;1,4,7,...,K;all", "poly_orders": "0-5", "sh_bands": "1-6",
@@ -126,9 +156,12 @@ def cmd_tune(args):
             else:
                 setattr(args, flag, sorted(set(parse_range(dflt)) | {own}))
     st = _study_from_args(args, [args.scene], out=out, modes=("direct", "full"))
-    rows = [r for r in st.run() if r.get("status") == "ok"]
+    all_rows = st.run()
+    rows = [r for r in all_rows if r.get("status") == "ok"]
     if not rows:
-        raise ParameterError(f"no valid configuration in the search space ({len(st.configs())} tried)")
+        from ..reports.study import invalid_reasons
+        raise ParameterError(f"no valid configuration in the search space ({len(st.configs())} tried: "
+                             f"{_reasons(invalid_reasons(all_rows))})")
     cost_key = _COST[args.cost]
     warnings = []
     for kind, m, v in bounds:
@@ -254,6 +287,8 @@ def add_commands(sub):
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
     a.add_argument("--budget-resolution", help="WxH of the error budget's images (default: at most 48x48)")
     a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/study-SCENES)")
+    _folder_args(a)
+    a.epilog = _FOLDER_HELP + " Exit 1 when no configuration could be measured (the reasons are named by count)."
     a.set_defaults(fn=cmd_study)
 
     a = sub.add_parser("tune", help="find the cheapest configuration that meets an error bound")
@@ -266,6 +301,8 @@ def add_commands(sub):
                 + ", bands " + _TUNE_SPACE["sh_bands"] + ", samples " + _TUNE_SPACE["samples"]
                 + ", each with the scene's own [prt] value added")
     a.add_argument("-o", "--output", metavar="DIR", help="results folder (default: out/tune-SCENE)")
+    _folder_args(a)
+    a.epilog += ". " + _FOLDER_HELP
     a.set_defaults(fn=cmd_tune)
 
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
