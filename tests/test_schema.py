@@ -139,6 +139,8 @@ def _run_now(cmd, overrides, tmp, files, capsys, variant_key=None):
     ov = {k: _value(v, files) for k, v in overrides.items()}
     sets = [a for k, v in ov.items() for a in ("--set", f"{k}={_toml(v)}")]
     out = tmp / f"{cmd}-{hashlib.sha1(json.dumps(ov, sort_keys=True, default=str).encode()).hexdigest()[:10]}"
+    if cmd == "tune" and variant_key in _AXIS_FLAG:       # another search space: another study folder
+        out = out.with_name(out.name + "-" + variant_key)
     out.mkdir(parents=True, exist_ok=True)
     extra = []
     if cmd == "gt":
