@@ -521,7 +521,7 @@ class Study:
         mine = _sweep_of(cfgs)
         union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
                  for k in _SWEEP_FIELDS}
-        history = list((doc or {}).get("history", []))
+        history = list((doc or {}).get("history", []))     # an entry with "finished": null was interrupted
         entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
                  "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
                  "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
@@ -569,6 +569,7 @@ class Study:
             table.append(row)
             entry["measured"] += 1
             entry["ok" if row["status"] == "ok" else "invalid"] += 1
+            atomic_write_json(self.out / layout.STUDY_JSON, doc)    # an interrupted run's entry counts its rows
             if callback:
                 callback(row)
             if bar:
