@@ -50,7 +50,7 @@ STUDY_FORMAT = 2
 #: folder was measured with the same ones, and a rerun with others is refused.
 ROW_SETTINGS = ("format", "gt_spp", "resolution", "modes", "groups", "view_seed", "metrics", "whole_frame",
                 "overrides", "scene_hash")
-_PER_SCENE = ("gt_spp", "resolution", "scene_hash")
+_PER_SCENE = ("gt_spp", "resolution", "overrides", "scene_hash")
 
 
 def parse_range(text, kind=int) -> list:
@@ -469,8 +469,21 @@ class Study:
                           "gt_spp": {n: int(self.gt_spp or b.groundtruth.spp) for n, b in bases.items()},
                           "resolution": {n: "{}x{}".format(*b.camera.resolution) for n, b in bases.items()},
                           "modes": list(self.modes), "groups": self.groups, "view_seed": self.view_seed,
-                          "metrics": self.metrics, "whole_frame": bool(self.whole_frame), "overrides": self.overrides,
+                          "metrics": self.metrics, "whole_frame": bool(self.whole_frame),
+                          "overrides": {n: self._effective_overrides(n) for n in self.scenes},
                           "scene_hash": {n: b.hash() for n, b in bases.items()}})
+
+    def _effective_overrides(self, name) -> dict:
+        """The overrides that make scene ``name`` of this study from its source: the study's own, on top of
+        (for a scene given as an object) the object's differences from its source as loaded now. A scene
+        given by name with ``overrides`` and the same scene given as an object are then the same study.
+        ``camera.resolution`` is left out (the ``resolution`` setting compares it)."""
+        ov = {}
+        if name in self._given:
+            ov.update(self._scene_sources()[name]["overrides"] or {})
+        ov.update(self.overrides)
+        ov.pop("camera.resolution", None)
+        return dict(sorted(ov.items()))
 
     def _folder(self):
         """What the folder holds: (study.json or None, its row settings, its sweep's configuration keys,
@@ -516,10 +529,12 @@ class Study:
                 continue
             if k in _PER_SCENE:
                 a = old[k] if isinstance(old[k], dict) else {}
+                if k == "overrides" and any("." in str(key) for key in a):     # a folder of one study-wide dict
+                    a = {n: {x: v for x, v in a.items() if x != "camera.resolution"} for n in self.scenes}
                 diffs += [(f"{k} ({n})", a[n], new[k][n]) for n in self.scenes if n in a and a[n] != new[k][n]]
             elif old[k] != new[k]:
                 diffs.append((k, old[k], new[k]))
-        if any(d[0] == "overrides" or d[0].startswith("resolution") for d in diffs):
+        if any(d[0].startswith(("overrides", "resolution")) for d in diffs):
             diffs = [d for d in diffs if not d[0].startswith("scene_hash")]   # explained by those
         if diffs:
             raise ParameterError(

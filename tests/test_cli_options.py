@@ -250,7 +250,7 @@ def test_study_of_a_scene_object(tmp_path):
     assert [c.key(*again.context(c)) for c in again.configs()] == [rows[0]["key"]]
     assert len(again.run()) == 1
     # the study's own settings apply on top of the object (and make other rows)
-    other = furprt.Study([sc], out=tmp_path / "s", resolution=[6, 6], **kw)
+    other = furprt.Study([sc], out=tmp_path / "s6", resolution=[6, 6], **kw)
     base = other.base_scene("sphere")
     assert base.fur.alpha == 10.0 and base.camera.resolution == [6, 6]
     assert [c.key(*other.context(c)) for c in other.configs()] != [rows[0]["key"]]
