@@ -102,11 +102,13 @@ def cmd_precompute(args):
     s = {"transfer": str(out), "bytes": m["bytes"], "uncompressed_bytes": m["uncompressed_bytes"],
          "precompute_time_s": m["precompute_time_s"], "transfer_time_s": m["transfer_time_s"],
          "rays": m["rays"], "subset": m["subset"], "poly_order": m["poly_order"], "sh_bands": m["sh_bands"],
-         "samples": m["samples"], "tau": m["tau"], "alpha": m["alpha"], "condition": m.get("condition")}
+         "samples": m["samples"], "tau": m["tau"], "alpha": m["alpha"], "condition": m.get("condition"),
+         "mesh_note": m.get("mesh_note")}
     emit(args, s, f"transfer of {scene.name}: {m['n_vertices']} vertices x {len(m['subset'])} layers x "
                   f"{m['sh_bands'] ** 2} coefficients, {m['samples']} samples, tau {m['tau']}, "
                   f"{m['precompute_time_s']:.2f} s\n  {m['bytes']} bytes (uncompressed all layers: "
-                  f"{m['uncompressed_bytes']}), fit condition number {m.get('condition', float('nan')):.3g}\n  -> {out}")
+                  f"{m['uncompressed_bytes']}), fit condition number {m.get('condition', float('nan')):.3g}\n  -> {out}"
+                  + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else ""))
 
 
 def cmd_render(args):

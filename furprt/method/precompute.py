@@ -145,6 +145,8 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
             "sh_bands": bands, "samples": samples, "alpha": g.alpha, "tau": tau, "seed": seed,
             "n_vertices": nV, "rays": int(len(h) * samples), "transfer_time_s": round(t_transfer, 4),
             "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions()}
+    if g.base.note:
+        meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
     if order < 0:
         td = TransferData(meta, M, None)
     else:

@@ -82,6 +82,71 @@ def _check(V, F, what: str) -> Mesh:
     return Mesh(V, F.astype(np.int32), vertex_normals(V, F), note)
 
 
+def _drop_undefined_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Faces of a decimated mesh without the ones that leave a vertex with no defined normal.
+
+    Decimation can fold a thin part of the mesh into a face and its reverse (the same three
+    vertices, opposite windings): their normals cancel, and a vertex on nothing else has no
+    normal. Every such back-to-back group is dropped (it encloses nothing), a face repeated
+    with one winding is kept once, and then, until none is left, every face on a vertex whose
+    area-weighted normal still sums to zero is dropped (their vertices, unreferenced, go in
+    :func:`_check`).
+
+    Parameters
+    ----------
+    V : (n, 3) float64 vertex positions.
+    F : (m, 3) int face indices.
+
+    Returns
+    -------
+    (F, counts) : the kept faces and ``{"back_to_back": faces dropped as back-to-back or
+    repeated, "around_vertices": faces dropped around vertices with no normal}``.
+
+    Examples
+    --------
+    >>> V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    >>> F, n = _drop_undefined_normals(V, np.array([[0, 1, 2], [0, 2, 1], [0, 1, 3]]))
+    >>> F.tolist(), n
+    ([[0, 1, 3]], {'back_to_back': 2, 'around_vertices': 0})
+    """
+    F = np.asarray(F, np.int64)
+    counts = {"back_to_back": 0, "around_vertices": 0}
+    if not len(F):
+        return F, counts
+    # canonical rotation (smallest index first) gives each face's winding as a parity
+    r = np.argmin(F, axis=1)
+    rot = np.stack([F[np.arange(len(F)), (r + i) % 3] for i in range(3)], 1)
+    parity = rot[:, 1] < rot[:, 2]
+    _, group = np.unique(np.sort(F, 1), axis=0, return_inverse=True)
+    group = group.ravel()
+    n_groups = group.max() + 1
+    has_pos = np.zeros(n_groups, bool)
+    has_neg = np.zeros(n_groups, bool)
+    has_pos[group[parity]] = True
+    has_neg[group[~parity]] = True
+    first = np.zeros(len(F), bool)
+    first[np.unique(group, return_index=True)[1]] = True
+    keep = ~(has_pos & has_neg)[group] & first
+    counts["back_to_back"] = int(len(F) - keep.sum())
+    F = F[keep]
+    for _ in range(100):
+        fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        N = np.zeros_like(V)
+        for i in range(3):
+            np.add.at(N, F[:, i], fn)
+        used = np.zeros(len(V), bool)
+        used[F.ravel()] = True
+        bad = used & (np.linalg.norm(N, axis=1) == 0)
+        if not bad.any():
+            break
+        drop = bad[F].any(1)
+        counts["around_vertices"] += int(drop.sum())
+        F = F[~drop]
+        if not len(F):
+            break
+    return F, counts
+
+
 def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
     """Square in y = 0, side ``size``, ``resolution`` x ``resolution`` vertices, normal +y."""
     t = np.linspace(-size / 2, size / 2, resolution)
@@ -134,11 +199,14 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
     """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise."""
     if not os.path.isfile(path):
         raise InputError(f"{path}: mesh file not found")
-    key = hashlib.sha256(json.dumps([file_digest(path), target_faces, target_vertices, normalize, 2]).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([file_digest(path), target_faces, target_vertices, normalize, 3]).encode()).hexdigest()[:16]
     cpath = cache_root() / "meshes" / f"{Path(path).stem}-{key}.npz"
     cached = load_npz_checked(cpath, ("V", "F"))
     if cached is not None:
-        return _check(cached["V"], cached["F"], f"{path} (cached {cpath})")
+        m = _check(cached["V"], cached["F"], f"{path} (cached {cpath})")
+        if "note" in cached:
+            m.note = str(cached["note"])
+        return m
     import trimesh
     try:
         tm = trimesh.load(path, force="mesh", process=False)
@@ -147,6 +215,7 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
     V, F = np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
     m = _check(V, F, path)
     V, F = m.V, m.F
+    notes = [m.note] if m.note else []
     if target_vertices and not target_faces:
         target_faces = max(4, 2 * target_vertices - 12)   # Euler: F ~ 2V for closed meshes
     if target_faces and target_faces < len(F):
@@ -154,12 +223,23 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
         V2, F2 = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
                                               target_reduction=1.0 - target_faces / len(F))
         V, F = np.asarray(V2, np.float64), np.asarray(F2, np.int64)
+        nv = len(np.unique(F))
+        F, dropped = _drop_undefined_normals(V, F)
+        if not len(F):
+            raise InputError(f"{path}: decimating to {target_faces} faces left no face with a defined normal",
+                             hint="raise mesh.target_faces / mesh.target_vertices")
+        if any(dropped.values()):
+            lost = nv - len(np.unique(F))
+            notes.append(f"decimation: dropped {dropped['back_to_back']} back-to-back faces and "
+                         f"{dropped['around_vertices']} faces around vertices with no normal ({lost} vertices)")
     if normalize:
-        c = 0.5 * (V.min(0) + V.max(0))
+        used = V[np.unique(F)]              # the vertices the faces keep (all of them, unless some were dropped)
+        c = 0.5 * (used.min(0) + used.max(0))
         V = V - c
-        V = V / np.linalg.norm(V, axis=1).max()
+        V = V / np.linalg.norm(V[np.unique(F)], axis=1).max()
     m = _check(V, F, path)
-    atomic_write_npz(cpath, V=m.V, F=m.F)
+    m.note = "; ".join(notes + ([m.note] if m.note else []))
+    atomic_write_npz(cpath, V=m.V, F=m.F, note=np.array(m.note))
     return m
 
 
