@@ -1,4 +1,5 @@
-"""Atomic file writes and checked reads (npz, JSON, EXR through the OpenEXR package).
+"""Atomic file writes and checked reads (npz, JSON, EXR through the OpenEXR package, Radiance
+``.hdr`` and ``.pfm`` through Mitsuba's bitmap reader after their headers are checked here).
 
 Every write goes to a temporary file in the destination folder and is renamed over the
 target, so a reader never sees a half-written file and an interrupted write leaves the old
@@ -18,7 +19,8 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
-           "load_npz_checked", "read_exr", "write_exr", "read_exr_header"]
+           "load_npz_checked", "read_exr", "write_exr", "read_exr_header", "read_radiance_image", "image_format",
+           "RADIANCE_FORMATS"]
 
 
 def sha256_file(path) -> str:
@@ -215,6 +217,11 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
         raise InputError(f"{path}: damaged or unreadable EXR ({type(e).__name__}: {e})") from None
     if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
         raise InputError(f"{path}: unexpected image shape {rgb.shape}")
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb, header
+
+
+def _check_values(path, rgb, allow_nonfinite: bool, allow_negative: bool) -> None:
     bad = ~np.isfinite(rgb)
     if bad.any() and not allow_nonfinite:
         raise InputError(f"{path}: {int(bad.sum())} non-finite values (NaN or Inf); expected finite radiance "
@@ -223,7 +230,134 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
     if neg.any() and not allow_negative:
         raise InputError(f"{path}: {int(neg.sum())} negative values (min {float(np.nanmin(rgb)):.4g}); expected "
                          f"non-negative radiance (set lighting.clamp = true to clamp them to 0)")
-    return rgb, header
+
+
+#: The radiance image formats :func:`read_radiance_image` reads, by the file's first bytes.
+RADIANCE_FORMATS = {"exr": "OpenEXR", "hdr": "Radiance RGBE (.hdr)", "pfm": "portable float map (.pfm)"}
+_MAX_PIXELS = 1 << 28
+
+
+def image_format(path) -> str | None:
+    """``'exr'``, ``'hdr'`` or ``'pfm'`` from a file's first bytes (never its name), or None."""
+    with open(path, "rb") as fh:
+        head = fh.read(11)
+    if head[:4] == b"\x76\x2f\x31\x01":
+        return "exr"
+    if head.startswith((b"#?RADIANCE", b"#?RGBE")):
+        return "hdr"
+    if head[:3] in (b"PF\n", b"Pf\n", b"PF\r", b"Pf\r", b"PF ", b"Pf "):
+        return "pfm"
+    return None
+
+
+def _hdr_size(path: str, data: bytes) -> tuple[int, int]:
+    """(height, width) from a Radiance header; InputError if it is damaged or not ``-Y H +X W``."""
+    import re
+    end = data.find(b"\n\n")
+    if end < 0:
+        raise InputError(f"{path}: damaged Radiance .hdr (no end of header within {len(data)} bytes)")
+    lines = data[:end].split(b"\n")
+    fmt = [ln for ln in lines if ln.startswith(b"FORMAT=")]
+    if fmt and fmt[0].strip() != b"FORMAT=32-bit_rle_rgbe":
+        raise InputError(f"{path}: Radiance .hdr {fmt[0].decode('latin-1')!r}; expected FORMAT=32-bit_rle_rgbe")
+    nl = data.find(b"\n", end + 2)
+    res = data[end + 2:nl if nl >= 0 else len(data)].decode("latin-1").strip()
+    m = re.fullmatch(r"-Y (\d{1,9}) \+X (\d{1,9})", res)
+    if not m:
+        raise InputError(f"{path}: damaged or unsupported Radiance .hdr: resolution line {res[:40]!r}; expected "
+                         f"'-Y HEIGHT +X WIDTH' (rows top to bottom)")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _pfm_size(path: str, data: bytes, file_size: int) -> tuple[int, int, int]:
+    """(height, width, channels) from a PFM header, checked against the file's size."""
+    import re
+    m = re.match(rb"P([Ff])\s+(\d{1,9})\s+(\d{1,9})\s+([-+0-9.eE]+)\s", data)
+    if not m:
+        raise InputError(f"{path}: damaged .pfm header; expected 'PF' or 'Pf', width, height and scale")
+    ch = 3 if m.group(1) == b"F" else 1
+    W, H = int(m.group(2)), int(m.group(3))
+    need = m.end() + W * H * ch * 4
+    if W >= 1 and H >= 1 and W * H <= _MAX_PIXELS and file_size < need:
+        raise InputError(f"{path}: truncated .pfm: {file_size} bytes, a {W} x {H} map needs {need}")
+    return H, W, ch
+
+
+def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: bool = False) -> np.ndarray:
+    """A linear RGB image (H, W, 3) float32 from an OpenEXR, Radiance ``.hdr`` or ``.pfm`` file.
+
+    The format is told by the file's first bytes, not its name. EXR goes through
+    :func:`read_exr`; ``.hdr`` (RGBE, 8 bits of mantissa per channel under a shared exponent)
+    and ``.pfm`` (float32, rows stored bottom to top) go through Mitsuba's ``mi.Bitmap``, the
+    reader Mitsuba's own ``envmap`` uses, after their headers are checked here (size, a
+    resolution Mitsuba can hold, a file long enough for it), so a damaged file is an
+    InputError naming it rather than a crash or an allocation of gigabytes. A one-channel map
+    (PFM ``Pf``) is grey: R = G = B.
+
+    Parameters
+    ----------
+    path : str or path-like
+    allow_nonfinite, allow_negative : bool
+        Accept NaN / Inf and negative values (else an InputError says how many).
+
+    Returns
+    -------
+    numpy.ndarray, (H, W, 3) float32, row 0 at the top.
+
+    Raises
+    ------
+    InputError
+        Missing, unknown format, damaged, or values out of range (the message names the file).
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> from furprt.jit import mi
+    >>> a = np.array([[[1.0, 2.0, 3.0], [0.5, 0.25, 4.0]]], np.float32)
+    >>> p = os.path.join(tempfile.mkdtemp(), "m.pfm")
+    >>> mi.Bitmap(a).write(p)
+    >>> bool(np.array_equal(read_radiance_image(p), a))
+    True
+    """
+    path = str(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: file not found")
+    fmt = image_format(path)
+    if fmt is None:
+        raise InputError(f"{path}: not a radiance image: expected OpenEXR, Radiance .hdr (#?RADIANCE / #?RGBE) or "
+                         f".pfm (PF / Pf) by its first bytes")
+    if fmt == "exr":
+        return read_exr(path, allow_nonfinite=allow_nonfinite, allow_negative=allow_negative)[0]
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    if fmt == "hdr":
+        H, W = _hdr_size(path, head)
+        ch = 3
+    else:
+        H, W, ch = _pfm_size(path, head, size)
+    if H < 1 or W < 1 or H * W > _MAX_PIXELS:
+        raise InputError(f"{path}: implausible image size {W} x {H} in its {RADIANCE_FORMATS[fmt]} header")
+    if fmt == "hdr":
+        # the fewest bytes RGBE pixels take: flat (4 a pixel), or per scanline a 4-byte mark and, per channel,
+        # at least one 2-byte run per 127 pixels; Mitsuba allocates the whole image before it reads a byte
+        need = H * (4 + 8 * -(-W // 127)) if 8 <= W <= 0x7FFF else 4 * W * H
+        if size - head.find(b"\n", head.find(b"\n\n") + 2) - 1 < need:
+            raise InputError(f"{path}: truncated Radiance .hdr: {size} bytes, too few for {W} x {H} RGBE pixels")
+    from .jit import mi
+    try:
+        bmp = mi.Bitmap(path)
+        rgb = np.array(bmp, dtype=np.float32, copy=True)
+    except Exception as e:     # Mitsuba raises RuntimeError (damaged data), MemoryError
+        msg = " ".join(str(e).split())
+        raise InputError(f"{path}: damaged or unreadable {RADIANCE_FORMATS[fmt]} ({type(e).__name__}: {msg})") from None
+    if rgb.ndim == 2:
+        rgb = rgb[..., None]
+    if rgb.shape[:2] != (H, W) or rgb.shape[-1] not in (1, 3, 4) or (fmt == "pfm" and rgb.shape[-1] != ch):
+        raise InputError(f"{path}: {RADIANCE_FORMATS[fmt]} read as {rgb.shape}; its header says {W} x {H} x {ch}")
+    rgb = np.repeat(rgb, 3, -1) if rgb.shape[-1] == 1 else np.ascontiguousarray(rgb[..., :3])
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb
 
 
 def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:

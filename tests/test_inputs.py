@@ -118,3 +118,71 @@ def test_drop_undefined_normals_cases():
     # the same face twice with one winding is kept once (a rotation of it is the same face)
     F, n = _drop_undefined_normals(V, np.vstack([tet, [[2, 3, 1]]]))
     assert np.array_equal(F, tet) and n["back_to_back"] == 1
+
+
+def test_hdr_and_pfm_envmaps_give_the_exr_maps_sh_and_texels(tmp_path):
+    """One map written as EXR, Radiance .hdr and .pfm (Mitsuba's writer), each a scene's lighting:
+    the method's SH projection and the ground truth's envmap texels agree, .pfm exactly, .hdr
+    within RGBE's precision (8 mantissa bits under a shared exponent: error < max channel / 128)."""
+    from furprt.jit import mi
+    from furprt.model.lighting import Lighting, bandlimited_latlong, latlong_directions
+    from furprt.model.sh import rotation_matrix_y, sh_eval_np
+    from furprt.model.spec import load_scene
+    c = np.zeros((9, 3)); c[0] = [3.0, 2.5, 2.0]; c[2] = [0.8, 0.5, 0.3]; c[7] = [0.2, -0.3, 0.1]
+    a = bandlimited_latlong(c, 16, 32) * np.random.default_rng(3).uniform(0.5, 1.5, (16, 32, 3)).astype(np.float32)
+    paths = {"exr": write_exr(tmp_path / "map.exr", a)}
+    for ext in ("hdr", "pfm"):
+        paths[ext] = tmp_path / f"map.{ext}"
+        mi.Bitmap(a).write(str(paths[ext]))
+    got = {}
+    for ext, p in paths.items():
+        L = Lighting.from_scene(load_scene("sphere", {"lighting.kind": "envmap", "lighting.path": str(p),
+                                                      "lighting.rotation": 30.0}))
+        data = np.asarray(mi.traverse(L.emitter())["data"])        # Mitsuba pads one column on each side
+        got[ext] = (L.rgb, L.sh(4), data[:, 1:-1, :3])
+        assert np.array_equal(got[ext][2], L.rgb), ext                 # the ground truth renders the same texels
+    rgb, sh, _ = got["exr"]
+    assert np.array_equal(rgb, a)
+    assert np.array_equal(got["pfm"][0], a) and np.array_equal(got["pfm"][1], sh)
+    h_rgb, h_sh, _ = got["hdr"]
+    err = np.abs(h_rgb - a)
+    bound = a.max(-1, keepdims=True) / 128
+    assert err.max() > 0 and np.all(err <= bound)                      # really quantised, within RGBE's step
+    # |delta c_k| <= scale sum_i w_i |Y_k(d_i)| bound_i, over the (rotated) texel directions
+    d, w = latlong_directions(16, 32)
+    Y = sh_eval_np(d @ rotation_matrix_y(30.0).T, 4)
+    tol = L.scale * np.abs(Y).T @ (w * bound.reshape(-1))
+    assert np.all(np.abs(h_sh - sh) <= tol[:, None])
+    # negative control: a map 3 % brighter is outside that tolerance
+    mi.Bitmap(a * 1.03).write(str(tmp_path / "brighter.pfm"))
+    Lb = Lighting.from_scene(load_scene("sphere", {"lighting.kind": "envmap", "lighting.path": str(tmp_path / "brighter.pfm"),
+                                                   "lighting.rotation": 30.0}))
+    assert np.any(np.abs(Lb.sh(4) - sh) > tol[:, None])
+
+
+def test_damaged_hdr_and_pfm_envmaps_refused_naming_the_file(tmp_path):
+    import contextlib
+    import io as _io
+    from furprt.cli import main
+    from furprt.jit import mi
+    a = np.random.default_rng(0).uniform(0.1, 4, (8, 16, 3)).astype(np.float32)
+    mi.Bitmap(a).write(str(tmp_path / "ok.hdr"))
+    mi.Bitmap(a).write(str(tmp_path / "ok.pfm"))
+    hdr, pfm = (tmp_path / "ok.hdr").read_bytes(), (tmp_path / "ok.pfm").read_bytes()
+    bad = {"trunc.hdr": (hdr[:len(hdr) // 2], "hdr"), "huge.hdr": (hdr.replace(b"-Y 8 +X 16", b"-Y 16000 +X 16000"), "truncated"),
+           "flipped.hdr": (hdr.replace(b"-Y 8", b"+Y 8"), "resolution line"),
+           "noheader.hdr": (b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n", "end of header"),
+           "trunc.pfm": (pfm[:len(pfm) - 10], "truncated .pfm"), "text.pfm": (b"PF\nhello\n", "damaged .pfm header"),
+           "empty.hdr": (b"", "not a radiance image")}
+    for name, (data, why) in bad.items():
+        p = tmp_path / name
+        p.write_bytes(data)
+        with pytest.raises(InputError, match=why) as e:
+            load_envmap(str(p))
+        assert str(p) in str(e.value)
+    # the command line: exit 2, the file named, no traceback (positive control: the good .hdr loads)
+    assert load_envmap(str(tmp_path / "ok.hdr")).shape == (8, 16, 3)
+    err = _io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(["gt", "sphere", "--envmap", str(tmp_path / "trunc.hdr"), "--spp", "1", "--quiet"])
+    assert rc == 2 and str(tmp_path / "trunc.hdr") in err.getvalue() and "Traceback" not in err.getvalue()

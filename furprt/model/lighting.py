@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, ParameterError
-from ..io import read_exr, write_exr
+from ..io import read_radiance_image, write_exr
 from .sh import rotation_matrix_y, sh_eval_np, window
 
 __all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
@@ -22,8 +22,14 @@ __all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter
 
 
 def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
-    """Read and check a lat-long EXR; clamp negative/non-finite texels to 0 only if asked."""
-    rgb, _ = read_exr(path, allow_nonfinite=clamp, allow_negative=clamp)
+    """Read and check a lat-long map; clamp negative/non-finite texels to 0 only if asked.
+
+    OpenEXR, Radiance ``.hdr`` (RGBE) and ``.pfm``, told apart by their first bytes
+    (:func:`furprt.io.read_radiance_image`). The texels returned are the ones both sides use:
+    :meth:`Lighting.sh` projects them and the ground truth's ``envmap`` emitter is built from
+    this same array (:meth:`Lighting.emitter_dict`), never from the file again.
+    """
+    rgb = read_radiance_image(path, allow_nonfinite=clamp, allow_negative=clamp)
     if clamp:
         rgb = np.where(np.isfinite(rgb), np.maximum(rgb, 0), 0).astype(np.float32)
     H, W = rgb.shape[:2]

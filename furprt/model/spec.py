@@ -89,9 +89,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "fur_albedo_tip": F("rgb", None, "fur albedo at the top layer (linear in height)", optional=True),
     },
     "lighting": {
-        "kind": F("str", "constant", "'envmap' (lat-long EXR), 'constant' or 'sunsky'",
+        "kind": F("str", "constant", "'envmap' (lat-long map), 'constant' or 'sunsky'",
                   choices=("envmap", "constant", "sunsky")),
-        "path": F("data", None, "lat-long EXR for kind = 'envmap': a data registry key or a file path",
+        "path": F("data", None, "lat-long map for kind = 'envmap' (OpenEXR, Radiance .hdr or .pfm): a data "
+                  "registry key or a file path",
                   optional=True),
         "radiance": F("rgb_any", [1.0, 1.0, 1.0], "constant: radiance (linear RGB)"),
         "rotation": F("float", 0.0, "rotation of the lighting about +y, degrees"),
