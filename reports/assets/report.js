@@ -49,7 +49,8 @@
         drawFloat(cv, d[which]);
       });
       const lab = g.querySelector(".ab-label");
-      if (lab) lab.textContent = (g.dataset.showing || "gt") === "gt" ? "A: ground truth" : "B: PRT";
+      if (lab) lab.textContent = (g.dataset.showing || "gt") === "gt" ? (g.dataset.labelA || "A: ground truth")
+                                                                     : (g.dataset.labelB || "B: PRT");
     });
     applyView();
   }
