@@ -228,7 +228,8 @@ def compare_images(a, b, var_a=None, var_b=None, mask=None, *, names=("A", "B"),
     noise = {(True, True): "known", (True, False): "A only", (False, True): "B only", (False, False): "unknown"}[
         (has_a, has_b)]
     names_ = [n for n in METRICS if noise != "unknown" or n not in _NEEDS_NOISE]
-    metrics = compute(B, A, names_, mask=m, seed=seed)
+    with np.errstate(invalid="ignore"):     # a pixel with no variance and a difference has z = +-inf (z_std nan)
+        metrics = compute(B, A, names_, mask=m, seed=seed)
     z = np.where(m, z_map(B, A), 0.0) if noise != "unknown" else None
     return Comparison(metrics, m, source, noise, _ratio(A, B, m, noise != "unknown"), B.mean - A.mean, z, A, B,
                       tuple(str(n) for n in names))
@@ -275,7 +276,7 @@ def _colour_bar(vmax: float, label: str) -> str:
     from .html import _png_uri
     bar = _signed_colour(np.tile(np.linspace(-vmax, vmax, 256), (12, 1)), vmax)
     import html as _h
-    return (f'<div class="cbar"><img alt="colour bar" src="{_png_uri(bar)}" style="width:256px;height:12px">'
+    return (f'<div class="cbar"><img alt="colour bar" src="{_png_uri(bar)}" style="width:210px;height:12px">'
             f'<div class="cap">{-vmax:.3g} &nbsp; 0 &nbsp; +{vmax:.3g}: {_h.escape(label)}</div></div>')
 
 
