@@ -67,7 +67,8 @@ DEFAULT_ESTIMATOR = {"direct": "select-nee", "full": "select-mix"}
 #: Crossings a walk may make before it is counted as capped (never reached in the tests).
 MAX_CROSSINGS = 4096
 #: Changes whenever the integrator's numbers change (part of the ground-truth cache key).
-VERSION = 1
+#: 2: select-mix's emitter lanes use the emitter sample's own pdf and radiance.
+VERSION = 2
 
 
 def _lum(c):
@@ -266,11 +267,17 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         :meth:`_vertex`."""
         bsdf = si.bsdf()
         use_e = sampler.next_1d(active) < 0.5
-        ds, _ = scene.sample_emitter_direction(si, sampler.next_2d(active), False, active & use_e)
+        ds, em_w = scene.sample_emitter_direction(si, sampler.next_2d(active), False, active & use_e)
         bs, _ = bsdf.sample(self.ctx, si, sampler.next_1d(active), sampler.next_2d(active), active & ~use_e)
         wd = dr.select(use_e, ds.d, si.to_world(bs.wo))
         f, pdf_b = bsdf.eval_pdf(self.ctx, si, si.to_local(wd), active)
-        Le, pdf_e = self._escape(scene, si, wd, active)
+        # The emitter's density and radiance along wd: on the emitter's lanes those its sample
+        # returned (radiance = weight * pdf), not pdf_direction / eval again (they disagree on
+        # the rim of sunsky's sun disc, about 0.2 % of its samples: the sun read 0.2 % too
+        # dark); on the material's lanes the emitter evaluated along the sampled direction
+        Le_b, pdf_eb = self._escape(scene, si, wd, active & ~use_e)
+        Le = dr.select(use_e, em_w * ds.pdf, Le_b)
+        pdf_e = dr.select(use_e, ds.pdf, pdf_eb)
         # Weight of the direction: f cos / q with q the mixture density
         q = 0.5 * (pdf_e + pdf_b)
         active = active & (q > 0) & (dr.max(f) > 0)
