@@ -8,7 +8,7 @@ the pixel mean is (E[x^2] - E[x]^2) / spp_total (the squared standard error; a z
 fraction of a pixel's samples whose camera ray hits the skin or the fur. Results live in a
 content-addressed cache keyed by everything that changes the image (scene, mode, spp, seed,
 resolution, the integrator with its estimator and version), with EXR metadata: scene hash,
-mode, integrator, spp, seed, versions, render time.
+mode, integrator, estimator, spp, seed, versions, render time.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from furprt.imaging import luminance
 from furprt.io import read_exr, write_exr
 from furprt.provenance import versions
 
-from .scene import INTEGRATORS, MODES, check_choice, integrator_dict
+from .scene import INTEGRATORS, MODES, check_choice, integrator_dict, resolve_estimator
 
 __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", "render_moments", "pass_sizes",
            "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage"]
@@ -110,7 +110,8 @@ def _check(scene, mode, spp, integrator):
 
 def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
                  estimator: str | None = None) -> str:
-    """Content address of a ground truth: everything that changes its numbers."""
+    """Content address of a ground truth: everything that changes its numbers (the estimator
+    as the name it resolves to, default the scene's ``groundtruth.estimator``)."""
     from .furpath import VERSION
     integrator = integrator or scene.groundtruth.integrator
     gt = scene.groundtruth
@@ -193,7 +194,8 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         Pass i uses the sampler seed ``seed * 7919 + i``.
     integrator : {'furprt', 'volpath'}
     estimator : str, optional
-        'furprt' only (see ``furpath.ESTIMATORS``).
+        'furprt' only: one of ``scene.ESTIMATOR_CHOICES`` (default: the scene's
+        ``groundtruth.estimator``, whose 'auto' is the mode's own).
     resolution : (int, int), optional
     progress : bool
         Show a progress bar.
@@ -226,8 +228,8 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
 
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
-                       integrator: str | None = None, resolution=None, out_dir=None, progress: bool = False,
-                       refresh: bool = False) -> GroundTruth:
+                       integrator: str | None = None, estimator: str | None = None, resolution=None, out_dir=None,
+                       progress: bool = False, refresh: bool = False) -> GroundTruth:
     """Render (or fetch from the cache) the ground truth of ``scene``.
 
     Parameters
@@ -239,6 +241,11 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         Default: ``groundtruth.spp`` and ``groundtruth.seed``.
     integrator : {'furprt', 'volpath'}, optional
         Default: ``groundtruth.integrator``.
+    estimator : str, optional
+        'furprt' only: 'auto' (the mode's own: select-nee in direct, select-mix in full),
+        'select-mix', 'select-nee', 'all' or 'analog'. Default: ``groundtruth.estimator``
+        ('volpath' ignores the key; naming one for it is a ParameterError). Part of the cache
+        key (as the name it resolves to: 'auto' shares the entry of the mode's own).
     resolution : (int, int), optional
         Default: the scene camera's.
     out_dir : path, optional
@@ -257,12 +264,14 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     seed = scene.groundtruth.seed if seed is None else int(seed)
     _check(scene, mode, spp, integrator)
     spp = int(spp)
-    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator)
+    estimator = resolve_estimator(scene, mode, integrator, estimator)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
     scene_hash = scene.hash(IMAGE_SECTIONS)
 
     def make(tmp: Path):
-        r = render_moments(scene, mode, spp, seed, integrator=integrator, resolution=resolution, progress=progress)
-        nested = integrator_dict(scene, mode, integrator)["nested"]
+        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
+                           progress=progress)
+        nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
         meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
                 "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
                 "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),

@@ -29,10 +29,12 @@ from . import integrator as _integrator  # noqa: F401  (registers 'momentrgb')
 from .bsdf import FurBSDF
 from .furpath import DEFAULT_ESTIMATOR, ESTIMATORS, MAX_CROSSINGS, MODES
 
-__all__ = ["integrator_dict", "build_mitsuba_scene", "MODES", "INTEGRATORS", "ESTIMATORS", "DEFAULT_ESTIMATOR",
-           "check_choice"]
+__all__ = ["integrator_dict", "build_mitsuba_scene", "resolve_estimator", "MODES", "INTEGRATORS", "ESTIMATORS",
+           "ESTIMATOR_CHOICES", "DEFAULT_ESTIMATOR", "check_choice"]
 
 INTEGRATORS = ("furprt", "volpath")
+#: What ``groundtruth.estimator``, ``--estimator`` and ``estimator=`` accept: 'auto' is the mode's own.
+ESTIMATOR_CHOICES = ("auto",) + ESTIMATORS
 
 
 def check_choice(what: str, value, choices) -> str:
@@ -40,6 +42,41 @@ def check_choice(what: str, value, choices) -> str:
     if value not in choices:
         raise ParameterError(f"{what} {value!r}: expected one of {', '.join(map(repr, choices))}")
     return value
+
+
+def resolve_estimator(scene, mode: str, integrator: str = "furprt", estimator: str | None = None) -> str | None:
+    """The estimator a ground truth of ``scene`` uses: a name of ``ESTIMATORS``, or None for 'volpath'.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its ``groundtruth.estimator`` is used when ``estimator`` is None ('furprt' only:
+        'volpath' ignores the key).
+    mode : {'direct', 'full'}
+    integrator : {'furprt', 'volpath'}
+    estimator : str, optional
+        One of ``ESTIMATOR_CHOICES``; 'auto' is ``DEFAULT_ESTIMATOR[mode]``. Naming one for
+        'volpath' (other than 'auto') is a ParameterError.
+
+    Returns
+    -------
+    str or None
+
+    Examples
+    --------
+    >>> resolve_estimator(scene, "full")                         # doctest: +SKIP
+    'select-mix'
+    """
+    check_choice("mode", mode, MODES)
+    check_choice("integrator", integrator, INTEGRATORS)
+    if integrator == "volpath":
+        if estimator not in (None, "auto"):
+            raise ParameterError(f"estimator {estimator!r}: only the 'furprt' integrator has estimators")
+        return None
+    if estimator is None:
+        estimator = scene.data.get("groundtruth", {}).get("estimator", "auto")
+    check_choice("estimator", estimator, ESTIMATOR_CHOICES)
+    return DEFAULT_ESTIMATOR[mode] if estimator == "auto" else estimator
 
 
 def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str | None = None) -> dict:
@@ -53,22 +90,19 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
     mode : {'direct', 'full'}
     integrator : {'furprt', 'volpath'}
     estimator : str, optional
-        'furprt' only: one of ``ESTIMATORS`` (default ``DEFAULT_ESTIMATOR[mode]``).
+        'furprt' only: one of ``ESTIMATOR_CHOICES`` (default: the scene's
+        ``groundtruth.estimator``; see :func:`resolve_estimator`).
 
     Returns
     -------
     dict
         A ``mi.load_dict`` description; plain data (it is part of the cache key).
     """
-    check_choice("mode", mode, MODES)
-    check_choice("integrator", integrator, INTEGRATORS)
+    est = resolve_estimator(scene, mode, integrator, estimator)
     depth = 2 if mode == "direct" else int(scene.groundtruth.max_depth)
     if integrator == "volpath":
-        if estimator is not None:
-            raise ParameterError(f"estimator {estimator!r}: only the 'furprt' integrator has estimators")
         nested = {"type": "volpath", "max_depth": depth, "rr_depth": max(depth, 5), "hide_emitters": True}
     else:
-        est = check_choice("estimator", estimator or DEFAULT_ESTIMATOR[mode], ESTIMATORS)
         spacing = float(scene.fur.length) / int(scene.fur.layers)
         nested = {"type": "furprt", "mode": mode, "estimator": est, "max_depth": depth, "rr_depth": 5,
                   "ray_eps": RAY_EPS * spacing, "max_crossings": MAX_CROSSINGS}

@@ -186,7 +186,11 @@ def test_bad_arguments_raise_and_write_nothing(bad, match, tmp_path, monkeypatch
                                          (["--mode", "indirect"], "invalid choice: 'indirect'"),
                                          (["--spp", "0"], "spp = 0"),
                                          (["--integrator", "volpath", "--coverage"], "no coverage AOV"),
-                                         (["--set", "groundtruth.integrator=mc"], "'furprt', 'volpath', got 'mc'")])
+                                         (["--set", "groundtruth.integrator=mc"], "'furprt', 'volpath', got 'mc'"),
+                                         (["--estimator", "mixed"], "invalid choice: 'mixed'"),
+                                         (["--set", "groundtruth.estimator=nee"], "'select-nee', 'all', 'analog', got 'nee'"),
+                                         (["--integrator", "volpath", "--estimator", "analog"],
+                                          "estimator 'analog': only the 'furprt' integrator has estimators")])
 def test_cli_gt_bad_input_exits_2_without_cache_entry(args, match, tmp_path):
     env = dict(os.environ, FURPRT_CACHE=str(tmp_path / "cache"))
     r = subprocess.run([sys.executable, "-m", "furprt.cli", "gt", "sphere", "--set", "camera.resolution=[8,8]",

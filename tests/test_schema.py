@@ -69,6 +69,7 @@ VARIANTS = {
     "groundtruth.max_depth": ({"groundtruth.mode": "full", "groundtruth.spp": 16}, 3),
     "groundtruth.passes": ({}, 2),
     "groundtruth.integrator": ({}, "volpath"),
+    "groundtruth.estimator": ({}, "select-mix"),
     "prt.sh_bands": (SUNSKY, 3),                             # constant light has band 0 only
     "prt.samples": ({}, 8),
     "prt.subset": ({}, [1, 3, 4]),

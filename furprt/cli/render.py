@@ -79,10 +79,11 @@ def cmd_gt(args):
     integrator = args.integrator or scene.groundtruth.integrator
     if args.coverage:
         check_coverage(integrator, "--coverage")
-    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, out_dir=args.out or "out",
-                            progress=not args.quiet, refresh=args.refresh)
+    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, estimator=args.estimator,
+                            out_dir=args.out or "out", progress=not args.quiet, refresh=args.refresh)
     s = gt.summary()
-    lines = [f"ground truth {scene.name} [{s['mode']}, {s['integrator']}], {s['spp']} spp, {s['time']:.2f} s "
+    est = f" {s['estimator']}" if s["estimator"] else ""
+    lines = [f"ground truth {scene.name} [{s['mode']}, {s['integrator']}{est}], {s['spp']} spp, {s['time']:.2f} s "
              f"({'cached' if gt.cache_hit else 'rendered'}), mean relative noise {s['mean_relative_noise']:.4f}",
              f"  mean:               {s['mean']}", f"  variance:           {s['variance']}",
              f"  variance-luminance: {s['variance_luminance']}"]
@@ -211,6 +212,9 @@ def add_commands(sub):
     a.add_argument("--integrator", choices=("furprt", "volpath"),
                    help="furprt (default: continues rays along the ray, writes coverage) or volpath (Mitsuba's, "
                         "the independent cross-check); default: the scene's groundtruth.integrator")
+    a.add_argument("--estimator", choices=("auto", "select-mix", "select-nee", "all", "analog"),
+                   help="the furprt integrator's estimator ('auto': select-nee in direct, select-mix in full mode); "
+                        "default: the scene's groundtruth.estimator")
     a.add_argument("--coverage", action="store_true",
                    help="require the coverage EXR (an error for an integrator without a coverage AOV)")
     a.add_argument("--spp", type=int, help="samples per pixel (default: the scene's)")

@@ -116,6 +116,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "passes": F("int", 8, "independent render passes (progress and variance)", lo=1, hi=4096),
         "integrator": F("str", "furprt", "'furprt' (continues rays along the ray, coverage AOV) or 'volpath' "
                         "(Mitsuba's, the independent cross-check)", choices=("furprt", "volpath")),
+        "estimator": F("str", "auto", "'furprt' integrator: where a ray segment scatters and how a vertex samples "
+                       "its light: 'select-nee', 'select-mix', 'all' or 'analog' (groundtruth/furpath.py); 'auto' = "
+                       "the mode's own (select-nee in direct, select-mix in full); volpath ignores it",
+                       choices=("auto", "select-mix", "select-nee", "all", "analog")),
     },
     "prt": {
         "sh_bands": F("int", 4, "SH bands (order + 1); coefficients = bands^2", lo=1, hi=11),
