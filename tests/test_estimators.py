@@ -78,3 +78,85 @@ def test_estimator_from_the_api_the_scene_and_the_cli(tmp_path):
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr[-800:]
     assert json.loads(r.stdout)["estimator"] == "all"
+
+
+# ----------------------------------------------------------------- the four estimators agree
+
+#: samples per pixel of each estimator (2 x 2 pixels): a relative standard error of about 0.12 %
+#: each (select-mix has about 1.8x the per-sample standard deviation of the others here)
+AGREE_SPP = {"select-mix": 1 << 18, "select-nee": 1 << 16, "all": 1 << 16, "analog": 1 << 16}
+#: |z| at which two estimates disagree (8 comparisons: about 0.4 % false alarms together)
+Z_MAX = 3.5
+
+
+def _agreement(ys, ses):
+    """Each estimate against the inverse-variance mean of the others: z (both standard errors)
+    and the detection limit Z_MAX * SE of the difference, relative to the mean."""
+    out = {}
+    for e in ys:
+        w = {o: 1.0 / ses[o] ** 2 for o in ys if o != e}
+        rest = sum(w[o] * ys[o] for o in w) / sum(w.values())
+        se = np.hypot(ses[e], 1.0 / np.sqrt(sum(w.values())))
+        out[e] = ((ys[e] - rest) / se, Z_MAX * se / rest)
+    return out
+
+
+@pytest.mark.parametrize("mode", ["direct", "full"])
+def test_the_four_estimators_agree(mode):
+    """select-mix, select-nee, all and analog read the same value: the furry sphere under its own
+    sunsky (the sun's near-delta disc), 2 x 2 pixels of a 2 degree camera on the lit fur,
+    independent seeds. Each estimate's relative standard error is at most 0.15 % (measured
+    0.11-0.13 %); each is compared with the others' inverse-variance mean by a z-test with both
+    standard errors, which sees a change of at most 0.6 % (asserted: its detection limit), and a
+    negative control (one estimate scaled by 1 + twice that limit) is refused. Measured about
+    10 s (direct) and 14 s (full) on 2 cores, compilation included."""
+    from furprt.groundtruth.render import render_moments
+    s = small("sphere", **{"camera.resolution": [2, 2], "camera.fov": 2.0, "groundtruth.passes": 2})
+    ys, ses = {}, {}
+    for i, (est, spp) in enumerate(AGREE_SPP.items()):
+        r = render_moments(s, mode, spp, 10 + i, estimator=est)
+        assert r.coverage.min() == 1.0 and r.stats["capped_walks"] == 0, (est, r.stats)
+        ys[est], ses[est] = _lum(r)
+        assert ses[est] / ys[est] <= 0.0015, (est, ses[est] / ys[est])
+    for est, (z, limit) in _agreement(ys, ses).items():
+        assert limit <= 0.006, (est, limit)
+        assert abs(z) < Z_MAX, (mode, est, z, {e: y / ys["select-nee"] - 1 for e, y in ys.items()})
+        # the negative control: the same test refuses this estimate made 2 limits brighter or darker
+        for f in (1 + 2 * limit, 1 - 2 * limit):
+            zc, _ = _agreement({**ys, est: ys[est] * f}, {**ses, est: ses[est] * f})[est]
+            assert abs(zc) >= Z_MAX, (est, f, zc)
+
+
+# ----------------------------------------------------------------- a furnace with scattering fur
+
+def _furnace(albedo, spp):
+    from furprt.groundtruth.render import render_moments
+    from furprt.imaging import luminance
+    a = [albedo] * 3
+    s = small("sphere", **{"lighting.kind": "constant", "lighting.radiance": [1.0, 1.0, 1.0], "lighting.scale": 1.0,
+                           "fur.alpha": 25.0, "materials.skin_albedo": a, "materials.fur_albedo": a,
+                           "materials.fur_albedo_tip": a, "camera.origin": [0.0, 0.0, 2.2], "camera.fov": 35.0,
+                           "camera.resolution": [2, 2], "groundtruth.passes": 2, "groundtruth.max_depth": 1024})
+    r = render_moments(s, "full", spp, 3)
+    assert r.coverage.min() == 1.0 and r.stats["capped_walks"] == 0, r.stats
+    return luminance(r.mean), r.variance_lum
+
+
+def test_furnace_with_scattering_fur():
+    """Albedo 1 (skin and fur), alpha 25, 'full' mode, a constant environment of radiance 1:
+    every crossing passes T and scatters 1 - T of a radiance that is 1 everywhere, so every
+    pixel whose rays all reach the skin reads exactly 1 (a 35 degree camera at 2.2 from the unit
+    sphere: its corners see the skin at 66 degrees from the normal, through the full fur).
+    2 x 2 pixels at 65536 spp: per-pixel relative standard errors 0.27 % (<= 0.3 % asserted),
+    0.13 % for their mean; each pixel and the mean within 3 of them. The negative control,
+    albedo 0.99 (measured 1.3 % darker: multiple scattering amplifies the 1 % loss), at a quarter
+    of the samples (standard error of the mean 0.27 %), is refused. Measured about 8 s."""
+    Y, v = _furnace(1.0, 1 << 16)
+    se = np.sqrt(v)
+    assert np.all(se <= 0.003), se
+    assert np.all(np.abs(Y - 1.0) < 3 * se), (Y - 1.0, se)
+    se_mean = np.sqrt(v.sum()) / Y.size
+    assert abs(Y.mean() - 1.0) < 3 * se_mean, (Y.mean() - 1.0, se_mean)
+    Y99, v99 = _furnace(0.99, 1 << 14)
+    se99 = np.sqrt(v99.sum()) / Y99.size
+    assert se99 < 0.004 and Y99.mean() < 1.0 - 3 * se99, (Y99.mean() - 1.0, se99)
