@@ -241,31 +241,39 @@ def test_crossing_cap_is_counted():
     assert img[..., -1].sum() > 0                          # the 'capped' AOV
 
 
-@pytest.mark.parametrize("name, mode", [("plane-121", "direct"), ("sphere", "direct"), ("bunny-1000", "direct"),
-                                        ("sphere", "full")])
-def test_furprt_and_volpath_agree_on_interior_pixels(name, mode):
+#: (scene, mode, camera fov framing the object's interior, furprt spp, volpath spp): the cheapest
+#: setups measured whose interior mean has a standard error of the difference <= 0.5 %
+#: (measured 0.44 %, 0.39 %, 0.43 %, 0.41 %; 10, 14, 40 and 24 s wall on 2 cores shared with other work)
+VOLPATH_CASES = [("plane-121", "direct", 30.0, 768, 640), ("sphere", "direct", 20.0, 1024, 1024),
+                 ("bunny-1000", "direct", 12.0, 1536, 1280), ("sphere", "full", 20.0, 1536, 1024)]
+
+
+@pytest.mark.parametrize("name, mode, fov, spp_furprt, spp_volpath", VOLPATH_CASES)
+def test_furprt_and_volpath_agree_on_interior_pixels(name, mode, fov, spp_furprt, spp_volpath):
     """The independent cross-check: Mitsuba's volpath and the furprt integrator, each scene's own
-    lighting (Kerner map; the sphere's sun and sky), 16 x 16, 128 spp each (64 in full mode;
-    independent seeds),
-    on the pixels the object covers fully (coverage 1): a per-pixel z-test on luminance (97 %
-    within 3 sigma; the sun makes the per-pixel noise heavy-tailed) and no bias beyond 4
-    standard errors in the mean luminance."""
+    lighting (Kerner map; the sphere's sun and sky), 8 x 8 pixels of a camera narrowed to the
+    object's interior (independent seeds), on the pixels the object covers fully (coverage 1):
+    the standard error of the difference of their mean luminance is at most 0.5 % (asserted), so
+    the test refuses a bias of 2 % (4 standard errors), where its 16 x 16 version at 128 spp
+    saw only 2.2-5.8 %; and a per-pixel z-test on luminance (97 % within 3 sigma; the sun makes
+    the per-pixel noise heavy-tailed)."""
     if name != "sphere":
         needs_data("kerner-parking-lot")
     if name == "bunny-1000":
         needs_data("stanford-bunny")
     from furprt.groundtruth.render import render_moments
     from furprt.imaging import luminance
-    s = small(name, **{"camera.resolution": [16, 16]})
-    spp = 128 if mode == "direct" else 64
-    a = render_moments(s, mode, spp, 1, integrator="furprt")
-    b = render_moments(s, mode, spp, 2, integrator="volpath")
+    s = small(name, **{"camera.resolution": [8, 8], "camera.fov": fov})
+    a = render_moments(s, mode, spp_furprt, 1, integrator="furprt")
+    b = render_moments(s, mode, spp_volpath, 2, integrator="volpath")
     inner = a.coverage >= 1
     Ya, Yb, v = luminance(a.mean)[inner], luminance(b.mean)[inner], (a.variance_lum + b.variance_lum)[inner]
     z = (Ya - Yb) / np.sqrt(v)
-    assert inner.sum() >= 60
+    assert inner.sum() >= 48
+    se = np.sqrt(v.sum()) / Yb.sum()
+    assert se <= 0.005, se
     assert np.mean(np.abs(z) < 3) >= 0.97, np.mean(np.abs(z) < 3)
-    assert abs(Ya.sum() - Yb.sum()) < 4 * np.sqrt(v.sum()), (Ya.sum() / Yb.sum() - 1, np.sqrt(v.sum()) / Yb.sum())
+    assert abs(Ya.sum() - Yb.sum()) < 4 * np.sqrt(v.sum()), (Ya.sum() / Yb.sum() - 1, se)
 
 
 @pytest.mark.parametrize("mode", ["direct", "full"])
