@@ -27,9 +27,17 @@ Definitions (the same for both integrators):
   intersection queries of a sample, over all its walks: the work that bounds the speed).
 * efficiency = 1 / (time * relvar); ``eff_vs_volpath`` = efficiency / volpath's efficiency
   for the same scene and mode.
+* the second aggregation, the plain MSE: ``mse`` = mean over the object pixels of var(Y)
+  (no per-pixel normalisation: bright, sunlit pixels weigh most), ``efficiency_mse`` =
+  1 / (time * mse), ``eff_vs_volpath_mse`` likewise. The two can differ by several times (the
+  per-pixel relative MSE counts the dim pixels, where the estimators differ most, alike).
+* repeats: the whole comparison runs ``--repeats`` times (default 3) with independent seeds
+  (repeat r uses seed 1 + r); each row of the table is the mean over the repeats, with the
+  spread of both efficiency ratios (``*_min``, ``*_max``, ``*_sd``: their minimum, maximum and
+  standard deviation over the repeats) and their value in each repeat (``*_repeats``).
 
 Writes ``benchmarks/results/groundtruth.{json,md}``. Usage:
-    python benchmarks/bench_groundtruth.py [--res 256] [--spp 64] [--passes 8] [--scenes ...]
+    python benchmarks/bench_groundtruth.py [--res 256] [--spp 64] [--passes 8] [--repeats 3] [--scenes ...]
 """
 from __future__ import annotations
 
@@ -45,6 +53,8 @@ SCENES = ("plane-121", "sphere", "bunny-1000")
 #: Floor of the relative variance's denominator, as a fraction of the mean object luminance.
 REL_EPS = 0.01
 MODES = ("direct", "full")
+#: The efficiency ratios whose spread over the repeats is reported.
+SPREAD = ("eff_vs_volpath", "eff_vs_volpath_mse")
 
 
 def configurations():
@@ -92,14 +102,49 @@ def run_scene(name, mode, res, spp, passes, seed=1):
                "relvar": float(rv[obj].mean()), "relvar_1spp": float(rv[obj].mean()) * per * passes,
                "relvar_interior": float(rv[interior].mean()) if interior.any() else float("nan"),
                "relvar_silhouette": float(rv[sil].mean()) if sil.any() else float("nan"),
-               "object_px": int(obj.sum()), "mean_Y": float(luminance(r.mean)[obj].mean())}
+               "object_px": int(obj.sum()), "mean_Y": float(luminance(r.mean)[obj].mean()),
+               "mse": float(r.variance_lum[obj].mean())}
         row["efficiency"] = 1.0 / (t * row["relvar"])
+        row["efficiency_mse"] = 1.0 / (t * row["mse"])
         rows.append(row)
     vol = next(r for r in rows if r["integrator"] == "volpath")
     for r in rows:
         r["eff_vs_volpath"] = r["efficiency"] / vol["efficiency"]
+        r["eff_vs_volpath_mse"] = r["efficiency_mse"] / vol["efficiency_mse"]
         r["speed_vs_volpath"] = r["Msamples_per_s"] / vol["Msamples_per_s"]
     return rows
+
+
+def mean_of_repeats(reps):
+    """One row per configuration from the rows of every repeat (lists in the same order): the
+    mean of each float, the largest of each integer (capped walks; the others are equal), the
+    spread (min, max, standard deviation, every repeat's value) of the ``SPREAD`` ratios."""
+    out = []
+    for same in zip(*reps):
+        row = {}
+        for k, v in same[0].items():
+            vals = [r[k] for r in same]
+            row[k] = float(np.mean(vals)) if isinstance(v, float) else max(vals) if isinstance(v, int) else v
+        for k in SPREAD:
+            vals = np.array([r[k] for r in same])
+            row[f"{k}_min"], row[f"{k}_max"] = float(vals.min()), float(vals.max())
+            row[f"{k}_sd"] = float(vals.std(ddof=1)) if len(vals) > 1 else float("nan")
+            row[f"{k}_repeats"] = [float(f"{x:.4g}") for x in vals]
+        row["repeats"] = len(same)
+        out.append(row)
+    return out
+
+
+def efficiency_lines(rows, default):
+    """Both aggregations of the default estimators' efficiency against volpath, with their spread."""
+    out = []
+    for r in rows:
+        if r["integrator"] == "furprt" and r["estimator"] == default.get(r["mode"]):
+            out.append(f"{r['scene']} {r['mode']} {r['estimator']}: {r['eff_vs_volpath']:.1f}x volpath's efficiency by "
+                       f"the per-pixel relative MSE ({r['eff_vs_volpath_min']:.1f}-{r['eff_vs_volpath_max']:.1f} over "
+                       f"{r['repeats']} repeats), {r['eff_vs_volpath_mse']:.1f}x by the plain MSE over object pixels "
+                       f"({r['eff_vs_volpath_mse_min']:.1f}-{r['eff_vs_volpath_mse_max']:.1f})")
+    return out
 
 
 def footprint_share(name, mode, estimator, res=128, spp=64, seed=3):
@@ -145,21 +190,27 @@ def main():
     ap.add_argument("--passes", type=int, default=8)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
     ap.add_argument("--modes", nargs="+", default=list(MODES))
+    ap.add_argument("--repeats", type=int, default=3, help="independent repeats of every comparison (at least 3)")
     ap.add_argument("--quick", action="store_true", help="64 x 64, 16 spp, 4 passes")
     args = ap.parse_args()
     if args.quick:
         args.res, args.spp, args.passes = 64, 16, 4
     if args.spp % args.passes:
         ap.error(f"--spp {args.spp} must be a multiple of --passes {args.passes}")
+    if args.repeats < 3:
+        ap.error(f"--repeats {args.repeats}: at least 3 (the spread of the efficiency needs them)")
     load = os.getloadavg()
     rows = []
     t0 = time.perf_counter()
     for name in args.scenes:
         for mode in args.modes:
-            rows += run_scene(name, mode, args.res, args.spp, args.passes)
+            rep = [run_scene(name, mode, args.res, args.spp, args.passes, seed=1 + i) for i in range(args.repeats)]
+            rows += mean_of_repeats(rep)
             print(table([r for r in rows if r["scene"] == name and r["mode"] == mode]), flush=True)
     print(table(rows))
     from furprt.groundtruth.scene import DEFAULT_ESTIMATOR
+    eff = efficiency_lines(rows, DEFAULT_ESTIMATOR)
+    print("\n".join(eff))
     foot = []
     if "bunny-1000" in args.scenes and not args.quick:
         foot = [footprint_share("bunny-1000", "direct", e) for e in ("select-nee", "select-mix")]
@@ -184,8 +235,11 @@ def main():
     record("groundtruth", rows, {
         "bounds": bounds,
         "note": "efficiency = 1 / (time x mean relative variance of the pixel mean's luminance over object pixels); "
-                "see the script's docstring for every definition",
+                "efficiency_mse = 1 / (time x mean variance over object pixels, not normalised); each row the mean of "
+                f"{args.repeats} repeats with the spread of both ratios; see the script's docstring for every definition",
         "default_estimator": DEFAULT_ESTIMATOR,
+        "efficiency_both_aggregations": eff,
+        "repeats": args.repeats,
         "footprint": foot,
         "bunny_direct_efficiency_ratio": ratio,
         "load_average_at_start": [round(x, 2) for x in load],
