@@ -27,7 +27,9 @@ crossing transmittance, 0 for the opaque skin) or scatters with the material's `
     the vertex carries the weight sum_k c_k / c_chosen. There, one direction is drawn from
     the mixture q = (p_emitter + p_material) / 2 and walked once: it brings the environment
     light through the shells with weight f / q (one-sample MIS, balance heuristic) and, in
-    'full' mode, the next vertex. One walk per vertex: O(K) material calls per sample.
+    'full' mode, the next vertex. An emitter-sampled direction takes p_emitter and the
+    radiance from the emitter's sample itself (``pdf_direction``/``eval`` disagree with it on
+    the rim of ``sunsky``'s sun disc). One walk per vertex: O(K) material calls per sample.
   - ``'select-nee'`` (the default in 'direct' mode): the same vertex; NEE (a shadow walk)
     and a material sample (a second walk) combined with the power heuristic. Two walks per
     vertex: 1.4x the cost of 'select-mix' and half its variance in direct mode (the better
