@@ -108,8 +108,8 @@ def test_the_four_estimators_agree(mode):
     independent seeds. Each estimate's relative standard error is at most 0.15 % (measured
     0.11-0.13 %); each is compared with the others' inverse-variance mean by a z-test with both
     standard errors, which sees a change of at most 0.6 % (asserted: its detection limit), and a
-    negative control (one estimate scaled by 1 + twice that limit) is refused. Measured about
-    10 s (direct) and 14 s (full) on 2 cores, compilation included."""
+    negative control (one estimate scaled by 1 + twice that limit) is refused. Measured 13-15 s
+    (direct) and 23-25 s (full) on 2 shared cores, compilation included."""
     from furprt.groundtruth.render import render_moments
     s = small("sphere", **{"camera.resolution": [2, 2], "camera.fov": 2.0, "groundtruth.passes": 2})
     ys, ses = {}, {}
@@ -150,7 +150,7 @@ def test_furnace_with_scattering_fur():
     2 x 2 pixels at 65536 spp: per-pixel relative standard errors 0.27 % (<= 0.3 % asserted),
     0.13 % for their mean; each pixel and the mean within 3 of them. The negative control,
     albedo 0.99 (measured 1.3 % darker: multiple scattering amplifies the 1 % loss), at a quarter
-    of the samples (standard error of the mean 0.27 %), is refused. Measured about 8 s."""
+    of the samples (standard error of the mean 0.26 %), is refused. Measured 6-11 s."""
     Y, v = _furnace(1.0, 1 << 16)
     se = np.sqrt(v)
     assert np.all(se <= 0.003), se
