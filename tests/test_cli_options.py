@@ -204,6 +204,21 @@ def test_demo_resolution_and_deprecated_res(tmp_path, monkeypatch, capsys):
     assert "--resolution" in h and not re.search(r"--res\b", h)          # hidden
 
 
+def test_demo_new_starts_afresh(tmp_path, monkeypatch):
+    """demo --new hands new=True to its study (which moves an earlier demo aside); without it, new=False."""
+    monkeypatch.chdir(tmp_path)
+    import furprt.reports.study as rs
+    from furprt.errors import BoundExceeded
+    got = []
+
+    def fake(scenes, **kw):
+        got.append(kw["new"])
+        raise BoundExceeded("stop here")
+    monkeypatch.setattr(rs, "Study", fake)
+    assert main(["demo", "--quiet"]) == 1 and main(["demo", "--new", "--quiet"]) == 1
+    assert got == [False, True]
+
+
 def test_junit_records_each_checks_measured_duration(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     p = tmp_path / "t.toml"

@@ -234,7 +234,8 @@ def cmd_demo(args):
         print(f"furprt: warning: --res is deprecated; use --resolution {args.res}x{args.res}", file=sys.stderr)
         res = [args.res, args.res]
     st = Study([args.scene], out=out, subsets="1,4,7,10,13,16;1,6,11,16;1,16;all", poly_orders="0-5",
-               sh_bands="2,4,6", samples="64,256", gt_spp=args.gt_spp, resolution=res, progress=not args.quiet)
+               sh_bands="2,4,6", samples="64,256", gt_spp=args.gt_spp, resolution=res, progress=not args.quiet,
+               new=args.new)
     run_study(st, progress=not args.quiet)
     base = st.base_scene(args.scene)
     W = base.camera.resolution[0]
@@ -315,5 +316,9 @@ def add_commands(sub):
     resolution_arg(a)
     a.add_argument("--res", type=int, help=argparse.SUPPRESS)      # deprecated: --resolution NxN
     out_arg(a, metavar="DIR", help="folder (default: out/demo)", folder=True)
+    a.add_argument("--new", action="store_true",
+                   help="start afresh: move an earlier demo in the folder aside, whole, to DIR.replaced-STAMP (one "
+                        "rename, nothing deleted); without it a rerun resumes, and one with other settings "
+                        "(--gt-spp, --resolution) is refused (exit 2)")
     common_args(a)
     a.set_defaults(fn=cmd_demo)
