@@ -261,8 +261,18 @@ def demo_block(out: Path):
     if not p.is_file():
         return None
     d = json.loads(p.read_text())
-    return (f"Measured: `./dev demo` took **{d['time_s'] / 60:.1f} min** on this 2-core machine with an empty cache and "
-            f"no compiled Dr.Jit kernels (commit {d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup.")
+    m = d.get("machine", "?")
+    if isinstance(m, dict):
+        m = f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores"
+    cached = d.get("cache_entries_at_start")
+    cache = ("the cache state at its start was not recorded" if cached is None else
+             "an empty ground-truth cache" if not cached.get("groundtruth") else
+             f"{cached['groundtruth']} ground truths already cached")
+    load = d.get("load_average_at_start")
+    load = (f"; load average {', '.join(f'{x:.2f}' for x in load)} at its start" if load else "")
+    return (f"Measured: `furprt demo` took **{d['time_s'] / 60:.1f} min** ({m}; {cache}{load}; commit "
+            f"{d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup; "
+            "it grows with the machine's load.")
 
 
 def keys_block():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -225,6 +226,11 @@ def cmd_demo(args):
     from ..reports.stability import run_stability
     from ..reports.study import Study, run_study
     t0 = time.perf_counter()
+    from ..cache import cache_root
+    root = cache_root()
+    cached_at_start = {k: (sum(1 for _ in (root / k).iterdir()) if (root / k).is_dir() else 0)
+                       for k in ("groundtruth", "cells")}
+    load_at_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     out = Path(args.output or "out/demo")
     res = _resolution(args.resolution)
     if args.res:
@@ -247,7 +253,9 @@ def cmd_demo(args):
     from ..provenance import git_commit, machine, versions
     atomic_write_json(out / "run.json", {"command": "furprt demo", "scene": args.scene, "time_s": dt,
                                          "commit": git_commit(), "versions": versions(), "machine": machine(),
-                                         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())})
+                                         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                                         "cache_entries_at_start": cached_at_start, "load_average_at_start": load_at_start,
+                                         "load_average_at_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None})
     emit(args, {"report": str(p), "time_s": dt, "results": str(out / "results.csv"), "run": str(out / "run.json")},
          f"demo finished in {dt:.0f} s\n  report: {p}\n  open file://{p.resolve()}")
 
