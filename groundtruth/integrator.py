@@ -3,7 +3,7 @@ luminance as AOVs, followed by the nested integrator's own AOVs (e.g. ``furprt``
 
 With a box reconstruction filter every sample lands in exactly one pixel, so the film holds
 the per-pixel mean m1 and second moment m2, and the variance of the pixel mean is
-(m2 - m1^2) / spp; the luminance's own second moment gives the variance of the pixel's
+(m2 - m1^2) / (spp - 1) (ddof = 1); the luminance's own second moment gives the variance of the pixel's
 luminance with the channels' covariance included (Y = ``furprt.imaging.LUMINANCE`` . RGB).
 (Mitsuba's own ``moment`` integrator records XYZ, not RGB.)
 """

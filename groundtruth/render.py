@@ -3,7 +3,7 @@
 ``render_groundtruth(scene, mode, spp)`` renders in independent passes (progress bar; seeds
 ``seed * 7919 + pass``), each pass one ``mi.render`` call (one kernel: the integrators loop
 symbolically); each pass records per-sample RGB moments (``momentrgb``), so the variance of
-the pixel mean is (E[x^2] - E[x]^2) / spp_total (the squared standard error; a z-score is
+the pixel mean is (E[x^2] - E[x]^2) / (spp_total - 1) (the unbiased squared standard error; a z-score is
 |x - mean| / sqrt(variance)). The ``furprt`` integrator also records the coverage: the
 fraction of a pixel's samples whose camera ray hits the skin or the fur. Results live in a
 content-addressed cache keyed by everything that changes the image (scene, mode, spp, seed,
@@ -34,7 +34,7 @@ __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", 
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
-_GT_FORMAT = 6
+_GT_FORMAT = 7
 #: Integrators that write a coverage AOV.
 COVERAGE_INTEGRATORS = ("furprt",)
 
@@ -161,9 +161,10 @@ class MomentAccumulator:
     def result(self) -> Moments:
         spp, S = self.spp, self.sums
         mean = S["s1"] / spp
-        var = np.maximum(S["s2"] / spp - mean * mean, 0.0) / spp
+        dof = max(spp - 1, 1)          # (m2 - m1^2) spp / (spp - 1): the unbiased (ddof = 1) variance, over spp
+        var = np.maximum(S["s2"] / spp - mean * mean, 0.0) / dof
         Y = luminance(mean)
-        var_y = np.maximum(S["s2y"] / spp - Y * Y, 0.0) / spp
+        var_y = np.maximum(S["s2y"] / spp - Y * Y, 0.0) / dof
         stats = {"pass_times_s": [round(t, 4) for t in self.pass_times]}
         cov = None
         if "cov" in S:

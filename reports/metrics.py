@@ -16,11 +16,26 @@ pixels** (by default the union of both images' coverage, see :func:`object_mask`
 Conventions: images are linear RGB (H, W, 3); variances are those of the pixel means
 (squared standard errors); accumulation in float64.
 
-* ``rmse``: sqrt(mean (x - r)^2) over object pixels and channels. With v = var_x + var_r,
-  E[(x - r)^2] = (mu_x - mu_r)^2 + v, so MSE_c = MSE - mean(v) is unbiased; its standard
-  error (Gaussian noise) is sqrt(sum(2 v^2 + 4 max(d^2 - v, 0) v)) / n.
-* ``relmse``: mean w (x - r)^2 with w = 1 / (r^2 + 1e-2 m^2), m the reference's object mean
-  (a relative MSE with a floor, as in the path-tracing literature); corrected likewise.
+* ``rmse``: sqrt(mean (x - r)^2) over object pixels and channels. With v = var_x + var_r
+  (unbiased estimates), E[(x - r)^2] = (mu_x - mu_r)^2 + v, so MSE_c = MSE - mean(v) is
+  unbiased: it is the mean over pixels of e_i = mean_c (d^2 - v) (d = x - r), never clipped
+  (a term clipped at 0 is biased upward). Its standard error is the terms' own spread,
+  sd(e) / sqrt(n) over the n object pixels (a pixel's channels averaged first: their noise is
+  correlated): it includes the noise of the variance estimates (2 v^2 / dof for Gaussian
+  noise, more for heavy-tailed samples) without a model. Where the squared bias differs
+  between pixels the spread includes that difference too: the standard error of the MSE of
+  the object's pixels taken as a sample of its surface, never smaller than the noise's.
+* ``relmse``: mean w (x - r)^2 with w = 1 / (s^2 + 1e-2 m^2), m the object mean of s (a
+  relative MSE with a floor, as in the path-tracing literature); corrected likewise. The
+  weight's image is s = a x + (1 - a) r, a = sum var_r / (sum var_x + sum var_r) over the
+  object (the reference where both images are noise-free). A weight of the noisy reference
+  alone is large exactly where the reference's noise makes d^2 large (Cov(d, r) = -var_r):
+  relMSE_c is biased upward even at zero error (measured: +12 standard errors at 10 %
+  relative noise on 1024 pixels). With a in place, Cov(d, s) = a var_x - (1 - a) var_r
+  vanishes on average over the object, and since a is pooled over every pixel, s does not
+  depend on a pixel's own variance estimate (which e_i subtracts): relMSE_c is unbiased at
+  zero error for Gaussian noise (a per-pixel a would tie s to e_i through var-hat). With a
+  bias b the expectation is b^2 E[w(s)]: w's own noise enters at second order only.
 * ``psnr``: 20 log10(peak / RMSE), peak = the reference's 99.9th percentile over the object;
   corrected from the corrected RMSE ("> X dB" at the noise floor).
 * ``ssim``: scikit-image SSIM map of linear images (``data_range`` = the same peak, never a
@@ -158,19 +173,45 @@ def _peak(r):
 
 
 def _sq_stats(d2, v, w=None):
-    """(mean, corrected mean, standard error of the corrected mean) of weighted squared errors."""
-    w = np.ones_like(d2) if w is None else w
-    n = d2.size
+    """(mean, corrected mean, standard error of the corrected mean) of weighted squared errors.
+
+    Parameters
+    ----------
+    d2, v : (n, C) (or (n,)) squared differences and combined variances (test's + reference's)
+        of the n object pixels' channels.
+    w : same shape, the weights (None: 1).
+
+    Returns
+    -------
+    (raw, corrected, se): mean of w d^2; mean of the unclipped per-pixel terms
+    e_i = mean_c w (d^2 - v); sd(e) / sqrt(n) (ddof 1; inf for a single pixel, whose spread
+    is unknown).
+    """
+    d2 = np.asarray(d2, np.float64)
+    v = np.asarray(v, np.float64)
+    w = np.ones_like(d2) if w is None else np.asarray(w, np.float64)
+    n = len(d2)
     raw = float(np.mean(w * d2))
-    corr = float(np.mean(w * (d2 - v)))
-    bias2 = np.maximum(d2 - v, 0.0)
-    se = float(np.sqrt(np.sum(w * w * (2 * v * v + 4 * bias2 * v)))) / n
+    e = (w * (d2 - v)).reshape(n, -1).mean(1)            # per pixel, never clipped
+    corr = float(np.mean(e))
+    se = float(np.std(e, ddof=1)) / math.sqrt(n) if n > 1 else float("inf")
     return raw, corr, se
 
 
-def _rel_weight(r_obj):
-    m = float(np.mean(r_obj)) if r_obj.size else 0.0
-    return 1.0 / (r_obj * r_obj + 1e-2 * m * m + 1e-30)
+def _weight_image(x, r, vx, vr):
+    """The relMSE weight's image: a x + (1 - a) r with a = sum var_r / (sum var_x + sum var_r)
+    over the object (the reference where neither image has a variance)."""
+    tx, tr = float(np.sum(vx)), float(np.sum(vr))
+    if tx + tr <= 0:
+        return r
+    a = tr / (tx + tr)
+    return a * x + (1 - a) * r
+
+
+def _rel_weight(s_obj):
+    """1 / (s^2 + 1e-2 m^2), m the object mean of the weight's image ``s_obj``."""
+    m = float(np.mean(s_obj)) if s_obj.size else 0.0
+    return 1.0 / (s_obj * s_obj + 1e-2 * m * m + 1e-30)
 
 
 def z_map(test: Image, ref: Image) -> np.ndarray:
@@ -214,7 +255,7 @@ def _m_rmse(c):
 
 
 def _m_relmse(c):
-    w = _rel_weight(c["r"])
+    w = _rel_weight(_weight_image(c["x"], c["r"], c["vx"], c["vr"]))
     raw, corr, se = _sq_stats(c["d2"], c["v"], w)
     return _corrected("relmse", raw, float(np.mean(w * c["v"])), corr, se, sqrt=False)
 
@@ -401,6 +442,7 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
         raise ParameterError("no object pixels to compare (empty mask: the object is not in view)")
     v_all = x.variance + r.variance
     ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],
+           "vx": x.variance[m], "vr": r.variance[m],
            "d2": (x.mean[m] - r.mean[m]) ** 2, "peak": _peak(r.mean[m])}
     if "z_pass" in names:
         ctx["z"] = z_map(x, r)[m]
