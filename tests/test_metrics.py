@@ -142,3 +142,116 @@ def test_z_pass_floor_follows_the_variance_estimates_degrees_of_freedom():
     exact = M.compute(M.Image(mean, np.full((H, W, 3), 0.01 / 4), np.full((H, W), 0.01 / 4)), ref, ["z_pass"])["z_pass"]
     assert abs(exact.noise_floor - math.erf(3 / math.sqrt(2))) < 1e-6
     assert abs(exact.value - exact.noise_floor) < 4 * exact.info["floor_se"] + 1e-3
+
+
+# ----------------------------------------------------------------- standard errors over seeds
+def _estimated(rng, mu, sigma, K, corr):
+    """An image (N, 3) of the mean of K samples per pixel and its ESTIMATED variance of the mean
+    (ddof 1, K - 1 degrees of freedom; luminance variance with the channels' covariance): each
+    sample is a grey component shared by the channels (fraction ``corr`` of the variance) plus
+    a component of its own per channel."""
+    from furprt.imaging import luminance
+    n = len(mu)
+    s = mu[:, None, :] + sigma[:, None, :] * (math.sqrt(corr) * rng.normal(size=(n, K, 1))
+                                              + math.sqrt(1 - corr) * rng.normal(size=(n, K, 3)))
+    return s.mean(1), s.var(1, ddof=1) / K, luminance(s).var(1, ddof=1) / K
+
+
+def _old_mse_se(d2, v):
+    """The standard error this module reported before issue 17: sqrt(sum(2 v^2 + 4 max(d^2 - v, 0) v)) / n
+    over channels as independent terms, with the clipped squared bias and no term for the variance
+    estimates' own noise."""
+    return float(np.sqrt(np.sum(2 * v * v + 4 * np.maximum(d2 - v, 0.0) * v))) / d2.size
+
+
+def _over_seeds(seeds, *, bias=0.0, Kx=4, Kr=32, corr=0.7, rel=0.1, names=("rmse", "relmse", "psnr"), side=32):
+    """Per seed: the metrics of a test image (truth + bias, Kx samples per pixel) against a
+    reference (Kr samples), both with relative noise ``rel`` of the pixel mean and estimated
+    variances, plus the old standard error and the old relMSE (weight of the noisy reference)."""
+    mu = 0.2 + 0.8 * np.random.default_rng(123).random((side * side, 3))
+    sh = (side, side)
+    rows = []
+    for sd in seeds:
+        rng = np.random.default_rng(sd)
+        xm, xv, xy = _estimated(rng, mu + bias, rel * mu * math.sqrt(Kx), Kx, corr)
+        rm, rv, ry = _estimated(rng, mu, rel * mu * math.sqrt(Kr), Kr, corr)
+        X = M.Image(xm.reshape(*sh, 3), xv.reshape(*sh, 3), xy.reshape(sh), np.ones(sh), dof=Kx - 1)
+        R = M.Image(rm.reshape(*sh, 3), rv.reshape(*sh, 3), ry.reshape(sh), np.ones(sh), dof=Kr - 1)
+        res = M.compute(X, R, list(names))
+        d2, v = (xm - rm) ** 2, xv + rv
+        w_old = 1.0 / (rm * rm + 1e-2 * rm.mean() ** 2)
+        rows.append({"res": res, "old_se": _old_mse_se(d2, v), "old_relmse": float(np.mean(w_old * (d2 - v)))})
+    return rows
+
+
+def _col(rows, f):
+    return np.array([f(r) for r in rows], float)
+
+
+def test_corrected_mse_and_relmse_standard_errors_match_their_spread_over_seeds():
+    """Zero error, estimated variances (the test's from 4 samples: 3 dof; the reference's from 32),
+    channels correlated as a renderer's are, 200 seeds: the corrected MSE and relMSE are unbiased
+    (their mean over seeds within 3 standard errors of 0) and the standard error each reports is
+    their spread over seeds within 20 %. Negative control: the relMSE weighted by the noisy
+    reference alone is biased upward by more than 3 standard errors (measured +10). About 1.5 s."""
+    rows = _over_seeds(range(200))
+    mse = _col(rows, lambda r: r["res"]["rmse"].info["mse_corrected"])
+    mse_se = _col(rows, lambda r: r["res"]["rmse"].info["mse_se"])
+    rel = _col(rows, lambda r: r["res"]["relmse"].corrected)
+    rel_se = _col(rows, lambda r: r["res"]["relmse"].se)
+    old_rel = _col(rows, lambda r: r["old_relmse"])
+    n = len(rows)
+    for name, val, se in (("mse", mse, mse_se), ("relmse", rel, rel_se)):
+        spread = val.std(ddof=1)
+        assert abs(se.mean() / spread - 1) < 0.2, (name, se.mean(), spread)
+        assert abs(val.mean()) < 3 * spread / math.sqrt(n), (name, val.mean(), spread / math.sqrt(n))
+    # the reference's own noise in its weight: biased
+    assert old_rel.mean() > 3 * old_rel.std(ddof=1) / math.sqrt(n), (old_rel.mean(), old_rel.std(ddof=1) / math.sqrt(n))
+    # the PSNR's floor is stated from the same corrected MSE and SE: no pure-noise PSNR is "measured"
+    assert np.mean([r["res"]["psnr"].at_floor for r in rows]) > 0.9
+
+
+def test_at_the_noise_floor_is_granted_at_two_sigma():
+    """Zero error, independent channels, variances from 16 samples, 1000 seeds of 32 x 32: the
+    corrected MSE's standard error matches its spread within 20 % and "at the noise floor" holds
+    ~97.7 % of the time (2 sigma; measured 97.9 %). Negative control: the old formula's standard
+    error is more than 20 % too large (measured 1.39x), so it grants the floor at ~2.8 sigma
+    (measured 99.9 %). About 11 s."""
+    rows = _over_seeds(range(1000), Kx=16, Kr=16, corr=0.0, names=("rmse",))
+    mse = _col(rows, lambda r: r["res"]["rmse"].info["mse_corrected"])
+    se = _col(rows, lambda r: r["res"]["rmse"].info["mse_se"])
+    old = _col(rows, lambda r: r["old_se"])
+    spread = mse.std(ddof=1)
+    assert abs(se.mean() / spread - 1) < 0.2, (se.mean(), spread)
+    assert old.mean() / spread > 1.2, (old.mean(), spread)                   # the old formula fails the 20 % test
+    rate = np.mean([r["res"]["rmse"].at_floor for r in rows])
+    old_rate = np.mean(mse < M.DETECT_SIGMAS * old)
+    assert 0.965 <= rate <= 0.99, rate
+    assert old_rate >= 0.995, old_rate
+
+
+@pytest.mark.parametrize("sigmas", [4, 10])
+def test_a_true_error_is_measured_without_bias_and_detected(sigmas):
+    """A uniform bias whose true MSE is ``sigmas`` standard errors (of the zero-error case), 200
+    seeds, estimated variances: the corrected MSE's mean over seeds is within 3 standard errors
+    of the true MSE; at 4 SE it is at the noise floor on few seeds (~2.3 % expected: below 10 %);
+    at 10 SE every seed detects it and the RMSE's and PSNR's standard errors match their
+    spread within 20 % (measured: mean within 0.5 SE; SE / spread 0.95-1.11). About 2.5 s each."""
+    zero = _over_seeds(range(1000, 1040), names=("rmse",))
+    se0 = float(np.mean([r["res"]["rmse"].info["mse_se"] for r in zero]))
+    b = math.sqrt(sigmas * se0)
+    rows = _over_seeds(range(200), bias=b)
+    mse = _col(rows, lambda r: r["res"]["rmse"].info["mse_corrected"])
+    mse_se = _col(rows, lambda r: r["res"]["rmse"].info["mse_se"])
+    n = len(rows)
+    assert abs(mse.mean() - b * b) < 3 * mse.std(ddof=1) / math.sqrt(n), (mse.mean(), b * b)
+    assert abs(mse_se.mean() / mse.std(ddof=1) - 1) < 0.2
+    floor = np.mean([r["res"]["rmse"].at_floor for r in rows])
+    if sigmas == 4:
+        assert floor < 0.1, floor
+    else:
+        assert floor == 0
+        for name in ("rmse", "psnr"):
+            val = _col(rows, lambda r: r["res"][name].corrected)
+            se = _col(rows, lambda r: r["res"][name].se)
+            assert abs(se.mean() / val.std(ddof=1) - 1) < 0.2, (name, se.mean(), val.std(ddof=1))
