@@ -37,8 +37,15 @@ from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
 Z_LIMIT = 3.0
-#: |mean z| must stay below MEAN_Z_SE / sqrt(n pixels): no bias beyond 4 standard errors.
+#: |mean z| must stay below MEAN_Z_SE / sqrt(n pixels): no bias beyond 4 standard errors (reported).
 MEAN_Z_SE = 4.0
+#: Two-sided criteria: the mean luminance ratio PRT / GT within RATIO_SIGMAS of its standard error
+#: of 1 (a uniform change either way), and mean z^2 within Z2_SIGMAS standard errors of what noise
+#: alone gives (a zero-mean per-pixel error raises it; an overstated variance lowers it).
+RATIO_SIGMAS = 3.0
+Z2_SIGMAS = 3.0
+#: Ground-truth seeds at which the unchanged method must pass.
+GT_SEEDS = (0, 1)
 
 #: The paper's plane, large: boundary out of the camera's view (checked in each test).
 BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}
@@ -52,7 +59,7 @@ MAP_H, MAP_W = 128, 256
 #: and ground-truth samples per pixel of the per-point tests. 400 pixels: the 99 % rule allows 4
 #: pixels beyond 3 sigma where a normal z expects 1.1; 32 sub-pixel samples estimate the PRT's
 #: variance well enough (31 degrees of freedom) that z stays close to normal in its tails.
-PIXELS, SUBPIXEL, DIRECTIONS, GT_SPP = 20, 32, 32, 512
+PIXELS, SUBPIXEL, DIRECTIONS, GT_SPP = 32, 32, 32, 512
 
 
 # ----------------------------------------------------------------- statistics
@@ -87,6 +94,8 @@ def prt_luminance(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class ZStats:
     z: np.ndarray          # z of every pixel in the region
     ratio: float           # mean PRT luminance / mean GT luminance over the region
+    ratio_se: float = 0.0  # its standard error (both images' noise, the transfer's included)
+    z2_null: float = 1.0   # E[z^2] of noise alone (Student-t, Welch-Satterthwaite dof per pixel)
 
     @property
     def n(self) -> int:
@@ -104,29 +113,75 @@ class ZStats:
     def mean_z_limit(self) -> float:
         return MEAN_Z_SE / np.sqrt(self.n)
 
+    @property
+    def mean_z2(self) -> float:
+        return float(np.mean(self.z * self.z))
+
+    @property
+    def mean_z2_se(self) -> float:
+        """Standard error of mean z^2 from the spread of the pixels' z^2."""
+        return float(np.std(self.z * self.z, ddof=1) / np.sqrt(self.n))
+
+    def failures(self) -> list[str]:
+        """Every criterion this region fails (empty: converged). Two-sided: the mean ratio
+        within RATIO_SIGMAS of 1 either way; mean z^2 within Z2_SIGMAS of noise alone's."""
+        out = []
+        if self.pass_fraction < PASS_FRACTION:
+            out.append(f"only {100 * self.pass_fraction:.2f} % of pixels within {Z_LIMIT} sigma "
+                       f"({100 * (PASS_FRACTION - self.pass_fraction):.2f} % short)")
+        if abs(self.ratio - 1) >= RATIO_SIGMAS * self.ratio_se:
+            out.append(f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} % beyond {RATIO_SIGMAS} standard errors "
+                       f"({100 * RATIO_SIGMAS * self.ratio_se:.2f} %)")
+        if abs(self.mean_z2 - self.z2_null) >= Z2_SIGMAS * self.mean_z2_se:
+            out.append(f"mean z^2 = {self.mean_z2:.3f} against noise alone's {self.z2_null:.3f}: beyond "
+                       f"{Z2_SIGMAS} standard errors ({Z2_SIGMAS * self.mean_z2_se:.3f})")
+        return out
+
     def converged(self) -> bool:
-        return self.pass_fraction >= PASS_FRACTION and abs(self.mean_z) < self.mean_z_limit
+        return not self.failures()
 
     def __str__(self):
         return (f"n = {self.n}, {100 * self.pass_fraction:.2f} % of |z| < {Z_LIMIT} (need {100 * PASS_FRACTION:.0f} %), "
-                f"mean z = {self.mean_z:+.3f} (limit {self.mean_z_limit:.3f}), max |z| = {np.abs(self.z).max():.2f}, "
-                f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} %")
+                f"mean z = {self.mean_z:+.3f}, mean z^2 = {self.mean_z2:.3f} (noise {self.z2_null:.3f} "
+                f"+- {self.mean_z2_se:.3f}), max |z| = {np.abs(self.z).max():.2f}, "
+                f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} % +- {100 * self.ratio_se:.2f} %")
 
 
-def z_stats(samples: np.ndarray, gt, region: np.ndarray) -> ZStats:
-    """Luminance z of a per-sample PRT frame (H, W, S, 3) against a ground truth, over ``region``."""
+def z_stats(samples: np.ndarray, gt, region: np.ndarray, scale=1.0) -> ZStats:
+    """Luminance z of a per-sample PRT frame (H, W, S, 3) against a ground truth, over ``region``;
+    ``scale`` (a number or an (H, W) map) multiplies the PRT image (negative controls)."""
     y_p, v_p = prt_luminance(samples.astype(np.float64))
+    y_p, v_p = y_p * scale, v_p * np.square(scale)
     y_g, v_g = luminance(gt.mean), np.asarray(gt.variance_lum, np.float64)
-    v = (v_p + v_g)[region]
+    yp, yg, vp, vg = y_p[region], y_g[region], v_p[region], v_g[region]
+    v = vp + vg
     assert np.all(v > 0), f"{int(np.sum(v <= 0))} object pixels have zero variance in both renderers"
-    return ZStats((y_p[region] - y_g[region]) / np.sqrt(v), float(y_p[region].mean() / y_g[region].mean()))
+    ratio = float(yp.sum() / yg.sum())
+    ratio_se = ratio * float(np.sqrt(vp.sum() / yp.sum() ** 2 + vg.sum() / yg.sum() ** 2))
+    # Welch-Satterthwaite dof of each pixel's variance estimate; E[t_nu^2] = nu / (nu - 2)
+    nu = v * v / (vp * vp / (samples.shape[2] - 1) + vg * vg / max(int(gt.spp) - 1, 1))
+    z2_null = float(np.mean(nu / (nu - 2)))
+    return ZStats((yp - yg) / np.sqrt(v), ratio, ratio_se, z2_null)
 
 
 def assert_converged(st: ZStats, what: str):
-    assert st.pass_fraction >= PASS_FRACTION, f"{what}: only {100 * st.pass_fraction:.2f} % of pixels within " \
-                                              f"{Z_LIMIT} sigma, {100 * (PASS_FRACTION - st.pass_fraction):.2f} % short; {st}"
-    assert abs(st.mean_z) < st.mean_z_limit, f"{what}: mean z {st.mean_z:+.3f} exceeds {st.mean_z_limit:.3f} " \
-                                             f"by {abs(st.mean_z) - st.mean_z_limit:.3f}; {st}"
+    bad = st.failures()
+    assert not bad, f"{what}: {'; '.join(bad)}; {st}"
+
+
+def assert_controls_fail(x, gt, region, what: str, t0, extra=()):
+    """Negative controls through the very assertion the method must pass: the PRT image x0.99,
+    x1.01 and with a zero-mean +-2 % checkerboard (and ``extra``: (name, samples) pairs) must
+    each fail it."""
+    H, W = region.shape
+    checker = 1 + 0.02 * np.where((np.add.outer(np.arange(H), np.arange(W)) % 2) == 0, 1.0, -1.0)
+    controls = [("x0.99", x, 0.99), ("x1.01", x, 1.01), ("+-2 % checkerboard", x, checker)]
+    controls += [(name, xs, 1.0) for name, xs in extra]
+    for name, xs, scale in controls:
+        st = z_stats(xs, gt, region, scale)
+        _report(f"  negative control {name}", st, t0)
+        with pytest.raises(AssertionError):
+            assert_converged(st, f"{what}, {name}")
 
 
 def skin_distance_to_plane_edge(view: View, half_size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -142,9 +197,9 @@ def skin_distance_to_plane_edge(view: View, half_size: float) -> tuple[np.ndarra
     return out.reshape(view.H, view.W), frac.reshape(view.H, view.W)
 
 
-def _gt(scene, spp):
+def _gt(scene, spp, seed=0):
     from furprt.groundtruth import render_groundtruth
-    return render_groundtruth(scene, "direct", spp)
+    return render_groundtruth(scene, "direct", spp, seed)
 
 
 def _report(name, st: ZStats, t0):
@@ -266,17 +321,18 @@ def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotatio
     assert np.all(view_coverage(view) == 1.0), "the sphere must fill the view (no silhouette)"
     light = Lighting.from_scene(s)
     assert light.rotation == rotation
-    x = bk.relight(_padded(light.sh(bands), SPHERE_BAKE_BANDS))
-    gt = _gt(s, GT_SPP)
-    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-    st = z_stats(x, gt, mask)
-    _report(f"band-limited light, rotation {rotation}, {bands} bands", st, t0)
-    assert_converged(st, f"band-limited light rotated {rotation} deg")
-    # the light turned a further 37 degrees is seen: both criteria fail
-    wrong = z_stats(bk.relight(_padded(dataclasses.replace(light, rotation=rotation + 37.0).sh(bands), SPHERE_BAKE_BANDS)),
-                    gt, mask)
-    _report(f"  the same, light turned to {rotation + 37.0} deg", wrong, t0)
-    assert wrong.pass_fraction < PASS_FRACTION and abs(wrong.mean_z) > 4 * wrong.mean_z_limit, str(wrong)
+    relit = lambda rot: bk.relight(_padded(dataclasses.replace(light, rotation=rot).sh(bands), SPHERE_BAKE_BANDS))
+    x = relit(rotation)
+    for seed in GT_SEEDS:
+        gt = _gt(s, GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"band-limited light, rotation {rotation}, {bands} bands, GT seed {seed}", st, t0)
+        assert_converged(st, f"band-limited light rotated {rotation} deg, GT seed {seed}")
+    # the method's light turned 5 degrees (and a further 37) is seen, as are x0.99, x1.01, +-2 %
+    assert_controls_fail(x, gt, mask, f"band-limited light rotated {rotation} deg", t0,
+                         [(f"light turned to {rotation + 5.0} deg", relit(rotation + 5.0)),
+                          (f"light turned to {rotation + 37.0} deg", relit(rotation + 37.0))])
 
 
 # ----------------------------------------------------------------- constant light
@@ -298,11 +354,13 @@ def test_converges_under_constant_light(fins):
     assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
     bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced", alpha=s.fur.alpha)
     x = bk.relight(Lighting.from_scene(s).sh(1))
-    gt = _gt(s, GT_SPP)
-    st = z_stats(x, gt, object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view))
-    _report(f"constant light, fins={fins}", st, t0)
-    assert_converged(st, f"constant light, fins = {fins}")
-    assert abs(st.ratio - 1) < 0.01, st
+    for seed in GT_SEEDS:
+        gt = _gt(s, GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"constant light, fins={fins}, GT seed {seed}", st, t0)
+        assert_converged(st, f"constant light, fins = {fins}, GT seed {seed}")
+    assert_controls_fail(x, gt, mask, f"constant light, fins = {fins}", t0)
 
 
 # ----------------------------------------------------------------- vertex transfer
