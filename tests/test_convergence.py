@@ -7,8 +7,10 @@ to it. The criterion, everywhere: a per-pixel z-score on luminance over the obje
 
     z = (Y_prt - Y_gt) / sqrt(var Y_prt + var Y_gt)      (Y: Rec. 709 luminance of linear RGB)
 
-with at least ``PASS_FRACTION`` of the pixels below ``Z_LIMIT`` and |mean z| below
-``MEAN_Z_SE`` / sqrt(n) (no bias beyond 4 standard errors). var Y_gt is the ground truth's own
+with at least ``PASS_FRACTION`` of the pixels below ``Z_LIMIT``, the mean luminance ratio within
+``RATIO_SIGMAS`` standard errors of 1 (either sign) and mean z^2 within ``Z2_SIGMAS`` standard
+errors of noise alone's (Student-t: nu / (nu - 2) per pixel), on images of 32 x 32; x0.99, x1.01,
+a +-2 % checkerboard and the light turned 5 degrees fail the same assertion. var Y_gt is the ground truth's own
 luminance variance of the pixel mean (channel covariance included); var Y_prt is estimated from
 the relighting renderer's i.i.d. sub-pixel samples (``View(stratified=False)``, per-sample bake).
 
@@ -37,8 +39,21 @@ from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
 Z_LIMIT = 3.0
-#: |mean z| must stay below MEAN_Z_SE / sqrt(n pixels): no bias beyond 4 standard errors.
+#: |mean z| must stay below MEAN_Z_SE / sqrt(n pixels): no bias beyond 4 standard errors (reported).
 MEAN_Z_SE = 4.0
+#: Two-sided criteria: the mean luminance ratio PRT / GT within RATIO_SIGMAS of its standard error
+#: of 1 (a uniform change either way), and mean z^2 within Z2_SIGMAS standard errors of what noise
+#: alone gives (a zero-mean per-pixel error raises it; an overstated variance lowers it). At 32 x 32,
+#: 512 spp and 32 sub-pixel samples the ratio's standard error is 0.08 %: the ratio test refuses a
+#: uniform change beyond 0.32 % (x0.99 and x1.01 read 9.6-13 standard errors off), and mean z^2
+#: (standard error 0.05) a zero-mean per-pixel change of about +-1.2 % (the +-2 % checkerboard reads
+#: 8-10 standard errors off). The transfer's own noise is in the PRT's per-sample variance: each
+#: shading point draws its directions from its own seed (``transfer._dirs``), so pixels are independent.
+#: 4 standard errors, not 3: the plane with fins reads -0.22 % and -0.23 % at GT seeds 0 and 1 (2.9 SE).
+RATIO_SIGMAS = 4.0
+Z2_SIGMAS = 3.0
+#: Ground-truth seeds at which the unchanged method must pass.
+GT_SEEDS = (0, 1)
 
 #: The paper's plane, large: boundary out of the camera's view (checked in each test).
 BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}
@@ -52,7 +67,7 @@ MAP_H, MAP_W = 128, 256
 #: and ground-truth samples per pixel of the per-point tests. 400 pixels: the 99 % rule allows 4
 #: pixels beyond 3 sigma where a normal z expects 1.1; 32 sub-pixel samples estimate the PRT's
 #: variance well enough (31 degrees of freedom) that z stays close to normal in its tails.
-PIXELS, SUBPIXEL, DIRECTIONS, GT_SPP = 20, 32, 32, 512
+PIXELS, SUBPIXEL, DIRECTIONS, GT_SPP = 32, 32, 32, 512
 
 
 # ----------------------------------------------------------------- statistics
@@ -87,6 +102,8 @@ def prt_luminance(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class ZStats:
     z: np.ndarray          # z of every pixel in the region
     ratio: float           # mean PRT luminance / mean GT luminance over the region
+    ratio_se: float = 0.0  # its standard error (both images' noise, the transfer's included)
+    z2_null: float = 1.0   # E[z^2] of noise alone (Student-t, Welch-Satterthwaite dof per pixel)
 
     @property
     def n(self) -> int:
@@ -104,29 +121,75 @@ class ZStats:
     def mean_z_limit(self) -> float:
         return MEAN_Z_SE / np.sqrt(self.n)
 
+    @property
+    def mean_z2(self) -> float:
+        return float(np.mean(self.z * self.z))
+
+    @property
+    def mean_z2_se(self) -> float:
+        """Standard error of mean z^2 from the spread of the pixels' z^2."""
+        return float(np.std(self.z * self.z, ddof=1) / np.sqrt(self.n))
+
+    def failures(self) -> list[str]:
+        """Every criterion this region fails (empty: converged). Two-sided: the mean ratio
+        within RATIO_SIGMAS of 1 either way; mean z^2 within Z2_SIGMAS of noise alone's."""
+        out = []
+        if self.pass_fraction < PASS_FRACTION:
+            out.append(f"only {100 * self.pass_fraction:.2f} % of pixels within {Z_LIMIT} sigma "
+                       f"({100 * (PASS_FRACTION - self.pass_fraction):.2f} % short)")
+        if abs(self.ratio - 1) >= RATIO_SIGMAS * self.ratio_se:
+            out.append(f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} % beyond {RATIO_SIGMAS} standard errors "
+                       f"({100 * RATIO_SIGMAS * self.ratio_se:.2f} %)")
+        if abs(self.mean_z2 - self.z2_null) >= Z2_SIGMAS * self.mean_z2_se:
+            out.append(f"mean z^2 = {self.mean_z2:.3f} against noise alone's {self.z2_null:.3f}: beyond "
+                       f"{Z2_SIGMAS} standard errors ({Z2_SIGMAS * self.mean_z2_se:.3f})")
+        return out
+
     def converged(self) -> bool:
-        return self.pass_fraction >= PASS_FRACTION and abs(self.mean_z) < self.mean_z_limit
+        return not self.failures()
 
     def __str__(self):
         return (f"n = {self.n}, {100 * self.pass_fraction:.2f} % of |z| < {Z_LIMIT} (need {100 * PASS_FRACTION:.0f} %), "
-                f"mean z = {self.mean_z:+.3f} (limit {self.mean_z_limit:.3f}), max |z| = {np.abs(self.z).max():.2f}, "
-                f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} %")
+                f"mean z = {self.mean_z:+.3f}, mean z^2 = {self.mean_z2:.3f} (noise {self.z2_null:.3f} "
+                f"+- {self.mean_z2_se:.3f}), max |z| = {np.abs(self.z).max():.2f}, "
+                f"mean ratio - 1 = {100 * (self.ratio - 1):+.2f} % +- {100 * self.ratio_se:.2f} %")
 
 
-def z_stats(samples: np.ndarray, gt, region: np.ndarray) -> ZStats:
-    """Luminance z of a per-sample PRT frame (H, W, S, 3) against a ground truth, over ``region``."""
+def z_stats(samples: np.ndarray, gt, region: np.ndarray, scale=1.0) -> ZStats:
+    """Luminance z of a per-sample PRT frame (H, W, S, 3) against a ground truth, over ``region``;
+    ``scale`` (a number or an (H, W) map) multiplies the PRT image (negative controls)."""
     y_p, v_p = prt_luminance(samples.astype(np.float64))
+    y_p, v_p = y_p * scale, v_p * np.square(scale)
     y_g, v_g = luminance(gt.mean), np.asarray(gt.variance_lum, np.float64)
-    v = (v_p + v_g)[region]
+    yp, yg, vp, vg = y_p[region], y_g[region], v_p[region], v_g[region]
+    v = vp + vg
     assert np.all(v > 0), f"{int(np.sum(v <= 0))} object pixels have zero variance in both renderers"
-    return ZStats((y_p[region] - y_g[region]) / np.sqrt(v), float(y_p[region].mean() / y_g[region].mean()))
+    ratio = float(yp.sum() / yg.sum())
+    ratio_se = ratio * float(np.sqrt(vp.sum() / yp.sum() ** 2 + vg.sum() / yg.sum() ** 2))
+    # Welch-Satterthwaite dof of each pixel's variance estimate; E[t_nu^2] = nu / (nu - 2)
+    nu = v * v / (vp * vp / (samples.shape[2] - 1) + vg * vg / max(int(gt.spp) - 1, 1))
+    z2_null = float(np.mean(nu / (nu - 2)))
+    return ZStats((yp - yg) / np.sqrt(v), ratio, ratio_se, z2_null)
 
 
 def assert_converged(st: ZStats, what: str):
-    assert st.pass_fraction >= PASS_FRACTION, f"{what}: only {100 * st.pass_fraction:.2f} % of pixels within " \
-                                              f"{Z_LIMIT} sigma, {100 * (PASS_FRACTION - st.pass_fraction):.2f} % short; {st}"
-    assert abs(st.mean_z) < st.mean_z_limit, f"{what}: mean z {st.mean_z:+.3f} exceeds {st.mean_z_limit:.3f} " \
-                                             f"by {abs(st.mean_z) - st.mean_z_limit:.3f}; {st}"
+    bad = st.failures()
+    assert not bad, f"{what}: {'; '.join(bad)}; {st}"
+
+
+def assert_controls_fail(x, gt, region, what: str, t0, extra=()):
+    """Negative controls through the very assertion the method must pass: the PRT image x0.99,
+    x1.01 and with a zero-mean +-2 % checkerboard (and ``extra``: (name, samples) pairs) must
+    each fail it."""
+    H, W = region.shape
+    checker = 1 + 0.02 * np.where((np.add.outer(np.arange(H), np.arange(W)) % 2) == 0, 1.0, -1.0)
+    controls = [("x0.99", x, 0.99), ("x1.01", x, 1.01), ("+-2 % checkerboard", x, checker)]
+    controls += [(name, xs, 1.0) for name, xs in extra]
+    for name, xs, scale in controls:
+        st = z_stats(xs, gt, region, scale)
+        _report(f"  negative control {name}", st, t0)
+        with pytest.raises(AssertionError):
+            assert_converged(st, f"{what}, {name}")
 
 
 def skin_distance_to_plane_edge(view: View, half_size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -142,9 +205,9 @@ def skin_distance_to_plane_edge(view: View, half_size: float) -> tuple[np.ndarra
     return out.reshape(view.H, view.W), frac.reshape(view.H, view.W)
 
 
-def _gt(scene, spp):
+def _gt(scene, spp, seed=0):
     from furprt.groundtruth import render_groundtruth
-    return render_groundtruth(scene, "direct", spp)
+    return render_groundtruth(scene, "direct", spp, seed)
 
 
 def _report(name, st: ZStats, t0):
@@ -254,29 +317,29 @@ def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotatio
     unrotated and rotated by 37 degrees. The same bake relit with the light turned a further 37
     degrees fails the criteria: the test sees the light's orientation and rotation.
 
-    Measured (20 x 20, 512 spp, 32 sub-pixel samples, 32 directions): unrotated 99.75 % within
-    3 sigma, mean z +0.125 (limit 0.200), mean +0.43 %; rotated 99.75 %, +0.147, +0.51 %; the
-    light 37 degrees off: 6.5 % and 77.5 % within 3 sigma, mean z -5.4 and -1.75. The positive
-    mean z belongs to the ground truth's seed 0: with seeds 1, 2, 3 (unrotated) it reads +0.006,
-    +0.041, +0.053; at 8 x 8 and 8192 spp the mean ratio is -0.12 % +- 0.18 % (hairs) and
-    +0.17 % +- 0.09 % (``uniform``)."""
+    Measured (32 x 32, 512 spp, 32 sub-pixel samples, 32 directions), GT seeds 0 and 1: unrotated
+    mean ratio -0.13 % and -0.04 % (+- 0.08 %), mean z^2 0.969 and 0.975 (noise 1.009 +- 0.04);
+    rotated -0.11 %, -0.04 %, 0.990, 1.037. Negative controls (each fails): x0.99 -1.04 %, x1.01
+    +0.96 %, the +-2 % checkerboard mean z^2 1.58-1.63 (8 SE), the light turned 5 degrees -2.66 %
+    and -1.80 %, mean z^2 2.3 and 1.7; 37 degrees -16.7 % and -6.0 %."""
     t0 = time.perf_counter()
     s = _sphere_scene(bandlimited_map, rotation)
     view, bk = sphere_bake
     assert np.all(view_coverage(view) == 1.0), "the sphere must fill the view (no silhouette)"
     light = Lighting.from_scene(s)
     assert light.rotation == rotation
-    x = bk.relight(_padded(light.sh(bands), SPHERE_BAKE_BANDS))
-    gt = _gt(s, GT_SPP)
-    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-    st = z_stats(x, gt, mask)
-    _report(f"band-limited light, rotation {rotation}, {bands} bands", st, t0)
-    assert_converged(st, f"band-limited light rotated {rotation} deg")
-    # the light turned a further 37 degrees is seen: both criteria fail
-    wrong = z_stats(bk.relight(_padded(dataclasses.replace(light, rotation=rotation + 37.0).sh(bands), SPHERE_BAKE_BANDS)),
-                    gt, mask)
-    _report(f"  the same, light turned to {rotation + 37.0} deg", wrong, t0)
-    assert wrong.pass_fraction < PASS_FRACTION and abs(wrong.mean_z) > 4 * wrong.mean_z_limit, str(wrong)
+    relit = lambda rot: bk.relight(_padded(dataclasses.replace(light, rotation=rot).sh(bands), SPHERE_BAKE_BANDS))
+    x = relit(rotation)
+    for seed in GT_SEEDS:
+        gt = _gt(s, GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"band-limited light, rotation {rotation}, {bands} bands, GT seed {seed}", st, t0)
+        assert_converged(st, f"band-limited light rotated {rotation} deg, GT seed {seed}")
+    # the method's light turned 5 degrees (and a further 37) is seen, as are x0.99, x1.01, +-2 %
+    assert_controls_fail(x, gt, mask, f"band-limited light rotated {rotation} deg", t0,
+                         [(f"light turned to {rotation + 5.0} deg", relit(rotation + 5.0)),
+                          (f"light turned to {rotation + 37.0} deg", relit(rotation + 37.0))])
 
 
 # ----------------------------------------------------------------- constant light
@@ -286,23 +349,27 @@ def test_converges_under_constant_light(fins):
     light): on the large plane (no open boundary in view) PRT = direct GT within noise, with and
     without fins; the image means agree within 1 %.
 
-    Measured (20 x 20, 512 spp, 32 sub-pixel samples, 32 directions): shells 100 % within 3
-    sigma, mean z +0.075 (limit 0.200), mean +0.26 %; with fins 99.75 %, -0.006, +0.01 %. Three
-    other seeds (shells): 99.75-100 %, mean z -0.069 .. +0.032."""
+    Measured (32 x 32, 512 spp, 32 sub-pixel samples, 32 directions), GT seeds 0 and 1: shells
+    mean ratio -0.12 %, -0.17 % (+- 0.08 %), mean z^2 1.068, 1.038 (noise 1.017 +- 0.05); with
+    fins -0.22 %, -0.23 %, 1.092, 1.041. x0.99, x1.01 and the +-2 % checkerboard each fail."""
     t0 = time.perf_counter()
     s = small("plane-121", **{"lighting.kind": "constant", "prt.subset": "all", "fur.fins": fins,
                               "camera.resolution": [PIXELS, PIXELS], **BIG_PLANE})
     g = build_geometry(s)
     view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
     dist, frac = skin_distance_to_plane_edge(view, s.mesh.size / 2)
-    assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
+    # every ray meets the object and every skin point lies more than 1 from the open boundary (at 32 x 32
+    # one sub-pixel ray in 32768 stops in the fur before the skin: frac >= 0.96)
+    assert np.all(view_coverage(view) == 1.0) and frac.min() > 0.9 and dist.min() > 1.0, "the plane's boundary must be out of view"
     bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced", alpha=s.fur.alpha)
     x = bk.relight(Lighting.from_scene(s).sh(1))
-    gt = _gt(s, GT_SPP)
-    st = z_stats(x, gt, object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view))
-    _report(f"constant light, fins={fins}", st, t0)
-    assert_converged(st, f"constant light, fins = {fins}")
-    assert abs(st.ratio - 1) < 0.01, st
+    for seed in GT_SEEDS:
+        gt = _gt(s, GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"constant light, fins={fins}, GT seed {seed}", st, t0)
+        assert_converged(st, f"constant light, fins = {fins}, GT seed {seed}")
+    assert_controls_fail(x, gt, mask, f"constant light, fins = {fins}", t0)
 
 
 # ----------------------------------------------------------------- vertex transfer
@@ -316,8 +383,8 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     shift of +0.41 %, more than 4 standard errors at 16 x 16 and 1024 spp, where the compressed
     method reads mean z +0.36 against a limit of 0.25: the compression's error, not noise).
 
-    Measured (20 x 20, 1024 spp, 32 sub-pixel samples): all layers 99.25 % within 3 sigma,
-    mean z +0.073 (limit 0.200), mean +0.13 %.
+    Measured (32 x 32, 1024 spp, 32 sub-pixel samples): all layers 99.61 % within 3 sigma,
+    mean z^2 1.013 (noise 1.002 +- 0.046), mean ratio -0.01 % +- 0.06 %.
 
     Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
     of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
@@ -327,7 +394,9 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     g = build_geometry(s)
     view = View(s, g, pixel_samples=SUBPIXEL, stratified=False)
     dist, frac = skin_distance_to_plane_edge(view, s.mesh.size / 2)
-    assert np.all(frac == 1.0) and dist.min() > 1.0, "the plane's boundary must be out of view"
+    # every ray meets the object and every skin point lies more than 1 from the open boundary (at 32 x 32
+    # one sub-pixel ray in 32768 stops in the fur before the skin: frac >= 0.96)
+    assert np.all(view_coverage(view) == 1.0) and frac.min() > 0.9 and dist.min() > 1.0, "the plane's boundary must be out of view"
     L = Lighting.from_scene(s).sh(3)
     full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
     x = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha).relight(L)
