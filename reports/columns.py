@@ -14,6 +14,13 @@ A study row (``results.jsonl``, ``results.csv``, ``results.json``, :meth:`Study.
   value, ``R_M_floor_se`` the standard error of that floor; the raw value has no standard
   error, so there is no ``R_M_raw_se``; for RMSE, ``R_rmse_mse`` is the noise-corrected MSE
   and ``R_rmse_mse_se`` its standard error;
+* the transfer's own sampling (:mod:`furprt.reports.study`, ``seed_replicates`` N): ``R_M_seed_sd``
+  is the standard deviation of ``R_M`` over the N transfer seeds (same view), ``R_M_total_se``
+  the total standard error of ``R_M``, sqrt(``R_M_se``^2 + ``R_M_seed_sd``^2); the ``_total_``
+  columns ``R_M_total_significance``, ``R_M_total_at_floor``, ``R_M_total_upper`` and
+  ``R_M_total_display`` are ``_significance`` ... ``_display`` judged against the total (the
+  ones every table and claim uses); ``R_rmse_mse_seed_sd`` and ``R_rmse_mse_total_se`` belong
+  to ``R_rmse_mse``. With N = 1 the seed SD and total SE are NaN (not estimated);
 * ``R_M_frame...``: the same columns over the whole frame (background included) instead of the
   object's pixels (RMSE always; every metric with ``whole_frame=True``).
 
@@ -34,8 +41,8 @@ from dataclasses import dataclass
 
 from .metrics import CORRECTED, METRICS, MetricValue
 
-__all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "names", "row_names",
-           "upgrade_row", "as_table"]
+__all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "seed_fields", "names",
+           "row_names", "upgrade_row", "as_table"]
 
 #: The naming of the row's columns (written into every row as ``row_format``).
 ROW_FORMAT = 3
@@ -145,6 +152,25 @@ def _metric_columns(m: str, *, frame: bool, when: str) -> list[Column]:
                 col("_floor", f"noise floor of {p}: what it reads when the images differ only by their noise{how}"),
                 col("_display", f"{p} as text: 'value (noise floor x)'", "")]
     cols.append(col("_pixels", "pixels compared", "pixels"))
+    cols.append(col("_seed_sd", f"standard deviation of {p} over the transfer seeds prt.seed + 0..N-1 (N = "
+                                "seed_replicates, same view); NaN for N = 1 (not estimated)"))
+    if m in CORRECTED:
+        cols += [col("_total_se", f"total standard error of {p}: sqrt({p}_se^2 + {p}_seed_sd^2), the pixels' noise "
+                                  f"and the transfer's sampling" + ("" if m == "relmse" else
+                                                                    " (NaN at the total noise floor)")
+                                  + "; NaN for N = 1"),
+                 col("_total_significance", "corrected squared error over its total standard error", "sigma"),
+                 col("_total_at_floor", f"{p} is below 2 total standard errors: it cannot be told apart from the "
+                                        "pixels' noise and the transfer's sampling (N = 1: = _at_floor)", "bool"),
+                 col("_total_upper", f"at the total noise floor, the {'lower' if hib else 'upper'} limit of {p} "
+                                     "(2 total standard errors); else null"),
+                 col("_total_display", f"{p} as text: 'value ± total SE', or 'at the noise floor "
+                                       f"({'>' if hib else '<'} limit)' (N = 1: _display, 'transfer seed not "
+                                       "sampled')", "")]
+    if m == "rmse":
+        cols += [col("_mse_seed_sd", f"standard deviation of {p}_mse over the transfer seeds", "radiance^2"),
+                 col("_mse_total_se", f"total standard error of {p}_mse: sqrt({p}_mse_se^2 + {p}_mse_seed_sd^2)",
+                     "radiance^2")]
     cols += [col("_" + suf, meaning.replace("<P>", p), u) for suf, meaning, u in info.values()]
     return cols
 
@@ -204,6 +230,8 @@ _MEASURED = [
     _fixed("pixel_samples_total", "sub-pixel samples per pixel over all groups", "1", when="ok"),
     _fixed("n_vertices", "vertices of the base mesh", "1", when="ok"),
     _fixed("K", "fur layers (shells)", "1", when="ok"),
+    _fixed("seed_replicates", "transfer seeds the row was measured at: prt.seed + 0..N-1, same view (the values are "
+                              "the first's; the _seed_sd and _total_ columns come from all)", "1", when="ok"),
     _fixed("negative_pixels", "pixels of the relit image with a negative channel", "pixels", "whole frame", "ok"),
     _fixed("nonfinite_pixels", "pixels of the relit image with a NaN or infinite channel", "pixels",
            "whole frame", "ok"),
@@ -219,8 +247,13 @@ _MEASURED = [
            _FRAME, "ok"),
     Column("{ref}_rmse_frame_se", "standard error of {ref}_rmse_frame (NaN at the noise floor)", _RAD, _FRAME, "ok"),
     Column("{ref}_rmse_frame_raw", "RMSE of linear RGB, as measured (noise included)", _RAD, _FRAME, "ok"),
+    Column("{ref}_rmse_frame_seed_sd", "standard deviation of {ref}_rmse_frame over the transfer seeds (NaN for "
+                                       "seed_replicates = 1)", _RAD, _FRAME, "ok"),
+    Column("{ref}_rmse_frame_total_se", "total standard error of {ref}_rmse_frame: sqrt(_se^2 + _seed_sd^2) (NaN "
+                                        "at the total noise floor and for seed_replicates = 1)", _RAD, _FRAME, "ok"),
 ]
-_FRAME_ALWAYS = {"{ref}_rmse_frame", "{ref}_rmse_frame_se", "{ref}_rmse_frame_raw"}
+_FRAME_ALWAYS = {"{ref}_rmse_frame", "{ref}_rmse_frame_se", "{ref}_rmse_frame_raw", "{ref}_rmse_frame_seed_sd",
+                 "{ref}_rmse_frame_total_se"}
 
 #: Every column a row can have, in the order of the documentation.
 COLUMNS: list[Column] = (_CONFIG + _PROVENANCE + _MEASURED
@@ -260,6 +293,87 @@ def metric_fields(mv: MetricValue, prefix: str) -> dict:
     suffix = _INFO_SUFFIX.get(mv.name, {})
     for k, v in mv.info.items():
         out[f"{prefix}_{suffix.get(k, k)}"] = v
+    return out
+
+
+def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict:
+    """The row fields of one metric's transfer sampling, from its values at N transfer seeds.
+
+    Parameters
+    ----------
+    prefix : ``REF_METRIC`` (or ``REF_METRIC_frame``), as in :func:`metric_fields`.
+    mvs : the metric's :class:`~furprt.reports.metrics.MetricValue` at each seed, the base seed
+        (the row's value) first; all over the same pixels and reference, same view.
+    rmse_mvs : for PSNR, the RMSE's values at the same seeds (PSNR's squared error is the MSE).
+    short : only ``prefix_seed_sd`` and ``prefix_total_se`` (the whole-frame RMSE every row has).
+
+    Returns
+    -------
+    dict: ``prefix_seed_sd`` (SD over the seeds of the row's value, ddof 1; NaN for one seed) and,
+    for a metric with a corrected value, ``prefix_total_se`` = sqrt(se^2 + seed_sd^2) and the
+    noise-floor decision against the total: the corrected squared error q (MSE, or relmse) of the
+    base seed is at the total floor when q < 2 sqrt(se_q^2 + sd_q^2), sd_q its SD over the seeds;
+    ``prefix_total_significance``, ``_total_at_floor``, ``_total_upper``, ``_total_display``;
+    RMSE adds ``prefix_mse_seed_sd`` and ``prefix_mse_total_se``. One seed: the decision columns
+    are the pixel ones and the display says the transfer seed was not sampled.
+
+    Examples
+    --------
+    >>> from furprt.reports.metrics import MetricValue
+    >>> mk = lambda q: MetricValue("relmse", q + 0.01, 0.01, corrected=q, se=0.001)
+    >>> f = seed_fields("direct_relmse", [mk(0.05), mk(0.052), mk(0.048)])
+    >>> round(f["direct_relmse_seed_sd"], 6), round(f["direct_relmse_total_se"], 6), f["direct_relmse_total_display"]
+    (0.002, 0.002236, '0.05 ± 0.0022')
+    >>> seed_fields("direct_relmse", [mk(0.05)])["direct_relmse_total_display"]
+    '0.05 ± 0.001 (transfer seed not sampled)'
+    """
+    import math
+    import numpy as np
+    from .metrics import DETECT_SIGMAS, HIGHER_IS_BETTER
+    base, n = mvs[0], len(mvs)
+
+    def sd(vals):
+        return float(np.std(np.asarray(vals, np.float64), ddof=1)) if n > 1 else float("nan")
+    seed_sd = sd([m.best for m in mvs])
+    out = {f"{prefix}_seed_sd": seed_sd}
+    if base.corrected is None:
+        return out
+    name = base.name
+    if name in ("rmse", "psnr"):
+        src = mvs if name == "rmse" else rmse_mvs
+        q = [m.info["mse_corrected"] for m in src]
+        se_q = src[0].info["mse_se"]
+    else:
+        q, se_q = [m.corrected for m in mvs], base.se
+    sd_q = sd(q)
+    tot_q = math.hypot(se_q, sd_q) if n > 1 else se_q
+    if n > 1:
+        at_floor = not q[0] > DETECT_SIGMAS * tot_q
+        sig = q[0] / tot_q if tot_q > 0 else (float("inf") if q[0] > 0 else 0.0)
+    else:
+        at_floor, sig = bool(base.at_floor), base.significance
+    total_se = math.hypot(base.se, seed_sd) if n > 1 and (name == "relmse" or not at_floor) else float("nan")
+    out[f"{prefix}_total_se"] = total_se
+    if name == "rmse" and not short:
+        out.update({f"{prefix}_mse_seed_sd": sd_q, f"{prefix}_mse_total_se": tot_q if n > 1 else float("nan")})
+    if short:
+        return out
+    upper = None
+    if n == 1:
+        upper = base.upper
+    elif at_floor:
+        lim = max(q[0], 0.0) + DETECT_SIGMAS * tot_q
+        upper = (math.sqrt(lim) if name == "rmse" else
+                 (20 * math.log10(base.info["peak"] / math.sqrt(lim)) if lim > 0 else float("inf")) if name == "psnr"
+                 else lim)
+    if n == 1:
+        disp = base.display() + " (transfer seed not sampled)"
+    elif at_floor:
+        disp = f"at the noise floor ({'>' if name in HIGHER_IS_BETTER else '<'} {upper:.3g})"
+    else:
+        disp = f"{base.corrected:.4g} ± {total_se:.2g}"
+    out.update({f"{prefix}_total_significance": sig, f"{prefix}_total_at_floor": bool(at_floor),
+                f"{prefix}_total_upper": upper, f"{prefix}_total_display": disp})
     return out
 
 

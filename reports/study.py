@@ -15,6 +15,38 @@ The transfer of a (scene, alpha, tau, samples, seed, subset) is computed once at
 largest SH order and shared by the polynomial orders and lower orders (a prefix of the
 coefficients); its measured time is reported for each of them (``precompute_bands`` says at
 which order it was measured).
+
+Transfer seed replicates (``seed_replicates``, ``furprt study --seed-replicates N``)
+-----------------------------------------------------------------------------------
+The pixel standard errors (``R_M_se``) hold the noise of both images' pixels: the ground
+truth's and the relit image's view groups. They do not hold the transfer's own sampling: its S
+directions are drawn with the fixed ``prt.seed``, so their error is in every view group alike.
+Each configuration's relit image is therefore computed at N transfer seeds, ``prt.seed + 0 ..
+N - 1``, with the same view (same view seed, same view groups, same ground truth), so that only
+the transfer's sampling varies between them; every metric is computed for each of the N images
+over the same pixels. The row's value columns stay those of the **base seed** ``prt.seed`` (the
+image saved, the one ``furprt render`` draws, and rows of older folders): a row reports one
+draw of the transfer, so its uncertainty from the transfer is the spread of one draw, the seed
+standard deviation ``R_M_seed_sd`` over the N seeds (ddof 1), not that divided by sqrt(N) (which
+is the error of a mean over seeds, a quantity no row reports). Its total standard error is
+``R_M_total_se = sqrt(R_M_se^2 + R_M_seed_sd^2)`` (the two terms are independent: the seeds
+share the pixels' noise, the pixels share the transfer). The noise-floor decision is taken
+again against the total, on the squared error as :mod:`furprt.reports.metrics` takes it on the
+pixel noise: ``R_M_total_at_floor`` when the corrected squared error (MSE for rmse and psnr,
+relmse itself) is below 2 total standard errors, then ``R_M_total_upper`` is its limit and
+``R_M_total_display`` reads "at the noise floor (< x)", else "value ± total SE". ``R_M_at_floor``
+stays the pixel noise floor's (what more ground-truth spp or view samples would resolve).
+Tables, the report, :func:`furprt.reports.results.certified` and ``tune`` use the total ones.
+
+The default is :data:`DEFAULT_SEED_REPLICATES` = 3: the smallest N whose spread has more than
+one degree of freedom (with 2 the seed SD is one difference's), at three times the transfer and
+bake cost of a row (the ground truths and views, most of a small study's time, are shared). The
+seed SD of 3 seeds is itself uncertain by about half its value: it tells a transfer noise that
+dominates the pixel noise from one that does not, and larger N sharpens it. N = 1 is the
+behaviour before replicates: ``R_M_seed_sd`` and ``R_M_total_se`` are NaN (not estimated), the
+``_total_`` decision columns equal the pixel ones and ``R_M_total_display`` says "transfer seed
+not sampled". Replicates change what a row means: ``seed_replicates`` is a row setting (a folder
+measured before replicates counts as 1) and, unless it is 1, part of every row's key.
 """
 from __future__ import annotations
 
@@ -34,12 +66,12 @@ from furprt.provenance import git_commit, machine, utc_stamp, versions
 
 from . import layout
 from . import metrics as M
-from .columns import ROW_FORMAT
+from .columns import ROW_FORMAT, seed_fields
 from .config import Config, parse_subsets
 from .results import ResultsTable
 
 __all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT", "ROW_SETTINGS",
-           "invalid_reasons", "move_aside"]
+           "invalid_reasons", "move_aside", "DEFAULT_SEED_REPLICATES"]
 
 #: Version of the row format (part of every row's key: a new format measures again). The columns'
 #: naming (:data:`furprt.reports.columns.ROW_FORMAT`) is not part of it: a row of an older naming
@@ -49,7 +81,9 @@ STUDY_FORMAT = 2
 #: The settings that give a study's rows their meaning (:meth:`Study.settings`): every row of a
 #: folder was measured with the same ones, and a rerun with others is refused.
 ROW_SETTINGS = ("format", "gt_spp", "resolution", "modes", "groups", "view_seed", "metrics", "whole_frame",
-                "overrides", "scene_hash")
+                "overrides", "scene_hash", "seed_replicates")
+#: Transfer seeds per configuration of a study (see the module docstring: why 3).
+DEFAULT_SEED_REPLICATES = 3
 _PER_SCENE = ("gt_spp", "resolution", "overrides", "scene_hash")
 
 
@@ -130,8 +164,9 @@ class SceneState:
         return self._light[k]
 
 
-def _relit(state: SceneState, cfg: Config, max_bands: int):
-    """The relit image of ``cfg`` with its variance, and the costs; returns (Image, info)."""
+def _relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True):
+    """The relit image of ``cfg`` with its variance, and the costs; returns (Image, info).
+    ``timed=False`` (a seed replicate) skips timing the relight frame (``relight_ms`` NaN)."""
     from furprt.method.compress import fit_layers
     from furprt.method.precompute import TransferData, precompute
     g = state.g
@@ -186,36 +221,54 @@ def _relit(state: SceneState, cfg: Config, max_bands: int):
     light = state.light(cfg.sh_bands, cfg.window)
     mean, var, var_lum = baked.relight_stats(light)
     info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,
-                relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3, groups=views.groups,
+                relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3 if timed else float("nan"),
+                groups=views.groups,
                 pixel_samples_total=views.groups * views.S)
     return M.Image(mean, var, var_lum, views.coverage, dof=max(views.groups - 1, 1)), info
 
 
 def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
-                    metric_names=None) -> tuple[dict, M.Image]:
-    """Measure one configuration: (row fields, relit Image)."""
+                    metric_names=None, seed_replicates: int = 1) -> tuple[dict, M.Image]:
+    """Measure one configuration: (row fields, relit Image of the base seed).
+
+    ``seed_replicates`` N > 1 also relights at the transfer seeds ``cfg.seed + 1 .. N - 1`` (same
+    view) and adds each metric's seed SD and total standard error (:func:`furprt.reports.columns.seed_fields`,
+    the module docstring); the row's values, costs and image are the base seed's."""
     img, info = _relit(state, cfg, max_bands)
     row = cfg.as_dict()
     row.update(info)
-    row.update(n_vertices=state.g.base.n_vertices, K=state.g.K)
+    row.update(n_vertices=state.g.base.n_vertices, K=state.g.K, seed_replicates=int(seed_replicates))
     x = img.mean
     row["negative_pixels"] = int(np.sum(np.any(x < 0, -1)))
     row["nonfinite_pixels"] = int(np.sum(~np.all(np.isfinite(x), -1)))
     row["min_value"] = float(np.nanmin(x)) if np.isfinite(x).any() else float("nan")
-    safe = M.Image(np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage, img.dof)
+    safe = _finite(img)
+    # the same configuration at the other transfer seeds: only the transfer's sampling differs
+    reps = [_finite(_relit(state, cfg.with_(seed=cfg.seed + i), max_bands, timed=False)[0])
+            for i in range(1, int(seed_replicates))]
+    names = list(M.METRICS) if metric_names is None else list(metric_names)
     for mode in modes:
         ref = state.gt_images[mode]
         mask = M.object_mask(safe, ref)
-        res = M.compute(safe, ref, metric_names, mask=mask)
-        for name, mv in res.items():
-            row.update(mv.as_row(f"{mode}_{name}"))
-        fr = M.compute(safe, ref, ["rmse"], whole_frame=True)["rmse"]
+        per_seed = [_measure(im, ref, names, mask=mask) for im in [safe] + reps]
+        for name, mv in per_seed[0].items():
+            if name in names:
+                row.update(mv.as_row(f"{mode}_{name}"))
+                row.update(seed_fields(f"{mode}_{name}", [r[name] for r in per_seed],
+                                       [r["rmse"] for r in per_seed] if name == "psnr" else None))
+        frs = [M.compute(im, ref, ["rmse"], whole_frame=True)["rmse"] for im in [safe] + reps]
+        fr = frs[0]
         row.update({f"{mode}_rmse_frame": fr.corrected, f"{mode}_rmse_frame_se": fr.se,
                     f"{mode}_rmse_frame_raw": fr.value})
+        row.update(seed_fields(f"{mode}_rmse_frame", frs, short=True))
         if whole_frame and metric_names != ["rmse"]:
-            for name, mv in M.compute(safe, ref, metric_names, whole_frame=True).items():
-                row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
-                            for k, v in mv.as_row(f"{mode}_{name}").items()})
+            per_seed = [_measure(im, ref, names, whole_frame=True) for im in [safe] + reps]
+            for name, mv in per_seed[0].items():
+                if name in names:
+                    row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
+                                for k, v in mv.as_row(f"{mode}_{name}").items()})
+                    row.update(seed_fields(f"{mode}_{name}_frame", [r[name] for r in per_seed],
+                                           [r["rmse"] for r in per_seed] if name == "psnr" else None))
         obj = mask
         row[f"{mode}_object_pixels"] = int(obj.sum())
         gv = ref.variance_lum[obj].mean()
@@ -226,6 +279,21 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
         row[f"{mode}_ref_mean"] = float(ref.mean[obj].mean())
     row["frame_pixels"] = int(x.shape[0] * x.shape[1])
     return row, img
+
+
+def _finite(img: M.Image) -> M.Image:
+    """``img`` with its non-finite pixels set to 0 (the metrics need finite images; the row counts them)."""
+    return M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage,
+                   img.dof)
+
+
+def _measure(img, ref, names, **kw) -> dict:
+    """``M.compute`` of ``names``, with the RMSE added where PSNR is asked for without it (the total
+    standard error of PSNR is taken on the MSE)."""
+    out = M.compute(img, ref, names, **kw)
+    if "psnr" in out and "rmse" not in out:
+        out["rmse"] = M.compute(img, ref, ["rmse"], **kw)["rmse"]
+    return out
 
 
 class Study:
@@ -257,11 +325,14 @@ class Study:
         is deleted; an interrupted move leaves either the old folder or the moved one).
     extend : add the configurations of a grown sweep (more subsets, orders, bands, samples,
         alphas, taus, ... or scenes) to the folder's study; its row settings must be equal.
+    seed_replicates : transfer seeds per configuration (``prt.seed + 0 .. N - 1``, same view):
+        each metric's seed SD and total standard error (module docstring); default
+        :data:`DEFAULT_SEED_REPLICATES`; 1 leaves the transfer's sampling out (not estimated).
 
     A study folder holds one study. Rerunning into it with the same settings resumes (rows
     already measured are kept, none is measured twice). Settings that change what a row means
     (:data:`ROW_SETTINGS`: ground-truth spp, resolution, modes, groups, view seed, metrics,
-    whole_frame, overrides, the scenes' hashes, the row format) must equal the folder's, else
+    whole_frame, overrides, the scenes' hashes, the row format, seed replicates) must equal the folder's, else
     a :class:`~furprt.errors.ParameterError` names each differing setting with its old and new
     value (``new=True`` starts afresh instead). A sweep that is a part of the folder's (fewer
     values) resumes and :meth:`run` returns its rows only; a sweep with configurations the
@@ -289,7 +360,7 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False):
+                 extend: bool = False, seed_replicates: int | None = None):
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
@@ -345,6 +416,11 @@ class Study:
         self.frames = int(frames)
         self.whole_frame = whole_frame
         self.view_seed = int(view_seed)
+        n = DEFAULT_SEED_REPLICATES if seed_replicates is None else seed_replicates
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ParameterError(f"seed_replicates = {seed_replicates!r}: expected a whole number of transfer seeds "
+                                 f">= 1 (1 = the transfer's sampling not estimated)")
+        self.seed_replicates = int(n)
         self.metrics = None if metrics is None else _words(metrics)
         if self.metrics is not None:
             for m in self.metrics:
@@ -405,8 +481,10 @@ class Study:
     def context(self, cfg: Config) -> list:
         """What a row's key depends on besides the configuration."""
         base = self.base_scene(cfg.scene)
-        return [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
-                self.resolution, self.view_seed, self.metrics]
+        ctx = [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
+               self.resolution, self.view_seed, self.metrics]
+        # 1 replicate keeps the keys of the rows measured before replicates (they are such rows)
+        return ctx + ([{"seed_replicates": self.seed_replicates}] if self.seed_replicates != 1 else [])
 
     def rows(self) -> list[dict]:
         """The result rows in the folder (each with ``study_folder``)."""
@@ -444,7 +522,7 @@ class Study:
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
-                "format": STUDY_FORMAT, **({"scene_sources": self._scene_sources()} if self._given else {})}
+                "seed_replicates": self.seed_replicates, "format": STUDY_FORMAT, **({"scene_sources": self._scene_sources()} if self._given else {})}
 
     def settings(self) -> dict:
         """The settings that give this study's rows their meaning (:data:`ROW_SETTINGS`).
@@ -452,7 +530,7 @@ class Study:
         Returns
         -------
         dict with ``format``, ``modes``, ``groups``, ``view_seed``, ``metrics``, ``whole_frame``,
-        ``overrides``, and per scene (a dict by scene name) the ground truth's ``gt_spp``, the
+        ``seed_replicates``, ``overrides``, and per scene (a dict by scene name) the ground truth's ``gt_spp``, the
         ``resolution`` ("WxH") and the ``scene_hash`` of the scene with the study's overrides.
 
         Examples
@@ -470,6 +548,7 @@ class Study:
                           "resolution": {n: "{}x{}".format(*b.camera.resolution) for n, b in bases.items()},
                           "modes": list(self.modes), "groups": self.groups, "view_seed": self.view_seed,
                           "metrics": self.metrics, "whole_frame": bool(self.whole_frame),
+                          "seed_replicates": self.seed_replicates,
                           "overrides": {n: self._effective_overrides(n) for n in self.scenes},
                           "scene_hash": {n: b.hash() for n, b in bases.items()}})
 
@@ -522,6 +601,8 @@ class Study:
         doc, old, keys, sweep = self._folder()
         if doc is None:
             return doc, old, keys, sweep, []
+        old = dict(old)
+        old.setdefault("seed_replicates", 1)          # a folder measured before replicates: one seed
         new = self.settings()
         diffs = []
         for k in ROW_SETTINGS:
@@ -628,7 +709,7 @@ class Study:
             key = cfg.key(*self.context(cfg))
             try:
                 row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
-                                           metric_names=self.metrics)
+                                           metric_names=self.metrics, seed_replicates=self.seed_replicates)
                 row["status"] = "ok"
                 layout.save_image(layout.config_image(self.out, key), img)
             except FurprtError as e:
