@@ -14,7 +14,8 @@ A study row (``results.jsonl``, ``results.csv``, ``results.json``, :meth:`Study.
   value, ``R_M_floor_se`` the standard error of that floor; the raw value has no standard
   error, so there is no ``R_M_raw_se``; for RMSE, ``R_rmse_mse`` is the noise-corrected MSE
   and ``R_rmse_mse_se`` its standard error;
-* the transfer's own sampling (:mod:`furprt.reports.study`, ``seed_replicates`` N): ``R_M_seed_sd``
+* the transfer's own sampling (:mod:`furprt.reports.study`, ``seed_replicates`` N), for a metric
+  with a corrected value (the others have no standard error and are measured at one seed): ``R_M_seed_sd``
   is the standard deviation of ``R_M`` over the N transfer seeds (same view), ``R_M_total_se``
   the total standard error of ``R_M``, sqrt(``R_M_se``^2 + ``R_M_seed_sd``^2); the ``_total_``
   columns ``R_M_total_significance``, ``R_M_total_at_floor``, ``R_M_total_upper`` and
@@ -152,10 +153,10 @@ def _metric_columns(m: str, *, frame: bool, when: str) -> list[Column]:
                 col("_floor", f"noise floor of {p}: what it reads when the images differ only by their noise{how}"),
                 col("_display", f"{p} as text: 'value (noise floor x)'", "")]
     cols.append(col("_pixels", "pixels compared", "pixels"))
-    cols.append(col("_seed_sd", f"standard deviation of {p} over the transfer seeds prt.seed + 0..N-1 (N = "
-                                "seed_replicates, same view); NaN for N = 1 (not estimated)"))
     if m in CORRECTED:
-        cols += [col("_total_se", f"total standard error of {p}: sqrt({p}_se^2 + {p}_seed_sd^2), the pixels' noise "
+        cols += [col("_seed_sd", f"standard deviation of {p} over the transfer seeds prt.seed + 0..N-1 (N = "
+                                 "seed_replicates, same view); NaN for N = 1 (not estimated)"),
+                 col("_total_se", f"total standard error of {p}: sqrt({p}_se^2 + {p}_seed_sd^2), the pixels' noise "
                                   f"and the transfer's sampling" + ("" if m == "relmse" else
                                                                     " (NaN at the total noise floor)")
                                   + "; NaN for N = 1"),

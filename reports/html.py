@@ -6,7 +6,10 @@ writes ``index.html`` plus ``report.js`` and ``report.css`` (package data, no CD
 inline SVG made with matplotlib; comparison images are float data drawn on canvases, so the
 exposure slider is a true exposure change of the linear images. Every error figure says what
 it is (object pixels, against which ground truth, both images' noise) and a value that noise
-cannot resolve is shown as "at the noise floor (< X)". Every user-provided string is escaped.
+cannot resolve is shown as "at the noise floor (< X)". Every "± x" is the total standard error
+(both images' pixel noise and the transfer's own sampling over the study's transfer seeds,
+:mod:`furprt.reports.study`), and the noise floor marked is the total one, where the rows have
+them (rows of one seed say "transfer seed not sampled"). Every user-provided string is escaped.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from furprt.imaging import false_colour, luminance, png_bytes, to_srgb8
 from furprt.io import atomic_write_bytes, atomic_write_text
 
 from . import layout
-from .results import ResultsTable, certified_rmse
+from .results import ResultsTable, certified_rmse, display
 
 __all__ = ["write_report"]
 
@@ -65,7 +68,7 @@ _err = certified_rmse
 
 
 def _disp(r, key):
-    d = r.get(f"{key}_display")
+    d = display(r, key)
     if d is not None:
         return E(str(d))
     return _fmt(r.get(key))
@@ -97,14 +100,25 @@ def _slice(rows):
     return out, f"{b} bands, {s} samples, tau {common['tau']}, alpha {common['alpha']:g}, {common['transfer_at']}"
 
 
+def _at_floor(r, key="direct_rmse"):
+    """At the total noise floor (pixels and transfer sampling) where the row has it, else the pixel one."""
+    return bool(r.get(f"{key}_total_at_floor", r.get(f"{key}_at_floor")))
+
+
 def _floor_marks(ax, xs, rows):
     """Hollow markers for values at the noise floor (their upper limit is plotted); one legend entry."""
-    fx = [x for x, r in zip(xs, rows) if r.get("direct_rmse_at_floor")]
-    fy = [_err(r) for r in rows if r.get("direct_rmse_at_floor")]
+    fx = [x for x, r in zip(xs, rows) if _at_floor(r)]
+    fy = [_err(r) for r in rows if _at_floor(r)]
     if fx:
         first = not any(ln.get_label().startswith("at noise floor") for ln in ax.lines)
         ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8,
                 label="at noise floor (upper limit)" if first else "_nolegend_")
+
+
+def _mse_se(r):
+    """The corrected MSE's standard error: the total one (pixels and transfer sampling) where estimated."""
+    t = r.get("direct_rmse_mse_total_se")
+    return t if isinstance(t, float) and t == t else r.get("direct_rmse_mse_se", float("nan"))
 
 
 def _chart_poly(rows):
@@ -119,9 +133,10 @@ def _chart_poly(rows):
         if nc:
             ax.axhline(_err(nc[0]), ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "k")
     if rows:
-        se = [math.sqrt(2 * r["direct_rmse_mse_se"]) for r in rows if r.get("direct_rmse_mse_se")]
+        se = [math.sqrt(2 * _mse_se(r)) for r in rows if _mse_se(r) == _mse_se(r) and _mse_se(r)]
         if se:
-            ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1, label="noise floor of the corrected RMSE")
+            ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1,
+                       label="noise floor of the corrected RMSE (pixels and transfer sampling)")
     ax.set_xlabel("polynomial order")
     ax.set_ylabel("RMSE vs direct GT (object px, noise-corrected)")
     ax.set_title(f"error against polynomial order (dotted: no polynomial)\n{label}", fontsize=9)
@@ -458,7 +473,8 @@ def write_report(folder, out, *, stability=None) -> Path:
     if fig3:
         charts.append(_chart_fig3(fig3))
     cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "transfer_at",
-            "direct_rmse_display", "direct_rmse_se", "direct_rmse_raw", "direct_rmse_raw_floor", "direct_rmse_significance",
+            "direct_rmse_display", "direct_rmse_se", "direct_rmse_seed_sd", "direct_rmse_total_se", "direct_rmse_raw",
+            "direct_rmse_raw_floor", "direct_rmse_total_significance",
             "direct_rmse_frame",
             "direct_relmse_display", "direct_psnr_display", "direct_ssim", "direct_flip", "direct_delta_e_2000",
             "direct_z_pass", "direct_z_pass_mean_z", "direct_prt_to_gt_variance", "full_rmse_display",
@@ -467,7 +483,9 @@ def write_report(folder, out, *, stability=None) -> Path:
     head = "".join(f"<th>{E(c.replace('_display', ''))}</th>" for c in cols)
     trs = []
     for r in rows:
-        tds = "".join(f'<td data-v="{E(str(r.get(c, "")))}">{_fmt(r.get(c, ""))}</td>' for c in cols)
+        # a metric's text is the one with the total standard error where the row has it
+        val = lambda c: display(r, c[:-len("_display")]) if c.endswith("_display") else r.get(c, "")
+        tds = "".join(f'<td data-v="{E(str(val(c)))}">{_fmt(val(c))}</td>' for c in cols)
         trs.append(f"<tr>{tds}</tr>")
 
     def summ(label, r):
@@ -482,7 +500,8 @@ def write_report(folder, out, *, stability=None) -> Path:
     prov["scene_hashes"] = sorted({r["scene"] + ": " + r["scene_hash"] for r in rows})
     prov["ground_truths"] = sorted({f"{r['gt_hash']}: {r['gt_integrator']}, {r['gt_spp']} spp, seed {r['gt_seed']}"
                                     for r in rows})
-    prov["seeds"] = sorted({f"prt {r['seed']}" for r in rows})
+    prov["seeds"] = sorted({f"prt {r['seed']}" + (f" (+ {r['seed_replicates'] - 1} more transfer seeds)"
+                                                   if r.get("seed_replicates", 1) > 1 else "") for r in rows})
     prov["total_wall_s"] = round(sum(r.get("wall_s", 0) for r in rows_all), 2)
     npx = sorted({r.get("direct_object_pixels") for r in rows} - {None})
     page = f"""<!DOCTYPE html>
@@ -494,8 +513,10 @@ Unless said otherwise, an error is the <b>RMSE of linear radiance over the objec
 of {rows[0].get('frame_pixels', '?')} pixels: where either image's coverage is non-zero) against the <b>direct</b>
 (single-scattering) Mitsuba ground truth, <b>noise-corrected</b>: the expected contribution of both images' Monte Carlo
 noise (the ground truth's, and the relit image's own, estimated from {meta.get('groups', '?')} independent view groups) is
-removed, and "± x" is its standard error. A value that cannot be told apart from noise (below twice its standard error)
-is shown as <i>at the noise floor (&lt; upper limit)</i>. The noise floor column is what the raw RMSE reads from the two
+removed, and "± x" is its <b>total</b> standard error: that pixel noise and the transfer's own sampling (the spread of
+the value over {meta.get('seed_replicates', 1)} transfer seeds with the same view, the seed SD column; the value is the
+first seed's; "transfer seed not sampled" where a row was measured at one seed). A value that cannot be told apart from
+this noise (below twice its total standard error) is shown as <i>at the noise floor (&lt; upper limit)</i>. The noise floor column is what the raw RMSE reads from the two
 images' noise alone. The <b>full</b> ground truth is multiple scattering of the same shell model (whose material is lit
 from the upper hemisphere of the base normal), not a different physical model.</p>
 <h2>Summary</h2>

@@ -14,20 +14,116 @@ import csv
 import fcntl
 import io
 import json
+import math
 import os
 from pathlib import Path
 
 from furprt.io import atomic_write_json, atomic_write_text
 
-__all__ = ["ResultsTable", "certified_rmse"]
+__all__ = ["ResultsTable", "certified", "certified_rmse", "display", "total_se", "compare_rows"]
+
+
+def _has_total(row: dict, column: str) -> bool:
+    return f"{column}_total_at_floor" in row
+
+
+def certified(row: dict, column: str):
+    """The value of metric column ``column`` (e.g. ``direct_rmse``) a bound can be held to: the
+    row's value, or at the noise floor its limit (upper for a lower-is-better metric, lower for
+    PSNR). The noise floor is the total one (the pixels' noise and the transfer's sampling,
+    ``{column}_total_at_floor``) where the row has it, else the pixel one (rows measured before
+    seed replicates); a metric without a noise-corrected value is its value.
+
+    Parameters
+    ----------
+    row : a result row.
+    column : a metric's value column, ``REF_METRIC`` (or ``REF_METRIC_frame``).
+
+    Returns
+    -------
+    float (None where the row lacks the column).
+
+    Examples
+    --------
+    >>> certified({"direct_rmse": 0.01, "direct_rmse_at_floor": False, "direct_rmse_total_at_floor": True,
+    ...            "direct_rmse_total_upper": 0.03}, "direct_rmse")
+    0.03
+    >>> certified({"direct_rmse": 0.01, "direct_rmse_at_floor": False}, "direct_rmse")
+    0.01
+    """
+    if _has_total(row, column):
+        return row.get(f"{column}_total_upper") if _truth(row.get(f"{column}_total_at_floor")) else row.get(column)
+    if _truth(row.get(f"{column}_at_floor")):
+        return row.get(f"{column}_upper")
+    return row.get(column)
 
 
 def certified_rmse(row: dict, mode: str = "direct"):
-    """The RMSE a row can be held to: its noise-corrected value ``{mode}_rmse``, or at the noise
-    floor its upper limit ``{mode}_rmse_upper``."""
-    if row.get(f"{mode}_rmse_at_floor"):
-        return row.get(f"{mode}_rmse_upper")
-    return row.get(f"{mode}_rmse")
+    """The RMSE a row can be held to: :func:`certified` of ``{mode}_rmse`` (its noise-corrected
+    value, or at the total noise floor its upper limit)."""
+    return certified(row, f"{mode}_rmse")
+
+
+def display(row: dict, column: str):
+    """``column``'s value as text with the uncertainty every table shows: ``{column}_total_display``
+    (value ± total SE) where the row has it, else ``{column}_display``, else None."""
+    return row.get(f"{column}_total_display", row.get(f"{column}_display"))
+
+
+def total_se(row: dict, column: str) -> float:
+    """The standard error a claim about ``column`` is judged with: ``{column}_total_se`` (pixels and
+    transfer sampling) where it is estimated, else ``{column}_se`` (NaN where there is none)."""
+    t = _num(row.get(f"{column}_total_se"))
+    return t if math.isfinite(t) else _num(row.get(f"{column}_se"))
+
+
+def compare_rows(a: dict, b: dict, column: str = "direct_rmse", *, sigmas: float = 2.0) -> dict:
+    """Whether two rows' values of ``column`` differ, and by how much at most ("within X %").
+
+    The difference's standard error is sqrt(SE_a^2 + SE_b^2) of the total standard errors
+    (:func:`total_se`): it treats the two rows' noise as independent, which overstates it when
+    they share the ground truth and the view (their noise then partly cancels), so a
+    difference is called one conservatively, and so is a "within" bound.
+
+    Parameters
+    ----------
+    a, b : result rows; ``b`` is the reference of the relative difference.
+    column : the metric's value column.
+    sigmas : how many standard errors a difference must exceed to be one.
+
+    Returns
+    -------
+    dict: ``difference`` (a - b), ``se`` (its standard error), ``relative`` ((a - b) / b),
+    ``within`` (the bound of |a - b| / b: (|a - b| + sigmas SE) / |b|), ``differ`` (bool:
+    |a - b| > sigmas SE), ``total`` (whether both SEs hold the transfer's sampling).
+
+    Examples
+    --------
+    >>> r = lambda v, se, sd: {"direct_rmse": v, "direct_rmse_se": se, "direct_rmse_total_se": (se**2 + sd**2) ** 0.5}
+    >>> compare_rows(r(0.0103, 1e-4, 0.0), r(0.0100, 1e-4, 0.0))["differ"]
+    True
+    >>> compare_rows(r(0.0103, 1e-4, 2e-4), r(0.0100, 1e-4, 2e-4))["differ"]
+    False
+    """
+    va, vb = _num(a.get(column)), _num(b.get(column))
+    se = math.hypot(total_se(a, column), total_se(b, column))
+    d = va - vb
+    return {"difference": d, "se": se, "relative": d / vb if vb else float("nan"),
+            "within": (abs(d) + sigmas * se) / abs(vb) if vb else float("nan"),
+            "differ": bool(abs(d) > sigmas * se), "total": all(math.isfinite(_num(r.get(f"{column}_total_se")))
+                                                               for r in (a, b))}
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _truth(v) -> bool:
+    """A bool column's value, also as results.csv holds it ("True", "False")."""
+    return v in (True, "True", "true", 1, "1")
 
 
 class ResultsTable:

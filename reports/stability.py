@@ -15,6 +15,11 @@ Failure modes: ``error`` (noise-corrected RMSE over the object's pixels against 
 ground truth above ``ERROR_BOUND`` times the reference's mean radiance over the same pixels;
 at the noise floor its upper limit is compared), ``nan_inf``, ``negative`` (a pixel with negative radiance),
 ``ill_conditioned`` (fit condition number above ``COND_BOUND``).
+
+The cases are measured at one transfer seed (``seed_replicates=1``): their failures are gross
+(NaN, negative radiance, an error of a fifth of the radiance, ill-conditioning), which the
+transfer's sampling does not decide, and replicates would triple the cases' cost; their rows
+say "transfer seed not sampled".
 """
 from __future__ import annotations
 
@@ -108,7 +113,7 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, overrid
         param = spec.pop("param")
         ov = dict(overrides or {}); ov.update(spec.pop("overrides", {}))
         st = Study([scene_name], out=out / name, gt_spp=gt_spp, resolution=resolution, modes=("direct",),
-                   overrides=ov, progress=progress, frames=1, extend=extend, **spec)
+                   overrides=ov, progress=progress, frames=1, extend=extend, seed_replicates=1, **spec)
         rows = st.run()
         for r in rows:
             r["failures"] = failure_flags(r)

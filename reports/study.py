@@ -23,8 +23,12 @@ truth's and the relit image's view groups. They do not hold the transfer's own s
 directions are drawn with the fixed ``prt.seed``, so their error is in every view group alike.
 Each configuration's relit image is therefore computed at N transfer seeds, ``prt.seed + 0 ..
 N - 1``, with the same view (same view seed, same view groups, same ground truth), so that only
-the transfer's sampling varies between them; every metric is computed for each of the N images
-over the same pixels. The row's value columns stay those of the **base seed** ``prt.seed`` (the
+the transfer's sampling varies between them; every metric with a standard error (rmse, relmse,
+psnr: :data:`~furprt.reports.metrics.CORRECTED`) is computed for each of the N images over the
+same pixels. The metrics without one (ssim, flip, delta_e_2000, z_pass) have no ± to widen and
+are measured at the base seed only: at the tests' 16x16 sizes FLIP's three evaluations per
+image made 3 seeds cost 4.5x the CPU time of one; without them, 1.1-1.3x (measured: 8
+configurations of the sphere at 16x16, on a loaded 2-core machine). The row's value columns stay those of the **base seed** ``prt.seed`` (the
 image saved, the one ``furprt render`` draws, and rows of older folders): a row reports one
 draw of the transfer, so its uncertainty from the transfer is the spread of one draw, the seed
 standard deviation ``R_M_seed_sd`` over the N seeds (ddof 1), not that divided by sqrt(N) (which
@@ -232,7 +236,8 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
     """Measure one configuration: (row fields, relit Image of the base seed).
 
     ``seed_replicates`` N > 1 also relights at the transfer seeds ``cfg.seed + 1 .. N - 1`` (same
-    view) and adds each metric's seed SD and total standard error (:func:`furprt.reports.columns.seed_fields`,
+    view) and adds the seed SD and total standard error of each metric with a standard error
+    (rmse, relmse, psnr) (:func:`furprt.reports.columns.seed_fields`,
     the module docstring); the row's values, costs and image are the base seed's."""
     img, info = _relit(state, cfg, max_bands)
     row = cfg.as_dict()
@@ -247,13 +252,16 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
     reps = [_finite(_relit(state, cfg.with_(seed=cfg.seed + i), max_bands, timed=False)[0])
             for i in range(1, int(seed_replicates))]
     names = list(M.METRICS) if metric_names is None else list(metric_names)
+    # the metrics with a standard error are measured at every seed (the others have no ± to widen)
+    sq = [n for n in names if n in M.CORRECTED]
     for mode in modes:
         ref = state.gt_images[mode]
         mask = M.object_mask(safe, ref)
-        per_seed = [_measure(im, ref, names, mask=mask) for im in [safe] + reps]
+        per_seed = [_measure(safe, ref, names, mask=mask)] + [_measure(im, ref, sq, mask=mask) for im in reps]
         for name, mv in per_seed[0].items():
             if name in names:
                 row.update(mv.as_row(f"{mode}_{name}"))
+            if name in sq:
                 row.update(seed_fields(f"{mode}_{name}", [r[name] for r in per_seed],
                                        [r["rmse"] for r in per_seed] if name == "psnr" else None))
         frs = [M.compute(im, ref, ["rmse"], whole_frame=True)["rmse"] for im in [safe] + reps]
@@ -262,11 +270,13 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
                     f"{mode}_rmse_frame_raw": fr.value})
         row.update(seed_fields(f"{mode}_rmse_frame", frs, short=True))
         if whole_frame and metric_names != ["rmse"]:
-            per_seed = [_measure(im, ref, names, whole_frame=True) for im in [safe] + reps]
+            per_seed = [_measure(safe, ref, names, whole_frame=True)] + [_measure(im, ref, sq, whole_frame=True)
+                                                                         for im in reps]
             for name, mv in per_seed[0].items():
                 if name in names:
                     row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
                                 for k, v in mv.as_row(f"{mode}_{name}").items()})
+                if name in sq:
                     row.update(seed_fields(f"{mode}_{name}_frame", [r[name] for r in per_seed],
                                            [r["rmse"] for r in per_seed] if name == "psnr" else None))
         obj = mask

@@ -143,11 +143,15 @@ def paper_block(paper: Path):
     scenes = [s for s in ("plane-121", "bunny-1000") if _rows(paper / s)]
     if not scenes:
         return None
+    nseeds = sorted({int(float(r.get("seed_replicates") or 1)) for s_ in scenes for r in _rows(paper / s_)})
+    seeds = (f"over {', '.join(map(str, nseeds))} transfer seeds with the same view" if nseeds != [1] else
+             "not estimated: one transfer seed")
     out = ["Noise-corrected RMSE of linear radiance over the object's pixels against the `direct` ground "
-           "truth (single scattering, the method's own model), its standard error, and the noise floor "
-           "(the RMSE that both images' noise alone would read); \"at floor\" = within 2 standard errors "
-           "of zero (then the upper bound is shown). Last column: the same configuration against the "
-           "`full` ground truth (all bounces).", "",
+           "truth (single scattering, the method's own model) ± its total standard error (both images' "
+           f"pixel noise and the transfer's own sampling, {seeds}; the value is the first seed's), and the "
+           "noise floor (the RMSE that both images' noise alone would read); \"at floor\" = within 2 total "
+           "standard errors of zero (then the upper bound is shown). Last column: the same configuration "
+           "against the `full` ground truth (all bounces).", "",
            "| scene, tau | subset | order 0 | order 1 | order 2 | order 3 | order 6 | no polynomial | "
            "order 3 vs `full` | noise floor | pixels | GT spp |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -163,7 +167,7 @@ def paper_block(paper: Path):
                     r = sel.get(o)
                     if r is None:
                         return "refused" if o == 6 and sub != "all" else "-"
-                    return r[f"{mode}_rmse_display"]
+                    return r.get(f"{mode}_rmse_total_display") or r[f"{mode}_rmse_display"]
                 any_r = next(iter(sel.values()))
                 out.append(f"| {s}, {tau} | {sub} | {cell(0)} | {cell(1)} | {cell(2)} | {cell(3)} | {cell(6)} | "
                            f"{cell(-1)} | {cell(3, 'full')} | {_f(any_r['direct_rmse_raw_floor'])} | "
@@ -178,6 +182,7 @@ def paper_block(paper: Path):
             out.append(f"* {s} ({r0['resolution']}): paper configuration {int(float(r0['bytes'])) // 1024} KB, "
                        f"precompute {_f(r0['precompute_s'])} s; all layers without compression "
                        f"{int(float(ra['bytes'])) // 1024} KB, {_f(ra['precompute_s'])} s (planar tau).")
+            out.append("  " + claim_line(r0, ra))
     for s in scenes:
         b = paper / s / "budget.json"
         if b.is_file():
@@ -201,6 +206,20 @@ def paper_block(paper: Path):
                    f"{m.get('cores', '?')} cores; "
                    f"results in `out/paper/<scene>/results.csv`, reports in `out/paper/<scene>/report/`._")
     return "\n".join(out)
+
+
+def claim_line(r0, ra, column="direct_rmse"):
+    """The paper's claim (subset + cubic as accurate as all layers) as the numbers support it:
+    the relative difference of ``column`` with its 2-SE bound, judged against the total standard
+    errors (:func:`furprt.reports.results.compare_rows`)."""
+    from furprt.reports.results import compare_rows
+    c = compare_rows(r0, ra, column)
+    if not math.isfinite(c["relative"]):
+        return f"Paper configuration against all layers ({column}): not comparable."
+    se = "total standard errors" if c["total"] else "pixel standard errors (transfer sampling not estimated)"
+    verdict = ("they differ" if c["differ"] else "not told apart") + f" at 2 {se}"
+    return (f"Paper configuration against all layers ({column}): {100 * c['relative']:+.2f} % "
+            f"± {100 * c['se'] / abs(float(ra[column])):.2f} %, so within {100 * c['within']:.2f} %; {verdict}.")
 
 
 def budget_block(scene, b):

@@ -22,7 +22,8 @@ def _study_from_args(args, scenes, **extra):
               windows=getattr(args, "window", None), pixel_samples=getattr(args, "pixel_samples", None),
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
               progress=not args.quiet, groups=args.groups, metrics=args.metrics,
-              new=getattr(args, "new", False), extend=getattr(args, "extend", False))
+              new=getattr(args, "new", False), extend=getattr(args, "extend", False),
+              seed_replicates=getattr(args, "seed_replicates", None))
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -105,11 +106,10 @@ def _col(m):
 def _certain(r, kind, m):
     """The value of metric ``m`` in row ``r`` that a bound of ``kind`` can be certified against:
     the row's ``m`` (the corrected value where there is one), or at the noise floor its upper (max)
-    or lower (min) limit."""
-    c = _col(m)
-    if r.get(f"{c}_at_floor"):
-        return r[f"{c}_upper"]
-    return r[c]
+    or lower (min) limit; the noise floor is the total one (pixels and the transfer's sampling over
+    the study's seeds, :func:`furprt.reports.results.certified`)."""
+    from ..reports.results import certified
+    return certified(r, _col(m))
 
 
 def cmd_tune(args):
@@ -157,14 +157,21 @@ def cmd_tune(args):
         c = _col(m)
         name = c.split("_", 1)[1]
         if name in ("rmse", "relmse") and kind == "max":
-            # the smallest value the ground truth's noise lets any row certify (2 standard errors)
-            lim = min((math.sqrt(2 * r[f"{c}_mse_se"]) if name == "rmse" else 2 * r[f"{c}_se"]) for r in rows)
+            # the smallest value the noise lets any row certify (2 total standard errors: pixels and transfer)
+            def se_sq(r):
+                t = r.get(f"{c}_mse_total_se" if name == "rmse" else f"{c}_total_se", float("nan"))
+                return t if t == t else r[f"{c}_mse_se" if name == "rmse" else f"{c}_se"]
+            lim = min((math.sqrt(2 * se_sq(r)) if name == "rmse" else 2 * se_sq(r)) for r in rows)
             if v < lim:
                 spp = rows[0]["gt_spp"]
                 need = int(math.ceil(spp * (lim / v) ** (2 if name == "rmse" else 1))) if v > 0 else None
-                warnings.append(f"{c} <= {v:g} is below what the ground truth's noise resolves at {spp} spp "
+                warnings.append(f"{c} <= {v:g} is below what the noise resolves at {spp} spp "
                                 f"(noise floor of the corrected value: {lim:.3g}); about {need} spp would make it "
-                                f"reachable (--gt-spp {need})")
+                                f"reachable (--gt-spp {need}) where the pixels' noise dominates (the seed SD "
+                                f"columns say how much is the transfer's sampling; more --samples lower that)")
+    if rows[0].get("seed_replicates", 1) < 2:
+        warnings.append("the transfer's own sampling was not estimated (--seed-replicates 1): each bound is "
+                        "certified against the pixels' noise alone")
 
     def meets(r):
         for kind, m, v in bounds:
@@ -188,7 +195,7 @@ def cmd_tune(args):
     ev = {}
     for _, m, _ in bounds:
         c = _col(m)
-        ev[c] = r.get(f"{c}_display", r[c])
+        ev[c] = r.get(f"{c}_total_display", r.get(f"{c}_display", r[c]))
         floor = f"{c}_raw_floor" if f"{c}_raw_floor" in r else f"{c}_floor"      # the noise floor's own column
         ev[floor] = r.get(floor)
     s = {"found": True, "bounds": bdesc, "cost": args.cost, "searched": len(rows), "meeting": len(good),
@@ -196,7 +203,7 @@ def cmd_tune(args):
          "warnings": warnings}
     emit(args, s, "\n".join([f"cheapest by {args.cost} of {len(good)}/{len(rows)} configurations meeting {bdesc}:",
                              "  " + ", ".join(f"{k}={r[k]}" for k in keys),
-                             "  measured (object pixels, noise-corrected): " + ", ".join(f"{k}={v}" for k, v in ev.items()
+                             "  measured (object pixels, noise-corrected, ± total SE): " + ", ".join(f"{k}={v}" for k, v in ev.items()
                                                                                          if v is not None)] +
                             [f"warning: {w}" for w in warnings]))
 
@@ -268,6 +275,9 @@ def _sweep_args(a, *, defaults: dict):
     resolution_arg(a)
     a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
     a.add_argument("--metrics", help="metrics to compute, e.g. rmse,flip (default: all)")
+    a.add_argument("--seed-replicates", type=int, metavar="N",
+                   help="transfer seeds per configuration (prt.seed + 0..N-1, same view): every ± and noise-floor "
+                        "claim then holds the transfer's own sampling (default: 3; 1 = not estimated)")
 
 
 def add_commands(sub):
