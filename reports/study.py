@@ -592,7 +592,8 @@ class Study:
         doc = doc or {}
         if "settings" in doc:
             return doc, doc["settings"], set(doc.get("configurations", [])), doc.get("sweep", {})
-        old = {k: doc[k] for k in ("modes", "groups", "view_seed", "metrics", "whole_frame", "overrides") if k in doc}
+        old = {k: doc[k] for k in ("modes", "groups", "view_seed", "metrics", "whole_frame", "overrides",
+                                   "seed_replicates") if k in doc}
         if "format" in doc:
             old["format"] = doc["format"]
         for k, col in (("gt_spp", "gt_spp"), ("resolution", "resolution")):
