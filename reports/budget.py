@@ -26,11 +26,39 @@ attributed by Shapley values, phi_i = sum over A not containing i of
 |A|! (n - |A| - 1)! / n! (v(A + i) - v(A)), which add up to it exactly. Beside each: the
 one-at-a-time difference v(all) - v(all - i) and the interaction (their difference). v(none),
 the error with every approximation off, is the residual (a reduced approximation's remainder
-and the convergence error, which should be at the noise floor). Standard errors come from a
-bootstrap over pixels. The relit image's variance is estimated from 2 view groups of 1 jittered
-sample per pixel (its mean over pixels, all the correction needs, is unbiased with any number of
-groups and samples). The missing interreflection (``full`` against ``direct`` ground truth)
-is a separate line: it is not an approximation of the method but of the comparison.
+and the convergence error, which should be at the noise floor).
+
+Standard errors come from R replicates: every one of the 2^n sets is measured again at R
+independent seeds (transfer directions ``cfg.seed + r``, view jitter ``seed + r``), and each
+quantity's standard error is the SD of its R values / sqrt(R). That counts the method's noise as
+it is, correlated over the pixels that share a cell's transfer (a bootstrap over pixels, which
+takes pixels as independent, does not). The ground truth is one image shared by every set and
+replicate, so its noise eps is invisible to the replicates; it is added from its variance. In
+v(A) it enters as -2 (x_A - mu) eps + (eps^2 - var_r): the second term is the same for every
+set and cancels in every share, dividend and difference (whose coefficients sum to 0), and
+stays in the total and the residual; the first does not cancel (x_A differs between sets), and
+its variance 4 sum D^2 var_r / n^2 (D = the quantity's combination of the sets' mean images, n
+pixel values) is added in quadrature. The relit image's variance comes from ``groups`` view
+groups of ``pixel_samples`` sub-pixel samples; ``method_to_gt_variance`` says how it compares
+with the ground truth's (below 1 keeps the noise correction from dominating).
+
+Power: the total is to be ``target_sigmas`` (5) standard errors above zero; ``power`` says
+whether it is, and where not (``warnings``) what would reach it: the replicates needed (the
+method's part of the SE falls as 1/sqrt(R)) with the time they take at the measured time per
+replicate, or a ground truth of more spp where its noise alone is too large.
+``noise_floor_mse`` is 2 SE of the total, the smallest error this budget can tell from zero.
+
+SH truncation can only be reduced: "off" is more bands. Those are raised by 2 (up to
+:data:`furprt.model.sh.MAX_BANDS`) until the share's sign is the same in every replicate and at
+least 2 SE from zero (``sh_ladder`` lists each step); otherwise it is marked ``not resolved``.
+
+``compare``: the difference between the configuration's error and another configuration's that
+is the same with some approximations off (the demo's subset 1,16 at order 1 against all layers
+without a polynomial), paired (same seeds), split into Harsanyi dividends (the part of the error
+that appears only when every approximation of a set is on: pure interactions; a negative one is
+errors that cancel), and into each switched-off approximation's effect alone plus their joint
+interaction. The missing interreflection (``full`` against ``direct`` ground truth) is a
+separate line: it is not an approximation of the method but of the comparison.
 """
 from __future__ import annotations
 
@@ -42,11 +70,10 @@ import numpy as np
 
 from . import metrics as M
 
-__all__ = ["APPROXIMATIONS", "error_budget", "shapley"]
+__all__ = ["APPROXIMATIONS", "error_budget", "shapley", "shapley_coefficients", "dividend_coefficients"]
 
 APPROXIMATIONS = ("SH truncation", "transfer sampling", "layer subset", "polynomial order", "planar tau",
                   "vertex interpolation")
-_BOOT = 200
 
 
 def shapley(v: dict, names: list[str]) -> dict:
@@ -100,80 +127,218 @@ def _pixel_errors(img: M.Image, ref: M.Image, mask) -> np.ndarray:
     return d2[mask].mean(-1)
 
 
+def shapley_coefficients(names: list[str]) -> dict:
+    """{i: {frozenset A: c}}: the Shapley value of i as the linear combination sum_A c(A) v(A)."""
+    n = len(names)
+    out = {}
+    for i in names:
+        others = [x for x in names if x != i]
+        c = {}
+        for k in range(n):
+            w = math.factorial(k) * math.factorial(n - k - 1) / math.factorial(n)
+            for A in itertools.combinations(others, k):
+                A = frozenset(A)
+                c[A | {i}] = c.get(A | {i}, 0.0) + w
+                c[A] = c.get(A, 0.0) - w
+        out[i] = c
+    return out
+
+
+def dividend_coefficients(T) -> dict:
+    """{frozenset S: (-1)^(|T| - |S|)} over S of T: the Harsanyi dividend d(T), the part of v that appears
+    only when every approximation of T is on (d of one approximation is its own effect from all-off; of
+    two, their pure interaction; ...). v(A) = sum of d(T) over T of A."""
+    T = list(T)
+    return {frozenset(S): (-1.0) ** (len(T) - k) for k in range(len(T) + 1) for S in itertools.combinations(T, k)}
+
+
+class _Replicates:
+    """The measured sets of every replicate, and the statistics of linear combinations of their values.
+
+    ``vals[r][A]``: v(A) of replicate r; ``xeff[r][A]``: the masked (npx, 3) image whose error v(A) is
+    (for a set with transfer sampling off, the 1/S extrapolation 2 x_S - x_S/2, which is what multiplies the
+    ground truth's noise). The ground truth (``ref``, ``ref_var``) is shared by every replicate."""
+
+    def __init__(self, ref, ref_var):
+        self.ref, self.ref_var = ref, ref_var
+        self.vals, self.xeff = [], []
+
+    def stats(self, c: dict) -> dict:
+        """Mean over replicates of sum_A c(A) v(A), with its standard error: replicate SD / sqrt(R) (the
+        method's noise: transfer directions and view jitter, correlated over pixels as they are) and the
+        shared ground truth's noise, which replicates cannot see, added from its variance (module docstring)."""
+        q = np.array([sum(w * v[A] for A, w in c.items()) for v in self.vals])
+        R = len(q)
+        se_rep = float(np.std(q, ddof=1) / math.sqrt(R)) if R > 1 else float("nan")
+        D = sum(w * (np.mean([x[A] for x in self.xeff], 0) - self.ref) for A, w in c.items())
+        n = self.ref.size
+        csum = sum(c.values())
+        var_gt = 4.0 * float(np.sum(D * D * self.ref_var)) / n ** 2
+        var_gt += csum * csum * 2.0 * float(np.sum(self.ref_var ** 2)) / n ** 2
+        se_gt = math.sqrt(max(var_gt, 0.0))
+        return {"value": float(np.mean(q)), "se": math.sqrt(se_rep ** 2 + se_gt ** 2) if R > 1 else se_gt,
+                "se_method": se_rep, "se_gt": se_gt, "replicates": [float(x) for x in q]}
+
+
+def _measure(state, cfg, A, off_bands, pixel_samples, ref, mask_box, cache):
+    """(per-pixel errors, effective masked image, sampling note) of the set ``A`` of ``cfg``'s approximations."""
+    from .study import _relit
+
+    def one(c):
+        k = (c.key(), off_bands)
+        if k not in cache:
+            img, _ = _relit(state, c, max(off_bands, c.sh_bands))
+            if not np.all(np.isfinite(img.mean)):
+                from furprt.errors import ParameterError
+                raise ParameterError(f"error budget: configuration {c.as_dict()} gave "
+                                     f"{int(np.sum(~np.isfinite(img.mean)))} non-finite pixel values")
+            if mask_box[0] is None:
+                mask_box[0] = M.object_mask(img, ref)
+                mask_box[1] = img
+            m = mask_box[0]
+            cache[k] = (_pixel_errors(img, ref, m), img.mean[m], float(np.mean(img.variance[m])))
+        return cache[k]
+
+    S = cfg.samples
+    full = _config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=S)
+    if "transfer sampling" in A:
+        e, x, vx = one(full)
+        return e, x, vx, f"{S} samples"
+    # E[v(S)] = B + c / S: B = 2 v(S) - v(S/2)
+    e_h, x_h, _ = one(_config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=max(1, S // 2)))
+    e_f, x_f, vx = one(full)
+    return 2 * e_f - e_h, 2 * x_f - x_h, vx, f"extrapolated in 1/S from {max(1, S // 2)} and {S} samples"
+
+
+def _find_set(cfg, other, names, off_bands, pixel_samples):
+    """The set B of ``cfg``'s approximations that, switched on (the others off), is the configuration ``other``."""
+    from furprt.errors import ParameterError
+    fields = ("scene", "alpha", "sh_bands", "samples", "subset", "poly_order", "tau", "transfer_at", "window")
+    want = {k: getattr(other, k) for k in fields}
+    rest = [x for x in names if x not in ("SH truncation", "transfer sampling")]
+    for k in range(len(rest) + 1):
+        for B in itertools.combinations(rest, k):
+            B = frozenset(B) | {"SH truncation", "transfer sampling"}
+            c = _config_for(cfg, B, off_bands, pixel_samples=pixel_samples, samples=cfg.samples)
+            if {f: getattr(c, f) for f in fields} == want:
+                return B
+    raise ParameterError(
+        f"error budget comparison: {other.as_dict()} is not {cfg.as_dict()} with some of its approximations "
+        f"switched off", hint="compare configurations of the same scene, alpha, SH bands, samples and window that "
+                              "differ in layer subset, polynomial order, tau (planar -> traced) or transfer_at "
+                              "(vertices -> points) only")
+
+
 def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_bands: int | None = None,
-                 groups: int = 2, pixel_samples: int = 1, seed: int = 0) -> dict:
-    """The Shapley error budget of ``cfg`` (see the module docstring); a JSON-able dict."""
+                 groups: int = 4, pixel_samples: int | None = None, replicates: int = 4, seed: int = 0,
+                 target_sigmas: float = 5.0, sh_ladder: bool = True, sh_max_bands: int | None = None,
+                 compare=None) -> dict:
+    """The Shapley error budget of ``cfg`` (see the module docstring); a JSON-able dict.
+
+    Parameters
+    ----------
+    study : the :class:`~furprt.reports.study.Study` (its scene, overrides, ground-truth spp).
+    cfg : the :class:`~furprt.reports.config.Config` whose error is split.
+    resolution : (W, H) of the budget's images (default: at most 24x24).
+    max_bands : SH bands of "SH truncation off" (default: the sweep's largest, at least ``sh_bands + 2``).
+    groups, pixel_samples : view groups and sub-pixel samples of the relit images (default
+        ``pixel_samples``: the configuration's); the method's variance should stay below the ground
+        truth's (``method_to_gt_variance`` < 1; ``warnings`` says so otherwise).
+    replicates : independent repetitions R (transfer seed ``cfg.seed + r``, view seed ``seed + r``):
+        standard errors are the replicates' SD / sqrt(R), with the shared ground truth's noise added.
+    target_sigmas : the total must be this many standard errors above zero (``power``), else a
+        warning says what would reach it.
+    sh_ladder : raise the bands of "SH truncation off" (by 2, up to ``sh_max_bands``, default
+        :data:`furprt.model.sh.MAX_BANDS`) until the SH share's sign is stable over the replicates
+        (all of one sign, at least 2 SE from zero); else the share is marked ``not resolved``.
+    compare : a Config that is ``cfg`` with some approximations switched off (e.g. all layers without
+        polynomial): ``comparison`` then splits the difference of the two errors into the dividends
+        (pure interactions) that make it.
+
+    Returns
+    -------
+    dict: ``approximations`` (per approximation: ``shapley`` ± ``shapley_se``, ``one_at_a_time``,
+    ``interaction``, ``sign_stable``), ``total_mse`` ± ``total_mse_se``, ``residual_mse``, ``power``,
+    ``noise_floor_mse``, ``warnings``, ``sh_ladder``, ``comparison``, ``combinations`` ...
+    """
+    from furprt.errors import ParameterError
     from furprt.model.sh import MAX_BANDS
-    from .study import Study, SceneState, evaluate_config
+    from .study import Study, SceneState
     t0 = time.perf_counter()
+    if cfg.samples < 2:
+        raise ParameterError(f"error budget of {cfg.samples} sample: the 1/S extrapolation needs at least 2")
+    if int(replicates) < 2:
+        raise ParameterError(f"error budget replicates = {replicates}: expected at least 2 (standard errors come "
+                             f"from the spread over replicates)")
+    R = int(replicates)
     base = study.base_scene(cfg.scene)
     W, H = base.camera.resolution
-    res = list(resolution) if resolution else [min(W, 48), min(H, 48)]
-    bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
-                modes=("direct", "full"), overrides=study.overrides, progress=False, frames=1)
-    state = SceneState(bst, cfg)
-    if cfg.samples < 2:
-        from furprt.errors import ParameterError
-        raise ParameterError(f"error budget of {cfg.samples} sample: the 1/S extrapolation needs at least 2")
+    res = list(resolution) if resolution else [min(W, 24), min(H, 24)]
+    ps = int(pixel_samples or cfg.pixel_samples)
     sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
+    top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
     off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
     names = _applicable(cfg)
-    ref = state.gt_images["direct"]
-    values, errs, cache = {}, {}, {}
+    full, none = frozenset(names), frozenset()
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
+    states, cfgs = [], []
+    for r in range(R):
+        bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
+                    modes=("direct", "full"), overrides=study.overrides, progress=False, frames=1,
+                    view_seed=seed + r)
+        cfgs.append(cfg.with_(seed=cfg.seed + r))
+        states.append(SceneState(bst, cfgs[-1]))
+    ref = states[0].gt_images["direct"]
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=len(combos), desc="error budget", unit="cfg", leave=False)
-    mask = None
+        bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False)
+    mask_box = [None, None]
+    caches = [{} for _ in range(R)]
+    errs = [dict() for _ in range(R)]
+    xeff = [dict() for _ in range(R)]
+    how, vxs = {}, []
 
-    def measure(c):
-        nonlocal mask
-        k = c.key()
-        if k not in cache:
-            row, img = evaluate_config(state, c, max(off_bands, c.sh_bands), ("direct",), metric_names=["rmse"])
-            if mask is None:
-                mask = M.object_mask(img, ref)
-            cache[k] = (_pixel_errors(img, ref, mask), row)
-        return cache[k]
+    def run_sets(sets, bands):
+        for r in range(R):
+            for A in sets:
+                e, x, vx, h = _measure(states[r], cfgs[r], A, bands, ps, ref, mask_box, caches[r])
+                errs[r][A], xeff[r][A], how[A] = e, x, h
+                if A == full:
+                    vxs.append(vx)
+                if bar:
+                    bar.update(1)
+        mask = mask_box[0]
+        reps = _Replicates(ref.mean[mask], ref.variance[mask])
+        reps.vals = [{A: float(np.mean(e)) for A, e in er.items()} for er in errs]
+        reps.xeff = xeff
+        return reps
 
-    detail = []
-    for A in combos:
-        S = cfg.samples
-        if "transfer sampling" in A:
-            e, row = measure(_config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=S))
-            how = f"{S} samples"
-        else:
-            # E[v(S)] = B + c / S: B = 2 v(S) - v(S/2)
-            e_half, _ = measure(_config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=max(1, S // 2)))
-            e_full, row = measure(_config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=S))
-            e = 2 * e_full - e_half
-            how = f"extrapolated in 1/S from {max(1, S // 2)} and {S} samples"
-        errs[A] = e
-        values[A] = float(np.mean(e))
-        detail.append({"on": sorted(A), "mse": values[A], "rmse": math.sqrt(max(values[A], 0.0)), "sampling": how,
-                       "config": _config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=S).as_dict()})
+    ladder = []
+    coeffs = shapley_coefficients(names)
+    # time per replicate: the first pass over every set
+    t_sets = time.perf_counter()
+    reps = run_sets(combos, off_bands)
+    t_rep = (time.perf_counter() - t_sets) / R
+    while True:
+        s = reps.stats(coeffs["SH truncation"])
+        stable = bool(all(x > 0 for x in s["replicates"]) or all(x < 0 for x in s["replicates"])) and \
+            abs(s["value"]) >= M.DETECT_SIGMAS * s["se"]
+        ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable})
+        if stable or not sh_ladder or off_bands >= top_bands:
+            break
+        off_bands = min(top_bands, off_bands + 2)
+        for st in states:
+            st.transfers.clear()              # vertex transfers are computed at the largest order in use
         if bar:
-            bar.update(1)
+            bar.total += R * sum("SH truncation" not in A for A in combos)
+        reps = run_sets([A for A in combos if "SH truncation" not in A], off_bands)
     if bar:
         bar.close()
-    full = frozenset(names)
-    none = frozenset()
+    mask = mask_box[0]
+    npx = int(mask.sum())
+    values = {A: float(np.mean([v[A] for v in reps.vals])) for A in combos}
     phi = shapley(values, names)
-    # bootstrap over pixels: standard errors of every derived quantity
-    rng = np.random.default_rng(seed)
-    npx = len(errs[full])
-    boot_phi = {i: [] for i in names}
-    boot_tot, boot_res = [], []
-    for _ in range(_BOOT):
-        idx = rng.integers(0, npx, npx)
-        vb = {A: float(np.mean(e[idx])) for A, e in errs.items()}
-        ph = shapley(vb, names)
-        for i in names:
-            boot_phi[i].append(ph[i])
-        boot_tot.append(vb[full])
-        boot_res.append(vb[none])
-    se = {i: float(np.std(boot_phi[i], ddof=1)) for i in names}
     rows = []
     for i in APPROXIMATIONS:
         if i not in names:
@@ -181,27 +346,140 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
                          "one_at_a_time": 0.0, "interaction": 0.0,
                          "why": _why_not(i, cfg)})
             continue
-        oat = values[full] - values[full - {i}]
-        status = "reduced" if i == "SH truncation" else "removed"
-        off = {"SH truncation": f"{off_bands} bands (reduced, not removed)",
+        st_i = reps.stats(coeffs[i])
+        oat = reps.stats({full: 1.0, full - {i}: -1.0})
+        sign_stable = bool(all(x > 0 for x in st_i["replicates"]) or all(x < 0 for x in st_i["replicates"]))
+        if i == "SH truncation":
+            status = "reduced" if ladder[-1]["sign_stable"] else "not resolved"
+        else:
+            status = "removed"
+        off = {"SH truncation": f"{off_bands} bands (reduced, not removed)" + (
+                   "" if ladder[-1]["sign_stable"] else f"; sign not stable over the replicates up to {off_bands} "
+                                                        f"bands: not resolved"),
                "transfer sampling": f"S -> infinity (extrapolated in 1/S from {max(1, cfg.samples // 2)} and "
                                     f"{cfg.samples})",
                "layer subset": "all layers", "polynomial order": "no polynomial",
                "planar tau": "traced tau", "vertex interpolation": "transfer per shading point"}[i]
-        rows.append({"approximation": i, "status": status, "off": off, "shapley": phi[i], "shapley_se": se[i],
-                     "at_floor": bool(abs(phi[i]) < M.DETECT_SIGMAS * se[i]),
-                     "one_at_a_time": oat, "interaction": phi[i] - oat})
+        rows.append({"approximation": i, "status": status, "off": off, "shapley": phi[i], "shapley_se": st_i["se"],
+                     "shapley_se_method": st_i["se_method"], "shapley_se_gt": st_i["se_gt"],
+                     "shapley_replicates": st_i["replicates"], "sign_stable": sign_stable,
+                     "at_floor": bool(abs(phi[i]) < M.DETECT_SIGMAS * st_i["se"]),
+                     "one_at_a_time": oat["value"], "one_at_a_time_se": oat["se"], "interaction": phi[i] - oat["value"]})
+    tot = reps.stats({full: 1.0})
+    resid = reps.stats({none: 1.0})
     total = values[full]
-    residual = values[none]
-    inter = _interreflection(state, cfg, mask)
-    return {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
-            "config": cfg.as_dict(), "resolution": res, "object_pixels": int(npx), "gt_spp": state.gt["direct"].spp,
-            "approximations": rows, "total_mse": total, "total_mse_se": float(np.std(boot_tot, ddof=1)),
-            "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": residual,
-            "residual_mse_se": float(np.std(boot_res, ddof=1)),
-            "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
-            "sum_check": float(sum(phi.values()) + residual - total), "evaluations": len(cache),
-            "combinations": detail, "interreflection": inter, "time_s": time.perf_counter() - t0}
+    power = _power(tot, R, t_rep, target_sigmas, res, npx, study.gt_spp or states[0].gt["direct"].spp)
+    var_ratio = float(np.mean(vxs) / max(float(np.mean(ref.variance[mask])), 1e-300))
+    warnings = list(power["warnings"])
+    if var_ratio >= 1:
+        warnings.append(f"the method's variance is {var_ratio:.2g}x the ground truth's ({groups} groups x {ps} "
+                        f"pixel samples): raise groups or pixel_samples by {math.ceil(var_ratio * 1.25):d}x")
+    if not ladder[-1]["sign_stable"]:
+        warnings.append(f"SH truncation: the share's sign is not stable over the {R} replicates up to {off_bands} "
+                        f"bands (not resolved)")
+    detail = []
+    for A in combos:
+        st_A = reps.stats({A: 1.0})
+        detail.append({"on": sorted(A), "mse": values[A], "mse_se": st_A["se"],
+                       "rmse": math.sqrt(max(values[A], 0.0)), "sampling": how[A],
+                       "config": _config_for(cfg, A, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()})
+    out = {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
+           "config": cfg.as_dict(), "resolution": res, "object_pixels": npx,
+           "gt_spp": states[0].gt["direct"].spp, "replicates": R, "groups": int(groups), "pixel_samples": ps,
+           "seeds": {"transfer": [c.seed for c in cfgs], "view": [seed + r for r in range(R)]},
+           "se_method": "SD over the replicates / sqrt(R) (transfer and view seeds), with the shared ground truth's "
+                        "noise added in quadrature from its variance",
+           "method_to_gt_variance": var_ratio,
+           "approximations": rows, "total_mse": total, "total_mse_se": tot["se"],
+           "total_mse_se_method": tot["se_method"], "total_mse_se_gt": tot["se_gt"],
+           "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": values[none], "residual_mse_se": resid["se"],
+           "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
+           "noise_floor_mse": M.DETECT_SIGMAS * tot["se"], "power": power, "warnings": warnings,
+           "sh_ladder": ladder,
+           "sum_check": float(sum(phi.values()) + values[none] - total),
+           "evaluations": sum(len(c) for c in caches), "combinations": detail,
+           "interreflection": _interreflection(states[0], cfg, mask), "time_per_replicate_s": t_rep}
+    if compare is not None:
+        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
+    out["time_s"] = time.perf_counter() - t0
+    return out
+
+
+def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:
+    """Is the total ``target`` SE above zero? If not, what would be: replicates (the method's part of the SE
+    falls as 1/sqrt(R)) or ground-truth spp (its part falls as 1/sqrt(spp)), with the time it would take."""
+    total, se, se_m, se_g = tot["value"], tot["se"], tot["se_method"], tot["se_gt"]
+    sig = total / se if se > 0 else float("inf")
+    out = {"total_sigmas": sig, "target_sigmas": target, "reached": bool(sig >= target), "warnings": []}
+    if out["reached"]:
+        return out
+    allowed = total / target
+    msg = (f"the total {total:.3g} ± {se:.2g} is {sig:.1f} SE from zero, below {target:g} SE at {res[0]}x{res[1]} "
+           f"({npx} object pixels, {R} replicates)")
+    if total <= 0:
+        out["what_would"] = (f"nothing at this size: the total is not above zero (the configuration's error is "
+                             f"below this budget's noise, {M.DETECT_SIGMAS:g} SE = {M.DETECT_SIGMAS * se:.2g})")
+    elif allowed ** 2 > se_g ** 2:
+        need = math.ceil(R * se_m ** 2 / (allowed ** 2 - se_g ** 2))
+        out.update(replicates_needed=need, time_needed_s=need * t_rep)
+        out["what_would"] = (f"{need} replicates (about {need * t_rep / 60:.0g} min at this size), the ground "
+                             f"truth's share of the SE staying {se_g:.2g}")
+    else:
+        spp = math.ceil(gt_spp * se_g ** 2 / (0.5 * allowed ** 2))
+        out.update(gt_spp_needed=spp)
+        out["what_would"] = (f"the ground truth's noise alone ({se_g:.2g}) is above total / {target:g}: a ground "
+                             f"truth of about {spp} spp (from {gt_spp}) and more replicates")
+    out["warnings"].append(msg + ": " + out["what_would"])
+    return out
+
+
+def _comparison(reps, cfg, other, names, off_bands, ps) -> dict:
+    """The difference of ``cfg``'s error and ``other``'s (``cfg`` with the approximations of F - B off),
+    split into the Harsanyi dividends of the sets that hold one of the approximations switched off."""
+    full = frozenset(names)
+    B = _find_set(cfg, other, names, off_bands, ps)
+    off = sorted(full - B)
+    diff = reps.stats({full: 1.0, B: -1.0})
+    a, b = reps.stats({full: 1.0}), reps.stats({B: 1.0})
+    terms = []
+    for k in range(1, len(names) + 1):
+        for T in itertools.combinations(sorted(names), k):
+            T = frozenset(T)
+            if T <= B:
+                continue
+            d = reps.stats(dividend_coefficients(T))
+            terms.append({"set": sorted(T), "dividend": d["value"], "se": d["se"],
+                          "sigmas": d["value"] / d["se"] if d["se"] > 0 else float("inf")})
+    terms.sort(key=lambda t: -abs(t["dividend"]))
+    # each switched-off approximation alone (on top of B), and what they do together beyond that
+    alone = {i: reps.stats({B | {i}: 1.0, B: -1.0}) for i in off}
+    joint = {full: 1.0, B: -1.0}
+    for i in off:
+        joint[B | {i}] = joint.get(B | {i}, 0.0) - 1.0
+        joint[B] = joint.get(B, 0.0) + 1.0
+    inter = reps.stats(joint)
+    noise = abs(diff["value"]) < M.DETECT_SIGMAS * diff["se"]
+    big = [t for t in terms if abs(t["sigmas"]) >= M.DETECT_SIGMAS][:3]
+    if noise:
+        why = (f"the difference {diff['value']:.3g} ± {diff['se']:.2g} cannot be told from zero at this size: noise")
+    else:
+        why = (f"the difference {diff['value']:.3g} ± {diff['se']:.2g} ({diff['value'] / diff['se']:.1f} SE); "
+               + ", ".join(f"{' x '.join(t['set'])}: {t['dividend']:.2g} ± {t['se']:.2g}"
+                           for t in big)
+               + ("; the approximations' joint interaction " + f"{inter['value']:.2g} ± {inter['se']:.2g}"
+                  + (" (their errors cancel)" if inter["value"] * sum(x["value"] for x in alone.values()) < 0
+                     and abs(inter["value"]) >= M.DETECT_SIGMAS * inter["se"] else "")))
+    return {"config": cfg.as_dict(), "other": other.as_dict(), "other_is": sorted(B), "switched_off": off,
+            "mse": a["value"], "mse_se": a["se"], "other_mse": b["value"], "other_mse_se": b["se"],
+            "difference": diff["value"], "difference_se": diff["se"], "difference_replicates": diff["replicates"],
+            "is_noise": bool(noise),
+            "alone": {i: {"value": s["value"], "se": s["se"]} for i, s in alone.items()},
+            "joint_interaction": inter["value"], "joint_interaction_se": inter["se"],
+            "dividends": terms, "sum_check": float(sum(t["dividend"] for t in terms) - diff["value"]),
+            "explanation": why,
+            "note": "difference = mse(config) - mse(other), paired (same seeds); = the sum of the dividends d(T) of "
+                    "every set T that holds a switched-off approximation (sum_check), = the approximations' effects "
+                    "alone on top of the other configuration + their joint interaction"}
 
 
 def _why_not(i, cfg) -> str:
