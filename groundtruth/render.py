@@ -181,7 +181,7 @@ def pass_sizes(scene, spp: int) -> list[int]:
 
 
 def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "furprt", estimator: str | None = None,
-                   resolution=None, progress: bool = False, fur: bool = True) -> Moments:
+                   resolution=None, progress: bool = False, fur: bool = True, mscene=None) -> Moments:
     """Render without the cache: mean, variance of the mean, luminance variance, coverage.
 
     Parameters
@@ -201,6 +201,10 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         Show a progress bar.
     fur : bool
         False renders the skin alone (no fur mesh).
+    mscene : mitsuba.Scene, optional
+        A scene already built by :func:`furprt.groundtruth.scene.build_mitsuba_scene` for this
+        ``mode``, ``integrator``, ``estimator``, ``resolution`` and ``fur`` (any sensor spp: each pass
+        gives its own): rendered as it is, not built again (a time-to-error curve builds it once).
 
     Returns
     -------
@@ -211,8 +215,9 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
     from .scene import build_mitsuba_scene
     _check(scene, mode, spp, integrator)
     per = pass_sizes(scene, spp)
-    mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
-                                    estimator=estimator, fur=fur)
+    if mscene is None:
+        mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
+                                        estimator=estimator, fur=fur)
     acc = MomentAccumulator(mscene)
     bar = None
     if progress:

@@ -25,6 +25,7 @@ study timings are from the same-run ones.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -33,25 +34,33 @@ from furprt.provenance import git_commit, machine, utc_stamp as _utc
 from . import metrics as M
 from .results import certified_rmse
 
-__all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study"]
+__all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study", "fit_time_model", "view_errors",
+           "prt_costs", "prt_costs_of_views"]
 
 
 def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: float = 0.25, mode: str = "direct",
                       progress: bool = False, seed0: int = 10_000) -> list[dict]:
     """Time-to-error points of the ground truth of ``scene`` against ``reference``.
 
-    Every point is rendered now, without the ground-truth cache (a cached render's time may come
-    from another run, on a busier or quieter machine): its ``time_s`` is this run's, with its
-    ``timed_at`` (UTC). The images are the cache's for the same seeds (deterministic)."""
+    The Mitsuba scene is built once for the whole curve (its build time is each point's
+    ``scene_build_s``, kept apart from the render time), warmed by one 1 spp render, and every
+    point is rendered now with it, without the ground-truth cache (a cached render's time may come
+    from another run, on a busier or quieter machine): its ``time_s`` is this run's render time,
+    with its ``timed_at`` (UTC). The images are the cache's for the same seeds (deterministic)."""
     from furprt.groundtruth import render
+    from furprt.groundtruth import scene as gscene
     integrator = scene.groundtruth.integrator
     top = max(1, int(ref_spp * fraction))
     spps = [2 ** i for i in range(0, 30) if 2 ** i <= top]
-    render.render_moments(scene, mode, 1, seed0 - 1, integrator=integrator)          # warm the kernels
+    tb = time.perf_counter()
+    mscene, _ = gscene.build_mitsuba_scene(scene, mode, 1, integrator=integrator)
+    build_s = time.perf_counter() - tb
+    render.render_moments(scene, mode, 1, seed0 - 1, integrator=integrator, mscene=mscene)     # warm the kernels
     out = []
     for i, spp in enumerate(spps):
         stamp = _utc()
-        gt = render.render_moments(scene, mode, spp, seed0 + i, integrator=integrator, progress=progress)
+        gt = render.render_moments(scene, mode, spp, seed0 + i, integrator=integrator, progress=progress,
+                                   mscene=mscene)
         pt = M.Image(gt.mean, None, None, gt.coverage)     # its own noise counts as error
         mv = M.compute(pt, reference, ["rmse"])["rmse"]
         m = M.object_mask(pt, reference)
@@ -59,13 +68,62 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
                     "error_raw": mv.value, "error_se": mv.se, "at_floor": bool(mv.at_floor),
                     # at 1 spp a pixel's variance cannot be estimated from its one sample
                     "predicted_error": float(np.sqrt(np.mean(gt.variance[m]))) if spp > 1 else None,
-                    "seed": seed0 + i, "timed_at": stamp,
+                    "seed": seed0 + i, "timed_at": stamp, "scene_build_s": build_s,
+                    "passes": len(gt.stats.get("pass_times_s", [])),
                     "reference_noise": float(np.sqrt(np.mean(reference.variance[m])))})
     return out
 
 
+def fit_time_model(curve: list[dict]) -> dict:
+    """The path tracer's time per image as t = t0 + k spp, fitted on the curve's points.
+
+    Weighted least squares on relative residuals (weights 1 / t), so the few-spp points, which fix t0,
+    count as much as the many-spp ones, which fix k. ``t0`` is the fixed cost of an image with the scene
+    built (kernel tracing and launch, passes); ``k`` the cost of one sample per pixel.
+
+    Returns
+    -------
+    dict: ``t0``, ``k``, their standard errors ``t0_se``, ``k_se`` (from the residuals; NaN with two
+    points), ``points``.
+
+    Examples
+    --------
+    >>> fit = fit_time_model([{"spp": s, "time_s": 0.5 + 0.01 * s} for s in (1, 2, 4, 8)])
+    >>> round(fit["t0"], 6), round(fit["k"], 6)
+    (0.5, 0.01)
+    """
+    pts = [(float(p["spp"]), float(p["time_s"])) for p in curve if p.get("time_s", 0) > 0]
+    if len(pts) < 2:
+        t = pts[0][1] if pts else float("nan")
+        return {"t0": 0.0, "k": t / pts[0][0] if pts else float("nan"), "t0_se": float("nan"),
+                "k_se": float("nan"), "points": len(pts)}
+    s = np.array([p[0] for p in pts])
+    t = np.array([p[1] for p in pts])
+    w = 1.0 / t
+    X = np.stack([np.ones_like(s), s], 1) * w[:, None]
+    y = t * w
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    se = [float("nan")] * 2
+    if len(pts) > 2:
+        r = y - X @ coef
+        s2 = float(r @ r) / (len(pts) - 2)
+        cov = s2 * np.linalg.inv(X.T @ X)
+        se = [float(math.sqrt(max(cov[0, 0], 0))), float(math.sqrt(max(cov[1, 1], 0)))]
+    return {"t0": float(coef[0]), "k": float(coef[1]), "t0_se": se[0], "k_se": se[1], "points": len(pts)}
+
+
+def _fit_a(curve):
+    """a of MSE = a / spp over the curve's points (log-space mean), with the log-space standard error."""
+    pts = [(p["spp"], p["error"]) for p in curve if p["error"] > 0 and not p.get("at_floor")]
+    if not pts:
+        return float("nan"), float("nan")
+    loga = np.log([e * e * s for s, e in pts])
+    se = float(np.std(loga, ddof=1)) / math.sqrt(len(loga)) if len(loga) > 1 else float("nan")
+    return float(np.exp(np.mean(loga))), se
+
+
 def _fit_c(curve):
-    """c of MSE = c / t over the curve's points (log-space mean), with its log-space spread."""
+    """c of MSE = c / t (t the curve's render times; kept for the chart's extrapolation line)."""
     pts = [(p["time_s"], p["error"]) for p in curve if p["error"] > 0 and p["time_s"] > 0]
     if not pts:
         return float("nan"), float("nan")
@@ -75,41 +133,100 @@ def _fit_c(curve):
 
 
 def equal_error_time(curve: list[dict], error: float) -> dict:
-    """Path-tracer time to reach ``error``: {time_s, low, high, extrapolated, method}."""
+    """Path-tracer time to reach ``error``.
+
+    The spp that reaches ``error`` is read off the curve's error against spp (log-log interpolation
+    inside the measured curve, else the Monte Carlo law MSE = a / spp, a fitted on every point:
+    ``extrapolated``); its time is t0 + k spp (:func:`fit_time_model`, the scene built once).
+
+    Returns
+    -------
+    dict: ``time_s`` (t0 + k spp), ``marginal_time_s`` (k spp: the samples alone), ``t0``, ``k``,
+    ``spp``, ``low``/``high`` (of ``time_s``), ``extrapolated``, ``method``.
+    """
+    nan = float("nan")
+    tm = fit_time_model(curve) if curve else {"t0": nan, "k": nan, "t0_se": nan, "k_se": nan}
     if not (error > 0) or not curve:
-        return {"time_s": float("nan"), "low": float("nan"), "high": float("nan"), "extrapolated": True,
-                "method": "undefined (error not positive)"}
-    pts = sorted((p["time_s"], p["error"]) for p in curve if p["error"] > 0 and not p.get("at_floor"))
-    c, slog = _fit_c(curve)
+        return {"time_s": nan, "marginal_time_s": nan, "low": nan, "high": nan, "spp": nan, "t0": tm["t0"],
+                "k": tm["k"], "extrapolated": True, "method": "undefined (error not positive)"}
+    pts = sorted((p["spp"], p["error"]) for p in curve if p["error"] > 0 and not p.get("at_floor"))
+    a, sloga = _fit_a(curve)
+    spp, lo, hi, extrap = None, None, None, True
+    method = "extrapolated with MSE = a / spp (a fitted on every point; low/high: 2 standard errors of log a)"
     if len(pts) >= 2:
-        lt = np.log([p[0] for p in pts])
+        ls = np.log([p[0] for p in pts])
         le = np.log([p[1] for p in pts])
         order = np.argsort(le)
-        le_s, lt_s = le[order], lt[order]
         x = math.log(error)
-        if le_s[0] <= x <= le_s[-1]:
-            t = float(np.exp(np.interp(x, le_s, lt_s)))
-            spread = float(np.std(lt - np.log(c / np.exp(le) ** 2))) if np.isfinite(c) else 0.0
-            return {"time_s": t, "low": t * math.exp(-spread), "high": t * math.exp(spread), "extrapolated": False,
-                    "method": "log-log interpolation of the measured curve"}
-    t = c / (error * error)
-    k = math.exp(2 * slog) if np.isfinite(slog) else float("nan")
-    return {"time_s": t, "low": t / k, "high": t * k, "extrapolated": True,
-            "method": "extrapolated with MSE = c / t (c fitted on every point; low/high: 2 standard errors of log c)"}
+        if le[order][0] <= x <= le[order][-1]:
+            spp = float(np.exp(np.interp(x, le[order], ls[order])))
+            spread = float(np.std(ls - np.log(a / np.exp(le) ** 2))) if np.isfinite(a) else 0.0
+            lo, hi, extrap = spp * math.exp(-spread), spp * math.exp(spread), False
+            method = "log-log interpolation of the measured error against spp"
+    if spp is None:
+        spp = a / (error * error)
+        f = math.exp(2 * sloga) if np.isfinite(sloga) else nan
+        lo, hi = spp / f, spp * f
+    t0, k = max(tm["t0"], 0.0), tm["k"]
+    return {"time_s": t0 + k * spp, "marginal_time_s": k * spp, "low": t0 + k * lo, "high": t0 + k * hi,
+            "spp": spp, "t0": tm["t0"], "k": k, "t0_se": tm.get("t0_se"), "k_se": tm.get("k_se"),
+            "extrapolated": extrap, "method": method + "; time = t0 + k spp (t0 clipped at 0)"}
 
 
 def speedups(curve: list[dict], error: float, costs: dict) -> dict:
-    """Equal-error speedups for each PRT cost in ``costs`` ({'fixed_view': s, 'new_view': s, ...})."""
+    """Equal-error speedups for each PRT cost in ``costs`` ({'fixed_view': s, 'new_view': s, ...}).
+
+    ``speedup`` divides the path tracer's t0 + k spp (an image with its scene built: like the PRT
+    frame, which includes its own per-call cost; for ``first_image`` the scene's build time is added,
+    as the method's precompute is); ``speedup_marginal`` divides k spp only."""
     tt = equal_error_time(curve, error)
     out = {"pt_time": tt}
+    build = float(curve[0].get("scene_build_s") or 0.0) if curve else 0.0
     for name, cost in costs.items():
+        # a first image: the path tracer's scene build counts, as the method's precompute does
+        b = build if name == "first_image" else 0.0
         if cost and cost > 0 and np.isfinite(tt["time_s"]):
-            out[name] = {"speedup": tt["time_s"] / cost, "low": tt["low"] / cost, "high": tt["high"] / cost,
+            out[name] = {"speedup": (tt["time_s"] + b) / cost, "low": (tt["low"] + b) / cost,
+                         "high": (tt["high"] + b) / cost, "pt_time_s": tt["time_s"] + b,
+                         "speedup_marginal": tt["marginal_time_s"] / cost,
                          "prt_time_s": cost, "extrapolated": tt["extrapolated"]}
         else:
-            out[name] = {"speedup": float("nan"), "low": float("nan"), "high": float("nan"), "prt_time_s": cost,
-                         "extrapolated": tt["extrapolated"]}
+            out[name] = {"speedup": float("nan"), "low": float("nan"), "high": float("nan"),
+                         "speedup_marginal": float("nan"), "prt_time_s": cost, "extrapolated": tt["extrapolated"]}
     return out
+
+
+def view_errors(img: M.Image, ref: M.Image, groups: int) -> dict:
+    """The errors of what the PRT side times, from the mean of ``groups`` views and its variance.
+
+    The relit image is the mean of G independent views; one view's pixel variance is G times that of
+    the mean (the estimated ``img.variance``). With the reference's noise removed (as on the path
+    tracer's side, whose own noise is its error):
+
+    * ``one_view``: RMSE of a single view, its own noise included: sqrt(mean((x - r)^2 - var_r - var_x
+      + G var_x)) -- the error of one relit frame, which is what is timed;
+    * ``mean_of_views``: RMSE of the mean of the G views, its remaining noise included
+      (sqrt(mean((x - r)^2 - var_r))), the error of G views' time;
+    * ``bias``: with all the method's noise removed (the row's noise-corrected RMSE).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = M.Image(np.full((2, 2, 3), 1.1), np.full((2, 2, 3), 0.01))
+    >>> r = M.Image(np.ones((2, 2, 3)), np.zeros((2, 2, 3)))
+    >>> e = view_errors(x, r, 4)
+    >>> round(e["one_view"] ** 2, 6), round(e["mean_of_views"] ** 2, 6), round(e["bias"] ** 2, 6)
+    (0.05, 0.02, 0.01)
+    """
+    m = M.object_mask(img, ref)
+    d2 = (img.mean[m] - ref.mean[m]) ** 2 - ref.variance[m]
+    vx = img.variance[m]
+    G = int(groups)
+    one = float(np.mean(d2 - vx + G * vx))
+    mean = float(np.mean(d2))
+    bias = float(np.mean(d2 - vx))
+    return {"one_view": math.sqrt(max(one, 0.0)), "mean_of_views": math.sqrt(max(mean, 0.0)),
+            "bias": math.sqrt(max(bias, 0.0)), "groups": G, "pixels": int(m.sum())}
 
 
 def prt_costs(row: dict) -> dict:
@@ -121,11 +238,44 @@ def prt_costs(row: dict) -> dict:
     return {"fixed_view": frame, "new_view": new_view, "first_image": first}
 
 
+def prt_costs_of_views(row: dict, views: int) -> dict:
+    """The costs of ``views`` views (seconds): their frames, their new views, and a first image of them
+    (one precompute, shared)."""
+    one = prt_costs(row)
+    pre = row.get("precompute_s")
+    first = (pre + views * one["new_view"]) if pre is not None and np.isfinite(pre) else float("nan")
+    return {"fixed_view": views * one["fixed_view"], "new_view": views * one["new_view"], "first_image": first}
+
+
+def _like_with_like(curve, errs: dict | None, row: dict, groups: int) -> dict:
+    """Speedups where the PRT error is that of what is timed: one view (headline keys) and the mean of the
+    G views (``mean_of_views``: G views timed)."""
+    nan = float("nan")
+    e1 = errs["one_view"] if errs else nan
+    out = speedups(curve, e1, prt_costs(row))
+    out.update(prt_error=e1, views_timed=1, views_in_error=1,
+               error_of="one view, its own noise included (the reference's noise removed)")
+    eg = errs["mean_of_views"] if errs else nan
+    mv = speedups(curve, eg, prt_costs_of_views(row, groups))
+    mv.update(prt_error=eg, views_timed=groups, views_in_error=groups,
+              error_of=f"the mean of {groups} views, its remaining noise included")
+    out["mean_of_views"] = mv
+    out["prt_error_bias"] = errs["bias"] if errs else nan
+    return out
+
+
 def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = False) -> dict:
     """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene.
 
+    The PRT error is the error of what is timed: one relit view, its own pixel noise included
+    (:func:`view_errors`, from the row's stored image: the mean of its G views and their variance),
+    against one view's time; ``mean_of_views`` gives the mean of the G views against G views' time.
+    The path tracer's time is t0 + k spp (:func:`fit_time_model`, the scene built once per curve;
+    ``time_model`` holds t0, k and the build time apart).
+
     ``same_run``: the speedups of ``cfg`` (the headline configuration) with its PRT costs
     measured again right after the curve, so that both sides come from this run."""
+    from . import layout
     from .study import SceneState, _relit
     state = SceneState(study, cfg)
     ref = state.gt_images["direct"]
@@ -133,17 +283,22 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
     curve_end = _utc()
     c, slog = _fit_c(curve)
+    tm = fit_time_model(curve)
+    a, sloga = _fit_a(curve)
     per_row = {}
     head_key = cfg.key(*study.context(cfg))
     head = None
     mine = [r for r in rows if r.get("scene") == cfg.scene and r.get("alpha") == cfg.alpha and r.get("status") == "ok"]
     for r in mine:
-        at_floor = bool(r.get("direct_rmse_at_floor"))
-        err = certified_rmse(r)
-        s = speedups(curve, err, prt_costs(r))
-        s["prt_error"] = err
-        s["prt_error_at_floor"] = at_floor
+        img = layout.load_image(layout.config_image(study.out, r["key"]))
+        G = int(r.get("groups") or study.groups)
+        errs = view_errors(img, ref, G) if img is not None and img.mean.shape == ref.mean.shape else None
+        s = _like_with_like(curve, errs, r, G)
+        s["prt_error_at_floor"] = bool(r.get("direct_rmse_at_floor"))
+        s["prt_error_certified"] = certified_rmse(r)
         s["prt_timed_at"] = r.get("timed_at")
+        if errs is None:
+            s["note"] = "the row's image is missing from the study folder: no error of one view"
         per_row[r["key"]] = s
         if r["key"] == head_key:
             head = r
@@ -153,26 +308,33 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
         max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
         stamp = _utc()
         state.study._views.clear()
-        _, info = _relit(state, cfg, max_bands)
+        img, info = _relit(state, cfg, max_bands)
         costs = prt_costs(info)
         study_costs = prt_costs(head)
-        err = per_row[head_key]["prt_error"]
-        same = speedups(curve, err, costs)
-        same.update(key=head_key, prt_error=err, prt_error_at_floor=per_row[head_key]["prt_error_at_floor"],
+        G = int(info["groups"])
+        same = _like_with_like(curve, view_errors(img, ref, G), info, G)
+        same.update(key=head_key, prt_error_at_floor=per_row[head_key]["prt_error_at_floor"],
                     prt_timed_at=stamp,
                     prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
                                     for k in costs},
                     note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
-                         "row's time / this run's")
+                         "row's time / this run's; the error is this run's image's")
     same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
                                                "study: nothing re-timed")
     return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "same_run_note": same_note,
             "reference_spp": ref_spp, "curve_top_spp": curve[-1]["spp"] if curve else None,
             "fraction": fraction, "curve": curve, "mse_time_constant": c, "mse_time_constant_log_se": slog,
+            "time_model": dict(tm, scene_build_s=curve[0]["scene_build_s"] if curve else None,
+                               mse_spp_constant=a, mse_spp_constant_log_se=sloga,
+                               note="path tracer time per image t = t0 + k spp, the Mitsuba scene built once per "
+                                    "curve (its build time apart); MSE = a / spp"),
             "curve_timed": [curve[0]["timed_at"], curve_end] if curve else None,
             "rows": per_row, "same_run": same,
-            "note": ("PRT error = noise-corrected RMSE over object pixels (its bias against the truth); at the noise "
-                     "floor the upper bound is used, so the speedup is then a lower bound. Path tracer error = its "
-                     "RMSE with only the reference's noise removed. The path tracer is timed in this run; the rows' "
-                     "PRT times are those of the run that measured each row (prt_timed_at); same_run re-times the "
-                     "headline configuration next to the curve.")}
+            "note": ("PRT error = the error of what is timed: one relit view, its own pixel noise included, the "
+                     "reference's noise removed (mean_of_views: the mean of the G views against G views' time). "
+                     "Path tracer error = its RMSE with only the reference's noise removed; its time = t0 + k spp "
+                     "with the scene built once (speedup: t0 + k spp, like the PRT frame's own per-call cost; "
+                     "speedup_marginal: k spp only; a first image adds the scene's build, as the PRT side adds its "
+                     "precompute). The path tracer is timed in this run; the rows' PRT times are those of the run "
+                     "that measured each row (prt_timed_at); same_run re-times the headline configuration next to "
+                     "the curve.")}
