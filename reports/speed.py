@@ -7,13 +7,20 @@
   tracer's own noise *is* its error), its standard error, and the error its own variance
   predicts. No point is dropped; a point whose error cannot be told from the reference's
   noise is marked ``at_floor``.
-* :func:`equal_error_time`: the path-tracer time at which its error equals a given error:
-  log-log interpolation inside the measured curve, else extrapolation with the Monte Carlo
-  law MSE = c / t, c fitted on every point (its spread gives the uncertainty), marked
-  ``extrapolated``.
+* :func:`fit_time_model`: the path tracer's time per image t = t0 + k spp. The Mitsuba scene is
+  built once per curve (its build time, ``scene_build_s``, is kept apart), so t0 is the fixed cost
+  of an image of a built scene (kernel tracing and launch) and k the cost of a sample per pixel.
+* :func:`equal_error_time`: the spp at which the path tracer's error equals a given error
+  (log-log interpolation inside the curve, else MSE = a / spp fitted on every point, marked
+  ``extrapolated``) and its time t0 + k spp; ``marginal_time_s`` is k spp alone.
 * :func:`speed_study`: the method's costs measured separately (fixed-view relight frame, new
   view = camera-ray march + bake, precompute) and the equal-error speedup for a fixed view,
-  a new view and a first image (precompute + new view + frame).
+  a new view and a first image (precompute + new view + frame; the path tracer's scene build
+  added on its side). The PRT error is that of what is timed (:func:`view_errors`): one view,
+  its own pixel noise included (the headline), or the mean of the G views against G views' time
+  (``mean_of_views``); the noise-free bias (``prt_error_bias``) is kept beside them. Like with
+  like: the PRT frame time includes its per-call cost, so ``speedup`` divides t0 + k spp;
+  ``speedup_marginal`` (k spp only) is the lower figure.
 
 Both sides of a speedup are timed in the same run: the curve is rendered again (never read
 from the ground-truth cache, whose ``render_time_s`` may come from another run on a busier or

@@ -86,24 +86,154 @@ def test_error_budget_adds_up_and_switches_approximations_off(tmp_path):
     from furprt.reports.budget import error_budget
     from furprt.reports.study import Study
     st = Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1], sh_bands=[2], samples=[8], taus=["planar"],
-               gt_spp=32, resolution=[10, 10], progress=False, frames=1)
+               gt_spp=32, resolution=[8, 8], progress=False, frames=1)
     cfg = st.configs()[0]
-    b = error_budget(st, cfg, resolution=[10, 10])
+    b = error_budget(st, cfg, resolution=[8, 8], replicates=2, groups=2, pixel_samples=1, sh_ladder=False)
     ap = {a["approximation"]: a for a in b["approximations"]}
     assert set(ap) == {"SH truncation", "transfer sampling", "layer subset", "polynomial order", "planar tau",
                        "vertex interpolation"}
-    assert all(a["status"] in ("removed", "reduced") for a in ap.values())
-    assert ap["SH truncation"]["status"] == "reduced" and "4 bands" in ap["SH truncation"]["off"]
+    assert all(a["status"] in ("removed", "reduced", "not resolved") for a in ap.values())
+    assert ap["SH truncation"]["status"] in ("reduced", "not resolved") and "4 bands" in ap["SH truncation"]["off"]
     total = sum(a["shapley"] for a in ap.values()) + b["residual_mse"]
     assert total == pytest.approx(b["total_mse"], rel=1e-9, abs=1e-15) and abs(b["sum_check"]) < 1e-12
-    assert b["evaluations"] == 2 ** 6          # 32 sets at S, and S/2 for the 32 with sampling off
+    assert b["evaluations"] == 2 * 2 ** 6      # per replicate: 32 sets at S, and S/2 for the 32 with sampling off
     for a in ap.values():
         assert a["interaction"] == pytest.approx(a["shapley"] - a["one_at_a_time"])
+        # the share is the mean over the replicates, its SE at least their spread's
+        assert a["shapley"] == pytest.approx(np.mean(a["shapley_replicates"]), rel=1e-9, abs=1e-15)
+        assert a["shapley_se"] >= np.std(a["shapley_replicates"], ddof=1) / math.sqrt(2) * (1 - 1e-9)
+    assert b["seeds"]["transfer"] == [cfg.seed, cfg.seed + 1] and b["replicates"] == 2
     combos = {tuple(c["on"]): c for c in b["combinations"]}
     off = combos[()]["config"]
     assert off["transfer_at"] == "points" and off["subset"] == "all" and off["poly_order"] == -1
     assert off["tau"] == "traced" and off["sh_bands"] == 4
     assert "interreflection" in b and b["interreflection"]["mean_full_over_direct"] > 1
+    # power: said either way, and a warning with what would reach it where the total is below 5 SE
+    p = b["power"]
+    assert p["total_sigmas"] == pytest.approx(b["total_mse"] / b["total_mse_se"])
+    assert p["reached"] == (p["total_sigmas"] >= 5) and (bool(b["warnings"]) or p["reached"])
+    if not p["reached"]:
+        assert p["what_would"] and any("below 5 SE" in w for w in b["warnings"])
+
+
+def test_budget_standard_errors_come_from_replicates_and_the_shared_ground_truth():
+    # a synthetic game: the replicates' spread is the SE when the ground truth is noise-free; its noise adds
+    # for the total (its eps^2 term) but not for a difference of identical images
+    from furprt.reports.budget import _Replicates, shapley_coefficients
+    names = ["a", "b"]
+    sets = [frozenset(), frozenset("a"), frozenset("b"), frozenset("ab")]
+    ref = np.zeros((50, 3))
+    rng = np.random.default_rng(1)
+    reps = _Replicates(ref, np.zeros_like(ref))
+    reps.vals = [{A: len(A) + 0.1 * rng.normal() for A in sets} for _ in range(8)]
+    reps.xeff = [{A: np.full((50, 3), 0.5) for A in sets} for _ in range(8)]
+    c = shapley_coefficients(names)["a"]
+    s = reps.stats(c)
+    q = [sum(w * v[A] for A, w in c.items()) for v in reps.vals]
+    assert s["se"] == pytest.approx(np.std(q, ddof=1) / math.sqrt(8)) and s["se_gt"] == 0
+    noisy = _Replicates(ref, np.full_like(ref, 1e-2))
+    noisy.vals, noisy.xeff = reps.vals, reps.xeff
+    assert noisy.stats(c)["se_gt"] == pytest.approx(0, abs=1e-15)          # same images: the GT noise cancels
+    assert noisy.stats({frozenset("ab"): 1.0})["se_gt"] > 0                 # ... but not in the total
+    noisy.xeff = [{A: np.full((50, 3), 0.5 * len(A)) for A in sets} for _ in range(8)]
+    assert noisy.stats(c)["se_gt"] > 0                                       # images that differ: it does not cancel
+
+
+def test_budget_comparison_explains_the_difference_of_two_configurations(tmp_path):
+    # the demo's case at a tiny size: subset 1,16 at order 1 against all layers without a polynomial
+    from furprt.errors import ParameterError
+    from furprt.reports.budget import error_budget
+    from furprt.reports.study import Study
+    st = Study(["sphere"], out=tmp_path, subsets="1,16", poly_orders=[1], sh_bands=[2], samples=[8], taus=["planar"],
+               gt_spp=32, resolution=[8, 8], progress=False, frames=1)
+    cfg = st.configs()[0]
+    other = cfg.with_(subset="all", poly_order=-1)
+    kw = dict(resolution=[8, 8], replicates=2, groups=2, pixel_samples=1, sh_ladder=False)
+    b = error_budget(st, cfg, compare=other, **kw)
+    cmp_ = b["comparison"]
+    assert cmp_["switched_off"] == ["layer subset", "polynomial order"]
+    assert cmp_["mse"] == pytest.approx(b["total_mse"])
+    # the difference is the sum of the dividends of the sets with a switched-off approximation (by construction),
+    # and the effects alone plus their joint interaction
+    assert abs(cmp_["sum_check"]) < 1e-12 and len(cmp_["dividends"]) == 2 ** 6 - 2 ** 4
+    assert cmp_["difference"] == pytest.approx(sum(x["value"] for x in cmp_["alone"].values())
+                                               + cmp_["joint_interaction"], rel=1e-9, abs=1e-15)
+    assert cmp_["is_noise"] == (abs(cmp_["difference"]) < 2 * cmp_["difference_se"])
+    # the other configuration's own budget (same seeds) reads the same error as the comparison's
+    bo = error_budget(st, other, **kw)
+    assert bo["total_mse"] == pytest.approx(cmp_["other_mse"], rel=1e-6, abs=1e-12)
+    assert cmp_["difference"] == pytest.approx(b["total_mse"] - bo["total_mse"], rel=1e-6, abs=1e-12)
+    # negative control: a configuration that is not this one with approximations off is refused
+    with pytest.raises(ParameterError, match="not .* switched off"):
+        error_budget(st, cfg, compare=cfg.with_(samples=16), **kw)
+
+
+def test_fit_time_model_recovers_t0_and_k_and_the_speedup_keeps_them_apart():
+    from furprt.reports.speed import fit_time_model
+    rng = np.random.default_rng(3)
+    t0, k = 1.9, 0.05
+    curve = [{"spp": s, "time_s": (t0 + k * s) * (1 + 0.01 * rng.normal()), "error": 0.2 / math.sqrt(s),
+              "at_floor": False, "scene_build_s": 3.0} for s in (1, 2, 4, 8, 16, 32, 64)]
+    fit = fit_time_model(curve)
+    assert fit["t0"] == pytest.approx(t0, rel=0.05) and fit["k"] == pytest.approx(k, rel=0.05)
+    assert fit["t0_se"] > 0 and fit["k_se"] > 0
+    # a pure per-sample law is read as t0 = 0 (negative control: the fit does not invent a fixed cost)
+    flat = fit_time_model([{"spp": s, "time_s": 0.1 * s} for s in (1, 2, 4, 8)])
+    assert flat["t0"] == pytest.approx(0, abs=1e-9) and flat["k"] == pytest.approx(0.1)
+    # far below the curve the fixed cost is not multiplied: spp = a / e^2 and t = t0 + k spp
+    s = speedups(curve, 0.002, {"fixed_view": 0.01, "first_image": 1.0})
+    spp = 0.04 / 0.002 ** 2
+    assert s["pt_time"]["spp"] == pytest.approx(spp, rel=0.02)
+    assert s["pt_time"]["time_s"] == pytest.approx(fit["t0"] + fit["k"] * s["pt_time"]["spp"], rel=1e-9)
+    assert s["fixed_view"]["speedup_marginal"] == pytest.approx(fit["k"] * s["pt_time"]["spp"] / 0.01, rel=1e-9)
+    assert s["first_image"]["pt_time_s"] == pytest.approx(s["pt_time"]["time_s"] + 3.0)     # the scene's build
+    # the old law MSE = c / t on times that hold t0 overstates the path tracer's time
+    from furprt.reports.speed import _fit_c
+    c, _ = _fit_c(curve)
+    assert c / 0.002 ** 2 > 2 * s["pt_time"]["time_s"]
+
+
+def test_prt_error_is_that_of_what_is_timed():
+    from furprt.reports.metrics import Image
+    from furprt.reports.speed import _like_with_like, view_errors
+    rng = np.random.default_rng(0)
+    G, H = 4, 16
+    truth = np.full((H, H, 3), 0.5)
+    views = truth + 0.02 + rng.normal(scale=0.05, size=(G, H, H, 3))          # bias 0.02, one view's sd 0.05
+    img = Image(views.mean(0), views.var(0, ddof=1) / G)
+    ref = Image(truth, np.zeros_like(truth))
+    e = view_errors(img, ref, G)
+    one_view = float(np.sqrt(np.mean([np.mean((v - truth) ** 2) for v in views])))
+    assert e["one_view"] == pytest.approx(one_view, rel=0.1)
+    assert e["mean_of_views"] == pytest.approx(float(np.sqrt(np.mean((views.mean(0) - truth) ** 2))), rel=1e-9)
+    assert e["bias"] < e["mean_of_views"] < e["one_view"]
+    curve = [{"spp": 2 ** i, "time_s": 0.1 * 2 ** i, "error": 0.1 / math.sqrt(2 ** i), "at_floor": False}
+             for i in range(6)]
+    row = {"relight_ms": 2.0, "view_march_s": 0.5, "bake_s": 0.25, "precompute_s": 1.0}
+    s = _like_with_like(curve, e, row, G)
+    assert s["views_timed"] == s["views_in_error"] == 1 and s["prt_error"] == e["one_view"]
+    m = s["mean_of_views"]
+    assert m["views_timed"] == m["views_in_error"] == G and m["prt_error"] == e["mean_of_views"]
+    assert m["fixed_view"]["prt_time_s"] == pytest.approx(G * s["fixed_view"]["prt_time_s"])
+    assert m["first_image"]["prt_time_s"] == pytest.approx(1.0 + G * (0.5 + 0.25 + 0.002))
+
+
+def test_path_tracer_curve_builds_the_scene_once(monkeypatch):
+    from conftest import small
+    from furprt.groundtruth import render_groundtruth
+    from furprt.groundtruth import scene as gscene
+    from furprt.reports.metrics import Image
+    sc = small("sphere", **{"camera.resolution": [8, 8]})
+    ref = render_groundtruth(sc, "direct", 16)
+    builds = []
+    real = gscene.build_mitsuba_scene
+    monkeypatch.setattr(gscene, "build_mitsuba_scene", lambda *a, **k: builds.append(a[1]) or real(*a, **k))
+    curve = path_tracer_curve(sc, Image(ref.mean, ref.variance, ref.variance_lum), 16)
+    assert [p["spp"] for p in curve] == [1, 2, 4] and builds == ["direct"]
+    assert all(p["scene_build_s"] > 0 for p in curve)
+    # negative control: the ground truth's own render (no scene given) does build one
+    render_groundtruth(sc, "direct", 2, seed=77, refresh=True)
+    assert builds == ["direct", "direct"]
 
 
 def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tmp_path, monkeypatch):
