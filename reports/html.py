@@ -333,6 +333,22 @@ def _budget_section(budget):
                 f"<th>{_fmt(budget['total_mse'])} ± {_fmt(budget['total_mse_se'])}</th><td>100%</td><td></td><td></td></tr>")
     ir = budget.get("interreflection") or {}
     extra = ""
+    pw = budget.get("power") or {}
+    if pw:
+        extra += (f"<p>Power: the total is {pw['total_sigmas']:.1f} standard errors from zero (target "
+                  f"{pw['target_sigmas']:g}); noise floor (2 SE) {_fmt(budget.get('noise_floor_mse'))}; the "
+                  f"method's variance is {budget.get('method_to_gt_variance', float('nan')):.2g}x the ground "
+                  f"truth's ({budget.get('groups')} groups x {budget.get('pixel_samples')} pixel samples).</p>")
+    for w in budget.get("warnings") or []:
+        extra += f"<p class='warn'><b>Warning:</b> {E(w)}</p>"
+    cmp_ = budget.get("comparison")
+    if cmp_:
+        terms = "".join(f"<tr><td>{E(' x '.join(t['set']))}</td><td>{_fmt(t['dividend'])} ± {_fmt(t['se'])}</td></tr>"
+                        for t in cmp_["dividends"][:6])
+        extra += (f"<p>Comparison with <code>{E(json.dumps(cmp_['other']))}</code> (this configuration with "
+                  f"{E(', '.join(cmp_['switched_off']))} off): {E(cmp_['explanation'])}. Largest dividends (the part "
+                  f"of the error that appears only with all of a set on; negative = errors that cancel):</p>"
+                  f"<table class='summary'><tr><th>set</th><th>dividend (MSE)</th></tr>{terms}</table>")
     if ir:
         extra = (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
                  f"(multiple-scattering) ground truth against the direct one, MSE {_fmt(ir['mse'])}, RMSE "
@@ -342,7 +358,8 @@ def _budget_section(budget):
             f"<code>{E(json.dumps(budget['config']))}</code>. Every approximation is switched on and off in all "
             f"{2 ** sum(a['status'] != 'not applicable' for a in budget['approximations'])} combinations; the Shapley "
             f"shares add up to the total exactly. 'One at a time' = error removed by switching only that one off; "
-            f"interaction = Shapley share minus it. Standard errors: bootstrap over pixels.</p>"
+            f"interaction = Shapley share minus it. Standard errors: the spread over {budget.get('replicates', '?')} replicates "
+            f"(transfer and view seeds) / sqrt(R), the shared ground truth's noise added.</p>"
             f"<table class='summary'><tr><th>approximation</th><th>off means</th><th>Shapley share (MSE)</th>"
             f"<th>of total</th><th>one at a time</th><th>interaction</th></tr>{''.join(rows)}</table>"
             f"<div class='chart'>{_chart_budget(budget)}</div>{extra}")
@@ -356,16 +373,21 @@ def _speed_section(speed, rows):
         pts = "".join(f"<tr><td>{c['spp']}</td><td>{c['time_s']:.3g}</td><td>{c['error']:.4g}"
                       f"{' (at noise floor)' if c['at_floor'] else ''}</td><td>{_fmt(c['predicted_error'])}</td></tr>"
                       for c in doc["curve"])
+        tm = doc.get("time_model") or {}
+        tm_txt = (f" Path tracer time per image: t = t0 + k spp with t0 = {tm['t0']:.3g} s, k = {tm['k']:.3g} s per spp "
+                  f"(scene built once per curve, {tm.get('scene_build_s') or float('nan'):.3g} s, counted for a first "
+                  f"image only)." if tm else "")
         parts.append(f"<h3>{E(scene)}</h3><p>Path tracer: the reference's own renderer at 1..{doc['curve_top_spp']} "
                      f"spp (a quarter of the reference's {doc['reference_spp']} spp), every point kept; error = RMSE "
-                     f"over object pixels with the reference's noise removed. {E(doc['note'])}</p>"
+                     f"over object pixels with the reference's noise removed.{tm_txt} {E(doc['note'])}</p>"
                      f"<table class='summary'><tr><th>spp</th><th>time (s)</th><th>error</th><th>its own noise "
                      f"predicts</th></tr>{pts}</table>")
         same = doc.get("same_run")
         if same:
             cells = "".join(f"<li>{label}: <b>{'&ge; ' if same['prt_error_at_floor'] else ''}"
                             f"{same[k]['speedup']:.3g}x</b>{' (extrapolated)' if same[k]['extrapolated'] else ''} "
-                            f"[{same[k]['low']:.2g}, {same[k]['high']:.2g}]; PRT {same[k]['prt_time_s']:.3g} s "
+                            f"[{same[k]['low']:.2g}, {same[k]['high']:.2g}]; {same[k].get('speedup_marginal', float('nan')):.3g}x "
+                            f"without the path tracer's t0; PRT {same[k]['prt_time_s']:.3g} s "
                             f"(the study's row: {same['prt_time_drift'][k]:.2f}x that)</li>"
                             for k, label in (("fixed_view", "fixed view"), ("new_view", "new view"),
                                              ("first_image", "first image")) if same[k]["speedup"] == same[k]["speedup"])
@@ -394,10 +416,11 @@ def _speed_section(speed, rows):
                 cells.append(f"<td>{low}{x['speedup']:.3g}{mark}<br><small>[{x['low']:.2g}, {x['high']:.2g}]; PRT "
                              f"{x['prt_time_s'] * 1e3:.3g} ms</small></td>")
             body.append(f"<tr><td>{E(r['subset'])}</td><td>{r['poly_order']}</td><td>{r['sh_bands']}</td>"
-                        f"<td>{r['samples']}</td><td>{E(r['tau'])}</td><td>{_disp(r, 'direct_rmse')}</td>"
+                        f"<td>{r['samples']}</td><td>{E(r['tau'])}</td><td>{_fmt(s.get('prt_error'))}<br><small>bias "
+                        f"{_disp(r, 'direct_rmse')}</small></td>"
                         f"<td>{s['pt_time']['time_s']:.3g}</td>{''.join(cells)}</tr>")
         parts.append("<table class='summary sortable'><thead><tr><th>subset</th><th>order</th><th>bands</th><th>samples"
-                     "</th><th>tau</th><th>PRT error</th><th>path tracer s to equal error</th><th>speedup, fixed view "
+                     "</th><th>tau</th><th>PRT error (one view, its noise included)</th><th>path tracer s to equal error</th><th>speedup, fixed view "
                      "(relight only)</th><th>speedup, new view (march + bake + frame)</th><th>speedup, first image "
                      "(+ precompute)</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>")
     return "\n".join(parts)

@@ -4,7 +4,7 @@ all layers, polynomial orders 0-6 and no polynomial, planar and traced tau, agai
 truths, with the path tracer's time-to-error curve, the error budget and the report.
 
     python studies/paper.py [plane-121] [bunny-1000] [-o out/paper] [--gt-spp N] [--resolution WxH]
-                            [--budget-resolution WxH] [--no-budget] [--no-fig3]
+                            [--budget-resolution WxH] [--budget-replicates R] [--no-budget] [--no-fig3]
 
 Interrupt it at any time: a rerun resumes where it stopped. The scenes need their data files
 (`furprt data fetch`).
@@ -22,19 +22,33 @@ def main():
     ap.add_argument("--output", dest="output", help=argparse.SUPPRESS)     # the old spelling
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
     ap.add_argument("--resolution", help="WxH (default: the scene's camera)")
-    ap.add_argument("--budget-resolution", default="48x48")
+    ap.add_argument("--budget-resolution", default="24x24", help="WxH of the error budget (default: %(default)s)")
+    ap.add_argument("--budget-replicates", type=int, default=4,
+                    help="seed replicates of the error budget (its standard errors; default: %(default)s)")
     ap.add_argument("--no-budget", action="store_true", help="keep the folder's error budget (do not recompute it)")
     ap.add_argument("--no-fig3", action="store_true", help="keep the folder's Fig. 3 data")
     args = ap.parse_args()
+    from furprt.io import atomic_write_json
+    from furprt.reports import layout
+    from furprt.reports.budget import error_budget
+    from furprt.reports.config import Config
     from furprt.reports.html import write_report
-    from furprt.reports.study import Study, run_study
+    from furprt.reports.study import Study, _pick_budget_row, run_study
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     bres = [int(x) for x in args.budget_resolution.split("x")]
     for scene in args.scenes:
         out = Path(args.output) / scene
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
-        info = run_study(st, budget_resolution=bres, budget=not args.no_budget, fig3=not args.no_fig3)
+        info = run_study(st, budget=False, fig3=not args.no_fig3)
+        row = _pick_budget_row([r for r in st.rows() if r.get("status") == "ok"], scene)
+        if not args.no_budget and row is not None:
+            b = error_budget(st, Config.from_row(row), resolution=bres, replicates=args.budget_replicates,
+                             progress=True)
+            atomic_write_json(out / layout.BUDGET_JSON, b)
+            info["files"].append(layout.BUDGET_JSON)
+            for w in b["warnings"]:
+                print(f"{scene}: error budget: warning: {w}")
         print(scene, info)
         print("report:", write_report(out, out / "report"))
 

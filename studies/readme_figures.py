@@ -209,7 +209,8 @@ def budget_block(scene, b):
     res = "x".join(str(x) for x in b.get("resolution", []))
     lines = [f"Error budget of {scene} ({res}, {b.get('object_pixels')} object pixels, ground truth {b.get('gt_spp')} spp; "
              f"{label}): {b.get('quantity')}, split into Shapley shares over all {b.get('evaluations')} on/off "
-             f"combinations (shares + residual = total, by construction; ± bootstrap standard error).", "",
+             f"combinations (shares + residual = total, by construction; ± standard error over {b.get('replicates', '?')} "
+             f"seed replicates, the ground truth's noise added).", "",
              "| approximation | turned off as | share of MSE | ± SE | one at a time | |", "|---|---|---|---|---|---|"]
     for a in b.get("approximations", []):
         lines.append(f"| {a['approximation']} | {a['off']} | {_f(a['shapley'])} | {_f(a.get('shapley_se'))} | "
@@ -218,6 +219,20 @@ def budget_block(scene, b):
                  f"{_f(b.get('residual_mse_se'))} | | |")
     lines.append(f"| **total** | | **{_f(b.get('total_mse'))}** | {_f(b.get('total_mse_se'))} | | "
                  f"sum check {_f(b.get('sum_check'))} |")
+    pw = b.get("power") or {}
+    if pw:
+        lines.append("")
+        lines.append(f"Power: the total is {_f(pw.get('total_sigmas'))} SE from zero (target {_f(pw.get('target_sigmas'))}); "
+                     f"noise floor (2 SE) {_f(b.get('noise_floor_mse'))}; method variance "
+                     f"{_f(b.get('method_to_gt_variance'))}x the ground truth's.")
+    for w in b.get("warnings") or []:
+        lines.append("")
+        lines.append(f"**Warning:** {w}.")
+    cmp_ = b.get("comparison")
+    if cmp_:
+        lines.append("")
+        lines.append(f"Against {cmp_['other'].get('subset')} / order {cmp_['other'].get('poly_order')} "
+                     f"({', '.join(cmp_['switched_off'])} off): {cmp_['explanation']}.")
     ir = b.get("interreflection") or {}
     if ir:
         lines.append("")
@@ -249,9 +264,15 @@ def speed_block(scene, sp, rows):
                      ("first_image", "first image (precompute + view + relight)")):
         x = row.get(k)
         if x:
-            parts.append(f"{label}: **{_f(x['speedup'])}x** (PRT {_f(x['prt_time_s'])} s; range {_f(x['low'])}-"
+            parts.append(f"{label}: **{_f(x['speedup'])}x** ({_f(x.get('speedup_marginal'))}x without the path "
+                         f"tracer's fixed cost; PRT {_f(x['prt_time_s'])} s; range {_f(x['low'])}-"
                          f"{_f(x['high'])}{', extrapolated below the measured curve' if x.get('extrapolated') else ''})")
-    return (f"Equal-error speedup, {scene}, paper configuration (PRT error {_f(row.get('prt_error'))}; path tracer "
+    tm = d.get("time_model") or {}
+    if tm:
+        when += (f"; path tracer time t = t0 + k spp, t0 = {_f(tm.get('t0'))} s, k = {_f(tm.get('k'))} s/spp, scene "
+                 f"built once ({_f(tm.get('scene_build_s'))} s, counted for a first image)")
+    return (f"Equal-error speedup, {scene}, paper configuration (PRT error of one view, its noise included, "
+            f"{_f(row.get('prt_error'))}; path tracer "
             f"measured 1 to {d.get('curve_top_spp')} spp against a {d.get('reference_spp')} spp reference{when}): "
             + "; ".join(parts) + ".")
 
