@@ -281,6 +281,8 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     names = _applicable(cfg)
     full, none = frozenset(names), frozenset()
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
+    if compare is not None:
+        _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
     states, cfgs = [], []
     for r in range(R):
         bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
