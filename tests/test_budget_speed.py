@@ -259,6 +259,12 @@ def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tm
     assert all(p["timed_at"] >= rows[same["key"]]["timed_at"] for p in doc["curve"])
     for cost in ("fixed_view", "new_view", "first_image"):
         x = same[cost]
-        assert x["prt_time_s"] > 0 and x["speedup"] == pytest.approx(same["pt_time"]["time_s"] / x["prt_time_s"])
+        assert x["prt_time_s"] > 0 and x["speedup"] == pytest.approx(x["pt_time_s"] / x["prt_time_s"])
+        build = doc["time_model"]["scene_build_s"] if cost == "first_image" else 0.0      # a first image builds
+        assert x["pt_time_s"] == pytest.approx(same["pt_time"]["time_s"] + build)
         assert same["prt_time_drift"][cost] > 0
     assert all(s["prt_timed_at"] == rows[k]["timed_at"] for k, s in doc["rows"].items())
+    # the error is that of what is timed: one view, or the mean of the study's groups against their time
+    assert same["views_timed"] == same["views_in_error"] == 1
+    assert same["mean_of_views"]["views_timed"] == same["mean_of_views"]["views_in_error"] == st.groups
+    assert all(s["prt_error"] >= s["prt_error_bias"] for s in doc["rows"].values())
