@@ -350,7 +350,7 @@ def _budget_section(budget):
                   f"of the error that appears only with all of a set on; negative = errors that cancel):</p>"
                   f"<table class='summary'><tr><th>set</th><th>dividend (MSE)</th></tr>{terms}</table>")
     if ir:
-        extra = (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
+        extra += (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
                  f"(multiple-scattering) ground truth against the direct one, MSE {_fmt(ir['mse'])}, RMSE "
                  f"{E(ir['display'])}; full/direct mean ratio {ir['mean_full_over_direct']:.3f}.</p>")
     return (f"<p>{E(budget['quantity'])}, at {budget['resolution'][0]}x{budget['resolution'][1]} "

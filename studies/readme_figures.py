@@ -208,7 +208,7 @@ def budget_block(scene, b):
     label = f"subset {c.get('subset')}, order {c.get('poly_order')}, {c.get('sh_bands')} bands, {c.get('tau')} tau"
     res = "x".join(str(x) for x in b.get("resolution", []))
     lines = [f"Error budget of {scene} ({res}, {b.get('object_pixels')} object pixels, ground truth {b.get('gt_spp')} spp; "
-             f"{label}): {b.get('quantity')}, split into Shapley shares over all {b.get('evaluations')} on/off "
+             f"{label}): {b.get('quantity')}, split into Shapley shares over all {len(b.get('combinations') or []) or b.get('evaluations')} on/off "
              f"combinations (shares + residual = total, by construction; ± standard error over {b.get('replicates', '?')} "
              f"seed replicates, the ground truth's noise added).", "",
              "| approximation | turned off as | share of MSE | ± SE | one at a time | |", "|---|---|---|---|---|---|"]
