@@ -41,14 +41,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from furprt.errors import ParameterError, SpecError, StaleInputError
+from furprt.errors import FurprtError, ParameterError, SpecError, StaleInputError
 
 from .metrics import CORRECTED, HIGHER_IS_BETTER, METRICS
 
 __all__ = ["load_thresholds", "run_checks", "default_thresholds", "default_baseline", "load_baseline",
-           "write_baseline", "check_definition", "stale_entries", "NOISE_SIGMAS", "DEFINITION_KEYS"]
+           "write_baseline", "check_definition", "stale_entries", "NOISE_SIGMAS", "DEFINITION_KEYS",
+           "baseline_images_dir", "load_baseline_images", "compare_to_baseline", "DETECTION_LIMIT_MAX"]
 
 NOISE_SIGMAS = 3.0
+#: The largest detection limit (uniform change caught at 3 sigma) a shipped check may have.
+DETECTION_LIMIT_MAX = 0.01
 _CFG_KEYS = {"subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "window", "pixel_samples",
              "seed"}
 _CHECK_KEYS = {"name", "scene", "set", "gt_spp", "config", "metrics", "margin", "bounds", "groups"}
@@ -138,17 +141,39 @@ def load_baseline(path) -> dict:
 
 
 def write_baseline(path, results: list[dict], previous: dict | None = None, replicas: list[list[dict]] = ()) -> Path:
-    """Store the measured values of ``results`` as the new baseline (with provenance).
+    """Store the measured values of ``results`` as the new baseline (with provenance), and the
+    method's image of every seed replicate beside it (:func:`baseline_images_dir`).
 
-    ``replicas``: the same checks run with other seed offsets (``run_checks(seed=k)``). Their
-    spread is every source of run-to-run noise at once (the ground truth's, the relit image's
-    and the method's own sampling of the transfer, which a fixed seed freezes into one image but
-    a new seed redraws); it is stored per metric (``seed_sd``, in the bound's space) and the bound
-    is then never inside it.
+    Parameters
+    ----------
+    path : the baseline JSON (written atomically; the images first, the JSON records their digest).
+    results : :func:`run_checks` results (the baseline's seed offset).
+    previous : the entries kept for checks not in ``results`` (``--only``).
+    replicas : the same checks run with other seed offsets (``run_checks(seed=k)``). Their
+        spread is every source of run-to-run noise at once (the ground truth's, the relit image's
+        and the method's own sampling of the transfer, which a fixed seed freezes into one image but
+        a new seed redraws); it is stored per metric (``seed_sd``, in the bound's space) and the bound
+        is then never inside it. With at least 3 replicates in all, their images (mean, luminance
+        variance, object mask, seed offsets) are stored as ``<check>.npz`` and the entry's ``image``
+        records the file's digest, the detection limit and the spread of the image mean.
+
+    Returns
+    -------
+    pathlib.Path : ``path``.
+
+    Raises
+    ------
+    ParameterError
+        A result made with an injected error (``perturb``/``method_overrides``): never a baseline.
     """
     from furprt.io import atomic_write_json
     from furprt.provenance import git_commit, machine, versions
+    from .metrics import Image
     checks = dict(previous or {})
+    for r in [r for rep in [results, *replicas] for r in rep]:
+        if (r.get("meta") or {}).get("perturbed"):
+            raise ParameterError(f"check {r['check']!r}: a result with an injected error (perturb or "
+                                 f"method_overrides) cannot become a baseline")
     for r in results:
         if r["status"] == "skipped":
             continue
@@ -163,18 +188,34 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
                 mv["seed_values"] = sq
                 mv["seed_sd"] = float(statistics.stdev(sq))
         prov = {k: v for k, v in r["meta"].items() if k != "time_s"}     # a run's duration is not provenance
-        checks[r["check"]] = {"values": values, "provenance": dict(prov, commit=git_commit(),
-                                                                 versions=versions(), machine=machine()["cpu"],
-                                                                 seeds=1 + len(reps),
-                                                                 date=time.strftime("%Y-%m-%d %H:%M:%S"))}
+        entry = {"values": values, "provenance": dict(prov, commit=git_commit(), versions=versions(),
+                                                      machine=machine()["cpu"], seeds=1 + len(reps),
+                                                      date=time.strftime("%Y-%m-%d %H:%M:%S"))}
+        allr = [r] + reps
+        if len(allr) >= 3 and all(x.get("images") is not None for x in allr):
+            arrays = _replicate_arrays(allr)
+            f = _image_file(path, r["check"])
+            digest = _write_images(f, arrays)
+            im = r["images"]
+            cmp = compare_to_baseline(Image(im["test"], im.get("test_var"), im.get("test_var_lum")), arrays,
+                                      int(r["meta"]["seed_offset"]))
+            entry["image"] = {"file": f"{baseline_images_dir(path).name}/{f.name}", "sha256": digest,
+                              "seed_offsets": [int(o) for o in arrays["seed_offsets"]],
+                              "quantity": "the method's relit image of each seed replicate (mean RGB, luminance "
+                                          "variance of the view groups, object mask)",
+                              "detection_limit": cmp["detection_limit"], "seed_sd_ratio": cmp["seed_sd_ratio"],
+                              "seed_factor": cmp["seed_factor"]}
+        checks[r["check"]] = entry
     return atomic_write_json(path, {"format": 1, "checks": checks})
 
 
-def _check_overrides(c, sc, seed: int = 0) -> tuple[dict, dict]:
-    """(scene overrides, configuration values) of check ``c`` at seed offset ``seed`` (``sc``: its scene)."""
+def _check_overrides(c, sc, seed: int = 0, gt_seed: int | None = None) -> tuple[dict, dict]:
+    """(scene overrides, configuration values) of check ``c`` at seed offset ``seed`` (``sc``: its scene;
+    ``gt_seed``: the ground truth's offset, default ``seed``)."""
     ov = dict(c.get("set", {}))
-    if seed:
-        ov["groundtruth.seed"] = sc.groundtruth.seed + seed
+    gt = seed if gt_seed is None else gt_seed
+    if gt:
+        ov["groundtruth.seed"] = sc.groundtruth.seed + gt
     cfgd = dict(c["config"])
     if "seed" in cfgd or seed:
         ov["prt.seed"] = int(cfgd.pop("seed", sc.prt.seed)) + seed
@@ -217,13 +258,15 @@ def check_definition(c: dict, seed: int = 0) -> dict:
             "resolution": f"{W}x{H}", "groups": int(c.get("groups") or DEFAULT_GROUPS)}
 
 
-def stale_entries(checks: list[dict], base: dict) -> dict:
+def stale_entries(checks: list[dict], base: dict, baseline=None) -> dict:
     """The baseline entries that no longer match their check's definition.
 
     Parameters
     ----------
     checks : validated checks (:func:`load_thresholds`).
     base : the stored baseline (:func:`load_baseline`).
+    baseline : the baseline JSON's path: an entry that records a baseline image (``image.sha256``)
+        is also compared with the image file (key ``image``: the recorded digest, the file's or None).
 
     Returns
     -------
@@ -246,6 +289,13 @@ def stale_entries(checks: list[dict], base: dict) -> dict:
                         diff[f"config.{f}"] = [prov[k].get(f), now[k].get(f)]
             elif prov[k] != now[k]:
                 diff[k] = [prov[k], now[k]]
+        want = ((base.get(c["name"]) or {}).get("image") or {}).get("sha256")
+        if baseline is not None and want:
+            from furprt.io import load_npz_checked
+            d = load_npz_checked(_image_file(baseline, c["name"]))
+            have = None if d is None else _digest(d)
+            if have != want:
+                diff["image"] = [want, have]
         if diff:
             out[c["name"]] = diff
     return out
@@ -314,13 +364,280 @@ def _measured(row, key) -> dict:
             "at_floor": bool(row.get(f"{key}_at_floor", False))}
 
 
-def _missing_data(sc) -> list[str]:
+def _missing_data(sc):
     from furprt.data import locate
     return [k for k in sc.data_keys().values() if locate(k)[0] is None]
 
 
+# ---------------------------------------------------------------------------- the baseline image
+
+def baseline_images_dir(baseline) -> Path:
+    """The folder of a baseline's images: the baseline JSON's path without its suffix
+    (``thresholds.baseline.json`` -> ``thresholds.baseline/``), one ``<check>.npz`` per check."""
+    baseline = Path(baseline)
+    return baseline.with_suffix("") if baseline.suffix else baseline.with_name(baseline.name + ".images")
+
+
+def _image_file(baseline, name: str) -> Path:
+    from .ci import safe_name
+    return baseline_images_dir(baseline) / f"{safe_name(name)}.npz"
+
+
+def _digest(arrays: dict) -> str:
+    """The digest :func:`furprt.io.atomic_write_npz` stores (so :func:`furprt.io.load_npz_checked` verifies it)."""
+    import hashlib
+    import numpy as np
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _write_images(path: Path, arrays: dict) -> str:
+    """Write a compressed npz atomically (with the digest inside); returns the digest."""
+    import io
+    import numpy as np
+    from furprt.io import atomic_write_bytes
+    d = _digest(arrays)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, __digest__=np.array(d), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+    return d
+
+
+def _replicate_arrays(reps: list[dict]) -> dict:
+    """The stored arrays of a check's seed replicates (results of :func:`run_checks` at several seed offsets)."""
+    import numpy as np
+    ims = [r["images"] for r in reps]
+    shapes = {np.shape(im["test"]) for im in ims}
+    if len(shapes) != 1:
+        raise ParameterError(f"check {reps[0]['check']!r}: seed replicates of different sizes {sorted(shapes)}")
+    mean = np.stack([np.asarray(im["test"], np.float32) for im in ims])
+    var_lum = np.stack([np.asarray(im["test_var_lum"] if im.get("test_var_lum") is not None else
+                                   (np.asarray(im["test_var"]) * _W2()).sum(-1) if im.get("test_var") is not None
+                                   else np.zeros(mean.shape[1:3]), np.float32) for im in ims])
+    mask = np.any(np.stack([np.asarray(im["test_mask"], bool) for im in ims]), 0)
+    return {"mean": mean, "var_lum": var_lum, "mask": mask,
+            "seed_offsets": np.asarray([r["meta"]["seed_offset"] for r in reps], np.int64)}
+
+
+def _W2():
+    import numpy as np
+    from furprt.imaging import LUMINANCE
+    return np.asarray(LUMINANCE) ** 2
+
+
+def load_baseline_images(baseline, name: str, entry: dict | None = None) -> dict | None:
+    """The stored seed replicates of check ``name`` (None when the baseline has none).
+
+    Parameters
+    ----------
+    baseline : the baseline JSON (the images lie in :func:`baseline_images_dir`).
+    name : the check's name.
+    entry : its baseline entry; its ``image.sha256`` must match the file's digest.
+
+    Returns
+    -------
+    dict with ``mean`` (K, H, W, 3), ``var_lum`` (K, H, W), ``mask`` (H, W), ``seed_offsets`` (K,).
+
+    Raises
+    ------
+    StaleInputError
+        The file is damaged, or is not the one the entry records.
+    """
+    from furprt.io import load_npz_checked
+    p = _image_file(baseline, name)
+    if not p.is_file():
+        return None
+    d = load_npz_checked(p, ("mean", "var_lum", "mask", "seed_offsets"))
+    want = ((entry or {}).get("image") or {}).get("sha256")
+    if d is None or (want is not None and _digest(d) != want):
+        raise StaleInputError(f"{p}: the baseline image of check {name!r} is damaged or not the one "
+                              f"{Path(baseline).name} records", hint="run `furprt check --update-baseline`")
+    return d
+
+
+def _tq(dof: int, p: float) -> float:
+    from scipy.stats import t as student_t
+    return float(student_t.ppf(p, max(int(dof), 1)))
+
+
+#: The one-sided tail probability of NOISE_SIGMAS standard deviations (two-sided: 0.27 %).
+_P3 = 0.5 * (1.0 + math.erf(NOISE_SIGMAS / math.sqrt(2.0)))
+
+
+def _z_stats(z: "np.ndarray") -> tuple[float, float, float]:
+    import numpy as np
+    return float(np.mean(z)), float(np.mean(z * z)), float(np.mean(np.abs(z) < NOISE_SIGMAS))
+
+
+def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
+    """Compare a method image with the baseline's seed replicates, per object pixel (luminance).
+
+    Parameters
+    ----------
+    test : :class:`~furprt.reports.metrics.Image` of the method (its ``var_lum`` from the view groups).
+    reps : the baseline's replicates (:func:`load_baseline_images`): K images at seed offsets.
+    seed_offset : the run's seed offset; a replicate at the same offset is the same draw of the
+        transfer (and of every other seed) and is left out of the reference mean.
+
+    Returns
+    -------
+    dict: ``ratio`` (sum of the run's luminance over the object / the reference mean's), its
+    ``ratio_se`` and 95 % ``ratio_ci``, ``detection_limit`` (the smallest uniform change caught at
+    3 sigma, Student t with K - 1 degrees of freedom), ``mean_z``, ``mean_z2``, ``z_pass`` with
+    their bounds (``*_bound``), ``ok`` per statistic, and the noise model's numbers (``replicates``,
+    ``reference``, ``dof``, ``seed_factor``, ``noise_ratio``, ``pixels``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from furprt.reports.metrics import Image
+    >>> rng = np.random.default_rng(1)
+    >>> mean = 0.5 + 0.005 * rng.normal(size=(6, 16, 16, 1)) * np.ones(3)
+    >>> reps = {"mean": mean, "var_lum": np.full((6, 16, 16), 0.005 ** 2), "mask": np.ones((16, 16), bool),
+    ...         "seed_offsets": np.arange(6)}
+    >>> ok = compare_to_baseline(Image(mean[0]), reps, seed_offset=0)
+    >>> bool(ok["ok"]["ratio"]), ok["reference"]
+    (True, 5)
+    >>> bad = compare_to_baseline(Image(mean[0] * 0.98), reps, seed_offset=0)
+    >>> bool(bad["ok"]["ratio"]), round(bad["ratio"], 2)
+    (False, 0.98)
+    """
+    import numpy as np
+    from furprt.imaging import luminance
+    from .metrics import object_mask
+    Yk = luminance(np.asarray(reps["mean"], np.float64))                  # (K, H, W)
+    vk = np.asarray(reps["var_lum"], np.float64)
+    offs = [int(o) for o in np.asarray(reps["seed_offsets"]).ravel()]
+    K = len(offs)
+    if K < 3:
+        raise ParameterError(f"a baseline image of {K} seed replicate(s): at least 3 are needed "
+                             f"(`furprt check --update-baseline --baseline-seeds 8`)")
+    if Yk.shape[1:] != test.mean.shape[:2]:
+        raise ParameterError(f"image of {test.mean.shape[1]}x{test.mean.shape[0]} pixels, the baseline's "
+                             f"{Yk.shape[2]}x{Yk.shape[1]}")
+    m = np.asarray(reps["mask"], bool) | object_mask(test)
+    Y = np.nan_to_num(luminance(test.mean))[m]
+    Yk, vk = Yk[:, m], vk[:, m]
+    N = int(m.sum())
+    ref = [k for k, o in enumerate(offs) if o != int(seed_offset)]
+    n = len(ref)
+    # (b) the seed-to-seed spread of the image mean (all K replicates, K - 1 dof): the transfer's
+    # error is shared by every pixel of a vertex's neighbourhood, so no pixel-independent formula holds
+    S = Yk.sum(1)
+    sd_ratio = float(np.std(S / S.mean(), ddof=1))
+    # (a) per-pixel seed variance, pooled: the view groups' variance map scaled by the seeds' excess
+    vbar = vk.mean(0)
+    s2 = Yk.var(0, ddof=1)
+    if vbar.sum() > 0:
+        rho = max(float(s2.sum() / vbar.sum()), 1.0)
+        sig2 = rho * vbar
+    else:
+        rho, sig2 = float("nan"), np.full(N, float(s2.mean()))
+    sig2 = np.where(sig2 > 0, sig2, max(float(sig2.mean()), 1e-30))
+    vrun = None if test.var_lum is None and test.var is None else test.variance_lum[m]
+    g = max(float(vrun.sum() / vbar.sum()), 1.0) if vrun is not None and vbar.sum() > 0 else 1.0
+    B = Yk[ref].mean(0)
+    ratio = float(Y.sum() / B.sum())
+    se = sd_ratio * math.sqrt(g + 1.0 / n)
+    dof = K - 1
+    t3, t95 = _tq(dof, _P3), _tq(dof, 0.975)
+    limit = t3 * se
+    z = (Y - B) / np.sqrt(sig2 * (g + 1.0 / n))
+    mz, mz2, zp = _z_stats(z)
+    # the null distribution of the z statistics: each replicate against the mean of the others
+    loo = np.array([_z_stats((Yk[k] - np.delete(Yk, k, 0).mean(0)) / np.sqrt(sig2 * (1.0 + 1.0 / (K - 1))))
+                    for k in range(K)])
+    p0 = math.erf(NOISE_SIGMAS / math.sqrt(2.0))
+    sd_mz = float(np.std(loo[:, 0], ddof=1))
+    sd_mz2 = float(np.std(loo[:, 1], ddof=1))
+    sd_zp = float(np.std(loo[:, 2], ddof=1))
+    b_mz = max(t3 * sd_mz, NOISE_SIGMAS / math.sqrt(N))
+    b_mz2 = float(loo[:, 1].mean()) + max(t3 * sd_mz2, NOISE_SIGMAS * math.sqrt(2.0 / N))
+    b_zp = float(loo[:, 2].mean()) - max(t3 * sd_zp, NOISE_SIGMAS * math.sqrt(p0 * (1 - p0) / N))
+    ok = {"ratio": abs(ratio - 1.0) <= limit, "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2,
+          "z_pass": zp >= b_zp}
+    return {"ratio": ratio, "ratio_se": se, "ratio_ci": [ratio - t95 * se, ratio + t95 * se],
+            "detection_limit": limit, "seed_sd_ratio": sd_ratio, "mean_z": mz, "mean_z_bound": b_mz,
+            "mean_z2": mz2, "mean_z2_bound": b_mz2, "z_pass": zp, "z_pass_bound": b_zp,
+            "null": {"mean_z": loo[:, 0].tolist(), "mean_z2": loo[:, 1].tolist(), "z_pass": loo[:, 2].tolist()},
+            "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": dof,
+            "t_3sigma": t3, "seed_factor": rho, "noise_ratio": g, "pixels": N,
+            "seed_offsets": offs}
+
+
+def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
+    """The table rows of :func:`compare_to_baseline` (or one failing row when there is no baseline image)."""
+    if cmp is None:
+        return [{"metric": "image_change", "value": float("nan"), "bound": float("nan"), "baseline": None,
+                 "margin": float("nan"), "ok": False, "noise_floor": None, "kind": "image",
+                 "display": "no baseline image", "note": note or "no baseline image: run `furprt check "
+                 "--update-baseline`"}]
+    d, lim = cmp["ratio"] - 1.0, cmp["detection_limit"]
+    lo, hi = (x - 1.0 for x in cmp["ratio_ci"])
+    ref = f"mean of {cmp['reference']} of {cmp['replicates']} seed replicates"
+    return [
+        {"metric": "image_change", "value": d, "bound": lim, "baseline": 0.0, "margin": lim - abs(d),
+         "ok": cmp["ok"]["ratio"], "noise_floor": cmp["ratio_se"], "kind": "image", "ci": [lo, hi],
+         "detection_limit": lim,
+         "display": f"{d:+.2%} [{lo:+.2%}, {hi:+.2%}]",
+         "note": f"signed mean ratio - 1 to the baseline image ({ref}), 95 % CI; bound: the detection limit "
+                 f"+-{lim:.2%} (3 sigma, Student t, {cmp['dof']} dof)"},
+        {"metric": "image_mean_z", "value": cmp["mean_z"], "bound": cmp["mean_z_bound"], "baseline": 0.0,
+         "margin": cmp["mean_z_bound"] - abs(cmp["mean_z"]), "ok": cmp["ok"]["mean_z"], "noise_floor": None,
+         "kind": "image", "display": f"{cmp['mean_z']:+.3f}", "note": f"|mean z| <= {cmp['mean_z_bound']:.3g}"},
+        {"metric": "image_mean_z2", "value": cmp["mean_z2"], "bound": cmp["mean_z2_bound"], "baseline": None,
+         "margin": cmp["mean_z2_bound"] - cmp["mean_z2"], "ok": cmp["ok"]["mean_z2"], "noise_floor": None,
+         "kind": "image", "display": f"{cmp['mean_z2']:.3f}", "note": f"mean z^2 <= {cmp['mean_z2_bound']:.3g}"},
+        {"metric": "image_z_pass", "value": cmp["z_pass"], "bound": cmp["z_pass_bound"], "baseline": None,
+         "margin": cmp["z_pass"] - cmp["z_pass_bound"], "ok": cmp["ok"]["z_pass"], "noise_floor": None,
+         "kind": "image", "display": f"{cmp['z_pass']:.4f}", "note": f"z-pass >= {cmp['z_pass_bound']:.4g}"},
+    ]
+
+
+def _bias_row(mode: str, test, ref, mask) -> dict:
+    """The signed bias of the method to the ground truth: mean luminance ratio - 1 over the object (not bounded)."""
+    import numpy as np
+    from furprt.imaging import luminance
+    y, r = luminance(np.nan_to_num(test.mean))[mask], luminance(ref.mean)[mask]
+    b = float(y.sum() / r.sum() - 1.0) if r.sum() > 0 else float("nan")
+    se = float(math.sqrt(test.variance_lum[mask].sum() + ref.variance_lum[mask].sum()) / r.sum()) \
+        if r.sum() > 0 else float("nan")
+    return {"metric": f"{mode}_bias", "value": b, "bound": float("nan"), "baseline": None, "margin": float("nan"),
+            "ok": True, "noise_floor": se, "kind": "info", "display": f"{b:+.2%} ± {se:.2%}",
+            "note": "signed bias to the ground truth (mean luminance ratio - 1; the SE holds the images' "
+                    "noise, not the transfer's); shown, not bounded"}
+
+
+# ---------------------------------------------------------------------------- running the checks
+
+def _method_state(state, cfg, overrides: dict):
+    """The method's side of a scene state with ``overrides`` applied to its scene only (the check's
+    ground truths kept): a test-only way to inject an error into the method (a rotated light, another
+    alpha) while the check's definition and its baseline stay valid."""
+    import dataclasses
+    from furprt.model.geometry import build_geometry
+    from furprt.model.lighting import Lighting
+    from .study import SceneState
+    ov = dict(overrides)
+    if "fur.alpha" in ov:
+        cfg = dataclasses.replace(cfg, alpha=float(ov.pop("fur.alpha")))
+    scene = cfg.scene_for(state.study.base_scene(cfg.scene))
+    if ov:
+        scene = scene.with_overrides(ov)
+    ms = SceneState.__new__(SceneState)
+    ms.__dict__.update(state.__dict__)
+    ms.scene, ms.alpha = scene, float(cfg.alpha)
+    ms.g = build_geometry(scene)
+    ms.lighting, ms._light, ms.transfers = Lighting.from_scene(scene), {}, {}
+    return ms, cfg
+
+
 def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
-               work_dir=None, refuse_stale: bool = True) -> list[dict]:
+               work_dir=None, refuse_stale: bool = True, gt_seed: int | None = None, perturb=None,
+               method_overrides: dict | None = None) -> list[dict]:
     """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
 
     Parameters
@@ -330,19 +647,25 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     seed : offsets every seed (ground truth, transfer directions, pixel jitter): a new seed
         changes only the noise.
     only : names of the checks to run (default: all).
-    work_dir : folder for the studies (default: a temporary folder, removed afterwards).
+    work_dir : folder for the checks' scratch files (default: a temporary folder, removed afterwards).
     refuse_stale : refuse (before any rendering) baseline entries made from another definition of
         their check (:func:`stale_entries`); False when the baseline is about to be rewritten.
+    gt_seed : the ground truth's seed offset (default ``seed``): the comparison with the baseline
+        image does not involve the ground truth, so a run on new method noise may reuse it.
+    perturb : test-only: a function (:class:`~furprt.reports.metrics.Image` -> Image) applied to the
+        method's relit image before it is compared (an injected regression).
+    method_overrides : test-only: scene overrides (``{"lighting.rotation": 5}``, ``{"fur.alpha": a}``)
+        applied to the method's scene alone; the ground truth and the check's definition are kept.
 
     Raises
     ------
     StaleInputError
         A baseline entry no longer matches its check (names each check, key and both values).
     """
-    from .config import Config
-    from .study import Study
+    import numpy as np
+    from . import metrics as M
+    from .study import SceneState, Study, _relit
     from furprt.model.spec import load_scene
-    from . import layout
     path = Path(path or default_thresholds())
     checks = load_thresholds(path)
     if only:
@@ -352,7 +675,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         checks = [c for c in checks if c["name"] in only]
     base_path = Path(baseline) if baseline else default_baseline(path)
     base = load_baseline(base_path)
-    stale = stale_entries(checks, base) if refuse_stale else {}
+    stale = stale_entries(checks, base, base_path) if refuse_stale else {}
     if stale:
         raise StaleInputError(
             f"{base_path}: baseline made from another definition of " + "; ".join(
@@ -361,6 +684,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             hint="measure the changed checks again with `furprt check --update-baseline` (add --only NAME for one), "
                  "or restore their definition in " + str(path),
             keys={f"{n}:{k}": v for n, d in stale.items() for k, v in d.items()})
+    perturbed = perturb is not None or bool(method_overrides)
     results = []
     tmp = None
     if work_dir is None:
@@ -370,8 +694,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         for c in checks:
             t0 = time.perf_counter()                 # the check's measured duration (meta["time_s"], JUnit)
             name = c["name"]
-            ov = dict(c.get("set", {}))
-            sc = load_scene(c["scene"], ov)
+            sc = load_scene(c["scene"], dict(c.get("set", {})))
             missing = _missing_data(sc)
             if missing:
                 results.append({"check": name, "scene": c["scene"], "status": "skipped",
@@ -379,35 +702,65 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                                 "rows": [], "images": None, "meta": {"time_s": time.perf_counter() - t0},
                                 "measured": {}})
                 continue
-            ov, cfgd = _check_overrides(c, sc, seed)
-            modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
-            st = Study([c["scene"]], out=Path(work_dir) / name, gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
+            ov, cfgd = _check_overrides(c, sc, seed, gt_seed)
+            keys = list(c["metrics"]) + list(c["bounds"])
+            modes = sorted({k.split("_", 1)[0] for k in keys})
+            names = sorted({k.split("_", 1)[1] for k in keys})
+            st = Study([c["scene"]], out=Path(work_dir) / "study", gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
                        progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
                        **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
                            "poly_orders" if k == "poly_order" else "taus" if k == "tau" else
                            "windows" if k == "window" else k): [v] for k, v in cfgd.items()})
-            rows = st.run()
-            r = rows[0]
-            if r["status"] != "ok":
-                raise ParameterError(f"{path}: check {name!r}: {r['status']}")
-            cfg = Config.from_row(r)
+            (cfg,) = st.configs()
+            state = SceneState(st, cfg)              # the check's ground truths (cached), geometry, lighting
+            mstate, mcfg = _method_state(state, cfg, method_overrides) if method_overrides else (state, cfg)
+            try:
+                img, _ = _relit(mstate, mcfg, mcfg.sh_bands)
+            except FurprtError as e:
+                raise ParameterError(f"{path}: check {name!r}: {e}") from None
+            if perturb is not None:
+                img = perturb(img)
+            test = M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum,
+                           img.coverage, img.dof)
+            row, info_rows = {}, []
+            for mode in modes:                       # the distances to the ground truth, as a study row holds them
+                ref = state.gt_images[mode]
+                mask = M.object_mask(test, ref)
+                for mname, mv in M.compute(test, ref, names, mask=mask).items():
+                    row.update(mv.as_row(f"{mode}_{mname}"))
+                info_rows.append(_bias_row(mode, test, ref, mask))
             table, measured = [], {}
+            entry = base.get(name) or {}
             for key in c["metrics"]:
-                mv = _measured(r, key)
+                mv = _measured(row, key)
                 measured[key] = mv
-                table.append(_bound_row(key, mv, (base.get(name) or {}).get("values", {}).get(key), c["margin"]))
+                table.append(_bound_row(key, mv, entry.get("values", {}).get(key), c["margin"]))
             for key, bound in c["bounds"].items():
-                mv = _measured(r, key)
+                mv = _measured(row, key)
                 measured[key] = mv
                 table.append(_abs_row(key, mv, float(bound)))
+            reps = load_baseline_images(base_path, name, entry) if entry else None
+            cmp = compare_to_baseline(test, reps, seed) if reps is not None else None
+            table.extend(_image_rows(cmp))
+            table.extend(info_rows)
             ok = all(x["ok"] for x in table)
-            images = layout.load_images(r, st.out, modes[0])
-            meta = {"check": name, "scene": c["scene"], "scene_hash": r["scene_hash"], "gt_hash": r["gt_hash"],
-                    "gt_spp": r["gt_spp"], "gt_seed": r["gt_seed"], "gt_integrator": r["gt_integrator"],
-                    "config": cfg.as_dict(), "resolution": r["resolution"], "seed_offset": seed, "groups": st.groups,
-                    "object_pixels": r.get(f"{modes[0]}_object_pixels"), "time_s": time.perf_counter() - t0}
+            ref0 = state.gt_images[modes[0]]
+            mask0 = M.object_mask(test, ref0)
+            images = {"test": test.mean, "test_var": test.var, "test_var_lum": test.var_lum,
+                      "reference": ref0.mean, "ref_var": ref0.var, "ref_var_lum": ref0.var_lum, "mask": mask0,
+                      "test_mask": M.object_mask(test)}
+            g0 = state.gt[modes[0]]
+            W, H = state.scene.camera.resolution
+            meta = {"check": name, "scene": c["scene"], "scene_hash": state.scene_hash, "gt_hash": state.gt_hash,
+                    "gt_spp": g0.spp, "gt_seed": state.scene.groundtruth.seed,
+                    "gt_integrator": g0.meta.get("integrator", "volpath"), "config": cfg.as_dict(),
+                    "resolution": f"{W}x{H}", "seed_offset": seed, "groups": st.groups,
+                    "object_pixels": int(mask0.sum()), "time_s": time.perf_counter() - t0}
+            if perturbed:
+                meta["perturbed"] = True
             results.append({"check": name, "scene": c["scene"], "status": "ok" if ok else "failed", "reason": None,
-                            "rows": table, "images": images, "meta": meta, "measured": measured})
+                            "rows": table, "images": images, "meta": meta, "measured": measured,
+                            "baseline_image": cmp})
     finally:
         if tmp is not None:
             tmp.cleanup()
