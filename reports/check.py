@@ -32,6 +32,44 @@ gives those values is refused (:class:`~furprt.errors.StaleInputError`, naming t
 each differing key, exit 2) instead of being compared with a baseline of something else;
 ``furprt check --update-baseline`` measures it again. An entry written before a key was
 recorded (``groups`` in the shipped baseline) is compared on the keys it has.
+
+**The baseline image.** Every bound above is on a distance to the ground truth, which cannot
+tell the direction of an error (a method already 3 % bright passes when scaled by 0.95). So
+``--update-baseline`` also stores, per check, the method's relit image of each of its seed
+replicates (``<baseline stem>/<check>.npz``, compressed, its digest in the entry: a changed or
+missing file makes the entry stale), and every run compares its own image with them, per object
+pixel, on luminance (:func:`compare_to_baseline`):
+
+* The replicates are the check at seed offsets s, s+1, ..., s+K-1 (K = ``--baseline-seeds``,
+  default 10): the transfer's seed ``prt.seed`` and the view jitter move, the ground truth's seed
+  stays (the comparison with the baseline image does not involve the ground truth, and one
+  ground truth is rendered instead of K).
+* The transfer is drawn once with the fixed ``prt.seed``; its error is shared by every pixel of
+  a vertex's neighbourhood and is in no view-group variance. Two numbers come from the replicates:
+  (a) per pixel, the seed variance, pooled: the view groups' variance map (averaged over the
+  replicates) scaled by rho = sum of the per-pixel seed variances / sum of the view variances
+  (rho >= 1; the per-pixel variance over K replicates alone would make z Student-t with K - 1
+  dof); (b) the seed-to-seed SD of the image mean itself (sum over the object, every pixel's
+  correlation included), with K - 1 degrees of freedom.
+* The reference is the mean of the replicates whose seed offset differs from the run's: a run at
+  offset 0 is the very draw of replicate 0 (same transfer, same jitter), so it is left out and the
+  reference is independent of the run (K - 1 replicates; a new seed uses all K).
+* The signed mean ratio r = sum Y_run / sum Y_ref has SE = sd_b sqrt(g + 1/n) (n replicates in the
+  reference; g >= 1 the run's own view-group noise over the baseline's, pooled over the object: a
+  noisier run widens its own interval). Its 95 % CI and its **detection limit**, the smallest
+  uniform change caught at 3 sigma, use Student t with K - 1 dof (t = 4.1 for K = 10; 6.6 for
+  K = 5): limit = t_{K-1}(0.99865) SE. The check fails when |r - 1| > limit. The shipped checks'
+  size, spp and samples are chosen so that the limit is at most :data:`DETECTION_LIMIT_MAX`.
+* Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)), sigma^2 = rho x the view variance. The
+  mean z, the mean z^2 (a zero-mean pattern, a checkerboard, moves it and not the ratio) and the
+  z-pass (fraction |z| < 3) are bounded by their null distribution measured on the replicates
+  themselves (each against the mean of the others): mean +- t_{K-1}(0.99865) x their SD, never
+  tighter than 3 x the pixel-independent SD (1/sqrt(N), sqrt(2/N), the binomial one).
+
+The signed bias to the ground truth (mean luminance ratio - 1 over the object) is shown beside
+the distances (rows of kind ``info``, not bounded). ``run_checks(perturb=..., method_overrides=...)``
+inject a regression into the method alone through the same code path (tests: x0.98, x1.02, a
++-3 % checkerboard, a rotated light, another alpha must fail).
 """
 from __future__ import annotations
 
@@ -637,7 +675,7 @@ def _method_state(state, cfg, overrides: dict):
 
 def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
                work_dir=None, refuse_stale: bool = True, gt_seed: int | None = None, perturb=None,
-               method_overrides: dict | None = None) -> list[dict]:
+               method_overrides: dict | None = None, memo: dict | None = None) -> list[dict]:
     """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
 
     Parameters
@@ -656,12 +694,16 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         method's relit image before it is compared (an injected regression).
     method_overrides : test-only: scene overrides (``{"lighting.rotation": 5}``, ``{"fur.alpha": a}``)
         applied to the method's scene alone; the ground truth and the check's definition are kept.
+    memo : a dict the caller keeps between calls: the scene states (ground truths) and relit images
+        are reused from it for the same check, seeds and method overrides (the comparison and the
+        metrics are computed again each call); tests inject several errors into one render this way.
 
     Raises
     ------
     StaleInputError
         A baseline entry no longer matches its check (names each check, key and both values).
     """
+    import json
     import numpy as np
     from . import metrics as M
     from .study import SceneState, Study, _relit
@@ -712,12 +754,18 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                            "poly_orders" if k == "poly_order" else "taus" if k == "tau" else
                            "windows" if k == "window" else k): [v] for k, v in cfgd.items()})
             (cfg,) = st.configs()
-            state = SceneState(st, cfg)              # the check's ground truths (cached), geometry, lighting
-            mstate, mcfg = _method_state(state, cfg, method_overrides) if method_overrides else (state, cfg)
-            try:
-                img, _ = _relit(mstate, mcfg, mcfg.sh_bands)
-            except FurprtError as e:
-                raise ParameterError(f"{path}: check {name!r}: {e}") from None
+            mkey = json.dumps([name, c, seed, gt_seed, method_overrides], sort_keys=True, default=str)
+            if memo is not None and mkey in memo:
+                st, state, img = memo[mkey]
+            else:
+                state = SceneState(st, cfg)          # the check's ground truths (cached), geometry, lighting
+                mstate, mcfg = _method_state(state, cfg, method_overrides) if method_overrides else (state, cfg)
+                try:
+                    img, _ = _relit(mstate, mcfg, mcfg.sh_bands)
+                except FurprtError as e:
+                    raise ParameterError(f"{path}: check {name!r}: {e}") from None
+                if memo is not None:
+                    memo[mkey] = (st, state, img)
             if perturb is not None:
                 img = perturb(img)
             test = M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum,
@@ -741,7 +789,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                 table.append(_abs_row(key, mv, float(bound)))
             reps = load_baseline_images(base_path, name, entry) if entry else None
             cmp = compare_to_baseline(test, reps, seed) if reps is not None else None
-            table.extend(_image_rows(cmp))
+            if cmp is not None or entry or c["metrics"]:     # an absolute-bounds-only check may have no baseline
+                table.extend(_image_rows(cmp))
             table.extend(info_rows)
             ok = all(x["ok"] for x in table)
             ref0 = state.gt_images[modes[0]]

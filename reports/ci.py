@@ -219,7 +219,13 @@ def _rows_text(result: dict) -> str:
     for r in result.get("rows") or []:
         lines.append(f"{r['metric']}: value {_num(r['value'])}, bound {_num(r['bound'])}, margin {_num(r['margin'])}, "
                      f"noise floor {_num(r.get('noise_floor'))}, baseline {_num(r.get('baseline'))}: "
-                     f"{'ok' if r.get('ok') else 'EXCEEDED'}" + (f" [{r['display']}]" if r.get("display") else ""))
+                     f"{'shown' if r.get('kind') == 'info' else 'ok' if r.get('ok') else 'EXCEEDED'}"
+                     + (f" [{r['display']}]" if r.get("display") else "")
+                     + (f" ({r['note']})" if r.get("kind") in ("image", "info") and r.get("note") else ""))
+    cmp = result.get("baseline_image")
+    if cmp:
+        lines.append(f"detection limit: {_num(cmp['detection_limit'])} (a uniform change caught at 3 sigma, Student t, "
+                     f"{cmp['dof']} dof)")
     return "\n".join(lines)
 
 

@@ -8,8 +8,12 @@ from . import common_args, emit, out_arg
 
 __all__ = ["add_commands"]
 
+#: Seed replicates of ``--update-baseline`` (Student t with N - 1 dof: 10 gives 4.1 at 3 sigma, 5 gives 6.6).
+BASELINE_SEEDS = 10
+
 
 def _table(results) -> str:
+    from ..reports.check import DETECTION_LIMIT_MAX
     lines = [f"{'check':28s} {'metric':18s} {'value':>26s} {'bound':>10s} {'baseline':>10s} {'margin used':>11s}  result"]
     for r in results:
         if r["status"] == "skipped":
@@ -19,10 +23,20 @@ def _table(results) -> str:
             mu = x.get("margin_used")
             mu = "" if mu is None else (f"{mu:.0%}" if mu == mu and mu != float("inf") else "inf")
             base = x.get("baseline")
-            lines.append(f"{r['check']:28s} {x['metric']:18s} {x['display']:>26s} {x['bound']:10.4g} "
-                         f"{(base if base is not None else float('nan')):10.4g} {mu:>11s}  "
-                         f"{'ok' if x['ok'] else 'EXCEEDED'}" + (f"  ({x['note']})" if not x["ok"] and x.get("note")
-                                                                 else ""))
+            kind = x.get("kind")
+            res = "shown" if kind == "info" else ("ok" if x["ok"] else "EXCEEDED")
+            bound = f"{'+-' if x['metric'] == 'image_change' else ''}{x['bound']:.4g}" if x["bound"] == x["bound"] \
+                else "-"
+            lines.append(f"{r['check']:28s} {x['metric']:18s} {x['display']:>26s} {bound:>10s} "
+                         f"{(base if base is not None else float('nan')):10.4g} {mu:>11s}  {res}"
+                         + (f"  ({x['note']})" if (not x["ok"] or kind == "info") and x.get("note") else ""))
+        cmp = r.get("baseline_image")
+        if cmp:
+            lim = cmp["detection_limit"]
+            lines.append(f"{r['check']:28s} detection limit: a uniform change of {lim:.2%} is caught at 3 sigma "
+                         f"(Student t, {cmp['dof']} dof; {cmp['reference']} of {cmp['replicates']} seed replicates"
+                         f" in the reference)" + ("" if lim <= DETECTION_LIMIT_MAX else
+                                                  f"  ABOVE {DETECTION_LIMIT_MAX:.0%}: enlarge the check"))
     return "\n".join(lines)
 
 
@@ -46,8 +60,10 @@ def cmd_check(args):
         if args.baseline_seeds < 1:
             from ..errors import ParameterError
             raise ParameterError(f"--baseline-seeds {args.baseline_seeds}: expected at least 1")
+        # the replicates redraw the method's seeds (transfer, view jitter) against the run's ground truth:
+        # the comparison with the baseline image does not involve the ground truth
         replicas = [run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed + k, only=args.only or None,
-                               refuse_stale=False)
+                               refuse_stale=False, gt_seed=args.seed)
                     for k in range(1, args.baseline_seeds)]
         written["baseline"] = str(write_baseline(bl, results, load_baseline(bl), replicas))
         # with the new baseline every baseline bound is re-evaluated against it
@@ -97,9 +113,10 @@ def add_commands(sub):
     a.add_argument("--update-baseline", action="store_true",
                    help="store the measured values as the new baseline (with provenance) and exit 0")
     a.add_argument("--verify", action="store_true", help="with --update-baseline: check again against it")
-    a.add_argument("--baseline-seeds", type=int, default=5, metavar="N",
-                   help="with --update-baseline: run every check with N seed offsets and store the metrics' "
-                        "spread, so that no bound sits inside the run-to-run noise (default 5)")
+    a.add_argument("--baseline-seeds", type=int, default=BASELINE_SEEDS, metavar="N",
+                   help="with --update-baseline: run every check with N seed offsets, store the method's image of "
+                        "each (the baseline image: their mean, their spread) and the metrics' spread, so that no "
+                        f"bound sits inside the run-to-run noise (default {BASELINE_SEEDS}; at least 3 for the image)")
     out_arg(a, metavar="DIR", help="write the failing checks' images here (EXR and PNG)", folder=True, dest="out")
     a.add_argument("--junit", metavar="FILE", help="write JUnit XML (each check's measured duration)")
     a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
