@@ -46,10 +46,10 @@ pixel, on luminance (:func:`compare_to_baseline`):
   ground truth is rendered instead of K).
 * The transfer is drawn once with the fixed ``prt.seed``; its error is shared by every pixel of
   a vertex's neighbourhood and is in no view-group variance. Two numbers come from the replicates:
-  (a) per pixel, the seed variance, pooled: the view groups' variance map (averaged over the
-  replicates) scaled by rho = sum of the per-pixel seed variances / sum of the view variances
-  (rho >= 1; the per-pixel variance over K replicates alone would make z Student-t with K - 1
-  dof); (b) the seed-to-seed SD of the image mean itself (sum over the object, every pixel's
+  (a) per pixel, the seed variance, pooled: sigma^2 = rho v + b Y^2, the view groups' variance
+  map v (averaged over the replicates) scaled by rho >= 1 plus a transfer noise relative to the
+  pixel's luminance Y, the two fitted (non-negative least squares) to the per-pixel variances over
+  the replicates (those alone would make z Student-t with K - 1 dof); (b) the seed-to-seed SD of the image mean itself (sum over the object, every pixel's
   correlation included), with K - 1 degrees of freedom.
 * The reference is the mean of the replicates whose seed offset differs from the run's: a run at
   offset 0 is the very draw of replicate 0 (same transfer, same jitter), so it is left out and the
@@ -60,7 +60,7 @@ pixel, on luminance (:func:`compare_to_baseline`):
   uniform change caught at 3 sigma, use Student t with K - 1 dof (t = 4.1 for K = 10; 6.6 for
   K = 5): limit = t_{K-1}(0.99865) SE. The check fails when |r - 1| > limit. The shipped checks'
   size, spp and samples are chosen so that the limit is at most :data:`DETECTION_LIMIT_MAX`.
-* Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)), sigma^2 = rho x the view variance. The
+* Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)). The
   mean z, the mean z^2 (a zero-mean pattern, a checkerboard, moves it and not the ratio) and the
   z-pass (fraction |z| < 3) are bounded by their null distribution measured on the replicates
   themselves (each against the mean of the others): mean +- t_{K-1}(0.99865) x their SD, never
@@ -569,11 +569,18 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     # (a) per-pixel seed variance, pooled: the view groups' variance map scaled by the seeds' excess
     vbar = vk.mean(0)
     s2 = Yk.var(0, ddof=1)
+    ybar2 = Yk.mean(0) ** 2
     if vbar.sum() > 0:
-        rho = max(float(s2.sum() / vbar.sum()), 1.0)
-        sig2 = rho * vbar
+        # sigma^2 = rho vbar + b Y^2: the view noise scaled, plus a transfer noise relative to the pixel
+        # (non-negative least squares over the object's pixels: two parameters, many degrees of freedom)
+        from scipy.optimize import nnls
+        A = np.stack([vbar, ybar2], 1)
+        sc = np.maximum(A.max(0), 1e-300)
+        (rho, b), _ = nnls(A / sc, s2)
+        rho, b = max(float(rho / sc[0]), 1.0), float(b / sc[1])
+        sig2 = rho * vbar + b * ybar2
     else:
-        rho, sig2 = float("nan"), np.full(N, float(s2.mean()))
+        rho, b, sig2 = float("nan"), float("nan"), np.full(N, float(s2.mean()))
     sig2 = np.where(sig2 > 0, sig2, max(float(sig2.mean()), 1e-30))
     vrun = None if test.var_lum is None and test.var is None else test.variance_lum[m]
     g = max(float(vrun.sum() / vbar.sum()), 1.0) if vrun is not None and vbar.sum() > 0 else 1.0
@@ -602,7 +609,8 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
             "mean_z2": mz2, "mean_z2_bound": b_mz2, "z_pass": zp, "z_pass_bound": b_zp,
             "null": {"mean_z": loo[:, 0].tolist(), "mean_z2": loo[:, 1].tolist(), "z_pass": loo[:, 2].tolist()},
             "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": dof,
-            "t_3sigma": t3, "seed_factor": rho, "noise_ratio": g, "pixels": N,
+            "t_3sigma": t3, "seed_factor": rho, "seed_relative_sd": math.sqrt(b) if b == b else b,
+            "noise_ratio": g, "pixels": N,
             "seed_offsets": offs}
 
 

@@ -4,12 +4,14 @@ Each writer takes check results in one schema, a list with one dict per check::
 
     {"check": str, "scene": str, "status": "ok" | "failed" | "skipped", "reason": str | None,
      "rows": [{"metric": str, "value": float, "bound": float, "baseline": float | None,
-               "margin": float, "ok": bool, "noise_floor": float | None, "display": str}],
+               "margin": float, "ok": bool, "noise_floor": float | None, "display": str,
+               "kind": "baseline" | "absolute" | "image" | "info" (optional), "note": str (optional)}],
      "images": None | {"test": (H, W, 3), "reference": (H, W, 3), "ref_var": (H, W, 3),
                        "test_var": (H, W, 3) | None, "mask": (H, W) bool},
-     "meta": dict}
+     "meta": dict, "baseline_image": None | dict (optional, furprt.reports.check.compare_to_baseline)}
 
-``margin`` is how far inside its bound a value is (negative: exceeded by that much). Images
+``margin`` is how far inside its bound a value is (negative: exceeded by that much); rows of
+kind ``info`` (the signed bias to the ground truth) are shown, never bounded. Images
 are linear RGB; ``ref_var`` and ``test_var`` are the variances of the pixel means (squared
 standard errors). Every file is written atomically (:mod:`furprt.io`) with the user's umask.
 """

@@ -40,10 +40,12 @@ def test_baseline_then_regression_fails_and_new_seed_passes(thresholds, tmp_path
     base = tmp_path / "t.baseline.json"
     res = C.run_checks(thresholds)                     # no baseline yet: a baseline bound cannot pass
     assert res[0]["status"] == "failed" and "no baseline" in res[0]["rows"][0]["note"]
-    C.write_baseline(base, res)
+    reps = [C.run_checks(thresholds, seed=k, gt_seed=0, refuse_stale=False) for k in (1, 2, 3, 4)]
+    C.write_baseline(base, res, replicas=reps)
     doc = json.loads(base.read_text())
     prov = doc["checks"]["sphere-small"]["provenance"]
     assert prov["gt_spp"] == 128 and "commit" in prov and "versions" in prov and prov["scene_hash"]
+    assert doc["checks"]["sphere-small"]["image"]["seed_offsets"] == [0, 1, 2, 3, 4]
     ok = C.run_checks(thresholds)
     assert ok[0]["status"] == "ok", ok[0]["rows"]
     row = ok[0]["rows"][0]
@@ -52,11 +54,15 @@ def test_baseline_then_regression_fails_and_new_seed_passes(thresholds, tmp_path
     seeded = C.run_checks(thresholds, seed=11)
     assert seeded[0]["status"] == "ok", seeded[0]["rows"]
     assert seeded[0]["rows"][0]["value"] != row["value"]
-    # a 5 % error in the method is caught
-    _inject(monkeypatch, 1.05)
-    bad = C.run_checks(thresholds)
-    assert bad[0]["status"] == "failed", bad[0]["rows"]
-    assert bad[0]["rows"][0]["value"] > bad[0]["rows"][0]["bound"]
+    # a 5 % error in the method is caught, of either sign: the brighter one by the distance to the
+    # ground truth too, the darker one (the method is biased bright) by the baseline image alone
+    for f in (1.05, 0.95):
+        _inject(monkeypatch, f)
+        bad = C.run_checks(thresholds)
+        assert bad[0]["status"] == "failed", (f, bad[0]["rows"])
+        change = [x for x in bad[0]["rows"] if x["metric"] == "image_change"][0]
+        assert not change["ok"] and np.sign(change["value"]) == np.sign(f - 1)
+        monkeypatch.undo()
     im = bad[0]["images"]
     assert im["test"].shape == im["reference"].shape == (24, 24, 3) and im["mask"].any()
 
@@ -69,7 +75,10 @@ def test_margin_cannot_go_below_the_noise(tmp_path):
     again = C.run_checks(p, seed=5)
     row = again[0]["rows"][0]
     assert row["margin_used"] > 0 and "noise-limited" in row["note"]
-    assert again[0]["status"] == "ok", row
+    assert row["ok"], row
+    # a baseline of one seed holds no baseline image: its comparison fails and says so
+    img = [x for x in again[0]["rows"] if x["metric"] == "image_change"][0]
+    assert not img["ok"] and "no baseline image" in img["note"] and again[0]["status"] == "failed"
 
 
 def test_missing_data_is_skipped_with_the_reason(tmp_path, monkeypatch):

@@ -139,3 +139,15 @@ def test_step_summary_appends_and_keeps_existing(tmp_path, monkeypatch):
     assert "3 checks: 1 ok, 1 failed, 1 skipped" in text
     q = tmp_path / "explicit.md"
     assert append_step_summary(res, q) == q and "| plane-paper | direct_rmse |" in q.read_text()
+
+
+def test_junit_shows_the_baseline_image_rows_and_the_detection_limit(tmp_path):
+    img = dict(_row("image_change", -0.02, 0.008, False), kind="image", note="signed mean ratio - 1 to the baseline")
+    bias = dict(_row("direct_bias", 0.031, float("nan"), True), kind="info", note="signed bias to the ground truth")
+    r = {"check": "sphere", "scene": "sphere", "status": "failed", "reason": None, "rows": [img, bias],
+         "images": None, "meta": {}, "baseline_image": {"detection_limit": 0.008, "dof": 9}}
+    case = ET.parse(write_junit(tmp_path / "j.xml", [r])).getroot().find(".//testcase")
+    assert "image_change = -0.02 (bound 0.008" in case.find("failure").get("message")
+    assert "direct_bias" not in case.find("failure").get("message")          # shown, never a failure
+    out = case.find("system-out").text
+    assert "detection limit: 0.008" in out and "9 dof" in out and "direct_bias: value 0.031" in out and "shown" in out
