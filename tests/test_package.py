@@ -64,8 +64,13 @@ def test_wheel_carries_every_module_and_the_package_data(wheel):
     assert sorted(set(want) - names) == []
     for p in ("furprt/reports/thresholds.toml", "furprt/reports/assets/report.css", "furprt/reports/assets/report.js",
               "furprt/scenes/sphere.toml", "furprt/scenes/plane-121.toml", "furprt/scenes/bunny-1000.toml",
-              "furprt/groundtruth/bsdf.py", "furprt/reports/ci.py", "furprt/cli/__init__.py"):
+              "furprt/groundtruth/bsdf.py", "furprt/reports/ci.py", "furprt/cli/__init__.py",
+              "furprt/reports/thresholds.baseline.json"):
         assert p in names, p
+    import tomllib
+    from conftest import ROOT
+    for c in tomllib.loads((ROOT / "reports" / "thresholds.toml").read_text())["check"]:   # the baseline images
+        assert f"furprt/reports/thresholds.baseline/{c['name']}.npz" in names, c["name"]
     assert not [n for n in names if n.startswith(("tests/", "groundtruth/", "reports/", "scenes/", "studies/"))]
     assert re.search(r"^furprt\s*=\s*furprt\.cli:main$", entry_points, re.M)
 
