@@ -77,8 +77,25 @@ def _rotation_changes_the_light(name):
     return load_scene(c["scene"], dict(c.get("set", {}))).lighting.kind != "constant"
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-@pytest.mark.parametrize("what", ["rotation", "alpha"])
+#: Method errors whose effect on a check's image is far below its 1 % detection limit (measured):
+#: strict, so that a check that starts catching them says so.
+_BELOW_LIMIT = {
+    ("plane-paper-config", "rotation"): "the plane sees its light's upper hemisphere: rotating it 5 degrees about "
+                                        "the vertical moved the image mean by -0.03 % and left mean z^2 unchanged",
+    ("sphere-paper-config", "alpha"): "alpha x1.05 moved the sphere's image mean by -0.12 % and -0.37 % (two "
+                                      "measurements, SE 0.18 %), far below the 0.72 % detection limit",
+}
+
+
+def _method_cases():
+    for name in SHIPPED:
+        for what in ("rotation", "alpha"):
+            why = _BELOW_LIMIT.get((name, what))
+            yield pytest.param(name, what, marks=[pytest.mark.xfail(strict=True, reason=why)] if why else [],
+                               id=f"{what}-{name}")
+
+
+@pytest.mark.parametrize("name, what", list(_method_cases()))
 def test_shipped_check_catches_a_method_error(name, what, memo):
     if what == "rotation" and not _rotation_changes_the_light(name):
         pytest.skip("a constant light is the same light rotated: nothing to catch")
