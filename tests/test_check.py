@@ -147,7 +147,7 @@ def test_tune_warns_when_a_bound_is_below_the_noise_floor(tmp_path):
     j = json.loads(r.stdout)
     assert r.returncode == 1 and not j["found"]
     w = " ".join(j["warnings"])
-    assert "below what the ground truth's noise resolves at 8 spp" in w and "--gt-spp" in w
+    assert "below what the noise resolves at 8 spp" in w and "--gt-spp" in w
     need = int(w.split("--gt-spp ")[1].split(")")[0])
     assert need > 8 * 100
     r = subprocess.run(args + ["--max", "rmse=1.0"], capture_output=True, text=True, cwd=ROOT)

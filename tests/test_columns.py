@@ -77,7 +77,8 @@ def test_each_se_belongs_to_the_column_it_is_named_after(study):
             res = _recomputed(r, st.out, mode, ["rmse", "relmse", "psnr"])
             for name, mv in res.items():
                 p = f"{mode}_{name}"
-                assert not mv.at_floor and mv.corrected != pytest.approx(mv.value, rel=1e-3)   # they differ here
+                assert mv.corrected != pytest.approx(mv.value, rel=1e-3)                      # they differ here
+                assert r[f"{p}_at_floor"] == mv.at_floor                                    # the floor is the corrected value's
                 assert r[p] == pytest.approx(mv.corrected, rel=1e-6)
                 assert r[f"{p}_se"] == pytest.approx(mv.se, rel=1e-6)
                 assert r[f"{p}_raw"] == pytest.approx(mv.value, rel=1e-6)

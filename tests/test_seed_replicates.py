@@ -3,9 +3,12 @@ relit at N transfer seeds with the same view, each metric with a standard error 
 and a total standard error, and claims ("at the floor", "differ", "within X %") are judged
 against the total.
 
-The configuration is the sphere at 16x16 with 1 transfer direction and a 64 spp ground truth, so
-that the transfer's sampling dominates the pixels' noise (seed SD about 2x the pixel SE, as the
-issue measured at CI size). Measured: about 25 s for the module on the loaded 2-core machine
+The configuration is a coarse sphere (6 latitude rings) at 24x24 with 1 transfer direction and a
+64 spp ground truth, so that several pixels share each vertex's transfer, as at full size, and the
+transfer's sampling dominates the pixels' noise (seed SD of the RMSE 2.2x its pixel SE, measured;
+the issue measured 1.5-2.3x at CI size). With the pixel SE taken from the per-pixel terms' spread
+(which holds part of the transfer's error as pixel scatter), 16x16 at the default 11 rings read
+only 1.3x. Measured: about 25 s for the module on the loaded 2-core machine
 (eight 1-row studies, the ground truth rendered once and cached)."""
 import json
 import math
@@ -18,7 +21,8 @@ from furprt.reports import columns as C
 from furprt.reports.results import certified, compare_rows, display
 from furprt.reports.study import Study
 
-KW = dict(subsets="1,16", poly_orders=[1], sh_bands=[2], samples=[1], gt_spp=64, resolution=[16, 16], progress=False,
+MESH = {"mesh.resolution": 6}
+KW = dict(subsets="1,16", poly_orders=[1], sh_bands=[2], samples=[1], gt_spp=64, resolution=[24, 24], progress=False,
           frames=1, modes=["direct"], metrics=["rmse", "relmse", "psnr", "ssim"])
 SEEDS = (0, 1, 2, 3)
 
@@ -30,7 +34,7 @@ def runs(tmp_path_factory):
     out = {}
     for n in (1, 3):
         for b in SEEDS:
-            st = Study(["sphere"], out=tmp_path_factory.mktemp(f"s{b}n{n}"), overrides={"prt.seed": b},
+            st = Study(["sphere"], out=tmp_path_factory.mktemp(f"s{b}n{n}"), overrides={"prt.seed": b, **MESH},
                        seed_replicates=n, **KW)
             (row,) = st.run()
             assert row["status"] == "ok" and row["seed"] == b and row["seed_replicates"] == n
@@ -82,8 +86,9 @@ def test_same_configuration_at_other_seeds_is_not_declared_different_against_the
     for p, t in zip(pixel, total):
         assert p["difference"] == pytest.approx(t["difference"]) and t["se"] > p["se"]
         assert t["within"] > p["within"]                              # "within X %" is wider, honestly
-    # a real difference is still one: the same row against a 20 % larger error
-    big = dict(runs[0, 3], direct_rmse=1.2 * runs[0, 3]["direct_rmse"])
+    # a real difference is still one: the same row against twice its error (the seed SD is about 12 %
+    # of the RMSE here, so a 20 % change is within the total's noise)
+    big = dict(runs[0, 3], direct_rmse=2.0 * runs[0, 3]["direct_rmse"])
     assert compare_rows(big, runs[0, 3])["differ"]
 
 
@@ -111,7 +116,7 @@ def test_the_total_noise_floor_decides_the_claims():
 
 
 def test_seed_replicates_is_a_row_setting(tmp_path, runs):
-    kw = dict(KW, overrides={"prt.seed": 0})
+    kw = dict(KW, overrides={"prt.seed": 0, **MESH})
     st = Study(["sphere"], out=tmp_path, seed_replicates=3, **kw)
     st.run()
     assert st.settings()["seed_replicates"] == 3
