@@ -146,7 +146,7 @@ def overrides_of(args) -> dict:
         sec, _, key = k.partition(".")
         f = SCHEMA.get(sec, {}).get(key)
         if f is not None and f.kind == "data" and isinstance(v, str) and v and not is_key(v):
-            ov[k] = str(Path(os.path.expanduser(v)).resolve())
+            ov[k] = os.path.abspath(os.path.expanduser(v))     # absolute, as the user spelled it (links kept)
     return ov
 
 
