@@ -308,8 +308,8 @@ def demo_block(out: Path):
     cache = ("the cache state at its start was not recorded" if cached is None else
              "an empty ground-truth cache" if not cached.get("groundtruth") else
              f"{cached['groundtruth']} ground truths already cached")
-    load = d.get("load_average_at_start")
-    load = (f"; load average {', '.join(f'{x:.2f}' for x in load)} at its start" if load else "")
+    l0, l1 = d.get("load_average_at_start"), d.get("load_average_at_end")
+    load = (f"; 1-minute load average {l0[0]:.2f} at its start" if l0 else "") + (f", {l1[0]:.2f} at its end" if l1 else "")
     return (f"Measured: `furprt demo` took **{d['time_s'] / 60:.1f} min** ({m}; {cache}{load}; commit "
             f"{d.get('commit', '?')}, {d.get('date', '?')}), after the one-time setup; "
             "it grows with the machine's load.")
