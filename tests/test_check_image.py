@@ -22,6 +22,8 @@ def memo():
 
 def _run(name, memo, **kw):
     (r,) = C.run_checks(only=[name], memo=memo, **kw)
+    if r["status"] == "skipped":                      # its scene's data file is absent (a plain clone, offline)
+        pytest.skip(f"check {name!r} skipped: {r['reason']}")
     return r
 
 
