@@ -460,7 +460,10 @@ class Study:
 
     def _scene_sources(self) -> dict:
         """For each scene given as an object: its source, its overrides relative to the source as
-        loaded now (None if the source cannot be loaded) and its full contents (what was studied)."""
+        loaded now (None if the source cannot be loaded) and its full contents (what was studied).
+        Computed once per study (each source is loaded from disk)."""
+        if getattr(self, "_sources", None) is not None:
+            return self._sources
         from furprt.model.spec import load_scene
         out = {}
         for name, sc in self._given.items():
@@ -471,6 +474,7 @@ class Study:
             except FurprtError:
                 ov = None
             out[name] = {"source": name, "overrides": ov, "scene": sc.to_dict(), "hash": sc.hash()}
+        self._sources = out
         return out
 
     def configs(self) -> list[Config]:

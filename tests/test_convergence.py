@@ -309,6 +309,18 @@ def _padded(L, bands):
     return out
 
 
+def _converged_at_gt_seeds(x, s, view, label, t0):
+    """PRT ``x`` equals the direct ground truth of ``s`` at every seed of GT_SEEDS (assert_converged);
+    returns the last seed's ground truth and object mask (for the negative controls)."""
+    for seed in GT_SEEDS:
+        gt = _gt(s, GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"{label}, GT seed {seed}", st, t0)
+        assert_converged(st, f"{label}, GT seed {seed}")
+    return gt, mask
+
+
 @pytest.mark.parametrize("rotation, bands", [(0.0, 3), (37.0, 4)], ids=["unrotated-3bands", "rot37-4bands"])
 def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotation, bands):
     """Order-2 light, PRT with 3 or 4 bands (both hold it exactly; one 4-band bake, relit with 3
@@ -330,12 +342,7 @@ def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotatio
     assert light.rotation == rotation
     relit = lambda rot: bk.relight(_padded(dataclasses.replace(light, rotation=rot).sh(bands), SPHERE_BAKE_BANDS))
     x = relit(rotation)
-    for seed in GT_SEEDS:
-        gt = _gt(s, GT_SPP, seed)
-        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-        st = z_stats(x, gt, mask)
-        _report(f"band-limited light, rotation {rotation}, {bands} bands, GT seed {seed}", st, t0)
-        assert_converged(st, f"band-limited light rotated {rotation} deg, GT seed {seed}")
+    gt, mask = _converged_at_gt_seeds(x, s, view, f"band-limited light rotated {rotation} deg, {bands} bands", t0)
     # the method's light turned 5 degrees (and a further 37) is seen, as are x0.99, x1.01, +-2 %
     assert_controls_fail(x, gt, mask, f"band-limited light rotated {rotation} deg", t0,
                          [(f"light turned to {rotation + 5.0} deg", relit(rotation + 5.0)),
@@ -363,12 +370,7 @@ def test_converges_under_constant_light(fins):
     assert np.all(view_coverage(view) == 1.0) and frac.min() > 0.9 and dist.min() > 1.0, "the plane's boundary must be out of view"
     bk = view.bake(per_sample=True, transfer_at="points", bands=1, samples=DIRECTIONS, tau="traced", alpha=s.fur.alpha)
     x = bk.relight(Lighting.from_scene(s).sh(1))
-    for seed in GT_SEEDS:
-        gt = _gt(s, GT_SPP, seed)
-        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-        st = z_stats(x, gt, mask)
-        _report(f"constant light, fins={fins}, GT seed {seed}", st, t0)
-        assert_converged(st, f"constant light, fins = {fins}, GT seed {seed}")
+    gt, mask = _converged_at_gt_seeds(x, s, view, f"constant light, fins = {fins}", t0)
     assert_controls_fail(x, gt, mask, f"constant light, fins = {fins}", t0)
 
 

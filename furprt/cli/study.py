@@ -233,10 +233,8 @@ def cmd_demo(args):
     from ..reports.stability import run_stability
     from ..reports.study import Study, run_study
     t0 = time.perf_counter()
-    from ..cache import cache_root
-    root = cache_root()
-    cached_at_start = {k: (sum(1 for _ in (root / k).iterdir()) if (root / k).is_dir() else 0)
-                       for k in ("groundtruth", "cells")}
+    from ..cache import Cache
+    cached_at_start = {k: sum(1 for _ in Cache(k).root.iterdir()) for k in ("groundtruth", "cells")}
     load_at_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     out = Path(args.output or "out/demo")
     res = _resolution(args.resolution)
