@@ -79,6 +79,7 @@ _CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from furprt.model.geometry import build_geometry
+from furprt.method.march import fur_cells
 from furprt.method.relight import View
 from furprt.model.spec import load_scene
 sc = load_scene(sys.argv[1], {"fur.fins": True, "camera.resolution": [int(sys.argv[2])] * 2})
@@ -87,7 +88,7 @@ t_load = time.perf_counter() - t0
 t = time.perf_counter(); View(sc, g, pixel_samples=1); cold = time.perf_counter() - t
 t = time.perf_counter(); View(sc, g, pixel_samples=1); warm = time.perf_counter() - t
 print(json.dumps({"import_and_load_s": t_load, "view_cold_s": cold, "view_warm_s": warm,
-                  "cells": g._march_cells.analysis}))
+                  "cells": fur_cells(g).analysis}))
 """
 
 
@@ -152,7 +153,7 @@ def main():
     import numpy as np
     from furprt.jit import dr, mi
     from furprt.method import transfer as T
-    from furprt.method.march import fur_cells, march_embree
+    from furprt.method.march import build_cells, fur_cells, kept_cells, march_embree, use_cells
     alternatives = []
     thr_hits = {}
     for name, samples in (("plane-121", 200), ("bunny-1000", 800)):
@@ -166,7 +167,7 @@ def main():
             for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
                 t = time.perf_counter()
                 cells_s = 0.0
-                if tau == "traced" and getattr(g, "_march_cells", None) is None:
+                if tau == "traced" and kept_cells(g) is None:
                     fur_cells(g, cache=False)
                     cells_s = time.perf_counter() - t
                 td = precompute(sc, geometry=g, subset=subset, poly_order=order, samples=samples, bands=4, tau=tau)
@@ -221,28 +222,25 @@ def main():
             del o, w, vis, sp, npt, hp, lane, pt
             # the marcher before unsafe cells were walked (every unsafe cell by Embree queries), timed
             # alternately with the current one (the machine's speed drifts within a run)
-            from furprt.method import march as M
-            keep_max, keep_cells = M._MAX_INTRUDERS, g._march_cells
-            M._MAX_INTRUDERS = 0
-            g._march_cells = None
-            prev_cells = fur_cells(g, cache=False)
+            keep_cells = kept_cells(g)
+            prev_cells = build_cells(g, cache=False, max_intruders=0)
             for subset, order in (("all", -1), ("1,4,7,10,13,16", 3)):
                 ts = {"current": [], "previous": []}
                 q = {}
                 for _ in range(2):
                     for which, cells in (("current", keep_cells), ("previous", prev_cells)):
-                        g._march_cells = cells
+                        use_cells(g, cells)
                         dt, _ = _timed_precompute(sc, g, subset, order, samples, "traced")
                         ts[which].append(dt)
                         q[which] = (T.STATS["crossing_rays"], T.STATS["walk_steps"])
                 cur, prev = statistics.median(ts["current"]), statistics.median(ts["previous"])
                 alternatives.append({"scene": name, "layers": subset, "method": "the previous marcher (every unsafe "
-                                     "cell by Embree queries, _MAX_INTRUDERS = 0), timed alternately with the current",
+                                     "cell by Embree queries, max_intruders = 0), timed alternately with the current",
                                      "tau_s_warm": prev, "current_s_warm": cur, "previous/current": prev / cur,
                                      "crossing_queries": q["previous"][0], "walk_steps": q["previous"][1],
                                      "current_crossing_queries": q["current"][0], "current_walk_steps": q["current"][1]})
                 print(alternatives[-1], flush=True)
-            M._MAX_INTRUDERS, g._march_cells = keep_max, keep_cells
+            use_cells(g, keep_cells)
     # relighting, fixed view, fins on (the precompute cases' memory handed back first)
     import gc
     del g, td, sc

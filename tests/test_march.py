@@ -141,19 +141,21 @@ def test_marcher_matches_old_loop_on_the_bunny(bunny):
 def test_intruder_lists_hold_every_triangle_entering_a_walked_cell(bunny):
     """Brute force (every fur triangle whose box meets the cell's, the same separating-axis test)
     on a sample of the unsafe cells that are walked: the lists miss at most 1 pair in 1000."""
-    from furprt.method.march import _MAX_INTRUDERS, _sat_overlap, _slots, fur_cells
+    from furprt.method.march import MAX_INTRUDERS, fur_cells
+    from furprt.method.march.analysis import sat_overlap
+    from furprt.method.march.table import cell_table
     _, g = bunny
     c = fur_cells(g)
     off = np.asarray(c.int_off).astype(np.int64)
     prims = np.asarray(c.int_prim).astype(np.int64)[:off[-1]]
     walked = np.nonzero(np.asarray(c.walk_ok) & ~np.asarray(c.safe))[0]
-    assert len(walked) > 100 and np.all(np.diff(off)[walked] <= _MAX_INTRUDERS)
+    assert len(walked) > 100 and np.all(np.diff(off)[walked] <= MAX_INTRUDERS)
     cells = np.random.default_rng(0).choice(walked, 200, replace=False)
     nV, nf = c.nV, c.nf
     P = c.grid_np.reshape(-1, 3).astype(np.float64)
     Tgv = (g.layer.astype(np.int64) * nV + g.vbase)[g.T]
     TP = P[Tgv]
-    tri, _, _, tets, _ = _slots()
+    tri, tets = cell_table().faces, cell_table().tets
     missing = total = 0
     for cell in cells:
         s_, f = divmod(int(cell), nf)
@@ -165,7 +167,7 @@ def test_intruder_lists_hold_every_triangle_entering_a_walked_cell(bunny):
         scale = float(np.max(P.max(0) - P.min(0)))
         hit = np.zeros(len(cand), bool)
         for tt in tets:
-            hit |= _sat_overlap(np.repeat(X[list(tt)][None], len(cand), 0), TP[cand], 1e-9 * scale)
+            hit |= sat_overlap(np.repeat(X[list(tt)][None], len(cand), 0), TP[cand], 1e-9 * scale)
         brute = set(np.asarray(cand)[hit].tolist())
         mine = set(prims[off[cell]:off[cell + 1]].tolist())
         assert mine <= set(cand)
@@ -323,23 +325,23 @@ def test_cell_analysis_is_kept_in_the_disk_cache_and_a_bad_entry_is_rebuilt(tmp_
     keys = {c0.analysis["key"]}
     for ov in ({"fur.fins": False}, {"fur.fins": True, "fur.length": 0.9 * sc.fur.length}):
         keys.add(fur_cells(build_geometry(small("sphere", **ov))).analysis["key"])
-    from furprt.method import march as M
-    monkeypatch.setattr(M, "_MAX_INTRUDERS", 0)
+    from furprt.method.march import analysis as A
+    monkeypatch.setattr(A, "MAX_INTRUDERS", 0)
     keys.add(arrays()[0].analysis["key"])
     assert len(keys) == 4
 
 
 def test_cell_cache_holds_the_bunnys_unsafe_cells_and_intruder_lists(bunny, tmp_path, monkeypatch):
     """On a geometry with folds (the sphere has none): the cached analysis is the computed one."""
-    from furprt.method.march import _cell_analysis, fur_cells
+    from furprt.method.march import cell_analysis, fur_cells
     monkeypatch.setenv("FURPRT_CACHE", str(tmp_path))
     _, g = bunny
     c = fur_cells(g)
-    E = np.asarray(g.edges, np.int64)
-    ref = _cell_analysis(c, E, cache=False)
-    made, back = _cell_analysis(c, E, cache=True), _cell_analysis(c, E, cache=True)
-    assert (made[4]["cached"], back[4]["cached"]) == (False, True)
-    assert np.sum(~ref[0]) > 1000 and np.sum(ref[1]) > 1000 and len(ref[3]) > 10000
+    arrays = lambda a: (a.safe, a.walked, a.offsets, a.prims)
+    ref = cell_analysis(c.arrays, cache=False)
+    made, back = cell_analysis(c.arrays, cache=True), cell_analysis(c.arrays, cache=True)
+    assert (made.info["cached"], back.info["cached"]) == (False, True)
+    assert np.sum(~ref.safe) > 1000 and np.sum(ref.walked) > 1000 and len(ref.prims) > 10000
     for got in (made, back):
-        assert all(np.array_equal(x, y) for x, y in zip(ref[:4], got[:4]))
-    assert np.array_equal(c.safe_np, ref[0]) and np.array_equal(np.asarray(c.walk_ok), c.safe_np.ravel() | ref[1])
+        assert all(np.array_equal(x, y) for x, y in zip(arrays(ref), arrays(got)))
+    assert np.array_equal(c.safe_np, ref.safe) and np.array_equal(np.asarray(c.walk_ok), c.safe_np.ravel() | ref.walked)

@@ -26,7 +26,7 @@ import numpy as np
 from .hair import HairParams
 from .mesh import Mesh, mesh_from_scene, unique_edges
 
-__all__ = ["FurGeometry", "build_geometry", "FIN_TRIANGLES"]
+__all__ = ["FurGeometry", "build_geometry", "FIN_TRIANGLES", "mi_mesh"]
 
 #: The two triangles of the fin strip of edge (a, b), a < b, between layers k and k + 1, as
 #: (edge end, layer offset) corners: (a_k, b_k, b_k+1) and (a_k, b_k+1, a_k+1). The marcher's
@@ -65,10 +65,10 @@ class FurGeometry:
 
     # ----------------------------------------------------------------- Mitsuba meshes
     def mitsuba_skin(self, bsdf=None):
-        return _mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
+        return mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
 
     def mitsuba_fur(self, bsdf=None):
-        m = _mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
+        m = mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
         m.add_attribute("vertex_skin", 3, self.skin.astype(np.float32).ravel())
         m.add_attribute("vertex_fur", 3, self.fur.astype(np.float32).ravel())
         return m
@@ -88,7 +88,27 @@ class FurGeometry:
         return self._fur_scene
 
 
-def _mi_mesh(name, V, N, F, bsdf=None):
+def mi_mesh(name, V, N, F, bsdf=None):
+    """A Mitsuba triangle mesh of float32 vertices, vertex normals and faces.
+
+    Parameters
+    ----------
+    name : str
+        The shape's id.
+    V, N : array_like
+        (n, 3) vertex positions and normals.
+    F : array_like
+        (m, 3) vertex indices of the triangles.
+    bsdf : mi.BSDF, optional
+
+    Returns
+    -------
+    mi.Mesh
+
+    Examples
+    --------
+    >>> m = mi_mesh("tri", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 1, 2]])  # doctest: +SKIP
+    """
     from ..jit import mi
     props = mi.Properties()
     if bsdf is not None:
