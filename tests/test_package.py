@@ -127,7 +127,8 @@ def _lint(site: Path):
 def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, tmp_path):
     site = _unpack(wheel, tmp_path / "site")
     r = _lint(site)
-    assert r.returncode == 0 and "3 kept, 0 broken" in r.stdout, r.stdout + r.stderr
+    n_contracts = len(re.findall(r"^\[importlinter:contract:", (ROOT / ".importlinter").read_text(), re.M))
+    assert n_contracts >= 4 and r.returncode == 0 and f"{n_contracts} kept, 0 broken" in r.stdout, r.stdout + r.stderr
     n_py = len(list(site.rglob("*.py")))
     analyzed = int(re.search(r"Analyzed (\d+) files", r.stdout).group(1))
     assert analyzed == n_py                                   # groundtruth and reports were seen too
@@ -136,6 +137,7 @@ def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, t
         "furprt/groundtruth/integrator.py": ("import furprt.method.relight", "method and the ground truth"),
         "furprt/model/camera.py": ("import furprt.reports.metrics", "shared model imports neither"),
         "furprt/io.py": ("import furprt.cli", "Nothing imports the CLI"),
+        "furprt/method/march/analysis.py": ("from furprt.method.march import cells", "marcher's modules"),
     }
     for i, (mod, (line, contract)) in enumerate(violations.items()):
         bad = shutil.copytree(site, tmp_path / f"bad{i}")

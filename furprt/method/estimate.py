@@ -117,6 +117,30 @@ def _coverage(view) -> np.ndarray:
     return (hits / view.S).reshape(view.H, view.W)
 
 
+def _transfer_at(r, g, heights, origins, offset: int, *, bands: int, samples: int, tau: str, seed: int,
+                 alpha: float, chunk_lanes: int, cache: dict) -> np.ndarray:
+    """(R, bands**2) transfer at the records ``r``'s skin points and normals, at ``heights`` and
+    ``origins``; kept in ``cache`` under (offset, bands, samples, tau, seed, alpha)."""
+    ck = (offset, bands, samples, tau, seed, alpha)
+    if ck in cache:
+        return cache[ck]
+    N = len(r.lane)
+    a = alpha_dr(alpha)
+    out = np.zeros((N, bands * bands), np.float32)
+    per = max(1, chunk_lanes // int(samples))
+    for s in range(0, N, per):
+        e = min(N, s + per)
+        M = transfer_points(g, mi.Point3f(r.skin[s:e].astype(np.float32).T),
+                            mi.Float(heights[s:e].astype(np.float32)),
+                            mi.Vector3f(r.normal[s:e].astype(np.float32).T), bands=bands, samples=samples,
+                            tau=tau, alpha=a, seed=seed, origin=mi.Point3f(origins[s:e].astype(np.float32).T),
+                            index_offset=offset + s)
+        for i, m in enumerate(M):
+            out[s:e, i] = np.asarray(m)
+    cache[ck] = out
+    return out
+
+
 def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float, seed: int = 0,
                     layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23,
                     cache: dict | None = None) -> np.ndarray:
@@ -136,30 +160,11 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
     from .compress import fit_layers, layer_t
     r = view.records
     N = len(r.lane)
-    n = bands * bands
     alpha = float(alpha)
-    a = alpha_dr(alpha)
 
     cache = {} if cache is None else cache
-
-    def run(heights, origins, offset):
-        ck = (offset, bands, samples, tau, seed, alpha)
-        if ck in cache:
-            return cache[ck]
-        out = np.zeros((N, n), np.float32)
-        per = max(1, chunk_lanes // int(samples))
-        for s in range(0, N, per):
-            e = min(N, s + per)
-            M = transfer_points(g, mi.Point3f(r.skin[s:e].astype(np.float32).T),
-                                mi.Float(heights[s:e].astype(np.float32)),
-                                mi.Vector3f(r.normal[s:e].astype(np.float32).T), bands=bands, samples=samples,
-                                tau=tau, alpha=a, seed=seed, origin=mi.Point3f(origins[s:e].astype(np.float32).T),
-                                index_offset=offset + s)
-            for i, m in enumerate(M):
-                out[s:e, i] = np.asarray(m)
-        cache[ck] = out
-        return out
-
+    kw = dict(bands=bands, samples=samples, tau=tau, seed=seed, alpha=alpha, chunk_lanes=chunk_lanes, cache=cache)
+    run = lambda heights, origins, offset: _transfer_at(r, g, heights, origins, offset, **kw)
     h = np.asarray(r.height, np.float64)
     if layers0 is None or len(layers0) == g.K and poly_order < 0:
         M = run(h, np.asarray(r.point, np.float64), 0)

@@ -159,6 +159,24 @@ def check_current(meta: dict, scene, *, source="transfer", allow_stale: bool = F
 
 @dataclass
 class TransferData:
+    """The transfer of every base vertex at the computed layers, stored raw or as a polynomial fit.
+
+    Attributes
+    ----------
+    meta : dict
+        What produced it (scene and its hash, K, heights, 1-based ``subset``, ``poly_order``,
+        ``sh_bands``, samples, alpha, tau, seed, versions, timings, bytes, ``depends``).
+    transfer : np.ndarray or None
+        (L, V, bands**2) float32 transfer of the subset's L layers (``poly_order`` -1).
+    fit : PolyFit or None
+        The Legendre fit over the subset's layers (``poly_order`` >= 0).
+
+    Examples
+    --------
+    >>> td = precompute(load_scene("plane-121"), samples=32)   # doctest: +SKIP
+    >>> td.layers().shape == (td.K, td.meta["n_vertices"], td.bands ** 2)  # doctest: +SKIP
+    True
+    """
     meta: dict
     transfer: np.ndarray | None = None        # (L, V, n) computed layers (uncompressed)
     fit: PolyFit | None = None
@@ -166,14 +184,27 @@ class TransferData:
 
     @property
     def bands(self) -> int:
+        """SH bands of the transfer (bands**2 coefficients)."""
         return int(self.meta["sh_bands"])
 
     @property
     def K(self) -> int:
+        """Number of layers of the geometry."""
         return int(self.meta["K"])
 
     def layers(self) -> np.ndarray:
-        """Transfer of all K layers: float32 (K, V, bands^2)."""
+        """Transfer of all K layers (the fit evaluated, or the computed layers interpolated linearly).
+
+        Returns
+        -------
+        np.ndarray
+            float32 (K, V, bands^2), computed once.
+
+        Examples
+        --------
+        >>> td.layers()[0].shape == (td.meta["n_vertices"], td.bands ** 2)  # doctest: +SKIP
+        True
+        """
         if self._full is None:
             if self.fit is not None:
                 self._full = self.fit.evaluate()
@@ -193,9 +224,25 @@ class TransferData:
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the stored arrays (the fit's coefficients, or the computed layers)."""
         return int((self.fit.coeffs if self.fit is not None else self.transfer).nbytes)
 
     def save(self, path) -> Path:
+        """Write the transfer file (``.npz``, atomically; ``meta`` as JSON).
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Path
+            The file written.
+
+        Examples
+        --------
+        >>> td.save(tmp_path / "plane.npz")  # doctest: +SKIP
+        """
         meta = dict(self.meta, bytes=self.nbytes)
         arrays = {"meta": np.array(json.dumps(meta, sort_keys=True, default=str))}
         if self.fit is not None:
@@ -206,6 +253,25 @@ class TransferData:
 
 
 def load_transfer(path) -> TransferData:
+    """Read a transfer file written by :meth:`TransferData.save`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    TransferData
+
+    Raises
+    ------
+    InputError
+        A damaged file, invalid metadata, another format version, or no transfer arrays.
+
+    Examples
+    --------
+    >>> td = load_transfer("plane.npz")  # doctest: +SKIP
+    """
     d = load_npz_checked(path, ("meta",), strict=True)
     try:
         meta = json.loads(str(d["meta"]))
@@ -223,15 +289,77 @@ def load_transfer(path) -> TransferData:
     return TransferData(meta, d["transfer"], None)
 
 
+def _check_counts(bands: int, samples: int):
+    """ParameterError unless 1 <= bands <= MAX_BANDS and samples >= 1."""
+    from ..model.sh import MAX_BANDS
+    if not 1 <= bands <= MAX_BANDS:
+        raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
+    if samples < 1:
+        raise ParameterError(f"samples = {samples}: expected >= 1")
+
+
+def _meta(scene, g, subset0, settings: dict, t_transfer: float) -> dict:
+    """A transfer's metadata: the scene, the geometry's layers, ``settings`` (poly_order,
+    sh_bands, samples, alpha, tau, seed), sizes, timing, versions and what it depends on."""
+    nV = len(g.base.V)
+    bands, samples = settings["sh_bands"], settings["samples"]
+    meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
+            "K": g.K, "heights": g.heights.tolist(), "subset": [s + 1 for s in subset0], **settings,
+            "n_vertices": nV, "rays": int(len(subset0) * nV * samples), "transfer_time_s": round(t_transfer, 4),
+            "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
+            "depends": transfer_depends(scene)}
+    if g.base.note:
+        meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
+    return meta
+
+
+def _layer_transfer(g, subset0, *, bands: int, samples: int, tau: str, alpha: float, seed: int,
+                    desc: str | None = None) -> np.ndarray:
+    """(len(subset0), V, bands**2) transfer of every base vertex at the 0-based layers ``subset0``
+    (a progress bar titled ``desc`` unless None)."""
+    from .transfer import transfer_points_np
+    V, N = g.base.V, g.base.N
+    nV = len(V)
+    skin = np.tile(V, (len(subset0), 1))
+    nrm = np.tile(N, (len(subset0), 1))
+    h = np.repeat(g.heights[subset0], nV)
+    bar = None
+    if desc is not None:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(h), desc=desc, unit="pt", leave=False)
+    M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
+                           progress=(bar.update if bar else None))
+    if bar:
+        bar.close()
+    return M.reshape(len(subset0), nV, bands * bands)
+
+
 def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int | None = None,
                samples: int | None = None, tau: str | None = None, seed: int | None = None,
                alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False) -> TransferData:
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
-    Defaults come from the scene's ``[prt]`` section. ``poly_order = -1`` stores the computed
-    layers uncompressed. ``alpha`` defaults to the scene's ``fur.alpha``; another value is
-    computed (and recorded) as the scene with that ``fur.alpha``. ``geometry`` (built from the
-    scene's mesh and fur, alpha aside) is read, never changed.
+    Parameters
+    ----------
+    scene : Scene
+    subset, poly_order, bands, samples, tau, seed : optional
+        Default: the scene's ``[prt]`` section. ``poly_order = -1`` stores the computed layers
+        uncompressed.
+    alpha : float, optional
+        Default the scene's ``fur.alpha``; another value is computed (and recorded) as the
+        scene with that ``fur.alpha``.
+    geometry : FurGeometry, optional
+        Built from the scene's mesh and fur (alpha aside); read, never changed.
+    progress : bool
+        A progress bar.
+
+    Returns
+    -------
+    TransferData
+
+    Examples
+    --------
+    >>> td = precompute(load_scene("plane-121"), subset="1,4,7,10,13,16", poly_order=3)  # doctest: +SKIP
     """
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
         scene = scene.with_overrides({"fur.alpha": float(alpha)})
@@ -247,36 +375,12 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     if order >= 0 and len(subset0) < order + 1:
         raise ParameterError(f"poly_order = {order} needs at least {order + 1} layers in the subset, got "
                              f"{len(subset0)} ({[s + 1 for s in subset0]}); lower the order or add layers")
-    from ..model.sh import MAX_BANDS
-    if not 1 <= bands <= MAX_BANDS:
-        raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
-    if samples < 1:
-        raise ParameterError(f"samples = {samples}: expected >= 1")
-    from .transfer import transfer_points_np
-    V, N = g.base.V, g.base.N
-    nV = len(V)
-    skin = np.tile(V, (len(subset0), 1))
-    nrm = np.tile(N, (len(subset0), 1))
-    h = np.repeat(g.heights[subset0], nV)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(h), desc=f"transfer {scene.name}", unit="pt", leave=False)
+    _check_counts(bands, samples)
     t0 = time.perf_counter()
-    M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
-                           progress=(bar.update if bar else None))
-    t_transfer = time.perf_counter() - t0
-    if bar:
-        bar.close()
-    M = M.reshape(len(subset0), nV, bands * bands)
-    meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
-            "K": g.K, "heights": g.heights.tolist(), "subset": [s + 1 for s in subset0], "poly_order": order,
-            "sh_bands": bands, "samples": samples, "alpha": alpha, "tau": tau, "seed": seed,
-            "n_vertices": nV, "rays": int(len(h) * samples), "transfer_time_s": round(t_transfer, 4),
-            "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
-            "depends": transfer_depends(scene)}
-    if g.base.note:
-        meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
+    M = _layer_transfer(g, subset0, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
+                        desc=f"transfer {scene.name}" if progress else None)
+    meta = _meta(scene, g, subset0, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
+                                         seed=seed), time.perf_counter() - t0)
     if order < 0:
         td = TransferData(meta, M, None)
     else:

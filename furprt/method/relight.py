@@ -171,17 +171,35 @@ class View:
         numpy array, or a list of n mi.Float, one value per record in ``self.records`` order) gives it.
         """
         t0 = time.perf_counter()
-        g, r, scene = self.g, self.records, self.scene
         alpha = alpha_dr(alpha)
         covered, cpix = self._covered(per_sample)
-        pix = mi.UInt32(cpix)
+        wt = self._weights(alpha, per_sample)
+        Mflat, n = self._record_transfer(layers, alpha=alpha, transfer_at=transfer_at, bands=bands, samples=samples,
+                                         tau=tau, seed=seed, layers_dr=layers_dr, record_transfer=record_transfer)
+        names, beta, colours = colour_basis(self.scene)
+        G = self._fold(wt, Mflat, n, mi.UInt32(cpix), len(covered), names=names, beta=beta)
+        cols = {"skin": np.asarray(self.scene.materials.skin_albedo, np.float64)}
+        cols.update({nm: colours[b] for b, nm in enumerate(names)})
+        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, S=self.S if per_sample else 1,
+                     pixels=mi.UInt32(covered.astype(np.uint32)))
+
+    def _weights(self, alpha, per_sample: bool):
+        """Each record's compositing weight: exp(-alpha od_before) (1 - exp(-alpha od_self))
+        (1 for the skin's), times its gate (and 1 / S unless ``per_sample``)."""
+        r = self.records
         wt = dr.exp(-alpha * mi.Float(r.od_before.astype(np.float32))) * \
             dr.select(mi.Int32(r.layer.astype(np.int32)) < 0, 1.0, 1.0 - dr.exp(-alpha * mi.Float(r.od_self.astype(np.float32))))
         wt = wt * mi.Float(r.gate.astype(np.float32))
         if not per_sample:
             wt = wt * (1.0 / self.S)
+        return wt
+
+    def _record_transfer(self, layers, *, alpha, transfer_at, bands, samples, tau, seed, layers_dr, record_transfer):
+        """(Mflat, n): the records' transfer, coefficient-major (``Mflat[i * R + rec]``), from the
+        source :meth:`bake` was given."""
+        g, r = self.g, self.records
         R = len(r.lane)
-        Mflat = None            # the records' transfer, coefficient-major: Mflat[i * R + rec]
+        Mflat = None
         if record_transfer is not None and isinstance(record_transfer, np.ndarray):
             n = record_transfer.shape[1]
             Mflat = mi.Float(np.ascontiguousarray(record_transfer.T, np.float32).ravel())
@@ -215,8 +233,13 @@ class View:
             Mflat = dr.zeros(mi.Float, n * R)
             for i in range(n):
                 dr.scatter(Mflat, Mrec[i], ar + i * R)
-        names, beta, colours = colour_basis(scene)
-        P = len(covered)        # only pixels with a record: the rest of the frame is 0
+        return Mflat, n
+
+    def _fold(self, wt, Mflat, n: int, pix, P: int, *, names, beta) -> dict:
+        """The per-pixel matrices G[basis] (n mi.Float of the P covered pixels each): the records'
+        weighted transfer summed per pixel, one basis per colour (the skin's, each layer colour's)."""
+        r = self.records
+        R = len(r.lane)
         is_skin = r.layer < 0
         # each basis needs one scatter-reduce per chunk of coefficients (not one per coefficient)
         per = max(1, (1 << 25) // max(R, 1))          # coefficients per scatter (<= 32 M lanes)
@@ -236,10 +259,7 @@ class View:
                 pp = dr.arange(mi.UInt32, P)
                 G[bname].extend(dr.gather(mi.Float, acc, pp + k * P) for k in range(m))
         dr.eval(G)
-        cols = {"skin": np.asarray(scene.materials.skin_albedo, np.float64)}
-        cols.update({nm: colours[b] for b, nm in enumerate(names)})
-        return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, self.S if per_sample else 1,
-                     mi.UInt32(covered.astype(np.uint32)))
+        return G
 
     def _covered(self, per_sample: bool):
         """(pixels with at least one record, each record's index among them); per sub-pixel
@@ -258,7 +278,7 @@ class View:
 class Baked:
     """Per-pixel transfer matrices of one view; ``relight`` makes a frame."""
 
-    def __init__(self, W, H, n, G, colours, bake_time_s, S=1, pixels=None):
+    def __init__(self, W, H, n, G, colours, bake_time_s, *, S=1, pixels=None):
         self.W, self.H, self.n, self.G, self.colours, self.bake_time_s = W, H, n, G, colours, bake_time_s
         self.S = S
         #: the frame pixels (or sub-pixel samples) the matrices G hold; every other one is 0

@@ -90,10 +90,31 @@ def _dirs(pt, s, S: int, seed: int, n):
 
 
 def first_layer_above(h, d: float, K: int):
-    """Index j of the first layer strictly above height ``h`` (mi.Float): h_j = j d > h.
+    """Index j of the first layer strictly above height ``h``: h_j = j d > h.
 
     A point exactly on layer k (h = k d, up to float rounding of h and d) starts at k + 1;
-    a point between layers k and k + 1 starts at k + 1 too."""
+    a point between layers k and k + 1 starts at k + 1 too.
+
+    Parameters
+    ----------
+    h : mi.Float
+        Heights above the skin.
+    d : float
+        The layer spacing.
+    K : int
+        The number of layers (unused: j may be K, no layer above).
+
+    Returns
+    -------
+    mi.Int32
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> from furprt.method.transfer import first_layer_above
+    >>> [int(j) for j in first_layer_above(mi.Float([0.0, 0.1, 0.15]), 0.1, 16)]
+    [1, 2, 2]
+    """
     q = h / d
     k = dr.round(q)
     on_layer = dr.abs(q - k) <= 1e-4                   # on layer k (float rounding of h = k d)
@@ -125,25 +146,9 @@ def _tau_traced(g, o, w, tmax, active, vertex=None, layer=None, max_crossings=No
     return r.tau
 
 
-def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha, seed: int = 0,
-                    max_crossings: int | None = None, origin=None, index_offset: int = 0, vertex=None, layer=None):
-    """Transfer of N points; returns a list of bands**2 mi.Float arrays of size N.
-
-    ``skin``: mi.Point3f skin points; ``h``: mi.Float heights; ``n``: mi.Vector3f unit base
-    normals. ``origin``: mi.Point3f positions of the points when they are not exactly
-    skin + h n (points inside a shell triangle lie on the interpolated shell, slightly lower).
-    ``alpha`` (required): mi.Float (opaque or with gradients) or a number (made opaque).
-    ``vertex``, ``layer``: mi.UInt32 per point when every point is the fur-grid vertex (layer,
-    vertex) (precompute): traced tau then finds each ray's first cell around that vertex.
-    ``max_crossings``: an optional cap on the crossings of one ray (counted in
-    ``STATS['truncated']``); default none.
-    """
-    if tau not in TAU_MODES:
-        from ..errors import ParameterError
-        raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
+def _sample_rays(g, skin, h, n, S: int, *, seed: int, index_offset: int, origin):
+    """(point index, skin point, height, normal, direction, origin) of the N * S rays (point-major)."""
     N = dr.width(h)
-    S = int(samples)
-    alpha = alpha_dr(alpha)
     idx = dr.arange(mi.UInt32, N * S)
     pt = idx // S
     s_idx = idx - pt * S
@@ -152,9 +157,59 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha,
     npt = mi.Vector3f(dr.gather(type(n), n, pt))
     w = _dirs(pt + index_offset, s_idx, S, seed, npt)   # directions depend on the global point index
     base = sp + hp * npt if origin is None else mi.Point3f(dr.gather(type(origin), origin, pt))
-    o = base + w * (RAY_EPS * g.d)
-    skin_scene = g.skin_scene()
-    si_skin = skin_scene.ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
+    return pt, sp, hp, npt, w, base + w * (RAY_EPS * g.d)
+
+
+def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha, seed: int = 0,
+                    max_crossings: int | None = None, origin=None, index_offset: int = 0, vertex=None, layer=None):
+    """The transfer vectors M_i of N points (the paper's eq. 2 with fur attenuation).
+
+    Parameters
+    ----------
+    g : FurGeometry
+    skin, h, n : mi.Point3f, mi.Float, mi.Vector3f
+        Skin points, heights above them, unit base normals.
+    bands : int
+        SH bands (bands**2 coefficients).
+    samples : int
+        Directions per point.
+    tau : {'traced', 'planar'}
+    alpha : float or mi.Float
+        Required: mi.Float (opaque or with gradients) or a number (made opaque).
+    seed, index_offset : int
+        The direction set's seed; the global index of the first point (directions depend on it).
+    max_crossings : int, optional
+        A cap on the crossings of one ray (counted in ``STATS['truncated']``); default none.
+    origin : mi.Point3f, optional
+        The points when they are not exactly skin + h n (points inside a shell triangle lie on
+        the interpolated shell, slightly lower).
+    vertex, layer : mi.UInt32, optional
+        Per point, when every point is the fur-grid vertex (layer, vertex) (precompute): traced
+        tau then finds each ray's first cell around that vertex.
+
+    Returns
+    -------
+    list of mi.Float
+        bands**2 arrays of size N.
+
+    References
+    ----------
+    Yamada, Yamamoto, Dobashi, "Real-time Rendering of Fur with Global Illumination" (Hokkaido
+    University), eq. 2 and section 3.1; Sloan, Kautz, Snyder, "Precomputed Radiance Transfer
+    for Real-Time Rendering in Dynamic, Low-Frequency Lighting Environments", SIGGRAPH 2002.
+
+    Examples
+    --------
+    >>> M = transfer_points(g, skin, h, n, bands=4, samples=200, tau="traced", alpha=25.0)  # doctest: +SKIP
+    """
+    if tau not in TAU_MODES:
+        from ..errors import ParameterError
+        raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
+    N = dr.width(h)
+    S = int(samples)
+    alpha = alpha_dr(alpha)
+    pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
+    si_skin = g.skin_scene().ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
     STATS["visibility_rays"] += N * S
     visible = ~si_skin.is_valid()
     if tau == "planar":
@@ -164,7 +219,11 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha,
         if vertex is not None:
             vx, ly = dr.gather(mi.UInt32, vertex, pt), dr.gather(mi.UInt32, layer, pt)
         t = _tau_traced(g, o, w, dr.select(visible, dr.inf, si_skin.t), visible, vx, ly, max_crossings)
-    weight = dr.select(visible, dr.exp(-alpha * t), 0.0)
+    return _project(w, dr.select(visible, dr.exp(-alpha * t), 0.0), bands, S)
+
+
+def _project(w, weight, bands: int, S: int) -> list:
+    """1/S sum over each point's S directions of Y_i(w) weight (the cosine-weighted estimate)."""
     if not dr.grad_enabled(weight):
         dr.eval(weight, w)
     Y = sh_eval_dr(w, bands)
@@ -195,7 +254,33 @@ def _grid_vertices(g, skin, h, n):
 
 def transfer_points_np(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha: float,
                        seed: int = 0, chunk_lanes: int = 1 << 24, progress=None) -> np.ndarray:
-    """numpy wrapper of :func:`transfer_points`: (N, 3) inputs -> (N, bands**2) float32 (``alpha`` required)."""
+    """numpy wrapper of :func:`transfer_points`, in chunks of at most ``chunk_lanes`` rays.
+
+    Parameters
+    ----------
+    g : FurGeometry
+    skin, n : array_like
+        (N, 3) skin points and unit base normals.
+    h : array_like
+        (N,) heights (or one height for every point).
+    bands, samples, tau, alpha, seed
+        As :func:`transfer_points` (``alpha`` required).
+    chunk_lanes : int
+    progress : callable, optional
+        Called with the number of points done after each chunk.
+
+    Returns
+    -------
+    np.ndarray
+        (N, bands**2) float32.
+
+    Examples
+    --------
+    >>> M = transfer_points_np(g, g.base.V, g.heights[3], g.base.N, bands=3, samples=64, tau="planar",
+    ...                        alpha=25.0)  # doctest: +SKIP
+    >>> M.shape == (g.base.n_vertices, 9)  # doctest: +SKIP
+    True
+    """
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     N = len(skin)

@@ -117,17 +117,21 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     rays = (o, w, tmax, active, vertex, layer)
     limits = (max_crossings, max_steps)
     tau, count = _run(g, c, rays, eps=eps, rec=None, limits=limits, stats=stats)
-    recs = None
-    if records:
-        total = int(dr.sum(count)[0]) if n_all else 0
-        R = Records.empty(dr.prefix_sum(count) if n_all else count, total)
-        _, count2 = _run(g, c, rays, eps=eps, rec=R, limits=limits, stats=dict(stats))
-        if not dr.all(count2 == count):
-            raise RuntimeError("fur marcher: the records pass found other crossings than the counting pass")
-        recs = Crossings(np.asarray(R.lane).astype(np.int64), np.asarray(R.gv).reshape(-1, 3).astype(np.int64),
-                         np.asarray(R.bary).reshape(-1, 3), np.asarray(R.t), np.asarray(R.od_before),
-                         np.asarray(R.od), np.asarray(R.fin))
+    recs = _records_pass(g, c, rays, count, eps=eps, limits=limits, stats=stats) if records else None
     return MarchResult(tau, count, recs, stats)
+
+
+def _records_pass(g, c, rays, count, *, eps, limits, stats) -> Crossings:
+    """The crossings again, written at offsets from the counting pass's ``count``."""
+    n_all = dr.width(rays[0])
+    total = int(dr.sum(count)[0]) if n_all else 0
+    R = Records.empty(dr.prefix_sum(count) if n_all else count, total)
+    _, count2 = _run(g, c, rays, eps=eps, rec=R, limits=limits, stats=dict(stats))
+    if not dr.all(count2 == count):
+        raise RuntimeError("fur marcher: the records pass found other crossings than the counting pass")
+    return Crossings(np.asarray(R.lane).astype(np.int64), np.asarray(R.gv).reshape(-1, 3).astype(np.int64),
+                     np.asarray(R.bary).reshape(-1, 3), np.asarray(R.t), np.asarray(R.od_before),
+                     np.asarray(R.od), np.asarray(R.fin))
 
 
 def _start(g, c, rays, eps, rec, stats):
@@ -142,7 +146,7 @@ def _start(g, c, rays, eps, rec, stats):
     if vertex is not None:
         sgv = dr.gather(mi.UInt32, layer, lane) * c.nV + dr.gather(mi.UInt32, vertex, lane)
     ctx = Context(g, c, mi.Point3f(dr.gather(type(o), o, lane)), mi.Vector3f(dr.gather(type(w), w, lane)),
-                  dr.gather(mi.Float, tmax, lane), eps, rec, sgv)
+                  dr.gather(mi.Float, tmax, lane), eps, rec=rec, start_gv=sgv)
     # a ray from outside the fur's box enters it through the envelope; any other asks the fur mesh
     out_box = dr.any((ctx.o < c.box_lo) | (ctx.o > c.box_hi))
     st = Lane.start(dr.select(out_box, mi.UInt32(OUTSIDE), mi.UInt32(QUERY)), eps)

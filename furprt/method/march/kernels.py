@@ -84,10 +84,10 @@ class Context:
 
     Examples
     --------
-    >>> ctx = Context(g, c, o, w, tmax, eps, None)  # doctest: +SKIP
+    >>> ctx = Context(g, c, o, w, tmax, eps)  # doctest: +SKIP
     """
 
-    def __init__(self, g, c, o, w, tmax, eps, rec, start_gv=None):
+    def __init__(self, g, c, o, w, tmax, eps, *, rec=None, start_gv=None):
         self.g, self.c, self.o, self.w, self.tmax, self.eps, self.rec = g, c, o, w, tmax, eps, rec
         #: the cell faces' vertex triples as a Dr.Jit table (slot * 3 + j)
         self.tab = mi.UInt32(np.array(cell_table().faces, np.uint32).ravel())
@@ -106,8 +106,8 @@ class Context:
         Context
         """
         return Context(self.g, self.c, dr.gather(mi.Point3f, self.o, keep), dr.gather(mi.Vector3f, self.w, keep),
-                       dr.gather(mi.Float, self.tmax, keep), self.eps, self.rec,
-                       dr.gather(mi.UInt32, self.start_gv, keep))
+                       dr.gather(mi.Float, self.tmax, keep), self.eps, rec=self.rec,
+                       start_gv=dr.gather(mi.UInt32, self.start_gv, keep))
 
     def not_start(self, gv):
         """False where the triangle (grid vertices gv) passes through the ray's start vertex: a
