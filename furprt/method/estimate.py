@@ -42,6 +42,11 @@ class ViewSet:
     pixel_samples : stratified sub-pixel samples of each view (a square number stratifies).
     resolution : (W, H) or None for the scene camera's.
     seed : base seed; view i uses seed * 1000 + i.
+
+    Examples
+    --------
+    >>> vs = ViewSet(scene, build_geometry(scene), groups=4)               # doctest: +SKIP
+    >>> mean, var, var_lum = vs.bake(td.layers(), alpha=25.0).relight_stats(light)  # doctest: +SKIP
     """
 
     def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int = 4, resolution=None,
@@ -62,9 +67,28 @@ class ViewSet:
         self.coverage = np.mean([_coverage(v) for v in self.views], axis=0)
 
     def bake(self, layers=None, *, alpha, record_transfer_fn=None, **kw) -> "BakedSet":
-        """Bake every view: ``layers`` (K, V, n) vertex transfer, or ``record_transfer_fn(view)`` ->
-        per-record transfer (list of mi.Float), or View.bake's points mode through ``kw``; the
-        compositing (and any per-point transfer) uses ``alpha`` (required)."""
+        """Bake every view.
+
+        Parameters
+        ----------
+        layers : np.ndarray, optional
+            (K, V, n) vertex transfer.
+        alpha : float or mi.Float
+            Required: the compositing's (and any per-point transfer's) attenuation coefficient.
+        record_transfer_fn : callable, optional
+            ``record_transfer_fn(view)`` -> per-record transfer (as ``View.bake``'s
+            ``record_transfer``).
+        **kw
+            Passed to :meth:`View.bake` (e.g. its points mode).
+
+        Returns
+        -------
+        BakedSet
+
+        Examples
+        --------
+        >>> baked = vs.bake(td.layers(), alpha=25.0)  # doctest: +SKIP
+        """
         bakes = []
         for v in self.views:
             rt = record_transfer_fn(v) if record_transfer_fn is not None else None
@@ -73,7 +97,18 @@ class ViewSet:
 
 
 class BakedSet:
-    """The baked views of a :class:`ViewSet`; relights into (mean, variance) images."""
+    """The baked views of a :class:`ViewSet`; relights into (mean, variance) images.
+
+    Parameters
+    ----------
+    bakes : list of Baked
+    coverage : np.ndarray
+        (H, W) fraction of sub-pixel rays hitting skin or fur.
+
+    Examples
+    --------
+    >>> imgs = vs.bake(td.layers(), alpha=25.0).images(light)  # doctest: +SKIP
+    """
 
     def __init__(self, bakes, coverage):
         self.bakes = bakes
@@ -82,13 +117,46 @@ class BakedSet:
         self.bake_s = float(np.median([b.bake_time_s for b in bakes]))
 
     def images(self, light, colours=None) -> np.ndarray:
-        """(G, H, W, 3) relit images of the groups."""
+        """The relit images of the groups.
+
+        Parameters
+        ----------
+        light : np.ndarray
+            (n, 3) SH lighting.
+        colours : dict, optional
+
+        Returns
+        -------
+        np.ndarray
+            (G, H, W, 3) float64.
+
+        Examples
+        --------
+        >>> baked.images(light).shape[0] == len(baked.bakes)  # doctest: +SKIP
+        True
+        """
         return np.stack([b.relight(light, colours) for b in self.bakes]).astype(np.float64)
 
     def relight_stats(self, light, colours=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """(mean (H, W, 3), variance of the mean (H, W, 3), variance of its luminance (H, W)).
+        """The groups' mean image and its variance (G - 1 degrees of freedom).
 
-        The variances are None for a single group."""
+        Parameters
+        ----------
+        light : np.ndarray
+        colours : dict, optional
+
+        Returns
+        -------
+        mean : np.ndarray
+            (H, W, 3).
+        var, var_lum : np.ndarray or None
+            The variance of the mean (H, W, 3) and of its luminance (H, W); None for a single
+            group.
+
+        Examples
+        --------
+        >>> mean, var, var_lum = baked.relight_stats(light)  # doctest: +SKIP
+        """
         x = self.images(light, colours)
         G = len(x)
         mean = x.mean(0)
@@ -99,7 +167,24 @@ class BakedSet:
         return mean, var, var_lum
 
     def frame_time(self, light, colours=None, reps: int = 5) -> float:
-        """Median seconds of one relit frame of one view (the method's real-time cost)."""
+        """Median seconds of one relit frame of one view (the method's real-time cost).
+
+        Parameters
+        ----------
+        light : np.ndarray
+        colours : dict, optional
+        reps : int
+            Timed frames (after one untimed).
+
+        Returns
+        -------
+        float
+
+        Examples
+        --------
+        >>> baked.frame_time(light) < 1.0  # doctest: +SKIP
+        True
+        """
         b = self.bakes[0]
         b.relight(light, colours)
         ts = []
@@ -155,6 +240,15 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
         -1 for linear interpolation between the subset's layers.
     cache : a dict kept by the caller for the same view: the transfer at each height is computed
         once and shared by every subset and polynomial that uses it.
+
+    Returns
+    -------
+    np.ndarray
+        (R, bands**2) float32.
+
+    Examples
+    --------
+    >>> M = record_transfer(view, g, bands=4, samples=64, tau="traced", alpha=25.0)  # doctest: +SKIP
     """
     from numpy.polynomial import legendre
     from .compress import fit_layers, layer_t

@@ -39,7 +39,20 @@ class Records:
     ``layer`` (albedo layer, -1 = skin), ``gate`` (1, or 0 where the skin is seen from below its
     shading normal) and ``height``. Computed on first use (only per-point transfer reads them):
     ``skin`` (R, 3) skin point, ``normal`` (R, 3) interpolated base normal and ``point`` (R, 3)
-    the crossing (or skin hit) point itself."""
+    the crossing (or skin hit) point itself.
+
+    Parameters
+    ----------
+    parts : list of dict
+        The record arrays of each part (the EAGER keys, and ``geometry``: a function returning
+        (skin, normal, point)).
+
+    Examples
+    --------
+    >>> r = View(scene, g).records      # doctest: +SKIP
+    >>> r.rows.shape == (len(r.lane), 3)  # doctest: +SKIP
+    True
+    """
 
     EAGER = ("lane", "rows", "bary", "od_before", "od_self", "layer", "gate", "height")
 
@@ -69,7 +82,25 @@ class View:
 
     ``pixel_samples`` sub-pixel rays per pixel (box filter), stratified when a square number
     unless ``stratified=False``: i.i.d. positions, needed when the per-pixel variance of the
-    renderer itself is estimated from its samples (``Baked.relight_stats``)."""
+    renderer itself is estimated from its samples (``Baked.relight_stats``).
+
+    Parameters
+    ----------
+    scene : Scene
+    g : FurGeometry
+    pixel_samples : int, optional
+        Default the scene's ``prt.pixel_samples``.
+    seed : int
+    resolution : (int, int), optional
+        (W, H); default the scene camera's.
+    max_crossings : int, optional
+    stratified : bool
+
+    Examples
+    --------
+    >>> view = View(scene, build_geometry(scene))                       # doctest: +SKIP
+    >>> frame = view.bake(td.layers(), alpha=scene.fur.alpha).relight(light)  # doctest: +SKIP
+    """
 
     def __init__(self, scene, g: FurGeometry, *, pixel_samples: int | None = None, seed: int = 0,
                  resolution=None, max_crossings: int | None = None, stratified: bool = True):
@@ -160,15 +191,34 @@ class View:
              layers_dr=None, per_sample: bool = False, record_transfer=None) -> "Baked":
         """Fold transfer and compositing weights into per-pixel matrices.
 
-        ``alpha`` (required): the attenuation coefficient of the compositing weights (and of the
-        per-point transfer): a number (made opaque) or an mi.Float (opaque or with gradients).
-        The view holds no alpha, so one view serves every alpha of a sweep.
-        ``per_sample``: keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so
-        that the renderer's own Monte Carlo variance can be measured.
-        ``layers``: (K, V, n) transfer of every layer (vertex mode); or ``layers_dr``: a list of n
-        mi.Float of size K*V (differentiable). Point mode computes the transfer at each
-        record's point (``bands``, ``samples``, ``tau``), unless ``record_transfer`` (an (R, n)
-        numpy array, or a list of n mi.Float, one value per record in ``self.records`` order) gives it.
+        Parameters
+        ----------
+        layers : np.ndarray, optional
+            (K, V, n) transfer of every layer (vertex mode).
+        alpha : float or mi.Float
+            Required: the attenuation coefficient of the compositing weights (and of the
+            per-point transfer): a number (made opaque) or an mi.Float (opaque or with
+            gradients). The view holds no alpha, so one view serves every alpha of a sweep.
+        transfer_at : {'vertices', 'points'}
+            Point mode computes the transfer at each record's point (``bands``, ``samples``,
+            ``tau``, ``seed``), unless ``record_transfer`` gives it.
+        bands, samples, tau, seed : optional
+            Point mode's transfer settings.
+        layers_dr : list of mi.Float, optional
+            n arrays of size K*V instead of ``layers`` (differentiable).
+        per_sample : bool
+            Keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so that the
+            renderer's own Monte Carlo variance can be measured.
+        record_transfer : np.ndarray or list of mi.Float, optional
+            The transfer per record in ``self.records`` order: (R, n), or n arrays of size R.
+
+        Returns
+        -------
+        Baked
+
+        Examples
+        --------
+        >>> baked = view.bake(td.layers(), alpha=25.0)  # doctest: +SKIP
         """
         t0 = time.perf_counter()
         alpha = alpha_dr(alpha)
@@ -276,7 +326,26 @@ class View:
 
 
 class Baked:
-    """Per-pixel transfer matrices of one view; ``relight`` makes a frame."""
+    """Per-pixel transfer matrices of one view; ``relight`` makes a frame.
+
+    Parameters
+    ----------
+    W, H, n : int
+        Frame size and number of SH coefficients.
+    G : dict
+        Per colour basis (``skin`` and each layer colour), n mi.Float over the covered pixels.
+    colours : dict
+        RGB of each basis.
+    bake_time_s : float
+    S : int
+        Sub-pixel samples kept apart (1: averaged).
+    pixels : mi.UInt32, optional
+        The frame pixels (or samples) G holds; default all.
+
+    Examples
+    --------
+    >>> img = view.bake(layers, alpha=25.0).relight(light)  # doctest: +SKIP
+    """
 
     def __init__(self, W, H, n, G, colours, bake_time_s, *, S=1, pixels=None):
         self.W, self.H, self.n, self.G, self.colours, self.bake_time_s = W, H, n, G, colours, bake_time_s
@@ -287,7 +356,24 @@ class Baked:
         self._col = {k: [dr.opaque(mi.Float, float(c), 1) for c in v] for k, v in colours.items()}
 
     def relight_dr(self, light, colours: dict | None = None):
-        """Frame (TensorXf H x W x 3) for lighting ``light`` (list of 3*n mi.Float, or (n, 3) array)."""
+        """The relit frame as a Dr.Jit tensor (one matrix product per colour basis).
+
+        Parameters
+        ----------
+        light : np.ndarray or list of mi.Float
+            (n, 3) SH coefficients of the lighting, or 3*n mi.Float (coefficient-major, RGB).
+        colours : dict, optional
+            RGB per basis replacing the baked ones (numbers, or 3 mi.Float for gradients).
+
+        Returns
+        -------
+        mi.TensorXf
+            (H, W, 3), or (H, W, S, 3) when baked per sample.
+
+        Examples
+        --------
+        >>> img = baked.relight_dr(light)  # doctest: +SKIP
+        """
         if isinstance(light, np.ndarray):
             for i in range(self.n):
                 for c in range(3):
@@ -313,12 +399,44 @@ class Baked:
         return mi.TensorXf(_interleave(out, self.pixels, self.W * self.H * self.S), shape)
 
     def relight(self, light: np.ndarray, colours: dict | None = None) -> np.ndarray:
-        """Frame as numpy (H, W, 3), or (H, W, S, 3) when baked per sample."""
+        """The relit frame as numpy.
+
+        Parameters
+        ----------
+        light : np.ndarray
+            (n, 3) SH coefficients of the lighting.
+        colours : dict, optional
+            As :meth:`relight_dr`.
+
+        Returns
+        -------
+        np.ndarray
+            (H, W, 3), or (H, W, S, 3) when baked per sample.
+
+        Examples
+        --------
+        >>> img = baked.relight(light)  # doctest: +SKIP
+        """
         img = self.relight_dr(np.asarray(light, np.float64), colours)
         return np.asarray(img)
 
     def relight_stats(self, light: np.ndarray, colours: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(mean, variance of the mean) per pixel, from a per-sample bake."""
+        """(mean, variance of the mean) per pixel, from a per-sample bake.
+
+        Parameters
+        ----------
+        light : np.ndarray
+        colours : dict, optional
+
+        Returns
+        -------
+        mean, var : np.ndarray
+            (H, W, 3): the mean over the S samples, and its variance (sample variance / S).
+
+        Examples
+        --------
+        >>> mean, var = view.bake(layers, alpha=25.0, per_sample=True).relight_stats(light)  # doctest: +SKIP
+        """
         if self.S == 1:
             raise ValueError("relight_stats needs a View.bake(..., per_sample=True)")
         x = self.relight(light, colours).astype(np.float64)

@@ -57,6 +57,10 @@ class Records:
         Returns
         -------
         Records
+
+        Examples
+        --------
+        >>> R = Records.empty(dr.prefix_sum(count), int(dr.sum(count)[0]))  # doctest: +SKIP
         """
         z = dr.zeros
         return Records(offset=offset, capacity=mi.UInt32(total), lane=z(mi.UInt32, total), gv=z(mi.UInt32, 3 * total),
@@ -104,6 +108,10 @@ class Context:
         Returns
         -------
         Context
+
+        Examples
+        --------
+        >>> ctx = ctx.keep(dr.compress(st.mode != DONE))  # doctest: +SKIP
         """
         return Context(self.g, self.c, dr.gather(mi.Point3f, self.o, keep), dr.gather(mi.Vector3f, self.w, keep),
                        dr.gather(mi.Float, self.tmax, keep), self.eps, rec=self.rec,
@@ -121,6 +129,10 @@ class Context:
         Returns
         -------
         mi.Bool
+
+        Examples
+        --------
+        >>> rec = hit & ctx.not_start(face.gv)  # doctest: +SKIP
         """
         sg = self.start_gv
         return (gv[0] != sg) & (gv[1] != sg) & (gv[2] != sg)

@@ -52,6 +52,10 @@ class Lane:
         Returns
         -------
         Lane
+
+        Examples
+        --------
+        >>> st = Lane.start(dr.full(mi.UInt32, QUERY, 4), 1e-5)  # doctest: +SKIP
         """
         n = dr.width(mode)
         z = lambda tp: dr.zeros(tp, n)
@@ -89,6 +93,11 @@ class CellExit:
         Returns
         -------
         CellExit
+
+        Examples
+        --------
+        >>> CellExit.none(4).slot  # doctest: +SKIP
+        [4294967295, 4294967295, 4294967295, 4294967295]
         """
         z = lambda tp: dr.zeros(tp, n)
         return CellExit(t=dr.full(mi.Float, dr.inf, n), slot=dr.full(mi.UInt32, NONE, n), u=z(mi.Float),
@@ -106,6 +115,10 @@ class CellExit:
         Returns
         -------
         CellExit
+
+        Examples
+        --------
+        >>> best = ex.where(ex.t < best.t, best)  # doctest: +SKIP
         """
         return CellExit(**{k.name: dr.select(m, getattr(self, k.name), getattr(other, k.name)) for k in fields(self)})
 
