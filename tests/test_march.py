@@ -345,3 +345,26 @@ def test_cell_cache_holds_the_bunnys_unsafe_cells_and_intruder_lists(bunny, tmp_
     for got in (made, back):
         assert all(np.array_equal(x, y) for x, y in zip(arrays(ref), arrays(got)))
     assert np.array_equal(c.safe_np, ref.safe) and np.array_equal(np.asarray(c.walk_ok), c.safe_np.ravel() | ref.walked)
+
+
+def test_a_complex_with_another_list_cap_is_built_apart_and_swapped_in_on_request(bunny):
+    """build_cells leaves the geometry's complex alone; use_cells swaps one in and gives the old back
+    (the benchmark's 'previous marcher': max_intruders = 0 walks no unsafe cell)."""
+    from furprt.method.march import build_cells, fur_cells, kept_cells, march, use_cells
+    _, g = bunny
+    cur = fur_cells(g)
+    prev = build_cells(g, cache=False, max_intruders=0)
+    assert kept_cells(g) is cur and prev is not cur
+    assert cur.n_walk_unsafe > 0 and prev.n_walk_unsafe == 0 and prev.n_unsafe == cur.n_unsafe
+    assert prev.analysis["key"] != cur.analysis["key"]
+    o, w, tmax, vis, vx, ly = _vertex_rays(g, n_vert=200, layers=(0, 3), S=8)
+    r_cur = march(g, o, w, tmax, vis, vertex=vx, layer=ly)
+    assert use_cells(g, prev) is cur and kept_cells(g) is prev
+    try:
+        r_prev = march(g, o, w, tmax, vis, vertex=vx, layer=ly)
+    finally:
+        assert use_cells(g, cur) is prev
+    assert kept_cells(g) is cur
+    # the previous marcher asks Embree where the current one walks: more queries
+    q = lambda r: r.stats["envelope_queries"] + r.stats["fur_queries"]
+    assert q(r_prev) > q(r_cur) and r_prev.stats["unsafe_walked"] == 0
