@@ -1,7 +1,7 @@
 """Every scene key does what it says, or is refused.
 
 The test enumerates ``SCHEMA``: for every key and every scene command, either the command
-reads the key (``furprt.model.spec.readers``) and changing the key changes the command's
+reads the key (``furprt.cli.scene_keys.readers``) and changing the key changes the command's
 output (image, transfer, rows), or ``--set`` of the key is refused with exit 2, naming the key
 and the commands that read it. A key added to the schema without a row in ``VARIANTS`` (the
 value it is changed to, and the context in which it matters) fails ``test_every_key_is_covered``.
@@ -12,7 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from furprt.model.spec import SCENE_COMMANDS, SCHEMA, reads
+from furprt.cli.scene_keys import SCENE_COMMANDS, reads
+from furprt.model.spec import SCHEMA
 
 # Small, fast defaults (applied where the command reads them).
 BASE = {"camera.resolution": [8, 8], "camera.origin": [0.0, 0.6, 3.0], "fur.layers": 4, "mesh.resolution": 6,

@@ -162,7 +162,7 @@ def load_scene_args(args, name=None):
 
 def check_override_keys(args, ov: dict, scene=None) -> None:
     """Refuse ``--set`` keys the running command does not read."""
-    from ..model.spec import check_overrides_read
+    from .scene_keys import check_overrides_read
     mode = (getattr(args, "transfer_at", None) or ov.get("prt.transfer_at")
             or (scene.prt.transfer_at if scene is not None else "vertices"))
     check_overrides_read(args.command, ov, transfer_at=mode)
@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check_overrides_early(args) -> None:
     """Refuse ``--set`` keys the command does not read before it does any work."""
-    from ..model.spec import SCENE_COMMANDS
+    from .scene_keys import SCENE_COMMANDS
     if args.command not in SCENE_COMMANDS:
         return
     ov = overrides_of(args)

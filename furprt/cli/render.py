@@ -55,7 +55,8 @@ def cmd_keys(args):
         from ..reports.columns import COLUMNS, as_table
         emit(args, [c.as_dict() for c in COLUMNS], as_table("markdown" if args.markdown else "text"))
         return
-    from ..model.spec import SCENE_COMMANDS, SCHEMA, readers
+    from ..model.spec import SCHEMA
+    from .scene_keys import readers
     rows = []
     for sec, fields in SCHEMA.items():
         for k, f in fields.items():
