@@ -336,6 +336,15 @@ def fetch(key: str, *, progress: bool = False) -> Path:
     if _offline():
         raise DataUnavailableError(f"{msg}, and downloads are disabled (FURPRT_OFFLINE is set); its URL is {url}",
                                    hint=hint)
+    got = _download(key, d, url, progress=progress, unavailable=(msg, hint))
+    _umask_mode(got)                 # pooch writes through a private (0600) temporary file
+    return got
+
+
+def _download(key: str, d, url: str, *, progress: bool, unavailable: tuple[str, str]) -> Path:
+    """Download ``d`` from ``url`` into the cache folder with pooch and verify it; ``unavailable``
+    is the (message, hint) of a failed download (DataUnavailableError)."""
+    msg, hint = unavailable
     import pooch
     if not progress:
         pooch.get_logger().setLevel("WARNING")
@@ -356,7 +365,6 @@ def fetch(key: str, *, progress: bool = False) -> Path:
     if not _matches(got, d):         # never trust a file that is not verified here
         got.unlink(missing_ok=True)
         raise InputError(f"{got}: downloaded from {url} but its SHA-256 does not match the registry's; deleted")
-    _umask_mode(got)                 # pooch writes through a private (0600) temporary file
     return got
 
 

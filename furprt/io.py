@@ -149,24 +149,29 @@ def check_writable(path, *, folder: bool, what: str = "output", error=InputError
     p = Path(os.path.abspath(os.path.expanduser(str(path))))
     hint = hint or (f"give {what} a path you can write to" if what.startswith("-")
                     else "choose a folder you can write to with -o/--out")
-    if p.exists():
-        if folder and not p.is_dir():
-            raise error(f"{what} {p}: is a file, expected a folder", hint=hint)
-        if not folder and p.is_dir():
-            raise error(f"{what} {p}: is a folder, expected a file name", hint=hint)
+    if p.exists() and folder != p.is_dir():
+        raise error(f"{what} {p}: " + ("is a file, expected a folder" if folder else "is a folder, expected a file name"),
+                    hint=hint)
     probe = p if folder and p.is_dir() else p.parent
     while not probe.exists():
         probe = probe.parent
-    if not probe.is_dir():
-        raise error(f"{what} {p}: cannot be written: {probe} is a file, not a folder", hint=hint)
+    problem = _cannot_create_in(probe)
+    if problem:
+        raise error(f"{what} {p}: cannot be written: {problem}", hint=hint)
+    return p
+
+
+def _cannot_create_in(folder: Path) -> str | None:
+    """Why no file can be created in the existing path ``folder`` (None: one was created and removed)."""
+    if not folder.is_dir():
+        return f"{folder} is a file, not a folder"
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".furprt-probe-", dir=probe)
+        fd, tmp = tempfile.mkstemp(prefix=".furprt-probe-", dir=folder)
     except OSError as e:
-        raise error(f"{what} {p}: cannot be written: cannot create a file in {probe} ({e.strerror})",
-                    hint=hint) from None
+        return f"cannot create a file in {folder} ({e.strerror})"
     os.close(fd)
     os.unlink(tmp)
-    return p
+    return None
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
@@ -396,6 +401,16 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
                          f".pfm (PF / Pf) by its first bytes")
     if fmt == "exr":
         return read_exr(path, allow_nonfinite=allow_nonfinite, allow_negative=allow_negative)[0]
+    H, W, ch = _radiance_size(path, fmt)
+    rgb = _read_bitmap(path, fmt, (H, W, ch))
+    rgb = np.repeat(rgb, 3, -1) if rgb.shape[-1] == 1 else np.ascontiguousarray(rgb[..., :3])
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb
+
+
+def _radiance_size(path: str, fmt: str) -> tuple[int, int, int]:
+    """``(H, W, channels)`` from the header of a ``.hdr`` or ``.pfm`` file, checked: a plausible
+    size, and a file long enough for it (Mitsuba allocates the whole image before it reads a byte)."""
     size = os.path.getsize(path)
     with open(path, "rb") as fh:
         head = fh.read(1 << 16)
@@ -412,6 +427,13 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
         need = H * (4 + 8 * -(-W // 127)) if 8 <= W <= 0x7FFF else 4 * W * H
         if size - head.find(b"\n", head.find(b"\n\n") + 2) - 1 < need:
             raise InputError(f"{path}: truncated Radiance .hdr: {size} bytes, too few for {W} x {H} RGBE pixels")
+    return H, W, ch
+
+
+def _read_bitmap(path: str, fmt: str, shape: tuple[int, int, int]) -> np.ndarray:
+    """The pixels of a ``.hdr`` or ``.pfm`` file through ``mi.Bitmap`` (H, W, 1 | 3 | 4), checked
+    against the header's ``shape``."""
+    H, W, ch = shape
     from .jit import mi
     try:
         bmp = mi.Bitmap(path)
@@ -423,8 +445,6 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
         rgb = rgb[..., None]
     if rgb.shape[:2] != (H, W) or rgb.shape[-1] not in (1, 3, 4) or (fmt == "pfm" and rgb.shape[-1] != ch):
         raise InputError(f"{path}: {RADIANCE_FORMATS[fmt]} read as {rgb.shape}; its header says {W} x {H} x {ch}")
-    rgb = np.repeat(rgb, 3, -1) if rgb.shape[-1] == 1 else np.ascontiguousarray(rgb[..., :3])
-    _check_values(path, rgb, allow_nonfinite, allow_negative)
     return rgb
 
 

@@ -21,7 +21,36 @@ __all__ = ["FurBSDF"]
 
 class FurBSDF(mi.BSDF):
     """The shell material of ``geometry`` with attenuation ``alpha`` (the scene's ``fur.alpha``:
-    the geometry carries none) and per-layer ``albedo`` ((K, 3) table)."""
+    the geometry carries none) and per-layer ``albedo`` ((K, 3) table).
+
+    Two components: 0 null (pass with the crossing transmittance T), 1 diffuse reflection
+    f = (1 - T) a / pi about the base normal, seen alike from either side (module text).
+
+    Parameters
+    ----------
+    props : mitsuba.Properties
+        Mitsuba's plugin properties (none are read).
+    geometry : furprt.model.geometry.FurGeometry, optional
+        The fur whose ``vertex_skin`` / ``vertex_fur`` attributes the material reads (its
+        ``mesh`` is set once the fur mesh is built).
+    albedo : array_like, shape (K, 3), optional
+        Linear RGB albedo of each layer (:func:`furprt.model.optics.albedo_table`).
+    alpha : float, optional
+        The attenuation coefficient; required with ``geometry``.
+
+    Examples
+    --------
+    >>> from furprt.errors import ParameterError
+    >>> from furprt.model.geometry import build_geometry
+    >>> from furprt.model.spec import load_scene
+    >>> g = build_geometry(load_scene("sphere", {"fur.layers": 4, "mesh.resolution": 6}))
+    >>> FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: FurBSDF(geometry=...) needs alpha (the scene's fur.alpha); the geometry has none
+    >>> print(FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4, alpha=25.0))
+    FurBSDF[alpha=25.0, opacity=physical]
+    """
 
     def __init__(self, props, geometry=None, albedo=None, alpha: float | None = None):
         super().__init__(props)
@@ -55,6 +84,8 @@ class FurBSDF(mi.BSDF):
 
     # ---------------------------------------------------------------- interface
     def sample(self, ctx, si, sample1, sample2, active=True):
+        """Mitsuba's ``BSDF.sample``: null with probability T (when both components are enabled),
+        else a cosine-weighted diffuse direction; returns (BSDFSample3f, weight = f cos / pdf)."""
         T, h = self._T(si, active)
         want_null = ctx.is_enabled(mi.BSDFFlags.Null, 0)
         want_diff = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
@@ -77,6 +108,7 @@ class FurBSDF(mi.BSDF):
         return bs, dr.select(ok, weight, mi.Color3f(0.0))
 
     def eval(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.eval``: (1 - T) a / pi max(wo.z, 0) (the diffuse component, cosine included)."""
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Color3f(0.0)
         T, h = self._T(si, active)
@@ -84,6 +116,7 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, self._albedo(h) * v, mi.Color3f(0.0))
 
     def pdf(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.pdf`` of the diffuse component, (1 - T) cos / pi when null is enabled too."""
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Float(0.0)
         T, _ = self._T(si, active)
@@ -91,17 +124,20 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, p_diff * mi.warp.square_to_cosine_hemisphere_pdf(wo), 0.0)
 
     def eval_pdf(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.eval_pdf``: (:meth:`eval`, :meth:`pdf`)."""
         return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
 
     def eval_null_transmission(self, si, active=True):
+        """Mitsuba's ``BSDF.eval_null_transmission``: the crossing transmittance T (grey)."""
         T, _ = self._T(si, active)
         return dr.select(active, mi.Color3f(T), mi.Color3f(0.0))
 
     def traverse(self, callback):
-        pass
+        """No differentiable parameters are exposed."""
 
     def parameters_changed(self, keys):
-        pass
+        """Nothing to update (no parameters are exposed)."""
 
     def to_string(self):
+        """``FurBSDF[alpha=..., opacity=...]``."""
         return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity if self.g is not None else None}]"

@@ -107,7 +107,40 @@ class _Walk:
 
 
 class FurPathIntegrator(mi.SamplingIntegrator):
-    """Path tracer of null-scattering fur shells over an opaque skin (see the module text)."""
+    """Path tracer of null-scattering fur shells over an opaque skin (see the module text).
+
+    Parameters
+    ----------
+    props : mitsuba.Properties
+        ``mode`` ('direct' or 'full'), ``estimator`` (one of :data:`ESTIMATORS`, default the
+        mode's :data:`DEFAULT_ESTIMATOR`), ``max_depth`` ('full': segments of a path, >= 2),
+        ``rr_depth`` (Russian roulette from this vertex on), ``ray_eps`` (the continuation
+        offset along the ray) and ``max_crossings`` (the walks' safety cap).
+
+    Raises
+    ------
+    ParameterError
+        An unknown mode or estimator, or a bound out of range.
+
+    References
+    ----------
+    .. [1] E. Veach, L. Guibas, "Optimally Combining Sampling Techniques for Monte Carlo
+       Rendering", SIGGRAPH 1995 (the power and balance heuristics; one-sample MIS).
+    .. [2] M.-T. Chao, "A general purpose unequal probability sampling plan", Biometrika 69(3),
+       1982 (weighted reservoir sampling of the scattering vertex).
+    .. [3] J. Novak, A. Selle, W. Jarosz, "Residual Ratio Tracking for Estimating Attenuation in
+       Participating Media", SIGGRAPH Asia 2014, and B. Miller, I. Georgiev, W. Jarosz, "A
+       null-scattering path integral formulation of light transport", SIGGRAPH 2019 (null
+       crossings passed with their transmission, in expectation).
+
+    Examples
+    --------
+    >>> i = mi.load_dict({"type": "furprt", "mode": "full", "max_depth": 8})
+    >>> print(i)
+    FurPathIntegrator[mode=full, estimator=select-mix, max_depth=8]
+    >>> i.aov_names()
+    ['coverage', 'rays', 'capped']
+    """
 
     def __init__(self, props):
         super().__init__(props)
@@ -134,7 +167,8 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         self.ctx.type_mask = int(mi.BSDFFlags.All) & ~int(mi.BSDFFlags.Null)
 
     # ------------------------------------------------------------------------- walks
-    def _walk(self, scene, sampler, o, d, maxt, skip_shape, skip_prim, active, select: str | None,
+    # long: one Dr.Jit symbolic loop, whose body must be one closure; its steps are the commented blocks
+    def _walk(self, scene, sampler, o, d, maxt, skip_shape, skip_prim, active, *, select: str | None,
               nee=None, coherent: bool = False) -> _Walk:
         """March the segment (o, d, maxt) through every surface, in one symbolic loop.
 
@@ -225,7 +259,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         ds, em_w = scene.sample_emitter_direction(si, sampler.next_2d(active), False, active)
         active = active & (ds.pdf != 0)
         w = self._walk(scene, sampler, si.p + ds.d * self.ray_eps, ds.d, ds.dist - self.ray_eps, si.shape,
-                       si.prim_index, active, None)
+                       si.prim_index, active, select=None)
         f, pdf_b = bsdf.eval_pdf(self.ctx, si, si.to_local(ds.d), active)
         mis = dr.select(ds.delta, 1.0, _mis(ds.pdf, pdf_b))
         return dr.select(active, f * em_w * w.tr * mis, 0.0), w.rays, w.capped
@@ -255,7 +289,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         active = active & (bs.pdf > 0)
         wd = si.to_world(bs.wo)
         w = self._walk(scene, sampler, si.p + wd * self.ray_eps, wd, dr.inf, si.shape, si.prim_index, active,
-                       select, nee=nee_next)
+                       select=select, nee=nee_next)
         # Escape: the environment through the segment's shells ('analog': by chance)
         esc = w.tr if select != "analog" else dr.select(w.c_sum > 0, 0.0, w.tr / dr.maximum(w.pp, 1e-30))
         Le, pdf_e = self._escape(scene, si, wd, active & (dr.max(esc) > 0))
@@ -284,7 +318,8 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         q = 0.5 * (pdf_e + pdf_b)
         active = active & (q > 0) & (dr.max(f) > 0)
         weight = dr.select(active, f / q, 0.0)
-        w = self._walk(scene, sampler, si.p + wd * self.ray_eps, wd, dr.inf, si.shape, si.prim_index, active, select)
+        w = self._walk(scene, sampler, si.p + wd * self.ray_eps, wd, dr.inf, si.shape, si.prim_index, active,
+                       select=select)
         # The environment through the segment's shells ('analog': by chance)
         esc = w.tr if select != "analog" else dr.select(w.c_sum > 0, 0.0, w.tr / dr.maximum(w.pp, 1e-30))
         return weight * esc * Le, weight, wd, w, active, w.rays, w.capped
@@ -301,6 +336,8 @@ class FurPathIntegrator(mi.SamplingIntegrator):
                                      f"emitter without a delta component (expected 'constant', 'envmap' or 'sunsky')")
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
+        """Mitsuba's ``SamplingIntegrator.sample``: (radiance, valid, [coverage, rays, capped])
+        of one camera ray (the camera walk, then one vertex in 'direct' or the path in 'full')."""
         self._check_emitters(scene)
         est = self.placement
         all_nee = est == "all"
@@ -309,7 +346,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         active = mi.Bool(active) | dr.zeros(mi.Bool, n)
         # Camera segment: coverage, and the first scattering vertex ('all': NEE at each crossing)
         cam = self._walk(scene, sampler, ray.o, d0, dr.inf, dr.zeros(mi.ShapePtr, n), dr.zeros(mi.UInt32, n), active,
-                         est, nee=active if all_nee else None, coherent=True)
+                         select=est, nee=active if all_nee else None, coherent=True)
         L = mi.Color3f(cam.L)
         rays = mi.UInt32(cam.rays)
         capped = mi.UInt32(dr.select(cam.capped, 1, 0))
@@ -326,10 +363,10 @@ class FurPathIntegrator(mi.SamplingIntegrator):
             rays += r
             capped += dr.select(cp, 1, 0)
         else:
-            L, rays, capped = self._full(scene, sampler, si, beta, ok, L, rays, capped)
+            L, rays, capped = self._full(scene, sampler, si, beta, ok, L=L, rays=rays, capped=capped)
         return L, active, [dr.select(cam.hit, 1.0, 0.0), mi.Float(rays), mi.Float(capped)]
 
-    def _full(self, scene, sampler, si, beta, active, L, rays, capped):
+    def _full(self, scene, sampler, si, beta, active, *, L, rays, capped):
         """Multiple scattering: one symbolic loop over the path's vertices (each with its walks)."""
         est = self.placement
         all_nee = est == "all"
@@ -364,9 +401,11 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         return state[3], state[4], state[5]
 
     def aov_names(self):
+        """``['coverage', 'rays', 'capped']`` (module text)."""
         return ["coverage", "rays", "capped"]
 
     def to_string(self):
+        """``FurPathIntegrator[mode=..., estimator=..., max_depth=...]``."""
         return f"FurPathIntegrator[mode={self.mode}, estimator={self.estimator}, max_depth={self.max_depth}]"
 
 

@@ -19,19 +19,37 @@ MOMENT_AOVS = ["m1.R", "m1.G", "m1.B", "m2.R", "m2.G", "m2.B", "m2.Y"]
 
 
 class MomentRGB(mi.SamplingIntegrator):
+    """The ``momentrgb`` integrator: the nested integrator's radiance, with the moment AOVs
+    :data:`MOMENT_AOVS` (RGB, squared RGB, squared luminance) before the nested AOVs.
+
+    Parameters
+    ----------
+    props : mitsuba.Properties
+        ``nested``: the integrator whose samples are recorded.
+
+    Examples
+    --------
+    >>> i = mi.load_dict({"type": "momentrgb", "nested": {"type": "path"}})
+    >>> i.aov_names()[:4]
+    ['m1.R', 'm1.G', 'm1.B', 'm2.R']
+    """
+
     def __init__(self, props):
         super().__init__(props)
         self.nested = props["nested"]
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
+        """Mitsuba's ``SamplingIntegrator.sample``: the nested sample, its moments as AOVs."""
         L, valid, aovs = self.nested.sample(scene, sampler, ray, medium, active)
         Y = L.x * LUMINANCE[0] + L.y * LUMINANCE[1] + L.z * LUMINANCE[2]
         return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z, Y * Y] + list(aovs)
 
     def aov_names(self):
+        """:data:`MOMENT_AOVS`, then the nested integrator's AOV names."""
         return MOMENT_AOVS + list(self.nested.aov_names())
 
     def to_string(self):
+        """``MomentRGB[nested]``."""
         return f"MomentRGB[{self.nested}]"
 
 

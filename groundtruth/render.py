@@ -266,58 +266,92 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     -------
     GroundTruth
     """
+    mode, spp, seed, integrator = _settings(scene, mode, spp, seed, integrator)
+    estimator = resolve_estimator(scene, mode, integrator, estimator)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
+
+    def make(tmp: Path):
+        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
+                           progress=progress)
+        meta = _gt_meta(scene, r, mode=mode, integrator=integrator, estimator=estimator, spp=spp, seed=seed,
+                        resolution=resolution)
+        _write_gt_files(tmp, r, meta)
+        return meta
+
+    folder, man, hit = Cache("groundtruth").get_or_make(key, make, refresh=refresh)
+    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
+             "variance-luminance": folder / "variance-luminance.exr"}
+    if integrator in COVERAGE_INTEGRATORS:
+        files["coverage"] = folder / "coverage.exr"
+    mean, var, var_y, cov = _read_gt(files)
+    if out_dir is not None:
+        stem = _out_stem(scene, man["meta"], key, mode=mode, integrator=integrator, spp=spp, seed=seed,
+                         resolution=resolution)
+        files = _copy_out(files, Path(out_dir), stem)
+    return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
+                       variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))
+
+
+def _settings(scene, mode, spp, seed, integrator):
+    """``(mode, spp, seed, integrator)``: each given value, checked, or the scene's ``[groundtruth]`` one."""
     mode = mode or scene.groundtruth.mode
     integrator = integrator or scene.groundtruth.integrator
     spp = scene.groundtruth.spp if spp is None else spp
     seed = scene.groundtruth.seed if seed is None else int(seed)
     _check(scene, mode, spp, integrator)
-    spp = int(spp)
-    estimator = resolve_estimator(scene, mode, integrator, estimator)
-    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
-    scene_hash = scene.hash(IMAGE_SECTIONS)
+    return mode, int(spp), seed, integrator
 
-    def make(tmp: Path):
-        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
-                           progress=progress)
-        nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
-        meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
-                "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
-                "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
-                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
-        if integrator == "furprt":
-            from .furpath import VERSION
-            meta["integrator_version"] = VERSION
-        write_exr(tmp / "mean.exr", r.mean, meta)
-        write_exr(tmp / "variance.exr", r.variance, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
-        write_exr(tmp / "variance-luminance.exr", r.variance_lum,
-                  dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
-        if r.coverage is not None:
-            write_exr(tmp / "coverage.exr", r.coverage,
-                      dict(meta, quantity="fraction of the pixel's samples whose camera ray hits the skin or the fur"))
-        return meta
 
-    cache = Cache("groundtruth")
-    folder, man, hit = cache.get_or_make(key, make, refresh=refresh)
-    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
-             "variance-luminance": folder / "variance-luminance.exr"}
-    if integrator in COVERAGE_INTEGRATORS:
-        files["coverage"] = folder / "coverage.exr"
+def _read_gt(files: dict):
+    """``(mean, variance, luminance variance, coverage or None)`` from a ground truth's EXR files."""
     mean, _ = read_exr(files["mean"])
     var, _ = read_exr(files["variance"])
     var_y = read_exr(files["variance-luminance"])[0][..., 0]
     cov = read_exr(files["coverage"])[0][..., 0] if "coverage" in files else None
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        est = man["meta"].get("estimator")
-        W, H = man["meta"].get("resolution") or list(resolution or scene.camera.resolution)
-        stem = (f"gt-{scene.name}-{mode}-{integrator}" + (f"-{est}" if est else "")
-                + f"-{W}x{H}-{spp}spp-seed{seed}-{key[:8]}")
-        for k, src in list(files.items()):
-            dst = out / f"{stem}-{k}.exr"
-            tmp = dst.with_name("." + dst.name + ".tmp")
-            shutil.copyfile(src, tmp)
-            tmp.replace(dst)
-            files[k] = dst
-    return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
-                       variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))
+    return mean, var, var_y, cov
+
+
+def _gt_meta(scene, r: Moments, *, mode, integrator, estimator, spp, seed, resolution) -> dict:
+    """The metadata of a ground truth (its EXR files' and its cache manifest's)."""
+    nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
+    meta = {"scene": scene.name, "scene_hash": scene.hash(IMAGE_SECTIONS), "mode": mode, "integrator": integrator,
+            "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
+            "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
+            "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
+    if integrator == "furprt":
+        from .furpath import VERSION
+        meta["integrator_version"] = VERSION
+    return meta
+
+
+def _write_gt_files(tmp: Path, r: Moments, meta: dict) -> None:
+    """The EXR files of one render into the cache's temporary folder, each saying its quantity."""
+    write_exr(tmp / "mean.exr", r.mean, meta)
+    write_exr(tmp / "variance.exr", r.variance, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
+    write_exr(tmp / "variance-luminance.exr", r.variance_lum,
+              dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
+    if r.coverage is not None:
+        write_exr(tmp / "coverage.exr", r.coverage,
+                  dict(meta, quantity="fraction of the pixel's samples whose camera ray hits the skin or the fur"))
+
+
+def _out_stem(scene, meta: dict, key: str, *, mode, integrator, spp, seed, resolution) -> str:
+    """``gt-SCENE-MODE-INTEGRATOR[-ESTIMATOR]-WxH-SPPspp-seedS-KEY``: the name of a ground truth's
+    copies in an output folder (see :func:`render_groundtruth`)."""
+    est = meta.get("estimator")
+    W, H = meta.get("resolution") or list(resolution or scene.camera.resolution)
+    return (f"gt-{scene.name}-{mode}-{integrator}" + (f"-{est}" if est else "")
+            + f"-{W}x{H}-{spp}spp-seed{seed}-{key[:8]}")
+
+
+def _copy_out(files: dict, out: Path, stem: str) -> dict:
+    """Copy the cached files to ``out`` as ``{stem}-{name}.exr`` (each atomically); the copies' paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    copied = {}
+    for k, src in files.items():
+        dst = out / f"{stem}-{k}.exr"
+        tmp = dst.with_name("." + dst.name + ".tmp")
+        shutil.copyfile(src, tmp)
+        tmp.replace(dst)
+        copied[k] = dst
+    return copied

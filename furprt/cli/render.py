@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -119,17 +118,52 @@ def cmd_precompute(args):
 
 
 def cmd_render(args):
-    from ..errors import InputError, ParameterError
-    from ..io import write_exr
-    from ..method.precompute import SETTINGS_KEYS, check_current, load_transfer
+    from ..method.estimate import ViewSet
     from ..model.geometry import build_geometry
-    from ..model.lighting import Lighting
-    from ..model.sh import rotate_coeffs
-    from ..provenance import versions
     scene = load_scene_args(args)
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
     g = build_geometry(scene)
+    td, check, stale = _render_transfer(args, scene, g, mode)
+    src, bands, samples, tau, seed = _render_parameters(args, p, mode, td)
+    if args.groups < 1:
+        from ..errors import ParameterError
+        raise ParameterError(f"--groups {args.groups}: expected >= 1")
+    views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples)
+    view = views.views[0]
+    t_march = views.march_s
+    if mode == "points":
+        baked = views.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed,
+                           alpha=scene.fur.alpha)
+    else:
+        baked = views.bake(td.layers(), alpha=scene.fur.alpha)
+    t_view = t_march + baked.bake_s
+    img, var, var_lum, t_frame = _relight(args, scene, baked, bands)
+    out = Path(args.output or f"out/{scene.name}.prt.exr")
+    used = {"transfer_at": mode, "sh_bands": bands, "samples": samples, "tau": tau, "seed": seed,
+            "window": p.window, "pixel_samples": view.S, "groups": views.groups, "parameters_from": src,
+            "alpha": scene.fur.alpha}
+    meta = _render_meta(args, scene, td, used=used, check=check, stale=stale, t_frame=t_frame, views=views)
+    files = _write_render(out, meta, views, img, var, var_lum)
+    from ..method.precompute import SETTINGS_KEYS
+    settings = {k: td.meta.get(k) for k in SETTINGS_KEYS} if td is not None else None
+    s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
+         "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used,
+         "transfer_settings": settings, "transfer_check": check, "stale": stale}
+    lines = [f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
+             f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame"]
+    if settings is not None:
+        lines.append(f"  transfer {args.transfer} ({check}"
+                     + (f": {', '.join(stale)} differ" if stale else "") + "): "
+                     + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS))
+    emit(args, s, "\n".join(lines + [f"  -> {out}"]))
+
+
+def _render_transfer(args, scene, g, mode):
+    """``(transfer or None, check, stale keys)`` of ``render``: the ``--transfer FILE``, checked
+    against the scene (``check``: 'current', 'stale', 'unchecked' or None without a file)."""
+    from ..errors import InputError, ParameterError
+    from ..method.precompute import check_current, load_transfer
     td = None
     stale, check = {}, None
     if args.allow_stale and not args.transfer:
@@ -156,34 +190,28 @@ def cmd_render(args):
     elif mode == "vertices":
         raise ParameterError("render with vertex transfer needs --transfer FILE (from `furprt precompute`); "
                              "--transfer-at points computes the transfer per shading point instead")
+    return td, check, stale
+
+
+def _render_parameters(args, p, mode, td):
+    """``(source, bands, samples, tau, seed)`` of the transfer ``render`` relights."""
     if mode == "points":
         # the approximation-off reference: transfer at every shading point (all layers, no polynomial),
         # with the scene's (or the flags') bands, samples, tau and seed; a transfer file is not needed
-        src = "scene"
-        bands = args.sh_bands or p.sh_bands
-        samples = args.samples or p.samples
-        tau = args.tau or p.tau
-        seed = p.seed
-    else:
-        if args.sh_bands or args.samples or args.tau:
-            raise ParameterError("--sh-bands, --samples and --tau choose the per-point transfer of "
-                                 "--transfer-at points; with vertex transfer the transfer file decides them")
-        src = "transfer file"
-        bands, samples, tau, seed = td.bands, int(td.meta["samples"]), td.meta["tau"], int(td.meta["seed"])
-    from ..method.estimate import ViewSet
-    if args.groups < 1:
-        raise ParameterError(f"--groups {args.groups}: expected >= 1")
-    t0 = time.perf_counter()
-    views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples)
-    view = views.views[0]
-    t_march = views.march_s
-    if mode == "points":
-        baked = views.bake(transfer_at="points", bands=bands, samples=samples, tau=tau, seed=seed,
-                           alpha=scene.fur.alpha)
-    else:
-        baked = views.bake(td.layers(), alpha=scene.fur.alpha)
-    t_view = t_march + baked.bake_s
-    light = Lighting.from_scene(scene).sh(bands, p.window)
+        return "scene", args.sh_bands or p.sh_bands, args.samples or p.samples, args.tau or p.tau, p.seed
+    if args.sh_bands or args.samples or args.tau:
+        from ..errors import ParameterError
+        raise ParameterError("--sh-bands, --samples and --tau choose the per-point transfer of "
+                             "--transfer-at points; with vertex transfer the transfer file decides them")
+    return "transfer file", td.bands, int(td.meta["samples"]), td.meta["tau"], int(td.meta["seed"])
+
+
+def _relight(args, scene, baked, bands):
+    """``(image, variance, luminance variance, frame time)`` of the baked views under the scene's
+    lighting (rotated by ``--rotate``) with the ``--fur-color`` / ``--skin-color`` albedos."""
+    from ..model.lighting import Lighting
+    from ..model.sh import rotate_coeffs
+    light = Lighting.from_scene(scene).sh(bands, scene.prt.window)
     if args.rotate:
         light = rotate_coeffs(light, args.rotate)
     cols = {}
@@ -192,19 +220,25 @@ def cmd_render(args):
     if args.skin_color:
         cols["skin"] = args.skin_color
     img, var, var_lum = baked.relight_stats(light, cols)
-    t_frame = baked.frame_time(light, cols, reps=20)
-    out = Path(args.output or f"out/{scene.name}.prt.exr")
-    used = {"transfer_at": mode, "sh_bands": bands, "samples": samples, "tau": tau, "seed": seed,
-            "window": p.window, "pixel_samples": view.S, "groups": views.groups, "parameters_from": src,
-            "alpha": scene.fur.alpha}
-    settings = {k: td.meta.get(k) for k in SETTINGS_KEYS} if td is not None else None
-    meta = {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
+    return img, var, var_lum, baked.frame_time(light, cols, reps=20)
+
+
+def _render_meta(args, scene, td, *, used, check, stale, t_frame, views) -> dict:
+    """The EXR metadata of ``render``'s image: the scene, the transfer, the settings used."""
+    from ..provenance import versions
+    view = views.views[0]
+    return {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
             "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
                                                            "samples", "alpha", "tau", "seed")} if td is not None else None),
             "used": used, "transfer_check": check, "stale": stale,
             "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
             "frame_time_s": t_frame, "versions": versions(),
             "quantity": f"relit image: mean of {views.groups} view groups of {view.S} sub-pixel samples"}
+
+
+def _write_render(out: Path, meta: dict, views, img, var, var_lum) -> dict:
+    """Write the image, its coverage and (with view groups) its variance EXRs beside it; their paths."""
+    from ..io import write_exr
     write_exr(out, img, meta)
     files = {"image": str(out)}
     stem = out.with_suffix("")
@@ -216,19 +250,18 @@ def cmd_render(args):
         files["variance_luminance"] = str(write_exr(stem.with_name(stem.name + ".variance-luminance.exr"),
                                                     var_lum.astype(np.float32),
                                                     dict(meta, quantity="variance of the pixel mean's luminance")))
-    s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
-         "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used,
-         "transfer_settings": settings, "transfer_check": check, "stale": stale}
-    lines = [f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
-             f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame"]
-    if settings is not None:
-        lines.append(f"  transfer {args.transfer} ({check}"
-                     + (f": {', '.join(stale)} differ" if stale else "") + "): "
-                     + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS))
-    emit(args, s, "\n".join(lines + [f"  -> {out}"]))
+    return files
 
 
 def add_commands(sub):
+    """Add ``scenes``, ``keys``, ``gt``, ``precompute`` and ``render`` to the subparsers ``sub``."""
+    _add_listings(sub)
+    _add_gt(sub)
+    _add_precompute(sub)
+    _add_render(sub)
+
+
+def _add_listings(sub):
     a = sub.add_parser("scenes", help="list the built-in scenes and whether their data is present")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_scenes)
@@ -240,6 +273,8 @@ def add_commands(sub):
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_keys)
 
+
+def _add_gt(sub):
     a = sub.add_parser("gt", help="render the ground truth (mean, variance, coverage EXR), cached")
     scene_args(a)
     a.add_argument("--mode", choices=("direct", "full"), help="single scattering or all bounces")
@@ -258,6 +293,8 @@ def add_commands(sub):
     a.add_argument("--refresh", action="store_true", help="render again even if cached")
     a.set_defaults(fn=cmd_gt)
 
+
+def _add_precompute(sub):
     a = sub.add_parser("precompute", help="compute, compress and store the per-layer transfer")
     scene_args(a)
     a.add_argument("--subset", help="layers to compute and fit, 1-based (e.g. 1,4,7,10,13,16) or 'all'")
@@ -269,6 +306,8 @@ def add_commands(sub):
     out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
 
+
+def _add_render(sub):
     a = sub.add_parser("render", help="relight a stored transfer (or per-point transfer) from the scene camera")
     scene_args(a)
     a.add_argument("--transfer", metavar="FILE", help="file written by `furprt precompute` (vertex transfer; "

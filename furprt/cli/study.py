@@ -115,36 +115,9 @@ def _certain(r, kind, m):
 
 def cmd_tune(args):
     from ..errors import ParameterError
-    from ..reports.metrics import HIGHER_IS_BETTER, METRICS
-    bounds = [("max",) + _bound(b) for b in args.max or []] + [("min",) + _bound(b) for b in args.min or []]
-    if not bounds:
-        raise ParameterError("give at least one bound: --max METRIC=VALUE or --min METRIC=VALUE")
-    for kind, m, v in bounds:
-        name = _col(m).split("_", 1)[1]
-        if name not in METRICS:
-            raise ParameterError(f"unknown metric {m!r}; valid metrics: {', '.join(METRICS)} "
-                                 f"(optionally prefixed direct_ or full_)")
-        if (kind == "max") == (name in HIGHER_IS_BETTER):
-            raise ParameterError(f"--{kind} {m}={v}: {name} is {'higher' if name in HIGHER_IS_BETTER else 'lower'} "
-                                 f"for better images; use --{'min' if kind == 'max' else 'max'}")
+    bounds = _tune_bounds(args)
     out = Path(args.output or f"out/tune-{Path(args.scene).stem}")
-    # the search space: the flags given, else the default candidates plus the scene's own [prt] value
-    from . import load_scene_args
-    from ..reports.config import Config
-    from ..reports.study import parse_range
-    sc = load_scene_args(args)
-    base = Config.from_scene(sc, check=False)
-    K = sc.fur.layers
-    for flag, key, kind in (("subsets", "subset", None), ("poly_orders", "poly_order", int),
-                            ("sh_bands", "sh_bands", int), ("samples", "samples", int)):
-        if getattr(args, flag) is None:
-            dflt = _tune_subsets(K) if flag == "subsets" else _TUNE_SPACE[flag]
-            own = getattr(base, key)
-            if kind is None:
-                vals = dflt.split(";") + ([own] if own not in dflt.split(";") else [])
-                setattr(args, flag, ";".join(vals))
-            else:
-                setattr(args, flag, sorted(set(parse_range(dflt)) | {own}))
+    _tune_space(args)
     st = _study_from_args(args, [args.scene], out=out, modes=("direct", "full"))
     all_rows = st.run()
     rows = [r for r in all_rows if r.get("status") == "ok"]
@@ -153,23 +126,7 @@ def cmd_tune(args):
         raise ParameterError(f"no valid configuration in the search space ({len(st.configs())} tried: "
                              f"{_reasons(invalid_reasons(all_rows))})")
     cost_key = _COST[args.cost]
-    warnings = []
-    for kind, m, v in bounds:
-        c = _col(m)
-        name = c.split("_", 1)[1]
-        if name in ("rmse", "relmse") and kind == "max":
-            # the smallest value the noise lets any row certify (2 total standard errors: pixels and transfer)
-            def se_sq(r):
-                t = r.get(f"{c}_mse_total_se" if name == "rmse" else f"{c}_total_se", float("nan"))
-                return t if t == t else r[f"{c}_mse_se" if name == "rmse" else f"{c}_se"]
-            lim = min((math.sqrt(2 * se_sq(r)) if name == "rmse" else 2 * se_sq(r)) for r in rows)
-            if v < lim:
-                spp = rows[0]["gt_spp"]
-                need = int(math.ceil(spp * (lim / v) ** (2 if name == "rmse" else 1))) if v > 0 else None
-                warnings.append(f"{c} <= {v:g} is below what the noise resolves at {spp} spp "
-                                f"(noise floor of the corrected value: {lim:.3g}); about {need} spp would make it "
-                                f"reachable (--gt-spp {need}) where the pixels' noise dominates (the seed SD "
-                                f"columns say how much is the transfer's sampling; more --samples lower that)")
+    warnings = _noise_warnings(bounds, rows)
     if rows[0].get("seed_replicates", 1) < 2:
         warnings.append("the transfer's own sampling was not estimated (--seed-replicates 1): each bound is "
                         "certified against the pixels' noise alone")
@@ -190,7 +147,75 @@ def cmd_tune(args):
                                  + ", ".join(f"{k}={v:.4g}" for k, v in best.items())] +
                                 [f"warning: {w}" for w in warnings]))
         return 1
-    r = good[0]
+    _tune_found(args, good[0], bounds, summary={"found": True, "bounds": bdesc, "cost": args.cost,
+                                                "searched": len(rows), "meeting": len(good)}, warnings=warnings,
+                out=out)
+
+
+def _tune_bounds(args) -> list[tuple[str, str, float]]:
+    """``[(kind, metric, value)]`` of ``--max`` / ``--min``: at least one, each on a known metric
+    and in the direction that metric improves."""
+    from ..errors import ParameterError
+    from ..reports.metrics import HIGHER_IS_BETTER, METRICS
+    bounds = [("max",) + _bound(b) for b in args.max or []] + [("min",) + _bound(b) for b in args.min or []]
+    if not bounds:
+        raise ParameterError("give at least one bound: --max METRIC=VALUE or --min METRIC=VALUE")
+    for kind, m, v in bounds:
+        name = _col(m).split("_", 1)[1]
+        if name not in METRICS:
+            raise ParameterError(f"unknown metric {m!r}; valid metrics: {', '.join(METRICS)} "
+                                 f"(optionally prefixed direct_ or full_)")
+        if (kind == "max") == (name in HIGHER_IS_BETTER):
+            raise ParameterError(f"--{kind} {m}={v}: {name} is {'higher' if name in HIGHER_IS_BETTER else 'lower'} "
+                                 f"for better images; use --{'min' if kind == 'max' else 'max'}")
+    return bounds
+
+
+def _tune_space(args) -> None:
+    """The search space into ``args``: the flags given, else the default candidates plus the
+    scene's own ``[prt]`` value."""
+    from . import load_scene_args
+    from ..reports.config import Config
+    from ..reports.study import parse_range
+    sc = load_scene_args(args)
+    base = Config.from_scene(sc, check=False)
+    K = sc.fur.layers
+    for flag, key, kind in (("subsets", "subset", None), ("poly_orders", "poly_order", int),
+                            ("sh_bands", "sh_bands", int), ("samples", "samples", int)):
+        if getattr(args, flag) is None:
+            dflt = _tune_subsets(K) if flag == "subsets" else _TUNE_SPACE[flag]
+            own = getattr(base, key)
+            if kind is None:
+                vals = dflt.split(";") + ([own] if own not in dflt.split(";") else [])
+                setattr(args, flag, ";".join(vals))
+            else:
+                setattr(args, flag, sorted(set(parse_range(dflt)) | {own}))
+
+
+def _noise_warnings(bounds, rows) -> list[str]:
+    """A warning for each ``--max`` rmse / relmse bound below the smallest value the noise lets
+    any row certify (2 total standard errors: pixels and transfer), with the spp that would."""
+    warnings = []
+    for kind, m, v in bounds:
+        c = _col(m)
+        name = c.split("_", 1)[1]
+        if name in ("rmse", "relmse") and kind == "max":
+            def se_sq(r):
+                t = r.get(f"{c}_mse_total_se" if name == "rmse" else f"{c}_total_se", float("nan"))
+                return t if t == t else r[f"{c}_mse_se" if name == "rmse" else f"{c}_se"]
+            lim = min((math.sqrt(2 * se_sq(r)) if name == "rmse" else 2 * se_sq(r)) for r in rows)
+            if v < lim:
+                spp = rows[0]["gt_spp"]
+                need = int(math.ceil(spp * (lim / v) ** (2 if name == "rmse" else 1))) if v > 0 else None
+                warnings.append(f"{c} <= {v:g} is below what the noise resolves at {spp} spp "
+                                f"(noise floor of the corrected value: {lim:.3g}); about {need} spp would make it "
+                                f"reachable (--gt-spp {need}) where the pixels' noise dominates (the seed SD "
+                                f"columns say how much is the transfer's sampling; more --samples lower that)")
+    return warnings
+
+
+def _tune_found(args, r, bounds, *, summary, warnings, out) -> None:
+    """Print the cheapest configuration ``r`` meeting the bounds, with the measured evidence."""
     keys = ["subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "bytes", "precompute_s",
             "relight_ms", "new_view_s"]
     ev = {}
@@ -199,10 +224,10 @@ def cmd_tune(args):
         ev[c] = r.get(f"{c}_total_display", r.get(f"{c}_display", r[c]))
         floor = f"{c}_raw_floor" if f"{c}_raw_floor" in r else f"{c}_floor"      # the noise floor's own column
         ev[floor] = r.get(floor)
-    s = {"found": True, "bounds": bdesc, "cost": args.cost, "searched": len(rows), "meeting": len(good),
-         "configuration": {k: r[k] for k in keys}, "evidence": ev, "results": str(out / "results.csv"),
+    s = {**summary, "configuration": {k: r[k] for k in keys}, "evidence": ev, "results": str(out / "results.csv"),
          "warnings": warnings}
-    emit(args, s, "\n".join([f"cheapest by {args.cost} of {len(good)}/{len(rows)} configurations meeting {bdesc}:",
+    emit(args, s, "\n".join([f"cheapest by {args.cost} of {summary['meeting']}/{summary['searched']} configurations "
+                             f"meeting {summary['bounds']}:",
                              "  " + ", ".join(f"{k}={r[k]}" for k in keys),
                              "  measured (object pixels, noise-corrected, ± total SE): " + ", ".join(f"{k}={v}" for k, v in ev.items()
                                                                                          if v is not None)] +

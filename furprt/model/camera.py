@@ -11,6 +11,29 @@ __all__ = ["sensor_dict"]
 
 
 def sensor_dict(scene, spp: int = 1, resolution=None) -> dict:
+    """The Mitsuba sensor of the scene's camera: perspective, horizontal fov, box-filtered film.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its ``[camera]`` section (origin, target, up, fov in degrees, resolution).
+    spp : int
+        Samples per pixel of the sensor's ``independent`` sampler.
+    resolution : (int, int), optional
+        Width and height in pixels (default: ``camera.resolution``).
+
+    Returns
+    -------
+    dict
+        For ``mi.load_dict``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> d = sensor_dict(load_scene("sphere"), resolution=(16, 8))
+    >>> d["type"], d["film"]["width"], d["film"]["height"], d["film"]["rfilter"]
+    ('perspective', 16, 8, {'type': 'box'})
+    """
     from ..jit import mi
     c = scene.camera
     W, H = resolution or c.resolution

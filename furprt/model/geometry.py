@@ -36,6 +36,42 @@ FIN_TRIANGLES = (((0, 0), (1, 0), (1, 1)), ((0, 0), (1, 1), (0, 1)))
 
 @dataclass
 class FurGeometry:
+    """The fur of a scene as arrays: skin, shells and fins, built once by :func:`build_geometry`
+    and read by the method and the ground truth alike (see the module text for the attributes
+    each fur vertex carries).
+
+    Parameters
+    ----------
+    base : Mesh
+        The skin mesh (its vertex normals are the shells' offset directions).
+    K : int
+        Layers including the skin (``fur.layers``).
+    H : float
+        Hair length (``fur.length``, scene units).
+    d : float
+        Shell spacing H / K: the slab thickness a shell stands for.
+    d_fin : float
+        Slab thickness a fin stands for (``fur.fin_thickness``, default ``d``).
+    fins : bool
+        Whether the fur mesh holds fins.
+    heights : numpy.ndarray, shape (K,)
+        Height of each layer, (k - 1) H / K for layer k = 1..K.
+    hair : HairParams
+        The hair pattern.
+    opacity : {'physical', 'mask'}
+        How a crossing's optical depth depends on the angle (:mod:`furprt.model.optics`).
+    P, N, T, skin, fur, layer, vbase, n_shell_faces, edges
+        The fur mesh: positions, base normals, faces, the skin point under each vertex, its
+        (height, thickness, is-fin) attribute, its layer and base vertex, the number of shell
+        faces (fins follow), and the base edges the fins stand on.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> g = build_geometry(load_scene("sphere", {"fur.layers": 4, "mesh.resolution": 6}))
+    >>> g.K, g.n_layers, g.heights.tolist() == [k * g.H / 4 for k in range(4)]
+    (4, 4, True)
+    """
     base: Mesh
     K: int
     H: float
@@ -58,16 +94,20 @@ class FurGeometry:
 
     @property
     def n_layers(self) -> int:
+        """K, the layers including the skin."""
         return self.K
 
     def shell_positions(self, k: int) -> np.ndarray:
+        """Vertex positions (n, 3) of layer ``k`` (0-based: 0 = skin): the base offset along its normals."""
         return self.base.V + self.heights[k] * self.base.N
 
     # ----------------------------------------------------------------- Mitsuba meshes
     def mitsuba_skin(self, bsdf=None):
+        """The skin as a Mitsuba mesh (with ``bsdf``, a Mitsuba BSDF, if given)."""
         return _mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
 
     def mitsuba_fur(self, bsdf=None):
+        """The fur (shells and fins) as one Mitsuba mesh carrying ``vertex_skin`` and ``vertex_fur``."""
         m = _mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
         m.add_attribute("vertex_skin", 3, self.skin.astype(np.float32).ravel())
         m.add_attribute("vertex_fur", 3, self.fur.astype(np.float32).ravel())

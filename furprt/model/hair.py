@@ -43,6 +43,33 @@ _SHIFT = np.array([0.3711, 0.5923, 0.1377])
 
 @dataclass(frozen=True)
 class HairParams:
+    """The numbers of the hair pattern (see the module text), from a scene's ``[fur]`` section.
+
+    Parameters
+    ----------
+    pattern : {'hairs', 'uniform'}
+    length : float
+        H, the hair length (scene units).
+    radius : float
+        r0, the root radius.
+    taper : float
+        The radius shrinks to r0 (1 - taper) at a hair's tip.
+    length_jitter : float
+        Hair lengths are uniform in [1 - length_jitter, 1] H.
+    cell : float
+        c, the lattice cell side: 2 r0 / c^3 hairs per unit area = ``fur.density``.
+    seed : int
+        Seed of the pattern's hash.
+    coverage : float
+        'uniform': the density everywhere below H.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> round(2 * hp.radius / hp.cell ** 3, 6) == load_scene("sphere").fur.density
+    True
+    """
     pattern: str
     length: float           # H
     radius: float           # r0
@@ -54,6 +81,7 @@ class HairParams:
 
     @classmethod
     def from_scene(cls, scene) -> "HairParams":
+        """The hair pattern of a validated scene (the cell side from ``fur.density``)."""
         f = scene.fur
         cell = (2.0 * f.radius / f.density) ** (1.0 / 3.0)
         return cls(f.pattern, f.length, f.radius, f.taper, f.length_jitter, cell, f.seed, f.coverage)

@@ -100,14 +100,7 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
     >>> m.shape, bool(np.allclose(m, 1.0, atol=1e-6))
     ((8, 16, 3), True)
     """
-    c = np.asarray(coeffs, np.float64)
-    bands = int(round(np.sqrt(c.shape[0]))) if c.ndim == 2 else 0
-    if c.ndim != 2 or c.shape[1] != 3 or bands * bands != c.shape[0] or bands < 1:
-        raise ParameterError(f"bandlimited_latlong: coeffs must have shape (bands**2, 3), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ParameterError("bandlimited_latlong: coeffs must be finite")
-    if int(height) < 2 or int(width) < 2:
-        raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
+    c, bands = _check_bandlimited(coeffs, height, width)
     H, W = int(height), int(width)
     d, _ = latlong_directions(H, W)
     # radiance at every texel direction: Dr.Jit's SH basis (float32), summed in float64
@@ -118,6 +111,19 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
         raise ParameterError(f"bandlimited_latlong: the function is not positive at every texel: {lo:.4g} at texel "
                              f"(row {i}, column {j}, channel {'RGB'[ch]}); raise coeffs[0] (the constant term)")
     return rgb.astype(np.float32)
+
+
+def _check_bandlimited(coeffs, height, width) -> tuple[np.ndarray, int]:
+    """``(coeffs as float64, bands)`` of :func:`bandlimited_latlong`, or its ParameterError."""
+    c = np.asarray(coeffs, np.float64)
+    bands = int(round(np.sqrt(c.shape[0]))) if c.ndim == 2 else 0
+    if c.ndim != 2 or c.shape[1] != 3 or bands * bands != c.shape[0] or bands < 1:
+        raise ParameterError(f"bandlimited_latlong: coeffs must have shape (bands**2, 3), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ParameterError("bandlimited_latlong: coeffs must be finite")
+    if int(height) < 2 or int(width) < 2:
+        raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
+    return c, bands
 
 
 def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width: int = 256):
@@ -182,6 +188,37 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
 
 @dataclass
 class Lighting:
+    """The scene's lighting, defined once: the method projects it onto SH (:meth:`sh`), the
+    ground truth renders its Mitsuba emitter (:meth:`emitter_dict`).
+
+    Parameters
+    ----------
+    kind : {'envmap', 'constant', 'sunsky'}
+        ``lighting.kind``.
+    rgb : numpy.ndarray or None
+        'envmap': the lat-long texels (H, W, 3), linear RGB, row 0 towards +y.
+    radiance : numpy.ndarray
+        'constant': the radiance (3,), linear RGB.
+    rotation : float
+        Rotation about +y, degrees.
+    scale : float
+        Radiance scale.
+    sun_direction : list of float
+        'sunsky': direction towards the sun (before the rotation).
+    turbidity : float
+        'sunsky': atmospheric turbidity.
+    source : str
+        The map's path or key, else the kind (what a report names).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> L = Lighting.from_scene(load_scene("sphere", {"lighting.kind": "constant", "lighting.radiance": [2, 2, 2],
+    ...                                               "lighting.scale": 1.0}))
+    >>> c = L.sh(2)
+    >>> c.shape, round(float(c[0, 0]), 4)                     # 2 sqrt(pi) L for a constant L
+    ((4, 3), 7.0898)
+    """
     kind: str
     rgb: np.ndarray | None       # lat-long texels (H, W, 3) for 'envmap'
     radiance: np.ndarray         # constant RGB
@@ -193,6 +230,16 @@ class Lighting:
 
     @classmethod
     def from_scene(cls, scene) -> "Lighting":
+        """The lighting of a validated scene (an envmap's file fetched and read).
+
+        Parameters
+        ----------
+        scene : furprt.model.spec.Scene
+
+        Returns
+        -------
+        Lighting
+        """
         l = scene.lighting
         path = scene.file("lighting.path") if l.kind == "envmap" else None
         rgb = load_envmap(path, l.clamp) if path else None
@@ -214,11 +261,34 @@ class Lighting:
                 "sun_scale": self.scale, "sky_scale": self.scale}
 
     def emitter(self):
+        """The Mitsuba emitter object of :meth:`emitter_dict`."""
         from ..jit import mi
         return mi.load_dict(self.emitter_dict())
 
     def sh(self, bands: int, window_kind: str = "none", n_quadrature: int = 1 << 21) -> np.ndarray:
-        """SH coefficients (bands**2, 3) of the lighting, windowed if asked."""
+        """SH coefficients of the lighting, windowed if asked.
+
+        Parameters
+        ----------
+        bands : int
+            SH bands (``bands**2`` coefficients).
+        window_kind : {'none', 'hanning', 'lanczos'}
+            The band window (:func:`furprt.model.sh.window`).
+        n_quadrature : int
+            'sunsky': directions of the Monte Carlo projection (:func:`project_emitter`).
+
+        Returns
+        -------
+        numpy.ndarray, shape (bands**2, 3)
+            Linear RGB coefficients in the basis of :mod:`furprt.model.sh`; a constant
+            radiance L has only ``c[0] = 2 sqrt(pi) L`` (the integral of L Y_00).
+
+        References
+        ----------
+        .. [1] P.-P. Sloan, J. Kautz, J. Snyder, "Precomputed Radiance Transfer for Real-Time
+           Rendering in Dynamic, Low-Frequency Lighting Environments", SIGGRAPH 2002 (the
+           lighting's projection l_i of eq. 3).
+        """
         if self.kind == "constant":
             c = np.zeros((bands * bands, 3))
             c[0] = self.radiance * self.scale * 2.0 * np.sqrt(np.pi)   # integral of L Y_00

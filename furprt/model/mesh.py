@@ -23,6 +23,25 @@ __all__ = ["Mesh", "plane", "sphere", "load_file_mesh", "mesh_from_scene", "vert
 
 @dataclass
 class Mesh:
+    """A triangle mesh with unit vertex normals (the skin the fur grows on).
+
+    Parameters
+    ----------
+    V : numpy.ndarray, shape (n, 3)
+        Vertex positions, float64, scene units.
+    F : numpy.ndarray, shape (m, 3)
+        Faces (vertex indices, counter-clockwise seen from outside).
+    N : numpy.ndarray, shape (n, 3)
+        Unit vertex normals (:func:`vertex_normals`).
+    note : str
+        What loading changed (dropped faces, decimation), shown by the commands.
+
+    Examples
+    --------
+    >>> m = plane(2.0, 3)
+    >>> m.n_vertices, m.n_faces
+    (9, 8)
+    """
     V: np.ndarray
     F: np.ndarray
     N: np.ndarray
@@ -30,14 +49,40 @@ class Mesh:
 
     @property
     def n_vertices(self) -> int:
+        """Number of vertices."""
         return len(self.V)
 
     @property
     def n_faces(self) -> int:
+        """Number of faces."""
         return len(self.F)
 
 
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit vertex normals: the area-weighted sum of the faces' normals around each vertex.
+
+    Parameters
+    ----------
+    V : numpy.ndarray, shape (n, 3)
+        Vertex positions.
+    F : numpy.ndarray, shape (m, 3)
+        Faces.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+
+    Raises
+    ------
+    InputError
+        A vertex whose normal sums to zero (on no face, or on faces that cancel).
+
+    Examples
+    --------
+    >>> V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    >>> vertex_normals(V, np.array([[0, 1, 2]])).tolist()
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+    """
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area-weighted
     N = np.zeros_like(V)
     for i in range(3):
@@ -49,6 +94,22 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def unique_edges(F: np.ndarray) -> np.ndarray:
+    """The mesh's edges, each once, as sorted pairs (a < b) in lexicographic order (the fins' order).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (m, 3)
+        Faces.
+
+    Returns
+    -------
+    numpy.ndarray, shape (nE, 2)
+
+    Examples
+    --------
+    >>> unique_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
+    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
+    """
     e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     e = np.sort(e, axis=1)
     return np.unique(e, axis=0)
@@ -113,20 +174,7 @@ def _drop_undefined_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, d
     counts = {"back_to_back": 0, "around_vertices": 0}
     if not len(F):
         return F, counts
-    # canonical rotation (smallest index first) gives each face's winding as a parity
-    r = np.argmin(F, axis=1)
-    rot = np.stack([F[np.arange(len(F)), (r + i) % 3] for i in range(3)], 1)
-    parity = rot[:, 1] < rot[:, 2]
-    _, group = np.unique(np.sort(F, 1), axis=0, return_inverse=True)
-    group = group.ravel()
-    n_groups = group.max() + 1
-    has_pos = np.zeros(n_groups, bool)
-    has_neg = np.zeros(n_groups, bool)
-    has_pos[group[parity]] = True
-    has_neg[group[~parity]] = True
-    first = np.zeros(len(F), bool)
-    first[np.unique(group, return_index=True)[1]] = True
-    keep = ~(has_pos & has_neg)[group] & first
+    keep = _not_back_to_back(F)
     counts["back_to_back"] = int(len(F) - keep.sum())
     F = F[keep]
     for _ in range(100):
@@ -145,6 +193,25 @@ def _drop_undefined_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, d
         if not len(F):
             break
     return F, counts
+
+
+def _not_back_to_back(F: np.ndarray) -> np.ndarray:
+    """Mask of the faces kept: the first of each group of faces on the same three vertices,
+    unless the group holds both windings (back to back: it encloses nothing)."""
+    # canonical rotation (smallest index first) gives each face's winding as a parity
+    r = np.argmin(F, axis=1)
+    rot = np.stack([F[np.arange(len(F)), (r + i) % 3] for i in range(3)], 1)
+    parity = rot[:, 1] < rot[:, 2]
+    _, group = np.unique(np.sort(F, 1), axis=0, return_inverse=True)
+    group = group.ravel()
+    n_groups = group.max() + 1
+    has_pos = np.zeros(n_groups, bool)
+    has_neg = np.zeros(n_groups, bool)
+    has_pos[group[parity]] = True
+    has_neg[group[~parity]] = True
+    first = np.zeros(len(F), bool)
+    first[np.unique(group, return_index=True)[1]] = True
+    return ~(has_pos & has_neg)[group] & first
 
 
 def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
@@ -244,6 +311,22 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
 
 
 def mesh_from_scene(scene) -> Mesh:
+    """The skin mesh a scene's ``[mesh]`` section describes (procedural, or a file decimated as asked).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+
+    Returns
+    -------
+    Mesh
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> mesh_from_scene(load_scene("sphere", {"mesh.resolution": 4})).n_vertices > 0
+    True
+    """
     m = scene.mesh
     if m.kind == "plane":
         return plane(m.size, m.resolution)

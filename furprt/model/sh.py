@@ -19,6 +19,21 @@ WINDOWS = ("none", "hanning", "lanczos")
 
 
 def n_coeffs(bands: int) -> int:
+    """Coefficients of ``bands`` SH bands: ``bands**2``.
+
+    Parameters
+    ----------
+    bands : int
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> n_coeffs(4)
+    16
+    """
     return bands * bands
 
 
