@@ -30,40 +30,33 @@ class FurBSDF(mi.BSDF):
     ----------
     props : mitsuba.Properties
         Mitsuba's plugin properties (none are read).
-    geometry : furprt.model.geometry.FurGeometry, optional
+    geometry : furprt.model.geometry.FurGeometry
         The fur whose ``vertex_skin`` / ``vertex_fur`` attributes the material reads (its
         ``mesh`` is set once the fur mesh is built).
-    albedo : array_like, shape (K, 3), optional
+    albedo : array_like, shape (K, 3)
         Linear RGB albedo of each layer (:func:`furprt.model.optics.albedo_table`).
-    alpha : float, optional
-        The attenuation coefficient; required with ``geometry``.
+    alpha : float
+        The attenuation coefficient: the validated scene's ``fur.alpha`` (no default: neither
+        the material nor the geometry carries one).
 
     Examples
     --------
-    >>> from furprt.errors import ParameterError
     >>> from furprt.model.geometry import build_geometry
     >>> from furprt.model.spec import load_scene
     >>> g = build_geometry(load_scene("sphere", {"fur.layers": 4, "mesh.resolution": 6}))
-    >>> FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4)
-    Traceback (most recent call last):
-    ...
-    furprt.errors.ParameterError: FurBSDF(geometry=...) needs alpha (the scene's fur.alpha); the geometry has none
     >>> print(FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4, alpha=25.0))
     FurBSDF[alpha=25.0, opacity=physical]
     """
 
-    def __init__(self, props, geometry=None, albedo=None, alpha: float | None = None):
+    def __init__(self, props, *, geometry, albedo, alpha: float):
         super().__init__(props)
-        if geometry is not None and alpha is None:
-            from furprt.errors import ParameterError
-            raise ParameterError("FurBSDF(geometry=...) needs alpha (the scene's fur.alpha); the geometry has none")
         self.g = geometry
-        self.alpha_value = float(alpha) if alpha is not None else 0.0
-        self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T) if albedo is not None else None
-        self.K = geometry.K if geometry is not None else 1
+        self.alpha_value = float(alpha)
+        self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T)
+        self.K = geometry.K
         # changing numbers as opaque values: the material's kernels compile once for every scene
         self.alpha_dr = dr.opaque(mi.Float, self.alpha_value)
-        self.d_dr = dr.opaque(mi.Float, geometry.d if geometry is not None else 1.0)
+        self.d_dr = dr.opaque(mi.Float, geometry.d)
         self.mesh = None
         null = mi.BSDFFlags.Null | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
         diff = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
@@ -140,4 +133,4 @@ class FurBSDF(mi.BSDF):
 
     def to_string(self):
         """``FurBSDF[alpha=..., opacity=...]``."""
-        return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity if self.g is not None else None}]"
+        return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity}]"

@@ -64,3 +64,67 @@ def test_overrides_and_hash():
     a, b = load_scene("sphere"), load_scene("sphere", ["fur.alpha=3"])
     assert b.fur.alpha == 3.0
     assert a.hash() != b.hash() and a.hash() == load_scene("sphere").hash()
+
+
+# ---------------------------------------------------------------------------- the spec package (issue 18)
+
+def test_every_schema_kind_has_exactly_one_reader_and_each_reader_refuses_a_wrong_type():
+    """The value coercion is a registry: one reader per kind, each dispatched by coerce_value."""
+    from furprt.model.spec import COERCERS, SCHEMA, coerce_value
+    kinds = {f.kind for fields in SCHEMA.values() for f in fields.values()}
+    assert kinds == set(COERCERS)                         # no kind without a reader, no unused reader
+    for sec, fields in SCHEMA.items():
+        for k, f in fields.items():
+            if f.kind in ("str", "data"):
+                bad = 3                                   # a number where text is expected
+            elif f.kind == "bool":
+                bad = "yes"
+            else:
+                bad = {"a": 1}                            # a table where a number or list is expected
+            with pytest.raises(SpecError, match=rf"key '{sec}\.{k}'"):
+                coerce_value(sec, k, bad)
+            if f.default is not None:                     # and the default passes its own reader unchanged
+                assert coerce_value(sec, k, f.default) == f.default
+
+
+def test_nonzero_vectors_are_the_directions_only():
+    from furprt.model.spec import coerce_value
+    for key in ("up", "sun_direction"):
+        with pytest.raises(SpecError, match="expected a non-zero vector"):
+            coerce_value("camera" if key == "up" else "lighting", key, [0, 0, 0])
+    assert coerce_value("camera", "target", [0, 0, 0]) == [0.0, 0.0, 0.0]     # a point may be the origin
+
+
+def test_the_model_knows_no_cli_command():
+    """Which command reads which key is the CLI's table (furprt.cli.scene_keys), not the model's."""
+    import furprt.model.spec as spec
+    from furprt.cli.scene_keys import SCENE_COMMANDS, check_overrides_read, reads
+    assert not any(hasattr(spec, n) for n in ("SCENE_COMMANDS", "readers", "reads", "check_overrides_read"))
+    assert set(SCENE_COMMANDS) == {"gt", "precompute", "render", "study", "tune"}
+    assert reads("gt", "fur.alpha") and not reads("gt", "prt.samples")
+    with pytest.raises(SpecError, match="`furprt gt` does not read it"):
+        check_overrides_read("gt", ["prt.samples"])
+
+
+@pytest.mark.parametrize("alpha", [-1.0, float("inf"), float("nan")])
+def test_alpha_range_is_the_schemas_in_the_method_too(alpha):
+    """fur.alpha's range is defined once (the schema): the method's alpha_dr refuses what a scene
+    refuses, with the schema's message (before issue 18 it accepted inf, which a scene refuses)."""
+    from furprt.method.transfer import alpha_dr
+    with pytest.raises(SpecError, match="key 'fur.alpha'") as e1:
+        alpha_dr(alpha)
+    with pytest.raises(SpecError, match="key 'fur.alpha'") as e2:
+        load_scene("sphere", {"fur.alpha": alpha})
+    assert str(e1.value).split(": ", 1)[1] == str(e2.value).split(": ", 1)[1]   # the same words after the source
+    assert float(alpha_dr(0.0)[0]) == 0.0 and float(alpha_dr(25)[0]) == 25.0
+
+
+def test_shell_material_has_no_alpha_of_its_own():
+    """No default alpha on the ground truth's material: it is the scene's, passed in."""
+    from furprt.groundtruth.bsdf import FurBSDF
+    from furprt.jit import mi
+    from furprt.model.geometry import build_geometry
+    g = build_geometry(load_scene("sphere", {"fur.layers": 4, "mesh.resolution": 6}))
+    with pytest.raises(TypeError, match="alpha"):
+        FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4)
+    assert FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4, alpha=7.0).alpha_value == 7.0

@@ -39,12 +39,13 @@ class ViewSet:
     scene : the scene (camera, fur).
     g : its FurGeometry.
     groups : number of independent views (>= 2 for a variance).
-    pixel_samples : stratified sub-pixel samples of each view (a square number stratifies).
+    pixel_samples : stratified sub-pixel samples of each view (a square number stratifies);
+        default the scene's ``prt.pixel_samples``.
     resolution : (W, H) or None for the scene camera's.
     seed : base seed; view i uses seed * 1000 + i.
     """
 
-    def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int = 4, resolution=None,
+    def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int | None = None, resolution=None,
                  seed: int = 0):
         if groups < 1:
             from ..errors import ParameterError

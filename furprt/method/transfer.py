@@ -31,6 +31,7 @@ from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth
 from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
+from ..model.spec import coerce_value
 from .march import RAY_EPS, fur_hit_attributes, march
 
 __all__ = ["transfer_points", "transfer_points_np", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
@@ -58,22 +59,30 @@ def alpha_dr(alpha):
     -------
     mi.Float
 
+    Raises
+    ------
+    ParameterError
+        No alpha (None) or a bool.
+    SpecError
+        A number the scene schema's ``fur.alpha`` refuses (negative or not finite): the range
+        is the schema's, defined once.
+
     Examples
     --------
     >>> from furprt.method.transfer import alpha_dr
     >>> float(alpha_dr(25)[0])
     25.0
+    >>> alpha_dr(-1.0)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.SpecError: alpha: key 'fur.alpha': expected a value >= 0, got -1.0
     """
     if isinstance(alpha, mi.Float):
         return alpha
     if alpha is None or isinstance(alpha, bool):
         from ..errors import ParameterError
         raise ParameterError(f"alpha = {alpha!r}: expected a number >= 0 (the scene's fur.alpha)")
-    a = float(alpha)
-    if not a >= 0:
-        from ..errors import ParameterError
-        raise ParameterError(f"alpha = {alpha!r}: expected a number >= 0 (the scene's fur.alpha)")
-    return dr.opaque(mi.Float, a)
+    return dr.opaque(mi.Float, coerce_value("fur", "alpha", float(alpha), source="alpha"))
 
 
 def _dirs(pt, s, S: int, seed: int, n):
