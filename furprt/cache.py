@@ -30,15 +30,42 @@ def cache_root() -> Path:
 
 
 class Cache:
+    """A content-addressed cache of one kind (``groundtruth``, ``transfer``, ...) under
+    :func:`cache_root`: an entry is a folder named by its key, with a ``manifest.json`` holding
+    the SHA-256 of every file, made in a temporary folder and moved in place (never half-written).
+
+    Parameters
+    ----------
+    kind : str
+        The subfolder of this kind of entry.
+    root : pathlib.Path, optional
+        The cache folder (default :func:`cache_root`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> c = Cache("example", root=tempfile.mkdtemp())
+    >>> def make(tmp):
+    ...     (tmp / "x.txt").write_text("hello")
+    ...     return {"what": "a greeting"}
+    >>> folder, man, hit = c.get_or_make("k1", make)
+    >>> (folder / "x.txt").read_text(), man["meta"], hit
+    ('hello', {'what': 'a greeting'}, False)
+    >>> c.get_or_make("k1", make)[2]                      # the second request finds it
+    True
+    """
+
     def __init__(self, kind: str, root: Path | None = None):
         self.root = Path(root or cache_root()) / kind
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path:
+        """The folder of entry ``key`` (whether or not it exists)."""
         return self.root / key
 
     @contextmanager
     def lock(self, key: str):
+        """A context holding an exclusive ``flock`` on entry ``key`` (one maker at a time across processes)."""
         lp = self.root / f".{key}.lock"
         with open(lp, "a+") as fh:
             fcntl.flock(fh, fcntl.LOCK_EX)

@@ -33,6 +33,22 @@ def false_colour(err: np.ndarray, vmax: float | None = None) -> np.ndarray:
 
 
 def png_bytes(rgb8_or_float: np.ndarray) -> bytes:
+    """An image as PNG file bytes (matplotlib's writer).
+
+    Parameters
+    ----------
+    rgb8_or_float : numpy.ndarray, shape (H, W, 3)
+        uint8, written as it is, or floats in [0, 1] (display-encoded; clipped and rounded).
+
+    Returns
+    -------
+    bytes
+
+    Examples
+    --------
+    >>> png_bytes(np.zeros((2, 2, 3)))[1:4]
+    b'PNG'
+    """
     from matplotlib.image import imsave
     a = rgb8_or_float
     if a.dtype != np.uint8:
@@ -43,5 +59,20 @@ def png_bytes(rgb8_or_float: np.ndarray) -> bytes:
 
 
 def save_png(path, img: np.ndarray) -> None:
+    """Write :func:`png_bytes` of ``img`` to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+    img : numpy.ndarray
+        As for :func:`png_bytes`.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "a.png")
+    >>> save_png(p, np.ones((2, 2, 3))); os.path.getsize(p) > 0
+    True
+    """
     from .io import atomic_write_bytes
     atomic_write_bytes(path, png_bytes(img))

@@ -175,14 +175,42 @@ def _cannot_create_in(folder: Path) -> str | None:
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename).
+
+    Parameters
+    ----------
+    path : str or path-like
+    data : bytes
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "b.bin"), b"abc")
+    >>> p.read_bytes()
+    b'abc'
+    """
     return _atomic(path, lambda fh: fh.write(data))
 
 
 def atomic_write_text(path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`)."""
     return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_json(path, obj) -> Path:
+    """Write ``obj`` as indented JSON with sorted keys to ``path`` atomically; returns ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> atomic_write_json(os.path.join(tempfile.mkdtemp(), "a.json"), {"b": 1, "a": 2}).read_text().split()
+    ['{', '"a":', '2,', '"b":', '1', '}']
+    """
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
 
 
@@ -243,6 +271,16 @@ def read_toml(path, what: str = "file") -> dict:
 
 
 def read_exr_header(path) -> dict:
+    """The header of an EXR file (its attributes, ``furprt.*`` metadata included), pixels unread.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    dict
+    """
     import OpenEXR
     with OpenEXR.File(str(path), header_only=True) as f:
         return dict(f.header())

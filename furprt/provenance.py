@@ -12,6 +12,21 @@ __all__ = ["versions", "machine", "git_commit", "utc_stamp"]
 
 @lru_cache(None)
 def versions() -> dict:
+    """The versions of Python and the packages whose numbers a result depends on, the LLVM
+    library and the Mitsuba variant (recorded in every output).
+
+    Returns
+    -------
+    dict
+        ``{'python': '3.11.7', 'furprt': ..., 'mitsuba': ..., 'drjit': ..., 'libllvm': ...,
+        'variant': 'llvm_ad_rgb', ...}`` (packages not installed are left out).
+
+    Examples
+    --------
+    >>> v = versions()
+    >>> sorted(k for k in ("python", "mitsuba", "drjit", "variant") if k in v)
+    ['drjit', 'mitsuba', 'python', 'variant']
+    """
     from importlib.metadata import PackageNotFoundError, version
     out = {"python": platform.python_version()}
     for pkg in ("furprt", "mitsuba", "drjit", "numpy", "OpenEXR", "colour-science", "scikit-image", "flip-evaluator"):
@@ -28,6 +43,18 @@ def versions() -> dict:
 
 @lru_cache(None)
 def machine() -> dict:
+    """The machine a timing was measured on.
+
+    Returns
+    -------
+    dict
+        ``cpu`` (model name), ``cores``, ``system`` and ``node``.
+
+    Examples
+    --------
+    >>> sorted(machine())
+    ['cores', 'cpu', 'node', 'system']
+    """
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo") as fh:
@@ -42,6 +69,19 @@ def machine() -> dict:
 
 @lru_cache(None)
 def git_commit() -> str:
+    """The source's git commit, ``-dirty`` when tracked files differ from it.
+
+    Returns
+    -------
+    str
+        The short hash (``'f9a8c3b'``, ``'f9a8c3b-dirty'``), or ``'unknown'`` outside a git
+        checkout (an installed wheel).
+
+    Examples
+    --------
+    >>> isinstance(git_commit(), str)
+    True
+    """
     try:
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         r = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5)

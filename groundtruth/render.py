@@ -48,6 +48,35 @@ def check_coverage(integrator: str, where: str = "coverage") -> None:
 
 @dataclass
 class GroundTruth:
+    """A ground truth as :func:`render_groundtruth` returns it: the arrays, read back from the
+    cache's EXR files, with their paths and metadata.
+
+    Parameters
+    ----------
+    mean : numpy.ndarray, shape (H, W, 3)
+        Linear RGB mean of each pixel (box filter).
+    variance : numpy.ndarray, shape (H, W, 3)
+        Variance of the pixel mean (the squared standard error), per channel.
+    variance_lum : numpy.ndarray, shape (H, W)
+        Variance of the pixel mean's luminance (the channels' covariance included).
+    meta : dict
+        The EXR metadata: scene hash, mode, integrator, estimator, spp, seed, versions, timings.
+    mean_path, variance_path : pathlib.Path
+        The EXR files (in the cache, or the copies in ``out_dir``).
+    cache_hit : bool
+        Whether the cache already held it.
+    coverage : numpy.ndarray, shape (H, W), optional
+        Fraction of each pixel's camera rays that hit the skin or the fur ('furprt' only).
+    variance_lum_path, coverage_path : pathlib.Path, optional
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> gt = render_groundtruth(s, "direct", 4)
+    >>> gt.mean.shape, gt.spp, gt.integrator, gt.coverage.shape
+    ((8, 8, 3), 4, 'furprt', (8, 8))
+    """
     mean: np.ndarray          # (H, W, 3) linear RGB
     variance: np.ndarray      # (H, W, 3) variance of the pixel mean
     variance_lum: np.ndarray  # (H, W) variance of the pixel mean's luminance (channel covariance included)
@@ -61,10 +90,12 @@ class GroundTruth:
 
     @property
     def spp(self) -> int:
+        """Samples per pixel, over all passes."""
         return int(self.meta["spp"])
 
     @property
     def integrator(self) -> str:
+        """``'furprt'`` or ``'volpath'``."""
         return self.meta["integrator"]
 
     def require_coverage(self) -> np.ndarray:
@@ -73,6 +104,7 @@ class GroundTruth:
         return self.coverage
 
     def summary(self) -> dict:
+        """What ``furprt gt --json`` prints: the files, the settings, the time and the mean relative noise."""
         out = {"mean": str(self.mean_path), "variance": str(self.variance_path),
                "variance_luminance": str(self.variance_lum_path) if self.variance_lum_path else None,
                "coverage": str(self.coverage_path) if self.coverage_path else None,
@@ -142,6 +174,7 @@ class MomentAccumulator:
         self.pass_times = []
 
     def add_pass(self, n: int, seed: int) -> float:
+        """Render ``n`` samples per pixel with sampler seed ``seed`` and add their moments; the wall time (s)."""
         from furprt.jit import mi
         t = time.perf_counter()
         img = np.asarray(mi.render(self.mscene, spp=n, seed=seed), np.float64)
@@ -159,6 +192,8 @@ class MomentAccumulator:
         return dt
 
     def result(self) -> Moments:
+        """The :class:`Moments` of all passes so far: mean, the unbiased variance of the mean
+        ((m2 - m1^2) / (spp - 1)), the luminance's, and the coverage ('furprt')."""
         spp, S = self.spp, self.sums
         mean = S["s1"] / spp
         dof = max(spp - 1, 1)          # (m2 - m1^2) spp / (spp - 1): the unbiased (ddof = 1) variance, over spp

@@ -196,6 +196,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``furprt`` argument parser with every command's subparser.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Usage errors exit 2 (a JSON object under ``--json``).
+
+    Examples
+    --------
+    >>> a = build_parser().parse_args(["gt", "sphere", "--spp", "4"])
+    >>> a.command, a.scene, a.spp
+    ('gt', 'sphere', 4)
+    """
     p = _Parser(prog="furprt", description="Validation harness for real-time fur rendering: shells + PRT "
                 "(Dr.Jit) against Mitsuba 3 path-traced ground truth.",
                 epilog="exit codes: 0 ok, 1 bound exceeded or nothing found, 2 bad input, 3 environment "
