@@ -44,14 +44,51 @@ def _check_bands(bands: int):
 
 
 def sh_eval_dr(d, bands: int) -> list:
-    """SH basis (list of bands**2 mi.Float) at unit directions ``d`` (mi.Vector3f)."""
+    """The SH basis at unit directions, in Dr.Jit (inside kernels).
+
+    Parameters
+    ----------
+    d : mi.Vector3f
+        Unit directions.
+    bands : int
+        1..:data:`MAX_BANDS`.
+
+    Returns
+    -------
+    list of mi.Float
+        ``bands**2`` values, index l (l + 1) + m (module text for the convention).
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> Y = sh_eval_dr(mi.Vector3f(0, 0, 1), 2)
+    >>> len(Y), round(float(Y[0][0]), 6)                      # Y_00 = 1 / (2 sqrt(pi))
+    (4, 0.282095)
+    """
     from ..jit import dr
     _check_bands(bands)
     return dr.sh_eval(d, bands - 1)
 
 
 def sh_eval_np(d: np.ndarray, bands: int) -> np.ndarray:
-    """SH basis at unit directions ``d`` (n, 3): returns (n, bands**2) float64."""
+    """The SH basis at unit directions, as numpy (the same Dr.Jit function, float32, widened).
+
+    Parameters
+    ----------
+    d : numpy.ndarray, shape (n, 3)
+        Unit directions.
+    bands : int
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, bands**2), float64
+
+    Examples
+    --------
+    >>> Y = sh_eval_np(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), 3)
+    >>> Y.shape, bool(np.allclose(Y[:, 0], 0.5 / np.sqrt(np.pi)))
+    ((2, 9), True)
+    """
     from ..jit import mi
     d = np.asarray(d, np.float64)
     v = mi.Vector3f(np.ascontiguousarray(d.T, dtype=np.float32))
@@ -60,7 +97,21 @@ def sh_eval_np(d: np.ndarray, bands: int) -> np.ndarray:
 
 
 def rotation_matrix_y(degrees: float) -> np.ndarray:
-    """Right-handed rotation about +y by ``degrees`` (Mitsuba's ``rotate([0, 1, 0], deg)``)."""
+    """Right-handed rotation about +y (Mitsuba's ``rotate([0, 1, 0], deg)``).
+
+    Parameters
+    ----------
+    degrees : float
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+
+    Examples
+    --------
+    >>> np.round(rotation_matrix_y(90) @ [1.0, 0.0, 0.0], 12).tolist()      # +x turns to -z
+    [0.0, 0.0, -1.0]
+    """
     t = np.radians(degrees)
     c, s = np.cos(t), np.sin(t)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
@@ -74,6 +125,27 @@ def sh_rotation(R: np.ndarray, bands: int) -> np.ndarray:
 
     Each band's block is solved exactly (least squares on more directions than unknowns):
     Y_l(R e) = D_l Y_l(e) holds for every direction e because each band is rotation-invariant.
+
+    Parameters
+    ----------
+    R : numpy.ndarray, shape (3, 3)
+        A rotation matrix.
+    bands : int
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, bands**2)
+
+    References
+    ----------
+    .. [1] R. Green, "Spherical Harmonic Lighting: The Gritty Details", GDC 2003 (each band
+       rotates within itself; the rotation of SH-projected lighting).
+
+    Examples
+    --------
+    >>> D = sh_rotation(rotation_matrix_y(30), 3)
+    >>> bool(np.allclose(D @ D.T, np.eye(9), atol=1e-5)), round(float(D[0, 0]), 6)   # orthogonal; band 0 fixed
+    (True, 1.0)
     """
     global _ROT_DIRS
     if _ROT_DIRS is None:
@@ -93,7 +165,24 @@ def sh_rotation(R: np.ndarray, bands: int) -> np.ndarray:
 
 
 def rotate_coeffs(coeffs: np.ndarray, degrees_y: float) -> np.ndarray:
-    """Rotate lighting coefficients (n, 3) about +y by ``degrees_y`` (same as Mitsuba's to_world)."""
+    """Rotate lighting coefficients about +y, as Mitsuba's emitter ``to_world`` rotates the map.
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray, shape (bands**2, 3)
+    degrees_y : float
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, 3)
+        A copy for 0 degrees.
+
+    Examples
+    --------
+    >>> c = np.zeros((4, 3)); c[0] = 1.0
+    >>> bool(np.allclose(rotate_coeffs(c, 45), c))            # a constant is invariant
+    True
+    """
     coeffs = np.asarray(coeffs)
     bands = int(round(np.sqrt(coeffs.shape[0])))
     if degrees_y == 0:
@@ -105,6 +194,31 @@ def window(bands: int, kind: str = "none") -> np.ndarray:
     """Per-coefficient window factors against ringing (length bands**2).
 
     'hanning': w_l = (1 + cos(pi l / bands)) / 2; 'lanczos' (sigma factors): w_l = sinc(l / bands).
+
+    Parameters
+    ----------
+    bands : int
+    kind : {'none', 'hanning', 'lanczos'}
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2,)
+        Band l's factor repeated over its 2 l + 1 coefficients.
+
+    Raises
+    ------
+    ParameterError
+        An unknown ``kind``.
+
+    References
+    ----------
+    .. [1] P.-P. Sloan, "Stupid Spherical Harmonics (SH) Tricks", GDC 2008 (windowing SH
+       lighting against ringing: Hanning and Lanczos sigma factors).
+
+    Examples
+    --------
+    >>> window(3, "hanning").round(3).tolist()
+    [1.0, 0.75, 0.75, 0.75, 0.25, 0.25, 0.25, 0.25, 0.25]
     """
     if kind not in WINDOWS:
         from ..errors import ParameterError
