@@ -143,7 +143,31 @@ def _mi_mesh(name, V, N, F, bsdf=None):
 
 
 def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
-    """Build skin, shells and fins for a scene (``mesh`` overrides the scene's base mesh)."""
+    """Build skin, shells and fins for a scene.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its ``[mesh]`` and ``[fur]`` sections (alpha aside: the geometry carries none).
+    mesh : Mesh, optional
+        A base mesh instead of the scene's.
+
+    Returns
+    -------
+    FurGeometry
+
+    References
+    ----------
+    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary
+       Surfaces", I3D 2001 (shells offset along the normals, fins on the mesh edges).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> g = build_geometry(load_scene("plane-121", {"fur.layers": 4}))
+    >>> g.base.n_vertices, len(g.P) == 3 * 121, g.fins             # shells 2..4 over 121 vertices
+    (121, True, False)
+    """
     base = mesh if mesh is not None else mesh_from_scene(scene)
     f = scene.fur
     K, H = f.layers, f.length

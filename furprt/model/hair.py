@@ -100,7 +100,24 @@ _JIT: dict = {}
 def jit_params(hp: HairParams) -> dict:
     """The pattern's numbers as opaque Dr.Jit values (one set per HairParams), so that every kernel
     reading the hair pattern compiles once whatever the scene's fur. Call it outside symbolic loops
-    first (``build_geometry`` does)."""
+    first (``build_geometry`` does).
+
+    Parameters
+    ----------
+    hp : HairParams
+
+    Returns
+    -------
+    dict
+        ``{name: mi.Float or mi.UInt32}``, the same objects on every call for equal ``hp``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> jit_params(hp) is jit_params(hp), sorted(jit_params(hp))[:3]
+    (True, ['cell', 'coverage', 'edge_r'])
+    """
     if hp not in _JIT:
         from ..jit import dr, mi
         f = lambda x: dr.opaque(mi.Float, float(x))
@@ -113,7 +130,37 @@ def jit_params(hp: HairParams) -> dict:
 
 
 def density_dr(p, h, hp: HairParams):
-    """rho at skin point ``p`` (mi.Point3f / Vector3f) and height ``h`` (mi.Float); in [0, 1]."""
+    """The hair density rho at a skin point and height, in Dr.Jit (the model of the module text).
+
+    Parameters
+    ----------
+    p : mi.Point3f or mi.Vector3f
+        Skin points (the pattern is a solid texture of the skin position).
+    h : mi.Float
+        Heights above the skin.
+    hp : HairParams
+
+    Returns
+    -------
+    mi.Float
+        rho in [0, 1]: the fraction of a texel covered by hair (soft-edged).
+
+    References
+    ----------
+    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary
+       Surfaces", I3D 2001 (the shells' textures as cross-sections of a volume of hairs; this
+       pattern is the project's own procedural volume for them).
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> p = np.random.default_rng(0).uniform(-1, 1, (64, 3))
+    >>> rho = density_dr(mi.Point3f(p.T.astype(np.float32)), mi.Float(np.full(64, 0.01, np.float32)), hp)
+    >>> bool(np.allclose(rho.numpy(), density_np(p, 0.01, hp), atol=1e-4))   # the numpy oracle agrees
+    True
+    """
     from ..jit import dr, mi
     Float, UInt32, Int32 = mi.Float, mi.UInt32, mi.Int32
     j = jit_params(hp)
@@ -148,7 +195,28 @@ def density_dr(p, h, hp: HairParams):
 # ------------------------------------------------------------------ numpy version
 
 def density_np(p: np.ndarray, h, hp: HairParams) -> np.ndarray:
-    """Plain-numpy rho for points ``p`` (n, 3) at heights ``h`` (n,) or scalar (float64)."""
+    """Plain-numpy rho, an independent implementation of :func:`density_dr` (the tests' oracle).
+
+    Parameters
+    ----------
+    p : numpy.ndarray, shape (n, 3)
+        Skin points.
+    h : float or numpy.ndarray, shape (n,)
+        Heights.
+    hp : HairParams
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,), float64
+        rho in [0, 1].
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere", {"fur.pattern": "uniform", "fur.coverage": 0.3}))
+    >>> density_np(np.zeros((2, 3)), [0.05, 1.0], hp).tolist()        # coverage below the hair length
+    [0.3, 0.0]
+    """
     p = np.asarray(p, np.float64)
     h = np.broadcast_to(np.asarray(h, np.float64), p.shape[:1])
     if hp.pattern == "uniform":

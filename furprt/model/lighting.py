@@ -28,6 +28,30 @@ def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
     (:func:`furprt.io.read_radiance_image`). The texels returned are the ones both sides use:
     :meth:`Lighting.sh` projects them and the ground truth's ``envmap`` emitter is built from
     this same array (:meth:`Lighting.emitter_dict`), never from the file again.
+
+    Parameters
+    ----------
+    path : str
+        The map's file.
+    clamp : bool
+        ``lighting.clamp``: set negative and non-finite texels to 0 instead of refusing them.
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W, 3), float32
+        Linear RGB, row 0 towards +y.
+
+    Raises
+    ------
+    InputError
+        Missing, damaged, smaller than 2 x 2, or (without ``clamp``) negative or non-finite.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_bandlimited_envmap(os.path.join(tempfile.mkdtemp(), "l.exr"), [[3.5, 3.5, 3.5]], 4, 8)
+    >>> load_envmap(str(p)).shape
+    (4, 8, 3)
     """
     rgb = read_radiance_image(path, allow_nonfinite=clamp, allow_negative=clamp)
     if clamp:
@@ -39,7 +63,27 @@ def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
 
 
 def latlong_directions(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit directions (H*W, 3) of texel centres and their cell solid angles (H*W,)."""
+    """Unit directions of a lat-long map's texel centres and their cells' solid angles.
+
+    Rows span theta = 0 (+y) to pi (-y) inclusive; columns phi at cell centres (Mitsuba's
+    ``envmap`` convention).
+
+    Parameters
+    ----------
+    H, W : int
+        Map size; ``H >= 2``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Directions (H*W, 3) and solid angles (H*W,), which sum to 4 pi.
+
+    Examples
+    --------
+    >>> d, w = latlong_directions(16, 32)
+    >>> d.shape, round(float(w.sum() / np.pi), 12)
+    ((512, 3), 4.0)
+    """
     th = np.pi * np.arange(H) / (H - 1)
     ph = 2 * np.pi * (np.arange(W) + 0.5) / W
     dth = np.pi / (H - 1)
@@ -144,6 +188,12 @@ def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width:
     pathlib.Path
         The written file; a scene uses it with ``lighting.kind = "envmap"`` and
         ``lighting.path = <path>``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> write_bandlimited_envmap(os.path.join(tempfile.mkdtemp(), "l.exr"), [[3.5, 3.5, 3.5]], 4, 8).name
+    'l.exr'
     """
     rgb = bandlimited_latlong(coeffs, height, width)
     c = np.asarray(coeffs, np.float64)
@@ -153,7 +203,30 @@ def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width:
 
 def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scale: float = 1.0,
                     chunk: int = 1 << 16) -> np.ndarray:
-    """SH coefficients (bands**2, 3) of a lat-long map, rotated about +y and scaled."""
+    """SH coefficients of a lat-long map, rotated about +y and scaled (per-texel cell integration).
+
+    Parameters
+    ----------
+    rgb : numpy.ndarray, shape (H, W, 3)
+        Linear RGB texels.
+    bands : int
+    rotation_deg : float
+        Rotation about +y (``lighting.rotation``).
+    scale : float
+        Radiance scale.
+    chunk : int
+        Texels projected at once (memory only).
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, 3)
+
+    Examples
+    --------
+    >>> c = project_latlong(np.ones((64, 128, 3)), 2)
+    >>> round(float(c[0, 0] / (2 * np.sqrt(np.pi))), 3), bool(np.allclose(c[1:], 0, atol=1e-3))
+    (1.0, True)
+    """
     H, W = rgb.shape[:2]
     d, w = latlong_directions(H, W)
     d = d @ rotation_matrix_y(rotation_deg).T
@@ -169,6 +242,28 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
 
     Uses the emitter's own ``sample_direction`` (weight = radiance / pdf), so the result
     follows exactly the emitter the ground truth renders (orientation, sun, scale).
+
+    Parameters
+    ----------
+    emitter : mitsuba.Emitter
+    bands : int
+    n : int
+        Directions sampled.
+    seed : int
+        Seed of the sampler.
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, 3)
+        The Monte Carlo estimate (deterministic for a seed).
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> e = mi.load_dict({"type": "sunsky"})
+    >>> c = project_emitter(e, 2, n=1 << 14)
+    >>> c.shape, bool(np.array_equal(c, project_emitter(e, 2, n=1 << 14)))
+    ((4, 3), True)
     """
     from ..jit import dr, mi
     s = mi.load_dict({"type": "independent"})
