@@ -33,7 +33,14 @@ def _version() -> str:
 
 
 def common_args(p: argparse.ArgumentParser, *, quiet: bool = True):
-    """``--json``, ``--version`` (and ``--quiet``) on a (sub)command."""
+    """``--json``, ``--version`` (and ``--quiet``) on a (sub)command.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    quiet : bool
+        Also ``--quiet`` (no progress bars).
+    """
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout (errors too)")
     if quiet:
         p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -41,7 +48,14 @@ def common_args(p: argparse.ArgumentParser, *, quiet: bool = True):
 
 
 def scene_args(p: argparse.ArgumentParser, *, many: bool = False):
-    """SCENE, ``--set``, ``--envmap``, ``--mesh``, plus :func:`common_args`."""
+    """SCENE, ``--set``, ``--envmap``, ``--mesh``, plus :func:`common_args`.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    many : bool
+        One or more scenes (``study``) instead of one.
+    """
     if many:
         p.add_argument("scene", nargs="+", help="scene names (see `furprt scenes`) or paths to TOML files")
     else:
@@ -118,7 +132,14 @@ def parse_resolution(text):
 
 
 def resolution_arg(p: argparse.ArgumentParser, *, dest: str = "resolution"):
-    """``--resolution WxH`` (parsed by :func:`parse_resolution`, it sets ``camera.resolution``)."""
+    """``--resolution WxH`` (parsed by :func:`parse_resolution`, it sets ``camera.resolution``).
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    dest : str
+        The attribute of the parsed arguments.
+    """
     p.add_argument("--resolution", dest=dest, metavar="WxH",
                    help="image size, sets camera.resolution (default: the scene's camera)")
 
@@ -130,6 +151,22 @@ def overrides_of(args) -> dict:
     made absolute here, relative to the working folder, so the overrides a study records
     still name the same file when it is resumed or reported from another folder; a registry
     key stays a key.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed by a parser with :func:`scene_args`.
+
+    Returns
+    -------
+    dict
+        ``{'section.key': value}``.
+
+    Examples
+    --------
+    >>> a = build_parser().parse_args(["gt", "sphere", "--set", "fur.alpha=5", "--resolution", "8x8"])
+    >>> overrides_of(a)
+    {'fur.alpha': 5, 'camera.resolution': [8, 8]}
     """
     from ..data import is_key
     from ..model.spec import SCHEMA, parse_override
@@ -152,7 +189,23 @@ def overrides_of(args) -> dict:
 
 def load_scene_args(args, name=None):
     """The scene of ``args`` (or ``name``) with the command line's overrides applied; an override
-    of a key the running command does not read is refused."""
+    of a key the running command does not read is refused.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    name : str, optional
+        A scene instead of ``args.scene``.
+
+    Returns
+    -------
+    furprt.model.spec.Scene
+
+    Examples
+    --------
+    >>> load_scene_args(build_parser().parse_args(["gt", "sphere", "--set", "fur.alpha=5"])).fur.alpha
+    5.0
+    """
     from ..model.spec import load_scene
     ov = overrides_of(args)
     scene = load_scene(name or args.scene, ov)
@@ -161,7 +214,16 @@ def load_scene_args(args, name=None):
 
 
 def check_override_keys(args, ov: dict, scene=None) -> None:
-    """Refuse ``--set`` keys the running command does not read."""
+    """Refuse ``--set`` keys the running command does not read (:func:`furprt.cli.scene_keys.check_overrides_read`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    ov : dict
+        The overrides (:func:`overrides_of`).
+    scene : furprt.model.spec.Scene, optional
+        Its ``prt.transfer_at`` decides what ``render`` reads when no flag does.
+    """
     from .scene_keys import check_overrides_read
     mode = (getattr(args, "transfer_at", None) or ov.get("prt.transfer_at")
             or (scene.prt.transfer_at if scene is not None else "vertices"))
@@ -176,7 +238,15 @@ def warn_data_dir(problem: str | None) -> None:
 
 
 def emit(args, summary, human: str):
-    """Print ``summary`` as JSON under ``--json``, else the human-readable text."""
+    """Print ``summary`` as JSON under ``--json``, else the human-readable text.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    summary : Any
+        JSON-able (sorted keys; other objects as ``str``).
+    human : str
+    """
     if getattr(args, "json", False):
         print(json.dumps(summary, indent=2, sort_keys=True, default=str))
     else:
