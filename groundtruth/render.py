@@ -40,7 +40,22 @@ COVERAGE_INTEGRATORS = ("furprt",)
 
 
 def check_coverage(integrator: str, where: str = "coverage") -> None:
-    """A ParameterError (naming ``where``) unless ``integrator`` records a coverage AOV."""
+    """A ParameterError (naming ``where``) unless ``integrator`` records a coverage AOV.
+
+    Parameters
+    ----------
+    integrator : str
+    where : str
+        What the message names (a flag, a check).
+
+    Examples
+    --------
+    >>> check_coverage("furprt")
+    >>> check_coverage("volpath", "--coverage")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: --coverage: integrator 'volpath' has no coverage AOV; integrators with coverage: 'furprt'
+    """
     if integrator not in COVERAGE_INTEGRATORS:
         raise ParameterError(f"{where}: integrator {integrator!r} has no coverage AOV; integrators with "
                              f"coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
@@ -118,7 +133,23 @@ class GroundTruth:
 
 @dataclass
 class Moments:
-    """One uncached render: the arrays of a :class:`GroundTruth` plus counters."""
+    """One uncached render: the arrays of a :class:`GroundTruth` plus counters.
+
+    Parameters
+    ----------
+    mean, variance, variance_lum, coverage
+        As in :class:`GroundTruth` (coverage None for 'volpath').
+    time_s : float
+        Wall time of the passes (kernel compilation included).
+    stats : dict
+        ``pass_times_s``; for 'furprt' also ``rays_per_sample`` and ``capped_walks``.
+
+    Examples
+    --------
+    >>> m = Moments(np.ones((2, 2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2)), None, 0.5)
+    >>> m.stats, relative_noise(m.mean, m.variance)
+    ({}, 0.0)
+    """
     mean: np.ndarray
     variance: np.ndarray
     variance_lum: np.ndarray
@@ -128,7 +159,23 @@ class Moments:
 
 
 def relative_noise(mean: np.ndarray, variance: np.ndarray) -> float:
-    """Mean standard error over mean value (luminance-like channel average, over all pixels)."""
+    """Mean standard error over mean value (channel average, over all pixels).
+
+    Parameters
+    ----------
+    mean, variance : numpy.ndarray
+        A pixel mean and the variance of that mean, same shape.
+
+    Returns
+    -------
+    float
+        mean(sqrt(variance)) / mean(mean); NaN for a black image.
+
+    Examples
+    --------
+    >>> round(relative_noise(np.full((2, 2, 3), 0.5), np.full((2, 2, 3), 0.01)), 12)
+    0.2
+    """
     m = float(np.mean(mean))
     return float(np.mean(np.sqrt(np.maximum(variance, 0)))) / m if m > 0 else float("nan")
 
@@ -143,7 +190,28 @@ def _check(scene, mode, spp, integrator):
 def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
                  estimator: str | None = None) -> str:
     """Content address of a ground truth: everything that changes its numbers (the estimator
-    as the name it resolves to, default the scene's ``groundtruth.estimator``)."""
+    as the name it resolves to, default the scene's ``groundtruth.estimator``).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its image sections (mesh, fur, materials, lighting, camera) and ``groundtruth.passes``.
+    mode, spp, seed, resolution, integrator, estimator
+        As for :func:`render_groundtruth`.
+
+    Returns
+    -------
+    str
+        20 hex digits (versions of furprt, Mitsuba and Dr.Jit and the integrator's included).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere")
+    >>> k = gt_cache_key(s, "direct", 16, 0)
+    >>> len(k), k == gt_cache_key(s, "direct", 16, 0, estimator="auto"), k == gt_cache_key(s, "direct", 16, 1)
+    (20, True, False)
+    """
     from .furpath import VERSION
     integrator = integrator or scene.groundtruth.integrator
     gt = scene.groundtruth
@@ -162,6 +230,22 @@ class MomentAccumulator:
 
     ``add_pass(n, seed)`` renders n samples per pixel (one ``mi.render``: one kernel) and
     returns its wall time; ``result()`` gives the :class:`Moments` of all passes so far.
+
+    Parameters
+    ----------
+    mscene : mitsuba.Scene
+        Its integrator is ``momentrgb``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> from furprt.groundtruth.scene import build_mitsuba_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> acc = MomentAccumulator(build_mitsuba_scene(s, "direct", 2)[0])
+    >>> _ = acc.add_pass(2, 0); _ = acc.add_pass(2, 1)
+    >>> r = acc.result()
+    >>> acc.spp, r.mean.shape, r.coverage.shape
+    (4, (8, 8, 3), (8, 8))
     """
 
     def __init__(self, mscene):
@@ -211,7 +295,24 @@ class MomentAccumulator:
 
 
 def pass_sizes(scene, spp: int) -> list[int]:
-    """Samples per pixel of each pass: ``groundtruth.passes`` passes (at most spp), as equal as possible."""
+    """Samples per pixel of each pass: ``groundtruth.passes`` passes (at most spp), as equal as possible.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    spp : int
+
+    Returns
+    -------
+    list of int
+        Summing to ``spp``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> pass_sizes(load_scene("sphere", {"groundtruth.passes": 3}), 10), pass_sizes(load_scene("sphere"), 2)
+    ([4, 3, 3], [1, 1])
+    """
     passes = max(1, min(scene.groundtruth.passes, spp))
     return [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
 

@@ -38,7 +38,29 @@ ESTIMATOR_CHOICES = ("auto",) + ESTIMATORS
 
 
 def check_choice(what: str, value, choices) -> str:
-    """``value`` if it is one of ``choices``, else a ParameterError naming both."""
+    """``value`` if it is one of ``choices``, else a ParameterError naming both.
+
+    Parameters
+    ----------
+    what : str
+        The parameter's name in the message.
+    value : Any
+    choices : sequence
+
+    Returns
+    -------
+    Any
+        ``value``.
+
+    Examples
+    --------
+    >>> check_choice("mode", "full", MODES)
+    'full'
+    >>> check_choice("mode", "fast", MODES)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: mode 'fast': expected one of 'direct', 'full'
+    """
     if value not in choices:
         raise ParameterError(f"{what} {value!r}: expected one of {', '.join(map(repr, choices))}")
     return value
@@ -97,6 +119,15 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
     -------
     dict
         A ``mi.load_dict`` description; plain data (it is part of the cache key).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> d = integrator_dict(load_scene("sphere"), "full")
+    >>> d["type"], d["nested"]["type"], d["nested"]["estimator"], d["nested"]["max_depth"]
+    ('momentrgb', 'furprt', 'select-mix', 64)
+    >>> integrator_dict(load_scene("sphere"), "direct", "volpath")["nested"]["type"]
+    'volpath'
     """
     est = resolve_estimator(scene, mode, integrator, estimator)
     depth = 2 if mode == "direct" else int(scene.groundtruth.max_depth)
@@ -131,6 +162,14 @@ def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None
     Returns
     -------
     (mi.Scene, FurGeometry)
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> ms, g = build_mitsuba_scene(s, "direct", 4)
+    >>> sorted(sh.id() for sh in ms.shapes()), g.K
+    (['fur', 'skin'], 4)
     """
     g = geometry or build_geometry(scene)
     light = lighting or Lighting.from_scene(scene)
