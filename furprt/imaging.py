@@ -12,20 +12,76 @@ LUMINANCE = (0.2126, 0.7152, 0.0722)
 
 
 def luminance(img: np.ndarray) -> np.ndarray:
-    """Luminance Y = 0.2126 R + 0.7152 G + 0.0722 B of linear RGB (..., 3) -> (...)."""
+    """Luminance Y = 0.2126 R + 0.7152 G + 0.0722 B of linear RGB.
+
+    Parameters
+    ----------
+    img : array_like, shape (..., 3)
+        Linear RGB.
+
+    Returns
+    -------
+    numpy.ndarray, shape (...), float64
+
+    References
+    ----------
+    .. [1] ITU-R Recommendation BT.709-6, 2015 (the luminance weights of linear RGB).
+
+    Examples
+    --------
+    >>> float(luminance([1.0, 1.0, 1.0])), float(luminance([0.0, 1.0, 0.0]))
+    (1.0, 0.7152)
+    """
     a = np.asarray(img, np.float64)
     return a[..., 0] * LUMINANCE[0] + a[..., 1] * LUMINANCE[1] + a[..., 2] * LUMINANCE[2]
 
 
 def to_srgb8(img: np.ndarray, exposure: float = 0.0) -> np.ndarray:
-    """Linear RGB -> 8-bit sRGB after scaling by 2**exposure (clipped)."""
+    """Linear RGB -> 8-bit sRGB after scaling by 2**exposure (clipped; NaN -> 0).
+
+    Parameters
+    ----------
+    img : array_like, shape (..., 3)
+        Linear RGB.
+    exposure : float
+        Stops.
+
+    Returns
+    -------
+    numpy.ndarray of uint8
+
+    References
+    ----------
+    .. [1] IEC 61966-2-1:1999, the sRGB transfer function.
+
+    Examples
+    --------
+    >>> to_srgb8(np.array([0.0, 0.0031308, 0.5, 1.0])).tolist()
+    [0, 10, 188, 255]
+    """
     x = np.clip(np.nan_to_num(np.asarray(img, np.float64) * 2.0 ** exposure), 0, 1)
     x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
 def false_colour(err: np.ndarray, vmax: float | None = None) -> np.ndarray:
-    """Scalar map -> RGB in [0, 1] (magma colour map)."""
+    """Scalar map -> RGB in [0, 1] (magma colour map), 0 to ``vmax``.
+
+    Parameters
+    ----------
+    err : array_like, shape (H, W)
+    vmax : float, optional
+        The value shown brightest (default: the 99th percentile of the positive map, else 1).
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W, 3)
+
+    Examples
+    --------
+    >>> false_colour(np.array([[0.0, 1.0]]), vmax=1.0).shape
+    (1, 2, 3)
+    """
     from matplotlib import colormaps
     e = np.asarray(err, np.float64)
     vmax = vmax or (np.nanpercentile(e, 99) if np.any(e > 0) else 1.0) or 1.0

@@ -215,7 +215,26 @@ def _not_back_to_back(F: np.ndarray) -> np.ndarray:
 
 
 def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
-    """Square in y = 0, side ``size``, ``resolution`` x ``resolution`` vertices, normal +y."""
+    """Square in y = 0, side ``size``, ``resolution`` x ``resolution`` vertices, normal +y.
+
+    Parameters
+    ----------
+    size : float
+        Side length (scene units), centred on the origin.
+    resolution : int
+        Vertices per side.
+
+    Returns
+    -------
+    Mesh
+        2 (resolution - 1)^2 faces, counter-clockwise seen from +y.
+
+    Examples
+    --------
+    >>> m = plane(2.0, 11)
+    >>> m.n_vertices, m.n_faces, m.N[0].tolist()              # the paper's Fig. 4 plane
+    (121, 200, [0.0, 1.0, 0.0])
+    """
     t = np.linspace(-size / 2, size / 2, resolution)
     X, Z = np.meshgrid(t, t, indexing="xy")
     V = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
@@ -231,7 +250,25 @@ def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
 
 
 def sphere(radius: float = 1.0, resolution: int = 16) -> Mesh:
-    """UV sphere: ``resolution`` rings of latitude, 2 * resolution segments, poles on +-y."""
+    """UV sphere: ``resolution`` rings of latitude, 2 * resolution segments, poles on +-y.
+
+    Parameters
+    ----------
+    radius : float
+    resolution : int
+        Rings of latitude (>= 2).
+
+    Returns
+    -------
+    Mesh
+        Faces wound outward; normals radial.
+
+    Examples
+    --------
+    >>> m = sphere(1.0, 4)
+    >>> m.n_vertices, m.n_faces, bool(np.allclose(np.linalg.norm(m.V, axis=1), 1.0))
+    (26, 48, True)
+    """
     rings, segs = resolution, 2 * resolution
     V = [[0, radius, 0]]
     for i in range(1, rings):
@@ -263,7 +300,39 @@ def sphere(radius: float = 1.0, resolution: int = 16) -> Mesh:
 
 def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: int | None = None,
                    normalize: bool = True) -> Mesh:
-    """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise."""
+    """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise.
+
+    Parameters
+    ----------
+    path : str
+        The mesh file.
+    target_faces, target_vertices : int, optional
+        Decimate to about this many faces or vertices (``mesh.target_faces`` /
+        ``mesh.target_vertices``).
+    normalize : bool
+        Centre and scale to unit bounding radius.
+
+    Returns
+    -------
+    Mesh
+        ``note`` says what was dropped or decimated. The result is cached under
+        :func:`furprt.cache.cache_root` keyed by the file's digest and the settings.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, or a mesh with no usable faces.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "t.obj")
+    >>> lines = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 0 0 1", "f 1 3 2", "f 1 2 4", "f 1 4 3", "f 2 3 4"]
+    >>> _ = open(p, "w").write(chr(10).join(lines))
+    >>> m = load_file_mesh(p)
+    >>> m.n_vertices, m.n_faces
+    (4, 4)
+    """
     if not os.path.isfile(path):
         raise InputError(f"{path}: mesh file not found")
     key = hashlib.sha256(json.dumps([file_digest(path), target_faces, target_vertices, normalize, 3]).encode()).hexdigest()[:16]
