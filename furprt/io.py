@@ -24,7 +24,24 @@ __all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "ato
 
 
 def sha256_file(path) -> str:
-    """SHA-256 (hex) of a file's bytes, read now."""
+    """SHA-256 (hex) of a file's bytes, read now.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str
+        64 hex digits.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"")
+    >>> sha256_file(p)[:16]
+    'e3b0c44298fc1c14'
+    """
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -36,7 +53,24 @@ _DIGESTS: dict = {}
 
 
 def file_digest(path) -> str:
-    """SHA-256 of a file's bytes, memoised by path, size and modification time."""
+    """SHA-256 of a file's bytes, memoised by path, size and modification time.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str
+        As :func:`sha256_file`.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"x")
+    >>> file_digest(p) == sha256_file(p)
+    True
+    """
     path = str(path)
     st = os.stat(path)
     k = (path, st.st_size, st.st_mtime_ns)
@@ -60,7 +94,17 @@ def _umask() -> int:
 
 
 def file_mode() -> int:
-    """The mode a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    """The mode a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> file_mode() & ~0o666
+    0
+    """
     return 0o666 & ~_umask()
 
 
@@ -349,7 +393,22 @@ _MAX_PIXELS = 1 << 28
 
 
 def image_format(path) -> str | None:
-    """``'exr'``, ``'hdr'`` or ``'pfm'`` from a file's first bytes (never its name), or None."""
+    """``'exr'``, ``'hdr'`` or ``'pfm'`` from a file's first bytes (never its name), or None.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str or None
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> image_format(atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "x.exr"), b"#?RADIANCE"))
+    'hdr'
+    """
     with open(path, "rb") as fh:
         head = fh.read(11)
     if head[:4] == b"\x76\x2f\x31\x01":
@@ -487,7 +546,29 @@ def _read_bitmap(path: str, fmt: str, shape: tuple[int, int, int]) -> np.ndarray
 
 
 def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:
-    """Write float32 channels (an (H, W, 3) array means R, G, B) with string metadata, atomically."""
+    """Write float32 channels with metadata to an EXR file, atomically (ZIP compression).
+
+    Parameters
+    ----------
+    path : str or path-like
+    channels : dict or numpy.ndarray
+        ``{name: (H, W) array}``; an (H, W, 3) array means R, G, B, an (H, W) one Y.
+    metadata : dict, optional
+        Header attributes ``furprt.KEY``: strings as they are, anything else as JSON.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_exr(os.path.join(tempfile.mkdtemp(), "a.exr"), np.ones((2, 3, 3)), {"spp": 4})
+    >>> img, head = read_exr(p)
+    >>> img.shape, head["furprt.spp"]
+    ((2, 3, 3), '4')
+    """
     import OpenEXR
     path = Path(path)
     if isinstance(channels, np.ndarray):
