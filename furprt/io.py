@@ -259,7 +259,26 @@ def atomic_write_json(path, obj) -> Path:
 
 
 def atomic_write_npz(path, **arrays) -> Path:
-    """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks."""
+    """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks, atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+    **arrays : array_like
+        The arrays, by name.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
+    >>> load_npz_checked(p, ("x",))["x"].tolist()
+    [0, 1, 2]
+    """
     path = Path(path)
     h = hashlib.sha256()
     for k in sorted(arrays):
@@ -271,8 +290,31 @@ def atomic_write_npz(path, **arrays) -> Path:
 def load_npz_checked(path, required=(), *, strict=False):
     """Load an npz written by :func:`atomic_write_npz` and verify its digest.
 
-    Returns a dict, or None when the file is missing or corrupt (a cache miss), unless
-    ``strict`` is true, in which case a corrupt or missing file raises InputError.
+    Parameters
+    ----------
+    path : str or path-like
+    required : sequence of str
+        Arrays that must be present.
+    strict : bool
+        Raise instead of returning None.
+
+    Returns
+    -------
+    dict or None
+        The arrays, or None when the file is missing or corrupt (a cache miss), unless
+        ``strict``.
+
+    Raises
+    ------
+    InputError
+        With ``strict``: a missing, damaged or incomplete file (naming it).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
+    >>> load_npz_checked(p, ("y",)) is None
+    True
     """
     path = Path(path)
     if not path.is_file():
@@ -302,7 +344,24 @@ def load_npz_checked(path, required=(), *, strict=False):
 # ---------------------------------------------------------------------------- EXR
 
 def read_toml(path, what: str = "file") -> dict:
-    """A TOML file as a dict; a missing or invalid file is a SpecError naming it."""
+    """A TOML file as a dict; a missing or invalid file is a SpecError naming it.
+
+    Parameters
+    ----------
+    path : str, path-like or importlib.resources Traversable
+    what : str
+        How the message names the file (``"scene file"``).
+
+    Returns
+    -------
+    dict
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> read_toml(atomic_write_text(os.path.join(tempfile.mkdtemp(), "a.toml"), "[fur]" + chr(10) + "alpha = 5"))
+    {'fur': {'alpha': 5}}
+    """
     import tomllib
     from .errors import SpecError
     p = Path(path) if not hasattr(path, "read_text") else path
@@ -334,8 +393,32 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
     """Read an RGB(A) EXR with the OpenEXR package; return float32 (H, W, 3) and the header.
 
     Never hands the file to Mitsuba's own loader (which can crash or hang on damaged files).
-    Raises InputError naming the file when it is damaged, has no RGB channels, or holds
-    non-finite or negative values (unless allowed).
+
+    Parameters
+    ----------
+    path : str or path-like
+    allow_nonfinite, allow_negative : bool
+        Accept NaN / Inf and negative values.
+
+    Returns
+    -------
+    tuple
+        ``(float32 array (H, W, 3), header dict)``; a one-channel (Y) file gives (H, W, 1).
+
+    Raises
+    ------
+    InputError
+        Naming the file when it is damaged, has no RGB channels, or holds non-finite or
+        negative values (unless allowed).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_exr(os.path.join(tempfile.mkdtemp(), "n.exr"), -np.ones((1, 1, 3)))
+    >>> read_exr(p)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: ...negative...
     """
     path = str(path)
     if not os.path.isfile(path):
