@@ -38,7 +38,19 @@ def _major(path: str) -> int:
 
 
 def find_libllvm() -> str | None:
-    """Return the path of the newest libLLVM of a working version, or None."""
+    """The path of the newest libLLVM of a working version (>= ``MIN_LLVM_MAJOR``), or None.
+
+    Returns
+    -------
+    str or None
+        Searched in the usual system library folders.
+
+    Examples
+    --------
+    >>> p = find_libllvm()
+    >>> p is None or "libLLVM" in p
+    True
+    """
     candidates = []
     for pattern in ("/usr/lib/x86_64-linux-gnu/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM*.so*",
                     "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib64/libLLVM*.so*", "/usr/local/lib/libLLVM*.so*"):
@@ -51,7 +63,23 @@ def find_libllvm() -> str | None:
 
 
 def configure_libllvm() -> str:
-    """Set ``DRJIT_LIBLLVM_PATH`` (unless the user did) and return the path used."""
+    """Set ``DRJIT_LIBLLVM_PATH`` (unless the user did) and return the path used.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    LLVMNotFoundError
+        The user's path does not exist, or no usable libLLVM is installed (exit 3).
+
+    Examples
+    --------
+    >>> import os
+    >>> configure_libllvm() == os.environ["DRJIT_LIBLLVM_PATH"]
+    True
+    """
     user = os.environ.get("DRJIT_LIBLLVM_PATH")
     if user:
         if not os.path.isfile(user):

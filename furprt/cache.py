@@ -21,7 +21,21 @@ __all__ = ["Cache", "sha256_file", "cache_root"]
 
 
 def cache_root() -> Path:
-    """The cache folder: ``FURPRT_CACHE`` if set, else the user's cache folder (platformdirs)."""
+    """The cache folder: ``FURPRT_CACHE`` if set, else the user's cache folder (platformdirs).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import os
+    >>> before = os.environ.get("FURPRT_CACHE")
+    >>> os.environ["FURPRT_CACHE"] = "/tmp/furprt-example-cache"
+    >>> str(cache_root())
+    '/tmp/furprt-example-cache'
+    >>> _ = os.environ.pop("FURPRT_CACHE") if before is None else os.environ.update(FURPRT_CACHE=before)
+    """
     env = os.environ.get("FURPRT_CACHE")
     if env:
         return Path(os.path.expanduser(env))

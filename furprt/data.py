@@ -32,7 +32,27 @@ __all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status
 
 @dataclass(frozen=True)
 class DataFile:
-    """One registry entry: a file by key, where it lives in ``FURPRT_DATA``, where it comes from."""
+    """One registry entry: a file by key, where it lives in ``FURPRT_DATA``, where it comes from.
+
+    Parameters
+    ----------
+    key : str
+        The registry key a scene names (``mesh.path = "stanford-bunny"``).
+    filename : str
+    subdir : str
+        Its folder inside ``FURPRT_DATA`` (``meshes``, ``envmaps``).
+    url : str
+        Where it is downloaded from (``FURPRT_DATA_URL`` can name a mirror).
+    sha256 : str
+        The file's SHA-256: every copy used is verified against it.
+    licence, description : str
+
+    Examples
+    --------
+    >>> d = REGISTRY["stanford-bunny"]
+    >>> d.subdir, d.filename, len(d.sha256)
+    ('meshes', 'stanford-bunny.obj', 64)
+    """
     key: str
     filename: str
     subdir: str            # folder inside FURPRT_DATA (meshes/, envmaps/)

@@ -17,7 +17,26 @@ EXIT_INTERNAL = 70      # an unexpected exception (EX_SOFTWARE)
 
 
 class FurprtError(Exception):
-    """Base class of every error the harness reports to a user (exit 2 unless a subclass says)."""
+    """Base class of every error the harness reports to a user (exit 2 unless a subclass says).
+
+    Library code raises a subclass; only the CLI turns it into an exit status (``exit_code``)
+    and, under ``--json``, an object ``{"error", "kind", "hint"}``.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, naming the file, key or value and what was expected.
+    hint : str, optional
+        What to do about it.
+
+    Examples
+    --------
+    >>> e = SpecError("scene.toml: key 'fur.alpha': expected a value >= 0, got -1.0", hint="use alpha >= 0")
+    >>> e.exit_code, e.kind, e.hint
+    (2, 'spec', 'use alpha >= 0')
+    >>> BoundExceeded("rmse above its bound").exit_code
+    1
+    """
     exit_code = EXIT_INPUT
     kind = "input"
     hint = ""

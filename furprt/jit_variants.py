@@ -8,7 +8,20 @@ DEFAULT_VARIANT = "llvm_ad_rgb"
 
 
 def check_variant_name(name: str) -> None:
-    """Refuse a variant name furprt cannot run on (ParameterError listing the valid ones)."""
+    """Refuse a variant name furprt cannot run on (ParameterError listing the valid ones).
+
+    Parameters
+    ----------
+    name : str
+
+    Examples
+    --------
+    >>> check_variant_name("llvm_ad_rgb")
+    >>> check_variant_name("scalar_rgb")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: Mitsuba variant 'scalar_rgb': furprt runs on llvm_ad_rgb, cuda_ad_rgb
+    """
     if name not in SUPPORTED_VARIANTS:
         raise ParameterError(f"Mitsuba variant {name!r}: furprt runs on {', '.join(SUPPORTED_VARIANTS)}",
                              hint="furprt's method and ground truth need a differentiable RGB (AD) variant")
@@ -16,7 +29,19 @@ def check_variant_name(name: str) -> None:
 
 def set_mitsuba_variant(mi, name: str) -> None:
     """``mi.set_variant(name)``, with a variant this machine cannot run (no GPU, no LLVM) as an
-    EnvironmentProblem naming it instead of Mitsuba's own exception."""
+    EnvironmentProblem naming it instead of Mitsuba's own exception.
+
+    Parameters
+    ----------
+    mi : module
+        ``mitsuba``.
+    name : str
+
+    Raises
+    ------
+    EnvironmentProblem
+        The variant is not built or cannot start here (exit 3).
+    """
     if name not in mi.variants():
         raise EnvironmentProblem(f"Mitsuba variant {name!r} is not available; this Mitsuba has {mi.variants()}")
     try:

@@ -93,5 +93,16 @@ def git_commit() -> str:
 
 
 def utc_stamp() -> str:
-    """Now, UTC, ISO 8601 to the second (``2026-12-13T14:03:27Z``): when a figure was measured."""
+    """Now, UTC, ISO 8601 to the second (``2026-12-13T14:03:27Z``): when a figure was measured.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> s = utc_stamp()
+    >>> len(s), s[10], s[-1]
+    (20, 'T', 'Z')
+    """
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
