@@ -194,8 +194,8 @@ def check_writable(path, *, folder: bool, what: str = "output", error=InputError
     hint = hint or (f"give {what} a path you can write to" if what.startswith("-")
                     else "choose a folder you can write to with -o/--out")
     if p.exists() and folder != p.is_dir():
-        raise error(f"{what} {p}: " + ("is a file, expected a folder" if folder else "is a folder, expected a file name"),
-                    hint=hint)
+        kind = "is a file, expected a folder" if folder else "is a folder, expected a file name"
+        raise error(f"{what} {p}: {kind}", hint=hint)
     probe = p if folder and p.is_dir() else p.parent
     while not probe.exists():
         probe = probe.parent
@@ -403,7 +403,7 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
     Returns
     -------
     tuple
-        ``(float32 array (H, W, 3), header dict)``; a one-channel (Y) file gives (H, W, 1).
+        ``(float32 array (H, W, 3), header dict)``; a Y file gives R = G = B.
 
     Raises
     ------
@@ -427,6 +427,16 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
         magic = fh.read(4)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError(f"{path}: not an OpenEXR file (bad magic number)")
+    rgb, header = _exr_pixels(path)
+    if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
+        raise InputError(f"{path}: unexpected image shape {rgb.shape}")
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb, header
+
+
+def _exr_pixels(path: str):
+    """``(rgb, header)`` of an EXR file through the OpenEXR package (R, G, B; or Y as grey; or
+    one RGB(A) channel), every failure an InputError naming the file."""
     import OpenEXR
     try:
         with OpenEXR.File(path, separate_channels=True) as f:
@@ -453,9 +463,6 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
         raise
     except Exception as e:   # OpenEXR raises RuntimeError, ValueError, TypeError on damaged files
         raise InputError(f"{path}: damaged or unreadable EXR ({type(e).__name__}: {e})") from None
-    if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
-        raise InputError(f"{path}: unexpected image shape {rgb.shape}")
-    _check_values(path, rgb, allow_nonfinite, allow_negative)
     return rgb, header
 
 

@@ -49,6 +49,18 @@ def _summary(results):
 
 
 def cmd_check(args):
+    """``furprt check``: the CI regression checks against their baseline (exit 1 when a bound is exceeded).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt check --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..reports.check import default_baseline, default_thresholds, load_baseline, run_checks, write_baseline
     th = Path(args.thresholds) if args.thresholds else default_thresholds()
     bl = Path(args.baseline) if args.baseline else default_baseline(th)
@@ -107,6 +119,7 @@ def _writes(args):
 
 
 def add_commands(sub):
+    """Add ``check`` to the subparsers ``sub``."""
     a = sub.add_parser("check", help="CI regression thresholds on image error (relative to a stored baseline)")
     a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: the one shipped with furprt)")
     a.add_argument("--baseline", metavar="FILE", help="baseline JSON (default: THRESHOLDS' stem + .baseline.json)")

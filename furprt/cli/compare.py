@@ -7,6 +7,18 @@ __all__ = ["add_commands"]
 
 
 def cmd_compare(args):
+    """``furprt compare``: the metrics of one image against a reference, with the reference's noise.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt compare --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..reports.compare import compare_images, read_compare_inputs, write_comparison
     x = read_compare_inputs(args.a, args.b, args.var_a, args.var_b, args.mask)
     c = compare_images(x["a"], x["b"], x["var_a"], x["var_b"], x["mask"], names=(args.a, args.b), seed=args.seed)
@@ -20,6 +32,7 @@ def cmd_compare(args):
 
 
 def add_commands(sub):
+    """Add ``compare`` to the subparsers ``sub``."""
     p = sub.add_parser("compare", help="compare two images (EXR) with the study's noise-aware metrics",
                        description="Image B against image A (the reference): every metric of a study (RMSE, relMSE, "
                                    "PSNR, SSIM, FLIP, Delta E 2000, z pass fraction) over the compared pixels, with "

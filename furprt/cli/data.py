@@ -16,6 +16,18 @@ def _table(rows):
 
 
 def cmd_data(args):
+    """``furprt data``: list, locate or fetch (and verify) the registry's data files.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt data --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..data import entry, fetch, status
     if args.action == "fetch":
         keys = args.keys or [r["key"] for r in status()]
@@ -45,6 +57,18 @@ def _size(p):
 
 
 def cmd_cache(args):
+    """``furprt cache``: the cache folder's entries and sizes; ``clear`` removes them (data files kept).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt cache --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..cache import cache_root
     root = cache_root()
     kinds = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
@@ -64,6 +88,7 @@ def cmd_cache(args):
 
 
 def add_commands(sub):
+    """Add ``data`` and ``cache`` to the subparsers ``sub``."""
     a = sub.add_parser("data", help="list the registry's data files and where each was found; `data fetch` fetches")
     a.add_argument("action", nargs="?", choices=("list", "fetch"), default="list")
     a.add_argument("keys", nargs="*", help="registry keys (default: all)")

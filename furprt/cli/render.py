@@ -23,6 +23,18 @@ def _rgb(text: str):
 
 
 def cmd_scenes(args):
+    """``furprt scenes``: the built-in scenes and whether their data files are present.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt scenes --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..data import data_dir_problem, locate
     from ..errors import InputError
     from ..model.spec import load_scene, scene_names
@@ -50,6 +62,19 @@ def cmd_scenes(args):
 
 
 def cmd_keys(args):
+    """``furprt keys``: every scene key with its default, meaning and the commands that read it
+    (``--columns``: the result rows' columns instead).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt keys --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     if args.columns:
         from ..reports.columns import COLUMNS, as_table
         emit(args, [c.as_dict() for c in COLUMNS], as_table("markdown" if args.markdown else "text"))
@@ -76,6 +101,18 @@ def cmd_keys(args):
 
 
 def cmd_gt(args):
+    """``furprt gt``: render (or fetch from the cache) the ground truth and write its EXR files.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt gt --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..groundtruth import render_groundtruth
     from ..groundtruth.render import check_coverage
     scene = load_scene_args(args)
@@ -98,6 +135,18 @@ def cmd_gt(args):
 
 
 def cmd_precompute(args):
+    """``furprt precompute``: compute, compress and store the transfer of a scene.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt precompute --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..method.precompute import precompute
     scene = load_scene_args(args)
     td = precompute(scene, subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands,
@@ -118,6 +167,18 @@ def cmd_precompute(args):
 
 
 def cmd_render(args):
+    """``furprt render``: relight a stored transfer (or a per-point transfer) from the scene camera.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt render --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..method.estimate import ViewSet
     from ..model.geometry import build_geometry
     scene = load_scene_args(args)

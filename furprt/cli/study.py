@@ -30,6 +30,18 @@ def _study_from_args(args, scenes, **extra):
 
 
 def cmd_study(args):
+    """``furprt study``: the sweep of configurations against the ground truths, into a results folder.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt study --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..reports.stability import run_stability
     from ..reports.study import run_study
     if args.jobs:
@@ -114,6 +126,18 @@ def _certain(r, kind, m):
 
 
 def cmd_tune(args):
+    """``furprt tune``: the cheapest configuration whose certified metrics meet the bounds (exit 1: none).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt tune --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..errors import ParameterError
     bounds = _tune_bounds(args)
     out = Path(args.output or f"out/tune-{Path(args.scene).stem}")
@@ -246,6 +270,18 @@ def _bound(text):
 
 
 def cmd_report(args):
+    """``furprt report``: the HTML report of a results folder.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt report --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..reports.html import write_report
     out = Path(args.output or Path(args.results) / "report")
     p = write_report(args.results, out, stability=args.stability)
@@ -313,6 +349,7 @@ def _sweep_args(a, *, defaults: dict):
 
 
 def add_commands(sub):
+    """Add ``study``, ``tune``, ``report`` and ``demo`` to the subparsers ``sub``."""
     a = sub.add_parser("study", help="sweep configurations, measure every metric against both ground truths")
     scene_args(a, many=True)
     _sweep_args(a, defaults={})

@@ -65,6 +65,11 @@ class FurGeometry:
         (height, thickness, is-fin) attribute, its layer and base vertex, the number of shell
         faces (fins follow), and the base edges the fins stand on.
 
+    References
+    ----------
+    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary
+       Surfaces", I3D 2001 (shells offset along the normals, fins on the mesh edges).
+
     Examples
     --------
     >>> from furprt.model.spec import load_scene
@@ -155,11 +160,7 @@ def build_geometry(scene, mesh: Mesh | None = None) -> FurGeometry:
     Returns
     -------
     FurGeometry
-
-    References
-    ----------
-    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary
-       Surfaces", I3D 2001 (shells offset along the normals, fins on the mesh edges).
+        Shells and fins as in Lengyel et al. 2001 (References of :class:`FurGeometry`).
 
     Examples
     --------

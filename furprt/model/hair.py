@@ -147,9 +147,8 @@ def density_dr(p, h, hp: HairParams):
 
     References
     ----------
-    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary
-       Surfaces", I3D 2001 (the shells' textures as cross-sections of a volume of hairs; this
-       pattern is the project's own procedural volume for them).
+    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary Surfaces",
+       I3D 2001 (shell textures as cross-sections of a hair volume; this volume is the project's own).
 
     Examples
     --------

@@ -343,40 +343,58 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
         if "note" in cached:
             m.note = str(cached["note"])
         return m
-    import trimesh
-    try:
-        tm = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh raises many kinds
-        raise InputError(f"{path}: cannot read mesh: {e}") from None
-    V, F = np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
-    m = _check(V, F, path)
+    m = _check(*_read_mesh_file(path), path)
     V, F = m.V, m.F
     notes = [m.note] if m.note else []
     if target_vertices and not target_faces:
         target_faces = max(4, 2 * target_vertices - 12)   # Euler: F ~ 2V for closed meshes
     if target_faces and target_faces < len(F):
-        import fast_simplification
-        V2, F2 = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
-                                              target_reduction=1.0 - target_faces / len(F))
-        V, F = np.asarray(V2, np.float64), np.asarray(F2, np.int64)
-        nv = len(np.unique(F))
-        F, dropped = _drop_undefined_normals(V, F)
-        if not len(F):
-            raise InputError(f"{path}: decimating to {target_faces} faces left no face with a defined normal",
-                             hint="raise mesh.target_faces / mesh.target_vertices")
-        if any(dropped.values()):
-            lost = nv - len(np.unique(F))
-            notes.append(f"decimation: dropped {dropped['back_to_back']} back-to-back faces and "
-                         f"{dropped['around_vertices']} faces around vertices with no normal ({lost} vertices)")
+        V, F, note = _decimate(V, F, target_faces, path)
+        notes += [note] if note else []
     if normalize:
-        used = V[np.unique(F)]              # the vertices the faces keep (all of them, unless some were dropped)
-        c = 0.5 * (used.min(0) + used.max(0))
-        V = V - c
-        V = V / np.linalg.norm(V[np.unique(F)], axis=1).max()
+        V = _normalized(V, F)
     m = _check(V, F, path)
     m.note = "; ".join(notes + ([m.note] if m.note else []))
     atomic_write_npz(cpath, V=m.V, F=m.F, note=np.array(m.note))
     return m
+
+
+def _read_mesh_file(path: str):
+    """``(V, F)`` of an OBJ/PLY file through trimesh (unprocessed), or an InputError naming it."""
+    import trimesh
+    try:
+        tm = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many kinds
+        raise InputError(f"{path}: cannot read mesh: {e}") from None
+    return np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
+
+
+def _normalized(V, F):
+    """``V`` centred on the bounding box of the vertices the faces use and scaled to unit bounding radius."""
+    used = V[np.unique(F)]              # the vertices the faces keep (all of them, unless some were dropped)
+    c = 0.5 * (used.min(0) + used.max(0))
+    V = V - c
+    return V / np.linalg.norm(V[np.unique(F)], axis=1).max()
+
+
+def _decimate(V, F, target_faces: int, path: str):
+    """``(V, F, note or None)``: the mesh decimated to about ``target_faces`` faces with
+    fast-simplification, without the faces that would leave a vertex with no normal."""
+    import fast_simplification
+    V2, F2 = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
+                                          target_reduction=1.0 - target_faces / len(F))
+    V, F = np.asarray(V2, np.float64), np.asarray(F2, np.int64)
+    nv = len(np.unique(F))
+    F, dropped = _drop_undefined_normals(V, F)
+    if not len(F):
+        raise InputError(f"{path}: decimating to {target_faces} faces left no face with a defined normal",
+                         hint="raise mesh.target_faces / mesh.target_vertices")
+    note = None
+    if any(dropped.values()):
+        lost = nv - len(np.unique(F))
+        note = (f"decimation: dropped {dropped['back_to_back']} back-to-back faces and "
+                f"{dropped['around_vertices']} faces around vertices with no normal ({lost} vertices)")
+    return V, F, note
 
 
 def mesh_from_scene(scene) -> Mesh:
