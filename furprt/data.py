@@ -32,7 +32,27 @@ __all__ = ["DataFile", "REGISTRY", "is_key", "entry", "locate", "fetch", "status
 
 @dataclass(frozen=True)
 class DataFile:
-    """One registry entry: a file by key, where it lives in ``FURPRT_DATA``, where it comes from."""
+    """One registry entry: a file by key, where it lives in ``FURPRT_DATA``, where it comes from.
+
+    Parameters
+    ----------
+    key : str
+        The registry key a scene names (``mesh.path = "stanford-bunny"``).
+    filename : str
+    subdir : str
+        Its folder inside ``FURPRT_DATA`` (``meshes``, ``envmaps``).
+    url : str
+        Where it is downloaded from (``FURPRT_DATA_URL`` can name a mirror).
+    sha256 : str
+        The file's SHA-256: every copy used is verified against it.
+    licence, description : str
+
+    Examples
+    --------
+    >>> d = REGISTRY["stanford-bunny"]
+    >>> d.subdir, d.filename, len(d.sha256)
+    ('meshes', 'stanford-bunny.obj', 64)
+    """
     key: str
     filename: str
     subdir: str            # folder inside FURPRT_DATA (meshes/, envmaps/)
@@ -336,6 +356,15 @@ def fetch(key: str, *, progress: bool = False) -> Path:
     if _offline():
         raise DataUnavailableError(f"{msg}, and downloads are disabled (FURPRT_OFFLINE is set); its URL is {url}",
                                    hint=hint)
+    got = _download(key, d, url, progress=progress, unavailable=(msg, hint))
+    _umask_mode(got)                 # pooch writes through a private (0600) temporary file
+    return got
+
+
+def _download(key: str, d, url: str, *, progress: bool, unavailable: tuple[str, str]) -> Path:
+    """Download ``d`` from ``url`` into the cache folder with pooch and verify it; ``unavailable``
+    is the (message, hint) of a failed download (DataUnavailableError)."""
+    msg, hint = unavailable
     import pooch
     if not progress:
         pooch.get_logger().setLevel("WARNING")
@@ -356,7 +385,6 @@ def fetch(key: str, *, progress: bool = False) -> Path:
     if not _matches(got, d):         # never trust a file that is not verified here
         got.unlink(missing_ok=True)
         raise InputError(f"{got}: downloaded from {url} but its SHA-256 does not match the registry's; deleted")
-    _umask_mode(got)                 # pooch writes through a private (0600) temporary file
     return got
 
 

@@ -24,7 +24,24 @@ __all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "ato
 
 
 def sha256_file(path) -> str:
-    """SHA-256 (hex) of a file's bytes, read now."""
+    """SHA-256 (hex) of a file's bytes, read now.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str
+        64 hex digits.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"")
+    >>> sha256_file(p)[:16]
+    'e3b0c44298fc1c14'
+    """
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -36,7 +53,24 @@ _DIGESTS: dict = {}
 
 
 def file_digest(path) -> str:
-    """SHA-256 of a file's bytes, memoised by path, size and modification time."""
+    """SHA-256 of a file's bytes, memoised by path, size and modification time.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str
+        As :func:`sha256_file`.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"x")
+    >>> file_digest(p) == sha256_file(p)
+    True
+    """
     path = str(path)
     st = os.stat(path)
     k = (path, st.st_size, st.st_mtime_ns)
@@ -60,7 +94,17 @@ def _umask() -> int:
 
 
 def file_mode() -> int:
-    """The mode a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    """The mode a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> file_mode() & ~0o666
+    0
+    """
     return 0o666 & ~_umask()
 
 
@@ -149,40 +193,92 @@ def check_writable(path, *, folder: bool, what: str = "output", error=InputError
     p = Path(os.path.abspath(os.path.expanduser(str(path))))
     hint = hint or (f"give {what} a path you can write to" if what.startswith("-")
                     else "choose a folder you can write to with -o/--out")
-    if p.exists():
-        if folder and not p.is_dir():
-            raise error(f"{what} {p}: is a file, expected a folder", hint=hint)
-        if not folder and p.is_dir():
-            raise error(f"{what} {p}: is a folder, expected a file name", hint=hint)
+    if p.exists() and folder != p.is_dir():
+        kind = "is a file, expected a folder" if folder else "is a folder, expected a file name"
+        raise error(f"{what} {p}: {kind}", hint=hint)
     probe = p if folder and p.is_dir() else p.parent
     while not probe.exists():
         probe = probe.parent
-    if not probe.is_dir():
-        raise error(f"{what} {p}: cannot be written: {probe} is a file, not a folder", hint=hint)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".furprt-probe-", dir=probe)
-    except OSError as e:
-        raise error(f"{what} {p}: cannot be written: cannot create a file in {probe} ({e.strerror})",
-                    hint=hint) from None
-    os.close(fd)
-    os.unlink(tmp)
+    problem = _cannot_create_in(probe)
+    if problem:
+        raise error(f"{what} {p}: cannot be written: {problem}", hint=hint)
     return p
 
 
+def _cannot_create_in(folder: Path) -> str | None:
+    """Why no file can be created in the existing path ``folder`` (None: one was created and removed)."""
+    if not folder.is_dir():
+        return f"{folder} is a file, not a folder"
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".furprt-probe-", dir=folder)
+    except OSError as e:
+        return f"cannot create a file in {folder} ({e.strerror})"
+    os.close(fd)
+    os.unlink(tmp)
+    return None
+
+
 def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename).
+
+    Parameters
+    ----------
+    path : str or path-like
+    data : bytes
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "b.bin"), b"abc")
+    >>> p.read_bytes()
+    b'abc'
+    """
     return _atomic(path, lambda fh: fh.write(data))
 
 
 def atomic_write_text(path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`)."""
     return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_json(path, obj) -> Path:
+    """Write ``obj`` as indented JSON with sorted keys to ``path`` atomically; returns ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> atomic_write_json(os.path.join(tempfile.mkdtemp(), "a.json"), {"b": 1, "a": 2}).read_text().split()
+    ['{', '"a":', '2,', '"b":', '1', '}']
+    """
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
 
 
 def atomic_write_npz(path, **arrays) -> Path:
-    """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks."""
+    """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks, atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+    **arrays : array_like
+        The arrays, by name.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
+    >>> load_npz_checked(p, ("x",))["x"].tolist()
+    [0, 1, 2]
+    """
     path = Path(path)
     h = hashlib.sha256()
     for k in sorted(arrays):
@@ -194,8 +290,31 @@ def atomic_write_npz(path, **arrays) -> Path:
 def load_npz_checked(path, required=(), *, strict=False):
     """Load an npz written by :func:`atomic_write_npz` and verify its digest.
 
-    Returns a dict, or None when the file is missing or corrupt (a cache miss), unless
-    ``strict`` is true, in which case a corrupt or missing file raises InputError.
+    Parameters
+    ----------
+    path : str or path-like
+    required : sequence of str
+        Arrays that must be present.
+    strict : bool
+        Raise instead of returning None.
+
+    Returns
+    -------
+    dict or None
+        The arrays, or None when the file is missing or corrupt (a cache miss), unless
+        ``strict``.
+
+    Raises
+    ------
+    InputError
+        With ``strict``: a missing, damaged or incomplete file (naming it).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
+    >>> load_npz_checked(p, ("y",)) is None
+    True
     """
     path = Path(path)
     if not path.is_file():
@@ -225,7 +344,24 @@ def load_npz_checked(path, required=(), *, strict=False):
 # ---------------------------------------------------------------------------- EXR
 
 def read_toml(path, what: str = "file") -> dict:
-    """A TOML file as a dict; a missing or invalid file is a SpecError naming it."""
+    """A TOML file as a dict; a missing or invalid file is a SpecError naming it.
+
+    Parameters
+    ----------
+    path : str, path-like or importlib.resources Traversable
+    what : str
+        How the message names the file (``"scene file"``).
+
+    Returns
+    -------
+    dict
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> read_toml(atomic_write_text(os.path.join(tempfile.mkdtemp(), "a.toml"), "[fur]" + chr(10) + "alpha = 5"))
+    {'fur': {'alpha': 5}}
+    """
     import tomllib
     from .errors import SpecError
     p = Path(path) if not hasattr(path, "read_text") else path
@@ -238,6 +374,16 @@ def read_toml(path, what: str = "file") -> dict:
 
 
 def read_exr_header(path) -> dict:
+    """The header of an EXR file (its attributes, ``furprt.*`` metadata included), pixels unread.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    dict
+    """
     import OpenEXR
     with OpenEXR.File(str(path), header_only=True) as f:
         return dict(f.header())
@@ -247,8 +393,32 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
     """Read an RGB(A) EXR with the OpenEXR package; return float32 (H, W, 3) and the header.
 
     Never hands the file to Mitsuba's own loader (which can crash or hang on damaged files).
-    Raises InputError naming the file when it is damaged, has no RGB channels, or holds
-    non-finite or negative values (unless allowed).
+
+    Parameters
+    ----------
+    path : str or path-like
+    allow_nonfinite, allow_negative : bool
+        Accept NaN / Inf and negative values.
+
+    Returns
+    -------
+    tuple
+        ``(float32 array (H, W, 3), header dict)``; a Y file gives R = G = B.
+
+    Raises
+    ------
+    InputError
+        Naming the file when it is damaged, has no RGB channels, or holds non-finite or
+        negative values (unless allowed).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_exr(os.path.join(tempfile.mkdtemp(), "n.exr"), -np.ones((1, 1, 3)))
+    >>> read_exr(p)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: ...negative...
     """
     path = str(path)
     if not os.path.isfile(path):
@@ -257,6 +427,16 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
         magic = fh.read(4)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError(f"{path}: not an OpenEXR file (bad magic number)")
+    rgb, header = _exr_pixels(path)
+    if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
+        raise InputError(f"{path}: unexpected image shape {rgb.shape}")
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb, header
+
+
+def _exr_pixels(path: str):
+    """``(rgb, header)`` of an EXR file through the OpenEXR package (R, G, B; or Y as grey; or
+    one RGB(A) channel), every failure an InputError naming the file."""
     import OpenEXR
     try:
         with OpenEXR.File(path, separate_channels=True) as f:
@@ -283,9 +463,6 @@ def read_exr(path, *, allow_nonfinite: bool = False, allow_negative: bool = Fals
         raise
     except Exception as e:   # OpenEXR raises RuntimeError, ValueError, TypeError on damaged files
         raise InputError(f"{path}: damaged or unreadable EXR ({type(e).__name__}: {e})") from None
-    if rgb.ndim != 3 or rgb.shape[-1] != 3 or rgb.shape[0] < 1 or rgb.shape[1] < 1:
-        raise InputError(f"{path}: unexpected image shape {rgb.shape}")
-    _check_values(path, rgb, allow_nonfinite, allow_negative)
     return rgb, header
 
 
@@ -306,7 +483,22 @@ _MAX_PIXELS = 1 << 28
 
 
 def image_format(path) -> str | None:
-    """``'exr'``, ``'hdr'`` or ``'pfm'`` from a file's first bytes (never its name), or None."""
+    """``'exr'``, ``'hdr'`` or ``'pfm'`` from a file's first bytes (never its name), or None.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    str or None
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> image_format(atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "x.exr"), b"#?RADIANCE"))
+    'hdr'
+    """
     with open(path, "rb") as fh:
         head = fh.read(11)
     if head[:4] == b"\x76\x2f\x31\x01":
@@ -396,6 +588,16 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
                          f".pfm (PF / Pf) by its first bytes")
     if fmt == "exr":
         return read_exr(path, allow_nonfinite=allow_nonfinite, allow_negative=allow_negative)[0]
+    H, W, ch = _radiance_size(path, fmt)
+    rgb = _read_bitmap(path, fmt, (H, W, ch))
+    rgb = np.repeat(rgb, 3, -1) if rgb.shape[-1] == 1 else np.ascontiguousarray(rgb[..., :3])
+    _check_values(path, rgb, allow_nonfinite, allow_negative)
+    return rgb
+
+
+def _radiance_size(path: str, fmt: str) -> tuple[int, int, int]:
+    """``(H, W, channels)`` from the header of a ``.hdr`` or ``.pfm`` file, checked: a plausible
+    size, and a file long enough for it (Mitsuba allocates the whole image before it reads a byte)."""
     size = os.path.getsize(path)
     with open(path, "rb") as fh:
         head = fh.read(1 << 16)
@@ -412,6 +614,13 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
         need = H * (4 + 8 * -(-W // 127)) if 8 <= W <= 0x7FFF else 4 * W * H
         if size - head.find(b"\n", head.find(b"\n\n") + 2) - 1 < need:
             raise InputError(f"{path}: truncated Radiance .hdr: {size} bytes, too few for {W} x {H} RGBE pixels")
+    return H, W, ch
+
+
+def _read_bitmap(path: str, fmt: str, shape: tuple[int, int, int]) -> np.ndarray:
+    """The pixels of a ``.hdr`` or ``.pfm`` file through ``mi.Bitmap`` (H, W, 1 | 3 | 4), checked
+    against the header's ``shape``."""
+    H, W, ch = shape
     from .jit import mi
     try:
         bmp = mi.Bitmap(path)
@@ -423,13 +632,33 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
         rgb = rgb[..., None]
     if rgb.shape[:2] != (H, W) or rgb.shape[-1] not in (1, 3, 4) or (fmt == "pfm" and rgb.shape[-1] != ch):
         raise InputError(f"{path}: {RADIANCE_FORMATS[fmt]} read as {rgb.shape}; its header says {W} x {H} x {ch}")
-    rgb = np.repeat(rgb, 3, -1) if rgb.shape[-1] == 1 else np.ascontiguousarray(rgb[..., :3])
-    _check_values(path, rgb, allow_nonfinite, allow_negative)
     return rgb
 
 
 def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:
-    """Write float32 channels (an (H, W, 3) array means R, G, B) with string metadata, atomically."""
+    """Write float32 channels with metadata to an EXR file, atomically (ZIP compression).
+
+    Parameters
+    ----------
+    path : str or path-like
+    channels : dict or numpy.ndarray
+        ``{name: (H, W) array}``; an (H, W, 3) array means R, G, B, an (H, W) one Y.
+    metadata : dict, optional
+        Header attributes ``furprt.KEY``: strings as they are, anything else as JSON.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_exr(os.path.join(tempfile.mkdtemp(), "a.exr"), np.ones((2, 3, 3)), {"spp": 4})
+    >>> img, head = read_exr(p)
+    >>> img.shape, head["furprt.spp"]
+    ((2, 3, 3), '4')
+    """
     import OpenEXR
     path = Path(path)
     if isinstance(channels, np.ndarray):

@@ -21,20 +21,42 @@ __all__ = ["FurBSDF"]
 
 class FurBSDF(mi.BSDF):
     """The shell material of ``geometry`` with attenuation ``alpha`` (the scene's ``fur.alpha``:
-    the geometry carries none) and per-layer ``albedo`` ((K, 3) table)."""
+    the geometry carries none) and per-layer ``albedo`` ((K, 3) table).
 
-    def __init__(self, props, geometry=None, albedo=None, alpha: float | None = None):
+    Two components: 0 null (pass with the crossing transmittance T), 1 diffuse reflection
+    f = (1 - T) a / pi about the base normal, seen alike from either side (module text).
+
+    Parameters
+    ----------
+    props : mitsuba.Properties
+        Mitsuba's plugin properties (none are read).
+    geometry : furprt.model.geometry.FurGeometry
+        The fur whose ``vertex_skin`` / ``vertex_fur`` attributes the material reads (its
+        ``mesh`` is set once the fur mesh is built).
+    albedo : array_like, shape (K, 3)
+        Linear RGB albedo of each layer (:func:`furprt.model.optics.albedo_table`).
+    alpha : float
+        The attenuation coefficient: the validated scene's ``fur.alpha`` (no default: neither
+        the material nor the geometry carries one).
+
+    Examples
+    --------
+    >>> from furprt.model.geometry import build_geometry
+    >>> from furprt.model.spec import load_scene
+    >>> g = build_geometry(load_scene("sphere", {"fur.layers": 4, "mesh.resolution": 6}))
+    >>> print(FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4, alpha=25.0))
+    FurBSDF[alpha=25.0, opacity=physical]
+    """
+
+    def __init__(self, props, *, geometry, albedo, alpha: float):
         super().__init__(props)
-        if geometry is not None and alpha is None:
-            from furprt.errors import ParameterError
-            raise ParameterError("FurBSDF(geometry=...) needs alpha (the scene's fur.alpha); the geometry has none")
         self.g = geometry
-        self.alpha_value = float(alpha) if alpha is not None else 0.0
-        self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T) if albedo is not None else None
-        self.K = geometry.K if geometry is not None else 1
+        self.alpha_value = float(alpha)
+        self.albedo = mi.Color3f(np.asarray(albedo, np.float32).T)
+        self.K = geometry.K
         # changing numbers as opaque values: the material's kernels compile once for every scene
         self.alpha_dr = dr.opaque(mi.Float, self.alpha_value)
-        self.d_dr = dr.opaque(mi.Float, geometry.d if geometry is not None else 1.0)
+        self.d_dr = dr.opaque(mi.Float, geometry.d)
         self.mesh = None
         null = mi.BSDFFlags.Null | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
         diff = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
@@ -55,6 +77,8 @@ class FurBSDF(mi.BSDF):
 
     # ---------------------------------------------------------------- interface
     def sample(self, ctx, si, sample1, sample2, active=True):
+        """Mitsuba's ``BSDF.sample``: null with probability T (when both components are enabled),
+        else a cosine-weighted diffuse direction; returns (BSDFSample3f, weight = f cos / pdf)."""
         T, h = self._T(si, active)
         want_null = ctx.is_enabled(mi.BSDFFlags.Null, 0)
         want_diff = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
@@ -77,6 +101,7 @@ class FurBSDF(mi.BSDF):
         return bs, dr.select(ok, weight, mi.Color3f(0.0))
 
     def eval(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.eval``: (1 - T) a / pi max(wo.z, 0) (the diffuse component, cosine included)."""
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Color3f(0.0)
         T, h = self._T(si, active)
@@ -84,6 +109,7 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, self._albedo(h) * v, mi.Color3f(0.0))
 
     def pdf(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.pdf`` of the diffuse component, (1 - T) cos / pi when null is enabled too."""
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Float(0.0)
         T, _ = self._T(si, active)
@@ -91,17 +117,20 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, p_diff * mi.warp.square_to_cosine_hemisphere_pdf(wo), 0.0)
 
     def eval_pdf(self, ctx, si, wo, active=True):
+        """Mitsuba's ``BSDF.eval_pdf``: (:meth:`eval`, :meth:`pdf`)."""
         return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
 
     def eval_null_transmission(self, si, active=True):
+        """Mitsuba's ``BSDF.eval_null_transmission``: the crossing transmittance T (grey)."""
         T, _ = self._T(si, active)
         return dr.select(active, mi.Color3f(T), mi.Color3f(0.0))
 
     def traverse(self, callback):
-        pass
+        """No differentiable parameters are exposed."""
 
     def parameters_changed(self, keys):
-        pass
+        """Nothing to update (no parameters are exposed)."""
 
     def to_string(self):
-        return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity if self.g is not None else None}]"
+        """``FurBSDF[alpha=..., opacity=...]``."""
+        return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity}]"

@@ -40,7 +40,22 @@ COVERAGE_INTEGRATORS = ("furprt",)
 
 
 def check_coverage(integrator: str, where: str = "coverage") -> None:
-    """A ParameterError (naming ``where``) unless ``integrator`` records a coverage AOV."""
+    """A ParameterError (naming ``where``) unless ``integrator`` records a coverage AOV.
+
+    Parameters
+    ----------
+    integrator : str
+    where : str
+        What the message names (a flag, a check).
+
+    Examples
+    --------
+    >>> check_coverage("furprt")
+    >>> check_coverage("volpath", "--coverage")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: --coverage: integrator 'volpath' has no coverage AOV; integrators with coverage: 'furprt'
+    """
     if integrator not in COVERAGE_INTEGRATORS:
         raise ParameterError(f"{where}: integrator {integrator!r} has no coverage AOV; integrators with "
                              f"coverage: {', '.join(map(repr, COVERAGE_INTEGRATORS))}")
@@ -48,6 +63,35 @@ def check_coverage(integrator: str, where: str = "coverage") -> None:
 
 @dataclass
 class GroundTruth:
+    """A ground truth as :func:`render_groundtruth` returns it: the arrays, read back from the
+    cache's EXR files, with their paths and metadata.
+
+    Parameters
+    ----------
+    mean : numpy.ndarray, shape (H, W, 3)
+        Linear RGB mean of each pixel (box filter).
+    variance : numpy.ndarray, shape (H, W, 3)
+        Variance of the pixel mean (the squared standard error), per channel.
+    variance_lum : numpy.ndarray, shape (H, W)
+        Variance of the pixel mean's luminance (the channels' covariance included).
+    meta : dict
+        The EXR metadata: scene hash, mode, integrator, estimator, spp, seed, versions, timings.
+    mean_path, variance_path : pathlib.Path
+        The EXR files (in the cache, or the copies in ``out_dir``).
+    cache_hit : bool
+        Whether the cache already held it.
+    coverage : numpy.ndarray, shape (H, W), optional
+        Fraction of each pixel's camera rays that hit the skin or the fur ('furprt' only).
+    variance_lum_path, coverage_path : pathlib.Path, optional
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> gt = render_groundtruth(s, "direct", 4)
+    >>> gt.mean.shape, gt.spp, gt.integrator, gt.coverage.shape
+    ((8, 8, 3), 4, 'furprt', (8, 8))
+    """
     mean: np.ndarray          # (H, W, 3) linear RGB
     variance: np.ndarray      # (H, W, 3) variance of the pixel mean
     variance_lum: np.ndarray  # (H, W) variance of the pixel mean's luminance (channel covariance included)
@@ -61,10 +105,12 @@ class GroundTruth:
 
     @property
     def spp(self) -> int:
+        """Samples per pixel, over all passes."""
         return int(self.meta["spp"])
 
     @property
     def integrator(self) -> str:
+        """``'furprt'`` or ``'volpath'``."""
         return self.meta["integrator"]
 
     def require_coverage(self) -> np.ndarray:
@@ -73,6 +119,7 @@ class GroundTruth:
         return self.coverage
 
     def summary(self) -> dict:
+        """What ``furprt gt --json`` prints: the files, the settings, the time and the mean relative noise."""
         out = {"mean": str(self.mean_path), "variance": str(self.variance_path),
                "variance_luminance": str(self.variance_lum_path) if self.variance_lum_path else None,
                "coverage": str(self.coverage_path) if self.coverage_path else None,
@@ -86,7 +133,23 @@ class GroundTruth:
 
 @dataclass
 class Moments:
-    """One uncached render: the arrays of a :class:`GroundTruth` plus counters."""
+    """One uncached render: the arrays of a :class:`GroundTruth` plus counters.
+
+    Parameters
+    ----------
+    mean, variance, variance_lum, coverage
+        As in :class:`GroundTruth` (coverage None for 'volpath').
+    time_s : float
+        Wall time of the passes (kernel compilation included).
+    stats : dict
+        ``pass_times_s``; for 'furprt' also ``rays_per_sample`` and ``capped_walks``.
+
+    Examples
+    --------
+    >>> m = Moments(np.ones((2, 2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2)), None, 0.5)
+    >>> m.stats, relative_noise(m.mean, m.variance)
+    ({}, 0.0)
+    """
     mean: np.ndarray
     variance: np.ndarray
     variance_lum: np.ndarray
@@ -96,7 +159,23 @@ class Moments:
 
 
 def relative_noise(mean: np.ndarray, variance: np.ndarray) -> float:
-    """Mean standard error over mean value (luminance-like channel average, over all pixels)."""
+    """Mean standard error over mean value (channel average, over all pixels).
+
+    Parameters
+    ----------
+    mean, variance : numpy.ndarray
+        A pixel mean and the variance of that mean, same shape.
+
+    Returns
+    -------
+    float
+        mean(sqrt(variance)) / mean(mean); NaN for a black image.
+
+    Examples
+    --------
+    >>> round(relative_noise(np.full((2, 2, 3), 0.5), np.full((2, 2, 3), 0.01)), 12)
+    0.2
+    """
     m = float(np.mean(mean))
     return float(np.mean(np.sqrt(np.maximum(variance, 0)))) / m if m > 0 else float("nan")
 
@@ -111,7 +190,28 @@ def _check(scene, mode, spp, integrator):
 def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
                  estimator: str | None = None) -> str:
     """Content address of a ground truth: everything that changes its numbers (the estimator
-    as the name it resolves to, default the scene's ``groundtruth.estimator``)."""
+    as the name it resolves to, default the scene's ``groundtruth.estimator``).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its image sections (mesh, fur, materials, lighting, camera) and ``groundtruth.passes``.
+    mode, spp, seed, resolution, integrator, estimator
+        As for :func:`render_groundtruth`.
+
+    Returns
+    -------
+    str
+        20 hex digits (versions of furprt, Mitsuba and Dr.Jit and the integrator's included).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere")
+    >>> k = gt_cache_key(s, "direct", 16, 0)
+    >>> len(k), k == gt_cache_key(s, "direct", 16, 0, estimator="auto"), k == gt_cache_key(s, "direct", 16, 1)
+    (20, True, False)
+    """
     from .furpath import VERSION
     integrator = integrator or scene.groundtruth.integrator
     gt = scene.groundtruth
@@ -130,6 +230,22 @@ class MomentAccumulator:
 
     ``add_pass(n, seed)`` renders n samples per pixel (one ``mi.render``: one kernel) and
     returns its wall time; ``result()`` gives the :class:`Moments` of all passes so far.
+
+    Parameters
+    ----------
+    mscene : mitsuba.Scene
+        Its integrator is ``momentrgb``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> from furprt.groundtruth.scene import build_mitsuba_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> acc = MomentAccumulator(build_mitsuba_scene(s, "direct", 2)[0])
+    >>> _ = acc.add_pass(2, 0); _ = acc.add_pass(2, 1)
+    >>> r = acc.result()
+    >>> acc.spp, r.mean.shape, r.coverage.shape
+    (4, (8, 8, 3), (8, 8))
     """
 
     def __init__(self, mscene):
@@ -142,6 +258,7 @@ class MomentAccumulator:
         self.pass_times = []
 
     def add_pass(self, n: int, seed: int) -> float:
+        """Render ``n`` samples per pixel with sampler seed ``seed`` and add their moments; the wall time (s)."""
         from furprt.jit import mi
         t = time.perf_counter()
         img = np.asarray(mi.render(self.mscene, spp=n, seed=seed), np.float64)
@@ -159,6 +276,8 @@ class MomentAccumulator:
         return dt
 
     def result(self) -> Moments:
+        """The :class:`Moments` of all passes so far: mean, the unbiased variance of the mean
+        ((m2 - m1^2) / (spp - 1)), the luminance's, and the coverage ('furprt')."""
         spp, S = self.spp, self.sums
         mean = S["s1"] / spp
         dof = max(spp - 1, 1)          # (m2 - m1^2) spp / (spp - 1): the unbiased (ddof = 1) variance, over spp
@@ -176,7 +295,24 @@ class MomentAccumulator:
 
 
 def pass_sizes(scene, spp: int) -> list[int]:
-    """Samples per pixel of each pass: ``groundtruth.passes`` passes (at most spp), as equal as possible."""
+    """Samples per pixel of each pass: ``groundtruth.passes`` passes (at most spp), as equal as possible.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    spp : int
+
+    Returns
+    -------
+    list of int
+        Summing to ``spp``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> pass_sizes(load_scene("sphere", {"groundtruth.passes": 3}), 10), pass_sizes(load_scene("sphere"), 2)
+    ([4, 3, 3], [1, 1])
+    """
     passes = max(1, min(scene.groundtruth.passes, spp))
     return [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
 
@@ -266,58 +402,92 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     -------
     GroundTruth
     """
+    mode, spp, seed, integrator = _settings(scene, mode, spp, seed, integrator)
+    estimator = resolve_estimator(scene, mode, integrator, estimator)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
+
+    def make(tmp: Path):
+        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
+                           progress=progress)
+        meta = _gt_meta(scene, r, mode=mode, integrator=integrator, estimator=estimator, spp=spp, seed=seed,
+                        resolution=resolution)
+        _write_gt_files(tmp, r, meta)
+        return meta
+
+    folder, man, hit = Cache("groundtruth").get_or_make(key, make, refresh=refresh)
+    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
+             "variance-luminance": folder / "variance-luminance.exr"}
+    if integrator in COVERAGE_INTEGRATORS:
+        files["coverage"] = folder / "coverage.exr"
+    mean, var, var_y, cov = _read_gt(files)
+    if out_dir is not None:
+        stem = _out_stem(scene, man["meta"], key, mode=mode, integrator=integrator, spp=spp, seed=seed,
+                         resolution=resolution)
+        files = _copy_out(files, Path(out_dir), stem)
+    return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
+                       variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))
+
+
+def _settings(scene, mode, spp, seed, integrator):
+    """``(mode, spp, seed, integrator)``: each given value, checked, or the scene's ``[groundtruth]`` one."""
     mode = mode or scene.groundtruth.mode
     integrator = integrator or scene.groundtruth.integrator
     spp = scene.groundtruth.spp if spp is None else spp
     seed = scene.groundtruth.seed if seed is None else int(seed)
     _check(scene, mode, spp, integrator)
-    spp = int(spp)
-    estimator = resolve_estimator(scene, mode, integrator, estimator)
-    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
-    scene_hash = scene.hash(IMAGE_SECTIONS)
+    return mode, int(spp), seed, integrator
 
-    def make(tmp: Path):
-        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
-                           progress=progress)
-        nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
-        meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
-                "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
-                "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
-                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
-        if integrator == "furprt":
-            from .furpath import VERSION
-            meta["integrator_version"] = VERSION
-        write_exr(tmp / "mean.exr", r.mean, meta)
-        write_exr(tmp / "variance.exr", r.variance, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
-        write_exr(tmp / "variance-luminance.exr", r.variance_lum,
-                  dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
-        if r.coverage is not None:
-            write_exr(tmp / "coverage.exr", r.coverage,
-                      dict(meta, quantity="fraction of the pixel's samples whose camera ray hits the skin or the fur"))
-        return meta
 
-    cache = Cache("groundtruth")
-    folder, man, hit = cache.get_or_make(key, make, refresh=refresh)
-    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
-             "variance-luminance": folder / "variance-luminance.exr"}
-    if integrator in COVERAGE_INTEGRATORS:
-        files["coverage"] = folder / "coverage.exr"
+def _read_gt(files: dict):
+    """``(mean, variance, luminance variance, coverage or None)`` from a ground truth's EXR files."""
     mean, _ = read_exr(files["mean"])
     var, _ = read_exr(files["variance"])
     var_y = read_exr(files["variance-luminance"])[0][..., 0]
     cov = read_exr(files["coverage"])[0][..., 0] if "coverage" in files else None
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        est = man["meta"].get("estimator")
-        W, H = man["meta"].get("resolution") or list(resolution or scene.camera.resolution)
-        stem = (f"gt-{scene.name}-{mode}-{integrator}" + (f"-{est}" if est else "")
-                + f"-{W}x{H}-{spp}spp-seed{seed}-{key[:8]}")
-        for k, src in list(files.items()):
-            dst = out / f"{stem}-{k}.exr"
-            tmp = dst.with_name("." + dst.name + ".tmp")
-            shutil.copyfile(src, tmp)
-            tmp.replace(dst)
-            files[k] = dst
-    return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
-                       variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))
+    return mean, var, var_y, cov
+
+
+def _gt_meta(scene, r: Moments, *, mode, integrator, estimator, spp, seed, resolution) -> dict:
+    """The metadata of a ground truth (its EXR files' and its cache manifest's)."""
+    nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
+    meta = {"scene": scene.name, "scene_hash": scene.hash(IMAGE_SECTIONS), "mode": mode, "integrator": integrator,
+            "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
+            "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
+            "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
+    if integrator == "furprt":
+        from .furpath import VERSION
+        meta["integrator_version"] = VERSION
+    return meta
+
+
+def _write_gt_files(tmp: Path, r: Moments, meta: dict) -> None:
+    """The EXR files of one render into the cache's temporary folder, each saying its quantity."""
+    write_exr(tmp / "mean.exr", r.mean, meta)
+    write_exr(tmp / "variance.exr", r.variance, dict(meta, quantity="variance of the pixel mean (squared standard error)"))
+    write_exr(tmp / "variance-luminance.exr", r.variance_lum,
+              dict(meta, quantity="variance of the pixel mean's luminance Y = 0.2126 R + 0.7152 G + 0.0722 B"))
+    if r.coverage is not None:
+        write_exr(tmp / "coverage.exr", r.coverage,
+                  dict(meta, quantity="fraction of the pixel's samples whose camera ray hits the skin or the fur"))
+
+
+def _out_stem(scene, meta: dict, key: str, *, mode, integrator, spp, seed, resolution) -> str:
+    """``gt-SCENE-MODE-INTEGRATOR[-ESTIMATOR]-WxH-SPPspp-seedS-KEY``: the name of a ground truth's
+    copies in an output folder (see :func:`render_groundtruth`)."""
+    est = meta.get("estimator")
+    W, H = meta.get("resolution") or list(resolution or scene.camera.resolution)
+    return (f"gt-{scene.name}-{mode}-{integrator}" + (f"-{est}" if est else "")
+            + f"-{W}x{H}-{spp}spp-seed{seed}-{key[:8]}")
+
+
+def _copy_out(files: dict, out: Path, stem: str) -> dict:
+    """Copy the cached files to ``out`` as ``{stem}-{name}.exr`` (each atomically); the copies' paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    copied = {}
+    for k, src in files.items():
+        dst = out / f"{stem}-{k}.exr"
+        tmp = dst.with_name("." + dst.name + ".tmp")
+        shutil.copyfile(src, tmp)
+        tmp.replace(dst)
+        copied[k] = dst
+    return copied

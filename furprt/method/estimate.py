@@ -39,7 +39,8 @@ class ViewSet:
     scene : the scene (camera, fur).
     g : its FurGeometry.
     groups : number of independent views (>= 2 for a variance).
-    pixel_samples : stratified sub-pixel samples of each view (a square number stratifies).
+    pixel_samples : stratified sub-pixel samples of each view (a square number stratifies);
+        default the scene's ``prt.pixel_samples``.
     resolution : (W, H) or None for the scene camera's.
     seed : base seed; view i uses seed * 1000 + i.
 
@@ -49,7 +50,7 @@ class ViewSet:
     >>> mean, var, var_lum = vs.bake(td.layers(), alpha=25.0).relight_stats(light)  # doctest: +SKIP
     """
 
-    def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int = 4, resolution=None,
+    def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int | None = None, resolution=None,
                  seed: int = 0):
         if groups < 1:
             from ..errors import ParameterError

@@ -43,6 +43,33 @@ _SHIFT = np.array([0.3711, 0.5923, 0.1377])
 
 @dataclass(frozen=True)
 class HairParams:
+    """The numbers of the hair pattern (see the module text), from a scene's ``[fur]`` section.
+
+    Parameters
+    ----------
+    pattern : {'hairs', 'uniform'}
+    length : float
+        H, the hair length (scene units).
+    radius : float
+        r0, the root radius.
+    taper : float
+        The radius shrinks to r0 (1 - taper) at a hair's tip.
+    length_jitter : float
+        Hair lengths are uniform in [1 - length_jitter, 1] H.
+    cell : float
+        c, the lattice cell side: 2 r0 / c^3 hairs per unit area = ``fur.density``.
+    seed : int
+        Seed of the pattern's hash.
+    coverage : float
+        'uniform': the density everywhere below H.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> round(2 * hp.radius / hp.cell ** 3, 6) == load_scene("sphere").fur.density
+    True
+    """
     pattern: str
     length: float           # H
     radius: float           # r0
@@ -54,6 +81,7 @@ class HairParams:
 
     @classmethod
     def from_scene(cls, scene) -> "HairParams":
+        """The hair pattern of a validated scene (the cell side from ``fur.density``)."""
         f = scene.fur
         cell = (2.0 * f.radius / f.density) ** (1.0 / 3.0)
         return cls(f.pattern, f.length, f.radius, f.taper, f.length_jitter, cell, f.seed, f.coverage)
@@ -72,7 +100,24 @@ _JIT: dict = {}
 def jit_params(hp: HairParams) -> dict:
     """The pattern's numbers as opaque Dr.Jit values (one set per HairParams), so that every kernel
     reading the hair pattern compiles once whatever the scene's fur. Call it outside symbolic loops
-    first (``build_geometry`` does)."""
+    first (``build_geometry`` does).
+
+    Parameters
+    ----------
+    hp : HairParams
+
+    Returns
+    -------
+    dict
+        ``{name: mi.Float or mi.UInt32}``, the same objects on every call for equal ``hp``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> jit_params(hp) is jit_params(hp), sorted(jit_params(hp))[:3]
+    (True, ['cell', 'coverage', 'edge_r'])
+    """
     if hp not in _JIT:
         from ..jit import dr, mi
         f = lambda x: dr.opaque(mi.Float, float(x))
@@ -85,7 +130,36 @@ def jit_params(hp: HairParams) -> dict:
 
 
 def density_dr(p, h, hp: HairParams):
-    """rho at skin point ``p`` (mi.Point3f / Vector3f) and height ``h`` (mi.Float); in [0, 1]."""
+    """The hair density rho at a skin point and height, in Dr.Jit (the model of the module text).
+
+    Parameters
+    ----------
+    p : mi.Point3f or mi.Vector3f
+        Skin points (the pattern is a solid texture of the skin position).
+    h : mi.Float
+        Heights above the skin.
+    hp : HairParams
+
+    Returns
+    -------
+    mi.Float
+        rho in [0, 1]: the fraction of a texel covered by hair (soft-edged).
+
+    References
+    ----------
+    .. [1] J. Lengyel, E. Praun, A. Finkelstein, H. Hoppe, "Real-time Fur over Arbitrary Surfaces",
+       I3D 2001 (shell textures as cross-sections of a hair volume; this volume is the project's own).
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere"))
+    >>> p = np.random.default_rng(0).uniform(-1, 1, (64, 3))
+    >>> rho = density_dr(mi.Point3f(p.T.astype(np.float32)), mi.Float(np.full(64, 0.01, np.float32)), hp)
+    >>> bool(np.allclose(rho.numpy(), density_np(p, 0.01, hp), atol=1e-4))   # the numpy oracle agrees
+    True
+    """
     from ..jit import dr, mi
     Float, UInt32, Int32 = mi.Float, mi.UInt32, mi.Int32
     j = jit_params(hp)
@@ -120,7 +194,28 @@ def density_dr(p, h, hp: HairParams):
 # ------------------------------------------------------------------ numpy version
 
 def density_np(p: np.ndarray, h, hp: HairParams) -> np.ndarray:
-    """Plain-numpy rho for points ``p`` (n, 3) at heights ``h`` (n,) or scalar (float64)."""
+    """Plain-numpy rho, an independent implementation of :func:`density_dr` (the tests' oracle).
+
+    Parameters
+    ----------
+    p : numpy.ndarray, shape (n, 3)
+        Skin points.
+    h : float or numpy.ndarray, shape (n,)
+        Heights.
+    hp : HairParams
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,), float64
+        rho in [0, 1].
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> hp = HairParams.from_scene(load_scene("sphere", {"fur.pattern": "uniform", "fur.coverage": 0.3}))
+    >>> density_np(np.zeros((2, 3)), [0.05, 1.0], hp).tolist()        # coverage below the hair length
+    [0.3, 0.0]
+    """
     p = np.asarray(p, np.float64)
     h = np.broadcast_to(np.asarray(h, np.float64), p.shape[:1])
     if hp.pattern == "uniform":

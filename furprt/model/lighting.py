@@ -28,6 +28,30 @@ def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
     (:func:`furprt.io.read_radiance_image`). The texels returned are the ones both sides use:
     :meth:`Lighting.sh` projects them and the ground truth's ``envmap`` emitter is built from
     this same array (:meth:`Lighting.emitter_dict`), never from the file again.
+
+    Parameters
+    ----------
+    path : str
+        The map's file.
+    clamp : bool
+        ``lighting.clamp``: set negative and non-finite texels to 0 instead of refusing them.
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W, 3), float32
+        Linear RGB, row 0 towards +y.
+
+    Raises
+    ------
+    InputError
+        Missing, damaged, smaller than 2 x 2, or (without ``clamp``) negative or non-finite.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = write_bandlimited_envmap(os.path.join(tempfile.mkdtemp(), "l.exr"), [[3.5, 3.5, 3.5]], 4, 8)
+    >>> load_envmap(str(p)).shape
+    (4, 8, 3)
     """
     rgb = read_radiance_image(path, allow_nonfinite=clamp, allow_negative=clamp)
     if clamp:
@@ -39,7 +63,27 @@ def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
 
 
 def latlong_directions(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit directions (H*W, 3) of texel centres and their cell solid angles (H*W,)."""
+    """Unit directions of a lat-long map's texel centres and their cells' solid angles.
+
+    Rows span theta = 0 (+y) to pi (-y) inclusive; columns phi at cell centres (Mitsuba's
+    ``envmap`` convention).
+
+    Parameters
+    ----------
+    H, W : int
+        Map size; ``H >= 2``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Directions (H*W, 3) and solid angles (H*W,), which sum to 4 pi.
+
+    Examples
+    --------
+    >>> d, w = latlong_directions(16, 32)
+    >>> d.shape, round(float(w.sum() / np.pi), 12)
+    ((512, 3), 4.0)
+    """
     th = np.pi * np.arange(H) / (H - 1)
     ph = 2 * np.pi * (np.arange(W) + 0.5) / W
     dth = np.pi / (H - 1)
@@ -100,14 +144,7 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
     >>> m.shape, bool(np.allclose(m, 1.0, atol=1e-6))
     ((8, 16, 3), True)
     """
-    c = np.asarray(coeffs, np.float64)
-    bands = int(round(np.sqrt(c.shape[0]))) if c.ndim == 2 else 0
-    if c.ndim != 2 or c.shape[1] != 3 or bands * bands != c.shape[0] or bands < 1:
-        raise ParameterError(f"bandlimited_latlong: coeffs must have shape (bands**2, 3), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ParameterError("bandlimited_latlong: coeffs must be finite")
-    if int(height) < 2 or int(width) < 2:
-        raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
+    c, bands = _check_bandlimited(coeffs, height, width)
     H, W = int(height), int(width)
     d, _ = latlong_directions(H, W)
     # radiance at every texel direction: Dr.Jit's SH basis (float32), summed in float64
@@ -118,6 +155,19 @@ def bandlimited_latlong(coeffs: np.ndarray, height: int, width: int) -> np.ndarr
         raise ParameterError(f"bandlimited_latlong: the function is not positive at every texel: {lo:.4g} at texel "
                              f"(row {i}, column {j}, channel {'RGB'[ch]}); raise coeffs[0] (the constant term)")
     return rgb.astype(np.float32)
+
+
+def _check_bandlimited(coeffs, height, width) -> tuple[np.ndarray, int]:
+    """``(coeffs as float64, bands)`` of :func:`bandlimited_latlong`, or its ParameterError."""
+    c = np.asarray(coeffs, np.float64)
+    bands = int(round(np.sqrt(c.shape[0]))) if c.ndim == 2 else 0
+    if c.ndim != 2 or c.shape[1] != 3 or bands * bands != c.shape[0] or bands < 1:
+        raise ParameterError(f"bandlimited_latlong: coeffs must have shape (bands**2, 3), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ParameterError("bandlimited_latlong: coeffs must be finite")
+    if int(height) < 2 or int(width) < 2:
+        raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
+    return c, bands
 
 
 def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width: int = 256):
@@ -138,6 +188,12 @@ def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width:
     pathlib.Path
         The written file; a scene uses it with ``lighting.kind = "envmap"`` and
         ``lighting.path = <path>``.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> write_bandlimited_envmap(os.path.join(tempfile.mkdtemp(), "l.exr"), [[3.5, 3.5, 3.5]], 4, 8).name
+    'l.exr'
     """
     rgb = bandlimited_latlong(coeffs, height, width)
     c = np.asarray(coeffs, np.float64)
@@ -147,7 +203,30 @@ def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width:
 
 def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scale: float = 1.0,
                     chunk: int = 1 << 16) -> np.ndarray:
-    """SH coefficients (bands**2, 3) of a lat-long map, rotated about +y and scaled."""
+    """SH coefficients of a lat-long map, rotated about +y and scaled (per-texel cell integration).
+
+    Parameters
+    ----------
+    rgb : numpy.ndarray, shape (H, W, 3)
+        Linear RGB texels.
+    bands : int
+    rotation_deg : float
+        Rotation about +y (``lighting.rotation``).
+    scale : float
+        Radiance scale.
+    chunk : int
+        Texels projected at once (memory only).
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, 3)
+
+    Examples
+    --------
+    >>> c = project_latlong(np.ones((64, 128, 3)), 2)
+    >>> round(float(c[0, 0] / (2 * np.sqrt(np.pi))), 3), bool(np.allclose(c[1:], 0, atol=1e-3))
+    (1.0, True)
+    """
     H, W = rgb.shape[:2]
     d, w = latlong_directions(H, W)
     d = d @ rotation_matrix_y(rotation_deg).T
@@ -163,6 +242,28 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
 
     Uses the emitter's own ``sample_direction`` (weight = radiance / pdf), so the result
     follows exactly the emitter the ground truth renders (orientation, sun, scale).
+
+    Parameters
+    ----------
+    emitter : mitsuba.Emitter
+    bands : int
+    n : int
+        Directions sampled.
+    seed : int
+        Seed of the sampler.
+
+    Returns
+    -------
+    numpy.ndarray, shape (bands**2, 3)
+        The Monte Carlo estimate (deterministic for a seed).
+
+    Examples
+    --------
+    >>> from furprt.jit import mi
+    >>> e = mi.load_dict({"type": "sunsky"})
+    >>> c = project_emitter(e, 2, n=1 << 14)
+    >>> c.shape, bool(np.array_equal(c, project_emitter(e, 2, n=1 << 14)))
+    ((4, 3), True)
     """
     from ..jit import dr, mi
     s = mi.load_dict({"type": "independent"})
@@ -182,6 +283,37 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
 
 @dataclass
 class Lighting:
+    """The scene's lighting, defined once: the method projects it onto SH (:meth:`sh`), the
+    ground truth renders its Mitsuba emitter (:meth:`emitter_dict`).
+
+    Parameters
+    ----------
+    kind : {'envmap', 'constant', 'sunsky'}
+        ``lighting.kind``.
+    rgb : numpy.ndarray or None
+        'envmap': the lat-long texels (H, W, 3), linear RGB, row 0 towards +y.
+    radiance : numpy.ndarray
+        'constant': the radiance (3,), linear RGB.
+    rotation : float
+        Rotation about +y, degrees.
+    scale : float
+        Radiance scale.
+    sun_direction : list of float
+        'sunsky': direction towards the sun (before the rotation).
+    turbidity : float
+        'sunsky': atmospheric turbidity.
+    source : str
+        The map's path or key, else the kind (what a report names).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> L = Lighting.from_scene(load_scene("sphere", {"lighting.kind": "constant", "lighting.radiance": [2, 2, 2],
+    ...                                               "lighting.scale": 1.0}))
+    >>> c = L.sh(2)
+    >>> c.shape, round(float(c[0, 0]), 4)                     # 2 sqrt(pi) L for a constant L
+    ((4, 3), 7.0898)
+    """
     kind: str
     rgb: np.ndarray | None       # lat-long texels (H, W, 3) for 'envmap'
     radiance: np.ndarray         # constant RGB
@@ -193,6 +325,16 @@ class Lighting:
 
     @classmethod
     def from_scene(cls, scene) -> "Lighting":
+        """The lighting of a validated scene (an envmap's file fetched and read).
+
+        Parameters
+        ----------
+        scene : furprt.model.spec.Scene
+
+        Returns
+        -------
+        Lighting
+        """
         l = scene.lighting
         path = scene.file("lighting.path") if l.kind == "envmap" else None
         rgb = load_envmap(path, l.clamp) if path else None
@@ -214,11 +356,34 @@ class Lighting:
                 "sun_scale": self.scale, "sky_scale": self.scale}
 
     def emitter(self):
+        """The Mitsuba emitter object of :meth:`emitter_dict`."""
         from ..jit import mi
         return mi.load_dict(self.emitter_dict())
 
     def sh(self, bands: int, window_kind: str = "none", n_quadrature: int = 1 << 21) -> np.ndarray:
-        """SH coefficients (bands**2, 3) of the lighting, windowed if asked."""
+        """SH coefficients of the lighting, windowed if asked.
+
+        Parameters
+        ----------
+        bands : int
+            SH bands (``bands**2`` coefficients).
+        window_kind : {'none', 'hanning', 'lanczos'}
+            The band window (:func:`furprt.model.sh.window`).
+        n_quadrature : int
+            'sunsky': directions of the Monte Carlo projection (:func:`project_emitter`).
+
+        Returns
+        -------
+        numpy.ndarray, shape (bands**2, 3)
+            Linear RGB coefficients in the basis of :mod:`furprt.model.sh`; a constant
+            radiance L has only ``c[0] = 2 sqrt(pi) L`` (the integral of L Y_00).
+
+        References
+        ----------
+        .. [1] P.-P. Sloan, J. Kautz, J. Snyder, "Precomputed Radiance Transfer for Real-Time
+           Rendering in Dynamic, Low-Frequency Lighting Environments", SIGGRAPH 2002 (the
+           lighting's projection l_i of eq. 3).
+        """
         if self.kind == "constant":
             c = np.zeros((bands * bands, 3))
             c[0] = self.radiance * self.scale * 2.0 * np.sqrt(np.pi)   # integral of L Y_00

@@ -23,6 +23,25 @@ __all__ = ["Mesh", "plane", "sphere", "load_file_mesh", "mesh_from_scene", "vert
 
 @dataclass
 class Mesh:
+    """A triangle mesh with unit vertex normals (the skin the fur grows on).
+
+    Parameters
+    ----------
+    V : numpy.ndarray, shape (n, 3)
+        Vertex positions, float64, scene units.
+    F : numpy.ndarray, shape (m, 3)
+        Faces (vertex indices, counter-clockwise seen from outside).
+    N : numpy.ndarray, shape (n, 3)
+        Unit vertex normals (:func:`vertex_normals`).
+    note : str
+        What loading changed (dropped faces, decimation), shown by the commands.
+
+    Examples
+    --------
+    >>> m = plane(2.0, 3)
+    >>> m.n_vertices, m.n_faces
+    (9, 8)
+    """
     V: np.ndarray
     F: np.ndarray
     N: np.ndarray
@@ -30,14 +49,40 @@ class Mesh:
 
     @property
     def n_vertices(self) -> int:
+        """Number of vertices."""
         return len(self.V)
 
     @property
     def n_faces(self) -> int:
+        """Number of faces."""
         return len(self.F)
 
 
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit vertex normals: the area-weighted sum of the faces' normals around each vertex.
+
+    Parameters
+    ----------
+    V : numpy.ndarray, shape (n, 3)
+        Vertex positions.
+    F : numpy.ndarray, shape (m, 3)
+        Faces.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+
+    Raises
+    ------
+    InputError
+        A vertex whose normal sums to zero (on no face, or on faces that cancel).
+
+    Examples
+    --------
+    >>> V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    >>> vertex_normals(V, np.array([[0, 1, 2]])).tolist()
+    [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+    """
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area-weighted
     N = np.zeros_like(V)
     for i in range(3):
@@ -49,6 +94,22 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def unique_edges(F: np.ndarray) -> np.ndarray:
+    """The mesh's edges, each once, as sorted pairs (a < b) in lexicographic order (the fins' order).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (m, 3)
+        Faces.
+
+    Returns
+    -------
+    numpy.ndarray, shape (nE, 2)
+
+    Examples
+    --------
+    >>> unique_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
+    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
+    """
     e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     e = np.sort(e, axis=1)
     return np.unique(e, axis=0)
@@ -113,20 +174,7 @@ def _drop_undefined_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, d
     counts = {"back_to_back": 0, "around_vertices": 0}
     if not len(F):
         return F, counts
-    # canonical rotation (smallest index first) gives each face's winding as a parity
-    r = np.argmin(F, axis=1)
-    rot = np.stack([F[np.arange(len(F)), (r + i) % 3] for i in range(3)], 1)
-    parity = rot[:, 1] < rot[:, 2]
-    _, group = np.unique(np.sort(F, 1), axis=0, return_inverse=True)
-    group = group.ravel()
-    n_groups = group.max() + 1
-    has_pos = np.zeros(n_groups, bool)
-    has_neg = np.zeros(n_groups, bool)
-    has_pos[group[parity]] = True
-    has_neg[group[~parity]] = True
-    first = np.zeros(len(F), bool)
-    first[np.unique(group, return_index=True)[1]] = True
-    keep = ~(has_pos & has_neg)[group] & first
+    keep = _not_back_to_back(F)
     counts["back_to_back"] = int(len(F) - keep.sum())
     F = F[keep]
     for _ in range(100):
@@ -147,8 +195,46 @@ def _drop_undefined_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, d
     return F, counts
 
 
+def _not_back_to_back(F: np.ndarray) -> np.ndarray:
+    """Mask of the faces kept: the first of each group of faces on the same three vertices,
+    unless the group holds both windings (back to back: it encloses nothing)."""
+    # canonical rotation (smallest index first) gives each face's winding as a parity
+    r = np.argmin(F, axis=1)
+    rot = np.stack([F[np.arange(len(F)), (r + i) % 3] for i in range(3)], 1)
+    parity = rot[:, 1] < rot[:, 2]
+    _, group = np.unique(np.sort(F, 1), axis=0, return_inverse=True)
+    group = group.ravel()
+    n_groups = group.max() + 1
+    has_pos = np.zeros(n_groups, bool)
+    has_neg = np.zeros(n_groups, bool)
+    has_pos[group[parity]] = True
+    has_neg[group[~parity]] = True
+    first = np.zeros(len(F), bool)
+    first[np.unique(group, return_index=True)[1]] = True
+    return ~(has_pos & has_neg)[group] & first
+
+
 def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
-    """Square in y = 0, side ``size``, ``resolution`` x ``resolution`` vertices, normal +y."""
+    """Square in y = 0, side ``size``, ``resolution`` x ``resolution`` vertices, normal +y.
+
+    Parameters
+    ----------
+    size : float
+        Side length (scene units), centred on the origin.
+    resolution : int
+        Vertices per side.
+
+    Returns
+    -------
+    Mesh
+        2 (resolution - 1)^2 faces, counter-clockwise seen from +y.
+
+    Examples
+    --------
+    >>> m = plane(2.0, 11)
+    >>> m.n_vertices, m.n_faces, m.N[0].tolist()              # the paper's Fig. 4 plane
+    (121, 200, [0.0, 1.0, 0.0])
+    """
     t = np.linspace(-size / 2, size / 2, resolution)
     X, Z = np.meshgrid(t, t, indexing="xy")
     V = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
@@ -164,7 +250,25 @@ def plane(size: float = 2.0, resolution: int = 11) -> Mesh:
 
 
 def sphere(radius: float = 1.0, resolution: int = 16) -> Mesh:
-    """UV sphere: ``resolution`` rings of latitude, 2 * resolution segments, poles on +-y."""
+    """UV sphere: ``resolution`` rings of latitude, 2 * resolution segments, poles on +-y.
+
+    Parameters
+    ----------
+    radius : float
+    resolution : int
+        Rings of latitude (>= 2).
+
+    Returns
+    -------
+    Mesh
+        Faces wound outward; normals radial.
+
+    Examples
+    --------
+    >>> m = sphere(1.0, 4)
+    >>> m.n_vertices, m.n_faces, bool(np.allclose(np.linalg.norm(m.V, axis=1), 1.0))
+    (26, 48, True)
+    """
     rings, segs = resolution, 2 * resolution
     V = [[0, radius, 0]]
     for i in range(1, rings):
@@ -196,7 +300,39 @@ def sphere(radius: float = 1.0, resolution: int = 16) -> Mesh:
 
 def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: int | None = None,
                    normalize: bool = True) -> Mesh:
-    """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise."""
+    """Load an OBJ/PLY with trimesh, decimate with fast-simplification (cached), normalise.
+
+    Parameters
+    ----------
+    path : str
+        The mesh file.
+    target_faces, target_vertices : int, optional
+        Decimate to about this many faces or vertices (``mesh.target_faces`` /
+        ``mesh.target_vertices``).
+    normalize : bool
+        Centre and scale to unit bounding radius.
+
+    Returns
+    -------
+    Mesh
+        ``note`` says what was dropped or decimated. The result is cached under
+        :func:`furprt.cache.cache_root` keyed by the file's digest and the settings.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, or a mesh with no usable faces.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "t.obj")
+    >>> lines = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 0 0 1", "f 1 3 2", "f 1 2 4", "f 1 4 3", "f 2 3 4"]
+    >>> _ = open(p, "w").write(chr(10).join(lines))
+    >>> m = load_file_mesh(p)
+    >>> m.n_vertices, m.n_faces
+    (4, 4)
+    """
     if not os.path.isfile(path):
         raise InputError(f"{path}: mesh file not found")
     key = hashlib.sha256(json.dumps([file_digest(path), target_faces, target_vertices, normalize, 3]).encode()).hexdigest()[:16]
@@ -207,43 +343,77 @@ def load_file_mesh(path: str, target_faces: int | None = None, target_vertices: 
         if "note" in cached:
             m.note = str(cached["note"])
         return m
-    import trimesh
-    try:
-        tm = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh raises many kinds
-        raise InputError(f"{path}: cannot read mesh: {e}") from None
-    V, F = np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
-    m = _check(V, F, path)
+    m = _check(*_read_mesh_file(path), path)
     V, F = m.V, m.F
     notes = [m.note] if m.note else []
     if target_vertices and not target_faces:
         target_faces = max(4, 2 * target_vertices - 12)   # Euler: F ~ 2V for closed meshes
     if target_faces and target_faces < len(F):
-        import fast_simplification
-        V2, F2 = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
-                                              target_reduction=1.0 - target_faces / len(F))
-        V, F = np.asarray(V2, np.float64), np.asarray(F2, np.int64)
-        nv = len(np.unique(F))
-        F, dropped = _drop_undefined_normals(V, F)
-        if not len(F):
-            raise InputError(f"{path}: decimating to {target_faces} faces left no face with a defined normal",
-                             hint="raise mesh.target_faces / mesh.target_vertices")
-        if any(dropped.values()):
-            lost = nv - len(np.unique(F))
-            notes.append(f"decimation: dropped {dropped['back_to_back']} back-to-back faces and "
-                         f"{dropped['around_vertices']} faces around vertices with no normal ({lost} vertices)")
+        V, F, note = _decimate(V, F, target_faces, path)
+        notes += [note] if note else []
     if normalize:
-        used = V[np.unique(F)]              # the vertices the faces keep (all of them, unless some were dropped)
-        c = 0.5 * (used.min(0) + used.max(0))
-        V = V - c
-        V = V / np.linalg.norm(V[np.unique(F)], axis=1).max()
+        V = _normalized(V, F)
     m = _check(V, F, path)
     m.note = "; ".join(notes + ([m.note] if m.note else []))
     atomic_write_npz(cpath, V=m.V, F=m.F, note=np.array(m.note))
     return m
 
 
+def _read_mesh_file(path: str):
+    """``(V, F)`` of an OBJ/PLY file through trimesh (unprocessed), or an InputError naming it."""
+    import trimesh
+    try:
+        tm = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many kinds
+        raise InputError(f"{path}: cannot read mesh: {e}") from None
+    return np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
+
+
+def _normalized(V, F):
+    """``V`` centred on the bounding box of the vertices the faces use and scaled to unit bounding radius."""
+    used = V[np.unique(F)]              # the vertices the faces keep (all of them, unless some were dropped)
+    c = 0.5 * (used.min(0) + used.max(0))
+    V = V - c
+    return V / np.linalg.norm(V[np.unique(F)], axis=1).max()
+
+
+def _decimate(V, F, target_faces: int, path: str):
+    """``(V, F, note or None)``: the mesh decimated to about ``target_faces`` faces with
+    fast-simplification, without the faces that would leave a vertex with no normal."""
+    import fast_simplification
+    V2, F2 = fast_simplification.simplify(V.astype(np.float32), F.astype(np.int32),
+                                          target_reduction=1.0 - target_faces / len(F))
+    V, F = np.asarray(V2, np.float64), np.asarray(F2, np.int64)
+    nv = len(np.unique(F))
+    F, dropped = _drop_undefined_normals(V, F)
+    if not len(F):
+        raise InputError(f"{path}: decimating to {target_faces} faces left no face with a defined normal",
+                         hint="raise mesh.target_faces / mesh.target_vertices")
+    note = None
+    if any(dropped.values()):
+        lost = nv - len(np.unique(F))
+        note = (f"decimation: dropped {dropped['back_to_back']} back-to-back faces and "
+                f"{dropped['around_vertices']} faces around vertices with no normal ({lost} vertices)")
+    return V, F, note
+
+
 def mesh_from_scene(scene) -> Mesh:
+    """The skin mesh a scene's ``[mesh]`` section describes (procedural, or a file decimated as asked).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+
+    Returns
+    -------
+    Mesh
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> mesh_from_scene(load_scene("sphere", {"mesh.resolution": 4})).n_vertices > 0
+    True
+    """
     m = scene.mesh
     if m.kind == "plane":
         return plane(m.size, m.resolution)
