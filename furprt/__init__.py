@@ -26,7 +26,7 @@ _LAZY = {
     "load_scene": ("furprt.model.spec", "load_scene"),
     "scene_names": ("furprt.model.spec", "scene_names"),
     "Study": ("furprt.reports.study", "Study"),
-    "run_study": ("furprt.reports.study", "run_study"),
+    "run_study": ("furprt.reports.run", "run_study"),
     "load_images": ("furprt.reports.layout", "load_images"),
     "write_report": ("furprt.reports.html", "write_report"),
 }

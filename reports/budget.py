@@ -68,7 +68,16 @@ import time
 
 import numpy as np
 
+from tqdm.auto import tqdm
+
+from furprt.errors import ParameterError
+from furprt.method.compress import NO_POLYNOMIAL, is_polynomial
+from furprt.model.params import MODES
+from furprt.model.sh import MAX_BANDS
+from furprt.model.spec import load_scene
+
 from . import metrics as M
+from .evaluate import SceneState, Settings, relit
 
 __all__ = ["APPROXIMATIONS", "error_budget", "shapley", "shapley_coefficients", "dividend_coefficients"]
 
@@ -96,7 +105,7 @@ def _applicable(cfg) -> list[str]:
     out = ["SH truncation", "transfer sampling"]
     if cfg.subset != "all":
         out.append("layer subset")
-    if cfg.poly_order >= 0:
+    if is_polynomial(cfg.poly_order):
         out.append("polynomial order")
     if cfg.tau == "planar":
         out.append("planar tau")
@@ -113,7 +122,7 @@ def _config_for(cfg, on: frozenset, off_bands: int, samples: int, pixel_samples:
     if "layer subset" not in on:
         c = c.with_(subset="all")
     if "polynomial order" not in on:
-        c = c.with_(poly_order=-1)
+        c = c.with_(poly_order=NO_POLYNOMIAL)
     if "planar tau" not in on and cfg.tau == "planar":
         c = c.with_(tau="traced")
     if "vertex interpolation" not in on:
@@ -180,39 +189,64 @@ class _Replicates:
                 "se_method": se_rep, "se_gt": se_gt, "replicates": [float(x) for x in q]}
 
 
-def _measure(state, cfg, A, off_bands, pixel_samples, ref, mask_box, cache):
-    """(per-pixel errors, effective masked image, sampling note) of the set ``A`` of ``cfg``'s approximations."""
-    from .study import _relit
+class _Run:
+    """The measured sets of a budget's replicates: per replicate its scene state, configuration and cache
+    of relit images; the object mask (taken from the first image measured) and the sets' errors."""
 
-    def one(c):
+    def __init__(self, states, cfgs, ref, pixel_samples, bar):
+        self.states, self.cfgs, self.ref, self.ps, self.bar = states, cfgs, ref, pixel_samples, bar
+        R = len(states)
+        self.mask, self.caches = None, [{} for _ in range(R)]
+        self.errs, self.xeff = [dict() for _ in range(R)], [dict() for _ in range(R)]
+        self.how, self.vxs = {}, []
+
+    def _one(self, r, c, off_bands):
+        """(per-pixel errors, masked image, mean variance) of configuration ``c`` in replicate ``r`` (cached)."""
+        cache = self.caches[r]
         k = (c.key(), off_bands)
         if k not in cache:
-            img, _ = _relit(state, c, max(off_bands, c.sh_bands))
+            img, _ = relit(self.states[r], c, max(off_bands, c.sh_bands))
             if not np.all(np.isfinite(img.mean)):
-                from furprt.errors import ParameterError
                 raise ParameterError(f"error budget: configuration {c.as_dict()} gave "
                                      f"{int(np.sum(~np.isfinite(img.mean)))} non-finite pixel values")
-            if mask_box[0] is None:
-                mask_box[0] = M.object_mask(img, ref)
-                mask_box[1] = img
-            m = mask_box[0]
-            cache[k] = (_pixel_errors(img, ref, m), img.mean[m], float(np.mean(img.variance[m])))
+            if self.mask is None:
+                self.mask = M.object_mask(img, self.ref)
+            m = self.mask
+            cache[k] = (_pixel_errors(img, self.ref, m), img.mean[m], float(np.mean(img.variance[m])))
         return cache[k]
 
-    S = cfg.samples
-    full = _config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=S)
-    if "transfer sampling" in A:
-        e, x, vx = one(full)
-        return e, x, vx, f"{S} samples"
-    # E[v(S)] = B + c / S: B = 2 v(S) - v(S/2)
-    e_h, x_h, _ = one(_config_for(cfg, A, off_bands, pixel_samples=pixel_samples, samples=max(1, S // 2)))
-    e_f, x_f, vx = one(full)
-    return 2 * e_f - e_h, 2 * x_f - x_h, vx, f"extrapolated in 1/S from {max(1, S // 2)} and {S} samples"
+    def measure(self, r, A, off_bands):
+        """(per-pixel errors, effective masked image, variance, sampling note) of the set ``A`` switched on."""
+        cfg = self.cfgs[r]
+        S = cfg.samples
+        full = _config_for(cfg, A, off_bands, pixel_samples=self.ps, samples=S)
+        if "transfer sampling" in A:
+            e, x, vx = self._one(r, full, off_bands)
+            return e, x, vx, f"{S} samples"
+        # E[v(S)] = B + c / S: B = 2 v(S) - v(S/2)
+        half = _config_for(cfg, A, off_bands, pixel_samples=self.ps, samples=max(1, S // 2))
+        e_h, x_h, _ = self._one(r, half, off_bands)
+        e_f, x_f, vx = self._one(r, full, off_bands)
+        return 2 * e_f - e_h, 2 * x_f - x_h, vx, f"extrapolated in 1/S from {max(1, S // 2)} and {S} samples"
+
+    def run_sets(self, sets, bands, full) -> _Replicates:
+        """Measure ``sets`` in every replicate at ``bands`` for SH truncation off; the replicates' statistics."""
+        for r in range(len(self.states)):
+            for A in sets:
+                e, x, vx, h = self.measure(r, A, bands)
+                self.errs[r][A], self.xeff[r][A], self.how[A] = e, x, h
+                if A == full:
+                    self.vxs.append(vx)
+                if self.bar:
+                    self.bar.update(1)
+        reps = _Replicates(self.ref.mean[self.mask], self.ref.variance[self.mask])
+        reps.vals = [{A: float(np.mean(e)) for A, e in er.items()} for er in self.errs]
+        reps.xeff = self.xeff
+        return reps
 
 
 def _find_set(cfg, other, names, off_bands, pixel_samples):
     """The set B of ``cfg``'s approximations that, switched on (the others off), is the configuration ``other``."""
-    from furprt.errors import ParameterError
     fields = ("scene", "alpha", "sh_bands", "samples", "subset", "poly_order", "tau", "transfer_at", "window")
     want = {k: getattr(other, k) for k in fields}
     rest = [x for x in names if x not in ("SH truncation", "transfer sampling")]
@@ -261,150 +295,153 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     ``interaction``, ``sign_stable``), ``total_mse`` ± ``total_mse_se``, ``residual_mse``, ``power``,
     ``noise_floor_mse``, ``warnings``, ``sh_ladder``, ``comparison``, ``combinations`` ...
     """
-    from furprt.errors import ParameterError
-    from furprt.model.sh import MAX_BANDS
-    from .study import Study, SceneState
     t0 = time.perf_counter()
+    R, res, ps = _check_budget(study, cfg, replicates, resolution, pixel_samples)
+    sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
+    top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
+    off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
+    names = _applicable(cfg)
+    full = frozenset(names)
+    combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
+    if compare is not None:
+        _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
+    states, cfgs = _replicate_states(study, cfg, R, res, groups, seed)
+    bar = None
+    if progress:
+        bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False)
+    run = _Run(states, cfgs, states[0].gt_images["direct"], ps, bar)
+    # time per replicate: the first pass over every set
+    t_sets = time.perf_counter()
+    reps = run.run_sets(combos, off_bands, full)
+    t_rep = (time.perf_counter() - t_sets) / R
+    reps, ladder, off_bands = _sh_ladder(run, reps, combos, off_bands, top_bands if sh_ladder else off_bands, names)
+    if bar:
+        bar.close()
+    values = {A: float(np.mean([v[A] for v in reps.vals])) for A in combos}
+    out = _budget_doc(run, reps, values, cfg, names, ladder, off_bands, dict(
+        res=res, groups=groups, seed=seed, R=R, t_rep=t_rep, target_sigmas=target_sigmas,
+        gt_spp=study.gt_spp or states[0].gt["direct"].spp))
+    if compare is not None:
+        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
+    out["time_s"] = time.perf_counter() - t0
+    return out
+
+
+def _check_budget(study, cfg, replicates, resolution, pixel_samples) -> tuple:
+    """Refuse a budget that cannot be measured; (replicates, resolution, pixel samples)."""
     if cfg.samples < 2:
         raise ParameterError(f"error budget of {cfg.samples} sample: the 1/S extrapolation needs at least 2")
     if int(replicates) < 2:
         raise ParameterError(f"error budget replicates = {replicates}: expected at least 2 (standard errors come "
                              f"from the spread over replicates)")
-    R = int(replicates)
-    base = study.base_scene(cfg.scene)
-    W, H = base.camera.resolution
+    W, H = study.base_scene(cfg.scene).camera.resolution
     res = list(resolution) if resolution else [min(W, 24), min(H, 24)]
-    ps = int(pixel_samples or cfg.pixel_samples)
-    sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
-    top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
-    off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
-    names = _applicable(cfg)
-    full, none = frozenset(names), frozenset()
-    combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
-    if compare is not None:
-        _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
+    return int(replicates), res, int(pixel_samples or cfg.pixel_samples)
+
+
+def _replicate_states(study, cfg, R, res, groups, seed) -> tuple:
+    """The scene state and configuration of each replicate r (transfer seed ``cfg.seed + r``, view seed
+    ``seed + r``), at the budget's resolution, with the study's overrides and ground-truth spp."""
+    ov = dict(study.overrides, **{"camera.resolution": list(res)})
+    base = load_scene(cfg.scene, ov)
     states, cfgs = [], []
     for r in range(R):
-        bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
-                    modes=("direct", "full"), overrides=study.overrides, progress=False, frames=1,
-                    view_seed=seed + r)
+        settings = Settings(gt_spp=study.gt_spp, resolution=list(res), groups=int(groups), modes=MODES,
+                            view_seed=seed + r, frames=1, progress=False)
         cfgs.append(cfg.with_(seed=cfg.seed + r))
-        states.append(SceneState(bst, cfgs[-1]))
-    ref = states[0].gt_images["direct"]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False)
-    mask_box = [None, None]
-    caches = [{} for _ in range(R)]
-    errs = [dict() for _ in range(R)]
-    xeff = [dict() for _ in range(R)]
-    how, vxs = {}, []
+        states.append(SceneState(settings, cfgs[-1], base))
+    return states, cfgs
 
-    def run_sets(sets, bands):
-        for r in range(R):
-            for A in sets:
-                e, x, vx, h = _measure(states[r], cfgs[r], A, bands, ps, ref, mask_box, caches[r])
-                errs[r][A], xeff[r][A], how[A] = e, x, h
-                if A == full:
-                    vxs.append(vx)
-                if bar:
-                    bar.update(1)
-        mask = mask_box[0]
-        reps = _Replicates(ref.mean[mask], ref.variance[mask])
-        reps.vals = [{A: float(np.mean(e)) for A, e in er.items()} for er in errs]
-        reps.xeff = xeff
-        return reps
 
+def _sh_ladder(run, reps, combos, off_bands, top_bands, names) -> tuple:
+    """Raise the bands of "SH truncation off" by 2 up to ``top_bands`` until the SH share's sign is stable
+    over the replicates; (replicates' statistics, the ladder's steps, the bands reached)."""
+    coeffs = shapley_coefficients(names)["SH truncation"]
+    full = frozenset(names)
     ladder = []
-    coeffs = shapley_coefficients(names)
-    # time per replicate: the first pass over every set
-    t_sets = time.perf_counter()
-    reps = run_sets(combos, off_bands)
-    t_rep = (time.perf_counter() - t_sets) / R
     while True:
-        s = reps.stats(coeffs["SH truncation"])
+        s = reps.stats(coeffs)
         stable = bool(all(x > 0 for x in s["replicates"]) or all(x < 0 for x in s["replicates"])) and \
             abs(s["value"]) >= M.DETECT_SIGMAS * s["se"]
         ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable})
-        if stable or not sh_ladder or off_bands >= top_bands:
-            break
+        if stable or off_bands >= top_bands:
+            return reps, ladder, off_bands
         off_bands = min(top_bands, off_bands + 2)
-        for st in states:
+        for st in run.states:
             st.transfers.clear()              # vertex transfers are computed at the largest order in use
-        if bar:
-            bar.total += R * sum("SH truncation" not in A for A in combos)
-        reps = run_sets([A for A in combos if "SH truncation" not in A], off_bands)
-    if bar:
-        bar.close()
-    mask = mask_box[0]
-    npx = int(mask.sum())
-    values = {A: float(np.mean([v[A] for v in reps.vals])) for A in combos}
+        if run.bar:
+            run.bar.total += len(run.states) * sum("SH truncation" not in A for A in combos)
+        reps = run.run_sets([A for A in combos if "SH truncation" not in A], off_bands, full)
+
+
+def _approximation_rows(reps, values, cfg, names, ladder, off_bands) -> list[dict]:
+    """One row per approximation: its Shapley share ± SE, one-at-a-time difference and interaction."""
+    full = frozenset(names)
     phi = shapley(values, names)
+    coeffs = shapley_coefficients(names)
+    resolved = ladder[-1]["sign_stable"]
+    off = {"SH truncation": f"{off_bands} bands (reduced, not removed)" + (
+               "" if resolved else f"; sign not stable over the replicates up to {off_bands} bands: not resolved"),
+           "transfer sampling": f"S -> infinity (extrapolated in 1/S from {max(1, cfg.samples // 2)} and "
+                                f"{cfg.samples})",
+           "layer subset": "all layers", "polynomial order": "no polynomial",
+           "planar tau": "traced tau", "vertex interpolation": "transfer per shading point"}
     rows = []
     for i in APPROXIMATIONS:
         if i not in names:
             rows.append({"approximation": i, "status": "not applicable", "shapley": 0.0, "shapley_se": 0.0,
-                         "one_at_a_time": 0.0, "interaction": 0.0,
-                         "why": _why_not(i, cfg)})
+                         "one_at_a_time": 0.0, "interaction": 0.0, "why": _why_not(i, cfg)})
             continue
         st_i = reps.stats(coeffs[i])
         oat = reps.stats({full: 1.0, full - {i}: -1.0})
         sign_stable = bool(all(x > 0 for x in st_i["replicates"]) or all(x < 0 for x in st_i["replicates"]))
-        if i == "SH truncation":
-            status = "reduced" if ladder[-1]["sign_stable"] else "not resolved"
-        else:
-            status = "removed"
-        off = {"SH truncation": f"{off_bands} bands (reduced, not removed)" + (
-                   "" if ladder[-1]["sign_stable"] else f"; sign not stable over the replicates up to {off_bands} "
-                                                        f"bands: not resolved"),
-               "transfer sampling": f"S -> infinity (extrapolated in 1/S from {max(1, cfg.samples // 2)} and "
-                                    f"{cfg.samples})",
-               "layer subset": "all layers", "polynomial order": "no polynomial",
-               "planar tau": "traced tau", "vertex interpolation": "transfer per shading point"}[i]
-        rows.append({"approximation": i, "status": status, "off": off, "shapley": phi[i], "shapley_se": st_i["se"],
+        status = ("reduced" if resolved else "not resolved") if i == "SH truncation" else "removed"
+        rows.append({"approximation": i, "status": status, "off": off[i], "shapley": phi[i], "shapley_se": st_i["se"],
                      "shapley_se_method": st_i["se_method"], "shapley_se_gt": st_i["se_gt"],
                      "shapley_replicates": st_i["replicates"], "sign_stable": sign_stable,
                      "at_floor": bool(abs(phi[i]) < M.DETECT_SIGMAS * st_i["se"]),
                      "one_at_a_time": oat["value"], "one_at_a_time_se": oat["se"], "interaction": phi[i] - oat["value"]})
-    tot = reps.stats({full: 1.0})
-    resid = reps.stats({none: 1.0})
+    return rows
+
+
+def _budget_doc(run, reps, values, cfg, names, ladder, off_bands, k) -> dict:
+    """The budget's JSON-able document (``k``: resolution, groups, seed, R, t_rep, target_sigmas, gt_spp)."""
+    full, none = frozenset(names), frozenset()
+    mask, ref, R, ps = run.mask, run.ref, k["R"], run.ps
+    npx = int(mask.sum())
+    tot, resid = reps.stats({full: 1.0}), reps.stats({none: 1.0})
     total = values[full]
-    power = _power(tot, R, t_rep, target_sigmas, res, npx, study.gt_spp or states[0].gt["direct"].spp)
-    var_ratio = float(np.mean(vxs) / max(float(np.mean(ref.variance[mask])), 1e-300))
+    power = _power(tot, R, k["t_rep"], k["target_sigmas"], k["res"], npx, k["gt_spp"])
+    var_ratio = float(np.mean(run.vxs) / max(float(np.mean(ref.variance[mask])), 1e-300))
     warnings = list(power["warnings"])
     if var_ratio >= 1:
-        warnings.append(f"the method's variance is {var_ratio:.2g}x the ground truth's ({groups} groups x {ps} "
+        warnings.append(f"the method's variance is {var_ratio:.2g}x the ground truth's ({k['groups']} groups x {ps} "
                         f"pixel samples): raise groups or pixel_samples by {math.ceil(var_ratio * 1.25):d}x")
     if not ladder[-1]["sign_stable"]:
         warnings.append(f"SH truncation: the share's sign is not stable over the {R} replicates up to {off_bands} "
                         f"bands (not resolved)")
-    detail = []
-    for A in combos:
-        st_A = reps.stats({A: 1.0})
-        detail.append({"on": sorted(A), "mse": values[A], "mse_se": st_A["se"],
-                       "rmse": math.sqrt(max(values[A], 0.0)), "sampling": how[A],
-                       "config": _config_for(cfg, A, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()})
-    out = {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
-           "config": cfg.as_dict(), "resolution": res, "object_pixels": npx,
-           "gt_spp": states[0].gt["direct"].spp, "replicates": R, "groups": int(groups), "pixel_samples": ps,
-           "seeds": {"transfer": [c.seed for c in cfgs], "view": [seed + r for r in range(R)]},
-           "se_method": "SD over the replicates / sqrt(R) (transfer and view seeds), with the shared ground truth's "
-                        "noise added in quadrature from its variance",
-           "method_to_gt_variance": var_ratio,
-           "approximations": rows, "total_mse": total, "total_mse_se": tot["se"],
-           "total_mse_se_method": tot["se_method"], "total_mse_se_gt": tot["se_gt"],
-           "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": values[none], "residual_mse_se": resid["se"],
-           "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
-           "noise_floor_mse": M.DETECT_SIGMAS * tot["se"], "power": power, "warnings": warnings,
-           "sh_ladder": ladder,
-           "sum_check": float(sum(phi.values()) + values[none] - total),
-           "evaluations": sum(len(c) for c in caches), "combinations": detail,
-           "interreflection": _interreflection(states[0], cfg, mask), "time_per_replicate_s": t_rep}
-    if compare is not None:
-        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
-    out["time_s"] = time.perf_counter() - t0
-    return out
+    detail = [{"on": sorted(A), "mse": values[A], "mse_se": reps.stats({A: 1.0})["se"],
+               "rmse": math.sqrt(max(values[A], 0.0)), "sampling": run.how[A],
+               "config": _config_for(cfg, A, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()}
+              for A in values]
+    gt0 = run.states[0].gt["direct"]
+    return {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
+            "config": cfg.as_dict(), "resolution": k["res"], "object_pixels": npx,
+            "gt_spp": gt0.spp, "replicates": R, "groups": int(k["groups"]), "pixel_samples": ps,
+            "seeds": {"transfer": [c.seed for c in run.cfgs], "view": [k["seed"] + r for r in range(R)]},
+            "se_method": "SD over the replicates / sqrt(R) (transfer and view seeds), with the shared ground truth's "
+                         "noise added in quadrature from its variance",
+            "method_to_gt_variance": var_ratio,
+            "approximations": _approximation_rows(reps, values, cfg, names, ladder, off_bands),
+            "total_mse": total, "total_mse_se": tot["se"],
+            "total_mse_se_method": tot["se_method"], "total_mse_se_gt": tot["se_gt"],
+            "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": values[none], "residual_mse_se": resid["se"],
+            "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
+            "noise_floor_mse": M.DETECT_SIGMAS * tot["se"], "power": power, "warnings": warnings,
+            "sh_ladder": ladder,
+            "sum_check": float(sum(shapley(values, names).values()) + values[none] - total),
+            "evaluations": sum(len(c) for c in run.caches), "combinations": detail,
+            "interreflection": _interreflection(run.states[0], cfg, mask), "time_per_replicate_s": k["t_rep"]}
 
 
 def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:

@@ -73,15 +73,36 @@ inject a regression into the method alone through the same code path (tests: x0.
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import io
+import json
 import math
 import statistics
 import tempfile
 import time
+from importlib.resources import files
 from pathlib import Path
 
-from furprt.errors import FurprtError, ParameterError, SpecError, StaleInputError
+import numpy as np
 
-from .metrics import CORRECTED, HIGHER_IS_BETTER, METRICS
+from furprt.data import locate
+from furprt.errors import FurprtError, ParameterError, SpecError, StaleInputError
+from furprt.imaging import LUMINANCE, luminance
+from furprt.io import atomic_write_bytes, atomic_write_json, load_npz_checked, read_toml
+from furprt.model.geometry import build_geometry
+from furprt.model.lighting import Lighting
+from furprt.model.spec import load_scene
+from furprt.provenance import git_commit, machine, versions
+
+from . import metrics as M
+from .ci import safe_name
+from .columns import metric_fields
+from .config import Config
+from .evaluate import SceneState, relit
+from .metrics import CORRECTED, HIGHER_IS_BETTER, METRICS, Image, object_mask
+from .study import Study
+
 
 __all__ = ["load_thresholds", "run_checks", "default_thresholds", "default_baseline", "load_baseline",
            "write_baseline", "check_definition", "stale_entries", "NOISE_SIGMAS", "DEFINITION_KEYS",
@@ -100,7 +121,6 @@ DEFINITION_KEYS = ("scene_hash", "config", "gt_spp", "gt_seed", "resolution", "g
 
 def default_thresholds() -> Path:
     """The thresholds shipped with furprt (package data ``furprt.reports/thresholds.toml``)."""
-    from importlib.resources import files
     return Path(str(files("furprt.reports") / "thresholds.toml"))
 
 
@@ -120,7 +140,6 @@ def _metric_name(b, where):
 
 def load_thresholds(path) -> list[dict]:
     """The validated ``[[check]]`` tables of a thresholds file."""
-    from furprt.io import read_toml
     path = Path(path)
     doc = read_toml(path, "thresholds file")
     checks = doc.get("check")
@@ -164,7 +183,6 @@ def load_thresholds(path) -> list[dict]:
 
 def load_baseline(path) -> dict:
     """The stored baseline ({check name: {...}}), or {} when there is none."""
-    import json
     path = Path(path)
     if not path.is_file():
         return {}
@@ -204,9 +222,6 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
     ParameterError
         A result made with an injected error (``perturb``/``method_overrides``): never a baseline.
     """
-    from furprt.io import atomic_write_json
-    from furprt.provenance import git_commit, machine, versions
-    from .metrics import Image
     checks = dict(previous or {})
     for r in [r for rep in [results, *replicas] for r in rep]:
         if (r.get("meta") or {}).get("perturbed"):
@@ -285,8 +300,6 @@ def check_definition(c: dict, seed: int = 0) -> dict:
     2
     """
     from furprt.method.estimate import DEFAULT_GROUPS
-    from furprt.model.spec import load_scene
-    from .config import Config
     ov, cfgd = _check_overrides(c, load_scene(c["scene"], dict(c.get("set", {}))), seed)
     base = load_scene(c["scene"], ov)
     cfg = Config.from_scene(base, name=c["scene"], check=False, **cfgd)
@@ -329,7 +342,6 @@ def stale_entries(checks: list[dict], base: dict, baseline=None) -> dict:
                 diff[k] = [prov[k], now[k]]
         want = ((base.get(c["name"]) or {}).get("image") or {}).get("sha256")
         if baseline is not None and want:
-            from furprt.io import load_npz_checked
             d = load_npz_checked(_image_file(baseline, c["name"]))
             have = None if d is None else _digest(d)
             if have != want:
@@ -403,7 +415,6 @@ def _measured(row, key) -> dict:
 
 
 def _missing_data(sc):
-    from furprt.data import locate
     return [k for k in sc.data_keys().values() if locate(k)[0] is None]
 
 
@@ -417,14 +428,11 @@ def baseline_images_dir(baseline) -> Path:
 
 
 def _image_file(baseline, name: str) -> Path:
-    from .ci import safe_name
     return baseline_images_dir(baseline) / f"{safe_name(name)}.npz"
 
 
 def _digest(arrays: dict) -> str:
     """The digest :func:`furprt.io.atomic_write_npz` stores (so :func:`furprt.io.load_npz_checked` verifies it)."""
-    import hashlib
-    import numpy as np
     h = hashlib.sha256()
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
@@ -434,9 +442,6 @@ def _digest(arrays: dict) -> str:
 
 def _write_images(path: Path, arrays: dict) -> str:
     """Write a compressed npz atomically (with the digest inside); returns the digest."""
-    import io
-    import numpy as np
-    from furprt.io import atomic_write_bytes
     d = _digest(arrays)
     buf = io.BytesIO()
     np.savez_compressed(buf, __digest__=np.array(d), **arrays)
@@ -446,7 +451,6 @@ def _write_images(path: Path, arrays: dict) -> str:
 
 def _replicate_arrays(reps: list[dict]) -> dict:
     """The stored arrays of a check's seed replicates (results of :func:`run_checks` at several seed offsets)."""
-    import numpy as np
     ims = [r["images"] for r in reps]
     shapes = {np.shape(im["test"]) for im in ims}
     if len(shapes) != 1:
@@ -461,8 +465,6 @@ def _replicate_arrays(reps: list[dict]) -> dict:
 
 
 def _W2():
-    import numpy as np
-    from furprt.imaging import LUMINANCE
     return np.asarray(LUMINANCE) ** 2
 
 
@@ -484,7 +486,6 @@ def load_baseline_images(baseline, name: str, entry: dict | None = None) -> dict
     StaleInputError
         The file is damaged, or is not the one the entry records.
     """
-    from furprt.io import load_npz_checked
     p = _image_file(baseline, name)
     if not p.is_file():
         return None
@@ -506,7 +507,6 @@ _P3 = 0.5 * (1.0 + math.erf(NOISE_SIGMAS / math.sqrt(2.0)))
 
 
 def _z_stats(z: "np.ndarray") -> tuple[float, float, float]:
-    import numpy as np
     return float(np.mean(z)), float(np.mean(z * z)), float(np.mean(np.abs(z) < NOISE_SIGMAS))
 
 
@@ -543,9 +543,6 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     >>> bool(bad["ok"]["ratio"]), round(bad["ratio"], 2)
     (False, 0.98)
     """
-    import numpy as np
-    from furprt.imaging import luminance
-    from .metrics import object_mask
     Yk = luminance(np.asarray(reps["mean"], np.float64))                  # (K, H, W)
     vk = np.asarray(reps["var_lum"], np.float64)
     offs = [int(o) for o in np.asarray(reps["seed_offsets"]).ravel()]
@@ -645,8 +642,6 @@ def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
 
 def _bias_row(mode: str, test, ref, mask) -> dict:
     """The signed bias of the method to the ground truth: mean luminance ratio - 1 over the object (not bounded)."""
-    import numpy as np
-    from furprt.imaging import luminance
     y, r = luminance(np.nan_to_num(test.mean))[mask], luminance(ref.mean)[mask]
     b = float(y.sum() / r.sum() - 1.0) if r.sum() > 0 else float("nan")
     se = float(math.sqrt(test.variance_lum[mask].sum() + ref.variance_lum[mask].sum()) / r.sum()) \
@@ -663,14 +658,10 @@ def _method_state(state, cfg, overrides: dict):
     """The method's side of a scene state with ``overrides`` applied to its scene only (the check's
     ground truths kept): a test-only way to inject an error into the method (a rotated light, another
     alpha) while the check's definition and its baseline stay valid."""
-    import dataclasses
-    from furprt.model.geometry import build_geometry
-    from furprt.model.lighting import Lighting
-    from .study import SceneState
     ov = dict(overrides)
     if "fur.alpha" in ov:
         cfg = dataclasses.replace(cfg, alpha=float(ov.pop("fur.alpha")))
-    scene = cfg.scene_for(state.study.base_scene(cfg.scene))
+    scene = cfg.scene_for(state.base)
     if ov:
         scene = scene.with_overrides(ov)
     ms = SceneState.__new__(SceneState)
@@ -711,11 +702,6 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     StaleInputError
         A baseline entry no longer matches its check (names each check, key and both values).
     """
-    import json
-    import numpy as np
-    from . import metrics as M
-    from .study import SceneState, Study, _relit
-    from furprt.model.spec import load_scene
     path = Path(path or default_thresholds())
     checks = load_thresholds(path)
     if only:
@@ -766,10 +752,10 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             if memo is not None and mkey in memo:
                 st, state, img = memo[mkey]
             else:
-                state = SceneState(st, cfg)          # the check's ground truths (cached), geometry, lighting
+                state = st.state(cfg)                # the check's ground truths (cached), geometry, lighting
                 mstate, mcfg = _method_state(state, cfg, method_overrides) if method_overrides else (state, cfg)
                 try:
-                    img, _ = _relit(mstate, mcfg, mcfg.sh_bands)
+                    img, _ = relit(mstate, mcfg, mcfg.sh_bands)
                 except FurprtError as e:
                     raise ParameterError(f"{path}: check {name!r}: {e}") from None
                 if memo is not None:
@@ -783,7 +769,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
                 ref = state.gt_images[mode]
                 mask = M.object_mask(test, ref)
                 for mname, mv in M.compute(test, ref, names, mask=mask).items():
-                    row.update(mv.as_row(f"{mode}_{mname}"))
+                    row.update(metric_fields(mv, f"{mode}_{mname}"))
                 info_rows.append(_bias_row(mode, test, ref, mask))
             table, measured = [], {}
             entry = base.get(name) or {}

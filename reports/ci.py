@@ -26,7 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from furprt.errors import InputError
-from furprt.imaging import LUMINANCE, luminance
+from furprt.imaging import LUMINANCE, false_colour, luminance, save_png, to_srgb8
+from furprt.io import atomic_write_bytes, write_exr
+
+from .metrics import Image, z_map as _z
+
 
 __all__ = ["write_failure_images", "z_map", "write_junit", "append_step_summary", "safe_name", "Z_DISPLAY_RANGE"]
 
@@ -104,7 +108,6 @@ def z_map(images: dict) -> np.ndarray:
     >>> [round(float(z), 4) for z in z_map(im)[0]]       # 0.1 / sqrt(0.01 * sum(LUMINANCE^2)), masked
     [1.334, 0.0]
     """
-    from .metrics import Image, z_map as _z
     test, ref, ref_var, test_var, mask = _check_images("z_map", images)
     z = _z(Image(test, test_var, images.get("test_var_lum")), Image(ref, ref_var, images.get("ref_var_lum")))
     return np.where(mask, z, 0.0)
@@ -151,8 +154,6 @@ def write_failure_images(out_dir, result: dict) -> list[Path]:
     >>> [p.name for p in write_failure_images(tempfile.mkdtemp(), r)][:2]
     ['plane_paper-test.exr', 'plane_paper-test.png']
     """
-    from furprt.imaging import false_colour, save_png, to_srgb8
-    from furprt.io import write_exr
     im = result.get("images")
     if im is None:
         return []
@@ -265,7 +266,6 @@ def write_junit(path, results: list[dict]) -> Path:
     >>> ET.parse(p).find("testsuite/testcase/failure").get("message")
     'direct_rmse = 0.03 (bound 0.02, margin -0.01)'
     """
-    from furprt.io import atomic_write_bytes
     statuses = [_status(r) for r in results]
     n_fail, n_skip = statuses.count("failed"), statuses.count("skipped")
     total = sum(float((r.get("meta") or {}).get("time_s") or 0.0) for r in results)

@@ -38,9 +38,15 @@ No column name ends in ``_corrected``: rows written before this rule (row format
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from .metrics import CORRECTED, METRICS, MetricValue
+import numpy as np
+
+from furprt.errors import ParameterError
+
+from .metrics import CORRECTED, DETECT_SIGMAS, HIGHER_IS_BETTER, METRICS, MetricValue
+
 
 __all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "seed_fields", "names",
            "row_names", "upgrade_row", "as_table"]
@@ -328,9 +334,6 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
     >>> seed_fields("direct_relmse", [mk(0.05)])["direct_relmse_total_display"]
     '0.05 ± 0.001 (transfer seed not sampled)'
     """
-    import math
-    import numpy as np
-    from .metrics import DETECT_SIGMAS, HIGHER_IS_BETTER
     base, n = mvs[0], len(mvs)
 
     def sd(vals):
@@ -484,7 +487,6 @@ def as_table(fmt: str = "text") -> str:
     '| column | meaning | unit | over | present |'
     """
     if fmt not in ("text", "markdown"):
-        from furprt.errors import ParameterError
         raise ParameterError(f"table format {fmt!r}: expected text or markdown")
     if fmt == "markdown":
         esc = lambda s: s.replace("|", "\\|")

@@ -19,6 +19,8 @@ image is non-zero (:func:`furprt.reports.metrics.object_mask`).
 """
 from __future__ import annotations
 
+import html as _h
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,8 +29,12 @@ import numpy as np
 
 from furprt.errors import InputError, ParameterError
 from furprt.imaging import luminance
+from furprt.io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_radiance_image, write_exr
 
+from . import ci
+from .html import _asset, _img_payload, _png_uri
 from .metrics import HIGHER_IS_BETTER, METRICS, Image, MetricValue, compute, object_mask, z_map
+
 
 __all__ = ["Comparison", "compare_images", "write_comparison", "read_compare_inputs", "RATIO_LEVEL"]
 
@@ -240,7 +246,6 @@ def compare_images(a, b, var_a=None, var_b=None, mask=None, *, names=("A", "B"),
 def _read(path, what: str) -> np.ndarray:
     """An EXR (or .hdr / .pfm) image through the project's checked reader; negative values allowed,
     non-finite ones refused (naming the file)."""
-    from furprt.io import read_radiance_image
     x = read_radiance_image(path, allow_nonfinite=True, allow_negative=True)
     bad = ~np.isfinite(x)
     if bad.any():
@@ -273,9 +278,7 @@ def _signed_colour(x: np.ndarray, vmax: float) -> np.ndarray:
 
 
 def _colour_bar(vmax: float, label: str) -> str:
-    from .html import _png_uri
     bar = _signed_colour(np.tile(np.linspace(-vmax, vmax, 256), (12, 1)), vmax)
-    import html as _h
     return (f'<div class="cbar"><img alt="colour bar" src="{_png_uri(bar)}" style="width:210px;height:12px">'
             f'<div class="cap">{-vmax:.3g} &nbsp; 0 &nbsp; +{vmax:.3g}: {_h.escape(label)}</div></div>')
 
@@ -295,11 +298,6 @@ def write_comparison(c: Comparison, out_dir) -> dict:
     -------
     dict of kind -> path written.
     """
-    import html as _h
-    import json
-    from furprt.io import atomic_write_bytes, atomic_write_json, atomic_write_text, write_exr
-    from . import ci
-    from .html import _asset, _img_payload, _png_uri
     E = _h.escape
     out = Path(out_dir)
     if out.exists() and not out.is_dir():

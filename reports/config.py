@@ -20,7 +20,9 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 
 from furprt.errors import ParameterError
-from furprt.model.spec import format_subset, parse_subset
+from furprt.method import compress
+from furprt.model.spec import coerce_value, format_subset, parse_subset
+
 
 __all__ = ["Config", "PRT_KEYS", "parse_subsets"]
 
@@ -98,21 +100,38 @@ class Config:
             raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
 
     def with_(self, **changes) -> "Config":
+        """This configuration with ``changes`` (field = value) applied.
+
+        Examples
+        --------
+        >>> Config("s", "all", 1, 2, 8, 0.0, "planar").with_(seed=3).seed
+        3
+        """
         return replace(self, **changes)
 
     # ---------------------------------------------------------------- properties
+    def layer_numbers(self, K: int) -> tuple[int, ...]:
+        """The 1-based layers of the subset (all K for 'all'): the form every consumer takes.
+
+        Examples
+        --------
+        >>> Config("s", "1,4,16", 3, 2, 8, 0.0, "planar").layer_numbers(16), Config("s", "all", 1, 2, 8, 0.0,
+        ...                                                                          "planar").layer_numbers(3)
+        ((1, 4, 16), (1, 2, 3))
+        """
+        sub = parse_subset(self.subset, K, where="subset")
+        return tuple(range(1, K + 1)) if sub is None else tuple(sub)
+
     def layers(self, K: int) -> list[int]:
-        """0-based layers of the subset (all K for 'all')."""
-        from furprt.method.compress import parse_subset as layers0
-        return layers0(self.subset, K)
+        """0-based layers of the subset (all K for 'all'), as the fit (:mod:`furprt.method.compress`) indexes them."""
+        return compress.parse_subset(self.subset, K)
 
     def check_fit(self, K: int) -> None:
-        n = len(self.layers(K))
-        if self.poly_order >= 0 and n < self.poly_order + 1:
-            raise ParameterError(f"poly_order = {self.poly_order} needs at least {self.poly_order + 1} layers in the "
-                                 f"subset, got {n} ({self.subset}); lower the order or add layers")
+        """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`)."""
+        compress.check_fit(self.poly_order, len(self.layers(K)), self.subset)
 
     def as_dict(self) -> dict:
+        """The configuration's fields as a dict (a result row's configuration columns)."""
         return asdict(self)
 
     def key(self, *context) -> str:
@@ -127,18 +146,18 @@ class Config:
     def scene_for(self, base):
         """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied."""
         ov = {f"prt.{k}": getattr(self, k) for k in PRT_KEYS}
-        ov["prt.subset"] = None if self.subset == "all" else [int(s) for s in self.subset.split(",")]
+        ov["prt.subset"] = parse_subset(self.subset, where="subset")
         ov["fur.alpha"] = self.alpha
         return base.with_overrides(ov)
 
     def label(self) -> str:
+        """A one-line description of the configuration, for tables and plots."""
         return (f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
 
 
 def _check_field(k, v, section="prt"):
     """Validate one value against the scene schema's field (range, choices)."""
-    from furprt.model.spec import coerce_value
     return coerce_value(section, k, v, source="configuration")
 
 

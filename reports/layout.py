@@ -19,6 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from furprt.errors import InputError
+from furprt.io import atomic_write_npz, load_npz_checked
+
+from .metrics import Image, object_mask
+
+
 __all__ = ["STUDY_JSON", "RESULTS", "SPEED_JSON", "BUDGET_JSON", "FIG3_JSON", "STABILITY", "REPORT",
            "images_dir", "config_image", "gt_image", "save_image", "load_image", "load_images"]
 
@@ -47,7 +53,6 @@ def gt_image(folder, gt_hash: str, mode: str) -> Path:
 
 def save_image(path, image) -> Path:
     """Store a :class:`furprt.reports.metrics.Image` (atomically, with a digest)."""
-    from furprt.io import atomic_write_npz
     arrays = {"mean": np.asarray(image.mean, np.float32)}
     for k in ("var", "var_lum", "coverage"):
         a = getattr(image, k)
@@ -58,8 +63,6 @@ def save_image(path, image) -> Path:
 
 def load_image(path):
     """A stored image as a :class:`furprt.reports.metrics.Image`, or None when missing or corrupt."""
-    from furprt.io import load_npz_checked
-    from .metrics import Image
     d = load_npz_checked(path, ("mean",))
     if d is None:
         return None
@@ -91,8 +94,6 @@ def load_images(row: dict, folder=None, mode: str = "direct") -> dict:
     >>> im["test"].shape, im["reference"].shape, im["mask"].dtype
     ((8, 8, 3), (8, 8, 3), dtype('bool'))
     """
-    from furprt.errors import InputError
-    from .metrics import object_mask
     folder = Path(folder or row.get("study_folder") or ".")
     t = load_image(config_image(folder, row["key"]))
     g = load_image(gt_image(folder, row["gt_hash"], mode))

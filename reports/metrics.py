@@ -59,7 +59,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from furprt.errors import InputError, ParameterError
 from furprt.imaging import LUMINANCE, luminance
+
 
 __all__ = ["Image", "MetricValue", "METRICS", "compute", "metric", "object_mask", "z_map", "flip_map",
            "Z_THRESHOLD", "z_pass_floor", "HIGHER_IS_BETTER", "CORRECTED", "DETECT_SIGMAS"]
@@ -96,7 +98,6 @@ class Image:
     def __post_init__(self):
         self.mean = np.asarray(self.mean, np.float64)
         if self.mean.ndim != 3 or self.mean.shape[-1] != 3:
-            from furprt.errors import ParameterError
             raise ParameterError(f"image shape {self.mean.shape}: expected (H, W, 3)")
         for name in ("var", "var_lum", "coverage"):
             a = getattr(self, name)
@@ -104,7 +105,6 @@ class Image:
                 a = np.asarray(a, np.float64)
                 want = self.mean.shape if name == "var" else self.mean.shape[:2]
                 if a.shape != want:
-                    from furprt.errors import ParameterError
                     raise ParameterError(f"{name} shape {a.shape} differs from the image's {want}")
                 setattr(self, name, a)
 
@@ -148,12 +148,6 @@ class MetricValue:
             return f"at the noise floor ({rel} {self.upper:.3g})"
         return f"{self.corrected:.4g} ± {self.se:.2g}" if self.se is not None and math.isfinite(self.se) \
             else f"{self.corrected:.4g}"
-
-    def as_row(self, prefix: str) -> dict:
-        """Flat row fields: ``{prefix}`` (the corrected value where there is one, else the value),
-        ``{prefix}_se`` (its standard error), ``{prefix}_raw``, ... (:func:`furprt.reports.columns.metric_fields`)."""
-        from .columns import metric_fields
-        return metric_fields(self, prefix)
 
 
 # ------------------------------------------------------------------ helpers
@@ -389,7 +383,6 @@ CORRECTED = {"rmse", "relmse", "psnr"}
 def metric(name: str):
     """The metric function of ``name``; an unknown name lists the valid ones."""
     if name not in METRICS:
-        from furprt.errors import ParameterError
         raise ParameterError(f"unknown metric {name!r}; valid metrics: {', '.join(METRICS)}")
     return METRICS[name]
 
@@ -419,11 +412,9 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     """
     x, r = _as_image(test), _as_image(reference)
     if x.mean.shape != r.mean.shape:
-        from furprt.errors import ParameterError
         raise ParameterError(f"image shapes differ: test {x.mean.shape}, reference {r.mean.shape}")
     for n, a in (("test", x.mean), ("reference", r.mean)):
         if not np.all(np.isfinite(a)):
-            from furprt.errors import InputError
             raise InputError(f"{n} image has {int(np.sum(~np.isfinite(a)))} non-finite values")
     names = list(METRICS) if names is None else list(names)
     for n in names:
@@ -433,12 +424,10 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     elif mask is not None:
         m = np.asarray(mask, bool)
         if m.shape != r.mean.shape[:2]:
-            from furprt.errors import ParameterError
             raise ParameterError(f"mask shape {m.shape} differs from the image's {r.mean.shape[:2]}")
     else:
         m = object_mask(x, r)
     if not m.any():
-        from furprt.errors import ParameterError
         raise ParameterError("no object pixels to compare (empty mask: the object is not in view)")
     v_all = x.variance + r.variance
     ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],

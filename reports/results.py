@@ -20,6 +20,9 @@ from pathlib import Path
 
 from furprt.io import atomic_write_json, atomic_write_text
 
+from .columns import upgrade_row
+
+
 __all__ = ["ResultsTable", "certified", "certified_rmse", "display", "total_se", "compare_rows"]
 
 
@@ -155,7 +158,6 @@ class ResultsTable:
 
     def rows(self) -> list[dict]:
         """The rows, each under the current column names (:func:`furprt.reports.columns.upgrade_row`)."""
-        from .columns import upgrade_row
         if not self.path.exists():
             return []
         out = []

@@ -38,7 +38,9 @@ import numpy as np
 
 from furprt.provenance import git_commit, machine, utc_stamp as _utc
 
+from . import layout
 from . import metrics as M
+from .evaluate import relit
 from .results import certified_rmse
 
 __all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study", "fit_time_model", "view_errors",
@@ -271,6 +273,40 @@ def _like_with_like(curve, errs: dict | None, row: dict, groups: int) -> dict:
     return out
 
 
+def _row_speed(study, r, curve, ref) -> dict:
+    """The equal-error speedups of one row, from its stored image (the error of one view and of the
+    mean of its G views)."""
+    img = layout.load_image(layout.config_image(study.out, r["key"]))
+    G = int(r.get("groups") or study.groups)
+    errs = view_errors(img, ref, G) if img is not None and img.mean.shape == ref.mean.shape else None
+    s = _like_with_like(curve, errs, r, G)
+    s["prt_error_at_floor"] = bool(r.get("direct_rmse_at_floor"))
+    s["prt_error_certified"] = certified_rmse(r)
+    s["prt_timed_at"] = r.get("timed_at")
+    if errs is None:
+        s["note"] = "the row's image is missing from the study folder: no error of one view"
+    return s
+
+
+def _same_run(state, cfg, head, mine, curve, ref) -> dict:
+    """The headline configuration's costs measured again, now (precompute, view and frame all afresh),
+    and its speedups against this run's curve."""
+    max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
+    stamp = _utc()
+    state.settings.views.clear()
+    img, info = relit(state, cfg, max_bands)
+    costs = prt_costs(info)
+    study_costs = prt_costs(head)
+    G = int(info["groups"])
+    same = _like_with_like(curve, view_errors(img, ref, G), info, G)
+    same.update(key=head["key"], prt_error_at_floor=None, prt_timed_at=stamp,
+                prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
+                                for k in costs},
+                note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
+                     "row's time / this run's; the error is this run's image's")
+    return same
+
+
 def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = False) -> dict:
     """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene.
 
@@ -281,10 +317,23 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     ``time_model`` holds t0, k and the build time apart).
 
     ``same_run``: the speedups of ``cfg`` (the headline configuration) with its PRT costs
-    measured again right after the curve, so that both sides come from this run."""
-    from . import layout
-    from .study import SceneState, _relit
-    state = SceneState(study, cfg)
+    measured again right after the curve, so that both sides come from this run.
+
+    Parameters
+    ----------
+    study : the :class:`~furprt.reports.study.Study` whose rows these are (its folder, its
+        ``state(cfg)``: the scene state through :mod:`furprt.reports.evaluate`).
+    cfg : the headline configuration (:func:`furprt.reports.run.pick_headline_row`).
+    rows : the study's ok rows; those of ``cfg``'s scene and alpha get speedups.
+    fraction : the path tracer's curve goes up to this fraction of the reference's spp.
+    progress : progress bars.
+
+    Returns
+    -------
+    dict: the path tracer's ``curve`` and ``time_model``, the speedups of each row (``rows``, by
+    key), ``same_run`` (None when ``cfg`` has no ok row) and notes.
+    """
+    state = study.state(cfg)
     ref = state.gt_images["direct"]
     ref_spp = state.gt["direct"].spp
     curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
@@ -292,40 +341,14 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     c, slog = _fit_c(curve)
     tm = fit_time_model(curve)
     a, sloga = _fit_a(curve)
-    per_row = {}
     head_key = cfg.key(*study.context(cfg))
-    head = None
     mine = [r for r in rows if r.get("scene") == cfg.scene and r.get("alpha") == cfg.alpha and r.get("status") == "ok"]
-    for r in mine:
-        img = layout.load_image(layout.config_image(study.out, r["key"]))
-        G = int(r.get("groups") or study.groups)
-        errs = view_errors(img, ref, G) if img is not None and img.mean.shape == ref.mean.shape else None
-        s = _like_with_like(curve, errs, r, G)
-        s["prt_error_at_floor"] = bool(r.get("direct_rmse_at_floor"))
-        s["prt_error_certified"] = certified_rmse(r)
-        s["prt_timed_at"] = r.get("timed_at")
-        if errs is None:
-            s["note"] = "the row's image is missing from the study folder: no error of one view"
-        per_row[r["key"]] = s
-        if r["key"] == head_key:
-            head = r
+    per_row = {r["key"]: _row_speed(study, r, curve, ref) for r in mine}
+    head = next((r for r in mine if r["key"] == head_key), None)
     same = None
     if head is not None:
-        # the headline configuration's costs again, now (precompute, view and frame all measured afresh)
-        max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
-        stamp = _utc()
-        state.study._views.clear()
-        img, info = _relit(state, cfg, max_bands)
-        costs = prt_costs(info)
-        study_costs = prt_costs(head)
-        G = int(info["groups"])
-        same = _like_with_like(curve, view_errors(img, ref, G), info, G)
-        same.update(key=head_key, prt_error_at_floor=per_row[head_key]["prt_error_at_floor"],
-                    prt_timed_at=stamp,
-                    prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
-                                    for k in costs},
-                    note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
-                         "row's time / this run's; the error is this run's image's")
+        same = _same_run(state, cfg, head, mine, curve, ref)
+        same["prt_error_at_floor"] = per_row[head_key]["prt_error_at_floor"]
     same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
                                                "study: nothing re-timed")
     return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "same_run_note": same_note,

@@ -27,8 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from furprt.io import atomic_write_json
+from furprt.model.spec import load_scene
+
 from .results import certified_rmse
-from .study import Study
+from .study import Study, move_aside
+
 
 __all__ = ["CASES", "run_stability", "failure_flags", "ERROR_BOUND", "COND_BOUND"]
 
@@ -98,9 +102,6 @@ def run_stability(scene_name: str, out, *, gt_spp=None, resolution=None, overrid
     -------
     dict: the scene, the bounds and per case its parameter and rows (each with ``failures``).
     """
-    from furprt.model.spec import load_scene
-    from furprt.io import atomic_write_json
-    from .study import move_aside
     base = load_scene(scene_name, overrides or {})
     out = Path(out)
     if new:

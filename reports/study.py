@@ -63,19 +63,23 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from furprt.errors import FurprtError, InputError, ParameterError
+from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
 from furprt.io import atomic_write_json
+from furprt.model.spec import Scene, load_scene
 from furprt.provenance import git_commit, machine, utc_stamp, versions
 
 from . import layout
 from . import metrics as M
-from .columns import ROW_FORMAT, seed_fields
+from .columns import ROW_FORMAT
 from .config import Config, parse_subsets
+from .evaluate import SceneState, Settings, evaluate
 from .results import ResultsTable
 
-__all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT", "ROW_SETTINGS",
-           "invalid_reasons", "move_aside", "DEFAULT_SEED_REPLICATES"]
+
+__all__ = ["Study", "parse_range", "STUDY_FORMAT", "ROW_SETTINGS", "invalid_reasons", "move_aside",
+           "DEFAULT_SEED_REPLICATES"]
 
 #: Version of the row format (part of every row's key: a new format measures again). The columns'
 #: naming (:data:`furprt.reports.columns.ROW_FORMAT`) is not part of it: a row of an older naming
@@ -112,197 +116,6 @@ def parse_range(text, kind=int) -> list:
             raise ParameterError(f"list {text!r}: {part!r} is not a number or a range like 0-6") from None
     if not out:
         raise ParameterError(f"empty list {text!r}")
-    return out
-
-
-def _view_key(scene, pixel_samples, groups, resolution) -> str:
-    """What a view depends on: mesh, fur geometry (not alpha: every bake passes its own), camera, sampling."""
-    fur = {k: v for k, v in scene.data["fur"].items() if k != "alpha"}
-    return json.dumps([scene.hash(("mesh", "camera")), fur, pixel_samples, groups, resolution], sort_keys=True,
-                      default=str)
-
-
-class SceneState:
-    """Everything one (scene, alpha) of a study needs once: scene, geometry, ground truths,
-    lighting, transfers; views are shared between alphas through the study's cache."""
-
-    def __init__(self, study, cfg: Config):
-        from furprt.model.geometry import build_geometry
-        from furprt.model.lighting import Lighting
-        from furprt.groundtruth import render_groundtruth
-        base = study.base_scene(cfg.scene)
-        self.scene = cfg.scene_for(base)
-        #: the hash of the study's scene with this alpha (the [prt] values are the row's own fields)
-        self.scene_hash = base.with_overrides({"fur.alpha": cfg.alpha}).hash()
-        #: this state's alpha (its ground truths'); every transfer and bake of it is given this value
-        self.alpha = float(cfg.alpha)
-        self.g = build_geometry(self.scene)
-        self.gt, self.gt_images = {}, {}
-        for m in study.modes:
-            gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
-            self.gt[m] = gt
-            self.gt_images[m] = M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
-                                        dof=max(int(gt.spp) - 1, 1))
-        g0 = self.gt[study.modes[0]]
-        self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
-                                      g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
-        self.lighting = Lighting.from_scene(self.scene)
-        self._light = {}
-        self.transfers = {}
-        self.study = study
-
-    def views(self, pixel_samples: int):
-        st = self.study
-        k = _view_key(self.scene, pixel_samples, st.groups, st.resolution) + str(st.view_seed)
-        if k not in st._views:
-            from furprt.method.estimate import ViewSet
-            st._views.clear()                     # one view set at a time (memory)
-            st._views[k] = ViewSet(self.scene, self.g, groups=st.groups, pixel_samples=pixel_samples,
-                                   seed=st.view_seed)
-        return st._views[k]
-
-    def light(self, bands, window):
-        k = (bands, window)
-        if k not in self._light:
-            self._light[k] = self.lighting.sh(bands, window)
-        return self._light[k]
-
-
-def _relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True):
-    """The relit image of ``cfg`` with its variance, and the costs; returns (Image, info).
-    ``timed=False`` (a seed replicate) skips timing the relight frame (``relight_ms`` NaN)."""
-    from furprt.method.compress import fit_layers
-    from furprt.method.precompute import TransferData, precompute
-    g = state.g
-    if float(cfg.alpha) != state.alpha:
-        raise ParameterError(f"configuration alpha {cfg.alpha:g} evaluated against a scene state (ground truths) "
-                             f"of alpha {state.alpha:g}")
-    alpha = state.alpha          # passed to every transfer and bake: the shared views carry no alpha
-    sub0 = cfg.layers(g.K)
-    cfg.check_fit(g.K)
-    n = cfg.sh_bands ** 2
-    views = state.views(cfg.pixel_samples)
-    info = {}
-    if cfg.transfer_at == "points":
-        from furprt.method.estimate import record_transfer
-        t0 = time.perf_counter()
-        layers0 = None if (cfg.subset == "all" and cfg.poly_order < 0) else tuple(sub0)
-        bands = max(max_bands, cfg.sh_bands)
-
-        def fn(view):
-            # the transfer at each height is computed once per view at the sweep's largest order and shared
-            # by every subset, polynomial and lower order (a prefix of the coefficients)
-            if not hasattr(view, "transfer_cache"):
-                view.transfer_cache = {}
-            cache = view.transfer_cache
-            return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=alpha,
-                                   seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
-        baked = views.bake(record_transfer_fn=fn, alpha=alpha)
-        info.update(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
-                    uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
-                    precompute_note="per-point transfer of one view (no precompute: approximation off)")
-    else:
-        tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
-        if tk not in state.transfers:
-            state.transfers[tk] = precompute(state.scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
-                                             bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
-                                             alpha=alpha)
-        td = state.transfers[tk]
-        Msub = td.transfer[:, :, :n]
-        t0 = time.perf_counter()
-        if cfg.poly_order >= 0:
-            fit = fit_layers(Msub, sub0, g.K, cfg.poly_order)
-            layers = fit.evaluate()
-            cond, nbytes = fit.condition, int(fit.coeffs.nbytes)
-        else:
-            layers = TransferData(dict(td.meta, subset=[s + 1 for s in sub0]), Msub, None).layers()
-            cond, nbytes = float("nan"), int(Msub.nbytes)
-        t_fit = time.perf_counter() - t0
-        info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
-                    uncompressed_bytes=int(g.K * g.base.n_vertices * n * 4), condition=cond,
-                    transfer_rays=td.meta["rays"])
-        baked = views.bake(layers, alpha=alpha)
-    light = state.light(cfg.sh_bands, cfg.window)
-    mean, var, var_lum = baked.relight_stats(light)
-    info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,
-                relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3 if timed else float("nan"),
-                groups=views.groups,
-                pixel_samples_total=views.groups * views.S)
-    return M.Image(mean, var, var_lum, views.coverage, dof=max(views.groups - 1, 1)), info
-
-
-def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
-                    metric_names=None, seed_replicates: int = 1) -> tuple[dict, M.Image]:
-    """Measure one configuration: (row fields, relit Image of the base seed).
-
-    ``seed_replicates`` N > 1 also relights at the transfer seeds ``cfg.seed + 1 .. N - 1`` (same
-    view) and adds the seed SD and total standard error of each metric with a standard error
-    (rmse, relmse, psnr) (:func:`furprt.reports.columns.seed_fields`,
-    the module docstring); the row's values, costs and image are the base seed's."""
-    img, info = _relit(state, cfg, max_bands)
-    row = cfg.as_dict()
-    row.update(info)
-    row.update(n_vertices=state.g.base.n_vertices, K=state.g.K, seed_replicates=int(seed_replicates))
-    x = img.mean
-    row["negative_pixels"] = int(np.sum(np.any(x < 0, -1)))
-    row["nonfinite_pixels"] = int(np.sum(~np.all(np.isfinite(x), -1)))
-    row["min_value"] = float(np.nanmin(x)) if np.isfinite(x).any() else float("nan")
-    safe = _finite(img)
-    # the same configuration at the other transfer seeds: only the transfer's sampling differs
-    reps = [_finite(_relit(state, cfg.with_(seed=cfg.seed + i), max_bands, timed=False)[0])
-            for i in range(1, int(seed_replicates))]
-    names = list(M.METRICS) if metric_names is None else list(metric_names)
-    # the metrics with a standard error are measured at every seed (the others have no ± to widen)
-    sq = [n for n in names if n in M.CORRECTED]
-    for mode in modes:
-        ref = state.gt_images[mode]
-        mask = M.object_mask(safe, ref)
-        per_seed = [_measure(safe, ref, names, mask=mask)] + [_measure(im, ref, sq, mask=mask) for im in reps]
-        for name, mv in per_seed[0].items():
-            if name in names:
-                row.update(mv.as_row(f"{mode}_{name}"))
-            if name in sq:
-                row.update(seed_fields(f"{mode}_{name}", [r[name] for r in per_seed],
-                                       [r["rmse"] for r in per_seed] if name == "psnr" else None))
-        frs = [M.compute(im, ref, ["rmse"], whole_frame=True)["rmse"] for im in [safe] + reps]
-        fr = frs[0]
-        row.update({f"{mode}_rmse_frame": fr.corrected, f"{mode}_rmse_frame_se": fr.se,
-                    f"{mode}_rmse_frame_raw": fr.value})
-        row.update(seed_fields(f"{mode}_rmse_frame", frs, short=True))
-        if whole_frame and metric_names != ["rmse"]:
-            per_seed = [_measure(safe, ref, names, whole_frame=True)] + [_measure(im, ref, sq, whole_frame=True)
-                                                                         for im in reps]
-            for name, mv in per_seed[0].items():
-                if name in names:
-                    row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
-                                for k, v in mv.as_row(f"{mode}_{name}").items()})
-                if name in sq:
-                    row.update(seed_fields(f"{mode}_{name}_frame", [r[name] for r in per_seed],
-                                           [r["rmse"] for r in per_seed] if name == "psnr" else None))
-        obj = mask
-        row[f"{mode}_object_pixels"] = int(obj.sum())
-        gv = ref.variance_lum[obj].mean()
-        pv = safe.variance_lum[obj].mean()
-        row[f"{mode}_gt_var_lum"] = float(gv)
-        row["prt_var_lum"] = float(pv)
-        row[f"{mode}_prt_to_gt_variance"] = float(pv / gv) if gv > 0 else float("nan")
-        row[f"{mode}_ref_mean"] = float(ref.mean[obj].mean())
-    row["frame_pixels"] = int(x.shape[0] * x.shape[1])
-    return row, img
-
-
-def _finite(img: M.Image) -> M.Image:
-    """``img`` with its non-finite pixels set to 0 (the metrics need finite images; the row counts them)."""
-    return M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage,
-                   img.dof)
-
-
-def _measure(img, ref, names, **kw) -> dict:
-    """``M.compute`` of ``names``, with the RMSE added where PSNR is asked for without it (the total
-    standard error of PSNR is taken on the MSE)."""
-    out = M.compute(img, ref, names, **kw)
-    if "psnr" in out and "rmse" not in out:
-        out["rmse"] = M.compute(img, ref, ["rmse"], **kw)["rmse"]
     return out
 
 
@@ -375,7 +188,6 @@ class Study:
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
         self.new, self.extend = bool(new), bool(extend)
-        from furprt.model.spec import Scene
         if isinstance(scenes, (str, Path, Scene)):
             scenes = [scenes]
         self._given = {}                      # name -> the Scene object given for it
@@ -444,10 +256,21 @@ class Study:
         if not self.new:
             self._check_folder()              # a rerun with other settings fails before anything is rendered
 
+    @property
+    def evaluation(self) -> Settings:
+        """The settings every measurement of this study shares (:class:`furprt.reports.evaluate.Settings`),
+        with the study's view cache."""
+        return Settings(gt_spp=self.gt_spp, resolution=self.resolution, groups=self.groups, modes=self.modes,
+                        view_seed=self.view_seed, frames=self.frames, progress=self.progress, views=self._views)
+
+    def state(self, cfg: Config) -> SceneState:
+        """The :class:`~furprt.reports.evaluate.SceneState` (scene, geometry, ground truths) of ``cfg``'s
+        scene and alpha in this study."""
+        return SceneState(self.evaluation, cfg, self.base_scene(cfg.scene))
+
     def base_scene(self, name):
         """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
         if name not in self._bases:
-            from furprt.model.spec import load_scene
             ov = dict(self.overrides)
             if self.resolution:
                 ov["camera.resolution"] = list(self.resolution)
@@ -464,7 +287,6 @@ class Study:
         Computed once per study (each source is loaded from disk)."""
         if getattr(self, "_sources", None) is not None:
             return self._sources
-        from furprt.model.spec import load_scene
         out = {}
         for name, sc in self._given.items():
             try:
@@ -528,7 +350,6 @@ class Study:
         try:
             import pandas as pd
         except ModuleNotFoundError:
-            from furprt.errors import EnvironmentProblem
             raise EnvironmentProblem("Study.dataframe() needs pandas: pip install 'furprt[pandas]'") from None
         return pd.DataFrame(self.rows())
 
@@ -705,7 +526,6 @@ class Study:
         atomic_write_json(self.out / layout.STUDY_JSON, doc)
         bar = None
         if self.progress:
-            from tqdm.auto import tqdm
             bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
         for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
@@ -713,7 +533,7 @@ class Study:
             sk = (cfg.scene, cfg.alpha)
             if sk not in states:
                 states.clear()
-                states[sk] = SceneState(self, cfg)
+                states[sk] = self.state(cfg)
                 st = states[sk]
                 for m, img in st.gt_images.items():
                     p = layout.gt_image(self.out, st.gt_hash, m)
@@ -723,7 +543,7 @@ class Study:
             t0 = time.perf_counter()
             key = cfg.key(*self.context(cfg))
             try:
-                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
+                row, img = evaluate(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
                                            metric_names=self.metrics, seed_replicates=self.seed_replicates)
                 row["status"] = "ok"
                 layout.save_image(layout.config_image(self.out, key), img)
@@ -862,87 +682,3 @@ def _words(v) -> list[str]:
     if isinstance(v, str):
         return [w.strip() for w in v.split(",") if w.strip()]
     return list(v)
-
-
-def _fig3(scene, folder):
-    """Paper Fig. 3: transfer of the vertex whose M_0 varies most over the layers, with fits."""
-    from furprt.method.compress import fit_layers
-    from furprt.method.precompute import precompute
-    from furprt.model.geometry import build_geometry
-    g = build_geometry(scene)
-    td = precompute(scene, geometry=g, subset="all", poly_order=-1, bands=1, samples=scene.prt.samples)
-    Mt = td.transfer[:, :, 0]
-    v = int(np.argmax(Mt.max(0) - Mt.min(0)))
-    sub = [0, 3, 6, 9, 12, 15] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
-    fits = {}
-    for order in (1, 3, 5):
-        if len(sub) >= order + 1:
-            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
-    atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
-                                                        "subset": [s + 1 for s in sub], "fits": fits})
-
-
-def _pick_budget_row(rows, scene):
-    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
-    return ([r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs or [None])[0]
-
-
-def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
-              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
-    """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
-    comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
-
-    Parameters
-    ----------
-    study : the :class:`Study` (run first, resumable).
-    speed : measure the path tracer's time-to-error curve (1 spp doubling up to ``pt_fraction``
-        of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
-    budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
-    fig3 : the transfer of one vertex over the layers with its polynomial fits.
-
-    Returns
-    -------
-    dict with the number of rows (``rows``: this study's configurations), of ok and invalid
-    rows, the invalid rows' reasons by count (``reasons``, :func:`invalid_reasons`), the rows
-    measured by this run (``measured_now``), the files written and the time taken (s). A study
-    with no ok row returns normally (its rows are recorded, and nothing else is measured);
-    the caller decides (``furprt study`` exits 1).
-
-    Examples
-    --------
-    >>> import furprt
-    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16", poly_orders=[1],
-    ...                   sh_bands=[2], samples=[16], gt_spp=8, resolution=[8, 8], progress=False)
-    >>> info = furprt.run_study(st, budget=False, fig3=False, progress=False)
-    >>> info["ok"], sorted(info["files"])
-    (1, ['results.csv', 'results.json', 'speed.json'])
-    """
-    t0 = time.perf_counter()
-    rows = study.run()
-    ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),
-           "measured_now": study.last_run["measured"], "files": ["results.csv", "results.json"]}
-    if not ok:
-        out["time_s"] = time.perf_counter() - t0
-        return out
-    first = study.scenes[0]
-    if speed:
-        from .speed import speed_study
-        doc = {}
-        for name in study.scenes:
-            r = _pick_budget_row(ok, name) or [x for x in ok if x["scene"] == name][0]
-            doc[name] = speed_study(study, Config.from_row(r), ok, fraction=pt_fraction, progress=progress)
-        atomic_write_json(study.out / layout.SPEED_JSON, doc)
-        out["files"].append(layout.SPEED_JSON)
-    if budget:
-        from .budget import error_budget
-        r = _pick_budget_row(ok, first)
-        if r is not None:
-            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
-            atomic_write_json(study.out / layout.BUDGET_JSON, b)
-            out["files"].append(layout.BUDGET_JSON)
-    if fig3:
-        _fig3(study.base_scene(first), study.out)
-        out["files"].append(layout.FIG3_JSON)
-    out["time_s"] = time.perf_counter() - t0
-    return out

@@ -33,7 +33,8 @@ def main():
     from furprt.reports.budget import error_budget
     from furprt.reports.config import Config
     from furprt.reports.html import write_report
-    from furprt.reports.study import Study, _pick_budget_row, run_study
+    from furprt.reports.run import pick_headline_row, run_study
+    from furprt.reports.study import Study
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     bres = [int(x) for x in args.budget_resolution.split("x")]
     for scene in args.scenes:
@@ -41,7 +42,7 @@ def main():
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
         info = run_study(st, budget=False, fig3=not args.no_fig3)
-        row = _pick_budget_row([r for r in st.rows() if r.get("status") == "ok"], scene)
+        row = pick_headline_row([r for r in st.rows() if r.get("status") == "ok"], scene)
         if not args.no_budget and row is not None:
             b = error_budget(st, Config.from_row(row), resolution=bres, replicates=args.budget_replicates,
                              progress=True)

@@ -11,7 +11,7 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    from furprt.reports.study import run_study
+    from furprt.reports.run import run_study
     from furprt.reports.html import write_report
     from furprt.reports.stability import run_stability
     from furprt.reports.study import Study

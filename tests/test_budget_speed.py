@@ -238,6 +238,7 @@ def test_path_tracer_curve_builds_the_scene_once(monkeypatch):
 
 def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tmp_path, monkeypatch):
     import json
+    from furprt.reports import run, speed
     from furprt.reports import study as S
     from furprt.reports.speed import prt_costs
     st = S.Study(["sphere"], out=tmp_path, subsets="1,4,16", poly_orders=[1, 2], sh_bands=[2], samples=[8],
@@ -245,9 +246,9 @@ def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tm
     st.run()
     n_rows = len(st.rows())
     relit = []
-    real = S._relit
-    monkeypatch.setattr(S, "_relit", lambda *a, **k: relit.append(a[1].key(*st.context(a[1]))) or real(*a, **k))
-    S.run_study(st, budget=False, fig3=False, progress=False)     # the rows resume; only the speed study runs
+    real = speed.relit
+    monkeypatch.setattr(speed, "relit", lambda *a, **k: relit.append(a[1].key(*st.context(a[1]))) or real(*a, **k))
+    run.run_study(st, budget=False, fig3=False, progress=False)     # the rows resume; only the speed study runs
     doc = json.loads((tmp_path / "speed.json").read_text())["sphere"]
     rows = {r["key"]: r for r in st.rows()}
     same = doc["same_run"]

@@ -12,7 +12,8 @@ import pytest
 
 
 def _study(out, alphas):
-    from furprt.reports.study import Study, run_study
+    from furprt.reports.run import run_study
+    from furprt.reports.study import Study
     st = Study(["sphere"], out=out, subsets="1,4,16", poly_orders=[1], sh_bands=[2], samples=[8], taus=["planar"],
                alphas=alphas, gt_spp=4, resolution=[16, 16], modes=["direct"], progress=False, frames=1,
                metrics=["rmse"])

@@ -108,7 +108,8 @@ def test_study_with_nothing_measured_exits_1_naming_the_reasons(tmp_path, capsys
     assert "0 of 2 configurations measured: 2 invalid (1: poly_order = 2 needs at least 3 layers" in so, so
     assert "1: poly_order = 3 needs at least 4 layers" in so
     # the Python API returns normally, with the reasons by count
-    from furprt.reports.study import Study, run_study
+    from furprt.reports.run import run_study
+    from furprt.reports.study import Study
     st = Study(["sphere"], out=tmp_path / "bad", subsets="1,16", poly_orders=[2, 3], sh_bands=[1], samples=[8],
                gt_spp=4, resolution=[16, 16], modes=["direct"], progress=False)
     info = run_study(st, speed=False, budget=False, fig3=False, progress=False)

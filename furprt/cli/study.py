@@ -31,7 +31,7 @@ def _study_from_args(args, scenes, **extra):
 
 def cmd_study(args):
     from ..reports.stability import run_stability
-    from ..reports.study import run_study
+    from ..reports.run import run_study
     if args.jobs:
         from ..jit import dr
         dr.set_thread_count(args.jobs)
@@ -231,7 +231,8 @@ def cmd_demo(args):
     """The main job: a default study of the built-in scene, its stability study, and the report."""
     from ..reports.html import write_report
     from ..reports.stability import run_stability
-    from ..reports.study import Study, run_study
+    from ..reports.run import run_study
+    from ..reports.study import Study
     t0 = time.perf_counter()
     from ..cache import Cache
     cached_at_start = {k: sum(1 for _ in Cache(k).root.iterdir()) for k in ("groundtruth", "cells")}

@@ -16,7 +16,60 @@ from numpy.polynomial import legendre
 
 from ..errors import ParameterError
 
-__all__ = ["PolyFit", "fit_layers", "layer_t", "parse_subset"]
+__all__ = ["PolyFit", "fit_layers", "layer_t", "parse_subset", "NO_POLYNOMIAL", "is_polynomial", "check_fit",
+           "interpolate_layers", "interpolate_at"]
+
+#: The polynomial order that means "no polynomial": the computed layers are kept and linearly
+#: interpolated between them (:func:`interpolate_layers`). The only place this ``-1`` is written;
+#: code asks :func:`is_polynomial`.
+NO_POLYNOMIAL = -1
+
+
+def is_polynomial(order) -> bool:
+    """Whether ``order`` fits a layer polynomial (else: the computed layers, interpolated).
+
+    Parameters
+    ----------
+    order : a polynomial order; :data:`NO_POLYNOMIAL` (or None) means none.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> is_polynomial(3), is_polynomial(0), is_polynomial(NO_POLYNOMIAL), is_polynomial(None)
+    (True, True, False, False)
+    """
+    return order is not None and int(order) >= 0
+
+
+def check_fit(order, n_layers: int, subset=None) -> None:
+    """Refuse a subset that cannot determine the polynomial: order p needs p + 1 layers.
+
+    Parameters
+    ----------
+    order : polynomial order (:data:`NO_POLYNOMIAL` passes).
+    n_layers : number of distinct layers in the subset.
+    subset : how to name the subset in the message (text or a list of 1-based layers).
+
+    Raises
+    ------
+    ParameterError
+        Fewer than ``order + 1`` layers.
+
+    Examples
+    --------
+    >>> check_fit(3, 6)
+    >>> check_fit(3, 2, "1,16")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: poly_order = 3 needs at least 4 layers in the subset, got 2 (1,16); lower the order or add layers
+    """
+    if is_polynomial(order) and n_layers < int(order) + 1:
+        what = f" ({subset})" if subset is not None else ""
+        raise ParameterError(f"poly_order = {order} needs at least {int(order) + 1} layers in the subset, "
+                             f"got {n_layers}{what}; lower the order or add layers")
 
 
 def layer_t(layers: np.ndarray, K: int) -> np.ndarray:
@@ -34,6 +87,25 @@ def parse_subset(subset, K: int) -> list[int]:
 
 @dataclass
 class PolyFit:
+    """A layer polynomial per vertex and SH coefficient (the paper's section 3.2), in the Legendre
+    basis of the normalised layer position (:func:`layer_t`).
+
+    Parameters
+    ----------
+    order : polynomial order p.
+    K : number of layers.
+    subset : 0-based layers the fit used.
+    coeffs : float32 (p + 1, V, n) Legendre coefficients.
+    condition : 2-norm condition number of the design matrix.
+    residual_rms : RMS misfit at the fitted layers.
+
+    Examples
+    --------
+    >>> M = np.array([0.0, 1.0, 4.0], np.float32).reshape(3, 1, 1)     # t^2 shape over 3 layers
+    >>> fit = fit_layers(M, [0, 1, 2], 3, 2)
+    >>> np.round(fit.evaluate()[:, 0, 0], 5).tolist(), round(fit.residual_rms, 6)
+    ([0.0, 1.0, 4.0], 0.0)
+    """
     order: int
     K: int
     subset: list[int]          # 0-based layers used in the fit
@@ -47,6 +119,71 @@ class PolyFit:
         B = legendre.legvander(layer_t(layers, self.K), self.order)          # (L, p+1)
         return np.einsum("lp,pvn->lvn", B, self.coeffs).astype(np.float32)
 
+    def evaluate_at(self, u) -> np.ndarray:
+        """Transfer (N, n) of point i at its own continuous 0-based layer coordinate ``u[i]``
+        (the fit's V points are the N points: a per-point fit, :func:`furprt.method.estimate.record_transfer`)."""
+        B = legendre.legvander(layer_t(u, self.K), self.order)              # (N, p+1)
+        return np.einsum("np,pnc->nc", B, self.coeffs.astype(np.float64)).astype(np.float32)
+
+
+def interpolate_layers(T: np.ndarray, subset: list[int], K: int) -> np.ndarray:
+    """The transfer of all K layers, linear between the computed layers of ``subset``.
+
+    Parameters
+    ----------
+    T : (len(subset), V, n) transfer at the subset's layers.
+    subset : sorted 0-based layers of ``T``.
+    K : number of layers.
+
+    Returns
+    -------
+    float32 (K, V, n); below the first and above the last computed layer, the nearest one.
+
+    Examples
+    --------
+    >>> T = np.array([0.0, 3.0], np.float32).reshape(2, 1, 1)
+    >>> interpolate_layers(T, [0, 3], 4)[:, 0, 0].tolist()
+    [0.0, 1.0, 2.0, 3.0]
+    """
+    if len(subset) == K:
+        return T.astype(np.float32)
+    k = np.arange(K)
+    out = np.empty((K,) + T.shape[1:], np.float32)
+    for v in range(T.shape[1]):
+        for i in range(T.shape[2]):
+            out[:, v, i] = np.interp(k, subset, T[:, v, i])
+    return out
+
+
+def interpolate_at(T: np.ndarray, subset: list[int], u) -> np.ndarray:
+    """Point i's transfer at its own continuous layer coordinate ``u[i]``, linear between the
+    computed layers of ``subset`` (the per-point form of :func:`interpolate_layers`).
+
+    Parameters
+    ----------
+    T : (len(subset), N, n) transfer of the N points at the subset's layers.
+    subset : sorted 0-based layers of ``T``.
+    u : (N,) continuous 0-based layer coordinates (height / layer spacing).
+
+    Returns
+    -------
+    float32 (N, n).
+
+    Examples
+    --------
+    >>> T = np.array([[0.0, 0.0], [3.0, 6.0]], np.float32).reshape(2, 2, 1)
+    >>> interpolate_at(T, [0, 3], np.array([1.0, 1.5]))[:, 0].tolist()
+    [1.0, 3.0]
+    """
+    N = T.shape[1]
+    lay = np.asarray(subset, np.float64)
+    if len(lay) == 1:
+        return T[0]
+    idx = np.clip(np.searchsorted(lay, u, side="right") - 1, 0, len(lay) - 2)
+    t = np.clip((u - lay[idx]) / (lay[idx + 1] - lay[idx]), 0.0, 1.0)
+    rows = np.arange(N)
+    return ((1 - t)[:, None] * T[idx, rows] + t[:, None] * T[idx + 1, rows]).astype(np.float32)
+
 
 def fit_layers(M_subset: np.ndarray, subset: list[int], K: int, order: int) -> PolyFit:
     """Fit ``M_subset`` (len(subset), V, n) by order-``order`` polynomials in the layer position.
@@ -55,11 +192,9 @@ def fit_layers(M_subset: np.ndarray, subset: list[int], K: int, order: int) -> P
     layers than order + 1).
     """
     subset = list(subset)
-    if order < 0:
+    if not is_polynomial(order):
         raise ParameterError(f"poly_order = {order}: expected >= 0 (use no compression instead)")
-    if len(subset) < order + 1:
-        raise ParameterError(f"poly_order = {order} needs at least {order + 1} layers in the subset, "
-                             f"got {len(subset)} ({[s + 1 for s in subset]}); lower the order or add layers")
+    check_fit(order, len(subset), [s + 1 for s in subset])
     M = np.asarray(M_subset, np.float64)
     L, V, n = M.shape
     if L != len(subset):

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..imaging import luminance
 from ..jit import dr, mi
+from .compress import NO_POLYNOMIAL, fit_layers, interpolate_at, is_polynomial
 from .relight import View
 from .transfer import alpha_dr, transfer_points
 
@@ -118,7 +119,7 @@ def _coverage(view) -> np.ndarray:
 
 
 def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float, seed: int = 0,
-                    layers0=None, poly_order: int = -1, chunk_lanes: int = 1 << 23,
+                    layers0=None, poly_order: int = NO_POLYNOMIAL, chunk_lanes: int = 1 << 23,
                     cache: dict | None = None) -> np.ndarray:
     """Transfer at every record of ``view``: (R, bands**2) float32, in ``view.records`` order.
 
@@ -128,12 +129,10 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
     layers0 : 0-based layers of a subset, or None for the record's own height (no layers).
     poly_order : with a subset: the Legendre order fitted over the subset's heights and evaluated
         at the record's height (t = 2 h / (d (K - 1)) - 1, as :mod:`furprt.method.compress`), or
-        -1 for linear interpolation between the subset's layers.
+        :data:`~furprt.method.compress.NO_POLYNOMIAL` for linear interpolation between the subset's layers.
     cache : a dict kept by the caller for the same view: the transfer at each height is computed
         once and shared by every subset and polynomial that uses it.
     """
-    from numpy.polynomial import legendre
-    from .compress import fit_layers, layer_t
     r = view.records
     N = len(r.lane)
     n = bands * bands
@@ -161,7 +160,7 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
         return out
 
     h = np.asarray(r.height, np.float64)
-    if layers0 is None or len(layers0) == g.K and poly_order < 0:
+    if layers0 is None or len(layers0) == g.K and not is_polynomial(poly_order):
         M = run(h, np.asarray(r.point, np.float64), 0)
     else:
         layers0 = list(layers0)
@@ -172,17 +171,8 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
             Ms.append(run(np.full(N, hj), np.asarray(r.point, np.float64) + (hj - h)[:, None] * nrm, (j + 1) * N))
         Msub = np.stack(Ms)                                   # (L, N, n)
         u = h / g.d                                           # continuous layer coordinate
-        if poly_order >= 0:
-            fit = fit_layers(Msub, layers0, g.K, poly_order)
-            B = legendre.legvander(layer_t(u, g.K), poly_order)          # (N, p+1)
-            M = np.einsum("np,pnc->nc", B, fit.coeffs.astype(np.float64)).astype(np.float32)
+        if is_polynomial(poly_order):
+            M = fit_layers(Msub, layers0, g.K, poly_order).evaluate_at(u)
         else:
-            lay = np.asarray(layers0, np.float64)
-            idx = np.clip(np.searchsorted(lay, u, side="right") - 1, 0, len(lay) - 2) if len(lay) > 1 else np.zeros(N, int)
-            if len(lay) == 1:
-                M = Msub[0]
-            else:
-                t = np.clip((u - lay[idx]) / (lay[idx + 1] - lay[idx]), 0.0, 1.0)
-                rows = np.arange(N)
-                M = ((1 - t)[:, None] * Msub[idx, rows] + t[:, None] * Msub[idx + 1, rows]).astype(np.float32)
+            M = interpolate_at(Msub, layers0, u)
     return M

@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .compress import PolyFit, fit_layers, parse_subset
+from .compress import PolyFit, check_fit, fit_layers, interpolate_layers, is_polynomial, parse_subset
 from ..errors import InputError, ParameterError, StaleInputError
 from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
 from ..provenance import versions
 
-__all__ = ["TransferData", "precompute", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
+__all__ = ["TransferData", "precompute", "compress", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
            "stale_keys", "check_current", "SETTINGS_KEYS"]
 
 FORMAT_VERSION = 1
@@ -178,17 +178,7 @@ class TransferData:
             if self.fit is not None:
                 self._full = self.fit.evaluate()
             else:
-                sub = [s - 1 for s in self.meta["subset"]]
-                if len(sub) == self.K:
-                    self._full = self.transfer.astype(np.float32)
-                else:
-                    k = np.arange(self.K)
-                    T = self.transfer
-                    out = np.empty((self.K,) + T.shape[1:], np.float32)
-                    for v in range(T.shape[1]):
-                        for i in range(T.shape[2]):
-                            out[:, v, i] = np.interp(k, sub, T[:, v, i])
-                    self._full = out
+                self._full = interpolate_layers(self.transfer, [s - 1 for s in self.meta["subset"]], self.K)
         return self._full
 
     @property
@@ -244,9 +234,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     samples = p.samples if samples is None else int(samples)
     tau = tau or p.tau
     seed = p.seed if seed is None else int(seed)
-    if order >= 0 and len(subset0) < order + 1:
-        raise ParameterError(f"poly_order = {order} needs at least {order + 1} layers in the subset, got "
-                             f"{len(subset0)} ({[s + 1 for s in subset0]}); lower the order or add layers")
+    check_fit(order, len(subset0), [s + 1 for s in subset0])
     from ..model.sh import MAX_BANDS
     if not 1 <= bands <= MAX_BANDS:
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
@@ -277,14 +265,51 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
             "depends": transfer_depends(scene)}
     if g.base.note:
         meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
-    if order < 0:
-        td = TransferData(meta, M, None)
-    else:
+    td = compress(TransferData(meta, M, None), order)
+    td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
+    return td
+
+
+def compress(td: TransferData, poly_order: int, *, bands: int | None = None) -> TransferData:
+    """The uncompressed transfer ``td`` at its first ``bands`` SH bands, fitted by the layer
+    polynomial of ``poly_order`` (:func:`~furprt.method.compress.fit_layers`) or kept as computed
+    (:data:`~furprt.method.compress.NO_POLYNOMIAL`): what :func:`precompute` stores, and what a
+    study measures (its transfer is computed once at the sweep's largest order and compressed
+    for each order and band count).
+
+    Parameters
+    ----------
+    td : an uncompressed :class:`TransferData` (``poly_order`` -1 at :func:`precompute`).
+    poly_order : the polynomial order (checked: order p needs p + 1 layers in the subset).
+    bands : SH bands kept (a prefix of the coefficients; default: all of ``td``'s).
+
+    Returns
+    -------
+    TransferData whose ``meta`` records ``poly_order``, ``sh_bands``, ``bytes`` and, for a
+    polynomial, the fit's ``condition``, ``residual_rms`` and ``fit_time_s``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> M = np.ones((2, 3, 4), np.float32)                          # 2 layers, 3 vertices, 2 bands
+    >>> td = TransferData({"K": 4, "subset": [1, 4], "sh_bands": 2, "poly_order": -1}, M)
+    >>> c = compress(td, 1, bands=1)
+    >>> c.meta["poly_order"], c.meta["sh_bands"], c.meta["bytes"], c.layers().shape
+    (1, 1, 24, (4, 3, 1))
+    """
+    if td.transfer is None:
+        raise ParameterError(f"transfer of scene {td.meta.get('scene', '?')!r} is already compressed (poly_order "
+                             f"{td.meta.get('poly_order')}); compress the uncompressed one")
+    bands = td.bands if bands is None else int(bands)
+    M = td.transfer if bands == td.bands else td.transfer[:, :, :bands * bands]
+    meta = dict(td.meta, poly_order=int(poly_order), sh_bands=bands)
+    if is_polynomial(poly_order):
         t1 = time.perf_counter()
-        fit = fit_layers(M, subset0, g.K, order)
+        fit = fit_layers(M, [s - 1 for s in meta["subset"]], int(meta["K"]), int(poly_order))
         meta.update(condition=fit.condition, residual_rms=fit.residual_rms,
                     fit_time_s=round(time.perf_counter() - t1, 4))
-        td = TransferData(meta, None, fit)
-    td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
-    td.meta["bytes"] = td.nbytes
-    return td
+        out = TransferData(meta, None, fit)
+    else:
+        out = TransferData(meta, M, None)
+    out.meta["bytes"] = out.nbytes
+    return out

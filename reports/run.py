@@ -1,0 +1,139 @@
+"""The full run of a study: the sweep (:class:`furprt.reports.study.Study`), then in the same run
+the path tracer's time-to-error curve and the speed comparison (:mod:`furprt.reports.speed`), the
+error budget of the headline configuration (:mod:`furprt.reports.budget`) and the paper's Fig. 3.
+
+The headline configuration of a scene (:func:`pick_headline_row`) is the paper's
+(:data:`furprt.model.params.PAPER_CONFIG`) where the study measured it, else its first vertex row.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from furprt.io import atomic_write_json
+from furprt.method.compress import NO_POLYNOMIAL, fit_layers
+from furprt.model.params import PAPER_CONFIG, PAPER_LAYERS
+
+from . import layout
+from .budget import error_budget
+from .config import Config
+from .speed import speed_study
+from .study import Study, invalid_reasons
+
+__all__ = ["run_study", "pick_headline_row", "write_fig3"]
+
+
+def write_fig3(scene, folder) -> Path:
+    """Paper Fig. 3: the transfer of the vertex whose M_0 varies most over the layers, with its fits.
+
+    Parameters
+    ----------
+    scene : the study's scene (its ``prt.samples`` directions, the SH order 0 coefficient).
+    folder : the study folder; writes :data:`furprt.reports.layout.FIG3_JSON` there.
+
+    Returns
+    -------
+    pathlib.Path of the JSON written: the vertex, its transfer at every layer (``layers``), the
+    fitted ``subset`` (1-based: the paper's at 16 layers) and the fits of order 1, 3, 5 (``fits``).
+    """
+    # lazy: precompute and geometry import Dr.Jit (a study without Fig. 3 does not need them here)
+    from furprt.method.precompute import precompute
+    from furprt.model.geometry import build_geometry
+    g = build_geometry(scene)
+    td = precompute(scene, geometry=g, subset="all", poly_order=NO_POLYNOMIAL, bands=1, samples=scene.prt.samples)
+    Mt = td.transfer[:, :, 0]
+    v = int(np.argmax(Mt.max(0) - Mt.min(0)))
+    sub = [k - 1 for k in PAPER_LAYERS] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
+    fits = {}
+    for order in (1, 3, 5):
+        if len(sub) >= order + 1:
+            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
+    return atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
+                                                               "subset": [s + 1 for s in sub], "fits": fits})
+
+
+def pick_headline_row(rows, scene) -> dict | None:
+    """The row of ``scene`` whose speed and error budget a run measures.
+
+    Parameters
+    ----------
+    rows : result rows (ok ones).
+    scene : the scene's name as the rows name it.
+
+    Returns
+    -------
+    dict: the paper's configuration (:data:`furprt.model.params.PAPER_CONFIG`) at the vertices if
+    measured, else the scene's first vertex row; None without one.
+
+    Examples
+    --------
+    >>> rows = [{"scene": "s", "transfer_at": "vertices", "subset": "all", "poly_order": -1},
+    ...         {"scene": "s", "transfer_at": "vertices", "subset": "1,4,7,10,13,16", "poly_order": 3}]
+    >>> pick_headline_row(rows, "s")["poly_order"], pick_headline_row(rows, "t")
+    (3, None)
+    """
+    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
+    paper = [r for r in rs if all(r[k] == v for k, v in PAPER_CONFIG.items())]
+    return (paper or rs or [None])[0]
+
+
+def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
+              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
+    """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
+    comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
+
+    Parameters
+    ----------
+    study : the :class:`Study` (run first, resumable).
+    speed : measure the path tracer's time-to-error curve (1 spp doubling up to ``pt_fraction``
+        of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
+    budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
+    fig3 : the transfer of one vertex over the layers with its polynomial fits.
+
+    Returns
+    -------
+    dict with the number of rows (``rows``: this study's configurations), of ok and invalid
+    rows, the invalid rows' reasons by count (``reasons``, :func:`invalid_reasons`), the rows
+    measured by this run (``measured_now``), the files written and the time taken (s). A study
+    with no ok row returns normally (its rows are recorded, and nothing else is measured);
+    the caller decides (``furprt study`` exits 1).
+
+    Examples
+    --------
+    >>> import furprt
+    >>> from furprt.reports.run import run_study
+    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16", poly_orders=[1],
+    ...                   sh_bands=[2], samples=[16], gt_spp=8, resolution=[8, 8], progress=False)
+    >>> info = run_study(st, budget=False, fig3=False, progress=False)
+    >>> info["ok"], sorted(info["files"])
+    (1, ['results.csv', 'results.json', 'speed.json'])
+    """
+    t0 = time.perf_counter()
+    rows = study.run()
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),
+           "measured_now": study.last_run["measured"], "files": ["results.csv", "results.json"]}
+    if not ok:
+        out["time_s"] = time.perf_counter() - t0
+        return out
+    first = study.scenes[0]
+    if speed:
+        doc = {}
+        for name in study.scenes:
+            r = pick_headline_row(ok, name) or [x for x in ok if x["scene"] == name][0]
+            doc[name] = speed_study(study, Config.from_row(r), ok, fraction=pt_fraction, progress=progress)
+        atomic_write_json(study.out / layout.SPEED_JSON, doc)
+        out["files"].append(layout.SPEED_JSON)
+    if budget:
+        r = pick_headline_row(ok, first)
+        if r is not None:
+            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
+            atomic_write_json(study.out / layout.BUDGET_JSON, b)
+            out["files"].append(layout.BUDGET_JSON)
+    if fig3:
+        write_fig3(study.base_scene(first), study.out)
+        out["files"].append(layout.FIG3_JSON)
+    out["time_s"] = time.perf_counter() - t0
+    return out
