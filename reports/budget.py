@@ -297,18 +297,14 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     """
     t0 = time.perf_counter()
     R, res, ps = _check_budget(study, cfg, replicates, resolution, pixel_samples)
-    sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
-    top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
-    off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
+    off_bands, top_bands = _off_bands(study, cfg, max_bands, sh_max_bands)
     names = _applicable(cfg)
     full = frozenset(names)
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
     if compare is not None:
         _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
     states, cfgs = _replicate_states(study, cfg, R, res, groups, seed)
-    bar = None
-    if progress:
-        bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False)
+    bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False) if progress else None
     run = _Run(states, cfgs, states[0].gt_images["direct"], ps, bar)
     # time per replicate: the first pass over every set
     t_sets = time.perf_counter()
@@ -325,6 +321,14 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
         out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
     out["time_s"] = time.perf_counter() - t0
     return out
+
+
+def _off_bands(study, cfg, max_bands, sh_max_bands) -> tuple[int, int]:
+    """The SH bands of "SH truncation off" (default: the sweep's largest, at least ``sh_bands + 2``) and the
+    most the ladder may raise them to."""
+    sweep_bands = max([cfg.sh_bands] + list(study.axes.get("sh_bands") or []))
+    top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
+    return int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2))), top_bands
 
 
 def _check_budget(study, cfg, replicates, resolution, pixel_samples) -> tuple:

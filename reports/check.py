@@ -230,36 +230,48 @@ def write_baseline(path, results: list[dict], previous: dict | None = None, repl
     for r in results:
         if r["status"] == "skipped":
             continue
-        values = {k: dict(v) for k, v in r["measured"].items()}
         reps = [x for rep in replicas for x in rep if x["check"] == r["check"] and x["status"] != "skipped"]
-        for key, mv in values.items():
-            name = key.split("_", 1)[1]
-            if name not in CORRECTED or name == "psnr":
-                continue
-            sq = [_sq_value(mv, name)] + [_sq_value(x["measured"][key], name) for x in reps if key in x["measured"]]
-            if len(sq) >= 3:
-                mv["seed_values"] = sq
-                mv["seed_sd"] = float(statistics.stdev(sq))
         prov = {k: v for k, v in r["meta"].items() if k != "time_s"}     # a run's duration is not provenance
-        entry = {"values": values, "provenance": dict(prov, commit=git_commit(), versions=versions(),
-                                                      machine=machine()["cpu"], seeds=1 + len(reps),
-                                                      date=time.strftime("%Y-%m-%d %H:%M:%S"))}
+        entry = {"values": _seed_values(r, reps),
+                 "provenance": dict(prov, commit=git_commit(), versions=versions(), machine=machine()["cpu"],
+                                    seeds=1 + len(reps), date=time.strftime("%Y-%m-%d %H:%M:%S"))}
         allr = [r] + reps
         if len(allr) >= 3 and all(x.get("images") is not None for x in allr):
-            arrays = _replicate_arrays(allr)
-            f = _image_file(path, r["check"])
-            digest = _write_images(f, arrays)
-            im = r["images"]
-            cmp = compare_to_baseline(Image(im["test"], im.get("test_var"), im.get("test_var_lum")), arrays,
-                                      int(r["meta"]["seed_offset"]))
-            entry["image"] = {"file": f"{baseline_images_dir(path).name}/{f.name}", "sha256": digest,
-                              "seed_offsets": [int(o) for o in arrays["seed_offsets"]],
-                              "quantity": "the method's relit image of each seed replicate (mean RGB, luminance "
-                                          "variance of the view groups, object mask)",
-                              "detection_limit": cmp["detection_limit"], "seed_sd_ratio": cmp["seed_sd_ratio"],
-                              "seed_factor": cmp["seed_factor"]}
+            entry["image"] = _baseline_image_entry(path, r, allr)
         checks[r["check"]] = entry
     return atomic_write_json(path, {"format": 1, "checks": checks})
+
+
+def _seed_values(r, reps) -> dict:
+    """The measured values of result ``r``; with 3 seeds or more (``reps`` the replicates), each squared-error
+    metric's values at every seed (``seed_values``) and their SD (``seed_sd``)."""
+    values = {k: dict(v) for k, v in r["measured"].items()}
+    for key, mv in values.items():
+        name = key.split("_", 1)[1]
+        if name not in CORRECTED or name == "psnr":
+            continue
+        sq = [_sq_value(mv, name)] + [_sq_value(x["measured"][key], name) for x in reps if key in x["measured"]]
+        if len(sq) >= 3:
+            mv["seed_values"] = sq
+            mv["seed_sd"] = float(statistics.stdev(sq))
+    return values
+
+
+def _baseline_image_entry(path, r, allr) -> dict:
+    """Write the method's image of every seed replicate of ``r``'s check beside the baseline ``path``;
+    the entry that records the file's digest, the detection limit and the seed spread."""
+    arrays = _replicate_arrays(allr)
+    f = _image_file(path, r["check"])
+    digest = _write_images(f, arrays)
+    im = r["images"]
+    cmp = compare_to_baseline(Image(im["test"], im.get("test_var"), im.get("test_var_lum")), arrays,
+                              int(r["meta"]["seed_offset"]))
+    return {"file": f"{baseline_images_dir(path).name}/{f.name}", "sha256": digest,
+            "seed_offsets": [int(o) for o in arrays["seed_offsets"]],
+            "quantity": "the method's relit image of each seed replicate (mean RGB, luminance "
+                        "variance of the view groups, object mask)",
+            "detection_limit": cmp["detection_limit"], "seed_sd_ratio": cmp["seed_sd_ratio"],
+            "seed_factor": cmp["seed_factor"]}
 
 
 def _check_overrides(c, sc, seed: int = 0, gt_seed: int | None = None) -> tuple[dict, dict]:
@@ -510,6 +522,59 @@ def _z_stats(z: "np.ndarray") -> tuple[float, float, float]:
     return float(np.mean(z)), float(np.mean(z * z)), float(np.mean(np.abs(z) < NOISE_SIGMAS))
 
 
+def _replicate_luminance(test, reps) -> tuple:
+    """The baseline replicates' luminance (K, H, W), its view-group variance and the seed offsets, checked."""
+    Yk = luminance(np.asarray(reps["mean"], np.float64))                  # (K, H, W)
+    vk = np.asarray(reps["var_lum"], np.float64)
+    offs = [int(o) for o in np.asarray(reps["seed_offsets"]).ravel()]
+    if len(offs) < 3:
+        raise ParameterError(f"a baseline image of {len(offs)} seed replicate(s): at least 3 are needed "
+                             f"(`furprt check --update-baseline --baseline-seeds 8`)")
+    if Yk.shape[1:] != test.mean.shape[:2]:
+        raise ParameterError(f"image of {test.mean.shape[1]}x{test.mean.shape[0]} pixels, the baseline's "
+                             f"{Yk.shape[2]}x{Yk.shape[1]}")
+    return Yk, vk, offs
+
+
+def _seed_noise(vbar, s2, ybar2, N) -> tuple:
+    """The per-pixel seed variance, pooled: sigma^2 = rho vbar + b Y^2 (the view groups' variance ``vbar``
+    scaled by the seeds' excess, plus a transfer noise relative to the pixel), fitted to the replicates'
+    variance ``s2``; (rho, b, sigma^2)."""
+    if vbar.sum() > 0:
+        # non-negative least squares over the object's pixels: two parameters, many degrees of freedom
+        from scipy.optimize import nnls        # lazy: scipy.optimize takes ~0.5 s to import (CLI startup)
+        A = np.stack([vbar, ybar2], 1)
+        sc = np.maximum(A.max(0), 1e-300)
+        (rho, b), _ = nnls(A / sc, s2)
+        rho, b = max(float(rho / sc[0]), 1.0), float(b / sc[1])
+        sig2 = rho * vbar + b * ybar2
+    else:
+        rho, b, sig2 = float("nan"), float("nan"), np.full(N, float(s2.mean()))
+    return rho, b, np.where(sig2 > 0, sig2, max(float(sig2.mean()), 1e-30))
+
+
+def _run_noise_factor(test, m, vbar) -> float:
+    """The run's view-group variance over the baseline's (at least 1; 1 without a variance)."""
+    vrun = None if test.var_lum is None and test.var is None else test.variance_lum[m]
+    return max(float(vrun.sum() / vbar.sum()), 1.0) if vrun is not None and vbar.sum() > 0 else 1.0
+
+
+def _z_bounds(Yk, sig2, t3) -> tuple:
+    """The null distribution of the z statistics (each replicate against the mean of the others) and
+    the bounds of mean z, mean z^2 and the z pass rate it gives."""
+    K, N = Yk.shape[0], Yk.shape[1]
+    loo = np.array([_z_stats((Yk[k] - np.delete(Yk, k, 0).mean(0)) / np.sqrt(sig2 * (1.0 + 1.0 / (K - 1))))
+                    for k in range(K)])
+    p0 = math.erf(NOISE_SIGMAS / math.sqrt(2.0))
+    sd_mz = float(np.std(loo[:, 0], ddof=1))
+    sd_mz2 = float(np.std(loo[:, 1], ddof=1))
+    sd_zp = float(np.std(loo[:, 2], ddof=1))
+    b_mz = max(t3 * sd_mz, NOISE_SIGMAS / math.sqrt(N))
+    b_mz2 = float(loo[:, 1].mean()) + max(t3 * sd_mz2, NOISE_SIGMAS * math.sqrt(2.0 / N))
+    b_zp = float(loo[:, 2].mean()) - max(t3 * sd_zp, NOISE_SIGMAS * math.sqrt(p0 * (1 - p0) / N))
+    return loo, b_mz, b_mz2, b_zp
+
+
 def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     """Compare a method image with the baseline's seed replicates, per object pixel (luminance).
 
@@ -543,72 +608,33 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     >>> bool(bad["ok"]["ratio"]), round(bad["ratio"], 2)
     (False, 0.98)
     """
-    Yk = luminance(np.asarray(reps["mean"], np.float64))                  # (K, H, W)
-    vk = np.asarray(reps["var_lum"], np.float64)
-    offs = [int(o) for o in np.asarray(reps["seed_offsets"]).ravel()]
-    K = len(offs)
-    if K < 3:
-        raise ParameterError(f"a baseline image of {K} seed replicate(s): at least 3 are needed "
-                             f"(`furprt check --update-baseline --baseline-seeds 8`)")
-    if Yk.shape[1:] != test.mean.shape[:2]:
-        raise ParameterError(f"image of {test.mean.shape[1]}x{test.mean.shape[0]} pixels, the baseline's "
-                             f"{Yk.shape[2]}x{Yk.shape[1]}")
-    m = np.asarray(reps["mask"], bool) | object_mask(test)
-    Y = np.nan_to_num(luminance(test.mean))[m]
-    Yk, vk = Yk[:, m], vk[:, m]
-    N = int(m.sum())
+    Yk, vk, offs = _replicate_luminance(test, reps)
+    K, m = len(offs), np.asarray(reps["mask"], bool) | object_mask(test)
+    Y, Yk, vk, N = np.nan_to_num(luminance(test.mean))[m], Yk[:, m], vk[:, m], int(m.sum())
     ref = [k for k, o in enumerate(offs) if o != int(seed_offset)]
-    n = len(ref)
+    n = len(ref)                       # the reference mean's replicates (the run's own draw left out)
     # (b) the seed-to-seed spread of the image mean (all K replicates, K - 1 dof): the transfer's
     # error is shared by every pixel of a vertex's neighbourhood, so no pixel-independent formula holds
-    S = Yk.sum(1)
-    sd_ratio = float(np.std(S / S.mean(), ddof=1))
+    sd_ratio = float(np.std(Yk.sum(1) / Yk.sum(1).mean(), ddof=1))
     # (a) per-pixel seed variance, pooled: the view groups' variance map scaled by the seeds' excess
     vbar = vk.mean(0)
-    s2 = Yk.var(0, ddof=1)
-    ybar2 = Yk.mean(0) ** 2
-    if vbar.sum() > 0:
-        # sigma^2 = rho vbar + b Y^2: the view noise scaled, plus a transfer noise relative to the pixel
-        # (non-negative least squares over the object's pixels: two parameters, many degrees of freedom)
-        from scipy.optimize import nnls
-        A = np.stack([vbar, ybar2], 1)
-        sc = np.maximum(A.max(0), 1e-300)
-        (rho, b), _ = nnls(A / sc, s2)
-        rho, b = max(float(rho / sc[0]), 1.0), float(b / sc[1])
-        sig2 = rho * vbar + b * ybar2
-    else:
-        rho, b, sig2 = float("nan"), float("nan"), np.full(N, float(s2.mean()))
-    sig2 = np.where(sig2 > 0, sig2, max(float(sig2.mean()), 1e-30))
-    vrun = None if test.var_lum is None and test.var is None else test.variance_lum[m]
-    g = max(float(vrun.sum() / vbar.sum()), 1.0) if vrun is not None and vbar.sum() > 0 else 1.0
+    rho, b, sig2 = _seed_noise(vbar, Yk.var(0, ddof=1), Yk.mean(0) ** 2, N)
+    g = _run_noise_factor(test, m, vbar)
     B = Yk[ref].mean(0)
-    ratio = float(Y.sum() / B.sum())
-    se = sd_ratio * math.sqrt(g + 1.0 / n)
+    ratio, se = float(Y.sum() / B.sum()), sd_ratio * math.sqrt(g + 1.0 / n)
     dof = K - 1
     t3, t95 = _tq(dof, _P3), _tq(dof, 0.975)
     limit = t3 * se
-    z = (Y - B) / np.sqrt(sig2 * (g + 1.0 / n))
-    mz, mz2, zp = _z_stats(z)
-    # the null distribution of the z statistics: each replicate against the mean of the others
-    loo = np.array([_z_stats((Yk[k] - np.delete(Yk, k, 0).mean(0)) / np.sqrt(sig2 * (1.0 + 1.0 / (K - 1))))
-                    for k in range(K)])
-    p0 = math.erf(NOISE_SIGMAS / math.sqrt(2.0))
-    sd_mz = float(np.std(loo[:, 0], ddof=1))
-    sd_mz2 = float(np.std(loo[:, 1], ddof=1))
-    sd_zp = float(np.std(loo[:, 2], ddof=1))
-    b_mz = max(t3 * sd_mz, NOISE_SIGMAS / math.sqrt(N))
-    b_mz2 = float(loo[:, 1].mean()) + max(t3 * sd_mz2, NOISE_SIGMAS * math.sqrt(2.0 / N))
-    b_zp = float(loo[:, 2].mean()) - max(t3 * sd_zp, NOISE_SIGMAS * math.sqrt(p0 * (1 - p0) / N))
-    ok = {"ratio": abs(ratio - 1.0) <= limit, "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2,
-          "z_pass": zp >= b_zp}
+    mz, mz2, zp = _z_stats((Y - B) / np.sqrt(sig2 * (g + 1.0 / n)))
+    loo, b_mz, b_mz2, b_zp = _z_bounds(Yk, sig2, t3)
+    ok = {"ratio": abs(ratio - 1.0) <= limit, "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2, "z_pass": zp >= b_zp}
     return {"ratio": ratio, "ratio_se": se, "ratio_ci": [ratio - t95 * se, ratio + t95 * se],
             "detection_limit": limit, "seed_sd_ratio": sd_ratio, "mean_z": mz, "mean_z_bound": b_mz,
             "mean_z2": mz2, "mean_z2_bound": b_mz2, "z_pass": zp, "z_pass_bound": b_zp,
             "null": {"mean_z": loo[:, 0].tolist(), "mean_z2": loo[:, 1].tolist(), "z_pass": loo[:, 2].tolist()},
             "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": dof,
             "t_3sigma": t3, "seed_factor": rho, "seed_relative_sd": math.sqrt(b) if b == b else b,
-            "noise_ratio": g, "pixels": N,
-            "seed_offsets": offs}
+            "noise_ratio": g, "pixels": N, "seed_offsets": offs}
 
 
 def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
@@ -703,15 +729,53 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         A baseline entry no longer matches its check (names each check, key and both values).
     """
     path = Path(path or default_thresholds())
+    checks = _select_checks(path, only)
+    base_path = Path(baseline) if baseline else default_baseline(path)
+    base = load_baseline(base_path)
+    if refuse_stale:
+        _refuse_stale(checks, base, base_path, path)
+    run = _CheckRun(path=path, base=base, base_path=base_path, progress=progress, seed=seed, gt_seed=gt_seed,
+                    perturb=perturb, method_overrides=method_overrides, memo=memo, work_dir=work_dir)
+    tmp = None
+    if work_dir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="furprt-check-")
+        run.work_dir = tmp.name
+    try:
+        return [_run_check(c, run) for c in checks]
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+@dataclasses.dataclass
+class _CheckRun:
+    """The options of one :func:`run_checks` call, shared by its checks."""
+    path: Path
+    base: dict
+    base_path: Path
+    progress: bool
+    seed: int
+    gt_seed: int | None
+    perturb: object
+    method_overrides: dict | None
+    memo: dict | None
+    work_dir: object
+
+
+def _select_checks(path, only) -> list[dict]:
+    """The checks of ``path`` (``only`` those named; an unknown name is refused)."""
     checks = load_thresholds(path)
     if only:
         unknown = set(only) - {c["name"] for c in checks}
         if unknown:
             raise ParameterError(f"unknown check names {sorted(unknown)}; {path} has {[c['name'] for c in checks]}")
         checks = [c for c in checks if c["name"] in only]
-    base_path = Path(baseline) if baseline else default_baseline(path)
-    base = load_baseline(base_path)
-    stale = stale_entries(checks, base, base_path) if refuse_stale else {}
+    return checks
+
+
+def _refuse_stale(checks, base, base_path, path) -> None:
+    """Refuse, before any rendering, baseline entries made from another definition of their check."""
+    stale = stale_entries(checks, base, base_path)
     if stale:
         raise StaleInputError(
             f"{base_path}: baseline made from another definition of " + "; ".join(
@@ -720,91 +784,92 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             hint="measure the changed checks again with `furprt check --update-baseline` (add --only NAME for one), "
                  "or restore their definition in " + str(path),
             keys={f"{n}:{k}": v for n, d in stale.items() for k, v in d.items()})
-    perturbed = perturb is not None or bool(method_overrides)
-    results = []
-    tmp = None
-    if work_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="furprt-check-")
-        work_dir = tmp.name
+
+
+def _check_image(c, sc, run: _CheckRun) -> tuple:
+    """The check's study (one configuration), scene state (its ground truths) and the method's relit image
+    (from ``run.memo`` when it holds them for the same check, seeds and method overrides)."""
+    ov, cfgd = _check_overrides(c, sc, run.seed, run.gt_seed)
+    modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
+    axis = {"subset": "subsets", "alpha": "alphas", "poly_order": "poly_orders", "tau": "taus", "window": "windows"}
+    st = Study([c["scene"]], out=Path(run.work_dir) / "study", gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
+               progress=run.progress, frames=1, groups=c.get("groups"), view_seed=run.seed,
+               **{axis.get(k, k): [v] for k, v in cfgd.items()})
+    (cfg,) = st.configs()
+    mkey = json.dumps([c["name"], c, run.seed, run.gt_seed, run.method_overrides], sort_keys=True, default=str)
+    if run.memo is not None and mkey in run.memo:
+        st, state, img = run.memo[mkey]
+        return st, cfg, state, img
+    state = st.state(cfg)                        # the check's ground truths (cached), geometry, lighting
+    mo = run.method_overrides
+    mstate, mcfg = _method_state(state, cfg, mo) if mo else (state, cfg)
     try:
-        for c in checks:
-            t0 = time.perf_counter()                 # the check's measured duration (meta["time_s"], JUnit)
-            name = c["name"]
-            sc = load_scene(c["scene"], dict(c.get("set", {})))
-            missing = _missing_data(sc)
-            if missing:
-                results.append({"check": name, "scene": c["scene"], "status": "skipped",
-                                "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
-                                "rows": [], "images": None, "meta": {"time_s": time.perf_counter() - t0},
-                                "measured": {}})
-                continue
-            ov, cfgd = _check_overrides(c, sc, seed, gt_seed)
-            keys = list(c["metrics"]) + list(c["bounds"])
-            modes = sorted({k.split("_", 1)[0] for k in keys})
-            names = sorted({k.split("_", 1)[1] for k in keys})
-            st = Study([c["scene"]], out=Path(work_dir) / "study", gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
-                       progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
-                       **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
-                           "poly_orders" if k == "poly_order" else "taus" if k == "tau" else
-                           "windows" if k == "window" else k): [v] for k, v in cfgd.items()})
-            (cfg,) = st.configs()
-            mkey = json.dumps([name, c, seed, gt_seed, method_overrides], sort_keys=True, default=str)
-            if memo is not None and mkey in memo:
-                st, state, img = memo[mkey]
-            else:
-                state = st.state(cfg)                # the check's ground truths (cached), geometry, lighting
-                mstate, mcfg = _method_state(state, cfg, method_overrides) if method_overrides else (state, cfg)
-                try:
-                    img, _ = relit(mstate, mcfg, mcfg.sh_bands)
-                except FurprtError as e:
-                    raise ParameterError(f"{path}: check {name!r}: {e}") from None
-                if memo is not None:
-                    memo[mkey] = (st, state, img)
-            if perturb is not None:
-                img = perturb(img)
-            test = M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum,
-                           img.coverage, img.dof)
-            row, info_rows = {}, []
-            for mode in modes:                       # the distances to the ground truth, as a study row holds them
-                ref = state.gt_images[mode]
-                mask = M.object_mask(test, ref)
-                for mname, mv in M.compute(test, ref, names, mask=mask).items():
-                    row.update(metric_fields(mv, f"{mode}_{mname}"))
-                info_rows.append(_bias_row(mode, test, ref, mask))
-            table, measured = [], {}
-            entry = base.get(name) or {}
-            for key in c["metrics"]:
-                mv = _measured(row, key)
-                measured[key] = mv
-                table.append(_bound_row(key, mv, entry.get("values", {}).get(key), c["margin"]))
-            for key, bound in c["bounds"].items():
-                mv = _measured(row, key)
-                measured[key] = mv
-                table.append(_abs_row(key, mv, float(bound)))
-            reps = load_baseline_images(base_path, name, entry) if entry else None
-            cmp = compare_to_baseline(test, reps, seed) if reps is not None else None
-            if cmp is not None or entry or c["metrics"]:     # an absolute-bounds-only check may have no baseline
-                table.extend(_image_rows(cmp))
-            table.extend(info_rows)
-            ok = all(x["ok"] for x in table)
-            ref0 = state.gt_images[modes[0]]
-            mask0 = M.object_mask(test, ref0)
-            images = {"test": test.mean, "test_var": test.var, "test_var_lum": test.var_lum,
-                      "reference": ref0.mean, "ref_var": ref0.var, "ref_var_lum": ref0.var_lum, "mask": mask0,
-                      "test_mask": M.object_mask(test)}
-            g0 = state.gt[modes[0]]
-            W, H = state.scene.camera.resolution
-            meta = {"check": name, "scene": c["scene"], "scene_hash": state.scene_hash, "gt_hash": state.gt_hash,
-                    "gt_spp": g0.spp, "gt_seed": state.scene.groundtruth.seed,
-                    "gt_integrator": g0.meta.get("integrator", "volpath"), "config": cfg.as_dict(),
-                    "resolution": f"{W}x{H}", "seed_offset": seed, "groups": st.groups,
-                    "object_pixels": int(mask0.sum()), "time_s": time.perf_counter() - t0}
-            if perturbed:
-                meta["perturbed"] = True
-            results.append({"check": name, "scene": c["scene"], "status": "ok" if ok else "failed", "reason": None,
-                            "rows": table, "images": images, "meta": meta, "measured": measured,
-                            "baseline_image": cmp})
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
-    return results
+        img, _ = relit(mstate, mcfg, mcfg.sh_bands)
+    except FurprtError as e:
+        raise ParameterError(f"{run.path}: check {c['name']!r}: {e}") from None
+    if run.memo is not None:
+        run.memo[mkey] = (st, state, img)
+    return st, cfg, state, img
+
+
+def _score(c, test, state, modes, run: _CheckRun) -> tuple:
+    """The check's table (its metric bounds, absolute bounds, baseline image and bias rows), its measured
+    values and the comparison with the baseline image (None without one)."""
+    names = sorted({k.split("_", 1)[1] for k in list(c["metrics"]) + list(c["bounds"])})
+    row, info_rows = {}, []
+    for mode in modes:                           # the distances to the ground truth, as a study row holds them
+        ref = state.gt_images[mode]
+        mask = M.object_mask(test, ref)
+        for mname, mv in M.compute(test, ref, names, mask=mask).items():
+            row.update(metric_fields(mv, f"{mode}_{mname}"))
+        info_rows.append(_bias_row(mode, test, ref, mask))
+    table, measured = [], {}
+    entry = run.base.get(c["name"]) or {}
+    for key in c["metrics"]:
+        measured[key] = mv = _measured(row, key)
+        table.append(_bound_row(key, mv, entry.get("values", {}).get(key), c["margin"]))
+    for key, bound in c["bounds"].items():
+        measured[key] = mv = _measured(row, key)
+        table.append(_abs_row(key, mv, float(bound)))
+    reps = load_baseline_images(run.base_path, c["name"], entry) if entry else None
+    cmp = compare_to_baseline(test, reps, run.seed) if reps is not None else None
+    if cmp is not None or entry or c["metrics"]:     # an absolute-bounds-only check may have no baseline
+        table.extend(_image_rows(cmp))
+    table.extend(info_rows)
+    return table, measured, cmp
+
+
+def _run_check(c, run: _CheckRun) -> dict:
+    """One check's result (see :func:`run_checks`)."""
+    t0 = time.perf_counter()                     # the check's measured duration (meta["time_s"], JUnit)
+    name = c["name"]
+    sc = load_scene(c["scene"], dict(c.get("set", {})))
+    missing = _missing_data(sc)
+    if missing:
+        return {"check": name, "scene": c["scene"], "status": "skipped",
+                "reason": f"data not present: {', '.join(missing)} (`furprt data fetch`)",
+                "rows": [], "images": None, "meta": {"time_s": time.perf_counter() - t0}, "measured": {}}
+    st, cfg, state, img = _check_image(c, sc, run)
+    modes = list(st.modes)
+    if run.perturb is not None:
+        img = run.perturb(img)
+    test = M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum,
+                   img.coverage, img.dof)
+    table, measured, cmp = _score(c, test, state, modes, run)
+    ref0 = state.gt_images[modes[0]]
+    mask0 = M.object_mask(test, ref0)
+    images = {"test": test.mean, "test_var": test.var, "test_var_lum": test.var_lum,
+              "reference": ref0.mean, "ref_var": ref0.var, "ref_var_lum": ref0.var_lum, "mask": mask0,
+              "test_mask": M.object_mask(test)}
+    g0 = state.gt[modes[0]]
+    W, H = state.scene.camera.resolution
+    meta = {"check": name, "scene": c["scene"], "scene_hash": state.scene_hash, "gt_hash": state.gt_hash,
+            "gt_spp": g0.spp, "gt_seed": state.scene.groundtruth.seed,
+            "gt_integrator": g0.meta.get("integrator", "volpath"), "config": cfg.as_dict(),
+            "resolution": f"{W}x{H}", "seed_offset": run.seed, "groups": st.groups,
+            "object_pixels": int(mask0.sum()), "time_s": time.perf_counter() - t0}
+    if run.perturb is not None or bool(run.method_overrides):
+        meta["perturbed"] = True
+    return {"check": name, "scene": c["scene"], "status": "ok" if all(x["ok"] for x in table) else "failed",
+            "reason": None, "rows": table, "images": images, "meta": meta, "measured": measured,
+            "baseline_image": cmp}

@@ -159,22 +159,18 @@ def write_failure_images(out_dir, result: dict) -> list[Path]:
         return []
     name = str(result.get("check", "check"))
     test, ref, ref_var, test_var, mask = _check_images(name, im)
-    out = Path(out_dir)
+    out, stem = Path(out_dir), safe_name(name)
     out.mkdir(parents=True, exist_ok=True)
-    stem = safe_name(name)
-    meta = dict(result.get("meta") or {})
-    meta.update(check=name, scene=result.get("scene"), status=result.get("status"))
-    diff = test - ref
-    z = z_map(im)
+    meta = dict(result.get("meta") or {}, check=name, scene=result.get("scene"), status=result.get("status"))
+    diff, z = test - ref, z_map(im)
     scale = max(float(np.percentile(ref, 99)), 1e-6)   # one exposure for test and reference
     ydiff = np.abs(luminance(diff))
     files = []
 
     def put(kind, channels, png, quantity):
         files.append(write_exr(out / f"{stem}-{kind}.exr", channels, dict(meta, quantity=quantity)))
-        p = out / f"{stem}-{kind}.png"
-        save_png(p, png)
-        files.append(p)
+        save_png(png_path := out / f"{stem}-{kind}.png", png)
+        files.append(png_path)
 
     put("test", test.astype(np.float32), to_srgb8(test / scale), "the image under test (linear RGB)")
     put("reference", ref.astype(np.float32), to_srgb8(ref / scale), "the reference mean (linear RGB)")

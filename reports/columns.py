@@ -343,12 +343,7 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
     if base.corrected is None:
         return out
     name = base.name
-    if name in ("rmse", "psnr"):
-        src = mvs if name == "rmse" else rmse_mvs
-        q = [m.info["mse_corrected"] for m in src]
-        se_q = src[0].info["mse_se"]
-    else:
-        q, se_q = [m.corrected for m in mvs], base.se
+    q, se_q = _squared_error(name, mvs, rmse_mvs)
     sd_q = sd(q)
     tot_q = math.hypot(se_q, sd_q) if n > 1 else se_q
     if n > 1:
@@ -362,23 +357,32 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
         out.update({f"{prefix}_mse_seed_sd": sd_q, f"{prefix}_mse_total_se": tot_q if n > 1 else float("nan")})
     if short:
         return out
-    upper = None
-    if n == 1:
-        upper = base.upper
-    elif at_floor:
-        lim = max(q[0], 0.0) + DETECT_SIGMAS * tot_q
-        upper = (math.sqrt(lim) if name == "rmse" else
-                 (20 * math.log10(base.info["peak"] / math.sqrt(lim)) if lim > 0 else float("inf")) if name == "psnr"
-                 else lim)
-    if n == 1:
-        disp = base.display() + " (transfer seed not sampled)"
-    elif at_floor:
-        disp = f"at the noise floor ({'>' if name in HIGHER_IS_BETTER else '<'} {upper:.3g})"
-    else:
-        disp = f"{base.corrected:.4g} ± {total_se:.2g}"
+    upper, disp = _total_upper_display(base, n, at_floor, q[0], tot_q, total_se)
     out.update({f"{prefix}_total_significance": sig, f"{prefix}_total_at_floor": bool(at_floor),
                 f"{prefix}_total_upper": upper, f"{prefix}_total_display": disp})
     return out
+
+
+def _squared_error(name, mvs, rmse_mvs) -> tuple:
+    """The corrected squared error at each seed (the MSE for rmse and psnr, relmse itself) and its SE."""
+    if name in ("rmse", "psnr"):
+        src = mvs if name == "rmse" else rmse_mvs
+        return [m.info["mse_corrected"] for m in src], src[0].info["mse_se"]
+    return [m.corrected for m in mvs], mvs[0].se
+
+
+def _total_upper_display(base, n, at_floor, q0, tot_q, total_se) -> tuple:
+    """The total's upper limit at the noise floor (in the metric's own space) and its display text."""
+    name = base.name
+    if n == 1:
+        return base.upper, base.display() + " (transfer seed not sampled)"
+    if not at_floor:
+        return None, f"{base.corrected:.4g} ± {total_se:.2g}"
+    lim = max(q0, 0.0) + DETECT_SIGMAS * tot_q
+    upper = (math.sqrt(lim) if name == "rmse" else
+             (20 * math.log10(base.info["peak"] / math.sqrt(lim)) if lim > 0 else float("inf")) if name == "psnr"
+             else lim)
+    return upper, f"at the noise floor ({'>' if name in HIGHER_IS_BETTER else '<'} {upper:.3g})"
 
 
 def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("vertices", "points"),

@@ -170,6 +170,39 @@ def _ratio(a: Image, b: Image, mask: np.ndarray, noise: bool) -> dict:
     return out
 
 
+def _check_pair(A, B, names) -> None:
+    """Refuse images of different sizes, negative or non-finite variances and non-finite values."""
+    if A.mean.shape != B.mean.shape:
+        raise InputError(f"image shapes differ: A {names[0]} is {A.mean.shape[1]} x {A.mean.shape[0]} "
+                         f"{tuple(A.mean.shape)}, B {names[1]} is {B.mean.shape[1]} x {B.mean.shape[0]} "
+                         f"{tuple(B.mean.shape)}; expected the same size")
+    for lab, im, nm in (("A", A, names[0]), ("B", B, names[1])):
+        if im.var is not None and (not np.all(np.isfinite(im.var)) or np.any(im.var < 0)):
+            raise InputError(f"variance of {lab} ({nm}): expected finite, non-negative values")
+        if not np.all(np.isfinite(im.mean)):
+            raise InputError(f"image {lab} ({nm}): {int(np.sum(~np.isfinite(im.mean)))} non-finite values")
+
+
+def _compare_mask(A, B, mask) -> tuple:
+    """The pixels compared (the given ``mask``, else the images' coverage or non-zero pixels) and where
+    they came from; an empty one is refused."""
+    H, W = A.mean.shape[:2]
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.ndim == 3:
+            m = np.any(m != 0, axis=-1)
+        if m.shape != (H, W):
+            raise InputError(f"mask shape {m.shape[:2]} differs from the images' {(H, W)}")
+        m, source = m != 0, "given"
+    else:
+        m = object_mask(A, B)
+        source = "coverage" if (A.coverage is not None or B.coverage is not None) else "non-zero pixels of either image"
+    if not m.any():
+        raise ParameterError(f"no pixels to compare: the mask ({source}) is empty",
+                             hint="give --mask, or images with non-zero pixels")
+    return m, source
+
+
 def compare_images(a, b, var_a=None, var_b=None, mask=None, *, names=("A", "B"), seed: int = 0) -> Comparison:
     """Compare image ``b`` against image ``a`` (the reference) as a study does.
 
@@ -206,30 +239,8 @@ def compare_images(a, b, var_a=None, var_b=None, mask=None, *, names=("A", "B"),
     0.01
     """
     A, B = _image(a, var_a, "image A"), _image(b, var_b, "image B")
-    if A.mean.shape != B.mean.shape:
-        raise InputError(f"image shapes differ: A {names[0]} is {A.mean.shape[1]} x {A.mean.shape[0]} "
-                         f"{tuple(A.mean.shape)}, B {names[1]} is {B.mean.shape[1]} x {B.mean.shape[0]} "
-                         f"{tuple(B.mean.shape)}; expected the same size")
-    for lab, im, nm in (("A", A, names[0]), ("B", B, names[1])):
-        if im.var is not None and (not np.all(np.isfinite(im.var)) or np.any(im.var < 0)):
-            raise InputError(f"variance of {lab} ({nm}): expected finite, non-negative values")
-        if not np.all(np.isfinite(im.mean)):
-            raise InputError(f"image {lab} ({nm}): {int(np.sum(~np.isfinite(im.mean)))} non-finite values")
-    H, W = A.mean.shape[:2]
-    if mask is not None:
-        m = np.asarray(mask)
-        if m.ndim == 3:
-            m = np.any(m != 0, axis=-1)
-        if m.shape != (H, W):
-            raise InputError(f"mask shape {m.shape[:2]} differs from the images' {(H, W)}")
-        m = m != 0
-        source = "given"
-    else:
-        m = object_mask(A, B)
-        source = "coverage" if (A.coverage is not None or B.coverage is not None) else "non-zero pixels of either image"
-    if not m.any():
-        raise ParameterError(f"no pixels to compare: the mask ({source}) is empty",
-                             hint="give --mask, or images with non-zero pixels")
+    _check_pair(A, B, names)
+    m, source = _compare_mask(A, B, mask)
     has_a, has_b = A.var is not None or A.var_lum is not None, B.var is not None or B.var_lum is not None
     noise = {(True, True): "known", (True, False): "A only", (False, True): "B only", (False, False): "unknown"}[
         (has_a, has_b)]
@@ -283,35 +294,9 @@ def _colour_bar(vmax: float, label: str) -> str:
             f'<div class="cap">{-vmax:.3g} &nbsp; 0 &nbsp; +{vmax:.3g}: {_h.escape(label)}</div></div>')
 
 
-def write_comparison(c: Comparison, out_dir) -> dict:
-    """Write the comparison: ``index.html`` (one page, offline: A/B toggle, exposure, synced zoom,
-    with the study report's ``report.js`` and ``report.css``), ``compare.json``,
-    ``difference.exr`` (B - A, linear RGB) and, where the noise is known, ``z.exr`` (channel Y:
-    z, channel mask). Every file is written atomically.
-
-    Parameters
-    ----------
-    c : Comparison
-    out_dir : folder (created).
-
-    Returns
-    -------
-    dict of kind -> path written.
-    """
+def _summary_rows(c: Comparison, s: dict) -> list[str]:
+    """The summary table's rows: each metric's raw value, noise floor and corrected value ± SE."""
     E = _h.escape
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder; expected an output folder")
-    a, b, m = c.a.mean, c.b.mean, c.mask
-    norm = 1.0 / max(float(np.percentile(luminance(a)[m], 99)), 1e-6)
-    yd = luminance(c.difference)
-    dmax = float(np.percentile(np.abs(yd[m]), 99)) or float(np.abs(yd[m]).max()) or 1.0
-    data = {"cmp": {"gt": _img_payload(a, norm), "prt": _img_payload(b, norm)}}
-    zbox = (f'<div><div class="viewport"><div class="zoomable"><img alt="z map" src="{_png_uri(ci._z_colour(c.z))}">'
-            f'</div></div><div class="cap">z of luminance, B against A</div>'
-            f'{_colour_bar(ci.Z_DISPLAY_RANGE, "z (3 = 3 sigma)")}</div>' if c.z is not None else
-            '<div><p class="cap">no z map: the noise is unknown (no variance images)</p></div>')
-    s = c.summary()
     rows = []
     for name, e in s["metrics"].items():
         floor = "" if e["noise_floor"] is None else f"{e['noise_floor']:.4g}"
@@ -322,10 +307,26 @@ def write_comparison(c: Comparison, out_dir) -> dict:
         else:
             corr = e["display"]
         rows.append(f"<tr><td>{E(name)}</td><td>{e['value']:.4g}</td><td>{floor}</td><td>{E(corr)}</td></tr>")
+    return rows
+
+
+def _comparison_page(c: Comparison, s: dict) -> str:
+    """The comparison's page (``index.html``): summary, ratio, the A/B toggle, difference and z maps."""
+    E = _h.escape
+    a, b, m = c.a.mean, c.b.mean, c.mask
+    norm = 1.0 / max(float(np.percentile(luminance(a)[m], 99)), 1e-6)
+    yd = luminance(c.difference)
+    dmax = float(np.percentile(np.abs(yd[m]), 99)) or float(np.abs(yd[m]).max()) or 1.0
+    data = {"cmp": {"gt": _img_payload(a, norm), "prt": _img_payload(b, norm)}}
+    zbox = (f'<div><div class="viewport"><div class="zoomable"><img alt="z map" src="{_png_uri(ci._z_colour(c.z))}">'
+            f'</div></div><div class="cap">z of luminance, B against A</div>'
+            f'{_colour_bar(ci.Z_DISPLAY_RANGE, "z (3 = 3 sigma)")}</div>' if c.z is not None else
+            '<div><p class="cap">no z map: the noise is unknown (no variance images)</p></div>')
+    rows = _summary_rows(c, s)
     r = c.ratio
     ratio = (f"{r['value']:.5g}, {RATIO_LEVEL:.0%} CI [{r['ci'][0]:.5g}, {r['ci'][1]:.5g}]" if r["ci"] is not None
              else f"{r['value']:.5g} (no interval: noise unknown)")
-    page = f"""<!DOCTYPE html>
+    return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>furprt compare: {E(c.names[1])} against {E(c.names[0])}</title>
 <link rel="stylesheet" href="report.css"><style>.cbar {{ margin-top: 4px; }}</style></head><body>
 <h1>furprt compare</h1>
@@ -350,6 +351,28 @@ Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0
 <script src="report.js"></script>
 </body></html>
 """
+
+
+def write_comparison(c: Comparison, out_dir) -> dict:
+    """Write the comparison: ``index.html`` (one page, offline: A/B toggle, exposure, synced zoom,
+    with the study report's ``report.js`` and ``report.css``), ``compare.json``,
+    ``difference.exr`` (B - A, linear RGB) and, where the noise is known, ``z.exr`` (channel Y:
+    z, channel mask). Every file is written atomically.
+
+    Parameters
+    ----------
+    c : Comparison
+    out_dir : folder (created).
+
+    Returns
+    -------
+    dict of kind -> path written.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder; expected an output folder")
+    m, s = c.mask, c.summary()
+    page = _comparison_page(c, s)
     assets = {n: _asset(n) for n in ("report.js", "report.css")}
     out.mkdir(parents=True, exist_ok=True)
     files = {}

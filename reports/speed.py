@@ -288,7 +288,7 @@ def _row_speed(study, r, curve, ref) -> dict:
     return s
 
 
-def _same_run(state, cfg, head, mine, curve, ref) -> dict:
+def _same_run(state, cfg, head, mine, curve, ref, head_speed) -> dict:
     """The headline configuration's costs measured again, now (precompute, view and frame all afresh),
     and its speedups against this run's curve."""
     max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
@@ -299,7 +299,7 @@ def _same_run(state, cfg, head, mine, curve, ref) -> dict:
     study_costs = prt_costs(head)
     G = int(info["groups"])
     same = _like_with_like(curve, view_errors(img, ref, G), info, G)
-    same.update(key=head["key"], prt_error_at_floor=None, prt_timed_at=stamp,
+    same.update(key=head["key"], prt_error_at_floor=head_speed["prt_error_at_floor"], prt_timed_at=stamp,
                 prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
                                 for k in costs},
                 note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
@@ -334,21 +334,15 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     key), ``same_run`` (None when ``cfg`` has no ok row) and notes.
     """
     state = study.state(cfg)
-    ref = state.gt_images["direct"]
-    ref_spp = state.gt["direct"].spp
+    ref, ref_spp = state.gt_images["direct"], state.gt["direct"].spp
     curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
     curve_end = _utc()
-    c, slog = _fit_c(curve)
-    tm = fit_time_model(curve)
-    a, sloga = _fit_a(curve)
+    (c, slog), (a, sloga), tm = _fit_c(curve), _fit_a(curve), fit_time_model(curve)
     head_key = cfg.key(*study.context(cfg))
     mine = [r for r in rows if r.get("scene") == cfg.scene and r.get("alpha") == cfg.alpha and r.get("status") == "ok"]
     per_row = {r["key"]: _row_speed(study, r, curve, ref) for r in mine}
     head = next((r for r in mine if r["key"] == head_key), None)
-    same = None
-    if head is not None:
-        same = _same_run(state, cfg, head, mine, curve, ref)
-        same["prt_error_at_floor"] = per_row[head_key]["prt_error_at_floor"]
+    same = None if head is None else _same_run(state, cfg, head, mine, curve, ref, per_row[head_key])
     same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
                                                "study: nothing re-timed")
     return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "same_run_note": same_note,

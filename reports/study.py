@@ -67,6 +67,7 @@ from tqdm.auto import tqdm
 
 from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
 from furprt.io import atomic_write_json
+from furprt.model.params import MODES
 from furprt.model.spec import Scene, load_scene
 from furprt.provenance import git_commit, machine, utc_stamp, versions
 
@@ -136,7 +137,7 @@ class Study:
     gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
     resolution : (W, H) image size (None = the scene's camera).
     groups : independent view groups of the relit image (its variance has groups - 1 dof).
-    modes : ground truths to compare with ("direct", "full").
+    modes : ground truths to compare with (:data:`furprt.model.params.MODES`: "direct", "full").
     overrides : scene overrides ``{"section.key": value}`` applied to every scene.
     progress : show progress bars (tqdm.auto).
     frames : relight repetitions timed per configuration.
@@ -181,49 +182,18 @@ class Study:
 
     def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
-                 groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
+                 groups: int | None = None, modes=MODES, overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
                  extend: bool = False, seed_replicates: int | None = None):
+        # lazy: furprt.method.estimate imports Dr.Jit (seconds); the study's default is the renderer's
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
         self.new, self.extend = bool(new), bool(extend)
-        if isinstance(scenes, (str, Path, Scene)):
-            scenes = [scenes]
-        self._given = {}                      # name -> the Scene object given for it
-        self.scenes = []
-        for sc in scenes:
-            if isinstance(sc, Scene):
-                name = sc.source_name
-                old = self._given.get(name)
-                if (old is not None and old.hash() != sc.hash()) or (old is None and name in self.scenes):
-                    raise ParameterError(f"two different scenes named {name!r} in one study",
-                                         hint="sweep alpha with the study's alphas, or give each variant its own "
-                                              "scene.name in its own TOML file")
-                self._given[name] = sc
-            elif isinstance(sc, (str, Path)):
-                name = str(sc)
-                if name in self._given:
-                    raise ParameterError(f"scene {name!r} given both by name and as a scene object")
-            else:
-                raise ParameterError(f"scene {sc!r}: expected a scene name, a TOML path or a Scene "
-                                     f"(furprt.load_scene), got {type(sc).__name__}")
-            if name not in self.scenes:
-                self.scenes.append(name)
-        if not self.scenes:
-            raise ParameterError("a study needs at least one scene")
+        self._given, self.scenes = _scene_names(scenes)   # _given: name -> the Scene object given for it
         self.out = Path(out)
-        self.axes = {
-            "subset": None if subsets is None else parse_subsets(subsets),
-            "poly_order": None if poly_orders is None else parse_range(poly_orders),
-            "sh_bands": None if sh_bands is None else parse_range(sh_bands),
-            "samples": None if samples is None else parse_range(samples),
-            "alpha": None if alphas is None else parse_range(alphas, float),
-            "tau": None if taus is None else _words(taus),
-            "transfer_at": None if transfer_at is None else _words(transfer_at),
-            "window": None if windows is None else _words(windows),
-            "pixel_samples": None if pixel_samples is None else parse_range(pixel_samples),
-        }
+        self.axes = _axes(subset=subsets, poly_order=poly_orders, sh_bands=sh_bands, samples=samples, alpha=alphas,
+                          tau=taus, transfer_at=transfer_at, window=windows, pixel_samples=pixel_samples)
         self.gt_spp = None if gt_spp is None else int(gt_spp)
         if self.gt_spp is not None and self.gt_spp < 1:
             raise ParameterError(f"gt_spp = {gt_spp}: expected at least 1")
@@ -231,18 +201,12 @@ class Study:
         self.groups = int(groups or DEFAULT_GROUPS)
         self.modes = tuple(modes)
         for m in self.modes:
-            if m not in ("direct", "full"):
-                raise ParameterError(f"mode {m!r}: expected direct or full")
+            if m not in MODES:
+                raise ParameterError(f"mode {m!r}: expected {' or '.join(MODES)}")
         self.overrides = dict(overrides or {})
-        self.progress = progress
-        self.frames = int(frames)
-        self.whole_frame = whole_frame
+        self.progress, self.frames, self.whole_frame = progress, int(frames), whole_frame
         self.view_seed = int(view_seed)
-        n = DEFAULT_SEED_REPLICATES if seed_replicates is None else seed_replicates
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ParameterError(f"seed_replicates = {seed_replicates!r}: expected a whole number of transfer seeds "
-                                 f">= 1 (1 = the transfer's sampling not estimated)")
-        self.seed_replicates = int(n)
+        self.seed_replicates = _seed_replicates(seed_replicates)
         self.metrics = None if metrics is None else _words(metrics)
         if self.metrics is not None:
             for m in self.metrics:
@@ -474,6 +438,56 @@ class Study:
                      "to move the folder aside and start afresh; a sweep within the folder's resumes as it is")
         return doc, old, keys, sweep, grown
 
+    def _start_doc(self, doc, keys, sweep, cfgs, todo, how, replaced) -> tuple[dict, dict]:
+        """Write study.json with this run's entry in its history (updated as rows are measured); (doc, entry)."""
+        all_keys = sorted(set(keys) | {c.key() for c in cfgs})
+        mine = _sweep_of(cfgs)
+        union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
+                 for k in _SWEEP_FIELDS}
+        history = list((doc or {}).get("history", []))     # an entry with "finished": null was interrupted
+        entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
+                 "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
+                 "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
+                 "commit": git_commit(), "versions": versions(), "machine": machine()["cpu"]}
+        history.append(entry)
+        self.last_run = entry                  # this run's entry of the history (updated as rows are measured)
+        doc = dict(self.describe(), axes=_jsonable(union), sweep=_jsonable(union), settings=self.settings(),
+                   configurations=all_keys, n_configs=len(all_keys), versions=versions(), machine=machine(),
+                   commit=git_commit(), history=history)
+        atomic_write_json(self.out / layout.STUDY_JSON, doc)
+        return doc, entry
+
+    def _scene_state(self, cfg) -> SceneState:
+        """The scene state of ``cfg``, its ground-truth images saved in the folder (once)."""
+        st = self.state(cfg)
+        for m, img in st.gt_images.items():
+            p = layout.gt_image(self.out, st.gt_hash, m)
+            if layout.load_image(p) is None:
+                layout.save_image(p, img)
+        return st
+
+    def _measure_row(self, st, cfg, max_bands) -> dict:
+        """The row of ``cfg`` (its image saved), or its ``invalid: ...`` row, with its provenance."""
+        t0 = time.perf_counter()
+        key = cfg.key(*self.context(cfg))
+        try:
+            row, img = evaluate(st, cfg, max_bands, self.modes, whole_frame=self.whole_frame,
+                                metric_names=self.metrics, seed_replicates=self.seed_replicates)
+            row["status"] = "ok"
+            layout.save_image(layout.config_image(self.out, key), img)
+        except FurprtError as e:
+            row = dict(cfg.as_dict(), status=f"invalid: {e}")
+        gt0 = st.gt[self.modes[0]]
+        row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
+                   gt_hash=st.gt_hash,
+                   gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
+                   gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
+                   f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
+                   study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
+                   machine=machine()["cpu"], commit=git_commit(),
+                   timed_at=utc_stamp())
+        return row
+
     def _move_aside(self) -> Path | None:
         """Rename the folder (if it holds a study) to ``OUT.replaced-STAMP`` beside it; returns the new path."""
         if not ((self.out / layout.STUDY_JSON).exists() or (self.out / layout.RESULTS).exists()):
@@ -506,58 +520,19 @@ class Study:
         done = table.done_keys()
         cfgs = self.configs()
         todo = [c for c in cfgs if c.key(*self.context(c)) not in done]
+        doc, entry = self._start_doc(doc, keys, sweep, cfgs, todo, how, replaced)
+        bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg") if self.progress else None
         max_bands = {}
         for c in cfgs:
             max_bands[c.scene] = max(max_bands.get(c.scene, 0), c.sh_bands)
-        all_keys = sorted(set(keys) | {c.key() for c in cfgs})
-        mine = _sweep_of(cfgs)
-        union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
-                 for k in _SWEEP_FIELDS}
-        history = list((doc or {}).get("history", []))     # an entry with "finished": null was interrupted
-        entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
-                 "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
-                 "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
-                 "commit": git_commit(), "versions": versions(), "machine": machine()["cpu"]}
-        history.append(entry)
-        self.last_run = entry                  # this run's entry of the history (updated as rows are measured)
-        doc = dict(self.describe(), axes=_jsonable(union), sweep=_jsonable(union), settings=self.settings(),
-                   configurations=all_keys, n_configs=len(all_keys), versions=versions(), machine=machine(),
-                   commit=git_commit(), history=history)
-        atomic_write_json(self.out / layout.STUDY_JSON, doc)
-        bar = None
-        if self.progress:
-            bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
         for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                                c.transfer_at, c.poly_order)):
             sk = (cfg.scene, cfg.alpha)
             if sk not in states:
                 states.clear()
-                states[sk] = self.state(cfg)
-                st = states[sk]
-                for m, img in st.gt_images.items():
-                    p = layout.gt_image(self.out, st.gt_hash, m)
-                    if layout.load_image(p) is None:
-                        layout.save_image(p, img)
-            st = states[sk]
-            t0 = time.perf_counter()
-            key = cfg.key(*self.context(cfg))
-            try:
-                row, img = evaluate(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
-                                           metric_names=self.metrics, seed_replicates=self.seed_replicates)
-                row["status"] = "ok"
-                layout.save_image(layout.config_image(self.out, key), img)
-            except FurprtError as e:
-                row = dict(cfg.as_dict(), status=f"invalid: {e}")
-            gt0 = st.gt[self.modes[0]]
-            row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
-                       gt_hash=st.gt_hash,
-                       gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
-                       gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
-                       f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
-                       study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
-                       machine=machine()["cpu"], commit=git_commit(),
-                       timed_at=utc_stamp())
+                states[sk] = self._scene_state(cfg)
+            row = self._measure_row(states[sk], cfg, max_bands[cfg.scene])
             table.append(row)
             entry["measured"] += 1
             entry["ok" if row["status"] == "ok" else "invalid"] += 1
@@ -573,6 +548,52 @@ class Study:
         atomic_write_json(self.out / layout.STUDY_JSON, doc)
         wanted = {c.key(*self.context(c)) for c in cfgs}
         return [r for r in table.rows() if r.get("key") in wanted]
+
+
+def _scene_names(scenes) -> tuple[dict, list]:
+    """The scene objects given (by name) and every scene's name, in order; two different scenes of one
+    name are refused."""
+    if isinstance(scenes, (str, Path, Scene)):
+        scenes = [scenes]
+    given, names = {}, []
+    for sc in scenes:
+        if isinstance(sc, Scene):
+            name = sc.source_name
+            old = given.get(name)
+            if (old is not None and old.hash() != sc.hash()) or (old is None and name in names):
+                raise ParameterError(f"two different scenes named {name!r} in one study",
+                                     hint="sweep alpha with the study's alphas, or give each variant its own "
+                                          "scene.name in its own TOML file")
+            given[name] = sc
+        elif isinstance(sc, (str, Path)):
+            name = str(sc)
+            if name in given:
+                raise ParameterError(f"scene {name!r} given both by name and as a scene object")
+        else:
+            raise ParameterError(f"scene {sc!r}: expected a scene name, a TOML path or a Scene "
+                                 f"(furprt.load_scene), got {type(sc).__name__}")
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise ParameterError("a study needs at least one scene")
+    return given, names
+
+
+def _axes(**given) -> dict:
+    """The sweep axes from their lists or text ("1,4,7;all", "0-6", "2,4"); None = the scene's value."""
+    parse = {"subset": parse_subsets, "poly_order": parse_range, "sh_bands": parse_range, "samples": parse_range,
+             "alpha": lambda v: parse_range(v, float), "tau": _words, "transfer_at": _words, "window": _words,
+             "pixel_samples": parse_range}
+    return {k: None if given[k] is None else parse[k](given[k]) for k in parse}
+
+
+def _seed_replicates(seed_replicates) -> int:
+    """The transfer seeds per configuration (default :data:`DEFAULT_SEED_REPLICATES`), checked."""
+    n = DEFAULT_SEED_REPLICATES if seed_replicates is None else seed_replicates
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ParameterError(f"seed_replicates = {seed_replicates!r}: expected a whole number of transfer seeds "
+                             f">= 1 (1 = the transfer's sampling not estimated)")
+    return int(n)
 
 
 def move_aside(folder) -> Path | None:

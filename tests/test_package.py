@@ -127,7 +127,7 @@ def _lint(site: Path):
 def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, tmp_path):
     site = _unpack(wheel, tmp_path / "site")
     r = _lint(site)
-    assert r.returncode == 0 and "3 kept, 0 broken" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "4 kept, 0 broken" in r.stdout, r.stdout + r.stderr
     n_py = len(list(site.rglob("*.py")))
     analyzed = int(re.search(r"Analyzed (\d+) files", r.stdout).group(1))
     assert analyzed == n_py                                   # groundtruth and reports were seen too
@@ -136,6 +136,9 @@ def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, t
         "furprt/groundtruth/integrator.py": ("import furprt.method.relight", "method and the ground truth"),
         "furprt/model/camera.py": ("import furprt.reports.metrics", "shared model imports neither"),
         "furprt/io.py": ("import furprt.cli", "Nothing imports the CLI"),
+        # the circle issue 18 removed: the engine importing the sweep back (hidden in a function or not)
+        "furprt/reports/evaluate.py": ("def _f():\n    from furprt.reports import study", "report modules form layers"),
+        "furprt/reports/metrics.py": ("from furprt.reports.columns import metric_fields", "report modules form layers"),
     }
     for i, (mod, (line, contract)) in enumerate(violations.items()):
         bad = shutil.copytree(site, tmp_path / f"bad{i}")
