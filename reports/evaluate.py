@@ -27,6 +27,9 @@ import numpy as np
 
 from furprt.errors import ParameterError
 from furprt.method.compress import NO_POLYNOMIAL, is_polynomial
+from furprt.method.precompute import compress, precompute
+from furprt.model.geometry import build_geometry
+from furprt.model.lighting import Lighting
 from furprt.model.params import MODES
 
 from . import metrics as M
@@ -112,11 +115,9 @@ class SceneState:
     """
 
     def __init__(self, settings: Settings, cfg: Config, base):
-        # lazy: geometry and the ground truth import Dr.Jit and Mitsuba (seconds): a study's
-        # construction, --help and the folder checks must not wait for them
+        # lazy: the ground truth imports Mitsuba and Dr.Jit (seconds): a study's construction,
+        # `furprt --help` and the folder checks must not wait for them
         from furprt.groundtruth import render_groundtruth
-        from furprt.model.geometry import build_geometry
-        from furprt.model.lighting import Lighting
         self.settings, self.base = settings, base
         self.scene = cfg.scene_for(base)
         #: the hash of the run's scene with this alpha (the [prt] values are the row's own fields)
@@ -183,7 +184,6 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
 def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) -> tuple:
     """The bake of ``cfg`` from the vertex transfer (computed once at ``max_bands``, compressed by
     :func:`furprt.method.precompute.compress`), and its costs, bytes and condition number."""
-    from furprt.method.precompute import compress, precompute
     g = state.g
     tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
     if tk not in state.transfers:

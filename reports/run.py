@@ -14,6 +14,8 @@ import numpy as np
 
 from furprt.io import atomic_write_json
 from furprt.method.compress import NO_POLYNOMIAL, fit_layers
+from furprt.method.precompute import precompute
+from furprt.model.geometry import build_geometry
 from furprt.model.params import PAPER_CONFIG, PAPER_LAYERS
 
 from . import layout
@@ -38,9 +40,6 @@ def write_fig3(scene, folder) -> Path:
     pathlib.Path of the JSON written: the vertex, its transfer at every layer (``layers``), the
     fitted ``subset`` (1-based: the paper's at 16 layers) and the fits of order 1, 3, 5 (``fits``).
     """
-    # lazy: precompute and geometry import Dr.Jit (a study without Fig. 3 does not need them here)
-    from furprt.method.precompute import precompute
-    from furprt.model.geometry import build_geometry
     g = build_geometry(scene)
     td = precompute(scene, geometry=g, subset="all", poly_order=NO_POLYNOMIAL, bands=1, samples=scene.prt.samples)
     Mt = td.transfer[:, :, 0]
