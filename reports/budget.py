@@ -86,7 +86,29 @@ APPROXIMATIONS = ("SH truncation", "transfer sampling", "layer subset", "polynom
 
 
 def shapley(v: dict, names: list[str]) -> dict:
-    """Shapley values of the value function ``v`` ({frozenset of names on: value})."""
+    """Shapley values of the value function ``v``: phi_i = sum over A not holding i of
+    |A|! (n - |A| - 1)! / n! (v(A + i) - v(A)); they add up to v(all) - v(none).
+
+    Parameters
+    ----------
+    v : ``{frozenset of names switched on: value}`` for every subset of ``names``.
+    names : the players (approximations).
+
+    Returns
+    -------
+    dict ``{name: phi}``.
+
+    References
+    ----------
+    L. S. Shapley, "A value for n-person games", in Contributions to the Theory of Games II,
+    Annals of Mathematics Studies 28, Princeton University Press (1953) 307-317.
+
+    Examples
+    --------
+    >>> v = {frozenset(): 0.0, frozenset("a"): 1.0, frozenset("b"): 2.0, frozenset("ab"): 5.0}
+    >>> shapley(v, ["a", "b"])                        # the interaction 2 is split evenly
+    {'a': 2.0, 'b': 3.0}
+    """
     n = len(names)
     out = {}
     for i in names:
@@ -137,7 +159,27 @@ def _pixel_errors(img: M.Image, ref: M.Image, mask) -> np.ndarray:
 
 
 def shapley_coefficients(names: list[str]) -> dict:
-    """{i: {frozenset A: c}}: the Shapley value of i as the linear combination sum_A c(A) v(A)."""
+    """The Shapley value of each name as a linear combination sum_A c(A) v(A) of the measured sets (its
+    standard error then follows from the replicates' values of that combination).
+
+    Parameters
+    ----------
+    names : the players.
+
+    Returns
+    -------
+    dict ``{name: {frozenset A: c(A)}}``.
+
+    References
+    ----------
+    L. S. Shapley (1953), see :func:`shapley`.
+
+    Examples
+    --------
+    >>> c = shapley_coefficients(["a", "b"])["a"]
+    >>> sorted((sorted(A), w) for A, w in c.items())
+    [([], -0.5), (['a'], 0.5), (['a', 'b'], 0.5), (['b'], -0.5)]
+    """
     n = len(names)
     out = {}
     for i in names:
@@ -154,9 +196,28 @@ def shapley_coefficients(names: list[str]) -> dict:
 
 
 def dividend_coefficients(T) -> dict:
-    """{frozenset S: (-1)^(|T| - |S|)} over S of T: the Harsanyi dividend d(T), the part of v that appears
-    only when every approximation of T is on (d of one approximation is its own effect from all-off; of
-    two, their pure interaction; ...). v(A) = sum of d(T) over T of A."""
+    """The Harsanyi dividend d(T) as a linear combination of the measured sets: the part of v that
+    appears only when every approximation of T is on (d of one approximation is its own effect from
+    all-off; of two, their pure interaction; ...). v(A) = sum of d(T) over T of A.
+
+    Parameters
+    ----------
+    T : the approximations of the dividend.
+
+    Returns
+    -------
+    dict ``{frozenset S: (-1)^(|T| - |S|)}`` over the subsets S of T.
+
+    References
+    ----------
+    J. C. Harsanyi, "A simplified bargaining model for the n-person cooperative game",
+    International Economic Review 4 (1963) 194-220.
+
+    Examples
+    --------
+    >>> sorted((sorted(S), c) for S, c in dividend_coefficients(["a", "b"]).items())
+    [([], 1.0), (['a'], -1.0), (['a', 'b'], 1.0), (['b'], -1.0)]
+    """
     T = list(T)
     return {frozenset(S): (-1.0) ** (len(T) - k) for k in range(len(T) + 1) for S in itertools.combinations(T, k)}
 

@@ -91,6 +91,7 @@ class Column:
         return [self.name.format(ref=r) for r in refs] if "{ref}" in self.name else [self.name]
 
     def as_dict(self) -> dict:
+        """The column's description as ``furprt keys --columns --json`` lists it."""
         return {"name": self.name, "meaning": self.meaning, "unit": self.unit, "over": self.over, "when": self.when,
                 "metric": self.metric}
 

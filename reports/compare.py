@@ -82,6 +82,7 @@ class Comparison:
 
     @property
     def noise_known(self) -> bool:
+        """Whether both images' variances are known (the corrected metrics and z need them)."""
         return self.noise != "unknown"
 
     def metric_entry(self, mv: MetricValue) -> dict:

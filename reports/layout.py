@@ -38,6 +38,21 @@ REPORT = "report"
 
 
 def images_dir(folder) -> Path:
+    """The folder of a study's images (``FOLDER/images``).
+
+    Parameters
+    ----------
+    folder : the study folder.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> images_dir("st").as_posix()
+    'st/images'
+    """
     return Path(folder) / "images"
 
 

@@ -110,10 +110,12 @@ class Image:
 
     @property
     def variance(self) -> np.ndarray:
+        """Per-channel variance of the mean (zeros when not given)."""
         return np.zeros_like(self.mean) if self.var is None else self.var
 
     @property
     def variance_lum(self) -> np.ndarray:
+        """Variance of the mean's luminance (``var_lum``, else ``var`` weighted by the luminance weights squared)."""
         if self.var_lum is not None:
             return self.var_lum
         return (self.variance * _W2).sum(-1)
@@ -210,7 +212,23 @@ def _rel_weight(s_obj):
 
 def z_map(test: Image, ref: Image) -> np.ndarray:
     """Per-pixel z on luminance: (Y_test - Y_ref) / sqrt(vY_test + vY_ref); where both variances are
-    0, z is 0 if the luminances agree and +-inf otherwise (never NaN)."""
+    0, z is 0 if the luminances agree and +-inf otherwise (never NaN).
+
+    Parameters
+    ----------
+    test, ref : :class:`Image` (their luminance variance, :attr:`Image.variance_lum`).
+
+    Returns
+    -------
+    ndarray (H, W) of z.
+
+    Examples
+    --------
+    >>> a = Image(np.ones((1, 2, 3)), np.full((1, 2, 3), 0.0))
+    >>> b = Image(np.array([[[1.0] * 3, [2.0] * 3]]), np.zeros((1, 2, 3)))
+    >>> z_map(b, a).tolist()
+    [[0.0, inf]]
+    """
     d = luminance(test.mean) - luminance(ref.mean)
     v = test.variance_lum + ref.variance_lum
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -218,8 +236,30 @@ def z_map(test: Image, ref: Image) -> np.ndarray:
 
 
 def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
-    """FLIP's HDR exposure range computed from the reference's object pixels only."""
-    import flip_evaluator
+    """FLIP's HDR exposure range computed from the reference's object pixels only.
+
+    Parameters
+    ----------
+    ref_obj_pixels : (N, 3) linear RGB of the reference's object pixels.
+
+    Returns
+    -------
+    dict: ``startExposure``, ``stopExposure`` (never below the start), ``numExposures``.
+
+    References
+    ----------
+    P. Andersson, J. Nilsson, T. Akenine-Moller, M. Oskarsson, K. Astrom, M. D. Fairchild,
+    "FLIP: A Difference Evaluator for Alternating Images", Proc. ACM Comput. Graph. Interact.
+    Tech. 3(2), 2020; HDR-FLIP: P. Andersson et al., "Visualizing Errors in Rendered High Dynamic
+    Range Images", Eurographics short papers 2021.
+
+    Examples
+    --------
+    >>> e = flip_exposure(np.full((4, 3), 0.5))
+    >>> e["startExposure"] <= e["stopExposure"], e["numExposures"] >= 1
+    (True, True)
+    """
+    import flip_evaluator        # lazy: the FLIP evaluator's extension module is only needed for FLIP
     a = np.maximum(np.asarray(ref_obj_pixels, np.float32), 0).reshape(1, -1, 3)
     if a.shape[1] == 0 or not np.any(a > 0):
         a = np.full((1, 4, 3), 1e-3, np.float32)
@@ -231,8 +271,28 @@ def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
 
 
 def flip_map(x, r, exposure: dict | None = None) -> np.ndarray:
-    """HDR-FLIP error map (H, W) of test ``x`` against reference ``r`` (linear RGB)."""
-    import flip_evaluator
+    """HDR-FLIP error map (H, W) of test ``x`` against reference ``r`` (linear RGB).
+
+    Parameters
+    ----------
+    x, r : (H, W, 3) linear RGB test and reference (negative values clamped to 0).
+    exposure : the exposure range (:func:`flip_exposure`; default: FLIP's own from ``r``).
+
+    Returns
+    -------
+    ndarray (H, W) of per-pixel FLIP errors in [0, 1].
+
+    References
+    ----------
+    See :func:`flip_exposure` (Andersson et al. 2020, 2021).
+
+    Examples
+    --------
+    >>> r = np.full((8, 8, 3), 0.5, np.float32)
+    >>> float(flip_map(r, r).max())
+    0.0
+    """
+    import flip_evaluator        # lazy: see flip_exposure
     err, _, _ = flip_evaluator.evaluate(np.maximum(r, 0).astype(np.float32), np.maximum(x, 0).astype(np.float32),
                                         "HDR", applyMagma=False, computeMeanError=False,
                                         parameters=dict(exposure or {}))
@@ -343,8 +403,32 @@ def _m_delta_e(c):
 def z_pass_floor(vx, vr, dof_x=math.inf, dof_r=math.inf, threshold: float = Z_THRESHOLD):
     """Per-pixel probability that noise alone gives |z| < ``threshold``, when z's denominator uses
     the variance estimates ``vx``, ``vr`` (luminance) of ``dof_x``, ``dof_r`` degrees of freedom
-    (Welch-Satterthwaite; a pixel with no variance at all counts as 1)."""
-    from scipy.stats import t as student_t
+    (Welch-Satterthwaite; a pixel with no variance at all counts as 1).
+
+    Parameters
+    ----------
+    vx, vr : per-pixel luminance variances of the test's and the reference's mean.
+    dof_x, dof_r : their degrees of freedom (inf: known exactly).
+    threshold : the z bound.
+
+    Returns
+    -------
+    (p, nu): per pixel P(|t_nu| < threshold) (1 where there is no variance) and the degrees of
+    freedom nu = (vx + vr)^2 / (vx^2 / dof_x + vr^2 / dof_r).
+
+    References
+    ----------
+    B. L. Welch, "The generalization of 'Student's' problem when several different population
+    variances are involved", Biometrika 34 (1947) 28-35; F. E. Satterthwaite, "An approximate
+    distribution of estimates of variance components", Biometrics Bulletin 2 (1946) 110-114.
+
+    Examples
+    --------
+    >>> p, nu = z_pass_floor(np.array([1.0]), np.array([1.0]), 3, 3, threshold=3.0)
+    >>> float(nu[0]), round(float(p[0]), 4)               # Student t of 6 dof: P(|t| < 3)
+    (6.0, 0.976)
+    """
+    from scipy.stats import t as student_t    # lazy: scipy.stats takes ~0.5 s to import (CLI startup)
     vx, vr = np.asarray(vx, np.float64), np.asarray(vr, np.float64)
     v = vx + vr
     den = np.zeros_like(v)

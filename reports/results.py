@@ -130,6 +130,23 @@ def _truth(v) -> bool:
 
 
 class ResultsTable:
+    """The rows of a study folder: ``results.jsonl`` (one JSON row per line, appended under a lock
+    and fsynced, so an interrupted run loses at most the row being written, whose torn tail is
+    dropped when the table is opened), exported as ``results.csv`` and ``results.json``.
+
+    Parameters
+    ----------
+    folder : the study folder (created).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> t = ResultsTable(tempfile.mkdtemp())
+    >>> t.append({"key": "a", "status": "ok"}); t.append({"key": "b", "status": "ok"})
+    >>> sorted(t.done_keys()), [p.name for p in t.export()]
+    (['a', 'b'], ['results.csv', 'results.json'])
+    """
+
     def __init__(self, folder):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -169,9 +186,11 @@ class ResultsTable:
         return out
 
     def done_keys(self) -> set[str]:
+        """The keys of the rows already measured (a resumed study skips them)."""
         return {r["key"] for r in self.rows()}
 
     def append(self, row: dict) -> None:
+        """Append ``row`` as one line (locked, fsynced: never a half-written row left behind a whole one)."""
         line = (json.dumps(row, sort_keys=True, default=str) + "\n").encode()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)  # mode & ~umask
         try:
@@ -183,6 +202,8 @@ class ResultsTable:
             os.close(fd)
 
     def export(self) -> tuple[Path, Path]:
+        """Write ``results.csv`` (the scalar columns, in first-seen order) and ``results.json`` atomically;
+        returns their paths."""
         rows = self.rows()
         keys = []
         for r in rows:

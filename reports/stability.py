@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.io import atomic_write_json
+from furprt.model.params import PAPER_SUBSET
 from furprt.model.spec import load_scene
 
 from .results import certified_rmse
@@ -41,7 +42,19 @@ COND_BOUND = 1e3
 
 
 def CASES(scene_name: str, scene) -> dict:
-    paper = "1,4,7,10,13,16"
+    """The stability cases of a scene: one sweep parameter pushed to its limits per case (grazing
+    views, thin or dense fur, extreme alpha, high orders ...), each at the paper's subset.
+
+    Parameters
+    ----------
+    scene_name : the scene as the study names it.
+    scene : the loaded scene (its camera places the grazing view).
+
+    Returns
+    -------
+    dict ``{case: {"param": the swept study argument, its values, "overrides": scene overrides}}``.
+    """
+    paper = PAPER_SUBSET
     cam = scene.camera
     o = np.asarray(cam.origin, float); t = np.asarray(cam.target, float)
     dist = float(np.linalg.norm(o - t))
@@ -66,6 +79,23 @@ def CASES(scene_name: str, scene) -> dict:
 
 
 def failure_flags(row: dict) -> list[str]:
+    """What is wrong with a result row: ``invalid``, ``nan_inf``, ``negative`` pixels,
+    ``ill_conditioned`` fit (condition > :data:`COND_BOUND`), ``error`` (certified RMSE above
+    :data:`ERROR_BOUND` of the object's mean radiance).
+
+    Parameters
+    ----------
+    row : a result row.
+
+    Returns
+    -------
+    list of flag names (empty: the row is sound).
+
+    Examples
+    --------
+    >>> failure_flags({"status": "invalid: too few layers"}), failure_flags({"status": "ok", "negative_pixels": 2})
+    (['invalid'], ['negative'])
+    """
     if not str(row.get("status", "")).startswith("ok"):
         return ["invalid"]
     flags = []

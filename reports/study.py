@@ -318,6 +318,8 @@ class Study:
         return pd.DataFrame(self.rows())
 
     def describe(self) -> dict:
+        """What this study is (scenes, axes, settings, row format; the scene objects' sources): the
+        body of ``study.json`` besides its settings, sweep and history."""
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
