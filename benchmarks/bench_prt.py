@@ -141,6 +141,7 @@ def main():
     args = ap.parse_args()
     from furprt.model.geometry import build_geometry
     from furprt.model.lighting import Lighting
+    from furprt.method.compress import is_polynomial
     from furprt.method.precompute import precompute
     from furprt.method.relight import View
     from furprt.model.spec import load_scene
@@ -194,8 +195,10 @@ def main():
                              "ray_bound_s": queries / thr_row, "warm/bound": warm * thr_row / queries,
                              "ray_test_M_per_s (before, after)": f"{thr_before / 1e6:.1f}, {thr_after / 1e6:.1f}",
                              "bytes": td.nbytes,
-                             "paper_s": paper.get("precompute_s_no_poly" if order < 0 else "precompute_s_poly", float("nan")),
-                             "paper_bytes": paper.get("bytes_no_poly" if order < 0 else "bytes_poly", float("nan"))})
+                             "paper_s": paper.get("precompute_s_poly" if is_polynomial(order) else "precompute_s_no_poly",
+                                                  float("nan")),
+                             "paper_bytes": paper.get("bytes_poly" if is_polynomial(order) else "bytes_no_poly",
+                                                      float("nan"))})
                 print(rows[-1], flush=True)
         if name == "bunny-1000":
             # the alternative: the same crossings by Embree queries in one symbolic loop (no cell walk)

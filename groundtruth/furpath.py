@@ -58,10 +58,10 @@ from dataclasses import dataclass
 from furprt.errors import ParameterError
 from furprt.imaging import LUMINANCE
 from furprt.jit import dr, mi
+from furprt.model.params import MODES
 
 __all__ = ["FurPathIntegrator", "MODES", "ESTIMATORS", "VERSION"]
 
-MODES = ("direct", "full")
 ESTIMATORS = ("select-mix", "select-nee", "all", "analog")
 #: The estimator in each mode: the most efficient measured on the three scenes
 #: (benchmarks/results/groundtruth.md).

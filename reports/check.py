@@ -92,6 +92,7 @@ from furprt.imaging import LUMINANCE, luminance
 from furprt.io import atomic_write_bytes, atomic_write_json, load_npz_checked, read_toml
 from furprt.model.geometry import build_geometry
 from furprt.model.lighting import Lighting
+from furprt.model.params import MODES
 from furprt.model.spec import load_scene
 from furprt.provenance import git_commit, machine, versions
 
@@ -132,7 +133,7 @@ def default_baseline(thresholds: Path) -> Path:
 
 def _metric_name(b, where):
     mode, _, m = b.partition("_")
-    if mode not in ("direct", "full") or m not in METRICS:
+    if mode not in MODES or m not in METRICS:
         raise SpecError(f"{where}: '{b}': expected direct_METRIC or full_METRIC with METRIC one of "
                         f"{', '.join(METRICS)}")
     return mode, m

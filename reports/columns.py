@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from furprt.errors import ParameterError
+from furprt.model.params import MODES
 
 from .metrics import CORRECTED, DETECT_SIGMAS, HIGHER_IS_BETTER, METRICS, MetricValue
 
@@ -54,7 +55,7 @@ __all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fi
 #: The naming of the row's columns (written into every row as ``row_format``).
 ROW_FORMAT = 3
 #: The references a metric column can be against (``{ref}`` in a column's name).
-REFS = ("direct", "full")
+REFS = MODES
 #: When a column is present.
 WHEN = {
     "always": "every row (measured or invalid)",

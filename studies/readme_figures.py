@@ -21,6 +21,8 @@ import re
 import sys
 from pathlib import Path
 
+from furprt.method.compress import is_polynomial
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -85,7 +87,7 @@ def prt_block(res: Path):
     for r in d["rows"]:
         paper = "-" if not math.isfinite(float(r.get("paper_s") or float("nan"))) else f"{_f(r['paper_s'])} s"
         out.append(f"| {r['scene']} ({r['vertices']} v) | {r['tau']} | {r['layers']}"
-                   f"{'' if r['poly_order'] < 0 else ' + order ' + str(r['poly_order'])} | {r['samples']} | "
+                   f"{'' if not is_polynomial(r['poly_order']) else ' + order ' + str(r['poly_order'])} | {r['samples']} | "
                    f"**{_f(r['warm_s'])}** | {_f(r['cold_s'])} | {paper} | {_f(r['queries'] / 1e6)} | "
                    f"{_f(r['warm/bound'])} | {r.get('ray_test_M_per_s (before, after)', '-')} | {r['bytes']} |")
     out.append("")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..model.params import MODES, TAUS
 from . import common_args, emit, load_scene_args, out_arg, resolution_arg, scene_args, warn_data_dir
 
 __all__ = ["add_commands"]
@@ -241,7 +242,7 @@ def add_commands(sub):
 
     a = sub.add_parser("gt", help="render the ground truth (mean, variance, coverage EXR), cached")
     scene_args(a)
-    a.add_argument("--mode", choices=("direct", "full"), help="single scattering or all bounces")
+    a.add_argument("--mode", choices=MODES, help="single scattering or all bounces")
     a.add_argument("--integrator", choices=("furprt", "volpath"),
                    help="furprt (default: continues rays along the ray, writes coverage) or volpath (Mitsuba's, "
                         "the independent cross-check); default: the scene's groundtruth.integrator")
@@ -263,7 +264,7 @@ def add_commands(sub):
     a.add_argument("--poly-order", type=int, help="polynomial order of the layer fit; -1 = store uncompressed")
     a.add_argument("--sh-bands", type=int, help="SH bands (coefficients = bands^2)")
     a.add_argument("--samples", type=int, help="directions per vertex and layer")
-    a.add_argument("--tau", choices=("traced", "planar"), help="fur attenuation mode")
+    a.add_argument("--tau", choices=TAUS, help="fur attenuation mode")
     a.add_argument("--seed", type=int, help="seed of the direction samples")
     out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
@@ -280,7 +281,7 @@ def add_commands(sub):
                         "approximation-off reference) (default: the scene's prt.transfer_at)")
     a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the scene's prt.sh_bands)")
     a.add_argument("--samples", type=int, help="points mode: directions per point (default: the scene's prt.samples)")
-    a.add_argument("--tau", choices=("traced", "planar"), help="points mode: tau (default: the scene's prt.tau)")
+    a.add_argument("--tau", choices=TAUS, help="points mode: tau (default: the scene's prt.tau)")
     a.add_argument("--groups", type=int, default=1,
                    help="independent view groups (>= 2 also writes the image's variance EXRs) (default: 1)")
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..model.params import MODES, PAPER_SUBSET
 from . import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
 from . import parse_resolution as _resolution
 
@@ -46,7 +47,7 @@ def cmd_study(args):
         emit(args, s, f"stability study of {args.scene[0]}: {len(summary['cases'])} cases, {n_fail} failing "
                       f"configurations\n  -> {s['stability']}")
         return
-    modes = tuple(args.modes.split(",")) if args.modes else ("direct", "full")
+    modes = tuple(args.modes.split(",")) if args.modes else MODES
     st = _study_from_args(args, args.scene, out=out, modes=modes, whole_frame=args.whole_frame)
     info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
                      budget_resolution=_resolution(args.budget_resolution))
@@ -145,7 +146,7 @@ def cmd_tune(args):
                 setattr(args, flag, ";".join(vals))
             else:
                 setattr(args, flag, sorted(set(parse_range(dflt)) | {own}))
-    st = _study_from_args(args, [args.scene], out=out, modes=("direct", "full"))
+    st = _study_from_args(args, [args.scene], out=out, modes=MODES)
     all_rows = st.run()
     rows = [r for r in all_rows if r.get("status") == "ok"]
     if not rows:
@@ -245,7 +246,7 @@ def cmd_demo(args):
             raise ParameterError("give --resolution WxH only (--res N is its deprecated spelling)")
         print(f"furprt: warning: --res is deprecated; use --resolution {args.res}x{args.res}", file=sys.stderr)
         res = [args.res, args.res]
-    st = Study([args.scene], out=out, subsets="1,4,7,10,13,16;1,6,11,16;1,16;all", poly_orders="0-5",
+    st = Study([args.scene], out=out, subsets=f"{PAPER_SUBSET};1,6,11,16;1,16;all", poly_orders="0-5",
                sh_bands="2,4,6", samples="64,256", gt_spp=args.gt_spp, resolution=res, progress=not args.quiet,
                new=args.new)
     run_study(st, progress=not args.quiet)

@@ -218,7 +218,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
                alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False) -> TransferData:
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
-    Defaults come from the scene's ``[prt]`` section. ``poly_order = -1`` stores the computed
+    Defaults come from the scene's ``[prt]`` section. ``poly_order`` :data:`~furprt.method.compress.NO_POLYNOMIAL` (-1) stores the computed
     layers uncompressed. ``alpha`` defaults to the scene's ``fur.alpha``; another value is
     computed (and recorded) as the scene with that ``fur.alpha``. ``geometry`` (built from the
     scene's mesh and fur, alpha aside) is read, never changed.

@@ -29,6 +29,7 @@ import numpy as np
 from ..jit import dr, mi
 from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth
+from ..model.params import TAUS
 from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
 from .march import RAY_EPS, fur_hit_attributes, march
@@ -41,7 +42,7 @@ __all__ = ["transfer_points", "transfer_points_np", "alpha_dr", "TAU_MODES", "RA
 #: (rays stopped by a cap: 0 without one).
 STATS = {"visibility_rays": 0, "crossing_rays": 0, "walk_steps": 0, "locate_candidates": 0, "truncated": 0}
 
-TAU_MODES = ("traced", "planar")
+TAU_MODES = TAUS          # (furprt.model.params: the one definition)
 
 
 def alpha_dr(alpha):
