@@ -68,6 +68,28 @@ class Config:
 
         Values are validated as the scene's own keys are (same ranges and choices); a subset
         that cannot determine the polynomial is a ParameterError.
+
+        Parameters
+        ----------
+        scene : the :class:`~furprt.model.spec.Scene`.
+        name : the scene's name in the configuration (default: the name it was loaded by).
+        check : refuse a subset that cannot determine the polynomial (:meth:`check_fit`).
+        **values : :data:`PRT_KEYS` and ``alpha``; None keeps the scene's.
+
+        Returns
+        -------
+        Config
+
+        Raises
+        ------
+        ParameterError
+            An unknown key, a value out of its range or choices, or a subset too small for the order.
+
+        Examples
+        --------
+        >>> from furprt.model.spec import load_scene
+        >>> Config.from_scene(load_scene("sphere"), subset="16,1", poly_order=1).subset
+        '1,16'
         """
         bad = set(values) - set(PRT_KEYS) - {"alpha"}
         if bad:
@@ -93,7 +115,22 @@ class Config:
 
     @classmethod
     def from_row(cls, row: dict) -> "Config":
-        """The configuration a result row was measured with."""
+        """The configuration a result row was measured with.
+
+        Parameters
+        ----------
+        row : a result row (its configuration columns).
+
+        Returns
+        -------
+        Config
+
+        Examples
+        --------
+        >>> c = Config("sphere", "all", 1, 2, 8, 0.0, "planar")
+        >>> Config.from_row(dict(c.as_dict(), status="ok")) == c
+        True
+        """
         try:
             return cls(**{f.name: row[f.name] for f in fields(cls)})
         except KeyError as e:
@@ -135,16 +172,61 @@ class Config:
         return asdict(self)
 
     def key(self, *context) -> str:
-        """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings)."""
+        """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings).
+
+        Parameters
+        ----------
+        *context : JSON-able values the row's meaning depends on besides the configuration.
+
+        Returns
+        -------
+        str: :meth:`hash_of` the fields and the context (a study row's ``key``).
+
+        Examples
+        --------
+        >>> c = Config("sphere", "all", 1, 2, 8, 0.0, "planar")
+        >>> len(c.key()), c.key() == c.key("other context")
+        (16, False)
+        """
         return self.hash_of(asdict(self), list(context))
 
     @staticmethod
     def hash_of(*parts) -> str:
-        """A 16-hex-digit content hash of JSON-able parts."""
+        """A 16-hex-digit content hash of JSON-able parts.
+
+        Parameters
+        ----------
+        *parts : JSON-able values (keys sorted; other objects by ``str``).
+
+        Returns
+        -------
+        str: the first 16 hex digits of the SHA-256 of their JSON.
+
+        Examples
+        --------
+        >>> Config.hash_of({"b": 1, "a": 2}) == Config.hash_of({"a": 2, "b": 1})
+        True
+        """
         return hashlib.sha256(json.dumps(list(parts), sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def scene_for(self, base):
-        """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied."""
+        """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied.
+
+        Parameters
+        ----------
+        base : the study's scene (its overrides applied).
+
+        Returns
+        -------
+        Scene: ``base`` with ``fur.alpha`` and every ``prt.*`` key of this configuration.
+
+        Examples
+        --------
+        >>> from furprt.model.spec import load_scene
+        >>> sc = Config("sphere", "1,16", 1, 2, 8, 5.0, "planar").scene_for(load_scene("sphere"))
+        >>> sc.prt.subset, sc.fur.alpha
+        ([1, 16], 5.0)
+        """
         ov = {f"prt.{k}": getattr(self, k) for k in PRT_KEYS}
         ov["prt.subset"] = parse_subset(self.subset, where="subset")
         ov["fur.alpha"] = self.alpha
@@ -165,6 +247,20 @@ def parse_subsets(text, K: int | None = None) -> list[str]:
     """'1,4,7,10,13,16;1,6,11,16;all' -> ['1,4,7,10,13,16', '1,6,11,16', 'all'] (each canonical).
 
     Each item is parsed by the scene schema's subset parser (:func:`furprt.model.spec.parse_subset`).
+
+    Parameters
+    ----------
+    text : ';'-separated subsets, or a list of them (text or lists of 1-based layers).
+    K : number of layers (checks the range when given).
+
+    Returns
+    -------
+    list of canonical subset texts (sorted layers, or 'all').
+
+    Examples
+    --------
+    >>> parse_subsets("16,1;all")
+    ['1,16', 'all']
     """
     if isinstance(text, (list, tuple)):
         items = list(text)

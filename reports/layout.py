@@ -57,17 +57,66 @@ def images_dir(folder) -> Path:
 
 
 def config_image(folder, key: str) -> Path:
-    """The relit image of the row with ``key``."""
+    """The relit image of the row with ``key``.
+
+    Parameters
+    ----------
+    folder : the study folder.
+    key : the row's ``key``.
+
+    Returns
+    -------
+    pathlib.Path ``FOLDER/images/KEY.npz``.
+
+    Examples
+    --------
+    >>> config_image("st", "0123456789abcdef").as_posix()
+    'st/images/0123456789abcdef.npz'
+    """
     return images_dir(folder) / f"{key}.npz"
 
 
 def gt_image(folder, gt_hash: str, mode: str) -> Path:
-    """The ground truth of a scene (by the hash of what changes its image) and mode."""
+    """The ground truth of a scene (by the hash of what changes its image) and mode.
+
+    Parameters
+    ----------
+    folder : the study folder.
+    gt_hash : the rows' ``gt_hash``.
+    mode : ``direct`` or ``full``.
+
+    Returns
+    -------
+    pathlib.Path ``FOLDER/images/gt-HASH-MODE.npz``.
+
+    Examples
+    --------
+    >>> gt_image("st", "ab", "full").name
+    'gt-ab-full.npz'
+    """
     return images_dir(folder) / f"gt-{gt_hash}-{mode}.npz"
 
 
 def save_image(path, image) -> Path:
-    """Store a :class:`furprt.reports.metrics.Image` (atomically, with a digest)."""
+    """Store a :class:`furprt.reports.metrics.Image` (atomically, with a digest).
+
+    Parameters
+    ----------
+    path : the .npz to write.
+    image : the Image (mean as float32; var, var_lum, coverage where given).
+
+    Returns
+    -------
+    pathlib.Path written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from furprt.reports.metrics import Image
+    >>> p = save_image(pathlib.Path(tempfile.mkdtemp()) / "x.npz", Image(np.ones((2, 2, 3))))
+    >>> load_image(p).mean.shape
+    (2, 2, 3)
+    """
     arrays = {"mean": np.asarray(image.mean, np.float32)}
     for k in ("var", "var_lum", "coverage"):
         a = getattr(image, k)
@@ -77,7 +126,21 @@ def save_image(path, image) -> Path:
 
 
 def load_image(path):
-    """A stored image as a :class:`furprt.reports.metrics.Image`, or None when missing or corrupt."""
+    """A stored image as a :class:`furprt.reports.metrics.Image`, or None when missing or corrupt.
+
+    Parameters
+    ----------
+    path : the .npz (:func:`save_image`).
+
+    Returns
+    -------
+    Image or None.
+
+    Examples
+    --------
+    >>> load_image("/nonexistent/x.npz") is None
+    True
+    """
     d = load_npz_checked(path, ("mean",))
     if d is None:
         return None

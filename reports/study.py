@@ -233,7 +233,17 @@ class Study:
         return SceneState(self.evaluation, cfg, self.base_scene(cfg.scene))
 
     def base_scene(self, name):
-        """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
+        """The study's scene ``name`` with the study's overrides (loaded and validated once).
+
+        Parameters
+        ----------
+        name : one of :attr:`scenes`.
+
+        Returns
+        -------
+        Scene: the scene object given for it, or the one loaded by name, with ``overrides`` and the
+        ``resolution`` applied.
+        """
         if name not in self._bases:
             ov = dict(self.overrides)
             if self.resolution:
@@ -264,7 +274,13 @@ class Study:
         return out
 
     def configs(self) -> list[Config]:
-        """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row)."""
+        """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row).
+
+        Returns
+        -------
+        list of :class:`~furprt.reports.config.Config`: the cartesian product of the axes per scene
+        (an unset axis: the scene's value).
+        """
         out = []
         keys = list(self.axes)
         for name in self.scenes:
@@ -279,7 +295,17 @@ class Study:
         return out
 
     def context(self, cfg: Config) -> list:
-        """What a row's key depends on besides the configuration."""
+        """What a row's key depends on besides the configuration.
+
+        Parameters
+        ----------
+        cfg : a configuration of this study.
+
+        Returns
+        -------
+        list: the row format, the scene's hash, ground-truth spp, modes, groups, view seed, metrics,
+        whole_frame (and seed replicates when not 1): :meth:`Config.key`'s context.
+        """
         base = self.base_scene(cfg.scene)
         ctx = [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
                self.resolution, self.view_seed, self.metrics]
@@ -287,7 +313,12 @@ class Study:
         return ctx + ([{"seed_replicates": self.seed_replicates}] if self.seed_replicates != 1 else [])
 
     def rows(self) -> list[dict]:
-        """The result rows in the folder (each with ``study_folder``)."""
+        """The result rows in the folder (each with ``study_folder``).
+
+        Returns
+        -------
+        list of dict, under the current column names (:meth:`ResultsTable.rows`).
+        """
         return ResultsTable(self.out).rows()
 
     def dataframe(self):
