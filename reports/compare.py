@@ -63,6 +63,14 @@ class Comparison:
     z : (H, W) z of B's luminance against A's (0 outside the mask), or None when the noise is unknown.
     a, b : the two images (:class:`~furprt.reports.metrics.Image`).
     names : labels of A and B (file names on the command line).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.full((4, 4, 3), 0.5)
+    >>> c = compare_images(a, a * 1.1, var_a=np.full_like(a, 1e-4), var_b=np.full_like(a, 1e-4))
+    >>> c.noise, c.pixels, round(c.ratio["value"], 3)
+    ('known', 16, 1.1)
     """
     metrics: dict
     mask: np.ndarray

@@ -123,7 +123,27 @@ class Image:
 
 @dataclass
 class MetricValue:
-    """One metric of one comparison (see the module docstring for the fields' meaning)."""
+    """One metric of one comparison (see the module docstring for the fields' meaning).
+
+    Parameters
+    ----------
+    name : the metric (:data:`METRICS`).
+    value : the raw value (both images' noise included).
+    noise_floor : what noise alone gives (the value of a noise-only difference).
+    corrected : the noise-corrected value (for the metrics of :data:`CORRECTED`), else None.
+    se : its standard error.
+    significance : corrected value / SE (in the squared error's space).
+    at_floor : the corrected value cannot be told from zero (below ``DETECT_SIGMAS`` SE).
+    upper : at the floor, the upper limit of the value.
+    pixels : the pixels measured; region : ``object`` or ``frame``.
+    info : the metric's extra numbers (e.g. ``mse_corrected``, ``mse_se``, ``peak``).
+
+    Examples
+    --------
+    >>> m = MetricValue("rmse", 0.02, 0.01, corrected=0.017, se=0.001)
+    >>> m.best, m.display()
+    (0.017, '0.017 ± 0.001')
+    """
     name: str
     value: float
     noise_floor: float

@@ -303,8 +303,8 @@ class Study:
 
         Returns
         -------
-        list: the row format, the scene's hash, ground-truth spp, modes, groups, view seed, metrics,
-        whole_frame (and seed replicates when not 1): :meth:`Config.key`'s context.
+        list: the row format, the scene's hash, ground-truth spp, modes, groups, resolution, view seed,
+        metrics (and the seed replicates when not 1): :meth:`Config.key`'s context.
         """
         base = self.base_scene(cfg.scene)
         ctx = [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
