@@ -175,7 +175,23 @@ class MetricValue:
 # ------------------------------------------------------------------ helpers
 def object_mask(*images: Image, threshold: float = 0.0) -> np.ndarray:
     """Object pixels: the union over images of coverage > threshold (an image without coverage
-    contributes its non-zero pixels)."""
+    contributes its non-zero pixels).
+
+    Parameters
+    ----------
+    *images : :class:`Image` of one size.
+    threshold : the coverage above which a pixel is the object's.
+
+    Returns
+    -------
+    (H, W) bool.
+
+    Examples
+    --------
+    >>> a = Image(np.zeros((1, 2, 3)), coverage=np.array([[0.0, 0.5]]))
+    >>> object_mask(a).tolist()
+    [[False, True]]
+    """
     m = None
     for im in images:
         part = im.coverage > threshold if im.coverage is not None else np.any(im.mean != 0, axis=-1)
@@ -485,7 +501,26 @@ CORRECTED = {"rmse", "relmse", "psnr"}
 
 
 def metric(name: str):
-    """The metric function of ``name``; an unknown name lists the valid ones."""
+    """The metric function of ``name``; an unknown name lists the valid ones.
+
+    Parameters
+    ----------
+    name : a key of :data:`METRICS`.
+
+    Returns
+    -------
+    the metric's function (of the comparison's context, returning a :class:`MetricValue`).
+
+    Raises
+    ------
+    ParameterError
+        An unknown name (the message lists the valid ones).
+
+    Examples
+    --------
+    >>> metric("rmse") is METRICS["rmse"]
+    True
+    """
     if name not in METRICS:
         raise ParameterError(f"unknown metric {name!r}; valid metrics: {', '.join(METRICS)}")
     return METRICS[name]

@@ -63,19 +63,64 @@ def certified(row: dict, column: str):
 
 def certified_rmse(row: dict, mode: str = "direct"):
     """The RMSE a row can be held to: :func:`certified` of ``{mode}_rmse`` (its noise-corrected
-    value, or at the total noise floor its upper limit)."""
+    value, or at the total noise floor its upper limit).
+
+    Parameters
+    ----------
+    row : a result row.
+    mode : the ground truth (``direct`` or ``full``).
+
+    Returns
+    -------
+    float or None (the row has no such RMSE).
+
+    Examples
+    --------
+    >>> certified_rmse({"direct_rmse": 0.01, "direct_rmse_total_at_floor": False})
+    0.01
+    """
     return certified(row, f"{mode}_rmse")
 
 
 def display(row: dict, column: str):
     """``column``'s value as text with the uncertainty every table shows: ``{column}_total_display``
-    (value ± total SE) where the row has it, else ``{column}_display``, else None."""
+    (value ± total SE) where the row has it, else ``{column}_display``, else None.
+
+    Parameters
+    ----------
+    row : a result row.
+    column : a metric column, e.g. ``direct_rmse``.
+
+    Returns
+    -------
+    str or None.
+
+    Examples
+    --------
+    >>> display({"direct_rmse_display": "0.01 ± 0.001", "direct_rmse_total_display": "0.01 ± 0.002"}, "direct_rmse")
+    '0.01 ± 0.002'
+    """
     return row.get(f"{column}_total_display", row.get(f"{column}_display"))
 
 
 def total_se(row: dict, column: str) -> float:
     """The standard error a claim about ``column`` is judged with: ``{column}_total_se`` (pixels and
-    transfer sampling) where it is estimated, else ``{column}_se`` (NaN where there is none)."""
+    transfer sampling) where it is estimated, else ``{column}_se`` (NaN where there is none).
+
+    Parameters
+    ----------
+    row : a result row.
+    column : a metric column, e.g. ``direct_rmse``.
+
+    Returns
+    -------
+    float.
+
+    Examples
+    --------
+    >>> total_se({"direct_rmse_se": 0.001, "direct_rmse_total_se": float("nan")}, "direct_rmse")
+    0.001
+    """
     t = _num(row.get(f"{column}_total_se"))
     return t if math.isfinite(t) else _num(row.get(f"{column}_se"))
 

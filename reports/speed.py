@@ -239,7 +239,18 @@ def view_errors(img: M.Image, ref: M.Image, groups: int) -> dict:
 
 
 def prt_costs(row: dict) -> dict:
-    """The method's costs of a row (seconds): fixed view, new view, first image."""
+    """The method's costs of a row (seconds): fixed view, new view, first image.
+
+    Parameters
+    ----------
+    row : a result row or :func:`~furprt.reports.evaluate.relit`'s info (``relight_ms``,
+        ``view_march_s``, ``bake_s``, ``precompute_s``).
+
+    Returns
+    -------
+    dict ``fixed_view`` (one relight frame), ``new_view`` (march + bake + frame), ``first_image``
+    (precompute + new view).
+    """
     frame = row["relight_ms"] / 1e3
     new_view = row["view_march_s"] + row["bake_s"] + frame
     pre = row.get("precompute_s")
@@ -249,7 +260,17 @@ def prt_costs(row: dict) -> dict:
 
 def prt_costs_of_views(row: dict, views: int) -> dict:
     """The costs of ``views`` views (seconds): their frames, their new views, and a first image of them
-    (one precompute, shared)."""
+    (one precompute, shared).
+
+    Parameters
+    ----------
+    row : as :func:`prt_costs`.
+    views : the number of views (the G view groups of a relit image).
+
+    Returns
+    -------
+    dict with the keys of :func:`prt_costs`.
+    """
     one = prt_costs(row)
     pre = row.get("precompute_s")
     first = (pre + views * one["new_view"]) if pre is not None and np.isfinite(pre) else float("nan")
