@@ -121,12 +121,36 @@ DEFINITION_KEYS = ("scene_hash", "config", "gt_spp", "gt_seed", "resolution", "g
 
 
 def default_thresholds() -> Path:
-    """The thresholds shipped with furprt (package data ``furprt.reports/thresholds.toml``)."""
+    """The thresholds shipped with furprt (package data ``furprt.reports/thresholds.toml``).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> default_thresholds().name
+    'thresholds.toml'
+    """
     return Path(str(files("furprt.reports") / "thresholds.toml"))
 
 
 def default_baseline(thresholds: Path) -> Path:
-    """The baseline file beside a thresholds file: ``<stem>.baseline.json``."""
+    """The baseline file beside a thresholds file: ``<stem>.baseline.json``.
+
+    Parameters
+    ----------
+    thresholds : the thresholds TOML.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> default_baseline("ci/thresholds.toml").as_posix()
+    'ci/thresholds.baseline.json'
+    """
     thresholds = Path(thresholds)
     return thresholds.with_name(thresholds.stem + ".baseline.json")
 
@@ -140,7 +164,26 @@ def _metric_name(b, where):
 
 
 def load_thresholds(path) -> list[dict]:
-    """The validated ``[[check]]`` tables of a thresholds file."""
+    """The validated ``[[check]]`` tables of a thresholds file.
+
+    Parameters
+    ----------
+    path : the thresholds TOML (module docstring: its keys).
+
+    Returns
+    -------
+    list of dict, one per check (defaults filled in).
+
+    Raises
+    ------
+    SpecError
+        A table with an unknown key, a bad metric name or a missing value (file and check named).
+
+    Examples
+    --------
+    >>> len(load_thresholds(default_thresholds())) > 0
+    True
+    """
     path = Path(path)
     doc = read_toml(path, "thresholds file")
     checks = doc.get("check")
@@ -183,7 +226,21 @@ def load_thresholds(path) -> list[dict]:
 
 
 def load_baseline(path) -> dict:
-    """The stored baseline ({check name: {...}}), or {} when there is none."""
+    """The stored baseline ({check name: {...}}), or {} when there is none.
+
+    Parameters
+    ----------
+    path : the baseline JSON (:func:`write_baseline`).
+
+    Returns
+    -------
+    dict by check name: ``values`` (measured), ``provenance``, ``image`` (the replicates' file).
+
+    Examples
+    --------
+    >>> load_baseline("/nonexistent/thresholds.baseline.json")
+    {}
+    """
     path = Path(path)
     if not path.is_file():
         return {}
@@ -435,7 +492,21 @@ def _missing_data(sc):
 
 def baseline_images_dir(baseline) -> Path:
     """The folder of a baseline's images: the baseline JSON's path without its suffix
-    (``thresholds.baseline.json`` -> ``thresholds.baseline/``), one ``<check>.npz`` per check."""
+    (``thresholds.baseline.json`` -> ``thresholds.baseline/``), one ``<check>.npz`` per check.
+
+    Parameters
+    ----------
+    baseline : the baseline JSON.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> baseline_images_dir("ci/thresholds.baseline.json").as_posix()
+    'ci/thresholds.baseline'
+    """
     baseline = Path(baseline)
     return baseline.with_suffix("") if baseline.suffix else baseline.with_name(baseline.name + ".images")
 

@@ -276,6 +276,12 @@ def _read(path, what: str) -> np.ndarray:
 def read_compare_inputs(a, b, var_a=None, var_b=None, mask=None) -> dict:
     """The arrays of ``furprt compare``'s files (each read and checked, damaged files named).
 
+    Parameters
+    ----------
+    a, b : paths of the reference and the image compared (EXR, PFM, NPY, NPZ, PNG).
+    var_a, var_b : paths of their per-pixel variances (optional).
+    mask : path of a mask image (optional; non-zero = compared).
+
     Returns
     -------
     dict with ``a``, ``b``, ``var_a``, ``var_b``, ``mask`` (None where no file was given).

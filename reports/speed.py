@@ -148,6 +148,11 @@ def equal_error_time(curve: list[dict], error: float) -> dict:
     inside the measured curve, else the Monte Carlo law MSE = a / spp, a fitted on every point:
     ``extrapolated``); its time is t0 + k spp (:func:`fit_time_model`, the scene built once).
 
+    Parameters
+    ----------
+    curve : :func:`path_tracer_curve`'s points (spp, time_s, error).
+    error : the RMSE to reach.
+
     Returns
     -------
     dict: ``time_s`` (t0 + k spp), ``marginal_time_s`` (k spp: the samples alone), ``t0``, ``k``,
@@ -187,7 +192,19 @@ def speedups(curve: list[dict], error: float, costs: dict) -> dict:
 
     ``speedup`` divides the path tracer's t0 + k spp (an image with its scene built: like the PRT
     frame, which includes its own per-call cost; for ``first_image`` the scene's build time is added,
-    as the method's precompute is); ``speedup_marginal`` divides k spp only."""
+    as the method's precompute is); ``speedup_marginal`` divides k spp only.
+
+    Parameters
+    ----------
+    curve : :func:`path_tracer_curve`'s points.
+    error : the PRT's error (RMSE) to reach.
+    costs : the PRT's seconds per kind (:func:`prt_costs`).
+
+    Returns
+    -------
+    dict per kind: ``speedup``, ``speedup_marginal``, their ``low``/``high``, the path tracer's
+    time (:func:`equal_error_time`) and the PRT's seconds.
+    """
     tt = equal_error_time(curve, error)
     out = {"pt_time": tt}
     build = float(curve[0].get("scene_build_s") or 0.0) if curve else 0.0

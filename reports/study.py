@@ -97,7 +97,27 @@ _PER_SCENE = ("gt_spp", "resolution", "overrides", "scene_hash")
 
 
 def parse_range(text, kind=int) -> list:
-    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; '-1,0-3' -> [-1, 0, 1, 2, 3]; a list passes through."""
+    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; '-1,0-3' -> [-1, 0, 1, 2, 3]; a list passes through.
+
+    Parameters
+    ----------
+    text : comma-separated numbers and (for whole numbers) ranges ``a-b``, or a list.
+    kind : the numbers' type (``int`` or ``float``; ranges only for ``int``).
+
+    Returns
+    -------
+    list of ``kind``.
+
+    Raises
+    ------
+    ParameterError
+        An item that is neither a number nor a range, or an empty list.
+
+    Examples
+    --------
+    >>> parse_range("-1,1-3"), parse_range("0,40", float)
+    ([-1, 1, 2, 3], [0.0, 40.0])
+    """
     if isinstance(text, (list, tuple, range)):
         return [kind(x) for x in text]
     out = []
