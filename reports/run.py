@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.io import atomic_write_json
-from furprt.method.compress import NO_POLYNOMIAL, fit_layers
+from furprt.method.compress import NO_POLYNOMIAL, fit_layers, layer_index, layer_numbers
 from furprt.method.precompute import precompute
 from furprt.model.geometry import build_geometry
 from furprt.model.params import PAPER_CONFIG, PAPER_LAYERS
@@ -44,13 +44,13 @@ def write_fig3(scene, folder) -> Path:
     td = precompute(scene, geometry=g, subset="all", poly_order=NO_POLYNOMIAL, bands=1, samples=scene.prt.samples)
     Mt = td.transfer[:, :, 0]
     v = int(np.argmax(Mt.max(0) - Mt.min(0)))
-    sub = [k - 1 for k in PAPER_LAYERS] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
+    sub = layer_index(PAPER_LAYERS) if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
     fits = {}
     for order in (1, 3, 5):
         if len(sub) >= order + 1:
             fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
     return atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
-                                                               "subset": [s + 1 for s in sub], "fits": fits})
+                                                               "subset": layer_numbers(sub), "fits": fits})
 
 
 def pick_headline_row(rows, scene) -> dict | None:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from furprt.errors import ParameterError
-from furprt.method.compress import NO_POLYNOMIAL, check_fit, fit_layers, interpolate_at, interpolate_layers, is_polynomial
+from furprt.method.compress import (NO_POLYNOMIAL, check_fit, fit_layers, interpolate_at, interpolate_layers,
+                                    is_polynomial, layer_index)
 from furprt.method.precompute import TransferData, compress, precompute
 
 SUBSET = [1, 4, 7, 10, 13, 16]
@@ -41,7 +42,7 @@ def test_compress_at_fewer_bands_is_the_fit_of_the_prefix_bit_for_bit(sphere, or
     Msub = td.transfer[:, :, :n]
     c = compress(td, order, bands=bands)
     if is_polynomial(order):
-        ref = fit_layers(Msub, [s - 1 for s in SUBSET], g.K, order).evaluate()
+        ref = fit_layers(Msub, layer_index(SUBSET), g.K, order).evaluate()
         assert c.nbytes == (order + 1) * Msub.shape[1] * n * 4
     else:
         ref = TransferData(dict(td.meta), Msub, None).layers()

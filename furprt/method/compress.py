@@ -16,7 +16,7 @@ from numpy.polynomial import legendre
 
 from ..errors import ParameterError
 
-__all__ = ["PolyFit", "fit_layers", "layer_t", "parse_subset", "NO_POLYNOMIAL", "is_polynomial", "check_fit",
+__all__ = ["PolyFit", "fit_layers", "layer_t", "parse_subset", "layer_index", "layer_numbers", "NO_POLYNOMIAL", "is_polynomial", "check_fit",
            "interpolate_layers", "interpolate_at"]
 
 #: The polynomial order that means "no polynomial": the computed layers are kept and linearly
@@ -77,12 +77,37 @@ def layer_t(layers: np.ndarray, K: int) -> np.ndarray:
     return 2.0 * np.asarray(layers, np.float64) / max(K - 1, 1) - 1.0
 
 
+def layer_index(layers) -> list[int]:
+    """The 0-based indices of 1-based layers: the one conversion between the layers' numbers (what a
+    scene, a row and a transfer file hold) and the arrays' and the fit's indices.
+
+    Parameters
+    ----------
+    layers : 1-based layer numbers.
+
+    Returns
+    -------
+    list of int.
+
+    Examples
+    --------
+    >>> layer_index((1, 4, 16)), layer_numbers([0, 3, 15])
+    ([0, 3, 15], [1, 4, 16])
+    """
+    return [int(x) - 1 for x in layers]
+
+
+def layer_numbers(index) -> list[int]:
+    """The 1-based numbers of 0-based layer indices (the inverse of :func:`layer_index`)."""
+    return [int(x) + 1 for x in index]
+
+
 def parse_subset(subset, K: int) -> list[int]:
     """1-based layer list (or None / 'all') -> sorted 0-based layer indices, validated
     (by the scene schema's parser, :func:`furprt.model.spec.parse_subset`)."""
     from ..model.spec import parse_subset as _parse
     sub = _parse(subset, K, where="subset")
-    return list(range(K)) if sub is None else [x - 1 for x in sub]
+    return list(range(K)) if sub is None else layer_index(sub)
 
 
 @dataclass
@@ -194,7 +219,7 @@ def fit_layers(M_subset: np.ndarray, subset: list[int], K: int, order: int) -> P
     subset = list(subset)
     if not is_polynomial(order):
         raise ParameterError(f"poly_order = {order}: expected >= 0 (use no compression instead)")
-    check_fit(order, len(subset), [s + 1 for s in subset])
+    check_fit(order, len(subset), layer_numbers(subset))
     M = np.asarray(M_subset, np.float64)
     L, V, n = M.shape
     if L != len(subset):

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .compress import PolyFit, check_fit, fit_layers, interpolate_layers, is_polynomial, parse_subset
+from .compress import (PolyFit, check_fit, fit_layers, interpolate_layers, is_polynomial, layer_index, layer_numbers,
+                       parse_subset)
 from ..errors import InputError, ParameterError, StaleInputError
 from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
@@ -178,7 +179,7 @@ class TransferData:
             if self.fit is not None:
                 self._full = self.fit.evaluate()
             else:
-                self._full = interpolate_layers(self.transfer, [s - 1 for s in self.meta["subset"]], self.K)
+                self._full = interpolate_layers(self.transfer, layer_index(self.meta["subset"]), self.K)
         return self._full
 
     @property
@@ -204,7 +205,7 @@ def load_transfer(path) -> TransferData:
     if meta.get("format") != FORMAT_VERSION:
         raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
     if "coeffs" in d:
-        sub = [s - 1 for s in meta["subset"]]
+        sub = layer_index(meta["subset"])
         fit = PolyFit(meta["poly_order"], meta["K"], sub, d["coeffs"], meta.get("condition", float("nan")),
                       meta.get("residual_rms", float("nan")))
         return TransferData(meta, None, fit)
@@ -234,7 +235,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     samples = p.samples if samples is None else int(samples)
     tau = tau or p.tau
     seed = p.seed if seed is None else int(seed)
-    check_fit(order, len(subset0), [s + 1 for s in subset0])
+    check_fit(order, len(subset0), layer_numbers(subset0))
     from ..model.sh import MAX_BANDS
     if not 1 <= bands <= MAX_BANDS:
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
@@ -258,7 +259,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         bar.close()
     M = M.reshape(len(subset0), nV, bands * bands)
     meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
-            "K": g.K, "heights": g.heights.tolist(), "subset": [s + 1 for s in subset0], "poly_order": order,
+            "K": g.K, "heights": g.heights.tolist(), "subset": layer_numbers(subset0), "poly_order": order,
             "sh_bands": bands, "samples": samples, "alpha": alpha, "tau": tau, "seed": seed,
             "n_vertices": nV, "rays": int(len(h) * samples), "transfer_time_s": round(t_transfer, 4),
             "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
@@ -305,7 +306,7 @@ def compress(td: TransferData, poly_order: int, *, bands: int | None = None) -> 
     meta = dict(td.meta, poly_order=int(poly_order), sh_bands=bands)
     if is_polynomial(poly_order):
         t1 = time.perf_counter()
-        fit = fit_layers(M, [s - 1 for s in meta["subset"]], int(meta["K"]), int(poly_order))
+        fit = fit_layers(M, layer_index(meta["subset"]), int(meta["K"]), int(poly_order))
         meta.update(condition=fit.condition, residual_rms=fit.residual_rms,
                     fit_time_s=round(time.perf_counter() - t1, 4))
         out = TransferData(meta, None, fit)
