@@ -26,7 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from furprt.errors import InputError
-from furprt.imaging import LUMINANCE, luminance
+from furprt.imaging import LUMINANCE, false_colour, luminance, save_png, to_srgb8
+from furprt.io import atomic_write_bytes, write_exr
+
+from .metrics import Image, z_map as _z
+
 
 __all__ = ["write_failure_images", "z_map", "write_junit", "append_step_summary", "safe_name", "Z_DISPLAY_RANGE"]
 
@@ -104,7 +108,6 @@ def z_map(images: dict) -> np.ndarray:
     >>> [round(float(z), 4) for z in z_map(im)[0]]       # 0.1 / sqrt(0.01 * sum(LUMINANCE^2)), masked
     [1.334, 0.0]
     """
-    from .metrics import Image, z_map as _z
     test, ref, ref_var, test_var, mask = _check_images("z_map", images)
     z = _z(Image(test, test_var, images.get("test_var_lum")), Image(ref, ref_var, images.get("ref_var_lum")))
     return np.where(mask, z, 0.0)
@@ -151,29 +154,23 @@ def write_failure_images(out_dir, result: dict) -> list[Path]:
     >>> [p.name for p in write_failure_images(tempfile.mkdtemp(), r)][:2]
     ['plane_paper-test.exr', 'plane_paper-test.png']
     """
-    from furprt.imaging import false_colour, save_png, to_srgb8
-    from furprt.io import write_exr
     im = result.get("images")
     if im is None:
         return []
     name = str(result.get("check", "check"))
     test, ref, ref_var, test_var, mask = _check_images(name, im)
-    out = Path(out_dir)
+    out, stem = Path(out_dir), safe_name(name)
     out.mkdir(parents=True, exist_ok=True)
-    stem = safe_name(name)
-    meta = dict(result.get("meta") or {})
-    meta.update(check=name, scene=result.get("scene"), status=result.get("status"))
-    diff = test - ref
-    z = z_map(im)
+    meta = dict(result.get("meta") or {}, check=name, scene=result.get("scene"), status=result.get("status"))
+    diff, z = test - ref, z_map(im)
     scale = max(float(np.percentile(ref, 99)), 1e-6)   # one exposure for test and reference
     ydiff = np.abs(luminance(diff))
     files = []
 
     def put(kind, channels, png, quantity):
         files.append(write_exr(out / f"{stem}-{kind}.exr", channels, dict(meta, quantity=quantity)))
-        p = out / f"{stem}-{kind}.png"
-        save_png(p, png)
-        files.append(p)
+        save_png(png_path := out / f"{stem}-{kind}.png", png)
+        files.append(png_path)
 
     put("test", test.astype(np.float32), to_srgb8(test / scale), "the image under test (linear RGB)")
     put("reference", ref.astype(np.float32), to_srgb8(ref / scale), "the reference mean (linear RGB)")
@@ -265,7 +262,6 @@ def write_junit(path, results: list[dict]) -> Path:
     >>> ET.parse(p).find("testsuite/testcase/failure").get("message")
     'direct_rmse = 0.03 (bound 0.02, margin -0.01)'
     """
-    from furprt.io import atomic_write_bytes
     statuses = [_status(r) for r in results]
     n_fail, n_skip = statuses.count("failed"), statuses.count("skipped")
     total = sum(float((r.get("meta") or {}).get("time_s") or 0.0) for r in results)

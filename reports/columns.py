@@ -38,9 +38,16 @@ No column name ends in ``_corrected``: rows written before this rule (row format
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from .metrics import CORRECTED, METRICS, MetricValue
+import numpy as np
+
+from furprt.errors import ParameterError
+from furprt.model.params import MODES
+
+from .metrics import CORRECTED, DETECT_SIGMAS, HIGHER_IS_BETTER, METRICS, MetricValue
+
 
 __all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "seed_fields", "names",
            "row_names", "upgrade_row", "as_table"]
@@ -48,7 +55,7 @@ __all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fi
 #: The naming of the row's columns (written into every row as ``row_format``).
 ROW_FORMAT = 3
 #: The references a metric column can be against (``{ref}`` in a column's name).
-REFS = ("direct", "full")
+REFS = MODES
 #: When a column is present.
 WHEN = {
     "always": "every row (measured or invalid)",
@@ -85,6 +92,7 @@ class Column:
         return [self.name.format(ref=r) for r in refs] if "{ref}" in self.name else [self.name]
 
     def as_dict(self) -> dict:
+        """The column's description as ``furprt keys --columns --json`` lists it."""
         return {"name": self.name, "meaning": self.meaning, "unit": self.unit, "over": self.over, "when": self.when,
                 "metric": self.metric}
 
@@ -328,9 +336,6 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
     >>> seed_fields("direct_relmse", [mk(0.05)])["direct_relmse_total_display"]
     '0.05 ± 0.001 (transfer seed not sampled)'
     """
-    import math
-    import numpy as np
-    from .metrics import DETECT_SIGMAS, HIGHER_IS_BETTER
     base, n = mvs[0], len(mvs)
 
     def sd(vals):
@@ -340,12 +345,7 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
     if base.corrected is None:
         return out
     name = base.name
-    if name in ("rmse", "psnr"):
-        src = mvs if name == "rmse" else rmse_mvs
-        q = [m.info["mse_corrected"] for m in src]
-        se_q = src[0].info["mse_se"]
-    else:
-        q, se_q = [m.corrected for m in mvs], base.se
+    q, se_q = _squared_error(name, mvs, rmse_mvs)
     sd_q = sd(q)
     tot_q = math.hypot(se_q, sd_q) if n > 1 else se_q
     if n > 1:
@@ -359,23 +359,32 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
         out.update({f"{prefix}_mse_seed_sd": sd_q, f"{prefix}_mse_total_se": tot_q if n > 1 else float("nan")})
     if short:
         return out
-    upper = None
-    if n == 1:
-        upper = base.upper
-    elif at_floor:
-        lim = max(q[0], 0.0) + DETECT_SIGMAS * tot_q
-        upper = (math.sqrt(lim) if name == "rmse" else
-                 (20 * math.log10(base.info["peak"] / math.sqrt(lim)) if lim > 0 else float("inf")) if name == "psnr"
-                 else lim)
-    if n == 1:
-        disp = base.display() + " (transfer seed not sampled)"
-    elif at_floor:
-        disp = f"at the noise floor ({'>' if name in HIGHER_IS_BETTER else '<'} {upper:.3g})"
-    else:
-        disp = f"{base.corrected:.4g} ± {total_se:.2g}"
+    upper, disp = _total_upper_display(base, n, at_floor, q[0], tot_q, total_se)
     out.update({f"{prefix}_total_significance": sig, f"{prefix}_total_at_floor": bool(at_floor),
                 f"{prefix}_total_upper": upper, f"{prefix}_total_display": disp})
     return out
+
+
+def _squared_error(name, mvs, rmse_mvs) -> tuple:
+    """The corrected squared error at each seed (the MSE for rmse and psnr, relmse itself) and its SE."""
+    if name in ("rmse", "psnr"):
+        src = mvs if name == "rmse" else rmse_mvs
+        return [m.info["mse_corrected"] for m in src], src[0].info["mse_se"]
+    return [m.corrected for m in mvs], mvs[0].se
+
+
+def _total_upper_display(base, n, at_floor, q0, tot_q, total_se) -> tuple:
+    """The total's upper limit at the noise floor (in the metric's own space) and its display text."""
+    name = base.name
+    if n == 1:
+        return base.upper, base.display() + " (transfer seed not sampled)"
+    if not at_floor:
+        return None, f"{base.corrected:.4g} ± {total_se:.2g}"
+    lim = max(q0, 0.0) + DETECT_SIGMAS * tot_q
+    upper = (math.sqrt(lim) if name == "rmse" else
+             (20 * math.log10(base.info["peak"] / math.sqrt(lim)) if lim > 0 else float("inf")) if name == "psnr"
+             else lim)
+    return upper, f"at the noise floor ({'>' if name in HIGHER_IS_BETTER else '<'} {upper:.3g})"
 
 
 def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("vertices", "points"),
@@ -484,7 +493,6 @@ def as_table(fmt: str = "text") -> str:
     '| column | meaning | unit | over | present |'
     """
     if fmt not in ("text", "markdown"):
-        from furprt.errors import ParameterError
         raise ParameterError(f"table format {fmt!r}: expected text or markdown")
     if fmt == "markdown":
         esc = lambda s: s.replace("|", "\\|")

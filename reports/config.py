@@ -20,7 +20,9 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 
 from furprt.errors import ParameterError
-from furprt.model.spec import format_subset, parse_subset
+from furprt.method import compress
+from furprt.model.spec import coerce_value, format_subset, parse_subset
+
 
 __all__ = ["Config", "PRT_KEYS", "parse_subsets"]
 
@@ -66,6 +68,28 @@ class Config:
 
         Values are validated as the scene's own keys are (same ranges and choices); a subset
         that cannot determine the polynomial is a ParameterError.
+
+        Parameters
+        ----------
+        scene : the :class:`~furprt.model.spec.Scene`.
+        name : the scene's name in the configuration (default: the name it was loaded by).
+        check : refuse a subset that cannot determine the polynomial (:meth:`check_fit`).
+        **values : :data:`PRT_KEYS` and ``alpha``; None keeps the scene's.
+
+        Returns
+        -------
+        Config
+
+        Raises
+        ------
+        ParameterError
+            An unknown key, a value out of its range or choices, or a subset too small for the order.
+
+        Examples
+        --------
+        >>> from furprt.model.spec import load_scene
+        >>> Config.from_scene(load_scene("sphere"), subset="16,1", poly_order=1).subset
+        '1,16'
         """
         bad = set(values) - set(PRT_KEYS) - {"alpha"}
         if bad:
@@ -91,54 +115,131 @@ class Config:
 
     @classmethod
     def from_row(cls, row: dict) -> "Config":
-        """The configuration a result row was measured with."""
+        """The configuration a result row was measured with.
+
+        Parameters
+        ----------
+        row : a result row (its configuration columns).
+
+        Returns
+        -------
+        Config
+
+        Examples
+        --------
+        >>> c = Config("sphere", "all", 1, 2, 8, 0.0, "planar")
+        >>> Config.from_row(dict(c.as_dict(), status="ok")) == c
+        True
+        """
         try:
             return cls(**{f.name: row[f.name] for f in fields(cls)})
         except KeyError as e:
             raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
 
     def with_(self, **changes) -> "Config":
+        """This configuration with ``changes`` (field = value) applied.
+
+        Examples
+        --------
+        >>> Config("s", "all", 1, 2, 8, 0.0, "planar").with_(seed=3).seed
+        3
+        """
         return replace(self, **changes)
 
     # ---------------------------------------------------------------- properties
+    def layer_numbers(self, K: int) -> tuple[int, ...]:
+        """The 1-based layers of the subset (all K for 'all'): the form every consumer takes.
+
+        Examples
+        --------
+        >>> Config("s", "1,4,16", 3, 2, 8, 0.0, "planar").layer_numbers(16), Config("s", "all", 1, 2, 8, 0.0,
+        ...                                                                          "planar").layer_numbers(3)
+        ((1, 4, 16), (1, 2, 3))
+        """
+        sub = parse_subset(self.subset, K, where="subset")
+        return tuple(range(1, K + 1)) if sub is None else tuple(sub)
+
     def layers(self, K: int) -> list[int]:
-        """0-based layers of the subset (all K for 'all')."""
-        from furprt.method.compress import parse_subset as layers0
-        return layers0(self.subset, K)
+        """0-based layers of the subset (all K for 'all'), as the fit (:mod:`furprt.method.compress`) indexes them."""
+        return compress.parse_subset(self.subset, K)
 
     def check_fit(self, K: int) -> None:
-        n = len(self.layers(K))
-        if self.poly_order >= 0 and n < self.poly_order + 1:
-            raise ParameterError(f"poly_order = {self.poly_order} needs at least {self.poly_order + 1} layers in the "
-                                 f"subset, got {n} ({self.subset}); lower the order or add layers")
+        """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`)."""
+        compress.check_fit(self.poly_order, len(self.layers(K)), self.subset)
 
     def as_dict(self) -> dict:
+        """The configuration's fields as a dict (a result row's configuration columns)."""
         return asdict(self)
 
     def key(self, *context) -> str:
-        """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings)."""
+        """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings).
+
+        Parameters
+        ----------
+        *context : JSON-able values the row's meaning depends on besides the configuration.
+
+        Returns
+        -------
+        str: :meth:`hash_of` the fields and the context (a study row's ``key``).
+
+        Examples
+        --------
+        >>> c = Config("sphere", "all", 1, 2, 8, 0.0, "planar")
+        >>> len(c.key()), c.key() == c.key("other context")
+        (16, False)
+        """
         return self.hash_of(asdict(self), list(context))
 
     @staticmethod
     def hash_of(*parts) -> str:
-        """A 16-hex-digit content hash of JSON-able parts."""
+        """A 16-hex-digit content hash of JSON-able parts.
+
+        Parameters
+        ----------
+        *parts : JSON-able values (keys sorted; other objects by ``str``).
+
+        Returns
+        -------
+        str: the first 16 hex digits of the SHA-256 of their JSON.
+
+        Examples
+        --------
+        >>> Config.hash_of({"b": 1, "a": 2}) == Config.hash_of({"a": 2, "b": 1})
+        True
+        """
         return hashlib.sha256(json.dumps(list(parts), sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def scene_for(self, base):
-        """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied."""
+        """The scene of this configuration: ``base`` with alpha and the ``[prt]`` values applied.
+
+        Parameters
+        ----------
+        base : the study's scene (its overrides applied).
+
+        Returns
+        -------
+        Scene: ``base`` with ``fur.alpha`` and every ``prt.*`` key of this configuration.
+
+        Examples
+        --------
+        >>> from furprt.model.spec import load_scene
+        >>> sc = Config("sphere", "1,16", 1, 2, 8, 5.0, "planar").scene_for(load_scene("sphere"))
+        >>> sc.prt.subset, sc.fur.alpha
+        ([1, 16], 5.0)
+        """
         ov = {f"prt.{k}": getattr(self, k) for k in PRT_KEYS}
-        ov["prt.subset"] = None if self.subset == "all" else [int(s) for s in self.subset.split(",")]
+        ov["prt.subset"] = parse_subset(self.subset, where="subset")
         ov["fur.alpha"] = self.alpha
         return base.with_overrides(ov)
 
     def label(self) -> str:
+        """A one-line description of the configuration, for tables and plots."""
         return (f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
 
 
 def _check_field(k, v, section="prt"):
     """Validate one value against the scene schema's field (range, choices)."""
-    from furprt.model.spec import coerce_value
     return coerce_value(section, k, v, source="configuration")
 
 
@@ -146,6 +247,20 @@ def parse_subsets(text, K: int | None = None) -> list[str]:
     """'1,4,7,10,13,16;1,6,11,16;all' -> ['1,4,7,10,13,16', '1,6,11,16', 'all'] (each canonical).
 
     Each item is parsed by the scene schema's subset parser (:func:`furprt.model.spec.parse_subset`).
+
+    Parameters
+    ----------
+    text : ';'-separated subsets, or a list of them (text or lists of 1-based layers).
+    K : number of layers (checks the range when given).
+
+    Returns
+    -------
+    list of canonical subset texts (sorted layers, or 'all').
+
+    Examples
+    --------
+    >>> parse_subsets("16,1;all")
+    ['1,16', 'all']
     """
     if isinstance(text, (list, tuple)):
         items = list(text)

@@ -59,7 +59,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from furprt.errors import InputError, ParameterError
 from furprt.imaging import LUMINANCE, luminance
+
 
 __all__ = ["Image", "MetricValue", "METRICS", "compute", "metric", "object_mask", "z_map", "flip_map",
            "Z_THRESHOLD", "z_pass_floor", "HIGHER_IS_BETTER", "CORRECTED", "DETECT_SIGMAS"]
@@ -96,7 +98,6 @@ class Image:
     def __post_init__(self):
         self.mean = np.asarray(self.mean, np.float64)
         if self.mean.ndim != 3 or self.mean.shape[-1] != 3:
-            from furprt.errors import ParameterError
             raise ParameterError(f"image shape {self.mean.shape}: expected (H, W, 3)")
         for name in ("var", "var_lum", "coverage"):
             a = getattr(self, name)
@@ -104,16 +105,17 @@ class Image:
                 a = np.asarray(a, np.float64)
                 want = self.mean.shape if name == "var" else self.mean.shape[:2]
                 if a.shape != want:
-                    from furprt.errors import ParameterError
                     raise ParameterError(f"{name} shape {a.shape} differs from the image's {want}")
                 setattr(self, name, a)
 
     @property
     def variance(self) -> np.ndarray:
+        """Per-channel variance of the mean (zeros when not given)."""
         return np.zeros_like(self.mean) if self.var is None else self.var
 
     @property
     def variance_lum(self) -> np.ndarray:
+        """Variance of the mean's luminance (``var_lum``, else ``var`` weighted by the luminance weights squared)."""
         if self.var_lum is not None:
             return self.var_lum
         return (self.variance * _W2).sum(-1)
@@ -121,7 +123,27 @@ class Image:
 
 @dataclass
 class MetricValue:
-    """One metric of one comparison (see the module docstring for the fields' meaning)."""
+    """One metric of one comparison (see the module docstring for the fields' meaning).
+
+    Parameters
+    ----------
+    name : the metric (:data:`METRICS`).
+    value : the raw value (both images' noise included).
+    noise_floor : what noise alone gives (the value of a noise-only difference).
+    corrected : the noise-corrected value (for the metrics of :data:`CORRECTED`), else None.
+    se : its standard error.
+    significance : corrected value / SE (in the squared error's space).
+    at_floor : the corrected value cannot be told from zero (below ``DETECT_SIGMAS`` SE).
+    upper : at the floor, the upper limit of the value.
+    pixels : the pixels measured; region : ``object`` or ``frame``.
+    info : the metric's extra numbers (e.g. ``mse_corrected``, ``mse_se``, ``peak``).
+
+    Examples
+    --------
+    >>> m = MetricValue("rmse", 0.02, 0.01, corrected=0.017, se=0.001)
+    >>> m.best, m.display()
+    (0.017, '0.017 ± 0.001')
+    """
     name: str
     value: float
     noise_floor: float
@@ -149,17 +171,27 @@ class MetricValue:
         return f"{self.corrected:.4g} ± {self.se:.2g}" if self.se is not None and math.isfinite(self.se) \
             else f"{self.corrected:.4g}"
 
-    def as_row(self, prefix: str) -> dict:
-        """Flat row fields: ``{prefix}`` (the corrected value where there is one, else the value),
-        ``{prefix}_se`` (its standard error), ``{prefix}_raw``, ... (:func:`furprt.reports.columns.metric_fields`)."""
-        from .columns import metric_fields
-        return metric_fields(self, prefix)
-
 
 # ------------------------------------------------------------------ helpers
 def object_mask(*images: Image, threshold: float = 0.0) -> np.ndarray:
     """Object pixels: the union over images of coverage > threshold (an image without coverage
-    contributes its non-zero pixels)."""
+    contributes its non-zero pixels).
+
+    Parameters
+    ----------
+    *images : :class:`Image` of one size.
+    threshold : the coverage above which a pixel is the object's.
+
+    Returns
+    -------
+    (H, W) bool.
+
+    Examples
+    --------
+    >>> a = Image(np.zeros((1, 2, 3)), coverage=np.array([[0.0, 0.5]]))
+    >>> object_mask(a).tolist()
+    [[False, True]]
+    """
     m = None
     for im in images:
         part = im.coverage > threshold if im.coverage is not None else np.any(im.mean != 0, axis=-1)
@@ -216,7 +248,23 @@ def _rel_weight(s_obj):
 
 def z_map(test: Image, ref: Image) -> np.ndarray:
     """Per-pixel z on luminance: (Y_test - Y_ref) / sqrt(vY_test + vY_ref); where both variances are
-    0, z is 0 if the luminances agree and +-inf otherwise (never NaN)."""
+    0, z is 0 if the luminances agree and +-inf otherwise (never NaN).
+
+    Parameters
+    ----------
+    test, ref : :class:`Image` (their luminance variance, :attr:`Image.variance_lum`).
+
+    Returns
+    -------
+    ndarray (H, W) of z.
+
+    Examples
+    --------
+    >>> a = Image(np.ones((1, 2, 3)), np.full((1, 2, 3), 0.0))
+    >>> b = Image(np.array([[[1.0] * 3, [2.0] * 3]]), np.zeros((1, 2, 3)))
+    >>> z_map(b, a).tolist()
+    [[0.0, inf]]
+    """
     d = luminance(test.mean) - luminance(ref.mean)
     v = test.variance_lum + ref.variance_lum
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -224,8 +272,30 @@ def z_map(test: Image, ref: Image) -> np.ndarray:
 
 
 def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
-    """FLIP's HDR exposure range computed from the reference's object pixels only."""
-    import flip_evaluator
+    """FLIP's HDR exposure range computed from the reference's object pixels only.
+
+    Parameters
+    ----------
+    ref_obj_pixels : (N, 3) linear RGB of the reference's object pixels.
+
+    Returns
+    -------
+    dict: ``startExposure``, ``stopExposure`` (never below the start), ``numExposures``.
+
+    References
+    ----------
+    P. Andersson, J. Nilsson, T. Akenine-Moller, M. Oskarsson, K. Astrom, M. D. Fairchild,
+    "FLIP: A Difference Evaluator for Alternating Images", Proc. ACM Comput. Graph. Interact.
+    Tech. 3(2), 2020; HDR-FLIP: P. Andersson et al., "Visualizing Errors in Rendered High Dynamic
+    Range Images", Eurographics short papers 2021.
+
+    Examples
+    --------
+    >>> e = flip_exposure(np.full((4, 3), 0.5))
+    >>> e["startExposure"] <= e["stopExposure"], e["numExposures"] >= 1
+    (True, True)
+    """
+    import flip_evaluator        # lazy: the FLIP evaluator's extension module is only needed for FLIP
     a = np.maximum(np.asarray(ref_obj_pixels, np.float32), 0).reshape(1, -1, 3)
     if a.shape[1] == 0 or not np.any(a > 0):
         a = np.full((1, 4, 3), 1e-3, np.float32)
@@ -237,8 +307,28 @@ def flip_exposure(ref_obj_pixels: np.ndarray) -> dict:
 
 
 def flip_map(x, r, exposure: dict | None = None) -> np.ndarray:
-    """HDR-FLIP error map (H, W) of test ``x`` against reference ``r`` (linear RGB)."""
-    import flip_evaluator
+    """HDR-FLIP error map (H, W) of test ``x`` against reference ``r`` (linear RGB).
+
+    Parameters
+    ----------
+    x, r : (H, W, 3) linear RGB test and reference (negative values clamped to 0).
+    exposure : the exposure range (:func:`flip_exposure`; default: FLIP's own from ``r``).
+
+    Returns
+    -------
+    ndarray (H, W) of per-pixel FLIP errors in [0, 1].
+
+    References
+    ----------
+    See :func:`flip_exposure` (Andersson et al. 2020, 2021).
+
+    Examples
+    --------
+    >>> r = np.full((8, 8, 3), 0.5, np.float32)
+    >>> float(flip_map(r, r).max())
+    0.0
+    """
+    import flip_evaluator        # lazy: see flip_exposure
     err, _, _ = flip_evaluator.evaluate(np.maximum(r, 0).astype(np.float32), np.maximum(x, 0).astype(np.float32),
                                         "HDR", applyMagma=False, computeMeanError=False,
                                         parameters=dict(exposure or {}))
@@ -349,8 +439,32 @@ def _m_delta_e(c):
 def z_pass_floor(vx, vr, dof_x=math.inf, dof_r=math.inf, threshold: float = Z_THRESHOLD):
     """Per-pixel probability that noise alone gives |z| < ``threshold``, when z's denominator uses
     the variance estimates ``vx``, ``vr`` (luminance) of ``dof_x``, ``dof_r`` degrees of freedom
-    (Welch-Satterthwaite; a pixel with no variance at all counts as 1)."""
-    from scipy.stats import t as student_t
+    (Welch-Satterthwaite; a pixel with no variance at all counts as 1).
+
+    Parameters
+    ----------
+    vx, vr : per-pixel luminance variances of the test's and the reference's mean.
+    dof_x, dof_r : their degrees of freedom (inf: known exactly).
+    threshold : the z bound.
+
+    Returns
+    -------
+    (p, nu): per pixel P(|t_nu| < threshold) (1 where there is no variance) and the degrees of
+    freedom nu = (vx + vr)^2 / (vx^2 / dof_x + vr^2 / dof_r).
+
+    References
+    ----------
+    B. L. Welch, "The generalization of 'Student's' problem when several different population
+    variances are involved", Biometrika 34 (1947) 28-35; F. E. Satterthwaite, "An approximate
+    distribution of estimates of variance components", Biometrics Bulletin 2 (1946) 110-114.
+
+    Examples
+    --------
+    >>> p, nu = z_pass_floor(np.array([1.0]), np.array([1.0]), 3, 3, threshold=3.0)
+    >>> float(nu[0]), round(float(p[0]), 4)               # Student t of 6 dof: P(|t| < 3)
+    (6.0, 0.976)
+    """
+    from scipy.stats import t as student_t    # lazy: scipy.stats takes ~0.5 s to import (CLI startup)
     vx, vr = np.asarray(vx, np.float64), np.asarray(vr, np.float64)
     v = vx + vr
     den = np.zeros_like(v)
@@ -387,9 +501,27 @@ CORRECTED = {"rmse", "relmse", "psnr"}
 
 
 def metric(name: str):
-    """The metric function of ``name``; an unknown name lists the valid ones."""
+    """The metric function of ``name``; an unknown name lists the valid ones.
+
+    Parameters
+    ----------
+    name : a key of :data:`METRICS`.
+
+    Returns
+    -------
+    the metric's function (of the comparison's context, returning a :class:`MetricValue`).
+
+    Raises
+    ------
+    ParameterError
+        An unknown name (the message lists the valid ones).
+
+    Examples
+    --------
+    >>> metric("rmse") is METRICS["rmse"]
+    True
+    """
     if name not in METRICS:
-        from furprt.errors import ParameterError
         raise ParameterError(f"unknown metric {name!r}; valid metrics: {', '.join(METRICS)}")
     return METRICS[name]
 
@@ -419,11 +551,9 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     """
     x, r = _as_image(test), _as_image(reference)
     if x.mean.shape != r.mean.shape:
-        from furprt.errors import ParameterError
         raise ParameterError(f"image shapes differ: test {x.mean.shape}, reference {r.mean.shape}")
     for n, a in (("test", x.mean), ("reference", r.mean)):
         if not np.all(np.isfinite(a)):
-            from furprt.errors import InputError
             raise InputError(f"{n} image has {int(np.sum(~np.isfinite(a)))} non-finite values")
     names = list(METRICS) if names is None else list(names)
     for n in names:
@@ -433,12 +563,10 @@ def compute(test, reference, names=None, *, mask=None, whole_frame: bool = False
     elif mask is not None:
         m = np.asarray(mask, bool)
         if m.shape != r.mean.shape[:2]:
-            from furprt.errors import ParameterError
             raise ParameterError(f"mask shape {m.shape} differs from the image's {r.mean.shape[:2]}")
     else:
         m = object_mask(x, r)
     if not m.any():
-        from furprt.errors import ParameterError
         raise ParameterError("no object pixels to compare (empty mask: the object is not in view)")
     v_all = x.variance + r.variance
     ctx = {"X": x.mean, "R": r.mean, "mask": m, "x": x.mean[m], "r": r.mean[m], "v": v_all[m],

@@ -20,6 +20,9 @@ from pathlib import Path
 
 from furprt.io import atomic_write_json, atomic_write_text
 
+from .columns import upgrade_row
+
+
 __all__ = ["ResultsTable", "certified", "certified_rmse", "display", "total_se", "compare_rows"]
 
 
@@ -60,19 +63,64 @@ def certified(row: dict, column: str):
 
 def certified_rmse(row: dict, mode: str = "direct"):
     """The RMSE a row can be held to: :func:`certified` of ``{mode}_rmse`` (its noise-corrected
-    value, or at the total noise floor its upper limit)."""
+    value, or at the total noise floor its upper limit).
+
+    Parameters
+    ----------
+    row : a result row.
+    mode : the ground truth (``direct`` or ``full``).
+
+    Returns
+    -------
+    float or None (the row has no such RMSE).
+
+    Examples
+    --------
+    >>> certified_rmse({"direct_rmse": 0.01, "direct_rmse_total_at_floor": False})
+    0.01
+    """
     return certified(row, f"{mode}_rmse")
 
 
 def display(row: dict, column: str):
     """``column``'s value as text with the uncertainty every table shows: ``{column}_total_display``
-    (value ± total SE) where the row has it, else ``{column}_display``, else None."""
+    (value ± total SE) where the row has it, else ``{column}_display``, else None.
+
+    Parameters
+    ----------
+    row : a result row.
+    column : a metric column, e.g. ``direct_rmse``.
+
+    Returns
+    -------
+    str or None.
+
+    Examples
+    --------
+    >>> display({"direct_rmse_display": "0.01 ± 0.001", "direct_rmse_total_display": "0.01 ± 0.002"}, "direct_rmse")
+    '0.01 ± 0.002'
+    """
     return row.get(f"{column}_total_display", row.get(f"{column}_display"))
 
 
 def total_se(row: dict, column: str) -> float:
     """The standard error a claim about ``column`` is judged with: ``{column}_total_se`` (pixels and
-    transfer sampling) where it is estimated, else ``{column}_se`` (NaN where there is none)."""
+    transfer sampling) where it is estimated, else ``{column}_se`` (NaN where there is none).
+
+    Parameters
+    ----------
+    row : a result row.
+    column : a metric column, e.g. ``direct_rmse``.
+
+    Returns
+    -------
+    float.
+
+    Examples
+    --------
+    >>> total_se({"direct_rmse_se": 0.001, "direct_rmse_total_se": float("nan")}, "direct_rmse")
+    0.001
+    """
     t = _num(row.get(f"{column}_total_se"))
     return t if math.isfinite(t) else _num(row.get(f"{column}_se"))
 
@@ -127,6 +175,23 @@ def _truth(v) -> bool:
 
 
 class ResultsTable:
+    """The rows of a study folder: ``results.jsonl`` (one JSON row per line, appended under a lock
+    and fsynced, so an interrupted run loses at most the row being written, whose torn tail is
+    dropped when the table is opened), exported as ``results.csv`` and ``results.json``.
+
+    Parameters
+    ----------
+    folder : the study folder (created).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> t = ResultsTable(tempfile.mkdtemp())
+    >>> t.append({"key": "a", "status": "ok"}); t.append({"key": "b", "status": "ok"})
+    >>> sorted(t.done_keys()), [p.name for p in t.export()]
+    (['a', 'b'], ['results.csv', 'results.json'])
+    """
+
     def __init__(self, folder):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -155,7 +220,6 @@ class ResultsTable:
 
     def rows(self) -> list[dict]:
         """The rows, each under the current column names (:func:`furprt.reports.columns.upgrade_row`)."""
-        from .columns import upgrade_row
         if not self.path.exists():
             return []
         out = []
@@ -167,9 +231,11 @@ class ResultsTable:
         return out
 
     def done_keys(self) -> set[str]:
+        """The keys of the rows already measured (a resumed study skips them)."""
         return {r["key"] for r in self.rows()}
 
     def append(self, row: dict) -> None:
+        """Append ``row`` as one line (locked, fsynced: never a half-written row left behind a whole one)."""
         line = (json.dumps(row, sort_keys=True, default=str) + "\n").encode()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)  # mode & ~umask
         try:
@@ -181,6 +247,8 @@ class ResultsTable:
             os.close(fd)
 
     def export(self) -> tuple[Path, Path]:
+        """Write ``results.csv`` (the scalar columns, in first-seen order) and ``results.json`` atomically;
+        returns their paths."""
         rows = self.rows()
         keys = []
         for r in rows:

@@ -38,7 +38,9 @@ import numpy as np
 
 from furprt.provenance import git_commit, machine, utc_stamp as _utc
 
+from . import layout
 from . import metrics as M
+from .evaluate import relit
 from .results import certified_rmse
 
 __all__ = ["path_tracer_curve", "equal_error_time", "speedups", "speed_study", "fit_time_model", "view_errors",
@@ -146,6 +148,11 @@ def equal_error_time(curve: list[dict], error: float) -> dict:
     inside the measured curve, else the Monte Carlo law MSE = a / spp, a fitted on every point:
     ``extrapolated``); its time is t0 + k spp (:func:`fit_time_model`, the scene built once).
 
+    Parameters
+    ----------
+    curve : :func:`path_tracer_curve`'s points (spp, time_s, error).
+    error : the RMSE to reach.
+
     Returns
     -------
     dict: ``time_s`` (t0 + k spp), ``marginal_time_s`` (k spp: the samples alone), ``t0``, ``k``,
@@ -185,7 +192,19 @@ def speedups(curve: list[dict], error: float, costs: dict) -> dict:
 
     ``speedup`` divides the path tracer's t0 + k spp (an image with its scene built: like the PRT
     frame, which includes its own per-call cost; for ``first_image`` the scene's build time is added,
-    as the method's precompute is); ``speedup_marginal`` divides k spp only."""
+    as the method's precompute is); ``speedup_marginal`` divides k spp only.
+
+    Parameters
+    ----------
+    curve : :func:`path_tracer_curve`'s points.
+    error : the PRT's error (RMSE) to reach.
+    costs : the PRT's seconds per kind (:func:`prt_costs`).
+
+    Returns
+    -------
+    dict per kind: ``speedup``, ``speedup_marginal``, their ``low``/``high``, the path tracer's
+    time (:func:`equal_error_time`) and the PRT's seconds.
+    """
     tt = equal_error_time(curve, error)
     out = {"pt_time": tt}
     build = float(curve[0].get("scene_build_s") or 0.0) if curve else 0.0
@@ -237,7 +256,18 @@ def view_errors(img: M.Image, ref: M.Image, groups: int) -> dict:
 
 
 def prt_costs(row: dict) -> dict:
-    """The method's costs of a row (seconds): fixed view, new view, first image."""
+    """The method's costs of a row (seconds): fixed view, new view, first image.
+
+    Parameters
+    ----------
+    row : a result row or :func:`~furprt.reports.evaluate.relit`'s info (``relight_ms``,
+        ``view_march_s``, ``bake_s``, ``precompute_s``).
+
+    Returns
+    -------
+    dict ``fixed_view`` (one relight frame), ``new_view`` (march + bake + frame), ``first_image``
+    (precompute + new view).
+    """
     frame = row["relight_ms"] / 1e3
     new_view = row["view_march_s"] + row["bake_s"] + frame
     pre = row.get("precompute_s")
@@ -247,7 +277,17 @@ def prt_costs(row: dict) -> dict:
 
 def prt_costs_of_views(row: dict, views: int) -> dict:
     """The costs of ``views`` views (seconds): their frames, their new views, and a first image of them
-    (one precompute, shared)."""
+    (one precompute, shared).
+
+    Parameters
+    ----------
+    row : as :func:`prt_costs`.
+    views : the number of views (the G view groups of a relit image).
+
+    Returns
+    -------
+    dict with the keys of :func:`prt_costs`.
+    """
     one = prt_costs(row)
     pre = row.get("precompute_s")
     first = (pre + views * one["new_view"]) if pre is not None and np.isfinite(pre) else float("nan")
@@ -271,6 +311,40 @@ def _like_with_like(curve, errs: dict | None, row: dict, groups: int) -> dict:
     return out
 
 
+def _row_speed(study, r, curve, ref) -> dict:
+    """The equal-error speedups of one row, from its stored image (the error of one view and of the
+    mean of its G views)."""
+    img = layout.load_image(layout.config_image(study.out, r["key"]))
+    G = int(r.get("groups") or study.groups)
+    errs = view_errors(img, ref, G) if img is not None and img.mean.shape == ref.mean.shape else None
+    s = _like_with_like(curve, errs, r, G)
+    s["prt_error_at_floor"] = bool(r.get("direct_rmse_at_floor"))
+    s["prt_error_certified"] = certified_rmse(r)
+    s["prt_timed_at"] = r.get("timed_at")
+    if errs is None:
+        s["note"] = "the row's image is missing from the study folder: no error of one view"
+    return s
+
+
+def _same_run(state, cfg, head, mine, curve, ref, head_speed) -> dict:
+    """The headline configuration's costs measured again, now (precompute, view and frame all afresh),
+    and its speedups against this run's curve."""
+    max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
+    stamp = _utc()
+    state.settings.views.clear()
+    img, info = relit(state, cfg, max_bands)
+    costs = prt_costs(info)
+    study_costs = prt_costs(head)
+    G = int(info["groups"])
+    same = _like_with_like(curve, view_errors(img, ref, G), info, G)
+    same.update(key=head["key"], prt_error_at_floor=head_speed["prt_error_at_floor"], prt_timed_at=stamp,
+                prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
+                                for k in costs},
+                note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
+                     "row's time / this run's; the error is this run's image's")
+    return same
+
+
 def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = False) -> dict:
     """The curve of ``cfg``'s scene and the equal-error speedups of every row of that scene.
 
@@ -281,51 +355,32 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     ``time_model`` holds t0, k and the build time apart).
 
     ``same_run``: the speedups of ``cfg`` (the headline configuration) with its PRT costs
-    measured again right after the curve, so that both sides come from this run."""
-    from . import layout
-    from .study import SceneState, _relit
-    state = SceneState(study, cfg)
-    ref = state.gt_images["direct"]
-    ref_spp = state.gt["direct"].spp
+    measured again right after the curve, so that both sides come from this run.
+
+    Parameters
+    ----------
+    study : the :class:`~furprt.reports.study.Study` whose rows these are (its folder, its
+        ``state(cfg)``: the scene state through :mod:`furprt.reports.evaluate`).
+    cfg : the headline configuration (:func:`furprt.reports.run.pick_headline_row`).
+    rows : the study's ok rows; those of ``cfg``'s scene and alpha get speedups.
+    fraction : the path tracer's curve goes up to this fraction of the reference's spp.
+    progress : progress bars.
+
+    Returns
+    -------
+    dict: the path tracer's ``curve`` and ``time_model``, the speedups of each row (``rows``, by
+    key), ``same_run`` (None when ``cfg`` has no ok row) and notes.
+    """
+    state = study.state(cfg)
+    ref, ref_spp = state.gt_images["direct"], state.gt["direct"].spp
     curve = path_tracer_curve(state.scene, ref, ref_spp, fraction=fraction, progress=progress)
     curve_end = _utc()
-    c, slog = _fit_c(curve)
-    tm = fit_time_model(curve)
-    a, sloga = _fit_a(curve)
-    per_row = {}
+    (c, slog), (a, sloga), tm = _fit_c(curve), _fit_a(curve), fit_time_model(curve)
     head_key = cfg.key(*study.context(cfg))
-    head = None
     mine = [r for r in rows if r.get("scene") == cfg.scene and r.get("alpha") == cfg.alpha and r.get("status") == "ok"]
-    for r in mine:
-        img = layout.load_image(layout.config_image(study.out, r["key"]))
-        G = int(r.get("groups") or study.groups)
-        errs = view_errors(img, ref, G) if img is not None and img.mean.shape == ref.mean.shape else None
-        s = _like_with_like(curve, errs, r, G)
-        s["prt_error_at_floor"] = bool(r.get("direct_rmse_at_floor"))
-        s["prt_error_certified"] = certified_rmse(r)
-        s["prt_timed_at"] = r.get("timed_at")
-        if errs is None:
-            s["note"] = "the row's image is missing from the study folder: no error of one view"
-        per_row[r["key"]] = s
-        if r["key"] == head_key:
-            head = r
-    same = None
-    if head is not None:
-        # the headline configuration's costs again, now (precompute, view and frame all measured afresh)
-        max_bands = int(head.get("precompute_bands") or max(int(r["sh_bands"]) for r in mine))
-        stamp = _utc()
-        state.study._views.clear()
-        img, info = _relit(state, cfg, max_bands)
-        costs = prt_costs(info)
-        study_costs = prt_costs(head)
-        G = int(info["groups"])
-        same = _like_with_like(curve, view_errors(img, ref, G), info, G)
-        same.update(key=head_key, prt_error_at_floor=per_row[head_key]["prt_error_at_floor"],
-                    prt_timed_at=stamp,
-                    prt_time_drift={k: (study_costs[k] / costs[k] if costs[k] and np.isfinite(costs[k]) else float("nan"))
-                                    for k in costs},
-                    note="path tracer and PRT timed in this run, one after the other; prt_time_drift = the study "
-                         "row's time / this run's; the error is this run's image's")
+    per_row = {r["key"]: _row_speed(study, r, curve, ref) for r in mine}
+    head = next((r for r in mine if r["key"] == head_key), None)
+    same = None if head is None else _same_run(state, cfg, head, mine, curve, ref, per_row[head_key])
     same_note = None if same is not None else (f"the headline configuration ({head_key}) has no ok row in this "
                                                "study: nothing re-timed")
     return {"config": cfg.as_dict(), "commit": git_commit(), "machine": machine()["cpu"], "same_run_note": same_note,

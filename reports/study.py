@@ -63,19 +63,24 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from furprt.errors import FurprtError, InputError, ParameterError
+from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
 from furprt.io import atomic_write_json
+from furprt.model.params import MODES
+from furprt.model.spec import Scene, load_scene
 from furprt.provenance import git_commit, machine, utc_stamp, versions
 
 from . import layout
 from . import metrics as M
-from .columns import ROW_FORMAT, seed_fields
+from .columns import ROW_FORMAT
 from .config import Config, parse_subsets
+from .evaluate import SceneState, Settings, evaluate
 from .results import ResultsTable
 
-__all__ = ["Study", "run_study", "evaluate_config", "parse_range", "SceneState", "STUDY_FORMAT", "ROW_SETTINGS",
-           "invalid_reasons", "move_aside", "DEFAULT_SEED_REPLICATES"]
+
+__all__ = ["Study", "parse_range", "STUDY_FORMAT", "ROW_SETTINGS", "invalid_reasons", "move_aside",
+           "DEFAULT_SEED_REPLICATES"]
 
 #: Version of the row format (part of every row's key: a new format measures again). The columns'
 #: naming (:data:`furprt.reports.columns.ROW_FORMAT`) is not part of it: a row of an older naming
@@ -92,7 +97,27 @@ _PER_SCENE = ("gt_spp", "resolution", "overrides", "scene_hash")
 
 
 def parse_range(text, kind=int) -> list:
-    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; '-1,0-3' -> [-1, 0, 1, 2, 3]; a list passes through."""
+    """'0-6' -> [0..6]; '50,200,800' -> [50, 200, 800]; '-1,0-3' -> [-1, 0, 1, 2, 3]; a list passes through.
+
+    Parameters
+    ----------
+    text : comma-separated numbers and (for whole numbers) ranges ``a-b``, or a list.
+    kind : the numbers' type (``int`` or ``float``; ranges only for ``int``).
+
+    Returns
+    -------
+    list of ``kind``.
+
+    Raises
+    ------
+    ParameterError
+        An item that is neither a number nor a range, or an empty list.
+
+    Examples
+    --------
+    >>> parse_range("-1,1-3"), parse_range("0,40", float)
+    ([-1, 1, 2, 3], [0.0, 40.0])
+    """
     if isinstance(text, (list, tuple, range)):
         return [kind(x) for x in text]
     out = []
@@ -115,197 +140,6 @@ def parse_range(text, kind=int) -> list:
     return out
 
 
-def _view_key(scene, pixel_samples, groups, resolution) -> str:
-    """What a view depends on: mesh, fur geometry (not alpha: every bake passes its own), camera, sampling."""
-    fur = {k: v for k, v in scene.data["fur"].items() if k != "alpha"}
-    return json.dumps([scene.hash(("mesh", "camera")), fur, pixel_samples, groups, resolution], sort_keys=True,
-                      default=str)
-
-
-class SceneState:
-    """Everything one (scene, alpha) of a study needs once: scene, geometry, ground truths,
-    lighting, transfers; views are shared between alphas through the study's cache."""
-
-    def __init__(self, study, cfg: Config):
-        from furprt.model.geometry import build_geometry
-        from furprt.model.lighting import Lighting
-        from furprt.groundtruth import render_groundtruth
-        base = study.base_scene(cfg.scene)
-        self.scene = cfg.scene_for(base)
-        #: the hash of the study's scene with this alpha (the [prt] values are the row's own fields)
-        self.scene_hash = base.with_overrides({"fur.alpha": cfg.alpha}).hash()
-        #: this state's alpha (its ground truths'); every transfer and bake of it is given this value
-        self.alpha = float(cfg.alpha)
-        self.g = build_geometry(self.scene)
-        self.gt, self.gt_images = {}, {}
-        for m in study.modes:
-            gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
-            self.gt[m] = gt
-            self.gt_images[m] = M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
-                                        dof=max(int(gt.spp) - 1, 1))
-        g0 = self.gt[study.modes[0]]
-        self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
-                                      g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
-        self.lighting = Lighting.from_scene(self.scene)
-        self._light = {}
-        self.transfers = {}
-        self.study = study
-
-    def views(self, pixel_samples: int):
-        st = self.study
-        k = _view_key(self.scene, pixel_samples, st.groups, st.resolution) + str(st.view_seed)
-        if k not in st._views:
-            from furprt.method.estimate import ViewSet
-            st._views.clear()                     # one view set at a time (memory)
-            st._views[k] = ViewSet(self.scene, self.g, groups=st.groups, pixel_samples=pixel_samples,
-                                   seed=st.view_seed)
-        return st._views[k]
-
-    def light(self, bands, window):
-        k = (bands, window)
-        if k not in self._light:
-            self._light[k] = self.lighting.sh(bands, window)
-        return self._light[k]
-
-
-def _relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True):
-    """The relit image of ``cfg`` with its variance, and the costs; returns (Image, info).
-    ``timed=False`` (a seed replicate) skips timing the relight frame (``relight_ms`` NaN)."""
-    from furprt.method.compress import fit_layers
-    from furprt.method.precompute import TransferData, precompute
-    g = state.g
-    if float(cfg.alpha) != state.alpha:
-        raise ParameterError(f"configuration alpha {cfg.alpha:g} evaluated against a scene state (ground truths) "
-                             f"of alpha {state.alpha:g}")
-    alpha = state.alpha          # passed to every transfer and bake: the shared views carry no alpha
-    sub0 = cfg.layers(g.K)
-    cfg.check_fit(g.K)
-    n = cfg.sh_bands ** 2
-    views = state.views(cfg.pixel_samples)
-    info = {}
-    if cfg.transfer_at == "points":
-        from furprt.method.estimate import record_transfer
-        t0 = time.perf_counter()
-        layers0 = None if (cfg.subset == "all" and cfg.poly_order < 0) else tuple(sub0)
-        bands = max(max_bands, cfg.sh_bands)
-
-        def fn(view):
-            # the transfer at each height is computed once per view at the sweep's largest order and shared
-            # by every subset, polynomial and lower order (a prefix of the coefficients)
-            if not hasattr(view, "transfer_cache"):
-                view.transfer_cache = {}
-            cache = view.transfer_cache
-            return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=alpha,
-                                   seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
-        baked = views.bake(record_transfer_fn=fn, alpha=alpha)
-        info.update(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
-                    uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
-                    precompute_note="per-point transfer of one view (no precompute: approximation off)")
-    else:
-        tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
-        if tk not in state.transfers:
-            state.transfers[tk] = precompute(state.scene, geometry=g, subset=[s + 1 for s in sub0], poly_order=-1,
-                                             bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
-                                             alpha=alpha)
-        td = state.transfers[tk]
-        Msub = td.transfer[:, :, :n]
-        t0 = time.perf_counter()
-        if cfg.poly_order >= 0:
-            fit = fit_layers(Msub, sub0, g.K, cfg.poly_order)
-            layers = fit.evaluate()
-            cond, nbytes = fit.condition, int(fit.coeffs.nbytes)
-        else:
-            layers = TransferData(dict(td.meta, subset=[s + 1 for s in sub0]), Msub, None).layers()
-            cond, nbytes = float("nan"), int(Msub.nbytes)
-        t_fit = time.perf_counter() - t0
-        info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
-                    uncompressed_bytes=int(g.K * g.base.n_vertices * n * 4), condition=cond,
-                    transfer_rays=td.meta["rays"])
-        baked = views.bake(layers, alpha=alpha)
-    light = state.light(cfg.sh_bands, cfg.window)
-    mean, var, var_lum = baked.relight_stats(light)
-    info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,
-                relight_ms=baked.frame_time(light, reps=state.study.frames) * 1e3 if timed else float("nan"),
-                groups=views.groups,
-                pixel_samples_total=views.groups * views.S)
-    return M.Image(mean, var, var_lum, views.coverage, dof=max(views.groups - 1, 1)), info
-
-
-def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
-                    metric_names=None, seed_replicates: int = 1) -> tuple[dict, M.Image]:
-    """Measure one configuration: (row fields, relit Image of the base seed).
-
-    ``seed_replicates`` N > 1 also relights at the transfer seeds ``cfg.seed + 1 .. N - 1`` (same
-    view) and adds the seed SD and total standard error of each metric with a standard error
-    (rmse, relmse, psnr) (:func:`furprt.reports.columns.seed_fields`,
-    the module docstring); the row's values, costs and image are the base seed's."""
-    img, info = _relit(state, cfg, max_bands)
-    row = cfg.as_dict()
-    row.update(info)
-    row.update(n_vertices=state.g.base.n_vertices, K=state.g.K, seed_replicates=int(seed_replicates))
-    x = img.mean
-    row["negative_pixels"] = int(np.sum(np.any(x < 0, -1)))
-    row["nonfinite_pixels"] = int(np.sum(~np.all(np.isfinite(x), -1)))
-    row["min_value"] = float(np.nanmin(x)) if np.isfinite(x).any() else float("nan")
-    safe = _finite(img)
-    # the same configuration at the other transfer seeds: only the transfer's sampling differs
-    reps = [_finite(_relit(state, cfg.with_(seed=cfg.seed + i), max_bands, timed=False)[0])
-            for i in range(1, int(seed_replicates))]
-    names = list(M.METRICS) if metric_names is None else list(metric_names)
-    # the metrics with a standard error are measured at every seed (the others have no ± to widen)
-    sq = [n for n in names if n in M.CORRECTED]
-    for mode in modes:
-        ref = state.gt_images[mode]
-        mask = M.object_mask(safe, ref)
-        per_seed = [_measure(safe, ref, names, mask=mask)] + [_measure(im, ref, sq, mask=mask) for im in reps]
-        for name, mv in per_seed[0].items():
-            if name in names:
-                row.update(mv.as_row(f"{mode}_{name}"))
-            if name in sq:
-                row.update(seed_fields(f"{mode}_{name}", [r[name] for r in per_seed],
-                                       [r["rmse"] for r in per_seed] if name == "psnr" else None))
-        frs = [M.compute(im, ref, ["rmse"], whole_frame=True)["rmse"] for im in [safe] + reps]
-        fr = frs[0]
-        row.update({f"{mode}_rmse_frame": fr.corrected, f"{mode}_rmse_frame_se": fr.se,
-                    f"{mode}_rmse_frame_raw": fr.value})
-        row.update(seed_fields(f"{mode}_rmse_frame", frs, short=True))
-        if whole_frame and metric_names != ["rmse"]:
-            per_seed = [_measure(safe, ref, names, whole_frame=True)] + [_measure(im, ref, sq, whole_frame=True)
-                                                                         for im in reps]
-            for name, mv in per_seed[0].items():
-                if name in names:
-                    row.update({k.replace(f"{mode}_{name}", f"{mode}_{name}_frame", 1): v
-                                for k, v in mv.as_row(f"{mode}_{name}").items()})
-                if name in sq:
-                    row.update(seed_fields(f"{mode}_{name}_frame", [r[name] for r in per_seed],
-                                           [r["rmse"] for r in per_seed] if name == "psnr" else None))
-        obj = mask
-        row[f"{mode}_object_pixels"] = int(obj.sum())
-        gv = ref.variance_lum[obj].mean()
-        pv = safe.variance_lum[obj].mean()
-        row[f"{mode}_gt_var_lum"] = float(gv)
-        row["prt_var_lum"] = float(pv)
-        row[f"{mode}_prt_to_gt_variance"] = float(pv / gv) if gv > 0 else float("nan")
-        row[f"{mode}_ref_mean"] = float(ref.mean[obj].mean())
-    row["frame_pixels"] = int(x.shape[0] * x.shape[1])
-    return row, img
-
-
-def _finite(img: M.Image) -> M.Image:
-    """``img`` with its non-finite pixels set to 0 (the metrics need finite images; the row counts them)."""
-    return M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum, img.coverage,
-                   img.dof)
-
-
-def _measure(img, ref, names, **kw) -> dict:
-    """``M.compute`` of ``names``, with the RMSE added where PSNR is asked for without it (the total
-    standard error of PSNR is taken on the MSE)."""
-    out = M.compute(img, ref, names, **kw)
-    if "psnr" in out and "rmse" not in out:
-        out["rmse"] = M.compute(img, ref, ["rmse"], **kw)["rmse"]
-    return out
-
-
 class Study:
     """A resumable sweep of method configurations over one or more scenes.
 
@@ -323,7 +157,7 @@ class Study:
     gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
     resolution : (W, H) image size (None = the scene's camera).
     groups : independent view groups of the relit image (its variance has groups - 1 dof).
-    modes : ground truths to compare with ("direct", "full").
+    modes : ground truths to compare with (:data:`furprt.model.params.MODES`: "direct", "full").
     overrides : scene overrides ``{"section.key": value}`` applied to every scene.
     progress : show progress bars (tqdm.auto).
     frames : relight repetitions timed per configuration.
@@ -368,50 +202,18 @@ class Study:
 
     def __init__(self, scenes, *, out, subsets=None, poly_orders=None, sh_bands=None, samples=None, alphas=None,
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
-                 groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
+                 groups: int | None = None, modes=MODES, overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
                  extend: bool = False, seed_replicates: int | None = None):
+        # lazy: furprt.method.estimate imports Dr.Jit (seconds); the study's default is the renderer's
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
         self.new, self.extend = bool(new), bool(extend)
-        from furprt.model.spec import Scene
-        if isinstance(scenes, (str, Path, Scene)):
-            scenes = [scenes]
-        self._given = {}                      # name -> the Scene object given for it
-        self.scenes = []
-        for sc in scenes:
-            if isinstance(sc, Scene):
-                name = sc.source_name
-                old = self._given.get(name)
-                if (old is not None and old.hash() != sc.hash()) or (old is None and name in self.scenes):
-                    raise ParameterError(f"two different scenes named {name!r} in one study",
-                                         hint="sweep alpha with the study's alphas, or give each variant its own "
-                                              "scene.name in its own TOML file")
-                self._given[name] = sc
-            elif isinstance(sc, (str, Path)):
-                name = str(sc)
-                if name in self._given:
-                    raise ParameterError(f"scene {name!r} given both by name and as a scene object")
-            else:
-                raise ParameterError(f"scene {sc!r}: expected a scene name, a TOML path or a Scene "
-                                     f"(furprt.load_scene), got {type(sc).__name__}")
-            if name not in self.scenes:
-                self.scenes.append(name)
-        if not self.scenes:
-            raise ParameterError("a study needs at least one scene")
+        self._given, self.scenes = _scene_names(scenes)   # _given: name -> the Scene object given for it
         self.out = Path(out)
-        self.axes = {
-            "subset": None if subsets is None else parse_subsets(subsets),
-            "poly_order": None if poly_orders is None else parse_range(poly_orders),
-            "sh_bands": None if sh_bands is None else parse_range(sh_bands),
-            "samples": None if samples is None else parse_range(samples),
-            "alpha": None if alphas is None else parse_range(alphas, float),
-            "tau": None if taus is None else _words(taus),
-            "transfer_at": None if transfer_at is None else _words(transfer_at),
-            "window": None if windows is None else _words(windows),
-            "pixel_samples": None if pixel_samples is None else parse_range(pixel_samples),
-        }
+        self.axes = _axes(subset=subsets, poly_order=poly_orders, sh_bands=sh_bands, samples=samples, alpha=alphas,
+                          tau=taus, transfer_at=transfer_at, window=windows, pixel_samples=pixel_samples)
         self.gt_spp = None if gt_spp is None else int(gt_spp)
         if self.gt_spp is not None and self.gt_spp < 1:
             raise ParameterError(f"gt_spp = {gt_spp}: expected at least 1")
@@ -419,18 +221,12 @@ class Study:
         self.groups = int(groups or DEFAULT_GROUPS)
         self.modes = tuple(modes)
         for m in self.modes:
-            if m not in ("direct", "full"):
-                raise ParameterError(f"mode {m!r}: expected direct or full")
+            if m not in MODES:
+                raise ParameterError(f"mode {m!r}: expected {' or '.join(MODES)}")
         self.overrides = dict(overrides or {})
-        self.progress = progress
-        self.frames = int(frames)
-        self.whole_frame = whole_frame
+        self.progress, self.frames, self.whole_frame = progress, int(frames), whole_frame
         self.view_seed = int(view_seed)
-        n = DEFAULT_SEED_REPLICATES if seed_replicates is None else seed_replicates
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ParameterError(f"seed_replicates = {seed_replicates!r}: expected a whole number of transfer seeds "
-                                 f">= 1 (1 = the transfer's sampling not estimated)")
-        self.seed_replicates = int(n)
+        self.seed_replicates = _seed_replicates(seed_replicates)
         self.metrics = None if metrics is None else _words(metrics)
         if self.metrics is not None:
             for m in self.metrics:
@@ -444,10 +240,31 @@ class Study:
         if not self.new:
             self._check_folder()              # a rerun with other settings fails before anything is rendered
 
+    @property
+    def evaluation(self) -> Settings:
+        """The settings every measurement of this study shares (:class:`furprt.reports.evaluate.Settings`),
+        with the study's view cache."""
+        return Settings(gt_spp=self.gt_spp, resolution=self.resolution, groups=self.groups, modes=self.modes,
+                        view_seed=self.view_seed, frames=self.frames, progress=self.progress, views=self._views)
+
+    def state(self, cfg: Config) -> SceneState:
+        """The :class:`~furprt.reports.evaluate.SceneState` (scene, geometry, ground truths) of ``cfg``'s
+        scene and alpha in this study."""
+        return SceneState(self.evaluation, cfg, self.base_scene(cfg.scene))
+
     def base_scene(self, name):
-        """The study's scene ``name`` with the study's overrides (loaded and validated once)."""
+        """The study's scene ``name`` with the study's overrides (loaded and validated once).
+
+        Parameters
+        ----------
+        name : one of :attr:`scenes`.
+
+        Returns
+        -------
+        Scene: the scene object given for it, or the one loaded by name, with ``overrides`` and the
+        ``resolution`` applied.
+        """
         if name not in self._bases:
-            from furprt.model.spec import load_scene
             ov = dict(self.overrides)
             if self.resolution:
                 ov["camera.resolution"] = list(self.resolution)
@@ -464,7 +281,6 @@ class Study:
         Computed once per study (each source is loaded from disk)."""
         if getattr(self, "_sources", None) is not None:
             return self._sources
-        from furprt.model.spec import load_scene
         out = {}
         for name, sc in self._given.items():
             try:
@@ -478,7 +294,13 @@ class Study:
         return out
 
     def configs(self) -> list[Config]:
-        """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row)."""
+        """Every configuration of the sweep (an impossible fit is kept: it becomes an 'invalid' row).
+
+        Returns
+        -------
+        list of :class:`~furprt.reports.config.Config`: the cartesian product of the axes per scene
+        (an unset axis: the scene's value).
+        """
         out = []
         keys = list(self.axes)
         for name in self.scenes:
@@ -493,7 +315,17 @@ class Study:
         return out
 
     def context(self, cfg: Config) -> list:
-        """What a row's key depends on besides the configuration."""
+        """What a row's key depends on besides the configuration.
+
+        Parameters
+        ----------
+        cfg : a configuration of this study.
+
+        Returns
+        -------
+        list: the row format, the scene's hash, ground-truth spp, modes, groups, resolution, view seed,
+        metrics (and the seed replicates when not 1): :meth:`Config.key`'s context.
+        """
         base = self.base_scene(cfg.scene)
         ctx = [STUDY_FORMAT, base.hash(), self.gt_spp or base.groundtruth.spp, list(self.modes), self.groups,
                self.resolution, self.view_seed, self.metrics]
@@ -501,7 +333,12 @@ class Study:
         return ctx + ([{"seed_replicates": self.seed_replicates}] if self.seed_replicates != 1 else [])
 
     def rows(self) -> list[dict]:
-        """The result rows in the folder (each with ``study_folder``)."""
+        """The result rows in the folder (each with ``study_folder``).
+
+        Returns
+        -------
+        list of dict, under the current column names (:meth:`ResultsTable.rows`).
+        """
         return ResultsTable(self.out).rows()
 
     def dataframe(self):
@@ -528,11 +365,12 @@ class Study:
         try:
             import pandas as pd
         except ModuleNotFoundError:
-            from furprt.errors import EnvironmentProblem
             raise EnvironmentProblem("Study.dataframe() needs pandas: pip install 'furprt[pandas]'") from None
         return pd.DataFrame(self.rows())
 
     def describe(self) -> dict:
+        """What this study is (scenes, axes, settings, row format; the scene objects' sources): the
+        body of ``study.json`` besides its settings, sweep and history."""
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
@@ -653,6 +491,56 @@ class Study:
                      "to move the folder aside and start afresh; a sweep within the folder's resumes as it is")
         return doc, old, keys, sweep, grown
 
+    def _start_doc(self, doc, keys, sweep, cfgs, todo, how, replaced) -> tuple[dict, dict]:
+        """Write study.json with this run's entry in its history (updated as rows are measured); (doc, entry)."""
+        all_keys = sorted(set(keys) | {c.key() for c in cfgs})
+        mine = _sweep_of(cfgs)
+        union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
+                 for k in _SWEEP_FIELDS}
+        history = list((doc or {}).get("history", []))     # an entry with "finished": null was interrupted
+        entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
+                 "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
+                 "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
+                 "commit": git_commit(), "versions": versions(), "machine": machine()["cpu"]}
+        history.append(entry)
+        self.last_run = entry                  # this run's entry of the history (updated as rows are measured)
+        doc = dict(self.describe(), axes=_jsonable(union), sweep=_jsonable(union), settings=self.settings(),
+                   configurations=all_keys, n_configs=len(all_keys), versions=versions(), machine=machine(),
+                   commit=git_commit(), history=history)
+        atomic_write_json(self.out / layout.STUDY_JSON, doc)
+        return doc, entry
+
+    def _scene_state(self, cfg) -> SceneState:
+        """The scene state of ``cfg``, its ground-truth images saved in the folder (once)."""
+        st = self.state(cfg)
+        for m, img in st.gt_images.items():
+            p = layout.gt_image(self.out, st.gt_hash, m)
+            if layout.load_image(p) is None:
+                layout.save_image(p, img)
+        return st
+
+    def _measure_row(self, st, cfg, max_bands) -> dict:
+        """The row of ``cfg`` (its image saved), or its ``invalid: ...`` row, with its provenance."""
+        t0 = time.perf_counter()
+        key = cfg.key(*self.context(cfg))
+        try:
+            row, img = evaluate(st, cfg, max_bands, self.modes, whole_frame=self.whole_frame,
+                                metric_names=self.metrics, seed_replicates=self.seed_replicates)
+            row["status"] = "ok"
+            layout.save_image(layout.config_image(self.out, key), img)
+        except FurprtError as e:
+            row = dict(cfg.as_dict(), status=f"invalid: {e}")
+        gt0 = st.gt[self.modes[0]]
+        row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
+                   gt_hash=st.gt_hash,
+                   gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
+                   gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
+                   f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
+                   study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
+                   machine=machine()["cpu"], commit=git_commit(),
+                   timed_at=utc_stamp())
+        return row
+
     def _move_aside(self) -> Path | None:
         """Rename the folder (if it holds a study) to ``OUT.replaced-STAMP`` beside it; returns the new path."""
         if not ((self.out / layout.STUDY_JSON).exists() or (self.out / layout.RESULTS).exists()):
@@ -685,59 +573,19 @@ class Study:
         done = table.done_keys()
         cfgs = self.configs()
         todo = [c for c in cfgs if c.key(*self.context(c)) not in done]
+        doc, entry = self._start_doc(doc, keys, sweep, cfgs, todo, how, replaced)
+        bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg") if self.progress else None
         max_bands = {}
         for c in cfgs:
             max_bands[c.scene] = max(max_bands.get(c.scene, 0), c.sh_bands)
-        all_keys = sorted(set(keys) | {c.key() for c in cfgs})
-        mine = _sweep_of(cfgs)
-        union = {k: sorted({_hashable(v) for v in list(sweep.get(k, [])) + list(mine.get(k, []))}, key=str)
-                 for k in _SWEEP_FIELDS}
-        history = list((doc or {}).get("history", []))     # an entry with "finished": null was interrupted
-        entry = {"started": utc_stamp(), "finished": None, "how": how, "argv": list(sys.argv),
-                 "replaced": str(replaced) if replaced else None, "run": _jsonable(self.describe()),
-                 "configurations": len(cfgs), "to_measure": len(todo), "measured": 0, "ok": 0, "invalid": 0,
-                 "commit": git_commit(), "versions": versions(), "machine": machine()["cpu"]}
-        history.append(entry)
-        self.last_run = entry                  # this run's entry of the history (updated as rows are measured)
-        doc = dict(self.describe(), axes=_jsonable(union), sweep=_jsonable(union), settings=self.settings(),
-                   configurations=all_keys, n_configs=len(all_keys), versions=versions(), machine=machine(),
-                   commit=git_commit(), history=history)
-        atomic_write_json(self.out / layout.STUDY_JSON, doc)
-        bar = None
-        if self.progress:
-            from tqdm.auto import tqdm
-            bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
         for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                                c.transfer_at, c.poly_order)):
             sk = (cfg.scene, cfg.alpha)
             if sk not in states:
                 states.clear()
-                states[sk] = SceneState(self, cfg)
-                st = states[sk]
-                for m, img in st.gt_images.items():
-                    p = layout.gt_image(self.out, st.gt_hash, m)
-                    if layout.load_image(p) is None:
-                        layout.save_image(p, img)
-            st = states[sk]
-            t0 = time.perf_counter()
-            key = cfg.key(*self.context(cfg))
-            try:
-                row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
-                                           metric_names=self.metrics, seed_replicates=self.seed_replicates)
-                row["status"] = "ok"
-                layout.save_image(layout.config_image(self.out, key), img)
-            except FurprtError as e:
-                row = dict(cfg.as_dict(), status=f"invalid: {e}")
-            gt0 = st.gt[self.modes[0]]
-            row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
-                       gt_hash=st.gt_hash,
-                       gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
-                       gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
-                       f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
-                       study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
-                       machine=machine()["cpu"], commit=git_commit(),
-                       timed_at=utc_stamp())
+                states[sk] = self._scene_state(cfg)
+            row = self._measure_row(states[sk], cfg, max_bands[cfg.scene])
             table.append(row)
             entry["measured"] += 1
             entry["ok" if row["status"] == "ok" else "invalid"] += 1
@@ -753,6 +601,52 @@ class Study:
         atomic_write_json(self.out / layout.STUDY_JSON, doc)
         wanted = {c.key(*self.context(c)) for c in cfgs}
         return [r for r in table.rows() if r.get("key") in wanted]
+
+
+def _scene_names(scenes) -> tuple[dict, list]:
+    """The scene objects given (by name) and every scene's name, in order; two different scenes of one
+    name are refused."""
+    if isinstance(scenes, (str, Path, Scene)):
+        scenes = [scenes]
+    given, names = {}, []
+    for sc in scenes:
+        if isinstance(sc, Scene):
+            name = sc.source_name
+            old = given.get(name)
+            if (old is not None and old.hash() != sc.hash()) or (old is None and name in names):
+                raise ParameterError(f"two different scenes named {name!r} in one study",
+                                     hint="sweep alpha with the study's alphas, or give each variant its own "
+                                          "scene.name in its own TOML file")
+            given[name] = sc
+        elif isinstance(sc, (str, Path)):
+            name = str(sc)
+            if name in given:
+                raise ParameterError(f"scene {name!r} given both by name and as a scene object")
+        else:
+            raise ParameterError(f"scene {sc!r}: expected a scene name, a TOML path or a Scene "
+                                 f"(furprt.load_scene), got {type(sc).__name__}")
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise ParameterError("a study needs at least one scene")
+    return given, names
+
+
+def _axes(**given) -> dict:
+    """The sweep axes from their lists or text ("1,4,7;all", "0-6", "2,4"); None = the scene's value."""
+    parse = {"subset": parse_subsets, "poly_order": parse_range, "sh_bands": parse_range, "samples": parse_range,
+             "alpha": lambda v: parse_range(v, float), "tau": _words, "transfer_at": _words, "window": _words,
+             "pixel_samples": parse_range}
+    return {k: None if given[k] is None else parse[k](given[k]) for k in parse}
+
+
+def _seed_replicates(seed_replicates) -> int:
+    """The transfer seeds per configuration (default :data:`DEFAULT_SEED_REPLICATES`), checked."""
+    n = DEFAULT_SEED_REPLICATES if seed_replicates is None else seed_replicates
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ParameterError(f"seed_replicates = {seed_replicates!r}: expected a whole number of transfer seeds "
+                             f">= 1 (1 = the transfer's sampling not estimated)")
+    return int(n)
 
 
 def move_aside(folder) -> Path | None:
@@ -862,87 +756,3 @@ def _words(v) -> list[str]:
     if isinstance(v, str):
         return [w.strip() for w in v.split(",") if w.strip()]
     return list(v)
-
-
-def _fig3(scene, folder):
-    """Paper Fig. 3: transfer of the vertex whose M_0 varies most over the layers, with fits."""
-    from furprt.method.compress import fit_layers
-    from furprt.method.precompute import precompute
-    from furprt.model.geometry import build_geometry
-    g = build_geometry(scene)
-    td = precompute(scene, geometry=g, subset="all", poly_order=-1, bands=1, samples=scene.prt.samples)
-    Mt = td.transfer[:, :, 0]
-    v = int(np.argmax(Mt.max(0) - Mt.min(0)))
-    sub = [0, 3, 6, 9, 12, 15] if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
-    fits = {}
-    for order in (1, 3, 5):
-        if len(sub) >= order + 1:
-            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
-    atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
-                                                        "subset": [s + 1 for s in sub], "fits": fits})
-
-
-def _pick_budget_row(rows, scene):
-    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
-    return ([r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs or [None])[0]
-
-
-def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
-              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
-    """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
-    comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
-
-    Parameters
-    ----------
-    study : the :class:`Study` (run first, resumable).
-    speed : measure the path tracer's time-to-error curve (1 spp doubling up to ``pt_fraction``
-        of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
-    budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
-    fig3 : the transfer of one vertex over the layers with its polynomial fits.
-
-    Returns
-    -------
-    dict with the number of rows (``rows``: this study's configurations), of ok and invalid
-    rows, the invalid rows' reasons by count (``reasons``, :func:`invalid_reasons`), the rows
-    measured by this run (``measured_now``), the files written and the time taken (s). A study
-    with no ok row returns normally (its rows are recorded, and nothing else is measured);
-    the caller decides (``furprt study`` exits 1).
-
-    Examples
-    --------
-    >>> import furprt
-    >>> st = furprt.Study(["sphere"], out=__import__("tempfile").mkdtemp(), subsets="1,4,7,10,13,16", poly_orders=[1],
-    ...                   sh_bands=[2], samples=[16], gt_spp=8, resolution=[8, 8], progress=False)
-    >>> info = furprt.run_study(st, budget=False, fig3=False, progress=False)
-    >>> info["ok"], sorted(info["files"])
-    (1, ['results.csv', 'results.json', 'speed.json'])
-    """
-    t0 = time.perf_counter()
-    rows = study.run()
-    ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),
-           "measured_now": study.last_run["measured"], "files": ["results.csv", "results.json"]}
-    if not ok:
-        out["time_s"] = time.perf_counter() - t0
-        return out
-    first = study.scenes[0]
-    if speed:
-        from .speed import speed_study
-        doc = {}
-        for name in study.scenes:
-            r = _pick_budget_row(ok, name) or [x for x in ok if x["scene"] == name][0]
-            doc[name] = speed_study(study, Config.from_row(r), ok, fraction=pt_fraction, progress=progress)
-        atomic_write_json(study.out / layout.SPEED_JSON, doc)
-        out["files"].append(layout.SPEED_JSON)
-    if budget:
-        from .budget import error_budget
-        r = _pick_budget_row(ok, first)
-        if r is not None:
-            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
-            atomic_write_json(study.out / layout.BUDGET_JSON, b)
-            out["files"].append(layout.BUDGET_JSON)
-    if fig3:
-        _fig3(study.base_scene(first), study.out)
-        out["files"].append(layout.FIG3_JSON)
-    out["time_s"] = time.perf_counter() - t0
-    return out

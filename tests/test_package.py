@@ -138,6 +138,9 @@ def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, t
         "furprt/model/camera.py": ("import furprt.reports.metrics", "shared model imports neither"),
         "furprt/io.py": ("import furprt.cli", "Nothing imports the CLI"),
         "furprt/method/march/analysis.py": ("from furprt.method.march import cells", "marcher's modules"),
+        # the circle issue 18 removed: the engine importing the sweep back (hidden in a function or not)
+        "furprt/reports/evaluate.py": ("def _f():\n    from furprt.reports import study", "report modules form layers"),
+        "furprt/reports/metrics.py": ("from furprt.reports.columns import metric_fields", "report modules form layers"),
     }
     for i, (mod, (line, contract)) in enumerate(violations.items()):
         bad = shutil.copytree(site, tmp_path / f"bad{i}")

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..model.params import MODES, PAPER_SUBSET
 from . import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
 from . import parse_resolution as _resolution
 
@@ -43,7 +44,7 @@ def cmd_study(args):
         The exit status (None: 0); bad input raises a FurprtError (exit 2).
     """
     from ..reports.stability import run_stability
-    from ..reports.study import run_study
+    from ..reports.run import run_study
     if args.jobs:
         from ..jit import dr
         dr.set_thread_count(args.jobs)
@@ -58,7 +59,7 @@ def cmd_study(args):
         emit(args, s, f"stability study of {args.scene[0]}: {len(summary['cases'])} cases, {n_fail} failing "
                       f"configurations\n  -> {s['stability']}")
         return
-    modes = tuple(args.modes.split(",")) if args.modes else ("direct", "full")
+    modes = tuple(args.modes.split(",")) if args.modes else MODES
     st = _study_from_args(args, args.scene, out=out, modes=modes, whole_frame=args.whole_frame)
     info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
                      budget_resolution=_resolution(args.budget_resolution))
@@ -142,7 +143,7 @@ def cmd_tune(args):
     bounds = _tune_bounds(args)
     out = Path(args.output or f"out/tune-{Path(args.scene).stem}")
     _tune_space(args)
-    st = _study_from_args(args, [args.scene], out=out, modes=("direct", "full"))
+    st = _study_from_args(args, [args.scene], out=out, modes=MODES)
     all_rows = st.run()
     rows = [r for r in all_rows if r.get("status") == "ok"]
     if not rows:
@@ -292,7 +293,8 @@ def cmd_demo(args):
     """The main job: a default study of the built-in scene, its stability study, and the report."""
     from ..reports.html import write_report
     from ..reports.stability import run_stability
-    from ..reports.study import Study, run_study
+    from ..reports.run import run_study
+    from ..reports.study import Study
     t0 = time.perf_counter()
     from ..cache import Cache
     cached_at_start = {k: sum(1 for _ in Cache(k).root.iterdir()) for k in ("groundtruth", "cells")}
@@ -305,7 +307,7 @@ def cmd_demo(args):
             raise ParameterError("give --resolution WxH only (--res N is its deprecated spelling)")
         print(f"furprt: warning: --res is deprecated; use --resolution {args.res}x{args.res}", file=sys.stderr)
         res = [args.res, args.res]
-    st = Study([args.scene], out=out, subsets="1,4,7,10,13,16;1,6,11,16;1,16;all", poly_orders="0-5",
+    st = Study([args.scene], out=out, subsets=f"{PAPER_SUBSET};1,6,11,16;1,16;all", poly_orders="0-5",
                sh_bands="2,4,6", samples="64,256", gt_spp=args.gt_spp, resolution=res, progress=not args.quiet,
                new=args.new)
     run_study(st, progress=not args.quiet)
