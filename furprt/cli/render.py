@@ -101,7 +101,8 @@ def cmd_precompute(args):
     from ..method.precompute import precompute
     scene = load_scene_args(args)
     td = precompute(scene, subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands,
-                    samples=args.samples, tau=args.tau, seed=args.seed, progress=not args.quiet)
+                    samples=args.samples, tau=args.tau, seed=args.seed, progress=not args.quiet,
+                    compress=args.compress)
     out = Path(args.output or f"out/{scene.name}.transfer.npz")
     td.save(out)
     m = td.meta
@@ -109,11 +110,14 @@ def cmd_precompute(args):
          "precompute_time_s": m["precompute_time_s"], "transfer_time_s": m["transfer_time_s"],
          "rays": m["rays"], "subset": m["subset"], "poly_order": m["poly_order"], "sh_bands": m["sh_bands"],
          "samples": m["samples"], "tau": m["tau"], "alpha": m["alpha"], "condition": m.get("condition"),
-         "mesh_note": m.get("mesh_note")}
+         "mesh_note": m.get("mesh_note"), "compress": m.get("compress"), "codec": m.get("codec")}
     emit(args, s, f"transfer of {scene.name}: {m['n_vertices']} vertices x {len(m['subset'])} layers x "
                   f"{m['sh_bands'] ** 2} coefficients, {m['samples']} samples, tau {m['tau']}, "
                   f"{m['precompute_time_s']:.2f} s\n  {m['bytes']} bytes (uncompressed all layers: "
                   f"{m['uncompressed_bytes']}), fit condition number {m.get('condition', float('nan')):.3g}\n  -> {out}"
+                  + (f"\n  compress {m['compress']}: round trip RMS {m['codec']['error_rms']:.3g} at the computed "
+                     f"layers (signal RMS {m['codec']['signal_rms']:.3g}), encode {m['codec']['encode_s']:.3f} s"
+                     if m.get("compress") else "")
                   + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else ""))
 
 
@@ -261,6 +265,10 @@ def add_commands(sub):
     scene_args(a)
     a.add_argument("--subset", help="layers to compute and fit, 1-based (e.g. 1,4,7,10,13,16) or 'all'")
     a.add_argument("--poly-order", type=int, help="polynomial order of the layer fit; -1 = store uncompressed")
+    a.add_argument("--compress", metavar="SPEC",
+                   help="store a compression of the computed layers instead of the polynomial: poly:P, "
+                        "pca-layers:R, cpca:CxR (clusters x rank), optionally +f16 or +u8 (e.g. poly:3+f16); "
+                        "f16 or u8 alone quantize the uncompressed layers (see furprt.method.codecs)")
     a.add_argument("--sh-bands", type=int, help="SH bands (coefficients = bands^2)")
     a.add_argument("--samples", type=int, help="directions per vertex and layer")
     a.add_argument("--tau", choices=("traced", "planar"), help="fur attenuation mode")

@@ -11,6 +11,10 @@ File format (``.npz``, written atomically, arrays checked by a SHA-256 digest st
   recorded still loads; :func:`stale_keys` then says it cannot be checked (None);
 * ``transfer``: float32 (len(subset), V, bands^2), when uncompressed (the computed layers);
 * ``coeffs``: float32 (poly_order + 1, V, bands^2), Legendre coefficients, when compressed.
+* ``c_*``: the arrays of a codec of :mod:`furprt.method.codecs` when written with
+  ``compress=SPEC`` (``furprt precompute --compress poly:3+f16``); ``meta`` then holds
+  ``compress`` (the canonical spec), ``codec_shape`` (L, V, bands^2) and ``codec`` (its figures:
+  round-trip error, condition, encode time). ``bytes`` is the codec's byte count.
 
 ``TransferData.layers()`` reconstructs the transfer of all K layers (V, bands^2 each); an
 uncompressed file with a layer subset interpolates linearly between computed layers.
@@ -40,7 +44,7 @@ FORMAT_VERSION = 1
 DEPENDS_SECTIONS = ("mesh", "fur")
 
 #: The transfer's own settings, recorded in its meta (reported by a reader, never compared with a scene's).
-SETTINGS_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "seed", "alpha")
+SETTINGS_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "seed", "alpha", "compress")
 
 
 def transfer_depends(scene) -> dict:
@@ -162,6 +166,7 @@ class TransferData:
     meta: dict
     transfer: np.ndarray | None = None        # (L, V, n) computed layers (uncompressed)
     fit: PolyFit | None = None
+    codec: object | None = None               # a furprt.method.codecs.Encoded (``compress=``)
     _full: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -175,7 +180,9 @@ class TransferData:
     def layers(self) -> np.ndarray:
         """Transfer of all K layers: float32 (K, V, bands^2)."""
         if self._full is None:
-            if self.fit is not None:
+            if self.codec is not None:
+                self._full = self.codec.decode()
+            elif self.fit is not None:
                 self._full = self.fit.evaluate()
             else:
                 sub = [s - 1 for s in self.meta["subset"]]
@@ -193,12 +200,16 @@ class TransferData:
 
     @property
     def nbytes(self) -> int:
+        if self.codec is not None:
+            return self.codec.nbytes
         return int((self.fit.coeffs if self.fit is not None else self.transfer).nbytes)
 
     def save(self, path) -> Path:
         meta = dict(self.meta, bytes=self.nbytes)
         arrays = {"meta": np.array(json.dumps(meta, sort_keys=True, default=str))}
-        if self.fit is not None:
+        if self.codec is not None:
+            arrays.update(self.codec.file_arrays())
+        elif self.fit is not None:
             arrays["coeffs"] = self.fit.coeffs
         else:
             arrays["transfer"] = self.transfer.astype(np.float32)
@@ -213,6 +224,8 @@ def load_transfer(path) -> TransferData:
         raise InputError(f"{path}: 'meta' is not valid JSON") from None
     if meta.get("format") != FORMAT_VERSION:
         raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
+    if "compress" in meta:
+        return _load_codec(path, meta, d)
     if "coeffs" in d:
         sub = [s - 1 for s in meta["subset"]]
         fit = PolyFit(meta["poly_order"], meta["K"], sub, d["coeffs"], meta.get("condition", float("nan")),
@@ -223,16 +236,46 @@ def load_transfer(path) -> TransferData:
     return TransferData(meta, d["transfer"], None)
 
 
+def _load_codec(path, meta, d) -> TransferData:
+    """A transfer file written with ``compress=``: its codec's arrays, checked by decoding them."""
+    from .codecs import Encoded, from_file_arrays
+    from ..errors import FurprtError
+    try:
+        shape = tuple(int(x) for x in meta["codec_shape"])
+        enc = Encoded(str(meta["compress"]), int(meta["K"]), [int(s) - 1 for s in meta["subset"]], shape,
+                      from_file_arrays(d), dict(meta.get("codec") or {}))
+        if len(enc.subset) != shape[0]:
+            raise InputError(f"{path}: subset of {len(enc.subset)} layers, codec_shape {list(shape)}")
+        td = TransferData(meta, None, None, enc)
+        td.layers()
+    except FurprtError as e:
+        raise InputError(f"{path}: compressed transfer refused: {e}") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{path}: compressed transfer's meta lacks or mangles {e} "
+                         "(expected compress, codec_shape, K, subset)") from None
+    return td
+
+
 def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int | None = None,
                samples: int | None = None, tau: str | None = None, seed: int | None = None,
-               alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False) -> TransferData:
+               alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False,
+               compress: str | None = None) -> TransferData:
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
     Defaults come from the scene's ``[prt]`` section. ``poly_order = -1`` stores the computed
     layers uncompressed. ``alpha`` defaults to the scene's ``fur.alpha``; another value is
     computed (and recorded) as the scene with that ``fur.alpha``. ``geometry`` (built from the
-    scene's mesh and fur, alpha aside) is read, never changed.
+    scene's mesh and fur, alpha aside) is read, never changed. ``compress`` (a spec of
+    :mod:`furprt.method.codecs`, e.g. ``"cpca:32x4"``) stores that codec instead of the
+    polynomial (``poly_order`` must then be left unset).
     """
+    if compress is not None:
+        from .codecs import parse_compress
+        cname, cparams, _ = parse_compress(compress)
+        if poly_order is not None:
+            raise ParameterError(f"poly_order = {poly_order} and compress = {compress!r}: give one of them "
+                                 f"(poly:{poly_order} is the polynomial as a compression)")
+        poly_order = cparams[0] if cname == "poly" else -1
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
         scene = scene.with_overrides({"fur.alpha": float(alpha)})
     alpha = float(scene.fur.alpha)
@@ -252,6 +295,9 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         raise ParameterError(f"sh_bands = {bands}: expected 1..{MAX_BANDS}")
     if samples < 1:
         raise ParameterError(f"samples = {samples}: expected >= 1")
+    if compress is not None:
+        from .codecs import check_spec
+        check_spec(compress, len(subset0), g.base.n_vertices, bands * bands)
     from .transfer import transfer_points_np
     V, N = g.base.V, g.base.N
     nV = len(V)
@@ -277,7 +323,14 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
             "depends": transfer_depends(scene)}
     if g.base.note:
         meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
-    if order < 0:
+    if compress is not None:
+        from .codecs import encode
+        enc = encode(M, subset0, g.K, compress, seed=seed)
+        meta.update(compress=enc.spec, codec_shape=list(M.shape), condition=enc.info["condition"],
+                    codec=json.loads(json.dumps(enc.info, default=float)),
+                    fit_time_s=round(enc.info["encode_s"], 4))
+        td = TransferData(meta, None, None, enc)
+    elif order < 0:
         td = TransferData(meta, M, None)
     else:
         t1 = time.perf_counter()
