@@ -1,0 +1,185 @@
+"""Transfer compressions (furprt.method.codecs): round trips within their stated error, byte
+counts equal to what the file stores, damaged files refused, bad specs exit 2.
+
+Smallest change seen: the stated bounds are checked tight (measured within 2 % of the
+Eckart-Young residual for pca-layers and cpca, and of the least-squares residual for poly), so
+an encoder that kept one rank fewer, or a decoder off by one basis vector, fails.
+"""
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from furprt.errors import InputError, ParameterError
+from furprt.method.codecs import check_spec, encode, interp_layers, parse_compress
+
+K = 16
+SUB = [0, 3, 6, 9, 12, 15]
+
+
+def _smooth(V=300, n=9, seed=0):
+    """Random smooth transfer over the layers: each (vertex, coefficient) a random mix of smooth profiles."""
+    rng = np.random.default_rng(seed)
+    t = np.asarray(SUB, float) / (K - 1)
+    prof = np.stack([np.exp(-2 * t), t ** 2, np.sin(3 * t), np.cos(5 * t) * t])          # (4, L)
+    w = rng.normal(size=(4, V, n)) * np.array([1.0, 0.3, 0.1, 0.03])[:, None, None]
+    return np.einsum("pl,pvn->lvn", prof, w).astype(np.float32)
+
+
+@pytest.mark.parametrize("spec", ["none", "poly:1", "poly:3", "poly:5", "pca-layers:1", "pca-layers:2",
+                                  "pca-layers:4", "cpca:1x3", "cpca:8x2", "cpca:20x4", "f16", "u8"])
+def test_round_trip_within_its_stated_error(spec):
+    M = _smooth()
+    e = encode(M, SUB, K, spec)
+    got = e.decode(layers_only=True)
+    err = float(np.sqrt(np.mean((got.astype(np.float64) - M) ** 2)))
+    assert err == pytest.approx(e.info["error_rms"], rel=1e-6, abs=1e-9)
+    b = e.info["bound_rms"]
+    assert err <= b * 1.02 + 2e-7 * e.info["signal_rms"], (spec, err, b)
+    if spec.split(":")[0] in ("poly", "pca-layers", "cpca") and b > 1e-4 * e.info["signal_rms"]:
+        # the bound is the exact residual (least squares / Eckart-Young), not a loose ceiling
+        assert err >= b * 0.98, (spec, err, b)
+    full = e.decode()
+    assert full.shape == (K,) + M.shape[1:] and full.dtype == np.float32
+    np.testing.assert_allclose(full[SUB], got, rtol=1e-5, atol=1e-6)
+
+
+def test_exact_data_is_reproduced_and_a_lower_rank_is_not():
+    """Negative controls: data of exactly rank / order r is reproduced at r and not at r - 1."""
+    rng = np.random.default_rng(3)
+    t = (np.asarray(SUB, float) * 2 / (K - 1) - 1)
+    cubic = np.einsum("pl,pvn->lvn", np.stack([t ** p for p in range(4)]), rng.normal(size=(4, 50, 4)))
+    for spec, worse in (("poly:3", "poly:2"), ("pca-layers:4", "pca-layers:3")):
+        assert encode(cubic, SUB, K, spec).info["error_rms"] < 1e-5
+        assert encode(cubic, SUB, K, worse).info["error_rms"] > 1e-2
+    # two clusters of vertices, each with its own rank-1 signal around its own mean
+    X = np.concatenate([10 + rng.normal(size=(30, 1)) * rng.normal(size=(1, 24)),
+                        -10 + rng.normal(size=(30, 1)) * rng.normal(size=(1, 24))])
+    M2 = X.reshape(60, 6, 4).transpose(1, 0, 2)
+    assert encode(M2, SUB, K, "cpca:2x1").info["error_rms"] < 1e-4
+    assert encode(M2, SUB, K, "cpca:1x1").info["error_rms"] > 1e-1
+
+
+def test_quantization_bounds_and_composition():
+    M = _smooth(seed=1)
+    h = encode(M, SUB, K, "f16")
+    rel = np.abs(h.decode(layers_only=True) - M) / np.maximum(np.abs(M), 1e-30)
+    assert rel.max() <= 2 ** -11 * 1.0001 and rel.max() > 2 ** -14          # float16, not float32
+    u = encode(M, SUB, K, "u8")
+    assert u.info["error_max"] <= u.info["bound_max_coeff"] * 1.0001 + 1e-7
+    assert u.info["error_max"] > 0.5 * u.info["bound_max_coeff"]
+    p, pq = encode(M, SUB, K, "poly:3"), encode(M, SUB, K, "poly:3+f16")
+    assert pq.nbytes * 2 == p.nbytes
+    # quantization adds its own error (measured) on top of the polynomial's, and the total stays near it
+    assert abs(pq.info["error_rms"] - p.info["error_rms"]) < 0.01 * p.info["signal_rms"]
+    c8 = encode(M, SUB, K, "cpca:8x2+u8")
+    assert c8.arrays["weights"].dtype == np.uint8 and c8.arrays["bases"].dtype == np.float32
+
+
+def test_byte_counts_are_the_stored_arrays():
+    M = _smooth(V=100, n=4)
+    L, V, n = M.shape
+    assert encode(M, SUB, K, "none").nbytes == L * V * n * 4
+    assert encode(M, SUB, K, "poly:3").nbytes == 4 * V * n * 4
+    assert encode(M, SUB, K, "poly:3+f16").nbytes == 4 * V * n * 2
+    assert encode(M, SUB, K, "poly:3+u8").nbytes == 4 * V * n + 2 * V * 4
+    assert encode(M, SUB, K, "pca-layers:2").nbytes == (L + L * 2 + 2 * V * n) * 4
+    assert encode(M, SUB, K, "cpca:8x2").nbytes == (8 * L * n * 3 + V * 2) * 4 + V
+
+
+def test_interpolation_matches_numpy_interp():
+    rng = np.random.default_rng(2)
+    T = rng.normal(size=(len(SUB), 5, 3))
+    got = interp_layers(T, SUB, K)
+    want = np.stack([[np.interp(np.arange(K), SUB, T[:, v, i]) for i in range(3)] for v in range(5)]).transpose(2, 0, 1)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("spec, msg", [("zip:3", "unknown method 'zip'"), ("poly", "poly takes"),
+                                       ("cpca:4", "cpca takes"), ("poly:3+f16+u8", "expected one of"),
+                                       ("pca-layers:7", "rank must be 1..6"), ("cpca:301x2", "1..300"),
+                                       ("cpca:4x55", "rank must be 1..54"), ("poly:6", "order must be 0..5")])
+def test_bad_specs_name_the_value_and_the_limit(spec, msg):
+    with pytest.raises(ParameterError, match=msg.replace("(", r"\(").replace(".", r"\.").replace("+", r"\+")):
+        check_spec(spec, 6, 300, 9)
+    assert parse_compress("cpca:32x4+u8") == ("cpca", (32, 4), "u8")
+
+
+# ----------------------------------------------------------------------- transfer files
+_PRE = ["--samples", "4", "--sh-bands", "2", "--tau", "planar", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    from furprt.cli import main
+    d = tmp_path_factory.mktemp("cmp")
+    out = {}
+    for spec in ("poly:3+f16", "cpca:8x2+u8", "pca-layers:3"):
+        p = d / f"{spec.replace(':', '_').replace('+', '_')}.npz"
+        assert main(["precompute", "sphere", "--compress", spec, "-o", str(p), *_PRE]) == 0
+        out[spec] = p
+    p = d / "plain.npz"
+    assert main(["precompute", "sphere", "--poly-order", "-1", "-o", str(p), *_PRE]) == 0
+    out["plain"] = p
+    return out
+
+
+def test_file_bytes_match_and_the_renderer_reads_it(files, tmp_path, capsys):
+    from furprt.cli import main
+    from furprt.method.precompute import load_transfer
+    plain = load_transfer(files["plain"]).layers()
+    for spec in ("poly:3+f16", "cpca:8x2+u8", "pca-layers:3"):
+        p = files[spec]
+        td = load_transfer(p)
+        with np.load(p) as z:
+            stored = sum(z[k].nbytes for k in z.files if k.startswith("c_"))
+            meta_len = len(str(z["meta"]).encode())
+        assert td.meta["compress"] == spec and td.meta["bytes"] == td.nbytes == stored
+        # the rest of the file is the meta, the digest and the zip's headers
+        assert 0 < p.stat().st_size - stored < 4 * meta_len + 4096
+        lay = td.layers()
+        assert lay.shape == plain.shape
+        rel = np.sqrt(np.mean((lay - plain) ** 2)) / np.sqrt(np.mean(plain ** 2))
+        assert rel < 0.5, (spec, rel)          # a decoded transfer of the same scene, not noise
+        capsys.readouterr()
+        assert main(["render", "sphere", "--transfer", str(p), "-o", str(tmp_path / "r.exr"), "--quiet", "--json",
+                     "--set", "camera.resolution=[8,8]"]) == 0
+        assert json.loads(capsys.readouterr().out)["transfer_settings"]["compress"] == spec
+
+
+def test_bit_flipped_and_truncated_files_are_refused(files, tmp_path):
+    from furprt.cli import main
+    from furprt.method.precompute import load_transfer
+    data = files["cpca:8x2+u8"].read_bytes()
+    with zipfile.ZipFile(files["cpca:8x2+u8"]) as z:
+        info = z.getinfo("c_weights.npy")
+    flipped = bytearray(data)
+    pos = info.header_offset + 30 + len(info.filename) + 200     # inside the stored weights' bytes
+    flipped[pos] ^= 0x10
+    for name, blob in (("flip.npz", bytes(flipped)), ("trunc.npz", data[: len(data) // 2])):
+        p = tmp_path / name
+        p.write_bytes(blob)
+        with pytest.raises(InputError, match=name):
+            load_transfer(p)
+        assert main(["render", "sphere", "--transfer", str(p), "-o", str(tmp_path / "r.exr"), "--quiet"]) == 2
+    # a file whose digest is right but whose arrays do not fit its codec (a writer's bug) is refused too
+    from furprt.io import atomic_write_npz
+    with np.load(files["cpca:8x2+u8"]) as z:
+        arrays = {k: z[k] for k in z.files if k != "__digest__"}
+    arrays["c_weights"] = arrays["c_weights"][:-1]
+    atomic_write_npz(tmp_path / "shape.npz", **arrays)
+    with pytest.raises(InputError, match="shape.npz: compressed transfer refused: .*weights"):
+        load_transfer(tmp_path / "shape.npz")
+
+
+@pytest.mark.parametrize("args", [["--compress", "nosuch:2"], ["--compress", "pca-layers:7"],
+                                  ["--compress", "cpca:100000x2"], ["--compress", "poly:3", "--subset", "1,16"],
+                                  ["--compress", "poly:3", "--poly-order", "3"]])
+def test_precompute_bad_compress_exits_2(args, tmp_path, capsys):
+    from furprt.cli import main
+    capsys.readouterr()
+    assert main(["precompute", "sphere", *args, "-o", str(tmp_path / "x.npz"), *_PRE, "--json"]) == 2
+    err = json.loads(capsys.readouterr().out)
+    assert err.get("error") or err.get("message"), err
+    assert not (tmp_path / "x.npz").exists()
