@@ -48,7 +48,7 @@ Examples
 >>> M = np.random.default_rng(0).normal(size=(6, 10, 4)).astype(np.float32)
 >>> e = encode(M, [0, 3, 6, 9, 12, 15], 16, "pca-layers:6")
 >>> e.nbytes, e.decode().shape
-(1080, (16, 10, 4))
+(1128, (16, 10, 4))
 """
 from __future__ import annotations
 
