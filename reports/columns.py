@@ -57,6 +57,7 @@ WHEN = {
     "points": "measured rows with transfer_at = points",
     "metric": "measured rows of a study computing the metric (all metrics by default, `--metrics`)",
     "whole_frame": "measured rows of a study with whole_frame (`--whole-frame`), for the metrics it computes",
+    "compress": "measured rows with a compress setting (`--compress`, vertices transfer)",
 }
 
 
@@ -192,6 +193,8 @@ _CONFIG = [
     _fixed("window", "SH window (none, hanning, lanczos)"),
     _fixed("pixel_samples", "sub-pixel samples per pixel and per view group", "1"),
     _fixed("seed", "seed of the transfer's direction samples", "1"),
+    _fixed("compress", "transfer compression of furprt.method.codecs (e.g. pca-layers:4, cpca:32x4+u8); '' = the "
+                       "polynomial of poly_order (rows before compress existed have none)"),
 ]
 _PROVENANCE = [
     _fixed("status", "ok, or 'invalid: <reason>' (then only the 'always' columns are present)"),
@@ -222,6 +225,21 @@ _MEASURED = [
            when="ok"),
     _fixed("condition", "condition number of the polynomial fit (NaN without a polynomial)", "1", when="ok"),
     _fixed("transfer_rays", "rays traced by the precompute", "rays", when="vertices"),
+    _fixed("compress_encode_s", "time to encode the computed layers with the row's compression", "s", when="compress"),
+    _fixed("compress_decode_ms", "time to decode every layer's transfer from the codec's arrays (the per-frame cost "
+                                 "of a renderer that keeps only them)", "ms", when="compress"),
+    _fixed("compress_ratio", "uncompressed_bytes / bytes", "1", when="compress"),
+    _fixed("compress_transfer_relrms", "RMS of the decoded minus the computed transfer over the subset's layers, "
+                                       "vertices and SH coefficients, over the computed transfer's RMS", "1",
+           "the computed layers, against the uncompressed transfer", "compress"),
+    _fixed("compress_vs_uncompressed_rmse", "RMSE of linear RGB of the row's image against the image of the same "
+                                            "transfer uncompressed (same views and transfer samples: a paired "
+                                            "difference, no noise floor to subtract; its spread over transfer "
+                                            "seeds is not estimated)", _RAD,
+           "object pixels (of the first reference), against the uncompressed-transfer image", "compress"),
+    _fixed("compress_vs_uncompressed_relrmse", "compress_vs_uncompressed_rmse over the uncompressed-transfer "
+                                               "image's mean", "1",
+           "object pixels (of the first reference), against the uncompressed-transfer image", "compress"),
     _fixed("precompute_note", "what precompute_s measures for points", when="points"),
     _fixed("view_march_s", "new view: camera-ray march (median over the view groups)", "s", when="ok"),
     _fixed("bake_s", "new view: bake (median over the view groups)", "s", when="ok"),
@@ -379,7 +397,7 @@ def seed_fields(prefix: str, mvs, rmse_mvs=None, *, short: bool = False) -> dict
 
 
 def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("vertices", "points"),
-          ok: bool = True) -> set[str]:
+          ok: bool = True, compress: bool = False) -> set[str]:
     """The concrete column names rows of a study can have.
 
     Parameters
@@ -389,6 +407,7 @@ def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("v
     whole_frame : whether it records every metric over the whole frame too.
     transfer_at : the transfer modes of its rows.
     ok : measured rows (False: an invalid row's columns only).
+    compress : rows with a ``compress`` setting (their ``compress_*`` columns).
 
     Returns
     -------
@@ -405,6 +424,7 @@ def names(*, refs=REFS, metrics=None, whole_frame: bool = False, transfer_at=("v
     for c in COLUMNS:
         if c.when == "always" or (ok and (c.when == "ok" or (c.when in ("vertices", "points") and c.when in ta)
                                           or (c.when == "metric" and c.metric in metrics)
+                                          or (c.when == "compress" and compress and "vertices" in ta)
                                           or (c.when == "whole_frame" and whole_frame and c.metric in metrics))):
             out.update(c.expand(refs))
     return out
@@ -428,7 +448,7 @@ def row_names(row: dict, *, refs=REFS, metrics=None, whole_frame: bool = False) 
     ['alpha', 'commit', 'gt_hash']
     """
     return names(refs=refs, metrics=metrics, whole_frame=whole_frame, transfer_at=row.get("transfer_at", "vertices"),
-                 ok=row.get("status") == "ok")
+                 ok=row.get("status") == "ok", compress=bool(row.get("compress")))
 
 
 def upgrade_row(row: dict) -> dict:

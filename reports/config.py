@@ -46,6 +46,11 @@ class Config:
     window : SH window ("none", "hanning", "lanczos").
     pixel_samples : sub-pixel samples per pixel and per group of the relighting renderer.
     seed : seed of the transfer's direction samples.
+    compress : a transfer compression of :mod:`furprt.method.codecs` (``"pca-layers:4"``,
+        ``"cpca:32x4+u8"``, ...) applied to the computed layers instead of the polynomial
+        (``poly_order`` is then the codec's order for ``poly:P``, else -1); ``""`` (default) = the
+        polynomial of ``poly_order`` as before, and the configuration's key is the one it had
+        before this field existed.
     """
     scene: str
     subset: str
@@ -58,6 +63,7 @@ class Config:
     window: str = "none"
     pixel_samples: int = 4
     seed: int = 0
+    compress: str = ""
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -67,7 +73,7 @@ class Config:
         Values are validated as the scene's own keys are (same ranges and choices); a subset
         that cannot determine the polynomial is a ParameterError.
         """
-        bad = set(values) - set(PRT_KEYS) - {"alpha"}
+        bad = set(values) - set(PRT_KEYS) - {"alpha", "compress"}
         if bad:
             raise ParameterError(f"unknown configuration keys {sorted(bad)}; valid: {', '.join(PRT_KEYS + ('alpha',))}")
         p = scene.data["prt"]
@@ -77,6 +83,9 @@ class Config:
         for k, v in values.items():
             if v is not None:
                 d[k] = v
+        d["compress"], order = _compress(d.get("compress") or "")
+        if order is not None:
+            d["poly_order"] = order
         sub = parse_subset(d["subset"], K, where="subset")
         d["subset"] = format_subset(sub)
         for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed"):
@@ -93,7 +102,8 @@ class Config:
     def from_row(cls, row: dict) -> "Config":
         """The configuration a result row was measured with."""
         try:
-            return cls(**{f.name: row[f.name] for f in fields(cls)})
+            return cls(**{f.name: row[f.name] if f.name != "compress" else (row.get(f.name) or "")
+                          for f in fields(cls)})
         except KeyError as e:
             raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
 
@@ -108,6 +118,12 @@ class Config:
 
     def check_fit(self, K: int) -> None:
         n = len(self.layers(K))
+        if self.compress:
+            from furprt.method.codecs import parse_compress
+            name, params, _ = parse_compress(self.compress)
+            if name == "pca-layers" and params[0] > n:
+                raise ParameterError(f"{self.compress}: rank must be 1..{n} (the computed layers of the subset "
+                                     f"{self.subset})")
         if self.poly_order >= 0 and n < self.poly_order + 1:
             raise ParameterError(f"poly_order = {self.poly_order} needs at least {self.poly_order + 1} layers in the "
                                  f"subset, got {n} ({self.subset}); lower the order or add layers")
@@ -117,7 +133,10 @@ class Config:
 
     def key(self, *context) -> str:
         """Content key of the configuration (and of any ``context``, e.g. the study's scene and GT settings)."""
-        return self.hash_of(asdict(self), list(context))
+        d = asdict(self)
+        if not d["compress"]:
+            d.pop("compress")                 # the keys of the configurations before compress existed
+        return self.hash_of(d, list(context))
 
     @staticmethod
     def hash_of(*parts) -> str:
@@ -132,8 +151,19 @@ class Config:
         return base.with_overrides(ov)
 
     def label(self) -> str:
-        return (f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
+        return ((f"compress {self.compress}, " if self.compress else "")
+                + f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
+
+
+def _compress(spec: str):
+    """A configuration's compress value: (canonical spec or "", the poly_order it implies or None)."""
+    if not spec:
+        return "", None
+    from furprt.method.codecs import check_spec, parse_compress
+    name, params, _ = parse_compress(spec)
+    canon = check_spec(spec, 10 ** 9, 10 ** 9, 10 ** 9)       # the syntax; the sizes are checked by check_fit
+    return canon, (params[0] if name == "poly" else -1)
 
 
 def _check_field(k, v, section="prt"):

@@ -210,7 +210,9 @@ def _relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True
         td = state.transfers[tk]
         Msub = td.transfer[:, :, :n]
         t0 = time.perf_counter()
-        if cfg.poly_order >= 0:
+        if cfg.compress:
+            layers, cond, nbytes = _compressed(Msub, sub0, g.K, cfg, info)
+        elif cfg.poly_order >= 0:
             fit = fit_layers(Msub, sub0, g.K, cfg.poly_order)
             layers = fit.evaluate()
             cond, nbytes = fit.condition, int(fit.coeffs.nbytes)
@@ -229,6 +231,39 @@ def _relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True
                 groups=views.groups,
                 pixel_samples_total=views.groups * views.S)
     return M.Image(mean, var, var_lum, views.coverage, dof=max(views.groups - 1, 1)), info
+
+
+def _compressed(Msub, sub0, K, cfg, info):
+    """The codec ``cfg.compress`` of the computed layers: (decoded K layers, condition, bytes); its
+    encode time, decode time (all K layers, the per-frame cost of a renderer that keeps only the
+    codec's arrays) and round-trip error at the computed layers go into ``info``."""
+    from furprt.method.codecs import encode
+    enc = encode(Msub, sub0, K, cfg.compress, seed=cfg.seed)
+    dts = []
+    for _ in range(3):                         # the fastest of 3 decodes (one is at the mercy of the machine's load)
+        t1 = time.perf_counter()
+        layers = enc.decode()
+        dts.append(time.perf_counter() - t1)
+    i = enc.info
+    info.update(compress_encode_s=i["encode_s"], compress_decode_ms=min(dts) * 1e3,
+                compress_transfer_relrms=i["error_rms"] / i["signal_rms"] if i["signal_rms"] > 0 else float("nan"),
+                compress_ratio=i["uncompressed_bytes"] / enc.nbytes)
+    return layers, i["condition"], enc.nbytes
+
+
+def _vs_uncompressed(state, cfg, max_bands, img, mask) -> dict:
+    """A compressed row's image against the image of the same transfer uncompressed (same views, same
+    transfer samples: a paired difference, the view noise cancels), over ``mask``."""
+    if not cfg.compress:
+        return {}
+    k = ("uncompressed", cfg.with_(compress="", poly_order=-1))
+    if k not in state.transfers:
+        state.transfers[k] = _finite(_relit(state, k[1], max_bands, timed=False)[0]).mean
+    ref = state.transfers[k]
+    d = (img.mean - ref)[mask]
+    rms = float(np.sqrt(np.mean(d ** 2))) if d.size else float("nan")
+    m = float(np.mean(ref[mask])) if d.size else float("nan")
+    return {"compress_vs_uncompressed_rmse": rms, "compress_vs_uncompressed_relrmse": rms / m if m > 0 else float("nan")}
 
 
 def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_frame: bool = False,
@@ -287,6 +322,8 @@ def evaluate_config(state: SceneState, cfg: Config, max_bands: int, modes, *, wh
         row["prt_var_lum"] = float(pv)
         row[f"{mode}_prt_to_gt_variance"] = float(pv / gv) if gv > 0 else float("nan")
         row[f"{mode}_ref_mean"] = float(ref.mean[obj].mean())
+        if mode == modes[0]:
+            row.update(_vs_uncompressed(state, cfg, max_bands, safe, obj))
     row["frame_pixels"] = int(x.shape[0] * x.shape[1])
     return row, img
 
@@ -320,6 +357,9 @@ class Study:
     out : the study folder (see :mod:`furprt.reports.layout`); rows already there are kept.
     subsets, poly_orders, sh_bands, samples, alphas, taus, transfer_at, windows, pixel_samples :
         the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
+    compress : transfer compressions to sweep (:mod:`furprt.method.codecs` specs, a list or
+        "poly:3,pca-layers:2,cpca:32x4+u8"); each replaces the polynomial of ``poly_orders``
+        (None = the polynomial only, as before).
     gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
     resolution : (W, H) image size (None = the scene's camera).
     groups : independent view groups of the relit image (its variance has groups - 1 dof).
@@ -370,7 +410,7 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False, seed_replicates: int | None = None):
+                 extend: bool = False, seed_replicates: int | None = None, compress=None):
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
@@ -411,6 +451,7 @@ class Study:
             "transfer_at": None if transfer_at is None else _words(transfer_at),
             "window": None if windows is None else _words(windows),
             "pixel_samples": None if pixel_samples is None else parse_range(pixel_samples),
+            "compress": None if compress is None else _words(compress),
         }
         self.gt_spp = None if gt_spp is None else int(gt_spp)
         if self.gt_spp is not None and self.gt_spp < 1:

@@ -24,7 +24,7 @@ def _study_from_args(args, scenes, **extra):
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
               progress=not args.quiet, groups=args.groups, metrics=args.metrics,
               new=getattr(args, "new", False), extend=getattr(args, "extend", False),
-              seed_replicates=getattr(args, "seed_replicates", None))
+              seed_replicates=getattr(args, "seed_replicates", None), compress=getattr(args, "compress", None))
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -282,6 +282,10 @@ def _sweep_args(a, *, defaults: dict):
     resolution_arg(a)
     a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
     a.add_argument("--metrics", help="metrics to compute, e.g. rmse,flip (default: all)")
+    a.add_argument("--compress", metavar="SPECS",
+                   help="transfer compressions to sweep instead of the polynomial, comma-separated: poly:P, "
+                        "pca-layers:R, cpca:CxR, none, each optionally +f16 or +u8 (e.g. poly:3,pca-layers:2,"
+                        "cpca:32x4+u8) (default: the polynomial of --poly-orders only)")
     a.add_argument("--seed-replicates", type=int, metavar="N",
                    help="transfer seeds per configuration (prt.seed + 0..N-1, same view): every ± and noise-floor "
                         "claim then holds the transfer's own sampling (default: 3; 1 = not estimated)")
