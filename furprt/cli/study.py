@@ -117,8 +117,11 @@ def cmd_tune(args):
     from ..errors import ParameterError
     from ..reports.metrics import HIGHER_IS_BETTER, METRICS
     bounds = [("max",) + _bound(b) for b in args.max or []] + [("min",) + _bound(b) for b in args.min or []]
-    if not bounds:
-        raise ParameterError("give at least one bound: --max METRIC=VALUE or --min METRIC=VALUE")
+    budget = getattr(args, "max_bytes", None)
+    if budget is not None and not budget > 0:
+        raise ParameterError(f"--max-bytes {budget}: expected a positive number of bytes")
+    if not bounds and budget is None:
+        raise ParameterError("give at least one bound: --max METRIC=VALUE, --min METRIC=VALUE or --max-bytes N")
     for kind, m, v in bounds:
         name = _col(m).split("_", 1)[1]
         if name not in METRICS:
@@ -180,6 +183,8 @@ def cmd_tune(args):
             if (kind == "max" and not x <= v) or (kind == "min" and not x >= v):
                 return False
         return True
+    if budget is not None:
+        return _tune_budget(args, rows, budget, meets, bounds, warnings, out)
     good = sorted([r for r in rows if meets(r)], key=lambda r: (r[cost_key], r["bytes"] if r["bytes"] == r["bytes"]
                                                                  else float("inf")))
     bdesc = ", ".join(f"{_col(m)} {'<=' if k == 'max' else '>='} {v}" for k, m, v in bounds)
@@ -191,8 +196,7 @@ def cmd_tune(args):
                                 [f"warning: {w}" for w in warnings]))
         return 1
     r = good[0]
-    keys = ["subset", "poly_order", "sh_bands", "samples", "tau", "alpha", "transfer_at", "bytes", "precompute_s",
-            "relight_ms", "new_view_s"]
+    keys = _TUNE_KEYS
     ev = {}
     for _, m, _ in bounds:
         c = _col(m)
@@ -207,6 +211,45 @@ def cmd_tune(args):
                              "  measured (object pixels, noise-corrected, ± total SE): " + ", ".join(f"{k}={v}" for k, v in ev.items()
                                                                                          if v is not None)] +
                             [f"warning: {w}" for w in warnings]))
+
+
+_TUNE_KEYS = ["subset", "poly_order", "compress", "sh_bands", "samples", "tau", "alpha", "transfer_at", "bytes",
+              "precompute_s", "relight_ms", "new_view_s"]
+
+
+def _tune_budget(args, rows, budget, meets, bounds, warnings, out):
+    """``tune --max-bytes N``: the most accurate row (lowest certified ``--accuracy`` metric) of at most N
+    bytes that also meets the bounds given; exit 1 with the closest candidates when none fits."""
+    from ..errors import ParameterError
+    from ..reports.metrics import HIGHER_IS_BETTER, METRICS
+    acc = _col(args.accuracy)
+    name = acc.split("_", 1)[1]
+    if name not in METRICS:
+        raise ParameterError(f"--accuracy {args.accuracy!r}: unknown metric; valid: {', '.join(METRICS)}")
+    kind = "min" if name in HIGHER_IS_BETTER else "max"
+    sign = -1.0 if kind == "min" else 1.0
+    score = lambda r: sign * _certain(r, kind, acc)
+    sized = [r for r in rows if r.get("bytes") == r.get("bytes")]          # points rows store no transfer
+    fits = sorted((r for r in sized if r["bytes"] <= budget and meets(r)), key=lambda r: (score(r), r["bytes"]))
+    bdesc = f"bytes <= {budget:g}" + "".join(f", {_col(m)} {'<=' if k == 'max' else '>='} {v}" for k, m, v in bounds)
+    show = lambda r: {k: r.get(k) for k in ("compress", "subset", "poly_order", "sh_bands", "bytes")} | {acc: r.get(acc)}
+    if not fits:
+        near = sorted(sized, key=lambda r: (max(r["bytes"] - budget, 0), score(r)))[:3]
+        s = {"found": False, "bounds": bdesc, "searched": len(rows), "closest": [show(r) for r in near],
+             "warnings": warnings}
+        emit(args, s, "\n".join([f"no configuration of the {len(rows)} searched meets {bdesc}; closest:"]
+                                + ["  " + ", ".join(f"{k}={v}" for k, v in show(r).items()) for r in near]
+                                + [f"warning: {w}" for w in warnings]))
+        return 1
+    r = fits[0]
+    ev = {acc: r.get(f"{acc}_total_display", r.get(f"{acc}_display", r.get(acc)))}
+    s = {"found": True, "bounds": bdesc, "accuracy": acc, "searched": len(rows), "meeting": len(fits),
+         "configuration": {k: r.get(k) for k in _TUNE_KEYS}, "evidence": ev, "results": str(out / "results.csv"),
+         "warnings": warnings}
+    emit(args, s, "\n".join([f"most accurate by {acc} of {len(fits)}/{len(rows)} configurations meeting {bdesc}:",
+                             "  " + ", ".join(f"{k}={r.get(k)}" for k in _TUNE_KEYS),
+                             f"  measured (object pixels, noise-corrected, ± total SE): {acc}={ev[acc]}"]
+                            + [f"warning: {w}" for w in warnings]))
 
 
 def _bound(text):
@@ -313,6 +356,13 @@ def add_commands(sub):
     a.add_argument("--max", action="append", metavar="METRIC=VALUE", help="upper bound, e.g. rmse=0.01 (repeatable)")
     a.add_argument("--min", action="append", metavar="METRIC=VALUE", help="lower bound, e.g. ssim=0.9 (repeatable)")
     a.add_argument("--cost", choices=tuple(_COST), default="bytes", help="what 'cheapest' means (default: %(default)s)")
+    a.add_argument("--max-bytes", type=float, metavar="N",
+                   help="memory budget: the most accurate configuration (by --accuracy) whose stored transfer is at "
+                        "most N bytes, among those meeting any --max/--min bounds; sweep codecs with --compress "
+                        "(exit 1 with the closest candidates when none fits)")
+    a.add_argument("--accuracy", default="rmse", metavar="METRIC",
+                   help="with --max-bytes: the metric 'most accurate' is judged by, certified against the noise "
+                        "(default: %(default)s, against the direct ground truth; full_rmse for the full one)")
     _sweep_args(a, defaults={})
     a.epilog = ("search space by default: subsets " + _TUNE_SPACE["subsets"] + ", orders " + _TUNE_SPACE["poly_orders"]
                 + ", bands " + _TUNE_SPACE["sh_bands"] + ", samples " + _TUNE_SPACE["samples"]
