@@ -183,3 +183,93 @@ def test_precompute_bad_compress_exits_2(args, tmp_path, capsys):
     err = json.loads(capsys.readouterr().out)
     assert err.get("error") or err.get("message"), err
     assert not (tmp_path / "x.npz").exists()
+
+
+# ----------------------------------------------------------------------- study and tune
+_SWEEP = dict(subsets="1,4,7,10,13,16", sh_bands=[2], samples=[8], taus=["planar"], gt_spp=4, resolution=[16, 16],
+              progress=False, frames=1, metrics=["rmse"], seed_replicates=1)
+_CODECS = "none,poly:3,poly:3+f16,pca-layers:2,cpca:1x1,cpca:900x2"
+
+
+@pytest.fixture(scope="module")
+def compress_study(tmp_path_factory):
+    from furprt.reports.study import Study
+    st = Study(["sphere"], out=tmp_path_factory.mktemp("cstudy"), modes=["direct"], poly_orders=[3],
+               compress=_CODECS, **_SWEEP)
+    return st, {r["compress"]: r for r in st.run()}
+
+
+def test_study_rows_record_the_codecs(compress_study):
+    from furprt.reports import columns as C
+    st, rows = compress_study
+    assert set(rows) == set(_CODECS.split(","))
+    assert rows["cpca:900x2"]["status"].startswith("invalid: cpca:900x2: cluster count must be 1..482")
+    ok = {k: r for k, r in rows.items() if r["status"] == "ok"}
+    for r in ok.values():
+        assert set(r) == C.row_names(r, refs=["direct"], metrics=["rmse"]), r["compress"]
+        assert r["compress_ratio"] == pytest.approx(r["uncompressed_bytes"] / r["bytes"])
+        assert r["compress_encode_s"] > 0 and r["compress_decode_ms"] > 0
+    n, V = 4, ok["none"]["n_vertices"]
+    assert ok["none"]["bytes"] == 6 * V * n * 4 and ok["poly:3"]["bytes"] == 4 * V * n * 4
+    assert ok["poly:3+f16"]["bytes"] * 2 == ok["poly:3"]["bytes"]
+    # against the uncompressed transfer: 'none' is it (paired: exactly 0), a rank-1 single cluster is far off,
+    # and the cubic sits between (the column sees the codec, in both directions)
+    assert ok["none"]["compress_vs_uncompressed_rmse"] == 0.0 and ok["none"]["compress_transfer_relrms"] == 0.0
+    assert 0 < ok["poly:3"]["compress_vs_uncompressed_relrmse"] < ok["cpca:1x1"]["compress_vs_uncompressed_relrmse"]
+    assert ok["poly:3"]["compress_transfer_relrms"] < ok["cpca:1x1"]["compress_transfer_relrms"]
+    # the codec poly:3 is today's polynomial of order 3: the same image error against the ground truth
+    from furprt.reports.study import Study
+    st2 = Study(["sphere"], out=st.out / "plain", modes=["direct"], poly_orders=[3], **_SWEEP)
+    plain = st2.run()[0]
+    assert plain["compress"] == "" and "compress_ratio" not in plain
+    assert plain["direct_rmse_raw"] == pytest.approx(ok["poly:3"]["direct_rmse_raw"], rel=1e-6)
+
+
+def test_a_configuration_without_compress_keeps_its_key():
+    from furprt.model.spec import load_scene
+    from furprt.reports.config import Config
+    cfg = Config.from_scene(load_scene("sphere"), poly_order=2)
+    d = cfg.as_dict()
+    d.pop("compress")
+    assert cfg.key("ctx") == Config.hash_of(d, ["ctx"])
+    assert Config.from_row(d) == cfg                       # a row written before compress existed
+    c2 = Config.from_scene(load_scene("sphere"), compress="POLY:2")
+    assert c2.compress == "poly:2" and c2.poly_order == 2 and c2.key("ctx") != cfg.key("ctx")
+    with pytest.raises(ParameterError, match="unknown method 'zip'"):
+        Config.from_scene(load_scene("sphere"), compress="zip:2")
+    with pytest.raises(ParameterError, match="rank must be 1..6"):
+        Config.from_scene(load_scene("sphere"), compress="pca-layers:7")
+
+
+_TUNE = ["tune", "sphere", "--compress", "poly:1,poly:3,pca-layers:2,cpca:8x2+u8", "--subsets", "1,4,7,10,13,16",
+         "--sh-bands", "2", "--samples", "8", "--tau", "planar", "--gt-spp", "4", "--resolution", "16x16",
+         "--seed-replicates", "1", "--metrics", "rmse", "--quiet", "--json"]
+
+
+def _tune(capsys, out, *extra):
+    from furprt.cli import main
+    capsys.readouterr()
+    rc = main([*_TUNE, "-o", str(out), *extra])
+    return rc, json.loads(capsys.readouterr().out)
+
+
+def test_tune_within_a_memory_budget(tmp_path_factory, capsys):
+    out = tmp_path_factory.mktemp("tune")
+    rc, s = _tune(capsys, out, "--max-bytes", "16000")
+    assert rc == 0 and s["found"] and s["configuration"]["bytes"] <= 16000
+    from furprt.reports.results import ResultsTable
+    from furprt.reports.results import certified
+    rows = [r for r in ResultsTable(out).rows() if r["status"] == "ok"]
+    within = [r for r in rows if r["bytes"] <= 16000]
+    assert len(within) == 3 and len(rows) == 4            # the budget excludes one candidate
+    best = min(certified(r, "direct_rmse") for r in within)
+    assert certified(next(r for r in rows if r["compress"] == s["configuration"]["compress"]), "direct_rmse") == best
+    # a budget no candidate meets: exit 1 with the closest, smallest first
+    rc, s = _tune(capsys, out, "--max-bytes", "1000")
+    assert rc == 1 and not s["found"] and s["closest"][0]["compress"] == "cpca:8x2+u8"
+    assert [c["bytes"] for c in s["closest"]] == sorted(c["bytes"] for c in s["closest"])
+    # an error bound: the smallest meeting it
+    rc, s = _tune(capsys, out, "--max", "rmse=0.5")
+    assert rc == 0 and s["configuration"]["bytes"] == min(r["bytes"] for r in rows)
+    for bad in (["--max-bytes", "0"], ["--max-bytes", "16000", "--accuracy", "nosuch"]):
+        assert _tune(capsys, out, *bad)[0] == 2
