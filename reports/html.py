@@ -495,7 +495,10 @@ def write_report(folder, out, *, stability=None) -> Path:
         charts.append(_chart_speed(speed))
     if fig3:
         charts.append(_chart_fig3(fig3))
-    cols = ["scene_name", "subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "transfer_at",
+    from .pareto import chart_compression          # the codecs at equal bytes (issue 22), when swept
+    if (svg := chart_compression(rows)) is not None:
+        charts.append(svg)
+    cols = ["scene_name", "subset", "poly_order", "compress", "sh_bands", "samples", "alpha", "tau", "transfer_at",
             "direct_rmse_display", "direct_rmse_se", "direct_rmse_seed_sd", "direct_rmse_total_se", "direct_rmse_raw",
             "direct_rmse_raw_floor", "direct_rmse_total_significance",
             "direct_rmse_frame",

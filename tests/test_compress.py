@@ -273,3 +273,17 @@ def test_tune_within_a_memory_budget(tmp_path_factory, capsys):
     assert rc == 0 and s["configuration"]["bytes"] == min(r["bytes"] for r in rows)
     for bad in (["--max-bytes", "0"], ["--max-bytes", "16000", "--accuracy", "nosuch"]):
         assert _tune(capsys, out, *bad)[0] == 2
+
+
+def test_pareto_front_and_the_report_chart(compress_study, tmp_path):
+    from furprt.reports.html import write_report
+    from furprt.reports.pareto import chart_compression, pareto_front
+    pts = [(100, 0.3), (50, 0.5), (200, 0.3), (400, 0.05), (60, 0.9)]
+    assert pareto_front(pts) == [(50, 0.5), (100, 0.3), (400, 0.05)]
+    assert pareto_front([(1, float("nan")), (2, 1.0)]) == [(2, 1.0)]
+    st, rows = compress_study
+    svg = chart_compression(list(rows.values()))
+    assert svg.startswith("<svg") and "Pareto" in svg
+    assert chart_compression([dict(r, compress="") for r in rows.values()]) is None      # no codec rows: no chart
+    page = write_report(st.out, tmp_path / "rep").read_text()
+    assert "compression methods at equal bytes" in page and ">compress<" in page
