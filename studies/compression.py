@@ -181,7 +181,7 @@ def markdown(doc: dict) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenes", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("scenes", nargs="*", choices=list(CASES), help="default: all three")
     ap.add_argument("-o", "--out", default="out/compression", help="study folders (default: %(default)s)")
     ap.add_argument("--resolution", default="64x64", help="WxH (default: %(default)s)")
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
@@ -196,7 +196,7 @@ def main(argv=None):
     load = list(os.getloadavg())
     res = [int(x) for x in a.resolution.lower().split("x")]
     docs = []
-    for scene in a.scenes:
+    for scene in a.scenes or list(CASES):
         folder = Path(a.out) / scene
         st = Study([scene], out=folder, subsets=f"{PAPER_SUBSET};all", compress=a.codecs, sh_bands=[4],
                    samples=None if CASES[scene] is None else [CASES[scene]], taus="planar", modes=["direct"],
