@@ -181,7 +181,7 @@ def markdown(doc: dict) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenes", nargs="*", choices=list(CASES), help="default: all three")
+    ap.add_argument("scenes", nargs="*", help=f"of {', '.join(CASES)} (default: all three)")
     ap.add_argument("-o", "--out", default="out/compression", help="study folders (default: %(default)s)")
     ap.add_argument("--resolution", default="64x64", help="WxH (default: %(default)s)")
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
@@ -189,6 +189,9 @@ def main(argv=None):
     ap.add_argument("--codecs", default=CODECS, help="comma-separated codec specs (default: the full list)")
     ap.add_argument("--results", default=str(Path(__file__).resolve().parent.parent / "benchmarks" / "results"))
     a = ap.parse_args(argv)
+    bad = [s for s in a.scenes if s not in CASES]
+    if bad:
+        ap.error(f"scenes {bad}: expected some of {', '.join(CASES)}")
     from furprt.io import atomic_write_json, atomic_write_text
     from furprt.provenance import git_commit, machine
     from furprt.reports.study import Study
