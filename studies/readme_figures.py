@@ -1,6 +1,7 @@
 """Write the README's figures from the recorded results, never by hand.
 
 Reads ``benchmarks/results/groundtruth.json`` and ``prt.json`` (the benchmark scripts),
+``compression.json`` / ``.md`` (``studies/compression.py``),
 ``out/paper/<scene>/`` (``studies/paper.py``) and ``out/demo/run.json`` (``furprt demo --json``),
 and replaces every block of the README between ``<!-- figures:NAME -->`` and
 ``<!-- /figures:NAME -->`` with a table made from them; a block whose source is missing is
@@ -315,6 +316,12 @@ def demo_block(out: Path):
             "it grows with the machine's load.")
 
 
+def compression_block(res: Path):
+    """The block ``studies/compression.py`` wrote beside its results JSON (None before it ran)."""
+    p = res / "compression.md"
+    return p.read_text().strip() if p.is_file() and (res / "compression.json").is_file() else None
+
+
 def keys_block():
     import subprocess
     r = subprocess.run([sys.executable, "-m", "furprt", "keys", "--markdown"], capture_output=True, text=True)
@@ -330,7 +337,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     res = ROOT / "benchmarks" / "results"
     blocks = {"groundtruth": gt_block(res), "prt": prt_block(res), "paper": paper_block(Path(a.paper)),
-              "demo": demo_block(Path(a.out)), "keys": keys_block()}
+              "demo": demo_block(Path(a.out)), "keys": keys_block(), "compression": compression_block(res)}
     readme = Path(a.readme)
     text = readme.read_text()
     new = text
