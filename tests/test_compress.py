@@ -287,3 +287,15 @@ def test_pareto_front_and_the_report_chart(compress_study, tmp_path):
     assert chart_compression([dict(r, compress="") for r in rows.values()]) is None      # no codec rows: no chart
     page = write_report(st.out, tmp_path / "rep").read_text()
     assert "compression methods at equal bytes" in page and ">compress<" in page
+
+
+@pytest.mark.parametrize("cmd", [["study", "sphere", "--compress", "zip:1"],
+                                 ["study", "sphere", "--compress", "poly:-1"],
+                                 ["tune", "sphere", "--max-bytes", "1000", "--compress", "cpca:4"]])
+def test_study_and_tune_refuse_a_bad_compress_before_rendering(cmd, tmp_path, capsys):
+    from furprt.cli import main
+    capsys.readouterr()
+    assert main([*cmd, "-o", str(tmp_path / "s"), "--quiet", "--json"]) == 2
+    out = json.loads(capsys.readouterr().out)
+    assert any(w in json.dumps(out) for w in ("unknown method", "order must be", "cpca takes")), out
+    assert not (tmp_path / "s" / "results.jsonl").exists()
