@@ -98,7 +98,10 @@ def analyse(scene: str, folder: Path) -> dict:
                       "reaches_paired": bool(paired[r["key"]] <= pp)})
     table.sort(key=lambda t: (t["bytes"], t["compress"], t["subset"]))
     at = [t for t in table if t["bytes"] <= paper["bytes"]]
-    best_gt = min(at, key=lambda t: (t["rmse"], t["bytes"]))
+    best_gt = dict(min(at, key=lambda t: (t["rmse"], t["bytes"])))
+    best_gt["diff_vs_paper"] = best_gt["rmse"] - pe
+    best_gt["diff_se"] = math.sqrt(best_gt["rmse_se"] ** 2 + pse ** 2)
+    best_gt["resolved"] = bool(abs(best_gt["diff_vs_paper"]) > 2 * best_gt["diff_se"])
     best_pair = min(at, key=lambda t: (t["vs_uncompressed_relrmse"], t["bytes"]))
     need = {}
     for fam in sorted({t["family"] for t in table}):
@@ -153,7 +156,8 @@ def markdown(doc: dict) -> str:
                    f"{s['gt_spp']} spp) | {s['paper_bytes']} B (1/4): RMSE {_f(s['paper_rmse'], 4)} ± "
                    f"{_f(s['paper_rmse_se'], 2)}, vs uncompressed {_f(s['paper_vs_uncompressed_relrmse'])} | "
                    f"{g['compress']} ({g['subset']}, {g['bytes']} B): {_f(g['rmse'], 4)} ± {_f(g['rmse_se'], 2)}"
-                   f"{' (at noise floor)' if g['at_floor'] else ''} | {p['compress']} ({p['subset']}, {p['bytes']} B): "
+                   f"{' (at noise floor)' if g['at_floor'] else ''}, {_f(g['diff_vs_paper'], 2)} ± {_f(g['diff_se'], 2)} "
+                   f"from the paper's ({'resolved' if g['resolved'] else 'not resolved'}) | {p['compress']} ({p['subset']}, {p['bytes']} B): "
                    f"{_f(p['vs_uncompressed_relrmse'])} | {smallest('reaches_gt')} | {smallest('reaches_paired')} |")
     out += ["", "Bytes each method needs to reach the paper's error (fraction of all layers uncompressed; "
             "vs GT / vs uncompressed):", "",
