@@ -319,7 +319,7 @@ def _poly(M, subset, K, params, seed):
                                     "bound_rms": fit.residual_rms}
 
 
-def _svd_rank(X, r, what):
+def _svd_rank(X, r):
     """Truncated SVD of the centred rows of X (m, d): (mean (d,), basis (d, r), weights (m, r), dropped s^2, s)."""
     mean = X.mean(0)
     U, s, Vt = np.linalg.svd(X - mean, full_matrices=False)
@@ -332,7 +332,7 @@ def _pca_layers(M, subset, K, params, seed):
     if not 1 <= r <= L:
         raise ParameterError(f"pca-layers:{r}: rank must be 1..{L} (the computed layers of the subset)")
     X = M.reshape(L, V * n).T.astype(np.float64)             # rows: one (vertex, coefficient); columns: layers
-    mean, B, W, dropped, s = _svd_rank(X, r, "layers")
+    mean, B, W, dropped, s = _svd_rank(X, r)
     cond = float(s[0] / s[r - 1]) if s[r - 1] > 0 else float("inf")
     return ({"mean": mean.astype(np.float32), "basis": B.astype(np.float32),
              "weights": W.T.reshape(r, V, n).astype(np.float32)},
@@ -358,7 +358,7 @@ def _cpca(M, subset, K, params, seed):
         idx = np.flatnonzero(lab == c)
         if len(idx) == 0:
             continue
-        mean, B, Wc, d, _ = _svd_rank(X[idx], r, "cluster")
+        mean, B, Wc, d, _ = _svd_rank(X[idx], r)
         k = B.shape[1]                          # a cluster smaller than r has fewer vectors
         means[c], bases[c, :, :k], W[idx, :k], dropped = mean, B, Wc, dropped + d
     idx_dtype = np.uint8 if C <= 256 else np.uint16 if C <= 65536 else np.uint32
