@@ -117,7 +117,10 @@ def analyse(scene: str, folder: Path) -> dict:
             "noise_floor": _num(r0.get("direct_rmse_raw_floor")), "object_pixels": r0.get("direct_object_pixels"),
             "resolution": r0.get("resolution"), "gt_spp": r0.get("gt_spp"), "samples": r0.get("samples"),
             "sh_bands": r0.get("sh_bands"), "n_vertices": r0.get("n_vertices"),
-            "seed_replicates": r0.get("seed_replicates"), "best_at_paper_bytes_gt": best_gt,
+            "seed_replicates": r0.get("seed_replicates"), "rows_commits": sorted({str(r.get("commit")) for r in rows}),
+            "rows_wall_s": float(sum(_num(r.get("wall_s")) for r in rows)),
+            "rows_timed": [min(str(r.get("timed_at")) for r in rows), max(str(r.get("timed_at")) for r in rows)],
+            "best_at_paper_bytes_gt": best_gt,
             "best_at_paper_bytes_paired": best_pair, "bytes_to_reach": need,
             "smallest_fraction_reaching": target, "rows": table}
 
@@ -177,7 +180,10 @@ def markdown(doc: dict) -> str:
                 f"**{'met' if tg['gt'] else 'not met'}** on {tg['gt_scenes']}, vs uncompressed "
                 f"**{'met' if tg['paired'] else 'not met'}** on {tg['paired_scenes']}.",
             "", f"_`{doc['command']}` — commit {doc['commit']}, {doc['date']}, {doc['machine']}, load average at start "
-                f"{', '.join(f'{x:.2f}' for x in doc.get('load_average_at_start') or [])}; {doc['time_s']:.0f} s; "
+                f"{', '.join(f'{x:.2f}' for x in doc.get('load_average_at_start') or [])}; {doc['time_s']:.0f} s; rows "
+                f"measured at commit {', '.join(sorted({c for s in doc['scenes'] for c in s['rows_commits']}))}, "
+                f"{min(s['rows_timed'][0] for s in doc['scenes'])} to {max(s['rows_timed'][1] for s in doc['scenes'])} "
+                f"({sum(s['rows_wall_s'] for s in doc['scenes']):.0f} s of row wall time); "
                 "every row in `benchmarks/results/compression.json`, study folders under "
                 f"`{doc['out']}/<scene>/`._"]
     return "\n".join(out)
