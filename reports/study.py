@@ -359,7 +359,9 @@ class Study:
         the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
     compress : transfer compressions to sweep (:mod:`furprt.method.codecs` specs, a list or
         "poly:3,pca-layers:2,cpca:32x4+u8"); each replaces the polynomial of ``poly_orders``
-        (None = the polynomial only, as before).
+        (None = the polynomial only, as before). An unknown method is refused at once; a rank the
+        subset's layers cannot hold or more clusters than vertices is an 'invalid' row, as an
+        impossible polynomial order is.
     gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
     resolution : (W, H) image size (None = the scene's camera).
     groups : independent view groups of the relit image (its variance has groups - 1 dof).
