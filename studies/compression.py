@@ -102,6 +102,10 @@ def analyse(scene: str, folder: Path) -> dict:
     best_gt["diff_vs_paper"] = best_gt["rmse"] - pe
     best_gt["diff_se"] = math.sqrt(best_gt["rmse_se"] ** 2 + pse ** 2)
     best_gt["resolved"] = bool(abs(best_gt["diff_vs_paper"]) > 2 * best_gt["diff_se"])
+    u = next(t for t in table if t["compress"] == "none" and t["subset"] == "all")
+    du, su = best_gt["rmse"] - u["rmse"], math.sqrt(best_gt["rmse_se"] ** 2 + u["rmse_se"] ** 2)
+    # closer to the ground truth than the uncompressed transfer itself: the codec's error offsets the method's own
+    best_gt["offsets_method_error"] = bool(du < -2 * su)
     best_pair = min(at, key=lambda t: (t["vs_uncompressed_relrmse"], t["bytes"]))
     need = {}
     for fam in sorted({t["family"] for t in table}):
@@ -113,7 +117,7 @@ def analyse(scene: str, folder: Path) -> dict:
               for k in ("reaches_gt", "reaches_paired")}
     r0 = paper
     return {"scene": scene, "folder": str(folder), "uncompressed_bytes": unc, "paper_bytes": int(paper["bytes"]),
-            "paper_rmse": pe, "paper_rmse_se": pse, "paper_vs_uncompressed_relrmse": pp,
+            "paper_rmse": pe, "paper_rmse_se": pse, "uncompressed_rmse": u["rmse"], "uncompressed_rmse_se": u["rmse_se"], "paper_vs_uncompressed_relrmse": pp,
             "noise_floor": _num(r0.get("direct_rmse_raw_floor")), "object_pixels": r0.get("direct_object_pixels"),
             "resolution": r0.get("resolution"), "gt_spp": r0.get("gt_spp"), "samples": r0.get("samples"),
             "sh_bands": r0.get("sh_bands"), "n_vertices": r0.get("n_vertices"),
@@ -175,6 +179,14 @@ def markdown(doc: dict) -> str:
                  for k in ("reaches_gt", "reaches_paired")]
             cells.append(" / ".join(c))
         out.append(f"| {fam} | " + " | ".join(cells) + " |")
+    off = [s for s in doc["scenes"] if s["best_at_paper_bytes_gt"]["offsets_method_error"]]
+    for s in off:
+        g = s["best_at_paper_bytes_gt"]
+        out += ["", f"On {s['scene']}, {g['compress']} ({g['subset']}) is closer to the ground truth ({_f(g['rmse'], 4)} ± "
+                    f"{_f(g['rmse_se'], 2)}) than the uncompressed transfer of all layers itself ({_f(s['uncompressed_rmse'], 4)}"
+                    f" ± {_f(s['uncompressed_rmse_se'], 2)}) while {_f(100 * g['vs_uncompressed_relrmse'], 2)} % away from "
+                    "its image: the codec's error offsets the method's own there, it is not a better transfer; the "
+                    "error against the uncompressed image is the one that measures the compression."]
     tg = doc["target"]
     out += ["", f"Target (some method reaches the paper's error in at most 1/8 of the uncompressed bytes): vs GT "
                 f"**{'met' if tg['gt'] else 'not met'}** on {tg['gt_scenes']}, vs uncompressed "
