@@ -299,3 +299,27 @@ def test_study_and_tune_refuse_a_bad_compress_before_rendering(cmd, tmp_path, ca
     out = json.loads(capsys.readouterr().out)
     assert any(w in json.dumps(out) for w in ("unknown method", "order must be", "cpca takes")), out
     assert not (tmp_path / "s" / "results.jsonl").exists()
+
+
+def test_the_compression_study_answers_from_its_rows(tmp_path):
+    """studies/compression.py at a tiny size: the answer is read from the rows it measured."""
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("compression_study", Path(__file__).parent.parent / "studies" /
+                                                  "compression.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["sphere", "-o", str(tmp_path / "st"), "--resolution", "16x16", "--gt-spp", "4", "--seed-replicates", "1",
+              "--codecs", "none,poly:3,poly:1,pca-layers:1+u8", "--results", str(tmp_path / "res")])
+    doc = json.loads((tmp_path / "res" / "compression.json").read_text())
+    (s,) = doc["scenes"]
+    assert len(s["rows"]) == 8 and s["paper_bytes"] * 4 == s["uncompressed_bytes"]
+    rows = {(t["compress"], t["subset"]): t for t in s["rows"]}
+    # the reference itself is 0 away from the uncompressed image, the paper reaches its own error
+    assert rows[("none", "all")]["vs_uncompressed_relrmse"] == 0.0
+    assert rows[("poly:3", "1,4,7,10,13,16")]["reaches_paired"] and rows[("poly:3", "1,4,7,10,13,16")]["reaches_gt"]
+    at = [t for t in s["rows"] if t["bytes"] <= s["paper_bytes"]]
+    assert s["best_at_paper_bytes_paired"]["vs_uncompressed_relrmse"] == min(t["vs_uncompressed_relrmse"] for t in at)
+    assert s["bytes_to_reach"]["poly"]["reaches_paired"]["bytes"] <= s["paper_bytes"]
+    md = (tmp_path / "res" / "compression.md").read_text()
+    assert "sphere" in md and "16x16" in md and "Target" in md
