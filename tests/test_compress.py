@@ -264,6 +264,10 @@ def test_tune_within_a_memory_budget(tmp_path_factory, capsys):
     assert len(within) == 3 and len(rows) == 4            # the budget excludes one candidate
     best = min(certified(r, "direct_rmse") for r in within)
     assert certified(next(r for r in rows if r["compress"] == s["configuration"]["compress"]), "direct_rmse") == best
+    # judged by the compression alone: the least deviation from the uncompressed transfer's image within the budget
+    rc, s = _tune(capsys, out, "--max-bytes", "16000", "--accuracy", "vs-uncompressed")
+    dev = {r["compress"]: r["compress_vs_uncompressed_relrmse"] for r in within}
+    assert rc == 0 and s["configuration"]["compress"] == min(dev, key=dev.get)
     # a budget no candidate meets: exit 1 with the closest, smallest first
     rc, s = _tune(capsys, out, "--max-bytes", "1000")
     assert rc == 1 and not s["found"] and s["closest"][0]["compress"] == "cpca:8x2+u8"

@@ -222,13 +222,19 @@ def _tune_budget(args, rows, budget, meets, bounds, warnings, out):
     bytes that also meets the bounds given; exit 1 with the closest candidates when none fits."""
     from ..errors import ParameterError
     from ..reports.metrics import HIGHER_IS_BETTER, METRICS
-    acc = _col(args.accuracy)
-    name = acc.split("_", 1)[1]
-    if name not in METRICS:
-        raise ParameterError(f"--accuracy {args.accuracy!r}: unknown metric; valid: {', '.join(METRICS)}")
-    kind = "min" if name in HIGHER_IS_BETTER else "max"
-    sign = -1.0 if kind == "min" else 1.0
-    score = lambda r: sign * _certain(r, kind, acc)
+    if args.accuracy == "vs-uncompressed":
+        # the compression alone: the image against the same transfer uncompressed (paired; codec rows only)
+        acc = "compress_vs_uncompressed_relrmse"
+        score = lambda r: r[acc] if r.get(acc) == r.get(acc) and r.get(acc) is not None else math.inf
+    else:
+        acc = _col(args.accuracy)
+        name = acc.split("_", 1)[1]
+        if name not in METRICS:
+            raise ParameterError(f"--accuracy {args.accuracy!r}: unknown metric; valid: {', '.join(METRICS)} "
+                                 "(optionally prefixed direct_ or full_), or vs-uncompressed")
+        kind = "min" if name in HIGHER_IS_BETTER else "max"
+        sign = -1.0 if kind == "min" else 1.0
+        score = lambda r: sign * _certain(r, kind, acc)
     sized = [r for r in rows if r.get("bytes") == r.get("bytes")]          # points rows store no transfer
     fits = sorted((r for r in sized if r["bytes"] <= budget and meets(r)), key=lambda r: (score(r), r["bytes"]))
     bdesc = f"bytes <= {budget:g}" + "".join(f", {_col(m)} {'<=' if k == 'max' else '>='} {v}" for k, m, v in bounds)
@@ -362,7 +368,9 @@ def add_commands(sub):
                         "(exit 1 with the closest candidates when none fits)")
     a.add_argument("--accuracy", default="rmse", metavar="METRIC",
                    help="with --max-bytes: the metric 'most accurate' is judged by, certified against the noise "
-                        "(default: %(default)s, against the direct ground truth; full_rmse for the full one)")
+                        "(default: %(default)s, against the direct ground truth; full_rmse for the full one; "
+                        "vs-uncompressed: the image's relative RMSE against the same transfer uncompressed, the "
+                        "compression alone, --compress rows only)")
     _sweep_args(a, defaults={})
     a.epilog = ("search space by default: subsets " + _TUNE_SPACE["subsets"] + ", orders " + _TUNE_SPACE["poly_orders"]
                 + ", bands " + _TUNE_SPACE["sh_bands"] + ", samples " + _TUNE_SPACE["samples"]
