@@ -60,7 +60,21 @@ def method_of(spec: str) -> tuple[str, str | None]:
 
 
 def compression_rows(rows) -> list[dict]:
-    """The measured rows with a codec (``compress`` set, vertices transfer)."""
+    """The measured rows with a codec (``compress`` set, vertices transfer: they store bytes).
+
+    Parameters
+    ----------
+    rows : study rows.
+
+    Returns
+    -------
+    list of the rows with status ok, a compress spec and a finite byte count.
+
+    Examples
+    --------
+    >>> len(compression_rows([{"status": "ok", "compress": "poly:3", "bytes": 10}, {"status": "ok", "compress": ""}]))
+    1
+    """
     return [r for r in rows if r.get("status") == "ok" and r.get("compress") and r.get("bytes") == r.get("bytes")]
 
 

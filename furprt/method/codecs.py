@@ -61,7 +61,7 @@ import numpy as np
 from ..errors import InputError, ParameterError
 
 __all__ = ["Encoded", "CODECS", "QUANT", "parse_compress", "check_spec", "encode", "decode_arrays", "interp_layers",
-           "uncompressed_bytes", "describe"]
+           "uncompressed_bytes", "describe", "from_file_arrays"]
 
 #: The base codecs and the syntax of their parameter.
 CODECS = {"none": "", "poly": "P (order, >= 0)", "pca-layers": "R (rank, 1..L)",
@@ -208,6 +208,13 @@ class Encoded:
     shape : (L, V, n) of the encoded transfer.
     arrays : name -> array, everything the decoder reads (counted in :attr:`nbytes`).
     info : figures of the encoding (condition, residuals, stated error bound, timings).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> e = encode(np.zeros((2, 5, 4), np.float32), [0, 3], 4, "poly:1+u8")
+    >>> sorted(e.arrays), e.nbytes, sorted(e.file_arrays())[0]
+    (['coeffs', 'coeffs.offset', 'coeffs.scale'], 80, 'c_coeffs')
     """
     spec: str
     K: int
@@ -499,7 +506,21 @@ def _expected_shapes(name, params, L, V, n) -> dict:
 
 
 def from_file_arrays(d: dict) -> dict:
-    """The codec arrays of a loaded transfer file (prefix removed)."""
+    """The codec arrays of a loaded transfer file (prefix removed).
+
+    Parameters
+    ----------
+    d : name -> array as loaded from the file.
+
+    Returns
+    -------
+    dict of the ``c_*`` arrays under their codec names.
+
+    Examples
+    --------
+    >>> from_file_arrays({"meta": 1, "c_coeffs": 2})
+    {'coeffs': 2}
+    """
     return {k[len(_ARRAY_PREFIX):]: v for k, v in d.items() if k.startswith(_ARRAY_PREFIX)}
 
 
