@@ -327,3 +327,17 @@ def test_the_compression_study_answers_from_its_rows(tmp_path):
     assert s["bytes_to_reach"]["poly"]["reaches_paired"]["bytes"] <= s["paper_bytes"]
     md = (tmp_path / "res" / "compression.md").read_text()
     assert "sphere" in md and "16x16" in md and "Target" in md
+
+
+def test_study_command_sweeps_codecs(tmp_path, capsys):
+    from furprt.cli import main
+    from furprt.reports.results import ResultsTable
+    capsys.readouterr()
+    rc = main(["study", "sphere", "--compress", "poly:3,cpca:4x2+f16", "--subsets", "1,4,7,10,13,16", "--sh-bands", "2",
+               "--samples", "8", "--tau", "planar", "--gt-spp", "4", "--resolution", "16x16", "--modes", "direct",
+               "--metrics", "rmse", "--seed-replicates", "1", "--no-speed", "--no-budget", "-o", str(tmp_path / "s"),
+               "--quiet", "--json"])
+    assert rc == 0, capsys.readouterr()
+    rows = {r["compress"]: r for r in ResultsTable(tmp_path / "s").rows()}
+    assert set(rows) == {"poly:3", "cpca:4x2+f16"} and all(r["status"] == "ok" for r in rows.values())
+    assert rows["cpca:4x2+f16"]["bytes"] < rows["poly:3"]["bytes"]
