@@ -25,7 +25,8 @@ string names it (:func:`parse_compress`):
     per-cluster PCA.) Its error is the sum of the clusters' Eckart-Young residuals (stated exactly).
 ``f16`` / ``u8``
     quantization, alone (of the uncompressed layers) or composed after another codec with ``+``
-    (``poly:3+f16``, ``cpca:32x4+u8``): every float array to float16 (relative error <= 2^-11),
+    (``poly:3+f16``, ``cpca:32x4+u8``): every float array to float16 (relative error <= 2^-11 in
+    float16's normal range, above 6.1e-5 in magnitude; absolute <= 2^-25 below it),
     or to 8 bits with a per-vertex scale and offset (float32 each) on every array with a vertex
     axis (absolute error <= half a step, (max - min) / 510 per vertex); arrays without a vertex
     axis (bases, means) stay float32.
@@ -267,8 +268,10 @@ def encode(M, subset, K: int, spec: str, *, seed: int = 0) -> Encoded:
     Returns
     -------
     Encoded, with ``info`` holding ``encode_s``, ``error_rms`` and ``error_max`` (the round trip
-    at the computed layers, measured), ``bound_rms`` or ``bound_max`` (stated a priori where the
-    method has one), ``condition`` (NaN where none) and ``bytes``.
+    at the computed layers, measured), ``bound_rms`` (the round trip's RMS error stated a priori
+    where the method has one: the least-squares or Eckart-Young residual, exact; a quantization's
+    bound alone), ``bound_max_coeff`` (u8: half a step, the largest over the vertices) or
+    ``bound_relative`` (f16: 2^-11), ``condition`` (NaN where none) and ``bytes``.
 
     Raises
     ------
