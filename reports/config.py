@@ -20,7 +20,7 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 
 from furprt.errors import ParameterError
-from furprt.method import compress
+from furprt.method import compress as layer_fit
 from furprt.model.spec import coerce_value, format_subset, parse_subset
 
 
@@ -48,6 +48,11 @@ class Config:
     window : SH window ("none", "hanning", "lanczos").
     pixel_samples : sub-pixel samples per pixel and per group of the relighting renderer.
     seed : seed of the transfer's direction samples.
+    compress : a transfer compression of :mod:`furprt.method.codecs` (``"pca-layers:4"``,
+        ``"cpca:32x4+u8"``, ...) applied to the computed layers instead of the polynomial
+        (``poly_order`` is then the codec's order for ``poly:P``, else -1); ``""`` (default) = the
+        polynomial of ``poly_order`` as before, and the configuration's key is the one it had
+        before this field existed.
     """
     scene: str
     subset: str
@@ -60,6 +65,7 @@ class Config:
     window: str = "none"
     pixel_samples: int = 4
     seed: int = 0
+    compress: str = ""
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -91,7 +97,7 @@ class Config:
         >>> Config.from_scene(load_scene("sphere"), subset="16,1", poly_order=1).subset
         '1,16'
         """
-        bad = set(values) - set(PRT_KEYS) - {"alpha"}
+        bad = set(values) - set(PRT_KEYS) - {"alpha", "compress"}
         if bad:
             raise ParameterError(f"unknown configuration keys {sorted(bad)}; valid: {', '.join(PRT_KEYS + ('alpha',))}")
         p = scene.data["prt"]
@@ -101,6 +107,9 @@ class Config:
         for k, v in values.items():
             if v is not None:
                 d[k] = v
+        d["compress"], order = _compress(d.get("compress") or "")
+        if order is not None:
+            d["poly_order"] = order
         sub = parse_subset(d["subset"], K, where="subset")
         d["subset"] = format_subset(sub)
         for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed"):
@@ -132,7 +141,8 @@ class Config:
         True
         """
         try:
-            return cls(**{f.name: row[f.name] for f in fields(cls)})
+            return cls(**{f.name: row[f.name] if f.name != "compress" else (row.get(f.name) or "")
+                          for f in fields(cls)})
         except KeyError as e:
             raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
 
@@ -161,11 +171,19 @@ class Config:
 
     def layers(self, K: int) -> list[int]:
         """0-based layers of the subset (all K for 'all'), as the fit (:mod:`furprt.method.compress`) indexes them."""
-        return compress.parse_subset(self.subset, K)
+        return layer_fit.parse_subset(self.subset, K)
 
     def check_fit(self, K: int) -> None:
-        """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`)."""
-        compress.check_fit(self.poly_order, len(self.layers(K)), self.subset)
+        """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`),
+        or a codec rank the subset cannot hold."""
+        n = len(self.layers(K))
+        if self.compress:
+            from furprt.method.codecs import parse_compress
+            name, params, _ = parse_compress(self.compress)
+            if name == "pca-layers" and params[0] > n:
+                raise ParameterError(f"{self.compress}: rank must be 1..{n} (the computed layers of the subset "
+                                     f"{self.subset})")
+        layer_fit.check_fit(self.poly_order, n, self.subset)
 
     def as_dict(self) -> dict:
         """The configuration's fields as a dict (a result row's configuration columns)."""
@@ -188,7 +206,10 @@ class Config:
         >>> len(c.key()), c.key() == c.key("other context")
         (16, False)
         """
-        return self.hash_of(asdict(self), list(context))
+        d = asdict(self)
+        if not d["compress"]:
+            d.pop("compress")                 # the keys of the configurations before compress existed
+        return self.hash_of(d, list(context))
 
     @staticmethod
     def hash_of(*parts) -> str:
@@ -234,8 +255,19 @@ class Config:
 
     def label(self) -> str:
         """A one-line description of the configuration, for tables and plots."""
-        return (f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
+        return ((f"compress {self.compress}, " if self.compress else "")
+                + f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
+
+
+def _compress(spec: str):
+    """A configuration's compress value: (canonical spec or "", the poly_order it implies or None)."""
+    if not spec:
+        return "", None
+    from furprt.method.codecs import check_spec, parse_compress
+    name, params, _ = parse_compress(spec)
+    canon = check_spec(spec, 10 ** 9, 10 ** 9, 10 ** 9)       # the syntax; the sizes are checked by check_fit
+    return canon, (params[0] if name == "poly" else -1)
 
 
 def _check_field(k, v, section="prt"):

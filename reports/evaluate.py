@@ -14,7 +14,7 @@ all measure through this module; none of them imports another for it.
 
 The transfer at the vertices is computed once per (tau, samples, seed, subset) at the largest
 SH order in use, by :func:`furprt.method.precompute.precompute` uncompressed, and compressed for
-each polynomial order and band count by :func:`furprt.method.precompute.compress` (the fit
+each polynomial order and band count by :func:`furprt.method.precompute.fit_transfer` (the fit
 ``furprt precompute`` stores): a row's bytes and condition number are that fit's.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 
 from furprt.errors import ParameterError
 from furprt.method.compress import NO_POLYNOMIAL, is_polynomial
-from furprt.method.precompute import compress, precompute
+from furprt.method.precompute import fit_transfer, precompute
 from furprt.model.geometry import build_geometry
 from furprt.model.lighting import Lighting
 from furprt.model.params import MODES
@@ -183,7 +183,7 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
 
 def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) -> tuple:
     """The bake of ``cfg`` from the vertex transfer (computed once at ``max_bands``, compressed by
-    :func:`furprt.method.precompute.compress`), and its costs, bytes and condition number."""
+    :func:`furprt.method.precompute.fit_transfer`), and its costs, bytes and condition number."""
     g = state.g
     tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
     if tk not in state.transfers:
@@ -192,14 +192,51 @@ def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) 
                                          bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
                                          alpha=state.alpha)
     td = state.transfers[tk]
+    info = {}
     t0 = time.perf_counter()
-    ctd = compress(td, cfg.poly_order, bands=cfg.sh_bands)
-    layers = ctd.layers()
+    if cfg.compress:
+        layers, cond, nbytes = _compressed(td.transfer[:, :, :cfg.sh_bands ** 2], sub0, g.K, cfg, info)
+    else:
+        ctd = fit_transfer(td, cfg.poly_order, bands=cfg.sh_bands)
+        layers, cond, nbytes = ctd.layers(), float(ctd.meta.get("condition", float("nan"))), ctd.nbytes
     t_fit = time.perf_counter() - t0
-    info = dict(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=ctd.nbytes,
+    info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
                 uncompressed_bytes=int(g.K * g.base.n_vertices * cfg.sh_bands ** 2 * 4),
-                condition=float(ctd.meta.get("condition", float("nan"))), transfer_rays=td.meta["rays"])
+                condition=cond, transfer_rays=td.meta["rays"])
     return views.bake(layers, alpha=state.alpha), info
+
+
+def _compressed(Msub, sub0, K, cfg, info):
+    """The codec ``cfg.compress`` of the computed layers: (decoded K layers, condition, bytes); its
+    encode time, decode time (all K layers, the per-frame cost of a renderer that keeps only the
+    codec's arrays) and round-trip error at the computed layers go into ``info``."""
+    from furprt.method.codecs import encode
+    enc = encode(Msub, sub0, K, cfg.compress, seed=cfg.seed)
+    dts = []
+    for _ in range(3):                         # the fastest of 3 decodes (one is at the mercy of the machine's load)
+        t1 = time.perf_counter()
+        layers = enc.decode()
+        dts.append(time.perf_counter() - t1)
+    i = enc.info
+    info.update(compress_encode_s=i["encode_s"], compress_decode_ms=min(dts) * 1e3,
+                compress_transfer_relrms=i["error_rms"] / i["signal_rms"] if i["signal_rms"] > 0 else float("nan"),
+                compress_ratio=i["uncompressed_bytes"] / enc.nbytes)
+    return layers, i["condition"], enc.nbytes
+
+
+def _vs_uncompressed(state, cfg, max_bands, img, mask) -> dict:
+    """A compressed row's image against the image of the same transfer uncompressed (same views, same
+    transfer samples: a paired difference, the view noise cancels), over ``mask``."""
+    if not cfg.compress:
+        return {}
+    k = ("uncompressed", cfg.with_(compress="", poly_order=NO_POLYNOMIAL))
+    if k not in state.transfers:
+        state.transfers[k] = finite(relit(state, k[1], max_bands, timed=False)[0]).mean
+    ref = state.transfers[k]
+    d = (img.mean - ref)[mask]
+    rms = float(np.sqrt(np.mean(d ** 2))) if d.size else float("nan")
+    m = float(np.mean(ref[mask])) if d.size else float("nan")
+    return {"compress_vs_uncompressed_rmse": rms, "compress_vs_uncompressed_relrmse": rms / m if m > 0 else float("nan")}
 
 
 def relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True) -> tuple:
@@ -362,5 +399,7 @@ def evaluate(state: SceneState, cfg: Config, max_bands: int, modes, *, whole_fra
     names = list(M.METRICS) if metric_names is None else list(metric_names)
     for mode in modes:
         _measure_mode(row, state, mode, safe, reps, names, whole_frame, metric_names)
+    if cfg.compress and modes:
+        row.update(_vs_uncompressed(state, cfg, max_bands, safe, M.object_mask(safe, state.gt_images[modes[0]])))
     row["frame_pixels"] = int(x.shape[0] * x.shape[1])
     return row, img

@@ -154,6 +154,11 @@ class Study:
     out : the study folder (see :mod:`furprt.reports.layout`); rows already there are kept.
     subsets, poly_orders, sh_bands, samples, alphas, taus, transfer_at, windows, pixel_samples :
         the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
+    compress : transfer compressions to sweep (:mod:`furprt.method.codecs` specs, a list or
+        "poly:3,pca-layers:2,cpca:32x4+u8"); each replaces the polynomial of ``poly_orders``
+        (None = the polynomial only, as before). An unknown method is refused at once; a rank the
+        subset's layers cannot hold or more clusters than vertices is an 'invalid' row, as an
+        impossible polynomial order is.
     gt_spp : ground-truth samples per pixel (None = the scene's ``groundtruth.spp``).
     resolution : (W, H) image size (None = the scene's camera).
     groups : independent view groups of the relit image (its variance has groups - 1 dof).
@@ -204,7 +209,7 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=MODES, overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False, seed_replicates: int | None = None):
+                 extend: bool = False, seed_replicates: int | None = None, compress=None):
         # lazy: furprt.method.estimate imports Dr.Jit (seconds); the study's default is the renderer's
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
@@ -213,7 +218,8 @@ class Study:
         self._given, self.scenes = _scene_names(scenes)   # _given: name -> the Scene object given for it
         self.out = Path(out)
         self.axes = _axes(subset=subsets, poly_order=poly_orders, sh_bands=sh_bands, samples=samples, alpha=alphas,
-                          tau=taus, transfer_at=transfer_at, window=windows, pixel_samples=pixel_samples)
+                          tau=taus, transfer_at=transfer_at, window=windows, pixel_samples=pixel_samples,
+                          compress=compress)
         self.gt_spp = None if gt_spp is None else int(gt_spp)
         if self.gt_spp is not None and self.gt_spp < 1:
             raise ParameterError(f"gt_spp = {gt_spp}: expected at least 1")
@@ -636,7 +642,7 @@ def _axes(**given) -> dict:
     """The sweep axes from their lists or text ("1,4,7;all", "0-6", "2,4"); None = the scene's value."""
     parse = {"subset": parse_subsets, "poly_order": parse_range, "sh_bands": parse_range, "samples": parse_range,
              "alpha": lambda v: parse_range(v, float), "tau": _words, "transfer_at": _words, "window": _words,
-             "pixel_samples": parse_range}
+             "pixel_samples": parse_range, "compress": _words}
     return {k: None if given[k] is None else parse[k](given[k]) for k in parse}
 
 

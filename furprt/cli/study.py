@@ -25,7 +25,7 @@ def _study_from_args(args, scenes, **extra):
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
               progress=not args.quiet, groups=args.groups, metrics=args.metrics,
               new=getattr(args, "new", False), extend=getattr(args, "extend", False),
-              seed_replicates=getattr(args, "seed_replicates", None))
+              seed_replicates=getattr(args, "seed_replicates", None), compress=getattr(args, "compress", None))
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -141,6 +141,7 @@ def cmd_tune(args):
     """
     from ..errors import ParameterError
     bounds = _tune_bounds(args)
+    budget = getattr(args, "max_bytes", None)
     out = Path(args.output or f"out/tune-{Path(args.scene).stem}")
     _tune_space(args)
     st = _study_from_args(args, [args.scene], out=out, modes=MODES)
@@ -162,6 +163,8 @@ def cmd_tune(args):
             if (kind == "max" and not x <= v) or (kind == "min" and not x >= v):
                 return False
         return True
+    if budget is not None:
+        return _tune_budget(args, rows, budget, meets, bounds, warnings, out)
     good = sorted([r for r in rows if meets(r)], key=lambda r: (r[cost_key], r["bytes"] if r["bytes"] == r["bytes"]
                                                                  else float("inf")))
     bdesc = ", ".join(f"{_col(m)} {'<=' if k == 'max' else '>='} {v}" for k, m, v in bounds)
@@ -183,8 +186,11 @@ def _tune_bounds(args) -> list[tuple[str, str, float]]:
     from ..errors import ParameterError
     from ..reports.metrics import HIGHER_IS_BETTER, METRICS
     bounds = [("max",) + _bound(b) for b in args.max or []] + [("min",) + _bound(b) for b in args.min or []]
-    if not bounds:
-        raise ParameterError("give at least one bound: --max METRIC=VALUE or --min METRIC=VALUE")
+    budget = getattr(args, "max_bytes", None)
+    if budget is not None and not budget > 0:
+        raise ParameterError(f"--max-bytes {budget}: expected a positive number of bytes")
+    if not bounds and budget is None:
+        raise ParameterError("give at least one bound: --max METRIC=VALUE, --min METRIC=VALUE or --max-bytes N")
     for kind, m, v in bounds:
         name = _col(m).split("_", 1)[1]
         if name not in METRICS:
@@ -257,6 +263,51 @@ def _tune_found(args, r, bounds, *, summary, warnings, out) -> None:
                              "  measured (object pixels, noise-corrected, ± total SE): " + ", ".join(f"{k}={v}" for k, v in ev.items()
                                                                                          if v is not None)] +
                             [f"warning: {w}" for w in warnings]))
+
+
+_TUNE_KEYS = ["subset", "poly_order", "compress", "sh_bands", "samples", "tau", "alpha", "transfer_at", "bytes",
+              "precompute_s", "relight_ms", "new_view_s"]
+
+
+def _tune_budget(args, rows, budget, meets, bounds, warnings, out):
+    """``tune --max-bytes N``: the most accurate row (lowest certified ``--accuracy`` metric) of at most N
+    bytes that also meets the bounds given; exit 1 with the closest candidates when none fits."""
+    from ..errors import ParameterError
+    from ..reports.metrics import HIGHER_IS_BETTER, METRICS
+    if args.accuracy == "vs-uncompressed":
+        # the compression alone: the image against the same transfer uncompressed (paired; codec rows only)
+        acc = "compress_vs_uncompressed_relrmse"
+        score = lambda r: r[acc] if r.get(acc) == r.get(acc) and r.get(acc) is not None else math.inf
+    else:
+        acc = _col(args.accuracy)
+        name = acc.split("_", 1)[1]
+        if name not in METRICS:
+            raise ParameterError(f"--accuracy {args.accuracy!r}: unknown metric; valid: {', '.join(METRICS)} "
+                                 "(optionally prefixed direct_ or full_), or vs-uncompressed")
+        kind = "min" if name in HIGHER_IS_BETTER else "max"
+        sign = -1.0 if kind == "min" else 1.0
+        score = lambda r: sign * _certain(r, kind, acc)
+    sized = [r for r in rows if r.get("bytes") == r.get("bytes")]          # points rows store no transfer
+    fits = sorted((r for r in sized if r["bytes"] <= budget and meets(r)), key=lambda r: (score(r), r["bytes"]))
+    bdesc = f"bytes <= {budget:g}" + "".join(f", {_col(m)} {'<=' if k == 'max' else '>='} {v}" for k, m, v in bounds)
+    show = lambda r: {k: r.get(k) for k in ("compress", "subset", "poly_order", "sh_bands", "bytes")} | {acc: r.get(acc)}
+    if not fits:
+        near = sorted(sized, key=lambda r: (max(r["bytes"] - budget, 0), score(r)))[:3]
+        s = {"found": False, "bounds": bdesc, "searched": len(rows), "closest": [show(r) for r in near],
+             "warnings": warnings}
+        emit(args, s, "\n".join([f"no configuration of the {len(rows)} searched meets {bdesc}; closest:"]
+                                + ["  " + ", ".join(f"{k}={v}" for k, v in show(r).items()) for r in near]
+                                + [f"warning: {w}" for w in warnings]))
+        return 1
+    r = fits[0]
+    ev = {acc: r.get(f"{acc}_total_display", r.get(f"{acc}_display", r.get(acc)))}
+    s = {"found": True, "bounds": bdesc, "accuracy": acc, "searched": len(rows), "meeting": len(fits),
+         "configuration": {k: r.get(k) for k in _TUNE_KEYS}, "evidence": ev, "results": str(out / "results.csv"),
+         "warnings": warnings}
+    emit(args, s, "\n".join([f"most accurate by {acc} of {len(fits)}/{len(rows)} configurations meeting {bdesc}:",
+                             "  " + ", ".join(f"{k}={r.get(k)}" for k in _TUNE_KEYS),
+                             f"  measured (object pixels, noise-corrected, ± total SE): {acc}={ev[acc]}"]
+                            + [f"warning: {w}" for w in warnings]))
 
 
 def _bound(text):
@@ -345,6 +396,10 @@ def _sweep_args(a, *, defaults: dict):
     resolution_arg(a)
     a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
     a.add_argument("--metrics", help="metrics to compute, e.g. rmse,flip (default: all)")
+    a.add_argument("--compress", metavar="SPECS",
+                   help="transfer compressions to sweep instead of the polynomial, comma-separated: poly:P, "
+                        "pca-layers:R, cpca:CxR, none, each optionally +f16 or +u8 (e.g. poly:3,pca-layers:2,"
+                        "cpca:32x4+u8) (default: the polynomial of --poly-orders only)")
     a.add_argument("--seed-replicates", type=int, metavar="N",
                    help="transfer seeds per configuration (prt.seed + 0..N-1, same view): every ± and noise-floor "
                         "claim then holds the transfer's own sampling (default: 3; 1 = not estimated)")
@@ -373,6 +428,15 @@ def add_commands(sub):
     a.add_argument("--max", action="append", metavar="METRIC=VALUE", help="upper bound, e.g. rmse=0.01 (repeatable)")
     a.add_argument("--min", action="append", metavar="METRIC=VALUE", help="lower bound, e.g. ssim=0.9 (repeatable)")
     a.add_argument("--cost", choices=tuple(_COST), default="bytes", help="what 'cheapest' means (default: %(default)s)")
+    a.add_argument("--max-bytes", type=float, metavar="N",
+                   help="memory budget: the most accurate configuration (by --accuracy) whose stored transfer is at "
+                        "most N bytes, among those meeting any --max/--min bounds; sweep codecs with --compress "
+                        "(exit 1 with the closest candidates when none fits)")
+    a.add_argument("--accuracy", default="rmse", metavar="METRIC",
+                   help="with --max-bytes: the metric 'most accurate' is judged by, certified against the noise "
+                        "(default: %(default)s, against the direct ground truth; full_rmse for the full one; "
+                        "vs-uncompressed: the image's relative RMSE against the same transfer uncompressed, the "
+                        "compression alone, --compress rows only)")
     _sweep_args(a, defaults={})
     a.epilog = ("search space by default: subsets " + _TUNE_SPACE["subsets"] + ", orders " + _TUNE_SPACE["poly_orders"]
                 + ", bands " + _TUNE_SPACE["sh_bands"] + ", samples " + _TUNE_SPACE["samples"]

@@ -11,6 +11,10 @@ File format (``.npz``, written atomically, arrays checked by a SHA-256 digest st
   recorded still loads; :func:`stale_keys` then says it cannot be checked (None);
 * ``transfer``: float32 (len(subset), V, bands^2), when uncompressed (the computed layers);
 * ``coeffs``: float32 (poly_order + 1, V, bands^2), Legendre coefficients, when compressed.
+* ``c_*``: the arrays of a codec of :mod:`furprt.method.codecs` when written with
+  ``compress=SPEC`` (``furprt precompute --compress poly:3+f16``); ``meta`` then holds
+  ``compress`` (the canonical spec), ``codec_shape`` (L, V, bands^2) and ``codec`` (its figures:
+  round-trip error, condition, encode time). ``bytes`` is the codec's byte count.
 
 ``TransferData.layers()`` reconstructs the transfer of all K layers (V, bands^2 each); an
 uncompressed file with a layer subset interpolates linearly between computed layers.
@@ -31,7 +35,7 @@ from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
 from ..provenance import versions
 
-__all__ = ["TransferData", "precompute", "compress", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
+__all__ = ["TransferData", "precompute", "fit_transfer", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
            "stale_keys", "check_current", "SETTINGS_KEYS"]
 
 FORMAT_VERSION = 1
@@ -41,7 +45,7 @@ FORMAT_VERSION = 1
 DEPENDS_SECTIONS = ("mesh", "fur")
 
 #: The transfer's own settings, recorded in its meta (reported by a reader, never compared with a scene's).
-SETTINGS_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "seed", "alpha")
+SETTINGS_KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "seed", "alpha", "compress")
 
 
 def transfer_depends(scene) -> dict:
@@ -181,6 +185,7 @@ class TransferData:
     meta: dict
     transfer: np.ndarray | None = None        # (L, V, n) computed layers (uncompressed)
     fit: PolyFit | None = None
+    codec: object | None = None               # a furprt.method.codecs.Encoded (``compress=``)
     _full: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -207,7 +212,9 @@ class TransferData:
         True
         """
         if self._full is None:
-            if self.fit is not None:
+            if self.codec is not None:
+                self._full = self.codec.decode()
+            elif self.fit is not None:
                 self._full = self.fit.evaluate()
             else:
                 self._full = interpolate_layers(self.transfer, layer_index(self.meta["subset"]), self.K)
@@ -216,6 +223,8 @@ class TransferData:
     @property
     def nbytes(self) -> int:
         """Bytes of the stored arrays (the fit's coefficients, or the computed layers)."""
+        if self.codec is not None:
+            return self.codec.nbytes
         return int((self.fit.coeffs if self.fit is not None else self.transfer).nbytes)
 
     def save(self, path) -> Path:
@@ -236,7 +245,9 @@ class TransferData:
         """
         meta = dict(self.meta, bytes=self.nbytes)
         arrays = {"meta": np.array(json.dumps(meta, sort_keys=True, default=str))}
-        if self.fit is not None:
+        if self.codec is not None:
+            arrays.update(self.codec.file_arrays())
+        elif self.fit is not None:
             arrays["coeffs"] = self.fit.coeffs
         else:
             arrays["transfer"] = self.transfer.astype(np.float32)
@@ -270,6 +281,8 @@ def load_transfer(path) -> TransferData:
         raise InputError(f"{path}: 'meta' is not valid JSON") from None
     if meta.get("format") != FORMAT_VERSION:
         raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
+    if "compress" in meta:
+        return _load_codec(path, meta, d)
     if "coeffs" in d:
         sub = layer_index(meta["subset"])
         fit = PolyFit(meta["poly_order"], meta["K"], sub, d["coeffs"], meta.get("condition", float("nan")),
@@ -325,9 +338,30 @@ def _layer_transfer(g, subset0, *, bands: int, samples: int, tau: str, alpha: fl
     return M.reshape(len(subset0), nV, bands * bands)
 
 
+def _load_codec(path, meta, d) -> TransferData:
+    """A transfer file written with ``compress=``: its codec's arrays, checked by decoding them."""
+    from .codecs import Encoded, from_file_arrays
+    from ..errors import FurprtError
+    try:
+        shape = tuple(int(x) for x in meta["codec_shape"])
+        enc = Encoded(str(meta["compress"]), int(meta["K"]), [int(s) - 1 for s in meta["subset"]], shape,
+                      from_file_arrays(d), dict(meta.get("codec") or {}))
+        if len(enc.subset) != shape[0]:
+            raise InputError(f"{path}: subset of {len(enc.subset)} layers, codec_shape {list(shape)}")
+        td = TransferData(meta, None, None, enc)
+        td.layers()
+    except FurprtError as e:
+        raise InputError(f"{path}: compressed transfer refused: {e}") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{path}: compressed transfer's meta lacks or mangles {e} "
+                         "(expected compress, codec_shape, K, subset)") from None
+    return td
+
+
 def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int | None = None,
                samples: int | None = None, tau: str | None = None, seed: int | None = None,
-               alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False) -> TransferData:
+               alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False,
+               compress: str | None = None) -> TransferData:
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
     Parameters
@@ -351,7 +385,17 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     Examples
     --------
     >>> td = precompute(load_scene("plane-121"), subset="1,4,7,10,13,16", poly_order=3)  # doctest: +SKIP
+    compress : str, optional
+        A spec of :mod:`furprt.method.codecs` (e.g. ``"cpca:32x4"``, ``"poly:3+f16"``): that codec
+        is stored instead of the polynomial (``poly_order`` must then be left unset).
     """
+    if compress is not None:
+        from .codecs import parse_compress
+        cname, cparams, _ = parse_compress(compress)
+        if poly_order is not None:
+            raise ParameterError(f"poly_order = {poly_order} and compress = {compress!r}: give one of them "
+                                 f"(poly:{poly_order} is the polynomial as a compression)")
+        poly_order = cparams[0] if cname == "poly" else -1
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
         scene = scene.with_overrides({"fur.alpha": float(alpha)})
     alpha = float(scene.fur.alpha)
@@ -365,17 +409,34 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     seed = p.seed if seed is None else int(seed)
     check_fit(order, len(subset0), layer_numbers(subset0))
     _check_counts(bands, samples)
+    if compress is not None:
+        from .codecs import check_spec
+        check_spec(compress, len(subset0), g.base.n_vertices, bands * bands)
     t0 = time.perf_counter()
     M = _layer_transfer(g, subset0, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
                         desc=f"transfer {scene.name}" if progress else None)
     meta = _meta(scene, g, subset0, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
                                          seed=seed), time.perf_counter() - t0)
-    td = compress(TransferData(meta, M, None), order)
+    if compress is not None:
+        td = _encoded(meta, M, subset0, g.K, compress, seed)
+    else:
+        td = fit_transfer(TransferData(meta, M, None), order)
     td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
     return td
 
 
-def compress(td: TransferData, poly_order: int, *, bands: int | None = None) -> TransferData:
+def _encoded(meta: dict, M: np.ndarray, subset0, K: int, spec: str, seed: int) -> TransferData:
+    """The computed layers ``M`` stored by the codec ``spec`` (:mod:`furprt.method.codecs`)."""
+    from .codecs import encode
+    enc = encode(M, subset0, K, spec, seed=seed)
+    meta = dict(meta, compress=enc.spec, codec_shape=list(M.shape), condition=enc.info["condition"],
+                codec=json.loads(json.dumps(enc.info, default=float)), fit_time_s=round(enc.info["encode_s"], 4))
+    td = TransferData(meta, None, None, enc)
+    td.meta["bytes"] = td.nbytes
+    return td
+
+
+def fit_transfer(td: TransferData, poly_order: int, *, bands: int | None = None) -> TransferData:
     """The uncompressed transfer ``td`` at its first ``bands`` SH bands, fitted by the layer
     polynomial of ``poly_order`` (:func:`~furprt.method.compress.fit_layers`) or kept as computed
     (:data:`~furprt.method.compress.NO_POLYNOMIAL`): what :func:`precompute` stores, and what a
@@ -398,7 +459,7 @@ def compress(td: TransferData, poly_order: int, *, bands: int | None = None) -> 
     >>> import numpy as np
     >>> M = np.ones((2, 3, 4), np.float32)                          # 2 layers, 3 vertices, 2 bands
     >>> td = TransferData({"K": 4, "subset": [1, 4], "sh_bands": 2, "poly_order": -1}, M)
-    >>> c = compress(td, 1, bands=1)
+    >>> c = fit_transfer(td, 1, bands=1)
     >>> c.meta["poly_order"], c.meta["sh_bands"], c.meta["bytes"], c.layers().shape
     (1, 1, 24, (4, 3, 1))
     """
