@@ -348,6 +348,14 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
     Moments
         ``time_s`` is the wall time of the passes (kernel compilation included); ``stats``
         holds each pass's time and, for 'furprt', ``rays_per_sample`` and ``capped_walks``.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> s = load_scene("sphere", {"camera.resolution": [8, 8], "fur.layers": 4, "mesh.resolution": 6})
+    >>> m = render_moments(s, "direct", 4, 0)
+    >>> m.mean.shape, len(m.stats["pass_times_s"]), m.stats["capped_walks"]
+    ((8, 8, 3), 4, 0)
     """
     from .scene import build_mitsuba_scene
     _check(scene, mode, spp, integrator)
