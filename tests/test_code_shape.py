@@ -25,29 +25,9 @@ MAX_LINES = 60
 MAX_POSITIONAL = 8
 _TAG = {"lines": re.compile(r"^\s*#\s*long:\s*\S"), "args": re.compile(r"^\s*#\s*args:\s*\S")}
 
-#: Offenders outside the strictly checked reports/ at this branch: "path::qualname": the rules broken.
-#: Their own branches fix them (method/, model/, cli/, groundtruth/, io.py, data.py, reports/html.py);
-#: the lead empties this list at merge.
+#: Known offenders still to be fixed ("path::qualname": the rules broken); empty once every area is
+#: fixed: a new offender fails, and so does an entry here that is no longer one.
 EXPECTED = {
-    "furprt/cli/render.py::add_commands": ('lines',),
-    "furprt/cli/render.py::cmd_render": ('lines',),
-    "furprt/cli/study.py::cmd_tune": ('lines',),
-    "furprt/data.py::fetch": ('lines',),
-    "furprt/io.py::check_writable": ('lines',),
-    "furprt/io.py::read_radiance_image": ('lines',),
-    "furprt/method/march.py::_Cells.__init__": ('lines',),
-    "furprt/method/march.py::_apply_exit": ('args',),
-    "furprt/method/march.py::_intruder_lists": ('lines',),
-    "furprt/method/march.py::_record": ('args',),
-    "furprt/method/march.py::_run": ('lines', 'args'),
-    "furprt/method/march.py::_trace": ('lines',),
-    "furprt/method/march.py::march": ('lines',),
-    "furprt/method/relight.py::View.bake": ('lines',),
-    "furprt/model/lighting.py::bandlimited_latlong": ('lines',),
-    "furprt/model/mesh.py::_drop_undefined_normals": ('lines',),
-    "furprt/model/spec.py::load_scene": ('lines',),
-    "groundtruth/furpath.py::FurPathIntegrator._walk": ('lines', 'args'),
-    "groundtruth/render.py::render_groundtruth": ('lines',),
     "reports/html.py::write_report": ('lines',),
 }
 

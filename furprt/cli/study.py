@@ -407,6 +407,12 @@ def _sweep_args(a, *, defaults: dict):
 
 def add_commands(sub):
     """Add ``study``, ``tune``, ``report`` and ``demo`` to the subparsers ``sub``."""
+    for add in (_add_study, _add_tune, _add_report, _add_demo):
+        add(sub)
+
+
+def _add_study(sub):
+    """``furprt study``'s options."""
     a = sub.add_parser("study", help="sweep configurations, measure every metric against both ground truths")
     scene_args(a, many=True)
     _sweep_args(a, defaults={})
@@ -423,6 +429,9 @@ def add_commands(sub):
     a.epilog = _FOLDER_HELP + " Exit 1 when no configuration could be measured (the reasons are named by count)."
     a.set_defaults(fn=cmd_study)
 
+
+def _add_tune(sub):
+    """``furprt tune``'s options."""
     a = sub.add_parser("tune", help="find the cheapest configuration that meets an error bound")
     scene_args(a)
     a.add_argument("--max", action="append", metavar="METRIC=VALUE", help="upper bound, e.g. rmse=0.01 (repeatable)")
@@ -446,6 +455,9 @@ def add_commands(sub):
     a.epilog += ". " + _FOLDER_HELP
     a.set_defaults(fn=cmd_tune)
 
+
+def _add_report(sub):
+    """``furprt report``'s options."""
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
     a.add_argument("results", help="study folder (holding results.jsonl)")
     out_arg(a, metavar="DIR", help="report folder (default: RESULTS/report)", folder=True,
@@ -454,6 +466,9 @@ def add_commands(sub):
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_report)
 
+
+def _add_demo(sub):
+    """``furprt demo``'s options."""
     a = sub.add_parser("demo", help="the main job: default study + stability + report of the built-in scene")
     a.add_argument("--scene", default="sphere", help="scene (default: the built-in 'sphere')")
     a.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")

@@ -390,12 +390,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         is stored instead of the polynomial (``poly_order`` must then be left unset).
     """
     if compress is not None:
-        from .codecs import parse_compress
-        cname, cparams, _ = parse_compress(compress)
-        if poly_order is not None:
-            raise ParameterError(f"poly_order = {poly_order} and compress = {compress!r}: give one of them "
-                                 f"(poly:{poly_order} is the polynomial as a compression)")
-        poly_order = cparams[0] if cname == "poly" else -1
+        poly_order = _codec_order(compress, poly_order)
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
         scene = scene.with_overrides({"fur.alpha": float(alpha)})
     alpha = float(scene.fur.alpha)
@@ -423,6 +418,16 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         td = fit_transfer(TransferData(meta, M, None), order)
     td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
     return td
+
+
+def _codec_order(spec: str, poly_order) -> int:
+    """The ``poly_order`` a codec ``spec`` implies (``poly:P``: P, others NO_POLYNOMIAL); refuses both given."""
+    from .codecs import parse_compress
+    cname, cparams, _ = parse_compress(spec)
+    if poly_order is not None:
+        raise ParameterError(f"poly_order = {poly_order} and compress = {spec!r}: give one of them "
+                             f"(poly:{poly_order} is the polynomial as a compression)")
+    return cparams[0] if cname == "poly" else -1
 
 
 def _encoded(meta: dict, M: np.ndarray, subset0, K: int, spec: str, seed: int) -> TransferData:
