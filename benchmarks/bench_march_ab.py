@@ -82,6 +82,7 @@ def main():
         M.fur_cells(g, cache=False)
         impl[which] = (g, M)
     rays = transfer_rays(impl["new"][0], args.vertices, args.samples)
+    n_vert = min(args.vertices, impl["new"][0].base.n_vertices)
     res = {k: [] for k in ("old_wall_s", "new_wall_s", "old_cpu_s", "new_cpu_s")}
     tau = {}
     for which, (g, M) in impl.items():
@@ -100,7 +101,7 @@ def main():
     med = {k: float(np.median(v)) for k, v in res.items()}
     out = {"what": "march of the bunny's transfer rays, warm, old single-file marcher vs the march/ package, "
                    "alternately in one process", "ref": args.ref, "rays": int(dr.width(rays[0])),
-           "vertices": args.vertices, "samples": args.samples, "reps": args.reps, "runs": res, "median": med,
+           "vertices": n_vert, "samples": args.samples, "reps": args.reps, "runs": res, "median": med,
            "new/old wall": med["new_wall_s"] / med["old_wall_s"], "new/old cpu": med["new_cpu_s"] / med["old_cpu_s"],
            "tau_and_count_bit_equal": bool(np.array_equal(tau["old"][0], tau["new"][0])
                                            and np.array_equal(tau["old"][1], tau["new"][1])),
@@ -114,7 +115,7 @@ def main():
         from furprt.io import atomic_write_text
         atomic_write_text(Path(args.out + ".json"), json.dumps(out, indent=1) + "\n")
         md = (f"# The marcher package against the single-file marcher ({args.ref})\n\n"
-              f"- {out['what']}; {out['rays']} rays ({args.vertices} vertices x 16 layers x {args.samples} "
+              f"- {out['what']}; {out['rays']} rays ({n_vert} vertices x 16 layers x {args.samples} "
               f"directions), {args.reps} alternating repeats\n"
               f"- median wall: old {med['old_wall_s']:.3f} s, new {med['new_wall_s']:.3f} s "
               f"(new / old {out['new/old wall']:.3f})\n"

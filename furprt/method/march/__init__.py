@@ -37,7 +37,7 @@ The modules, in import order: ``table`` <- ``analysis`` <- ``cells`` <- ``state`
 from __future__ import annotations
 
 from ...model.optics import RAY_EPS
-from .analysis import MAX_INTRUDERS, cell_analysis
+from .analysis import MAX_INTRUDERS, cell_analysis      # (the default cap: build_cells(max_intruders=) for another)
 from .cells import CellComplex, build_cells, fur_cells, kept_cells, use_cells
 from .driver import Crossings, MarchResult, march
 from .embree import fur_hit_attributes, march_embree
