@@ -43,7 +43,7 @@ def old_marcher(ref: str):
 def transfer_rays(g, n_vert: int, S: int, seed: int = 5):
     """Rays from every layer of n_vert random base vertices, S directions each (as transfer_points)."""
     from furprt.jit import dr, mi
-    from furprt.method.transfer import RAY_EPS, _dirs
+    from furprt.method.transfer import RAY_EPS, sample_directions
     rng = np.random.default_rng(seed)
     vid = np.sort(rng.choice(g.base.n_vertices, min(n_vert, g.base.n_vertices), replace=False))
     vv, kk = np.tile(vid, g.K), np.repeat(np.arange(g.K), len(vid))
@@ -54,7 +54,7 @@ def transfer_rays(g, n_vert: int, S: int, seed: int = 5):
     sp = dr.gather(mi.Point3f, mi.Point3f(g.base.V[vv].T.astype(np.float32)), pt)
     nn = dr.gather(mi.Vector3f, mi.Vector3f(g.base.N[vv].T.astype(np.float32)), pt)
     h = dr.gather(mi.Float, mi.Float(g.heights[kk].astype(np.float32)), pt)
-    w = _dirs(pt, lane - pt * S, S, 0, nn)
+    w = sample_directions(pt, lane - pt * S, S, 0, nn)
     o = sp + h * nn + w * (RAY_EPS * g.d)
     si = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     vis = ~si.is_valid()

@@ -200,7 +200,7 @@ def main():
                 print(rows[-1], flush=True)
         if name == "bunny-1000":
             # the alternative: the same crossings by Embree queries in one symbolic loop (no cell walk)
-            from furprt.method.transfer import _dirs, RAY_EPS
+            from furprt.method.transfer import sample_directions, RAY_EPS
             V, N = g.base.V, g.base.N
             K = g.K
             sk, nn, hh = np.tile(V, (K, 1)), np.tile(N, (K, 1)), np.repeat(g.heights, len(V))
@@ -209,7 +209,7 @@ def main():
             sp = dr.gather(mi.Point3f, mi.Point3f(sk.T.astype(np.float32)), pt)
             npt = dr.gather(mi.Vector3f, mi.Vector3f(nn.T.astype(np.float32)), pt)
             hp = dr.gather(mi.Float, mi.Float(hh.astype(np.float32)), pt)
-            w = _dirs(pt, lane - pt * S, S, 0, npt)
+            w = sample_directions(pt, lane - pt * S, S, 0, npt)
             o = sp + hp * npt + w * (RAY_EPS * g.d)
             vis = ~g.skin_scene().ray_test(mi.Ray3f(o, w), coherent=False)
             dr.eval(o, w, vis)

@@ -48,7 +48,7 @@ MEAN_Z_SE = 4.0
 #: uniform change beyond 0.32 % (x0.99 and x1.01 read 9.6-13 standard errors off), and mean z^2
 #: (standard error 0.05) a zero-mean per-pixel change of about +-1.2 % (the +-2 % checkerboard reads
 #: 8-10 standard errors off). The transfer's own noise is in the PRT's per-sample variance: each
-#: shading point draws its directions from its own seed (``transfer._dirs``), so pixels are independent.
+#: shading point draws its directions from its own seed (``transfer.sample_directions``), so pixels are independent.
 #: 4 standard errors, not 3: the plane with fins reads -0.22 % and -0.23 % at GT seeds 0 and 1 (2.9 SE).
 RATIO_SIGMAS = 4.0
 Z2_SIGMAS = 3.0

@@ -67,7 +67,7 @@ def bunny():
 
 def _vertex_rays(g, n_vert=160, layers=(0, 3, 8, 12, 15), S=8, seed=1):
     """Transfer rays from fur-grid vertices, exactly as transfer_points builds them."""
-    from furprt.method.transfer import RAY_EPS, _dirs
+    from furprt.method.transfer import RAY_EPS, sample_directions
     rng = np.random.default_rng(seed)
     vid = np.sort(rng.choice(g.base.n_vertices, n_vert, replace=False))
     vv = np.tile(vid, len(layers)); kk = np.repeat(layers, len(vid))
@@ -79,7 +79,7 @@ def _vertex_rays(g, n_vert=160, layers=(0, 3, 8, 12, 15), S=8, seed=1):
     sp = dr.gather(mi.Point3f, mi.Point3f(g.base.V[vv].T.astype(np.float32)), pt)
     nn = dr.gather(mi.Vector3f, mi.Vector3f(g.base.N[vv].T.astype(np.float32)), pt)
     h = dr.gather(mi.Float, mi.Float(g.heights[kk].astype(np.float32)), pt)
-    w = _dirs(pt, lane - pt * S, S, 0, nn)
+    w = sample_directions(pt, lane - pt * S, S, 0, nn)
     o = sp + h * nn + w * (RAY_EPS * g.d)
     si = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     vis = ~si.is_valid()
@@ -258,7 +258,7 @@ def test_planar_tau_equals_traced_between_layers_on_a_plane(frac):
     """On a plane planar tau is exact: for points on a layer and between layers (lower and upper
     half), it equals the marcher's traced tau of the same rays (rays kept away from the edges)."""
     from furprt.method.march import march
-    from furprt.method.transfer import RAY_EPS, _dirs, _tau_planar
+    from furprt.method.transfer import RAY_EPS, _tau_planar, sample_directions
     s = small("plane-121", **{"fur.alpha": 30.0})
     g = build_geometry(s)
     centre = np.argsort(np.linalg.norm(g.base.V[:, [0, 2]], axis=1))[:9]
@@ -272,7 +272,7 @@ def test_planar_tau_equals_traced_between_layers_on_a_plane(frac):
         sp = dr.gather(mi.Point3f, mi.Point3f(g.base.V[centre].T.astype(np.float32)), pt)
         nn = dr.gather(mi.Vector3f, mi.Vector3f(g.base.N[centre].T.astype(np.float32)), pt)
         hh = dr.full(mi.Float, np.float32(h), P * S)
-        w = _dirs(pt, lane - pt * S, S, 0, nn)
+        w = sample_directions(pt, lane - pt * S, S, 0, nn)
         o = sp + hh * nn + w * (RAY_EPS * g.d)
         tp = np.asarray(_tau_planar(g, sp, hh, nn, w))
         r = march(g, o, w)

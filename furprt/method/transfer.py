@@ -33,7 +33,7 @@ from ..model.rng import GOLD, mix32_dr, seed_key_dr, unit_float_dr
 from ..model.sh import sh_eval_dr
 from .march import RAY_EPS, fur_hit_attributes, march
 
-__all__ = ["transfer_points", "transfer_points_np", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
+__all__ = ["transfer_points", "transfer_points_np", "sample_directions", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
 
 #: Counts of the calls since the caller last reset them: 'visibility_rays' (skin queries),
 #: 'crossing_rays' (Embree queries of the fur marcher: envelope and fur mesh), 'walk_steps'
@@ -76,8 +76,40 @@ def alpha_dr(alpha):
     return dr.opaque(mi.Float, a)
 
 
-def _dirs(pt, s, S: int, seed: int, n):
-    """Cosine-weighted direction for sample s of point pt around normal n (world space)."""
+def sample_directions(pt, s, S: int, seed: int, n):
+    """Cosine-weighted direction of sample s of point pt around normal n (world space).
+
+    A Hammersley set of S points rotated per point (Cranley-Patterson, from a hash of the point
+    index and the seed), mapped to the hemisphere with pdf max(w.n, 0) / pi.
+
+    Parameters
+    ----------
+    pt, s : mi.UInt32
+        Global point index and sample index (0..S-1) of each lane.
+    S : int
+        Samples per point.
+    seed : int
+    n : mi.Vector3f
+        Unit normals.
+
+    Returns
+    -------
+    mi.Vector3f
+
+    References
+    ----------
+    R. Cranley, T. Patterson, "Randomization of number theoretic methods for multiple
+    integration", SIAM J. Numer. Anal. 13(6), 1976; J. M. Hammersley, "Monte Carlo methods for
+    solving multivariable problems", Ann. N.Y. Acad. Sci. 86, 1960.
+
+    Examples
+    --------
+    >>> from furprt.jit import dr, mi
+    >>> from furprt.method.transfer import sample_directions
+    >>> w = sample_directions(dr.zeros(mi.UInt32, 4), dr.arange(mi.UInt32, 4), 4, 0, mi.Vector3f(0, 0, 1))
+    >>> bool(dr.all(w.z > 0))
+    True
+    """
     h = seed_key_dr(pt, seed)
     r1 = unit_float_dr(h)
     r2 = unit_float_dr(mix32_dr(h + mi.UInt32(GOLD)))
@@ -155,7 +187,7 @@ def _sample_rays(g, skin, h, n, S: int, *, seed: int, index_offset: int, origin)
     sp = mi.Point3f(dr.gather(type(skin), skin, pt))
     hp = dr.gather(mi.Float, h, pt)
     npt = mi.Vector3f(dr.gather(type(n), n, pt))
-    w = _dirs(pt + index_offset, s_idx, S, seed, npt)   # directions depend on the global point index
+    w = sample_directions(pt + index_offset, s_idx, S, seed, npt)   # directions depend on the global point index
     base = sp + hp * npt if origin is None else mi.Point3f(dr.gather(type(origin), origin, pt))
     return pt, sp, hp, npt, w, base + w * (RAY_EPS * g.d)
 
