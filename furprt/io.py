@@ -428,8 +428,10 @@ def read_radiance_image(path, *, allow_nonfinite: bool = False, allow_negative: 
     return rgb
 
 
-def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:
-    """Write float32 channels (an (H, W, 3) array means R, G, B) with string metadata, atomically."""
+def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None, *,
+              half: bool = False) -> Path:
+    """Write float32 channels (an (H, W, 3) array means R, G, B) with string metadata, atomically;
+    ``half=True`` stores them as half floats (what an HDR viewer needs, half the size)."""
     import OpenEXR
     path = Path(path)
     if isinstance(channels, np.ndarray):
@@ -438,7 +440,8 @@ def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict
             channels = {"Y": a}
         else:
             channels = {n: a[..., i] for i, n in enumerate("RGB")}
-    chans = {k: OpenEXR.Channel(np.ascontiguousarray(v, dtype=np.float32)) for k, v in channels.items()}
+    dtype = np.float16 if half else np.float32
+    chans = {k: OpenEXR.Channel(np.ascontiguousarray(v, dtype=dtype)) for k, v in channels.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (metadata or {}).items():
         header[f"furprt.{k}"] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)

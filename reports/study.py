@@ -883,8 +883,8 @@ def _fig3(scene, folder):
 
 
 def _pick_budget_row(rows, scene):
-    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
-    return ([r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs or [None])[0]
+    from .picks import budget_row
+    return budget_row(rows, scene)
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,

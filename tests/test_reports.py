@@ -4,6 +4,8 @@ import signal
 import subprocess
 import sys
 import time
+
+import pytest
 from pathlib import Path
 
 from conftest import ROOT
@@ -64,3 +66,53 @@ def test_tune_finds_cheapest_or_says_none(tmp_path):
         x["bytes"] for x in json.loads((tmp_path / "tune" / "results.json").read_text()) if x["status"] == "ok")
     r = _cli(*args, "--max", "rmse=1e-9")
     assert r.returncode == 1 and "no configuration" in r.stdout
+
+
+@pytest.mark.skipif(not os.environ.get("FURPRT_DEMO_STUDY"),
+                    reason="set FURPRT_DEMO_STUDY to a `furprt demo` output folder (the default study at its default "
+                           "size: 144 configurations at 128x128); it takes an hour to make")
+def test_default_study_report_meets_size_budget(tmp_path):
+    """Issue 20's budget, measured: index.html < 2 MB and the report folder < 20 MB for the default
+    study at its default size, every ok configuration's images included."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_report_size import FOLDER_BUDGET, INDEX_BUDGET, measure
+    m = measure(Path(os.environ["FURPRT_DEMO_STUDY"]), tmp_path / "report")
+    assert m["ok_rows"] >= 100 and m["resolution"] == ["128x128"], m
+    assert m["img_js_bytes"] > 0 and m["img_exr_bytes"] > 0
+    assert m["index_html_bytes"] < INDEX_BUDGET and m["folder_bytes"] < FOLDER_BUDGET, m
+
+
+def test_picks_paper_configuration_is_the_papers_or_absent():
+    """The paper's configuration is the row with the paper's subset, order, samples and the scene's SH
+    bands; a study without it says which value is missing (negative controls: each value off by one
+    step is not picked)."""
+    from furprt.reports.picks import paper_pick, paper_target, report_picks
+    t = {"s": paper_target("sphere", {"sh_bands": 6, "samples": 256})}
+    base = dict(scene="s", subset="1,4,7,10,13,16", poly_order=3, transfer_at="vertices", sh_bands=6, samples=256,
+                key="p", direct_rmse=0.2)
+    assert paper_pick([base], t).row is base
+    for k, v in (("subset", "1,16"), ("poly_order", 2), ("sh_bands", 2), ("samples", 64), ("transfer_at", "points")):
+        p = paper_pick([dict(base, **{k: v})], t)
+        assert p.row is None and k in p.why, (k, p.why)
+    assert paper_target("plane", {"sh_bands": 4, "samples": 64})["samples"] == 200
+    assert paper_target("bunny", None) == {"subset": "1,4,7,10,13,16", "poly_order": 3, "transfer_at": "vertices",
+                                           "samples": 800}
+    rows = [dict(base, key="a", direct_rmse=0.1), dict(base, key="b", direct_rmse=0.3, sh_bands=2)]
+    labels = [(p.label, p.row and p.row["key"]) for p in report_picks(rows, t)]
+    assert labels == [("best", "a"), ("paper's configuration", "a"), ("worst", "b")]
+
+
+def test_speed_warnings_flag_overhead_and_extrapolation():
+    """A curve whose time falls as spp rises, an extrapolated speedup and one at most 2 t0 are each
+    warned about; a clean curve is not (negative control)."""
+    from furprt.reports.html.sections import overhead_dominated, speed_warnings
+    clean = {"curve": [{"spp": 1, "time_s": 1.0}, {"spp": 2, "time_s": 2.0}], "time_model": {"t0": 0.1},
+             "rows": {"k": {"new_view": {"speedup": 3.0, "extrapolated": False, "pt_time_s": 1.5}}}}
+    assert speed_warnings(clean) == []
+    falls = dict(clean, curve=[{"spp": 1, "time_s": 1.0}, {"spp": 2, "time_s": 0.9}])
+    assert "falls as its spp rises (1 to 2 spp)" in speed_warnings(falls)[0]
+    ex = dict(clean, rows={"k": {"new_view": {"speedup": 3.0, "extrapolated": True, "pt_time_s": 1.5}}})
+    assert "1 of 1 speedups are extrapolated" in speed_warnings(ex)[0]
+    oh = dict(clean, rows={"k": {"new_view": {"speedup": 3.0, "extrapolated": False, "pt_time_s": 0.2}}})
+    assert "overhead" in speed_warnings(oh)[0]
+    assert overhead_dominated(clean, 0.2) and not overhead_dominated(clean, 0.21)

@@ -221,10 +221,13 @@ def _bound(text):
 
 
 def cmd_report(args):
-    from ..reports.html import write_report
+    from ..reports.html import build_report
     out = Path(args.output or Path(args.results) / "report")
-    p = write_report(args.results, out, stability=args.stability)
-    emit(args, {"report": str(p)}, f"report written: {p}\n  open file://{p.resolve()}")
+    res = build_report(args.results, out, stability=args.stability, baseline=args.baseline)
+    p = res["report"]
+    for w in res["warnings"]:
+        print(f"furprt: warning: {w}", file=sys.stderr)
+    emit(args, {"report": str(p), "warnings": res["warnings"]}, f"report written: {p}\n  open file://{p.resolve()}")
 
 
 def cmd_demo(args):
@@ -323,6 +326,8 @@ def add_commands(sub):
     out_arg(a, metavar="DIR", help="report folder (default: RESULTS/report)", folder=True,
             default=lambda args: Path(args.results) / "report")
     a.add_argument("--stability", metavar="FILE", help="stability.json (default: RESULTS/stability/stability.json)")
+    a.add_argument("--baseline", metavar="DIR", help="a results folder to compare with: adds the regression view "
+                   "(per configuration, the change of each metric and its significance, largest regression first)")
     common_args(a, quiet=False)
     a.set_defaults(fn=cmd_report)
 

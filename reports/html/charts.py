@@ -1,0 +1,244 @@
+"""The report's charts: matplotlib figures as inline SVG (no files, no network).
+
+Each ``chart_*`` takes rows or a study document and returns the SVG markup of one chart.
+"""
+from __future__ import annotations
+
+import io
+import math
+import re
+
+import numpy as np
+
+from ..results import certified_rmse
+
+__all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice",
+           "chart_pareto", "pareto_front", "PARETO_COSTS", "SLICE_KEYS"]
+
+_err = certified_rmse
+
+
+def _svg(fig) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight")
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    s = buf.getvalue()
+    return re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
+
+
+def _fig(w=5.4, h=3.4):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(w, h), dpi=100)
+    ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def rows_slice(rows):
+    """Rows at one setting of the parameters other than subset and order: the largest SH order
+    and sample count, and the most common tau / alpha / window / transfer mode."""
+    from collections import Counter
+    if not rows:
+        return rows, ""
+    b = max(r["sh_bands"] for r in rows)
+    s = max(r["samples"] for r in rows)
+    common = {k: Counter(r[k] for r in rows).most_common(1)[0][0] for k in ("tau", "alpha", "window", "scene",
+                                                                            "transfer_at")}
+    out = [r for r in rows if r["sh_bands"] == b and r["samples"] == s and all(r[k] == v for k, v in common.items())]
+    return out, f"{b} bands, {s} samples, tau {common['tau']}, alpha {common['alpha']:g}, {common['transfer_at']}"
+
+
+def _at_floor(r, key="direct_rmse"):
+    """At the total noise floor (pixels and transfer sampling) where the row has it, else the pixel one."""
+    return bool(r.get(f"{key}_total_at_floor", r.get(f"{key}_at_floor")))
+
+
+def _floor_marks(ax, xs, rows):
+    """Hollow markers for values at the noise floor (their upper limit is plotted); one legend entry."""
+    fx = [x for x, r in zip(xs, rows) if _at_floor(r)]
+    fy = [_err(r) for r in rows if _at_floor(r)]
+    if fx:
+        first = not any(ln.get_label().startswith("at noise floor") for ln in ax.lines)
+        ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8,
+                label="at noise floor (upper limit)" if first else "_nolegend_")
+
+
+def _mse_se(r):
+    """The corrected MSE's standard error: the total one (pixels and transfer sampling) where estimated."""
+    t = r.get("direct_rmse_mse_total_se")
+    return t if isinstance(t, float) and t == t else r.get("direct_rmse_mse_se", float("nan"))
+
+
+def chart_poly(rows):
+    rows, label = rows_slice(rows)
+    fig, ax = _fig()
+    for sub in sorted({r["subset"] for r in rows}):
+        rs = sorted((r for r in rows if r["subset"] == sub and r["poly_order"] >= 0), key=lambda r: r["poly_order"])
+        if rs:
+            ax.plot([r["poly_order"] for r in rs], [_err(r) for r in rs], "o-", label=f"subset {sub}")
+            _floor_marks(ax, [r["poly_order"] for r in rs], rs)
+        nc = [r for r in rows if r["subset"] == sub and r["poly_order"] < 0]
+        if nc:
+            ax.axhline(_err(nc[0]), ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "k")
+    if rows:
+        se = [math.sqrt(2 * _mse_se(r)) for r in rows if _mse_se(r) == _mse_se(r) and _mse_se(r)]
+        if se:
+            ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1,
+                       label="noise floor of the corrected RMSE (pixels and transfer sampling)")
+    ax.set_xlabel("polynomial order")
+    ax.set_ylabel("RMSE vs direct GT (object px, noise-corrected)")
+    ax.set_title(f"error against polynomial order (dotted: no polynomial)\n{label}", fontsize=9)
+    ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+def chart_subset(rows, K):
+    rows, label = rows_slice(rows)
+    fig, ax = _fig()
+    for order in sorted({r["poly_order"] for r in rows}):
+        rs = [r for r in rows if r["poly_order"] == order]
+        xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
+        o = np.argsort(xs)
+        ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs], float)[o], "o-",
+                label="no polynomial" if order < 0 else f"order {order}")
+    ax.set_xlabel("layers in the subset")
+    ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
+    ax.set_title(f"error against subset size\n{label}", fontsize=9)
+    ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+def chart_speed(speed):
+    fig, ax = _fig(5.8, 3.8)
+    for scene, doc in speed.items():
+        curve = doc["curve"]
+        ax.plot([c["time_s"] for c in curve], [c["error"] for c in curve], "k.-", label=f"path tracer ({scene})")
+        for c in curve:
+            ax.annotate(f"{c['spp']}", (c["time_s"], c["error"]), fontsize=6)
+        rows = list(doc["rows"].values())
+        c = doc.get("mse_time_constant")
+        errs = [s["prt_error"] for s in rows if s["prt_error"]]
+        if c and c == c and errs and curve:
+            # the Monte Carlo law MSE = c / t beyond the measured curve, where speedups are extrapolated
+            lo = min(min(errs), curve[-1]["error"])
+            es = np.geomspace(curve[-1]["error"], lo, 20)
+            ax.plot(c / es ** 2, es, "k--", lw=0.8, label="extrapolated: MSE = c / t")
+        for cost, mk, col in (("fixed_view", "o", "C1"), ("new_view", "s", "C2"), ("first_image", "^", "C3")):
+            pts = [(s[cost]["prt_time_s"], s["prt_error"], s[cost]["extrapolated"]) for s in rows
+                   if s[cost]["prt_time_s"] and s["prt_error"]]
+            if pts:
+                ax.scatter([p[0] for p in pts], [p[1] for p in pts], marker=mk, c=col, s=18, zorder=3,
+                           label=f"PRT {cost.replace('_', ' ')}" + (" (speedup extrapolated)" if any(p[2] for p in pts)
+                                                                    else ""))
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("time per image (s)")
+    ax.set_ylabel("RMSE vs reference (object px)")
+    ax.set_title("speed against accuracy")
+    ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+def chart_fig3(fig3):
+    fig, ax = _fig()
+    k = np.arange(1, len(fig3["layers"]) + 1)
+    ax.plot(k, fig3["layers"], "ko", label="computed transfer (all layers)")
+    sub = fig3["subset"]
+    ax.plot(sub, [fig3["layers"][s - 1] for s in sub], "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
+    for order, vals in fig3["fits"].items():
+        ax.plot(k, vals, "-", label=f"order {order}")
+    ax.set_xlabel("layer (1 = skin)")
+    ax.set_ylabel(f"transfer M_{fig3['coeff']} of vertex {fig3['vertex']}")
+    ax.set_title("paper Fig. 3 re-made: transfer over the layers")
+    ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+def chart_budget(budget):
+    rows = [a for a in budget["approximations"] if a["status"] != "not applicable"]
+    fig, ax = _fig(5.8, 3.2)
+    names = [a["approximation"] for a in rows] + ["residual (all off)"]
+    vals = [a["shapley"] for a in rows] + [budget["residual_mse"]]
+    errs = [a["shapley_se"] for a in rows] + [budget["residual_mse_se"]]
+    y = np.arange(len(names))
+    ax.barh(y, vals, xerr=errs, color=["C0" if v >= 0 else "C3" for v in vals], alpha=0.85, label="Shapley share")
+    oat = [a["one_at_a_time"] for a in rows] + [float("nan")]
+    ax.plot(oat, y, "kx", label="one at a time")
+    ax.set_yticks(y, names)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("share of the squared error (MSE, noise-corrected)")
+    ax.set_title(f"error budget: total MSE {budget['total_mse']:.3g} (RMSE {budget['total_rmse']:.3g})", fontsize=9)
+    ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+#: The costs a Pareto chart plots the error against: row column -> axis label.
+PARETO_COSTS = {"bytes": "stored bytes", "precompute_s": "precompute (s)", "new_view_s": "new view (s)",
+                "relight_ms": "frame (ms)"}
+#: The parameters the slice selectors filter the Pareto charts by.
+SLICE_KEYS = ("scene_name", "tau", "alpha", "sh_bands", "samples", "subset", "poly_order")
+
+
+def pareto_front(points) -> set:
+    """The indices of the points no other point dominates (lower or equal in both, lower in one).
+
+    Parameters
+    ----------
+    points : list of (cost, error).
+
+    Returns
+    -------
+    set of int.
+
+    Examples
+    --------
+    >>> sorted(pareto_front([(1, 3), (2, 2), (3, 3), (2, 1)]))
+    [0, 3]
+    """
+    out = set()
+    for i, (c, e) in enumerate(points):
+        if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for j, (c2, e2) in enumerate(points) if j != i):
+            out.add(i)
+    return out
+
+
+def chart_pareto(rows, cost: str) -> str:
+    """Error against one cost, one SVG group per configuration (``g.pt``, its parameters in data
+    attributes and its name as a tooltip), the Pareto front's points coloured and the dominated
+    ones grey; ``viewer.js`` redraws the front for the slice the selectors choose.
+
+    Parameters
+    ----------
+    rows : ok rows.
+    cost : a column of :data:`PARETO_COSTS`.
+
+    Returns
+    -------
+    str (SVG), or "" where no row has that cost.
+    """
+    from .common import E
+    pts = [(r, float(r[cost]), _err(r)) for r in rows if isinstance(r.get(cost), (int, float)) and r[cost] == r[cost]
+           and r[cost] > 0 and _err(r) is not None and _err(r) == _err(r)]
+    if not pts:
+        return ""
+    front = pareto_front([(c, e) for _, c, e in pts])
+    fig, ax = _fig(5.4, 3.4)
+    for i, (r, c, e) in enumerate(pts):
+        ax.plot([c], [e], "o", ms=5, color="C3" if i in front else "0.75", gid=f"pt-{cost}-{r['key']}")
+    ax.set_xscale("log")
+    ax.set_xlabel(PARETO_COSTS[cost])
+    ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
+    ax.set_title(f"error against {PARETO_COSTS[cost]}: Pareto front in red, dominated grey", fontsize=9)
+    svg = _svg(fig)
+    for i, (r, c, e) in enumerate(pts):
+        attrs = " ".join(f'data-{k}="{E(str(r.get(k)))}"' for k in SLICE_KEYS)
+        tip = (f"{r.get('scene_name')}: subset {r['subset']}, order {r['poly_order']}, {r['sh_bands']} bands, "
+               f"{r['samples']} samples, tau {r['tau']}, alpha {r.get('alpha')}; RMSE {e:.4g}, "
+               f"{PARETO_COSTS[cost]} {c:.4g}")
+        svg = svg.replace(f'<g id="pt-{cost}-{r["key"]}">',
+                          f'<g id="pt-{cost}-{r["key"]}" class="pt{" front" if i in front else " dominated"}" '
+                          f'data-key="{E(r["key"])}" data-cost="{c!r}" data-err="{e!r}" {attrs}>'
+                          f"<title>{E(tip)}</title>", 1)
+    return svg
