@@ -40,9 +40,14 @@ def measure(study: Path, out: Path) -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", type=Path, help="a study folder (the demo's: out/demo)")
+    ap.add_argument("--keep", type=Path, metavar="DIR", help="write the report here and keep it (default: a temporary "
+                    "folder)")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as d:
-        m = measure(args.study, Path(d) / "report")
+    if args.keep:
+        m = measure(args.study, args.keep)
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            m = measure(args.study, Path(d) / "report")
     m["index_within_budget"] = m["index_html_bytes"] < INDEX_BUDGET
     m["folder_within_budget"] = m["folder_bytes"] < FOLDER_BUDGET
     print(json.dumps(m, indent=2))
