@@ -124,6 +124,11 @@ def baseline_section(reg, notes, has_base_images) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> 'id="regressions"' in baseline_section({"pairs": [], "only_new": [], "only_old": []}, [], False)
+    True
     """
     warn = "".join(f"<p class='warn'><b>Not comparable:</b> {E(n)}.</p>" for n in notes)
     heads = "".join(f"<th>{E(lbl)}: baseline → this, change ± SE (z)</th>" for lbl, _ in METRICS.values())

@@ -217,6 +217,11 @@ def chart_pareto(rows, cost: str) -> str:
     Returns
     -------
     str (SVG), or "" where no row has that cost.
+
+    Examples
+    --------
+    >>> chart_pareto([], "bytes")
+    ''
     """
     from .common import E
     pts = [(r, float(r[cost]), _err(r)) for r in rows if isinstance(r.get(cost), (int, float)) and r[cost] == r[cost]

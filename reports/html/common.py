@@ -17,7 +17,13 @@ E = html.escape
 
 
 def asset(name: str) -> bytes:
-    """A report asset (package data of ``furprt.reports``)."""
+    """A report asset (package data of ``furprt.reports``).
+
+    Examples
+    --------
+    >>> b"furprt" in asset("report.js")
+    True
+    """
     from importlib.resources import files
     try:
         return (files("furprt.reports") / "assets" / name).read_bytes()
@@ -38,6 +44,11 @@ def img_payload(a, norm):
     Returns
     -------
     dict with ``w``, ``h``, ``norm``, ``data``.
+
+    Examples
+    --------
+    >>> img_payload(np.zeros((2, 3, 3)), 1.0)["w"]
+    3
     """
     a = np.ascontiguousarray(np.nan_to_num(a).astype(np.float32))
     return {"w": int(a.shape[1]), "h": int(a.shape[0]), "norm": float(norm),
@@ -54,6 +65,11 @@ def png_uri(rgb) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> png_uri(np.zeros((2, 2, 3))).startswith("data:image/png;base64,")
+    True
     """
     return "data:image/png;base64," + base64.b64encode(png_bytes(rgb)).decode()
 
@@ -69,6 +85,11 @@ def disp(r, key):
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> disp({"direct_rmse": 0.5, "direct_rmse_total_display": "0.5 ± 0.1"}, "direct_rmse")
+    '0.5 ± 0.1'
     """
     d = display(r, key)
     if d is not None:

@@ -32,6 +32,11 @@ class Inputs:
     rows : the ok rows.
     meta : ``study.json`` ({} where absent).
     speed, budget, fig3, stab : the documents of :mod:`furprt.reports.layout` (None / {} where absent).
+
+    Examples
+    --------
+    >>> Inputs(Path("s"), [], [], {}, {}, None, None, None).folder.name
+    's'
     """
     folder: Path
     rows_all: list
@@ -64,6 +69,16 @@ def load(folder, stability=None, *, require_rows: bool = True) -> Inputs:
     ------
     furprt.errors.InputError
         where the folder has no ok row.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from furprt.errors import InputError
+    >>> try:
+    ...     load(tempfile.mkdtemp())
+    ... except InputError as e:
+    ...     print("no successful study rows" in str(e))
+    True
     """
     folder = Path(folder)
     if not (folder / layout.RESULTS).is_file() and (folder / "stability.json").is_file():
@@ -127,6 +142,13 @@ def pick(inputs: Inputs) -> list:
     Returns
     -------
     list of :class:`furprt.reports.picks.Pick`.
+
+    Examples
+    --------
+    >>> r = dict(scene="no-such-scene.toml", key="a", subset="all", poly_order=-1, transfer_at="vertices", sh_bands=2,
+    ...          samples=16, direct_rmse=0.1)
+    >>> [(p.label, p.row is not None) for p in pick(Inputs(Path("."), [r], [r], {}, {}, None, None, None))]
+    [('best', True), ("paper's configuration", False), ('worst', True)]
     """
     targets = {}
     for scene in sorted({r["scene"] for r in inputs.rows}):
@@ -179,6 +201,12 @@ def folder_warnings(inputs: Inputs) -> list:
     Returns
     -------
     list of str.
+
+    Examples
+    --------
+    >>> rows = [{"resolution": "16x16"}, {"resolution": "8x8"}]
+    >>> folder_warnings(Inputs(Path("s"), rows, rows, {}, {}, None, None, None))[0]
+    's: the rows have 2 image sizes (16x16, 8x8); their errors are over different pixels'
     """
     out = []
     vs = sorted({str(_row_versions(r).get("furprt")) for r in inputs.rows})
@@ -301,6 +329,18 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     Returns
     -------
     dict with ``report`` (Path of ``index.html``) and ``warnings`` (list of str).
+
+    Examples
+    --------
+    >>> import furprt
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
+    ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    >>> _ = st.run()
+    >>> res = build_report(d, d / "report", baseline=d)
+    >>> res["report"].name, res["warnings"]
+    ('index.html', [])
     """
     out = Path(out)
     inputs = load(folder, stability)

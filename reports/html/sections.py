@@ -28,6 +28,11 @@ class Section:
     html : the markup.
     files : relative path -> bytes, or a function writing that path (called by the page).
     warnings : what the section found missing or not comparable.
+
+    Examples
+    --------
+    >>> Section("<p>x</p>", {"a.png": b"..."}).files["a.png"]
+    b'...'
     """
     html: str
     files: dict = field(default_factory=dict)
@@ -44,6 +49,11 @@ def stability_section(stab) -> Section:
     Returns
     -------
     Section (its files: ``stability-images/<case>-<key>.png``).
+
+    Examples
+    --------
+    >>> stability_section(None).html[:30]
+    '<p>No stability study in these'
     """
     if not stab:
         return Section("<p>No stability study in these results (run <code>furprt study --stability SCENE</code>).</p>")
@@ -103,6 +113,11 @@ def budget_section(budget):
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> budget_section(None)
+    '<p>No error budget in these results.</p>'
     """
     if not budget:
         return "<p>No error budget in these results.</p>"
@@ -224,6 +239,11 @@ def speed_section(speed, rows):
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> speed_section({}, [])
+    '<p>No speed measurement in these results.</p>'
     """
     if not speed:
         return "<p>No speed measurement in these results.</p>"
@@ -326,6 +346,11 @@ def configs_table(rows) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> 'data-key="k1"' in configs_table([{"key": "k1", "subset": "all", "direct_rmse_raw": 0.1}])
+    True
     """
     cols = [(c, h) for c, h in CONFIG_COLUMNS if any(c in r for r in rows)]
     head = "".join(f'<th data-col="{E(c)}">{E(h)}</th>' for c, h in cols)
@@ -350,6 +375,12 @@ def summary_table(picks) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> from furprt.reports.picks import Pick
+    >>> "absent: no row" in summary_table([Pick("paper's configuration", None, "no row")])
+    True
     """
     trs = []
     for p in picks:
@@ -381,6 +412,12 @@ def provenance(meta, rows, rows_all) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> r = dict(scene="s", scene_hash="h", gt_hash="g", gt_integrator="furprt", gt_spp=8, gt_seed=0, seed=0, wall_s=1.5)
+    >>> 'total_wall_s&quot;: 1.5' in provenance({}, [r], [r])          # escaped JSON
+    True
     """
     prov = {k: meta.get(k) for k in ("versions", "machine", "commit", "gt_spp", "resolution", "groups", "overrides",
                                      "axes")}
@@ -423,6 +460,13 @@ def viewer_section(rows, index, scales, maps, first, missing) -> Section:
     Returns
     -------
     Section (no files: the images are the page's).
+
+    Examples
+    --------
+    >>> sc = {"signed": 0.01, "relative": 0.5, "z": 4.0, "flip": 1.0}
+    >>> html = viewer_section([], {}, sc, {}, None, ["configuration k: img/k.npz"]).html
+    >>> "Missing image" in html and 'id="readout"' in html
+    True
     """
     s = scales
     warn = "".join(f"<p class='warn'><b>Missing image:</b> {E(m)}; its configuration has no images here.</p>"
@@ -475,6 +519,11 @@ def slice_selectors(rows, keys) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> 'data-slice="tau"' in slice_selectors([{"tau": "traced"}], ["tau"])
+    True
     """
     parts = []
     for k in keys:
