@@ -346,8 +346,12 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     inputs = load(folder, stability)
     base = load(baseline, None, require_rows=False) if baseline is not None else None
     section = render(inputs, pick(inputs), base)
-    section.files["report.json"] = json.dumps({"folder": str(inputs.folder), "baseline": None if base is None else
-                                               str(base.folder), "warnings": section.warnings}, indent=2).encode()
+    from furprt import __version__
+    section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(inputs.folder),
+                                               "stability": None if stability is None else str(stability),
+                                               "baseline": None if base is None else str(base.folder),
+                                               "rows": len(inputs.rows_all), "ok_rows": len(inputs.rows),
+                                               "warnings": section.warnings}, indent=2).encode()
     out.mkdir(parents=True, exist_ok=True)
     for name, blob in section.files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
