@@ -116,3 +116,19 @@ def test_speed_warnings_flag_overhead_and_extrapolation():
     oh = dict(clean, rows={"k": {"new_view": {"speedup": 3.0, "extrapolated": False, "pt_time_s": 0.2}}})
     assert "overhead" in speed_warnings(oh)[0]
     assert overhead_dominated(clean, 0.2) and not overhead_dominated(clean, 0.21)
+
+
+def test_config_table_headings_say_raw_or_corrected_and_units():
+    """The "All configurations" headings are distinct (no two `direct_rmse`), every error metric says raw
+    or corrected, and every measured column names its unit."""
+    from furprt.reports.html.sections import CONFIG_COLUMNS
+    heads = [h for _, h in CONFIG_COLUMNS]
+    assert len(set(heads)) == len(heads)
+    params = {"scene_name", "subset", "poly_order", "sh_bands", "samples", "tau", "transfer_at"}
+    for col, h in CONFIG_COLUMNS:
+        if col in params:
+            continue
+        assert "(" in h and h.endswith(")"), (col, h)
+        if col.startswith(("direct_", "full_")) and not col.endswith(("_se", "_sd", "_pixels", "_floor",
+                                                                      "_significance", "_variance")):
+            assert "raw" in h or "corrected" in h, (col, h)

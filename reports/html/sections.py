@@ -324,16 +324,16 @@ CONFIG_COLUMNS = (
     ("direct_rmse_se", "RMSE pixel-noise SE (radiance)"), ("direct_rmse_seed_sd", "RMSE transfer-seed SD (radiance)"),
     ("direct_rmse_total_se", "RMSE total SE (radiance)"), ("direct_rmse_raw", "RMSE vs direct, raw (radiance)"),
     ("direct_rmse_raw_floor", "raw RMSE noise floor (radiance)"),
-    ("direct_rmse_total_significance", "corrected RMSE / total SE"),
+    ("direct_rmse_total_significance", "corrected MSE / its total SE (sigma)"),
     ("direct_rmse_frame", "RMSE vs direct, whole frame, corrected (radiance)"),
-    ("direct_relmse_display", "relMSE vs direct, corrected (1)"), ("direct_psnr_display", "PSNR vs direct, corrected (dB)"),
+    ("direct_relmse_display", "relMSE vs direct, corrected ± SE (1)"), ("direct_psnr_display", "PSNR vs direct, corrected ± SE (dB)"),
     ("direct_ssim", "SSIM vs direct, raw (1)"), ("direct_flip", "FLIP vs direct, raw (1)"),
-    ("direct_delta_e_2000", "Delta E 2000 vs direct, raw"), ("direct_z_pass", "z test passes"),
-    ("direct_z_pass_mean_z", "mean z (sigma)"), ("direct_prt_to_gt_variance", "PRT / GT pixel variance"),
+    ("direct_delta_e_2000", "Delta E 2000 vs direct, raw (Delta E)"), ("direct_z_pass", "fraction of pixels with |z| < 3, raw (1)"),
+    ("direct_z_pass_mean_z", "mean z, raw (sigma)"), ("direct_prt_to_gt_variance", "PRT / GT luminance variance (1)"),
     ("full_rmse_display", "RMSE vs full, corrected ± total SE (radiance)"),
     ("precompute_s", "precompute (s)"), ("view_march_s", "view march (s)"), ("bake_s", "bake (s)"),
-    ("relight_ms", "frame (ms)"), ("bytes", "stored (bytes)"), ("condition", "fit condition number"),
-    ("direct_object_pixels", "object pixels"))
+    ("relight_ms", "frame (ms)"), ("bytes", "stored (bytes)"), ("condition", "fit condition number (1)"),
+    ("direct_object_pixels", "object pixels (pixels)"))
 
 
 def configs_table(rows) -> str:
