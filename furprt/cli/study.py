@@ -322,7 +322,8 @@ def add_commands(sub):
     a.set_defaults(fn=cmd_tune)
 
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
-    a.add_argument("results", help="study folder (holding results.jsonl)")
+    a.add_argument("results", help="study folder (holding results.jsonl), or a stability study's folder (holding "
+                   "stability.json)")
     out_arg(a, metavar="DIR", help="report folder (default: RESULTS/report)", folder=True,
             default=lambda args: Path(args.results) / "report")
     a.add_argument("--stability", metavar="FILE", help="stability.json (default: RESULTS/stability/stability.json)")
