@@ -635,7 +635,8 @@ def _read_bitmap(path: str, fmt: str, shape: tuple[int, int, int]) -> np.ndarray
     return rgb
 
 
-def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None) -> Path:
+def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict | None = None, *,
+              half: bool = False) -> Path:
     """Write float32 channels with metadata to an EXR file, atomically (ZIP compression).
 
     Parameters
@@ -645,6 +646,8 @@ def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict
         ``{name: (H, W) array}``; an (H, W, 3) array means R, G, B, an (H, W) one Y.
     metadata : dict, optional
         Header attributes ``furprt.KEY``: strings as they are, anything else as JSON.
+    half : bool
+        Store the channels as half floats (what an HDR viewer needs, half the size).
 
     Returns
     -------
@@ -667,7 +670,8 @@ def write_exr(path, channels: dict[str, np.ndarray] | np.ndarray, metadata: dict
             channels = {"Y": a}
         else:
             channels = {n: a[..., i] for i, n in enumerate("RGB")}
-    chans = {k: OpenEXR.Channel(np.ascontiguousarray(v, dtype=np.float32)) for k, v in channels.items()}
+    dtype = np.float16 if half else np.float32
+    chans = {k: OpenEXR.Channel(np.ascontiguousarray(v, dtype=dtype)) for k, v in channels.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (metadata or {}).items():
         header[f"furprt.{k}"] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)

@@ -2,7 +2,7 @@
 the path tracer's time-to-error curve and the speed comparison (:mod:`furprt.reports.speed`), the
 error budget of the headline configuration (:mod:`furprt.reports.budget`) and the paper's Fig. 3.
 
-The headline configuration of a scene (:func:`pick_headline_row`) is the paper's
+The headline configuration of a scene (:func:`furprt.reports.picks.budget_row`) is the paper's
 (:data:`furprt.model.params.PAPER_CONFIG`) where the study measured it, else its first vertex row.
 """
 from __future__ import annotations
@@ -16,15 +16,16 @@ from furprt.io import atomic_write_json
 from furprt.method.compress import NO_POLYNOMIAL, fit_layers, layer_index, layer_numbers
 from furprt.method.precompute import precompute
 from furprt.model.geometry import build_geometry
-from furprt.model.params import PAPER_CONFIG, PAPER_LAYERS
+from furprt.model.params import PAPER_LAYERS
 
 from . import layout
 from .budget import error_budget
 from .config import Config
+from .picks import budget_row
 from .speed import speed_study
 from .study import Study, invalid_reasons
 
-__all__ = ["run_study", "pick_headline_row", "write_fig3"]
+__all__ = ["run_study", "write_fig3"]
 
 
 def write_fig3(scene, folder) -> Path:
@@ -51,31 +52,6 @@ def write_fig3(scene, folder) -> Path:
             fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
     return atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
                                                                "subset": layer_numbers(sub), "fits": fits})
-
-
-def pick_headline_row(rows, scene) -> dict | None:
-    """The row of ``scene`` whose speed and error budget a run measures.
-
-    Parameters
-    ----------
-    rows : result rows (ok ones).
-    scene : the scene's name as the rows name it.
-
-    Returns
-    -------
-    dict: the paper's configuration (:data:`furprt.model.params.PAPER_CONFIG`) at the vertices if
-    measured, else the scene's first vertex row; None without one.
-
-    Examples
-    --------
-    >>> rows = [{"scene": "s", "transfer_at": "vertices", "subset": "all", "poly_order": -1},
-    ...         {"scene": "s", "transfer_at": "vertices", "subset": "1,4,7,10,13,16", "poly_order": 3}]
-    >>> pick_headline_row(rows, "s")["poly_order"], pick_headline_row(rows, "t")
-    (3, None)
-    """
-    rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
-    paper = [r for r in rs if all(r[k] == v for k, v in PAPER_CONFIG.items())]
-    return (paper or rs or [None])[0]
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
@@ -121,12 +97,12 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     if speed:
         doc = {}
         for name in study.scenes:
-            r = pick_headline_row(ok, name) or [x for x in ok if x["scene"] == name][0]
+            r = budget_row(ok, name) or [x for x in ok if x["scene"] == name][0]
             doc[name] = speed_study(study, Config.from_row(r), ok, fraction=pt_fraction, progress=progress)
         atomic_write_json(study.out / layout.SPEED_JSON, doc)
         out["files"].append(layout.SPEED_JSON)
     if budget:
-        r = pick_headline_row(ok, first)
+        r = budget_row(ok, first)
         if r is not None:
             b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
             atomic_write_json(study.out / layout.BUDGET_JSON, b)

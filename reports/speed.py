@@ -361,7 +361,7 @@ def speed_study(study, cfg, rows, *, fraction: float = 0.25, progress: bool = Fa
     ----------
     study : the :class:`~furprt.reports.study.Study` whose rows these are (its folder, its
         ``state(cfg)``: the scene state through :mod:`furprt.reports.evaluate`).
-    cfg : the headline configuration (:func:`furprt.reports.run.pick_headline_row`).
+    cfg : the headline configuration (:func:`furprt.reports.picks.budget_row`).
     rows : the study's ok rows; those of ``cfg``'s scene and alpha get speedups.
     fraction : the path tracer's curve goes up to this fraction of the reference's spp.
     progress : progress bars.
