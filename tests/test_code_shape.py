@@ -7,9 +7,9 @@ positional arguments (WHY must be said). Length counts every line from ``def`` t
 of the body, docstring included (as issue 18 counts them); positional arguments are ``def``'s
 positional parameters, a method's ``self``/``cls`` not counted.
 
-``reports/`` is checked strictly (its functions were fixed, issue 18) except ``reports/html.py``
-(redesigned separately). The other offenders, fixed by their own branches, are listed in
-:data:`EXPECTED`: a new offender fails, and so does an entry of it that is no longer one (remove it).
+The whole package (furprt/, groundtruth/, reports/) is checked; :data:`EXPECTED` (empty) would
+list known offenders still to be fixed: a new offender fails, and so does an entry of it that is no
+longer one.
 """
 from __future__ import annotations
 
@@ -27,9 +27,7 @@ _TAG = {"lines": re.compile(r"^\s*#\s*long:\s*\S"), "args": re.compile(r"^\s*#\s
 
 #: Known offenders still to be fixed ("path::qualname": the rules broken); empty once every area is
 #: fixed: a new offender fails, and so does an entry here that is no longer one.
-EXPECTED = {
-    "reports/html.py::write_report": ('lines',),
-}
+EXPECTED: dict = {}
 
 
 def _length(fn) -> int:
@@ -110,11 +108,10 @@ def test_the_rule_sees_the_smallest_offence_and_the_exemption(src, want):
     assert offences(src) == want
 
 
-def test_reports_have_no_offender_and_the_rest_only_the_expected_ones():
+def test_no_function_breaks_the_rules_but_the_expected_ones():
     found = _tree_offences()
     new = {k: v for k, v in found.items() if EXPECTED.get(k) != v}
     assert not new, ("functions longer than 60 lines or with more than 8 positional arguments, without a head "
                      "comment ('# long: WHY' / '# args: WHY'): " + "; ".join(f"{k} {v}" for k, v in sorted(new.items())))
     stale = sorted(set(EXPECTED) - set(found))
     assert not stale, f"no longer offenders (remove them from EXPECTED): {stale}"
-    assert not [k for k in EXPECTED if k.startswith("reports/") and not k.startswith("reports/html.py::")]

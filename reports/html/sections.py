@@ -62,45 +62,50 @@ def stability_section(stab) -> Section:
              f"Click a cell for its image.</p>"]
     files = {}
     for case, c in stab["cases"].items():
-        rows = c["rows"]
-        pcol = c["param"]
-        vals = sorted({r[pcol] for r in rows}, key=lambda v: (isinstance(v, str), v))
-
-        def var(r):
-            if case == "sh_ringing":
-                return f"{r['subset']} / {r['window']}"
-            if case == "poly_overfit":
-                return f"subset {r['subset']}"
-            return "tau" if case == "tau_curved" else r["tau"]
-        variants = sorted({var(r) for r in rows})
-        head = "".join(f"<th>{E(str(v))}</th>" for v in vals)
-        body = []
-        for vr in variants:
-            cells = []
-            for v in vals:
-                rs = [r for r in rows if r[pcol] == v and var(r) == vr]
-                if not rs:
-                    cells.append("<td></td>")
-                    continue
-                r = rs[0]
-                fl = r.get("failures", [])
-                cls = "invalid" if "invalid" in fl else ("fail" if fl else "pass")
-                txt = ", ".join(fl) if fl else "ok"
-                link = ""
-                im = layout.load_image(layout.config_image(Path(stab["folders"][case]), r["key"])) \
-                    if r.get("status") == "ok" else None
-                if im is not None:
-                    name = f"stability-images/{case}-{r['key']}.png"
-                    a = im.mean
-                    s = max(float(np.nanpercentile(np.abs(a), 99)), 1e-6)
-                    files[name] = png_bytes(to_srgb8(np.nan_to_num(a) / s))
-                    link = f' <a href="{E(name)}">img</a>'
-                cells.append(f'<td class="{cls}" title="{E(str(r.get("status")))}">{E(txt)}<br>'
-                             f'{disp(r, "direct_rmse") if r.get("status") == "ok" else ""}{link}</td>')
-            body.append(f"<tr><th>{E(str(vr))}</th>{''.join(cells)}</tr>")
-        parts.append(f"<h3>{E(case)} (swept: {E(pcol)})</h3><table class='heat'><tr><th></th>{head}</tr>"
-                     f"{''.join(body)}</table>")
+        parts.append(_stability_case(stab, case, c, files))
     return Section("\n".join(parts), files)
+
+
+def _stability_case(stab, case, c, files) -> str:
+    """One stability case's heat map (markup); the images its cells link go into ``files``."""
+    rows = c["rows"]
+    pcol = c["param"]
+    vals = sorted({r[pcol] for r in rows}, key=lambda v: (isinstance(v, str), v))
+
+    def var(r):
+        if case == "sh_ringing":
+            return f"{r['subset']} / {r['window']}"
+        if case == "poly_overfit":
+            return f"subset {r['subset']}"
+        return "tau" if case == "tau_curved" else r["tau"]
+    variants = sorted({var(r) for r in rows})
+    head = "".join(f"<th>{E(str(v))}</th>" for v in vals)
+    body = []
+    for vr in variants:
+        cells = []
+        for v in vals:
+            rs = [r for r in rows if r[pcol] == v and var(r) == vr]
+            if not rs:
+                cells.append("<td></td>")
+                continue
+            r = rs[0]
+            fl = r.get("failures", [])
+            cls = "invalid" if "invalid" in fl else ("fail" if fl else "pass")
+            txt = ", ".join(fl) if fl else "ok"
+            link = ""
+            im = layout.load_image(layout.config_image(Path(stab["folders"][case]), r["key"])) \
+                if r.get("status") == "ok" else None
+            if im is not None:
+                name = f"stability-images/{case}-{r['key']}.png"
+                a = im.mean
+                s = max(float(np.nanpercentile(np.abs(a), 99)), 1e-6)
+                files[name] = png_bytes(to_srgb8(np.nan_to_num(a) / s))
+                link = f' <a href="{E(name)}">img</a>'
+            cells.append(f'<td class="{cls}" title="{E(str(r.get("status")))}">{E(txt)}<br>'
+                         f'{disp(r, "direct_rmse") if r.get("status") == "ok" else ""}{link}</td>')
+        body.append(f"<tr><th>{E(str(vr))}</th>{''.join(cells)}</tr>")
+    return (f"<h3>{E(case)} (swept: {E(pcol)})</h3><table class='heat'><tr><th></th>{head}</tr>"
+            f"{''.join(body)}</table>")
 
 
 def budget_section(budget):
@@ -135,6 +140,21 @@ def budget_section(budget):
                 f"<td>{fmt(budget['residual_mse'])} ± {fmt(budget['residual_mse_se'])}</td><td></td><td></td><td></td></tr>")
     rows.append(f"<tr><th>total</th><td>Shapley shares + residual = total (check: {budget['sum_check']:.2g})</td>"
                 f"<th>{fmt(budget['total_mse'])} ± {fmt(budget['total_mse_se'])}</th><td>100%</td><td></td><td></td></tr>")
+    extra = _budget_notes(budget)
+    return (f"<p>{E(budget['quantity'])}, at {budget['resolution'][0]}x{budget['resolution'][1]} "
+            f"({budget['object_pixels']} object pixels, ground truth {budget['gt_spp']} spp), configuration "
+            f"<code>{E(json.dumps(budget['config']))}</code>. Every approximation is switched on and off in all "
+            f"{2 ** sum(a['status'] != 'not applicable' for a in budget['approximations'])} combinations; the Shapley "
+            f"shares add up to the total exactly. 'One at a time' = error removed by switching only that one off; "
+            f"interaction = Shapley share minus it. Standard errors: the spread over {budget.get('replicates', '?')} replicates "
+            f"(transfer and view seeds) / sqrt(R), the shared ground truth's noise added.</p>"
+            f"<table class='summary'><tr><th>approximation</th><th>off means</th><th>Shapley share (MSE)</th>"
+            f"<th>of total</th><th>one at a time</th><th>interaction</th></tr>{''.join(rows)}</table>"
+            f"<div class='chart'>{chart_budget(budget)}</div>{extra}")
+
+
+def _budget_notes(budget) -> str:
+    """The budget's power, warnings, comparison and interreflection lines (markup)."""
     ir = budget.get("interreflection") or {}
     extra = ""
     pw = budget.get("power") or {}
@@ -157,16 +177,7 @@ def budget_section(budget):
         extra += (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
                  f"(multiple-scattering) ground truth against the direct one, MSE {fmt(ir['mse'])}, RMSE "
                  f"{E(ir['display'])}; full/direct mean ratio {ir['mean_full_over_direct']:.3f}.</p>")
-    return (f"<p>{E(budget['quantity'])}, at {budget['resolution'][0]}x{budget['resolution'][1]} "
-            f"({budget['object_pixels']} object pixels, ground truth {budget['gt_spp']} spp), configuration "
-            f"<code>{E(json.dumps(budget['config']))}</code>. Every approximation is switched on and off in all "
-            f"{2 ** sum(a['status'] != 'not applicable' for a in budget['approximations'])} combinations; the Shapley "
-            f"shares add up to the total exactly. 'One at a time' = error removed by switching only that one off; "
-            f"interaction = Shapley share minus it. Standard errors: the spread over {budget.get('replicates', '?')} replicates "
-            f"(transfer and view seeds) / sqrt(R), the shared ground truth's noise added.</p>"
-            f"<table class='summary'><tr><th>approximation</th><th>off means</th><th>Shapley share (MSE)</th>"
-            f"<th>of total</th><th>one at a time</th><th>interaction</th></tr>{''.join(rows)}</table>"
-            f"<div class='chart'>{chart_budget(budget)}</div>{extra}")
+    return extra
 
 
 def overhead_dominated(doc: dict, pt_time_s: float) -> bool:
@@ -445,6 +456,15 @@ def _map_panel(name, title, lut, lo, hi, unit) -> str:
             f"</figure>")
 
 
+#: The viewer's controls (exposure, tone map, view mode, A/B, split, downloads): static markup.
+_VIEWER_CONTROLS = """<div class="controls">Exposure <input type="range" id="v-exposure" min="-8" max="8" step="0.5" value="0">
+<span id="v-exposure-value">0.0</span> EV · tone map <select id="v-tonemap"><option value="clip">linear, clipped</option>
+<option value="reinhard">Reinhard</option><option value="false">false colour of luminance</option></select>
+· view <select id="v-mode"><option value="ab">A/B toggle</option><option value="split">split</option></select>
+<button id="v-toggle">toggle A/B (T)</button> split <input type="range" id="v-split" min="0" max="1" step="0.01" value="0.5">
+· download (EXR, half float; opens in tev): <a id="v-dl-test" download>B (PRT)</a>, <a id="v-dl-ref" download>A (ground truth)</a></div>"""
+
+
 def viewer_section(rows, index, scales, maps, first, missing) -> Section:
     """The image viewer: every configuration's images (loaded on demand), maps on shared scales.
 
@@ -486,12 +506,7 @@ percentile of |Y_B - Y_A| over every configuration's object pixels), relative er
 Wheel zooms about the cursor, drag pans (every panel together), 0 resets; T toggles A/B.</p>
 <div id="viewer" data-ready="0">
 <p id="v-caption">loading…</p>
-<div class="controls">Exposure <input type="range" id="v-exposure" min="-8" max="8" step="0.5" value="0">
-<span id="v-exposure-value">0.0</span> EV · tone map <select id="v-tonemap"><option value="clip">linear, clipped</option>
-<option value="reinhard">Reinhard</option><option value="false">false colour of luminance</option></select>
-· view <select id="v-mode"><option value="ab">A/B toggle</option><option value="split">split</option></select>
-<button id="v-toggle">toggle A/B (T)</button> split <input type="range" id="v-split" min="0" max="1" step="0.01" value="0.5">
-· download (EXR, half float; opens in tev): <a id="v-dl-test" download>B (PRT)</a>, <a id="v-dl-ref" download>A (ground truth)</a></div>
+{_VIEWER_CONTROLS}
 <div class="panels">
 <figure class="panel" data-panel="ab"><div class="viewport"><div class="zoomable"><canvas class="img"></canvas></div></div>
 <figcaption id="v-ab-label">A: ground truth (direct)</figcaption></figure>
