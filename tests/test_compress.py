@@ -290,7 +290,7 @@ def test_pareto_front_and_the_report_chart(compress_study, tmp_path):
     assert svg.startswith("<svg") and "Pareto" in svg
     assert chart_compression([dict(r, compress="") for r in rows.values()]) is None      # no codec rows: no chart
     page = write_report(st.out, tmp_path / "rep").read_text()
-    assert "compression methods at equal bytes" in page and ">compress<" in page
+    assert "compression methods at equal bytes" in page and 'data-col="compress"' in page
 
 
 @pytest.mark.parametrize("cmd", [["study", "sphere", "--compress", "zip:1"],
