@@ -795,6 +795,12 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
         are reused from it for the same check, seeds and method overrides (the comparison and the
         metrics are computed again each call); tests inject several errors into one render this way.
 
+    Returns
+    -------
+    list of dict, one per check: ``check``, ``scene``, ``status`` (``ok``, ``failed``, ``skipped``),
+    ``reason``, ``rows`` (each bound's table row), ``images``, ``meta`` (provenance, ``time_s``),
+    ``measured`` and ``baseline_image`` (:func:`compare_to_baseline`, None without one).
+
     Raises
     ------
     StaleInputError

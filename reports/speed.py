@@ -55,7 +55,23 @@ def path_tracer_curve(scene, reference: M.Image, ref_spp: int, *, fraction: floa
     ``scene_build_s``, kept apart from the render time), warmed by one 1 spp render, and every
     point is rendered now with it, without the ground-truth cache (a cached render's time may come
     from another run, on a busier or quieter machine): its ``time_s`` is this run's render time,
-    with its ``timed_at`` (UTC). The images are the cache's for the same seeds (deterministic)."""
+    with its ``timed_at`` (UTC). The images are the cache's for the same seeds (deterministic).
+    Parameters
+    ----------
+    scene : the scene (its ground-truth integrator).
+    reference : the ground truth compared with (its noise removed from the error).
+    ref_spp : the reference's spp; the curve doubles from 1 spp up to ``fraction`` of it.
+    fraction : see ``ref_spp``.
+    mode : ``direct`` or ``full``.
+    progress : progress bars.
+    seed0 : the first point's seed (then seed0 + i).
+
+    Returns
+    -------
+    list of dict per point: ``spp``, ``time_s``, ``error`` (RMSE, the reference's noise removed),
+    ``error_raw``, ``error_se``, ``at_floor``, ``predicted_error``, ``seed``, ``timed_at``,
+    ``scene_build_s``, ``passes``, ``reference_noise``.
+    """
     from furprt.groundtruth import render
     from furprt.groundtruth import scene as gscene
     integrator = scene.groundtruth.integrator
