@@ -20,7 +20,7 @@ except PackageNotFoundError:          # running from a source tree that is not i
     __version__ = "0+unknown"
 
 __all__ = ["__version__", "set_variant", "load_scene", "Study", "run_study", "write_report", "load_images",
-           "scene_names"]
+           "scene_names", "derivative"]
 
 _LAZY = {
     "load_scene": ("furprt.model.spec", "load_scene"),
@@ -29,6 +29,7 @@ _LAZY = {
     "run_study": ("furprt.reports.study", "run_study"),
     "load_images": ("furprt.reports.layout", "load_images"),
     "write_report": ("furprt.reports.html", "write_report"),
+    "derivative": ("furprt.method.derivative", "derivative"),
 }
 
 

@@ -175,7 +175,9 @@ class FurPathIntegrator(mi.SamplingIntegrator):
                 # Expected reflectance of the crossing towards its normal, seen through the
                 # crossings before it: the selection weight
                 f0 = bsdf.eval(self.ctx, si, mi.Vector3f(0, 0, 1), cross)
-                c = dr.select(cross, _lum(w.tr * f0), 0.0)
+                # detached: the choice's probability never carries a parameter's derivative, so a
+                # derivative of the weights w.tr / c is unbiased (groundtruth.derivative)
+                c = dr.detach(dr.select(cross, _lum(w.tr * f0), 0.0))
                 if nee is not None:
                     # NEE at every crossing that can scatter, weighted by the transmission to it
                     lit = cross & (c > 0) & nee
@@ -191,7 +193,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
                 w.v_beta = dr.select(take, w.tr / dr.maximum(c, 1e-30), w.v_beta)
             elif select == "analog":
                 # Scatter here with probability 1 - Y(T) (the skin: always)
-                p = 1.0 - _lum(T)
+                p = dr.detach(1.0 - _lum(T))          # detached, as c above
                 can = cross & (p > 0)
                 take = can & (sampler.next_1d(can) < p)
                 w.v_beta = dr.select(take, w.tr / (w.pp * p), w.v_beta)
@@ -352,7 +354,7 @@ class FurPathIntegrator(mi.SamplingIntegrator):
             nxt = cont & ok & (w.c_sum > 0)
             si = dr.select(nxt, self._vertex_si(w, wd, nxt), si)
             # Russian roulette from rr_depth vertices on
-            q = dr.minimum(dr.max(beta), 0.95)
+            q = dr.detach(dr.minimum(dr.max(beta), 0.95))      # detached, as c in _walk
             rr = depth >= self.rr_depth
             nxt &= ~rr | (sampler.next_1d(nxt) < q)
             beta = dr.select(rr, beta / dr.maximum(q, 1e-30), beta)
