@@ -70,6 +70,10 @@ def parse_param(scene, name) -> DiffParam:
     if int(scene.fur.layers) < 2:
         raise ParameterError(f"scene {scene.name!r} has no fur (fur.layers = {scene.fur.layers}): a derivative of "
                              f"the fur image needs at least 2 layers")
+    fur = scene.data["fur"]
+    if fur.get("pattern") == "uniform" and not float(fur.get("coverage", 1.0)) > 0:
+        raise ParameterError(f"scene {scene.name!r} has no fur (fur.pattern 'uniform' with fur.coverage = "
+                             f"{fur.get('coverage')}: every shell is transparent): nothing to differentiate by")
     m = _SH.match(text)
     if m:
         return DiffParam(text, "sh", int(m.group(1)))
