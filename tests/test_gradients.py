@@ -1,0 +1,153 @@
+"""The method's derivative images against the ground truth's (issue 24).
+
+The agreement tests use a plane of size 8 (its edges out of the camera's view: with planar tau
+an open edge is an approximation, NOTES.md) with the 'uniform' hair pattern, per-point
+transfer with every layer and no polynomial (every approximation off), at 12 x 12 pixels.
+Each states the smallest change it can see (``detectable_rel_l2``, ``detectable_mean_rel``) and
+has negative controls: alpha scaled inside the transfer only (x1.3 and x0.7: errors of both
+signs) and a sign flip on a checkerboard half of the pixels (zero-mean).
+"""
+import json
+
+import numpy as np
+import pytest
+
+from conftest import small
+from furprt.errors import ParameterError
+
+PLANE = {"camera.resolution": [12, 12], "fur.pattern": "uniform", "mesh.size": 8.0}
+OFF = {"sh_bands": 2, "samples": 64, "transfer_at": "points", "subset": "all", "poly_order": -1, "tau": "planar"}
+
+
+def _checker(shape):
+    i, j = np.indices(shape[:2])
+    return np.where(((i + j) % 2 == 0)[..., None], -1.0, 1.0)
+
+
+def _check_with_controls(scene, param, spp=256):
+    from furprt.groundtruth.derivative import gt_derivative
+    from furprt.method.derivative import derivative
+    from furprt.reports.gradcheck import compare_derivatives
+    gd = gt_derivative(scene, param, spp=spp, seed=1)
+    md = derivative(scene, param, OFF, groups=8, seed=2)
+    mask = md.coverage > 0
+    r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, mask)
+    flip = compare_derivatives(md.mean * _checker(md.mean.shape), md.variance, gd.mean, gd.variance, mask)
+    return r, flip, (gd, md, mask)
+
+
+#: one fur colour for every layer (a list): materials.fur_albedo moves the whole fur's albedo
+ONE_COLOUR = {"materials.fur_albedo": [[0.6, 0.45, 0.3]] * 16, "materials.fur_albedo_tip": None}
+
+
+@pytest.mark.parametrize("param", ["fur.alpha", "materials.fur_albedo", "materials.skin_albedo", "lighting.scale"])
+def test_method_derivative_matches_gt_under_constant_light(param):
+    from furprt.method.derivative import derivative
+    from furprt.reports.gradcheck import compare_derivatives
+    s = small("plane-121", **PLANE, **ONE_COLOUR, **{"lighting.kind": "constant"})
+    r, flip, (gd, md, mask) = _check_with_controls(s, param)
+    assert r["agree"], r
+    assert r["detectable_rel_l2"] < 0.35 and r["detectable_mean_rel"] < 0.1, r      # what the check can see
+    assert r["sign_agreement"] > 0.97 and r["n_significant"] > 50, r
+    assert not flip["agree"] and flip["z_l2"] > 10, flip              # zero-mean error: half the signs flipped
+    if param == "fur.alpha":
+        for f in (1.3, 0.7):                                          # alpha scaled in the transfer only
+            bad = derivative(s, param, OFF, groups=8, seed=2, alpha_factor=f)
+            rb = compare_derivatives(bad.mean, bad.variance, gd.mean, gd.variance, mask)
+            assert not rb["agree"], (f, rb)
+
+
+def test_method_derivative_matches_gt_under_bandlimited_light(tmp_path):
+    from furprt.model.lighting import write_bandlimited_envmap
+    c = np.zeros((4, 3)); c[0] = 3.0; c[1] = 0.4; c[2] = 1.2; c[3] = -0.5
+    path = write_bandlimited_envmap(tmp_path / "bl.exr", c, 32, 64)
+    s = small("plane-121", **PLANE, **{"lighting.kind": "envmap", "lighting.path": str(path)})
+    r, flip, _ = _check_with_controls(s, "fur.alpha")
+    assert r["agree"] and r["sign_agreement"] > 0.95, r
+    assert not flip["agree"], flip
+    r2, _, _ = _check_with_controls(s, "lighting.sh[2]", spp=64)
+    assert r2["agree"] and r2["cosine"] > 0.95, r2
+
+
+def test_gt_ad_derivative_matches_independent_central_differences():
+    """Forward AD (and CRN differences) of the GT against (I(a+h) - I(a-h)) / 2h of two
+    independent 1024-spp renders, summed over the image (h = 10 % of alpha: curvature bias
+    O(h^2) below the noise); the CRN estimator costs more variance than AD."""
+    from furprt.groundtruth.derivative import gt_derivative
+    from furprt.groundtruth.render import render_moments
+    s = small("plane-121", **dict(PLANE, **{"lighting.kind": "constant", "camera.resolution": [8, 8]}))
+    a, h = float(s.fur.alpha), 2.5
+    hi = render_moments(s.with_overrides({"fur.alpha": a + h}), "direct", 1024, 11)
+    lo = render_moments(s.with_overrides({"fur.alpha": a - h}), "direct", 1024, 12)
+    fd = (hi.mean.astype(np.float64) - lo.mean).sum() / (2 * h)
+    fd_se = np.sqrt(hi.variance.sum() + lo.variance.sum()) / (2 * h)
+    ad = gt_derivative(s, "fur.alpha", spp=256, seed=3)
+    crn = gt_derivative(s, "fur.alpha", spp=256, seed=4, estimator="crn", step=1.0)
+    for d in (ad, crn):
+        se = np.sqrt(d.variance.sum() + fd_se ** 2)
+        assert abs(d.mean.sum() - fd) < 3 * se, (d.meta["estimator"], d.mean.sum(), fd, se)
+    assert 3 * np.sqrt(ad.variance.sum()) < 0.2 * abs(fd)                  # the check resolves 20 % of it
+    assert crn.variance.sum() > 2 * ad.variance.sum()                      # AD is the more efficient
+
+
+def test_variance_estimates_match_spread_across_seeds():
+    from furprt.groundtruth.derivative import gt_derivative
+    from furprt.method.derivative import derivative
+    s = small("plane-121", **dict(PLANE, **{"lighting.kind": "constant", "camera.resolution": [10, 10]}))
+    cfg = dict(OFF, samples=16)
+    for make in (lambda k: gt_derivative(s, "fur.alpha", spp=16, seed=k),
+                 lambda k: derivative(s, "fur.alpha", cfg, groups=4, pixel_samples=1, seed=k)):
+        runs = [make(k) for k in range(8)]
+        means = np.stack([r.mean for r in runs])
+        m = runs[0].meta
+        spread = means.var(0, ddof=1).mean()
+        predicted = np.mean([r.variance.mean() for r in runs])
+        # 8 seeds x 300 values: the spread is known to about 5 %
+        assert abs(predicted / spread - 1) < 0.2, (m.get("estimator", "method"), predicted, spread)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--param", "fur.layers"], "not differentiable"),
+    (["--param", "fur.nope"], "not in scene"),
+    (["--param", "lighting.sh[9]", "--sh-bands", "2"], "does not depend"),
+    (["--param", "fur.alpha", "--estimator", "crn", "--step", "0"], "step"),
+    (["--param", "fur.alpha", "--estimator", "crn", "--step", "nan"], "step"),
+    (["--param", "fur.alpha", "--set", "fur.pattern=uniform", "--set", "fur.coverage=0"], "no fur"),
+])
+def test_bad_input_is_a_clear_error_exit_2(argv, match, capsys, tmp_path):
+    from furprt.cli import main
+    rc = main(["gradcheck", "plane-121", "--resolution", "4x4", "--json", "-o", str(tmp_path / "o")] + argv)
+    out = capsys.readouterr().out
+    assert rc == 2, out
+    err = json.loads(out.strip().splitlines()[-1])["error"]
+    assert match in err, err
+    assert argv[1] in err or match in ("step", "no fur"), err          # the message names the parameter
+
+
+def test_fur_albedo_tip_absent_names_the_key():
+    from furprt.model.differentiable import parse_param
+    s = small("plane-121", **{"materials.fur_albedo": [[0.5, 0.4, 0.3]] * 16, "materials.fur_albedo_tip": None})
+    with pytest.raises(ParameterError, match="fur_albedo_tip.*not in scene"):
+        parse_param(s, "materials.fur_albedo_tip")
+
+
+def test_gradcheck_cli_writes_exrs_json_and_section(tmp_path, capsys):
+    from furprt.cli import main
+    from functools import partial
+    from furprt.io import read_exr
+    read_exr = partial(read_exr, allow_negative=True)           # derivatives and differences have signs
+    out = tmp_path / "gc"
+    rc = main(["gradcheck", "plane-121", "--param", "materials.skin_albedo", "--resolution", "6x6", "--spp", "8",
+               "--groups", "2", "--sh-bands", "2", "--samples", "8", "--json", "--quiet", "-o", str(out)])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    r = s["results"][0]
+    for k in ("sign_agreement", "sign_agreement_se", "rel_l2", "rel_l2_se", "cosine", "cosine_se", "z_mean", "z_l2"):
+        assert k in r
+    w = r["written"]
+    for k in ("method", "method-variance", "gt", "gt-variance", "difference"):
+        img, meta = read_exr(w[k])
+        assert img.shape[:2] == (6, 6) and np.all(np.isfinite(img))
+    d = read_exr(w["difference"])[0]
+    assert np.allclose(d, read_exr(w["method"])[0] - read_exr(w["gt"])[0], atol=1e-6)
+    assert 'id="gradcheck"' in open(w["html"]).read() and "data:image/png" in open(w["html"]).read()
