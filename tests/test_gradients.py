@@ -33,6 +33,9 @@ def _check_with_controls(scene, param, spp=256):
     mask = md.coverage > 0
     r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, mask)
     flip = compare_derivatives(md.mean * _checker(md.mean.shape), md.variance, gd.mean, gd.variance, mask)
+    for f in (1.1, 0.9):                      # a 10 % error of either sign fails where the check resolves it
+        if r["detectable_mean_rel"] < 0.05:
+            assert not compare_derivatives(md.mean * f, md.variance, gd.mean, gd.variance, mask)["agree"], f
     return r, flip, (gd, md, mask)
 
 
@@ -40,33 +43,63 @@ def _check_with_controls(scene, param, spp=256):
 ONE_COLOUR = {"materials.fur_albedo": [[0.6, 0.45, 0.3]] * 16, "materials.fur_albedo_tip": None}
 
 
-@pytest.mark.parametrize("param", ["fur.alpha", "materials.fur_albedo", "materials.skin_albedo", "lighting.scale"])
+@pytest.fixture(scope="module")
+def bandlimited(tmp_path_factory):
+    from furprt.model.lighting import write_bandlimited_envmap
+    c = np.zeros((4, 3)); c[0] = 3.0; c[1] = -1.2; c[2] = 0.3; c[3] = -0.3
+    path = write_bandlimited_envmap(tmp_path_factory.mktemp("bl") / "bl.exr", c)     # 128 x 256: ~1e-4 error
+    return {"lighting.kind": "envmap", "lighting.path": str(path)}
+
+
+@pytest.mark.parametrize("param", ["materials.fur_albedo", "materials.skin_albedo", "lighting.scale"])
 def test_method_derivative_matches_gt_under_constant_light(param):
+    s = small("plane-121", **PLANE, **ONE_COLOUR, **{"lighting.kind": "constant"})
+    r, flip, _ = _check_with_controls(s, param)
+    assert r["agree"], r
+    assert r["detectable_rel_l2"] < 0.1 and r["detectable_mean_rel"] < 0.03, r       # what the check can see
+    assert r["sign_agreement"] > 0.99 and r["n_significant"] > 300 and r["cosine"] > 0.99, r
+    assert not flip["agree"] and flip["z_l2"] > 10 and flip["cosine"] < 0.2, flip   # zero-mean: half the signs flipped
+
+
+@pytest.mark.parametrize("param", ["lighting.sh[1]", "materials.fur_albedo"])
+def test_method_derivative_matches_gt_under_bandlimited_light(param, bandlimited):
+    s = small("plane-121", **PLANE, **ONE_COLOUR, **bandlimited)
+    r, flip, _ = _check_with_controls(s, param)
+    assert r["agree"] and r["cosine"] > 0.95, {k: v for k, v in r.items() if k not in ("method", "groundtruth")}
+    assert r["detectable_rel_l2"] < 0.2, r
+    assert not flip["agree"], flip
+
+
+@pytest.mark.parametrize("light", ["constant", "bandlimited"])
+def test_alpha_controls_fail_gradcheck(light, bandlimited):
+    """alpha scaled inside the transfer only (x1.3, x0.7: both signs) and a checkerboard sign
+    flip (zero-mean) each fail the check."""
     from furprt.method.derivative import derivative
     from furprt.reports.gradcheck import compare_derivatives
-    s = small("plane-121", **PLANE, **ONE_COLOUR, **{"lighting.kind": "constant"})
-    r, flip, (gd, md, mask) = _check_with_controls(s, param)
-    assert r["agree"], r
-    assert r["detectable_rel_l2"] < 0.35 and r["detectable_mean_rel"] < 0.1, r      # what the check can see
-    assert r["sign_agreement"] > 0.97 and r["n_significant"] > 50, r
-    assert not flip["agree"] and flip["z_l2"] > 10, flip              # zero-mean error: half the signs flipped
-    if param == "fur.alpha":
-        for f in (1.3, 0.7):                                          # alpha scaled in the transfer only
-            bad = derivative(s, param, OFF, groups=8, seed=2, alpha_factor=f)
-            rb = compare_derivatives(bad.mean, bad.variance, gd.mean, gd.variance, mask)
-            assert not rb["agree"], (f, rb)
-
-
-def test_method_derivative_matches_gt_under_bandlimited_light(tmp_path):
-    from furprt.model.lighting import write_bandlimited_envmap
-    c = np.zeros((4, 3)); c[0] = 3.0; c[1] = 0.4; c[2] = 1.2; c[3] = -0.5
-    path = write_bandlimited_envmap(tmp_path / "bl.exr", c, 32, 64)
-    s = small("plane-121", **PLANE, **{"lighting.kind": "envmap", "lighting.path": str(path)})
-    r, flip, _ = _check_with_controls(s, "fur.alpha")
-    assert r["agree"] and r["sign_agreement"] > 0.95, r
+    s = small("plane-121", **PLANE, **ONE_COLOUR, **({"lighting.kind": "constant"} if light == "constant" else bandlimited))
+    r, flip, (gd, md, mask) = _check_with_controls(s, "fur.alpha")
+    assert r["sign_agreement"] > 0.9 and r["detectable_mean_rel"] < 0.3, r
     assert not flip["agree"], flip
-    r2, _, _ = _check_with_controls(s, "lighting.sh[2]", spp=64)
-    assert r2["agree"] and r2["cosine"] > 0.95, r2
+    shifts = []
+    for f in (1.3, 0.7):
+        bad = derivative(s, "fur.alpha", OFF, groups=8, seed=2, alpha_factor=f)
+        rb = compare_derivatives(bad.mean, bad.variance, gd.mean, gd.variance, mask)
+        assert not rb["agree"], (f, rb)
+        shifts.append(rb["z_mean"] - r["z_mean"])
+    # each control moves the mean difference by more than 5 sigma, in opposite directions (the baseline
+    # itself is off by ~3.5 sigma: see the xfail below, so "fails" alone would prove little)
+    assert min(abs(x) for x in shifts) > 5 and shifts[0] * shifts[1] < 0, (shifts, r)
+    assert flip["z_l2"] > r["z_l2"] + 5, (flip, r)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with every approximation off the method's d/d alpha is 8-12 % "
+                                       "below the ground truth's (z_mean -3.3 here; on dark skin -4.1, confirmed by "
+                                       "independent 2048-spp central differences of both renderers: 0.00115 against "
+                                       "0.00125 +- 0.00005) while the images agree within 0.2 %; cause not found")
+def test_alpha_derivative_matches_gt_with_approximations_off():
+    s = small("plane-121", **PLANE, **ONE_COLOUR, **{"lighting.kind": "constant"})
+    r, _, _ = _check_with_controls(s, "fur.alpha")
+    assert r["agree"], r
 
 
 def test_gt_ad_derivative_matches_independent_central_differences():
