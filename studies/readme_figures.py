@@ -315,6 +315,25 @@ def demo_block(out: Path):
             "it grows with the machine's load.")
 
 
+def gradients_block(res: Path):
+    """The gradient study (``studies/gradients.py``): which configurations' gradients agree, and the table."""
+    p = res / "gradients.json"
+    if not p.is_file():
+        return None
+    from furprt.reports.gradstudy import table
+    d = json.loads(p.read_text())
+    rows = [r for r in d["rows"] if "skipped" not in r]
+    lines = []
+    for cfg in dict.fromkeys(r["config"] for r in rows):
+        rs = [r for r in rows if r["config"] == cfg]
+        bad = [f"`{r['param']}` at alpha {r['alpha']:g}" for r in rs if not r["agree"]]
+        lines.append(f"* {cfg}: {len(rs) - len(bad)} of {len(rs)} checks agree"
+                     + (f"; fails for {', '.join(bad)}" if bad else ""))
+    return ("\n".join(lines) + "\n\n" + table(d) + "\n\n" + _prov(d)
+            + f" ({d['time_s']:.0f} s; scene {d['scene']} {d['overrides']} at {d['resolution'][0]} x "
+              f"{d['resolution'][1]}, GT {d['gt_spp']} spp, method {d['groups']} view groups)")
+
+
 def keys_block():
     import subprocess
     r = subprocess.run([sys.executable, "-m", "furprt", "keys", "--markdown"], capture_output=True, text=True)
@@ -330,7 +349,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     res = ROOT / "benchmarks" / "results"
     blocks = {"groundtruth": gt_block(res), "prt": prt_block(res), "paper": paper_block(Path(a.paper)),
-              "demo": demo_block(Path(a.out)), "keys": keys_block()}
+              "demo": demo_block(Path(a.out)), "keys": keys_block(), "gradients": gradients_block(res)}
     readme = Path(a.readme)
     text = readme.read_text()
     new = text

@@ -29,6 +29,19 @@ def _study_from_args(args, scenes, **extra):
     return Study(scenes, **kw)
 
 
+def _gradients(args, out):
+    """``study --gradients``: the gradient study (its own scene), written into ``out``."""
+    from ..reports.gradstudy import run, write
+    quick = bool(getattr(args, "gradients_quick", False))
+    doc = run(quick, progress=not args.quiet, command="furprt study --gradients")
+    paths = write(doc, out, quick)
+    rows = [r for r in doc["rows"] if "skipped" not in r]
+    n_ok = sum(1 for r in rows if r["agree"])
+    emit(args, {"gradients": str(paths[0]), "checks": len(rows), "agree": n_ok, "rows": doc["rows"]},
+         f"gradient study: {n_ok} of {len(rows)} checks agree\n  -> {paths[0]}")
+    return 0
+
+
 def cmd_study(args):
     from ..reports.stability import run_stability
     from ..reports.study import run_study
@@ -36,6 +49,8 @@ def cmd_study(args):
         from ..jit import dr
         dr.set_thread_count(args.jobs)
     out = Path(args.output or f"out/study-{'-'.join(Path(s).stem for s in args.scene)}")
+    if getattr(args, "gradients", False):
+        return _gradients(args, out)
     if args.stability:
         summary = run_stability(args.scene[0], out / "stability", gt_spp=args.gt_spp,
                                 resolution=_resolution(args.resolution), overrides=overrides_of(args),
@@ -296,6 +311,10 @@ def add_commands(sub):
     a.add_argument("--whole-frame", action="store_true", help="also record every metric over the whole frame")
     a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores)")
     a.add_argument("--stability", action="store_true", help="run the stability study of the first scene instead")
+    a.add_argument("--gradients", action="store_true",
+                   help="run the gradient study instead (furprt.reports.gradstudy: its own large plane; "
+                        "--gradients-quick for a smoke run): writes DIR/gradients.json and .md")
+    a.add_argument("--gradients-quick", action="store_true", help=argparse.SUPPRESS)
     a.add_argument("--no-speed", action="store_true", help="skip the path tracer's time-to-error curve")
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
     a.add_argument("--budget-resolution", help="WxH of the error budget's images (default: at most 48x48)")

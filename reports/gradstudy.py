@@ -1,0 +1,173 @@
+"""The gradient study: where the method's gradients fail, against the ground truth's.
+
+For each alpha and parameter, one ground-truth derivative (forward AD through the ``furprt``
+integrator, ``direct`` mode) is compared (``furprt.reports.gradcheck.compare_derivatives``:
+object pixels, all channels) with the method's derivative in each configuration: every
+approximation off (per-point transfer, all layers, no polynomial, traced tau), then one
+approximation at a time: vertex transfer, the paper's layer subset with polynomial orders 3
+and 1, planar tau, fewer SH bands. A configuration gives gradients a fit can trust where the
+check agrees (|z_mean| < 3 and z_l2 < 3) with a small smallest-visible error.
+
+Run by ``python studies/gradients.py`` and ``furprt study --gradients`` (both write
+``gradients.json`` and ``gradients.md``: machine, command, commit, figures); the README's
+``figures:gradients`` block is made from the JSON by ``studies/readme_figures.py``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+#: The scene: the paper's plane made large (edges out of view), its own pattern and map.
+SCENE = "plane-121"
+BASE = {"mesh.size": 8.0, "mesh.resolution": 41}
+PAPER_SUBSET = "1,4,7,10,13,16"
+#: (name, method settings): every approximation off, then one at a time.
+CONFIGS = [
+    ("all off (points, all layers, traced)", {"transfer_at": "points", "subset": "all", "poly_order": -1,
+                                              "tau": "traced", "sh_bands": 4}),
+    ("vertex transfer", {"transfer_at": "vertices", "subset": "all", "poly_order": -1, "tau": "traced", "sh_bands": 4}),
+    ("vertex, paper subset, order 3", {"transfer_at": "vertices", "subset": PAPER_SUBSET, "poly_order": 3,
+                                       "tau": "traced", "sh_bands": 4}),
+    ("vertex, paper subset, order 1", {"transfer_at": "vertices", "subset": PAPER_SUBSET, "poly_order": 1,
+                                       "tau": "traced", "sh_bands": 4}),
+    ("vertex, planar tau", {"transfer_at": "vertices", "subset": "all", "poly_order": -1, "tau": "planar",
+                            "sh_bands": 4}),
+    ("vertex, 2 SH bands", {"transfer_at": "vertices", "subset": "all", "poly_order": -1, "tau": "traced",
+                            "sh_bands": 2}),
+]
+PARAMS = ["fur.alpha", "materials.fur_albedo_tip", "lighting.sh[1]", "lighting.sh[6]"]
+
+
+__all__ = ["run", "table", "write", "CONFIGS", "PARAMS"]
+
+
+def _commit() -> str:
+    try:
+        here = Path(__file__).resolve().parent
+        return subprocess.run(["git", "-C", str(here), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True).stdout.strip() or "?"
+    except OSError:
+        return "?"
+
+
+def run(quick: bool = False, progress: bool = True, command: str = "python studies/gradients.py") -> dict:
+    """Run the study.
+
+    Parameters
+    ----------
+    quick : bool
+        12 x 12 pixels, one alpha, 64 spp (a smoke run).
+    progress : bool
+        Progress bars and one line per check on stderr.
+    command : str
+        Recorded as the command that ran it.
+
+    Returns
+    -------
+    dict
+        The JSON document: provenance and rows (alpha, param, config, figures).
+
+    Examples
+    --------
+    >>> doc = run(quick=True)          # doctest: +SKIP
+    """
+    from furprt.errors import ParameterError
+    from furprt.groundtruth.derivative import gt_derivative
+    from furprt.method.derivative import derivative
+    from furprt.model.spec import load_scene
+    from furprt.reports.gradcheck import compare_derivatives
+    res = [12, 12] if quick else [16, 16]
+    spp, groups, samples = (64, 4, 32) if quick else (256, 8, 64)
+    alphas = [25.0] if quick else [10.0, 40.0]
+    rows = []
+    t0 = time.time()
+    for alpha in alphas:
+        s = load_scene(SCENE, dict(BASE, **{"camera.resolution": res, "fur.alpha": alpha}))
+        for prm in PARAMS:
+            gd = gt_derivative(s, prm, spp=spp, seed=1, progress=progress)
+            for name, cfg in CONFIGS:
+                row = {"alpha": alpha, "param": prm, "config": name, "settings": dict(cfg, samples=samples)}
+                try:
+                    md = derivative(s, prm, dict(cfg, samples=samples), groups=groups, seed=2)
+                except ParameterError as e:         # e.g. an SH coefficient beyond the config's bands
+                    row["skipped"] = str(e)
+                    rows.append(row)
+                    continue
+                r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, md.coverage > 0)
+                row.update({k: v for k, v in r.items()})
+                rows.append(row)
+                if progress:
+                    print(f"alpha {alpha:g} {prm:26s} {name:38s} agree={r['agree']!s:5s} z_mean {r['z_mean']:+6.2f} "
+                          f"z_l2 {r['z_l2']:+7.2f} cos {r['cosine']:.3f} rel {r['rel_l2']:.3f}", file=sys.stderr)
+    from furprt.provenance import versions
+    return {"command": command + (" --quick" if quick else ""), "commit": _commit(),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()},
+            "versions": {k: v for k, v in versions().items() if k in ("mitsuba", "drjit", "furprt")},
+            "load_average_at_start": list(os.getloadavg()), "time_s": round(time.time() - t0, 1),
+            "scene": SCENE, "overrides": BASE, "resolution": res, "gt_spp": spp, "groups": groups,
+            "samples": samples, "rows": rows}
+
+
+def table(doc: dict) -> str:
+    """Markdown table of the rows (one line per alpha, parameter, configuration).
+
+    Parameters
+    ----------
+    doc : dict
+        As :func:`run` returns it.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> table({"rows": []}).startswith("| alpha")
+    True
+    """
+    out = ["| alpha | parameter | configuration | agrees | z mean | z L2 | sign agreement | rel. L2 error "
+           "| cosine | smallest visible rel. L2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    f = lambda x, nd=3: "-" if x is None or x != x else f"{x:.{nd}g}"
+    for r in doc["rows"]:
+        if "skipped" in r:
+            out.append(f"| {r['alpha']:g} | `{r['param']}` | {r['config']} | n/a (method does not depend) "
+                       f"| | | | | | |")
+            continue
+        out.append(f"| {r['alpha']:g} | `{r['param']}` | {r['config']} | {'yes' if r['agree'] else '**no**'} "
+                   f"| {r['z_mean']:+.1f} | {r['z_l2']:+.1f} | {f(r['sign_agreement'])} ± {f(r['sign_agreement_se'], 1)} "
+                   f"| {f(r['rel_l2'])} ± {f(r['rel_l2_se'], 1)} | {f(r['cosine'], 4)} ± {f(r['cosine_se'], 1)} "
+                   f"| {f(r['detectable_rel_l2'])} |")
+    return "\n".join(out)
+
+
+def write(doc: dict, folder, quick: bool = False) -> list:
+    """Write ``gradients[-quick].json`` and ``.md`` into ``folder`` (atomic); returns the paths.
+
+    Parameters
+    ----------
+    doc : dict
+    folder : path
+    quick : bool
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    from furprt.io import atomic_write_text
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = "gradients-quick" if quick else "gradients"
+    a = atomic_write_text(out / f"{stem}.json", json.dumps(doc, indent=1, default=str))
+    b = atomic_write_text(out / f"{stem}.md", f"# Gradient study\n\n`{doc['command']}`, commit {doc['commit']}, "
+                                             f"{doc['date']}, {doc['machine']}, {doc['versions']}, {doc['time_s']} s; "
+                                             f"scene {doc['scene']} {doc['overrides']} at {doc['resolution']}, GT "
+                                             f"{doc['gt_spp']} spp, method {doc['groups']} view groups, "
+                                             f"{doc['samples']} transfer directions.\n\n{table(doc)}\n")
+    return [a, b]
