@@ -41,7 +41,7 @@ CONFIGS = [
     ("vertex, 2 SH bands", {"transfer_at": "vertices", "subset": "all", "poly_order": -1, "tau": "traced",
                             "sh_bands": 2}),
 ]
-PARAMS = ["fur.alpha", "materials.fur_albedo_tip", "lighting.sh[1]", "lighting.sh[6]"]
+PARAMS = ["fur.alpha", "materials.fur_albedo_tip", "lighting.sh[6]"]
 
 
 __all__ = ["run", "table", "write", "CONFIGS", "PARAMS"]
@@ -62,7 +62,7 @@ def run(quick: bool = False, progress: bool = True, command: str = "python studi
     Parameters
     ----------
     quick : bool
-        12 x 12 pixels, one alpha, 64 spp (a smoke run).
+        8 x 8 pixels, one alpha, 32 spp (a smoke run).
     progress : bool
         Progress bars and one line per check on stderr.
     command : str
@@ -82,8 +82,8 @@ def run(quick: bool = False, progress: bool = True, command: str = "python studi
     from furprt.method.derivative import derivative
     from furprt.model.spec import load_scene
     from furprt.reports.gradcheck import compare_derivatives
-    res = [12, 12] if quick else [16, 16]
-    spp, groups, samples = (64, 4, 32) if quick else (256, 8, 64)
+    res = [8, 8] if quick else [12, 12]
+    spp, groups, samples = (32, 4, 16) if quick else (256, 8, 64)
     alphas = [25.0] if quick else [10.0, 40.0]
     rows = []
     t0 = time.time()

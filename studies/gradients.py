@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def main(argv=None) -> int:
     from furprt.reports.gradstudy import run, table, write
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="12x12, one alpha, 64 spp (a smoke run)")
+    ap.add_argument("--quick", action="store_true", help="8x8, one alpha, 32 spp (a smoke run)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     a = ap.parse_args(argv)
     doc = run(a.quick)
