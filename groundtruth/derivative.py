@@ -123,7 +123,7 @@ class _Setter:
         self.params.update()
 
 
-def _pass(ms, setter, x0, est, h, W, H, spp, seed):
+def _pass(ms, setter, x0, est, h, *, W, H, spp, seed):
     """(image samples, derivative samples) of one pass, (n, 3) numpy each."""
     integ = ms.integrator().nested
     if est == "ad":
@@ -198,7 +198,7 @@ def gt_derivative(scene, param, *, mode: str = "direct", spp: int = 64, seed: in
     if p.kind == "sh":
         d = _sh(scene, p, mode, spp, seed, W, H)
     else:
-        d = _render(scene, p, mode, spp, seed, estimator, h, W, H, progress)
+        d = _render(scene, p, mode, spp, seed, estimator, h, W=W, H=H, progress=progress)
     d.meta.update(param=p.key, mode=mode, spp=int(spp), seed=int(seed), step=h, resolution=[W, H],
                   estimator=estimator if p.kind in ("alpha", "albedo") else "linear",
                   time_s=round(time.perf_counter() - t0, 3), alpha=float(scene.fur.alpha),
@@ -206,7 +206,7 @@ def gt_derivative(scene, param, *, mode: str = "direct", spp: int = 64, seed: in
     return d
 
 
-def _render(scene, p, mode, spp, seed, est, h, W, H, progress) -> GTDerivative:
+def _render(scene, p, mode, spp, seed, est, h, *, W, H, progress) -> GTDerivative:
     ms, _ = build_mitsuba_scene(scene, mode, 1, resolution=(W, H))
     if ms.integrator().nested.__class__.__name__ != "FurPathIntegrator" or \
             not any(isinstance(s.bsdf(), FurBSDF) for s in ms.shapes()):
@@ -225,7 +225,7 @@ def _render(scene, p, mode, spp, seed, est, h, W, H, progress) -> GTDerivative:
             L = _rgb(ms.integrator().nested.sample(ms, sampler, ray, None, True)[0])
             v, dv = L, L / float(scene.lighting.scale)
         else:
-            v, dv = _pass(ms, setter, x0, est, h, W, H, n, seed * 7919 + i)
+            v, dv = _pass(ms, setter, x0, est, h, W=W, H=H, spp=n, seed=seed * 7919 + i)
         img.add(v, H, W, n); der.add(dv, H, W, n)
         if bar:
             bar.update(n)

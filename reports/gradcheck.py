@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["compare_derivatives", "gradcheck", "write_gradcheck", "gradcheck_section", "derivative_pngs", "Z_PASS"]
+__all__ = ["compare_derivatives", "gradcheck", "write_gradcheck", "gradcheck_section", "derivative_pngs", "report_sections", "Z_PASS"]
 
 #: |z| bound of the agreement verdict.
 Z_PASS = 3.0
@@ -245,3 +245,49 @@ def derivative_pngs(md, gd) -> dict:
         plt.imsave(b, big, cmap="RdBu_r", vmin=-lim, vmax=lim, format="png")
         out[k] = "data:image/png;base64," + base64.b64encode(b.getvalue()).decode()
     return out
+
+
+def report_sections(folder) -> str:
+    """Markup for a study report: each ``gradcheck.json`` under ``folder/gradcheck/`` (with its maps,
+    from the EXRs written beside it) and the gradient study's ``folder/gradients.json``; '' if none.
+
+    Parameters
+    ----------
+    folder : path
+        A study's results folder (``furprt gradcheck -o FOLDER/gradcheck``, ``furprt study --gradients
+        -o FOLDER``).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> report_sections("/nonexistent")
+    ''
+    """
+    import json
+    from html import escape
+    from types import SimpleNamespace
+    from furprt.io import read_exr
+    folder = Path(folder)
+    parts = []
+    for p in sorted((folder / "gradcheck").glob("*/gradcheck.json")):
+        r = json.loads(p.read_text())
+        try:
+            ex = {k: read_exr(p.parent / f"derivative-{k}.exr", allow_negative=True)[0] for k in ("method", "gt")}
+            imgs = derivative_pngs(SimpleNamespace(mean=ex["method"]), SimpleNamespace(mean=ex["gt"]))
+        except Exception:               # noqa: BLE001 - the figures are shown without maps
+            imgs = None
+        parts.append(gradcheck_section(r, imgs))
+    g = folder / "gradients.json"
+    if g.is_file():
+        from .gradstudy import table
+        doc = json.loads(g.read_text())
+        rows = "".join("<tr>" + "".join(f"<td>{escape(c.strip())}</td>" for c in line.strip("|").split("|")) + "</tr>"
+                       for line in table(doc).splitlines()[2:])
+        parts.append(f'<section id="gradient-study"><h2>Gradient study</h2><p>{escape(doc.get("command", ""))}, '
+                     f'commit {escape(str(doc.get("commit")))}</p><table><tr><th>alpha</th><th>parameter</th>'
+                     f'<th>configuration</th><th>agrees</th><th>z mean</th><th>z L2</th><th>sign agreement</th>'
+                     f'<th>rel. L2</th><th>cosine</th><th>smallest visible</th></tr>{rows}</table></section>')
+    return "".join(parts)

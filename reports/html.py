@@ -441,6 +441,12 @@ def _speed_section(speed, rows):
     return "\n".join(parts)
 
 
+def _gradient_sections(folder) -> str:
+    """Hook: the gradient checks and study of the results folder (reports.gradcheck), if any."""
+    from .gradcheck import report_sections
+    return report_sections(folder)
+
+
 def write_report(folder, out, *, stability=None) -> Path:
     """Write the HTML report of a study folder.
 
@@ -555,6 +561,7 @@ Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0
 <h2>Error budget</h2>{_budget_section(budget)}
 <h2>Stability</h2>{_stability_section(stab, out)}
 <h2>All configurations</h2><div class="scroll"><table class="sortable" id="configs"><thead><tr>{head}</tr></thead><tbody>{''.join(trs)}</tbody></table></div>
+{_gradient_sections(folder)}
 <h2>Provenance</h2><pre>{E(json.dumps(prov, indent=2, default=str))}</pre>
 <script type="application/json" id="image-data">{json.dumps(data)}</script>
 <script src="report.js"></script>

@@ -168,8 +168,9 @@ def test_gradcheck_cli_writes_exrs_json_and_section(tmp_path, capsys):
     from furprt.cli import main
     from functools import partial
     from furprt.io import read_exr
+    from furprt.reports.gradcheck import report_sections
     read_exr = partial(read_exr, allow_negative=True)           # derivatives and differences have signs
-    out = tmp_path / "gc"
+    out = tmp_path / "gradcheck"
     rc = main(["gradcheck", "plane-121", "--param", "materials.skin_albedo", "--resolution", "6x6", "--spp", "8",
                "--groups", "2", "--sh-bands", "2", "--samples", "8", "--json", "--quiet", "-o", str(out)])
     assert rc == 0
@@ -184,3 +185,5 @@ def test_gradcheck_cli_writes_exrs_json_and_section(tmp_path, capsys):
     d = read_exr(w["difference"])[0]
     assert np.allclose(d, read_exr(w["method"])[0] - read_exr(w["gt"])[0], atol=1e-6)
     assert 'id="gradcheck"' in open(w["html"]).read() and "data:image/png" in open(w["html"]).read()
+    sec = report_sections(tmp_path)                 # the study report's hook finds it, maps included
+    assert sec.count('id="gradcheck"') == 1 and "data:image/png" in sec and "materials.skin_albedo" in sec

@@ -198,25 +198,36 @@ def derivative(scene, param, config=None, *, groups: int = 4, pixel_samples: int
     >>> d.mean.shape                                                            # doctest: +SKIP
     (8, 8, 3)
     """
-    from ..model.geometry import build_geometry
-    from ..model.lighting import Lighting
-    from .estimate import ViewSet
     p = parse_param(scene, param)
     st = method_settings(scene, config)
+    _check(scene, p, st, groups)
+    return _run(scene, p, st, groups=groups, pixel_samples=pixel_samples, resolution=resolution, seed=seed,
+                progress=progress, alpha_factor=alpha_factor)
+
+
+def _check(scene, p: DiffParam, st: dict, groups: int) -> None:
+    """The ParameterErrors of :func:`derivative` that need no computation."""
     n = int(st["sh_bands"]) ** 2
     if p.kind == "sh" and p.index >= n:
         raise ParameterError(f"parameter {p.key!r}: the method does not depend on it (it uses {n} SH coefficients, "
                              f"sh_bands = {st['sh_bands']}: indices 0..{n - 1})")
     if groups < 2:
         raise ParameterError(f"groups = {groups}: expected >= 2 (the derivative's variance needs two groups)")
+    if st["transfer_at"] == "points" and (st["subset"] != "all" or int(st["poly_order"]) >= 0):
+        raise ParameterError(f"transfer_at 'points' with subset {st['subset']!r} and poly_order {st['poly_order']}: "
+                             f"the per-point derivative is computed with every layer and no polynomial "
+                             f"(subset 'all', poly_order -1)")
+
+
+def _run(scene, p: DiffParam, st: dict, *, groups, pixel_samples, resolution, seed, progress, alpha_factor):
+    """The body of :func:`derivative`: views, transfer, one forward pass per group."""
+    from ..model.geometry import build_geometry
+    from ..model.lighting import Lighting
+    from .estimate import ViewSet
     g = build_geometry(scene)
     if g.K < 2 or not len(g.T):
         raise ParameterError(f"scene {scene.name!r} has no fur mesh: nothing to differentiate the fur image by")
     points = st["transfer_at"] == "points"
-    if points and (st["subset"] != "all" or int(st["poly_order"]) >= 0):
-        raise ParameterError(f"transfer_at 'points' with subset {st['subset']!r} and poly_order {st['poly_order']}: "
-                             f"the per-point derivative is computed with every layer and no polynomial "
-                             f"(subset 'all', poly_order -1)")
     alpha = float(scene.fur.alpha)
     views = ViewSet(scene, g, groups=groups, pixel_samples=int(pixel_samples or st["pixel_samples"]),
                     resolution=resolution, seed=seed)
@@ -229,7 +240,7 @@ def derivative(scene, param, config=None, *, groups: int = 4, pixel_samples: int
         from tqdm.auto import tqdm
         it = tqdm(it, desc=f"method derivative {p.key}", unit="group", leave=False)
     for view in it:
-        img, tan = _group(view, g, st, p, scene, light, vt, alpha, x0, alpha_factor)
+        img, tan = _group(view, g, st, p, scene, light=light, vt=vt, alpha=alpha, x0=x0, alpha_factor=alpha_factor)
         vals.append(img); tans.append(tan)
     G = len(vals)
     V, T = np.stack(vals), np.stack(tans)
@@ -239,7 +250,7 @@ def derivative(scene, param, config=None, *, groups: int = 4, pixel_samples: int
                             views.coverage, meta)
 
 
-def _group(view, g, st, p, scene, light, vt, alpha, x0, alpha_factor):
+def _group(view, g, st, p, scene, *, light, vt, alpha, x0, alpha_factor):
     """(image, derivative) of one view group, both (H, W, 3) numpy."""
     t = mi.Float(x0)
     dr.enable_grad(t)
