@@ -134,7 +134,11 @@ def gradcheck(scene, param: str, config=None, *, mode: str = "direct", spp: int 
     from furprt.groundtruth.derivative import gt_derivative
     from furprt.method.derivative import derivative
     from furprt.model.differentiable import check_step, parse_param
+    from furprt.groundtruth.derivative import ESTIMATORS
+    from furprt.groundtruth.scene import MODES, check_choice
     p = parse_param(scene, param)
+    check_choice("mode", mode, MODES)                 # every bad input before any rendering
+    check_choice("estimator", estimator, ESTIMATORS)
     if step is not None:
         check_step(step, p)
     md = derivative(scene, p.key, config, groups=groups, pixel_samples=pixel_samples, resolution=resolution,
