@@ -187,3 +187,28 @@ def test_gradcheck_cli_writes_exrs_json_and_section(tmp_path, capsys):
     assert 'id="gradcheck"' in open(w["html"]).read() and "data:image/png" in open(w["html"]).read()
     sec = report_sections(tmp_path)                 # the study report's hook finds it, maps included
     assert sec.count('id="gradcheck"') == 1 and "data:image/png" in sec and "materials.skin_albedo" in sec
+
+
+def test_study_gradients_flag_runs_the_gradient_study_and_writes_its_results(tmp_path, capsys, monkeypatch):
+    """`furprt study --gradients` is wired to reports.gradstudy (its computation stubbed: the study
+    itself runs in studies/gradients.py, minutes long); the JSON and .md land in -o."""
+    import furprt.reports.gradstudy as gs
+    from furprt.cli import main
+    row = {"alpha": 25.0, "param": "fur.alpha", "config": "vertex transfer", "agree": False, "z_mean": 4.0,
+           "z_l2": 1.0, "sign_agreement": 1.0, "sign_agreement_se": 0.0, "rel_l2": 0.1, "rel_l2_se": 0.02,
+           "cosine": 0.99, "cosine_se": 0.01, "detectable_rel_l2": 0.05}
+    seen = {}
+
+    def fake_run(quick=False, progress=True, command=""):
+        seen.update(quick=quick, command=command)
+        return {"command": command, "commit": "x", "date": "d", "machine": {}, "versions": {}, "time_s": 0,
+                "scene": "plane-121", "overrides": {}, "resolution": [8, 8], "gt_spp": 8, "groups": 2, "samples": 4,
+                "rows": [row, {"alpha": 25.0, "param": "lighting.sh[6]", "config": "vertex, 2 SH bands",
+                               "skipped": "does not depend"}]}
+    monkeypatch.setattr(gs, "run", fake_run)
+    assert main(["study", "plane-121", "--gradients", "--json", "--quiet", "-o", str(tmp_path)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["checks"] == 1 and s["agree"] == 0 and seen["command"] == "furprt study --gradients"
+    md = (tmp_path / "gradients.md").read_text()
+    assert "| 25 | `fur.alpha` | vertex transfer | **no** | +4.0 |" in md and "n/a (method does not depend)" in md
+    assert json.loads((tmp_path / "gradients.json").read_text())["rows"][0]["z_mean"] == 4.0
