@@ -9,6 +9,7 @@ from furprt.io import atomic_write_bytes, atomic_write_text
 from dataclasses import dataclass
 
 from .. import layout
+from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
 from ..results import ResultsTable
@@ -280,6 +281,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 <h2>Speed against accuracy</h2>{speed_section(inputs.speed, rows)}
 <h2>Error budget</h2>{budget_section(inputs.budget)}
 <h2>Stability</h2>{stab.html}
+{report_sections(inputs.folder)}
 <h2>All configurations</h2>{configs_table(rows)}
 <h2>Provenance</h2>{provenance(meta, rows, inputs.rows_all)}
 <script type="application/json" id="image-data">{{}}</script>
