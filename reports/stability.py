@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.io import atomic_write_json
-from furprt.model.params import PAPER_SUBSET
+from furprt.model.params import PAPER_SUBSET, TAUS
 from furprt.model.spec import load_scene
 
 from .results import certified_rmse
@@ -69,10 +69,10 @@ def CASES(scene_name: str, scene) -> dict:
         "few_samples": dict(param="samples", samples=[1, 2, 4, 16], subsets=[paper], poly_orders=[3]),
         "grazing": dict(param="poly_order", poly_orders=[1, 3], subsets=[paper],
                         overrides={"camera.origin": grazing}),
-        "tau_curved": dict(param="tau", taus=["planar", "traced"], subsets=[paper], poly_orders=[3]),
+        "tau_curved": dict(param="tau", taus=sorted(TAUS), subsets=[paper], poly_orders=[3]),
     }
     if "bunny" in scene_name:
-        cases["thin_parts"] = dict(param="tau", taus=["planar", "traced"], subsets=[paper], poly_orders=[3],
+        cases["thin_parts"] = dict(param="tau", taus=sorted(TAUS), subsets=[paper], poly_orders=[3],
                                    overrides={"camera.target": [-0.15, 0.75, 0.0], "camera.origin": [-0.15, 0.9, 1.6],
                                               "camera.fov": 25.0})
     return cases

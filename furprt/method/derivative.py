@@ -97,15 +97,11 @@ def layer_map(subset0, K: int, poly_order: int) -> np.ndarray:
     >>> layer_map([0, 2], 3, -1).tolist()
     [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
     """
-    from .compress import fit_layers
-    L = len(subset0)
-    eye = np.eye(L)
-    if poly_order >= 0:
+    from .compress import fit_layers, interpolate_layers, is_polynomial
+    eye = np.eye(len(subset0))
+    if is_polynomial(poly_order):
         return fit_layers(eye[:, :, None], list(subset0), K, poly_order).evaluate()[:, :, 0].astype(np.float64)
-    if L == K:
-        return eye
-    k = np.arange(K)
-    return np.stack([np.interp(k, list(subset0), eye[:, j]) for j in range(L)], 1)
+    return interpolate_layers(eye[:, :, None], list(subset0), K)[:, :, 0].astype(np.float64)
 
 
 def _vertex_transfer(g, st, alpha: float, alpha_factor: float):

@@ -10,6 +10,8 @@ import re
 
 import numpy as np
 
+from furprt.method.compress import is_polynomial
+
 from ..results import certified_rmse
 
 __all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice",
@@ -102,7 +104,7 @@ def chart_subset(rows, K):
         xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
         o = np.argsort(xs)
         ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs], float)[o], "o-",
-                label="no polynomial" if order < 0 else f"order {order}")
+                label="no polynomial" if not is_polynomial(order) else f"order {order}")
     ax.set_xlabel("layers in the subset")
     ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
     ax.set_title(f"error against subset size\n{label}", fontsize=9)

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from ..params import MODES, TAUS
+
 __all__ = ["Field", "SCHEMA"]
 
 
@@ -118,7 +120,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "groundtruth": {
         "spp": F("int", 256, "samples per pixel", lo=1, hi=1 << 20),
         "mode": F("str", "direct", "'direct' (single scattering) or 'full' (all bounces)",
-                  choices=("direct", "full")),
+                  choices=MODES),
         "seed": F("int", 0, "sampler seed", lo=0, hi=2**31 - 1),
         "max_depth": F("int", 64, "'full' mode path depth", lo=3, hi=1024),
         "passes": F("int", 8, "independent render passes (progress and variance)", lo=1, hi=4096),
@@ -134,7 +136,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "samples": F("int", 256, "directions per transfer point", lo=1, hi=1 << 16),
         "subset": F("intlist", None, "layers (1-based) computed and fitted; absent = all", optional=True),
         "poly_order": F("int", 3, "polynomial order of the layer fit; -1 = no compression", lo=-1, hi=32),
-        "tau": F("str", "planar", "'traced' or 'planar' attenuation", choices=("traced", "planar")),
+        "tau": F("str", "planar", "'traced' or 'planar' attenuation", choices=TAUS),
         "transfer_at": F("str", "vertices", "'vertices' (the method) or 'points' (per shading point)",
                          choices=("vertices", "points")),
         "pixel_samples": F("int", 4, "sub-pixel samples of the relighting renderer", lo=1, hi=4096),
