@@ -141,6 +141,8 @@ def test_import_contracts_hold_on_the_wheel_layout_and_catch_violations(wheel, t
         # the circle issue 18 removed: the engine importing the sweep back (hidden in a function or not)
         "furprt/reports/evaluate.py": ("def _f():\n    from furprt.reports import study", "report modules form layers"),
         "furprt/reports/metrics.py": ("from furprt.reports.columns import metric_fields", "report modules form layers"),
+        # a circle between two siblings no layers contract names (lighting imports sh)
+        "furprt/model/sh.py": ("import furprt.model.lighting", "No import circle anywhere"),
     }
     for i, (mod, (line, contract)) in enumerate(violations.items()):
         bad = shutil.copytree(site, tmp_path / f"bad{i}")

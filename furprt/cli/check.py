@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from . import common_args, emit, out_arg
+from .common import common_args, emit, out_arg
 
 __all__ = ["add_commands"]
 

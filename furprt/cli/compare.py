@@ -1,7 +1,7 @@
 """``furprt compare A.exr B.exr``: the study's masked, noise-aware metrics for any two images."""
 from __future__ import annotations
 
-from . import common_args, emit
+from .common import common_args, emit
 
 __all__ = ["add_commands"]
 

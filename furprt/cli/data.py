@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import shutil
 
-from . import common_args, emit
+from .common import common_args, emit
 
 __all__ = ["add_commands"]
 
@@ -41,7 +41,7 @@ def cmd_data(args):
                            hint="set FURPRT_CACHE to a folder you can write to")
         for k in keys:
             fetch(k, progress=not args.quiet)
-    from . import warn_data_dir
+    from .common import warn_data_dir
     from ..data import data_dir_problem
     warn_data_dir(data_dir_problem())
     rows = status()

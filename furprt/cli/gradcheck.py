@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
 __all__ = ["add_commands"]
 

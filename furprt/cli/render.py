@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.params import MODES, TAUS
-from . import common_args, emit, load_scene_args, out_arg, resolution_arg, scene_args, warn_data_dir
+from .common import common_args, emit, load_scene_args, out_arg, resolution_arg, scene_args, warn_data_dir
 
 __all__ = ["add_commands"]
 

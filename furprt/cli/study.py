@@ -9,15 +9,15 @@ import time
 from pathlib import Path
 
 from ..model.params import MODES, PAPER_SUBSET
-from . import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
-from . import parse_resolution as _resolution
+from .common import common_args, emit, out_arg, overrides_of, resolution_arg, scene_args
+from .common import parse_resolution as _resolution
 
 __all__ = ["add_commands"]
 
 
 def _study_from_args(args, scenes, **extra):
     from ..reports.study import Study
-    from . import check_override_keys
+    from .common import check_override_keys
     check_override_keys(args, overrides_of(args))
     kw = dict(subsets=args.subsets, poly_orders=args.poly_orders, sh_bands=args.sh_bands, samples=args.samples,
               alphas=getattr(args, "alpha", None), taus=args.tau, transfer_at=getattr(args, "transfer_at", None),
@@ -220,7 +220,7 @@ def _tune_bounds(args) -> list[tuple[str, str, float]]:
 def _tune_space(args) -> None:
     """The search space into ``args``: the flags given, else the default candidates plus the
     scene's own ``[prt]`` value."""
-    from . import load_scene_args
+    from .common import load_scene_args
     from ..reports.config import Config
     from ..reports.study import parse_range
     sc = load_scene_args(args)
