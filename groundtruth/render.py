@@ -109,7 +109,7 @@ def _check(scene, mode, spp, integrator):
 
 
 def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
-                 estimator: str | None = None) -> str:
+                 estimator: str | None = None, object_rotation=None) -> str:
     """Content address of a ground truth: everything that changes its numbers (the estimator
     as the name it resolves to, default the scene's ``groundtruth.estimator``)."""
     from .furpath import VERSION
@@ -120,8 +120,16 @@ def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integra
                        "fmt": _GT_FORMAT, "integrator": integrator_dict(scene, mode, integrator, estimator),
                        "furprt_version": VERSION if integrator == "furprt" else None,
                        "furprt": versions().get("furprt"), "mitsuba": versions().get("mitsuba"),
-                       "drjit": versions().get("drjit")}, sort_keys=True)
+                       "drjit": versions().get("drjit"), **_rotation_key(object_rotation)}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _rotation_key(object_rotation) -> dict:
+    """The cache-key part of an object rotation (none: no key, so unrotated entries keep theirs)."""
+    if object_rotation is None:
+        return {}
+    from furprt.model.rotation import rotation_record
+    return {"object_rotation": rotation_record(*object_rotation)}
 
 
 class MomentAccumulator:
@@ -182,7 +190,8 @@ def pass_sizes(scene, spp: int) -> list[int]:
 
 
 def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "furprt", estimator: str | None = None,
-                   resolution=None, progress: bool = False, fur: bool = True, mscene=None) -> Moments:
+                   resolution=None, progress: bool = False, fur: bool = True, mscene=None,
+                   object_rotation=None) -> Moments:
     """Render without the cache: mean, variance of the mean, luminance variance, coverage.
 
     Parameters
@@ -206,6 +215,8 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         A scene already built by :func:`furprt.groundtruth.scene.build_mitsuba_scene` for this
         ``mode``, ``integrator``, ``estimator``, ``resolution`` and ``fur`` (any sensor spp: each pass
         gives its own): rendered as it is, not built again (a time-to-error curve builds it once).
+    object_rotation : (axis, degrees), optional
+        Render the mesh rotated rigidly (see :func:`furprt.groundtruth.scene.build_mitsuba_scene`).
 
     Returns
     -------
@@ -218,7 +229,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
     per = pass_sizes(scene, spp)
     if mscene is None:
         mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
-                                        estimator=estimator, fur=fur)
+                                        estimator=estimator, fur=fur, object_rotation=object_rotation)
     acc = MomentAccumulator(mscene)
     bar = None
     if progress:
@@ -235,7 +246,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
                        integrator: str | None = None, estimator: str | None = None, resolution=None, out_dir=None,
-                       progress: bool = False, refresh: bool = False) -> GroundTruth:
+                       progress: bool = False, refresh: bool = False, object_rotation=None) -> GroundTruth:
     """Render (or fetch from the cache) the ground truth of ``scene``.
 
     Parameters
@@ -261,6 +272,10 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         settings written to one folder keep their own files.
     progress, refresh : bool
         Progress bar; render again even when cached.
+    object_rotation : (axis, degrees), optional
+        The mesh rotated rigidly by ``degrees`` about ``axis`` (issue 21 item 4; checked by
+        :func:`furprt.model.rotation.rotation_matrix`); part of the cache key and recorded in
+        the metadata as ``object_rotation``.
 
     Returns
     -------
@@ -273,17 +288,18 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     _check(scene, mode, spp, integrator)
     spp = int(spp)
     estimator = resolve_estimator(scene, mode, integrator, estimator)
-    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator, object_rotation)
     scene_hash = scene.hash(IMAGE_SECTIONS)
 
     def make(tmp: Path):
         r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
-                           progress=progress)
+                           progress=progress, object_rotation=object_rotation)
         nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
         meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
                 "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,
                 "resolution": list(resolution or scene.camera.resolution), "render_time_s": round(r.time_s, 4),
-                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats}
+                "versions": versions(), "quantity": "mean of pixel (box filter), linear RGB", **r.stats,
+                **_rotation_key(object_rotation)}
         if integrator == "furprt":
             from .furpath import VERSION
             meta["integrator_version"] = VERSION

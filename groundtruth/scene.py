@@ -111,7 +111,7 @@ def integrator_dict(scene, mode: str, integrator: str = "furprt", estimator: str
 
 def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None = None,
                         lighting: Lighting | None = None, resolution=None, *, integrator: str = "furprt",
-                        estimator: str | None = None, fur: bool = True):
+                        estimator: str | None = None, fur: bool = True, object_rotation=None):
     """The Mitsuba scene of ``scene`` and its geometry.
 
     Parameters
@@ -127,12 +127,19 @@ def build_mitsuba_scene(scene, mode: str, spp: int, geometry: FurGeometry | None
     integrator, estimator : see :func:`integrator_dict`.
     fur : bool
         False: the skin alone, without any fur mesh (the reference of the transparency test).
+    object_rotation : (axis, degrees), optional
+        Rotate the mesh (skin, shells, fins) rigidly by this rotation
+        (:func:`furprt.model.rotation.rotate_geometry`; the fur pattern moves with it, the
+        emitter and camera stay); the returned geometry is the rotated one.
 
     Returns
     -------
     (mi.Scene, FurGeometry)
     """
     g = geometry or build_geometry(scene)
+    if object_rotation is not None:
+        from furprt.model.rotation import rotate_geometry, rotation_matrix
+        g = rotate_geometry(g, rotation_matrix(*object_rotation))
     light = lighting or Lighting.from_scene(scene)
     skin_bsdf = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": list(scene.materials.skin_albedo)}})
     d = {

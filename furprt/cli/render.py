@@ -84,9 +84,12 @@ def cmd_gt(args):
     integrator = args.integrator or scene.groundtruth.integrator
     if args.coverage:
         check_coverage(integrator, "--coverage")
+    rot = _object_rotation(args)
     gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, estimator=args.estimator,
-                            out_dir=args.out or "out", progress=not args.quiet, refresh=args.refresh)
+                            out_dir=args.out or "out", progress=not args.quiet, refresh=args.refresh,
+                            object_rotation=rot)
     s = gt.summary()
+    s["object_rotation"] = gt.meta.get("object_rotation")
     est = f" {s['estimator']}" if s["estimator"] else ""
     lines = [f"ground truth {scene.name} [{s['mode']}, {s['integrator']}{est}], {s['spp']} spp, {s['time']:.2f} s "
              f"({'cached' if gt.cache_hit else 'rendered'}), mean relative noise {s['mean_relative_noise']:.4f}",
@@ -95,6 +98,14 @@ def cmd_gt(args):
     if s["coverage"]:
         lines.append(f"  coverage:           {s['coverage']}")
     emit(args, s, "\n".join(lines))
+
+
+def _object_rotation(args):
+    """``--object-rotate AX,AY,AZ,DEG`` as (axis, degrees), or None; bad text is a ParameterError (exit 2)."""
+    if getattr(args, "object_rotate", None) is None:
+        return None
+    from ..model.rotation import parse_axis_angle
+    return parse_axis_angle(args.object_rotate)
 
 
 def cmd_precompute(args):
@@ -126,6 +137,7 @@ def cmd_render(args):
     from ..model.sh import rotate_coeffs
     from ..provenance import versions
     scene = load_scene_args(args)
+    rot = _object_rotation(args)      # the view from the camera moved by R^-1, the lighting turned by R^-1
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
     g = build_geometry(scene)
@@ -173,7 +185,7 @@ def cmd_render(args):
     if args.groups < 1:
         raise ParameterError(f"--groups {args.groups}: expected >= 1")
     t0 = time.perf_counter()
-    views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples)
+    views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples, object_rotation=rot)
     view = views.views[0]
     t_march = views.march_s
     if mode == "points":
@@ -201,7 +213,7 @@ def cmd_render(args):
             "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
                                                            "samples", "alpha", "tau", "seed")} if td is not None else None),
             "used": used, "transfer_check": check, "stale": stale,
-            "rotate_deg": args.rotate, "fur_color": args.fur_color, "skin_color": args.skin_color,
+            "rotate_deg": args.rotate, "object_rotation": _rotation_meta(rot), "fur_color": args.fur_color, "skin_color": args.skin_color,
             "frame_time_s": t_frame, "versions": versions(),
             "quantity": f"relit image: mean of {views.groups} view groups of {view.S} sub-pixel samples"}
     write_exr(out, img, meta)
@@ -217,7 +229,8 @@ def cmd_render(args):
                                                     dict(meta, quantity="variance of the pixel mean's luminance")))
     s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
          "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used,
-         "transfer_settings": settings, "transfer_check": check, "stale": stale}
+         "transfer_settings": settings, "transfer_check": check, "stale": stale,
+         "object_rotation": _rotation_meta(rot)}
     lines = [f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
              f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame"]
     if settings is not None:
@@ -225,6 +238,15 @@ def cmd_render(args):
                      + (f": {', '.join(stale)} differ" if stale else "") + "): "
                      + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS))
     emit(args, s, "\n".join(lines + [f"  -> {out}"]))
+
+
+def _rotation_meta(rot):
+    from ..model.rotation import rotation_record
+    return rotation_record(*rot) if rot is not None else None
+
+
+_OBJECT_ROTATE_HELP = ("rotate the object rigidly by DEG degrees (right-handed) about the axis AX,AY,AZ "
+                       "(any non-zero length), e.g. 1,1,0,30")
 
 
 def add_commands(sub):
@@ -255,6 +277,7 @@ def add_commands(sub):
     resolution_arg(a, dest="scene_resolution")
     out_arg(a, metavar="DIR", help="folder for the EXR files (default: out/)", folder=True, dest="out")
     a.add_argument("--refresh", action="store_true", help="render again even if cached")
+    a.add_argument("--object-rotate", metavar="AX,AY,AZ,DEG", help=_OBJECT_ROTATE_HELP + " (the mesh itself)")
     a.set_defaults(fn=cmd_gt)
 
     a = sub.add_parser("precompute", help="compute, compress and store the per-layer transfer")
@@ -286,6 +309,9 @@ def add_commands(sub):
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")
     a.add_argument("--fur-color", type=_rgb, metavar="R,G,B", help="fur albedo (linear RGB)")
     a.add_argument("--skin-color", type=_rgb, metavar="R,G,B", help="skin albedo (linear RGB)")
+    a.add_argument("--object-rotate", metavar="AX,AY,AZ,DEG", help=_OBJECT_ROTATE_HELP + "; no recompute: the "
+                   "stored object-space transfer is relit under the lighting rotated by the inverse in SH, from "
+                   "the camera moved by the inverse")
     resolution_arg(a, dest="scene_resolution")
     out_arg(a, metavar="FILE", help="EXR image, with its coverage (and variance) EXRs beside it "
             "(default: out/SCENE.prt.exr)", folder=False)

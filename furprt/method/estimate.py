@@ -42,15 +42,26 @@ class ViewSet:
     pixel_samples : stratified sub-pixel samples of each view (a square number stratifies).
     resolution : (W, H) or None for the scene camera's.
     seed : base seed; view i uses seed * 1000 + i.
+    object_rotation : (axis, degrees), optional
+        The object rotated rigidly (issue 21 item 4), without recompute: the views are built
+        from the camera moved by the inverse rotation (:func:`furprt.model.rotation.object_space_camera`)
+        and every relight of the baked set turns its (world) lighting into the object's space
+        (:func:`furprt.model.rotation.object_lighting`). The transfer stays the unrotated object's.
     """
 
     def __init__(self, scene, g, *, groups: int = DEFAULT_GROUPS, pixel_samples: int = 4, resolution=None,
-                 seed: int = 0):
+                 seed: int = 0, object_rotation=None):
         if groups < 1:
             from ..errors import ParameterError
             raise ParameterError(f"groups = {groups}: expected >= 1")
         self.scene, self.g, self.groups = scene, g, int(groups)
-        self.views = [View(scene, g, pixel_samples=pixel_samples, seed=seed * 1000 + i, resolution=resolution)
+        self.R = None
+        view_scene = scene
+        if object_rotation is not None:
+            from ..model.rotation import object_space_camera, rotation_matrix
+            self.R = rotation_matrix(*object_rotation)
+            view_scene = object_space_camera(scene, self.R)
+        self.views = [View(view_scene, g, pixel_samples=pixel_samples, seed=seed * 1000 + i, resolution=resolution)
                       for i in range(self.groups)]
         v0 = self.views[0]
         self.W, self.H, self.S = v0.W, v0.H, v0.S
@@ -69,21 +80,30 @@ class ViewSet:
         for v in self.views:
             rt = record_transfer_fn(v) if record_transfer_fn is not None else None
             bakes.append(v.bake(layers, alpha=alpha, record_transfer=rt, **kw))
-        return BakedSet(bakes, self.coverage)
+        return BakedSet(bakes, self.coverage, object_rotation=self.R)
 
 
 class BakedSet:
     """The baked views of a :class:`ViewSet`; relights into (mean, variance) images."""
 
-    def __init__(self, bakes, coverage):
+    def __init__(self, bakes, coverage, object_rotation=None):
         self.bakes = bakes
         self.coverage = coverage
+        #: the object's rotation (3x3) or None: world lighting is turned into object space before relighting
+        self.R = object_rotation
         #: seconds to bake one view
         self.bake_s = float(np.median([b.bake_time_s for b in bakes]))
 
     def images(self, light, colours=None) -> np.ndarray:
-        """(G, H, W, 3) relit images of the groups."""
+        """(G, H, W, 3) relit images of the groups (``light``: world lighting coefficients (n, 3))."""
+        light = self._object_light(light)
         return np.stack([b.relight(light, colours) for b in self.bakes]).astype(np.float64)
+
+    def _object_light(self, light):
+        if self.R is None:
+            return light
+        from ..model.rotation import object_lighting
+        return object_lighting(light, self.R)
 
     def relight_stats(self, light, colours=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(mean (H, W, 3), variance of the mean (H, W, 3), variance of its luminance (H, W)).
@@ -101,6 +121,7 @@ class BakedSet:
     def frame_time(self, light, colours=None, reps: int = 5) -> float:
         """Median seconds of one relit frame of one view (the method's real-time cost)."""
         b = self.bakes[0]
+        light = self._object_light(light)      # once per lighting change (a 9x9..36x36 matrix product)
         b.relight(light, colours)
         ts = []
         for _ in range(reps):
