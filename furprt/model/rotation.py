@@ -105,7 +105,9 @@ def parse_axis_angle(text: str) -> tuple[list[float], float]:
         raise ParameterError(f"object rotation {text!r}: expected AX,AY,AZ,DEG (four numbers, e.g. 1,1,0,30)")
     if not all(math.isfinite(x) for x in v):
         raise ParameterError(f"object rotation {text!r}: every value must be finite")
-    rotation_matrix(v[:3], v[3])          # the axis-length check
+    if not any(v[:3]):
+        raise ParameterError(f"object rotation {text!r}: the axis {v[:3]!r} has zero length; expected a non-zero "
+                             "vector AX,AY,AZ")
     return v[:3], v[3]
 
 
