@@ -20,9 +20,11 @@ lighting turned the wrong way (by R instead of R^-1), the lighting not turned (c
 only), the unrotated image, and x0.95, x1.05 and a +-5 % checkerboard of the right image
 (x0.97 is listed too: it is at about the smallest uniform change the comparison sees).
 
-    python studies/rotation.py [--quick] [--out benchmarks/results]
+    python studies/rotation.py [--quick] [--out benchmarks/results] [--readme README.md]
 
-writes ``rotation.json`` and ``rotation.md`` there (machine, command, commit).
+writes ``rotation.json`` and ``rotation.md`` there (machine, command, commit) and, with
+``--readme``, replaces the README's block between ``<!-- figures:rotation -->`` and
+``<!-- /figures:rotation -->`` with the table.
 """
 from __future__ import annotations
 
@@ -39,9 +41,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The tilted axis (about 14 degrees off +y, so the plane stays towards the camera at every angle)
-#: and the angles of the issue.
-AXIS = (0.2, 1.0, 0.15)
+#: The tilted axis (45 degrees off +y: the plane's normal swings by 60 to 90 degrees, towards the
+#: camera at 90 and to grazing, 70 degrees off the view, at 145; it faces the camera at every angle)
+#: and the angles of the issue. An axis near +y would mostly turn the plane in its own plane, which
+#: a uniform plane under a smooth light hardly shows.
+AXIS = (1.0, 1.0, 0.0)
 ANGLES = (30.0, 90.0, 145.0)
 #: Image size, view groups x sub-pixel samples, per-point directions, ground-truth spp.
 SETTINGS = {"resolution": 24, "groups": 12, "pixel_samples": 4, "samples": 32, "spp": 512}
@@ -173,7 +177,7 @@ def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = Fa
                "lighting not turned (camera moved only)": relit(bk, vs, light, light),
                "nothing rotated (the unrotated image)": x0,
                "x0.95": scaled(x, 0.95), "x1.05": scaled(x, 1.05), "+-5 % checkerboard": checkerboard(x, 0.05),
-               "x0.97 (below what it sees)": scaled(x, 0.97)}
+               "x0.97 (near the smallest change seen)": scaled(x, 0.97)}
         for name, xc in ctl.items():
             ec = error(xc, r, interior(xc, r))
             okc, zc = same(ec, e0)
@@ -223,6 +227,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for rotation.{json,md}")
+    ap.add_argument("--readme", help="replace this README's figures:rotation block with the table")
     a = ap.parse_args(argv)
     from furprt.io import atomic_write_text
     from furprt.model.lighting import write_bandlimited_envmap
@@ -238,7 +243,21 @@ def main(argv=None) -> int:
     atomic_write_text(out / "rotation.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "rotation.md", markdown(doc) + "\n")
     print(markdown(doc))
+    if a.readme:
+        readme_block(Path(a.readme), markdown(doc))
     return 0
+
+
+def readme_block(readme: Path, body: str) -> None:
+    """Replace the README's ``figures:rotation`` block with ``body`` (atomic; as studies/readme_figures.py)."""
+    import re
+    from furprt.io import atomic_write_text
+    pat = re.compile(r"(<!-- figures:rotation -->\n)(.*?)(<!-- /figures:rotation -->)", re.S)
+    text = readme.read_text()
+    if not pat.search(text):
+        raise SystemExit(f"{readme}: no <!-- figures:rotation --> block")
+    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
+    print(f"updated {readme}", file=sys.stderr)
 
 
 if __name__ == "__main__":

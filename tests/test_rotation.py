@@ -121,7 +121,7 @@ def test_rotated_error_equals_the_unrotated_error_within_noise(measured):
     rows = measured["rows"]
     assert [r["degrees"] for r in rows] == [0.0, 30.0, 90.0, 145.0]
     for r in rows:
-        assert r["pixels"] >= 300, r                       # most of the 576 pixels are compared
+        assert r["pixels"] >= 100, r                       # the plane covers a good part of the 576 pixels
         assert 0 < r["relmse_se"] < 1e-3, r                # the comparison resolves ~1e-3 in relMSE
         assert r["same"], f"{r['degrees']} deg: relMSE {r['relmse']:.3g} +- {r['relmse_se']:.2g} differs by {r['z']:+.1f} SE"
 
