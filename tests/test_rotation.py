@@ -9,8 +9,14 @@ truth equals the unrotated one within 3 combined standard errors, over the pixel
 cover fully. Negative controls, each of which must fail the same criterion at every angle:
 the lighting turned the wrong way (R), not turned at all (camera moved only), the unrotated
 image, and the right image x0.95, x1.05 and with a +-5 % checkerboard (zero-mean).
-Smallest change seen: a uniform x0.97 reads about 3 standard errors at 512 spp (listed, not
-asserted); +-5 % reads far beyond.
+Smallest change seen: a uniform x0.97 reads 3.8 standard errors or more (listed by the study,
+not asserted); the asserted +-5 % controls read 7.5 SE or more.
+
+Measured (``python studies/rotation.py``, benchmarks/results/rotation.md; 24 x 24, 12 view
+groups x 4 sub-pixel samples, 32 directions, GT 512 spp, 2-core x86_64): relMSE -6.0e-5 +- 3.7e-5
+unrotated; 30 / 90 / 145 deg read -0.9, -0.8, -0.2 SE from it. Controls: lighting the wrong way
+11.9 SE or more, lighting not turned 10.4, nothing rotated 4.1, x0.95 9.6, x1.05 7.5,
+checkerboard 9.3 (the smallest over the three angles). About 40 s with the ground truths cached.
 """
 import importlib.util
 import json
