@@ -37,6 +37,14 @@ def _study():
 
 
 # ----------------------------------------------------------------- the pieces
+def test_rotation_module_examples_pass(tmp_path, monkeypatch):
+    import doctest
+    import furprt.model.rotation as m
+    monkeypatch.chdir(tmp_path)
+    res = doctest.testmod(m, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert res.attempted >= 6 and res.failed == 0, res
+
+
 def test_object_lighting_is_the_world_lighting_seen_from_the_rotated_object():
     """L_obj(e) = L_world(R e) at random directions (4 bands); R in place of R^-1 fails."""
     from furprt.model.rotation import object_lighting, rotation_matrix
@@ -143,3 +151,30 @@ def test_wrong_rotations_and_injected_errors_fail(measured):
             c = by[(name, deg)]
             assert not c["same"] and c["z"] > measured["sigmas"], \
                 f"control {name!r} at {deg} deg passes: {c['relmse']:.3g} +- {c['relmse_se']:.2g} ({c['z']:+.1f} SE)"
+
+
+def test_cli_gt_renders_the_rotated_mesh_and_keys_its_cache(tmp_path, capsys):
+    """``furprt gt --object-rotate``: its own cache entry (the unrotated key is unchanged), the
+    rotation in the JSON and the EXR metadata, and a different image (8 x 8, 16 spp)."""
+    from furprt.groundtruth.render import gt_cache_key
+    from furprt.io import read_exr
+    base = ["gt", "plane-121", "--resolution", "8x8", "--spp", "16", "--set", "lighting.kind=sunsky", "--json",
+            "--quiet", "-o", str(tmp_path)]
+    assert main(base) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert a["object_rotation"] is None
+    assert main(base + ["--object-rotate", "1,1,0,90"]) == 0
+    b = json.loads(capsys.readouterr().out)
+    assert b["object_rotation"]["axis"] == [1.0, 1.0, 0.0] and b["object_rotation"]["degrees"] == 90.0
+    s = small("plane-121", **{"camera.resolution": [8, 8], "lighting.kind": "sunsky"})
+    k0 = gt_cache_key(s, "direct", 16, 0)
+    assert gt_cache_key(s, "direct", 16, 0, object_rotation=None) == k0
+    assert gt_cache_key(s, "direct", 16, 0, object_rotation=([1, 1, 0], 90)) != k0
+    assert gt_cache_key(s, "direct", 16, 0, object_rotation=([1, 1, 0], 91)) != \
+        gt_cache_key(s, "direct", 16, 0, object_rotation=([1, 1, 0], 90))
+    means = sorted(tmp_path.glob("gt-*-mean.exr"))
+    assert len(means) == 2
+    (m0, h0), (m1, h1) = (read_exr(p) for p in means)
+    rec = [json.loads(h["furprt.object_rotation"]) for h in (h0, h1) if "furprt.object_rotation" in h]
+    assert len(rec) == 1 and rec[0]["degrees"] == 90.0
+    assert np.abs(m0 - m1).max() > 0.05 * max(m0.max(), m1.max())

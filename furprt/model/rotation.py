@@ -156,7 +156,10 @@ def object_space_camera(scene, R: np.ndarray):
 
     Examples
     --------
-    >>> s = object_space_camera(scene, rotation_matrix([0, 1, 0], 90))     # doctest: +SKIP
+    >>> from furprt.model.spec import load_scene
+    >>> s = object_space_camera(load_scene("sphere"), rotation_matrix([0, 1, 0], 90))
+    >>> (np.round(s.camera.origin, 6) + 0.0).tolist()          # (0, 1.2, 3.6) turned by -90 deg about +y
+    [-3.6, 1.2, 0.0]
     """
     Rt = np.asarray(R, np.float64).T
     c = scene.camera
@@ -183,7 +186,12 @@ def rotate_geometry(g, R: np.ndarray):
 
     Examples
     --------
-    >>> g2 = rotate_geometry(build_geometry(scene), rotation_matrix([1, 1, 0], 30))   # doctest: +SKIP
+    >>> from furprt.model.geometry import build_geometry
+    >>> from furprt.model.spec import load_scene
+    >>> g = build_geometry(load_scene("plane-121", {"lighting.kind": "constant"}))
+    >>> g2 = rotate_geometry(g, rotation_matrix([1, 0, 0], 90))     # the plane's normal +y turns to +z
+    >>> bool(np.allclose(g2.base.N, [0, 0, 1])), g2.skin is g.skin
+    (True, True)
     """
     R = np.asarray(R, np.float64)
     base = dataclasses.replace(g.base, V=g.base.V @ R.T, N=g.base.N @ R.T)
