@@ -101,8 +101,9 @@ def same(e, e0, sigmas: float = SIGMAS) -> tuple[bool, float]:
     return abs(z) <= sigmas, float(z)
 
 
-def method_images(scene, g, rotation, cfg, seed: int = 0):
-    """(ViewSet's BakedSet, dof) of ``scene`` with the object rotated by ``rotation`` ((axis, deg) or None)."""
+def method_images(scene, g, rotation, cfg, seed: int = 0, layers=None):
+    """(ViewSet, BakedSet) of ``scene`` with the object rotated by ``rotation`` ((axis, deg) or None):
+    per-point transfer, or the vertex transfer ``layers`` (K, V, n) when given."""
     from furprt.method.estimate import ViewSet
     p = scene.prt
     vs = ViewSet(scene, g, groups=cfg["groups"], pixel_samples=cfg["pixel_samples"], seed=seed,
@@ -110,6 +111,45 @@ def method_images(scene, g, rotation, cfg, seed: int = 0):
     bk = vs.bake(transfer_at="points", bands=3, samples=cfg["samples"], tau="traced", seed=p.seed,
                  alpha=scene.fur.alpha)
     return vs, bk
+
+
+def vertex_rows(scene, g, angles, axis, cfg, refs) -> list[dict]:
+    """The paper's method (vertex transfer: the scene's layer subset, cubic and planar tau, 3 bands,
+    256 directions, precomputed once for the unrotated object) at each angle against the same
+    rotated ground truths ``refs`` (degrees -> metrics.Image); reported, not asserted: its error
+    depends on what the view shows (hair-scale detail, the open edge), which the rotation changes."""
+    from furprt.method.estimate import ViewSet
+    from furprt.method.precompute import precompute
+    from furprt.model.lighting import Lighting
+    td = precompute(scene, geometry=g, bands=3, samples=256)
+    light = Lighting.from_scene(scene).sh(3)
+    rows, e0 = [], None
+    for deg in (0.0,) + tuple(angles):
+        rot = None if deg == 0 else (list(axis), float(deg))
+        vs = ViewSet(scene, g, groups=cfg["groups"], pixel_samples=cfg["pixel_samples"], object_rotation=rot)
+        bk = vs.bake(td.layers(), alpha=scene.fur.alpha)
+        x = relit(bk, vs, light)
+        e = error(x, refs[deg], interior(x, refs[deg]))
+        e0 = e0 or e
+        ok, z = same(e, e0)
+        rows.append({"degrees": deg, **e, "same": ok, "z": z, "subset": td.meta["subset"],
+                     "poly_order": td.meta["poly_order"], "tau": td.meta["tau"]})
+    return rows
+
+
+def rotation_cost(bands: int = 6, reps: int = 20) -> dict:
+    """Median seconds of :func:`object_lighting` (an SH rotation matrix, solved per band, and its
+    product) per lighting change, at ``bands`` bands."""
+    from furprt.model.rotation import object_lighting, rotation_matrix
+    c = np.random.default_rng(0).normal(size=(bands * bands, 3))
+    R = rotation_matrix(AXIS, 37.0)
+    object_lighting(c, R)
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        object_lighting(c, R)
+        ts.append(time.perf_counter() - t)
+    return {"bands": bands, "seconds": float(np.median(ts))}
 
 
 def relit(bk, vs, light, object_light=None):
@@ -147,7 +187,7 @@ def scaled(img, k: float):
     return _image(img.mean * k, img.var * k * k, img.var_lum * k * k, img.coverage, img.dof)
 
 
-def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = False) -> dict:
+def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = False, vertex: bool = False) -> dict:
     """Every angle's error (and the controls') against the rotated ground truth; see the module doc."""
     from furprt.model.geometry import build_geometry
     from furprt.model.lighting import Lighting
@@ -160,6 +200,7 @@ def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = Fa
     vs0, bk0 = method_images(s, g, None, cfg)
     x0 = relit(bk0, vs0, light)
     r0, _ = gt_image(s, None, cfg["spp"])
+    refs = {0.0: r0}
     e0 = error(x0, r0, interior(x0, r0))
     rows = [{"degrees": 0.0, **e0, "same": True, "z": 0.0}]
     controls = []
@@ -169,6 +210,7 @@ def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = Fa
         vs, bk = method_images(s, g, rot, cfg)
         x = relit(bk, vs, light)
         r, _ = gt_image(s, rot, cfg["spp"])
+        refs[float(deg)] = r
         mask = interior(x, r)
         e = error(x, r, mask)
         ok, z = same(e, e0)
@@ -186,8 +228,9 @@ def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = Fa
             print(f"[rotation] {deg:g} deg: relMSE {e['relmse']:.3g} +- {e['relmse_se']:.2g} "
                   f"(unrotated {e0['relmse']:.3g} +- {e0['relmse_se']:.2g}, {z:+.2f} SE); "
                   f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    vrows = vertex_rows(s, g, angles, axis, cfg, refs) if vertex else None
     return {"axis": list(axis), "angles": list(angles), "settings": cfg, "sigmas": SIGMAS, "rows": rows,
-            "controls": controls, "time_s": round(time.perf_counter() - t0, 1),
+            "controls": controls, "vertex_rows": vrows, "rotation_cost": rotation_cost(), "time_s": round(time.perf_counter() - t0, 1),
             "region": "object pixels fully covered in both images (coverage 1: no silhouette or edge pixels)",
             "reference": "direct ground truth (furprt integrator) rendered with the rotated mesh",
             "metric": "relMSE, noise-corrected (both images' variance removed), with its standard error"}
@@ -215,6 +258,17 @@ def markdown(doc) -> str:
         fail = [f"{c['degrees']:g}" for c in cs if not c["same"]]
         lines.append(f"| {name} | {', '.join(fail) or 'none'} of {len(cs)} | "
                      f"{min(abs(c['z']) for c in cs):.1f} SE |")
+    if doc.get("vertex_rows"):
+        v0 = doc["vertex_rows"][0]
+        lines += ["", f"The paper's method (vertex transfer: layers {v0['subset']}, order {v0['poly_order']}, "
+                  f"{v0['tau']} tau, precomputed once, unrotated), same ground truths, reported, not asserted:", "",
+                  "| rotation | relMSE vs rotated GT | vs unrotated |", "|---|---|---|"]
+        lines += [f"| {r['degrees']:g} deg | {r['relmse']:.3g} ± {r['relmse_se']:.2g} | {r['z']:+.1f} SE |"
+                  for r in doc["vertex_rows"]]
+    if doc.get("rotation_cost"):
+        rc = doc["rotation_cost"]
+        lines += ["", f"Turning the lighting (`object_lighting`, {rc['bands']} bands): {1e3 * rc['seconds']:.2f} ms "
+                  "per lighting change, on top of the frame's relight."]
     st = doc["settings"]
     lines += ["", f"_{st['resolution']}x{st['resolution']} pixels, {st['groups']} view groups x "
               f"{st['pixel_samples']} sub-pixel samples, {st['samples']} directions per point, ground truth "
@@ -236,7 +290,7 @@ def main(argv=None) -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"furprt-rotation-{os.getpid()}"
     tmp.mkdir(parents=True, exist_ok=True)
     env = write_bandlimited_envmap(tmp / "bandlimited.exr", light_coeffs(), 128, 256)
-    doc = measure(env, QUICK if a.quick else SETTINGS, progress=True)
+    doc = measure(env, QUICK if a.quick else SETTINGS, progress=True, vertex=True)
     doc.update(command="python studies/rotation.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
