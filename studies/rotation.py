@@ -50,6 +50,8 @@ ANGLES = (30.0, 90.0, 145.0)
 #: Image size, view groups x sub-pixel samples, per-point directions, ground-truth spp.
 SETTINGS = {"resolution": 24, "groups": 12, "pixel_samples": 4, "samples": 32, "spp": 512}
 QUICK = {"resolution": 16, "groups": 8, "pixel_samples": 4, "samples": 16, "spp": 256}
+#: The paper's layer subset (plane-121's own; the per-point rows use all layers).
+PAPER_SUBSET = [1, 4, 7, 10, 13, 16]
 #: A rotated error is "the same" when it is within this many combined standard errors of the unrotated one.
 SIGMAS = 3.0
 
@@ -121,7 +123,7 @@ def vertex_rows(scene, g, angles, axis, cfg, refs) -> list[dict]:
     from furprt.method.estimate import ViewSet
     from furprt.method.precompute import precompute
     from furprt.model.lighting import Lighting
-    td = precompute(scene, geometry=g, bands=3, samples=256)
+    td = precompute(scene, geometry=g, subset=PAPER_SUBSET, bands=3, samples=256)
     light = Lighting.from_scene(scene).sh(3)
     rows, e0 = [], None
     for deg in (0.0,) + tuple(angles):
