@@ -270,12 +270,13 @@ def markdown(doc) -> str:
     if doc.get("rotation_cost"):
         rc = doc["rotation_cost"]
         lines += ["", f"Turning the lighting (`object_lighting`, {rc['bands']} bands): {1e3 * rc['seconds']:.2f} ms "
-                  "per lighting change, on top of the frame's relight."]
+                  "per lighting change (median of 20, wall clock on a shared machine), on top of the frame's relight."]
     st = doc["settings"]
     lines += ["", f"_{st['resolution']}x{st['resolution']} pixels, {st['groups']} view groups x "
               f"{st['pixel_samples']} sub-pixel samples, {st['samples']} directions per point, ground truth "
               f"{st['spp']} spp; {doc['region']}; reference: {doc['reference']}; `{doc['command']}` — commit "
-              f"{doc['commit']}, {doc['date']}, {doc['machine']}; {doc['time_s']} s_"]
+              f"{doc['commit']}, {doc['date']}, {doc['machine']}, load average at start "
+              f"{', '.join(map(str, doc.get('load_average_at_start', [])))}; {doc['time_s']} s_"]
     return "\n".join(lines)
 
 
@@ -292,7 +293,9 @@ def main(argv=None) -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"furprt-rotation-{os.getpid()}"
     tmp.mkdir(parents=True, exist_ok=True)
     env = write_bandlimited_envmap(tmp / "bandlimited.exr", light_coeffs(), 128, 256)
+    load = [round(x, 2) for x in os.getloadavg()]
     doc = measure(env, QUICK if a.quick else SETTINGS, progress=True, vertex=True)
+    doc["load_average_at_start"] = load
     doc.update(command="python studies/rotation.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
