@@ -188,7 +188,7 @@ def _check(scene, mode, spp, integrator):
 
 
 def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integrator: str | None = None,
-                 estimator: str | None = None) -> str:
+                 estimator: str | None = None, object_rotation=None) -> str:
     """Content address of a ground truth: everything that changes its numbers (the estimator
     as the name it resolves to, default the scene's ``groundtruth.estimator``).
 
@@ -220,8 +220,16 @@ def gt_cache_key(scene, mode: str, spp: int, seed: int, resolution=None, integra
                        "fmt": _GT_FORMAT, "integrator": integrator_dict(scene, mode, integrator, estimator),
                        "furprt_version": VERSION if integrator == "furprt" else None,
                        "furprt": versions().get("furprt"), "mitsuba": versions().get("mitsuba"),
-                       "drjit": versions().get("drjit")}, sort_keys=True)
+                       "drjit": versions().get("drjit"), **_rotation_key(object_rotation)}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _rotation_key(object_rotation) -> dict:
+    """The cache-key part of an object rotation (none: no key, so unrotated entries keep theirs)."""
+    if object_rotation is None:
+        return {}
+    from furprt.model.rotation import rotation_record
+    return {"object_rotation": rotation_record(*object_rotation)}
 
 
 class MomentAccumulator:
@@ -318,7 +326,8 @@ def pass_sizes(scene, spp: int) -> list[int]:
 
 
 def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "furprt", estimator: str | None = None,
-                   resolution=None, progress: bool = False, fur: bool = True, mscene=None) -> Moments:
+                   resolution=None, progress: bool = False, fur: bool = True, mscene=None,
+                   object_rotation=None) -> Moments:
     """Render without the cache: mean, variance of the mean, luminance variance, coverage.
 
     Parameters
@@ -342,6 +351,8 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         A scene already built by :func:`furprt.groundtruth.scene.build_mitsuba_scene` for this
         ``mode``, ``integrator``, ``estimator``, ``resolution`` and ``fur`` (any sensor spp: each pass
         gives its own): rendered as it is, not built again (a time-to-error curve builds it once).
+    object_rotation : (axis, degrees), optional
+        Render the mesh rotated rigidly (see :func:`furprt.groundtruth.scene.build_mitsuba_scene`).
 
     Returns
     -------
@@ -362,7 +373,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
     per = pass_sizes(scene, spp)
     if mscene is None:
         mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
-                                        estimator=estimator, fur=fur)
+                                        estimator=estimator, fur=fur, object_rotation=object_rotation)
     acc = MomentAccumulator(mscene)
     bar = None
     if progress:
@@ -379,7 +390,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
                        integrator: str | None = None, estimator: str | None = None, resolution=None, out_dir=None,
-                       progress: bool = False, refresh: bool = False) -> GroundTruth:
+                       progress: bool = False, refresh: bool = False, object_rotation=None) -> GroundTruth:
     """Render (or fetch from the cache) the ground truth of ``scene``.
 
     Parameters
@@ -405,6 +416,10 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         settings written to one folder keep their own files.
     progress, refresh : bool
         Progress bar; render again even when cached.
+    object_rotation : (axis, degrees), optional
+        The mesh rotated rigidly by ``degrees`` about ``axis`` (issue 21 item 4; checked by
+        :func:`furprt.model.rotation.rotation_matrix`); part of the cache key and recorded in
+        the metadata as ``object_rotation``.
 
     Returns
     -------
@@ -412,13 +427,13 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     """
     mode, spp, seed, integrator = _settings(scene, mode, spp, seed, integrator)
     estimator = resolve_estimator(scene, mode, integrator, estimator)
-    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator)
+    key = gt_cache_key(scene, mode, spp, seed, resolution, integrator, estimator, object_rotation)
 
     def make(tmp: Path):
         r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
-                           progress=progress)
-        meta = _gt_meta(scene, r, mode=mode, integrator=integrator, estimator=estimator, spp=spp, seed=seed,
-                        resolution=resolution)
+                           progress=progress, object_rotation=object_rotation)
+        meta = dict(_gt_meta(scene, r, mode=mode, integrator=integrator, estimator=estimator, spp=spp, seed=seed,
+                             resolution=resolution), **_rotation_key(object_rotation))
         _write_gt_files(tmp, r, meta)
         return meta
 
