@@ -343,16 +343,13 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         'furprt' only: one of ``scene.ESTIMATOR_CHOICES`` (default: the scene's
         ``groundtruth.estimator``, whose 'auto' is the mode's own).
     resolution : (int, int), optional
-    progress : bool
-        Show a progress bar.
-    fur : bool
-        False renders the skin alone (no fur mesh).
+    progress, fur : bool
+        Show a progress bar; False renders the skin alone (no fur mesh).
     mscene : mitsuba.Scene, optional
         A scene already built by :func:`furprt.groundtruth.scene.build_mitsuba_scene` for this
         ``mode``, ``integrator``, ``estimator``, ``resolution`` and ``fur`` (any sensor spp: each pass
         gives its own): rendered as it is, not built again (a time-to-error curve builds it once).
-    object_rotation : (axis, degrees), optional
-        Render the mesh rotated rigidly (see :func:`furprt.groundtruth.scene.build_mitsuba_scene`).
+    object_rotation : (axis, degrees), optional: the mesh rotated rigidly (``build_mitsuba_scene``).
 
     Returns
     -------
@@ -407,8 +404,7 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         'select-mix', 'select-nee', 'all' or 'analog'. Default: ``groundtruth.estimator``
         ('volpath' ignores the key; naming one for it is a ParameterError). Part of the cache
         key (as the name it resolves to: 'auto' shares the entry of the mode's own).
-    resolution : (int, int), optional
-        Default: the scene camera's.
+    resolution : (int, int), optional: default the scene camera's.
     out_dir : path, optional
         Also copy the EXR files there, as ``gt-SCENE-MODE-INTEGRATOR[-ESTIMATOR]-WxH-SPPspp-seedS-KEY-
         {mean,variance,variance-luminance,coverage}.exr``, KEY the first 8 digits of the cache key
@@ -417,9 +413,7 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     progress, refresh : bool
         Progress bar; render again even when cached.
     object_rotation : (axis, degrees), optional
-        The mesh rotated rigidly by ``degrees`` about ``axis`` (issue 21 item 4; checked by
-        :func:`furprt.model.rotation.rotation_matrix`); part of the cache key and recorded in
-        the metadata as ``object_rotation``.
+        The mesh rotated rigidly (:func:`furprt.model.rotation.rotation_matrix`); in the cache key and the metadata.
 
     Returns
     -------
