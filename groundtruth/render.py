@@ -30,7 +30,7 @@ from furprt.provenance import versions
 from .scene import INTEGRATORS, MODES, check_choice, integrator_dict, resolve_estimator
 
 __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", "render_moments", "pass_sizes",
-           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage"]
+           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage", "pass_seed", "merge_passes"]
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
@@ -142,6 +142,14 @@ class MomentAccumulator:
         self.pass_times = []
 
     def add_pass(self, n: int, seed: int) -> float:
+        """Render one pass of ``n`` spp on sampler seed ``seed``, add its moments; returns its wall time."""
+        parts, dt = self.render_pass(n, seed)
+        self.add_parts(parts, n, dt)
+        return dt
+
+    def render_pass(self, n: int, seed: int) -> tuple[dict, float]:
+        """One pass's weighted moments ``{name: per-sample moment * n}`` (float64) and its wall time,
+        without adding them (a cluster task returns them: :func:`merge_passes`)."""
         from furprt.jit import mi
         t = time.perf_counter()
         img = np.asarray(mi.render(self.mscene, spp=n, seed=seed), np.float64)
@@ -152,11 +160,15 @@ class MomentAccumulator:
         if "coverage" in ch:
             parts.update(cov=img[..., ch["coverage"]], rays=np.sum(img[..., ch["rays"]]),
                          capped=np.sum(img[..., ch["capped"]]))
+        return {k: v * n for k, v in parts.items()}, dt
+
+    def add_parts(self, parts: dict, n: int, dt: float) -> None:
+        """Add one pass's weighted moments (:meth:`render_pass`): the sums are taken in the order
+        the passes are added, so passes added in their index order give the sums of one render."""
         for k, v in parts.items():
-            self.sums[k] = self.sums.get(k, 0.0) + v * n
+            self.sums[k] = self.sums.get(k, 0.0) + v
         self.spp += n
         self.pass_times.append(dt)
-        return dt
 
     def result(self) -> Moments:
         spp, S = self.spp, self.sums
@@ -173,6 +185,43 @@ class MomentAccumulator:
             cov = np.clip(S["cov"] / spp, 0, 1).astype(np.float32)
         return Moments(mean.astype(np.float32), var.astype(np.float32), var_y.astype(np.float32), cov,
                        float(sum(self.pass_times)), stats)
+
+
+def pass_seed(seed: int, index: int) -> int:
+    """The sampler seed of pass ``index`` of a ground truth of seed ``seed``: ``seed * 7919 + index``."""
+    return int(seed) * 7919 + int(index)
+
+
+def merge_passes(passes) -> Moments:
+    """The :class:`Moments` of a ground truth rendered in separate passes (e.g. one task each).
+
+    Parameters
+    ----------
+    passes : iterable of dict
+        Each ``{"index": i, "n": spp of the pass, "parts": weighted moments, "time_s": wall time}``,
+        ``parts`` as :meth:`MomentAccumulator.render_pass` returns them. Their order does not
+        matter: they are added in index order, as :func:`render_moments` adds them.
+
+    Returns
+    -------
+    Moments
+        Equal, to the last bit, to :func:`render_moments` with the same passes and seeds (the
+        float64 sums are added in the same order; each pass renders the same samples).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = [{"index": i, "n": 2, "time_s": 0.0, "parts": {"s1": np.full((1, 1, 3), 2.0 * v),
+    ...       "s2": np.full((1, 1, 3), 2.0 * v * v), "s2y": np.full((1, 1), 2.0 * v * v)}} for i, v in enumerate([1.0, 3.0])]
+    >>> m = merge_passes(reversed(p))
+    >>> float(m.mean[0, 0, 0]), float(m.variance[0, 0, 0])
+    (2.0, 0.3333333432674408)
+    """
+    acc = MomentAccumulator.__new__(MomentAccumulator)
+    acc.spp, acc.sums, acc.pass_times = 0, {}, []
+    for p in sorted(passes, key=lambda p: p["index"]):
+        acc.add_parts(p["parts"], int(p["n"]), float(p["time_s"]))
+    return acc.result()
 
 
 def pass_sizes(scene, spp: int) -> list[int]:
@@ -225,7 +274,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
         from tqdm.auto import tqdm
         bar = tqdm(total=spp, desc=f"ground truth {scene.name} [{mode}, {integrator}]", unit="spp", leave=False)
     for i, n in enumerate(per):
-        acc.add_pass(n, seed * 7919 + i)
+        acc.add_pass(n, pass_seed(seed, i))
         if bar:
             bar.update(n)
     if bar:
@@ -235,7 +284,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
 
 def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, seed: int | None = None, *,
                        integrator: str | None = None, estimator: str | None = None, resolution=None, out_dir=None,
-                       progress: bool = False, refresh: bool = False) -> GroundTruth:
+                       progress: bool = False, refresh: bool = False, moments: Moments | None = None) -> GroundTruth:
     """Render (or fetch from the cache) the ground truth of ``scene``.
 
     Parameters
@@ -261,6 +310,9 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         settings written to one folder keep their own files.
     progress, refresh : bool
         Progress bar; render again even when cached.
+    moments : Moments, optional
+        The render already made elsewhere (the passes of a cluster, :func:`merge_passes`, with
+        this call's spp and seeds): written to the cache as this call's entry instead of rendering.
 
     Returns
     -------
@@ -277,8 +329,8 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     scene_hash = scene.hash(IMAGE_SECTIONS)
 
     def make(tmp: Path):
-        r = render_moments(scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution,
-                           progress=progress)
+        r = moments if moments is not None else render_moments(
+            scene, mode, spp, seed, integrator=integrator, estimator=estimator, resolution=resolution, progress=progress)
         nested = integrator_dict(scene, mode, integrator, estimator)["nested"]
         meta = {"scene": scene.name, "scene_hash": scene_hash, "mode": mode, "integrator": integrator,
                 "estimator": nested.get("estimator"), "integrator_params": nested, "spp": spp, "seed": seed,

@@ -126,7 +126,8 @@ class SceneState:
     """Everything one (scene, alpha) of a study needs once: scene, geometry, ground truths,
     lighting, transfers; views are shared between alphas through the study's cache."""
 
-    def __init__(self, study, cfg: Config):
+    def __init__(self, study, cfg: Config, gts: dict | None = None):
+        # gts: {mode: GroundTruth} rendered elsewhere (a cluster's client sends them to its workers)
         from furprt.model.geometry import build_geometry
         from furprt.model.lighting import Lighting
         from furprt.groundtruth import render_groundtruth
@@ -139,17 +140,22 @@ class SceneState:
         self.g = build_geometry(self.scene)
         self.gt, self.gt_images = {}, {}
         for m in study.modes:
-            gt = render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp, progress=study.progress)
+            gt = gts[m] if gts is not None else render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp,
+                                                                   progress=study.progress)
             self.gt[m] = gt
             self.gt_images[m] = M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
                                         dof=max(int(gt.spp) - 1, 1))
-        g0 = self.gt[study.modes[0]]
-        self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
-                                      g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
+        self.gt_hash = self.gt_hash_of(self.scene, self.gt[study.modes[0]])
         self.lighting = Lighting.from_scene(self.scene)
         self._light = {}
         self.transfers = {}
         self.study = study
+
+    @staticmethod
+    def gt_hash_of(scene, g0) -> str:
+        """The ground-truth hash of a state of ``scene`` whose first mode's ground truth is ``g0``."""
+        return Config.hash_of(scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
+                              g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
 
     def views(self, pixel_samples: int):
         st = self.study
@@ -338,6 +344,9 @@ class Study:
     seed_replicates : transfer seeds per configuration (``prt.seed + 0 .. N - 1``, same view):
         each metric's seed SD and total standard error (module docstring); default
         :data:`DEFAULT_SEED_REPLICATES`; 1 leaves the transfer's sampling out (not estimated).
+    client : a ``distributed.Client`` (:func:`furprt.reports.cluster.connect`): :meth:`run` measures
+        the configurations on its cluster, the same rows as in-process (:mod:`furprt.reports.cluster`).
+    jit_threads : Dr.Jit threads of each cluster task (default: the worker's ``FURPRT_JIT_THREADS``).
 
     A study folder holds one study. Rerunning into it with the same settings resumes (rows
     already measured are kept, none is measured twice). Settings that change what a row means
@@ -370,7 +379,7 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=("direct", "full"), overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False, seed_replicates: int | None = None):
+                 extend: bool = False, seed_replicates: int | None = None, client=None, jit_threads: int | None = None):
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
             raise ParameterError("new=True starts the study afresh and extend=True adds to it: give one of them")
@@ -438,6 +447,8 @@ class Study:
         self._bases = {}
         self._views = {}
         self.last_run = None                  # the history entry of the latest run() (see study.json)
+        self.client = client                  # a distributed.Client: run() on its cluster (furprt.reports.cluster)
+        self.jit_threads = jit_threads        # Dr.Jit threads of each cluster task (None: the worker's)
         for name in self.scenes:              # validate every scene and axis value now (bad input fails early)
             self.base_scene(name)
         self.configs()
@@ -672,7 +683,37 @@ class Study:
         ParameterError
             The folder holds a study of other row settings, or (without ``extend``) a smaller
             sweep (see the class docstring).
+        InputError
+            Another live furprt run holds the folder (:func:`furprt.reports.cluster.study_lock`).
         """
+        from .cluster import study_lock
+        with study_lock(self.out):
+            return self._run(callback)
+
+    def row_fields(self, st: SceneState, key: str, t0: float) -> dict:
+        """The provenance fields of a row measured on scene state ``st`` from ``time.perf_counter() = t0``.
+
+        Parameters
+        ----------
+        st : the row's :class:`SceneState`.
+        key : the row's key (``cfg.key(*self.context(cfg))``).
+        t0 : when its measurement started (``wall_s`` is the time since).
+
+        Returns
+        -------
+        dict: key, row format, scene and ground-truth hashes, spp, seed, integrator, resolution,
+        wall time, folder, versions, machine, commit and time stamp.
+        """
+        gt0 = st.gt[self.modes[0]]
+        return dict(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
+                    gt_hash=st.gt_hash, gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
+                    gt_integrator=gt0.meta.get("integrator", "volpath"),
+                    resolution=f"{st.scene.camera.resolution[0]}x{st.scene.camera.resolution[1]}",
+                    wall_s=time.perf_counter() - t0, study_folder=str(self.out.resolve()),
+                    versions=json.dumps(versions(), sort_keys=True), machine=machine()["cpu"], commit=git_commit(),
+                    timed_at=utc_stamp())
+
+    def _run(self, callback=None) -> list[dict]:
         replaced = None
         if self.new:
             replaced = self._move_aside()
@@ -708,6 +749,23 @@ class Study:
             from tqdm.auto import tqdm
             bar = tqdm(total=len(cfgs), initial=len(cfgs) - len(todo), desc="study", unit="cfg")
         states = {}
+
+        def record(row, img):                 # the one writer of the folder (in-process or a cluster's client)
+            if img is not None:
+                layout.save_image(layout.config_image(self.out, row["key"]), img)
+            table.append(row)
+            entry["measured"] += 1
+            entry["ok" if row["status"] == "ok" else "failed" if row["status"].startswith("failed") else "invalid"] += 1
+            atomic_write_json(self.out / layout.STUDY_JSON, doc)    # an interrupted run's entry counts its rows
+            if callback:
+                callback(row)
+            if bar:
+                bar.update(1)
+        if self.client is not None:
+            from .cluster import run_configs
+            entry["failed"] = 0
+            entry["cluster"] = run_configs(self, todo, max_bands, record, bar=bar)
+            todo = []
         for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                                c.transfer_at, c.poly_order)):
             sk = (cfg.scene, cfg.alpha)
@@ -722,30 +780,15 @@ class Study:
             st = states[sk]
             t0 = time.perf_counter()
             key = cfg.key(*self.context(cfg))
+            img = None
             try:
                 row, img = evaluate_config(st, cfg, max_bands[cfg.scene], self.modes, whole_frame=self.whole_frame,
                                            metric_names=self.metrics, seed_replicates=self.seed_replicates)
                 row["status"] = "ok"
-                layout.save_image(layout.config_image(self.out, key), img)
             except FurprtError as e:
                 row = dict(cfg.as_dict(), status=f"invalid: {e}")
-            gt0 = st.gt[self.modes[0]]
-            row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
-                       gt_hash=st.gt_hash,
-                       gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
-                       gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
-                       f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
-                       study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
-                       machine=machine()["cpu"], commit=git_commit(),
-                       timed_at=utc_stamp())
-            table.append(row)
-            entry["measured"] += 1
-            entry["ok" if row["status"] == "ok" else "invalid"] += 1
-            atomic_write_json(self.out / layout.STUDY_JSON, doc)    # an interrupted run's entry counts its rows
-            if callback:
-                callback(row)
-            if bar:
-                bar.update(1)
+            row.update(self.row_fields(st, key, t0))
+            record(row, img)
         if bar:
             bar.close()
         table.export()
@@ -888,7 +931,7 @@ def _pick_budget_row(rows, scene):
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
-              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
+              budget_resolution=None, pt_fraction: float = 0.25, client=None) -> dict:
     """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
     comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
 
@@ -899,6 +942,8 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
     budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
     fig3 : the transfer of one vertex over the layers with its polynomial fits.
+    client : a ``distributed.Client``: the study's configurations and ground truths are measured on
+        its cluster (``study.client``; the speed curve, budget and Fig. 3 stay in this process).
 
     Returns
     -------
@@ -918,6 +963,8 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     (1, ['results.csv', 'results.json', 'speed.json'])
     """
     t0 = time.perf_counter()
+    if client is not None:
+        study.client = client
     rows = study.run()
     ok = [r for r in rows if r.get("status") == "ok"]
     out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),

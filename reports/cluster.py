@@ -1,0 +1,521 @@
+"""Studies and ground truths on a Dask cluster (``--cluster ADDRESS``, ``Study(..., client=...)``).
+
+Deployment: ``local:N`` starts a :class:`distributed.LocalCluster` of N worker *processes* on
+127.0.0.1 (spawned, never forked after Dr.Jit is loaded), each with one task thread and Dr.Jit's
+thread pool sized to its share of the cores (``FURPRT_JIT_THREADS`` in the worker's
+environment); ``tcp://HOST:PORT`` (or ``tls://``) connects to an existing scheduler, so any
+Dask deployment runs furprt (dask-jobqueue, dask-kubernetes, a cloud provider). Every worker
+must run the client's furprt, Mitsuba and Dr.Jit (:func:`check_versions`).
+
+The task graph of a study (:func:`run_configs`):
+
+* **ground-truth passes**: each ground truth not in the client's cache is split into its
+  ``groundtruth.passes`` passes (:func:`furprt.groundtruth.render.pass_sizes`), one task each on
+  its own seed (:func:`furprt.groundtruth.render.pass_seed`); a pass returns its weighted
+  moments, and the client merges them in pass order (:func:`furprt.groundtruth.render.merge_passes`),
+  which gives the float64 sums of one unsplit render, to the last bit. One ground truth per
+  cache key is ever rendered (the passes are keyed by it), however many states need it.
+* **configuration tasks**: one per configuration, depending on its (scene, alpha)'s ground
+  truths (sent once per state); a worker keeps the scene states (geometry, cell complex,
+  views) it has built (:data:`STATE_SLOTS` of them) and reuses them for the next configuration
+  of the same state. Each returns its row and relit image.
+
+The client is the only writer of the results folder and of the cache (workers use a scratch
+cache of their own), so the workers need no shared file system. A worker lost mid-study has its
+tasks rerun by Dask elsewhere; a row is written only when its task's result reaches the client,
+so the folder holds each configuration once. A task that raises is recorded as a row with
+status ``failed: ERROR`` and the study goes on. A folder is held by one study run at a time
+(:func:`study_lock`).
+"""
+from __future__ import annotations
+
+import collections
+import fcntl
+import json
+import os
+import socket
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
+
+__all__ = ["connect", "check_versions", "study_lock", "run_configs", "render_groundtruth_on", "LOCK_NAME",
+           "CORE_PACKAGES", "STATE_SLOTS", "DEFAULT_TIMEOUT_S"]
+
+#: The packages whose versions a worker must share with the client (they change the numbers).
+CORE_PACKAGES = ("furprt", "mitsuba", "drjit")
+#: The lock file of a study folder.
+LOCK_NAME = ".furprt-study.lock"
+#: Scene states a worker keeps between configuration tasks.
+STATE_SLOTS = 2
+#: Seconds to wait for a scheduler (and for its first worker) before giving up.
+DEFAULT_TIMEOUT_S = 20.0
+
+
+def _distributed():
+    try:
+        import distributed
+    except ModuleNotFoundError:
+        raise EnvironmentProblem("--cluster needs Dask's distributed scheduler: pip install 'furprt[cluster]'") from None
+    return distributed
+
+
+def connect(address: str, *, timeout: float = DEFAULT_TIMEOUT_S, progress: bool = False):
+    """A Dask client for ``address``: ``local:N`` (a LocalCluster of N worker processes on
+    127.0.0.1) or the address of a running scheduler (``tcp://HOST:PORT``, ``tls://...``).
+
+    Parameters
+    ----------
+    address : ``local:N`` or a scheduler address.
+    timeout : seconds to wait for the scheduler and for its first worker.
+    progress : print the dashboard's address (stderr).
+
+    Returns
+    -------
+    distributed.Client, connected, its workers' versions checked (:func:`check_versions`).
+    ``client.close()`` also stops a LocalCluster started here.
+
+    Raises
+    ------
+    ParameterError
+        An address of neither form, or N < 1.
+    EnvironmentProblem
+        No scheduler answered within ``timeout`` (exit 3), no worker joined, or a worker's versions differ.
+
+    Examples
+    --------
+    >>> connect("udp://x")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: --cluster 'udp://x': expected local:N (N worker processes on this machine) or a scheduler address tcp://HOST:PORT (or tls://HOST:PORT)
+    """
+    address = str(address)
+    if address.startswith("local:"):
+        n = address.split(":", 1)[1]
+        if not n.isdigit() or int(n) < 1:
+            raise ParameterError(f"--cluster {address!r}: expected local:N with N >= 1 worker processes")
+        client = _local(int(n))
+    elif address.startswith(("tcp://", "tls://")):
+        client = _remote(address, timeout)
+    else:
+        raise ParameterError(f"--cluster {address!r}: expected local:N (N worker processes on this machine) or a "
+                             f"scheduler address tcp://HOST:PORT (or tls://HOST:PORT)")
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, OSError) as e:
+        client.close()
+        raise EnvironmentProblem(f"--cluster {address}: no worker joined the scheduler within {timeout:g} s ({e})",
+                                 hint="start workers with `dask worker ADDRESS`") from None
+    try:
+        check_versions(client)
+    except FurprtError:
+        client.close()
+        raise
+    if progress:
+        import sys
+        print(f"furprt: cluster {address}: {len(client.scheduler_info()['workers'])} workers, dashboard "
+              f"{client.dashboard_link}", file=sys.stderr)
+    return client
+
+
+def _local(n: int):
+    import logging
+    import dask
+    distributed = _distributed()
+    threads = max(1, (os.cpu_count() or 1) // n)
+    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
+                                           env={"FURPRT_JIT_THREADS": str(threads)})
+    client = distributed.Client(cluster)
+    client._furprt_cluster = cluster                # closed with the client (below)
+    close = client.close
+
+    def close_both(*a, **k):
+        close(*a, **k)
+        cluster.close()
+    client.close = close_both
+    return client
+
+
+def _remote(address: str, timeout: float):
+    distributed = _distributed()
+    try:
+        return distributed.Client(address, timeout=timeout)
+    except (OSError, TimeoutError) as e:
+        raise EnvironmentProblem(f"--cluster {address}: no Dask scheduler answered within {timeout:g} s ({e})",
+                                 hint="start one with `dask scheduler` (or your deployment's), or check the address "
+                                      "and port") from None
+
+
+def _worker_versions() -> dict:
+    from furprt.provenance import versions
+    return {k: versions().get(k) for k in CORE_PACKAGES}
+
+
+def check_versions(client) -> dict:
+    """Refuse workers whose furprt, Mitsuba or Dr.Jit differ from the client's.
+
+    Parameters
+    ----------
+    client : distributed.Client
+
+    Returns
+    -------
+    dict: the shared versions.
+
+    Raises
+    ------
+    EnvironmentProblem
+        Naming each differing worker with its versions and the client's.
+    """
+    mine = _worker_versions()
+    theirs = client.run(_worker_versions)
+    bad = {w: v for w, v in theirs.items() if v != mine}
+    if bad:
+        raise EnvironmentProblem(
+            "workers with other versions than the client's (" + ", ".join(f"{k} {v}" for k, v in mine.items()) + "): "
+            + "; ".join(f"{w}: " + ", ".join(f"{k} {v.get(k)}" for k in CORE_PACKAGES) for w, v in bad.items()),
+            hint="install the client's furprt, mitsuba and drjit on every worker (the numbers depend on them)")
+    return mine
+
+
+# ---------------------------------------------------------------------------------------------------------- the lock
+_HELD: dict[str, int] = {}
+_HELD_LOCK = threading.Lock()
+
+
+@contextmanager
+def study_lock(folder):
+    """Hold the study folder ``folder`` for this process (reentrant within it).
+
+    An exclusive ``flock`` on ``FOLDER/.furprt-study.lock``, which also records the holder's pid,
+    host and start time. The kernel drops the lock when its holder dies, so the file a killed
+    client leaves behind never blocks the next run.
+
+    Parameters
+    ----------
+    folder : the study folder (created if missing).
+
+    Raises
+    ------
+    InputError
+        Another live process holds the folder (names its pid, host and start).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> with study_lock(d):
+    ...     with study_lock(d):          # the same process may take it again
+    ...         pass
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    key = str(path.resolve())
+    with _HELD_LOCK:
+        if key in _HELD:
+            _HELD[key] += 1
+            fd = None
+        else:
+            fd = _take(path)
+            _HELD[key] = 1
+    try:
+        yield
+    finally:
+        with _HELD_LOCK:
+            _HELD[key] -= 1
+            if _HELD[key] == 0:
+                del _HELD[key]
+        if fd is not None:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+
+def _take(path: Path) -> int:
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            holder = json.loads(path.read_text() or "{}")
+        except (OSError, ValueError):
+            holder = {}
+        os.close(fd)
+        raise InputError(f"{path.parent}: the study folder is in use by another furprt run (pid "
+                         f"{holder.get('pid', '?')} on {holder.get('host', '?')}, since {holder.get('since', '?')})",
+                         hint="wait for it to finish, or write to another folder (-o); a run that died leaves no "
+                              f"lock behind (the kernel releases it), so {path.name} needs no deleting") from None
+    from furprt.provenance import utc_stamp
+    os.ftruncate(fd, 0)
+    os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": utc_stamp()}).encode())
+    return fd
+
+
+# ------------------------------------------------------------------------------------------------ worker side
+#: What a worker process keeps between its tasks: scene states and Mitsuba scenes (LRU).
+_WORKER: dict = {"states": collections.OrderedDict(), "mscenes": collections.OrderedDict()}
+
+
+def _lru(d: collections.OrderedDict, key, make, slots: int):
+    if key in d:
+        d.move_to_end(key)
+        return d[key], True
+    while len(d) >= slots:
+        d.popitem(last=False)
+    d[key] = make()
+    return d[key], False
+
+
+def _enter(env: dict) -> None:
+    """At the start of every task: a scratch cache of the worker's own (when it is another process
+    than the client: the client is the only writer of the cache), Mitsuba's variant set in this
+    thread (Mitsuba keeps it per thread), Dr.Jit's threads (``env['threads']``, else
+    ``FURPRT_JIT_THREADS``, else Dr.Jit's default)."""
+    if os.getpid() != env.get("client_pid"):
+        if "cache" not in _WORKER:
+            try:
+                from distributed import get_worker
+                base = Path(get_worker().local_directory)
+            except (ImportError, ValueError):
+                import tempfile
+                base = Path(tempfile.mkdtemp(prefix="furprt-worker-"))
+            _WORKER["cache"] = str(base / "furprt-cache")
+        os.environ["FURPRT_CACHE"] = _WORKER["cache"]
+    from furprt.jit import VARIANT, dr, mi
+    from furprt.jit_variants import set_mitsuba_variant
+    if mi.variant() != VARIANT:
+        set_mitsuba_variant(mi, VARIANT)
+    n = env.get("threads") or os.environ.get("FURPRT_JIT_THREADS")
+    if n:
+        dr.set_thread_count(int(n))
+
+
+def gt_pass_task(scene, mode: str, integrator: str, estimator, per: list, seed: int, index: int, env: dict) -> dict:
+    """One ground-truth pass (a task): pass ``index`` of the pass sizes ``per``, on the sampler seed
+    :func:`~furprt.groundtruth.render.pass_seed` ``(seed, index)``.
+
+    Returns
+    -------
+    dict with ``index``, ``n`` (its spp), ``parts`` (weighted moments), ``time_s`` (the render) and
+    ``build_s`` (the Mitsuba scene, 0 when the worker had it), as
+    :func:`~furprt.groundtruth.render.merge_passes` takes them.
+    """
+    _enter(env)
+    from furprt.groundtruth.render import MomentAccumulator, pass_seed
+    from furprt.groundtruth.scene import build_mitsuba_scene
+    t0 = time.perf_counter()
+    mscene, _ = _lru(_WORKER["mscenes"], (scene.hash(), mode, integrator, estimator),
+                     lambda: build_mitsuba_scene(scene, mode, per[0], integrator=integrator, estimator=estimator)[0], 2)
+    build_s = time.perf_counter() - t0
+    parts, dt = MomentAccumulator(mscene).render_pass(int(per[index]), pass_seed(seed, index))
+    return {"index": int(index), "n": int(per[index]), "parts": parts, "time_s": dt, "build_s": build_s}
+
+
+def config_task(study, token: str, gts: dict, cfg, max_bands: int, key: str, env: dict) -> dict:
+    """One configuration (a task): its row (:func:`~furprt.reports.study.evaluate_config`, the
+    provenance fields of :meth:`~furprt.reports.study.Study.row_fields`) and its relit image,
+    on the worker's scene state of (scene, alpha), built from the ground truths ``gts`` when the
+    worker has none (``state_s`` says how long that took, 0 on reuse)."""
+    _enter(env)
+    from .study import SceneState, evaluate_config
+    t = time.perf_counter()
+    st, reused = _lru(_WORKER["states"], (token, cfg.scene, float(cfg.alpha)), lambda: SceneState(study, cfg, gts=gts),
+                      STATE_SLOTS)
+    t0 = time.perf_counter()
+    img = None
+    try:
+        row, img = evaluate_config(st, cfg, max_bands, study.modes, whole_frame=study.whole_frame,
+                                   metric_names=study.metrics, seed_replicates=study.seed_replicates)
+        row["status"] = "ok"
+    except FurprtError as e:
+        row = dict(cfg.as_dict(), status=f"invalid: {e}")
+    row.update(study.row_fields(st, key, t0))
+    return {"key": key, "row": row, "image": img, "state_s": 0.0 if reused else t0 - t,
+            "time_s": time.perf_counter() - t0}
+
+
+# ------------------------------------------------------------------------------------------------ client side
+def _pickled_bytes(x) -> int:
+    import pickle
+    return len(pickle.dumps(x, protocol=5))
+
+
+def _worker_copy(study):
+    """The study as its workers get it: no client, no progress bars, no views (each worker builds its own)."""
+    import copy
+    lite = copy.copy(study)
+    lite.client, lite.progress, lite._views = None, False, {}
+    return lite
+
+
+class _GT:
+    """One ground truth of the study (by cache key): cached, or its passes in flight."""
+
+    def __init__(self, scene, mode, spp):
+        from furprt.groundtruth.render import gt_cache_key, pass_sizes
+        from furprt.groundtruth.scene import resolve_estimator
+        gt = scene.groundtruth
+        self.scene, self.mode, self.spp, self.seed, self.integrator = scene, mode, int(spp), int(gt.seed), gt.integrator
+        self.estimator = resolve_estimator(scene, mode, self.integrator, None)
+        self.key = gt_cache_key(scene, mode, self.spp, self.seed, None, self.integrator, self.estimator)
+        self.per = pass_sizes(scene, self.spp)
+        self.parts, self.result, self.error = [], None, None
+
+    def args(self, i: int, env: dict) -> tuple:
+        return (self.scene, self.mode, self.integrator, self.estimator, self.per, self.seed, i, env)
+
+    def finish(self):
+        """Merge the passes in pass order and write the cache entry (the client is its only writer)."""
+        from furprt.groundtruth.render import merge_passes, render_groundtruth
+        self.result = render_groundtruth(self.scene, self.mode, self.spp, self.seed, integrator=self.integrator,
+                                         estimator=self.estimator, moments=merge_passes(self.parts))
+        self.parts = []
+
+    def cached(self) -> bool:
+        from furprt.cache import Cache
+        from furprt.groundtruth.render import render_groundtruth
+        if Cache("groundtruth").check(self.key) is None:
+            return False
+        self.result = render_groundtruth(self.scene, self.mode, self.spp, self.seed, integrator=self.integrator,
+                                         estimator=self.estimator)
+        return True
+
+
+def _failed_row(study, cfg, key: str, error: str) -> dict:
+    from furprt.provenance import utc_stamp
+    from .columns import ROW_FORMAT
+    return dict(cfg.as_dict(), status=f"failed: {error}", key=key, row_format=ROW_FORMAT,
+                study_folder=str(study.out.resolve()), timed_at=utc_stamp())
+
+
+def _error_text(e: BaseException) -> str:
+    return f"{type(e).__name__}: {e}".strip().replace("\n", " ")[:500]
+
+
+def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
+    """Measure the configurations ``todo`` of ``study`` on ``study.client``'s cluster (the task graph of
+    the module docstring); each row reaches ``record(row, image)`` on the client as its task finishes.
+
+    Parameters
+    ----------
+    study : the :class:`~furprt.reports.study.Study` (its ``client`` set).
+    todo : the configurations to measure (not yet in the folder).
+    max_bands : the sweep's largest SH order per scene.
+    record : ``record(row, image or None)``, the folder's writer (:meth:`Study.run`).
+    bar : a tqdm bar of the study (its total grows by the ground-truth passes).
+
+    Returns
+    -------
+    dict: the cluster's address, workers, and per task kind (``gt_pass``, ``config``) the number of
+    tasks, their compute seconds and the bytes of their results (pickled), plus the ground truths
+    found in the cache; recorded in the run's history entry.
+    """
+    from distributed import as_completed
+    from . import layout
+    from . import metrics as M
+    from .config import Config
+    client = study.client
+    env = {"client_pid": os.getpid(), "threads": study.jit_threads}
+    stats = {"address": client.scheduler.address, "workers": len(client.scheduler_info()["workers"]),
+             "dashboard": client.dashboard_link, "gt_cached": 0,
+             "tasks": {k: {"n": 0, "time_s": 0.0, "result_bytes": 0, "failed": 0} for k in ("gt_pass", "config")}}
+    if not todo:
+        return stats
+    if study.progress:
+        import sys
+        print(f"furprt: study on {stats['address']} ({stats['workers']} workers), dashboard {stats['dashboard']}",
+              file=sys.stderr)
+    [sf] = client.scatter([_worker_copy(study)], broadcast=True, hash=False)
+    states = collections.OrderedDict()
+    for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
+                                           c.transfer_at, c.poly_order)):
+        states.setdefault((cfg.scene, float(cfg.alpha)), []).append(cfg)
+    gts, need, meta, ac = {}, {}, {}, as_completed()
+    for sk, cfgs in states.items():
+        scene = cfgs[0].scene_for(study.base_scene(cfgs[0].scene))
+        need[sk] = {}
+        for m in study.modes:
+            g = _GT(scene, m, study.gt_spp or scene.groundtruth.spp)
+            need[sk][m] = g.key
+            if g.key in gts:
+                continue
+            gts[g.key] = g
+            if g.cached():
+                stats["gt_cached"] += 1
+                continue
+            for i in range(len(g.per)):
+                f = client.submit(gt_pass_task, *g.args(i, env), key=f"furprt-gtpass-{g.key}-{i}", priority=10)
+                meta[f.key] = ("gt_pass", g.key, f)
+                ac.add(f)
+            if bar is not None:
+                bar.total += len(g.per)
+                bar.refresh()
+    submitted = set()
+
+    def submit_ready():
+        for sk, keys in need.items():
+            if sk in submitted or any(gts[k].result is None and gts[k].error is None for k in keys.values()):
+                continue
+            submitted.add(sk)
+            errors = [gts[k].error for k in keys.values() if gts[k].error]
+            if errors:
+                for cfg in states[sk]:
+                    record(_failed_row(study, cfg, cfg.key(*study.context(cfg)), errors[0]), None)
+                continue
+            d = {m: gts[k].result for m, k in keys.items()}
+            _save_gt_images_of(study, states[sk][0], d, layout, M, Config)
+            [gf] = client.scatter([d], hash=False)
+            for cfg in states[sk]:
+                key = cfg.key(*study.context(cfg))
+                f = client.submit(config_task, sf, str(sf.key), gf, cfg, max_bands[cfg.scene], key, env,
+                                  key=f"furprt-config-{key}")
+                meta[f.key] = ("config", (cfg, key), f)
+                ac.add(f)
+    submit_ready()
+    for f in ac:
+        kind, what, _ = meta.pop(f.key)
+        s = stats["tasks"][kind]
+        try:
+            res = f.result()
+        except Exception as e:                   # noqa: BLE001 - any task error is recorded, the study goes on
+            s["failed"] += 1
+            if kind == "config":
+                record(_failed_row(study, *what, _error_text(e)), None)
+            elif gts[what].error is None:
+                gts[what].error = f"ground truth {gts[what].mode} (pass task): {_error_text(e)}"
+                submit_ready()
+            f.release()
+            continue
+        s["n"] += 1
+        s["time_s"] += float(res["time_s"])
+        s["result_bytes"] += _pickled_bytes(res)
+        f.release()
+        if kind == "config":
+            record(res["row"], res["image"])
+            continue
+        g = gts[what]
+        if g.error is None:
+            g.parts.append(res)
+            if bar is not None:
+                bar.update(1)
+            if len(g.parts) == len(g.per):
+                g.finish()
+                submit_ready()
+    return stats
+
+
+def _save_gt_images_of(study, cfg, gts: dict, layout, M, Config) -> None:
+    """The ground-truth images of a state in the study folder, under its ground-truth hash, as
+    the in-process run saves them (:class:`~furprt.reports.study.SceneState`)."""
+    from .study import SceneState
+    scene = cfg.scene_for(study.base_scene(cfg.scene))
+    h = SceneState.gt_hash_of(scene, gts[study.modes[0]])
+    for m, gt in gts.items():
+        p = layout.gt_image(study.out, h, m)
+        if layout.load_image(p) is None:
+            layout.save_image(p, M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
+                                         dof=max(int(gt.spp) - 1, 1)))
