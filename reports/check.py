@@ -683,7 +683,7 @@ def _method_state(state, cfg, overrides: dict):
 
 def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
                work_dir=None, refuse_stale: bool = True, gt_seed: int | None = None, perturb=None,
-               method_overrides: dict | None = None, memo: dict | None = None) -> list[dict]:
+               method_overrides: dict | None = None, memo: dict | None = None, client=None) -> list[dict]:
     """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
 
     Parameters
@@ -705,6 +705,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     memo : a dict the caller keeps between calls: the scene states (ground truths) and relit images
         are reused from it for the same check, seeds and method overrides (the comparison and the
         metrics are computed again each call); tests inject several errors into one render this way.
+    client : a ``distributed.Client``: the checks' ground truths are rendered on its cluster, their
+        passes in parallel (:func:`furprt.reports.cluster.groundtruths_on`; the same numbers).
 
     Raises
     ------
@@ -757,7 +759,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
             modes = sorted({k.split("_", 1)[0] for k in keys})
             names = sorted({k.split("_", 1)[1] for k in keys})
             st = Study([c["scene"]], out=Path(work_dir) / "study", gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
-                       progress=progress, frames=1, groups=c.get("groups"), view_seed=seed,
+                       progress=progress, frames=1, groups=c.get("groups"), view_seed=seed, client=client,
                        **{("subsets" if k == "subset" else "alphas" if k == "alpha" else
                            "poly_orders" if k == "poly_order" else "taus" if k == "tau" else
                            "windows" if k == "window" else k): [v] for k, v in cfgd.items()})

@@ -294,6 +294,12 @@ def _enter(env: dict) -> None:
         dr.set_thread_count(int(n))
 
 
+def inject_faults(keys) -> None:
+    """Test-only, run on every worker (``client.run(inject_faults, keys)``): the configuration tasks
+    of these row keys raise a RuntimeError (a task that fails is recorded, the study goes on)."""
+    _WORKER["fail_keys"] = set(keys)
+
+
 def gt_pass_task(scene, mode: str, integrator: str, estimator, per: list, seed: int, index: int, env: dict) -> dict:
     """One ground-truth pass (a task): pass ``index`` of the pass sizes ``per``, on the sampler seed
     :func:`~furprt.groundtruth.render.pass_seed` ``(seed, index)``.
@@ -321,6 +327,8 @@ def config_task(study, token: str, gts: dict, cfg, max_bands: int, key: str, env
     on the worker's scene state of (scene, alpha), built from the ground truths ``gts`` when the
     worker has none (``state_s`` says how long that took, 0 on reuse)."""
     _enter(env)
+    if key in _WORKER.get("fail_keys", ()):
+        raise RuntimeError(f"fault injected into configuration {key[:12]} (test)")
     from .study import SceneState, evaluate_config
     t = time.perf_counter()
     st, reused = _lru(_WORKER["states"], (token, cfg.scene, float(cfg.alpha)), lambda: SceneState(study, cfg, gts=gts),
@@ -355,12 +363,17 @@ def _worker_copy(study):
 class _GT:
     """One ground truth of the study (by cache key): cached, or its passes in flight."""
 
-    def __init__(self, scene, mode, spp):
-        from furprt.groundtruth.render import gt_cache_key, pass_sizes
+    def __init__(self, scene, mode, spp, seed=None, integrator=None, estimator=None):
+        from furprt.groundtruth.render import _check, gt_cache_key, pass_sizes
         from furprt.groundtruth.scene import resolve_estimator
         gt = scene.groundtruth
-        self.scene, self.mode, self.spp, self.seed, self.integrator = scene, mode, int(spp), int(gt.seed), gt.integrator
-        self.estimator = resolve_estimator(scene, mode, self.integrator, None)
+        mode = mode or gt.mode
+        self.integrator = integrator or gt.integrator
+        spp = gt.spp if spp is None else spp
+        _check(scene, mode, spp, self.integrator)
+        self.scene, self.mode, self.spp = scene, mode, int(spp)
+        self.seed = int(gt.seed if seed is None else seed)
+        self.estimator = resolve_estimator(scene, mode, self.integrator, estimator)
         self.key = gt_cache_key(scene, mode, self.spp, self.seed, None, self.integrator, self.estimator)
         self.per = pass_sizes(scene, self.spp)
         self.parts, self.result, self.error = [], None, None
@@ -368,11 +381,11 @@ class _GT:
     def args(self, i: int, env: dict) -> tuple:
         return (self.scene, self.mode, self.integrator, self.estimator, self.per, self.seed, i, env)
 
-    def finish(self):
+    def finish(self, **kw):
         """Merge the passes in pass order and write the cache entry (the client is its only writer)."""
         from furprt.groundtruth.render import merge_passes, render_groundtruth
         self.result = render_groundtruth(self.scene, self.mode, self.spp, self.seed, integrator=self.integrator,
-                                         estimator=self.estimator, moments=merge_passes(self.parts))
+                                         estimator=self.estimator, moments=merge_passes(self.parts), **kw)
         self.parts = []
 
     def cached(self) -> bool:
@@ -468,7 +481,7 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
                 continue
             d = {m: gts[k].result for m, k in keys.items()}
             _save_gt_images_of(study, states[sk][0], d, layout, M, Config)
-            [gf] = client.scatter([d], hash=False)
+            [gf] = client.scatter([d], broadcast=True, hash=False)   # a lost worker loses no copy
             for cfg in states[sk]:
                 key = cfg.key(*study.context(cfg))
                 f = client.submit(config_task, sf, str(sf.key), gf, cfg, max_bands[cfg.scene], key, env,
@@ -519,3 +532,61 @@ def _save_gt_images_of(study, cfg, gts: dict, layout, M, Config) -> None:
         if layout.load_image(p) is None:
             layout.save_image(p, M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
                                          dof=max(int(gt.spp) - 1, 1)))
+
+
+def groundtruths_on(client, items, *, refresh: bool = False, progress: bool = False, out_dir=None) -> list:
+    """Ground truths rendered on ``client``'s cluster, their passes as parallel tasks, merged on the
+    client and written to its cache (entries already there are read, unless ``refresh``).
+
+    Parameters
+    ----------
+    client : distributed.Client
+    items : list of dict, each the arguments of one :func:`furprt.groundtruth.render_groundtruth`
+        (``scene``, and optionally ``mode``, ``spp``, ``seed``, ``integrator``, ``estimator``).
+    refresh : render again even when cached.
+    progress : a progress bar over the passes.
+    out_dir : also copy the EXR files there (as ``render_groundtruth(out_dir=...)``).
+
+    Returns
+    -------
+    list of :class:`~furprt.groundtruth.GroundTruth`, in the order of ``items``; each equal to
+    the one ``render_groundtruth`` renders in one process (same cache key, same numbers).
+
+    Raises
+    ------
+    FurprtError
+        A pass task raised one (the first such error); other exceptions pass through.
+    """
+    from distributed import as_completed
+    from furprt.groundtruth.render import render_groundtruth
+    env = {"client_pid": os.getpid(), "threads": None}
+    gts = [_GT(it["scene"], it.get("mode"), it.get("spp"), it.get("seed"), it.get("integrator"), it.get("estimator"))
+           for it in items]
+    todo, futures = {}, []
+    for g in gts:
+        if g.key in todo or (not refresh and g.cached()):
+            continue
+        todo[g.key] = g
+        futures += [client.submit(gt_pass_task, *g.args(i, env), key=f"furprt-gtpass-{g.key}-{i}", priority=10)
+                    for i in range(len(g.per))]
+    bar = None
+    if progress and futures:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(futures), desc="ground-truth passes (cluster)", unit="pass", leave=False)
+    for f in as_completed(futures):
+        g = todo[f.key.split("-")[2]]
+        g.parts.append(f.result())
+        if len(g.parts) == len(g.per):
+            g.finish(refresh=refresh)
+        if bar:
+            bar.update(1)
+    if bar:
+        bar.close()
+    out = []
+    for g in gts:
+        r = todo[g.key].result if g.key in todo else g.result
+        if out_dir is not None:
+            r = render_groundtruth(g.scene, g.mode, g.spp, g.seed, integrator=g.integrator, estimator=g.estimator,
+                                   out_dir=out_dir)
+        out.append(r)
+    return out

@@ -441,6 +441,42 @@ def _speed_section(speed, rows):
     return "\n".join(parts)
 
 
+def failed_rows(rows) -> list[dict]:
+    """The rows whose task failed (status ``failed: ERROR``: an exception on a cluster's worker,
+    or a worker lost too often, :mod:`furprt.reports.cluster`), in the order given.
+
+    Parameters
+    ----------
+    rows : result rows.
+
+    Returns
+    -------
+    list of dict, each the row's configuration fields, ``key`` and ``error``.
+
+    Examples
+    --------
+    >>> failed_rows([{"status": "ok"}, {"status": "failed: RuntimeError: boom", "key": "k", "subset": "all"}])
+    [{'key': 'k', 'subset': 'all', 'error': 'RuntimeError: boom'}]
+    """
+    from .config import Config
+    import dataclasses
+    names = [f.name for f in dataclasses.fields(Config)]
+    return [dict({"key": r.get("key")}, **{k: r[k] for k in names if k in r},
+                 error=str(r["status"]).split(": ", 1)[-1])
+            for r in rows if str(r.get("status", "")).startswith("failed")]
+
+
+def _failed_section(rows_all) -> str:
+    bad = failed_rows(rows_all)
+    if not bad:
+        return ""
+    keys = list(bad[0])
+    head = "".join(f"<th>{E(k)}</th>" for k in keys)
+    body = "".join("<tr>" + "".join(f"<td>{E(str(r.get(k, '')))}</td>" for k in keys) + "</tr>" for r in bad)
+    return (f'<h2 id="failed">Failed configurations ({len(bad)})</h2><p>Their task raised (the error is recorded); '
+            f'the study went on without them.</p><div class="scroll"><table><tr>{head}</tr>{body}</table></div>')
+
+
 def write_report(folder, out, *, stability=None) -> Path:
     """Write the HTML report of a study folder.
 
@@ -554,6 +590,7 @@ Key <b>T</b> toggles A/B; wheel or +/- zooms, drag pans (all images together); 0
 <h2>Speed against accuracy</h2>{_speed_section(speed, rows)}
 <h2>Error budget</h2>{_budget_section(budget)}
 <h2>Stability</h2>{_stability_section(stab, out)}
+{_failed_section(rows_all)}
 <h2>All configurations</h2><div class="scroll"><table class="sortable" id="configs"><thead><tr>{head}</tr></thead><tbody>{''.join(trs)}</tbody></table></div>
 <h2>Provenance</h2><pre>{E(json.dumps(prov, indent=2, default=str))}</pre>
 <script type="application/json" id="image-data">{json.dumps(data)}</script>

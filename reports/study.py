@@ -139,6 +139,11 @@ class SceneState:
         self.alpha = float(cfg.alpha)
         self.g = build_geometry(self.scene)
         self.gt, self.gt_images = {}, {}
+        if gts is None and getattr(study, "client", None) is not None:      # the passes on the study's cluster
+            from .cluster import groundtruths_on
+            spp = study.gt_spp or self.scene.groundtruth.spp
+            gts = dict(zip(study.modes, groundtruths_on(study.client, [{"scene": self.scene, "mode": m, "spp": spp}
+                                                                       for m in study.modes], progress=study.progress)))
         for m in study.modes:
             gt = gts[m] if gts is not None else render_groundtruth(self.scene, m, study.gt_spp or self.scene.groundtruth.spp,
                                                                    progress=study.progress)

@@ -53,8 +53,10 @@ def cmd_check(args):
     th = Path(args.thresholds) if args.thresholds else default_thresholds()
     bl = Path(args.baseline) if args.baseline else default_baseline(th)
     # --update-baseline rewrites the entries it runs, so a stale one is measured again, not refused
-    results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None,
-                         refuse_stale=not args.update_baseline)
+    from .cluster import cluster_client
+    with cluster_client(args) as client:
+        results = run_checks(th, baseline=bl, progress=not args.quiet, seed=args.seed, only=args.only or None,
+                             refuse_stale=not args.update_baseline, client=client)
     written = {}
     if args.update_baseline:
         if args.baseline_seeds < 1:
@@ -122,5 +124,7 @@ def add_commands(sub):
     a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
     a.add_argument("--only", action="append", metavar="NAME", help="run only this check (repeatable)")
     a.add_argument("--require-data", action="store_true", help="a check skipped for missing data fails")
+    from .cluster import cluster_args
+    cluster_args(a, "the checks' ground truths (their passes in parallel; the method in this process)")
     common_args(a)
     a.set_defaults(fn=cmd_check, writes=_writes)

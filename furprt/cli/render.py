@@ -84,8 +84,17 @@ def cmd_gt(args):
     integrator = args.integrator or scene.groundtruth.integrator
     if args.coverage:
         check_coverage(integrator, "--coverage")
-    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, estimator=args.estimator,
-                            out_dir=args.out or "out", progress=not args.quiet, refresh=args.refresh)
+    from .cluster import cluster_client
+    with cluster_client(args) as client:
+        if client is None:
+            gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator,
+                                    estimator=args.estimator, out_dir=args.out or "out", progress=not args.quiet,
+                                    refresh=args.refresh)
+        else:
+            from ..reports.cluster import groundtruths_on
+            [gt] = groundtruths_on(client, [dict(scene=scene, mode=args.mode, spp=args.spp, seed=args.seed,
+                                                 integrator=integrator, estimator=args.estimator)],
+                                   refresh=args.refresh, progress=not args.quiet, out_dir=args.out or "out")
     s = gt.summary()
     est = f" {s['estimator']}" if s["estimator"] else ""
     lines = [f"ground truth {scene.name} [{s['mode']}, {s['integrator']}{est}], {s['spp']} spp, {s['time']:.2f} s "
@@ -255,6 +264,8 @@ def add_commands(sub):
     resolution_arg(a, dest="scene_resolution")
     out_arg(a, metavar="DIR", help="folder for the EXR files (default: out/)", folder=True, dest="out")
     a.add_argument("--refresh", action="store_true", help="render again even if cached")
+    from .cluster import cluster_args
+    cluster_args(a, "the passes (one task each, merged exactly on this machine)")
     a.set_defaults(fn=cmd_gt)
 
     a = sub.add_parser("precompute", help="compute, compress and store the per-layer transfer")

@@ -48,12 +48,15 @@ def cmd_study(args):
         return
     modes = tuple(args.modes.split(",")) if args.modes else ("direct", "full")
     st = _study_from_args(args, args.scene, out=out, modes=modes, whole_frame=args.whole_frame)
-    info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
-                     budget_resolution=_resolution(args.budget_resolution))
+    from .cluster import cluster_client
+    with cluster_client(args) as client:
+        st.jit_threads = args.jobs if client is not None else None
+        info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
+                         budget_resolution=_resolution(args.budget_resolution), client=client)
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
     line = f"study: {info['ok']} of {info['rows']} configurations measured"
     if info["invalid"]:
-        line += f": {info['invalid']} invalid ({_reasons(info['reasons'])})"
+        line += f": {info['invalid']} invalid or failed ({_reasons(info['reasons'])})"
     emit(args, s, f"{line}\n  -> {s['results']}")
     if not info["ok"]:
         return 1                               # nothing measured: the reasons are above (and in the CSV)
@@ -223,8 +226,16 @@ def _bound(text):
 def cmd_report(args):
     from ..reports.html import write_report
     out = Path(args.output or Path(args.results) / "report")
+    from ..reports.html import failed_rows
+    from ..reports.results import ResultsTable
     p = write_report(args.results, out, stability=args.stability)
-    emit(args, {"report": str(p)}, f"report written: {p}\n  open file://{p.resolve()}")
+    bad = failed_rows(ResultsTable(args.results).rows())
+    lines = [f"report written: {p}", f"  open file://{p.resolve()}"]
+    if bad:
+        lines.append(f"{len(bad)} failed configurations (their task raised):")
+        lines += [f"  {r['key'][:12]} {r.get('scene')} subset {r.get('subset')} order {r.get('poly_order')} "
+                  f"bands {r.get('sh_bands')} samples {r.get('samples')}: {r['error']}" for r in bad]
+    emit(args, {"report": str(p), "failed": bad}, "\n".join(lines))
 
 
 def cmd_demo(args):
@@ -294,7 +305,10 @@ def add_commands(sub):
     a.add_argument("--alpha", help="e.g. 0,10,40 (default: the scene's)")
     a.add_argument("--modes", help="ground truths to compare with: direct,full (default: both)")
     a.add_argument("--whole-frame", action="store_true", help="also record every metric over the whole frame")
-    a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores)")
+    a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores; with --cluster: "
+                                            "of each task, default the worker's share of its machine's cores)")
+    from .cluster import cluster_args
+    cluster_args(a, "the configurations and the ground truths' passes")
     a.add_argument("--stability", action="store_true", help="run the stability study of the first scene instead")
     a.add_argument("--no-speed", action="store_true", help="skip the path tracer's time-to-error curve")
     a.add_argument("--no-budget", action="store_true", help="skip the error budget")
