@@ -41,8 +41,9 @@ from pathlib import Path
 
 from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
 
-__all__ = ["connect", "check_versions", "study_lock", "run_configs", "render_groundtruth_on", "LOCK_NAME",
-           "CORE_PACKAGES", "STATE_SLOTS", "DEFAULT_TIMEOUT_S"]
+__all__ = ["connect", "check_versions", "study_lock", "run_configs", "groundtruths_on", "row_differences",
+           "inject_faults", "worker_info", "gt_pass_task", "config_task", "LOCK_NAME", "CORE_PACKAGES", "STATE_SLOTS",
+           "DEFAULT_TIMEOUT_S", "VOLATILE_FIELDS"]
 
 #: The packages whose versions a worker must share with the client (they change the numbers).
 CORE_PACKAGES = ("furprt", "mitsuba", "drjit")
@@ -52,6 +53,45 @@ LOCK_NAME = ".furprt-study.lock"
 STATE_SLOTS = 2
 #: Seconds to wait for a scheduler (and for its first worker) before giving up.
 DEFAULT_TIMEOUT_S = 20.0
+
+
+#: Row fields that are not measurements of the configuration (when, where, timings: also every ``*_s``, ``*_ms``).
+VOLATILE_FIELDS = frozenset({"timed_at", "study_folder", "wall_s", "machine", "commit"})
+
+
+def row_differences(a, b) -> list:
+    """Every difference between two sets of result rows, matched by row key: the rows one set lacks,
+    and each field whose values differ, floats bit for bit (NaN equals NaN), the fields that are not
+    measurements left out (:data:`VOLATILE_FIELDS`, timings ``*_s`` and ``*_ms``).
+
+    Parameters
+    ----------
+    a, b : lists of rows (e.g. a study run in-process and on a cluster).
+
+    Returns
+    -------
+    list of (key, field, value in a, value in b); field ``"<row>"`` for a row in one set only.
+
+    Examples
+    --------
+    >>> row_differences([{"key": "k", "x": 1.0, "wall_s": 2.0}], [{"key": "k", "x": 1.0, "wall_s": 3.0}])
+    []
+    >>> row_differences([{"key": "k", "x": 1.0}], [{"key": "k", "x": 1.0000000000000002}, {"key": "j"}])
+    [('j', '<row>', False, True), ('k', 'x', 1.0, 1.0000000000000002)]
+    """
+    import math
+    A, B = {r["key"]: r for r in a}, {r["key"]: r for r in b}
+    out = [(k, "<row>", k in A, k in B) for k in sorted(set(A) ^ set(B))]
+    for k in sorted(set(A) & set(B)):
+        for f in sorted(set(A[k]) | set(B[k])):
+            if f in VOLATILE_FIELDS or f.endswith(("_s", "_ms")):
+                continue
+            x, y = A[k].get(f, "<missing>"), B[k].get(f, "<missing>")
+            if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
+                continue
+            if x != y:
+                out.append((k, f, x, y))
+    return out
 
 
 def _distributed():
@@ -294,6 +334,22 @@ def _enter(env: dict) -> None:
         dr.set_thread_count(int(n))
 
 
+def worker_info() -> dict:
+    """What a worker process runs with (``client.run(worker_info)``): its pid, how it was started
+    (the multiprocessing start method of its nanny), Dr.Jit's threads, Mitsuba's variant in this
+    thread, the threads of its Dask worker, the ``FURPRT_JIT_THREADS`` it was given."""
+    import multiprocessing
+    from furprt.jit import dr, mi
+    try:
+        from distributed import get_worker
+        nthreads = get_worker().state.nthreads
+    except (ImportError, ValueError, AttributeError):
+        nthreads = None
+    return {"pid": os.getpid(), "start_method": multiprocessing.get_start_method(allow_none=True),
+            "jit_threads": dr.thread_count(), "variant": mi.variant(), "task_threads": nthreads,
+            "FURPRT_JIT_THREADS": os.environ.get("FURPRT_JIT_THREADS")}
+
+
 def inject_faults(keys) -> None:
     """Test-only, run on every worker (``client.run(inject_faults, keys)``): the configuration tasks
     of these row keys raise a RuntimeError (a task that fails is recorded, the study goes on)."""
@@ -424,25 +480,31 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     Returns
     -------
     dict: the cluster's address, workers, and per task kind (``gt_pass``, ``config``) the number of
-    tasks, their compute seconds and the bytes of their results (pickled), plus the ground truths
-    found in the cache; recorded in the run's history entry.
+    tasks, their compute seconds (``time_s``; ``setup_s``: building Mitsuba scenes or scene states
+    on the workers) and the bytes of their results (pickled), the bytes sent to the workers once
+    per cluster (``sent_bytes``: the study, each state's ground truths; pickled, before Dask copies
+    them to each worker), and the ground truths found in the cache; recorded in the run's history entry.
     """
     from distributed import as_completed
     from . import layout
     from . import metrics as M
     from .config import Config
     client = study.client
+    check_versions(client)                  # a client given through the API is checked too
     env = {"client_pid": os.getpid(), "threads": study.jit_threads}
     stats = {"address": client.scheduler.address, "workers": len(client.scheduler_info()["workers"]),
-             "dashboard": client.dashboard_link, "gt_cached": 0,
-             "tasks": {k: {"n": 0, "time_s": 0.0, "result_bytes": 0, "failed": 0} for k in ("gt_pass", "config")}}
+             "dashboard": client.dashboard_link, "gt_cached": 0, "sent_bytes": {"study": 0, "groundtruths": 0},
+             "tasks": {k: {"n": 0, "time_s": 0.0, "setup_s": 0.0, "result_bytes": 0, "failed": 0}
+                       for k in ("gt_pass", "config")}}
     if not todo:
         return stats
     if study.progress:
         import sys
         print(f"furprt: study on {stats['address']} ({stats['workers']} workers), dashboard {stats['dashboard']}",
               file=sys.stderr)
-    [sf] = client.scatter([_worker_copy(study)], broadcast=True, hash=False)
+    lite = _worker_copy(study)
+    stats["sent_bytes"]["study"] = _pickled_bytes(lite)
+    [sf] = client.scatter([lite], broadcast=True, hash=False)
     states = collections.OrderedDict()
     for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                            c.transfer_at, c.poly_order)):
@@ -481,6 +543,7 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
                 continue
             d = {m: gts[k].result for m, k in keys.items()}
             _save_gt_images_of(study, states[sk][0], d, layout, M, Config)
+            stats["sent_bytes"]["groundtruths"] += _pickled_bytes(d)
             [gf] = client.scatter([d], broadcast=True, hash=False)   # a lost worker loses no copy
             for cfg in states[sk]:
                 key = cfg.key(*study.context(cfg))
@@ -505,6 +568,7 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
             continue
         s["n"] += 1
         s["time_s"] += float(res["time_s"])
+        s["setup_s"] += float(res.get("state_s", res.get("build_s", 0.0)))
         s["result_bytes"] += _pickled_bytes(res)
         f.release()
         if kind == "config":
@@ -559,6 +623,7 @@ def groundtruths_on(client, items, *, refresh: bool = False, progress: bool = Fa
     """
     from distributed import as_completed
     from furprt.groundtruth.render import render_groundtruth
+    check_versions(client)
     env = {"client_pid": os.getpid(), "threads": None}
     gts = [_GT(it["scene"], it.get("mode"), it.get("spp"), it.get("seed"), it.get("integrator"), it.get("estimator"))
            for it in items]

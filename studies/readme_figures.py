@@ -74,6 +74,15 @@ def gt_block(res: Path):
     return "\n".join(out)
 
 
+def cluster_block(res: Path):
+    """The cluster benchmark's plan (``plan_md``, written by ``benchmarks/bench_cluster.py``) with its provenance."""
+    p = res / "cluster.json"
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    return d["plan_md"] + "\n\n" + _prov(d) + ". Full table: `benchmarks/results/cluster.md`."
+
+
 def prt_block(res: Path):
     p = res / "prt.json"
     if not p.is_file():
@@ -330,7 +339,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     res = ROOT / "benchmarks" / "results"
     blocks = {"groundtruth": gt_block(res), "prt": prt_block(res), "paper": paper_block(Path(a.paper)),
-              "demo": demo_block(Path(a.out)), "keys": keys_block()}
+              "demo": demo_block(Path(a.out)), "keys": keys_block(),
+              "cluster": cluster_block(res)}
     readme = Path(a.readme)
     text = readme.read_text()
     new = text

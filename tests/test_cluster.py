@@ -28,29 +28,11 @@ STUDY = dict(subsets="1,4,7,10,13,16;all", poly_orders="1,3", sh_bands=[2], samp
 CLI_STUDY = ["sphere", "--subsets", "1,4,7,10,13,16;all", "--poly-orders", "1,3", "--sh-bands", "2", "--samples", "16",
              "--gt-spp", "8", "--resolution", "16x16", "--modes", "direct", "--metrics", "rmse,ssim",
              "--seed-replicates", "2", "--no-speed", "--no-budget", "--quiet"]
-#: Row fields that are not measurements of the configuration: when and where, and the costs' timings.
-VOLATILE = {"timed_at", "study_folder", "wall_s", "machine", "commit"}
 
 
-def _volatile(k: str) -> bool:
-    return k in VOLATILE or k.endswith(("_s", "_ms"))
-
-
-def _differences(a: list, b: list) -> list:
-    """(key, field, value a, value b) of every difference between two sets of rows (by row key);
-    floats compared bit for bit (NaN equal to NaN)."""
-    A, B = {r["key"]: r for r in a}, {r["key"]: r for r in b}
-    out = [(k, "<row>", k in A, k in B) for k in sorted(set(A) ^ set(B))]
-    for k in sorted(set(A) & set(B)):
-        for f in sorted((set(A[k]) | set(B[k]))):
-            if _volatile(f):
-                continue
-            x, y = A[k].get(f, "<missing>"), B[k].get(f, "<missing>")
-            if isinstance(x, float) and isinstance(y, float) and np.isnan(x) and np.isnan(y):
-                continue
-            if x != y:
-                out.append((k, f, x, y))
-    return out
+def _differences(a, b):
+    from furprt.reports.cluster import row_differences
+    return row_differences(a, b)
 
 
 @pytest.fixture(scope="module")

@@ -56,7 +56,7 @@ def cmd_study(args):
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
     line = f"study: {info['ok']} of {info['rows']} configurations measured"
     if info["invalid"]:
-        line += f": {info['invalid']} invalid or failed ({_reasons(info['reasons'])})"
+        line += f": {info['invalid']} invalid ({_reasons(info['reasons'])})"
     emit(args, s, f"{line}\n  -> {s['results']}")
     if not info["ok"]:
         return 1                               # nothing measured: the reasons are above (and in the CSV)
