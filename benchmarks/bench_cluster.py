@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import os
 import tempfile
 import time
@@ -54,7 +55,8 @@ def _run(res: int, quick: bool, client=None) -> dict:
     assert all(g.cache_hit for g in gts)
     return {"rows": rows, "wall_s": wall, "gt_render_s": sum(g.meta["render_time_s"] for g in gts),
             "gt_samples": sum(g.spp for g in gts) * res * res, "cluster": st.last_run.get("cluster"),
-            "config_s": sum(r["wall_s"] for r in rows) / len(rows)}
+            "config_s": statistics.median(r["wall_s"] for r in rows), "gt_passes": sum(len(g.meta["pass_times_s"])
+                                                                                        for g in gts)}
 
 
 def _same(a, b) -> bool:
@@ -69,14 +71,20 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
     c1, c2 = m["config_s_at"]
     b = (c2 - c1) / (r2 * r2 - r1 * r1)          # seconds per pixel of a configuration (2-point fit)
     a = c1 - b * r1 * r1
+    if b <= 0:
+        raise SystemExit(f"the configuration cost did not grow with pixels ({c1:.3g} s at {r1}x{r1}, {c2:.3g} s at "
+                         f"{r2}x{r2}): no plan can be extrapolated from this run (measure larger sizes)")
     cfg_s = a + b * px
-    rate = m["gt_samples_per_s"]
+    (t1, s1, n1), (t2, s2, n2) = m["gt_fit"]      # (render s, samples, passes) at the two sizes
+    gb = (t2 - t1) / (s2 - s1)                   # seconds per sample, and per pass (fixed)
+    ga = max((t1 - gb * s1) / n1, 0.0)
+    rate = 1.0 / gb
     gts = p["scenes"] * p["maps"] * p["modes"]
-    gt_node_s = gts * px * p["gt_spp"] / rate
     passes = gts * m["passes_per_gt"]
+    gt_node_s = gts * px * p["gt_spp"] * gb + passes * ga
     cfg_node_s = p["configurations"] * cfg_s
     scale = px / m["cluster_pixels"]
-    cfg_bytes = m["config_result_bytes"] * scale
+    cfg_bytes = m["config_result_bytes"] - m["config_image_bytes"] + m["config_image_bytes"] * scale
     pass_bytes = m["gt_pass_result_bytes"] * scale
     gt_send = m["gt_send_bytes_per_state"] * scale
     states = p["scenes"] * p["maps"]
@@ -96,10 +104,11 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
           "| what | how it is grouped | per task (measured, scaled per pixel to "
           f"{W}x{W}) | total |", "|---|---|---|---|",
           f"| ground truths | {gts} ({p['scenes']}x{p['maps']} states x {p['modes']} modes) at {p['gt_spp']} spp, "
-          f"{m['passes_per_gt']} pass tasks each ({passes} tasks) | {m['gt_samples_per_s'] / 1e6:.3g} M samples/s "
-          f"per node; result {f['pass_result_MB']:.3g} MB | {f['gt_node_h']:.3g} node-hours |",
+          f"{m['passes_per_gt']} pass tasks each ({passes} tasks) | {rate / 1e6:.3g} M samples/s per node + "
+          f"{ga:.3g} s per pass (fit at {r1}x{r1} and {r2}x{r2}); result {f['pass_result_MB']:.3g} MB | "
+          f"{f['gt_node_h']:.3g} node-hours |",
           f"| configurations | one task each, on the node that holds its (scene, map) state | "
-          f"{cfg_s:.3g} s ({a:.3g} s + {b * 1e6:.3g} us/pixel, fit at {r1}x{r1} and {r2}x{r2}); "
+          f"{cfg_s:.3g} s ({a:.3g} s + {b * 1e6:.3g} us/pixel: the median row, fit at {r1}x{r1} and {r2}x{r2}); "
           f"result {f['config_result_MB']:.3g} MB | {f['config_node_h']:.3g} node-hours |",
           f"| scene states | built once per node and state ({states} states) | {m['state_s']:.3g} s measured at "
           f"{m['cluster_resolution']}x{m['cluster_resolution']} | - |",
@@ -112,7 +121,8 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
           "and the folder and submits only what is missing.",
           f"* **Expected wall time**: {f['wall_h']:.3g} h on {p['nodes']} nodes "
           f"(one node: {f['one_node_h']:.3g} h), if the tasks spread evenly; it assumes the "
-          f"configuration cost grows linearly in pixels from the two measured sizes.",
+          f"costs grow linearly in pixels (and samples) from the two measured sizes, on a machine loaded as "
+          f"this one was (load average {m['load'][0]:.3g} at the start).",
           f"* Measured in the same run on {m['machine_cores']} cores: the study in-process {m['inprocess_s']:.3g} s, "
           f"on local:2 {m['cluster_s']:.3g} s (+ {m['connect_s']:.3g} s to start the cluster); rows identical: "
           f"{m['rows_identical']}."]
@@ -121,18 +131,17 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="16x16 and 24x24, fewer configurations and spp")
+    ap.add_argument("--quick", action="store_true", help="16x16 and 48x48 (not 32x32 and 96x96), fewer configurations and spp")
     a = ap.parse_args(argv)
-    res = [16, 24] if a.quick else [24, 48]
+    res = [16, 48] if a.quick else [32, 96]
     load = list(os.getloadavg())
-    fit = [_run(r, a.quick) for r in res]
-    inproc = fit[-1]
+    inproc = _run(res[0], a.quick)
     from furprt.reports.cluster import connect
     t0 = time.perf_counter()
     client = connect("local:2", timeout=120)
     connect_s = time.perf_counter() - t0
     try:
-        cl = _run(res[-1], a.quick, client)
+        cl = _run(res[0], a.quick, client)
         from furprt.reports.cluster import worker_info
         workers = list(client.run(worker_info).values())      # after the study: as its tasks left them
     finally:
@@ -149,10 +158,12 @@ def main(argv=None):
                  "mean_result_bytes": info["sent_bytes"]["study"], "failed": 0})
     rows.append({"task": "sent once per state: ground truths", "n": 1, "mean_s": float("nan"),
                  "setup_s": float("nan"), "mean_result_bytes": info["sent_bytes"]["groundtruths"], "failed": 0})
+    load_mid = list(os.getloadavg())
+    fit = [inproc, _run(res[1], a.quick)]
     from furprt.provenance import machine
-    m = {"fit_resolutions": res, "config_s_at": [f["config_s"] for f in fit],
-         "gt_samples_per_s": inproc["gt_samples"] / inproc["gt_render_s"], "passes_per_gt": t["gt_pass"]["n"] // 2,
-         "cluster_pixels": res[-1] ** 2, "cluster_resolution": res[-1],
+    m = {"gt_fit": [(f["gt_render_s"], f["gt_samples"], f["gt_passes"]) for f in fit], "load": load,
+         "load_after_cluster": load_mid, "config_image_bytes": t["config"].get("image_bytes", 0) / t["config"]["n"],"fit_resolutions": res, "config_s_at": [f["config_s"] for f in fit],
+         "passes_per_gt": t["gt_pass"]["n"] // 2, "cluster_pixels": res[0] ** 2, "cluster_resolution": res[0],
          "config_result_bytes": t["config"]["result_bytes"] / t["config"]["n"],
          "gt_pass_result_bytes": t["gt_pass"]["result_bytes"] / t["gt_pass"]["n"],
          "gt_send_bytes_per_state": info["sent_bytes"]["groundtruths"],
@@ -162,7 +173,7 @@ def main(argv=None):
     figures, md = plan(m)
     print(table(rows))
     print(md)
-    record("cluster", rows, {"study": json.dumps(_study_kw(res[-1], a.quick)), "measured": m, "plan": PLAN,
+    record("cluster", rows, {"study": json.dumps(_study_kw(res[0], a.quick)), "measured": m, "plan": PLAN,
                              "plan_figures": figures, "plan_md": md, "load_before": load,
                              "load_after": list(os.getloadavg()),
                              "workers": workers,

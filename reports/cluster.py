@@ -42,13 +42,14 @@ from pathlib import Path
 from furprt.errors import EnvironmentProblem, FurprtError, InputError, ParameterError
 
 __all__ = ["connect", "check_versions", "study_lock", "run_configs", "groundtruths_on", "row_differences",
-           "inject_faults", "worker_info", "gt_pass_task", "config_task", "LOCK_NAME", "CORE_PACKAGES", "STATE_SLOTS",
+           "inject_faults", "worker_info", "lock_path", "gt_pass_task", "config_task", "LOCK_NAME", "CORE_PACKAGES", "STATE_SLOTS",
            "DEFAULT_TIMEOUT_S", "VOLATILE_FIELDS"]
 
 #: The packages whose versions a worker must share with the client (they change the numbers).
 CORE_PACKAGES = ("furprt", "mitsuba", "drjit")
-#: The lock file of a study folder.
-LOCK_NAME = ".furprt-study.lock"
+#: The lock file of a study folder ``DIR``: ``.DIR.furprt-study.lock`` beside it (not inside, so that moving
+#: the folder aside, ``--new``, keeps it held).
+LOCK_NAME = ".{name}.furprt-study.lock"
 #: Scene states a worker keeps between configuration tasks.
 STATE_SLOTS = 2
 #: Seconds to wait for a scheduler (and for its first worker) before giving up.
@@ -227,17 +228,29 @@ _HELD: dict[str, int] = {}
 _HELD_LOCK = threading.Lock()
 
 
+def lock_path(folder) -> Path:
+    """The lock file of study folder ``folder`` (:data:`LOCK_NAME`, beside it).
+
+    Examples
+    --------
+    >>> lock_path("out/st").as_posix()
+    'out/.st.furprt-study.lock'
+    """
+    folder = Path(folder).absolute() if Path(folder).name in ("", ".", "..") else Path(folder)
+    return folder.parent / LOCK_NAME.format(name=folder.name)
+
+
 @contextmanager
 def study_lock(folder):
     """Hold the study folder ``folder`` for this process (reentrant within it).
 
-    An exclusive ``flock`` on ``FOLDER/.furprt-study.lock``, which also records the holder's pid,
-    host and start time. The kernel drops the lock when its holder dies, so the file a killed
-    client leaves behind never blocks the next run.
+    An exclusive ``flock`` on ``.FOLDER.furprt-study.lock`` beside it, which also records the holder's pid,
+    host and start time, removed when the run ends. The kernel drops the lock when its holder
+    dies, so the file a killed client leaves behind never blocks the next run.
 
     Parameters
     ----------
-    folder : the study folder (created if missing).
+    folder : the study folder (its parent is created if missing).
 
     Raises
     ------
@@ -252,9 +265,8 @@ def study_lock(folder):
     ...     with study_lock(d):          # the same process may take it again
     ...         pass
     """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / LOCK_NAME
+    path = lock_path(folder)
+    path.parent.mkdir(parents=True, exist_ok=True)
     key = str(path.resolve())
     with _HELD_LOCK:
         if key in _HELD:
@@ -270,12 +282,31 @@ def study_lock(folder):
             _HELD[key] -= 1
             if _HELD[key] == 0:
                 del _HELD[key]
-        if fd is not None:
+        if fd is not None:           # removed while still held: a finished run leaves no file behind
+            try:
+                path.unlink()
+            except OSError:
+                pass
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 
 
 def _take(path: Path) -> int:
+    while True:
+        fd = _try_take(path)
+        try:                          # the file we locked is still the one at the path (not one removed meanwhile)
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    from furprt.provenance import utc_stamp
+    os.ftruncate(fd, 0)
+    os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": utc_stamp()}).encode())
+    return fd
+
+
+def _try_take(path: Path) -> int:
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -285,13 +316,10 @@ def _take(path: Path) -> int:
         except (OSError, ValueError):
             holder = {}
         os.close(fd)
-        raise InputError(f"{path.parent}: the study folder is in use by another furprt run (pid "
+        raise InputError(f"{path.parent / path.name[1:-len('.furprt-study.lock')]}: the study folder is in use by another furprt run (pid "
                          f"{holder.get('pid', '?')} on {holder.get('host', '?')}, since {holder.get('since', '?')})",
                          hint="wait for it to finish, or write to another folder (-o); a run that died leaves no "
                               f"lock behind (the kernel releases it), so {path.name} needs no deleting") from None
-    from furprt.provenance import utc_stamp
-    os.ftruncate(fd, 0)
-    os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": utc_stamp()}).encode())
     return fd
 
 
@@ -342,10 +370,12 @@ def worker_info() -> dict:
     from furprt.jit import dr, mi
     try:
         from distributed import get_worker
-        nthreads = get_worker().state.nthreads
+        nthreads = get_worker().nthreads
     except (ImportError, ValueError, AttributeError):
         nthreads = None
+    import dask
     return {"pid": os.getpid(), "start_method": multiprocessing.get_start_method(allow_none=True),
+            "nanny_start_method": dask.config.get("distributed.worker.multiprocessing-method", None),
             "jit_threads": dr.thread_count(), "variant": mi.variant(), "task_threads": nthreads,
             "FURPRT_JIT_THREADS": os.environ.get("FURPRT_JIT_THREADS")}
 
@@ -398,7 +428,7 @@ def config_task(study, token: str, gts: dict, cfg, max_bands: int, key: str, env
     except FurprtError as e:
         row = dict(cfg.as_dict(), status=f"invalid: {e}")
     row.update(study.row_fields(st, key, t0))
-    return {"key": key, "row": row, "image": img, "state_s": 0.0 if reused else t0 - t,
+    return {"key": key, "row": row, "image": img, "state_s": 0.0 if reused else t0 - t, "state_built": not reused,
             "time_s": time.perf_counter() - t0}
 
 
@@ -483,7 +513,9 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     tasks, their compute seconds (``time_s``; ``setup_s``: building Mitsuba scenes or scene states
     on the workers) and the bytes of their results (pickled), the bytes sent to the workers once
     per cluster (``sent_bytes``: the study, each state's ground truths; pickled, before Dask copies
-    them to each worker), and the ground truths found in the cache; recorded in the run's history entry.
+    them to each worker), the scene states the workers built (``states_built``: at most workers x
+    states when each keeps its own), and the ground truths found in the cache; recorded in the run's
+    history entry.
     """
     from distributed import as_completed
     from . import layout
@@ -493,7 +525,7 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     check_versions(client)                  # a client given through the API is checked too
     env = {"client_pid": os.getpid(), "threads": study.jit_threads}
     stats = {"address": client.scheduler.address, "workers": len(client.scheduler_info()["workers"]),
-             "dashboard": client.dashboard_link, "gt_cached": 0, "sent_bytes": {"study": 0, "groundtruths": 0},
+             "dashboard": client.dashboard_link, "gt_cached": 0, "states_built": 0, "sent_bytes": {"study": 0, "groundtruths": 0},
              "tasks": {k: {"n": 0, "time_s": 0.0, "setup_s": 0.0, "result_bytes": 0, "failed": 0}
                        for k in ("gt_pass", "config")}}
     if not todo:
@@ -569,7 +601,10 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
         s["n"] += 1
         s["time_s"] += float(res["time_s"])
         s["setup_s"] += float(res.get("state_s", res.get("build_s", 0.0)))
+        stats["states_built"] += int(bool(res.get("state_built", False)))
         s["result_bytes"] += _pickled_bytes(res)
+        if kind == "config":
+            s["image_bytes"] = s.get("image_bytes", 0) + _pickled_bytes(res.get("image"))
         f.release()
         if kind == "config":
             record(res["row"], res["image"])

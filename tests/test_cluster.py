@@ -57,6 +57,7 @@ def test_rows_on_local_cluster_equal_in_process(client, in_process, tmp_path):
     assert _differences(in_process, rows) == []
     info = st.last_run["cluster"]
     assert info["workers"] == 2 and info["tasks"]["config"]["n"] == 4 and info["tasks"]["config"]["result_bytes"] > 0
+    assert 1 <= info["states_built"] <= 2          # one (scene, alpha) state: built at most once per worker
     # the folder holds what an in-process run writes: ground-truth images, relit images, no extra row
     assert len((tmp_path / "cl" / "results.jsonl").read_text().splitlines()) == 4
     assert sorted(p.name for p in (tmp_path / "cl").rglob("*.npz")) != []
@@ -173,7 +174,7 @@ def test_unreachable_address_exit_3_within_timeout(tmp_path):
 
 def test_lock_refuses_a_second_client_and_not_a_dead_ones(tmp_path):
     from furprt.errors import InputError
-    from furprt.reports.cluster import LOCK_NAME, study_lock
+    from furprt.reports.cluster import lock_path, study_lock
     from furprt.reports.study import Study
     d = tmp_path / "lk"
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from furprt.reports.cluster import study_lock; "
@@ -190,9 +191,10 @@ def test_lock_refuses_a_second_client_and_not_a_dead_ones(tmp_path):
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert json.loads((d / LOCK_NAME).read_text())["pid"] == holder.pid     # the dead client's file is still there
+    assert json.loads(lock_path(d).read_text())["pid"] == holder.pid     # the dead client's file is still there
     with study_lock(d):                                                      # and blocks nothing
-        assert json.loads((d / LOCK_NAME).read_text())["pid"] == os.getpid()
+        assert json.loads(lock_path(d).read_text())["pid"] == os.getpid()
+    assert not lock_path(d).exists()                                      # a finished run leaves none
     assert not (d / "results.jsonl").exists()
 
 
