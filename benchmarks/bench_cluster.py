@@ -13,7 +13,7 @@ shared, as a user's is):
   whole wall time each, the cluster's start (``connect_s``) apart; the two runs' rows are compared
   (keys and every metric value, bit for bit);
 * per task kind on the cluster: tasks, compute seconds, setup seconds (Mitsuba scenes, scene
-  states), result bytes (pickled), and the bytes sent once (the study, each state's ground truths);
+  states), result bytes (pickled), and the bytes sent once (the study, with each configuration task; each state's ground truths, once);
 * in-process at two resolutions: the mean time of a configuration (``wall_s`` of its row) and the
   ground truth's samples per second, to extrapolate per pixel to the plan's 512x512.
 """
@@ -23,6 +23,7 @@ import argparse
 import json
 import statistics
 import os
+import shutil
 import tempfile
 import time
 
@@ -53,6 +54,8 @@ def _run(res: int, quick: bool, client=None) -> dict:
     scene = cfg.scene_for(st.base_scene("sphere"))
     gts = [render_groundtruth(scene, m, st.gt_spp) for m in st.modes]          # cache hits: their recorded times
     assert all(g.cache_hit for g in gts)
+    shutil.rmtree(out, ignore_errors=True)
+    shutil.rmtree(cache, ignore_errors=True)
     return {"rows": rows, "wall_s": wall, "gt_render_s": sum(g.meta["render_time_s"] for g in gts),
             "gt_samples": sum(g.spp for g in gts) * res * res, "cluster": st.last_run.get("cluster"),
             "config_s": statistics.median(r["wall_s"] for r in rows), "gt_passes": sum(len(g.meta["pass_times_s"])
@@ -154,7 +157,7 @@ def main(argv=None):
         rows.append({"task": kind, "n": k["n"], "mean_s": k["time_s"] / max(k["n"], 1),
                      "setup_s": k["setup_s"], "mean_result_bytes": k["result_bytes"] / max(k["n"], 1),
                      "failed": k["failed"]})
-    rows.append({"task": "sent once: study", "n": 1, "mean_s": float("nan"), "setup_s": float("nan"),
+    rows.append({"task": "sent with each config task: study", "n": 1, "mean_s": float("nan"), "setup_s": float("nan"),
                  "mean_result_bytes": info["sent_bytes"]["study"], "failed": 0})
     rows.append({"task": "sent once per state: ground truths", "n": 1, "mean_s": float("nan"),
                  "setup_s": float("nan"), "mean_result_bytes": info["sent_bytes"]["groundtruths"], "failed": 0})

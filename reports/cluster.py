@@ -36,6 +36,7 @@ import os
 import socket
 import threading
 import time
+import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -512,8 +513,8 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     dict: the cluster's address, workers, and per task kind (``gt_pass``, ``config``) the number of
     tasks, their compute seconds (``time_s``; ``setup_s``: building Mitsuba scenes or scene states
     on the workers) and the bytes of their results (pickled), the bytes sent to the workers once
-    per cluster (``sent_bytes``: the study, each state's ground truths; pickled, before Dask copies
-    them to each worker), the scene states the workers built (``states_built``: at most workers x
+    (``sent_bytes``: the study, inside every configuration task; each state's ground truths, once,
+    before Dask copies them to each worker that needs them; pickled), the scene states the workers built (``states_built``: at most workers x
     states when each keeps its own), and the ground truths found in the cache; recorded in the run's
     history entry.
     """
@@ -534,9 +535,11 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
         import sys
         print(f"furprt: study on {stats['address']} ({stats['workers']} workers), dashboard {stats['dashboard']}",
               file=sys.stderr)
+    # the study travels inside every configuration task (a few KB): each worker unpickles its own copy,
+    # which its scene states then fill with views; a scattered object so filled could not be sent on
     lite = _worker_copy(study)
     stats["sent_bytes"]["study"] = _pickled_bytes(lite)
-    [sf] = client.scatter([lite], broadcast=True, hash=False)
+    token = uuid.uuid4().hex
     states = collections.OrderedDict()
     for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                            c.transfer_at, c.poly_order)):
@@ -579,7 +582,7 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
             [gf] = client.scatter([d], broadcast=True, hash=False)   # a lost worker loses no copy
             for cfg in states[sk]:
                 key = cfg.key(*study.context(cfg))
-                f = client.submit(config_task, sf, str(sf.key), gf, cfg, max_bands[cfg.scene], key, env,
+                f = client.submit(config_task, lite, token, gf, cfg, max_bands[cfg.scene], key, env,
                                   key=f"furprt-config-{key}")
                 meta[f.key] = ("config", (cfg, key), f)
                 ac.add(f)
