@@ -212,6 +212,16 @@ def check_versions(client) -> dict:
     ------
     EnvironmentProblem
         Naming each differing worker with its versions and the client's.
+
+    Examples
+    --------
+    >>> class Workers:                       # any object with Client.run's contract
+    ...     def run(self, fn):
+    ...         return {"tcp://10.0.0.2:4000": dict(fn(), drjit="0.0.0")}
+    >>> check_versions(Workers())
+    Traceback (most recent call last):
+    ...
+    furprt.errors.EnvironmentProblem: workers with other versions than the client's (...): tcp://10.0.0.2:4000: furprt ..., drjit 0.0.0
     """
     mine = _worker_versions()
     theirs = client.run(_worker_versions)
@@ -366,10 +376,21 @@ def _enter(env: dict) -> None:
 def worker_info() -> dict:
     """What a worker process runs with (``client.run(worker_info)``): its pid, how it was started
     (the multiprocessing start method of its nanny), Dr.Jit's threads, Mitsuba's variant in this
-    thread, the threads of its Dask worker, the ``FURPRT_JIT_THREADS`` it was given."""
+    thread, the threads of its Dask worker, the ``FURPRT_JIT_THREADS`` it was given.
+
+    Returns
+    -------
+    dict (``pid``, ``start_method``, ``nanny_start_method``, ``jit_threads``, ``variant``,
+    ``task_threads``, ``FURPRT_JIT_THREADS``).
+
+    Examples
+    --------
+    >>> sorted(worker_info())            # in the client's own process: no Dask worker
+    ['FURPRT_JIT_THREADS', 'jit_threads', 'nanny_start_method', 'pid', 'start_method', 'task_threads', 'variant']
+    """
     import multiprocessing
     from furprt.jit import dr, mi
-    try:
+    try:  # Examples: ``client.run(worker_info)`` -> {address: {"pid": ..., "start_method": "spawn", ...}}
         from distributed import get_worker
         nthreads = get_worker().nthreads
     except (ImportError, ValueError, AttributeError):
@@ -383,7 +404,21 @@ def worker_info() -> dict:
 
 def inject_faults(keys) -> None:
     """Test-only, run on every worker (``client.run(inject_faults, keys)``): the configuration tasks
-    of these row keys raise a RuntimeError (a task that fails is recorded, the study goes on)."""
+    of these row keys raise a RuntimeError (a task that fails is recorded, the study goes on).
+
+    Parameters
+    ----------
+    keys : row keys (an empty list clears the faults).
+
+    Returns
+    -------
+    None
+
+    Examples
+    --------
+    >>> inject_faults(["0123456789abcdef"]); sorted(_WORKER["fail_keys"]); inject_faults([])
+    ['0123456789abcdef']
+    """
     _WORKER["fail_keys"] = set(keys)
 
 
@@ -391,11 +426,27 @@ def gt_pass_task(scene, mode: str, integrator: str, estimator, per: list, seed: 
     """One ground-truth pass (a task): pass ``index`` of the pass sizes ``per``, on the sampler seed
     :func:`~furprt.groundtruth.render.pass_seed` ``(seed, index)``.
 
+    Parameters
+    ----------
+    scene, mode, integrator, estimator : as for :func:`furprt.groundtruth.render_groundtruth`
+        (the estimator resolved).
+    per : the spp of every pass (:func:`~furprt.groundtruth.render.pass_sizes`).
+    seed, index : the ground truth's seed and this pass's index.
+    env : the client's pid and Dr.Jit threads (:func:`_enter`).
+
     Returns
     -------
     dict with ``index``, ``n`` (its spp), ``parts`` (weighted moments), ``time_s`` (the render) and
     ``build_s`` (the Mitsuba scene, 0 when the worker had it), as
     :func:`~furprt.groundtruth.render.merge_passes` takes them.
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> sc = load_scene("sphere", {"camera.resolution": [4, 4]})
+    >>> r = gt_pass_task(sc, "direct", "furprt", "select-nee", [1, 1], 0, 1, {"client_pid": __import__("os").getpid()})
+    >>> r["index"], r["n"], r["parts"]["s1"].shape
+    (1, 1, (4, 4, 3))
     """
     _enter(env)
     from furprt.groundtruth.render import MomentAccumulator, pass_seed
@@ -412,7 +463,24 @@ def config_task(study, token: str, gts: dict, cfg, max_bands: int, key: str, env
     """One configuration (a task): its row (:func:`~furprt.reports.study.evaluate_config`, the
     provenance fields of :meth:`~furprt.reports.study.Study.row_fields`) and its relit image,
     on the worker's scene state of (scene, alpha), built from the ground truths ``gts`` when the
-    worker has none (``state_s`` says how long that took, 0 on reuse)."""
+    worker has none (``state_s`` says how long that took, 0 on reuse).
+
+    Parameters
+    ----------
+    study : the study as workers get it (no client); token : names the run (its states on a worker).
+    gts : ``{mode: GroundTruth}`` of the configuration's (scene, alpha).
+    cfg, max_bands, key : the configuration, the sweep's largest SH order, the row's key.
+    env : the client's pid and Dr.Jit threads.
+
+    Returns
+    -------
+    dict with ``key``, ``row``, ``image`` (None for an invalid configuration), ``state_s``,
+    ``state_built`` and ``time_s``.
+
+    Examples
+    --------
+    >>> # on a worker, through run_configs: client.submit(config_task, study, token, gts, cfg, 2, key, env)
+    """
     _enter(env)
     if key in _WORKER.get("fail_keys", ()):
         raise RuntimeError(f"fault injected into configuration {key[:12]} (test)")
@@ -517,6 +585,10 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     before Dask copies them to each worker that needs them; pickled), the scene states the workers built (``states_built``: at most workers x
     states when each keeps its own), and the ground truths found in the cache; recorded in the run's
     history entry.
+
+    Examples
+    --------
+    >>> # through Study.run: furprt.Study(..., client=connect("local:2")).run() hands its configurations here
     """
     from distributed import as_completed
     from . import layout
@@ -658,6 +730,14 @@ def groundtruths_on(client, items, *, refresh: bool = False, progress: bool = Fa
     ------
     FurprtError
         A pass task raised one (the first such error); other exceptions pass through.
+
+    Examples
+    --------
+    >>> client = connect("local:2")                                    # doctest: +SKIP
+    >>> from furprt.model.spec import load_scene
+    >>> [gt] = groundtruths_on(client, [{"scene": load_scene("sphere"), "spp": 64}])   # doctest: +SKIP
+    >>> gt.spp                                                          # doctest: +SKIP
+    64
     """
     from distributed import as_completed
     from furprt.groundtruth.render import render_groundtruth
