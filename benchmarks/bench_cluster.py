@@ -27,7 +27,7 @@ import shutil
 import tempfile
 import time
 
-from _common import record, table
+from _common import RESULTS, record, table
 
 #: The large study of the README's plan.
 PLAN = {"configurations": 5000, "scenes": 4, "maps": 3, "resolution": 512, "nodes": 50, "gt_spp": 1024,
@@ -75,7 +75,7 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
     b = (c2 - c1) / (r2 * r2 - r1 * r1)          # seconds per pixel of a configuration (2-point fit)
     a = c1 - b * r1 * r1
     if b <= 0:
-        raise SystemExit(f"the configuration cost did not grow with pixels ({c1:.3g} s at {r1}x{r1}, {c2:.3g} s at "
+        raise ValueError(f"the configuration cost did not grow with pixels ({c1:.3g} s at {r1}x{r1}, {c2:.3g} s at "
                          f"{r2}x{r2}): no plan can be extrapolated from this run (measure larger sizes)")
     cfg_s = a + b * px
     (t1, s1, n1), (t2, s2, n2) = m["gt_fit"]      # (render s, samples, passes) at the two sizes
@@ -110,10 +110,11 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
           f"{m['passes_per_gt']} pass tasks each ({passes} tasks) | {rate / 1e6:.3g} M samples/s per node + "
           f"{ga:.3g} s per pass (fit at {r1}x{r1} and {r2}x{r2}); result {f['pass_result_MB']:.3g} MB | "
           f"{f['gt_node_h']:.3g} node-hours |",
-          f"| configurations | one task each, on the node that holds its (scene, map) state | "
+          f"| configurations | one task each; a node keeps the last {m.get('state_slots', 2)} (scene, map) states it "
+          f"built and reuses them (Dask does not pin a state to a node: at most nodes x states builds) | "
           f"{cfg_s:.3g} s ({a:.3g} s + {b * 1e6:.3g} us/pixel: the median row, fit at {r1}x{r1} and {r2}x{r2}); "
           f"result {f['config_result_MB']:.3g} MB | {f['config_node_h']:.3g} node-hours |",
-          f"| scene states | built once per node and state ({states} states) | {m['state_s']:.3g} s measured at "
+          f"| scene states | built on a node at its first task of a state ({states} states) | {m['state_s']:.3g} s measured at "
           f"{m['cluster_resolution']}x{m['cluster_resolution']} | - |",
           "",
           f"* **Network**: {f['to_client_GB']:.3g} GB to the client (rows, relit images, pass moments) and "
@@ -126,19 +127,31 @@ def plan(m: dict, p: dict = PLAN) -> tuple[dict, str]:
           f"(one node: {f['one_node_h']:.3g} h), if the tasks spread evenly; it assumes the "
           f"costs grow linearly in pixels (and samples) from the two measured sizes, on a machine loaded as "
           f"this one was (load average {m['load'][0]:.3g} at the start).",
-          f"* Measured in the same run on {m['machine_cores']} cores: the study in-process {m['inprocess_s']:.3g} s, "
-          f"on local:2 {m['cluster_s']:.3g} s (+ {m['connect_s']:.3g} s to start the cluster); rows identical: "
-          f"{m['rows_identical']}."]
+          f"* Measured in the same run on {m['machine_cores']} cores: the study ({m['configurations']} configurations, "
+          f"{m['cluster_resolution']}x{m['cluster_resolution']}) in-process {m['inprocess_s']:.3g} s (the process's "
+          f"first run, compiling kernels: {m['inprocess_first_run_s']:.3g} s), on local:2 {m['cluster_s']:.3g} s "
+          f"(+ {m['connect_s']:.3g} s to start the cluster); rows identical: {m['rows_identical']}; load average "
+          f"{m['load'][0]:.3g} at the start, {m['load_after_cluster'][0]:.3g} after the cluster's run."]
     return f, "\n".join(md)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="16x16 and 48x48 (not 32x32 and 96x96), fewer configurations and spp")
+    ap.add_argument("--quick", action="store_true", help="16x16 and 96x96 (not 32x32 and 128x128), fewer configurations and spp")
+    ap.add_argument("--replan", action="store_true",
+                    help="rewrite the plan of benchmarks/results/cluster.json from its recorded measurements (no run)")
     a = ap.parse_args(argv)
-    res = [16, 48] if a.quick else [32, 96]
+    if a.replan:
+        from furprt.io import atomic_write_json
+        p = RESULTS / "cluster.json"
+        doc = json.loads(p.read_text())
+        doc["plan_figures"], doc["plan_md"] = plan(doc["measured"], doc.get("plan", PLAN))
+        atomic_write_json(p, doc)
+        print(doc["plan_md"])
+        return
+    res = [16, 96] if a.quick else [32, 128]
     load = list(os.getloadavg())
-    inproc = _run(res[0], a.quick)
+    first = _run(res[0], a.quick)       # the first run of this process: kernel compilation (the on-disk cache fills)
     from furprt.reports.cluster import connect
     t0 = time.perf_counter()
     client = connect("local:2", timeout=120)
@@ -162,6 +175,7 @@ def main(argv=None):
     rows.append({"task": "sent once per state: ground truths", "n": 1, "mean_s": float("nan"),
                  "setup_s": float("nan"), "mean_result_bytes": info["sent_bytes"]["groundtruths"], "failed": 0})
     load_mid = list(os.getloadavg())
+    inproc = _run(res[0], a.quick)      # in-process again, after the cluster's run: both with the kernel cache warm
     fit = [inproc, _run(res[1], a.quick)]
     from furprt.provenance import machine
     m = {"gt_fit": [(f["gt_render_s"], f["gt_samples"], f["gt_passes"]) for f in fit], "load": load,
@@ -172,8 +186,12 @@ def main(argv=None):
          "gt_send_bytes_per_state": info["sent_bytes"]["groundtruths"],
          "state_s": t["config"]["setup_s"] / info["workers"], "machine_cores": machine()["cores"],
          "inprocess_s": inproc["wall_s"], "cluster_s": cl["wall_s"], "connect_s": connect_s,
+         "inprocess_first_run_s": first["wall_s"],
          "rows_identical": _same(inproc["rows"], cl["rows"]), "configurations": len(inproc["rows"])}
-    figures, md = plan(m)
+    try:
+        figures, md = plan(m)
+    except ValueError as e:          # recorded as measured: no plan from this run
+        figures, md = {}, f"No plan: {e}."
     print(table(rows))
     print(md)
     record("cluster", rows, {"study": json.dumps(_study_kw(res[0], a.quick)), "measured": m, "plan": PLAN,
