@@ -199,7 +199,8 @@ def test_lock_refuses_a_second_client_and_not_a_dead_ones(tmp_path):
 
 
 def test_dask_scheduler_and_workers_run_a_study(in_process, tmp_path):
-    """A deployment made with Dask's own commands: `dask scheduler` and two `dask worker` processes."""
+    """A deployment made with Dask's own commands: `dask scheduler` and two `dask worker` processes; the
+    first client is killed (SIGKILL) after its first row, and the same command rerun resumes."""
     dask = Path(sys.executable).parent / "dask"
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
@@ -210,14 +211,25 @@ def test_dask_scheduler_and_workers_run_a_study(in_process, tmp_path):
             procs.append(subprocess.Popen([str(dask), "worker", addr, "--nworkers", "1", "--nthreads", "1",
                                            "--no-dashboard", "--host", "127.0.0.1"],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        r = subprocess.run([sys.executable, "-m", "furprt.cli", "study", *CLI_STUDY, "-o", str(tmp_path / "d"),
-                            "--cluster", addr, "--cluster-timeout", "120", "--json"],
-                           capture_output=True, text=True, cwd=ROOT, timeout=400)
+        cmd = [sys.executable, "-m", "furprt.cli", "study", *CLI_STUDY, "-o", str(tmp_path / "d"),
+               "--cluster", addr, "--cluster-timeout", "120", "--json"]
+        first = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        jl = tmp_path / "d" / "results.jsonl"
+        t0 = time.time()
+        while not (jl.exists() and jl.read_bytes().count(b"\n") >= 1):
+            assert first.poll() is None and time.time() - t0 < 300, "the first client wrote no row"
+            time.sleep(0.01)
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        n_before = jl.read_bytes().count(b"\n")
+        assert 0 < n_before < 4                       # killed mid-study
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=400)
         assert r.returncode == 0, r.stderr
-        assert json.loads(r.stdout)["ok"] == 4
+        j = json.loads(r.stdout)
+        assert j["ok"] == 4 and j["measured_now"] == 4 - n_before
         doc = json.loads((tmp_path / "d" / "study.json").read_text())
         assert doc["history"][-1]["cluster"]["address"] == addr
-        assert doc["history"][-1]["cluster"]["workers"] >= 1
+        assert doc["history"][-1]["cluster"]["workers"] >= 1 and doc["history"][0]["finished"] is None
         rows = [json.loads(x) for x in (tmp_path / "d" / "results.jsonl").read_text().splitlines()]
         assert _differences(in_process, rows) == []
     finally:
