@@ -590,109 +590,127 @@ def run_configs(study, todo, max_bands: dict, record, *, bar=None) -> dict:
     --------
     >>> # through Study.run: furprt.Study(..., client=connect("local:2")).run() hands its configurations here
     """
-    from distributed import as_completed
-    from . import layout
-    from . import metrics as M
-    from .config import Config
-    client = study.client
-    check_versions(client)                  # a client given through the API is checked too
-    env = {"client_pid": os.getpid(), "threads": study.jit_threads}
-    stats = {"address": client.scheduler.address, "workers": len(client.scheduler_info()["workers"]),
-             "dashboard": client.dashboard_link, "gt_cached": 0, "states_built": 0, "sent_bytes": {"study": 0, "groundtruths": 0},
-             "tasks": {k: {"n": 0, "time_s": 0.0, "setup_s": 0.0, "result_bytes": 0, "failed": 0}
-                       for k in ("gt_pass", "config")}}
-    if not todo:
-        return stats
-    if study.progress:
-        import sys
-        print(f"furprt: study on {stats['address']} ({stats['workers']} workers), dashboard {stats['dashboard']}",
-              file=sys.stderr)
-    # the study travels inside every configuration task (a few KB): each worker unpickles its own copy,
-    # which its scene states then fill with views; a scattered object so filled could not be sent on
-    lite = _worker_copy(study)
-    stats["sent_bytes"]["study"] = _pickled_bytes(lite)
-    token = uuid.uuid4().hex
-    states = collections.OrderedDict()
-    for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
-                                           c.transfer_at, c.poly_order)):
-        states.setdefault((cfg.scene, float(cfg.alpha)), []).append(cfg)
-    gts, need, meta, ac = {}, {}, {}, as_completed()
-    for sk, cfgs in states.items():
-        scene = cfgs[0].scene_for(study.base_scene(cfgs[0].scene))
-        need[sk] = {}
-        for m in study.modes:
-            g = _GT(scene, m, study.gt_spp or scene.groundtruth.spp)
-            need[sk][m] = g.key
-            if g.key in gts:
-                continue
-            gts[g.key] = g
-            if g.cached():
-                stats["gt_cached"] += 1
-                continue
-            for i in range(len(g.per)):
-                f = client.submit(gt_pass_task, *g.args(i, env), key=f"furprt-gtpass-{g.key}-{i}", priority=10)
-                meta[f.key] = ("gt_pass", g.key, f)
-                ac.add(f)
-            if bar is not None:
-                bar.total += len(g.per)
-                bar.refresh()
-    submitted = set()
+    graph = _StudyGraph(study, max_bands, record, bar)
+    if todo:
+        graph.run(todo)
+    return graph.stats
 
-    def submit_ready():
-        for sk, keys in need.items():
-            if sk in submitted or any(gts[k].result is None and gts[k].error is None for k in keys.values()):
+
+class _StudyGraph:
+    """The task graph of one :func:`run_configs` call: its ground truths, states and futures."""
+
+    def __init__(self, study, max_bands, record, bar):
+        from distributed import as_completed
+        client = self.client = study.client
+        check_versions(client)                  # a client given through the API is checked too
+        self.study, self.max_bands, self.record, self.bar = study, max_bands, record, bar
+        self.env = {"client_pid": os.getpid(), "threads": study.jit_threads}
+        self.stats = {"address": client.scheduler.address, "workers": len(client.scheduler_info()["workers"]),
+                      "dashboard": client.dashboard_link, "gt_cached": 0, "states_built": 0,
+                      "sent_bytes": {"study": 0, "groundtruths": 0},
+                      "tasks": {k: {"n": 0, "time_s": 0.0, "setup_s": 0.0, "result_bytes": 0, "failed": 0}
+                                for k in ("gt_pass", "config")}}
+        # the study travels inside every configuration task (a few KB): each worker unpickles its own copy,
+        # which its scene states then fill with views; a scattered object so filled could not be sent on
+        self.lite = _worker_copy(study)
+        self.stats["sent_bytes"]["study"] = _pickled_bytes(self.lite)
+        self.token = uuid.uuid4().hex
+        self.gts, self.need, self.meta, self.ac = {}, {}, {}, as_completed()
+        self.states, self.submitted = collections.OrderedDict(), set()
+
+    def run(self, todo) -> None:
+        st = self.study
+        if st.progress:
+            import sys
+            print(f"furprt: study on {self.stats['address']} ({self.stats['workers']} workers), dashboard "
+                  f"{self.stats['dashboard']}", file=sys.stderr)
+        for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
+                                               c.transfer_at, c.poly_order)):
+            self.states.setdefault((cfg.scene, float(cfg.alpha)), []).append(cfg)
+        for sk, cfgs in self.states.items():
+            scene = cfgs[0].scene_for(st.base_scene(cfgs[0].scene))
+            self.need[sk] = {m: self._groundtruth(scene, m) for m in st.modes}
+        self._submit_ready()
+        for f in self.ac:
+            self._done(f)
+
+    def _groundtruth(self, scene, mode) -> str:
+        """The cache key of a state's ground truth; its passes submitted unless cached or already asked for."""
+        g = _GT(scene, mode, self.study.gt_spp or scene.groundtruth.spp)
+        if g.key in self.gts:
+            return g.key
+        self.gts[g.key] = g
+        if g.cached():
+            self.stats["gt_cached"] += 1
+            return g.key
+        for i in range(len(g.per)):
+            f = self.client.submit(gt_pass_task, *g.args(i, self.env), key=f"furprt-gtpass-{g.key}-{i}", priority=10)
+            self.meta[f.key] = ("gt_pass", g.key)
+            self.ac.add(f)
+        if self.bar is not None:
+            self.bar.total += len(g.per)
+            self.bar.refresh()
+        return g.key
+
+    def _submit_ready(self) -> None:
+        """Submit the configurations of every state whose ground truths are all there (or record them failed)."""
+        from . import layout
+        from . import metrics as M
+        from .config import Config
+        st, gts = self.study, self.gts
+        for sk, keys in self.need.items():
+            if sk in self.submitted or any(gts[k].result is None and gts[k].error is None for k in keys.values()):
                 continue
-            submitted.add(sk)
+            self.submitted.add(sk)
             errors = [gts[k].error for k in keys.values() if gts[k].error]
             if errors:
-                for cfg in states[sk]:
-                    record(_failed_row(study, cfg, cfg.key(*study.context(cfg)), errors[0]), None)
+                for cfg in self.states[sk]:
+                    self.record(_failed_row(st, cfg, cfg.key(*st.context(cfg)), errors[0]), None)
                 continue
             d = {m: gts[k].result for m, k in keys.items()}
-            _save_gt_images_of(study, states[sk][0], d, layout, M, Config)
-            stats["sent_bytes"]["groundtruths"] += _pickled_bytes(d)
-            [gf] = client.scatter([d], broadcast=True, hash=False)   # a lost worker loses no copy
-            for cfg in states[sk]:
-                key = cfg.key(*study.context(cfg))
-                f = client.submit(config_task, lite, token, gf, cfg, max_bands[cfg.scene], key, env,
-                                  key=f"furprt-config-{key}")
-                meta[f.key] = ("config", (cfg, key), f)
-                ac.add(f)
-    submit_ready()
-    for f in ac:
-        kind, what, _ = meta.pop(f.key)
-        s = stats["tasks"][kind]
+            _save_gt_images_of(st, self.states[sk][0], d, layout, M, Config)
+            self.stats["sent_bytes"]["groundtruths"] += _pickled_bytes(d)
+            [gf] = self.client.scatter([d], broadcast=True, hash=False)   # a lost worker loses no copy
+            for cfg in self.states[sk]:
+                key = cfg.key(*st.context(cfg))
+                f = self.client.submit(config_task, self.lite, self.token, gf, cfg, self.max_bands[cfg.scene], key,
+                                       self.env, key=f"furprt-config-{key}")
+                self.meta[f.key] = ("config", (cfg, key))
+                self.ac.add(f)
+
+    def _done(self, f) -> None:
+        """A finished task: its row recorded, or its pass merged; an error recorded as the task's."""
+        kind, what = self.meta.pop(f.key)
+        s = self.stats["tasks"][kind]
         try:
             res = f.result()
         except Exception as e:                   # noqa: BLE001 - any task error is recorded, the study goes on
             s["failed"] += 1
-            if kind == "config":
-                record(_failed_row(study, *what, _error_text(e)), None)
-            elif gts[what].error is None:
-                gts[what].error = f"ground truth {gts[what].mode} (pass task): {_error_text(e)}"
-                submit_ready()
             f.release()
-            continue
+            if kind == "config":
+                self.record(_failed_row(self.study, *what, _error_text(e)), None)
+            elif self.gts[what].error is None:
+                self.gts[what].error = f"ground truth {self.gts[what].mode} (pass task): {_error_text(e)}"
+                self._submit_ready()
+            return
+        f.release()
         s["n"] += 1
         s["time_s"] += float(res["time_s"])
         s["setup_s"] += float(res.get("state_s", res.get("build_s", 0.0)))
-        stats["states_built"] += int(bool(res.get("state_built", False)))
         s["result_bytes"] += _pickled_bytes(res)
         if kind == "config":
+            self.stats["states_built"] += int(bool(res.get("state_built", False)))
             s["image_bytes"] = s.get("image_bytes", 0) + _pickled_bytes(res.get("image"))
-        f.release()
-        if kind == "config":
-            record(res["row"], res["image"])
-            continue
-        g = gts[what]
+            self.record(res["row"], res["image"])
+            return
+        g = self.gts[what]
         if g.error is None:
             g.parts.append(res)
-            if bar is not None:
-                bar.update(1)
+            if self.bar is not None:
+                self.bar.update(1)
             if len(g.parts) == len(g.per):
                 g.finish()
-                submit_ready()
-    return stats
+                self._submit_ready()
 
 
 def _save_gt_images_of(study, cfg, gts: dict, layout, M, Config) -> None:
@@ -740,7 +758,6 @@ def groundtruths_on(client, items, *, refresh: bool = False, progress: bool = Fa
     64
     """
     from distributed import as_completed
-    from furprt.groundtruth.render import render_groundtruth
     check_versions(client)
     env = {"client_pid": os.getpid(), "threads": None}
     gts = [_GT(it["scene"], it.get("mode"), it.get("spp"), it.get("seed"), it.get("integrator"), it.get("estimator"))
@@ -765,11 +782,15 @@ def groundtruths_on(client, items, *, refresh: bool = False, progress: bool = Fa
             bar.update(1)
     if bar:
         bar.close()
-    out = []
-    for g in gts:
-        r = todo[g.key].result if g.key in todo else g.result
-        if out_dir is not None:
-            r = render_groundtruth(g.scene, g.mode, g.spp, g.seed, integrator=g.integrator, estimator=g.estimator,
-                                   out_dir=out_dir)
-        out.append(r)
-    return out
+    return [_result(todo.get(g.key, g), out_dir) for g in gts]
+
+
+def _result(g: _GT, out_dir):
+    """A ground truth's result, its files also copied to ``out_dir`` (when given)."""
+    if out_dir is None:
+        return g.result
+    from furprt.groundtruth.render import render_groundtruth
+    r = render_groundtruth(g.scene, g.mode, g.spp, g.seed, integrator=g.integrator, estimator=g.estimator,
+                           out_dir=out_dir)
+    r.cache_hit = g.result.cache_hit          # rendered now on the cluster, or found in the cache before
+    return r
