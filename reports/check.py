@@ -772,7 +772,7 @@ def _method_state(state, cfg, overrides: dict):
 
 def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 0, only=None,
                work_dir=None, refuse_stale: bool = True, gt_seed: int | None = None, perturb=None,
-               method_overrides: dict | None = None, memo: dict | None = None) -> list[dict]:
+               method_overrides: dict | None = None, memo: dict | None = None, client=None) -> list[dict]:
     """Run every check of ``path``; returns one result per check (see :mod:`furprt.reports.ci`).
 
     Parameters
@@ -794,6 +794,8 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     memo : a dict the caller keeps between calls: the scene states (ground truths) and relit images
         are reused from it for the same check, seeds and method overrides (the comparison and the
         metrics are computed again each call); tests inject several errors into one render this way.
+    client : a ``distributed.Client``: the checks' ground truths are rendered on its cluster, their
+        passes in parallel (:func:`furprt.reports.cluster.groundtruths_on`; the same numbers).
 
     Returns
     -------
@@ -813,7 +815,7 @@ def run_checks(path=None, *, baseline=None, progress: bool = False, seed: int = 
     if refuse_stale:
         _refuse_stale(checks, base, base_path, path)
     run = _CheckRun(path=path, base=base, base_path=base_path, progress=progress, seed=seed, gt_seed=gt_seed,
-                    perturb=perturb, method_overrides=method_overrides, memo=memo, work_dir=work_dir)
+                    perturb=perturb, method_overrides=method_overrides, memo=memo, work_dir=work_dir, client=client)
     tmp = None
     if work_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="furprt-check-")
@@ -838,6 +840,7 @@ class _CheckRun:
     method_overrides: dict | None
     memo: dict | None
     work_dir: object
+    client: object = None
 
 
 def _select_checks(path, only) -> list[dict]:
@@ -871,7 +874,7 @@ def _check_image(c, sc, run: _CheckRun) -> tuple:
     modes = sorted({k.split("_", 1)[0] for k in list(c["metrics"]) + list(c["bounds"])})
     axis = {"subset": "subsets", "alpha": "alphas", "poly_order": "poly_orders", "tau": "taus", "window": "windows"}
     st = Study([c["scene"]], out=Path(run.work_dir) / "study", gt_spp=c.get("gt_spp"), modes=modes, overrides=ov,
-               progress=run.progress, frames=1, groups=c.get("groups"), view_seed=run.seed,
+               progress=run.progress, frames=1, groups=c.get("groups"), view_seed=run.seed, client=run.client,
                **{axis.get(k, k): [v] for k, v in cfgd.items()})
     (cfg,) = st.configs()
     mkey = json.dumps([c["name"], c, run.seed, run.gt_seed, run.method_overrides], sort_keys=True, default=str)

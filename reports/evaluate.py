@@ -103,6 +103,8 @@ class SceneState:
     settings : the run's :class:`Settings`.
     cfg : a configuration of this scene and alpha.
     base : the run's scene (its overrides applied) that ``cfg`` is applied to.
+    gts : ``{mode: GroundTruth}`` rendered elsewhere (a cluster's client sends them to its
+        workers, :mod:`furprt.reports.cluster`), or None to render (or read from the cache) here.
 
     Examples
     --------
@@ -114,7 +116,7 @@ class SceneState:
     (True, ['direct'], (8, 8, 3))
     """
 
-    def __init__(self, settings: Settings, cfg: Config, base):
+    def __init__(self, settings: Settings, cfg: Config, base, gts: dict | None = None):
         # lazy: the ground truth imports Mitsuba and Dr.Jit (seconds): a study's construction,
         # `furprt --help` and the folder checks must not wait for them
         from furprt.groundtruth import render_groundtruth
@@ -127,17 +129,21 @@ class SceneState:
         self.g = build_geometry(self.scene)
         self.gt, self.gt_images = {}, {}
         for m in settings.modes:
-            gt = render_groundtruth(self.scene, m, settings.gt_spp or self.scene.groundtruth.spp,
-                                    progress=settings.progress)
+            gt = gts[m] if gts is not None else render_groundtruth(
+                self.scene, m, settings.gt_spp or self.scene.groundtruth.spp, progress=settings.progress)
             self.gt[m] = gt
             self.gt_images[m] = M.Image(gt.mean, gt.variance, gt.variance_lum, gt.coverage,
                                         dof=max(int(gt.spp) - 1, 1))
-        g0 = self.gt[settings.modes[0]]
-        self.gt_hash = Config.hash_of(self.scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
-                                      g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
+        self.gt_hash = self.gt_hash_of(self.scene, self.gt[settings.modes[0]])
         self.lighting = Lighting.from_scene(self.scene)
         self._light = {}
         self.transfers = {}
+
+    @staticmethod
+    def gt_hash_of(scene, g0) -> str:
+        """The ground-truth hash of a state of ``scene`` whose first mode's ground truth is ``g0``."""
+        return Config.hash_of(scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
+                              g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
 
     def views(self, pixel_samples: int):
         """The view set (camera-ray march, view groups) of this scene at ``pixel_samples``, from the run's cache."""

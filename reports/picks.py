@@ -12,14 +12,16 @@ configuration, and :func:`paper_pick` says which of these values is missing.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from furprt.model.params import PAPER_POLY_ORDER as PAPER_ORDER, PAPER_SUBSET
 
+from .config import Config
 from .results import certified_rmse
 
 __all__ = ["PAPER_SAMPLES", "Pick", "paper_target", "paper_pick", "report_picks",
-           "budget_row"]
+           "budget_row", "failed_rows"]
 
 #: (The paper's subset and order are :data:`furprt.model.params.PAPER_SUBSET` / ``PAPER_POLY_ORDER``.)
 #: The paper's transfer directions per vertex by scene name (Table 1).
@@ -160,3 +162,26 @@ def budget_row(rows: list[dict], scene: str) -> dict | None:
     """
     rs = [r for r in rows if r["scene"] == scene and r["transfer_at"] == "vertices"]
     return ([r for r in rs if r["subset"] == PAPER_SUBSET and r["poly_order"] == PAPER_ORDER] or rs or [None])[0]
+
+
+def failed_rows(rows) -> list[dict]:
+    """The rows whose task failed (status ``failed: ERROR``: an exception on a cluster's worker,
+    or a worker lost too often, :mod:`furprt.reports.cluster`), in the order given.
+
+    Parameters
+    ----------
+    rows : result rows.
+
+    Returns
+    -------
+    list of dict, each the row's configuration fields, ``key`` and ``error``.
+
+    Examples
+    --------
+    >>> failed_rows([{"status": "ok"}, {"status": "failed: RuntimeError: boom", "key": "k", "subset": "all"}])
+    [{'key': 'k', 'subset': 'all', 'error': 'RuntimeError: boom'}]
+    """
+    names = [f.name for f in dataclasses.fields(Config)]
+    return [dict({"key": r.get("key")}, **{k: r[k] for k in names if k in r},
+                 error=str(r["status"]).split(": ", 1)[-1])
+            for r in rows if str(r.get("status", "")).startswith("failed")]

@@ -55,7 +55,7 @@ def write_fig3(scene, folder) -> Path:
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
-              budget_resolution=None, pt_fraction: float = 0.25) -> dict:
+              budget_resolution=None, pt_fraction: float = 0.25, client=None) -> dict:
     """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
     comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
 
@@ -66,6 +66,8 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
     budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
     fig3 : the transfer of one vertex over the layers with its polynomial fits.
+    client : a ``distributed.Client``: the study's configurations and ground truths are measured on
+        its cluster (``study.client``; the speed curve, budget and Fig. 3 stay in this process).
 
     Returns
     -------
@@ -86,6 +88,8 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     (1, ['results.csv', 'results.json', 'speed.json'])
     """
     t0 = time.perf_counter()
+    if client is not None:
+        study.client = client
     rows = study.run()
     ok = [r for r in rows if r.get("status") == "ok"]
     out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),

@@ -177,6 +177,9 @@ class Study:
     seed_replicates : transfer seeds per configuration (``prt.seed + 0 .. N - 1``, same view):
         each metric's seed SD and total standard error (module docstring); default
         :data:`DEFAULT_SEED_REPLICATES`; 1 leaves the transfer's sampling out (not estimated).
+    client : a ``distributed.Client`` (:func:`furprt.reports.cluster.connect`): :meth:`run` measures
+        the configurations on its cluster, the same rows as in-process (:mod:`furprt.reports.cluster`).
+    jit_threads : Dr.Jit threads of each cluster task (default: the worker's ``FURPRT_JIT_THREADS``).
 
     A study folder holds one study. Rerunning into it with the same settings resumes (rows
     already measured are kept, none is measured twice). Settings that change what a row means
@@ -209,7 +212,8 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=MODES, overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False, seed_replicates: int | None = None, compress=None):
+                 extend: bool = False, seed_replicates: int | None = None, compress=None, client=None,
+                 jit_threads: int | None = None):
         # lazy: furprt.method.estimate imports Dr.Jit (seconds); the study's default is the renderer's
         from furprt.method.estimate import DEFAULT_GROUPS
         if new and extend:
@@ -240,6 +244,8 @@ class Study:
         self._bases = {}
         self._views = {}
         self.last_run = None                  # the history entry of the latest run() (see study.json)
+        self.client = client                  # a distributed.Client: run() on its cluster (furprt.reports.cluster)
+        self.jit_threads = jit_threads        # Dr.Jit threads of each cluster task (None: the worker's)
         for name in self.scenes:              # validate every scene and axis value now (bad input fails early)
             self.base_scene(name)
         self.configs()
@@ -256,7 +262,15 @@ class Study:
     def state(self, cfg: Config) -> SceneState:
         """The :class:`~furprt.reports.evaluate.SceneState` (scene, geometry, ground truths) of ``cfg``'s
         scene and alpha in this study."""
-        return SceneState(self.evaluation, cfg, self.base_scene(cfg.scene))
+        base = self.base_scene(cfg.scene)
+        gts = None
+        if self.client is not None:             # the ground truths' passes on the study's cluster
+            from .cluster import groundtruths_on
+            scene = cfg.scene_for(base)
+            spp = self.gt_spp or scene.groundtruth.spp
+            gts = dict(zip(self.modes, groundtruths_on(self.client, [{"scene": scene, "mode": m, "spp": spp}
+                                                                     for m in self.modes], progress=self.progress)))
+        return SceneState(self.evaluation, cfg, base, gts=gts)
 
     def base_scene(self, name):
         """The study's scene ``name`` with the study's overrides (loaded and validated once).
@@ -525,27 +539,19 @@ class Study:
                 layout.save_image(p, img)
         return st
 
-    def _measure_row(self, st, cfg, max_bands) -> dict:
-        """The row of ``cfg`` (its image saved), or its ``invalid: ...`` row, with its provenance."""
+    def _measure_row(self, st, cfg, max_bands) -> tuple[dict, object]:
+        """The row of ``cfg`` and its image (None when invalid: an ``invalid: ...`` row), with its provenance."""
         t0 = time.perf_counter()
         key = cfg.key(*self.context(cfg))
+        img = None
         try:
             row, img = evaluate(st, cfg, max_bands, self.modes, whole_frame=self.whole_frame,
                                 metric_names=self.metrics, seed_replicates=self.seed_replicates)
             row["status"] = "ok"
-            layout.save_image(layout.config_image(self.out, key), img)
         except FurprtError as e:
             row = dict(cfg.as_dict(), status=f"invalid: {e}")
-        gt0 = st.gt[self.modes[0]]
-        row.update(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
-                   gt_hash=st.gt_hash,
-                   gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
-                   gt_integrator=gt0.meta.get("integrator", "volpath"), resolution=f"{st.scene.camera.resolution[0]}x"
-                   f"{st.scene.camera.resolution[1]}", wall_s=time.perf_counter() - t0,
-                   study_folder=str(self.out.resolve()), versions=json.dumps(versions(), sort_keys=True),
-                   machine=machine()["cpu"], commit=git_commit(),
-                   timed_at=utc_stamp())
-        return row
+        row.update(self.row_fields(st, key, t0))
+        return row, img
 
     def _move_aside(self) -> Path | None:
         """Rename the folder (if it holds a study) to ``OUT.replaced-STAMP`` beside it; returns the new path."""
@@ -566,7 +572,54 @@ class Study:
         ParameterError
             The folder holds a study of other row settings, or (without ``extend``) a smaller
             sweep (see the class docstring).
+        InputError
+            Another live furprt run holds the folder (:func:`furprt.reports.cluster.study_lock`).
         """
+        from .cluster import study_lock
+        with study_lock(self.out):
+            return self._run(callback)
+
+    def row_fields(self, st: SceneState, key: str, t0: float) -> dict:
+        """The provenance fields of a row measured on scene state ``st`` from ``time.perf_counter() = t0``.
+
+        Parameters
+        ----------
+        st : the row's :class:`SceneState`.
+        key : the row's key (``cfg.key(*self.context(cfg))``).
+        t0 : when its measurement started (``wall_s`` is the time since).
+
+        Returns
+        -------
+        dict: key, row format, scene and ground-truth hashes, spp, seed, integrator, resolution,
+        wall time, folder, versions, machine, commit and time stamp.
+        """
+        gt0 = st.gt[self.modes[0]]
+        return dict(key=key, row_format=ROW_FORMAT, scene_name=st.scene.name, scene_hash=st.scene_hash,
+                    gt_hash=st.gt_hash, gt_spp=gt0.spp, gt_seed=st.scene.groundtruth.seed,
+                    gt_integrator=gt0.meta.get("integrator", "volpath"),
+                    resolution=f"{st.scene.camera.resolution[0]}x{st.scene.camera.resolution[1]}",
+                    wall_s=time.perf_counter() - t0, study_folder=str(self.out.resolve()),
+                    versions=json.dumps(versions(), sort_keys=True), machine=machine()["cpu"], commit=git_commit(),
+                    timed_at=utc_stamp())
+
+    def _record_to(self, table, doc, entry, callback, bar):
+        """The one writer of the folder (in-process, or a cluster's client): ``record(row, img)``."""
+        def record(row, img):
+            if img is not None:
+                layout.save_image(layout.config_image(self.out, row["key"]), img)
+            table.append(row)
+            entry["measured"] += 1
+            st = row["status"]
+            entry["ok" if st == "ok" else "failed" if st.startswith("failed") else "invalid"] += 1
+            atomic_write_json(self.out / layout.STUDY_JSON, doc)    # an interrupted run's entry counts its rows
+            if callback:
+                callback(row)
+            if bar:
+                bar.update(1)
+        return record
+
+    def _run(self, callback=None) -> list[dict]:
+        """:meth:`run`, in the folder's lock."""
         replaced = None
         if self.new:
             replaced = self._move_aside()
@@ -585,21 +638,19 @@ class Study:
         for c in cfgs:
             max_bands[c.scene] = max(max_bands.get(c.scene, 0), c.sh_bands)
         states = {}
+        record = self._record_to(table, doc, entry, callback, bar)
+        if self.client is not None:
+            from .cluster import run_configs
+            entry["failed"] = 0
+            entry["cluster"] = run_configs(self, todo, max_bands, record, bar=bar)
+            todo = []
         for cfg in sorted(todo, key=lambda c: (c.scene, c.alpha, c.pixel_samples, c.tau, c.samples, c.subset,
                                                c.transfer_at, c.poly_order)):
             sk = (cfg.scene, cfg.alpha)
             if sk not in states:
                 states.clear()
                 states[sk] = self._scene_state(cfg)
-            row = self._measure_row(states[sk], cfg, max_bands[cfg.scene])
-            table.append(row)
-            entry["measured"] += 1
-            entry["ok" if row["status"] == "ok" else "invalid"] += 1
-            atomic_write_json(self.out / layout.STUDY_JSON, doc)    # an interrupted run's entry counts its rows
-            if callback:
-                callback(row)
-            if bar:
-                bar.update(1)
+            record(*self._measure_row(states[sk], cfg, max_bands[cfg.scene]))
         if bar:
             bar.close()
         table.export()

@@ -114,7 +114,6 @@ def cmd_gt(args):
     int or None
         The exit status (None: 0); bad input raises a FurprtError (exit 2).
     """
-    from ..groundtruth import render_groundtruth
     from ..groundtruth.render import check_coverage
     scene = load_scene_args(args)
     if args.mode:
@@ -123,9 +122,7 @@ def cmd_gt(args):
     if args.coverage:
         check_coverage(integrator, "--coverage")
     rot = _object_rotation(args)
-    gt = render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator, estimator=args.estimator,
-                            out_dir=args.out or "out", progress=not args.quiet, refresh=args.refresh,
-                            object_rotation=rot)
+    gt = _gt_of(args, scene, integrator, rot)
     s = gt.summary()
     s["object_rotation"] = gt.meta.get("object_rotation")
     est = f" {s['estimator']}" if s["estimator"] else ""
@@ -136,6 +133,26 @@ def cmd_gt(args):
     if s["coverage"]:
         lines.append(f"  coverage:           {s['coverage']}")
     emit(args, s, "\n".join(lines))
+
+
+def _gt_of(args, scene, integrator, rot):
+    """``furprt gt``'s ground truth: rendered here, or its passes on ``--cluster`` (not with a rotation)."""
+    from ..groundtruth import render_groundtruth      # lazy: Mitsuba (seconds; `--help` must not wait)
+    from .cluster import cluster_client
+    with cluster_client(args) as client:
+        if client is None:
+            return render_groundtruth(scene, args.mode, args.spp, args.seed, integrator=integrator,
+                                      estimator=args.estimator, out_dir=args.out or "out", progress=not args.quiet,
+                                      refresh=args.refresh, object_rotation=rot)
+        if rot is not None:
+            from ..errors import ParameterError
+            raise ParameterError(f"--object-rotate {args.object_rotate} with --cluster {args.cluster}: a rotated "
+                                 "ground truth renders in this process only (leave out --cluster)")
+        from ..reports.cluster import groundtruths_on
+        [gt] = groundtruths_on(client, [dict(scene=scene, mode=args.mode, spp=args.spp, seed=args.seed,
+                                             integrator=integrator, estimator=args.estimator)],
+                               refresh=args.refresh, progress=not args.quiet, out_dir=args.out or "out")
+        return gt
 
 
 def _object_rotation(args):
@@ -381,6 +398,8 @@ def _add_gt(sub):
     out_arg(a, metavar="DIR", help="folder for the EXR files (default: out/)", folder=True, dest="out")
     a.add_argument("--refresh", action="store_true", help="render again even if cached")
     a.add_argument("--object-rotate", metavar="AX,AY,AZ,DEG", help=_OBJECT_ROTATE_HELP + " (the mesh itself)")
+    from .cluster import cluster_args
+    cluster_args(a, "the passes (one task each, merged exactly on this machine)")
     a.set_defaults(fn=cmd_gt)
 
 

@@ -76,8 +76,11 @@ def cmd_study(args):
         return
     modes = tuple(args.modes.split(",")) if args.modes else MODES
     st = _study_from_args(args, args.scene, out=out, modes=modes, whole_frame=args.whole_frame)
-    info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
-                     budget_resolution=_resolution(args.budget_resolution))
+    from .cluster import cluster_client
+    with cluster_client(args) as client:
+        st.jit_threads = args.jobs if client is not None else None
+        info = run_study(st, speed=not args.no_speed, budget=not args.no_budget, progress=not args.quiet,
+                         budget_resolution=_resolution(args.budget_resolution), client=client)
     s = {"results": str(out / "results.csv"), "results_json": str(out / "results.json"), "folder": str(out), **info}
     line = f"study: {info['ok']} of {info['rows']} configurations measured"
     if info["invalid"]:
@@ -355,7 +358,24 @@ def cmd_report(args):
     p = res["report"]
     for w in res["warnings"]:
         print(f"furprt: warning: {w}", file=sys.stderr)
-    emit(args, {"report": str(p), "warnings": res["warnings"]}, f"report written: {p}\n  open file://{p.resolve()}")
+    bad = _failed_configurations(args.results)
+    lines = [f"report written: {p}", f"  open file://{p.resolve()}"]
+    if bad:
+        lines.append(f"{len(bad)} failed configurations (their task raised):")
+        lines += [f"  {r['key'][:12]} {r.get('scene')} subset {r.get('subset')} order {r.get('poly_order')} "
+                  f"bands {r.get('sh_bands')} samples {r.get('samples')}: {r['error']}" for r in bad]
+    emit(args, {"report": str(p), "warnings": res["warnings"], "failed": bad}, "\n".join(lines))
+
+
+def _failed_configurations(folder) -> list[dict]:
+    """The failed rows of a study folder (none for a folder without rows, e.g. a stability study's)."""
+    from ..errors import FurprtError
+    from ..reports.picks import failed_rows
+    from ..reports.results import ResultsTable
+    try:
+        return failed_rows(ResultsTable(folder).rows())
+    except FurprtError:
+        return []
 
 
 def cmd_demo(args):
@@ -437,7 +457,10 @@ def _add_study(sub):
     a.add_argument("--alpha", help="e.g. 0,10,40 (default: the scene's)")
     a.add_argument("--modes", help="ground truths to compare with: direct,full (default: both)")
     a.add_argument("--whole-frame", action="store_true", help="also record every metric over the whole frame")
-    a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores)")
+    a.add_argument("--jobs", type=int, help="worker threads of the Dr.Jit kernels (default: all cores; with --cluster: "
+                                            "of each task, default the worker's share of its machine's cores)")
+    from .cluster import cluster_args
+    cluster_args(a, "the configurations and the ground truths' passes")
     a.add_argument("--stability", action="store_true", help="run the stability study of the first scene instead")
     a.add_argument("--gradients", action="store_true",
                    help="run the gradient study instead (furprt.reports.gradstudy: its own large plane; "
