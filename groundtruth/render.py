@@ -464,8 +464,7 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
     object_rotation : (axis, degrees), optional
         The mesh rotated rigidly (:func:`furprt.model.rotation.rotation_matrix`); in the cache key and the metadata.
     moments : Moments, optional
-        The render already made elsewhere (the passes of a cluster, :func:`merge_passes`, with
-        this call's spp and seeds): written to the cache as this call's entry instead of rendering.
+        Made elsewhere with this call's spp and seeds (:func:`merge_passes`): cached instead of rendering.
 
     Returns
     -------
@@ -485,10 +484,7 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         return meta
 
     folder, man, hit = Cache("groundtruth").get_or_make(key, make, refresh=refresh)
-    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
-             "variance-luminance": folder / "variance-luminance.exr"}
-    if integrator in COVERAGE_INTEGRATORS:
-        files["coverage"] = folder / "coverage.exr"
+    files = _entry_files(folder, integrator)
     mean, var, var_y, cov = _read_gt(files)
     if out_dir is not None:
         stem = _out_stem(scene, man["meta"], key, mode=mode, integrator=integrator, spp=spp, seed=seed,
@@ -496,6 +492,15 @@ def render_groundtruth(scene, mode: str | None = None, spp: int | None = None, s
         files = _copy_out(files, Path(out_dir), stem)
     return GroundTruth(mean, var, var_y, man["meta"], files["mean"], files["variance"], hit, coverage=cov,
                        variance_lum_path=files["variance-luminance"], coverage_path=files.get("coverage"))
+
+
+def _entry_files(folder: Path, integrator: str) -> dict:
+    """The EXR files of a ground truth's cache entry (coverage for the integrators that write one)."""
+    files = {"mean": folder / "mean.exr", "variance": folder / "variance.exr",
+             "variance-luminance": folder / "variance-luminance.exr"}
+    if integrator in COVERAGE_INTEGRATORS:
+        files["coverage"] = folder / "coverage.exr"
+    return files
 
 
 def _settings(scene, mode, spp, seed, integrator):

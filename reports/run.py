@@ -66,8 +66,7 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
     budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
     fig3 : the transfer of one vertex over the layers with its polynomial fits.
-    client : a ``distributed.Client``: the study's configurations and ground truths are measured on
-        its cluster (``study.client``; the speed curve, budget and Fig. 3 stay in this process).
+    client : a ``distributed.Client`` measuring the sweep (``study.client``; the rest stays here).
 
     Returns
     -------
@@ -88,8 +87,7 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     (1, ['results.csv', 'results.json', 'speed.json'])
     """
     t0 = time.perf_counter()
-    if client is not None:
-        study.client = client
+    study.client = client if client is not None else study.client
     rows = study.run()
     ok = [r for r in rows if r.get("status") == "ok"]
     out = {"rows": len(rows), "ok": len(ok), "invalid": len(rows) - len(ok), "reasons": invalid_reasons(rows),
