@@ -17,7 +17,7 @@ from .charts import PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_po
 from .common import E, asset
 from .baseline import baseline_section, comparability, regressions
 from .images import baseline_files, colour_maps, image_files, shared_scales
-from .sections import (Section, budget_section, configs_table, provenance, slice_selectors, speed_section,
+from .sections import (Section, budget_section, configs_table, failed_section, provenance, slice_selectors, speed_section,
                        stability_section, summary_table, viewer_section)
 
 __all__ = ["Inputs", "load", "pick", "render", "folder_warnings", "write_report", "build_report"]
@@ -282,6 +282,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 <h2>Error budget</h2>{budget_section(inputs.budget)}
 <h2>Stability</h2>{stab.html}
 {report_sections(inputs.folder)}
+{failed_section(inputs.rows_all)}
 <h2>All configurations</h2>{configs_table(rows)}
 <h2>Provenance</h2>{provenance(meta, rows, inputs.rows_all)}
 <script type="application/json" id="image-data">{{}}</script>

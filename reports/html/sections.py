@@ -11,12 +11,13 @@ from furprt.imaging import png_bytes, to_srgb8
 
 from .. import layout
 from .charts import chart_budget
+from ..picks import failed_rows
 from ..results import display
 from .common import E, disp, fmt
 
 __all__ = ["Section", "stability_section", "budget_section", "speed_section", "configs_table",
            "summary_table", "provenance", "viewer_section", "speed_warnings", "overhead_dominated", "slice_selectors",
-           "CONFIG_COLUMNS"]
+           "CONFIG_COLUMNS", "failed_section"]
 
 
 @dataclass
@@ -548,3 +549,31 @@ def slice_selectors(rows, keys) -> str:
                      f'<option value="*">any</option>{opts}</select></label>')
     return (f'<p id="slices">Slice: {" ".join(parts)} <span id="slice-count"></span>. Hover a point for its '
             f"configuration; click it to show its images.</p>")
+
+
+def failed_section(rows_all) -> str:
+    """The configurations whose task failed (:func:`furprt.reports.picks.failed_rows`), or ''.
+
+    Parameters
+    ----------
+    rows_all : every row of the folder.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> failed_section([{"status": "ok"}])
+    ''
+    >>> "Failed configurations (1)" in failed_section([{"status": "failed: OSError: x", "key": "k"}])
+    True
+    """
+    bad = failed_rows(rows_all)
+    if not bad:
+        return ""
+    keys = list(bad[0])
+    head = "".join(f"<th>{E(k)}</th>" for k in keys)
+    body = "".join("<tr>" + "".join(f"<td>{E(str(r.get(k, '')))}</td>" for k in keys) + "</tr>" for r in bad)
+    return (f'<h2 id="failed">Failed configurations ({len(bad)})</h2><p>Their task raised (the error is recorded); '
+            f'the study went on without them.</p><div class="scroll"><table><tr>{head}</tr>{body}</table></div>')
