@@ -210,16 +210,17 @@ def _measure(state, cfg, A, off_bands, pixel_samples, ref, mask_box, cache):
     return 2 * e_f - e_h, 2 * x_f - x_h, vx, f"extrapolated in 1/S from {max(1, S // 2)} and {S} samples"
 
 
-def _find_set(cfg, other, names, off_bands, pixel_samples):
-    """The set B of ``cfg``'s approximations that, switched on (the others off), is the configuration ``other``."""
+def _find_set(cfg, other, names, off_bands, pixel_samples, held=frozenset()):
+    """The set B of ``cfg``'s approximations that, switched on (the others off, ``held`` always on), is the
+    configuration ``other``."""
     from furprt.errors import ParameterError
     fields = ("scene", "alpha", "sh_bands", "samples", "subset", "poly_order", "tau", "transfer_at", "window")
     want = {k: getattr(other, k) for k in fields}
     rest = [x for x in names if x not in ("SH truncation", "transfer sampling")]
     for k in range(len(rest) + 1):
         for B in itertools.combinations(rest, k):
-            B = frozenset(B) | {"SH truncation", "transfer sampling"}
-            c = _config_for(cfg, B, off_bands, pixel_samples=pixel_samples, samples=cfg.samples)
+            B = frozenset(B) | ({"SH truncation", "transfer sampling"} & set(names))
+            c = _config_for(cfg, B | held, off_bands, pixel_samples=pixel_samples, samples=cfg.samples)
             if {f: getattr(c, f) for f in fields} == want:
                 return B
     raise ParameterError(
@@ -232,7 +233,7 @@ def _find_set(cfg, other, names, off_bands, pixel_samples):
 def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_bands: int | None = None,
                  groups: int = 4, pixel_samples: int | None = None, replicates: int = 4, seed: int = 0,
                  target_sigmas: float = 5.0, sh_ladder: bool = True, sh_max_bands: int | None = None,
-                 compare=None) -> dict:
+                 sh_max_steps: int = 2, compare=None, approximations=None) -> dict:
     """The Shapley error budget of ``cfg`` (see the module docstring); a JSON-able dict.
 
     Parameters
@@ -250,10 +251,20 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
         warning says what would reach it.
     sh_ladder : raise the bands of "SH truncation off" (by 2, up to ``sh_max_bands``, default
         :data:`furprt.model.sh.MAX_BANDS`) until the SH share's sign is stable over the replicates
-        (all of one sign, at least 2 SE from zero); else the share is marked ``not resolved``.
+        (all of one sign, at least 2 SE from zero); else the share is marked ``not resolved``. The
+        ladder also stops (stop rules, ``sh_ladder[-1]["stop"]``) after ``sh_max_steps`` raises, and
+        as soon as a raise no longer changes the share (the paired difference of the last two rungs,
+        over the same replicates, is within 2 of its standard errors): more bands then cannot move a
+        share that sits at this budget's noise floor, only the budget's size can. Each raise
+        re-renders half the sets at every replicate (at the paper's size, up to 11 bands, the ladder
+        alone took more than 9 minutes at 8x8).
     compare : a Config that is ``cfg`` with some approximations switched off (e.g. all layers without
         polynomial): ``comparison`` then splits the difference of the two errors into the dividends
         (pure interactions) that make it.
+    approximations : the approximations to switch on and off (default: every applicable one); the others
+        stay on in every set ("held on"), so the budget measures 2^n sets of the n given ones only (a
+        comparison of two configurations that differ in the layer subset and polynomial only needs those
+        two: 4 sets instead of 32).
 
     Returns
     -------
@@ -279,10 +290,20 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     top_bands = int(min(MAX_BANDS, sh_max_bands or MAX_BANDS))
     off_bands = int(max_bands or min(MAX_BANDS, max(sweep_bands, cfg.sh_bands + 2)))
     names = _applicable(cfg)
+    if approximations is not None:
+        bad = [x for x in approximations if x not in APPROXIMATIONS]
+        if bad or not approximations:
+            raise ParameterError(f"error budget approximations = {list(approximations)!r}: expected some of "
+                                 f"{', '.join(APPROXIMATIONS)}")
+        names = [x for x in names if x in set(approximations)]
+        if not names:
+            raise ParameterError(f"error budget approximations = {list(approximations)!r}: none applies to "
+                                 f"{cfg.as_dict()} (applicable: {', '.join(_applicable(cfg))})")
+    held = frozenset(_applicable(cfg)) - frozenset(names)
     full, none = frozenset(names), frozenset()
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
     if compare is not None:
-        _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
+        _find_set(cfg, compare, names, off_bands, ps, held)    # refused before anything is rendered
     states, cfgs = [], []
     for r in range(R):
         bst = Study([cfg.scene], out=study.out / "budget-work", gt_spp=study.gt_spp, resolution=res, groups=groups,
@@ -304,7 +325,7 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     def run_sets(sets, bands):
         for r in range(R):
             for A in sets:
-                e, x, vx, h = _measure(states[r], cfgs[r], A, bands, ps, ref, mask_box, caches[r])
+                e, x, vx, h = _measure(states[r], cfgs[r], A | held, bands, ps, ref, mask_box, caches[r])
                 errs[r][A], xeff[r][A], how[A] = e, x, h
                 if A == full:
                     vxs.append(vx)
@@ -322,12 +343,15 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     t_sets = time.perf_counter()
     reps = run_sets(combos, off_bands)
     t_rep = (time.perf_counter() - t_sets) / R
-    while True:
+    while "SH truncation" in names:
         s = reps.stats(coeffs["SH truncation"])
         stable = bool(all(x > 0 for x in s["replicates"]) or all(x < 0 for x in s["replicates"])) and \
             abs(s["value"]) >= M.DETECT_SIGMAS * s["se"]
-        ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable})
-        if stable or not sh_ladder or off_bands >= top_bands:
+        ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable,
+                       "replicates": s["replicates"]})
+        stop = _ladder_stop(ladder, stable, sh_ladder, off_bands, top_bands, sh_max_steps)
+        if stop:
+            ladder[-1]["stop"] = stop
             break
         off_bands = min(top_bands, off_bands + 2)
         for st in states:
@@ -343,6 +367,11 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     phi = shapley(values, names)
     rows = []
     for i in APPROXIMATIONS:
+        if i in held:
+            rows.append({"approximation": i, "status": "held on", "shapley": 0.0, "shapley_se": 0.0,
+                         "one_at_a_time": 0.0, "interaction": 0.0,
+                         "why": "on in every set: not switched off in this budget (approximations)"})
+            continue
         if i not in names:
             rows.append({"approximation": i, "status": "not applicable", "shapley": 0.0, "shapley_se": 0.0,
                          "one_at_a_time": 0.0, "interaction": 0.0,
@@ -355,7 +384,7 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
             status = "reduced" if ladder[-1]["sign_stable"] else "not resolved"
         else:
             status = "removed"
-        off = {"SH truncation": f"{off_bands} bands (reduced, not removed)" + (
+        off = {"SH truncation": "" if not ladder else f"{off_bands} bands (reduced, not removed)" + (
                    "" if ladder[-1]["sign_stable"] else f"; sign not stable over the replicates up to {off_bands} "
                                                         f"bands: not resolved"),
                "transfer sampling": f"S -> infinity (extrapolated in 1/S from {max(1, cfg.samples // 2)} and "
@@ -376,15 +405,15 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
     if var_ratio >= 1:
         warnings.append(f"the method's variance is {var_ratio:.2g}x the ground truth's ({groups} groups x {ps} "
                         f"pixel samples): raise groups or pixel_samples by {math.ceil(var_ratio * 1.25):d}x")
-    if not ladder[-1]["sign_stable"]:
+    if ladder and not ladder[-1]["sign_stable"]:
         warnings.append(f"SH truncation: the share's sign is not stable over the {R} replicates up to {off_bands} "
-                        f"bands (not resolved)")
+                        f"bands (not resolved; the ladder stopped: {ladder[-1].get('stop', '?')})")
     detail = []
     for A in combos:
         st_A = reps.stats({A: 1.0})
         detail.append({"on": sorted(A), "mse": values[A], "mse_se": st_A["se"],
                        "rmse": math.sqrt(max(values[A], 0.0)), "sampling": how[A],
-                       "config": _config_for(cfg, A, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()})
+                       "config": _config_for(cfg, A | held, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()})
     out = {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
            "config": cfg.as_dict(), "resolution": res, "object_pixels": npx,
            "gt_spp": states[0].gt["direct"].spp, "replicates": R, "groups": int(groups), "pixel_samples": ps,
@@ -392,19 +421,42 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
            "se_method": "SD over the replicates / sqrt(R) (transfer and view seeds), with the shared ground truth's "
                         "noise added in quadrature from its variance",
            "method_to_gt_variance": var_ratio,
-           "approximations": rows, "total_mse": total, "total_mse_se": tot["se"],
+           "approximations": rows, "held_on": sorted(held), "total_mse": total, "total_mse_se": tot["se"],
            "total_mse_se_method": tot["se_method"], "total_mse_se_gt": tot["se_gt"],
            "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": values[none], "residual_mse_se": resid["se"],
-           "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
+           "residual_note": "every approximation off: the reduced SH remainder plus convergence error" if not held
+           else f"every switched approximation off, {', '.join(sorted(held))} held on",
            "noise_floor_mse": M.DETECT_SIGMAS * tot["se"], "power": power, "warnings": warnings,
            "sh_ladder": ladder,
            "sum_check": float(sum(phi.values()) + values[none] - total),
            "evaluations": sum(len(c) for c in caches), "combinations": detail,
            "interreflection": _interreflection(states[0], cfg, mask), "time_per_replicate_s": t_rep}
     if compare is not None:
-        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
+        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps, held)
     out["time_s"] = time.perf_counter() - t0
     return out
+
+
+def _ladder_stop(ladder, stable, on, bands, top, max_steps) -> str:
+    """Why the SH ladder stops after its last rung ('' = raise the bands again); see ``sh_max_steps``."""
+    if stable:
+        return "sign stable"
+    if not on:
+        return "ladder off"
+    if bands >= top:
+        return f"largest order ({top} bands)"
+    if len(ladder) > max_steps:
+        return f"{max_steps} raises (sh_max_steps)"
+    if len(ladder) >= 2:
+        a, b = np.asarray(ladder[-1]["replicates"]), np.asarray(ladder[-2]["replicates"])
+        d = a - b
+        se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("inf")
+        if abs(float(np.mean(d))) < M.DETECT_SIGMAS * se:
+            ladder[-1]["change_from_previous"] = float(np.mean(d))
+            ladder[-1]["change_se"] = se
+            return (f"converged: {ladder[-2]['bands']} -> {bands} bands changed the share by {np.mean(d):.2g} "
+                    f"± {se:.2g} (paired over the replicates), within {M.DETECT_SIGMAS:g} SE")
+    return ""
 
 
 def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:
@@ -435,11 +487,11 @@ def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:
     return out
 
 
-def _comparison(reps, cfg, other, names, off_bands, ps) -> dict:
+def _comparison(reps, cfg, other, names, off_bands, ps, held=frozenset()) -> dict:
     """The difference of ``cfg``'s error and ``other``'s (``cfg`` with the approximations of F - B off),
     split into the Harsanyi dividends of the sets that hold one of the approximations switched off."""
     full = frozenset(names)
-    B = _find_set(cfg, other, names, off_bands, ps)
+    B = _find_set(cfg, other, names, off_bands, ps, held)
     off = sorted(full - B)
     diff = reps.stats({full: 1.0, B: -1.0})
     a, b = reps.stats({full: 1.0}), reps.stats({B: 1.0})

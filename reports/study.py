@@ -887,6 +887,34 @@ def _pick_budget_row(rows, scene):
     return ([r for r in rs if r["subset"] == "1,4,7,10,13,16" and r["poly_order"] == 3] or rs or [None])[0]
 
 
+def _uncompressed_twin(cfg):
+    """``cfg`` with all layers and no polynomial (its other settings kept): what the compression is compared with."""
+    return cfg.with_(subset="all", poly_order=-1)
+
+
+def _best_comparison(study, ok, scene, budget_kw) -> dict | None:
+    """The study's best compressed vertex row (lowest ``direct_rmse``) against its uncompressed twin: the
+    difference of their errors split by :func:`furprt.reports.budget.error_budget` (``compare``) into the
+    layer subset's and the polynomial's effects and their interaction (the other approximations held on,
+    4 sets per replicate). None when the scene has no compressed vertex row."""
+    from .budget import error_budget
+    rs = [r for r in ok if r["scene"] == scene and r["transfer_at"] == "vertices"
+          and (r["subset"] != "all" or int(r["poly_order"]) >= 0) and np.isfinite(float(r.get("direct_rmse", "nan")))]
+    if not rs:
+        return None
+    best = min(rs, key=lambda r: float(r["direct_rmse"]))
+    cfg = Config.from_row(best)
+    b = error_budget(study, cfg, compare=_uncompressed_twin(cfg), sh_ladder=False,
+                     approximations=("layer subset", "polynomial order"), **budget_kw)
+    return {"row": best["key"], "direct_rmse": float(best["direct_rmse"]),
+            "direct_rmse_total_se": float(best.get("direct_rmse_total_se", "nan")),
+            "why": "the study's best compressed row (lowest direct_rmse) against the same configuration with all "
+                   "layers and no polynomial; the budget switches only the layer subset and the polynomial "
+                   "(the other approximations held on)",
+            "resolution": b["resolution"], "object_pixels": b["object_pixels"], "replicates": b["replicates"],
+            "held_on": b["held_on"], "comparison": b["comparison"], "time_s": b["time_s"]}
+
+
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
               budget_resolution=None, pt_fraction: float = 0.25) -> dict:
     """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
@@ -938,7 +966,10 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         from .budget import error_budget
         r = _pick_budget_row(ok, first)
         if r is not None:
-            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
+            cfg = Config.from_row(r)
+            b = error_budget(study, cfg, resolution=budget_resolution, progress=progress,
+                             compare=_uncompressed_twin(cfg) if (cfg.subset != "all" or cfg.poly_order >= 0) else None)
+            b["best_comparison"] = _best_comparison(study, ok, first, {"resolution": budget_resolution})
             atomic_write_json(study.out / layout.BUDGET_JSON, b)
             out["files"].append(layout.BUDGET_JSON)
     if fig3:

@@ -33,7 +33,7 @@ def main():
     from furprt.reports.budget import error_budget
     from furprt.reports.config import Config
     from furprt.reports.html import write_report
-    from furprt.reports.study import Study, _pick_budget_row, run_study
+    from furprt.reports.study import Study, _best_comparison, _pick_budget_row, _uncompressed_twin, run_study
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     bres = [int(x) for x in args.budget_resolution.split("x")]
     for scene in args.scenes:
@@ -41,10 +41,14 @@ def main():
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
         info = run_study(st, budget=False, fig3=not args.no_fig3)
-        row = _pick_budget_row([r for r in st.rows() if r.get("status") == "ok"], scene)
+        ok = [r for r in st.rows() if r.get("status") == "ok"]
+        row = _pick_budget_row(ok, scene)
         if not args.no_budget and row is not None:
-            b = error_budget(st, Config.from_row(row), resolution=bres, replicates=args.budget_replicates,
-                             progress=True)
+            cfg = Config.from_row(row)
+            b = error_budget(st, cfg, resolution=bres, replicates=args.budget_replicates, progress=True,
+                             compare=_uncompressed_twin(cfg))
+            b["best_comparison"] = _best_comparison(st, ok, scene, {"resolution": bres,
+                                                                   "replicates": args.budget_replicates})
             atomic_write_json(out / layout.BUDGET_JSON, b)
             info["files"].append(layout.BUDGET_JSON)
             for w in b["warnings"]:
