@@ -17,7 +17,7 @@ CASES = {"plane-121": 200, "bunny-1000": 800}
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenes", nargs="*", default=list(CASES), choices=list(CASES))
+    ap.add_argument("scenes", nargs="*", choices=list(CASES), help="default: both")
     ap.add_argument("-o", "--out", dest="output", default="out/paper", help="folder (default: %(default)s)")
     ap.add_argument("--output", dest="output", help=argparse.SUPPRESS)     # the old spelling
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
@@ -36,7 +36,7 @@ def main():
     from furprt.reports.study import Study, _best_comparison, _pick_budget_row, _uncompressed_twin, run_study
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     bres = [int(x) for x in args.budget_resolution.split("x")]
-    for scene in args.scenes:
+    for scene in args.scenes or list(CASES):      # (a list default fails argparse's choices check)
         out = Path(args.output) / scene
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
