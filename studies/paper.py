@@ -17,7 +17,7 @@ CASES = {"plane-121": 200, "bunny-1000": 800}
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenes", nargs="*", choices=list(CASES), help="default: both")
+    ap.add_argument("scenes", nargs="*", help=f"some of {', '.join(CASES)} (default: both)")
     ap.add_argument("-o", "--out", dest="output", default="out/paper", help="folder (default: %(default)s)")
     ap.add_argument("--output", dest="output", help=argparse.SUPPRESS)     # the old spelling
     ap.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
@@ -28,6 +28,9 @@ def main():
     ap.add_argument("--no-budget", action="store_true", help="keep the folder's error budget (do not recompute it)")
     ap.add_argument("--no-fig3", action="store_true", help="keep the folder's Fig. 3 data")
     args = ap.parse_args()
+    bad = [s for s in args.scenes if s not in CASES]
+    if bad:              # (nargs="*" with choices refuses an empty list on Python 3.11)
+        ap.error(f"unknown scene(s) {', '.join(bad)}: expected some of {', '.join(CASES)}")
     from furprt.io import atomic_write_json
     from furprt.reports import layout
     from furprt.reports.budget import error_budget
@@ -36,7 +39,7 @@ def main():
     from furprt.reports.study import Study, _best_comparison, _pick_budget_row, _uncompressed_twin, run_study
     res = [int(x) for x in args.resolution.split("x")] if args.resolution else None
     bres = [int(x) for x in args.budget_resolution.split("x")]
-    for scene in args.scenes or list(CASES):      # (a list default fails argparse's choices check)
+    for scene in args.scenes or list(CASES):
         out = Path(args.output) / scene
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
