@@ -334,8 +334,8 @@ def _budget_section(budget):
         return "<p>No error budget in these results.</p>"
     rows = []
     for a in budget["approximations"]:
-        if a["status"] == "not applicable":
-            rows.append(f"<tr><td>{E(a['approximation'])}</td><td>not applicable</td><td colspan=5>{E(a.get('why', ''))}"
+        if a["status"] in ("not applicable", "held on"):
+            rows.append(f"<tr><td>{E(a['approximation'])}</td><td>{E(a['status'])}</td><td colspan=5>{E(a.get('why', ''))}"
                         f"</td></tr>")
             continue
         share = a["shapley"] / budget["total_mse"] if budget["total_mse"] > 0 else float("nan")
@@ -364,6 +364,14 @@ def _budget_section(budget):
                   f"{E(', '.join(cmp_['switched_off']))} off): {E(cmp_['explanation'])}. Largest dividends (the part "
                   f"of the error that appears only with all of a set on; negative = errors that cancel):</p>"
                   f"<table class='summary'><tr><th>set</th><th>dividend (MSE)</th></tr>{terms}</table>")
+    best = budget.get("best_comparison")
+    if best:
+        bc = best["comparison"]
+        extra += (f"<p>The best compressed row (<code>{E(best['row'])}</code>, direct RMSE {_fmt(best['direct_rmse'])} "
+                  f"± {_fmt(best.get('direct_rmse_total_se'))} total SE) against "
+                  f"<code>{E(json.dumps(bc['other']))}</code>, measured again at {best['resolution'][0]}x"
+                  f"{best['resolution'][1]} over {best['replicates']} seed replicates ({E(best['why'])}): "
+                  f"{E(bc['explanation'])}.</p>")
     if ir:
         extra += (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
                  f"(multiple-scattering) ground truth against the direct one, MSE {_fmt(ir['mse'])}, RMSE "
@@ -371,7 +379,7 @@ def _budget_section(budget):
     return (f"<p>{E(budget['quantity'])}, at {budget['resolution'][0]}x{budget['resolution'][1]} "
             f"({budget['object_pixels']} object pixels, ground truth {budget['gt_spp']} spp), configuration "
             f"<code>{E(json.dumps(budget['config']))}</code>. Every approximation is switched on and off in all "
-            f"{2 ** sum(a['status'] != 'not applicable' for a in budget['approximations'])} combinations; the Shapley "
+            f"{2 ** sum(a['status'] not in ('not applicable', 'held on') for a in budget['approximations'])} combinations; the Shapley "
             f"shares add up to the total exactly. 'One at a time' = error removed by switching only that one off; "
             f"interaction = Shapley share minus it. Standard errors: the spread over {budget.get('replicates', '?')} replicates "
             f"(transfer and view seeds) / sqrt(R), the shared ground truth's noise added.</p>"

@@ -232,7 +232,7 @@ def budget_block(scene, b):
              f"seed replicates, the ground truth's noise added).", "",
              "| approximation | turned off as | share of MSE | ± SE | one at a time | |", "|---|---|---|---|---|---|"]
     for a in b.get("approximations", []):
-        lines.append(f"| {a['approximation']} | {a['off']} | {_f(a['shapley'])} | {_f(a.get('shapley_se'))} | "
+        lines.append(f"| {a['approximation']} | {a.get('off', a.get('why', ''))} | {_f(a['shapley'])} | {_f(a.get('shapley_se'))} | "
                      f"{_f(a.get('one_at_a_time'))} | {'within noise' if a.get('at_floor') else a.get('status', '')} |")
     lines.append(f"| residual (everything off) | {b.get('residual_note', '')} | {_f(b.get('residual_mse'))} | "
                  f"{_f(b.get('residual_mse_se'))} | | |")
@@ -252,6 +252,15 @@ def budget_block(scene, b):
         lines.append("")
         lines.append(f"Against {cmp_['other'].get('subset')} / order {cmp_['other'].get('poly_order')} "
                      f"({', '.join(cmp_['switched_off'])} off): {cmp_['explanation']}.")
+    best = b.get("best_comparison")
+    if best:
+        bc = best["comparison"]
+        lines.append("")
+        lines.append(f"Best compressed row ({best['row']}, direct RMSE {_f(best['direct_rmse'])} ± "
+                     f"{_f(best.get('direct_rmse_total_se'))}) against {bc['other'].get('subset')} / order "
+                     f"{bc['other'].get('poly_order')} at {'x'.join(str(x) for x in best['resolution'])}, "
+                     f"{best['replicates']} seed replicates (layer subset and polynomial switched, the rest held on): "
+                     f"{bc['explanation']}.")
     ir = b.get("interreflection") or {}
     if ir:
         lines.append("")

@@ -163,9 +163,23 @@ def test_budget_comparison_explains_the_difference_of_two_configurations(tmp_pat
     bo = error_budget(st, other, **kw)
     assert bo["total_mse"] == pytest.approx(cmp_["other_mse"], rel=1e-6, abs=1e-12)
     assert cmp_["difference"] == pytest.approx(b["total_mse"] - bo["total_mse"], rel=1e-6, abs=1e-12)
+    # the cheap form run_study uses for the best row: only the subset and the polynomial switched, the rest held
+    # on (4 sets per replicate, not 64): the same images, so the same difference and the same split of it
+    h = error_budget(st, cfg, compare=other, approximations=("layer subset", "polynomial order"), **kw)
+    hc = h["comparison"]
+    assert h["evaluations"] == 4 * 2 and h["held_on"] == ["SH truncation", "planar tau", "transfer sampling",
+                                                           "vertex interpolation"]
+    assert {a["approximation"]: a["status"] for a in h["approximations"]}["planar tau"] == "held on"
+    for k in ("mse", "other_mse", "difference", "joint_interaction"):
+        assert hc[k] == pytest.approx(cmp_[k], rel=1e-9, abs=1e-15), k
+    assert {i: x["value"] for i, x in hc["alone"].items()} == pytest.approx(
+        {i: x["value"] for i, x in cmp_["alone"].items()}, rel=1e-9, abs=1e-15)
+    assert abs(hc["sum_check"]) < 1e-12 and len(hc["dividends"]) == 3
     # negative control: a configuration that is not this one with approximations off is refused
     with pytest.raises(ParameterError, match="not .* switched off"):
         error_budget(st, cfg, compare=cfg.with_(samples=16), **kw)
+    with pytest.raises(ParameterError, match="approximations"):
+        error_budget(st, cfg, approximations=("no such thing",), **kw)
 
 
 def test_fit_time_model_recovers_t0_and_k_and_the_speedup_keeps_them_apart():

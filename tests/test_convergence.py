@@ -34,7 +34,7 @@ from furprt.method.precompute import precompute
 from furprt.method.relight import View
 from furprt.model.geometry import build_geometry
 from furprt.model.lighting import Lighting, bandlimited_latlong, latlong_directions, write_bandlimited_envmap
-from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np
+from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np, sh_rotation
 
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
@@ -224,6 +224,13 @@ def _light_polynomial(d: np.ndarray) -> np.ndarray:
     return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
 
 
+def _rotation_x(degrees: float) -> np.ndarray:
+    """Right-handed rotation about +x by ``degrees``."""
+    t = np.radians(degrees)
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
 def _unit(n, seed):
     d = np.random.default_rng(seed).normal(size=(n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -401,12 +408,22 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     assert np.all(view_coverage(view) == 1.0) and frac.min() > 0.9 and dist.min() > 1.0, "the plane's boundary must be out of view"
     L = Lighting.from_scene(s).sh(3)
     full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
-    x = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha).relight(L)
+    bk = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha)
+    x = bk.relight(L)
     gt = _gt(s, 2 * GT_SPP)
     mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
     st = z_stats(x, gt, mask)
     _report("vertex transfer, all layers, planar tau, uniform pattern", st, t0)
     assert_converged(st, "vertex transfer away from open boundaries")
+    # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by Z2_SIGMAS SEs
+    print(f"[convergence] vertex transfer: smallest uniform change refused {100 * RATIO_SIGMAS * st.ratio_se:.2f} %, "
+          f"mean z^2 limit {st.z2_null:.3f} +- {Z2_SIGMAS * st.mean_z2_se:.3f}")
+    assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
+    # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the light tilted by 5
+    # degrees about +x either way (a turn about +y, the plane's normal, is invisible on it: see the module docstring)
+    tilt = lambda deg: bk.relight(sh_rotation(_rotation_x(deg), 3) @ L)
+    assert_controls_fail(x, gt, mask, "vertex transfer away from open boundaries", t0,
+                         [("light tilted +5 deg about +x", tilt(5.0)), ("light tilted -5 deg about +x", tilt(-5.0))])
     # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
     paper = precompute(s, geometry=g, bands=3, samples=512)
     assert paper.meta["subset"] == [1, 4, 7, 10, 13, 16]
