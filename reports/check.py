@@ -60,6 +60,13 @@ pixel, on luminance (:func:`compare_to_baseline`):
   uniform change caught at 3 sigma, use Student t with K - 1 dof (t = 4.1 for K = 10; 6.6 for
   K = 5): limit = t_{K-1}(0.99865) SE. The check fails when |r - 1| > limit. The shipped checks'
   size, spp and samples are chosen so that the limit is at most :data:`DETECTION_LIMIT_MAX`.
+* The same ratio over the object's **core** (its pixels farther from the silhouette than the
+  :data:`CORE_QUANTILE` = 30 % quantile of their distances to it), with its own seed spread and
+  detection limit. A change of the fur's optical depth moves the core and the silhouette in opposite
+  directions (more fur: a darker core, a brighter rim), so the whole image's mean partly cancels it
+  (sphere, alpha x1.05, measured: core -0.55 %, silhouette pixels +0.8 %, whole -0.38 %), and the
+  silhouette's pixels carry the coverage noise of the view jitter (their seed spread is about 10x
+  the core's), so the core's limit is the smaller one. Uniform changes are still the ratio's.
 * Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)). The
   mean z, the mean z^2 (a zero-mean pattern, a checkerboard, moves it and not the ratio) and the
   z-pass (fraction |z| < 3) are bounded by their null distribution measured on the replicates
@@ -510,6 +517,19 @@ def _z_stats(z: "np.ndarray") -> tuple[float, float, float]:
     return float(np.mean(z)), float(np.mean(z * z)), float(np.mean(np.abs(z) < NOISE_SIGMAS))
 
 
+#: The object's core: its pixels farther from the silhouette than this quantile of their distances to it.
+CORE_QUANTILE = 0.3
+
+
+def _core(m: "np.ndarray") -> "np.ndarray":
+    """Which of the object pixels ``m`` (H, W) lie in its core (flat, in ``m``'s order): distance to the nearest
+    non-object pixel (the image's border counts as one) above :data:`CORE_QUANTILE` of the object's distances."""
+    import numpy as np
+    from scipy.ndimage import distance_transform_edt
+    d = distance_transform_edt(np.pad(m, 1))[1:-1, 1:-1][m]
+    return d > np.quantile(d, CORE_QUANTILE)
+
+
 def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     """Compare a method image with the baseline's seed replicates, per object pixel (luminance).
 
@@ -524,7 +544,8 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     -------
     dict: ``ratio`` (sum of the run's luminance over the object / the reference mean's), its
     ``ratio_se`` and 95 % ``ratio_ci``, ``detection_limit`` (the smallest uniform change caught at
-    3 sigma, Student t with K - 1 degrees of freedom), ``mean_z``, ``mean_z2``, ``z_pass`` with
+    3 sigma, Student t with K - 1 degrees of freedom), the same over the object's core (``core_ratio``,
+    ``core_ratio_se``, ``core_ratio_ci``, ``core_detection_limit``, ``core_pixels``), ``mean_z``, ``mean_z2``, ``z_pass`` with
     their bounds (``*_bound``), ``ok`` per statistic, and the noise model's numbers (``replicates``,
     ``reference``, ``dof``, ``seed_factor``, ``noise_ratio``, ``pixels``).
 
@@ -590,6 +611,13 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     dof = K - 1
     t3, t95 = _tq(dof, _P3), _tq(dof, 0.975)
     limit = t3 * se
+    # (c) the same ratio over the object's core (away from its silhouette), its own seed spread and limit
+    core = _core(m)
+    Sc = Yk[:, core].sum(1)
+    sd_core = float(np.std(Sc / Sc.mean(), ddof=1))
+    ratio_core = float(Y[core].sum() / B[core].sum())
+    se_core = sd_core * math.sqrt(g + 1.0 / n)
+    limit_core = t3 * se_core
     z = (Y - B) / np.sqrt(sig2 * (g + 1.0 / n))
     mz, mz2, zp = _z_stats(z)
     # the null distribution of the z statistics: each replicate against the mean of the others
@@ -602,10 +630,13 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     b_mz = max(t3 * sd_mz, NOISE_SIGMAS / math.sqrt(N))
     b_mz2 = float(loo[:, 1].mean()) + max(t3 * sd_mz2, NOISE_SIGMAS * math.sqrt(2.0 / N))
     b_zp = float(loo[:, 2].mean()) - max(t3 * sd_zp, NOISE_SIGMAS * math.sqrt(p0 * (1 - p0) / N))
-    ok = {"ratio": abs(ratio - 1.0) <= limit, "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2,
-          "z_pass": zp >= b_zp}
+    ok = {"ratio": abs(ratio - 1.0) <= limit, "core_ratio": abs(ratio_core - 1.0) <= limit_core,
+          "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2, "z_pass": zp >= b_zp}
     return {"ratio": ratio, "ratio_se": se, "ratio_ci": [ratio - t95 * se, ratio + t95 * se],
-            "detection_limit": limit, "seed_sd_ratio": sd_ratio, "mean_z": mz, "mean_z_bound": b_mz,
+            "detection_limit": limit, "seed_sd_ratio": sd_ratio, "core_ratio": ratio_core,
+            "core_ratio_se": se_core, "core_ratio_ci": [ratio_core - t95 * se_core, ratio_core + t95 * se_core],
+            "core_detection_limit": limit_core, "core_seed_sd_ratio": sd_core, "core_pixels": int(core.sum()),
+            "mean_z": mz, "mean_z_bound": b_mz,
             "mean_z2": mz2, "mean_z2_bound": b_mz2, "z_pass": zp, "z_pass_bound": b_zp,
             "null": {"mean_z": loo[:, 0].tolist(), "mean_z2": loo[:, 1].tolist(), "z_pass": loo[:, 2].tolist()},
             "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": dof,
@@ -623,6 +654,8 @@ def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
                  "--update-baseline`"}]
     d, lim = cmp["ratio"] - 1.0, cmp["detection_limit"]
     lo, hi = (x - 1.0 for x in cmp["ratio_ci"])
+    dc, lc = cmp["core_ratio"] - 1.0, cmp["core_detection_limit"]
+    clo, chi = (x - 1.0 for x in cmp["core_ratio_ci"])
     ref = f"mean of {cmp['reference']} of {cmp['replicates']} seed replicates"
     return [
         {"metric": "image_change", "value": d, "bound": lim, "baseline": 0.0, "margin": lim - abs(d),
@@ -631,6 +664,12 @@ def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
          "display": f"{d:+.2%} [{lo:+.2%}, {hi:+.2%}]",
          "note": f"signed mean ratio - 1 to the baseline image ({ref}), 95 % CI; bound: the detection limit "
                  f"+-{lim:.2%} (3 sigma, Student t, {cmp['dof']} dof)"},
+        {"metric": "image_core_change", "value": dc, "bound": lc, "baseline": 0.0, "margin": lc - abs(dc),
+         "ok": cmp["ok"]["core_ratio"], "noise_floor": cmp["core_ratio_se"], "kind": "image", "ci": [clo, chi],
+         "detection_limit": lc,
+         "display": f"{dc:+.2%} [{clo:+.2%}, {chi:+.2%}]",
+         "note": f"the same over the object's core ({cmp['core_pixels']} of {cmp['pixels']} pixels, away from the "
+                 f"silhouette); bound: its detection limit +-{lc:.2%}"},
         {"metric": "image_mean_z", "value": cmp["mean_z"], "bound": cmp["mean_z_bound"], "baseline": 0.0,
          "margin": cmp["mean_z_bound"] - abs(cmp["mean_z"]), "ok": cmp["ok"]["mean_z"], "noise_floor": None,
          "kind": "image", "display": f"{cmp['mean_z']:+.3f}", "note": f"|mean z| <= {cmp['mean_z_bound']:.3g}"},

@@ -1,6 +1,7 @@
 """Every shipped check compares the method's image with its baseline image: errors of either sign,
 zero-mean patterns, a rotated light and another alpha fail; new seeds pass; the detection limit is
-at most 1 %. The shipped checks and their shipped baseline (reports/thresholds.baseline*) are used
+at most 1 %. A light turned about +y (the scene's only rotation axis) is no change at all of a
+horizontal plane with planar tau (zonal transfer): that is measured instead of asserted caught. The shipped checks and their shipped baseline (reports/thresholds.baseline*) are used
 as they are; one render per check, seed and method override (``run_checks(memo=...)``)."""
 import json
 
@@ -56,6 +57,8 @@ def test_shipped_check_passes_and_its_detection_limit_is_at_most_1_percent(name,
     assert cmp["reference"] == cmp["replicates"] - 1 >= 4
     assert 0 < cmp["detection_limit"] <= C.DETECTION_LIMIT_MAX, cmp
     assert cmp["ratio_ci"][0] < cmp["ratio"] < cmp["ratio_ci"][1]
+    assert cmp["core_ratio_ci"][0] < cmp["core_ratio"] < cmp["core_ratio_ci"][1]
+    assert 0 < cmp["core_detection_limit"] and 0 < cmp["core_pixels"] < cmp["pixels"]
     assert any(x["metric"] == "direct_bias" and x["kind"] == "info" for x in r["rows"])
 
 
@@ -79,34 +82,54 @@ def _rotation_changes_the_light(name):
     return load_scene(c["scene"], dict(c.get("set", {}))).lighting.kind != "constant"
 
 
-#: Method errors whose effect on a check's image is far below its 1 % detection limit (measured):
-#: strict, so that a check that starts catching them says so.
-_BELOW_LIMIT = {
-    ("plane-paper-config", "rotation"): "the plane sees its light's upper hemisphere: rotating it 5 degrees about "
-                                        "the vertical moved the image mean by -0.03 % and left mean z^2 unchanged",
-    ("sphere-paper-config", "alpha"): "alpha x1.05 moved the sphere's image mean by -0.12 % and -0.37 % (two "
-                                      "measurements, SE 0.18 %), far below the 0.72 % detection limit",
-}
+def _zonal_plane(name):
+    """The check renders a horizontal plane with planar tau: its transfer depends on a direction's elevation
+    only (zonal about +y, the normal), and ``lighting.rotation`` turns the light about +y, so a turned light
+    gives the same image (up to the transfer's sampling noise): there is no change to catch."""
+    (c,) = [c for c in C.load_thresholds(C.default_thresholds()) if c["name"] == name]
+    from furprt.model.spec import load_scene
+    return load_scene(c["scene"], dict(c.get("set", {}))).mesh.kind == "plane" and \
+        C.check_definition(c)["config"]["tau"] == "planar"
 
 
 def _method_cases():
     for name in SHIPPED:
         for what in ("rotation", "alpha"):
-            why = _BELOW_LIMIT.get((name, what))
-            yield pytest.param(name, what, marks=[pytest.mark.xfail(strict=True, reason=why)] if why else [],
-                               id=f"{what}-{name}")
+            yield pytest.param(name, what, id=f"{what}-{name}")
 
 
 @pytest.mark.parametrize("name, what", list(_method_cases()))
 def test_shipped_check_catches_a_method_error(name, what, memo):
     if what == "rotation" and not _rotation_changes_the_light(name):
         pytest.skip("a constant light is the same light rotated: nothing to catch")
+    if what == "rotation" and _zonal_plane(name):
+        pytest.skip("a light turned about a plane's normal, with planar tau, is the same image (zonal transfer): "
+                    "test_a_turned_light_leaves_a_zonal_plane_unchanged measures it")
     (c,) = [c for c in C.load_thresholds(C.default_thresholds()) if c["name"] == name]
     alpha = C.check_definition(c)["config"]["alpha"]
     ov = {"lighting.rotation": 5.0} if what == "rotation" else {"fur.alpha": 1.05 * alpha}
     r = _run(name, memo, method_overrides=ov)
     assert r["status"] == "failed" and not all(_image_ok(r).values()), (what, r["baseline_image"])
     assert r["meta"]["perturbed"]
+
+
+@pytest.mark.parametrize("name", [n for n in SHIPPED if _zonal_plane(n) and _rotation_changes_the_light(n)])
+def test_a_turned_light_leaves_a_zonal_plane_unchanged(name, memo):
+    """Why no check of a horizontal plane with planar tau can catch a light turned about +y: the image does
+    not change. Paired with the unturned run (same seeds, so only the light differs), the plane check turned
+    5 degrees moved by -0.09 % (measured), an eighth of its 0.78 % detection limit and half the seed spread
+    of the image mean (0.18 %): the transfer's sampling noise, not zonal, is all that moves."""
+    base = _run(name, memo)
+    (c,) = [c for c in C.load_thresholds(C.default_thresholds()) if c["name"] == name]
+    turned = _run(name, memo, method_overrides={"lighting.rotation": 5.0})
+    paired = turned["baseline_image"]["ratio"] / base["baseline_image"]["ratio"] - 1
+    assert abs(paired) < 0.25 * base["baseline_image"]["detection_limit"], paired
+    assert abs(paired) < base["baseline_image"]["seed_sd_ratio"], paired
+    assert turned["status"] == "ok", turned["baseline_image"]
+    # the same run sees alpha x1.05 (an error the plane does show): the pairing is not blind
+    alpha = C.check_definition(c)["config"]["alpha"]
+    thick = _run(name, memo, method_overrides={"fur.alpha": 1.05 * alpha})
+    assert abs(thick["baseline_image"]["ratio"] / base["baseline_image"]["ratio"] - 1) > 5 * abs(paired)
 
 
 @pytest.mark.parametrize("name", SHIPPED)

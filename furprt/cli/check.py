@@ -25,7 +25,7 @@ def _table(results) -> str:
             base = x.get("baseline")
             kind = x.get("kind")
             res = "shown" if kind == "info" else ("ok" if x["ok"] else "EXCEEDED")
-            bound = f"{'+-' if x['metric'] == 'image_change' else ''}{x['bound']:.4g}" if x["bound"] == x["bound"] \
+            bound = f"{'+-' if x['metric'] in ('image_change', 'image_core_change') else ''}{x['bound']:.4g}" if x["bound"] == x["bound"] \
                 else "-"
             lines.append(f"{r['check']:28s} {x['metric']:18s} {x['display']:>26s} {bound:>10s} "
                          f"{(base if base is not None else float('nan')):10.4g} {mu:>11s}  {res}"
@@ -37,6 +37,8 @@ def _table(results) -> str:
                          f"(Student t, {cmp['dof']} dof; {cmp['reference']} of {cmp['replicates']} seed replicates"
                          f" in the reference)" + ("" if lim <= DETECTION_LIMIT_MAX else
                                                   f"  ABOVE {DETECTION_LIMIT_MAX:.0%}: enlarge the check"))
+            lines.append(f"{r['check']:28s} detection limit over the object's core ({cmp['core_pixels']} pixels, away "
+                         f"from the silhouette): {cmp['core_detection_limit']:.2%}")
     return "\n".join(lines)
 
 
