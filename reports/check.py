@@ -67,6 +67,10 @@ pixel, on luminance (:func:`compare_to_baseline`):
   (sphere, alpha x1.05, measured: core -0.55 %, silhouette pixels +0.8 %, whole -0.38 %), and the
   silhouette's pixels carry the coverage noise of the view jitter (their seed spread is about 10x
   the core's), so the core's limit is the smaller one. Uniform changes are still the ratio's.
+  False alarms: each of the five image statistics (ratio, core ratio, mean z, mean z^2, z-pass) is
+  bounded at 3 sigma of its own null spread (Student t for the two ratios: 0.27 % each, two-sided),
+  so noise alone fails a check's image rows at most 1.35 % of the time (the statistics are
+  correlated: less). Measured: five new seeds on each shipped check, none failed.
 * Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)). The
   mean z, the mean z^2 (a zero-mean pattern, a checkerboard, moves it and not the ratio) and the
   z-pass (fraction |z| < 3) are bounded by their null distribution measured on the replicates

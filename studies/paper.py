@@ -5,6 +5,7 @@ truths, with the path tracer's time-to-error curve, the error budget and the rep
 
     python studies/paper.py [plane-121] [bunny-1000] [-o out/paper] [--gt-spp N] [--resolution WxH]
                             [--budget-resolution WxH] [--budget-replicates R] [--no-budget] [--no-fig3]
+                            [--no-speed]
 
 Interrupt it at any time: a rerun resumes where it stopped. The scenes need their data files
 (`furprt data fetch`).
@@ -27,6 +28,7 @@ def main():
                     help="seed replicates of the error budget (its standard errors; default: %(default)s)")
     ap.add_argument("--no-budget", action="store_true", help="keep the folder's error budget (do not recompute it)")
     ap.add_argument("--no-fig3", action="store_true", help="keep the folder's Fig. 3 data")
+    ap.add_argument("--no-speed", action="store_true", help="keep the folder's speed study (do not time it again)")
     args = ap.parse_args()
     bad = [s for s in args.scenes if s not in CASES]
     if bad:              # (nargs="*" with choices refuses an empty list on Python 3.11)
@@ -43,7 +45,7 @@ def main():
         out = Path(args.output) / scene
         st = Study([scene], out=out, subsets="1,4,7,10,13,16;all", poly_orders="-1,0-6", samples=[CASES[scene]],
                    sh_bands=[4], taus="planar,traced", gt_spp=args.gt_spp, resolution=res)
-        info = run_study(st, budget=False, fig3=not args.no_fig3)
+        info = run_study(st, budget=False, fig3=not args.no_fig3, speed=not args.no_speed)
         ok = [r for r in st.rows() if r.get("status") == "ok"]
         row = _pick_budget_row(ok, scene)
         if not args.no_budget and row is not None:
