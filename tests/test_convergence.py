@@ -393,7 +393,11 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     method reads mean z +0.36 against a limit of 0.25: the compression's error, not noise).
 
     Measured (32 x 32, 1024 spp, 32 sub-pixel samples): all layers 99.61 % within 3 sigma,
-    mean z^2 1.013 (noise 1.002 +- 0.046), mean ratio -0.01 % +- 0.06 %.
+    mean z^2 1.013 (noise 1.002 +- 0.046), mean ratio -0.01 % +- 0.06 %. Its limits: a uniform
+    change beyond 0.24 % (4 ratio SEs) and a zero-mean one that moves mean z^2 by 0.14 (3 SEs).
+    Negative controls (each fails the same assertion): x0.99 -1.01 %, x1.01 +0.99 %, the +-2 %
+    checkerboard mean z^2 2.11 (96.97 % within 3 sigma), the light tilted 5 degrees about +x
+    +0.54 % and (the other way) -0.86 %.
 
     Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
     of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
