@@ -282,3 +282,25 @@ def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tm
     assert same["views_timed"] == same["views_in_error"] == 1
     assert same["mean_of_views"]["views_timed"] == same["mean_of_views"]["views_in_error"] == st.groups
     assert all(s["prt_error"] >= s["prt_error_bias"] for s in doc["rows"].values())
+
+
+def test_sh_ladder_stops_when_stable_converged_or_at_its_step_limit():
+    """The SH ladder's stop rules (each raise re-renders half the sets at every replicate): a stable sign, the
+    largest order, sh_max_steps raises, or a raise that no longer changes the share (paired over the replicates)."""
+    from furprt.reports.budget import _ladder_stop
+    rung = lambda b, reps: {"bands": b, "replicates": list(reps)}
+    noisy = [1e-6, -2e-6, 1.5e-6, -0.5e-6]
+    assert _ladder_stop([rung(6, noisy)], True, True, 6, 11, 2) == "sign stable"
+    assert _ladder_stop([rung(6, noisy)], False, False, 6, 11, 2) == "ladder off"
+    assert _ladder_stop([rung(11, noisy)], False, True, 11, 11, 2).startswith("largest order")
+    assert _ladder_stop([rung(6, noisy)], False, True, 6, 11, 2) == ""            # one rung: raise
+    # the same replicates again, shifted by far less than their paired spread: converged
+    same = [x + d for x, d in zip(noisy, [1e-9, -2e-9, 0.5e-9, 1.5e-9])]
+    lad = [rung(6, noisy), rung(8, same)]
+    assert _ladder_stop(lad, False, True, 8, 11, 2).startswith("converged: 6 -> 8 bands")
+    assert abs(lad[-1]["change_from_previous"]) < 2 * lad[-1]["change_se"]
+    # a raise that moved every replicate by the same clear amount is not converged: raise again
+    moved = [x + 5e-6 + d for x, d in zip(noisy, [1e-8, -2e-8, 0.5e-8, 1.5e-8])]
+    assert _ladder_stop([rung(6, noisy), rung(8, moved)], False, True, 8, 11, 2) == ""
+    # ... until sh_max_steps raises are spent
+    assert _ladder_stop([rung(6, noisy), rung(8, moved), rung(10, moved)], False, True, 10, 11, 2).startswith("2 raises")
