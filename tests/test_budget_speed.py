@@ -304,3 +304,41 @@ def test_sh_ladder_stops_when_stable_converged_or_at_its_step_limit():
     assert _ladder_stop([rung(6, noisy), rung(8, moved)], False, True, 8, 11, 2) == ""
     # ... until sh_max_steps raises are spent
     assert _ladder_stop([rung(6, noisy), rung(8, moved), rung(10, moved)], False, True, 10, 11, 2).startswith("2 raises")
+
+
+def test_the_best_rows_comparison_reaches_the_budget_the_report_and_the_readme(tmp_path):
+    """run_study's budget carries the study's best compressed row against its uncompressed twin (the issue's
+    demo case: subset 1,16 at order 1 against all layers without a polynomial), measured with only the subset
+    and the polynomial switched; the HTML report and the README block show it."""
+    import importlib.util
+    from pathlib import Path
+    from furprt.reports.html import _budget_section
+    from furprt.reports.study import Study, _best_comparison
+    st = Study(["sphere"], out=tmp_path, subsets="1,16;all", poly_orders="-1,1", sh_bands=[2], samples=[8],
+               taus=["planar"], gt_spp=16, resolution=[8, 8], progress=False, frames=1, seed_replicates=1)
+    ok = [r for r in st.run() if r["status"] == "ok"]
+    kw = dict(resolution=[8, 8], replicates=2, groups=2, pixel_samples=1)
+    best = _best_comparison(st, ok, "sphere", kw)
+    compressed = [r for r in ok if r["subset"] != "all" or r["poly_order"] >= 0]
+    assert best["row"] == min(compressed, key=lambda r: r["direct_rmse"])["key"]
+    c = best["comparison"]
+    assert c["other"]["subset"] == "all" and c["other"]["poly_order"] == -1
+    assert "planar tau" in best["held_on"] and abs(c["sum_check"]) < 1e-12
+    assert c["difference"] == pytest.approx(c["mse"] - c["other_mse"], rel=1e-9, abs=1e-15)
+    # no compressed vertex row: nothing to compare
+    assert _best_comparison(st, [r for r in ok if r not in compressed], "sphere", kw) is None
+    from furprt.reports.budget import error_budget
+    from furprt.reports.config import Config
+    row = next(r for r in ok if r["key"] == best["row"])
+    b = error_budget(st, Config.from_row(row), sh_ladder=False, approximations=("layer subset", "polynomial order"),
+                     **kw)
+    assert {a["approximation"]: a["status"] for a in b["approximations"]}["SH truncation"] == "held on"
+    b["best_comparison"] = best
+    html = _budget_section(b)
+    assert "best compressed row" in html and best["row"] in html
+    spec = importlib.util.spec_from_file_location("readme_figures", Path(__file__).parent.parent / "studies" /
+                                                  "readme_figures.py")
+    rf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rf)
+    md = rf.budget_block("sphere", b)
+    assert "Best compressed row" in md and c["explanation"] in md
