@@ -254,8 +254,9 @@ class _Run:
     """The measured sets of a budget's replicates: per replicate its scene state, configuration and cache
     of relit images; the object mask (taken from the first image measured) and the sets' errors."""
 
-    def __init__(self, states, cfgs, ref, pixel_samples, bar):
+    def __init__(self, states, cfgs, ref, pixel_samples, bar, held=frozenset()):
         self.states, self.cfgs, self.ref, self.ps, self.bar = states, cfgs, ref, pixel_samples, bar
+        self.held = frozenset(held)           # approximations on in every set (not switched in this budget)
         R = len(states)
         self.mask, self.caches = None, [{} for _ in range(R)]
         self.errs, self.xeff = [dict() for _ in range(R)], [dict() for _ in range(R)]
@@ -294,7 +295,7 @@ class _Run:
         """Measure ``sets`` in every replicate at ``bands`` for SH truncation off; the replicates' statistics."""
         for r in range(len(self.states)):
             for A in sets:
-                e, x, vx, h = self.measure(r, A, bands)
+                e, x, vx, h = self.measure(r, A | self.held, bands)
                 self.errs[r][A], self.xeff[r][A], self.how[A] = e, x, h
                 if A == full:
                     self.vxs.append(vx)
@@ -306,15 +307,16 @@ class _Run:
         return reps
 
 
-def _find_set(cfg, other, names, off_bands, pixel_samples):
-    """The set B of ``cfg``'s approximations that, switched on (the others off), is the configuration ``other``."""
+def _find_set(cfg, other, names, off_bands, pixel_samples, held=frozenset()):
+    """The set B of ``cfg``'s approximations that, switched on (the others off, ``held`` always on), is the
+    configuration ``other``."""
     fields = ("scene", "alpha", "sh_bands", "samples", "subset", "poly_order", "tau", "transfer_at", "window")
     want = {k: getattr(other, k) for k in fields}
     rest = [x for x in names if x not in ("SH truncation", "transfer sampling")]
     for k in range(len(rest) + 1):
         for B in itertools.combinations(rest, k):
-            B = frozenset(B) | {"SH truncation", "transfer sampling"}
-            c = _config_for(cfg, B, off_bands, pixel_samples=pixel_samples, samples=cfg.samples)
+            B = frozenset(B) | ({"SH truncation", "transfer sampling"} & set(names))
+            c = _config_for(cfg, B | held, off_bands, pixel_samples=pixel_samples, samples=cfg.samples)
             if {f: getattr(c, f) for f in fields} == want:
                 return B
     raise ParameterError(
@@ -327,7 +329,7 @@ def _find_set(cfg, other, names, off_bands, pixel_samples):
 def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_bands: int | None = None,
                  groups: int = 4, pixel_samples: int | None = None, replicates: int = 4, seed: int = 0,
                  target_sigmas: float = 5.0, sh_ladder: bool = True, sh_max_bands: int | None = None,
-                 compare=None) -> dict:
+                 sh_max_steps: int = 2, compare=None, approximations=None) -> dict:
     """The Shapley error budget of ``cfg`` (see the module docstring); a JSON-able dict.
 
     Parameters
@@ -345,43 +347,61 @@ def error_budget(study, cfg, *, resolution=None, progress: bool = False, max_ban
         warning says what would reach it.
     sh_ladder : raise the bands of "SH truncation off" (by 2, up to ``sh_max_bands``, default
         :data:`furprt.model.sh.MAX_BANDS`) until the SH share's sign is stable over the replicates
-        (all of one sign, at least 2 SE from zero); else the share is marked ``not resolved``.
+        (all of one sign, at least 2 SE from zero); else the share is marked ``not resolved``. It
+        stops (``sh_ladder[-1]["stop"]``, :func:`_ladder_stop`) after ``sh_max_steps`` raises, or when
+        a raise no longer changes the share (paired, within 2 SE): each raise re-renders half the sets.
     compare : a Config that is ``cfg`` with some approximations switched off (e.g. all layers without
         polynomial): ``comparison`` then splits the difference of the two errors into the dividends
         (pure interactions) that make it.
+    approximations : the approximations to switch (default: every applicable one); the others stay on in
+        every set ("held on"): 2^n sets of the n given ones (4 instead of 32 for subset and polynomial).
 
     Returns
     -------
-    dict: ``approximations`` (per approximation: ``shapley`` ± ``shapley_se``, ``one_at_a_time``,
-    ``interaction``, ``sign_stable``), ``total_mse`` ± ``total_mse_se``, ``residual_mse``, ``power``,
-    ``noise_floor_mse``, ``warnings``, ``sh_ladder``, ``comparison``, ``combinations`` ...
+    dict: ``approximations`` (per approximation: ``shapley`` ± ``shapley_se``, ``one_at_a_time``, ``interaction``),
+    ``total_mse`` ± ``total_mse_se``, ``power``, ``warnings``, ``sh_ladder``, ``comparison``, ``combinations`` ...
     """
     t0 = time.perf_counter()
     R, res, ps = _check_budget(study, cfg, replicates, resolution, pixel_samples)
     off_bands, top_bands = _off_bands(study, cfg, max_bands, sh_max_bands)
-    names = _applicable(cfg)
+    names, held = _switched(cfg, approximations)
     full = frozenset(names)
     combos = [frozenset(c) for k in range(len(names) + 1) for c in itertools.combinations(names, k)]
     if compare is not None:
-        _find_set(cfg, compare, names, off_bands, ps)          # refused before anything is rendered
+        _find_set(cfg, compare, names, off_bands, ps, held)    # refused before anything is rendered
     states, cfgs = _replicate_states(study, cfg, R, res, groups, seed)
     bar = tqdm(total=len(combos) * R, desc="error budget", unit="set", leave=False) if progress else None
-    run = _Run(states, cfgs, states[0].gt_images["direct"], ps, bar)
-    # time per replicate: the first pass over every set
-    t_sets = time.perf_counter()
+    run = _Run(states, cfgs, states[0].gt_images["direct"], ps, bar, held)
+    t_sets = time.perf_counter()                 # time per replicate: the first pass over every set
     reps = run.run_sets(combos, off_bands, full)
     t_rep = (time.perf_counter() - t_sets) / R
-    reps, ladder, off_bands = _sh_ladder(run, reps, combos, off_bands, top_bands if sh_ladder else off_bands, names)
-    if bar:
-        bar.close()
+    reps, ladder, off_bands = _sh_ladder(run, reps, combos, off_bands, names,
+                                         dict(on=sh_ladder, top=top_bands, max_steps=sh_max_steps))
+    bar and bar.close()
     values = {A: float(np.mean([v[A] for v in reps.vals])) for A in combos}
     out = _budget_doc(run, reps, values, cfg, names, ladder, off_bands, dict(
         res=res, groups=groups, seed=seed, R=R, t_rep=t_rep, target_sigmas=target_sigmas,
         gt_spp=study.gt_spp or states[0].gt["direct"].spp))
     if compare is not None:
-        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps)
+        out["comparison"] = _comparison(reps, cfg, compare, names, off_bands, ps, held)
     out["time_s"] = time.perf_counter() - t0
     return out
+
+
+def _switched(cfg, approximations) -> tuple[list, frozenset]:
+    """The approximations a budget switches (``approximations``, default every applicable one) and those
+    it holds on in every set."""
+    names = _applicable(cfg)
+    if approximations is not None:
+        bad = [x for x in approximations if x not in APPROXIMATIONS]
+        if bad or not approximations:
+            raise ParameterError(f"error budget approximations = {list(approximations)!r}: expected some of "
+                                 f"{', '.join(APPROXIMATIONS)}")
+        names = [x for x in names if x in set(approximations)]
+        if not names:
+            raise ParameterError(f"error budget approximations = {list(approximations)!r}: none applies to "
+                                 f"{cfg.as_dict()} (applicable: {', '.join(_applicable(cfg))})")
+    return names, frozenset(_applicable(cfg)) - frozenset(names)
 
 
 def _off_bands(study, cfg, max_bands, sh_max_bands) -> tuple[int, int]:
@@ -418,20 +438,26 @@ def _replicate_states(study, cfg, R, res, groups, seed) -> tuple:
     return states, cfgs
 
 
-def _sh_ladder(run, reps, combos, off_bands, top_bands, names) -> tuple:
-    """Raise the bands of "SH truncation off" by 2 up to ``top_bands`` until the SH share's sign is stable
-    over the replicates; (replicates' statistics, the ladder's steps, the bands reached)."""
+def _sh_ladder(run, reps, combos, off_bands, names, rules) -> tuple:
+    """Raise the bands of "SH truncation off" by 2 until the SH share's sign is stable over the replicates,
+    or a stop rule holds (:func:`_ladder_stop`; ``rules``: ``on``, ``top``, ``max_steps``); (replicates'
+    statistics, the ladder's steps, the bands reached). No ladder where SH truncation is not switched."""
+    ladder = []
+    if "SH truncation" not in names:
+        return reps, ladder, off_bands
     coeffs = shapley_coefficients(names)["SH truncation"]
     full = frozenset(names)
-    ladder = []
     while True:
         s = reps.stats(coeffs)
         stable = bool(all(x > 0 for x in s["replicates"]) or all(x < 0 for x in s["replicates"])) and \
             abs(s["value"]) >= M.DETECT_SIGMAS * s["se"]
-        ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable})
-        if stable or off_bands >= top_bands:
+        ladder.append({"bands": off_bands, "shapley": s["value"], "shapley_se": s["se"], "sign_stable": stable,
+                       "replicates": s["replicates"]})
+        stop = _ladder_stop(ladder, stable, rules["on"], off_bands, rules["top"], rules["max_steps"])
+        if stop:
+            ladder[-1]["stop"] = stop
             return reps, ladder, off_bands
-        off_bands = min(top_bands, off_bands + 2)
+        off_bands = min(rules["top"], off_bands + 2)
         for st in run.states:
             st.transfers.clear()              # vertex transfers are computed at the largest order in use
         if run.bar:
@@ -439,13 +465,35 @@ def _sh_ladder(run, reps, combos, off_bands, top_bands, names) -> tuple:
         reps = run.run_sets([A for A in combos if "SH truncation" not in A], off_bands, full)
 
 
-def _approximation_rows(reps, values, cfg, names, ladder, off_bands) -> list[dict]:
+def _ladder_stop(ladder, stable, on, bands, top, max_steps) -> str:
+    """Why the SH ladder stops after its last rung ('' = raise the bands again); see ``sh_max_steps``."""
+    if stable:
+        return "sign stable"
+    if not on:
+        return "ladder off"
+    if bands >= top:
+        return f"largest order ({top} bands)"
+    if len(ladder) > max_steps:
+        return f"{max_steps} raises (sh_max_steps)"
+    if len(ladder) >= 2:
+        a, b = np.asarray(ladder[-1]["replicates"]), np.asarray(ladder[-2]["replicates"])
+        d = a - b
+        se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("inf")
+        if abs(float(np.mean(d))) < M.DETECT_SIGMAS * se:
+            ladder[-1]["change_from_previous"] = float(np.mean(d))
+            ladder[-1]["change_se"] = se
+            return (f"converged: {ladder[-2]['bands']} -> {bands} bands changed the share by {np.mean(d):.2g} "
+                    f"± {se:.2g} (paired over the replicates), within {M.DETECT_SIGMAS:g} SE")
+    return ""
+
+
+def _approximation_rows(reps, values, cfg, names, ladder, off_bands, held=frozenset()) -> list[dict]:
     """One row per approximation: its Shapley share ± SE, one-at-a-time difference and interaction."""
     full = frozenset(names)
     phi = shapley(values, names)
     coeffs = shapley_coefficients(names)
-    resolved = ladder[-1]["sign_stable"]
-    off = {"SH truncation": f"{off_bands} bands (reduced, not removed)" + (
+    resolved = ladder[-1]["sign_stable"] if ladder else True
+    off = {"SH truncation": "" if not ladder else f"{off_bands} bands (reduced, not removed)" + (
                "" if resolved else f"; sign not stable over the replicates up to {off_bands} bands: not resolved"),
            "transfer sampling": f"S -> infinity (extrapolated in 1/S from {max(1, cfg.samples // 2)} and "
                                 f"{cfg.samples})",
@@ -453,6 +501,11 @@ def _approximation_rows(reps, values, cfg, names, ladder, off_bands) -> list[dic
            "planar tau": "traced tau", "vertex interpolation": "transfer per shading point"}
     rows = []
     for i in APPROXIMATIONS:
+        if i in held:
+            rows.append({"approximation": i, "status": "held on", "shapley": 0.0, "shapley_se": 0.0,
+                         "one_at_a_time": 0.0, "interaction": 0.0,
+                         "why": "on in every set: not switched off in this budget (approximations)"})
+            continue
         if i not in names:
             rows.append({"approximation": i, "status": "not applicable", "shapley": 0.0, "shapley_se": 0.0,
                          "one_at_a_time": 0.0, "interaction": 0.0, "why": _why_not(i, cfg)})
@@ -482,12 +535,12 @@ def _budget_doc(run, reps, values, cfg, names, ladder, off_bands, k) -> dict:
     if var_ratio >= 1:
         warnings.append(f"the method's variance is {var_ratio:.2g}x the ground truth's ({k['groups']} groups x {ps} "
                         f"pixel samples): raise groups or pixel_samples by {math.ceil(var_ratio * 1.25):d}x")
-    if not ladder[-1]["sign_stable"]:
+    if ladder and not ladder[-1]["sign_stable"]:
         warnings.append(f"SH truncation: the share's sign is not stable over the {R} replicates up to {off_bands} "
-                        f"bands (not resolved)")
+                        f"bands (not resolved; the ladder stopped: {ladder[-1].get('stop', '?')})")
     detail = [{"on": sorted(A), "mse": values[A], "mse_se": reps.stats({A: 1.0})["se"],
                "rmse": math.sqrt(max(values[A], 0.0)), "sampling": run.how[A],
-               "config": _config_for(cfg, A, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()}
+               "config": _config_for(cfg, A | run.held, off_bands, pixel_samples=ps, samples=cfg.samples).as_dict()}
               for A in values]
     gt0 = run.states[0].gt["direct"]
     return {"quantity": "noise-corrected MSE over object pixels against the direct ground truth (linear radiance)",
@@ -497,11 +550,12 @@ def _budget_doc(run, reps, values, cfg, names, ladder, off_bands, k) -> dict:
             "se_method": "SD over the replicates / sqrt(R) (transfer and view seeds), with the shared ground truth's "
                          "noise added in quadrature from its variance",
             "method_to_gt_variance": var_ratio,
-            "approximations": _approximation_rows(reps, values, cfg, names, ladder, off_bands),
-            "total_mse": total, "total_mse_se": tot["se"],
+            "approximations": _approximation_rows(reps, values, cfg, names, ladder, off_bands, run.held),
+            "held_on": sorted(run.held), "total_mse": total, "total_mse_se": tot["se"],
             "total_mse_se_method": tot["se_method"], "total_mse_se_gt": tot["se_gt"],
             "total_rmse": math.sqrt(max(total, 0.0)), "residual_mse": values[none], "residual_mse_se": resid["se"],
-            "residual_note": "every approximation off: the reduced SH remainder plus convergence error",
+            "residual_note": "every approximation off: the reduced SH remainder plus convergence error"
+            if not run.held else f"every switched approximation off, {', '.join(sorted(run.held))} held on",
             "noise_floor_mse": M.DETECT_SIGMAS * tot["se"], "power": power, "warnings": warnings,
             "sh_ladder": ladder,
             "sum_check": float(sum(shapley(values, names).values()) + values[none] - total),
@@ -537,11 +591,11 @@ def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:
     return out
 
 
-def _comparison(reps, cfg, other, names, off_bands, ps) -> dict:
+def _comparison(reps, cfg, other, names, off_bands, ps, held=frozenset()) -> dict:
     """The difference of ``cfg``'s error and ``other``'s (``cfg`` with the approximations of F - B off),
     split into the Harsanyi dividends of the sets that hold one of the approximations switched off."""
     full = frozenset(names)
-    B = _find_set(cfg, other, names, off_bands, ps)
+    B = _find_set(cfg, other, names, off_bands, ps, held)
     off = sorted(full - B)
     diff = reps.stats({full: 1.0, B: -1.0})
     a, b = reps.stats({full: 1.0}), reps.stats({B: 1.0})

@@ -60,6 +60,17 @@ pixel, on luminance (:func:`compare_to_baseline`):
   uniform change caught at 3 sigma, use Student t with K - 1 dof (t = 4.1 for K = 10; 6.6 for
   K = 5): limit = t_{K-1}(0.99865) SE. The check fails when |r - 1| > limit. The shipped checks'
   size, spp and samples are chosen so that the limit is at most :data:`DETECTION_LIMIT_MAX`.
+* The same ratio over the object's **core** (its pixels farther from the silhouette than the
+  :data:`CORE_QUANTILE` = 30 % quantile of their distances to it), with its own seed spread and
+  detection limit. A change of the fur's optical depth moves the core and the silhouette in opposite
+  directions (more fur: a darker core, a brighter rim), so the whole image's mean partly cancels it
+  (sphere, alpha x1.05, measured: core -0.55 %, silhouette pixels +0.8 %, whole -0.38 %), and the
+  silhouette's pixels carry the coverage noise of the view jitter (their seed spread is about 10x
+  the core's), so the core's limit is the smaller one. Uniform changes are still the ratio's.
+  False alarms: each of the five image statistics (ratio, core ratio, mean z, mean z^2, z-pass) is
+  bounded at 3 sigma of its own null spread (Student t for the two ratios: 0.27 % each, two-sided),
+  so noise alone fails a check's image rows at most 1.35 % of the time (the statistics are
+  correlated: less). Measured: five new seeds on each shipped check, none failed.
 * Per pixel z = (Y_run - Y_ref) / sqrt(sigma^2 (g + 1/n)). The
   mean z, the mean z^2 (a zero-mean pattern, a checkerboard, moves it and not the ratio) and the
   z-pass (fraction |z| < 3) are bounded by their null distribution measured on the replicates
@@ -647,6 +658,28 @@ def _z_bounds(Yk, sig2, t3) -> tuple:
     return loo, b_mz, b_mz2, b_zp
 
 
+#: The object's core: its pixels farther from the silhouette than this quantile of their distances to it.
+CORE_QUANTILE = 0.3
+
+
+def _core(m: "np.ndarray") -> "np.ndarray":
+    """Which of the object pixels ``m`` (H, W) lie in its core (flat, in ``m``'s order): distance to the nearest
+    non-object pixel (the image's border counts as one) above :data:`CORE_QUANTILE` of the object's distances."""
+    from scipy.ndimage import distance_transform_edt   # lazy: scipy.ndimage takes ~0.3 s to import
+    d = distance_transform_edt(np.pad(m, 1))[1:-1, 1:-1][m]
+    return d > np.quantile(d, CORE_QUANTILE)
+
+
+def _core_ratio(Yk, Y, B, core, g, n, t3, t95) -> dict:
+    """The run's ratio to the baseline over the object's ``core`` (away from its silhouette), with its own
+    seed spread, standard error, 95 % interval and detection limit (``t3`` SE)."""
+    Sc = Yk[:, core].sum(1)
+    sd = float(np.std(Sc / Sc.mean(), ddof=1))
+    r, se = float(Y[core].sum() / B[core].sum()), sd * math.sqrt(g + 1.0 / n)
+    return {"core_ratio": r, "core_ratio_se": se, "core_ratio_ci": [r - t95 * se, r + t95 * se],
+            "core_detection_limit": t3 * se, "core_seed_sd_ratio": sd, "core_pixels": int(core.sum())}
+
+
 def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     """Compare a method image with the baseline's seed replicates, per object pixel (luminance).
 
@@ -661,8 +694,8 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     -------
     dict: ``ratio`` (sum of the run's luminance over the object / the reference mean's), its
     ``ratio_se`` and 95 % ``ratio_ci``, ``detection_limit`` (the smallest uniform change caught at
-    3 sigma, Student t with K - 1 degrees of freedom), ``mean_z``, ``mean_z2``, ``z_pass`` with
-    their bounds (``*_bound``), ``ok`` per statistic, and the noise model's numbers (``replicates``,
+    3 sigma, Student t with K - 1 degrees of freedom), the same over the object's core (``core_*``,
+    :func:`_core_ratio`), ``mean_z``, ``mean_z2``, ``z_pass`` with their bounds (``*_bound``), ``ok`` per statistic, and the noise model's numbers (``replicates``,
     ``reference``, ``dof``, ``seed_factor``, ``noise_ratio``, ``pixels``).
 
     Examples
@@ -683,10 +716,9 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     Yk, vk, offs = _replicate_luminance(test, reps)
     K, m = len(offs), np.asarray(reps["mask"], bool) | object_mask(test)
     Y, Yk, vk, N = np.nan_to_num(luminance(test.mean))[m], Yk[:, m], vk[:, m], int(m.sum())
-    ref = [k for k, o in enumerate(offs) if o != int(seed_offset)]
-    n = len(ref)                       # the reference mean's replicates (the run's own draw left out)
-    # (b) the seed-to-seed spread of the image mean (all K replicates, K - 1 dof): the transfer's
-    # error is shared by every pixel of a vertex's neighbourhood, so no pixel-independent formula holds
+    ref = [k for k, o in enumerate(offs) if o != int(seed_offset)]   # the run's own draw left out
+    n = len(ref)
+    # (b) the seed-to-seed spread of the image mean (K - 1 dof): the transfer's error is shared by pixels
     sd_ratio = float(np.std(Yk.sum(1) / Yk.sum(1).mean(), ddof=1))
     # (a) per-pixel seed variance, pooled: the view groups' variance map scaled by the seeds' excess
     vbar = vk.mean(0)
@@ -694,17 +726,18 @@ def compare_to_baseline(test, reps: dict, seed_offset: int = 0) -> dict:
     g = _run_noise_factor(test, m, vbar)
     B = Yk[ref].mean(0)
     ratio, se = float(Y.sum() / B.sum()), sd_ratio * math.sqrt(g + 1.0 / n)
-    dof = K - 1
-    t3, t95 = _tq(dof, _P3), _tq(dof, 0.975)
-    limit = t3 * se
+    t3, t95 = _tq(K - 1, _P3), _tq(K - 1, 0.975)      # Student t, K - 1 dof
+    limit = t3 * se                     # (a) the ratio's detection limit; (c) the same over the object's core:
+    core = _core_ratio(Yk, Y, B, _core(m), g, n, t3, t95)
     mz, mz2, zp = _z_stats((Y - B) / np.sqrt(sig2 * (g + 1.0 / n)))
     loo, b_mz, b_mz2, b_zp = _z_bounds(Yk, sig2, t3)
-    ok = {"ratio": abs(ratio - 1.0) <= limit, "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2, "z_pass": zp >= b_zp}
+    ok = {"ratio": abs(ratio - 1.0) <= limit, "core_ratio": abs(core["core_ratio"] - 1.0) <= core["core_detection_limit"],
+          "mean_z": abs(mz) <= b_mz, "mean_z2": mz2 <= b_mz2, "z_pass": zp >= b_zp}
     return {"ratio": ratio, "ratio_se": se, "ratio_ci": [ratio - t95 * se, ratio + t95 * se],
-            "detection_limit": limit, "seed_sd_ratio": sd_ratio, "mean_z": mz, "mean_z_bound": b_mz,
+            "detection_limit": limit, "seed_sd_ratio": sd_ratio, **core, "mean_z": mz, "mean_z_bound": b_mz,
             "mean_z2": mz2, "mean_z2_bound": b_mz2, "z_pass": zp, "z_pass_bound": b_zp,
             "null": {"mean_z": loo[:, 0].tolist(), "mean_z2": loo[:, 1].tolist(), "z_pass": loo[:, 2].tolist()},
-            "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": dof,
+            "ok": {k: bool(v) for k, v in ok.items()}, "replicates": K, "reference": n, "dof": K - 1,
             "t_3sigma": t3, "seed_factor": rho, "seed_relative_sd": math.sqrt(b) if b == b else b,
             "noise_ratio": g, "pixels": N, "seed_offsets": offs}
 
@@ -718,6 +751,8 @@ def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
                  "--update-baseline`"}]
     d, lim = cmp["ratio"] - 1.0, cmp["detection_limit"]
     lo, hi = (x - 1.0 for x in cmp["ratio_ci"])
+    dc, lc = cmp["core_ratio"] - 1.0, cmp["core_detection_limit"]
+    clo, chi = (x - 1.0 for x in cmp["core_ratio_ci"])
     ref = f"mean of {cmp['reference']} of {cmp['replicates']} seed replicates"
     return [
         {"metric": "image_change", "value": d, "bound": lim, "baseline": 0.0, "margin": lim - abs(d),
@@ -726,6 +761,12 @@ def _image_rows(cmp: dict | None, note: str | None = None) -> list[dict]:
          "display": f"{d:+.2%} [{lo:+.2%}, {hi:+.2%}]",
          "note": f"signed mean ratio - 1 to the baseline image ({ref}), 95 % CI; bound: the detection limit "
                  f"+-{lim:.2%} (3 sigma, Student t, {cmp['dof']} dof)"},
+        {"metric": "image_core_change", "value": dc, "bound": lc, "baseline": 0.0, "margin": lc - abs(dc),
+         "ok": cmp["ok"]["core_ratio"], "noise_floor": cmp["core_ratio_se"], "kind": "image", "ci": [clo, chi],
+         "detection_limit": lc,
+         "display": f"{dc:+.2%} [{clo:+.2%}, {chi:+.2%}]",
+         "note": f"the same over the object's core ({cmp['core_pixels']} of {cmp['pixels']} pixels, away from the "
+                 f"silhouette); bound: its detection limit +-{lc:.2%}"},
         {"metric": "image_mean_z", "value": cmp["mean_z"], "bound": cmp["mean_z_bound"], "baseline": 0.0,
          "margin": cmp["mean_z_bound"] - abs(cmp["mean_z"]), "ok": cmp["ok"]["mean_z"], "noise_floor": None,
          "kind": "image", "display": f"{cmp['mean_z']:+.3f}", "note": f"|mean z| <= {cmp['mean_z_bound']:.3g}"},

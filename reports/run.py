@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.io import atomic_write_json
-from furprt.method.compress import NO_POLYNOMIAL, fit_layers, layer_index, layer_numbers
+from furprt.method.compress import NO_POLYNOMIAL, fit_layers, is_polynomial, layer_index, layer_numbers
 from furprt.method.precompute import precompute
 from furprt.model.geometry import build_geometry
 from furprt.model.params import PAPER_LAYERS
@@ -25,7 +25,7 @@ from .picks import budget_row
 from .speed import speed_study
 from .study import Study, invalid_reasons
 
-__all__ = ["run_study", "write_fig3"]
+__all__ = ["run_study", "write_fig3", "best_comparison", "uncompressed_twin", "is_compressed"]
 
 
 def write_fig3(scene, folder) -> Path:
@@ -104,13 +104,68 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         atomic_write_json(study.out / layout.SPEED_JSON, doc)
         out["files"].append(layout.SPEED_JSON)
     if budget:
-        r = budget_row(ok, first)
-        if r is not None:
-            b = error_budget(study, Config.from_row(r), resolution=budget_resolution, progress=progress)
-            atomic_write_json(study.out / layout.BUDGET_JSON, b)
-            out["files"].append(layout.BUDGET_JSON)
+        out["files"] += _run_budget(study, ok, first, budget_resolution, progress)
     if fig3:
         write_fig3(study.base_scene(first), study.out)
         out["files"].append(layout.FIG3_JSON)
     out["time_s"] = time.perf_counter() - t0
     return out
+
+
+def _run_budget(study, ok, scene, resolution, progress) -> list[str]:
+    """The error budget of the headline row of ``scene`` (with its uncompressed twin's comparison and the
+    best compressed row's), written to the study folder; the files written."""
+    r = budget_row(ok, scene)
+    if r is None:
+        return []
+    cfg = Config.from_row(r)
+    b = error_budget(study, cfg, resolution=resolution, progress=progress,
+                     compare=uncompressed_twin(cfg) if is_compressed(cfg) else None)
+    b["best_comparison"] = best_comparison(study, ok, scene, {"resolution": resolution})
+    atomic_write_json(study.out / layout.BUDGET_JSON, b)
+    return [layout.BUDGET_JSON]
+
+
+def is_compressed(cfg) -> bool:
+    """Whether ``cfg`` uses a layer subset or a polynomial (its error has a compression part)."""
+    return cfg.subset != "all" or is_polynomial(cfg.poly_order)
+
+
+def uncompressed_twin(cfg):
+    """``cfg`` with all layers and no polynomial (its other settings kept): what the compression is compared with."""
+    return cfg.with_(subset="all", poly_order=NO_POLYNOMIAL)
+
+
+def best_comparison(study, ok, scene, budget_kw) -> dict | None:
+    """The study's best compressed vertex row (lowest ``direct_rmse``) against its uncompressed twin.
+
+    The difference of their errors is split by :func:`furprt.reports.budget.error_budget`
+    (``compare``) into the layer subset's and the polynomial's effects and their interaction (the
+    other approximations held on, 4 sets per replicate).
+
+    Parameters
+    ----------
+    study : the :class:`~furprt.reports.study.Study`.
+    ok : its ok rows.
+    scene : the scene.
+    budget_kw : further :func:`~furprt.reports.budget.error_budget` arguments (resolution, replicates).
+
+    Returns
+    -------
+    dict or None: None when the scene has no compressed vertex row.
+    """
+    rs = [r for r in ok if r["scene"] == scene and r["transfer_at"] == "vertices"
+          and is_compressed(Config.from_row(r)) and np.isfinite(float(r.get("direct_rmse", "nan")))]
+    if not rs:
+        return None
+    best = min(rs, key=lambda r: float(r["direct_rmse"]))
+    cfg = Config.from_row(best)
+    b = error_budget(study, cfg, compare=uncompressed_twin(cfg), sh_ladder=False,
+                     approximations=("layer subset", "polynomial order"), **budget_kw)
+    return {"row": best["key"], "direct_rmse": float(best["direct_rmse"]),
+            "direct_rmse_total_se": float(best.get("direct_rmse_total_se", "nan")),
+            "why": "the study's best compressed row (lowest direct_rmse) against the same configuration with all "
+                   "layers and no polynomial; the budget switches only the layer subset and the polynomial "
+                   "(the other approximations held on)",
+            "resolution": b["resolution"], "object_pixels": b["object_pixels"], "replicates": b["replicates"],
+            "held_on": b["held_on"], "comparison": b["comparison"], "time_s": b["time_s"]}

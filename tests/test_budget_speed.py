@@ -163,9 +163,23 @@ def test_budget_comparison_explains_the_difference_of_two_configurations(tmp_pat
     bo = error_budget(st, other, **kw)
     assert bo["total_mse"] == pytest.approx(cmp_["other_mse"], rel=1e-6, abs=1e-12)
     assert cmp_["difference"] == pytest.approx(b["total_mse"] - bo["total_mse"], rel=1e-6, abs=1e-12)
+    # the cheap form run_study uses for the best row: only the subset and the polynomial switched, the rest held
+    # on (4 sets per replicate, not 64): the same images, so the same difference and the same split of it
+    h = error_budget(st, cfg, compare=other, approximations=("layer subset", "polynomial order"), **kw)
+    hc = h["comparison"]
+    assert h["evaluations"] == 4 * 2 and h["held_on"] == ["SH truncation", "planar tau", "transfer sampling",
+                                                           "vertex interpolation"]
+    assert {a["approximation"]: a["status"] for a in h["approximations"]}["planar tau"] == "held on"
+    for k in ("mse", "other_mse", "difference", "joint_interaction"):
+        assert hc[k] == pytest.approx(cmp_[k], rel=1e-9, abs=1e-15), k
+    assert {i: x["value"] for i, x in hc["alone"].items()} == pytest.approx(
+        {i: x["value"] for i, x in cmp_["alone"].items()}, rel=1e-9, abs=1e-15)
+    assert abs(hc["sum_check"]) < 1e-12 and len(hc["dividends"]) == 3
     # negative control: a configuration that is not this one with approximations off is refused
     with pytest.raises(ParameterError, match="not .* switched off"):
         error_budget(st, cfg, compare=cfg.with_(samples=16), **kw)
+    with pytest.raises(ParameterError, match="approximations"):
+        error_budget(st, cfg, approximations=("no such thing",), **kw)
 
 
 def test_fit_time_model_recovers_t0_and_k_and_the_speedup_keeps_them_apart():
@@ -269,3 +283,64 @@ def test_speed_study_times_the_headline_configuration_again_next_to_the_curve(tm
     assert same["views_timed"] == same["views_in_error"] == 1
     assert same["mean_of_views"]["views_timed"] == same["mean_of_views"]["views_in_error"] == st.groups
     assert all(s["prt_error"] >= s["prt_error_bias"] for s in doc["rows"].values())
+
+
+def test_sh_ladder_stops_when_stable_converged_or_at_its_step_limit():
+    """The SH ladder's stop rules (each raise re-renders half the sets at every replicate): a stable sign, the
+    largest order, sh_max_steps raises, or a raise that no longer changes the share (paired over the replicates)."""
+    from furprt.reports.budget import _ladder_stop
+    rung = lambda b, reps: {"bands": b, "replicates": list(reps)}
+    noisy = [1e-6, -2e-6, 1.5e-6, -0.5e-6]
+    assert _ladder_stop([rung(6, noisy)], True, True, 6, 11, 2) == "sign stable"
+    assert _ladder_stop([rung(6, noisy)], False, False, 6, 11, 2) == "ladder off"
+    assert _ladder_stop([rung(11, noisy)], False, True, 11, 11, 2).startswith("largest order")
+    assert _ladder_stop([rung(6, noisy)], False, True, 6, 11, 2) == ""            # one rung: raise
+    # the same replicates again, shifted by far less than their paired spread: converged
+    same = [x + d for x, d in zip(noisy, [1e-9, -2e-9, 0.5e-9, 1.5e-9])]
+    lad = [rung(6, noisy), rung(8, same)]
+    assert _ladder_stop(lad, False, True, 8, 11, 2).startswith("converged: 6 -> 8 bands")
+    assert abs(lad[-1]["change_from_previous"]) < 2 * lad[-1]["change_se"]
+    # a raise that moved every replicate by the same clear amount is not converged: raise again
+    moved = [x + 5e-6 + d for x, d in zip(noisy, [1e-8, -2e-8, 0.5e-8, 1.5e-8])]
+    assert _ladder_stop([rung(6, noisy), rung(8, moved)], False, True, 8, 11, 2) == ""
+    # ... until sh_max_steps raises are spent
+    assert _ladder_stop([rung(6, noisy), rung(8, moved), rung(10, moved)], False, True, 10, 11, 2).startswith("2 raises")
+
+
+def test_the_best_rows_comparison_reaches_the_budget_the_report_and_the_readme(tmp_path):
+    """run_study's budget carries the study's best compressed row against its uncompressed twin (the issue's
+    demo case: subset 1,16 at order 1 against all layers without a polynomial), measured with only the subset
+    and the polynomial switched; the HTML report and the README block show it."""
+    import importlib.util
+    from pathlib import Path
+    from furprt.reports.html.sections import budget_section as _budget_section
+    from furprt.reports.run import best_comparison as _best_comparison
+    from furprt.reports.study import Study
+    st = Study(["sphere"], out=tmp_path, subsets="1,16;all", poly_orders="-1,1", sh_bands=[2], samples=[8],
+               taus=["planar"], gt_spp=16, resolution=[8, 8], progress=False, frames=1, seed_replicates=1)
+    ok = [r for r in st.run() if r["status"] == "ok"]
+    kw = dict(resolution=[8, 8], replicates=2, groups=2, pixel_samples=1)
+    best = _best_comparison(st, ok, "sphere", kw)
+    compressed = [r for r in ok if r["subset"] != "all" or r["poly_order"] >= 0]
+    assert best["row"] == min(compressed, key=lambda r: r["direct_rmse"])["key"]
+    c = best["comparison"]
+    assert c["other"]["subset"] == "all" and c["other"]["poly_order"] == -1
+    assert "planar tau" in best["held_on"] and abs(c["sum_check"]) < 1e-12
+    assert c["difference"] == pytest.approx(c["mse"] - c["other_mse"], rel=1e-9, abs=1e-15)
+    # no compressed vertex row: nothing to compare
+    assert _best_comparison(st, [r for r in ok if r not in compressed], "sphere", kw) is None
+    from furprt.reports.budget import error_budget
+    from furprt.reports.config import Config
+    row = next(r for r in ok if r["key"] == best["row"])
+    b = error_budget(st, Config.from_row(row), sh_ladder=False, approximations=("layer subset", "polynomial order"),
+                     **kw)
+    assert {a["approximation"]: a["status"] for a in b["approximations"]}["SH truncation"] == "held on"
+    b["best_comparison"] = best
+    html = _budget_section(b)
+    assert "best compressed row" in html and best["row"] in html
+    spec = importlib.util.spec_from_file_location("readme_figures", Path(__file__).parent.parent / "studies" /
+                                                  "readme_figures.py")
+    rf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rf)
+    md = rf.budget_block("sphere", b)
+    assert "Best compressed row" in md and c["explanation"] in md

@@ -233,6 +233,21 @@ def _baseline(inputs: Inputs, base: Inputs, index: dict) -> tuple:
     return html, notes, files
 
 
+def _charts(inputs: Inputs) -> tuple[list, str]:
+    """The charts of the method's parameters (SVG each) and the Pareto fronts' markup."""
+    rows = inputs.rows
+    charts = [chart_poly(rows), chart_subset(rows, rows[0].get("K", 16))]
+    pareto = "".join(f'<div class="chart pareto" data-cost="{c}">{svg}</div>' for c in PARETO_COSTS
+                     for svg in [chart_pareto(rows, c)] if svg)
+    if inputs.speed:
+        charts.append(chart_speed(inputs.speed))
+    if inputs.fig3:
+        charts.append(chart_fig3(inputs.fig3))
+    if (svg := chart_compression(rows)) is not None:     # the codecs at equal bytes (issue 22), when swept
+        charts.append(svg)
+    return charts, pareto
+
+
 def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
     """The page's markup, the files it needs beside ``index.html``, and its warnings.
 
@@ -256,15 +271,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
         img_files.update(bfiles)
     first = next((p.row["key"] for p in picks if p.row is not None and p.row["key"] in index), None)
     viewer = viewer_section(rows, index, shared_scales(inputs.folder, rows, index), colour_maps(), first, missing)
-    charts = [chart_poly(rows), chart_subset(rows, rows[0].get("K", 16))]
-    pareto = "".join(f'<div class="chart pareto" data-cost="{c}">{svg}</div>' for c in PARETO_COSTS
-                     for svg in [chart_pareto(rows, c)] if svg)
-    if inputs.speed:
-        charts.append(chart_speed(inputs.speed))
-    if inputs.fig3:
-        charts.append(chart_fig3(inputs.fig3))
-    if (svg := chart_compression(rows)) is not None:     # the codecs at equal bytes (issue 22), when swept
-        charts.append(svg)
+    charts, pareto = _charts(inputs)
     stab = stability_section(inputs.stab)
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>furprt accuracy report: {E(', '.join(meta.get('scenes', [])))}</title>
