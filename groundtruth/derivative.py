@@ -50,31 +50,40 @@ SH_MAP = (64, 128)
 class GTDerivative:
     """``mean`` (H, W, 3): the derivative image; ``variance``: the variance of its pixel mean
     (ddof 1, over ``spp`` samples); ``image`` / ``image_variance``: the image (None for an SH
-    coefficient); ``meta``: parameter, mode, estimator, spp, seed, step, time."""
+    coefficient); ``meta``: parameter, mode, estimator, spp, seed, step, time; ``covariance``
+    (H, W, 3, 3): the channel covariance of the derivative's pixel mean (the channels of one
+    sample share its path, so they are strongly correlated: a sum over channels needs it)."""
     param: str
     mean: np.ndarray
     variance: np.ndarray
     image: np.ndarray | None
     image_variance: np.ndarray | None
     meta: dict = field(default_factory=dict)
+    covariance: np.ndarray | None = None
 
 
 class _Acc:
     """Per-pixel sums of samples (lanes pixel-major, ``spp`` per pixel) over passes."""
 
     def __init__(self):
-        self.s1 = self.s2 = 0.0
+        self.s1 = self.s2 = self.sxy = 0.0
         self.n = 0
 
     def add(self, x: np.ndarray, H: int, W: int, spp: int):
         x = x.reshape(H, W, spp, 3).astype(np.float64)
         self.s1 = self.s1 + x.sum(2)
         self.s2 = self.s2 + (x * x).sum(2)
+        self.sxy = self.sxy + np.einsum("hwsi,hwsj->hwij", x, x)
         self.n += spp
 
     def result(self):
         m = self.s1 / self.n
         return m, np.maximum(self.s2 / self.n - m * m, 0.0) / max(self.n - 1, 1)
+
+    def covariance(self):
+        """(H, W, 3, 3) channel covariance of the pixel means (ddof 1)."""
+        m = self.s1 / self.n
+        return (self.sxy / self.n - m[..., :, None] * m[..., None, :]) / max(self.n - 1, 1)
 
 
 def _rays(ms, W: int, H: int, spp: int, seed: int):
@@ -233,7 +242,7 @@ def _render(scene, p, mode, spp, seed, est, h, *, W, H, progress) -> GTDerivativ
         bar.close()
     m, var = der.result()
     im, ivar = img.result()
-    return GTDerivative(p.key, m, var, im, ivar, {})
+    return GTDerivative(p.key, m, var, im, ivar, {}, der.covariance())
 
 
 def _sh(scene, p, mode, spp, seed, W, H) -> GTDerivative:
@@ -261,4 +270,4 @@ def _sh(scene, p, mode, spp, seed, W, H) -> GTDerivative:
         for i, n in enumerate(pass_sizes(scene, spp)):
             acc.add(imgs[0][i] - imgs[1][i], H, W, n)
     m, var = acc.result()
-    return GTDerivative(p.key, m, var, None, None, {"sh_offset": c0})
+    return GTDerivative(p.key, m, var, None, None, {"sh_offset": c0}, acc.covariance())

@@ -40,7 +40,7 @@ def _stats(m, vm, g, vg):
     return rel, cos
 
 
-def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200) -> dict:
+def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200, cm=None, cg=None) -> dict:
     """Noise-aware agreement of two derivative images over the pixels of ``mask``.
 
     Parameters
@@ -53,6 +53,12 @@ def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200) -
         The object pixels.
     seed, boot : int
         Seed and count of the bootstrap resamples behind the SEs of rel_l2 and cosine.
+    cm, cg : numpy.ndarray (H, W, 3, 3), optional
+        The channel covariances of the two pixel means (``MethodDerivative.covariance``,
+        ``GTDerivative.covariance``). The channels of one sample share its path and are strongly
+        correlated: without them the noise of z_mean (a sum over channels) and of z_l2 is that of
+        independent channels, too small (by 1.65x in SD for the fur albedo (0.6, 0.45, 0.3),
+        measured: tests/test_gradients.py::test_channel_covariance_matters).
 
     Returns
     -------
@@ -72,8 +78,9 @@ def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200) -
     M, VM, Gt, VG = (np.asarray(x, np.float64)[sel] for x in (m, vm, g, vg))       # (P, 3)
     d, s2 = M - Gt, VM + VG
     n = d.size
-    z_mean = float(d.sum() / np.sqrt(max(s2.sum(), 1e-300)))
-    q = np.sqrt(2.0 * np.sum(s2 * s2))
+    C = _pixel_cov(cm, VM, sel) + _pixel_cov(cg, VG, sel)                           # (P, 3, 3)
+    z_mean = float(d.sum() / np.sqrt(max(C.sum(), 1e-300)))
+    q = np.sqrt(2.0 * np.sum(C * C))                  # SD of sum d^2 - tr C (Gaussian: 2 tr C^2 per pixel)
     z_l2 = float((np.sum(d * d) - s2.sum()) / max(q, 1e-300))
     sig = np.abs(Gt) > Z_PASS * np.sqrt(VG)
     ns = int(sig.sum())
@@ -94,8 +101,16 @@ def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200) -
             "n_significant": ns, "rel_l2": rel, "rel_l2_se": float(np.std(bs[:, 0], ddof=1)) if len(bs) > 1 else float("nan"),
             "cosine": cos, "cosine_se": float(np.std(bs[:, 1], ddof=1)) if len(bs) > 1 else float("nan"),
             "detectable_rel_l2": float(np.sqrt(Z_PASS * q / gg)) if gg > 0 else float("nan"),
-            "detectable_mean_rel": float(Z_PASS * np.sqrt(s2.sum()) / abs(Gt.sum())) if Gt.sum() else float("nan"),
+            "detectable_mean_rel": float(Z_PASS * np.sqrt(max(C.sum(), 0.0)) / abs(Gt.sum())) if Gt.sum() else float("nan"),
             "mean_method": float(M.mean()), "mean_gt": float(Gt.mean())}
+
+
+def _pixel_cov(c, v, sel):
+    """(P, 3, 3) channel covariances of the selected pixels: ``c`` (H, W, 3, 3), or the diagonal of
+    the variances ``v`` (P, 3) when ``c`` is None."""
+    if c is None:
+        return np.einsum("pi,ij->pij", v, np.eye(v.shape[1]))
+    return np.asarray(c, np.float64)[sel]
 
 
 def gradcheck(scene, param: str, config=None, *, mode: str = "direct", spp: int = 64, groups: int = 8,
@@ -147,7 +162,7 @@ def gradcheck(scene, param: str, config=None, *, mode: str = "direct", spp: int 
                        resolution=resolution, progress=progress)
     mm = md.mean if transform is None else transform(md.mean)
     mask = md.coverage > 0
-    r = compare_derivatives(mm, md.variance, gd.mean, gd.variance, mask, seed=seed)
+    r = compare_derivatives(mm, md.variance, gd.mean, gd.variance, mask, seed=seed, cm=md.covariance, cg=gd.covariance)
     r.update(param=p.key, scene=scene.name, mode=mode, method=md.meta, groundtruth=gd.meta,
              pixels="object pixels: method coverage > 0, all three channels")
     md.mean = mm

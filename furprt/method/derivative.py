@@ -34,7 +34,9 @@ class MethodDerivative:
 
     ``mean`` (H, W, 3): d(relit image)/d(param), the mean of the groups; ``variance`` (H, W, 3):
     the variance of that mean (G - 1 degrees of freedom); ``image`` / ``image_variance``: the relit
-    image itself; ``coverage`` (H, W); ``meta``: the parameter, settings, groups, seed.
+    image itself; ``coverage`` (H, W); ``meta``: the parameter, settings, groups, seed;
+    ``covariance`` (H, W, 3, 3): the channel covariance of the mean (the channels of one group
+    are correlated: a sum over channels needs it).
     """
     param: str
     mean: np.ndarray
@@ -43,6 +45,7 @@ class MethodDerivative:
     image_variance: np.ndarray
     coverage: np.ndarray
     meta: dict = field(default_factory=dict)
+    covariance: np.ndarray | None = None
 
 
 def method_settings(scene, config=None) -> dict:
@@ -246,8 +249,10 @@ def _run(scene, p: DiffParam, st: dict, *, groups, pixel_samples, resolution, se
     V, T = np.stack(vals), np.stack(tans)
     meta = {"param": p.key, "settings": st, "groups": G, "pixel_samples": views.S, "seed": seed,
             "alpha": alpha, "alpha_factor": alpha_factor, "quantity": f"d(relit image)/d({p.key}), mean of groups"}
+    Tc = T - T.mean(0)
+    cov = np.einsum("ghwi,ghwj->hwij", Tc, Tc) / ((G - 1) * G)
     return MethodDerivative(p.key, T.mean(0), T.var(0, ddof=1) / G, V.mean(0), V.var(0, ddof=1) / G,
-                            views.coverage, meta)
+                            views.coverage, meta, cov)
 
 
 def _group(view, g, st, p, scene, *, light, vt, alpha, x0, alpha_factor):
