@@ -55,7 +55,7 @@ def bandlimited(tmp_path_factory):
 @pytest.mark.parametrize("param", ["materials.fur_albedo", "materials.skin_albedo", "lighting.scale"])
 def test_method_derivative_matches_gt_under_constant_light(param):
     s = small("plane-121", **PLANE, **ONE_COLOUR, **{"lighting.kind": "constant"})
-    r, flip, _ = _check_with_controls(s, param)
+    r, flip, _ = _check_with_controls(s, param, spp=1024)    # 256 saw only 11 % (skin) with the channel covariance
     assert r["agree"], r
     assert r["detectable_rel_l2"] < 0.1 and r["detectable_mean_rel"] < 0.03, r       # what the check can see
     assert r["sign_agreement"] > 0.99 and r["n_significant"] > 300 and r["cosine"] > 0.99, r
