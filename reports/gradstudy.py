@@ -99,7 +99,8 @@ def run(quick: bool = False, progress: bool = True, command: str = "python studi
                     row["skipped"] = str(e)
                     rows.append(row)
                     continue
-                r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, md.coverage > 0)
+                r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, md.coverage > 0,
+                                        cm=md.covariance, cg=gd.covariance)
                 row.update({k: v for k, v in r.items()})
                 rows.append(row)
                 if progress:
