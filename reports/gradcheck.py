@@ -86,16 +86,8 @@ def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200, c
     sig = np.abs(Gt) > Z_PASS * np.sqrt(VG)
     ns = int(sig.sum())
     f = float(np.mean(np.sign(M[sig]) == np.sign(Gt[sig]))) if ns else float("nan")
-    rel, cos = _stats(M, VM, Gt, VG)
-    rng = np.random.default_rng(seed)
+    rel, cos, bs, gg = _rel_cos(M, VM, Gt, VG, seed, boot)
     P = len(M)
-    bs = [_stats(M[i], VM[i], Gt[i], VG[i]) for i in (rng.integers(0, P, P) for _ in range(boot))] if P > 1 else []
-    bs = np.asarray(bs) if bs else np.full((1, 2), np.nan)
-    gg = float(np.sum(Gt * Gt))
-    if not gg - VG.sum() > Z_PASS * np.sqrt(2.0 * np.sum(VG * VG)):
-        # the ground truth's derivative is not distinguishable from 0: no relative error or cosine
-        rel = cos = float("nan")
-        bs = np.full((1, 2), np.nan)
     return {"n_pixels": int(P), "n_values": int(n), "z_mean": z_mean, "z_l2": z_l2,
             "agree": bool(abs(z_mean) < Z_PASS and z_l2 < Z_PASS),
             "sign_agreement": f, "sign_agreement_se": float(np.sqrt(f * (1 - f) / ns)) if ns else float("nan"),
@@ -104,6 +96,20 @@ def compare_derivatives(m, vm, g, vg, mask, *, seed: int = 0, boot: int = 200, c
             "detectable_rel_l2": float(np.sqrt(Z_PASS * q / gg)) if gg > 0 else float("nan"),
             "detectable_mean_rel": float(Z_PASS * np.sqrt(max(C.sum(), 0.0)) / abs(Gt.sum())) if Gt.sum() else float("nan"),
             "mean_method": float(M.mean()), "mean_gt": float(Gt.mean())}
+
+
+def _rel_cos(M, VM, Gt, VG, seed, boot) -> tuple:
+    """Relative L2 error and cosine, their bootstrap resamples ((B, 2)) and |G|^2; NaN where the ground
+    truth's derivative cannot be told from 0."""
+    rel, cos = _stats(M, VM, Gt, VG)
+    rng = np.random.default_rng(seed)
+    P = len(M)
+    bs = [_stats(M[i], VM[i], Gt[i], VG[i]) for i in (rng.integers(0, P, P) for _ in range(boot))] if P > 1 else []
+    bs = np.asarray(bs) if bs else np.full((1, 2), np.nan)
+    gg = float(np.sum(Gt * Gt))
+    if not gg - VG.sum() > Z_PASS * np.sqrt(2.0 * np.sum(VG * VG)):
+        return float("nan"), float("nan"), np.full((1, 2), np.nan), gg
+    return rel, cos, bs, gg
 
 
 def _pixel_cov(c, v, sel):
