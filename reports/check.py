@@ -129,6 +129,8 @@ _CHECK_KEYS = {"name", "scene", "set", "gt_spp", "config", "metrics", "margin", 
 
 #: What a baseline entry's values were made from (its provenance keys compared with the check's definition).
 DEFINITION_KEYS = ("scene_hash", "config", "gt_spp", "gt_seed", "resolution", "groups")
+#: Configuration fields added after baselines were recorded, with the value a baseline without them meant.
+_FIELD_ADDED = {"compress": ""}
 
 
 def default_thresholds() -> Path:
@@ -417,8 +419,9 @@ def stale_entries(checks: list[dict], base: dict, baseline=None) -> dict:
                 continue
             if k == "config" and isinstance(prov[k], dict):
                 for f in sorted(set(prov[k]) | set(now[k])):
-                    if prov[k].get(f) != now[k].get(f):
-                        diff[f"config.{f}"] = [prov[k].get(f), now[k].get(f)]
+                    old, new = prov[k].get(f, _FIELD_ADDED.get(f)), now[k].get(f)
+                    if old != new:
+                        diff[f"config.{f}"] = [old, new]
             elif prov[k] != now[k]:
                 diff[k] = [prov[k], now[k]]
         want = ((base.get(c["name"]) or {}).get("image") or {}).get("sha256")

@@ -484,19 +484,12 @@ def config_task(study, token: str, gts: dict, cfg, max_bands: int, key: str, env
     _enter(env)
     if key in _WORKER.get("fail_keys", ()):
         raise RuntimeError(f"fault injected into configuration {key[:12]} (test)")
-    from .evaluate import SceneState, evaluate
+    from .evaluate import SceneState
     t = time.perf_counter()
     st, reused = _lru(_WORKER["states"], (token, cfg.scene, float(cfg.alpha)),
                       lambda: SceneState(study.evaluation, cfg, study.base_scene(cfg.scene), gts=gts), STATE_SLOTS)
     t0 = time.perf_counter()
-    img = None
-    try:
-        row, img = evaluate(st, cfg, max_bands, study.modes, whole_frame=study.whole_frame,
-                                   metric_names=study.metrics, seed_replicates=study.seed_replicates)
-        row["status"] = "ok"
-    except FurprtError as e:
-        row = dict(cfg.as_dict(), status=f"invalid: {e}")
-    row.update(study.row_fields(st, key, t0))
+    row, img = study.measure_row(st, cfg, max_bands)        # the in-process run's own measurement
     return {"key": key, "row": row, "image": img, "state_s": 0.0 if reused else t0 - t, "state_built": not reused,
             "time_s": time.perf_counter() - t0}
 

@@ -539,8 +539,20 @@ class Study:
                 layout.save_image(p, img)
         return st
 
-    def _measure_row(self, st, cfg, max_bands) -> tuple[dict, object]:
-        """The row of ``cfg`` and its image (None when invalid: an ``invalid: ...`` row), with its provenance."""
+    def measure_row(self, st, cfg, max_bands) -> tuple[dict, object]:
+        """Measure one configuration of this study (in-process, or in a cluster's task).
+
+        Parameters
+        ----------
+        st : the :class:`~furprt.reports.evaluate.SceneState` of ``cfg``'s scene and alpha.
+        cfg : the configuration.
+        max_bands : the sweep's largest SH bands for the scene.
+
+        Returns
+        -------
+        (dict, Image or None): the row with its provenance (:meth:`row_fields`) and its image; an
+        impossible configuration gives an ``invalid: ...`` row and None.
+        """
         t0 = time.perf_counter()
         key = cfg.key(*self.context(cfg))
         img = None
@@ -650,7 +662,7 @@ class Study:
             if sk not in states:
                 states.clear()
                 states[sk] = self._scene_state(cfg)
-            record(*self._measure_row(states[sk], cfg, max_bands[cfg.scene]))
+            record(*self.measure_row(states[sk], cfg, max_bands[cfg.scene]))
         if bar:
             bar.close()
         table.export()
