@@ -7,7 +7,7 @@ import pytest
 from furprt.errors import ParameterError
 from furprt.method.compress import (NO_POLYNOMIAL, check_fit, fit_layers, interpolate_at, interpolate_layers,
                                     is_polynomial, layer_index)
-from furprt.method.precompute import TransferData, compress, precompute
+from furprt.method.precompute import TransferData, fit_transfer, precompute
 
 SUBSET = [1, 4, 7, 10, 13, 16]
 
@@ -23,24 +23,24 @@ def sphere():
 
 
 @pytest.mark.parametrize("order", [1, 3])
-def test_precompute_stores_what_compress_of_its_uncompressed_transfer_gives(sphere, order):
+def test_precompute_stores_what_fit_transfer_of_its_uncompressed_transfer_gives(sphere, order):
     sc, g, td = sphere
     direct = precompute(sc, geometry=g, subset=SUBSET, poly_order=order, bands=3, samples=8, seed=1)
-    c = compress(td, order)
+    c = fit_transfer(td, order)
     assert direct.fit.coeffs.tobytes() == c.fit.coeffs.tobytes()
     assert direct.meta["condition"] == c.meta["condition"] and direct.nbytes == c.nbytes == direct.meta["bytes"]
     # negative control: another order is another fit (the comparison can fail)
-    other = compress(td, order + 1)
+    other = fit_transfer(td, order + 1)
     assert other.fit.coeffs.shape != c.fit.coeffs.shape and other.meta["condition"] != c.meta["condition"]
 
 
 @pytest.mark.parametrize("order", [NO_POLYNOMIAL, 0, 2])
 @pytest.mark.parametrize("bands", [1, 2, 3])
-def test_compress_at_fewer_bands_is_the_fit_of_the_prefix_bit_for_bit(sphere, order, bands):
+def test_fit_transfer_at_fewer_bands_is_the_fit_of_the_prefix_bit_for_bit(sphere, order, bands):
     _, g, td = sphere
     n = bands * bands
     Msub = td.transfer[:, :, :n]
-    c = compress(td, order, bands=bands)
+    c = fit_transfer(td, order, bands=bands)
     if is_polynomial(order):
         ref = fit_layers(Msub, layer_index(SUBSET), g.K, order).evaluate()
         assert c.nbytes == (order + 1) * Msub.shape[1] * n * 4
@@ -54,17 +54,17 @@ def test_compress_at_fewer_bands_is_the_fit_of_the_prefix_bit_for_bit(sphere, or
     # step is not always: the order-0 fit averages it with 5 other layers and rounds it away)
     bumped = td.transfer.copy()
     bumped[0, 0, 0] *= np.float32(1 + 1e-5)
-    assert compress(TransferData(dict(td.meta), bumped), order, bands=bands).layers().tobytes() != out.tobytes()
+    assert fit_transfer(TransferData(dict(td.meta), bumped), order, bands=bands).layers().tobytes() != out.tobytes()
 
 
-def test_compress_refuses_a_compressed_transfer_and_a_subset_too_small(sphere):
+def test_fit_transfer_refuses_a_compressed_transfer_and_a_subset_too_small(sphere):
     _, _, td = sphere
     with pytest.raises(ParameterError, match="already compressed"):
-        compress(compress(td, 1), 2)
+        fit_transfer(fit_transfer(td, 1), 2)
     with pytest.raises(ParameterError, match=r"poly_order = 6 needs at least 7 layers in the subset, got 6 "
                                              r"\(\[1, 4, 7, 10, 13, 16\]\)"):
-        compress(td, 6)
-    compress(td, 5)                                              # 6 layers determine order 5
+        fit_transfer(td, 6)
+    fit_transfer(td, 5)                                              # 6 layers determine order 5
 
 
 def test_the_fit_rule_is_one_function_and_no_polynomial_one_name():
