@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import small
+from conftest import needs_data, small
 from furprt.errors import ParameterError
 
 PLANE = {"camera.resolution": [12, 12], "fur.pattern": "uniform", "mesh.size": 8.0}
@@ -189,6 +189,7 @@ def test_gradcheck_cli_writes_exrs_json_and_section(tmp_path, capsys):
     from furprt.io import read_exr
     from furprt.reports.gradcheck import report_sections
     read_exr = partial(read_exr, allow_negative=True)           # derivatives and differences have signs
+    needs_data("kerner-parking-lot")                            # plane-121's environment map
     out = tmp_path / "gradcheck"
     rc = main(["gradcheck", "plane-121", "--param", "materials.skin_albedo", "--resolution", "6x6", "--spp", "8",
                "--groups", "2", "--sh-bands", "2", "--samples", "8", "--json", "--quiet", "-o", str(out)])
