@@ -54,9 +54,8 @@ def test_unwritable_output_is_exit_2_before_any_work(name, tmp_path, monkeypatch
     before = _listing(tmp_path)
     for bad, why in (("/proc/nope/" + leaf, "cannot create a file in /proc"),
                      (str(tmp_path / "afile" / leaf), "afile is a file, not a folder")):
-        t0 = time.perf_counter()
         assert main(argv + ["-o", bad, "--json"]) == 2, bad
-        assert time.perf_counter() - t0 < 5.0                        # refused at once, nothing rendered
+        assert calls == []                                          # refused before the command's work
         err = json.loads(capsys.readouterr().out)
         assert err["kind"] == "input" and bad in err["error"] and why in err["error"], err
     # a folder where a file is needed, and a file where a folder is needed
