@@ -273,3 +273,24 @@ def test_cache_info_and_clear_keep_data(tmp_path, monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out)["cleared"] == ["groundtruth"]
     assert not (root / "groundtruth").exists() and (root / "data" / "f").exists()
     assert main(["cache", "clear", "--all"]) == 0 and not (root / "data").exists()
+
+
+def test_json_output_is_strict_json_with_non_finite_figures_as_null(capsys):
+    """--json writes strict JSON: an infinite or undefined figure is null, numpy values are plain numbers.
+
+    Negative control: the summary handed to ``emit`` does hold inf, nan and numpy scalars, so the
+    plain ``json.dumps`` would have written the non-standard tokens ``Infinity`` and ``NaN`` (and
+    numpy's as strings such as ``"nan"``)."""
+    import argparse
+    import numpy as np
+    from furprt.cli.common import emit
+    summary = {"speedup": float("inf"), "ratio": float("nan"), "ratio32": np.float32("nan"), "rmse": np.float32(0.25),
+               "rows": [np.int64(3), (1.0, -float("inf"))], "image": np.zeros(2)}
+    assert "Infinity" in json.dumps(summary, default=str) and "NaN" in json.dumps(summary, default=str)
+    emit(argparse.Namespace(json=True), summary, "human")
+    out = capsys.readouterr().out
+    assert "Infinity" not in out and "NaN" not in out
+    parsed = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-standard JSON token {c}"))
+    assert parsed == {"speedup": None, "ratio": None, "ratio32": None, "rmse": 0.25, "rows": [3, [1.0, None]], "image": [0.0, 0.0]}
+    emit(argparse.Namespace(json=False), summary, "human")
+    assert capsys.readouterr().out == "human\n"

@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
 from ..errors import ParameterError
 
-__all__ = ["scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir", "out_arg", "resolution_arg",
+__all__ = ["scene_args", "common_args", "load_scene_args", "emit", "json_safe", "warn_data_dir", "out_arg", "resolution_arg",
            "parse_resolution", "overrides_of", "check_override_keys"]
 
 
@@ -237,6 +238,38 @@ def emit(args, summary, human: str):
     human : str
     """
     if getattr(args, "json", False):
-        print(json.dumps(summary, indent=2, sort_keys=True, default=str))
+        print(json.dumps(json_safe(summary), indent=2, sort_keys=True, default=str, allow_nan=False))
     else:
         print(human)
+
+
+def json_safe(value):
+    """``value`` with every non-finite float as ``None`` and numpy scalars and arrays as Python values.
+
+    Strict JSON has no NaN or Infinity (``json.dumps`` would write tokens other parsers refuse), so a
+    figure that is not a number (an undefined ratio, an infinite bound) is written as ``null``.
+
+    Parameters
+    ----------
+    value : Any
+        Nested dicts, lists and tuples of JSON-able values, numpy scalars or arrays.
+
+    Returns
+    -------
+    Any
+        The same structure, strictly JSON-able (other objects are left for ``default=str``).
+
+    Examples
+    --------
+    >>> json_safe({"a": float("inf"), "b": [1.5, float("nan")]})
+    {'a': None, 'b': [1.5, None]}
+    """
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist") and type(value).__module__ == "numpy":
+        return json_safe(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
