@@ -178,6 +178,11 @@ def cmd_precompute(args):
     """
     from ..method.precompute import precompute
     scene = load_scene_args(args)
+    if args.fit_box is not None:
+        return _precompute_box(args, scene)
+    if args.fit_order is not None or args.fit_nodes is not None:
+        from ..errors import ParameterError
+        raise ParameterError("--fit-order and --fit-nodes need --fit-box alpha=LO:HI,length=LO:HI")
     td = precompute(scene, subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands,
                     samples=args.samples, tau=args.tau, seed=args.seed, progress=not args.quiet,
                     compress=args.compress)
@@ -199,6 +204,33 @@ def cmd_precompute(args):
                   + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else ""))
 
 
+def _precompute_box(args, scene):
+    """``precompute --fit-box``: the transfer at the box's nodes, fitted over (alpha, length)."""
+    from ..method.paramfit import precompute_box
+    bt = precompute_box(scene, args.fit_box, order=2 if args.fit_order is None else args.fit_order,
+                        nodes=3 if args.fit_nodes is None else args.fit_nodes, progress=not args.quiet,
+                        subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands, samples=args.samples,
+                        tau=args.tau, seed=args.seed, compress=args.compress)
+    out = Path(args.output or f"out/{scene.name}.transfer.npz")
+    bt.save(out)
+    m, fb = bt.meta, bt.meta["fit_box"]
+    s = {"transfer": str(out), "bytes": bt.nbytes, "precompute_time_s": m["precompute_time_s"], "rays": m["rays"],
+         "subset": m["subset"], "poly_order": m["poly_order"], "sh_bands": m["sh_bands"], "samples": m["samples"],
+         "tau": m["tau"], "fit_box": fb, "condition": m.get("condition")}
+    rng = ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in fb["ranges"].items())
+    emit(args, s, f"transfer of {scene.name} fitted over {rng}: {fb['nodes']}x{fb['nodes']} nodes, order "
+                  f"{fb['order']}, condition number {fb['condition']:.3g}, residual at the nodes "
+                  f"{fb['relative_residual']:.3g} (relative RMS), {m['precompute_time_s']:.2f} s\n"
+                  f"  {bt.nbytes} bytes, tau {m['tau']}, layer fit order {m['poly_order']}\n  -> {out}")
+
+
+def _point_overrides(args, scene):
+    """``render --alpha A --length L``: the scene with that ``fur.alpha`` / ``fur.length``."""
+    ov = {k: v for k, v in (("fur.alpha", getattr(args, "alpha", None)), ("fur.length", getattr(args, "length", None)))
+          if v is not None}
+    return scene.with_overrides(ov) if ov else scene
+
+
 def cmd_render(args):
     """``furprt render``: relight a stored transfer (or a per-point transfer) from the scene camera.
 
@@ -214,7 +246,7 @@ def cmd_render(args):
     """
     from ..method.estimate import ViewSet
     from ..model.geometry import build_geometry
-    scene = load_scene_args(args)
+    scene = _point_overrides(args, load_scene_args(args))     # the view is built at this length
     rot = _object_rotation(args)      # the view from the camera moved by R^-1, the lighting turned by R^-1
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
@@ -269,6 +301,9 @@ def _render_transfer(args, scene, g, mode):
                              "every shading point from the scene's prt.sh_bands, prt.samples, prt.tau, prt.seed)")
     if args.transfer:
         td = load_transfer(args.transfer)
+        from ..method.paramfit import is_box
+        if is_box(td):                    # fitted over (alpha, length): evaluated at the scene's, no recompute
+            td = td.at(scene.fur.alpha, scene.fur.length, source=args.transfer)
         # the scene keys the transfer was made from (mesh, fur, alpha) against this scene's
         diff = check_current(td.meta, scene, source=args.transfer, allow_stale=args.allow_stale)
         check = "unchecked" if diff is None else "stale" if diff else "current"
@@ -416,6 +451,13 @@ def _add_precompute(sub):
     a.add_argument("--samples", type=int, help="directions per vertex and layer")
     a.add_argument("--tau", choices=TAUS, help="fur attenuation mode")
     a.add_argument("--seed", type=int, help="seed of the direction samples")
+    a.add_argument("--fit-box", metavar="alpha=LO:HI,length=LO:HI",
+                   help="store the transfer as a fit over this box of fur.alpha and fur.length, from "
+                        "NODES x NODES precomputed points, so that `render --alpha A --length L` relights any point "
+                        "inside without recompute")
+    a.add_argument("--fit-order", type=int, help="with --fit-box: Legendre order per parameter (default 2)")
+    a.add_argument("--fit-nodes", type=int, help="with --fit-box: Chebyshev-Lobatto nodes per parameter "
+                                                 "(>= order + 1; default 3)")
     out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
 
@@ -434,6 +476,10 @@ def _add_render(sub):
     a.add_argument("--sh-bands", type=int, help="points mode: SH bands (default: the scene's prt.sh_bands)")
     a.add_argument("--samples", type=int, help="points mode: directions per point (default: the scene's prt.samples)")
     a.add_argument("--tau", choices=TAUS, help="points mode: tau (default: the scene's prt.tau)")
+    a.add_argument("--alpha", type=float, help="fur.alpha of the render (a --fit-box transfer: any value in its "
+                                               "range, without recompute)")
+    a.add_argument("--length", type=float, help="fur.length of the render (a --fit-box transfer: any value in its "
+                                                "range; the view is built from the shells at this length)")
     a.add_argument("--groups", type=int, default=1,
                    help="independent view groups (>= 2 also writes the image's variance EXRs) (default: 1)")
     a.add_argument("--rotate", type=float, default=0.0, metavar="DEG", help="rotate the lighting about +y (degrees)")

@@ -112,8 +112,11 @@ def stale_keys(meta: dict, scene) -> dict | None:
     rec = meta.get("depends")
     if not isinstance(rec, dict):
         return None
+    from .paramfit import in_box
     now = transfer_depends(scene)
-    return {k: [rec.get(k), now.get(k)] for k in sorted(set(rec) | set(now)) if rec.get(k) != now.get(k)}
+    # a transfer fitted over a box of alpha and length (furprt.method.paramfit) is current inside it
+    return {k: [rec.get(k), now.get(k)] for k in sorted(set(rec) | set(now))
+            if rec.get(k) != now.get(k) and not in_box(meta, k, now.get(k))}
 
 
 def check_current(meta: dict, scene, *, source="transfer", allow_stale: bool = False) -> dict | None:
@@ -263,7 +266,8 @@ def load_transfer(path) -> TransferData:
 
     Returns
     -------
-    TransferData
+    TransferData, or a :class:`furprt.method.paramfit.BoxTransfer` for a file written with a fit
+    box (``precompute --fit-box``: evaluate it with ``.at(alpha, length)``).
 
     Raises
     ------
@@ -281,6 +285,9 @@ def load_transfer(path) -> TransferData:
         raise InputError(f"{path}: 'meta' is not valid JSON") from None
     if meta.get("format") != FORMAT_VERSION:
         raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
+    if "fit_box" in meta:                      # fitted over (alpha, length): furprt.method.paramfit
+        from .paramfit import load_box
+        return load_box(path, meta, d)
     if "compress" in meta:
         return _load_codec(path, meta, d)
     if "coeffs" in d:
