@@ -20,7 +20,7 @@ larger error than the fit at the right length). The script also measures whether
 transfer depends on alpha x length alone (see ``furprt.method.paramfit``): the transfer at
 (alpha, L) against (alpha L / L', L') for the scene's 'hairs' pattern and for 'uniform'.
 
-    python studies/length_alpha.py [--quick] [--out benchmarks/results] [--readme README.md]
+    python studies/length_alpha.py [--quick] [--out benchmarks/results] [--readme README.md] [--from-json FILE]
 
 writes ``length_alpha.json`` and ``length_alpha.md`` (machine, command, commit) and, with
 ``--readme``, replaces the README's block between ``<!-- figures:length_alpha -->`` and
@@ -185,6 +185,12 @@ def markdown(doc) -> str:
                          f"{f['rmse_se']:.1g} | {re_['rmse']:.3g} ± {re_['rmse_se']:.1g} | {r['ratio']:.2f} "
                          f"{'yes' if r['within'] else 'NO'} | {ct['rmse']:.3g} | {100 * r['image_fit_vs_recompute']:.2g} % | "
                          f"{100 * r['image_control_vs_recompute']:.2g} % | {100 * r['transfer_relative_rms']:.2g} % |")
+    rows = [r for c in doc["configs"] for r in c["rows"]]
+    lines += ["", f"Fit within {doc['ratio']:g}x of the recompute at {sum(r['within'] for r in rows)} of {len(rows)} points; "
+              f"the control (length x1.1) differs from the recompute more than the fit does (same view) at "
+              f"{sum(r['image_control_vs_recompute'] > r['image_fit_vs_recompute'] for r in rows)} of {len(rows)}; its "
+              f"error against the ground truth is larger than the fit's at "
+              f"{sum(r['control_length_x1.1']['rmse'] > r['fit']['rmse'] for r in rows)} of {len(rows)}."]
     lines += ["", "| scene, tau | box | condition | box precompute | one recompute | evaluate the fit | new view |",
               "|---|---|---|---|---|---|---|"]
     for c in doc["configs"]:
@@ -235,17 +241,22 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for length_alpha.{json,md,svg}")
     ap.add_argument("--readme", help="replace this README's figures:length_alpha block with the tables")
+    ap.add_argument("--from-json", metavar="FILE", help="write the tables (and chart) of an earlier run's JSON "
+                                                      "instead of measuring")
     a = ap.parse_args(argv)
     from furprt.io import atomic_write_text
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    load = [round(x, 2) for x in os.getloadavg()]
-    doc = measure(QUICK if a.quick else SETTINGS, progress=True)
-    doc["load_average_at_start"] = load
-    doc.update(command="python studies/length_alpha.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
-               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
-    atomic_write_text(out / "length_alpha.json", json.dumps(doc, indent=1))
+    if a.from_json:
+        doc = json.loads(Path(a.from_json).read_text())
+    else:
+        load = [round(x, 2) for x in os.getloadavg()]
+        doc = measure(QUICK if a.quick else SETTINGS, progress=True)
+        doc["load_average_at_start"] = load
+        doc.update(command="python studies/length_alpha.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
+                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                   machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+        atomic_write_text(out / "length_alpha.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "length_alpha.md", markdown(doc) + "\n")
     try:
         chart(doc, out / "length_alpha.svg")
