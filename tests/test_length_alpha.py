@@ -171,3 +171,26 @@ def test_paramfit_module_examples_pass(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     res = doctest.testmod(m, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert res.attempted >= 6 and res.failed == 0, res
+
+
+def test_study_code_path_small(monkeypatch):
+    """studies/length_alpha.py's code path at 8 x 8 (one configuration, one point off the box's nodes):
+    the row is complete, the fit image differs from the recompute's less than the control's (same
+    view), and the README block renders."""
+    import importlib.util
+    from conftest import ROOT
+    spec = importlib.util.spec_from_file_location("length_alpha_study", ROOT / "studies" / "length_alpha.py")
+    st = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(st)
+    monkeypatch.setattr(st, "POINTS", ((1.0, 1.0),))
+    cfg = {"resolution": 8, "groups": 2, "pixel_samples": 4, "samples": 16, "bands": 2, "spp": 16}
+    c = st.config_rows("plane-121", "planar", cfg)
+    (r,) = c["rows"]
+    assert (r["alpha"], r["length"]) == (25.0, 0.12) and c["condition"] < 10
+    assert np.isfinite(r["fit"]["rmse"]) and np.isfinite(r["recompute"]["rmse"]) and r["fit"]["pixels"] > 0
+    assert 0 < r["image_fit_vs_recompute"] < r["image_control_vs_recompute"], r
+    doc = {"box": st.BOX, "ratio": st.RATIO, "settings": cfg, "configs": [c], "time_s": 0, "region": "r",
+           "reference": "gt", "command": "c", "commit": "x", "date": "d", "machine": "m",
+           "product": [{"pattern": "hairs", "same_product_vertex": 0.1, "same_product_mean": 0.1,
+                        "length_only_vertex": 0.1, "length_only_mean": 0.1}]}
+    assert "| plane-121, planar | 25 | 0.12 |" in st.markdown(doc)
