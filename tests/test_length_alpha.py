@@ -156,6 +156,7 @@ def test_cli_fit_box_then_render_inside_and_outside(tmp_path, capsys):
     assert main(ren + ["--alpha", "20", "--length", "0.1", "-o", str(tmp_path / "a.exr")]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["transfer_check"] == "current" and r["alpha"] == 20.0 and r["transfer_settings"]["alpha"] == 20.0
+    assert r["fit_box_at"] == {"fur.alpha": 20.0, "fur.length": 0.1}
     assert main(ren + ["--length", "0.2", "-o", str(tmp_path / "b.exr")]) == 2
     err = json.loads(capsys.readouterr().out)["error"]
     assert "fur.length = 0.2" in err and "[0.09, 0.15]" in err, err

@@ -277,13 +277,15 @@ def cmd_render(args):
     s = {**files, "frame_time_s": t_frame, "view_march_s": t_march, "view_setup_s": t_view,
          "resolution": [view.W, view.H], "crossings": view.n_fur_records, **used,
          "transfer_settings": settings, "transfer_check": check, "stale": stale,
-         "object_rotation": _rotation_meta(rot)}
+         "object_rotation": _rotation_meta(rot), "fit_box_at": td.meta.get("fit_box_at") if td is not None else None}
     lines = [f"relit {scene.name} {view.W}x{view.H} ({mode} transfer, {bands} bands, {samples} samples, "
              f"tau {tau}): view setup {t_view:.3f} s, {t_frame * 1e3:.2f} ms per frame"]
     if settings is not None:
         lines.append(f"  transfer {args.transfer} ({check}"
                      + (f": {', '.join(stale)} differ" if stale else "") + "): "
-                     + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS))
+                     + ", ".join(f"{k} {settings[k]}" for k in SETTINGS_KEYS)
+                     + (f"; fitted over a box, evaluated at fur.alpha {scene.fur.alpha:g}, fur.length "
+                        f"{scene.fur.length:g} (no recompute)" if td.meta.get("fit_box_at") else ""))
     emit(args, s, "\n".join(lines + [f"  -> {out}"]))
 
 
@@ -360,7 +362,8 @@ def _render_meta(args, scene, td, *, used, check, stale, t_frame, views, rot=Non
     view = views.views[0]
     return {"scene": scene.name, "scene_hash": scene.hash(), "transfer": str(args.transfer or ""),
             "transfer_meta": ({k: td.meta.get(k) for k in ("scene_hash", "subset", "poly_order", "sh_bands",
-                                                           "samples", "alpha", "tau", "seed")} if td is not None else None),
+                                                           "samples", "alpha", "tau", "seed", "fit_box_at")}
+                              if td is not None else None),
             "used": used, "transfer_check": check, "stale": stale,
             "rotate_deg": args.rotate, "object_rotation": _rotation_meta(rot), "fur_color": args.fur_color, "skin_color": args.skin_color,
             "frame_time_s": t_frame, "versions": versions(),
