@@ -228,7 +228,8 @@ def chart(doc, path: Path) -> Path:
             ax.errorbar(x, [r["fit"]["rmse"] for r in rs], [r["fit"]["rmse_se"] for r in rs], marker="o", label=f"{lab} fit")
             ax.errorbar(x, [r["recompute"]["rmse"] for r in rs], [r["recompute"]["rmse_se"] for r in rs], marker="x",
                         ls="--", label=f"{lab} recompute")
-            ax.set_xlabel(f"fur {key}"); ax.set_ylabel("RMSE vs ground truth")
+            ax.set_xlabel(f"fur {key}"); ax.set_ylabel("RMSE vs direct ground truth (object pixels)")
+            ax.set_yscale("log")
     axes[1].legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path)

@@ -195,3 +195,14 @@ def test_study_code_path_small(monkeypatch):
            "product": [{"pattern": "hairs", "same_product_vertex": 0.1, "same_product_mean": 0.1,
                         "length_only_vertex": 0.1, "length_only_mean": 0.1}]}
     assert "| plane-121, planar | 25 | 0.12 |" in st.markdown(doc)
+
+
+def test_least_squares_fit_with_more_nodes_than_the_order_needs():
+    """4 x 4 nodes, order 2: a least-squares fit (residual > 0, recorded), still close to the node values."""
+    from furprt.method.paramfit import precompute_box
+    kw = {"subset": "1,16", "poly_order": -1, "bands": 1, "samples": 16, "tau": "planar"}
+    bt = precompute_box(_scene(), BOX, order=2, nodes=4, **kw)
+    fb = bt.meta["fit_box"]
+    assert len(fb["points"]) == 16 and fb["points"][0] == [15.0, 0.09] and fb["points"][-1] == [35.0, 0.15]
+    assert 0 < fb["relative_residual"] < 0.02 and 1 < fb["condition"] < 10, fb
+    assert bt.coeffs.shape == (9, 2, 121, 1)
