@@ -20,7 +20,8 @@ view of the new shells (:class:`furprt.method.estimate.ViewSet` of the scene wit
 Planar tau and the product alpha H: a crossing of layer j adds rho(q_j, h_j) d / |cos| with
 d = H / K and h_j = j d, so at a fixed relative height the optical depth scales with H, and
 exp(-alpha tau) depends on alpha H alone **when rho does not depend on the lateral crossing
-point q_j**: the 'uniform' pattern. For the 'hairs' pattern the crossing point
+point q_j** (the 'uniform' pattern) and the skin's visibility from the point does not depend on
+its height (a plane or a convex mesh; a concave mesh such as the bunny shadows a lower point more). For the 'hairs' pattern the crossing point
 q_j = s + (h_j - h) w_t / (w . n) moves by a distance proportional to H across a hair lattice of
 fixed cell size, so the hairs a ray meets change with H: the invariance holds only in the mean
 over the pattern, not per vertex (measured in ``studies/length_alpha.py``;
