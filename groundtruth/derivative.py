@@ -260,7 +260,7 @@ def _sh(scene, p, mode, spp, seed, W, H) -> GTDerivative:
         for k, coeffs in enumerate((base + e, base)):
             path = write_bandlimited_envmap(Path(tmp) / f"map{k}.exr", coeffs, *SH_MAP)
             s = scene.with_overrides({"lighting.kind": "envmap", "lighting.path": str(path), "lighting.scale": 1.0,
-                                      "lighting.rotation": 0.0})
+                                      "lighting.rotation": 0.0, "lighting.tilt": 0.0})
             ms, _ = build_mitsuba_scene(s, mode, 1, resolution=(W, H))
             samples = []
             for i, n in enumerate(pass_sizes(scene, spp)):

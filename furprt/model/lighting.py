@@ -5,7 +5,9 @@ column j) of an H x W map holds the radiance towards theta_i = pi i / (H - 1) fr
 phi_j = 2 pi (j + 0.5) / W, the direction d = (sin theta sin phi, cos theta, -sin theta cos phi),
 bilinearly interpolated between texels. The projection integrates each texel over its own
 cell (exact per-texel solid angle dphi * (cos theta_lo - cos theta_hi); they sum to 4 pi).
-Rotation (degrees, right-handed about +y) and scale apply to both sides.
+Rotation (degrees, right-handed about +y), then tilt (degrees, right-handed about +x), and scale
+apply to both sides: the map's to_world is ``rotate(+x, tilt) rotate(+y, rotation)``
+(:func:`lighting_to_world`), a texel's direction d is seen from the world direction to_world d.
 """
 from __future__ import annotations
 
@@ -15,9 +17,9 @@ import numpy as np
 
 from ..errors import InputError, ParameterError
 from ..io import read_radiance_image, write_exr
-from .sh import rotation_matrix_y, sh_eval_np, window
+from .sh import rotation_matrix_x, rotation_matrix_y, sh_eval_np, window
 
-__all__ = ["Lighting", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
+__all__ = ["Lighting", "lighting_to_world", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
            "bandlimited_latlong", "write_bandlimited_envmap"]
 
 
@@ -201,9 +203,42 @@ def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width:
                                  "sh_basis": "drjit real orthonormal, index l(l+1)+m", "sh_coeffs": c.tolist()})
 
 
+def lighting_to_world(rotation_deg: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
+    """The lighting's orientation, defined once: to_world = R_x(tilt) R_y(rotation).
+
+    A map is first turned about +y by ``lighting.rotation`` and then tilted about +x by
+    ``lighting.tilt`` (both right-handed, degrees): Mitsuba's
+    ``ScalarTransform4f().rotate([1, 0, 0], tilt).rotate([0, 1, 0], rotation)``, which
+    :meth:`Lighting.emitter_dict` gives the ground truth's ``envmap`` as its ``to_world``, and
+    the projection :func:`project_latlong` applies to every texel's direction.
+
+    Parameters
+    ----------
+    rotation_deg : float
+        ``lighting.rotation``: about +y, degrees.
+    tilt_deg : float
+        ``lighting.tilt``: about +x, degrees.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        Maps a direction of the map's own frame to world space.
+
+    Examples
+    --------
+    >>> np.round(lighting_to_world(0.0, 90.0) @ [0.0, 1.0, 0.0], 12).tolist()   # the map's zenith tilted to +z
+    [0.0, 0.0, 1.0]
+    >>> bool(np.array_equal(lighting_to_world(30.0, 0.0), rotation_matrix_y(30.0)))
+    True
+    """
+    R = rotation_matrix_y(rotation_deg)
+    return R if tilt_deg == 0 else rotation_matrix_x(tilt_deg) @ R
+
+
 def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scale: float = 1.0,
-                    chunk: int = 1 << 16) -> np.ndarray:
-    """SH coefficients of a lat-long map, rotated about +y and scaled (per-texel cell integration).
+                    chunk: int = 1 << 16, *, tilt_deg: float = 0.0) -> np.ndarray:
+    """SH coefficients of a lat-long map, rotated about +y, tilted about +x and scaled (per-texel
+    cell integration).
 
     Parameters
     ----------
@@ -216,6 +251,8 @@ def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scal
         Radiance scale.
     chunk : int
         Texels projected at once (memory only).
+    tilt_deg : float
+        Tilt about +x after the rotation (``lighting.tilt``; :func:`lighting_to_world`).
 
     Returns
     -------
@@ -230,6 +267,8 @@ def project_latlong(rgb: np.ndarray, bands: int, rotation_deg: float = 0.0, scal
     H, W = rgb.shape[:2]
     d, w = latlong_directions(H, W)
     d = d @ rotation_matrix_y(rotation_deg).T
+    if tilt_deg != 0:                        # tilt 0 leaves the untilted projection bit for bit
+        d = d @ rotation_matrix_x(tilt_deg).T
     L = rgb.reshape(-1, 3).astype(np.float64) * (w * scale)[:, None]
     out = np.zeros((bands * bands, 3))
     for s in range(0, len(d), chunk):
@@ -304,6 +343,8 @@ class Lighting:
         'sunsky': atmospheric turbidity.
     source : str
         The map's path or key, else the kind (what a report names).
+    tilt : float
+        Tilt about +x after the rotation, degrees ('envmap'; a constant is unchanged; not 'sunsky').
 
     Examples
     --------
@@ -322,6 +363,7 @@ class Lighting:
     sun_direction: list
     turbidity: float
     source: str = ""
+    tilt: float = 0.0
 
     @classmethod
     def from_scene(cls, scene) -> "Lighting":
@@ -339,12 +381,16 @@ class Lighting:
         path = scene.file("lighting.path") if l.kind == "envmap" else None
         rgb = load_envmap(path, l.clamp) if path else None
         return cls(l.kind, rgb, np.asarray(l.radiance, np.float64), l.rotation, l.scale,
-                   list(l.sun_direction), l.turbidity, l.path or l.kind)
+                   list(l.sun_direction), l.turbidity, l.path or l.kind, l.tilt)
 
     def emitter_dict(self) -> dict:
         """The Mitsuba emitter of this lighting (used by the ground truth)."""
         from ..jit import mi
         rot = mi.ScalarTransform4f().rotate([0, 1, 0], self.rotation)
+        if self.tilt != 0:                   # lighting_to_world: R_x(tilt) R_y(rotation); tilt 0 is the old transform
+            if self.kind == "sunsky":
+                raise ParameterError(f"lighting tilt {self.tilt}: a sunsky keeps its horizon; expected tilt 0")
+            rot = mi.ScalarTransform4f().rotate([1, 0, 0], self.tilt).rotate([0, 1, 0], self.rotation)
         if self.kind == "constant":
             return {"type": "constant", "radiance": {"type": "rgb", "value": (self.radiance * self.scale).tolist()}}
         if self.kind == "envmap":
@@ -388,7 +434,7 @@ class Lighting:
             c = np.zeros((bands * bands, 3))
             c[0] = self.radiance * self.scale * 2.0 * np.sqrt(np.pi)   # integral of L Y_00
         elif self.kind == "envmap":
-            c = project_latlong(self.rgb, bands, self.rotation, self.scale)
+            c = project_latlong(self.rgb, bands, self.rotation, self.scale, tilt_deg=self.tilt)
         else:
             c = project_emitter(self.emitter(), bands, n_quadrature)
         return c * window(bands, window_kind)[:, None]

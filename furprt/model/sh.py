@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sh_eval_np", "sh_eval_dr", "n_coeffs", "rotation_matrix_y", "sh_rotation", "rotate_coeffs",
+__all__ = ["sh_eval_np", "sh_eval_dr", "n_coeffs", "rotation_matrix_x", "rotation_matrix_y", "sh_rotation", "rotate_coeffs",
            "window", "WINDOWS", "MAX_BANDS"]
 
 MAX_BANDS = 11   # dr.sh_eval supports orders 0..10
@@ -115,6 +115,28 @@ def rotation_matrix_y(degrees: float) -> np.ndarray:
     t = np.radians(degrees)
     c, s = np.cos(t), np.sin(t)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def rotation_matrix_x(degrees: float) -> np.ndarray:
+    """Right-handed rotation about +x (Mitsuba's ``rotate([1, 0, 0], deg)``).
+
+    Parameters
+    ----------
+    degrees : float
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        The identity, exactly, for 0 degrees.
+
+    Examples
+    --------
+    >>> np.round(rotation_matrix_x(90) @ [0.0, 1.0, 0.0], 12).tolist()      # +y turns to +z
+    [0.0, 0.0, 1.0]
+    """
+    t = np.radians(degrees)
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
 _ROT_DIRS = None

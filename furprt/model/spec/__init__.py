@@ -5,7 +5,7 @@ the materials, the lighting, the camera, the ground-truth settings and the metho
 parameters. Both the Dr.Jit method and the Mitsuba ground truth are built from it.
 
 Conventions: lengths are in scene units; angles in **degrees**; colours are **linear** RGB
-reflectances in [0, 1]; the up axis is +y and lighting rotation turns about it. Layers are
+reflectances in [0, 1]; the up axis is +y and lighting rotation turns about it (lighting tilt, about +x). Layers are
 numbered as in the paper, 1..K, where layer 1 is the skin (height 0) and layer k sits at
 height (k-1) * length / K.
 

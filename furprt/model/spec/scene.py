@@ -169,10 +169,17 @@ class Scene:
         >>> s = load_scene("sphere")
         >>> s.hash() == load_scene("sphere").hash() != s.with_overrides({"fur.alpha": 5}).hash()
         True
+        >>> s.with_overrides({"lighting.tilt": 0}).hash() == s.hash()     # a key at its hash_default: not hashed
+        True
         """
         from ...data import entry, is_key
         from ...io import file_digest
         d = {k: v for k, v in self.data.items() if keys is None or k in keys}
+        # keys added after scenes were hashed count only where set off their default (old hashes stand)
+        d = {sec: {k: v for k, v in vals.items()
+                   if not (SCHEMA.get(sec, {}).get(k) is not None and SCHEMA[sec][k].hash_default
+                           and v == SCHEMA[sec][k].default)}
+             for sec, vals in d.items()}
         files = {}
         for sec, fields in SCHEMA.items():
             if keys is not None and sec not in keys:

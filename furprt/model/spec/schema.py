@@ -38,6 +38,10 @@ class Field:
         The key may be absent (None).
     nonzero : bool
         A ``vec3`` that must not be the zero vector (a direction).
+    hash_default : bool
+        At its default the key is left out of :meth:`Scene.hash <furprt.model.spec.Scene.hash>`: a key
+        added after scenes were hashed, so that a scene that does not set it keeps its hash (its caches and
+        baselines stay valid).
 
     Examples
     --------
@@ -55,6 +59,7 @@ class Field:
     choices: tuple | None = None
     optional: bool = False
     nonzero: bool = False
+    hash_default: bool = False
 
 
 F = Field
@@ -105,6 +110,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
                   optional=True),
         "radiance": F("rgb_any", [1.0, 1.0, 1.0], "constant: radiance (linear RGB)"),
         "rotation": F("float", 0.0, "rotation of the lighting about +y, degrees"),
+        "tilt": F("float", 0.0, "envmap: tilt of the lighting about +x, degrees, after the rotation about +y "
+                  "(to_world = rotate(+x, tilt) rotate(+y, rotation))", lo=-180, hi=180, hash_default=True),
         "scale": F("float", 1.0, "radiance scale", lo=0, lo_open=True),
         "clamp": F("bool", False, "envmap: clamp negative and non-finite texels instead of refusing"),
         "sun_direction": F("vec3", [0.3, 0.8, 0.5], "sunsky: direction towards the sun", nonzero=True),

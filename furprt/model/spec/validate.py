@@ -60,6 +60,7 @@ def validate(raw: dict, source: str, base_dir: Path) -> dict:
     _check_files(out, source)
     _check_fur_albedo(out, source)
     _check_hair_density(out["fur"], source)
+    _check_tilt(out["lighting"], source)
     # the subset's range (1..K) is checked where it is used (precompute, study, tune): a command that does
     # not read prt.subset (gt, render) must accept a scene whose fur.layers was overridden
     out["prt"]["subset"] = parse_subset(out["prt"]["subset"], None, where=f"{source}: key 'prt.subset'")
@@ -119,3 +120,11 @@ def _check_hair_density(fur: dict, source: str) -> None:
         dmax = 2.0 * fur["radius"] / (2.5 * fur["radius"]) ** 3
         raise SpecError(f"{source}: key 'fur.density': {fur['density']} hairs per unit area is too dense for "
                         f"fur.radius = {fur['radius']} (hairs would overlap); expected at most {dmax:.4g}")
+
+
+def _check_tilt(lighting: dict, source: str) -> None:
+    """``lighting.tilt`` turns a map (or a constant, unchanged); a sky has a horizon and is not tilted."""
+    if lighting["tilt"] != 0 and lighting["kind"] == "sunsky":
+        raise SpecError(f"{source}: key 'lighting.tilt': {lighting['tilt']} degrees is not allowed with lighting.kind "
+                        f"= 'sunsky' (its sky keeps its horizon; turn it with lighting.rotation or move "
+                        f"lighting.sun_direction); expected 0 or lighting.kind = 'envmap'")
