@@ -1,8 +1,10 @@
 """Every shipped check compares the method's image with its baseline image: errors of either sign,
 zero-mean patterns, a rotated light and another alpha fail; new seeds pass; the detection limit is
-at most 1 %. A light turned about +y (the scene's only rotation axis) is no change at all of a
-horizontal plane with planar tau (zonal transfer): that is measured instead of asserted caught. The shipped checks and their shipped baseline (reports/thresholds.baseline*) are used
-as they are; one render per check, seed and method override (``run_checks(memo=...)``)."""
+at most 1 %. A light turned about +y is no change at all of a horizontal plane with planar tau
+(zonal transfer): that is measured instead of asserted caught, and the plane's 5-degree control is a
+tilt about +x (``lighting.tilt``) instead. The shipped checks and their shipped baseline
+(reports/thresholds.baseline*) are used as they are; one render per check, seed and method override
+(``run_checks(memo=...)``)."""
 import json
 
 import numpy as np
@@ -100,14 +102,15 @@ def _method_cases():
 
 @pytest.mark.parametrize("name, what", list(_method_cases()))
 def test_shipped_check_catches_a_method_error(name, what, memo):
+    """The method's light turned 5 degrees (about +y; on a zonal plane, where that changes nothing, tilted
+    5 degrees about +x: measured on plane-paper-config -3.0 % for +5 and +2.8 % for -5 against a 0.78 %
+    detection limit), or alpha x1.05, fails the check."""
     if what == "rotation" and not _rotation_changes_the_light(name):
         pytest.skip("a constant light is the same light rotated: nothing to catch")
-    if what == "rotation" and _zonal_plane(name):
-        pytest.skip("a light turned about a plane's normal, with planar tau, is the same image (zonal transfer): "
-                    "test_a_turned_light_leaves_a_zonal_plane_unchanged measures it")
     (c,) = [c for c in C.load_thresholds(C.default_thresholds()) if c["name"] == name]
     alpha = C.check_definition(c)["config"]["alpha"]
-    ov = {"lighting.rotation": 5.0} if what == "rotation" else {"fur.alpha": 1.05 * alpha}
+    turn = {"lighting.tilt": 5.0} if _zonal_plane(name) else {"lighting.rotation": 5.0}
+    ov = turn if what == "rotation" else {"fur.alpha": 1.05 * alpha}
     r = _run(name, memo, method_overrides=ov)
     assert r["status"] == "failed" and not all(_image_ok(r).values()), (what, r["baseline_image"])
     assert r["meta"]["perturbed"]
@@ -118,7 +121,8 @@ def test_a_turned_light_leaves_a_zonal_plane_unchanged(name, memo):
     """Why no check of a horizontal plane with planar tau can catch a light turned about +y: the image does
     not change. Paired with the unturned run (same seeds, so only the light differs), the plane check turned
     5 degrees moved by -0.09 % (measured), an eighth of its 0.78 % detection limit and half the seed spread
-    of the image mean (0.18 %): the transfer's sampling noise, not zonal, is all that moves."""
+    of the image mean (0.18 %): the transfer's sampling noise, not zonal, is all that moves. Its rotation
+    control is therefore a tilt about +x (test_shipped_check_catches_a_method_error)."""
     base = _run(name, memo)
     (c,) = [c for c in C.load_thresholds(C.default_thresholds()) if c["name"] == name]
     turned = _run(name, memo, method_overrides={"lighting.rotation": 5.0})
