@@ -55,6 +55,7 @@ VARIANTS = {
     "lighting.path": (ENVMAP, "@exr2"),
     "lighting.radiance": ({}, [0.5, 1.0, 2.0]),
     "lighting.rotation": (ENVMAP, 90.0),
+    "lighting.tilt": (ENVMAP, 30.0),
     "lighting.scale": ({}, 2.0),
     "lighting.clamp": ({"lighting.kind": "envmap", "lighting.path": "@exrneg", "lighting.clamp": True}, False),
     "lighting.sun_direction": (SUNSKY, [0.8, 0.3, 0.2]),

@@ -38,6 +38,10 @@ def test_bunny_decimated_to_paper_size():
     ({"prt.subset": [0, 3]}, "layers are numbered from 1"),
     ({"fur.density": 1e6}, "too dense"),
     ({"lighting.kind": "envmap"}, "key 'lighting.path': required"),
+    ({"lighting.tilt": 200}, "key 'lighting.tilt': expected a value <= 180, got 200.0"),
+    ({"lighting.tilt": -181}, "key 'lighting.tilt': expected a value >= -180 and <= 180"),
+    ({"lighting.tilt": "5deg"}, "key 'lighting.tilt': expected a number"),
+    ({"lighting.tilt": 5}, "key 'lighting.tilt': 5.0 degrees is not allowed with lighting.kind = 'sunsky'"),
     ({"bogus.key": 1}, "unknown section 'bogus'"),
 ])
 def test_validation_messages(ov, msg):
@@ -64,6 +68,24 @@ def test_overrides_and_hash():
     a, b = load_scene("sphere"), load_scene("sphere", ["fur.alpha=3"])
     assert b.fur.alpha == 3.0
     assert a.hash() != b.hash() and a.hash() == load_scene("sphere").hash()
+
+
+def test_lighting_tilt_at_its_default_leaves_every_hash_unchanged():
+    """``lighting.tilt`` came after scenes were hashed: absent or 0 it is left out of the hash, so every
+    shipped check's scene hashes as its stored baseline recorded it (no cache or baseline goes stale), and
+    any other tilt is a different scene."""
+    from furprt.reports import check as C
+    checks = C.load_thresholds(C.default_thresholds())
+    stored = C.load_baseline(C.default_baseline(C.default_thresholds()))
+    assert checks and all(c["name"] in stored for c in checks)
+    for c in checks:
+        assert C.check_definition(c)["scene_hash"] == stored[c["name"]]["provenance"]["scene_hash"], c["name"]
+    a = load_scene("plane-121")
+    for tilt0 in (0, 0.0, -0.0):
+        b = load_scene("plane-121", {"lighting.tilt": tilt0})
+        assert b.lighting.tilt == 0 and b.hash() == a.hash() and b.hash(("lighting",)) == a.hash(("lighting",))
+    assert load_scene("plane-121", {"lighting.tilt": 5}).hash() != a.hash()
+    assert load_scene("plane-121", {"lighting.tilt": 5}).hash() != load_scene("plane-121", {"lighting.tilt": -5}).hash()
 
 
 # ---------------------------------------------------------------------------- the spec package (issue 18)
