@@ -33,8 +33,9 @@ from furprt.jit import dr, mi
 from furprt.method.precompute import precompute
 from furprt.method.relight import View
 from furprt.model.geometry import build_geometry
-from furprt.model.lighting import Lighting, bandlimited_latlong, latlong_directions, write_bandlimited_envmap
-from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np, sh_rotation
+from furprt.model.lighting import (Lighting, bandlimited_latlong, latlong_directions, lighting_to_world,
+                                   write_bandlimited_envmap)
+from furprt.model.sh import rotate_coeffs, rotation_matrix_x, rotation_matrix_y, sh_eval_np, sh_rotation
 
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
@@ -250,8 +251,16 @@ def bandlimited_map(tmp_path_factory):
     return write_bandlimited_envmap(tmp_path_factory.mktemp("envmap") / "bandlimited.exr", light_coeffs(), MAP_H, MAP_W)
 
 
+def _emitter_radiance(light: Lighting, d: np.ndarray) -> np.ndarray:
+    """The ground truth's emitter radiance (n, 3) arriving from world directions ``d`` (n, 3)."""
+    si = dr.zeros(mi.SurfaceInteraction3f, len(d))
+    si.wi = mi.Vector3f(-d.T.astype(np.float32))                 # an envmap is seen along -wi
+    return np.asarray(light.emitter().eval(si), np.float64).T
+
+
 def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
-    """Both renderers read the map as the function it was built from, rotated alike.
+    """Both renderers read the map as the function it was built from, rotated and tilted alike
+    (``lighting_to_world``: R_x(tilt) R_y(rotation); the other order is another light).
 
     Measured (128 x 256): Mitsuba's ``envmap`` (bilinear between texels) against the function at
     20,000 random directions: max relative error 1.1e-4 (4.5e-4 at 64 x 128, 1.8e-3 at 32 x 64:
@@ -263,18 +272,21 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
     s = small("plane-121", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map)})
     light = Lighting.from_scene(s)
     d = _unit(20000, 1)
-    for rot in (0.0, 37.0):
-        lt = dataclasses.replace(light, rotation=rot)
-        em = lt.emitter()
-        si = dr.zeros(mi.SurfaceInteraction3f, len(d))
-        si.wi = mi.Vector3f(-d.T.astype(np.float32))             # an envmap is seen along -wi
-        seen = np.asarray(em.eval(si), np.float64).T
-        want = _light_polynomial(d @ rotation_matrix_y(rot))     # rotated map: L(R^-1 d), R^-1 = R^T
+    for rot, tilt in ((0.0, 0.0), (37.0, 0.0), (37.0, 30.0), (-50.0, -20.0)):
+        lt = dataclasses.replace(light, rotation=rot, tilt=tilt)
+        R = lighting_to_world(rot, tilt)
+        seen = _emitter_radiance(lt, d)
+        want = _light_polynomial(d @ R)                          # turned map: L(R^-1 d), R^-1 = R^T
         err = np.abs(seen - want).max() / want.max()
-        assert err < 3e-4, (rot, err)
+        assert err < 3e-4, (rot, tilt, err)
         sh = lt.sh(4)
-        assert np.abs(sh[:9] - rotate_coeffs(c, rot)).max() < 2e-4 * c[0].max(), rot
-        assert np.abs(sh[9:]).max() < 1e-4 * c[0].max(), rot
+        assert np.abs(sh[:9] - sh_rotation(R, 3) @ c).max() < 2e-4 * c[0].max(), (rot, tilt)
+        assert np.abs(sh[9:]).max() < 1e-4 * c[0].max(), (rot, tilt)
+        if tilt == 0:
+            assert np.abs(sh[:9] - rotate_coeffs(c, rot)).max() < 2e-4 * c[0].max(), rot
+        else:                                                    # the order is pinned: R_y R_x is another light
+            swapped = rotation_matrix_y(rot) @ rotation_matrix_x(tilt)
+            assert np.abs(_light_polynomial(d @ swapped) - seen).max() > 100 * err * want.max(), (rot, tilt)
     # the map is the function at every texel, positive; a function negative somewhere is refused
     m = bandlimited_latlong(c, 16, 32)
     assert np.allclose(m.reshape(-1, 3), _light_polynomial(latlong_directions(16, 32)[0]), atol=1e-5)
@@ -285,6 +297,20 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
         bandlimited_latlong(c[:8], 16, 32)
     with pytest.raises(ParameterError, match="2 x 2"):
         bandlimited_latlong(c, 1, 32)
+
+
+def test_a_zero_tilt_is_the_untilted_light_bit_for_bit(bandlimited_map):
+    """``lighting.tilt = 0`` changes nothing: the method's SH coefficients and the ground truth's emitter are
+    bit-identical to a scene without the key (unrotated and rotated about +y); 0.01 degrees already differs."""
+    d = _unit(4000, 2)
+    for rot in (0.0, 37.0):
+        ov = {"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "lighting.rotation": rot}
+        a, b, c = (Lighting.from_scene(small("plane-121", **ov, **t))
+                   for t in ({}, {"lighting.tilt": 0.0}, {"lighting.tilt": 0.01}))
+        assert a.tilt == b.tilt == 0.0 and c.tilt == 0.01
+        assert np.array_equal(a.sh(4), b.sh(4)) and not np.array_equal(a.sh(4), c.sh(4)), rot
+        ea, eb, ec = (_emitter_radiance(x, d) for x in (a, b, c))
+        assert np.array_equal(ea, eb) and not np.array_equal(ea, ec), rot
 
 
 def _sphere_scene(bandlimited_map, rotation):
