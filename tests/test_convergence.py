@@ -382,6 +382,45 @@ def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotatio
                           (f"light turned to {rotation + 37.0} deg", relit(rotation + 37.0))])
 
 
+#: The tilted light of the agreement test: turned about +y, then tilted about +x (``lighting.tilt``).
+TILTED = {"lighting.rotation": 37.0, "lighting.tilt": 30.0}
+
+
+def test_converges_under_a_tilted_light(bandlimited_map, sphere_bake):
+    """``lighting.tilt``, defined once (:func:`~furprt.model.lighting.lighting_to_world`), is the same light
+    in both renderers: the sphere close-up under the band-limited map turned 37 degrees about +y and tilted
+    30 degrees about +x (3 bands hold it exactly; the shared per-point bake) equals the direct ground truth
+    rendered with the tilted ``envmap`` within noise (GT seed 0). The method's light tilted 5 degrees either
+    way, untilted, tilted the other way, or composed in the other order (R_y R_x) fails, as do x0.99, x1.01
+    and the +-2 % checkerboard.
+
+    Measured (32 x 32, 256 ground-truth spp, half the other sphere tests', 32 sub-pixel samples, 32
+    directions), GT seed 0: 99.71 % within 3 sigma, mean z^2 0.942 (noise 1.009 +- 0.041), mean ratio
+    -0.06 % +- 0.10 % (a uniform change beyond 0.39 % is refused). Negative controls (each fails): x0.99
+    -1.06 %, x1.01 +0.94 %, the checkerboard mean z^2 1.40; tilted 35 deg +2.66 %, 25 deg -2.82 %,
+    untilted -16.5 %, -30 deg -29.9 %, the other order +0.67 % (mean z^2 1.34, 5.6 SE)."""
+    t0 = time.perf_counter()
+    s = _sphere_scene(bandlimited_map, TILTED["lighting.rotation"]).with_overrides(TILTED)
+    view, bk = sphere_bake
+    light = Lighting.from_scene(s)
+    assert (light.rotation, light.tilt) == (37.0, 30.0)
+    relit = lambda L: bk.relight(_padded(L, SPHERE_BAKE_BANDS))
+    x = relit(light.sh(3))
+    gt = _gt(s, GT_SPP // 2, 0)
+    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+    st = z_stats(x, gt, mask)
+    _report("tilted light (rotation 37, tilt 30 deg), GT seed 0", st, t0)
+    print(f"[convergence] tilted light: smallest uniform change refused {100 * RATIO_SIGMAS * st.ratio_se:.2f} %")
+    assert RATIO_SIGMAS * st.ratio_se < 0.01, st.ratio_se
+    assert_converged(st, "tilted light, GT seed 0")
+    tilted = lambda t: relit(dataclasses.replace(light, tilt=t).sh(3))
+    swapped = sh_rotation(rotation_matrix_y(37.0) @ rotation_matrix_x(30.0), 3) @ (light.scale * light_coeffs())
+    assert_controls_fail(x, gt, mask, "tilted light", t0,
+                         [("method tilted 35 deg", tilted(35.0)), ("method tilted 25 deg", tilted(25.0)),
+                          ("method untilted", tilted(0.0)), ("method tilted -30 deg", tilted(-30.0)),
+                          ("method's rotations in the other order", relit(swapped))])
+
+
 # ----------------------------------------------------------------- constant light
 @pytest.mark.parametrize("fins", [False, True], ids=["shells", "shells+fins"])
 def test_converges_under_constant_light(fins):
