@@ -225,13 +225,6 @@ def _light_polynomial(d: np.ndarray) -> np.ndarray:
     return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
 
 
-def _rotation_x(degrees: float) -> np.ndarray:
-    """Right-handed rotation about +x by ``degrees``."""
-    t = np.radians(degrees)
-    c, s = np.cos(t), np.sin(t)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
 def _unit(n, seed):
     d = np.random.default_rng(seed).normal(size=(n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -457,12 +450,13 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     shift of +0.41 %, more than 4 standard errors at 16 x 16 and 1024 spp, where the compressed
     method reads mean z +0.36 against a limit of 0.25: the compression's error, not noise).
 
-    Measured (32 x 32, 1024 spp, 32 sub-pixel samples): all layers 99.61 % within 3 sigma,
-    mean z^2 1.013 (noise 1.002 +- 0.046), mean ratio -0.01 % +- 0.06 %. Its limits: a uniform
-    change beyond 0.24 % (4 ratio SEs) and a zero-mean one that moves mean z^2 by 0.14 (3 SEs).
-    Negative controls (each fails the same assertion): x0.99 -1.01 %, x1.01 +0.99 %, the +-2 %
-    checkerboard mean z^2 2.11 (96.97 % within 3 sigma), the light tilted 5 degrees about +x
-    +0.54 % and (the other way) -0.86 %.
+    Measured (32 x 32, 1024 spp, 32 sub-pixel samples), GT seeds 0 and 1: all layers 99.61 % and
+    99.90 % within 3 sigma, mean z^2 1.013 and 1.099 (noise 1.002 +- 0.046), mean ratio -0.01 % and
+    -0.05 % +- 0.06 %. Its limits, at either seed: a uniform change beyond 0.24 % (4 ratio SEs) and a
+    zero-mean one that moves mean z^2 by 0.14 (3 SEs). Negative controls against seed 1's ground truth
+    (each fails the same assertion): x0.99 -1.05 %, x1.01 +0.95 %, the +-2 % checkerboard mean z^2
+    2.26 (96.78 % within 3 sigma), the light tilted 5 degrees about +x (``lighting.tilt``) +0.50 % and
+    (the other way) -0.90 %.
 
     Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
     of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
@@ -479,18 +473,21 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
     bk = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha)
     x = bk.relight(L)
-    gt = _gt(s, 2 * GT_SPP)
-    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-    st = z_stats(x, gt, mask)
-    _report("vertex transfer, all layers, planar tau, uniform pattern", st, t0)
-    assert_converged(st, "vertex transfer away from open boundaries")
-    # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by Z2_SIGMAS SEs
-    print(f"[convergence] vertex transfer: smallest uniform change refused {100 * RATIO_SIGMAS * st.ratio_se:.2f} %, "
-          f"mean z^2 limit {st.z2_null:.3f} +- {Z2_SIGMAS * st.mean_z2_se:.3f}")
-    assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
-    # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the light tilted by 5
-    # degrees about +x either way (a turn about +y, the plane's normal, is invisible on it: see the module docstring)
-    tilt = lambda deg: bk.relight(sh_rotation(_rotation_x(deg), 3) @ L)
+    for seed in GT_SEEDS:                    # the unchanged method passes at every ground-truth seed
+        gt = _gt(s, 2 * GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"vertex transfer, all layers, planar tau, uniform pattern, GT seed {seed}", st, t0)
+        assert_converged(st, f"vertex transfer away from open boundaries, GT seed {seed}")
+        # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by
+        # Z2_SIGMAS SEs
+        print(f"[convergence] vertex transfer, GT seed {seed}: smallest uniform change refused "
+              f"{100 * RATIO_SIGMAS * st.ratio_se:.2f} %, mean z^2 limit {st.z2_null:.3f} +- {Z2_SIGMAS * st.mean_z2_se:.3f}")
+        assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
+    # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the method's light tilted
+    # by 5 degrees about +x either way (lighting.tilt; a turn about +y, the plane's normal, is invisible on it: see
+    # the module docstring)
+    tilt = lambda deg: bk.relight(Lighting.from_scene(s.with_overrides({"lighting.tilt": deg})).sh(3))
     assert_controls_fail(x, gt, mask, "vertex transfer away from open boundaries", t0,
                          [("light tilted +5 deg about +x", tilt(5.0)), ("light tilted -5 deg about +x", tilt(-5.0))])
     # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
