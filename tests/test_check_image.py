@@ -112,8 +112,9 @@ def test_shipped_check_catches_a_method_error(name, what, memo):
     turn = {"lighting.tilt": 5.0} if _zonal_plane(name) else {"lighting.rotation": 5.0}
     ov = turn if what == "rotation" else {"fur.alpha": 1.05 * alpha}
     r = _run(name, memo, method_overrides=ov)
-    print(f"[check] {name}, method {ov}: ratio to the baseline image {100 * (r['baseline_image']['ratio'] - 1):+.2f} %, "
-          f"detection limit {100 * r['baseline_image']['detection_limit']:.2f} %")
+    cmp = r["baseline_image"]
+    print(f"[check] {name}, method {ov}: ratio to the baseline image {100 * (cmp['ratio'] - 1):+.2f} %, "
+          f"detection limit {100 * cmp['detection_limit']:.2f} %")
     assert r["status"] == "failed" and not all(_image_ok(r).values()), (what, r["baseline_image"])
     assert r["meta"]["perturbed"]
 

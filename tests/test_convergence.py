@@ -482,7 +482,8 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
         # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by
         # Z2_SIGMAS SEs
         print(f"[convergence] vertex transfer, GT seed {seed}: smallest uniform change refused "
-              f"{100 * RATIO_SIGMAS * st.ratio_se:.2f} %, mean z^2 limit {st.z2_null:.3f} +- {Z2_SIGMAS * st.mean_z2_se:.3f}")
+              f"{100 * RATIO_SIGMAS * st.ratio_se:.2f} %, mean z^2 limit {st.z2_null:.3f} "
+              f"+- {Z2_SIGMAS * st.mean_z2_se:.3f}")
         assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
     # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the method's light tilted
     # by 5 degrees about +x either way (lighting.tilt; a turn about +y, the plane's normal, is invisible on it: see

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sh_eval_np", "sh_eval_dr", "n_coeffs", "rotation_matrix_x", "rotation_matrix_y", "sh_rotation", "rotate_coeffs",
-           "window", "WINDOWS", "MAX_BANDS"]
+__all__ = ["sh_eval_np", "sh_eval_dr", "n_coeffs", "rotation_matrix_x", "rotation_matrix_y", "sh_rotation",
+           "rotate_coeffs", "window", "WINDOWS", "MAX_BANDS"]
 
 MAX_BANDS = 11   # dr.sh_eval supports orders 0..10
 WINDOWS = ("none", "hanning", "lanczos")
