@@ -150,3 +150,14 @@ def test_shell_material_has_no_alpha_of_its_own():
     with pytest.raises(TypeError, match="alpha"):
         FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4)
     assert FurBSDF(mi.Properties(), geometry=g, albedo=[[0.5] * 3] * 4, alpha=7.0).alpha_value == 7.0
+
+
+def test_a_tilted_sunsky_is_refused_by_the_model_too():
+    """A Lighting built without a scene (no validation) still refuses to tilt a sky, naming the tilt."""
+    import dataclasses
+    from furprt.errors import ParameterError
+    from furprt.model.lighting import Lighting
+    sky = Lighting.from_scene(load_scene("sphere"))
+    assert sky.kind == "sunsky" and sky.emitter_dict()["type"] == "sunsky"
+    with pytest.raises(ParameterError, match="lighting tilt 5.0: a sunsky keeps its horizon"):
+        dataclasses.replace(sky, tilt=5.0).emitter_dict()
