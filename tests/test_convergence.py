@@ -33,8 +33,9 @@ from furprt.jit import dr, mi
 from furprt.method.precompute import precompute
 from furprt.method.relight import View
 from furprt.model.geometry import build_geometry
-from furprt.model.lighting import Lighting, bandlimited_latlong, latlong_directions, write_bandlimited_envmap
-from furprt.model.sh import rotate_coeffs, rotation_matrix_y, sh_eval_np, sh_rotation
+from furprt.model.lighting import (Lighting, bandlimited_latlong, latlong_directions, lighting_to_world,
+                                   write_bandlimited_envmap)
+from furprt.model.sh import rotate_coeffs, rotation_matrix_x, rotation_matrix_y, sh_eval_np, sh_rotation
 
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
@@ -224,13 +225,6 @@ def _light_polynomial(d: np.ndarray) -> np.ndarray:
     return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
 
 
-def _rotation_x(degrees: float) -> np.ndarray:
-    """Right-handed rotation about +x by ``degrees``."""
-    t = np.radians(degrees)
-    c, s = np.cos(t), np.sin(t)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
 def _unit(n, seed):
     d = np.random.default_rng(seed).normal(size=(n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -250,8 +244,16 @@ def bandlimited_map(tmp_path_factory):
     return write_bandlimited_envmap(tmp_path_factory.mktemp("envmap") / "bandlimited.exr", light_coeffs(), MAP_H, MAP_W)
 
 
+def _emitter_radiance(light: Lighting, d: np.ndarray) -> np.ndarray:
+    """The ground truth's emitter radiance (n, 3) arriving from world directions ``d`` (n, 3)."""
+    si = dr.zeros(mi.SurfaceInteraction3f, len(d))
+    si.wi = mi.Vector3f(-d.T.astype(np.float32))                 # an envmap is seen along -wi
+    return np.asarray(light.emitter().eval(si), np.float64).T
+
+
 def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
-    """Both renderers read the map as the function it was built from, rotated alike.
+    """Both renderers read the map as the function it was built from, rotated and tilted alike
+    (``lighting_to_world``: R_x(tilt) R_y(rotation); the other order is another light).
 
     Measured (128 x 256): Mitsuba's ``envmap`` (bilinear between texels) against the function at
     20,000 random directions: max relative error 1.1e-4 (4.5e-4 at 64 x 128, 1.8e-3 at 32 x 64:
@@ -263,18 +265,21 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
     s = small("plane-121", **{"lighting.kind": "envmap", "lighting.path": str(bandlimited_map)})
     light = Lighting.from_scene(s)
     d = _unit(20000, 1)
-    for rot in (0.0, 37.0):
-        lt = dataclasses.replace(light, rotation=rot)
-        em = lt.emitter()
-        si = dr.zeros(mi.SurfaceInteraction3f, len(d))
-        si.wi = mi.Vector3f(-d.T.astype(np.float32))             # an envmap is seen along -wi
-        seen = np.asarray(em.eval(si), np.float64).T
-        want = _light_polynomial(d @ rotation_matrix_y(rot))     # rotated map: L(R^-1 d), R^-1 = R^T
+    for rot, tilt in ((0.0, 0.0), (37.0, 0.0), (37.0, 30.0), (-50.0, -20.0)):
+        lt = dataclasses.replace(light, rotation=rot, tilt=tilt)
+        R = lighting_to_world(rot, tilt)
+        seen = _emitter_radiance(lt, d)
+        want = _light_polynomial(d @ R)                          # turned map: L(R^-1 d), R^-1 = R^T
         err = np.abs(seen - want).max() / want.max()
-        assert err < 3e-4, (rot, err)
+        assert err < 3e-4, (rot, tilt, err)
         sh = lt.sh(4)
-        assert np.abs(sh[:9] - rotate_coeffs(c, rot)).max() < 2e-4 * c[0].max(), rot
-        assert np.abs(sh[9:]).max() < 1e-4 * c[0].max(), rot
+        assert np.abs(sh[:9] - sh_rotation(R, 3) @ c).max() < 2e-4 * c[0].max(), (rot, tilt)
+        assert np.abs(sh[9:]).max() < 1e-4 * c[0].max(), (rot, tilt)
+        if tilt == 0:
+            assert np.abs(sh[:9] - rotate_coeffs(c, rot)).max() < 2e-4 * c[0].max(), rot
+        else:                                                    # the order is pinned: R_y R_x is another light
+            swapped = rotation_matrix_y(rot) @ rotation_matrix_x(tilt)
+            assert np.abs(_light_polynomial(d @ swapped) - seen).max() > 100 * err * want.max(), (rot, tilt)
     # the map is the function at every texel, positive; a function negative somewhere is refused
     m = bandlimited_latlong(c, 16, 32)
     assert np.allclose(m.reshape(-1, 3), _light_polynomial(latlong_directions(16, 32)[0]), atol=1e-5)
@@ -285,6 +290,20 @@ def test_bandlimited_map_is_read_back_exactly(bandlimited_map):
         bandlimited_latlong(c[:8], 16, 32)
     with pytest.raises(ParameterError, match="2 x 2"):
         bandlimited_latlong(c, 1, 32)
+
+
+def test_a_zero_tilt_is_the_untilted_light_bit_for_bit(bandlimited_map):
+    """``lighting.tilt = 0`` changes nothing: the method's SH coefficients and the ground truth's emitter are
+    bit-identical to a scene without the key (unrotated and rotated about +y); 0.01 degrees already differs."""
+    d = _unit(4000, 2)
+    for rot in (0.0, 37.0):
+        ov = {"lighting.kind": "envmap", "lighting.path": str(bandlimited_map), "lighting.rotation": rot}
+        a, b, c = (Lighting.from_scene(small("plane-121", **ov, **t))
+                   for t in ({}, {"lighting.tilt": 0.0}, {"lighting.tilt": 0.01}))
+        assert a.tilt == b.tilt == 0.0 and c.tilt == 0.01
+        assert np.array_equal(a.sh(4), b.sh(4)) and not np.array_equal(a.sh(4), c.sh(4)), rot
+        ea, eb, ec = (_emitter_radiance(x, d) for x in (a, b, c))
+        assert np.array_equal(ea, eb) and not np.array_equal(ea, ec), rot
 
 
 def _sphere_scene(bandlimited_map, rotation):
@@ -356,6 +375,45 @@ def test_converges_under_bandlimited_light(bandlimited_map, sphere_bake, rotatio
                           (f"light turned to {rotation + 37.0} deg", relit(rotation + 37.0))])
 
 
+#: The tilted light of the agreement test: turned about +y, then tilted about +x (``lighting.tilt``).
+TILTED = {"lighting.rotation": 37.0, "lighting.tilt": 30.0}
+
+
+def test_converges_under_a_tilted_light(bandlimited_map, sphere_bake):
+    """``lighting.tilt``, defined once (:func:`~furprt.model.lighting.lighting_to_world`), is the same light
+    in both renderers: the sphere close-up under the band-limited map turned 37 degrees about +y and tilted
+    30 degrees about +x (3 bands hold it exactly; the shared per-point bake) equals the direct ground truth
+    rendered with the tilted ``envmap`` within noise (GT seed 0). The method's light tilted 5 degrees either
+    way, untilted, tilted the other way, or composed in the other order (R_y R_x) fails, as do x0.99, x1.01
+    and the +-2 % checkerboard.
+
+    Measured (32 x 32, 256 ground-truth spp, half the other sphere tests', 32 sub-pixel samples, 32
+    directions), GT seed 0: 99.71 % within 3 sigma, mean z^2 0.942 (noise 1.009 +- 0.041), mean ratio
+    -0.06 % +- 0.10 % (a uniform change beyond 0.39 % is refused). Negative controls (each fails): x0.99
+    -1.06 %, x1.01 +0.94 %, the checkerboard mean z^2 1.40; tilted 35 deg +2.66 %, 25 deg -2.82 %,
+    untilted -16.5 %, -30 deg -29.9 %, the other order +0.67 % (mean z^2 1.34, 5.6 SE)."""
+    t0 = time.perf_counter()
+    s = _sphere_scene(bandlimited_map, TILTED["lighting.rotation"]).with_overrides(TILTED)
+    view, bk = sphere_bake
+    light = Lighting.from_scene(s)
+    assert (light.rotation, light.tilt) == (37.0, 30.0)
+    relit = lambda L: bk.relight(_padded(L, SPHERE_BAKE_BANDS))
+    x = relit(light.sh(3))
+    gt = _gt(s, GT_SPP // 2, 0)
+    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+    st = z_stats(x, gt, mask)
+    _report("tilted light (rotation 37, tilt 30 deg), GT seed 0", st, t0)
+    print(f"[convergence] tilted light: smallest uniform change refused {100 * RATIO_SIGMAS * st.ratio_se:.2f} %")
+    assert RATIO_SIGMAS * st.ratio_se < 0.01, st.ratio_se
+    assert_converged(st, "tilted light, GT seed 0")
+    tilted = lambda t: relit(dataclasses.replace(light, tilt=t).sh(3))
+    swapped = sh_rotation(rotation_matrix_y(37.0) @ rotation_matrix_x(30.0), 3) @ (light.scale * light_coeffs())
+    assert_controls_fail(x, gt, mask, "tilted light", t0,
+                         [("method tilted 35 deg", tilted(35.0)), ("method tilted 25 deg", tilted(25.0)),
+                          ("method untilted", tilted(0.0)), ("method tilted -30 deg", tilted(-30.0)),
+                          ("method's rotations in the other order", relit(swapped))])
+
+
 # ----------------------------------------------------------------- constant light
 @pytest.mark.parametrize("fins", [False, True], ids=["shells", "shells+fins"])
 def test_converges_under_constant_light(fins):
@@ -392,12 +450,13 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     shift of +0.41 %, more than 4 standard errors at 16 x 16 and 1024 spp, where the compressed
     method reads mean z +0.36 against a limit of 0.25: the compression's error, not noise).
 
-    Measured (32 x 32, 1024 spp, 32 sub-pixel samples): all layers 99.61 % within 3 sigma,
-    mean z^2 1.013 (noise 1.002 +- 0.046), mean ratio -0.01 % +- 0.06 %. Its limits: a uniform
-    change beyond 0.24 % (4 ratio SEs) and a zero-mean one that moves mean z^2 by 0.14 (3 SEs).
-    Negative controls (each fails the same assertion): x0.99 -1.01 %, x1.01 +0.99 %, the +-2 %
-    checkerboard mean z^2 2.11 (96.97 % within 3 sigma), the light tilted 5 degrees about +x
-    +0.54 % and (the other way) -0.86 %.
+    Measured (32 x 32, 1024 spp, 32 sub-pixel samples), GT seeds 0 and 1: all layers 99.61 % and
+    99.90 % within 3 sigma, mean z^2 1.013 and 1.099 (noise 1.002 +- 0.046), mean ratio -0.01 % and
+    -0.05 % +- 0.06 %. Its limits, at either seed: a uniform change beyond 0.24 % (4 ratio SEs) and a
+    zero-mean one that moves mean z^2 by 0.14 (3 SEs). Negative controls against seed 1's ground truth
+    (each fails the same assertion): x0.99 -1.05 %, x1.01 +0.95 %, the +-2 % checkerboard mean z^2
+    2.26 (96.78 % within 3 sigma), the light tilted 5 degrees about +x (``lighting.tilt``) +0.50 % and
+    (the other way) -0.90 %.
 
     Precompute with 512 directions per vertex: its Monte Carlo error is shared by every pixel
     of a cell (not in the per-sample variance), so it must be far below the ground truth's."""
@@ -414,18 +473,22 @@ def test_vertex_transfer_converges_away_from_open_boundaries(bandlimited_map):
     full = precompute(s, geometry=g, subset="all", poly_order=-1, bands=3, samples=512, tau="planar")
     bk = view.bake(full.layers(), per_sample=True, alpha=s.fur.alpha)
     x = bk.relight(L)
-    gt = _gt(s, 2 * GT_SPP)
-    mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
-    st = z_stats(x, gt, mask)
-    _report("vertex transfer, all layers, planar tau, uniform pattern", st, t0)
-    assert_converged(st, "vertex transfer away from open boundaries")
-    # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by Z2_SIGMAS SEs
-    print(f"[convergence] vertex transfer: smallest uniform change refused {100 * RATIO_SIGMAS * st.ratio_se:.2f} %, "
-          f"mean z^2 limit {st.z2_null:.3f} +- {Z2_SIGMAS * st.mean_z2_se:.3f}")
-    assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
-    # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the light tilted by 5
-    # degrees about +x either way (a turn about +y, the plane's normal, is invisible on it: see the module docstring)
-    tilt = lambda deg: bk.relight(sh_rotation(_rotation_x(deg), 3) @ L)
+    for seed in GT_SEEDS:                    # the unchanged method passes at every ground-truth seed
+        gt = _gt(s, 2 * GT_SPP, seed)
+        mask = object_mask(gt, prt_luminance(x)[0], luminance(gt.mean), view)
+        st = z_stats(x, gt, mask)
+        _report(f"vertex transfer, all layers, planar tau, uniform pattern, GT seed {seed}", st, t0)
+        assert_converged(st, f"vertex transfer away from open boundaries, GT seed {seed}")
+        # its limits: a uniform change beyond RATIO_SIGMAS ratio SEs, a zero-mean one that moves mean z^2 by
+        # Z2_SIGMAS SEs
+        print(f"[convergence] vertex transfer, GT seed {seed}: smallest uniform change refused "
+              f"{100 * RATIO_SIGMAS * st.ratio_se:.2f} %, mean z^2 limit {st.z2_null:.3f} "
+              f"+- {Z2_SIGMAS * st.mean_z2_se:.3f}")
+        assert RATIO_SIGMAS * st.ratio_se < 0.005, st.ratio_se
+    # negative controls through the same assertion: x0.99, x1.01, +-2 % checkerboard, and the method's light tilted
+    # by 5 degrees about +x either way (lighting.tilt; a turn about +y, the plane's normal, is invisible on it: see
+    # the module docstring)
+    tilt = lambda deg: bk.relight(Lighting.from_scene(s.with_overrides({"lighting.tilt": deg})).sh(3))
     assert_controls_fail(x, gt, mask, "vertex transfer away from open boundaries", t0,
                          [("light tilted +5 deg about +x", tilt(5.0)), ("light tilted -5 deg about +x", tilt(-5.0))])
     # the paper's compression: layers 1, 4, ..., 16 and a cubic (the scene's defaults)
