@@ -939,7 +939,7 @@ def _check_image(c, sc, run: _CheckRun) -> tuple:
 
 def _score(c, test, state, modes, run: _CheckRun) -> tuple:
     """The check's table (its metric bounds, absolute bounds, baseline image and bias rows), its measured
-    values and the comparison with the baseline image (None without one)."""
+    values, the comparison with the baseline image (None without one) and the baseline's replicates."""
     names = sorted({k.split("_", 1)[1] for k in list(c["metrics"]) + list(c["bounds"])})
     row, info_rows = {}, []
     for mode in modes:                           # the distances to the ground truth, as a study row holds them
@@ -961,7 +961,7 @@ def _score(c, test, state, modes, run: _CheckRun) -> tuple:
     if cmp is not None or entry or c["metrics"]:     # an absolute-bounds-only check may have no baseline
         table.extend(_image_rows(cmp))
     table.extend(info_rows)
-    return table, measured, cmp
+    return table, measured, cmp, reps
 
 
 def _run_check(c, run: _CheckRun) -> dict:
@@ -980,12 +980,12 @@ def _run_check(c, run: _CheckRun) -> dict:
         img = run.perturb(img)
     test = M.Image(np.nan_to_num(img.mean, nan=0.0, posinf=0.0, neginf=0.0), img.var, img.var_lum,
                    img.coverage, img.dof)
-    table, measured, cmp = _score(c, test, state, modes, run)
+    table, measured, cmp, reps = _score(c, test, state, modes, run)
     ref0 = state.gt_images[modes[0]]
     mask0 = M.object_mask(test, ref0)
     images = {"test": test.mean, "test_var": test.var, "test_var_lum": test.var_lum,
               "reference": ref0.mean, "ref_var": ref0.var, "ref_var_lum": ref0.var_lum, "mask": mask0,
-              "test_mask": M.object_mask(test)}
+              "test_mask": M.object_mask(test), "baseline_reps": reps}
     g0 = state.gt[modes[0]]
     W, H = state.scene.camera.resolution
     meta = {"check": name, "scene": c["scene"], "scene_hash": state.scene_hash, "gt_hash": state.gt_hash,

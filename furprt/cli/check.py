@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from .common import common_args, emit, out_arg
@@ -87,9 +88,7 @@ def cmd_check(args):
             if args.verify else results
     failed = [r for r in results if r["status"] == "failed"]
     if args.out:
-        from ..reports.ci import write_failure_images
-        out = Path(args.out)
-        written["images"] = [str(p) for r in failed for p in write_failure_images(out, r)]
+        written.update(_write_out(args, th, bl, results, failed))
     if args.junit:
         from ..reports.ci import write_junit
         written["junit"] = str(write_junit(args.junit, results))
@@ -102,14 +101,34 @@ def cmd_check(args):
     if args.update_baseline:
         text += f"\nbaseline written: {written['baseline']}"
     if failed and not args.out:
-        text += "\nfailing images: rerun with --out DIR to write them (EXR and PNG: test, reference, difference, z map)"
+        text += ("\nfailing images: rerun with --out DIR to write them (EXR and PNG: test, reference, difference, z map)"
+                 " and the check's report")
     elif written.get("images"):
         text += f"\nfailing images written to {args.out}"
+    if written.get("report"):
+        text += (f"\n{'FAILED: see ' if failed else ''}the check's report: {written['report']}"
+                 f"\n  open file://{Path(written['report']).resolve()}")
     emit(args, {"ok": ok, "thresholds": str(th), "baseline": str(bl), "checks": _summary(results), "written": written},
          text)
     if args.update_baseline and not args.verify:
         return 0
     return 0 if ok else 1
+
+
+def _write_out(args, th, bl, results, failed) -> dict:
+    """``--out DIR``: the failing checks' images, the results folder (``check.json``, every check's images)
+    and its report (``DIR/report/index.html``, what a CI failure links to); the paths written."""
+    from ..reports.check_results import write_check_results
+    from ..reports.ci import write_failure_images
+    from ..reports.html import build_report
+    out = Path(args.out)
+    written = {"images": [str(p) for r in failed for p in write_failure_images(out, r)]}
+    written["results"] = str(write_check_results(out, results, thresholds=th, baseline=bl, seed=args.seed))
+    rep = build_report(out, out / "report")
+    for w in rep["warnings"]:
+        print(f"furprt: warning: {w}", file=sys.stderr)
+    written["report"] = str(rep["report"])
+    return written
 
 
 def _writes(args):
@@ -134,7 +153,8 @@ def add_commands(sub):
                    help="with --update-baseline: run every check with N seed offsets, store the method's image of "
                         "each (the baseline image: their mean, their spread) and the metrics' spread, so that no "
                         f"bound sits inside the run-to-run noise (default {BASELINE_SEEDS}; at least 3 for the image)")
-    out_arg(a, metavar="DIR", help="write the failing checks' images here (EXR and PNG)", folder=True, dest="out")
+    out_arg(a, metavar="DIR", help="write the results folder here (check.json, every check's images as EXR, the report in "
+            "DIR/report/; the failing checks' images also as EXR and PNG)", folder=True, dest="out")
     a.add_argument("--junit", metavar="FILE", help="write JUnit XML (each check's measured duration)")
     a.add_argument("--seed", type=int, default=0, help="offset every seed (a new seed changes only the noise)")
     a.add_argument("--only", action="append", metavar="NAME", help="run only this check (repeatable)")

@@ -99,8 +99,9 @@
       if (state.mode === "split" && x === cut) { px[o] = 255; px[o + 1] = 255; px[o + 2] = 0; }
     });
     const lab = document.getElementById("v-ab-label");
-    lab.textContent = state.mode === "split" ? "split: PRT (left) | ground truth (right)"
-      : (state.showing === "test" ? "B: PRT" : "A: ground truth (direct)");
+    const L = cfg.labels || {};
+    lab.textContent = state.mode === "split" ? (L.split || "split: PRT (left) | ground truth (right)")
+      : (state.showing === "test" ? (L.b || "B: PRT") : (L.a || "A: ground truth (direct)"));
     root.dataset.showing = state.showing;
   }
   function drawMaps() {
@@ -135,7 +136,7 @@
     const lab = document.getElementById("v-base-label");
     if (!state.b) { cv.getContext("2d").clearRect(0, 0, cv.width, cv.height); lab.textContent = "no baseline image"; return; }
     paint("base", function (i, px, o) { tone(state.b, i, px, o); });
-    lab.textContent = "the baseline's B (PRT)";
+    lab.textContent = (cfg.labels || {}).base || "the baseline's B (PRT)";
   }
   function drawAll() { if (!state.t) return; drawAB(); drawBase(); drawMaps(); applyView(); }
   function applyView() {

@@ -308,7 +308,8 @@ def write_report(folder, out, *, stability=None, baseline=None) -> Path:
 
     Parameters
     ----------
-    folder : the study folder (``results.jsonl`` and the files of :mod:`furprt.reports.layout`).
+    folder : the study folder (``results.jsonl`` and the files of :mod:`furprt.reports.layout`), a stability
+        study's folder, or a check's output (``check.json``, :mod:`furprt.reports.html.checks`).
     out : the report folder (created; ``index.html``, ``report.js``, ``report.css``, images).
     stability : a ``stability.json`` (default: the study's ``stability/stability.json``).
     baseline : a results folder to compare with (adds the regression view), or None.
@@ -356,15 +357,24 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
-    inputs = load(folder, stability)
-    base = load(baseline, None, require_rows=False) if baseline is not None else None
-    section = render(inputs, pick(inputs), base)
     from furprt import __version__
-    section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(inputs.folder),
-                                               "stability": None if stability is None else str(stability),
-                                               "baseline": None if base is None else str(base.folder),
-                                               "rows": len(inputs.rows_all), "ok_rows": len(inputs.rows),
-                                               "warnings": section.warnings}, indent=2).encode()
+    from .checks import check_page, is_check_folder
+    if is_check_folder(folder):                  # a check's output (`furprt check --out`): its own baseline
+        section = check_page(folder)
+        if baseline is not None:
+            section.warnings.append(f"--baseline {baseline} not used: {folder} is a check's output, compared with "
+                                    "the baseline of its thresholds")
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "check",
+                                                   "warnings": section.warnings}, indent=2).encode()
+    else:
+        inputs = load(folder, stability)
+        base = load(baseline, None, require_rows=False) if baseline is not None else None
+        section = render(inputs, pick(inputs), base)
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(inputs.folder),
+                                                   "stability": None if stability is None else str(stability),
+                                                   "baseline": None if base is None else str(base.folder),
+                                                   "rows": len(inputs.rows_all), "ok_rows": len(inputs.rows),
+                                                   "warnings": section.warnings}, indent=2).encode()
     out.mkdir(parents=True, exist_ok=True)
     for name, blob in section.files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)

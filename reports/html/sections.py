@@ -474,7 +474,12 @@ _VIEWER_CONTROLS = """<div class="controls">Exposure <input type="range" id="v-e
 · download (EXR, half float; opens in tev): <a id="v-dl-test" download>B (PRT)</a>, <a id="v-dl-ref" download>A (ground truth)</a></div>"""
 
 
-def viewer_section(rows, index, scales, maps, first, missing) -> Section:
+#: What the viewer's panels show, unless a report says otherwise (``viewer_section(labels=...)``).
+_LABELS = {"a": "A: ground truth (direct)", "b": "B: PRT", "base": "the baseline's B (PRT)",
+           "split": "split: PRT (left) | ground truth (right)"}
+
+
+def viewer_section(rows, index, scales, maps, first, missing, *, labels=None, captions=None) -> Section:
     """The image viewer: every configuration's images (loaded on demand), maps on shared scales.
 
     Parameters
@@ -485,6 +490,9 @@ def viewer_section(rows, index, scales, maps, first, missing) -> Section:
     maps : the colour tables (:func:`furprt.reports.html.images.colour_maps`).
     first : the key shown first, or None.
     missing : text of each image that could not be read.
+    labels : what A, B and the third panel are (``{"a", "b", "base", "split"}``; default: the ground truth,
+        the relit image, the baseline's relit image).
+    captions : key -> caption (default: from ``rows``).
 
     Returns
     -------
@@ -500,15 +508,15 @@ def viewer_section(rows, index, scales, maps, first, missing) -> Section:
     s = scales
     warn = "".join(f"<p class='warn'><b>Missing image:</b> {E(m)}; its configuration has no images here.</p>"
                    for m in missing)
-    data = {"dir": "img", "index": index, "scales": scales, "maps": maps, "first": first,
-            "captions": {r["key"]: _caption(r) for r in rows if r["key"] in index}}
+    lab = dict(_LABELS, **(labels or {}))
+    data = {"dir": "img", "index": index, "scales": scales, "maps": maps, "first": first, "labels": lab,
+            "captions": captions if captions is not None else {r["key"]: _caption(r) for r in rows if r["key"] in index}}
     # no markup inside the JSON (no "</script>", no user string read as HTML)
     payload = json.dumps(data).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
     base = ('<figure class="panel" data-panel="base"><div class="viewport"><div class="zoomable"><canvas class="img">'
-            '</canvas></div></div><figcaption id="v-base-label">the baseline\'s B (PRT)</figcaption></figure>'
+            f'</canvas></div></div><figcaption id="v-base-label">{E(lab["base"])}</figcaption></figure>'
             if any("base" in e for e in index.values()) else "")
-    html = f"""{warn}<p>Click any row of a table to show its configuration. A = the direct ground truth, B = the relit
-image (PRT). The maps are of luminance Y over the object pixels (grey: outside the object, in no metric), on colour
+    html = f"""{warn}<p>Click any row of a table to show its configuration. {E(lab["a"])}; {E(lab["b"])}. The maps are of luminance Y over the object pixels (grey: outside the object, in no metric), on colour
 scales shared by every configuration of this report: signed error Y_B - Y_A within ±{s['signed']:.3g} (the 99th
 percentile of |Y_B - Y_A| over every configuration's object pixels), relative error (Y_B - Y_A) / Y_A within
 ±{s['relative']:.3g} (the same percentile), z = (Y_B - Y_A) / sqrt(SE_A² + SE_B²) within ±{s['z']:g}, FLIP 0..1.
@@ -518,7 +526,7 @@ Wheel zooms about the cursor, drag pans (every panel together), 0 resets; T togg
 {_VIEWER_CONTROLS}
 <div class="panels">
 <figure class="panel" data-panel="ab"><div class="viewport"><div class="zoomable"><canvas class="img"></canvas></div></div>
-<figcaption id="v-ab-label">A: ground truth (direct)</figcaption></figure>
+<figcaption id="v-ab-label">{E(lab["a"])}</figcaption></figure>
 {base}{_map_panel("signed", "signed error Y_B - Y_A", "signed", f"-{s['signed']:.3g}", f"+{s['signed']:.3g}", "radiance")}
 {_map_panel("relative", "relative error (Y_B - Y_A) / Y_A", "signed", f"-{s['relative']:.3g}", f"+{s['relative']:.3g}", "1")}
 {_map_panel("z", "z on luminance", "signed", f"-{s['z']:g}", f"+{s['z']:g}", "sigma")}
