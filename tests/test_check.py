@@ -1,5 +1,6 @@
 """CI thresholds detect regressions: relative to a stored baseline, never inside the noise."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +178,116 @@ def test_baseline_stores_the_spread_over_seeds_and_the_bound_stays_outside_it(tm
     assert C._bound_row("direct_rmse", _result("c", 1.3e-5)["measured"]["direct_rmse"], base, 0.10)["ok"]
     no_spread = {k: v for k, v in base.items() if k not in ("seed_sd", "seed_values")}
     assert not C._bound_row("direct_rmse", _result("c", 1.3e-5)["measured"]["direct_rmse"], no_spread, 0.10)["ok"]
+
+
+# ---------------------------------------------------------------------------- a check's output reports (issue 20)
+
+TWO = """
+[[check]]
+name = "{a}"
+scene = "sphere"
+set = {{ "camera.resolution" = [16, 16] }}
+gt_spp = 16
+config = {{ subset = "1,16", poly_order = 0, sh_bands = 2, samples = 8 }}
+metrics = ["direct_rmse"]
+"""
+
+
+def _scaled(f):
+    from furprt.reports.metrics import Image
+    return lambda im: Image(im.mean * f, None if im.var is None else im.var * f * f,
+                            None if im.var_lum is None else im.var_lum * f * f, im.coverage, im.dof)
+
+
+@pytest.fixture(scope="module")
+def two_checks(tmp_path_factory):
+    """Two identical 16x16 checks ("a", "b") with a baseline of 3 seeds; their results as run (ok) and with
+    the method's image x0.85 (failed), from one render each."""
+    d = tmp_path_factory.mktemp("checks")
+    p = d / "t.toml"
+    p.write_text(TWO.format(a="a") + TWO.format(a="b"))
+    memo = {}
+    res = C.run_checks(p, memo=memo)
+    C.write_baseline(d / "t.baseline.json", res,
+                     replicas=[C.run_checks(p, seed=k, gt_seed=0, refuse_stale=False) for k in (1, 2)])
+    ok = C.run_checks(p, memo=memo)
+    bad = C.run_checks(p, memo=memo, perturb=_scaled(0.85))
+    return {"dir": d, "thresholds": p, "ok": ok, "bad": bad}
+
+
+def _exr(path):
+    import OpenEXR
+    with OpenEXR.File(str(path)) as f:
+        ch = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
+    if "RGB" in ch:
+        rgb = ch.pop("RGB")
+        ch.update(R=rgb[..., 0], G=rgb[..., 1], B=rgb[..., 2])
+    return ch
+
+
+def test_check_output_is_a_results_folder_that_reports(two_checks, tmp_path):
+    """check.json holds every check's verdicts, bounds, detection limits, ratio with CI, z statistics and
+    distances; the images are half-float EXRs whose z map is the check's (its mean is the check's mean z)
+    and whose Y.se make the viewer's z equal it; the report sorts by the largest regression first (the
+    regressed check first, whichever it is: both orders tried) and a row of each check loads its images."""
+    from furprt.reports.check_results import write_check_results
+    from furprt.reports.html import build_report
+    ok, bad = two_checks["ok"], two_checks["bad"]
+    assert [r["status"] for r in ok] == ["ok", "ok"] and [r["status"] for r in bad] == ["failed", "failed"]
+    for first, results in (("b", [ok[0], bad[1]]), ("a", [bad[0], ok[1]])):
+        out = tmp_path / first
+        write_check_results(out, results, thresholds=two_checks["thresholds"])
+        doc = json.loads((out / "check.json").read_text())
+        e = {x["check"]: x for x in doc["checks"]}[first]
+        assert e["status"] == "failed" and not doc["ok"] and e["regression"] > 1
+        cmp = e["baseline_image"]
+        assert cmp["ratio"] == pytest.approx(0.85, abs=0.03) and cmp["ratio_ci"][1] < 1 and cmp["detection_limit"] > 0
+        assert {x["metric"] for x in e["rows"]} >= {"direct_rmse", "image_change", "image_mean_z", "image_z_pass",
+                                                    "direct_bias"}
+        chk = {x["metric"]: x for x in e["rows"]}["direct_rmse"]
+        assert chk["bound"] > 0 and chk["value"] > 0
+        # the images: half floats; z map = the check's z
+        t, b, z = (_exr(out / e["images"][k]) for k in ("test", "baseline", "z"))
+        assert t["R"].dtype == np.float16 and t["R"].shape == (16, 16)
+        m = z["mask"] > 0.5
+        assert float(z["Y"][m].astype(np.float64).mean()) == pytest.approx(cmp["mean_z"], rel=2e-3, abs=2e-3)
+        lum = lambda c: 0.2126 * c["R"].astype(float) + 0.7152 * c["G"].astype(float) + 0.0722 * c["B"].astype(float)
+        zv = (lum(t) - lum(b))[m] / np.hypot(t["Y.se"].astype(float), b["Y.se"].astype(float))[m]
+        assert np.allclose(zv, z["Y"][m].astype(float), rtol=5e-3, atol=5e-3)
+        assert not np.allclose(zv, 0.9 * z["Y"][m].astype(float), rtol=5e-3, atol=5e-3)   # a 10 % error is seen
+        rep = build_report(out, out / "report")
+        assert rep["warnings"] == []
+        html = rep["report"].read_text()
+        keys = [k for k in ("a", "b") if f'<tr data-key="{k}"' in html]
+        order = sorted(keys, key=lambda k: html.index(f'<tr data-key="{k}"'))
+        assert order[0] == first and len(order) == 2, order
+        for k in ("a", "b"):
+            ent = {x["check"]: x for x in doc["checks"]}[k]
+            for kind in ("test", "baseline", "gt"):
+                stem = Path(ent["images"][kind]).stem
+                assert (out / "report" / "img" / f"{stem}.js").is_file() and (out / "report" / "img" / f"{stem}.exr").is_file()
+
+
+def test_check_cli_out_writes_the_report_and_a_missing_image_is_a_warning(two_checks, tmp_path, capsys):
+    """`furprt check --out DIR` writes check.json, the images and DIR/report/index.html (printed); with an
+    image file removed, `furprt report DIR` still reports (exit 0), the warning naming the file."""
+    from furprt.cli import main
+    out = tmp_path / "out"
+    base = two_checks["dir"] / "t.baseline.json"
+    rc = main(["check", "--thresholds", str(two_checks["thresholds"]), "--baseline", str(base), "--out", str(out),
+               "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0 and (out / "check.json").is_file() and (out / "report" / "index.html").is_file()
+    assert str(out / "report" / "index.html") in text
+    doc = json.loads((out / "check.json").read_text())
+    assert [e["status"] for e in doc["checks"]] == ["ok", "ok"] and doc["ok"]
+    gone = out / doc["checks"][0]["images"]["gt"]
+    gone.unlink()
+    capsys.readouterr()
+    assert main(["report", str(out), "-o", str(tmp_path / "rep"), "--json"]) == 0
+    cap = capsys.readouterr()
+    warnings = json.loads(cap.out)["warnings"]
+    assert len(warnings) == 1 and str(gone) in warnings[0] and "missing image" in warnings[0]
+    assert str(gone) in cap.err
+    html = (tmp_path / "rep" / "index.html").read_text()
+    assert 'data-status="ok"' in html and html.count("<tr data-key=") == 1     # the other check still viewable
