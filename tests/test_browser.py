@@ -33,6 +33,34 @@ def report(tmp_path_factory):
 SHOTS = Path(os.environ.get("FURPRT_SHOTS", "/tmp/furprt-shots"))
 
 
+@pytest.fixture(scope="module")
+def check_report(report):
+    """A check's output beside the study (its scene, size and ground truth, so the ground truth is the
+    cached one): two identical checks with a baseline of 3 seeds, "b" regressed (the method's image x0.85),
+    "a" as run; and its report."""
+    from furprt.reports import check as C
+    from furprt.reports.check_results import write_check_results
+    from furprt.reports.html import write_report
+    from furprt.reports.metrics import Image
+    folder = report.parent.parent
+    scene = next(folder.glob("*.toml"))
+    p = folder / "checks" / "t.toml"
+    p.parent.mkdir()
+    p.write_text("".join(f'[[check]]\nname = "{n}"\nscene = {str(scene)!r}\nset = {{ "camera.resolution" = [16, 16] }}\n'
+                         'gt_spp = 16\nconfig = { subset = "all", poly_order = 0, sh_bands = 2, samples = 16 }\n'
+                         'metrics = ["direct_rmse"]\n' for n in ("a", "b")))
+    memo = {}
+    res = C.run_checks(p, memo=memo)
+    C.write_baseline(p.with_name("t.baseline.json"), res,
+                     replicas=[C.run_checks(p, seed=k, gt_seed=0, refuse_stale=False) for k in (1, 2)])
+    ok = C.run_checks(p, memo=memo)
+    bad = C.run_checks(p, memo=memo, perturb=lambda im: Image(im.mean * 0.85, im.var * 0.85 ** 2,
+                                                               im.var_lum * 0.85 ** 2, im.coverage, im.dof))
+    out = folder / "checks" / "out"
+    write_check_results(out, [ok[0], bad[1]], thresholds=p, baseline=p.with_name("t.baseline.json"))
+    return write_report(out, out / "report")
+
+
 def decode_payload(path):
     """A viewer payload (img/<name>.js) back as arrays: the inverse of images.encode_payload."""
     import base64
@@ -382,3 +410,51 @@ def test_stability_folder_reports_on_its_own(report, tmp_path):
     html = res["report"].read_text()
     assert html.count("<table class='heat'>") >= 2 and 'id="configs"' in html
     assert (tmp_path / "stab" / "img").is_dir() and any((tmp_path / "stab" / "img").glob("*.exr"))
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian's chromium is not installed")
+def test_check_report_orders_by_regression_and_a_row_loads_its_images(check_report):
+    """A check's output in Chromium: the regressed check ("b", x0.85) is the first row, failed; a click on
+    each row loads that check's images (its name in the viewer, the readout at a pixel equal to that check's
+    EXRs: this run against the baseline image, and z equal to the check's z map); the ground truth is shown
+    beside them. Negative control: the readout differs from the other check's EXRs at that pixel."""
+    import json
+    from playwright.sync_api import sync_playwright
+    out = check_report.parent.parent
+    doc = {e["check"]: e for e in json.loads((out / "check.json").read_text())["checks"]}
+    errors = []
+    with sync_playwright() as p:
+        b = _browser(p)
+        page = b.new_page(viewport={"width": 1280, "height": 1400})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(check_report.resolve().as_uri())
+        page.wait_for_function("document.getElementById('viewer').dataset.ready === '1'", timeout=20000)
+        rows = page.evaluate("Array.from(document.querySelectorAll('#checks tbody tr')).map(t => "
+                             "[t.dataset.key, +t.dataset.regression, t.dataset.status])")
+        assert [r[0] for r in rows] == ["b", "a"] and rows[0][2] == "failed" and rows[1][2] == "ok"
+        assert rows[0][1] > 1 >= rows[1][1] and rows[0][1] == pytest.approx(doc["b"]["regression"], rel=1e-5)
+        assert "fail" in page.locator("#checks tbody tr").first.locator("td").nth(2).get_attribute("class")
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        for k in ("a", "b"):
+            page.locator(f'#checks tr[data-key="{k}"]').click()
+            page.wait_for_function(f"document.getElementById('viewer').dataset.key === '{k}' && "
+                                   "document.getElementById('viewer').dataset.ready === '1'")
+            got = _hover(page, 8, 7, 16)
+            want = _expected(check_report, k, 8, 7)
+            assert all(_close(got[q], want[q]) for q in want), (k, got, want)
+            other = _expected(check_report, "a" if k == "b" else "b", 8, 7)
+            assert not _close(got["test"], other["test"])
+            z = read_exr_half(out / doc[k]["images"]["z"])["Y"][7, 8]
+            # the viewer's z is from half floats: within their rounding (2^-11 relative, each luminance and SE)
+            tol = 2 ** -10 * (abs(want["test"][0]) + abs(want["ref"][0])) / want["diff"][1] + 2 ** -9 * abs(float(z))
+            assert abs(got["z"][0] - float(z)) <= tol, (got["z"], z, tol)
+            assert page.evaluate("document.querySelector('[data-panel=base] canvas.img').width") == 16
+            assert "baseline image" in page.locator("#v-ab-label").inner_text() or \
+                "this run" in page.locator("#v-ab-label").inner_text()
+        assert page.evaluate("document.documentElement.scrollWidth") <= 1280
+        page.locator("#checks tr[data-key=b]").click()
+        page.wait_for_function("document.getElementById('viewer').dataset.key === 'b'")
+        page.screenshot(path=str(SHOTS / "check-report.png"), full_page=False)
+        b.close()
+    assert not errors, errors

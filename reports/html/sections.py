@@ -474,6 +474,14 @@ _VIEWER_CONTROLS = """<div class="controls">Exposure <input type="range" id="v-e
 · download (EXR, half float; opens in tev): <a id="v-dl-test" download>B (PRT)</a>, <a id="v-dl-ref" download>A (ground truth)</a></div>"""
 
 
+def _controls(labels) -> str:
+    """The viewer's controls, the download links named by ``labels`` where a report gives them."""
+    if not labels:
+        return _VIEWER_CONTROLS
+    return (_VIEWER_CONTROLS.replace(">B (PRT)</a>", f">{E(labels['b'])}</a>")
+            .replace(">A (ground truth)</a>", f">{E(labels['a'])}</a>"))
+
+
 #: What the viewer's panels show, unless a report says otherwise (``viewer_section(labels=...)``).
 _LABELS = {"a": "A: ground truth (direct)", "b": "B: PRT", "base": "the baseline's B (PRT)",
            "split": "split: PRT (left) | ground truth (right)"}
@@ -523,7 +531,7 @@ percentile of |Y_B - Y_A| over every configuration's object pixels), relative er
 Wheel zooms about the cursor, drag pans (every panel together), 0 resets; T toggles A/B.</p>
 <div id="viewer" data-ready="0">
 <p id="v-caption">loading…</p>
-{_VIEWER_CONTROLS}
+{_controls(labels)}
 <div class="panels">
 <figure class="panel" data-panel="ab"><div class="viewport"><div class="zoomable"><canvas class="img"></canvas></div></div>
 <figcaption id="v-ab-label">{E(lab["a"])}</figcaption></figure>
