@@ -26,7 +26,6 @@ names any more are removed afterwards.
 from __future__ import annotations
 
 import hashlib
-import math
 import time
 from pathlib import Path
 
@@ -35,14 +34,13 @@ import numpy as np
 from furprt.imaging import luminance
 from furprt.io import atomic_write_json, write_exr
 
-from .ci import safe_name
+from .ci import check_use, safe_name
+from .layout import CHECK_JSON
 from .metrics import Image, object_mask
 
-__all__ = ["CHECK_JSON", "CHECK_FORMAT", "write_check_results", "baseline_maps", "bound_use", "check_use"]
+__all__ = ["CHECK_JSON", "CHECK_FORMAT", "write_check_results", "baseline_maps"]
 
-#: The file that makes a folder a check's output.
-CHECK_JSON = "check.json"
-#: Its format number.
+#: The format number of ``check.json`` (:data:`furprt.reports.layout.CHECK_JSON`).
 CHECK_FORMAT = 1
 _IMG = "img"
 
@@ -93,42 +91,6 @@ def baseline_maps(test: Image, reps: dict, seed_offset: int = 0) -> dict:
     z = np.zeros(m.shape)
     z[m] = (y[m] - Yk_full[ref].mean(0)[m]) / np.sqrt(sig2 * (g + 1.0 / n))
     return {"rgb": rgb, "se_ref": np.sqrt(s2 / n), "se_test": np.sqrt(s2 * g), "z": z, "mask": m}
-
-
-def bound_use(row: dict) -> float:
-    """How much of its bound a check's table row uses: 1 - margin / |bound| (1 at the bound, above 1
-    exceeded; for the two-sided image change |change| / detection limit). NaN for a row that is shown,
-    not bounded (kind ``info``); inf for a failing row without a bound (no baseline).
-
-    Parameters
-    ----------
-    row : one row of a check result (:mod:`furprt.reports.ci`'s schema).
-
-    Returns
-    -------
-    float
-
-    Examples
-    --------
-    >>> bound_use({"metric": "direct_rmse", "bound": 0.02, "margin": 0.005, "ok": True})
-    0.75
-    >>> bound_use({"metric": "image_change", "bound": 0.01, "margin": -0.01, "ok": False})
-    2.0
-    """
-    if row.get("kind") == "info":
-        return float("nan")
-    b, mg = row.get("bound"), row.get("margin")
-    if not isinstance(b, (int, float)) or not isinstance(mg, (int, float)) or not math.isfinite(b) or b == 0 \
-            or not math.isfinite(mg):
-        return float("inf") if not row.get("ok") else float("nan")
-    return 1.0 - mg / abs(b)
-
-
-def check_use(result: dict) -> float:
-    """The largest :func:`bound_use` of a check's rows (the check's regression; -inf when skipped)."""
-    us = [bound_use(r) for r in result.get("rows") or []]
-    us = [u for u in us if u == u]
-    return max(us) if us else -math.inf
 
 
 def _digest(*arrays) -> str:

@@ -32,7 +32,8 @@ from furprt.io import atomic_write_bytes, write_exr
 from .metrics import Image, z_map as _z
 
 
-__all__ = ["write_failure_images", "z_map", "write_junit", "append_step_summary", "safe_name", "Z_DISPLAY_RANGE"]
+__all__ = ["write_failure_images", "z_map", "write_junit", "append_step_summary", "safe_name", "Z_DISPLAY_RANGE",
+           "bound_use", "check_use"]
 
 #: The z value shown fully saturated in the z-map PNG (blue -Z..red +Z); the EXR holds the values.
 Z_DISPLAY_RANGE = 4.0
@@ -350,3 +351,41 @@ def append_step_summary(results: list[dict], path=None) -> Path | None:
     finally:
         os.close(fd)
     return p
+
+
+# ---------------------------------------------------------------------------- how far a check is from its bounds
+
+def bound_use(row: dict) -> float:
+    """How much of its bound a check's table row uses: 1 - margin / |bound| (1 at the bound, above 1
+    exceeded; for the two-sided image change |change| / detection limit). NaN for a row that is shown,
+    not bounded (kind ``info``); inf for a failing row without a bound (no baseline).
+
+    Parameters
+    ----------
+    row : one row of a check result (:mod:`furprt.reports.ci`'s schema).
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> bound_use({"metric": "direct_rmse", "bound": 0.02, "margin": 0.005, "ok": True})
+    0.75
+    >>> bound_use({"metric": "image_change", "bound": 0.01, "margin": -0.01, "ok": False})
+    2.0
+    """
+    if row.get("kind") == "info":
+        return float("nan")
+    b, mg = row.get("bound"), row.get("margin")
+    if not isinstance(b, (int, float)) or not isinstance(mg, (int, float)) or not math.isfinite(b) or b == 0 \
+            or not math.isfinite(mg):
+        return float("inf") if not row.get("ok") else float("nan")
+    return 1.0 - mg / abs(b)
+
+
+def check_use(result: dict) -> float:
+    """The largest :func:`bound_use` of a check's rows (the check's regression; -inf when skipped)."""
+    us = [bound_use(r) for r in result.get("rows") or []]
+    us = [u for u in us if u == u]
+    return max(us) if us else -math.inf

@@ -12,6 +12,9 @@
       fig3.json               the paper's Fig. 3 data
       stability/<case>/       the stability study, one study folder per case
       report/                 the HTML report
+
+A check's output (``furprt check --out DIR``, :mod:`furprt.reports.check_results`) is a results folder
+of its own, recognised by its ``check.json`` (:data:`CHECK_JSON`).
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from furprt.io import atomic_write_npz, load_npz_checked
 from .metrics import Image, object_mask
 
 
-__all__ = ["STUDY_JSON", "RESULTS", "SPEED_JSON", "BUDGET_JSON", "FIG3_JSON", "STABILITY", "REPORT",
+__all__ = ["STUDY_JSON", "RESULTS", "SPEED_JSON", "BUDGET_JSON", "FIG3_JSON", "STABILITY", "REPORT", "CHECK_JSON",
            "images_dir", "config_image", "gt_image", "save_image", "load_image", "load_images"]
 
 STUDY_JSON = "study.json"
@@ -35,6 +38,8 @@ BUDGET_JSON = "budget.json"
 FIG3_JSON = "fig3.json"
 STABILITY = "stability"
 REPORT = "report"
+#: The file that makes a folder a check's output.
+CHECK_JSON = "check.json"
 
 
 def images_dir(folder) -> Path:

@@ -100,19 +100,24 @@ def cmd_check(args):
     text = _table(results)
     if args.update_baseline:
         text += f"\nbaseline written: {written['baseline']}"
-    if failed and not args.out:
-        text += ("\nfailing images: rerun with --out DIR to write them (EXR and PNG: test, reference, difference, z map)"
-                 " and the check's report")
-    elif written.get("images"):
-        text += f"\nfailing images written to {args.out}"
-    if written.get("report"):
-        text += (f"\n{'FAILED: see ' if failed else ''}the check's report: {written['report']}"
-                 f"\n  open file://{Path(written['report']).resolve()}")
+    text += _out_text(args, failed, written)
     emit(args, {"ok": ok, "thresholds": str(th), "baseline": str(bl), "checks": _summary(results), "written": written},
          text)
     if args.update_baseline and not args.verify:
         return 0
     return 0 if ok else 1
+
+
+def _out_text(args, failed, written) -> str:
+    """What the table is followed by: where the failing images and the check's report are (or how to get them)."""
+    if failed and not args.out:
+        return ("\nfailing images: rerun with --out DIR to write them (EXR and PNG: test, reference, difference, z map)"
+                " and the check's report")
+    text = f"\nfailing images written to {args.out}" if written.get("images") else ""
+    if written.get("report"):
+        text += (f"\n{'FAILED: see ' if failed else ''}the check's report: {written['report']}"
+                 f"\n  open file://{Path(written['report']).resolve()}")
+    return text
 
 
 def _write_out(args, th, bl, results, failed) -> dict:

@@ -1,7 +1,8 @@
 """The report of a check's output (``furprt check --out DIR``; :mod:`furprt.reports.check_results`).
 
 ``furprt report DIR`` recognises the folder by its ``check.json`` and renders: a table of the checks
-sorted by the largest regression first (the largest share of a bound used, :func:`check_use`), each
+sorted by the largest regression first (the largest share of a bound used,
+:func:`furprt.reports.ci.check_use`), each
 with its verdict, its signed mean ratio to the baseline image with the 95 % CI and detection limit,
 mean z, z-pass, and its distances to the ground truth; every bound of every check; and the viewer, in
 which a row click shows the check's images side by side: A the baseline image, B this run, the ground
@@ -18,7 +19,8 @@ import numpy as np
 
 from furprt.imaging import luminance
 
-from ..check_results import CHECK_JSON, bound_use
+from ..ci import bound_use
+from ..layout import CHECK_JSON
 from .common import E, asset
 from .images import IMG_DIR, Z_RANGE, colour_maps, encode_payload
 from .sections import Section, viewer_section
