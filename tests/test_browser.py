@@ -279,6 +279,11 @@ def test_report_in_headless_chromium(report):
                                        ".map(g => [g.dataset.key, g.classList.contains('front')])")
         everything = state()
         assert len(everything) == len(ok)
+        # ... and the error-vs-order chart: every point and line of the slice, each point named by its tooltip
+        poly = page.locator('.chart:has(g[id^="pt-poly_order-"])')
+        pts = lambda: poly.evaluate("c => Array.from(c.querySelectorAll('g.pt:not(.hidden)')).map(g => g.dataset.key)")
+        lines = lambda: poly.evaluate("c => Array.from(c.querySelectorAll('g.series:not(.hidden)')).map(g => g.dataset.subset)")
+        assert sorted(pts()) == sorted(r["key"] for r in ok) and set(lines()) == {r["subset"] for r in ok}
         page.select_option('select[data-slice="subset"]', "all")
         shown = state()
         sl = [r for r in ok if r["subset"] == "all"]
@@ -287,6 +292,17 @@ def test_report_in_headless_chromium(report):
         assert {k for k, f in shown if f} == {sl[i]["key"] for i in front}
         title = chart.locator(f'g.pt[data-key="{sl[0]["key"]}"] title').text_content()
         assert f"subset all, order {sl[0]['poly_order']}" in title
+        assert sorted(pts()) == sorted(r["key"] for r in sl) and set(lines()) == {"all"}
+        tip = poly.locator(f'g.pt[data-key="{sl[0]["key"]}"] title').text_content()
+        assert (f"subset all, order {sl[0]['poly_order']}, {sl[0]['sh_bands']} bands, {sl[0]['samples']} samples, "
+                f"tau {sl[0]['tau']}, alpha {sl[0]['alpha']}") in tip
+        # a click on a point of the order chart opens its images
+        pick = sl[-1]["key"]
+        poly.locator(f'g.pt[data-key="{pick}"]').dispatch_event("click")
+        page.wait_for_function(f"document.getElementById('viewer').dataset.key === '{pick}' && "
+                               "document.getElementById('viewer').dataset.ready === '1'")
+        poly.scroll_into_view_if_needed()
+        poly.screenshot(path=str(SHOTS / "order-chart-slice.png"))
         chart.scroll_into_view_if_needed()
         page.locator("#slices").screenshot(path=str(SHOTS / "slices.png"))
         chart.screenshot(path=str(SHOTS / "pareto-bytes-slice.png"))

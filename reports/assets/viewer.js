@@ -215,18 +215,18 @@
     tr.addEventListener("click", function (e) { if (e.target.tagName !== "TH") show(tr.dataset.key); });
   });
   document.addEventListener("furprt-show", e => show(e.detail));
-  // ---------------------------------------------------------------- Pareto charts and slices
-  function redrawPareto() {
+  // ---------------------------------------------------------------- charts and slices
+  // Every chart point (g.pt) and series line (g.series) carries its configuration's values (data-*): a
+  // selector shows only those of its slice (a value a group does not hold does not hide it); the Pareto
+  // fronts are recomputed on the points shown.
+  function redrawCharts() {
     const want = {};
     document.querySelectorAll("select[data-slice]").forEach(function (s) { if (s.value !== "*") want[s.dataset.slice] = s.value; });
+    const match = g => Object.keys(want).every(k => !g.hasAttribute("data-" + k) || g.getAttribute("data-" + k) === want[k]);
+    document.querySelectorAll(".chart g.pt, .chart g.series").forEach(g => g.classList.toggle("hidden", !match(g)));
     let shown = 0;
     document.querySelectorAll(".chart.pareto").forEach(function (chart) {
-      const pts = Array.from(chart.querySelectorAll("g.pt"));
-      const vis = pts.filter(function (g) {
-        const ok = Object.keys(want).every(k => g.getAttribute("data-" + k) === want[k]);
-        g.classList.toggle("hidden", !ok);
-        return ok;
-      });
+      const vis = Array.from(chart.querySelectorAll("g.pt:not(.hidden)"));
       const ce = vis.map(g => [parseFloat(g.dataset.cost), parseFloat(g.dataset.err)]);
       vis.forEach(function (g, i) {
         const dom = ce.some((q, j) => j !== i && q[0] <= ce[i][0] && q[1] <= ce[i][1] && (q[0] < ce[i][0] || q[1] < ce[i][1]));
@@ -237,9 +237,9 @@
     const c = document.getElementById("slice-count");
     if (c) c.textContent = shown + " configurations shown";
   }
-  document.querySelectorAll("select[data-slice]").forEach(s => s.addEventListener("change", redrawPareto));
-  document.querySelectorAll(".chart.pareto g.pt").forEach(g => g.addEventListener("click", () => show(g.dataset.key)));
-  redrawPareto();
+  document.querySelectorAll("select[data-slice]").forEach(s => s.addEventListener("change", redrawCharts));
+  document.querySelectorAll(".chart g.pt").forEach(g => g.addEventListener("click", () => show(g.dataset.key)));
+  redrawCharts();
   drawColourBars();
   if (cfg.first) show(cfg.first);
 })();

@@ -14,7 +14,7 @@ from furprt.method.compress import is_polynomial
 
 from ..results import certified_rmse
 
-__all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice",
+__all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice", "default_slice",
            "chart_pareto", "pareto_front", "PARETO_COSTS", "SLICE_KEYS"]
 
 _err = certified_rmse
@@ -57,59 +57,144 @@ def _at_floor(r, key="direct_rmse"):
     return bool(r.get(f"{key}_total_at_floor", r.get(f"{key}_at_floor")))
 
 
-def _floor_marks(ax, xs, rows):
-    """Hollow markers for values at the noise floor (their upper limit is plotted); one legend entry."""
-    fx = [x for x, r in zip(xs, rows) if _at_floor(r)]
-    fy = [_err(r) for r in rows if _at_floor(r)]
-    if fx:
-        first = not any(ln.get_label().startswith("at noise floor") for ln in ax.lines)
-        ax.plot(fx, fy, "v", mfc="none", color="grey", ms=8,
-                label="at noise floor (upper limit)" if first else "_nolegend_")
-
-
 def _mse_se(r):
     """The corrected MSE's standard error: the total one (pixels and transfer sampling) where estimated."""
     t = r.get("direct_rmse_mse_total_se")
     return t if isinstance(t, float) and t == t else r.get("direct_rmse_mse_se", float("nan"))
 
 
-def chart_poly(rows):
-    rows, label = rows_slice(rows)
+#: The columns a chart's series holds fixed besides its own parameter (the rest of a configuration).
+_SERIES_KEYS = ("scene_name", "tau", "alpha", "sh_bands", "samples", "window", "transfer_at", "compress", "pixel_samples")
+
+
+def default_slice(rows) -> dict:
+    """The slice the selectors start at: :func:`rows_slice`'s (the largest SH order and sample count, the most
+    common scene, tau and alpha), as selector values.
+
+    Parameters
+    ----------
+    rows : ok rows.
+
+    Returns
+    -------
+    dict: a :data:`SLICE_KEYS` column -> its value as the selectors spell it (``str``).
+
+    Examples
+    --------
+    >>> default_slice([{"sh_bands": 2, "samples": 16, "tau": "traced", "alpha": 25.0, "scene_name": "s"},
+    ...                {"sh_bands": 4, "samples": 16, "tau": "traced", "alpha": 25.0, "scene_name": "s"}])["sh_bands"]
+    '4'
+    """
+    from collections import Counter
+    if not rows:
+        return {}
+    out = {"sh_bands": str(max(r["sh_bands"] for r in rows)), "samples": str(max(r["samples"] for r in rows))}
+    for k in ("scene_name", "tau", "alpha"):
+        out[k] = str(Counter(str(r.get(k)) for r in rows).most_common(1)[0][0])
+    return out
+
+
+def _tip(r, extra="") -> str:
+    """A point's tooltip: the configuration it is (subset, order, bands, samples, tau, alpha, scene) and its error."""
+    return (f"{r.get('scene_name', r.get('scene'))}: subset {r['subset']}, order {r['poly_order']}, {r['sh_bands']} bands, "
+            f"{r['samples']} samples, tau {r['tau']}, alpha {r.get('alpha')}; RMSE {_err(r):.4g}{extra}")
+
+
+def _tag(svg, gid, cls, r, keys, tip=None) -> str:
+    """Name the SVG group ``gid`` (matplotlib's ``gid``): its class, the configuration's ``keys`` as data
+    attributes (what the slice selectors filter by) and a tooltip."""
+    from .common import E
+    attrs = " ".join(f'data-{k}="{E(str(r.get(k)))}"' for k in keys)
+    key = f' data-key="{E(r["key"])}"' if cls.startswith("pt") else ""
+    title = f"<title>{E(tip)}</title>" if tip else ""
+    return svg.replace(f'<g id="{gid}">', f'<g id="{gid}" class="{cls}"{key} {attrs}>{title}', 1)
+
+
+def _series_chart(rows, param, x_of, name_of):
+    """Error against ``param`` (x = ``x_of(row)``): one line per series (the rows that differ in ``param``
+    only), one SVG group per point with its tooltip; the selectors of the report show the slice chosen."""
     fig, ax = _fig()
-    for sub in sorted({r["subset"] for r in rows}):
-        rs = sorted((r for r in rows if r["subset"] == sub and r["poly_order"] >= 0), key=lambda r: r["poly_order"])
-        if rs:
-            ax.plot([r["poly_order"] for r in rs], [_err(r) for r in rs], "o-", label=f"subset {sub}")
-            _floor_marks(ax, [r["poly_order"] for r in rs], rs)
-        nc = [r for r in rows if r["subset"] == sub and r["poly_order"] < 0]
-        if nc:
-            ax.axhline(_err(nc[0]), ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "k")
-    if rows:
-        se = [math.sqrt(2 * _mse_se(r)) for r in rows if _mse_se(r) == _mse_se(r) and _mse_se(r)]
-        if se:
-            ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1,
-                       label="noise floor of the corrected RMSE (pixels and transfer sampling)")
+    fixed = [k for k in _SERIES_KEYS + ("subset", "poly_order") if k != param]
+    groups = {}
+    for r in rows:
+        if _err(r) is not None and _err(r) == _err(r):
+            groups.setdefault(tuple(str(r.get(k)) for k in fixed), []).append(r)
+    colour, tags = {}, []
+    for i, (sk, rs) in enumerate(sorted(groups.items())):
+        who = name_of(rs[0])
+        first = who not in colour
+        c = colour.setdefault(who, f"C{len(colour) % 10}")
+        rs.sort(key=lambda r: (x_of(r) is not None, x_of(r) or 0))
+        line = [r for r in rs if x_of(r) is not None]
+        ax.plot([x_of(r) for r in line], [_err(r) for r in line], "-", color=c, gid=f"ser-{i}",
+                label=who if first else "_nolegend_")
+        tags.append((f"ser-{i}", "series", rs[0], fixed, None))
+        for r in rs:
+            gid = f"pt-{param}-{r['key']}"
+            if x_of(r) is None:                      # no polynomial: a dotted line at its error
+                ax.axhline(_err(r), ls=":", lw=1, color=c, gid=gid)
+            else:
+                ax.plot([x_of(r)], [_err(r)], "v" if _at_floor(r) else "o", mfc="none" if _at_floor(r) else c,
+                        color=c, ms=6, gid=gid)
+            tags.append((gid, "pt", r, SLICE_KEYS, _tip(r, " (at the noise floor: upper limit)" if _at_floor(r) else "")))
+    if any(_at_floor(r) for r in rows):
+        ax.plot([], [], "v", mfc="none", color="grey", label="at noise floor (upper limit)")
+    se = [math.sqrt(2 * _mse_se(r)) for r in rows if _mse_se(r) == _mse_se(r) and _mse_se(r)]
+    if se:
+        ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1,
+                   label="noise floor of the corrected RMSE (pixels and transfer sampling), median")
+    return fig, ax, tags
+
+
+def _finish(fig, tags) -> str:
+    svg = _svg(fig)
+    for t in tags:
+        svg = _tag(svg, *t)
+    return svg
+
+
+def chart_poly(rows):
+    """Error against the polynomial order: a line per subset and slice (dotted: no polynomial), every point
+    named by its tooltip (its configuration; hollow triangles: at the noise floor, upper limit).
+
+    Parameters
+    ----------
+    rows : ok rows (every slice: the report's selectors show one).
+
+    Returns
+    -------
+    str (SVG).
+    """
+    fig, ax, tags = _series_chart(rows, "poly_order", lambda r: r["poly_order"] if r["poly_order"] >= 0 else None,
+                                  lambda r: f"subset {r['subset']}")
     ax.set_xlabel("polynomial order")
     ax.set_ylabel("RMSE vs direct GT (object px, noise-corrected)")
-    ax.set_title(f"error against polynomial order (dotted: no polynomial)\n{label}", fontsize=9)
+    ax.set_title(f"error against polynomial order (dotted: no polynomial)\nthe slice chosen above (at first: "
+                 f"{rows_slice(rows)[1]})", fontsize=9)
     ax.legend(fontsize=7)
-    return _svg(fig)
+    return _finish(fig, tags)
 
 
 def chart_subset(rows, K):
-    rows, label = rows_slice(rows)
-    fig, ax = _fig()
-    for order in sorted({r["poly_order"] for r in rows}):
-        rs = [r for r in rows if r["poly_order"] == order]
-        xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
-        o = np.argsort(xs)
-        ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs], float)[o], "o-",
-                label="no polynomial" if not is_polynomial(order) else f"order {order}")
+    """Error against the number of layers in the subset: a line per order and slice, every point named.
+
+    Parameters
+    ----------
+    rows : ok rows (every slice).
+    K : the shell count (the size of subset ``all``).
+
+    Returns
+    -------
+    str (SVG).
+    """
+    fig, ax, tags = _series_chart(rows, "subset", lambda r: K if r["subset"] == "all" else len(r["subset"].split(",")),
+                                  lambda r: "no polynomial" if not is_polynomial(r["poly_order"]) else
+                                  f"order {r['poly_order']}")
     ax.set_xlabel("layers in the subset")
     ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
-    ax.set_title(f"error against subset size\n{label}", fontsize=9)
+    ax.set_title(f"error against subset size\nthe slice chosen above (at first: {rows_slice(rows)[1]})", fontsize=9)
     ax.legend(fontsize=7)
-    return _svg(fig)
+    return _finish(fig, tags)
 
 
 def chart_speed(speed):
@@ -179,7 +264,7 @@ def chart_budget(budget):
 #: The costs a Pareto chart plots the error against: row column -> axis label.
 PARETO_COSTS = {"bytes": "stored bytes", "precompute_s": "precompute (s)", "new_view_s": "new view (s)",
                 "relight_ms": "frame (ms)"}
-#: The parameters the slice selectors filter the Pareto charts by.
+#: The parameters the slice selectors filter every chart of the parameters by (the Pareto ones too).
 SLICE_KEYS = ("scene_name", "tau", "alpha", "sh_bands", "samples", "subset", "poly_order")
 
 

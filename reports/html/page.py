@@ -13,7 +13,8 @@ from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
 from ..results import ResultsTable
-from .charts import PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_poly, chart_speed, chart_subset
+from .charts import (PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_poly, chart_speed, chart_subset,
+                     default_slice)
 from .common import E, asset
 from .baseline import baseline_section, comparability, regressions
 from .images import baseline_files, colour_maps, image_files, shared_scales
@@ -281,7 +282,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 {reg_html}
 <h2>Summary</h2>
 {summary_table(picks)}
-<h2>Charts</h2><h3>Error against cost</h3>{slice_selectors(rows, SLICE_KEYS)}<div class="charts">{pareto}</div>
+<h2>Charts</h2><h3>Error against cost</h3>{slice_selectors(rows, SLICE_KEYS, default_slice(rows))}<div class="charts">{pareto}</div>
 <h3>Error against the method's parameters</h3><div class="charts">{''.join(f'<div class="chart">{c}</div>' for c in charts)}</div>
 <h2>Images</h2>
 {viewer.html}

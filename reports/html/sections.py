@@ -548,13 +548,15 @@ Wheel zooms about the cursor, drag pans (every panel together), 0 resets; T togg
     return Section(html)
 
 
-def slice_selectors(rows, keys) -> str:
-    """Selectors of the slice the Pareto charts show (``viewer.js`` redraws their fronts).
+def slice_selectors(rows, keys, defaults=None) -> str:
+    """Selectors of the slice every chart shows (``viewer.js`` hides the other points and lines, and
+    recomputes the Pareto fronts).
 
     Parameters
     ----------
     rows : ok rows.
     keys : the row columns to select by.
+    defaults : column -> the value selected at first (default: any).
 
     Returns
     -------
@@ -568,11 +570,12 @@ def slice_selectors(rows, keys) -> str:
     parts = []
     for k in keys:
         vals = sorted({str(r.get(k)) for r in rows}, key=lambda v: (len(v), v))
-        opts = "".join(f'<option value="{E(v)}">{E(v)}</option>' for v in vals)
+        d = (defaults or {}).get(k)
+        opts = "".join(f'<option value="{E(v)}"{" selected" if v == d else ""}>{E(v)}</option>' for v in vals)
         parts.append(f'<label>{E(k.replace("_name", "").replace("_", " "))} <select data-slice="{E(k)}">'
                      f'<option value="*">any</option>{opts}</select></label>')
-    return (f'<p id="slices">Slice: {" ".join(parts)} <span id="slice-count"></span>. Hover a point for its '
-            f"configuration; click it to show its images.</p>")
+    return (f'<p id="slices">Slice (every chart below): {" ".join(parts)} <span id="slice-count"></span>. Hover a '
+            f"point for its configuration; click it to show its images.</p>")
 
 
 def failed_section(rows_all) -> str:
