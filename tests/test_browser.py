@@ -471,6 +471,7 @@ def test_check_report_orders_by_regression_and_a_row_loads_its_images(check_repo
         assert page.evaluate("document.documentElement.scrollWidth") <= 1280
         page.locator("#checks tr[data-key=b]").click()
         page.wait_for_function("document.getElementById('viewer').dataset.key === 'b'")
+        page.evaluate("window.scrollTo(0, 0)")
         page.screenshot(path=str(SHOTS / "check-report.png"), full_page=False)
         b.close()
     assert not errors, errors

@@ -131,10 +131,14 @@ def test_cli_failing_check_writes_junit_images_and_exits_1(tmp_path):
     assert any(n.endswith(".exr") for n in names) and any(n.endswith(".png") for n in names)
     assert any("z" in n for n in names) and any("difference" in n or "diff" in n for n in names)
     assert "direct_rmse" in (tmp_path / "s.md").read_text()
+    # the results folder and its report, which the failure names (the link a CI failure follows)
+    assert Path(j["written"]["report"]) == tmp_path / "img" / "report" / "index.html" and Path(j["written"]["report"]).is_file()
+    assert json.loads((tmp_path / "img" / "check.json").read_text())["checks"][0]["status"] == "failed"
     # the same thresholds with reachable bounds pass
     p.write_text(p.read_text().replace("direct_rmse = 1e-9", "direct_rmse = 1.0"))
-    r = subprocess.run(cli, capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(cli + ["--out", str(tmp_path / "img2")], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
+    assert f"the check's report: {tmp_path / 'img2' / 'report' / 'index.html'}" in r.stdout and "FAILED" not in r.stdout
 
 
 def test_tune_warns_when_a_bound_is_below_the_noise_floor(tmp_path):
@@ -291,3 +295,7 @@ def test_check_cli_out_writes_the_report_and_a_missing_image_is_a_warning(two_ch
     assert str(gone) in cap.err
     html = (tmp_path / "rep" / "index.html").read_text()
     assert 'data-status="ok"' in html and html.count("<tr data-key=") == 1     # the other check still viewable
+    # a damaged check.json: nothing to report, exit 2 naming the file
+    (out / "check.json").write_text("{not json")
+    assert main(["report", str(out), "-o", str(tmp_path / "rep2")]) == 2
+    assert str(out / "check.json") in capsys.readouterr().err and not (tmp_path / "rep2" / "index.html").exists()
