@@ -161,6 +161,15 @@ def write_check_results(out, results: list[dict], *, thresholds=None, baseline=N
     Returns
     -------
     pathlib.Path of ``check.json``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> r = {"check": "plane", "scene": "plane-121", "status": "skipped", "reason": "data not present", "rows": [],
+    ...      "images": None, "meta": {}}
+    >>> p = write_check_results(tempfile.mkdtemp(), [r])
+    >>> import json; d = json.loads(p.read_text()); d["ok"], d["checks"][0]["status"], d["checks"][0]["images"]
+    (True, 'skipped', {})
     """
     from furprt import __version__
     from furprt.provenance import git_commit

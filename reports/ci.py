@@ -385,7 +385,23 @@ def bound_use(row: dict) -> float:
 
 
 def check_use(result: dict) -> float:
-    """The largest :func:`bound_use` of a check's rows (the check's regression; -inf when skipped)."""
+    """The largest :func:`bound_use` of a check's rows: the check's regression, what its report sorts by.
+
+    Parameters
+    ----------
+    result : one check result (this module's schema).
+
+    Returns
+    -------
+    float (-inf for a check without bounded rows: a skipped one).
+
+    Examples
+    --------
+    >>> rows = [{"metric": "direct_rmse", "bound": 0.02, "margin": 0.005, "ok": True},
+    ...         {"metric": "image_change", "bound": 0.01, "margin": -0.01, "ok": False}]
+    >>> check_use({"rows": rows}), check_use({"rows": []})
+    (2.0, -inf)
+    """
     us = [bound_use(r) for r in result.get("rows") or []]
     us = [u for u in us if u == u]
     return max(us) if us else -math.inf

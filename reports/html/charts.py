@@ -164,6 +164,13 @@ def chart_poly(rows):
     Returns
     -------
     str (SVG).
+
+    Examples
+    --------
+    >>> r = dict(key="k", scene_name="s", subset="all", poly_order=1, sh_bands=2, samples=16, tau="traced", alpha=25.0,
+    ...          direct_rmse=0.01, scene="s.toml", window="none", transfer_at="vertices")
+    >>> "<title>s: subset all, order 1, 2 bands, 16 samples, tau traced, alpha 25.0; RMSE 0.01</title>" in chart_poly([r])
+    True
     """
     fig, ax, tags = _series_chart(rows, "poly_order", lambda r: r["poly_order"] if r["poly_order"] >= 0 else None,
                                   lambda r: f"subset {r['subset']}")
@@ -186,6 +193,13 @@ def chart_subset(rows, K):
     Returns
     -------
     str (SVG).
+
+    Examples
+    --------
+    >>> r = dict(key="k", scene_name="s", subset="1,16", poly_order=1, sh_bands=2, samples=16, tau="traced",
+    ...          alpha=25.0, direct_rmse=0.01, scene="s.toml", window="none", transfer_at="vertices")
+    >>> 'class="pt" data-key="k"' in chart_subset([r], 16)
+    True
     """
     fig, ax, tags = _series_chart(rows, "subset", lambda r: K if r["subset"] == "all" else len(r["subset"].split(",")),
                                   lambda r: "no polynomial" if not is_polynomial(r["poly_order"]) else

@@ -212,6 +212,16 @@ def _viewer(folder, entries, warnings) -> Section:
     return Section(v.html, files)
 
 
+#: What the check report's table says (above it).
+_INTRO = """<p>Sorted by the largest regression first: the largest share of a bound any of the check's rows uses (1 - margin /
+|bound|; 100 % at the bound, above it exceeded; for the change of the mean, |change| / detection limit). The change of
+the mean is the signed ratio - 1 of this run's luminance summed over the object to the baseline image's (the mean of
+the baseline's seed replicates at other seed offsets), with its 95 % CI (Student t over the seed replicates); its
+bound is the detection limit (the smallest uniform change caught at 3 sigma). Mean z and z-pass are per object pixel
+against the baseline image; the distances are to the ground truth over the object's pixels, noise-corrected (both
+images' noise removed). Click a row for its images.</p>"""
+
+
 def check_page(folder) -> Section:
     """The report page of a check's output.
 
@@ -227,6 +237,17 @@ def check_page(folder) -> Section:
     ------
     furprt.errors.InputError
         ``check.json`` is not a check's output (named, with what was expected).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from furprt.reports.check_results import write_check_results
+    >>> r = {"check": "plane", "scene": "plane-121", "status": "skipped", "reason": "data not present", "rows": [],
+    ...      "images": None, "meta": {}}
+    >>> d = write_check_results(tempfile.mkdtemp(), [r]).parent
+    >>> s = check_page(d)
+    >>> 'id="checks"' in s.html and "1 skipped" in s.html, s.warnings
+    (True, [])
     """
     from furprt.errors import InputError
     folder = Path(folder)
@@ -247,13 +268,7 @@ def check_page(folder) -> Section:
 {len(entries)} checks, {n['ok']} ok, {n['failed']} failed, {n['skipped']} skipped. Thresholds
 <code>{E(str(doc.get('thresholds')))}</code>, baseline <code>{E(str(doc.get('baseline')))}</code>, seed offset
 {E(str(doc.get('seed')))}; furprt {E(str(doc.get('furprt')))}, commit {E(str(doc.get('commit')))}, {E(str(doc.get('date')))}.</p>
-<p>Sorted by the largest regression first: the largest share of a bound any of the check's rows uses (1 - margin /
-|bound|; 100 % at the bound, above it exceeded; for the change of the mean, |change| / detection limit). The change of
-the mean is the signed ratio - 1 of this run's luminance summed over the object to the baseline image's (the mean of
-the baseline's seed replicates at other seed offsets), with its 95 % CI (Student t over the seed replicates); its
-bound is the detection limit (the smallest uniform change caught at 3 sigma). Mean z and z-pass are per object pixel
-against the baseline image; the distances are to the ground truth over the object's pixels, noise-corrected (both
-images' noise removed). Click a row for its images.</p>
+{_INTRO}
 <h2>Checks</h2>
 {_tables(entries)}
 <h2>Images</h2>
@@ -264,7 +279,5 @@ images' noise removed). Click a row for its images.</p>
 <script src="viewer.js"></script>
 </body></html>
 """
-    files = dict(viewer.files)
-    for a in ("report.js", "report.css", "viewer.js"):
-        files[a] = asset(a)
+    files = dict(viewer.files, **{a: asset(a) for a in ("report.js", "report.css", "viewer.js")})
     return Section(page, files, warnings)
