@@ -13,7 +13,8 @@ from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
 from ..results import ResultsTable
-from .charts import PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_poly, chart_speed, chart_subset
+from .charts import (PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_poly, chart_speed, chart_subset,
+                     default_slice)
 from .common import E, asset
 from .baseline import baseline_section, comparability, regressions
 from .images import baseline_files, colour_maps, image_files, shared_scales
@@ -281,7 +282,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 {reg_html}
 <h2>Summary</h2>
 {summary_table(picks)}
-<h2>Charts</h2><h3>Error against cost</h3>{slice_selectors(rows, SLICE_KEYS)}<div class="charts">{pareto}</div>
+<h2>Charts</h2><h3>Error against cost</h3>{slice_selectors(rows, SLICE_KEYS, default_slice(rows))}<div class="charts">{pareto}</div>
 <h3>Error against the method's parameters</h3><div class="charts">{''.join(f'<div class="chart">{c}</div>' for c in charts)}</div>
 <h2>Images</h2>
 {viewer.html}
@@ -308,7 +309,8 @@ def write_report(folder, out, *, stability=None, baseline=None) -> Path:
 
     Parameters
     ----------
-    folder : the study folder (``results.jsonl`` and the files of :mod:`furprt.reports.layout`).
+    folder : the study folder (``results.jsonl`` and the files of :mod:`furprt.reports.layout`), a stability
+        study's folder, or a check's output (``check.json``, :mod:`furprt.reports.html.checks`).
     out : the report folder (created; ``index.html``, ``report.js``, ``report.css``, images).
     stability : a ``stability.json`` (default: the study's ``stability/stability.json``).
     baseline : a results folder to compare with (adds the regression view), or None.
@@ -356,15 +358,24 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
-    inputs = load(folder, stability)
-    base = load(baseline, None, require_rows=False) if baseline is not None else None
-    section = render(inputs, pick(inputs), base)
     from furprt import __version__
-    section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(inputs.folder),
-                                               "stability": None if stability is None else str(stability),
-                                               "baseline": None if base is None else str(base.folder),
-                                               "rows": len(inputs.rows_all), "ok_rows": len(inputs.rows),
-                                               "warnings": section.warnings}, indent=2).encode()
+    from .checks import check_page, is_check_folder
+    if is_check_folder(folder):                  # a check's output (`furprt check --out`): its own baseline
+        section = check_page(folder)
+        if baseline is not None:
+            section.warnings.append(f"--baseline {baseline} not used: {folder} is a check's output, compared with "
+                                    "the baseline of its thresholds")
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "check",
+                                                   "warnings": section.warnings}, indent=2).encode()
+    else:
+        inputs = load(folder, stability)
+        base = load(baseline, None, require_rows=False) if baseline is not None else None
+        section = render(inputs, pick(inputs), base)
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(inputs.folder),
+                                                   "stability": None if stability is None else str(stability),
+                                                   "baseline": None if base is None else str(base.folder),
+                                                   "rows": len(inputs.rows_all), "ok_rows": len(inputs.rows),
+                                                   "warnings": section.warnings}, indent=2).encode()
     out.mkdir(parents=True, exist_ok=True)
     for name, blob in section.files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
