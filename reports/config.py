@@ -166,17 +166,12 @@ class Config:
         ...                                                                          "planar").layer_numbers(3)
         ((1, 4, 16), (1, 2, 3))
         """
-        sub = parse_subset(self.subset, K, where="subset")
-        return tuple(range(1, K + 1)) if sub is None else tuple(sub)
-
-    def layers(self, K: int) -> list[int]:
-        """0-based layers of the subset (all K for 'all'), as the fit (:mod:`furprt.method.compress`) indexes them."""
-        return layer_fit.parse_subset(self.subset, K)
+        return layer_fit.subset_layers(self.subset, K)
 
     def check_fit(self, K: int) -> None:
         """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`),
         or a codec rank the subset cannot hold."""
-        n = len(self.layers(K))
+        n = len(self.layer_numbers(K))
         if self.compress:
             from furprt.method.codecs import parse_compress
             name, params, _ = parse_compress(self.compress)

@@ -164,12 +164,12 @@ class SceneState:
         return self._light[k]
 
 
-def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) -> tuple:
+def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, layers) -> tuple:
     """The bake of ``cfg`` with the transfer per shading point (approximation off), and its costs."""
     from furprt.method.estimate import record_transfer      # lazy: Dr.Jit (see SceneState)
     g, n = state.g, cfg.sh_bands ** 2
     t0 = time.perf_counter()
-    layers0 = None if (cfg.subset == "all" and not is_polynomial(cfg.poly_order)) else tuple(sub0)
+    at = None if (cfg.subset == "all" and not is_polynomial(cfg.poly_order)) else layers
     bands = max(max_bands, cfg.sh_bands)
 
     def fn(view):
@@ -179,7 +179,7 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
             view.transfer_cache = {}
         cache = view.transfer_cache
         return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=state.alpha,
-                               seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
+                               seed=cfg.seed, layers=at, poly_order=cfg.poly_order, cache=cache)[:, :n]
     baked = views.bake(record_transfer_fn=fn, alpha=state.alpha)
     info = dict(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
                 uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
@@ -187,13 +187,13 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
     return baked, info
 
 
-def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) -> tuple:
+def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, layers) -> tuple:
     """The bake of ``cfg`` from the vertex transfer (computed once at ``max_bands``, compressed by
     :func:`furprt.method.precompute.fit_transfer`), and its costs, bytes and condition number."""
     g = state.g
     tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
     if tk not in state.transfers:
-        state.transfers[tk] = precompute(state.scene, geometry=g, subset=list(cfg.layer_numbers(g.K)),
+        state.transfers[tk] = precompute(state.scene, geometry=g, subset=layers,
                                          poly_order=NO_POLYNOMIAL,
                                          bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
                                          alpha=state.alpha)
@@ -201,33 +201,33 @@ def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) 
     info = {}
     t0 = time.perf_counter()
     if cfg.compress:
-        layers, cond, nbytes = _compressed(td.transfer[:, :, :cfg.sh_bands ** 2], sub0, g.K, cfg, info)
+        full, cond, nbytes = _compressed(td.transfer[:, :, :cfg.sh_bands ** 2], layers, g.K, cfg, info)
     else:
         ctd = fit_transfer(td, cfg.poly_order, bands=cfg.sh_bands)
-        layers, cond, nbytes = ctd.layers(), float(ctd.meta.get("condition", float("nan"))), ctd.nbytes
+        full, cond, nbytes = ctd.layers(), float(ctd.meta.get("condition", float("nan"))), ctd.nbytes
     t_fit = time.perf_counter() - t0
     info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
                 uncompressed_bytes=int(g.K * g.base.n_vertices * cfg.sh_bands ** 2 * 4),
                 condition=cond, transfer_rays=td.meta["rays"])
-    return views.bake(layers, alpha=state.alpha), info
+    return views.bake(full, alpha=state.alpha), info
 
 
-def _compressed(Msub, sub0, K, cfg, info):
+def _compressed(Msub, layers, K, cfg, info):
     """The codec ``cfg.compress`` of the computed layers: (decoded K layers, condition, bytes); its
     encode time, decode time (all K layers, the per-frame cost of a renderer that keeps only the
     codec's arrays) and round-trip error at the computed layers go into ``info``."""
     from furprt.method.codecs import encode
-    enc = encode(Msub, sub0, K, cfg.compress, seed=cfg.seed)
+    enc = encode(Msub, layers, K, cfg.compress, seed=cfg.seed)
     dts = []
     for _ in range(3):                         # the fastest of 3 decodes (one is at the mercy of the machine's load)
         t1 = time.perf_counter()
-        layers = enc.decode()
+        full = enc.decode()
         dts.append(time.perf_counter() - t1)
     i = enc.info
     info.update(compress_encode_s=i["encode_s"], compress_decode_ms=min(dts) * 1e3,
                 compress_transfer_relrms=i["error_rms"] / i["signal_rms"] if i["signal_rms"] > 0 else float("nan"),
                 compress_ratio=i["uncompressed_bytes"] / enc.nbytes)
-    return layers, i["condition"], enc.nbytes
+    return full, i["condition"], enc.nbytes
 
 
 def _vs_uncompressed(state, cfg, max_bands, img, mask) -> dict:
@@ -280,11 +280,11 @@ def relit(state: SceneState, cfg: Config, max_bands: int, *, timed: bool = True)
     if float(cfg.alpha) != state.alpha:
         raise ParameterError(f"configuration alpha {cfg.alpha:g} evaluated against a scene state (ground truths) "
                              f"of alpha {state.alpha:g}")
-    sub0 = cfg.layers(state.g.K)
+    layers = cfg.layer_numbers(state.g.K)
     cfg.check_fit(state.g.K)
     views = state.views(cfg.pixel_samples)
     bake = _bake_points if cfg.transfer_at == "points" else _bake_vertices
-    baked, info = bake(state, cfg, max_bands, views, sub0)
+    baked, info = bake(state, cfg, max_bands, views, layers)
     light = state.light(cfg.sh_bands, cfg.window)
     mean, var, var_lum = baked.relight_stats(light)
     info.update(view_march_s=views.march_s, bake_s=baked.bake_s, new_view_s=views.march_s + baked.bake_s,

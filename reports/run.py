@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.io import atomic_write_json
-from furprt.method.compress import NO_POLYNOMIAL, fit_layers, is_polynomial, layer_index, layer_numbers
+from furprt.method.compress import NO_POLYNOMIAL, fit_layers, is_polynomial, take_layers
 from furprt.method.precompute import precompute
 from furprt.model.geometry import build_geometry
 from furprt.model.params import PAPER_LAYERS
@@ -45,13 +45,13 @@ def write_fig3(scene, folder) -> Path:
     td = precompute(scene, geometry=g, subset="all", poly_order=NO_POLYNOMIAL, bands=1, samples=scene.prt.samples)
     Mt = td.transfer[:, :, 0]
     v = int(np.argmax(Mt.max(0) - Mt.min(0)))
-    sub = layer_index(PAPER_LAYERS) if g.K == 16 else list(range(0, g.K, max(1, g.K // 6)))
+    sub = tuple(PAPER_LAYERS) if g.K == 16 else tuple(range(1, g.K + 1, max(1, g.K // 6)))
     fits = {}
     for order in (1, 3, 5):
         if len(sub) >= order + 1:
-            fits[str(order)] = fit_layers(td.transfer[sub][:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
+            fits[str(order)] = fit_layers(take_layers(td.transfer, sub, g.K)[:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
     return atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
-                                                               "subset": layer_numbers(sub), "fits": fits})
+                                                               "subset": list(sub), "fits": fits})
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,

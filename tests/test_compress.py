@@ -11,17 +11,21 @@ import zipfile
 import numpy as np
 import pytest
 
-from furprt.errors import InputError, ParameterError
+from furprt.errors import FurprtError, InputError, ParameterError
 from furprt.method.codecs import check_spec, encode, interp_layers, parse_compress
+from furprt.method.compress import (NO_POLYNOMIAL, check_layers, fit_layers, interpolate_at, interpolate_layers,
+                                    take_layers)
+from furprt.method.derivative import layer_map
 
 K = 16
-SUB = [0, 3, 6, 9, 12, 15]
+SUB = (1, 4, 7, 10, 13, 16)        # 1-based layers, as the package holds them
+ROWS = [k - 1 for k in SUB]        # their rows in a (K, ...) array
 
 
 def _smooth(V=300, n=9, seed=0):
     """Random smooth transfer over the layers: each (vertex, coefficient) a random mix of smooth profiles."""
     rng = np.random.default_rng(seed)
-    t = np.asarray(SUB, float) / (K - 1)
+    t = np.asarray(ROWS, float) / (K - 1)
     prof = np.stack([np.exp(-2 * t), t ** 2, np.sin(3 * t), np.cos(5 * t) * t])          # (4, L)
     w = rng.normal(size=(4, V, n)) * np.array([1.0, 0.3, 0.1, 0.03])[:, None, None]
     return np.einsum("pl,pvn->lvn", prof, w).astype(np.float32)
@@ -42,13 +46,13 @@ def test_round_trip_within_its_stated_error(spec):
         assert err >= b * 0.98, (spec, err, b)
     full = e.decode()
     assert full.shape == (K,) + M.shape[1:] and full.dtype == np.float32
-    np.testing.assert_allclose(full[SUB], got, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(full[ROWS], got, rtol=1e-5, atol=1e-6)
 
 
 def test_exact_data_is_reproduced_and_a_lower_rank_is_not():
     """Negative controls: data of exactly rank / order r is reproduced at r and not at r - 1."""
     rng = np.random.default_rng(3)
-    t = (np.asarray(SUB, float) * 2 / (K - 1) - 1)
+    t = (np.asarray(ROWS, float) * 2 / (K - 1) - 1)
     cubic = np.einsum("pl,pvn->lvn", np.stack([t ** p for p in range(4)]), rng.normal(size=(4, 50, 4)))
     for spec, worse in (("poly:3", "poly:2"), ("pca-layers:4", "pca-layers:3")):
         assert encode(cubic, SUB, K, spec).info["error_rms"] < 1e-5
@@ -92,8 +96,59 @@ def test_interpolation_matches_numpy_interp():
     rng = np.random.default_rng(2)
     T = rng.normal(size=(len(SUB), 5, 3))
     got = interp_layers(T, SUB, K)
-    want = np.stack([[np.interp(np.arange(K), SUB, T[:, v, i]) for i in range(3)] for v in range(5)]).transpose(2, 0, 1)
+    want = np.stack([[np.interp(np.arange(1, K + 1), SUB, T[:, v, i]) for i in range(3)] for v in range(5)]).transpose(2, 0, 1)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+# ------------------------------------------------------------ layers: 1-based tuples inside
+_LAYER_APIS = {
+    "fit_layers": lambda L, K: fit_layers(np.ones((len(L), 2, 1), np.float32), L, K, 1),
+    "PolyFit.evaluate": lambda L, K: fit_layers(np.ones((2, 2, 1), np.float32), (1, K), K, 1).evaluate(L),
+    "interpolate_layers": lambda L, K: interpolate_layers(np.ones((len(L), 2, 1), np.float32), L, K),
+    "interp_layers": lambda L, K: interp_layers(np.ones((len(L), 2)), L, K),
+    "encode": lambda L, K: encode(np.ones((len(L), 2, 1), np.float32), L, K, "poly:1"),
+    "layer_map": lambda L, K: layer_map(L, K, NO_POLYNOMIAL),
+    "take_layers": lambda L, K: take_layers(np.zeros(K), L),
+    "check_layers": lambda L, K: check_layers(L, K),
+}
+
+
+@pytest.mark.parametrize("api", sorted(_LAYER_APIS))
+def test_the_layer_apis_take_1_based_layers_and_refuse_0_and_past_k(api):
+    """Negative control for the off-by-one: the 0-based form of the paper's subset (a 0) and a layer
+    past K are refused with the value named; the 1-based subset at both ends (1 and K) passes."""
+    call = _LAYER_APIS[api]
+    call((1, 4, 7, 10, 13, 16), 16)                                       # the skin and the top shell
+    with pytest.raises(FurprtError, match=r"layer 0 of layers \(0, 3, 6, 9, 12, 15\): expected 1\.\.16"):
+        call((0, 3, 6, 9, 12, 15), 16)
+    with pytest.raises(FurprtError, match=r"layer 17 of layers \(1, 4, 17\): expected 1\.\.16"):
+        call((1, 4, 17), 16)
+
+
+def test_interpolate_at_refuses_layer_0_and_unsorted_layers():
+    T = np.ones((2, 3, 1), np.float32)
+    assert interpolate_at(T, (1, 3), np.zeros(3)).shape == (3, 1)
+    with pytest.raises(FurprtError, match=r"layer 0 of layers \(0, 2\): expected >= 1"):
+        interpolate_at(T, (0, 2), np.zeros(3))
+    with pytest.raises(FurprtError, match=r"layers \(3, 1\): expected increasing, distinct"):
+        interpolate_at(T, (3, 1), np.zeros(3))
+
+
+@pytest.mark.parametrize("kw", [dict(poly_order=NO_POLYNOMIAL), dict(poly_order=1), dict(compress="pca-layers:2")])
+def test_a_1_based_tuple_round_trips_through_precompute_save_load(kw, tmp_path):
+    from furprt.method.precompute import load_transfer, precompute
+    from conftest import small
+    td = precompute(small("sphere"), subset=(1, 8, 16), bands=1, samples=4, seed=1, tau="planar", **kw)
+    back = load_transfer(td.save(tmp_path / "t.npz"))
+    assert back.meta["subset"] == td.meta["subset"] == [1, 8, 16] and back.K == 16
+    held = back.fit.layers if back.fit is not None else back.codec.layers if back.codec is not None else None
+    assert held in (None, (1, 8, 16))
+    assert back.layers().tobytes() == td.layers().tobytes()
+    if kw.get("poly_order") == NO_POLYNOMIAL:
+        # the computed rows are layers 1, 8, 16 (rows 0, 7, 15) of the K layers; one row off is not
+        full = back.layers()
+        assert full[[0, 7, 15]].tobytes() == back.transfer.tobytes()
+        assert full[[1, 8, 15]].tobytes() != back.transfer.tobytes()
 
 
 @pytest.mark.parametrize("spec, msg", [("zip:3", "unknown method 'zip'"), ("poly", "poly takes"),

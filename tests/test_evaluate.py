@@ -6,7 +6,7 @@ import pytest
 
 from furprt.errors import ParameterError
 from furprt.method.compress import (NO_POLYNOMIAL, check_fit, fit_layers, interpolate_at, interpolate_layers,
-                                    is_polynomial, layer_index)
+                                    is_polynomial)
 from furprt.method.precompute import TransferData, fit_transfer, precompute
 
 SUBSET = [1, 4, 7, 10, 13, 16]
@@ -42,7 +42,7 @@ def test_fit_transfer_at_fewer_bands_is_the_fit_of_the_prefix_bit_for_bit(sphere
     Msub = td.transfer[:, :, :n]
     c = fit_transfer(td, order, bands=bands)
     if is_polynomial(order):
-        ref = fit_layers(Msub, layer_index(SUBSET), g.K, order).evaluate()
+        ref = fit_layers(Msub, SUBSET, g.K, order).evaluate()
         assert c.nbytes == (order + 1) * Msub.shape[1] * n * 4
     else:
         ref = TransferData(dict(td.meta), Msub, None).layers()
@@ -79,11 +79,11 @@ def test_the_fit_rule_is_one_function_and_no_polynomial_one_name():
 def test_the_two_linear_interpolations_agree_at_whole_layers():
     rng = np.random.default_rng(0)
     T = rng.normal(size=(3, 5, 2)).astype(np.float32)             # 3 computed layers, 5 points, 2 coefficients
-    sub, K = [0, 2, 5], 6
+    sub, K = (1, 3, 6), 6                                         # 1-based layers; rows 0, 2, 5
     full = interpolate_layers(T, sub, K)                         # (K, V, n) per vertex
     for k in range(K):
         at = interpolate_at(T, sub, np.full(5, float(k)))        # (N, n) per point at layer k
         np.testing.assert_allclose(at, full[k], rtol=1e-6, atol=1e-7)
-    np.testing.assert_array_equal(full[sub], T)                  # the computed layers are kept
+    np.testing.assert_array_equal(full[[0, 2, 5]], T)                  # the computed layers are kept
     with pytest.raises(AssertionError):                          # negative control: a wrong layer is caught
         np.testing.assert_allclose(interpolate_at(T, sub, np.full(5, 1.0)), full[2], rtol=1e-6, atol=1e-7)

@@ -79,11 +79,12 @@ def test_polynomial_fit_recovers_cubic_and_refuses_underdetermined():
     K = 16
     t = np.arange(K)
     M = (0.3 + 0.02 * t - 1e-3 * t ** 2 + 2e-5 * t ** 3)[:, None, None] * np.ones((1, 4, 2))
-    sub = [0, 3, 6, 9, 12, 15]
-    fit = fit_layers(M[sub], sub, K, 3)
+    sub = (1, 4, 7, 10, 13, 16)                       # 1-based layers
+    rows = [k - 1 for k in sub]
+    fit = fit_layers(M[rows], sub, K, 3)
     assert np.allclose(fit.evaluate(), M, atol=1e-6) and fit.condition < 10
     with pytest.raises(ParameterError, match="needs at least 7 layers"):
-        fit_layers(M[sub], sub, K, 6)
+        fit_layers(M[rows], sub, K, 6)
 
 
 def test_transfer_file_roundtrip_and_corruption(tmp_path):

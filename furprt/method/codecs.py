@@ -47,7 +47,7 @@ Examples
 >>> import numpy as np
 >>> from furprt.method.codecs import encode
 >>> M = np.random.default_rng(0).normal(size=(6, 10, 4)).astype(np.float32)
->>> e = encode(M, [0, 3, 6, 9, 12, 15], 16, "pca-layers:6")
+>>> e = encode(M, (1, 4, 7, 10, 13, 16), 16, "pca-layers:6")
 >>> e.nbytes, e.decode().shape
 (1128, (16, 10, 4))
 """
@@ -167,14 +167,14 @@ def check_spec(spec: str, L: int, V: int, n: int) -> str:
     return _canonical(name, params, quant)
 
 
-def interp_layers(T: np.ndarray, subset: list[int], K: int) -> np.ndarray:
-    """Linear interpolation over the layer axis from the ``subset`` layers to all K layers.
+def interp_layers(T: np.ndarray, layers, K: int) -> np.ndarray:
+    """Linear interpolation over the layer axis from the computed ``layers`` to all K layers.
 
     Parameters
     ----------
-    T : (L, ...) values at the 0-based, increasing ``subset`` layers.
-    subset : 0-based layer indices, len L.
-    K : layers wanted (0 .. K-1); outside the subset's range the end layers are held.
+    T : (L, ...) values at the computed layers.
+    layers : the 1-based computed layers, increasing, len L.
+    K : layers wanted (1 .. K); outside the computed layers' range the end layers are held.
 
     Returns
     -------
@@ -182,14 +182,15 @@ def interp_layers(T: np.ndarray, subset: list[int], K: int) -> np.ndarray:
 
     Examples
     --------
-    >>> interp_layers(np.array([[0.0], [3.0]]), [0, 3], 4)[:, 0].tolist()
+    >>> interp_layers(np.array([[0.0], [3.0]]), (1, 4), 4)[:, 0].tolist()
     [0.0, 1.0, 2.0, 3.0]
     """
+    from .compress import check_layers
     T = np.asarray(T)
-    sub = np.asarray(subset, np.float64)
+    sub = np.asarray(check_layers(layers, K), np.float64)
     if len(sub) == K:
         return T.astype(np.float32)
-    k = np.arange(K, dtype=np.float64)
+    k = np.arange(1, K + 1, dtype=np.float64)
     j = np.clip(np.searchsorted(sub, k, side="right") - 1, 0, max(len(sub) - 2, 0))
     if len(sub) == 1:
         return np.repeat(T[:1].astype(np.float32), K, axis=0)
@@ -205,7 +206,7 @@ class Encoded:
     ----------
     spec : the canonical spec string (e.g. ``"cpca:32x4+f16"``).
     K : layers of the decoded transfer.
-    subset : 0-based computed layers.
+    layers : the 1-based computed layers (a tuple, increasing).
     shape : (L, V, n) of the encoded transfer.
     arrays : name -> array, everything the decoder reads (counted in :attr:`nbytes`).
     info : figures of the encoding (condition, residuals, stated error bound, timings).
@@ -213,13 +214,13 @@ class Encoded:
     Examples
     --------
     >>> import numpy as np
-    >>> e = encode(np.zeros((2, 5, 4), np.float32), [0, 3], 4, "poly:1+u8")
+    >>> e = encode(np.zeros((2, 5, 4), np.float32), (1, 4), 4, "poly:1+u8")
     >>> sorted(e.arrays), e.nbytes, sorted(e.file_arrays())[0]
     (['coeffs', 'coeffs.offset', 'coeffs.scale'], 80, 'c_coeffs')
     """
     spec: str
     K: int
-    subset: list[int]
+    layers: tuple
     shape: tuple
     arrays: dict
     info: dict = field(default_factory=dict)
@@ -230,11 +231,35 @@ class Encoded:
         return int(sum(np.asarray(a).nbytes for a in self.arrays.values()))
 
     def decode(self, layers_only: bool = False) -> np.ndarray:
-        """The transfer, float32: all K layers (K, V, n), or (``layers_only``) at the subset (L, V, n)."""
-        return decode_arrays(self.spec, self.arrays, self.subset, self.K, self.shape, layers_only=layers_only)
+        """The transfer, float32: all K layers (K, V, n), or (``layers_only``) at the computed layers (L, V, n).
+
+        Parameters
+        ----------
+        layers_only : decode at the computed layers only.
+
+        Returns
+        -------
+        float32 (K, V, n) or (L, V, n).
+
+        Examples
+        --------
+        >>> encode(np.ones((2, 3, 1), np.float32), (1, 3), 3, "none").decode().shape
+        (3, 3, 1)
+        """
+        return decode_arrays(self.spec, self.arrays, self.layers, self.K, self.shape, layers_only=layers_only)
 
     def file_arrays(self) -> dict:
-        """The arrays as stored in a transfer file (prefixed names)."""
+        """The arrays as stored in a transfer file (prefixed names).
+
+        Returns
+        -------
+        dict of ``c_NAME`` -> array.
+
+        Examples
+        --------
+        >>> sorted(encode(np.ones((2, 3, 1), np.float32), (1, 3), 3, "none").file_arrays())
+        ['c_layers']
+        """
         return {_ARRAY_PREFIX + k: v for k, v in self.arrays.items()}
 
 
@@ -254,13 +279,13 @@ def uncompressed_bytes(K: int, V: int, n: int) -> int:
     return int(K * V * n * 4)
 
 
-def encode(M, subset, K: int, spec: str, *, seed: int = 0) -> Encoded:
-    """Compress the transfer ``M`` (L, V, n) computed at the 0-based ``subset`` of K layers.
+def encode(M, layers, K: int, spec: str, *, seed: int = 0) -> Encoded:
+    """Compress the transfer ``M`` (L, V, n) computed at the 1-based ``layers`` of K.
 
     Parameters
     ----------
     M : array (L, V, n).
-    subset : 0-based computed layers (len L, increasing).
+    layers : the 1-based computed layers (len L, increasing, in 1..K).
     K : layers of the fur.
     spec : compression spec (:func:`parse_compress`).
     seed : seed of the k-means initialisation (cpca).
@@ -277,13 +302,13 @@ def encode(M, subset, K: int, spec: str, *, seed: int = 0) -> Encoded:
     ------
     ParameterError
         an unknown method, a rank or cluster count larger than the data allows, a subset too
-        small for the polynomial order (naming the value and the limit).
+        small for the polynomial order, a layer outside 1..K (naming the value and the limit).
 
     Examples
     --------
     >>> import numpy as np
     >>> M = np.ones((4, 3, 1), np.float32)
-    >>> e = encode(M, [0, 1, 2, 3], 4, "poly:1+f16")
+    >>> e = encode(M, (1, 2, 3, 4), 4, "poly:1+f16")
     >>> e.spec, e.nbytes, float(e.decode().max())
     ('poly:1+f16', 12, 1.0)
     """
@@ -292,12 +317,13 @@ def encode(M, subset, K: int, spec: str, *, seed: int = 0) -> Encoded:
     if M.ndim != 3:
         raise ParameterError(f"transfer of shape {M.shape}: expected (layers, vertices, coefficients)")
     L, V, n = M.shape
-    subset = [int(s) for s in subset]
-    if len(subset) != L:
-        raise ParameterError(f"transfer has {L} layers but the subset names {len(subset)}")
+    from .compress import check_layers
+    layers = check_layers(layers, K)
+    if len(layers) != L:
+        raise ParameterError(f"transfer has {L} layers but the subset names {len(layers)}")
     check_spec(spec, L, V, n)
     t0 = time.perf_counter()
-    arrays, info = _BASE[name](M, subset, K, params, seed)
+    arrays, info = _BASE[name](M, layers, K, params, seed)
     if quant:
         arrays, qinfo = _quantize(arrays, quant, _VERTEX_AXIS[name])
         info.update(qinfo)
@@ -306,7 +332,7 @@ def encode(M, subset, K: int, spec: str, *, seed: int = 0) -> Encoded:
             info["bound_rms"] = (qinfo["bound_max_coeff"] if quant == "u8"
                                  else 2.0 ** -11 * float(np.sqrt(np.mean(M.astype(np.float64) ** 2))))
     info["encode_s"] = time.perf_counter() - t0
-    enc = Encoded(_canonical(name, params, quant), int(K), subset, (L, V, n), arrays, info)
+    enc = Encoded(_canonical(name, params, quant), int(K), layers, (L, V, n), arrays, info)
     R = enc.decode(layers_only=True).astype(np.float64) - M
     info.update(error_rms=float(np.sqrt(np.mean(R ** 2))), error_max=float(np.max(np.abs(R))),
                 signal_rms=float(np.sqrt(np.mean(M.astype(np.float64) ** 2))), bytes=enc.nbytes,
@@ -321,10 +347,10 @@ def _none(M, subset, K, params, seed):
     return {"layers": M.astype(np.float32)}, {"bound_rms": 0.0}
 
 
-def _poly(M, subset, K, params, seed):
+def _poly(M, layers, K, params, seed):
     from .compress import fit_layers
     (order,) = params
-    fit = fit_layers(M, subset, K, order)
+    fit = fit_layers(M, layers, K, order)
     return {"coeffs": fit.coeffs}, {"condition": fit.condition, "residual_rms": fit.residual_rms,
                                     "bound_rms": fit.residual_rms}
 
@@ -439,7 +465,7 @@ def _dequantize(arrays, quant, axes, where):
 
 # ------------------------------------------------------------------------------ decoding
 
-def decode_arrays(spec: str, arrays: dict, subset, K: int, shape, *, layers_only: bool = False,
+def decode_arrays(spec: str, arrays: dict, layers, K: int, shape, *, layers_only: bool = False,
                   where: str = "compressed transfer") -> np.ndarray:
     """Decode stored ``arrays`` (names without the file prefix) of codec ``spec``.
 
@@ -447,9 +473,9 @@ def decode_arrays(spec: str, arrays: dict, subset, K: int, shape, *, layers_only
     ----------
     spec : the codec's canonical spec.
     arrays : name -> array as :attr:`Encoded.arrays`.
-    subset : 0-based computed layers; K : all layers.
+    layers : the 1-based computed layers; K : all layers.
     shape : (L, V, n) of the encoded transfer.
-    layers_only : decode at the subset only (L, V, n) instead of all K layers.
+    layers_only : decode at the computed layers only (L, V, n) instead of all K layers.
     where : the file named in an error.
 
     Returns
@@ -464,7 +490,7 @@ def decode_arrays(spec: str, arrays: dict, subset, K: int, shape, *, layers_only
     Examples
     --------
     >>> import numpy as np
-    >>> decode_arrays("none", {"layers": np.ones((2, 1, 1), np.float32)}, [0, 2], 3, (2, 1, 1))[:, 0, 0].tolist()
+    >>> decode_arrays("none", {"layers": np.ones((2, 1, 1), np.float32)}, (1, 3), 3, (2, 1, 1))[:, 0, 0].tolist()
     [1.0, 1.0, 1.0]
     """
     name, params, quant = parse_compress(spec)
@@ -477,11 +503,9 @@ def decode_arrays(spec: str, arrays: dict, subset, K: int, shape, *, layers_only
         if tuple(a[k].shape) != shp:
             raise InputError(f"{where}: codec {spec}: array {k!r} has shape {tuple(a[k].shape)}, expected {shp}")
     if name == "poly":
-        from numpy.polynomial import legendre
-        from .compress import layer_t
-        lay = np.asarray(subset) if layers_only else np.arange(K)
-        B = legendre.legvander(layer_t(lay, K), params[0])
-        return np.einsum("lp,pvn->lvn", B, a["coeffs"]).astype(np.float32)
+        from .compress import PolyFit
+        fit = PolyFit(params[0], K, tuple(layers), a["coeffs"], float("nan"), float("nan"))
+        return fit.evaluate(layers if layers_only else None)
     if name == "none":
         T = a["layers"]
     elif name == "pca-layers":
@@ -493,7 +517,7 @@ def decode_arrays(spec: str, arrays: dict, subset, K: int, shape, *, layers_only
         X = a["means"][lab] + np.einsum("vdr,vr->vd", a["bases"][lab], a["weights"])
         T = X.reshape(V, L, n).transpose(1, 0, 2)
     T = np.ascontiguousarray(T, np.float32)
-    return T if layers_only else interp_layers(T, subset, K)
+    return T if layers_only else interp_layers(T, layers, K)
 
 
 def _expected_shapes(name, params, L, V, n) -> dict:
@@ -533,7 +557,7 @@ def describe(enc: Encoded) -> str:
     Examples
     --------
     >>> import numpy as np
-    >>> describe(encode(np.ones((2, 3, 1), np.float32), [0, 1], 2, "none"))
+    >>> describe(encode(np.ones((2, 3, 1), np.float32), (1, 2), 2, "none"))
     'none: 24 bytes (1/1.0 of uncompressed), round trip RMS 0 (bound 0), condition nan'
     """
     i = enc.info

@@ -80,14 +80,14 @@ def method_settings(scene, config=None) -> dict:
     return out
 
 
-def layer_map(subset0, K: int, poly_order: int) -> np.ndarray:
+def layer_map(layers, K: int, poly_order: int) -> np.ndarray:
     """The (K, L) linear map from a subset's layer transfer to every layer's (the precompute's
     reconstruction: Legendre fit of order ``poly_order``, or linear interpolation when < 0).
 
     Parameters
     ----------
-    subset0 : list of int
-        0-based layers of the subset.
+    layers : tuple of int
+        The 1-based layers of the subset.
     K : int
     poly_order : int
 
@@ -97,25 +97,25 @@ def layer_map(subset0, K: int, poly_order: int) -> np.ndarray:
 
     Examples
     --------
-    >>> layer_map([0, 2], 3, -1).tolist()
+    >>> layer_map((1, 3), 3, -1).tolist()
     [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
     """
     from .compress import fit_layers, interpolate_layers, is_polynomial
-    eye = np.eye(len(subset0))
+    eye = np.eye(len(layers))
     if is_polynomial(poly_order):
-        return fit_layers(eye[:, :, None], list(subset0), K, poly_order).evaluate()[:, :, 0].astype(np.float64)
-    return interpolate_layers(eye[:, :, None], list(subset0), K)[:, :, 0].astype(np.float64)
+        return fit_layers(eye[:, :, None], layers, K, poly_order).evaluate()[:, :, 0].astype(np.float64)
+    return interpolate_layers(eye[:, :, None], layers, K)[:, :, 0].astype(np.float64)
 
 
 def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
     """Vertex transfer (K*V per coefficient) and its alpha tangent, as numpy (n, K*V) pairs."""
-    from .compress import parse_subset
+    from .compress import subset_layers, take_layers
     from .transfer import transfer_points
-    sub0 = parse_subset(st["subset"], g.K)
+    layers = subset_layers(st["subset"], g.K)
     V = g.base.n_vertices
-    R = layer_map(sub0, g.K, int(st["poly_order"]))                 # (K, L)
-    sk = np.tile(g.base.V, (len(sub0), 1)); nn = np.tile(g.base.N, (len(sub0), 1))
-    hh = np.repeat(np.asarray(g.heights)[sub0], V)
+    R = layer_map(layers, g.K, int(st["poly_order"]))               # (K, L)
+    sk = np.tile(g.base.V, (len(layers), 1)); nn = np.tile(g.base.N, (len(layers), 1))
+    hh = np.repeat(take_layers(g.heights, layers, g.K), V)
     a = mi.Float(alpha)
     dr.enable_grad(a)
     # the negative control of the tests: alpha scaled inside the transfer only (alpha_factor != 1)
@@ -124,8 +124,8 @@ def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
                         tau=st["tau"], alpha=a * alpha_factor, seed=int(st["seed"]))
     dr.set_grad(a, 1.0)
     dr.forward_to(*M)
-    val = np.stack([np.asarray(m, np.float64).reshape(len(sub0), V) for m in M])      # (n, L, V)
-    tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(sub0), V) for m in M])
+    val = np.stack([np.asarray(m, np.float64).reshape(len(layers), V) for m in M])      # (n, L, V)
+    tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(layers), V) for m in M])
     full = lambda x: np.einsum("kl,nlv->nkv", R, x).reshape(len(M), g.K * V)
     return full(val), full(tan)
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..imaging import luminance
 from ..jit import dr, mi
-from .compress import NO_POLYNOMIAL, fit_layers, interpolate_at, is_polynomial
+from .compress import NO_POLYNOMIAL, check_layers, fit_layers, interpolate_at, is_polynomial, take_layers
 from .relight import View
 from .transfer import alpha_dr, transfer_points
 
@@ -252,14 +252,14 @@ def _transfer_at(r, g, heights, origins, offset: int, *, bands: int, samples: in
 
 
 def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float, seed: int = 0,
-                    layers0=None, poly_order: int = NO_POLYNOMIAL, chunk_lanes: int = 1 << 23,
+                    layers=None, poly_order: int = NO_POLYNOMIAL, chunk_lanes: int = 1 << 23,
                     cache: dict | None = None) -> np.ndarray:
     """Transfer at every record of ``view``: (R, bands**2) float32, in ``view.records`` order.
 
     Parameters
     ----------
     alpha : the attenuation coefficient (required: the geometry and the view carry none).
-    layers0 : 0-based layers of a subset, or None for the record's own height (no layers).
+    layers : the 1-based layers of a subset (a tuple), or None for the record's own height (no layers).
     poly_order : with a subset: the Legendre order fitted over the subset's heights and evaluated
         at the record's height (t = 2 h / (d (K - 1)) - 1, as :mod:`furprt.method.compress`), or
         :data:`~furprt.method.compress.NO_POLYNOMIAL` for linear interpolation between the subset's layers.
@@ -283,19 +283,19 @@ def record_transfer(view, g, *, bands: int, samples: int, tau: str, alpha: float
     kw = dict(bands=bands, samples=samples, tau=tau, seed=seed, alpha=alpha, chunk_lanes=chunk_lanes, cache=cache)
     run = lambda heights, origins, offset: _transfer_at(r, g, heights, origins, offset, **kw)
     h = np.asarray(r.height, np.float64)
-    if layers0 is None or len(layers0) == g.K and not is_polynomial(poly_order):
+    if layers is None or len(layers) == g.K and not is_polynomial(poly_order):
         M = run(h, np.asarray(r.point, np.float64), 0)
     else:
-        layers0 = list(layers0)
+        layers = check_layers(layers, g.K)
         nrm = np.asarray(r.normal, np.float64)
         Ms = []
-        for j in layers0:
-            hj = float(g.heights[j])
-            Ms.append(run(np.full(N, hj), np.asarray(r.point, np.float64) + (hj - h)[:, None] * nrm, (j + 1) * N))
+        for k, hk in zip(layers, take_layers(g.heights, layers, g.K)):
+            hk = float(hk)                                    # the sample stream of layer k starts at k N
+            Ms.append(run(np.full(N, hk), np.asarray(r.point, np.float64) + (hk - h)[:, None] * nrm, k * N))
         Msub = np.stack(Ms)                                   # (L, N, n)
-        u = h / g.d                                           # continuous layer coordinate
+        u = h / g.d                                           # continuous layer position (0 at the skin)
         if is_polynomial(poly_order):
-            M = fit_layers(Msub, layers0, g.K, poly_order).evaluate_at(u)
+            M = fit_layers(Msub, layers, g.K, poly_order).evaluate_at(u)
         else:
-            M = interpolate_at(Msub, layers0, u)
+            M = interpolate_at(Msub, layers, u)
     return M

@@ -28,8 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .compress import (PolyFit, check_fit, fit_layers, interpolate_layers, is_polynomial, layer_index, layer_numbers,
-                       parse_subset)
+from .compress import PolyFit, check_fit, fit_layers, interpolate_layers, is_polynomial, subset_layers, take_layers
 from ..errors import InputError, ParameterError, StaleInputError
 from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
@@ -217,7 +216,7 @@ class TransferData:
             elif self.fit is not None:
                 self._full = self.fit.evaluate()
             else:
-                self._full = interpolate_layers(self.transfer, layer_index(self.meta["subset"]), self.K)
+                self._full = interpolate_layers(self.transfer, tuple(self.meta["subset"]), self.K)
         return self._full
 
     @property
@@ -284,8 +283,7 @@ def load_transfer(path) -> TransferData:
     if "compress" in meta:
         return _load_codec(path, meta, d)
     if "coeffs" in d:
-        sub = layer_index(meta["subset"])
-        fit = PolyFit(meta["poly_order"], meta["K"], sub, d["coeffs"], meta.get("condition", float("nan")),
+        fit = PolyFit(meta["poly_order"], meta["K"], tuple(int(k) for k in meta["subset"]), d["coeffs"], meta.get("condition", float("nan")),
                       meta.get("residual_rms", float("nan")))
         return TransferData(meta, None, fit)
     if "transfer" not in d:
@@ -302,14 +300,14 @@ def _check_counts(bands: int, samples: int):
         raise ParameterError(f"samples = {samples}: expected >= 1")
 
 
-def _meta(scene, g, subset0, settings: dict, t_transfer: float) -> dict:
+def _meta(scene, g, layers, settings: dict, t_transfer: float) -> dict:
     """A transfer's metadata: the scene, the geometry's layers, ``settings`` (poly_order,
     sh_bands, samples, alpha, tau, seed), sizes, timing, versions and what it depends on."""
     nV = len(g.base.V)
     bands, samples = settings["sh_bands"], settings["samples"]
     meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
-            "K": g.K, "heights": g.heights.tolist(), "subset": layer_numbers(subset0), **settings,
-            "n_vertices": nV, "rays": int(len(subset0) * nV * samples), "transfer_time_s": round(t_transfer, 4),
+            "K": g.K, "heights": g.heights.tolist(), "subset": list(layers), **settings,
+            "n_vertices": nV, "rays": int(len(layers) * nV * samples), "transfer_time_s": round(t_transfer, 4),
             "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
             "depends": transfer_depends(scene)}
     if g.base.note:
@@ -317,16 +315,16 @@ def _meta(scene, g, subset0, settings: dict, t_transfer: float) -> dict:
     return meta
 
 
-def _layer_transfer(g, subset0, *, bands: int, samples: int, tau: str, alpha: float, seed: int,
+def _layer_transfer(g, layers, *, bands: int, samples: int, tau: str, alpha: float, seed: int,
                     desc: str | None = None) -> np.ndarray:
-    """(len(subset0), V, bands**2) transfer of every base vertex at the 0-based layers ``subset0``
+    """(len(layers), V, bands**2) transfer of every base vertex at the 1-based ``layers``
     (a progress bar titled ``desc`` unless None)."""
     from .transfer import transfer_points_np
     V, N = g.base.V, g.base.N
     nV = len(V)
-    skin = np.tile(V, (len(subset0), 1))
-    nrm = np.tile(N, (len(subset0), 1))
-    h = np.repeat(g.heights[subset0], nV)
+    skin = np.tile(V, (len(layers), 1))
+    nrm = np.tile(N, (len(layers), 1))
+    h = np.repeat(take_layers(g.heights, layers, g.K), nV)
     bar = None
     if desc is not None:
         from tqdm.auto import tqdm
@@ -335,7 +333,7 @@ def _layer_transfer(g, subset0, *, bands: int, samples: int, tau: str, alpha: fl
                            progress=(bar.update if bar else None))
     if bar:
         bar.close()
-    return M.reshape(len(subset0), nV, bands * bands)
+    return M.reshape(len(layers), nV, bands * bands)
 
 
 def _load_codec(path, meta, d) -> TransferData:
@@ -344,10 +342,10 @@ def _load_codec(path, meta, d) -> TransferData:
     from ..errors import FurprtError
     try:
         shape = tuple(int(x) for x in meta["codec_shape"])
-        enc = Encoded(str(meta["compress"]), int(meta["K"]), [int(s) - 1 for s in meta["subset"]], shape,
+        enc = Encoded(str(meta["compress"]), int(meta["K"]), tuple(int(s) for s in meta["subset"]), shape,
                       from_file_arrays(d), dict(meta.get("codec") or {}))
-        if len(enc.subset) != shape[0]:
-            raise InputError(f"{path}: subset of {len(enc.subset)} layers, codec_shape {list(shape)}")
+        if len(enc.layers) != shape[0]:
+            raise InputError(f"{path}: subset of {len(enc.layers)} layers, codec_shape {list(shape)}")
         td = TransferData(meta, None, None, enc)
         td.layers()
     except FurprtError as e:
@@ -396,24 +394,24 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     alpha = float(scene.fur.alpha)
     p = scene.prt
     g = geometry or build_geometry(scene)
-    subset0 = parse_subset(p.subset if subset is None else subset, g.K)
+    layers = subset_layers(p.subset if subset is None else subset, g.K)
     order = p.poly_order if poly_order is None else int(poly_order)
     bands = p.sh_bands if bands is None else int(bands)
     samples = p.samples if samples is None else int(samples)
     tau = tau or p.tau
     seed = p.seed if seed is None else int(seed)
-    check_fit(order, len(subset0), layer_numbers(subset0))
+    check_fit(order, len(layers), list(layers))
     _check_counts(bands, samples)
     if compress is not None:
         from .codecs import check_spec
-        check_spec(compress, len(subset0), g.base.n_vertices, bands * bands)
+        check_spec(compress, len(layers), g.base.n_vertices, bands * bands)
     t0 = time.perf_counter()
-    M = _layer_transfer(g, subset0, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
+    M = _layer_transfer(g, layers, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
                         desc=f"transfer {scene.name}" if progress else None)
-    meta = _meta(scene, g, subset0, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
+    meta = _meta(scene, g, layers, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
                                          seed=seed), time.perf_counter() - t0)
     if compress is not None:
-        td = _encoded(meta, M, subset0, g.K, compress, seed)
+        td = _encoded(meta, M, layers, g.K, compress, seed)
     else:
         td = fit_transfer(TransferData(meta, M, None), order)
     td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
@@ -430,10 +428,10 @@ def _codec_order(spec: str, poly_order) -> int:
     return cparams[0] if cname == "poly" else -1
 
 
-def _encoded(meta: dict, M: np.ndarray, subset0, K: int, spec: str, seed: int) -> TransferData:
+def _encoded(meta: dict, M: np.ndarray, layers, K: int, spec: str, seed: int) -> TransferData:
     """The computed layers ``M`` stored by the codec ``spec`` (:mod:`furprt.method.codecs`)."""
     from .codecs import encode
-    enc = encode(M, subset0, K, spec, seed=seed)
+    enc = encode(M, layers, K, spec, seed=seed)
     meta = dict(meta, compress=enc.spec, codec_shape=list(M.shape), condition=enc.info["condition"],
                 codec=json.loads(json.dumps(enc.info, default=float)), fit_time_s=round(enc.info["encode_s"], 4))
     td = TransferData(meta, None, None, enc)
@@ -476,7 +474,7 @@ def fit_transfer(td: TransferData, poly_order: int, *, bands: int | None = None)
     meta = dict(td.meta, poly_order=int(poly_order), sh_bands=bands)
     if is_polynomial(poly_order):
         t1 = time.perf_counter()
-        fit = fit_layers(M, layer_index(meta["subset"]), int(meta["K"]), int(poly_order))
+        fit = fit_layers(M, tuple(meta["subset"]), int(meta["K"]), int(poly_order))
         meta.update(condition=fit.condition, residual_rms=fit.residual_rms,
                     fit_time_s=round(time.perf_counter() - t1, 4))
         out = TransferData(meta, None, fit)
