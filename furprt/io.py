@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+__all__ = ["sha256_file", "file_digest", "arrays_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
            "load_npz_checked", "read_exr", "write_exr", "read_exr_header", "check_writable", "read_radiance_image",
            "image_format", "RADIANCE_FORMATS"]
 
@@ -258,6 +258,32 @@ def atomic_write_json(path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
 
 
+def arrays_digest(arrays: dict) -> str:
+    """SHA-256 (hex) of named arrays: each name, dtype, shape and bytes, in sorted name order (what
+    :func:`atomic_write_npz` stores as ``__digest__`` and :func:`load_npz_checked` verifies).
+
+    Parameters
+    ----------
+    arrays : dict of name -> array_like
+
+    Returns
+    -------
+    str
+        64 hex digits.
+
+    Examples
+    --------
+    >>> a = {"x": np.arange(3)}
+    >>> arrays_digest(a) == arrays_digest(dict(a)), arrays_digest(a) == arrays_digest({"x": np.arange(3.0)})
+    (True, False)
+    """
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def atomic_write_npz(path, **arrays) -> Path:
     """Write an npz with a SHA-256 of its arrays inside (key ``__digest__``) for later checks, atomically.
 
@@ -280,11 +306,8 @@ def atomic_write_npz(path, **arrays) -> Path:
     [0, 1, 2]
     """
     path = Path(path)
-    h = hashlib.sha256()
-    for k in sorted(arrays):
-        a = np.ascontiguousarray(arrays[k])
-        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-    return _atomic(path, lambda fh: np.savez(fh, __digest__=np.array(h.hexdigest()), **arrays))
+    digest = arrays_digest(arrays)
+    return _atomic(path, lambda fh: np.savez(fh, __digest__=np.array(digest), **arrays))
 
 
 def load_npz_checked(path, required=(), *, strict=False):
@@ -325,11 +348,7 @@ def load_npz_checked(path, required=(), *, strict=False):
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
         digest = str(d.pop("__digest__"))
-        h = hashlib.sha256()
-        for k in sorted(d):
-            a = np.ascontiguousarray(d[k])
-            h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-        if h.hexdigest() != digest:
+        if arrays_digest(d) != digest:
             raise ValueError("checksum mismatch")
         missing = [k for k in required if k not in d]
         if missing:

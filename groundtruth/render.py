@@ -30,7 +30,7 @@ from furprt.provenance import versions
 from .scene import INTEGRATORS, MODES, check_choice, integrator_dict, resolve_estimator
 
 __all__ = ["GroundTruth", "Moments", "MomentAccumulator", "render_groundtruth", "render_moments", "pass_sizes",
-           "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage", "pass_seed", "merge_passes"]
+           "check_request", "gt_cache_key", "relative_noise", "COVERAGE_INTEGRATORS", "check_coverage", "pass_seed", "merge_passes"]
 
 #: Sections of a scene that change the ground-truth image.
 IMAGE_SECTIONS = ("mesh", "fur", "materials", "lighting", "camera")
@@ -180,7 +180,33 @@ def relative_noise(mean: np.ndarray, variance: np.ndarray) -> float:
     return float(np.mean(np.sqrt(np.maximum(variance, 0)))) / m if m > 0 else float("nan")
 
 
-def _check(scene, mode, spp, integrator):
+def check_request(scene, mode, spp, integrator) -> None:
+    """Refuse a ground-truth request before any work: an unknown mode or integrator, or ``spp`` not an
+    integer >= 1 (what :func:`render_groundtruth` and :func:`render_moments` check first).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        The scene (validated where it was read; not checked again).
+    mode : str
+        One of :data:`furprt.model.params.MODES`.
+    spp : int
+        Samples per pixel, >= 1.
+    integrator : str
+        One of the ground truth's integrators.
+
+    Raises
+    ------
+    ParameterError
+        The value named, with what was expected.
+
+    Examples
+    --------
+    >>> check_request(None, "direct", 0, "furprt")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: spp = 0: expected an integer of at least 1
+    """
     check_choice("mode", mode, MODES)
     check_choice("integrator", integrator, INTEGRATORS)
     if isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or spp < 1:
@@ -414,7 +440,7 @@ def render_moments(scene, mode: str, spp: int, seed: int, *, integrator: str = "
     ((8, 8, 3), 4, 0)
     """
     from .scene import build_mitsuba_scene
-    _check(scene, mode, spp, integrator)
+    check_request(scene, mode, spp, integrator)
     per = pass_sizes(scene, spp)
     if mscene is None:
         mscene, _ = build_mitsuba_scene(scene, mode, per[0], resolution=resolution, integrator=integrator,
@@ -509,7 +535,7 @@ def _settings(scene, mode, spp, seed, integrator):
     integrator = integrator or scene.groundtruth.integrator
     spp = scene.groundtruth.spp if spp is None else spp
     seed = scene.groundtruth.seed if seed is None else int(seed)
-    _check(scene, mode, spp, integrator)
+    check_request(scene, mode, spp, integrator)
     return mode, int(spp), seed, integrator
 
 

@@ -85,7 +85,6 @@ inject a regression into the method alone through the same code path (tests: x0.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import io
 import json
 import math
@@ -100,7 +99,7 @@ import numpy as np
 from furprt.data import locate
 from furprt.errors import FurprtError, ParameterError, SpecError, StaleInputError
 from furprt.imaging import LUMINANCE, luminance
-from furprt.io import atomic_write_bytes, atomic_write_json, load_npz_checked, read_toml
+from furprt.io import arrays_digest, atomic_write_bytes, atomic_write_json, load_npz_checked, read_toml
 from furprt.model.geometry import build_geometry
 from furprt.model.lighting import Lighting
 from furprt.model.params import MODES
@@ -427,7 +426,7 @@ def stale_entries(checks: list[dict], base: dict, baseline=None) -> dict:
         want = ((base.get(c["name"]) or {}).get("image") or {}).get("sha256")
         if baseline is not None and want:
             d = load_npz_checked(_image_file(baseline, c["name"]))
-            have = None if d is None else _digest(d)
+            have = None if d is None else arrays_digest(d)
             if have != want:
                 diff["image"] = [want, have]
         if diff:
@@ -529,18 +528,9 @@ def _image_file(baseline, name: str) -> Path:
     return baseline_images_dir(baseline) / f"{safe_name(name)}.npz"
 
 
-def _digest(arrays: dict) -> str:
-    """The digest :func:`furprt.io.atomic_write_npz` stores (so :func:`furprt.io.load_npz_checked` verifies it)."""
-    h = hashlib.sha256()
-    for k in sorted(arrays):
-        a = np.ascontiguousarray(arrays[k])
-        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-    return h.hexdigest()
-
-
 def _write_images(path: Path, arrays: dict) -> str:
     """Write a compressed npz atomically (with the digest inside); returns the digest."""
-    d = _digest(arrays)
+    d = arrays_digest(arrays)
     buf = io.BytesIO()
     np.savez_compressed(buf, __digest__=np.array(d), **arrays)
     atomic_write_bytes(path, buf.getvalue())
@@ -589,7 +579,7 @@ def load_baseline_images(baseline, name: str, entry: dict | None = None) -> dict
         return None
     d = load_npz_checked(p, ("mean", "var_lum", "mask", "seed_offsets"))
     want = ((entry or {}).get("image") or {}).get("sha256")
-    if d is None or (want is not None and _digest(d) != want):
+    if d is None or (want is not None and arrays_digest(d) != want):
         raise StaleInputError(f"{p}: the baseline image of check {name!r} is damaged or not the one "
                               f"{Path(baseline).name} records", hint="run `furprt check --update-baseline`")
     return d

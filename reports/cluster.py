@@ -512,13 +512,13 @@ class _GT:
     """One ground truth of the study (by cache key): cached, or its passes in flight."""
 
     def __init__(self, scene, mode, spp, seed=None, integrator=None, estimator=None):
-        from furprt.groundtruth.render import _check, gt_cache_key, pass_sizes
+        from furprt.groundtruth.render import check_request, gt_cache_key, pass_sizes
         from furprt.groundtruth.scene import resolve_estimator
         gt = scene.groundtruth
         mode = mode or gt.mode
         self.integrator = integrator or gt.integrator
         spp = gt.spp if spp is None else spp
-        _check(scene, mode, spp, self.integrator)
+        check_request(scene, mode, spp, self.integrator)
         self.scene, self.mode, self.spp = scene, mode, int(spp)
         self.seed = int(gt.seed if seed is None else seed)
         self.estimator = resolve_estimator(scene, mode, self.integrator, estimator)

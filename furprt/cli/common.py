@@ -6,19 +6,55 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import sys
 
 from ..errors import ParameterError
 
-__all__ = ["scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir", "out_arg", "resolution_arg",
+__all__ = ["command_parser", "scene_args", "common_args", "load_scene_args", "emit", "warn_data_dir", "out_arg", "resolution_arg",
            "parse_resolution", "overrides_of", "check_override_keys"]
 
 
 def _version() -> str:
     from .. import __version__
     return f"furprt {__version__}"
+
+
+def command_parser(sub, name: str, fn, *, help: str) -> argparse.ArgumentParser:
+    """Add the subcommand ``name`` that runs ``fn``; its ``--help`` description is ``fn``'s docstring
+    (the text above its Parameters section, without the reST markup), so that it is written once.
+
+    Parameters
+    ----------
+    sub : the subparsers (``ArgumentParser.add_subparsers()``).
+    name : the command's name.
+    fn : the handler, ``fn(args) -> int``.
+    help : the one line of ``furprt --help``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The command's parser (its ``fn`` default set), to add arguments to.
+
+    Examples
+    --------
+    >>> def cmd_x(args):
+    ...     '''``furprt x``: does x.
+    ...
+    ...     Parameters
+    ...     ----------
+    ...     args : argparse.Namespace
+    ...     '''
+    >>> p = command_parser(argparse.ArgumentParser().add_subparsers(), "x", cmd_x, help="x")
+    >>> p.description, p.get_default("fn") is cmd_x
+    ("'furprt x': does x.", True)
+    """
+    doc = (inspect.getdoc(fn) or "").split("\nParameters\n")[0].strip()
+    p = sub.add_parser(name, help=help, description=doc.replace("``", "'"))
+    p.set_defaults(fn=fn)
+    return p
 
 
 def common_args(p: argparse.ArgumentParser, *, quiet: bool = True):

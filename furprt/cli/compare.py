@@ -1,13 +1,18 @@
 """``furprt compare A.exr B.exr``: the study's masked, noise-aware metrics for any two images."""
 from __future__ import annotations
 
-from .common import common_args, emit
+from .common import command_parser, common_args, emit
 
 __all__ = ["add_commands"]
 
 
 def cmd_compare(args):
-    """``furprt compare``: the metrics of one image against a reference, with the reference's noise.
+    """``furprt compare A.exr B.exr``: image B against image A (the reference).
+
+    Every metric of a study (RMSE, relMSE, PSNR, SSIM, FLIP, Delta E 2000, z pass fraction) over the
+    compared pixels, with noise floors and noise-corrected values where the variances are given, the
+    z map, and the mean ratio B/A with its 95% interval. Without --var-a/--var-b the noise is unknown
+    and values are raw; with one of them the other image is taken as noise-free.
 
     Parameters
     ----------
@@ -32,14 +37,18 @@ def cmd_compare(args):
 
 
 def add_commands(sub):
-    """Add ``compare`` to the subparsers ``sub``."""
-    p = sub.add_parser("compare", help="compare two images (EXR) with the study's noise-aware metrics",
-                       description="Image B against image A (the reference): every metric of a study (RMSE, relMSE, "
-                                   "PSNR, SSIM, FLIP, Delta E 2000, z pass fraction) over the compared pixels, with "
-                                   "noise floors and noise-corrected values where the variances are given, the z "
-                                   "map, and the mean ratio B/A with its 95%% interval. Without --var-a/--var-b the "
-                                   "noise is unknown and values are raw; with one of them the other image is taken "
-                                   "as noise-free.")
+    """Add ``compare`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+
+    Examples
+    --------
+    >>> import argparse
+    >>> add_commands(argparse.ArgumentParser().add_subparsers())
+    """
+    p = command_parser(sub, "compare", cmd_compare, help="compare two images (EXR) with the study's noise-aware metrics")
     p.add_argument("a", metavar="A.exr", help="the reference image (OpenEXR; Radiance .hdr and .pfm also read)")
     p.add_argument("b", metavar="B.exr", help="the image compared against A")
     p.add_argument("--var-a", metavar="VA.exr", help="variance of A's pixel means (squared standard errors)")
@@ -50,4 +59,3 @@ def add_commands(sub):
                                                       "difference, z map), compare.json, difference.exr, z.exr")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise draws behind the SSIM/FLIP/Delta E floors")
     common_args(p)
-    p.set_defaults(fn=cmd_compare)

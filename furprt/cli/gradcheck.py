@@ -4,12 +4,33 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import command_parser, emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
 __all__ = ["add_commands"]
 
 
 def cmd_gradcheck(args):
+    """``furprt gradcheck SCENE --param NAME``: the method's derivative images against the ground truth's.
+
+    Per pixel over the object pixels (method coverage > 0), the method's derivative of its relit image
+    (Dr.Jit forward AD, variance over view groups) against the ground truth's derivative of its direct
+    (or full) image (forward AD through the furprt integrator with detached selection probabilities, or
+    CRN central differences), with noise-aware figures: z of the mean difference, z of the excess
+    squared error, sign agreement where the ground truth is significant, relative L2 error and cosine
+    similarity with their standard errors. Writes EXRs of both derivatives, their variances and their
+    difference, gradcheck.json and gradcheck.html (the report section with the maps) per parameter.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt gradcheck --help``).
+
+    Returns
+    -------
+    int
+        0, or 1 with ``--strict`` where a parameter's derivatives disagree; bad input raises a
+        FurprtError (exit 2).
+    """
     from ..io import atomic_write_text
     from ..model.spec import load_scene
     from ..reports.gradcheck import derivative_pngs, gradcheck, gradcheck_section, write_gradcheck
@@ -39,16 +60,18 @@ def cmd_gradcheck(args):
 
 
 def add_commands(sub):
-    p = sub.add_parser("gradcheck", help="the method's derivative images against the ground truth's",
-                       description="Per pixel over the object pixels (method coverage > 0), the method's derivative "
-                                   "of its relit image (Dr.Jit forward AD, variance over view groups) against the "
-                                   "ground truth's derivative of its direct (or full) image (forward AD through the "
-                                   "furprt integrator with detached selection probabilities, or CRN central "
-                                   "differences), with noise-aware figures: z of the mean difference, z of the excess "
-                                   "squared error, sign agreement where the ground truth is significant, relative L2 "
-                                   "error and cosine similarity with their standard errors. Writes EXRs of both "
-                                   "derivatives, their variances and their difference, gradcheck.json and "
-                                   "gradcheck.html (the report section with the maps) per parameter.")
+    """Add ``gradcheck`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+
+    Examples
+    --------
+    >>> import argparse
+    >>> add_commands(argparse.ArgumentParser().add_subparsers())
+    """
+    p = command_parser(sub, "gradcheck", cmd_gradcheck, help="the method's derivative images against the ground truth's")
     scene_args(p)
     p.add_argument("--param", action="append", required=True, metavar="NAME",
                    help="fur.alpha, materials.skin_albedo, materials.fur_albedo, materials.fur_albedo_tip, "
@@ -68,4 +91,3 @@ def add_commands(sub):
     p.add_argument("--strict", action="store_true", help="exit 1 when a parameter's derivatives disagree")
     resolution_arg(p)
     out_arg(p, metavar="DIR", help="output folder (default out/gradcheck)", folder=True, default="out/gradcheck")
-    p.set_defaults(fn=cmd_gradcheck)

@@ -115,7 +115,7 @@ def layer_t(layers, K: int) -> np.ndarray:
     Raises
     ------
     ParameterError
-        A layer outside 1..K, or layers not increasing.
+        ``layers`` refused by :func:`check_layers`.
 
     Examples
     --------
@@ -170,7 +170,7 @@ def take_layers(a, layers, K: int | None = None) -> np.ndarray:
     Raises
     ------
     ParameterError
-        A layer outside 1..K, or layers not increasing.
+        A layer past the array's K rows (or below 1), or layers out of order: :func:`check_layers`.
 
     Examples
     --------

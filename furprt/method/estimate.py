@@ -97,10 +97,12 @@ class ViewSet:
         Returns
         -------
         BakedSet
+            One :class:`~furprt.method.relight.Baked` per view group, with the groups' coverage;
+            ``relight_stats`` gives the mean image and its variance over the groups.
 
         Examples
         --------
-        >>> baked = vs.bake(td.layers(), alpha=25.0)  # doctest: +SKIP
+        >>> mean, var, var_lum = vs.bake(td.layers(), alpha=25.0).relight_stats(light)  # doctest: +SKIP
         """
         bakes = []
         for v in self.views:
@@ -167,7 +169,9 @@ class BakedSet:
         Parameters
         ----------
         light : np.ndarray
+            (n, 3) SH coefficients of the lighting in world space (rotated into the object's here).
         colours : dict, optional
+            As :meth:`furprt.method.relight.Baked.relight_dr`, for every group.
 
         Returns
         -------

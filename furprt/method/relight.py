@@ -215,10 +215,11 @@ class View:
         Returns
         -------
         Baked
+            The view's per-pixel transfer matrices (light-independent); ``Baked.relight`` makes a frame.
 
         Examples
         --------
-        >>> baked = view.bake(td.layers(), alpha=25.0)  # doctest: +SKIP
+        >>> frame = view.bake(td.layers(), alpha=25.0).relight(light)  # doctest: +SKIP
         """
         t0 = time.perf_counter()
         alpha = alpha_dr(alpha)
@@ -426,7 +427,14 @@ class Baked:
         Parameters
         ----------
         light : np.ndarray
+            (n, 3) SH coefficients, as :meth:`relight_dr`.
         colours : dict, optional
+            RGB per colour basis (:meth:`relight_dr`).
+
+        Raises
+        ------
+        ValueError
+            The bake was not per sample.
 
         Returns
         -------

@@ -49,6 +49,27 @@ class Inputs:
     fig3: dict | None
     stab: dict | None
 
+    @classmethod
+    def of_rows(cls, rows: list, folder=".") -> "Inputs":
+        """A folder that holds only ``rows`` (all ok): no ``study.json`` and no speed, budget, Fig. 3 or
+        stability document.
+
+        Parameters
+        ----------
+        rows : result rows.
+        folder : the folder named in messages.
+
+        Returns
+        -------
+        Inputs
+
+        Examples
+        --------
+        >>> Inputs.of_rows([{"key": "a"}], "s").rows_all
+        [{'key': 'a'}]
+        """
+        return cls(Path(folder), list(rows), list(rows), {}, {}, None, None, None)
+
 
 def _json(p: Path):
     return json.loads(p.read_text()) if p.is_file() else None
@@ -135,21 +156,22 @@ def _scene_defaults(scene: str, inputs: Inputs):
 
 
 def pick(inputs: Inputs) -> list:
-    """The rows the report singles out (:func:`furprt.reports.picks.report_picks`).
+    """The rows the report singles out (:func:`furprt.reports.picks.report_picks`): the best, the
+    worst and each scene's paper configuration (its ``[prt]`` values with the study's overrides).
 
     Parameters
     ----------
-    inputs : :class:`Inputs`.
+    inputs : the folder's :class:`Inputs` (its ok rows and study settings are read).
 
     Returns
     -------
-    list of :class:`furprt.reports.picks.Pick`.
+    list of :class:`furprt.reports.picks.Pick`; a pick with no row where none matches.
 
     Examples
     --------
     >>> r = dict(scene="no-such-scene.toml", key="a", subset="all", poly_order=-1, transfer_at="vertices", sh_bands=2,
     ...          samples=16, direct_rmse=0.1)
-    >>> [(p.label, p.row is not None) for p in pick(Inputs(Path("."), [r], [r], {}, {}, None, None, None))]
+    >>> [(p.label, p.row is not None) for p in pick(Inputs.of_rows([r]))]
     [('best', True), ("paper's configuration", False), ('worst', True)]
     """
     targets = {}
@@ -198,16 +220,16 @@ def folder_warnings(inputs: Inputs) -> list:
 
     Parameters
     ----------
-    inputs : :class:`Inputs`.
+    inputs : the folder's :class:`Inputs` (the ok rows' ``versions`` and ``resolution`` are read).
 
     Returns
     -------
-    list of str.
+    list of str, one sentence a mix (empty where the rows agree).
 
     Examples
     --------
     >>> rows = [{"resolution": "16x16"}, {"resolution": "8x8"}]
-    >>> folder_warnings(Inputs(Path("s"), rows, rows, {}, {}, None, None, None))[0]
+    >>> folder_warnings(Inputs.of_rows(rows, "s"))[0]
     's: the rows have 2 image sizes (16x16, 8x8); their errors are over different pixels'
     """
     out = []
@@ -320,13 +342,10 @@ def write_report(folder, out, *, stability=None, baseline=None) -> Path:
 
     Examples
     --------
+    A study folder ``d`` as in :func:`build_report`'s example (which runs it):
+
     >>> import furprt
-    >>> import pathlib, tempfile
-    >>> d = pathlib.Path(tempfile.mkdtemp())
-    >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
-    ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
-    >>> _ = st.run()
-    >>> furprt.write_report(d, d / "report").name
+    >>> furprt.write_report(d, d / "report").name          # doctest: +SKIP
     'index.html'
     """
     return build_report(folder, out, stability=stability, baseline=baseline)["report"]

@@ -547,14 +547,22 @@ def cap_lanes(st: Lane, max_crossings):
         st.mode = dr.select(cap, mi.UInt32(DONE), st.mode)
 
 
+def _query_past_budget(st: Lane, max_steps: int):
+    """A walking lane past its step budget (``max_steps`` cell steps) goes on with Embree queries."""
+    st.mode = dr.select((st.mode == WALK) & (st.steps >= max_steps), mi.UInt32(QUERY), st.mode)
+
+
 def walk(ctx: Context, lane, st: Lane, max_steps: int) -> Lane:
     """Symbolic loop: walk every lane in mode WALK until it leaves the cells (one kernel).
 
     Parameters
     ----------
     ctx : Context
+        The cell complex, its safety and the meshes of the march.
     lane : mi.UInt32
+        The lanes' indices.
     st : Lane
+        The lanes' state (the walking ones advance).
     max_steps : int
         A lane past this many steps goes on with Embree queries.
 
@@ -570,8 +578,7 @@ def walk(ctx: Context, lane, st: Lane, max_steps: int) -> Lane:
         # One cell step
         _step(ctx, st, lane, st.mode == WALK)
         st.steps = st.steps + 1
-        # A lane past its step budget goes on with Embree queries
-        st.mode = dr.select((st.mode == WALK) & (st.steps >= max_steps), mi.UInt32(QUERY), st.mode)
+        _query_past_budget(st, max_steps)
         return (st,)
 
     return dr.while_loop((st,), lambda st: st.mode == WALK, body, label="furprt-walk")[0]
@@ -602,7 +609,7 @@ def combined(ctx: Context, lane, st: Lane, max_steps: int, max_crossings) -> Lan
         act = st.mode == WALK
         _step(ctx, st, lane, act)
         st.steps = dr.select(act, st.steps + 1, st.steps)
-        st.mode = dr.select((st.mode == WALK) & (st.steps >= max_steps), mi.UInt32(QUERY), st.mode)
+        _query_past_budget(st, max_steps)
         # One query of the lanes outside or in unsafe places
         trace(ctx, lane, st)
         cap_lanes(st, max_crossings)
