@@ -74,12 +74,34 @@ class Cache:
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path:
-        """The folder of entry ``key`` (whether or not it exists)."""
+        """The folder of entry ``key`` (whether or not it exists).
+
+        Parameters
+        ----------
+        key : str
+            The entry's content key.
+
+        Returns
+        -------
+        pathlib.Path
+            ``root / key``.
+        """
         return self.root / key
 
     @contextmanager
     def lock(self, key: str):
-        """A context holding an exclusive ``flock`` on entry ``key`` (one maker at a time across processes)."""
+        """A context holding an exclusive ``flock`` on entry ``key`` (one maker at a time across processes).
+
+        Parameters
+        ----------
+        key : str
+            The entry's content key (the lock file is ``root/.KEY.lock``).
+
+        Yields
+        ------
+        None
+            While the lock is held; it is released on leaving the context (and by the kernel if the holder dies).
+        """
         lp = self.root / f".{key}.lock"
         with open(lp, "a+") as fh:
             fcntl.flock(fh, fcntl.LOCK_EX)
@@ -89,7 +111,18 @@ class Cache:
                 fcntl.flock(fh, fcntl.LOCK_UN)
 
     def check(self, key: str) -> dict | None:
-        """The manifest of a valid entry, or None (missing, partial or corrupt)."""
+        """The manifest of a valid entry, or None (missing, partial or corrupt).
+
+        Parameters
+        ----------
+        key : str
+            The entry's content key.
+
+        Returns
+        -------
+        dict or None
+            The entry's ``manifest.json`` when every file it lists has its recorded SHA-256; None otherwise.
+        """
         d = self.path(key)
         mf = d / "manifest.json"
         try:
@@ -102,7 +135,23 @@ class Cache:
             return None
 
     def get_or_make(self, key: str, make, *, refresh: bool = False) -> tuple[Path, dict, bool]:
-        """Return (folder, manifest, hit). ``make(tmpdir) -> meta dict`` writes the files."""
+        """Return (folder, manifest, hit). ``make(tmpdir) -> meta dict`` writes the files.
+
+        Parameters
+        ----------
+        key : str
+            The entry's content key.
+        make : callable
+            ``make(tmpdir) -> dict``: writes the entry's files into ``tmpdir`` and returns its metadata
+            (stored in the manifest). Called only on a miss, under the entry's lock.
+        refresh : bool
+            Make the entry again even where a valid one exists.
+
+        Returns
+        -------
+        (pathlib.Path, dict, bool)
+            The entry's folder, its manifest, and whether it was a hit (a valid entry already there).
+        """
         with self.lock(key):
             if not refresh:
                 man = self.check(key)

@@ -242,12 +242,34 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`)."""
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`).
+
+    Parameters
+    ----------
+    path : str or path-like
+    text : str
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``, written whole or not at all.
+    """
     return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_json(path, obj) -> Path:
     """Write ``obj`` as indented JSON with sorted keys to ``path`` atomically; returns ``path``.
+
+    Parameters
+    ----------
+    path : str or path-like
+    obj : JSON-able
+        Values JSON cannot hold are written as their ``str``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
 
     Examples
     --------

@@ -78,7 +78,24 @@ class FurBSDF(mi.BSDF):
     # ---------------------------------------------------------------- interface
     def sample(self, ctx, si, sample1, sample2, active=True):
         """Mitsuba's ``BSDF.sample``: null with probability T (when both components are enabled),
-        else a cosine-weighted diffuse direction; returns (BSDFSample3f, weight = f cos / pdf)."""
+        else a cosine-weighted diffuse direction; returns (BSDFSample3f, weight = f cos / pdf).
+
+        Parameters
+        ----------
+        ctx : mitsuba.BSDFContext
+            Which components are enabled (0 null, 1 diffuse).
+        si : mitsuba.SurfaceInteraction3f
+            The fur crossing (its ``vertex_fur`` attribute gives the height).
+        sample1 : mitsuba.Float
+            Chooses the component.
+        sample2 : mitsuba.Point2f
+            The diffuse direction's sample.
+        active : mitsuba.Bool
+
+        Returns
+        -------
+        (mitsuba.BSDFSample3f, mitsuba.Color3f)
+        """
         T, h = self._T(si, active)
         want_null = ctx.is_enabled(mi.BSDFFlags.Null, 0)
         want_diff = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
@@ -101,7 +118,20 @@ class FurBSDF(mi.BSDF):
         return bs, dr.select(ok, weight, mi.Color3f(0.0))
 
     def eval(self, ctx, si, wo, active=True):
-        """Mitsuba's ``BSDF.eval``: (1 - T) a / pi max(wo.z, 0) (the diffuse component, cosine included)."""
+        """Mitsuba's ``BSDF.eval``: (1 - T) a / pi max(wo.z, 0) (the diffuse component, cosine included).
+
+        Parameters
+        ----------
+        ctx : mitsuba.BSDFContext
+        si : mitsuba.SurfaceInteraction3f
+        wo : mitsuba.Vector3f
+            The outgoing direction in the local frame.
+        active : mitsuba.Bool
+
+        Returns
+        -------
+        mitsuba.Color3f
+        """
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Color3f(0.0)
         T, h = self._T(si, active)
@@ -109,7 +139,20 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, self._albedo(h) * v, mi.Color3f(0.0))
 
     def pdf(self, ctx, si, wo, active=True):
-        """Mitsuba's ``BSDF.pdf`` of the diffuse component, (1 - T) cos / pi when null is enabled too."""
+        """Mitsuba's ``BSDF.pdf`` of the diffuse component, (1 - T) cos / pi when null is enabled too.
+
+        Parameters
+        ----------
+        ctx : mitsuba.BSDFContext
+        si : mitsuba.SurfaceInteraction3f
+        wo : mitsuba.Vector3f
+            The outgoing direction in the local frame.
+        active : mitsuba.Bool
+
+        Returns
+        -------
+        mitsuba.Float
+        """
         if not ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1):
             return mi.Float(0.0)
         T, _ = self._T(si, active)
@@ -117,20 +160,57 @@ class FurBSDF(mi.BSDF):
         return dr.select(active, p_diff * mi.warp.square_to_cosine_hemisphere_pdf(wo), 0.0)
 
     def eval_pdf(self, ctx, si, wo, active=True):
-        """Mitsuba's ``BSDF.eval_pdf``: (:meth:`eval`, :meth:`pdf`)."""
+        """Mitsuba's ``BSDF.eval_pdf``: (:meth:`eval`, :meth:`pdf`).
+
+        Parameters
+        ----------
+        ctx, si, wo, active : as :meth:`eval`.
+
+        Returns
+        -------
+        (mitsuba.Color3f, mitsuba.Float)
+        """
         return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
 
     def eval_null_transmission(self, si, active=True):
-        """Mitsuba's ``BSDF.eval_null_transmission``: the crossing transmittance T (grey)."""
+        """Mitsuba's ``BSDF.eval_null_transmission``: the crossing transmittance T (grey).
+
+        Parameters
+        ----------
+        si : mitsuba.SurfaceInteraction3f
+            The fur crossing.
+        active : mitsuba.Bool
+
+        Returns
+        -------
+        mitsuba.Color3f
+        """
         T, _ = self._T(si, active)
         return dr.select(active, mi.Color3f(T), mi.Color3f(0.0))
 
     def traverse(self, callback):
-        """No differentiable parameters are exposed."""
+        """No differentiable parameters are exposed.
+
+        Parameters
+        ----------
+        callback : mitsuba.TraversalCallback
+            Not called.
+        """
 
     def parameters_changed(self, keys):
-        """Nothing to update (no parameters are exposed)."""
+        """Nothing to update (no parameters are exposed).
+
+        Parameters
+        ----------
+        keys : list of str
+            Ignored.
+        """
 
     def to_string(self):
-        """``FurBSDF[alpha=..., opacity=...]``."""
+        """``FurBSDF[alpha=..., opacity=...]``.
+
+        Returns
+        -------
+        str
+        """
         return f"FurBSDF[alpha={self.alpha_value}, opacity={self.g.opacity}]"

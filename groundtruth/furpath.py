@@ -339,7 +339,23 @@ class FurPathIntegrator(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         """Mitsuba's ``SamplingIntegrator.sample``: (radiance, valid, [coverage, rays, capped])
-        of one camera ray (the camera walk, then one vertex in 'direct' or the path in 'full')."""
+        of one camera ray (the camera walk, then one vertex in 'direct' or the path in 'full').
+
+        Parameters
+        ----------
+        scene : mitsuba.Scene
+            The ground truth's scene (skin, fur mesh, one environment emitter).
+        sampler : mitsuba.Sampler
+        ray : mitsuba.RayDifferential3f
+            The camera rays.
+        medium : mitsuba.Medium, optional
+            Unused (no media).
+        active : mitsuba.Bool
+
+        Returns
+        -------
+        (mitsuba.Color3f, mitsuba.Bool, list of mitsuba.Float)
+        """
         self._check_emitters(scene)
         est = self.placement
         all_nee = est == "all"
@@ -403,11 +419,21 @@ class FurPathIntegrator(mi.SamplingIntegrator):
         return state[3], state[4], state[5]
 
     def aov_names(self):
-        """``['coverage', 'rays', 'capped']`` (module text)."""
+        """``['coverage', 'rays', 'capped']`` (module text).
+
+        Returns
+        -------
+        list of str
+        """
         return ["coverage", "rays", "capped"]
 
     def to_string(self):
-        """``FurPathIntegrator[mode=..., estimator=..., max_depth=...]``."""
+        """``FurPathIntegrator[mode=..., estimator=..., max_depth=...]``.
+
+        Returns
+        -------
+        str
+        """
         return f"FurPathIntegrator[mode={self.mode}, estimator={self.estimator}, max_depth={self.max_depth}]"
 
 

@@ -39,17 +39,39 @@ class MomentRGB(mi.SamplingIntegrator):
         self.nested = props["nested"]
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        """Mitsuba's ``SamplingIntegrator.sample``: the nested sample, its moments as AOVs."""
+        """Mitsuba's ``SamplingIntegrator.sample``: the nested sample, its moments as AOVs.
+
+        Parameters
+        ----------
+        scene, sampler, ray, medium, active
+            Passed to the nested integrator's ``sample``.
+
+        Returns
+        -------
+        (mitsuba.Color3f, mitsuba.Bool, list of mitsuba.Float)
+            The nested radiance and validity; the AOVs R, G, B, R^2, G^2, B^2, Y^2 (Y the luminance),
+            then the nested integrator's.
+        """
         L, valid, aovs = self.nested.sample(scene, sampler, ray, medium, active)
         Y = L.x * LUMINANCE[0] + L.y * LUMINANCE[1] + L.z * LUMINANCE[2]
         return L, valid, [L.x, L.y, L.z, L.x * L.x, L.y * L.y, L.z * L.z, Y * Y] + list(aovs)
 
     def aov_names(self):
-        """:data:`MOMENT_AOVS`, then the nested integrator's AOV names."""
+        """:data:`MOMENT_AOVS`, then the nested integrator's AOV names.
+
+        Returns
+        -------
+        list of str
+        """
         return MOMENT_AOVS + list(self.nested.aov_names())
 
     def to_string(self):
-        """``MomentRGB[nested]``."""
+        """``MomentRGB[nested]``.
+
+        Returns
+        -------
+        str
+        """
         return f"MomentRGB[{self.nested}]"
 
 

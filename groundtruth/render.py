@@ -114,12 +114,31 @@ class GroundTruth:
         return self.meta["integrator"]
 
     def require_coverage(self) -> np.ndarray:
-        """The coverage (H, W), or a ParameterError if this integrator records none."""
+        """The coverage (H, W), or a ParameterError if this integrator records none.
+
+        Returns
+        -------
+        np.ndarray
+            float32 (H, W) in [0, 1].
+
+        Raises
+        ------
+        ParameterError
+            The ground truth was rendered by an integrator that records no coverage.
+        """
         check_coverage(self.integrator)
         return self.coverage
 
     def summary(self) -> dict:
-        """What ``furprt gt --json`` prints: the files, the settings, the time and the mean relative noise."""
+        """What ``furprt gt --json`` prints: the files, the settings, the time and the mean relative noise.
+
+        Returns
+        -------
+        dict
+            JSON-able: ``mean``, ``variance``, ``variance_luminance``, ``coverage`` (paths or None),
+            ``files``, ``spp``, ``mode``, ``integrator``, ``estimator``, ``time``, ``mean_relative_noise``,
+            ``scene_hash``, ``seed``, ``cache_hit``.
+        """
         out = {"mean": str(self.mean_path), "variance": str(self.variance_path),
                "variance_luminance": str(self.variance_lum_path) if self.variance_lum_path else None,
                "coverage": str(self.coverage_path) if self.coverage_path else None,
@@ -292,14 +311,41 @@ class MomentAccumulator:
         self.pass_times = []
 
     def add_pass(self, n: int, seed: int) -> float:
-        """Render one pass of ``n`` spp on sampler seed ``seed``, add its moments; returns its wall time."""
+        """Render one pass of ``n`` spp on sampler seed ``seed``, add its moments; returns its wall time.
+
+        Parameters
+        ----------
+        n : int
+            Samples per pixel of the pass.
+        seed : int
+            The pass's sampler seed (:func:`pass_seed`).
+
+        Returns
+        -------
+        float
+            Seconds the pass took.
+        """
         parts, dt = self.render_pass(n, seed)
         self.add_parts(parts, n, dt)
         return dt
 
     def render_pass(self, n: int, seed: int) -> tuple[dict, float]:
         """One pass's weighted moments ``{name: per-sample moment * n}`` (float64) and its wall time,
-        without adding them (a cluster task returns them: :func:`merge_passes`)."""
+        without adding them (a cluster task returns them: :func:`merge_passes`).
+
+        Parameters
+        ----------
+        n : int
+            Samples per pixel of the pass.
+        seed : int
+            The pass's sampler seed (:func:`pass_seed`).
+
+        Returns
+        -------
+        (dict, float)
+            ``s1``, ``s2`` (H, W, 3) and ``s2y`` (H, W) sums of the moments times ``n`` (and ``cov``,
+            ``rays``, ``capped`` with the furprt integrator), and the pass's seconds.
+        """
         from furprt.jit import mi
         t = time.perf_counter()
         img = np.asarray(mi.render(self.mscene, spp=n, seed=seed), np.float64)
@@ -314,7 +360,17 @@ class MomentAccumulator:
 
     def add_parts(self, parts: dict, n: int, dt: float) -> None:
         """Add one pass's weighted moments (:meth:`render_pass`): the sums are taken in the order
-        the passes are added, so passes added in their index order give the sums of one render."""
+        the passes are added, so passes added in their index order give the sums of one render.
+
+        Parameters
+        ----------
+        parts : dict
+            The weighted moments of :meth:`render_pass`.
+        n : int
+            The pass's samples per pixel.
+        dt : float
+            The pass's seconds (recorded in ``pass_times_s``).
+        """
         for k, v in parts.items():
             self.sums[k] = self.sums.get(k, 0.0) + v
         self.spp += n
@@ -322,7 +378,12 @@ class MomentAccumulator:
 
     def result(self) -> Moments:
         """The :class:`Moments` of all passes so far: mean, the unbiased variance of the mean
-        ((m2 - m1^2) / (spp - 1)), the luminance's, and the coverage ('furprt')."""
+        ((m2 - m1^2) / (spp - 1)), the luminance's, and the coverage ('furprt').
+
+        Returns
+        -------
+        Moments
+        """
         spp, S = self.spp, self.sums
         mean = S["s1"] / spp
         dof = max(spp - 1, 1)          # (m2 - m1^2) spp / (spp - 1): the unbiased (ddof = 1) variance, over spp
@@ -340,7 +401,24 @@ class MomentAccumulator:
 
 
 def pass_seed(seed: int, index: int) -> int:
-    """The sampler seed of pass ``index`` of a ground truth of seed ``seed``: ``seed * 7919 + index``."""
+    """The sampler seed of pass ``index`` of a ground truth of seed ``seed``: ``seed * 7919 + index``.
+
+    Parameters
+    ----------
+    seed : int
+        The ground truth's seed.
+    index : int
+        The pass's index (0-based, in the order the passes are summed).
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> pass_seed(0, 3), pass_seed(1, 0)
+    (3, 7919)
+    """
     return int(seed) * 7919 + int(index)
 
 

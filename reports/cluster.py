@@ -242,6 +242,15 @@ _HELD_LOCK = threading.Lock()
 def lock_path(folder) -> Path:
     """The lock file of study folder ``folder`` (:data:`LOCK_NAME`, beside it).
 
+    Parameters
+    ----------
+    folder : str or path-like
+        The study folder (``.`` and ``..`` are made absolute first).
+
+    Returns
+    -------
+    pathlib.Path
+
     Examples
     --------
     >>> lock_path("out/st").as_posix()
@@ -262,6 +271,11 @@ def study_lock(folder):
     Parameters
     ----------
     folder : the study folder (its parent is created if missing).
+
+    Yields
+    ------
+    pathlib.Path
+        The lock file, while held.
 
     Raises
     ------

@@ -89,11 +89,33 @@ class Column:
     metric: str | None = None
 
     def expand(self, refs=REFS) -> list[str]:
-        """The concrete names: one per reference where the name has ``{ref}``."""
+        """The concrete names: one per reference where the name has ``{ref}``.
+
+        Parameters
+        ----------
+        refs : sequence of str
+            The references (default :data:`REFS`, the ground-truth modes).
+
+        Returns
+        -------
+        list of str
+
+        Examples
+        --------
+        >>> c, k = Column("{ref}_rmse", "RMSE", "radiance", "object pixels", "metric"), Column("key", "key", "", "", "always")
+        >>> c.expand(("direct", "full")), k.expand()
+        (['direct_rmse', 'full_rmse'], ['key'])
+        """
         return [self.name.format(ref=r) for r in refs] if "{ref}" in self.name else [self.name]
 
     def as_dict(self) -> dict:
-        """The column's description as ``furprt keys --columns --json`` lists it."""
+        """The column's description as ``furprt keys --columns --json`` lists it.
+
+        Returns
+        -------
+        dict
+            ``name``, ``meaning``, ``unit``, ``over``, ``when``, ``metric``.
+        """
         return {"name": self.name, "meaning": self.meaning, "unit": self.unit, "over": self.over, "when": self.when,
                 "metric": self.metric}
 

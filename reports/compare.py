@@ -94,7 +94,19 @@ class Comparison:
         return self.noise != "unknown"
 
     def metric_entry(self, mv: MetricValue) -> dict:
-        """One metric as plain data; without noise only the raw value (the rest None)."""
+        """One metric as plain data; without noise only the raw value (the rest None).
+
+        Parameters
+        ----------
+        mv : MetricValue
+            One of this comparison's metrics.
+
+        Returns
+        -------
+        dict
+            ``value``, ``noise_floor``, ``corrected``, ``se``, ``at_floor``, ``upper``, ``significance``,
+            ``display``, ``higher_is_better`` and the metric's ``info_*`` figures.
+        """
         d = {"value": mv.value, "noise_floor": None, "corrected": None, "se": None, "at_floor": None,
              "upper": None, "significance": None, "display": None, "higher_is_better": mv.name in HIGHER_IS_BETTER}
         if not self.noise_known:
@@ -109,7 +121,14 @@ class Comparison:
         return d
 
     def summary(self) -> dict:
-        """Everything the text shows, as JSON-ready data (``furprt compare --json``)."""
+        """Everything the text shows, as JSON-ready data (``furprt compare --json``).
+
+        Returns
+        -------
+        dict
+            The images' names and shape, the pixels compared and their mask, the noise and its note, each
+            metric (:meth:`metric_entry`), the mean ratio B/A and the mean ``|z|``.
+        """
         H, W = self.mask.shape
         return {"a": str(self.names[0]), "b": str(self.names[1]), "shape": [H, W, 3], "pixels": self.pixels,
                 "frame_pixels": H * W, "mask": self.mask_source, "noise": self.noise,
@@ -126,7 +145,13 @@ class Comparison:
 
     def text(self) -> str:
         """The human summary: each metric, its value, corrected value ± SE or "at the noise floor",
-        the mean ratio B/A with its interval, the pixels used and where they come from."""
+        the mean ratio B/A with its interval, the pixels used and where they come from.
+
+        Returns
+        -------
+        str
+            Several lines.
+        """
         H, W = self.mask.shape
         lines = [f"B = {self.names[1]}", f"  against A = {self.names[0]}",
                  f"pixels compared: {self.pixels} of {H * W} ({self.mask_source}); {self._noise_note()}",

@@ -149,6 +149,16 @@ class Config:
     def with_(self, **changes) -> "Config":
         """This configuration with ``changes`` (field = value) applied.
 
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        Config
+            A new configuration (this one is frozen).
+
         Examples
         --------
         >>> Config("s", "all", 1, 2, 8, 0.0, "planar").with_(seed=3).seed
@@ -160,6 +170,16 @@ class Config:
     def layer_numbers(self, K: int) -> tuple[int, ...]:
         """The 1-based layers of the subset (all K for 'all'): the form every consumer takes.
 
+        Parameters
+        ----------
+        K : int
+            The scene's layers.
+
+        Returns
+        -------
+        tuple of int
+            Sorted 1-based layers.
+
         Examples
         --------
         >>> Config("s", "1,4,16", 3, 2, 8, 0.0, "planar").layer_numbers(16), Config("s", "all", 1, 2, 8, 0.0,
@@ -170,7 +190,18 @@ class Config:
 
     def check_fit(self, K: int) -> None:
         """Refuse a subset that cannot determine the polynomial (:func:`furprt.method.compress.check_fit`),
-        or a codec rank the subset cannot hold."""
+        or a codec rank the subset cannot hold.
+
+        Parameters
+        ----------
+        K : int
+            The scene's layers.
+
+        Raises
+        ------
+        ParameterError
+            The polynomial order needs more layers than the subset has, or ``pca-layers:R`` has R above them.
+        """
         n = len(self.layer_numbers(K))
         if self.compress:
             from furprt.method.codecs import parse_compress
@@ -181,7 +212,12 @@ class Config:
         layer_fit.check_fit(self.poly_order, n, self.subset)
 
     def as_dict(self) -> dict:
-        """The configuration's fields as a dict (a result row's configuration columns)."""
+        """The configuration's fields as a dict (a result row's configuration columns).
+
+        Returns
+        -------
+        dict
+        """
         return asdict(self)
 
     def key(self, *context) -> str:
@@ -249,7 +285,12 @@ class Config:
         return base.with_overrides(ov)
 
     def label(self) -> str:
-        """A one-line description of the configuration, for tables and plots."""
+        """A one-line description of the configuration, for tables and plots.
+
+        Returns
+        -------
+        str
+        """
         return ((f"compress {self.compress}, " if self.compress else "")
                 + f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")

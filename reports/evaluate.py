@@ -141,12 +141,35 @@ class SceneState:
 
     @staticmethod
     def gt_hash_of(scene, g0) -> str:
-        """The ground-truth hash of a state of ``scene`` whose first mode's ground truth is ``g0``."""
+        """The ground-truth hash of a state of ``scene`` whose first mode's ground truth is ``g0``.
+
+        Parameters
+        ----------
+        scene : furprt.model.spec.Scene
+            The state's scene (its image sections are hashed).
+        g0 : GroundTruth
+            The first mode's ground truth (its spp, seed and integrator).
+
+        Returns
+        -------
+        str
+        """
         return Config.hash_of(scene.hash(("mesh", "fur", "materials", "lighting", "camera", "groundtruth")),
                               g0.spp, g0.meta.get("seed"), g0.meta.get("integrator", "volpath"))
 
     def views(self, pixel_samples: int):
-        """The view set (camera-ray march, view groups) of this scene at ``pixel_samples``, from the run's cache."""
+        """The view set (camera-ray march, view groups) of this scene at ``pixel_samples``, from the run's cache.
+
+        Parameters
+        ----------
+        pixel_samples : int
+            Camera samples per pixel of each view group.
+
+        Returns
+        -------
+        furprt.method.estimate.ViewSet
+            Kept in the run's settings (one view set at a time).
+        """
         from furprt.method.estimate import ViewSet       # lazy: Dr.Jit (see __init__)
         st = self.settings
         k = view_key(self.scene, pixel_samples, st.groups, st.resolution) + str(st.view_seed)
@@ -157,7 +180,20 @@ class SceneState:
         return st.views[k]
 
     def light(self, bands, window):
-        """The lighting's SH coefficients at ``bands`` with ``window`` (computed once)."""
+        """The lighting's SH coefficients at ``bands`` with ``window`` (computed once).
+
+        Parameters
+        ----------
+        bands : int
+            SH bands.
+        window : str
+            The SH window (``none``, ``hanning`` or ``lanczos``: :meth:`furprt.model.lighting.Lighting.sh`).
+
+        Returns
+        -------
+        np.ndarray
+            (bands^2, 3) SH coefficients.
+        """
         k = (bands, window)
         if k not in self._light:
             self._light[k] = self.lighting.sh(bands, window)

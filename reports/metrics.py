@@ -162,7 +162,12 @@ class MetricValue:
         return self.value if self.corrected is None else self.corrected
 
     def display(self) -> str:
-        """Human-readable value: "0.0123 ± 0.0004", or "at the noise floor (< 0.002)"."""
+        """Human-readable value: "0.0123 ± 0.0004", or "at the noise floor (< 0.002)".
+
+        Returns
+        -------
+        str
+        """
         if self.corrected is None:
             return f"{self.value:.4g} (noise floor {self.noise_floor:.3g})"
         if self.at_floor:

@@ -49,6 +49,15 @@ def pareto_front(points) -> list:
 def method_of(spec: str) -> tuple[str, str | None]:
     """(method family, quantization) of a compress spec: ``"cpca:32x4+u8"`` -> ``("cpca", "u8")``.
 
+    Parameters
+    ----------
+    spec : str
+        A compress spec (:func:`furprt.method.codecs.parse_compress`).
+
+    Returns
+    -------
+    (str, str or None)
+
     Examples
     --------
     >>> method_of("poly:3+f16"), method_of("f16")

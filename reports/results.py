@@ -219,7 +219,13 @@ class ResultsTable:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
     def rows(self) -> list[dict]:
-        """The rows, each under the current column names (:func:`furprt.reports.columns.upgrade_row`)."""
+        """The rows, each under the current column names (:func:`furprt.reports.columns.upgrade_row`).
+
+        Returns
+        -------
+        list of dict
+            In the order they were appended; a line that is not JSON (a torn tail) is skipped.
+        """
         if not self.path.exists():
             return []
         out = []
@@ -231,11 +237,22 @@ class ResultsTable:
         return out
 
     def done_keys(self) -> set[str]:
-        """The keys of the rows already measured (a resumed study skips them)."""
+        """The keys of the rows already measured (a resumed study skips them).
+
+        Returns
+        -------
+        set of str
+        """
         return {r["key"] for r in self.rows()}
 
     def append(self, row: dict) -> None:
-        """Append ``row`` as one line (locked, fsynced: never a half-written row left behind a whole one)."""
+        """Append ``row`` as one line (locked, fsynced: never a half-written row left behind a whole one).
+
+        Parameters
+        ----------
+        row : dict
+            JSON-able (values JSON cannot hold are written as their ``str``).
+        """
         line = (json.dumps(row, sort_keys=True, default=str) + "\n").encode()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)  # mode & ~umask
         try:
@@ -248,7 +265,13 @@ class ResultsTable:
 
     def export(self) -> tuple[Path, Path]:
         """Write ``results.csv`` (the scalar columns, in first-seen order) and ``results.json`` atomically;
-        returns their paths."""
+        returns their paths.
+
+        Returns
+        -------
+        (pathlib.Path, pathlib.Path)
+            ``results.csv`` and ``results.json``.
+        """
         rows = self.rows()
         keys = []
         for r in rows:

@@ -127,12 +127,30 @@ def _run_budget(study, ok, scene, resolution, progress) -> list[str]:
 
 
 def is_compressed(cfg) -> bool:
-    """Whether ``cfg`` uses a layer subset or a polynomial (its error has a compression part)."""
+    """Whether ``cfg`` uses a layer subset or a polynomial (its error has a compression part).
+
+    Parameters
+    ----------
+    cfg : Config
+
+    Returns
+    -------
+    bool
+    """
     return cfg.subset != "all" or is_polynomial(cfg.poly_order)
 
 
 def uncompressed_twin(cfg):
-    """``cfg`` with all layers and no polynomial (its other settings kept): what the compression is compared with."""
+    """``cfg`` with all layers and no polynomial (its other settings kept): what the compression is compared with.
+
+    Parameters
+    ----------
+    cfg : Config
+
+    Returns
+    -------
+    Config
+    """
     return cfg.with_(subset="all", poly_order=NO_POLYNOMIAL)
 
 

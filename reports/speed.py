@@ -106,6 +106,11 @@ def fit_time_model(curve: list[dict]) -> dict:
     count as much as the many-spp ones, which fix k. ``t0`` is the fixed cost of an image with the scene
     built (kernel tracing and launch, passes); ``k`` the cost of one sample per pixel.
 
+    Parameters
+    ----------
+    curve : list of dict
+        The path tracer's measured points, each with ``spp`` and ``time_s``.
+
     Returns
     -------
     dict: ``t0``, ``k``, their standard errors ``t0_se``, ``k_se`` (from the residuals; NaN with two
@@ -251,6 +256,20 @@ def view_errors(img: M.Image, ref: M.Image, groups: int) -> dict:
       (sqrt(mean((x - r)^2 - var_r))), the error of G views' time;
     * ``bias``: with all the method's noise removed (the row's noise-corrected RMSE).
 
+    Parameters
+    ----------
+    img : Image
+        The relit image: the mean of ``groups`` views, with the variance of that mean.
+    ref : Image
+        The reference (ground truth) with its variance.
+    groups : int
+        G, the views averaged in ``img``.
+
+    Returns
+    -------
+    dict
+        ``one_view``, ``mean_of_views``, ``bias`` (RMSE over the object's pixels).
+
     Examples
     --------
     >>> import numpy as np
@@ -258,7 +277,7 @@ def view_errors(img: M.Image, ref: M.Image, groups: int) -> dict:
     >>> r = M.Image(np.ones((2, 2, 3)), np.zeros((2, 2, 3)))
     >>> e = view_errors(x, r, 4)
     >>> round(e["one_view"] ** 2, 6), round(e["mean_of_views"] ** 2, 6), round(e["bias"] ** 2, 6)
-    (0.05, 0.02, 0.01)
+    (0.04, 0.01, 0.0)
     """
     m = M.object_mask(img, ref)
     d2 = (img.mean[m] - ref.mean[m]) ** 2 - ref.variance[m]

@@ -261,7 +261,17 @@ class Study:
 
     def state(self, cfg: Config) -> SceneState:
         """The :class:`~furprt.reports.evaluate.SceneState` (scene, geometry, ground truths) of ``cfg``'s
-        scene and alpha in this study."""
+        scene and alpha in this study.
+
+        Parameters
+        ----------
+        cfg : Config
+            A configuration of this study.
+
+        Returns
+        -------
+        SceneState
+        """
         base = self.base_scene(cfg.scene)
         gts = None
         if self.client is not None:             # the ground truths' passes on the study's cluster
@@ -390,7 +400,13 @@ class Study:
 
     def describe(self) -> dict:
         """What this study is (scenes, axes, settings, row format; the scene objects' sources): the
-        body of ``study.json`` besides its settings, sweep and history."""
+        body of ``study.json`` besides its settings, sweep and history.
+
+        Returns
+        -------
+        dict
+            JSON-able.
+        """
         return {"scenes": self.scenes, "axes": self.axes, "gt_spp": self.gt_spp, "resolution": self.resolution,
                 "groups": self.groups, "modes": list(self.modes), "overrides": self.overrides,
                 "whole_frame": self.whole_frame, "view_seed": self.view_seed, "metrics": self.metrics,
@@ -573,6 +589,11 @@ class Study:
 
     def run(self, callback=None) -> list[dict]:
         """Measure every configuration of the sweep not yet in the folder (resumable).
+
+        Parameters
+        ----------
+        callback : callable, optional
+            ``callback(row)`` after each row is written (e.g. a progress display).
 
         Returns
         -------

@@ -115,3 +115,92 @@ def test_no_function_breaks_the_rules_but_the_expected_ones():
                      "comment ('# long: WHY' / '# args: WHY'): " + "; ".join(f"{k} {v}" for k, v in sorted(new.items())))
     stale = sorted(set(EXPECTED) - set(found))
     assert not stale, f"no longer offenders (remove them from EXPECTED): {stale}"
+
+
+# ---------------------------------------------------------------------------- docstrings (issue 18 item 6)
+#: Public functions whose docstring still lacks a section ("path::qualname": the sections); kept EMPTY:
+#: a new offender fails, and so does an entry here that is no longer one.
+DOC_EXPECTED: dict = {}
+_SECTION = {name: re.compile(rf"^\s*{name}\n\s*-{{{len(name)}}}\s*$", re.M) for name in ("Parameters", "Returns", "Yields")}
+
+
+def _returns_value(fn) -> bool:
+    """Whether ``fn`` itself (not a function nested in it) returns a value other than None, or yields."""
+    todo = list(fn.body)
+    while todo:
+        n = todo.pop()
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.ClassDef)):
+            continue
+        if isinstance(n, (ast.Yield, ast.YieldFrom)):
+            return True
+        if isinstance(n, ast.Return) and n.value is not None and not (isinstance(n.value, ast.Constant)
+                                                                         and n.value.value is None):
+            return True
+        todo.extend(ast.iter_child_nodes(n))
+    return False
+
+
+def doc_offences(source: str, path: str = "<src>") -> dict:
+    """``{"path::qualname": missing sections}`` of the public functions and public classes' public methods
+    of ``source``: a docstring; ``Parameters`` where it takes arguments (``self``/``cls`` aside);
+    ``Returns`` (or ``Yields``) where it returns a value. A property needs only its docstring."""
+    out = {}
+
+    def check(fn, qual):
+        doc = ast.get_docstring(fn)
+        decos = {d.id if isinstance(d, ast.Name) else getattr(d, "attr", "") for d in fn.decorator_list}
+        a = fn.args
+        args = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs] + [x.arg for x in (a.vararg, a.kwarg) if x]
+        args = [x for x in args if x not in ("self", "cls")]
+        plain = not decos & {"property", "setter", "cached_property"}
+        missing = [] if doc else ["docstring"]
+        if doc and plain and args and not _SECTION["Parameters"].search(doc):
+            missing.append("Parameters")
+        if doc and plain and _returns_value(fn) and not (_SECTION["Returns"].search(doc) or _SECTION["Yields"].search(doc)):
+            missing.append("Returns")
+        if missing:
+            out[f"{path}::{qual}"] = tuple(missing)
+
+    for node in ast.parse(source).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not node.name.startswith("_"):
+            check(node, node.name)
+        elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            for m in node.body:
+                if isinstance(m, (ast.FunctionDef, ast.AsyncFunctionDef)) and not m.name.startswith("_"):
+                    check(m, f"{node.name}.{m.name}")
+    return out
+
+
+_SECTIONS = '\n\n    Parameters\n    ----------\n    a : int\n\n    Returns\n    -------\n    int\n    """\n'
+
+
+@pytest.mark.parametrize("src, want", [
+    ('def f(a):\n    """F.' + _SECTIONS + "    return a\n", {}),
+    ("def f(a):\n    return a\n", {"<src>::f": ("docstring",)}),                               # no docstring
+    ('def f(a):\n    """F: a one-liner."""\n    return a\n', {"<src>::f": ("Parameters", "Returns")}),
+    ('def f():\n    """F: no argument, no value."""\n', {}),
+    ('def f(a):\n    """F.\n\n    Returns\n    -------\n    int\n    """\n    return a\n', {"<src>::f": ("Parameters",)}),
+    ('def f():\n    """F."""\n    yield 1\n', {"<src>::f": ("Returns",)}),                  # a generator's Yields
+    ('def f():\n    """F."""\n    def g():\n        return 1\n    return None\n', {}),      # a nested return is g's
+    ('def _f(a):\n    return a\n', {}),                                                        # private: not checked
+    ('class C:\n    def m(self):\n        """M."""\n        return 1\n', {"<src>::C.m": ("Returns",)}),
+    ('class C:\n    @property\n    def p(self):\n        """P."""\n        return 1\n', {}),
+    ('class C:\n    @property\n    def p(self):\n        return 1\n', {"<src>::C.p": ("docstring",)}),
+    ('class _C:\n    def m(self, a):\n        return a\n', {}),
+])
+def test_the_docstring_rule_sees_each_missing_section(src, want):
+    assert doc_offences(src) == want
+
+
+def test_every_public_function_has_its_numpydoc_sections():
+    found = {}
+    for folder in FOLDERS:
+        for p in sorted((ROOT / folder).rglob("*.py")):
+            rel = p.relative_to(ROOT)
+            if any(part.startswith("_") and part != "__init__.py" for part in rel.parts):
+                continue                                     # a private module (e.g. __main__.py)
+            found.update(doc_offences(p.read_text(), rel.as_posix()))
+    new = {k: v for k, v in found.items() if DOC_EXPECTED.get(k) != v}
+    assert not new, "public functions whose docstring lacks a section: " + "; ".join(f"{k} {v}" for k, v in sorted(new.items()))
+    stale = sorted(set(DOC_EXPECTED) - set(found))
+    assert not stale, f"no longer offenders (remove them from DOC_EXPECTED): {stale}"

@@ -123,7 +123,12 @@ def _writes(args):
 
 
 def add_commands(sub):
-    """Add ``check`` to the subparsers ``sub``."""
+    """Add ``check`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+    """
     a = sub.add_parser("check", help="CI regression thresholds on image error (relative to a stored baseline)")
     a.add_argument("--thresholds", metavar="FILE", help="thresholds TOML (default: the one shipped with furprt)")
     a.add_argument("--baseline", metavar="FILE", help="baseline JSON (default: THRESHOLDS' stem + .baseline.json)")

@@ -8,7 +8,15 @@ __all__ = ["cluster_args", "cluster_client"]
 
 
 def cluster_args(p: argparse.ArgumentParser, what: str) -> None:
-    """``--cluster ADDRESS`` and ``--cluster-timeout S`` on a (sub)command; ``what`` says what runs there."""
+    """``--cluster ADDRESS`` and ``--cluster-timeout S`` on a (sub)command; ``what`` says what runs there.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The (sub)command's parser.
+    what : str
+        What runs on the cluster, for the help text (e.g. "the study's configurations").
+    """
     p.add_argument("--cluster", metavar="ADDRESS",
                    help=f"run {what} on Dask: local:N (N worker processes on this machine) or the address of a "
                         "running scheduler, tcp://HOST:PORT (dask-jobqueue, dask-kubernetes, `dask scheduler`); "
@@ -19,7 +27,19 @@ def cluster_args(p: argparse.ArgumentParser, what: str) -> None:
 
 @contextmanager
 def cluster_client(args):
-    """The Dask client of ``args.cluster`` (None without it), closed afterwards."""
+    """The Dask client of ``args.cluster`` (None without it), closed afterwards.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Its ``cluster``, ``cluster_timeout`` and ``quiet``.
+
+    Yields
+    ------
+    distributed.Client or None
+        Connected (:func:`furprt.reports.cluster.connect`; an address that does not answer raises), or
+        None without ``--cluster``.
+    """
     if not getattr(args, "cluster", None):
         yield None
         return

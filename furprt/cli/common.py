@@ -257,7 +257,13 @@ def check_override_keys(args, ov: dict, scene=None) -> None:
 
 def warn_data_dir(problem: str | None) -> None:
     """A listing reports an unusable ``FURPRT_DATA`` on stderr and goes on (a command that needs
-    a data file fails on it, exit 2)."""
+    a data file fails on it, exit 2).
+
+    Parameters
+    ----------
+    problem : str or None
+        What is wrong with ``FURPRT_DATA`` (None: nothing, no output).
+    """
     if problem:
         print(f"furprt: warning: {problem}", file=sys.stderr)
 

@@ -88,7 +88,12 @@ def cmd_cache(args):
 
 
 def add_commands(sub):
-    """Add ``data`` and ``cache`` to the subparsers ``sub``."""
+    """Add ``data`` and ``cache`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+    """
     a = sub.add_parser("data", help="list the registry's data files and where each was found; `data fetch` fetches")
     a.add_argument("action", nargs="?", choices=("list", "fetch"), default="list")
     a.add_argument("keys", nargs="*", help="registry keys (default: all)")

@@ -360,7 +360,12 @@ _OBJECT_ROTATE_HELP = ("rotate the object rigidly by DEG degrees (right-handed) 
 
 
 def add_commands(sub):
-    """Add ``scenes``, ``keys``, ``gt``, ``precompute`` and ``render`` to the subparsers ``sub``."""
+    """Add ``scenes``, ``keys``, ``gt``, ``precompute`` and ``render`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+    """
     _add_listings(sub)
     _add_gt(sub)
     _add_precompute(sub)

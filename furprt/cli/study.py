@@ -379,7 +379,18 @@ def _failed_configurations(folder) -> list[dict]:
 
 
 def cmd_demo(args):
-    """The main job: a default study of the built-in scene, its stability study, and the report."""
+    """The main job: a default study of the built-in scene, its stability study, and the report.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt demo --help``).
+
+    Returns
+    -------
+    int
+        The exit status; bad input raises a FurprtError (exit 2).
+    """
     from ..reports.html import write_report
     from ..reports.stability import run_stability
     from ..reports.run import run_study
@@ -444,7 +455,12 @@ def _sweep_args(a, *, defaults: dict):
 
 
 def add_commands(sub):
-    """Add ``study``, ``tune``, ``report`` and ``demo`` to the subparsers ``sub``."""
+    """Add ``study``, ``tune``, ``report`` and ``demo`` to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : the subparsers of ``furprt``'s parser.
+    """
     for add in (_add_study, _add_tune, _add_report, _add_demo):
         add(sub)
 

@@ -271,6 +271,17 @@ def _canonical(name, params, quant) -> str:
 def uncompressed_bytes(K: int, V: int, n: int) -> int:
     """Bytes of all K layers as float32 (the ratio's denominator).
 
+    Parameters
+    ----------
+    K : number of layers.
+    V : number of vertices.
+    n : SH coefficients per vertex (bands squared).
+
+    Returns
+    -------
+    int
+        ``4 K V n``.
+
     Examples
     --------
     >>> uncompressed_bytes(16, 100, 36)
@@ -553,6 +564,14 @@ def from_file_arrays(d: dict) -> dict:
 
 def describe(enc: Encoded) -> str:
     """One line: spec, bytes, ratio to uncompressed, measured and stated error.
+
+    Parameters
+    ----------
+    enc : an :class:`Encoded` (its ``info`` as :func:`encode` fills it).
+
+    Returns
+    -------
+    str
 
     Examples
     --------

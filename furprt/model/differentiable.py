@@ -34,6 +34,8 @@ class DiffParam:
 
     @property
     def label(self) -> str:
+        """The name shown in tables and reports (the parameter's key, e.g. ``lighting.sh[3]``).
+        """
         return self.key
 
 

@@ -103,30 +103,75 @@ class FurGeometry:
         return self.K
 
     def shell_positions(self, k: int) -> np.ndarray:
-        """Vertex positions (n, 3) of layer ``k`` (0-based: 0 = skin): the base offset along its normals."""
+        """Vertex positions (n, 3) of layer ``k`` (0-based: 0 = skin): the base offset along its normals.
+
+        Parameters
+        ----------
+        k : int
+            0-based layer (0 the skin, K - 1 the top shell): the geometry's own index, as its ``heights``.
+
+        Returns
+        -------
+        np.ndarray
+            float (n_vertices, 3).
+        """
         return self.base.V + self.heights[k] * self.base.N
 
     # ----------------------------------------------------------------- Mitsuba meshes
     def mitsuba_skin(self, bsdf=None):
-        """The skin as a Mitsuba mesh (with ``bsdf``, a Mitsuba BSDF, if given)."""
+        """The skin as a Mitsuba mesh (with ``bsdf``, a Mitsuba BSDF, if given).
+
+        Parameters
+        ----------
+        bsdf : mitsuba.BSDF, optional
+            The skin's material (none: Mitsuba's default).
+
+        Returns
+        -------
+        mitsuba.Mesh
+        """
         return mi_mesh("skin", self.base.V, self.base.N, self.base.F, bsdf=bsdf)
 
     def mitsuba_fur(self, bsdf=None):
-        """The fur (shells and fins) as one Mitsuba mesh carrying ``vertex_skin`` and ``vertex_fur``."""
+        """The fur (shells and fins) as one Mitsuba mesh carrying ``vertex_skin`` and ``vertex_fur``.
+
+        Parameters
+        ----------
+        bsdf : mitsuba.BSDF, optional
+            The fur's material (the ground truth's :class:`furprt.groundtruth.bsdf.FurBSDF`).
+
+        Returns
+        -------
+        mitsuba.Mesh
+            With the per-vertex attributes ``vertex_skin`` (the skin point under the vertex) and
+            ``vertex_fur`` (height, layer spacing, fin flag).
+        """
         m = mi_mesh("fur", self.P, self.N, self.T, bsdf=bsdf)
         m.add_attribute("vertex_skin", 3, self.skin.astype(np.float32).ravel())
         m.add_attribute("vertex_fur", 3, self.fur.astype(np.float32).ravel())
         return m
 
     def skin_scene(self):
-        """A Mitsuba scene holding only the skin (visibility V)."""
+        """A Mitsuba scene holding only the skin (visibility V).
+
+        Returns
+        -------
+        mitsuba.Scene
+            Built once and kept on the geometry.
+        """
         from ..jit import mi
         if getattr(self, "_skin_scene", None) is None:
             self._skin_scene = mi.load_dict({"type": "scene", "skin": self.mitsuba_skin()})
         return self._skin_scene
 
     def fur_scene(self):
-        """A Mitsuba scene holding only the fur mesh (crossings for traced tau and compositing)."""
+        """A Mitsuba scene holding only the fur mesh (crossings for traced tau and compositing).
+
+        Returns
+        -------
+        mitsuba.Scene
+            Built once and kept on the geometry.
+        """
         from ..jit import mi
         if getattr(self, "_fur_scene", None) is None:
             self._fur_scene = mi.load_dict({"type": "scene", "fur": self.mitsuba_fur()})

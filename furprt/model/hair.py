@@ -81,7 +81,17 @@ class HairParams:
 
     @classmethod
     def from_scene(cls, scene) -> "HairParams":
-        """The hair pattern of a validated scene (the cell side from ``fur.density``)."""
+        """The hair pattern of a validated scene (the cell side from ``fur.density``).
+
+        Parameters
+        ----------
+        scene : a validated :class:`furprt.model.spec.Scene` (its ``fur`` section).
+
+        Returns
+        -------
+        HairParams
+            With cell side (2 radius / density)^(1/3).
+        """
         f = scene.fur
         cell = (2.0 * f.radius / f.density) ** (1.0 / 3.0)
         return cls(f.pattern, f.length, f.radius, f.taper, f.length_jitter, cell, f.seed, f.coverage)

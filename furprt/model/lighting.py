@@ -342,7 +342,14 @@ class Lighting:
                    list(l.sun_direction), l.turbidity, l.path or l.kind)
 
     def emitter_dict(self) -> dict:
-        """The Mitsuba emitter of this lighting (used by the ground truth)."""
+        """The Mitsuba emitter of this lighting (used by the ground truth).
+
+        Returns
+        -------
+        dict
+            A Mitsuba plugin dict (``constant``, ``envmap`` or ``sunsky``) with this lighting's scale and
+            rotation about +y.
+        """
         from ..jit import mi
         rot = mi.ScalarTransform4f().rotate([0, 1, 0], self.rotation)
         if self.kind == "constant":
@@ -356,7 +363,12 @@ class Lighting:
                 "sun_scale": self.scale, "sky_scale": self.scale}
 
     def emitter(self):
-        """The Mitsuba emitter object of :meth:`emitter_dict`."""
+        """The Mitsuba emitter object of :meth:`emitter_dict`.
+
+        Returns
+        -------
+        mitsuba.Emitter
+        """
         from ..jit import mi
         return mi.load_dict(self.emitter_dict())
 

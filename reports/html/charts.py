@@ -40,7 +40,18 @@ def _fig(w=5.4, h=3.4):
 
 def rows_slice(rows):
     """Rows at one setting of the parameters other than subset and order: the largest SH order
-    and sample count, and the most common tau / alpha / window / transfer mode."""
+    and sample count, and the most common tau / alpha / window / transfer mode.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Ok result rows.
+
+    Returns
+    -------
+    (list of dict, str)
+        The rows of the slice and its description (for a chart's title).
+    """
     from collections import Counter
     if not rows:
         return rows, ""
@@ -74,6 +85,19 @@ def _mse_se(r):
 
 
 def chart_poly(rows):
+    """The error against the polynomial order, one line per subset (a dotted line: the subset with no
+    polynomial; dashed: the median noise floor), at one slice of the other parameters (:func:`rows_slice`).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Ok result rows.
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     rows, label = rows_slice(rows)
     fig, ax = _fig()
     for sub in sorted({r["subset"] for r in rows}):
@@ -97,6 +121,21 @@ def chart_poly(rows):
 
 
 def chart_subset(rows, K):
+    """The error against the number of layers in the subset, one line per polynomial order, at one
+    slice of the other parameters (:func:`rows_slice`).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Ok result rows.
+    K : int
+        The scene's layers (the size of subset ``all``).
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     rows, label = rows_slice(rows)
     fig, ax = _fig()
     for order in sorted({r["poly_order"] for r in rows}):
@@ -113,6 +152,19 @@ def chart_subset(rows, K):
 
 
 def chart_speed(speed):
+    """The path tracer's error against its time (its measured curve, extrapolated by MSE = c / t) and
+    the PRT rows' error and time per scene (the honest speed comparison of :mod:`furprt.reports.speed`).
+
+    Parameters
+    ----------
+    speed : dict
+        Scene name -> the speed document of :func:`furprt.reports.speed.speed_study`.
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     fig, ax = _fig(5.8, 3.8)
     for scene, doc in speed.items():
         curve = doc["curve"]
@@ -144,6 +196,20 @@ def chart_speed(speed):
 
 
 def chart_fig3(fig3):
+    """The paper's Fig. 3 re-made: one vertex's transfer over all layers, the fitted layers circled, and
+    the polynomial fits of each order.
+
+    Parameters
+    ----------
+    fig3 : dict
+        The document of :func:`furprt.reports.run.write_fig3` (``layers``, 1-based ``subset``, ``fits``,
+        ``vertex``, ``coeff``).
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     fig, ax = _fig()
     k = np.arange(1, len(fig3["layers"]) + 1)
     ax.plot(k, fig3["layers"], "ko", label="computed transfer (all layers)")
@@ -159,6 +225,23 @@ def chart_fig3(fig3):
 
 
 def chart_budget(budget):
+    """The error budget as bars: each approximation's Shapley share of the squared error with its
+    standard error, its one-at-a-time difference, and the residual with every approximation off.
+
+    Parameters
+    ----------
+    budget : dict
+        The document of :func:`furprt.reports.budget.error_budget`.
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+
+    References
+    ----------
+    L. S. Shapley, "A value for n-person games", Contributions to the Theory of Games II (1953) 307-317.
+    """
     rows = [a for a in budget["approximations"] if a["status"] != "not applicable"]
     fig, ax = _fig(5.8, 3.2)
     names = [a["approximation"] for a in rows] + ["residual (all off)"]

@@ -19,6 +19,20 @@ E = html.escape
 def asset(name: str) -> bytes:
     """A report asset (package data of ``furprt.reports``).
 
+    Parameters
+    ----------
+    name : str
+        The file's name under ``furprt/reports/assets``.
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    EnvironmentProblem
+        The file is missing from the installation.
+
     Examples
     --------
     >>> b"furprt" in asset("report.js")

@@ -188,7 +188,13 @@ class Scene:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def to_dict(self) -> dict:
-        """A deep copy of the scene's data, ``{section: {key: value}}``."""
+        """A deep copy of the scene's data, ``{section: {key: value}}``.
+
+        Returns
+        -------
+        dict
+            Changing it leaves the scene unchanged.
+        """
         return copy.deepcopy(self.data)
 
 
