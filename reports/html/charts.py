@@ -127,14 +127,14 @@ def chart_subset(rows, K):
     Parameters
     ----------
     rows : list of dict
-        Ok result rows.
+        Ok result rows; a subset's size is its number of layers (``all``: K).
     K : int
-        The scene's layers (the size of subset ``all``).
+        The scene's layers.
 
     Returns
     -------
     str
-        The chart as SVG markup.
+        SVG markup (x: layers in the subset, y: the noise-corrected RMSE against the direct ground truth).
     """
     rows, label = rows_slice(rows)
     fig, ax = _fig()

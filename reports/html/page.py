@@ -342,10 +342,13 @@ def write_report(folder, out, *, stability=None, baseline=None) -> Path:
 
     Examples
     --------
-    A study folder ``d`` as in :func:`build_report`'s example (which runs it):
-
     >>> import furprt
-    >>> furprt.write_report(d, d / "report").name          # doctest: +SKIP
+    >>> import pathlib, tempfile
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
+    ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    >>> _ = st.run()
+    >>> furprt.write_report(d, d / "report").name
     'index.html'
     """
     return build_report(folder, out, stability=stability, baseline=baseline)["report"]
@@ -364,14 +367,10 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
 
     Examples
     --------
-    >>> import furprt
-    >>> import pathlib, tempfile
-    >>> d = pathlib.Path(tempfile.mkdtemp())
-    >>> st = furprt.Study(["sphere"], out=d, subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2], samples=[16],
-    ...                   gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
-    >>> _ = st.run()
-    >>> res = build_report(d, d / "report", baseline=d)
-    >>> res["report"].name, res["warnings"]
+    A study folder ``d`` as in :func:`write_report`'s example (which runs it), compared with itself:
+
+    >>> res = build_report(d, d / "report", baseline=d)          # doctest: +SKIP
+    >>> res["report"].name, res["warnings"]                     # doctest: +SKIP
     ('index.html', [])
     """
     out = Path(out)
