@@ -91,12 +91,12 @@ def chart_poly(rows):
     Parameters
     ----------
     rows : list of dict
-        Ok result rows.
+        Ok result rows (a row with no polynomial is its subset's dotted line).
 
     Returns
     -------
     str
-        The chart as SVG markup.
+        SVG markup (x: the order, y: the noise-corrected RMSE against the direct ground truth).
     """
     rows, label = rows_slice(rows)
     fig, ax = _fig()
