@@ -116,7 +116,7 @@ class Cache:
         Parameters
         ----------
         key : str
-            The entry's content key.
+            As :meth:`path`.
 
         Returns
         -------

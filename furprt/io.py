@@ -291,7 +291,7 @@ def arrays_digest(arrays: dict) -> str:
     Returns
     -------
     str
-        64 hex digits.
+        The hex digest; equal for arrays of equal names, dtypes, shapes and bytes.
 
     Examples
     --------

@@ -143,11 +143,7 @@ class FurBSDF(mi.BSDF):
 
         Parameters
         ----------
-        ctx : mitsuba.BSDFContext
-        si : mitsuba.SurfaceInteraction3f
-        wo : mitsuba.Vector3f
-            The outgoing direction in the local frame.
-        active : mitsuba.Bool
+        ctx, si, wo, active : as :meth:`eval` (the pdf is of ``wo``, the diffuse direction sampled).
 
         Returns
         -------

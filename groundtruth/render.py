@@ -335,10 +335,7 @@ class MomentAccumulator:
 
         Parameters
         ----------
-        n : int
-            Samples per pixel of the pass.
-        seed : int
-            The pass's sampler seed (:func:`pass_seed`).
+        n, seed : as :meth:`add_pass`.
 
         Returns
         -------

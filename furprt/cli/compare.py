@@ -46,7 +46,10 @@ def add_commands(sub):
     Examples
     --------
     >>> import argparse
-    >>> add_commands(argparse.ArgumentParser().add_subparsers())
+    >>> p = argparse.ArgumentParser()
+    >>> add_commands(p.add_subparsers())
+    >>> p.parse_args(["compare", "a.exr", "b.exr", "--var-a", "va.exr"]).var_a
+    'va.exr'
     """
     p = command_parser(sub, "compare", cmd_compare, help="compare two images (EXR) with the study's noise-aware metrics")
     p.add_argument("a", metavar="A.exr", help="the reference image (OpenEXR; Radiance .hdr and .pfm also read)")

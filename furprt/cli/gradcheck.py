@@ -60,16 +60,19 @@ def cmd_gradcheck(args):
 
 
 def add_commands(sub):
-    """Add ``gradcheck`` to the subparsers ``sub``.
+    """Add ``gradcheck`` (its --param, the ground truth's and the method's settings) to ``sub``.
 
     Parameters
     ----------
-    sub : the subparsers of ``furprt``'s parser.
+    sub : what ``ArgumentParser.add_subparsers()`` returned.
 
     Examples
     --------
-    >>> import argparse
-    >>> add_commands(argparse.ArgumentParser().add_subparsers())
+    >>> from argparse import ArgumentParser
+    >>> parser = ArgumentParser()
+    >>> add_commands(parser.add_subparsers())
+    >>> parser.parse_args(["gradcheck", "plane-121", "--param", "fur.alpha", "--param", "lighting.scale"]).param
+    ['fur.alpha', 'lighting.scale']
     """
     p = command_parser(sub, "gradcheck", cmd_gradcheck, help="the method's derivative images against the ground truth's")
     scene_args(p)

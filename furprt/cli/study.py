@@ -384,12 +384,12 @@ def cmd_demo(args):
     Parameters
     ----------
     args : argparse.Namespace
-        The parsed command line (``furprt demo --help``).
+        ``furprt demo``'s options: output folder, resolution, quiet, json.
 
     Returns
     -------
     int
-        The exit status; bad input raises a FurprtError (exit 2).
+        0 when everything was written; bad input raises a FurprtError (exit 2).
     """
     from ..reports.html import write_report
     from ..reports.stability import run_stability
