@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..jit import dr, mi
 from ..model.differentiable import DiffParam, fur_basis_weights, parse_param
+from ..model.spec import format_subset
 
 __all__ = ["derivative", "MethodDerivative", "method_settings", "layer_map"]
 
@@ -75,7 +76,7 @@ def method_settings(scene, config=None) -> dict:
         if v is not None:
             out[k] = v
     if isinstance(out["subset"], (list, tuple)):
-        out["subset"] = ",".join(str(int(x)) for x in out["subset"])
+        out["subset"] = format_subset(out["subset"])
     out["subset"] = "all" if out["subset"] in (None, "all") else str(out["subset"])
     return out
 

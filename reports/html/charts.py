@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 
-from furprt.method.compress import is_polynomial
+from furprt.method.compress import is_polynomial, subset_layers
 
 from ..results import certified_rmse
 
@@ -140,7 +140,7 @@ def chart_subset(rows, K):
     fig, ax = _fig()
     for order in sorted({r["poly_order"] for r in rows}):
         rs = [r for r in rows if r["poly_order"] == order]
-        xs = [K if r["subset"] == "all" else len(r["subset"].split(",")) for r in rs]
+        xs = [len(subset_layers(r["subset"], K)) for r in rs]
         o = np.argsort(xs)
         ax.plot(np.asarray(xs)[o], np.asarray([_err(r) for r in rs], float)[o], "o-",
                 label="no polynomial" if not is_polynomial(order) else f"order {order}")
