@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 
-from furprt.method.compress import is_polynomial, subset_layers
+from furprt.method.compress import is_polynomial, subset_layers, take_layers
 
 from ..results import certified_rmse
 
@@ -214,7 +214,7 @@ def chart_fig3(fig3):
     k = np.arange(1, len(fig3["layers"]) + 1)
     ax.plot(k, fig3["layers"], "ko", label="computed transfer (all layers)")
     sub = fig3["subset"]
-    ax.plot(sub, [fig3["layers"][s - 1] for s in sub], "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
+    ax.plot(sub, take_layers(fig3["layers"], sub), "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
     for order, vals in fig3["fits"].items():
         ax.plot(k, vals, "-", label=f"order {order}")
     ax.set_xlabel("layer (1 = skin)")
