@@ -58,17 +58,18 @@ def file_digest(path) -> str:
     Parameters
     ----------
     path : str or path-like
+        A file; its digest is kept for the life of the process, keyed by its size and time.
 
     Returns
     -------
     str
-        As :func:`sha256_file`.
+        As :func:`sha256_file` (read again only when the file's size or time changes).
 
     Examples
     --------
-    >>> import os, tempfile
-    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"x")
-    >>> file_digest(p) == sha256_file(p)
+    >>> import tempfile
+    >>> p = atomic_write_bytes(Path(tempfile.mkdtemp()) / "e", b"x")
+    >>> file_digest(p) == sha256_file(p) == file_digest(p)
     True
     """
     path = str(path)
@@ -318,14 +319,14 @@ def atomic_write_npz(path, **arrays) -> Path:
     Returns
     -------
     pathlib.Path
-        ``path``.
+        ``path``, whose ``__digest__`` is :func:`arrays_digest` of ``arrays``.
 
     Examples
     --------
-    >>> import os, tempfile
-    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
-    >>> load_npz_checked(p, ("x",))["x"].tolist()
-    [0, 1, 2]
+    >>> import tempfile
+    >>> p = atomic_write_npz(Path(tempfile.mkdtemp()) / "a.npz", x=np.arange(3))
+    >>> load_npz_checked(p, ("x",))["x"].tolist(), str(np.load(p)["__digest__"]) == arrays_digest({"x": np.arange(3)})
+    ([0, 1, 2], True)
     """
     path = Path(path)
     digest = arrays_digest(arrays)
