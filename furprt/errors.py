@@ -59,7 +59,23 @@ class InputError(FurprtError):
 class StaleInputError(InputError):
     """An input made from other values than the ones it is used with: a transfer computed for
     other scene keys, a CI baseline made from another check definition (names each differing
-    key and both values; exit 2)."""
+    key and both values; exit 2).
+
+    Parameters
+    ----------
+    message : str
+        What differs, naming the input.
+    hint : str, optional
+        What to do about it (as :class:`FurprtError`).
+    keys : dict, optional
+        ``{key: [recorded value, current value]}``, kept as :attr:`keys` (empty when the input
+        records nothing to check).
+
+    Examples
+    --------
+    >>> StaleInputError("t.npz: made for other keys", keys={"fur.alpha": [25.0, 30.0]}).keys
+    {'fur.alpha': [25.0, 30.0]}
+    """
     kind = "stale"
 
     def __init__(self, message: str = "", *, hint: str | None = None, keys: dict | None = None):

@@ -52,7 +52,20 @@ class GTDerivative:
     (ddof 1, over ``spp`` samples); ``image`` / ``image_variance``: the image (None for an SH
     coefficient); ``meta``: parameter, mode, estimator, spp, seed, step, time; ``covariance``
     (H, W, 3, 3): the channel covariance of the derivative's pixel mean (the channels of one
-    sample share its path, so they are strongly correlated: a sum over channels needs it)."""
+    sample share its path, so they are strongly correlated: a sum over channels needs it).
+
+    Parameters
+    ----------
+    param : str
+        The parameter's name.
+    mean, variance : np.ndarray
+        (H, W, 3).
+    image, image_variance : np.ndarray or None
+        (H, W, 3), None for an SH coefficient.
+    meta : dict
+    covariance : np.ndarray, optional
+        (H, W, 3, 3).
+    """
     param: str
     mean: np.ndarray
     variance: np.ndarray

@@ -49,7 +49,8 @@ def write_fig3(scene, folder) -> Path:
     fits = {}
     for order in (1, 3, 5):
         if len(sub) >= order + 1:
-            fits[str(order)] = fit_layers(take_layers(td.transfer, sub, g.K)[:, v:v + 1, :1], sub, g.K, order).evaluate()[:, 0, 0].tolist()
+            at = take_layers(td.transfer, sub, g.K)[:, v:v + 1, :1]
+            fits[str(order)] = fit_layers(at, sub, g.K, order).evaluate()[:, 0, 0].tolist()
     return atomic_write_json(Path(folder) / layout.FIG3_JSON, {"vertex": v, "coeff": 0, "layers": Mt[:, v].tolist(),
                                                                "subset": list(sub), "fits": fits})
 

@@ -121,7 +121,8 @@ def test_no_function_breaks_the_rules_but_the_expected_ones():
 #: Public functions whose docstring still lacks a section ("path::qualname": the sections); kept EMPTY:
 #: a new offender fails, and so does an entry here that is no longer one.
 DOC_EXPECTED: dict = {}
-_SECTION = {name: re.compile(rf"^\s*{name}\n\s*-{{{len(name)}}}\s*$", re.M) for name in ("Parameters", "Returns", "Yields")}
+_SECTION = {name: re.compile(rf"^\s*{name}\n\s*-{{{len(name)}}}\s*$", re.M)
+            for name in ("Parameters", "Attributes", "Returns", "Yields")}
 
 
 def _returns_value(fn) -> bool:
@@ -141,10 +142,21 @@ def _returns_value(fn) -> bool:
 
 
 def doc_offences(source: str, path: str = "<src>") -> dict:
-    """``{"path::qualname": missing sections}`` of the public functions and public classes' public methods
-    of ``source``: a docstring; ``Parameters`` where it takes arguments (``self``/``cls`` aside);
-    ``Returns`` (or ``Yields``) where it returns a value. A property needs only its docstring."""
+    """``{"path::qualname": missing sections}`` of the public functions, public classes and their public
+    methods of ``source``: a docstring; ``Parameters`` where it takes arguments (``self``/``cls`` aside;
+    a class: its annotated fields or ``__init__``'s arguments, ``Attributes`` also serves); ``Returns``
+    (or ``Yields``) where it returns a value. A property needs only its docstring."""
     out = {}
+
+    def check_class(node):
+        doc = ast.get_docstring(node)
+        init = next((m for m in node.body if isinstance(m, ast.FunctionDef) and m.name == "__init__"), None)
+        takes = any(isinstance(m, ast.AnnAssign) for m in node.body) or (
+            init is not None and len(init.args.args) + len(init.args.kwonlyargs) > 1)
+        if not doc:
+            out[f"{path}::{node.name}"] = ("docstring",)
+        elif takes and not (_SECTION["Parameters"].search(doc) or _SECTION["Attributes"].search(doc)):
+            out[f"{path}::{node.name}"] = ("Parameters",)
 
     def check(fn, qual):
         doc = ast.get_docstring(fn)
@@ -156,7 +168,8 @@ def doc_offences(source: str, path: str = "<src>") -> dict:
         missing = [] if doc else ["docstring"]
         if doc and plain and args and not _SECTION["Parameters"].search(doc):
             missing.append("Parameters")
-        if doc and plain and _returns_value(fn) and not (_SECTION["Returns"].search(doc) or _SECTION["Yields"].search(doc)):
+        gives = _SECTION["Returns"].search(doc or "") or _SECTION["Yields"].search(doc or "")
+        if doc and plain and _returns_value(fn) and not gives:
             missing.append("Returns")
         if missing:
             out[f"{path}::{qual}"] = tuple(missing)
@@ -165,6 +178,7 @@ def doc_offences(source: str, path: str = "<src>") -> dict:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not node.name.startswith("_"):
             check(node, node.name)
         elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            check_class(node)
             for m in node.body:
                 if isinstance(m, (ast.FunctionDef, ast.AsyncFunctionDef)) and not m.name.startswith("_"):
                     check(m, f"{node.name}.{m.name}")
@@ -183,10 +197,15 @@ _SECTIONS = '\n\n    Parameters\n    ----------\n    a : int\n\n    Returns\n   
     ('def f():\n    """F."""\n    yield 1\n', {"<src>::f": ("Returns",)}),                  # a generator's Yields
     ('def f():\n    """F."""\n    def g():\n        return 1\n    return None\n', {}),      # a nested return is g's
     ('def _f(a):\n    return a\n', {}),                                                        # private: not checked
-    ('class C:\n    def m(self):\n        """M."""\n        return 1\n', {"<src>::C.m": ("Returns",)}),
-    ('class C:\n    @property\n    def p(self):\n        """P."""\n        return 1\n', {}),
-    ('class C:\n    @property\n    def p(self):\n        return 1\n', {"<src>::C.p": ("docstring",)}),
+    ('class C:\n    """C."""\n    def m(self):\n        """M."""\n        return 1\n', {"<src>::C.m": ("Returns",)}),
+    ('class C:\n    """C."""\n    @property\n    def p(self):\n        """P."""\n        return 1\n', {}),
+    ('class C:\n    """C."""\n    @property\n    def p(self):\n        return 1\n', {"<src>::C.p": ("docstring",)}),
     ('class _C:\n    def m(self, a):\n        return a\n', {}),
+    ('class C:\n    x: int\n', {"<src>::C": ("docstring",)}),
+    ('class C:\n    """C."""\n    x: int\n', {"<src>::C": ("Parameters",)}),                  # a dataclass's fields
+    ('class C:\n    """C.\n\n    Attributes\n    ----------\n    x : int\n    """\n    x: int\n', {}),
+    ('class C:\n    """C."""\n    def __init__(self, a):\n        """Init."""\n', {"<src>::C": ("Parameters",)}),
+    ('class E(Exception):\n    """E: no field."""\n', {}),
 ])
 def test_the_docstring_rule_sees_each_missing_section(src, want):
     assert doc_offences(src) == want

@@ -17,8 +17,8 @@ from numpy.polynomial import legendre
 
 from ..errors import ParameterError
 
-__all__ = ["PolyFit", "fit_layers", "layer_t", "subset_layers", "check_layers", "take_layers", "NO_POLYNOMIAL", "is_polynomial",
-           "check_fit", "interpolate_layers", "interpolate_at"]
+__all__ = ["PolyFit", "fit_layers", "layer_t", "subset_layers", "check_layers", "take_layers", "NO_POLYNOMIAL",
+           "is_polynomial", "check_fit", "interpolate_layers", "interpolate_at"]
 
 #: The polynomial order that means "no polynomial": the computed layers are kept and linearly
 #: interpolated between them (:func:`interpolate_layers`). The only place this ``-1`` is written;

@@ -38,6 +38,21 @@ class MethodDerivative:
     image itself; ``coverage`` (H, W); ``meta``: the parameter, settings, groups, seed;
     ``covariance`` (H, W, 3, 3): the channel covariance of the mean (the channels of one group
     are correlated: a sum over channels needs it).
+
+    Parameters
+    ----------
+    param : str
+        The parameter's name (:func:`furprt.model.differentiable.parse_param`).
+    mean, variance : np.ndarray
+        (H, W, 3) derivative image and the variance of that mean.
+    image, image_variance : np.ndarray
+        (H, W, 3) the relit image and its variance.
+    coverage : np.ndarray
+        (H, W) the method's coverage.
+    meta : dict
+        The parameter, the method's settings, the groups and the seed.
+    covariance : np.ndarray, optional
+        (H, W, 3, 3) channel covariance of ``mean``.
     """
     param: str
     mean: np.ndarray

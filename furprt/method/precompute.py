@@ -283,7 +283,8 @@ def load_transfer(path) -> TransferData:
     if "compress" in meta:
         return _load_codec(path, meta, d)
     if "coeffs" in d:
-        fit = PolyFit(meta["poly_order"], meta["K"], tuple(int(k) for k in meta["subset"]), d["coeffs"], meta.get("condition", float("nan")),
+        fit = PolyFit(meta["poly_order"], meta["K"], tuple(int(k) for k in meta["subset"]), d["coeffs"],
+                      meta.get("condition", float("nan")),
                       meta.get("residual_rms", float("nan")))
         return TransferData(meta, None, fit)
     if "transfer" not in d:

@@ -27,15 +27,28 @@ _SH = re.compile(r"^lighting\.sh\[(\d+)\]$")
 @dataclass(frozen=True)
 class DiffParam:
     """A parsed parameter: ``key`` (its name), ``kind`` ('alpha', 'albedo', 'scale' or 'sh'),
-    ``index`` (the SH coefficient, else None)."""
+    ``index`` (the SH coefficient, else None).
+
+    Parameters
+    ----------
+    key : str
+        The name as given (e.g. ``fur.alpha``, ``lighting.sh[3]``).
+    kind : {'alpha', 'albedo', 'scale', 'sh'}
+    index : int, optional
+        The SH coefficient of kind 'sh'.
+
+    Examples
+    --------
+    >>> DiffParam("lighting.sh[3]", "sh", 3).label
+    'lighting.sh[3]'
+    """
     key: str
     kind: str
     index: int | None = None
 
     @property
     def label(self) -> str:
-        """The name shown in tables and reports (the parameter's key, e.g. ``lighting.sh[3]``).
-        """
+        """The name shown in tables and reports (the parameter's key, e.g. ``lighting.sh[3]``)."""
         return self.key
 
 

@@ -29,6 +29,21 @@ BULK_ROUNDS = 3
 class Crossings:
     """Per-crossing records (numpy), grouped by ray and in order along each ray.
 
+    Parameters
+    ----------
+    lane : np.ndarray
+        (R,) ray index of each crossing.
+    gv : np.ndarray
+        (R, 3) grid vertices (layer * V + base vertex) of the crossed triangle.
+    bary : np.ndarray
+        (R, 3) barycentrics of the crossing on them.
+    t : np.ndarray
+        (R,) distance along the ray from its origin.
+    od_before, od : np.ndarray
+        (R,) optical depth (without alpha) before the crossing, and of the crossing itself.
+    fin : np.ndarray
+        (R,) bool: a fin crossing.
+
     Examples
     --------
     >>> r = march(g, o, w, records=True)   # doctest: +SKIP
@@ -46,6 +61,17 @@ class Crossings:
 @dataclass
 class MarchResult:
     """What :func:`march` returns.
+
+    Parameters
+    ----------
+    tau : mi.Float
+        Total optical depth (without alpha) per ray, 0 where inactive.
+    count : mi.UInt32
+        Crossings per ray.
+    records : Crossings or None
+        The crossings, with ``records=True``.
+    stats : dict
+        Counters of the march (``envelope_queries``, ``fur_queries``, ``truncated``, ...).
 
     Examples
     --------

@@ -31,6 +31,15 @@ __all__ = ["Context", "Records", "cell_exit", "leave_cell", "trace", "locate", "
 class Records:
     """Per-crossing output buffers of the records pass (flat Dr.Jit arrays, ``capacity`` rows).
 
+    Parameters
+    ----------
+    offset : mi.UInt32
+        Each lane's first row (prefix sum of the counting pass's counts).
+    capacity : mi.UInt32
+        Rows allocated.
+    lane, gv, bary, t, od_before, od, fin : Dr.Jit arrays
+        As :class:`furprt.method.march.driver.Crossings` (``gv`` and ``bary``: 3 per row).
+
     Examples
     --------
     >>> R = Records.empty(offset, total)  # doctest: +SKIP

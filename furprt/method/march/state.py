@@ -21,6 +21,21 @@ WALK, OUTSIDE, QUERY, DONE = 0, 1, 2, 3
 class Lane:
     """Loop state of one ray of a march.
 
+    Parameters
+    ----------
+    mode : mi.UInt32
+        WALK, OUTSIDE, QUERY or DONE.
+    f, s : mi.UInt32
+        The current cell: base face ``f``, slab ``s`` (between layers s and s + 1).
+    t_cur, t_last, t_q : mi.Float
+        Distance reached, of the last recorded crossing, of the last query's hit.
+    tau : mi.Float
+        Optical depth so far (without alpha).
+    n, steps, qe, qf : mi.UInt32
+        Crossings recorded, cell steps, envelope and fur-mesh queries.
+    capped : mi.UInt32
+        1 where stopped by ``max_crossings``.
+
     Examples
     --------
     >>> st = Lane.start(dr.full(mi.UInt32, QUERY, 4), eps=1e-5)  # doctest: +SKIP
@@ -67,6 +82,19 @@ class Lane:
 @dataclass
 class CellExit:
     """The face through which a ray leaves a cell (:func:`.kernels.cell_exit`).
+
+    Parameters
+    ----------
+    t : mi.Float
+        Distance along the ray (inf: none).
+    slot : mi.UInt32
+        The face: 0 bottom, 1 top, 2.. walls; NONE where none was found.
+    u, v : mi.Float
+        Barycentrics on the face's cell vertices 1 and 2.
+    e1, e2 : mi.Vector3f
+        The face's edges from its vertex 0.
+    A, B, C : mi.UInt32
+        The cell's sorted base-face vertices.
 
     Examples
     --------
@@ -127,6 +155,19 @@ class CellExit:
 class FaceHit:
     """A fur triangle a ray crosses: grid vertices, barycentrics on them, geometric normal,
     distance (plain Python container, not loop state).
+
+    Parameters
+    ----------
+    gv : list of 3 mi.UInt32
+        Grid vertices.
+    bary : list of 3 mi.Float
+        Barycentrics on them.
+    ng : mi.Vector3f
+        Geometric normal.
+    t : mi.Float
+        Distance along the ray.
+    fin : mi.Bool
+        A wall (fin) triangle.
 
     Examples
     --------
