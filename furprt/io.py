@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["sha256_file", "file_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
+__all__ = ["sha256_file", "file_digest", "arrays_digest", "file_mode", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
            "load_npz_checked", "read_exr", "write_exr", "read_exr_header", "check_writable", "read_radiance_image",
            "image_format", "RADIANCE_FORMATS"]
 
@@ -58,17 +58,18 @@ def file_digest(path) -> str:
     Parameters
     ----------
     path : str or path-like
+        A file; its digest is kept for the life of the process, keyed by its size and time.
 
     Returns
     -------
     str
-        As :func:`sha256_file`.
+        As :func:`sha256_file` (read again only when the file's size or time changes).
 
     Examples
     --------
-    >>> import os, tempfile
-    >>> p = atomic_write_bytes(os.path.join(tempfile.mkdtemp(), "e"), b"x")
-    >>> file_digest(p) == sha256_file(p)
+    >>> import tempfile
+    >>> p = atomic_write_bytes(Path(tempfile.mkdtemp()) / "e", b"x")
+    >>> file_digest(p) == sha256_file(p) == file_digest(p)
     True
     """
     path = str(path)
@@ -242,12 +243,34 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`)."""
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path`` (:func:`atomic_write_bytes`).
+
+    Parameters
+    ----------
+    path : str or path-like
+    text : str
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``, written whole or not at all.
+    """
     return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_json(path, obj) -> Path:
     """Write ``obj`` as indented JSON with sorted keys to ``path`` atomically; returns ``path``.
+
+    Parameters
+    ----------
+    path : str or path-like
+    obj : JSON-able
+        Values JSON cannot hold are written as their ``str``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
 
     Examples
     --------
@@ -256,6 +279,32 @@ def atomic_write_json(path, obj) -> Path:
     ['{', '"a":', '2,', '"b":', '1', '}']
     """
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def arrays_digest(arrays: dict) -> str:
+    """SHA-256 (hex) of named arrays: each name, dtype, shape and bytes, in sorted name order (what
+    :func:`atomic_write_npz` stores as ``__digest__`` and :func:`load_npz_checked` verifies).
+
+    Parameters
+    ----------
+    arrays : dict of name -> array_like
+
+    Returns
+    -------
+    str
+        The hex digest; equal for arrays of equal names, dtypes, shapes and bytes.
+
+    Examples
+    --------
+    >>> a = {"x": np.arange(3)}
+    >>> arrays_digest(a) == arrays_digest(dict(a)), arrays_digest(a) == arrays_digest({"x": np.arange(3.0)})
+    (True, False)
+    """
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def atomic_write_npz(path, **arrays) -> Path:
@@ -270,21 +319,18 @@ def atomic_write_npz(path, **arrays) -> Path:
     Returns
     -------
     pathlib.Path
-        ``path``.
+        ``path``, whose ``__digest__`` is :func:`arrays_digest` of ``arrays``.
 
     Examples
     --------
-    >>> import os, tempfile
-    >>> p = atomic_write_npz(os.path.join(tempfile.mkdtemp(), "a.npz"), x=np.arange(3))
-    >>> load_npz_checked(p, ("x",))["x"].tolist()
-    [0, 1, 2]
+    >>> import tempfile
+    >>> p = atomic_write_npz(Path(tempfile.mkdtemp()) / "a.npz", x=np.arange(3))
+    >>> load_npz_checked(p, ("x",))["x"].tolist(), str(np.load(p)["__digest__"]) == arrays_digest({"x": np.arange(3)})
+    ([0, 1, 2], True)
     """
     path = Path(path)
-    h = hashlib.sha256()
-    for k in sorted(arrays):
-        a = np.ascontiguousarray(arrays[k])
-        h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-    return _atomic(path, lambda fh: np.savez(fh, __digest__=np.array(h.hexdigest()), **arrays))
+    digest = arrays_digest(arrays)
+    return _atomic(path, lambda fh: np.savez(fh, __digest__=np.array(digest), **arrays))
 
 
 def load_npz_checked(path, required=(), *, strict=False):
@@ -325,11 +371,7 @@ def load_npz_checked(path, required=(), *, strict=False):
         with np.load(path, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
         digest = str(d.pop("__digest__"))
-        h = hashlib.sha256()
-        for k in sorted(d):
-            a = np.ascontiguousarray(d[k])
-            h.update(k.encode()); h.update(str(a.dtype).encode()); h.update(str(a.shape).encode()); h.update(a.tobytes())
-        if h.hexdigest() != digest:
+        if arrays_digest(d) != digest:
             raise ValueError("checksum mismatch")
         missing = [k for k in required if k not in d]
         if missing:

@@ -242,6 +242,15 @@ _HELD_LOCK = threading.Lock()
 def lock_path(folder) -> Path:
     """The lock file of study folder ``folder`` (:data:`LOCK_NAME`, beside it).
 
+    Parameters
+    ----------
+    folder : str or path-like
+        The study folder (``.`` and ``..`` are made absolute first).
+
+    Returns
+    -------
+    pathlib.Path
+
     Examples
     --------
     >>> lock_path("out/st").as_posix()
@@ -262,6 +271,11 @@ def study_lock(folder):
     Parameters
     ----------
     folder : the study folder (its parent is created if missing).
+
+    Yields
+    ------
+    pathlib.Path
+        The lock file, while held.
 
     Raises
     ------
@@ -512,13 +526,13 @@ class _GT:
     """One ground truth of the study (by cache key): cached, or its passes in flight."""
 
     def __init__(self, scene, mode, spp, seed=None, integrator=None, estimator=None):
-        from furprt.groundtruth.render import _check, gt_cache_key, pass_sizes
+        from furprt.groundtruth.render import check_request, gt_cache_key, pass_sizes
         from furprt.groundtruth.scene import resolve_estimator
         gt = scene.groundtruth
         mode = mode or gt.mode
         self.integrator = integrator or gt.integrator
         spp = gt.spp if spp is None else spp
-        _check(scene, mode, spp, self.integrator)
+        check_request(scene, mode, spp, self.integrator)
         self.scene, self.mode, self.spp = scene, mode, int(spp)
         self.seed = int(gt.seed if seed is None else seed)
         self.estimator = resolve_estimator(scene, mode, self.integrator, estimator)

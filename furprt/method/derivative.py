@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..jit import dr, mi
 from ..model.differentiable import DiffParam, fur_basis_weights, parse_param
+from ..model.spec import format_subset
 
 __all__ = ["derivative", "MethodDerivative", "method_settings", "layer_map"]
 
@@ -37,6 +38,21 @@ class MethodDerivative:
     image itself; ``coverage`` (H, W); ``meta``: the parameter, settings, groups, seed;
     ``covariance`` (H, W, 3, 3): the channel covariance of the mean (the channels of one group
     are correlated: a sum over channels needs it).
+
+    Parameters
+    ----------
+    param : str
+        The parameter's name (:func:`furprt.model.differentiable.parse_param`).
+    mean, variance : np.ndarray
+        (H, W, 3) derivative image and the variance of that mean.
+    image, image_variance : np.ndarray
+        (H, W, 3) the relit image and its variance.
+    coverage : np.ndarray
+        (H, W) the method's coverage.
+    meta : dict
+        The parameter, the method's settings, the groups and the seed.
+    covariance : np.ndarray, optional
+        (H, W, 3, 3) channel covariance of ``mean``.
     """
     param: str
     mean: np.ndarray
@@ -75,19 +91,19 @@ def method_settings(scene, config=None) -> dict:
         if v is not None:
             out[k] = v
     if isinstance(out["subset"], (list, tuple)):
-        out["subset"] = ",".join(str(int(x)) for x in out["subset"])
+        out["subset"] = format_subset(out["subset"])
     out["subset"] = "all" if out["subset"] in (None, "all") else str(out["subset"])
     return out
 
 
-def layer_map(subset0, K: int, poly_order: int) -> np.ndarray:
+def layer_map(layers, K: int, poly_order: int) -> np.ndarray:
     """The (K, L) linear map from a subset's layer transfer to every layer's (the precompute's
     reconstruction: Legendre fit of order ``poly_order``, or linear interpolation when < 0).
 
     Parameters
     ----------
-    subset0 : list of int
-        0-based layers of the subset.
+    layers : tuple of int
+        The 1-based layers of the subset.
     K : int
     poly_order : int
 
@@ -97,25 +113,25 @@ def layer_map(subset0, K: int, poly_order: int) -> np.ndarray:
 
     Examples
     --------
-    >>> layer_map([0, 2], 3, -1).tolist()
+    >>> layer_map((1, 3), 3, -1).tolist()
     [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
     """
     from .compress import fit_layers, interpolate_layers, is_polynomial
-    eye = np.eye(len(subset0))
+    eye = np.eye(len(layers))
     if is_polynomial(poly_order):
-        return fit_layers(eye[:, :, None], list(subset0), K, poly_order).evaluate()[:, :, 0].astype(np.float64)
-    return interpolate_layers(eye[:, :, None], list(subset0), K)[:, :, 0].astype(np.float64)
+        return fit_layers(eye[:, :, None], layers, K, poly_order).evaluate()[:, :, 0].astype(np.float64)
+    return interpolate_layers(eye[:, :, None], layers, K)[:, :, 0].astype(np.float64)
 
 
 def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
     """Vertex transfer (K*V per coefficient) and its alpha tangent, as numpy (n, K*V) pairs."""
-    from .compress import parse_subset
+    from .compress import subset_layers, take_layers
     from .transfer import transfer_points
-    sub0 = parse_subset(st["subset"], g.K)
+    layers = subset_layers(st["subset"], g.K)
     V = g.base.n_vertices
-    R = layer_map(sub0, g.K, int(st["poly_order"]))                 # (K, L)
-    sk = np.tile(g.base.V, (len(sub0), 1)); nn = np.tile(g.base.N, (len(sub0), 1))
-    hh = np.repeat(np.asarray(g.heights)[sub0], V)
+    R = layer_map(layers, g.K, int(st["poly_order"]))               # (K, L)
+    sk = np.tile(g.base.V, (len(layers), 1)); nn = np.tile(g.base.N, (len(layers), 1))
+    hh = np.repeat(take_layers(g.heights, layers, g.K), V)
     a = mi.Float(alpha)
     dr.enable_grad(a)
     # the negative control of the tests: alpha scaled inside the transfer only (alpha_factor != 1)
@@ -124,8 +140,8 @@ def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
                         tau=st["tau"], alpha=a * alpha_factor, seed=int(st["seed"]))
     dr.set_grad(a, 1.0)
     dr.forward_to(*M)
-    val = np.stack([np.asarray(m, np.float64).reshape(len(sub0), V) for m in M])      # (n, L, V)
-    tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(sub0), V) for m in M])
+    val = np.stack([np.asarray(m, np.float64).reshape(len(layers), V) for m in M])      # (n, L, V)
+    tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(layers), V) for m in M])
     full = lambda x: np.einsum("kl,nlv->nkv", R, x).reshape(len(M), g.K * V)
     return full(val), full(tan)
 

@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 
-from furprt.method.compress import is_polynomial
+from furprt.method.compress import is_polynomial, subset_layers, take_layers
 
 from ..results import certified_rmse
 
@@ -40,7 +40,18 @@ def _fig(w=5.4, h=3.4):
 
 def rows_slice(rows):
     """Rows at one setting of the parameters other than subset and order: the largest SH order
-    and sample count, and the most common tau / alpha / window / transfer mode."""
+    and sample count, and the most common tau / alpha / window / transfer mode.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Ok result rows.
+
+    Returns
+    -------
+    (list of dict, str)
+        The rows of the slice and its description (for a chart's title).
+    """
     from collections import Counter
     if not rows:
         return rows, ""
@@ -201,7 +212,7 @@ def chart_subset(rows, K):
     >>> 'class="pt" data-key="k"' in chart_subset([r], 16)
     True
     """
-    fig, ax, tags = _series_chart(rows, "subset", lambda r: K if r["subset"] == "all" else len(r["subset"].split(",")),
+    fig, ax, tags = _series_chart(rows, "subset", lambda r: len(subset_layers(r["subset"], K)),
                                   lambda r: "no polynomial" if not is_polynomial(r["poly_order"]) else
                                   f"order {r['poly_order']}")
     ax.set_xlabel("layers in the subset")
@@ -212,6 +223,19 @@ def chart_subset(rows, K):
 
 
 def chart_speed(speed):
+    """The path tracer's error against its time (its measured curve, extrapolated by MSE = c / t) and
+    the PRT rows' error and time per scene (the honest speed comparison of :mod:`furprt.reports.speed`).
+
+    Parameters
+    ----------
+    speed : dict
+        Scene name -> the speed document of :func:`furprt.reports.speed.speed_study`.
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     fig, ax = _fig(5.8, 3.8)
     for scene, doc in speed.items():
         curve = doc["curve"]
@@ -243,11 +267,25 @@ def chart_speed(speed):
 
 
 def chart_fig3(fig3):
+    """The paper's Fig. 3 re-made: one vertex's transfer over all layers, the fitted layers circled, and
+    the polynomial fits of each order.
+
+    Parameters
+    ----------
+    fig3 : dict
+        The document of :func:`furprt.reports.run.write_fig3` (``layers``, 1-based ``subset``, ``fits``,
+        ``vertex``, ``coeff``).
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+    """
     fig, ax = _fig()
     k = np.arange(1, len(fig3["layers"]) + 1)
     ax.plot(k, fig3["layers"], "ko", label="computed transfer (all layers)")
     sub = fig3["subset"]
-    ax.plot(sub, [fig3["layers"][s - 1] for s in sub], "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
+    ax.plot(sub, take_layers(fig3["layers"], sub), "o", mfc="none", ms=10, color="C3", label=f"fitted layers {sub}")
     for order, vals in fig3["fits"].items():
         ax.plot(k, vals, "-", label=f"order {order}")
     ax.set_xlabel("layer (1 = skin)")
@@ -258,6 +296,23 @@ def chart_fig3(fig3):
 
 
 def chart_budget(budget):
+    """The error budget as bars: each approximation's Shapley share of the squared error with its
+    standard error, its one-at-a-time difference, and the residual with every approximation off.
+
+    Parameters
+    ----------
+    budget : dict
+        The document of :func:`furprt.reports.budget.error_budget`.
+
+    Returns
+    -------
+    str
+        The chart as SVG markup.
+
+    References
+    ----------
+    L. S. Shapley, "A value for n-person games", Contributions to the Theory of Games II (1953) 307-317.
+    """
     rows = [a for a in budget["approximations"] if a["status"] != "not applicable"]
     fig, ax = _fig(5.8, 3.2)
     names = [a["approximation"] for a in rows] + ["residual (all off)"]
