@@ -109,6 +109,18 @@ def _range(name: str, rng) -> tuple[float, float]:
 def box_nodes(lo: float, hi: float, n: int) -> np.ndarray:
     """``n`` Chebyshev-Lobatto nodes of [lo, hi], ascending (lo and hi included; n = 1: the middle).
 
+    Parameters
+    ----------
+    lo, hi : float
+        The range.
+    n : int
+        The number of nodes (at least 1).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The nodes, ascending.
+
     Examples
     --------
     >>> box_nodes(10.0, 40.0, 3).tolist()
@@ -123,6 +135,13 @@ def box_nodes(lo: float, hi: float, n: int) -> np.ndarray:
 
 def check_box_fit(order: int, nodes: int) -> None:
     """Refuse a fit the nodes cannot determine: order p in each parameter needs p + 1 nodes per axis.
+
+    Parameters
+    ----------
+    order : int
+        The polynomial order in each parameter.
+    nodes : int
+        The nodes per parameter.
 
     Raises
     ------
@@ -160,6 +179,19 @@ def in_box(meta: dict, key: str, value) -> bool | None:
     """Whether ``value`` of scene key ``key`` is inside the fitted range of a box transfer's ``meta``
     (None: ``key`` is not a fitted parameter, or ``meta`` has no box).
 
+    Parameters
+    ----------
+    meta : dict
+        A transfer's meta.
+    key : str
+        A scene key (``fur.alpha``, ``fur.length``).
+    value : Any
+        The scene's value of ``key``.
+
+    Returns
+    -------
+    bool or None
+
     Examples
     --------
     >>> m = {"fit_box": {"ranges": {"fur.alpha": [10.0, 40.0], "fur.length": [0.05, 0.15]}}}
@@ -174,7 +206,17 @@ def in_box(meta: dict, key: str, value) -> bool | None:
 
 
 def is_box(td) -> bool:
-    """Whether ``td`` (a loaded transfer) is a :class:`BoxTransfer`."""
+    """Whether ``td`` (a loaded transfer) is a :class:`BoxTransfer`.
+
+    Parameters
+    ----------
+    td : TransferData or BoxTransfer
+        What :func:`furprt.method.precompute.load_transfer` returned.
+
+    Returns
+    -------
+    bool
+    """
     return isinstance(td, BoxTransfer)
 
 
@@ -216,11 +258,30 @@ class BoxTransfer:
         return int(self.coeffs.nbytes)
 
     def ranges(self) -> dict:
-        """{scene key: (lo, hi)} of the box."""
+        """The box's ranges.
+
+        Returns
+        -------
+        dict
+            {scene key: (lo, hi)}.
+        """
         return {k: tuple(v) for k, v in self.meta["fit_box"]["ranges"].items()}
 
     def check_inside(self, alpha: float, length: float, source: str = "transfer") -> None:
-        """Refuse a point outside the box (a ParameterError naming the value and the range, exit 2)."""
+        """Refuse a point outside the box (a ParameterError naming the value and the range, exit 2).
+
+        Parameters
+        ----------
+        alpha, length : float
+            The point.
+        source : str
+            What the message names (the transfer file).
+
+        Raises
+        ------
+        ParameterError
+            A value outside its fitted range (or not a number).
+        """
         for key, v in (("fur.alpha", alpha), ("fur.length", length)):
             lo, hi = self.ranges()[key]
             if not (isinstance(v, (int, float)) and lo <= float(v) <= hi):
@@ -253,7 +314,7 @@ class BoxTransfer:
         --------
         >>> td = bt.at(30.0, 0.1)                         # doctest: +SKIP
         """
-        from .compress import PolyFit, is_polynomial, layer_index
+        from .compress import PolyFit, is_polynomial, subset_layers
         from .precompute import TransferData
         self.check_inside(alpha, length, source)
         order = int(self.meta["fit_box"]["order"])
@@ -264,7 +325,7 @@ class BoxTransfer:
                     heights=(np.arange(K) * float(length) / K).tolist(),
                     fit_box_at={"fur.alpha": float(alpha), "fur.length": float(length)})
         if is_polynomial(meta["poly_order"]):
-            fit = PolyFit(int(meta["poly_order"]), K, layer_index(meta["subset"]), arr,
+            fit = PolyFit(int(meta["poly_order"]), K, subset_layers(meta["subset"], K), arr,
                           meta.get("condition", float("nan")), meta.get("residual_rms", float("nan")))
             return TransferData(meta, None, fit)
         return TransferData(meta, arr, None)
@@ -275,7 +336,17 @@ class BoxTransfer:
                              "(BoxTransfer.at(alpha, length); `furprt render --alpha A --length L`)")
 
     def save(self, path):
-        """Write the transfer file (``meta`` and ``box_coeffs``, atomically); the path written.
+        """Write the transfer file (``meta`` and ``box_coeffs``, atomically).
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The ``.npz`` file.
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
 
         Examples
         --------
@@ -288,7 +359,26 @@ class BoxTransfer:
 
 
 def load_box(path, meta: dict, d) -> BoxTransfer:
-    """The :class:`BoxTransfer` of a transfer file whose meta has ``fit_box`` (checked shapes)."""
+    """The :class:`BoxTransfer` of a transfer file whose meta has ``fit_box`` (checked shapes).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file (named in errors).
+    meta : dict
+        Its meta.
+    d : mapping
+        Its arrays (``box_coeffs``).
+
+    Returns
+    -------
+    BoxTransfer
+
+    Raises
+    ------
+    InputError
+        A missing or malformed ``fit_box`` or ``box_coeffs``.
+    """
     try:
         fb = meta["fit_box"]
         C = np.asarray(d["box_coeffs"])
