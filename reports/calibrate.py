@@ -1,0 +1,584 @@
+"""``calibrate``: fit the method's parameters to a ground truth by gradient descent (issue 21 item 2).
+
+The method's relit image (views, vertex or per-point transfer, compositing, SH relight: the
+same Dr.Jit program as :mod:`furprt.method.derivative`) is compared with a target image (the
+scene's own ground truth, ``direct`` or ``full``, or a given mean image with its variance) over
+the object pixels, and the parameters named in ``fit`` are moved by Mitsuba's ``mi.ad.Adam``.
+
+Gradients: reverse mode through the method's bake and relight (compositing weights
+exp(-alpha od), the per-pixel fold, the SH product, the colours), from one scalar loss, so one
+backward pass serves every parameter. The vertex transfer's dependence on alpha is the one
+part not taped in reverse: it is computed at the current alpha with its alpha tangent by
+forward mode (:func:`furprt.method.derivative`'s vertex transfer, whose layer reconstruction
+is a numpy linear map), and enters the taped program as the first-order expansion
+``M(alpha0) + (alpha - alpha0) dM/dalpha`` around the current iterate: exact in value and in
+derivative at every step, since it is recomputed at each step's alpha. Per-point transfer
+(``transfer_at = 'points'``) is taped in reverse directly (exp(-alpha tau) per direction).
+
+The loss (noise-aware, over the object pixels P = method coverage > 0, all three channels):
+
+    L = mean over (p, c) of [ (m - g)^2 - v_m - v_g ]
+
+with v_g the variance of the target's pixel mean and v_m that of the method's (over its view
+groups). Its expectation is the mean squared bias of the method against the target, so its
+**noise floor is 0**; its standard error ``loss_se`` is the SD over pixels of the per-pixel
+term / sqrt(P). The gradient is that of the first term (the variances are held constant).
+Convergence: ``L <= Z_STOP * loss_se`` (the loss within its noise of the floor) at two
+consecutive steps, else ``steps`` steps.
+
+Constraints: each parameter is optimised in a space where every value is valid: log alpha
+(alpha > 0), logit albedo (each channel in (0, 1)), log lighting scale (> 0); Adam's learning
+rate is one number in that space.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["calibrate", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration", "calibration_page",
+           "load_reference"]
+
+#: The parameters ``calibrate`` fits (the differentiable names of :mod:`furprt.model.differentiable`
+#: less the single SH coefficients).
+FITTABLE = ("fur.alpha", "materials.skin_albedo", "materials.fur_albedo", "materials.fur_albedo_tip", "lighting.scale")
+#: Convergence: the loss within Z_STOP standard errors of its floor (0).
+Z_STOP = 1.0
+_EPS = 1e-4                     # albedos are kept in [EPS, 1 - EPS] at the start (logit finite)
+
+
+@dataclass
+class Calibration:
+    """The result of :func:`calibrate`.
+
+    ``start`` / ``values``: parameter -> value (a float, or an RGB list) before and after;
+    ``loss`` / ``loss_se``: the loss at each iterate (step 0 is the start) and its standard error
+    (floor 0, see the module docstring); ``trajectory``: one dict of values per iterate;
+    ``before`` / ``after`` (H, W, 3): the method's image at the start and at the fitted values,
+    with ``before_variance`` / ``after_variance``; ``reference`` / ``reference_variance``: the
+    target; ``mask`` (H, W): the object pixels; ``converged``; ``meta``: the inputs.
+    """
+    scene: str
+    fit: tuple
+    against: str
+    start: dict
+    values: dict
+    loss: list
+    loss_se: list
+    trajectory: list
+    converged: bool
+    before: np.ndarray
+    before_variance: np.ndarray
+    after: np.ndarray
+    after_variance: np.ndarray
+    reference: np.ndarray
+    reference_variance: np.ndarray
+    mask: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The JSON-able figures (no images).
+
+        Returns
+        -------
+        dict
+
+        Examples
+        --------
+        >>> c = Calibration("s", ("fur.alpha",), "direct", {"fur.alpha": 1.0}, {"fur.alpha": 2.0}, [1.0, 0.0],
+        ...                 [0.1, 0.1], [], True, *[np.zeros((1, 1, 3))] * 6, np.ones((1, 1), bool))
+        >>> c.summary()["loss_final"]
+        0.0
+        """
+        return {"scene": self.scene, "fit": list(self.fit), "against": self.against, "start": self.start,
+                "values": self.values, "loss": self.loss, "loss_se": self.loss_se, "loss_floor": 0.0,
+                "loss_start": self.loss[0], "loss_final": self.loss[-1], "loss_final_se": self.loss_se[-1],
+                "converged": self.converged, "steps_run": len(self.loss) - 1, "trajectory": self.trajectory,
+                "n_pixels": int(self.mask.sum()), "meta": self.meta,
+                "loss_definition": "mean over object pixels (method coverage > 0) and channels of "
+                                   "(m - g)^2 - var_m - var_g; floor 0"}
+
+
+def loss_terms(m, vm, g, vg, mask) -> tuple[float, float]:
+    """The noise-corrected loss over ``mask`` and its standard error (see the module docstring).
+
+    Parameters
+    ----------
+    m, vm, g, vg : numpy.ndarray (H, W, 3)
+        The method's image and the variance of its pixel means; the target's and its variance.
+    mask : numpy.ndarray (H, W) of bool
+
+    Returns
+    -------
+    (float, float)
+        L = mean of (m - g)^2 - vm - vg, and the SD over pixels of the per-pixel mean / sqrt(P).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> g = rng.normal(0.5, 0.01, (32, 32, 3)); v = np.full_like(g, 1e-4)
+    >>> L, se = loss_terms(np.full_like(g, 0.5), v * 0, g, v, np.ones((32, 32), bool))
+    >>> abs(L) < 3 * se
+    True
+    """
+    sel = np.asarray(mask, bool)
+    e = ((np.asarray(m, np.float64) - g) ** 2 - vm - vg)[sel].mean(axis=1)        # per pixel
+    P = len(e)
+    return float(e.mean()), float(e.std(ddof=1) / math.sqrt(P)) if P > 1 else float("nan")
+
+
+# -- parameters -------------------------------------------------------------------------------
+
+def _check_fit(scene, fit, st: dict):
+    """The parsed parameters of ``fit`` (a list or a comma-separated string), or a ParameterError."""
+    from furprt.errors import ParameterError
+    from furprt.model.differentiable import fur_basis_weights, parse_param
+    names = [s.strip() for s in fit.split(",")] if isinstance(fit, str) else [str(s).strip() for s in (fit or ())]
+    names = [s for s in names if s]
+    if not names:
+        raise ParameterError(f"fit = {fit!r}: empty; expected one or more of {', '.join(FITTABLE)}")
+    if len(set(names)) != len(names):
+        raise ParameterError(f"fit = {', '.join(names)}: a parameter named twice")
+    out = []
+    for n in names:
+        p = parse_param(scene, n)                   # not differentiable / not in the scene
+        if p.key not in FITTABLE:
+            raise ParameterError(f"parameter {p.key!r}: not fitted by calibrate (single SH coefficients are not); "
+                                 f"expected one of {', '.join(FITTABLE)}")
+        if p.kind == "albedo" and p.key != "materials.skin_albedo" and fur_basis_weights(scene, p)[0] == "layers":
+            raise ParameterError(f"parameter {p.key!r}: scene {scene.name!r} has one fur albedo per layer; calibrate "
+                                 f"fits one RGB fur albedo (or a root and a tip)")
+        out.append(p)
+    return out
+
+
+def _value(scene, key: str):
+    m, sec = scene.materials, key.split(".")[-1]
+    if key == "fur.alpha":
+        return float(scene.fur.alpha)
+    if key == "lighting.scale":
+        return float(scene.lighting.scale)
+    return [float(x) for x in np.asarray(getattr(m, sec), np.float64)]
+
+
+def _to_opt(key: str, v):
+    """The optimiser's variable of a value (log or logit), as mi.Float (1) or mi.Color3f."""
+    from furprt.jit import mi
+    if key in ("fur.alpha", "lighting.scale"):
+        return mi.Float(math.log(max(float(v), 1e-6)))
+    a = np.clip(np.asarray(v, np.float64), _EPS, 1 - _EPS)
+    return mi.Color3f(*[float(x) for x in np.log(a / (1 - a))])
+
+
+def _from_opt(key: str, u):
+    """The parameter's value (a Dr.Jit expression of the optimiser's variable ``u``)."""
+    from furprt.jit import dr
+    if key in ("fur.alpha", "lighting.scale"):
+        return dr.exp(u)
+    return 1.0 / (1.0 + dr.exp(-u))
+
+
+def _number(key: str, x):
+    a = np.asarray(x, np.float64).ravel()
+    return float(a[0]) if key in ("fur.alpha", "lighting.scale") else [float(c) for c in a]
+
+
+# -- the method's image as a taped Dr.Jit program of the fitted values ------------------------
+
+class _Method:
+    """The method's fixed parts (geometry, view groups, lighting, settings) and its relit image
+    at given parameter values (Dr.Jit expressions, taped for the reverse pass)."""
+
+    def __init__(self, scene, st: dict, *, groups: int, resolution, seed: int, params):
+        from furprt.model.differentiable import fur_basis_weights
+        from furprt.model.geometry import build_geometry
+        from furprt.model.lighting import Lighting
+        from furprt.method.estimate import ViewSet
+        self.scene, self.st = scene, st
+        self.g = build_geometry(scene)
+        self.views = ViewSet(scene, self.g, groups=groups, pixel_samples=int(st["pixel_samples"]),
+                             resolution=resolution, seed=seed)
+        self.light = Lighting.from_scene(scene).sh(int(st["sh_bands"]), st["window"])
+        self.points = st["transfer_at"] == "points"
+        self.basis = {p.key: ("skin" if p.key == "materials.skin_albedo" else fur_basis_weights(scene, p)[0])
+                      for p in params if p.kind == "albedo"}
+
+    def images(self, vals: dict) -> list:
+        """One relit image per view group (TensorXf (H, W, 3)) at ``vals`` (key -> Dr.Jit value)."""
+        from furprt.jit import dr, mi
+        a = vals.get("fur.alpha")
+        a = dr.opaque(mi.Float, float(self.scene.fur.alpha)) if a is None else a
+        s0 = float(self.scene.lighting.scale)
+        sf = vals["lighting.scale"] / s0 if "lighting.scale" in vals else None
+        lt = [dr.opaque(mi.Float, float(self.light[i, c])) * (1.0 if sf is None else sf)
+              for i in range(self.light.shape[0]) for c in range(3)]
+        cols = {self.basis[k]: [v[0], v[1], v[2]] for k, v in vals.items() if k in self.basis}
+        vt = None if self.points else self._vertex_transfer(float(dr.detach(a)[0]))
+        out = []
+        for view in self.views.views:
+            out.append(self._bake(view, a, vt).relight_dr(lt, cols or None))
+        return out
+
+    def _vertex_transfer(self, alpha: float):
+        """The vertex transfer at ``alpha`` and its alpha tangent (forward mode), numpy (n, K*V) pairs, as
+        :func:`furprt.method.derivative`'s (the same points, directions and layer map), with alpha opaque so
+        that the transfer's kernels compile once for every iterate."""
+        from furprt.jit import dr, mi
+        from furprt.method.compress import parse_subset
+        from furprt.method.derivative import layer_map
+        from furprt.method.transfer import transfer_points
+        g, st = self.g, self.st
+        sub0 = parse_subset(st["subset"], g.K)
+        V = g.base.n_vertices
+        R = layer_map(sub0, g.K, int(st["poly_order"]))
+        sk, nn = np.tile(g.base.V, (len(sub0), 1)), np.tile(g.base.N, (len(sub0), 1))
+        hh = np.repeat(np.asarray(g.heights)[sub0], V)
+        a = dr.opaque(mi.Float, alpha)
+        dr.enable_grad(a)
+        M = transfer_points(g, mi.Point3f(sk.T.astype(np.float32)), mi.Float(hh.astype(np.float32)),
+                            mi.Vector3f(nn.T.astype(np.float32)), bands=int(st["sh_bands"]), samples=int(st["samples"]),
+                            tau=st["tau"], alpha=a, seed=int(st["seed"]))
+        dr.set_grad(a, 1.0)
+        dr.forward_to(*M)
+        full = lambda x: np.einsum("kl,nlv->nkv", R, x).reshape(len(M), g.K * V)
+        val = np.stack([np.asarray(m, np.float64).reshape(len(sub0), V) for m in M])
+        tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(sub0), V) for m in M])
+        return full(val), full(tan)
+
+    def _bake(self, view, a, vt):
+        from furprt.jit import dr, mi
+        st = self.st
+        if vt is None:
+            from furprt.method.transfer import transfer_points
+            r = view.records
+            f32 = lambda x: x.astype(np.float32).T
+            M = transfer_points(self.g, mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)),
+                                mi.Vector3f(f32(r.normal)), bands=int(st["sh_bands"]), samples=int(st["samples"]),
+                                tau=st["tau"], alpha=a, seed=int(st["seed"]), origin=mi.Point3f(f32(r.point)))
+            return view.bake(record_transfer=M, alpha=a)
+        val, tan = vt
+        da = a - dr.detach(a)           # first order around the current alpha: exact value and derivative there
+        layers = [mi.Float(val[i].astype(np.float32)) + da * mi.Float(tan[i].astype(np.float32))
+                  for i in range(val.shape[0])]
+        return view.bake(layers_dr=layers, alpha=a)
+
+
+# -- the fit --------------------------------------------------------------------------------
+
+def _check_inputs(scene, against, reference, steps, lr, resolution):
+    """Every bad input of :func:`calibrate` that needs no rendering: a ParameterError or InputError."""
+    from furprt.errors import InputError, ParameterError
+    from furprt.model.params import MODES
+    if against not in MODES:
+        raise ParameterError(f"against = {against!r}: expected one of {', '.join(MODES)}")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ParameterError(f"steps = {steps!r}: expected an integer >= 1")
+    if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
+        raise ParameterError(f"lr = {lr!r}: expected a finite number > 0")
+    if reference is None:
+        return None
+    W, H = resolution or scene.camera.resolution
+    mean, var = reference
+    mean = np.asarray(mean, np.float64)
+    var = np.zeros_like(mean) if var is None else np.asarray(var, np.float64)
+    for what, a in (("reference", mean), ("reference variance", var)):
+        if a.shape != (int(H), int(W), 3):
+            raise InputError(f"{what}: shape {a.shape}; expected ({H}, {W}, 3), the method's image size "
+                             f"(camera.resolution {W}x{H})")
+        if not np.all(np.isfinite(a)) or (what == "reference variance" and np.any(a < 0)):
+            raise InputError(f"{what}: non-finite{' or negative' if what != 'reference' else ''} values; expected "
+                             f"finite pixel values{' >= 0' if what != 'reference' else ''}")
+    return mean, var
+
+
+def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
+              steps: int = 100, lr: float = 0.05, seed: int = 0, config=None, spp: int | None = None,
+              groups: int = 4, resolution=None, progress: bool = False) -> Calibration:
+    """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        Its values are the starting point.
+    fit : sequence of str or str
+        Parameters among :data:`FITTABLE` (a comma-separated string works too).
+    against : {'direct', 'full'}
+        The scene's ground truth fitted to, when ``reference`` is None.
+    reference : (mean, variance), optional
+        A target image (H, W, 3) and the variance of its pixel means (None: no noise) instead of
+        the scene's ground truth (e.g. a ground truth rendered at other parameters).
+    steps : int
+        The most Adam steps (>= 1); the fit stops earlier once converged (module docstring).
+    lr : float
+        Adam's learning rate in the transformed space (log alpha, logit albedo, log scale).
+    seed : int
+        Seed of the method's view groups and of the ground truth.
+    config : mapping or Config, optional
+        The method's settings (:func:`furprt.method.derivative.method_settings`).
+    spp : int, optional
+        The ground truth's samples per pixel (default the scene's ``groundtruth.spp``).
+    groups : int
+        The method's independent view groups (>= 2: its pixel variance).
+    resolution : (int, int), optional
+    progress : bool
+        A progress bar over the steps.
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    furprt.errors.ParameterError
+        An empty fit list, a parameter that is not differentiable, not in the scene or not
+        fitted; ``against`` not a mode; ``steps`` < 1; ``lr`` not > 0; ``groups`` < 2.
+    furprt.errors.InputError
+        A reference of the wrong size or with non-finite values.
+
+    References
+    ----------
+    Kingma, Ba, "Adam: A Method for Stochastic Optimization", ICLR 2015 (as ``mi.ad.Adam``).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> c = calibrate(load_scene("plane-121", {"camera.resolution": [8, 8]}), "fur.alpha", steps=2)  # doctest: +SKIP
+    >>> sorted(c.values)                                                                          # doctest: +SKIP
+    ['fur.alpha']
+    """
+    from furprt.errors import ParameterError
+    from furprt.method.derivative import method_settings
+    st = method_settings(scene, config)
+    params = _check_fit(scene, fit, st)
+    ref = _check_inputs(scene, against, reference, steps, lr, resolution)
+    if groups < 2:
+        raise ParameterError(f"groups = {groups}: expected >= 2 (the method's pixel variance needs two groups)")
+    if ref is None:
+        from furprt.groundtruth.render import render_groundtruth
+        gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
+        ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
+    method = _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)
+    c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), progress=progress)
+    c.against = against if reference is None else "reference"
+    c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, max_steps=int(steps), z_stop=Z_STOP,
+                  reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
+                  gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
+                            "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution)
+    return c
+
+
+def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, progress: bool) -> Calibration:
+    """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it."""
+    from furprt.jit import dr, mi
+    scene = method.scene
+    g, vg = ref
+    mask = method.views.coverage > 0
+    n = max(int(mask.sum()) * 3, 1)
+    w = mi.Float((np.repeat(mask[:, :, None], 3, 2) / n).astype(np.float32).ravel())
+    gf = mi.Float(g.astype(np.float32).ravel())
+    opt = mi.ad.Adam(lr=lr)
+    start = {k: _value(scene, k) for k in keys}
+    for k in keys:
+        opt[k] = _to_opt(k, start[k])
+    losses, ses, traj, images = [], [], [], []
+    converged, hits = False, 0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=steps, desc=f"calibrate {scene.name}", unit="step", leave=False)
+    for step in range(steps + 1):
+        vals = {k: _from_opt(k, opt[k]) for k in keys}
+        imgs = method.images(vals)
+        m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
+        stack = np.stack([np.asarray(i, np.float64) for i in imgs])
+        m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
+        L, se = loss_terms(m, vm, g, vg, mask)
+        losses.append(L); ses.append(se)
+        traj.append({k: _number(k, dr.detach(v)) for k, v in vals.items()})
+        images.append((m, vm))
+        hits = hits + 1 if L <= Z_STOP * se else 0
+        if hits >= 2:
+            converged = True
+            break
+        if step == steps:
+            break
+        dr.backward(dr.sum(w * dr.square(m_dr - gf)))
+        opt.step()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{L:.3g}", se=f"{se:.2g}")
+    if bar is not None:
+        bar.close()
+    return Calibration(scene.name, tuple(keys), "", start, traj[-1], losses, ses, traj, converged,
+                       images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, mask, {})
+
+
+# -- files and the report ---------------------------------------------------------------------
+
+def load_reference(mean_path, variance_path=None) -> tuple:
+    """A reference image and its variance from EXR files (``--reference``, ``--reference-variance``).
+
+    Parameters
+    ----------
+    mean_path : path
+    variance_path : path, optional
+        None: a noiseless reference (variance 0).
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray or None)
+
+    Raises
+    ------
+    furprt.errors.InputError
+        A missing or unreadable file (the size is checked by :func:`calibrate`).
+
+    Examples
+    --------
+    >>> load_reference("/nonexistent.exr")
+    Traceback (most recent call last):
+    ...
+    furprt.errors.InputError: reference /nonexistent.exr: no such file; expected an RGB EXR image (the target's mean)
+    """
+    from furprt.errors import InputError
+    from furprt.io import read_exr
+    out = []
+    for what, p in (("reference", mean_path), ("reference variance", variance_path)):
+        if p is None:
+            out.append(None)
+            continue
+        if not Path(p).is_file():
+            raise InputError(f"{what} {p}: no such file; expected an RGB EXR image "
+                             f"({'the target' + chr(39) + 's mean' if what == 'reference' else 'its pixel variance'})")
+        out.append(np.asarray(read_exr(p)[0], np.float64))
+    return out[0], out[1]
+
+
+def write_calibration(folder, c: Calibration) -> dict:
+    """Write a results folder: ``calibration.json`` (values, loss curve, trajectory) and the EXRs
+    (before, after, reference and their variances), all atomically.
+
+    Parameters
+    ----------
+    folder : path
+    c : Calibration
+
+    Returns
+    -------
+    dict
+        Name -> written path.
+
+    Examples
+    --------
+    >>> write_calibration("/tmp/x", c)["json"]          # doctest: +SKIP
+    '/tmp/x/calibration.json'
+    """
+    from furprt import __version__
+    from furprt.io import atomic_write_json, write_exr
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"scene": c.scene, "fit": ",".join(c.fit), "against": c.against}
+    written = {}
+    for k, a, q in (("before", c.before, "method image at the start values"),
+                    ("before-variance", c.before_variance, "variance of its pixel mean"),
+                    ("after", c.after, "method image at the fitted values"),
+                    ("after-variance", c.after_variance, "variance of its pixel mean"),
+                    ("reference", c.reference, "the target"),
+                    ("reference-variance", c.reference_variance, "variance of its pixel mean")):
+        written[k] = str(write_exr(out / f"{k}.exr", np.asarray(a, np.float32), dict(meta, quantity=q)))
+    doc = dict(c.summary(), kind="calibration", furprt=__version__, files=sorted(written))
+    written["json"] = str(atomic_write_json(out / "calibration.json", _jsonable(doc)))
+    return written
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x if isinstance(x, (str, int, float, bool, type(None))) else str(x)
+
+
+def _loss_svg(doc: dict) -> str:
+    """An inline SVG of the loss (± 1 SE) against the step, with its floor 0 marked."""
+    import io
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    L = np.asarray([np.nan if x is None else x for x in doc["loss"]], float)
+    se = np.asarray([np.nan if x is None else x for x in doc["loss_se"]], float)
+    fig, ax = plt.subplots(figsize=(5.5, 3.2), dpi=100)
+    s = np.arange(len(L))
+    ax.plot(s, L, color="C0", label="loss")
+    ax.fill_between(s, L - se, L + se, color="C0", alpha=0.25, label="± 1 SE")
+    ax.axhline(0.0, color="k", lw=0.8, ls="--", label="noise floor (0)")
+    ax.set_xlabel("step"); ax.set_ylabel("mean (m - g)² - var_m - var_g")
+    ax.set_yscale("symlog", linthresh=max(float(np.nanmax(se)) if np.isfinite(se).any() else 1e-6, 1e-12))
+    ax.legend(fontsize=8); fig.tight_layout()
+    b = io.StringIO()
+    fig.savefig(b, format="svg"); plt.close(fig)
+    t = b.getvalue()
+    return t[t.find("<svg"):]
+
+
+def _png(rgb) -> str:
+    import base64
+    import io
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    b = io.BytesIO()
+    plt.imsave(b, np.asarray(rgb, np.float64), format="png")
+    return "data:image/png;base64," + base64.b64encode(b.getvalue()).decode()
+
+
+def calibration_page(folder) -> str:
+    """The HTML page of a calibration folder (``furprt report DIR``): the values, the loss chart,
+    the trajectory table and the before / after / reference images (one exposure).
+
+    Parameters
+    ----------
+    folder : path
+        Written by :func:`write_calibration`.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> "<section" in calibration_page(folder)          # doctest: +SKIP
+    True
+    """
+    import json
+    from html import escape
+    from furprt.io import read_exr
+    folder = Path(folder)
+    doc = json.loads((folder / "calibration.json").read_text())
+    f = lambda v: escape(", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}")
+    vals = "".join(f"<tr><th>{escape(k)}</th><td>{f(doc['start'][k])}</td><td>{f(doc['values'][k])}</td></tr>"
+                   for k in doc["fit"])
+    tr, keep = doc["trajectory"], sorted(set(np.linspace(0, len(doc["trajectory"]) - 1, 12).astype(int).tolist()))
+    rows = "".join(f"<tr><td>{i}</td>" + "".join(f"<td>{f(tr[i][k])}</td>" for k in doc["fit"]) +
+                   f"<td>{doc['loss'][i]:.3g} &plusmn; {doc['loss_se'][i]:.2g}</td></tr>" for i in keep)
+    ims = {k: read_exr(folder / f"{k}.exr")[0] for k in ("before", "after", "reference")}
+    peak = max(float(np.percentile(ims["reference"], 99)), 1e-12)
+    figs = "".join(f'<figure><img alt="{k}" style="width:256px;image-rendering:pixelated" '
+                   f'src="{_png(np.clip(a / peak, 0, 1) ** (1 / 2.2))}"><figcaption>{k}</figcaption></figure>'
+                   for k, a in ims.items())
+    state = "converged (loss within 1 SE of its floor)" if doc["converged"] else "not converged (max steps)"
+    return (f'<section id="calibration"><h2>Calibration of {escape(", ".join(doc["fit"]))} on '
+            f'{escape(doc["scene"])}</h2><p>Target: {escape(str(doc["meta"].get("reference")))}; '
+            f'{doc["n_pixels"]} object pixels (method coverage &gt; 0), all channels; loss '
+            f'{escape(doc["loss_definition"])}. {doc["steps_run"]} steps, {state}; final loss '
+            f'{doc["loss_final"]:.3g} &plusmn; {doc["loss_final_se"]:.2g}.</p>'
+            f'<table><tr><th>parameter</th><th>start</th><th>fitted</th></tr>{vals}</table>'
+            f'<h3>Loss</h3>{_loss_svg(doc)}<h3>Trajectory</h3><table><tr><th>step</th>'
+            + "".join(f"<th>{escape(k)}</th>" for k in doc["fit"]) + f"<th>loss</th></tr>{rows}</table>"
+            f'<h3>Images (one exposure: the reference\'s 99th percentile, gamma 2.2)</h3>{figs}</section>')
