@@ -63,13 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
                        "(no usable LLVM, missing data offline), 70 internal error")
     p.add_argument("--version", action="version", version=_version())
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    from . import check, compare, data, gradcheck, render, study
+    from . import calibrate, check, compare, data, gradcheck, render, study
     render.add_commands(sub)
     study.add_commands(sub)
     check.add_commands(sub)
     data.add_commands(sub)
     compare.add_commands(sub)
     gradcheck.add_commands(sub)
+    calibrate.add_commands(sub)
     return p
 
 

@@ -356,6 +356,11 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
+    if (Path(folder) / "calibration.json").is_file() and not (Path(folder) / layout.RESULTS).is_file():
+        from ..calibrate import calibration_page       # a `furprt calibrate` folder: its own page
+        out.mkdir(parents=True, exist_ok=True)
+        page = f"<!doctype html><meta charset=utf-8><title>calibration</title>{calibration_page(folder)}"
+        return {"report": atomic_write_text(out / "index.html", page), "warnings": []}
     inputs = load(folder, stability)
     base = load(baseline, None, require_rows=False) if baseline is not None else None
     section = render(inputs, pick(inputs), base)
