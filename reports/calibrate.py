@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["calibrate", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration", "calibration_page",
+__all__ = ["calibrate", "method_image", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration", "calibration_page",
            "load_reference"]
 
 #: The parameters ``calibrate`` fits (the differentiable names of :mod:`furprt.model.differentiable`
@@ -367,6 +367,33 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
                             "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution)
     return c
+
+
+def method_image(scene, config=None, *, groups: int = 4, resolution=None, seed: int = 0) -> tuple:
+    """The method's relit image at the scene's values, as :func:`calibrate` computes it (the same
+    views, transfer and relight), with the variance of its pixel means and the object pixels.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+    config : mapping or Config, optional
+        The method's settings (:func:`furprt.method.derivative.method_settings`).
+    groups, resolution, seed : as :func:`calibrate`.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray, numpy.ndarray)
+        Mean (H, W, 3), variance of the mean over the view groups (H, W, 3), mask (H, W) of the
+        pixels the method covers.
+
+    Examples
+    --------
+    >>> m, v, mask = method_image(load_scene("plane-121", {"camera.resolution": [8, 8]}))  # doctest: +SKIP
+    """
+    from furprt.method.derivative import method_settings
+    method = _Method(scene, method_settings(scene, config), groups=groups, resolution=resolution, seed=seed, params=[])
+    stack = np.stack([np.asarray(i, np.float64) for i in method.images({})])
+    return stack.mean(0), stack.var(0, ddof=1) / len(stack), method.views.coverage > 0
 
 
 def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, progress: bool) -> Calibration:

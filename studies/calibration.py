@@ -1,0 +1,170 @@
+"""Calibration by gradients against the ``full`` ground truth (issue 21 item 2, the measured question).
+
+The method leaves out light scattered more than once in the fur; the ``full`` ground truth has it.
+Does a calibrated alpha and fur albedo absorb the missing interreflection, and do the calibrated
+values carry over to a second environment map?
+
+1. plane-121 under its own map (kerner-parking-lot): the method at the scene's values against
+   ``full`` and against ``direct``; then ``calibrate`` (alpha and the fur albedo, root colour)
+   against ``full``, and the method at the fitted values against ``full``.
+2. The same plane under a second map (openexr-orientation, from the data registry): the method at
+   the scene's values and at the values fitted under the first map, each against that map's
+   ``full`` ground truth.
+
+Each error is the noise-corrected RMSE over the object pixels (method coverage > 0, all three
+channels): sqrt(mean (m - g)^2 - var_m - var_g), both images' noise removed
+(:func:`furprt.reports.calibrate.loss_terms`), with its SE by the delta method; "absorbed" is the
+share of the mean squared error against ``full`` that the fit removes, 1 - MSE_after / MSE_before.
+
+    python studies/calibration.py [--quick] [--out benchmarks/results] [--readme README.md]
+
+writes ``calibration.json`` and ``calibration.md`` there (machine, command, commit) and, with
+``--readme``, replaces the README's block between ``<!-- figures:calibration -->`` and
+``<!-- /figures:calibration -->`` with the table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SECOND_MAP = "openexr-orientation"
+#: image size, ground-truth spp, the method's view groups / directions / bands, Adam steps and rate
+SETTINGS = {"resolution": 32, "spp": 256, "groups": 4, "samples": 64, "sh_bands": 4, "steps": 40, "lr": 0.1}
+QUICK = {"resolution": 16, "spp": 128, "groups": 3, "samples": 32, "sh_bands": 4, "steps": 15, "lr": 0.1}
+FIT = ("fur.alpha", "materials.fur_albedo")
+
+
+def rmse(m, vm, g, vg, mask) -> tuple[float, float]:
+    """Noise-corrected RMSE over ``mask`` and its SE (delta method on the MSE's SE)."""
+    from furprt.reports.calibrate import loss_terms
+    L, se = loss_terms(m, vm, g, vg, mask)
+    r = math.sqrt(max(L, 0.0))
+    return r, (se / (2 * r) if r > 0 else math.sqrt(se))
+
+
+def _scene(cfg, envmap=None, values=None):
+    from furprt.model.spec import load_scene
+    ov = {"camera.resolution": [cfg["resolution"]] * 2}
+    if envmap:
+        ov["lighting.path"] = envmap
+    ov.update(values or {})
+    return load_scene("plane-121", ov)
+
+
+def measure(cfg, progress=False) -> dict:
+    """Both parts of the study (module docstring); the figures as a dict."""
+    from furprt.groundtruth.render import render_groundtruth
+    from furprt.reports.calibrate import calibrate, method_image
+    mcfg = {"samples": cfg["samples"], "sh_bands": cfg["sh_bands"]}
+    kw = dict(groups=cfg["groups"], seed=0)
+    t0 = time.perf_counter()
+    out = {"maps": {}}
+    s1 = _scene(cfg)
+    gts = {m: render_groundtruth(s1, m, cfg["spp"], 0, progress=progress) for m in ("direct", "full")}
+    m0, v0, mask = method_image(s1, mcfg, **kw)
+    c = calibrate(s1, FIT, against="full", spp=cfg["spp"], steps=cfg["steps"], lr=cfg["lr"], config=mcfg,
+                  progress=progress, **kw)
+    row = {"map": "kerner-parking-lot (fitted under)"}
+    row["before_vs_direct"] = rmse(m0, v0, gts["direct"].mean, gts["direct"].variance, mask)
+    row["before_vs_full"] = rmse(m0, v0, gts["full"].mean, gts["full"].variance, mask)
+    row["after_vs_full"] = rmse(c.after, c.after_variance, gts["full"].mean, gts["full"].variance, mask)
+    row["full_vs_direct"] = rmse(gts["full"].mean, gts["full"].variance, gts["direct"].mean, gts["direct"].variance,
+                                 mask)
+    out["maps"]["first"] = row
+    out["calibration"] = {"start": c.start, "values": c.values, "converged": c.converged,
+                          "steps_run": len(c.loss) - 1, "loss": c.loss, "loss_se": c.loss_se}
+    s2, s2c = _scene(cfg, SECOND_MAP), _scene(cfg, SECOND_MAP, c.values)
+    g2 = {m: render_groundtruth(s2, m, cfg["spp"], 0, progress=progress) for m in ("direct", "full")}
+    a0, av0, mask2 = method_image(s2, mcfg, **kw)
+    a1, av1, _ = method_image(s2c, mcfg, **kw)
+    out["maps"]["second"] = {
+        "map": f"{SECOND_MAP} (not fitted under)",
+        "before_vs_direct": rmse(a0, av0, g2["direct"].mean, g2["direct"].variance, mask2),
+        "before_vs_full": rmse(a0, av0, g2["full"].mean, g2["full"].variance, mask2),
+        "after_vs_full": rmse(a1, av1, g2["full"].mean, g2["full"].variance, mask2),
+        "full_vs_direct": rmse(g2["full"].mean, g2["full"].variance, g2["direct"].mean, g2["direct"].variance, mask2)}
+    for r in out["maps"].values():
+        r["absorbed"] = 1.0 - r["after_vs_full"][0] ** 2 / r["before_vs_full"][0] ** 2
+    out.update(settings=cfg, fit=list(FIT), time_s=round(time.perf_counter() - t0, 1),
+               region="object pixels (method coverage > 0), all channels",
+               metric="noise-corrected RMSE, sqrt(mean (m - g)^2 - var_m - var_g), SE by the delta method")
+    return out
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
+def markdown(doc) -> str:
+    """The README block: the errors before and after calibration under both maps."""
+    f = lambda p: f"{p[0]:.4f} ± {p[1]:.4f}"
+    cal = doc["calibration"]
+    fmt = lambda v: "(" + ", ".join(f"{x:.3f}" for x in v) + ")" if isinstance(v, list) else f"{v:.2f}"
+    lines = [f"Fitted against `full` under kerner-parking-lot: " +
+             "; ".join(f"`{k}` {fmt(cal['start'][k])} -> {fmt(cal['values'][k])}" for k in doc["fit"]) +
+             f" ({cal['steps_run']} Adam steps, {'converged' if cal['converged'] else 'not converged'}).", "",
+             "| map | method vs `direct` | method vs `full`, scene values | method vs `full`, calibrated "
+             "| `full` vs `direct` | MSE vs `full` absorbed |", "|---|---|---|---|---|---|"]
+    for r in doc["maps"].values():
+        lines.append(f"| {r['map']} | {f(r['before_vs_direct'])} | {f(r['before_vs_full'])} | {f(r['after_vs_full'])} "
+                     f"| {f(r['full_vs_direct'])} | {100 * r['absorbed']:.0f} % |")
+    st = doc["settings"]
+    lines += ["", f"_{st['resolution']}x{st['resolution']} pixels, ground truths {st['spp']} spp, the method "
+              f"{st['groups']} view groups, {st['samples']} directions, {st['sh_bands']} SH bands; {doc['metric']}; "
+              f"{doc['region']}; `{doc['command']}` — commit {doc['commit']}, {doc['date']}, {doc['machine']}, "
+              f"load average at start {', '.join(map(str, doc.get('load_average_at_start', [])))}; "
+              f"{doc['time_s']} s_"]
+    return "\n".join(lines)
+
+
+def readme_block(readme: Path, body: str) -> None:
+    """Replace the README's ``figures:calibration`` block with ``body`` (atomic)."""
+    import re
+    from furprt.io import atomic_write_text
+    pat = re.compile(r"(<!-- figures:calibration -->\n)(.*?)(<!-- /figures:calibration -->)", re.S)
+    text = readme.read_text()
+    if not pat.search(text):
+        raise SystemExit(f"{readme}: no <!-- figures:calibration --> block")
+    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
+    print(f"updated {readme}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for calibration.{json,md}")
+    ap.add_argument("--readme", help="replace this README's figures:calibration block with the table")
+    a = ap.parse_args(argv)
+    from furprt.io import atomic_write_text
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    load = [round(x, 2) for x in os.getloadavg()]
+    doc = measure(QUICK if a.quick else SETTINGS, progress=True)
+    doc["load_average_at_start"] = load
+    doc.update(command="python studies/calibration.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
+               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    atomic_write_text(out / "calibration.json", json.dumps(doc, indent=1))
+    atomic_write_text(out / "calibration.md", markdown(doc) + "\n")
+    print(markdown(doc))
+    if a.readme:
+        readme_block(Path(a.readme), markdown(doc))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
