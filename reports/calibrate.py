@@ -294,7 +294,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 
 
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
-              steps: int = 100, lr: float = 0.05, seed: int = 0, config=None, spp: int | None = None,
+              steps: int = 100, lr: float = 0.05, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
               groups: int = 4, resolution=None, progress: bool = False) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
@@ -313,6 +313,10 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         The most Adam steps (>= 1); the fit stops earlier once converged (module docstring).
     lr : float
         Adam's learning rate in the transformed space (log alpha, logit albedo, log scale).
+    decay : float
+        The learning rate of step k is ``lr * decay**k`` (0 < decay <= 1): Adam moves each value by
+        about the rate per step, and a constant rate overshoots and circles the minimum
+        (measured on the plane: alpha 10 -> 55 -> 44 at lr 0.15); the decay damps it.
     seed : int
         Seed of the method's view groups and of the ground truth.
     config : mapping or Config, optional
@@ -360,9 +364,12 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
     method = _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)
-    c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), progress=progress)
+    if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
+        raise ParameterError(f"decay = {decay!r}: expected a number in (0, 1]")
+    c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), decay=float(decay),
+                 progress=progress)
     c.against = against if reference is None else "reference"
-    c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, max_steps=int(steps), z_stop=Z_STOP,
+    c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, max_steps=int(steps), z_stop=Z_STOP,
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
                             "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution)
@@ -396,7 +403,7 @@ def method_image(scene, config=None, *, groups: int = 4, resolution=None, seed: 
     return stack.mean(0), stack.var(0, ddof=1) / len(stack), method.views.coverage > 0
 
 
-def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, progress: bool) -> Calibration:
+def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
     """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it."""
     from furprt.jit import dr, mi
     scene = method.scene
@@ -432,6 +439,7 @@ def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, progres
         if step == steps:
             break
         dr.backward(dr.sum(w * dr.square(m_dr - gf)))
+        opt.set_learning_rate(lr * decay ** step)
         opt.step()
         if bar is not None:
             bar.update(1)

@@ -39,7 +39,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 SECOND_MAP = "openexr-orientation"
 #: image size, ground-truth spp, the method's view groups / directions / bands, Adam steps and rate
-SETTINGS = {"resolution": 32, "spp": 256, "groups": 4, "samples": 64, "sh_bands": 4, "steps": 40, "lr": 0.1}
+SETTINGS = {"resolution": 32, "spp": 128, "groups": 3, "samples": 64, "sh_bands": 4, "steps": 25, "lr": 0.15}
 QUICK = {"resolution": 16, "spp": 128, "groups": 3, "samples": 32, "sh_bands": 4, "steps": 15, "lr": 0.1}
 FIT = ("fur.alpha", "materials.fur_albedo")
 
