@@ -293,6 +293,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
     return mean, var
 
 
+# long: the numpydoc docstring (every parameter and error) is 55 of its lines; the body is 20
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 100, lr: float = 0.05, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
               groups: int = 4, resolution=None, progress: bool = False) -> Calibration:

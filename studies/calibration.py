@@ -101,6 +101,48 @@ def measure(cfg, progress=False) -> dict:
     return out
 
 
+#: the recovery part: plane-121 at 16x16, ground truth (direct) at alpha 40, 256 spp; the method as the test's
+RECOVERY = {"resolution": 16, "spp": 256, "groups": 2, "samples": 64, "steps": 40, "lr": 0.15, "alpha": 40.0}
+
+
+def recovery(cfg=RECOVERY) -> dict:
+    """What the recovery of tests/test_calibrate.py reaches, and the issue's joint fit (alpha 10, fur
+    albedo x 0.7) and its control (alpha only, albedo held at x 0.7), against a ground truth at alpha 40."""
+    from furprt.groundtruth.render import render_groundtruth
+    from furprt.reports.calibrate import calibrate, loss_terms, method_image
+    mcfg, kw = {"samples": cfg["samples"]}, dict(groups=cfg["groups"], seed=0)
+    truth = _scene(cfg, values={"fur.alpha": cfg["alpha"]})
+    gt = render_groundtruth(truth, "direct", cfg["spp"], 0)
+    m, v, mask = method_image(truth, mcfg, **kw)
+    L, se = loss_terms(m, v, gt.mean, gt.variance, mask)
+    dark = {"materials.fur_albedo": [0.7 * x for x in truth.materials.fur_albedo]}
+    rows = [{"case": "at the true values (no fit)", "values": {"fur.alpha": cfg["alpha"]}, "loss": L, "loss_se": se}]
+    for case, fit, ov in (("alpha only, albedos true", "fur.alpha", {}),
+                          ("alpha + fur albedo, albedo x0.7 (the issue's)", "fur.alpha,materials.fur_albedo", dark),
+                          ("alpha only, albedo held at x0.7 (the issue's control)", "fur.alpha", dark)):
+        c = calibrate(_scene(cfg, values=dict({"fur.alpha": 10.0}, **ov)), fit, reference=(gt.mean, gt.variance),
+                      steps=cfg["steps"], lr=cfg["lr"], config=mcfg, **kw)
+        rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
+                     "steps_run": len(c.loss) - 1, "converged": c.converged})
+    return {"settings": cfg, "rows": rows, "true_fur_albedo": list(truth.materials.fur_albedo)}
+
+
+def recovery_markdown(doc) -> str:
+    """The recovery table (values reached, loss against the method's floor at the true values)."""
+    fmt = lambda v: "(" + ", ".join(f"{x:.3f}" for x in v) + ")" if isinstance(v, list) else f"{v:.2f}"
+    lines = ["| start: alpha 10 | alpha reached | fur albedo (root) reached | loss ± SE (floor 0) |", "|---|---|---|---|"]
+    for r in doc["rows"]:
+        alb = r["values"].get("materials.fur_albedo")
+        lines.append(f"| {r['case']} | {fmt(r['values']['fur.alpha'])} | {fmt(alb) if alb else 'as held'} "
+                     f"| {r['loss']:.3g} ± {r['loss_se']:.2g} |")
+    st = doc["settings"]
+    lines += ["", f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g}, "
+              f"{st['spp']} spp, true root albedo {fmt(doc['true_fur_albedo'])}; the method {st['groups']} view groups, "
+              f"{st['samples']} directions; {st['steps']} Adam steps at most, lr {st['lr']} x 0.93^k; "
+              f"`{doc['command']}` — commit {doc['commit']}, {doc['date']}; {doc['time_s']} s_"]
+    return "\n".join(lines)
+
+
 def _git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
@@ -131,14 +173,14 @@ def markdown(doc) -> str:
     return "\n".join(lines)
 
 
-def readme_block(readme: Path, body: str) -> None:
-    """Replace the README's ``figures:calibration`` block with ``body`` (atomic)."""
+def readme_block(readme: Path, body: str, name: str = "calibration") -> None:
+    """Replace the README's ``figures:NAME`` block with ``body`` (atomic)."""
     import re
     from furprt.io import atomic_write_text
-    pat = re.compile(r"(<!-- figures:calibration -->\n)(.*?)(<!-- /figures:calibration -->)", re.S)
+    pat = re.compile(rf"(<!-- figures:{name} -->\n)(.*?)(<!-- /figures:{name} -->)", re.S)
     text = readme.read_text()
     if not pat.search(text):
-        raise SystemExit(f"{readme}: no <!-- figures:calibration --> block")
+        raise SystemExit(f"{readme}: no <!-- figures:{name} --> block")
     atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
     print(f"updated {readme}", file=sys.stderr)
 
@@ -148,10 +190,23 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for calibration.{json,md}")
     ap.add_argument("--readme", help="replace this README's figures:calibration block with the table")
+    ap.add_argument("--recovery", action="store_true", help="only the recovery part (calibration-recovery.{json,md}, "
+                                                            "README block figures:calibration-recovery)")
     a = ap.parse_args(argv)
     from furprt.io import atomic_write_text
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.recovery:
+        t0 = time.perf_counter()
+        doc = recovery()
+        doc.update(command="python studies/calibration.py --recovery", commit=_git_commit(),
+                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time_s=round(time.perf_counter() - t0, 1))
+        atomic_write_text(out / "calibration-recovery.json", json.dumps(doc, indent=1))
+        atomic_write_text(out / "calibration-recovery.md", recovery_markdown(doc) + "\n")
+        print(recovery_markdown(doc))
+        if a.readme:
+            readme_block(Path(a.readme), recovery_markdown(doc), "calibration-recovery")
+        return 0
     load = [round(x, 2) for x in os.getloadavg()]
     doc = measure(QUICK if a.quick else SETTINGS, progress=True)
     doc["load_average_at_start"] = load
