@@ -53,12 +53,34 @@ _EPS = 1e-4                     # albedos are kept in [EPS, 1 - EPS] at the star
 class Calibration:
     """The result of :func:`calibrate`.
 
-    ``start`` / ``values``: parameter -> value (a float, or an RGB list) before and after;
-    ``loss`` / ``loss_se``: the loss at each iterate (step 0 is the start) and its standard error
-    (floor 0, see the module docstring); ``trajectory``: one dict of values per iterate;
-    ``before`` / ``after`` (H, W, 3): the method's image at the start and at the fitted values,
-    with ``before_variance`` / ``after_variance``; ``reference`` / ``reference_variance``: the
-    target; ``mask`` (H, W): the object pixels; ``converged``; ``meta``: the inputs.
+    Parameters
+    ----------
+    scene, fit, against : str, tuple of str, str
+        The scene's name, the fitted parameters, the target ('direct', 'full' or 'reference').
+    start, values : dict
+        Parameter -> value (a float, or an RGB list) before and after.
+    loss, loss_se : list of float
+        The loss at each iterate (index 0 is the start) and its standard error (floor 0, see the
+        module docstring).
+    trajectory : list of dict
+        The values at each iterate.
+    converged : bool
+        Whether the loss came within ``Z_STOP`` SE of 0 (else the steps ran out).
+    before, before_variance, after, after_variance : numpy.ndarray (H, W, 3)
+        The method's image and the variance of its pixel means at the start and at the fitted values.
+    reference, reference_variance : numpy.ndarray (H, W, 3)
+        The target.
+    mask : numpy.ndarray (H, W) of bool
+        The object pixels.
+    meta : dict
+        The inputs (settings, seeds, rate).
+
+    Examples
+    --------
+    >>> c = Calibration("s", ("fur.alpha",), "direct", {"fur.alpha": 1.0}, {"fur.alpha": 2.0}, [1.0, 0.0],
+    ...                 [0.1, 0.1], [], True, *[np.zeros((1, 1, 3))] * 6, np.ones((1, 1), bool))
+    >>> c.values["fur.alpha"]
+    2.0
     """
     scene: str
     fit: tuple
