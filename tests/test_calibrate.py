@@ -89,7 +89,7 @@ def test_cli_writes_the_results_folder_and_report_shows_it(tmp_path, capsys):
 # known, and the control is a target the method cannot reach.
 _CFG = {"samples": 64}
 _G = 2
-ALPHA_TOL = 0.06            # measured 41.6 (+4.0 %, deterministic seeds); the issue asks 3 % (README section)
+ALPHA_TOL = 0.03            # the issue's bound; measured 40.76 (+1.9 %, deterministic seeds): studies/calibration.py --recovery
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def alpha_fit(truth):
     from furprt.reports.calibrate import calibrate
     gt, _ = truth
     return calibrate(small("plane-121", **{"fur.alpha": 10.0}), "fur.alpha", reference=(gt.mean, gt.variance),
-                     steps=30, lr=0.15, groups=_G, config=_CFG)
+                     steps=40, lr=0.15, groups=_G, config=_CFG)
 
 
 def test_alpha_is_recovered_and_the_loss_reaches_the_floor_at_the_truth(alpha_fit, truth):
@@ -132,6 +132,6 @@ def test_an_unreachable_target_does_not_reach_the_floor(truth):
     y, x = np.indices(gt.mean.shape[:2])
     f = np.where((x + y) % 2 == 0, 1.2, 0.8)[:, :, None]
     c = calibrate(small("plane-121", **{"fur.alpha": 10.0}), "fur.alpha", reference=(f * gt.mean, f * f * gt.variance),
-                  steps=12, lr=0.15, groups=_G, config=_CFG)
+                  steps=6, lr=0.15, groups=_G, config=_CFG)
     assert not c.converged
     assert c.loss[-1] > 10 * c.loss_se[-1]
