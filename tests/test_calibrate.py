@@ -135,3 +135,56 @@ def test_an_unreachable_target_does_not_reach_the_floor(truth):
                   steps=6, lr=0.15, groups=_G, config=_CFG)
     assert not c.converged
     assert c.loss[-1] > 10 * c.loss_se[-1]
+
+
+# -- the reverse-mode gradient against central differences of the same loss --------------------
+
+def _loss_and_grad(method, keys, u, ref):
+    from furprt.jit import dr, mi
+    import furprt.reports.calibrate as C
+    g = mi.Float(ref.astype(np.float32).ravel())
+    us = {k: (mi.Float(float(u[k])) if k == "fur.alpha" else mi.Color3f(*[float(x) for x in u[k]])) for k in keys}
+    for v in us.values():
+        dr.enable_grad(v)
+    imgs = method.images({k: C._from_opt(k, us[k]) for k in keys})
+    m = sum(i.array for i in imgs) * (1.0 / len(imgs))
+    L = dr.sum(dr.square(m - g))
+    dr.backward(L)
+    return float(L[0]), {k: np.asarray(dr.grad(us[k]), np.float64).ravel() for k in keys}
+
+
+def test_reverse_gradient_matches_central_differences_and_a_wrong_transfer_tangent_fails(monkeypatch):
+    """d loss / d (log alpha, logit albedo) by the reverse pass against central differences of the
+    loss (step 1e-2: the loss is smooth in both; float32 images), at alpha 20 against a target at
+    alpha 30; both within 1 % (the smallest error the test sees; measured ratio 1.0000 for both).
+    Control: the vertex transfer's alpha tangent dropped (the transfer held at alpha0): its alpha
+    gradient must be off by more than 10 % (measured: -0.11 times the central difference)."""
+    import furprt.reports.calibrate as C
+    from furprt.method.derivative import method_settings
+    needs_data("kerner-parking-lot")
+    cfg = {"samples": 16, "sh_bands": 3}
+    s = small("plane-121", **{"fur.alpha": 20.0, "camera.resolution": [8, 8]})
+    ref = C.method_image(small("plane-121", **{"fur.alpha": 30.0, "camera.resolution": [8, 8]}), cfg, groups=2)[0]
+    keys = ["fur.alpha", "materials.fur_albedo"]
+    st = method_settings(s, cfg)
+    method = C._Method(s, st, groups=2, resolution=None, seed=0, params=C._check_fit(s, keys, st))
+    u = {"fur.alpha": np.log(20.0), "materials.fur_albedo": np.log(np.array([0.45, 0.3, 0.18]) / (1 - np.array([0.45, 0.3, 0.18])))}
+    _, grad = _loss_and_grad(method, keys, u, ref)
+    h = 1e-2
+    fd = lambda k, i: (_loss_and_grad(method, keys, _shift(u, k, i, h), ref)[0]
+                       - _loss_and_grad(method, keys, _shift(u, k, i, -h), ref)[0]) / (2 * h)
+    fa, fb = fd("fur.alpha", 0), fd("materials.fur_albedo", 0)
+    print(f"reverse / central: alpha {grad['fur.alpha'][0] / fa:.4f}, albedo (red) {grad['materials.fur_albedo'][0] / fb:.4f}")
+    assert grad["fur.alpha"][0] == pytest.approx(fa, rel=0.01)
+    assert grad["materials.fur_albedo"][0] == pytest.approx(fb, rel=0.01)
+    real = C._Method._vertex_transfer
+    monkeypatch.setattr(C._Method, "_vertex_transfer", lambda self, a: (real(self, a)[0], 0 * real(self, a)[1]))
+    _, wrong = _loss_and_grad(method, keys, u, ref)
+    print(f"control (no transfer tangent): alpha {wrong['fur.alpha'][0] / fa:.4f}")
+    assert abs(wrong["fur.alpha"][0] / fa - 1) > 0.1
+
+
+def _shift(u, k, i, h):
+    v = {a: np.array(b, np.float64, copy=True) for a, b in u.items()}
+    v[k] = v[k] + h * (np.arange(v[k].size) == i).reshape(v[k].shape)
+    return {a: (float(b) if b.ndim == 0 else b.tolist()) for a, b in v.items()}
