@@ -317,7 +317,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 
 # long: the numpydoc docstring (every parameter and error) is 55 of its lines; the body is 20
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
-              steps: int = 100, lr: float = 0.05, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
+              steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
               groups: int = 4, resolution=None, progress: bool = False) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
@@ -339,7 +339,9 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     decay : float
         The learning rate of step k is ``lr * decay**k`` (0 < decay <= 1): Adam moves each value by
         about the rate per step, and a constant rate overshoots and circles the minimum
-        (measured on the plane: alpha 10 -> 55 -> 44 at lr 0.15); the decay damps it.
+        (measured on the plane: alpha 10 -> 55 -> 44 at lr 0.15); the decay damps it. The most
+        any value can move in all is about ``lr / (1 - decay)`` (2.1 at the defaults: alpha by a
+        factor of up to 8).
     seed : int
         Seed of the method's view groups and of the ground truth.
     config : mapping or Config, optional
@@ -382,13 +384,13 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     ref = _check_inputs(scene, against, reference, steps, lr, resolution)
     if groups < 2:
         raise ParameterError(f"groups = {groups}: expected >= 2 (the method's pixel variance needs two groups)")
+    if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
+        raise ParameterError(f"decay = {decay!r}: expected a number in (0, 1]")
     if ref is None:
         from furprt.groundtruth.render import render_groundtruth
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
     method = _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)
-    if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
-        raise ParameterError(f"decay = {decay!r}: expected a number in (0, 1]")
     c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), decay=float(decay),
                  progress=progress)
     c.against = against if reference is None else "reference"

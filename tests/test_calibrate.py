@@ -21,12 +21,16 @@ from furprt.errors import FurprtError, InputError, ParameterError
     (["--fit", "fur.alpha", "--steps", "0"], "expected an integer >= 1", "steps = 0"),
     (["--fit", "fur.alpha", "--lr", "-1"], "expected a finite number > 0", "lr = -1"),
     (["--fit", "fur.alpha", "--against", "both"], "expected one of", "'both'"),
+    (["--fit", "fur.alpha", "--decay", "0"], "expected a number in (0, 1]", "decay = 0"),
+    (["--fit", "fur.alpha", "--groups", "1"], "expected >= 2", "groups = 1"),
     (["--fit", "fur.alpha", "--reference", "/nonexistent/mean.exr"], "no such file", "/nonexistent/mean.exr"),
 ])
 def test_bad_input_is_a_clear_error_exit_2(argv, match, names, capsys, tmp_path, monkeypatch):
     import furprt.reports.calibrate as C
     from furprt.cli import main
+    import furprt.groundtruth.render as R
     monkeypatch.setattr(C, "_Method", None)          # any work past the checks would fail otherwise
+    monkeypatch.setattr(R, "render_groundtruth", None)
     rc = main(["calibrate", "plane-121", "--resolution", "4x4", "--json", "-o", str(tmp_path / "o")] + argv)
     out = capsys.readouterr().out
     assert rc == 2, out

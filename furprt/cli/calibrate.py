@@ -21,7 +21,8 @@ def cmd_calibrate(args):
     ref = load_reference(args.reference, args.reference_variance) if args.reference else None
     config = {k: getattr(args, k) for k in ("sh_bands", "samples", "tau", "transfer_at", "subset", "poly_order")
               if getattr(args, k) is not None}
-    c = calibrate(scene, args.fit, against=args.against, reference=ref, steps=args.steps, lr=args.lr, seed=args.seed,
+    c = calibrate(scene, args.fit, against=args.against, reference=ref, steps=args.steps, lr=args.lr, decay=args.decay,
+                  seed=args.seed,
                   config=config, spp=args.spp, groups=args.groups, resolution=res, progress=not args.quiet)
     out = Path(args.output or "out/calibrate")
     written = write_calibration(out, c)
@@ -56,9 +57,11 @@ def add_commands(sub):
     p.add_argument("--against", default="direct", help="the ground truth fitted to: direct (default) or full")
     p.add_argument("--reference", metavar="MEAN.exr", help="fit to this image instead (same size as the method's)")
     p.add_argument("--reference-variance", metavar="VAR.exr", help="the variance of its pixel means (default 0)")
-    p.add_argument("--steps", type=int, default=100, help="the most Adam steps (default 100; >= 1)")
-    p.add_argument("--lr", type=float, default=0.05, help="Adam's learning rate in log alpha / logit albedo / "
-                                                          "log scale (default 0.05)")
+    p.add_argument("--steps", type=int, default=40, help="the most Adam steps (default 40; >= 1)")
+    p.add_argument("--lr", type=float, default=0.15, help="Adam's learning rate in log alpha / logit albedo / "
+                                                          "log scale (default 0.15)")
+    p.add_argument("--decay", type=float, default=0.93, help="the rate of step k is lr * decay^k (default 0.93; "
+                                                             "in (0, 1])")
     p.add_argument("--spp", type=int, help="ground-truth samples per pixel (default: the scene's)")
     p.add_argument("--groups", type=int, default=4, help="the method's independent view groups (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of both renderers (default 0)")
