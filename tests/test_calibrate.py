@@ -82,6 +82,14 @@ def test_cli_writes_the_results_folder_and_report_shows_it(tmp_path, capsys):
     page = (tmp_path / "rep" / "index.html").read_text()
     assert 'id="calibration"' in page and "<svg" in page and page.count("data:image/png") == 3
     assert "fur.alpha" in page and "Trajectory" in page
+    # the written target as --reference: the same loss at the start (same views, same image)
+    rc = main(["calibrate", "plane-121", "--fit", "fur.alpha", "--resolution", "6x6", "--groups", "2", "--sh-bands",
+               "2", "--samples", "8", "--steps", "1", "--json", "--quiet", "--reference", str(out / "reference.exr"),
+               "--reference-variance", str(out / "reference-variance.exr"), "-o", str(tmp_path / "cal2")])
+    assert rc == 0
+    doc2 = json.loads((tmp_path / "cal2" / "calibration.json").read_text())
+    assert doc2["against"] == "reference" and doc2["meta"]["reference"] == "given"
+    assert doc2["loss"][0] == pytest.approx(doc["loss"][0], rel=1e-4)
 
 
 # -- recovery against a ground truth rendered at other values ---------------------------------
