@@ -376,6 +376,11 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
+    if (Path(folder) / "calibration.json").is_file() and not (Path(folder) / layout.RESULTS).is_file():
+        from ..calibrate import calibration_page       # a `furprt calibrate` folder: its own page
+        out.mkdir(parents=True, exist_ok=True)
+        page = f"<!doctype html><meta charset=utf-8><title>calibration</title>{calibration_page(folder)}"
+        return {"report": atomic_write_text(out / "index.html", page), "warnings": []}
     from furprt import __version__
     from .checks import check_page, is_check_folder
     if is_check_folder(folder):                  # a check's output (`furprt check --out`): its own baseline

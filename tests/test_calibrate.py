@@ -1,0 +1,202 @@
+"""``calibrate`` (issue 21 item 2): recovery of alpha and the fur albedo from a ground truth rendered at
+other values, its negative control, the CLI's bad input (exit 2) and the results folder's report."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import needs_data, small
+from furprt.errors import FurprtError, InputError, ParameterError
+
+
+# -- bad input: refused before any rendering -------------------------------------------------
+
+@pytest.mark.parametrize("argv, match, names", [
+    (["--fit", "fur.layers"], "not differentiable", "fur.layers"),
+    (["--fit", "fur.nope"], "not in scene", "fur.nope"),
+    (["--fit", "lighting.sh[0]"], "not fitted by calibrate", "lighting.sh[0]"),
+    (["--fit", " , "], "empty", "fit"),
+    (["--fit", "fur.alpha,fur.alpha"], "named twice", "fur.alpha"),
+    (["--fit", "fur.alpha", "--steps", "0"], "expected an integer >= 1", "steps = 0"),
+    (["--fit", "fur.alpha", "--lr", "-1"], "expected a finite number > 0", "lr = -1"),
+    (["--fit", "fur.alpha", "--against", "both"], "expected one of", "'both'"),
+    (["--fit", "fur.alpha", "--decay", "0"], "expected a number in (0, 1]", "decay = 0"),
+    (["--fit", "fur.alpha", "--groups", "1"], "expected >= 2", "groups = 1"),
+    (["--fit", "fur.alpha", "--reference", "/nonexistent/mean.exr"], "no such file", "/nonexistent/mean.exr"),
+])
+def test_bad_input_is_a_clear_error_exit_2(argv, match, names, capsys, tmp_path, monkeypatch):
+    import furprt.reports.calibrate as C
+    from furprt.cli import main
+    import furprt.groundtruth.render as R
+    monkeypatch.setattr(C, "_Method", None)          # any work past the checks would fail otherwise
+    monkeypatch.setattr(R, "render_groundtruth", None)
+    rc = main(["calibrate", "plane-121", "--resolution", "4x4", "--json", "-o", str(tmp_path / "o")] + argv)
+    out = capsys.readouterr().out
+    assert rc == 2, out
+    err = json.loads(out.strip().splitlines()[-1])["error"]
+    assert match in err and names in err, err
+
+
+def test_reference_of_the_wrong_size_names_both_sizes(tmp_path, capsys, monkeypatch):
+    import furprt.reports.calibrate as C
+    from furprt.cli import main
+    from furprt.io import write_exr
+    monkeypatch.setattr(C, "_Method", None)
+    write_exr(tmp_path / "m.exr", np.ones((5, 4, 3), np.float32))
+    rc = main(["calibrate", "plane-121", "--fit", "fur.alpha", "--resolution", "4x4", "--json",
+               "--reference", str(tmp_path / "m.exr"), "-o", str(tmp_path / "o")])
+    err = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["error"]
+    assert rc == 2 and "(5, 4, 3)" in err and "(4, 4, 3)" in err and "4x4" in err, err
+    s = small("plane-121", **{"camera.resolution": [4, 4]})
+    with pytest.raises(InputError, match="negative"):
+        C.calibrate(s, "fur.alpha", reference=(np.ones((4, 4, 3)), -np.ones((4, 4, 3))))
+    assert issubclass(ParameterError, FurprtError)
+    no_tip = small("plane-121", **{"materials.fur_albedo": [[0.5, 0.4, 0.3]] * 16, "materials.fur_albedo_tip": None})
+    with pytest.raises(ParameterError, match="fur_albedo_tip.*not in scene"):
+        C.calibrate(no_tip, "materials.fur_albedo_tip")
+    with pytest.raises(ParameterError, match="one fur albedo per layer"):
+        C.calibrate(no_tip, ["materials.fur_albedo"])
+
+
+def test_cli_writes_the_results_folder_and_report_shows_it(tmp_path, capsys):
+    from furprt.cli import main
+    from furprt.io import read_exr
+    needs_data("kerner-parking-lot")                            # plane-121's environment map
+    out = tmp_path / "cal"
+    rc = main(["calibrate", "plane-121", "--fit", "fur.alpha,materials.fur_albedo", "--resolution", "6x6",
+               "--spp", "8", "--groups", "2", "--sh-bands", "2", "--samples", "8", "--steps", "2", "--json",
+               "--quiet", "-o", str(out)])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert set(s["values"]) == {"fur.alpha", "materials.fur_albedo"} and len(s["values"]["materials.fur_albedo"]) == 3
+    doc = json.loads((out / "calibration.json").read_text())
+    assert doc["kind"] == "calibration" and len(doc["loss"]) == len(doc["trajectory"]) == doc["steps_run"] + 1
+    assert doc["trajectory"][0]["fur.alpha"] == pytest.approx(25.0, rel=1e-6)      # the scene's value is the start
+    assert doc["trajectory"][1]["fur.alpha"] != doc["trajectory"][0]["fur.alpha"]  # Adam moved it
+    for k in ("before", "after", "reference", "before-variance", "after-variance", "reference-variance"):
+        img, _ = read_exr(out / f"{k}.exr")
+        assert img.shape == (6, 6, 3) and np.all(np.isfinite(img))
+    rc = main(["report", str(out), "-o", str(tmp_path / "rep")])
+    assert rc == 0
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert 'id="calibration"' in page and "<svg" in page and page.count("data:image/png") == 3
+    assert "fur.alpha" in page and "Trajectory" in page
+    # the written target as --reference: the same loss at the start (same views, same image)
+    rc = main(["calibrate", "plane-121", "--fit", "fur.alpha", "--resolution", "6x6", "--groups", "2", "--sh-bands",
+               "2", "--samples", "8", "--steps", "1", "--json", "--quiet", "--reference", str(out / "reference.exr"),
+               "--reference-variance", str(out / "reference-variance.exr"), "-o", str(tmp_path / "cal2")])
+    assert rc == 0
+    doc2 = json.loads((tmp_path / "cal2" / "calibration.json").read_text())
+    assert doc2["against"] == "reference" and doc2["meta"]["reference"] == "given"
+    assert doc2["loss"][0] == pytest.approx(doc["loss"][0], rel=1e-4)
+
+
+# -- recovery against a ground truth rendered at other values ---------------------------------
+# plane-121 at 16x16, its albedos, ground truth (direct) at alpha = 40, 256 spp; the method with 64
+# directions and 2 view groups (its other settings the scene's). Measured on this plane (README,
+# "Calibration by gradients"): alpha and the root fur albedo are not separately identifiable at this
+# size (the ground truth at alpha 40 is matched within its noise by alpha ~ 25-31 with a darker root
+# albedo, and by alpha ~ 30 with the albedo held at x0.7), so the test fits alpha with the albedos
+# known, and the control is a target the method cannot reach.
+_CFG = {"samples": 64}
+_G = 2
+ALPHA_TOL = 0.03            # the issue's bound; measured 40.76 (+1.9 %, deterministic seeds): studies/calibration.py --recovery
+
+
+@pytest.fixture(scope="module")
+def truth():
+    from furprt.groundtruth.render import render_groundtruth
+    from furprt.reports.calibrate import loss_terms, method_image
+    needs_data("kerner-parking-lot")
+    s = small("plane-121", **{"fur.alpha": 40.0})
+    gt = render_groundtruth(s, "direct", 256, 0)
+    m, v, mask = method_image(s, _CFG, groups=_G)
+    return gt, loss_terms(m, v, gt.mean, gt.variance, mask)       # the method's own floor at the true values
+
+
+@pytest.fixture(scope="module")
+def alpha_fit(truth):
+    from furprt.reports.calibrate import calibrate
+    gt, _ = truth
+    return calibrate(small("plane-121", **{"fur.alpha": 10.0}), "fur.alpha", reference=(gt.mean, gt.variance),
+                     steps=40, lr=0.15, groups=_G, config=_CFG)
+
+
+def test_alpha_is_recovered_and_the_loss_reaches_the_floor_at_the_truth(alpha_fit, truth):
+    _, (L_true, se_true) = truth
+    c = alpha_fit
+    assert c.start["fur.alpha"] == 10.0 and c.trajectory[0]["fur.alpha"] == pytest.approx(10.0)
+    assert c.values["fur.alpha"] == pytest.approx(40.0, rel=ALPHA_TOL)
+    assert c.loss[0] > L_true + 10 * se_true                                  # the start is far off
+    assert c.loss[-1] <= L_true + 2 * math.hypot(se_true, c.loss_se[-1])     # the method's floor at the truth
+    assert all(math.isfinite(x) for x in c.loss) and len(c.trajectory) == len(c.loss)
+    print(f"alpha {c.values['fur.alpha']:.3f}; loss {c.loss[-1]:.3g} +- {c.loss_se[-1]:.2g}, at the truth "
+          f"{L_true:.3g} +- {se_true:.2g}; {len(c.loss) - 1} steps")
+
+
+def test_an_unreachable_target_does_not_reach_the_floor(truth):
+    """Negative control: the same fit against the ground truth times a +-20 % pixel checkerboard (a
+    zero-mean change no alpha gives) stays well above the noise floor, and is not reported converged.
+    (A uniform x1.3 is not a control here: alpha absorbs most of it, measured 3.3 SE above the floor.)"""
+    from furprt.reports.calibrate import calibrate
+    gt, _ = truth
+    y, x = np.indices(gt.mean.shape[:2])
+    f = np.where((x + y) % 2 == 0, 1.2, 0.8)[:, :, None]
+    c = calibrate(small("plane-121", **{"fur.alpha": 10.0}), "fur.alpha", reference=(f * gt.mean, f * f * gt.variance),
+                  steps=6, lr=0.15, groups=_G, config=_CFG)
+    assert not c.converged
+    assert c.loss[-1] > 10 * c.loss_se[-1]
+
+
+# -- the reverse-mode gradient against central differences of the same loss --------------------
+
+def _loss_and_grad(method, keys, u, ref):
+    from furprt.jit import dr, mi
+    import furprt.reports.calibrate as C
+    g = mi.Float(ref.astype(np.float32).ravel())
+    us = {k: (mi.Float(float(u[k])) if k == "fur.alpha" else mi.Color3f(*[float(x) for x in u[k]])) for k in keys}
+    for v in us.values():
+        dr.enable_grad(v)
+    imgs = method.images({k: C._from_opt(k, us[k]) for k in keys})
+    m = sum(i.array for i in imgs) * (1.0 / len(imgs))
+    L = dr.sum(dr.square(m - g))
+    dr.backward(L)
+    return float(L[0]), {k: np.asarray(dr.grad(us[k]), np.float64).ravel() for k in keys}
+
+
+def test_reverse_gradient_matches_central_differences_and_a_wrong_transfer_tangent_fails(monkeypatch):
+    """d loss / d (log alpha, logit albedo) by the reverse pass against central differences of the
+    loss (step 1e-2: the loss is smooth in both; float32 images), at alpha 20 against a target at
+    alpha 30; both within 1 % (the smallest error the test sees; measured ratio 1.0000 for both).
+    Control: the vertex transfer's alpha tangent dropped (the transfer held at alpha0): its alpha
+    gradient must be off by more than 10 % (measured: -0.11 times the central difference)."""
+    import furprt.reports.calibrate as C
+    from furprt.method.derivative import method_settings
+    needs_data("kerner-parking-lot")
+    cfg = {"samples": 16, "sh_bands": 3}
+    s = small("plane-121", **{"fur.alpha": 20.0, "camera.resolution": [8, 8]})
+    ref = C.method_image(small("plane-121", **{"fur.alpha": 30.0, "camera.resolution": [8, 8]}), cfg, groups=2)[0]
+    keys = ["fur.alpha", "materials.fur_albedo"]
+    st = method_settings(s, cfg)
+    method = C._Method(s, st, groups=2, resolution=None, seed=0, params=C._check_fit(s, keys, st))
+    u = {"fur.alpha": np.log(20.0), "materials.fur_albedo": np.log(np.array([0.45, 0.3, 0.18]) / (1 - np.array([0.45, 0.3, 0.18])))}
+    _, grad = _loss_and_grad(method, keys, u, ref)
+    h = 1e-2
+    fd = lambda k, i: (_loss_and_grad(method, keys, _shift(u, k, i, h), ref)[0]
+                       - _loss_and_grad(method, keys, _shift(u, k, i, -h), ref)[0]) / (2 * h)
+    fa, fb = fd("fur.alpha", 0), fd("materials.fur_albedo", 0)
+    print(f"reverse / central: alpha {grad['fur.alpha'][0] / fa:.4f}, albedo (red) {grad['materials.fur_albedo'][0] / fb:.4f}")
+    assert grad["fur.alpha"][0] == pytest.approx(fa, rel=0.01)
+    assert grad["materials.fur_albedo"][0] == pytest.approx(fb, rel=0.01)
+    real = C._Method._vertex_transfer
+    monkeypatch.setattr(C._Method, "_vertex_transfer", lambda self, a: (real(self, a)[0], 0 * real(self, a)[1]))
+    _, wrong = _loss_and_grad(method, keys, u, ref)
+    print(f"control (no transfer tangent): alpha {wrong['fur.alpha'][0] / fa:.4f}")
+    assert abs(wrong["fur.alpha"][0] / fa - 1) > 0.1
+
+
+def _shift(u, k, i, h):
+    v = {a: np.array(b, np.float64, copy=True) for a, b in u.items()}
+    v[k] = v[k] + h * (np.arange(v[k].size) == i).reshape(v[k].shape)
+    return {a: (float(b) if b.ndim == 0 else b.tolist()) for a, b in v.items()}
