@@ -106,8 +106,8 @@ def _skin_rows(g, pi, active):
     Nb = mi.Float(g.base.N.astype(np.float32).ravel())
     prim = dr.select(active, pi.prim_index, 0)
     rows = [dr.gather(mi.UInt32, F, prim * 3 + c) for c in range(3)]
-    b1, b2 = pi.prim_uv.x, pi.prim_uv.y
-    bary = [1.0 - b1 - b2, b1, b2]
+    b1, b2 = dr.select(active, pi.prim_uv.x, 0.0), dr.select(active, pi.prim_uv.y, 0.0)
+    bary = [1.0 - b1 - b2, b1, b2]                # (a miss: vertex 0 of face 0, weighted 0 by the caller)
     nrm = dr.normalize(sum(bary[t] * dr.gather(mi.Vector3f, Nb, rows[t]) for t in range(3)))
     return rows, bary, nrm
 
@@ -307,3 +307,42 @@ def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **k
         B = bounce_points_np(g, skin, h, nrm, full, progress=progress, **kw)
         T = M0[:, :, None, :] + B.reshape(L, V, 3, nc)
     return T.astype(np.float32)
+
+
+def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+                        seed: int = 0) -> np.ndarray:
+    """The interreflected transfer at every record of a view, computed at the record's point
+    (the approximation-off counterpart of vertex interpolation): its direct transfer
+    (:func:`~furprt.method.transfer.transfer_points_np`) plus one bounced term read from ``table``.
+
+    Parameters
+    ----------
+    view : furprt.method.relight.View
+    table : np.ndarray
+        (K, V, 3, n) RGB transfer of every layer and vertex after N - 1 passes (the bounced
+        term of the record's point reads it).
+    bands, samples, tau, alpha, seed
+        The transfer's settings.
+    albedo, skin_albedo
+        As :func:`bounce_points`.
+
+    Returns
+    -------
+    np.ndarray
+        (R, 3, bands**2) float32 (``View.bake``'s RGB ``record_transfer``).
+
+    Examples
+    --------
+    >>> rt = record_transfer_rgb(view, td.layers(), bands=3, samples=64, tau="planar", alpha=25.0,
+    ...                          albedo=alb, skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    from .transfer import transfer_points
+    g, r = view.g, view.records
+    skin, nrm, pt = (x.astype(np.float32) for x in (r.skin, r.normal, r.point))
+    hgt = r.height.astype(np.float32)
+    M = transfer_points(g, mi.Point3f(skin.T), mi.Float(hgt), mi.Vector3f(nrm.T), bands=bands, samples=samples,
+                        tau=tau, alpha=alpha, seed=seed, origin=mi.Point3f(pt.T))
+    M0 = np.stack([np.asarray(m) for m in M], 1)
+    B = bounce_points_np(g, skin, hgt, nrm, table[..., :bands * bands], samples=samples, tau=tau, alpha=alpha,
+                         albedo=albedo, skin_albedo=skin_albedo, seed=seed, origin=pt)
+    return (M0[:, None, :] + B).astype(np.float32)

@@ -53,7 +53,9 @@ def transfer_depends(scene) -> dict:
 
     Every value of the :data:`DEPENDS_SECTIONS` sections, as JSON would store it, plus
     ``"SECTION.KEY@sha256"`` for each data file those sections name (the file's content, or
-    the registry's digest of a registry key).
+    the registry's digest of a registry key). With ``prt.bounces`` > 0 (an interreflected
+    transfer) also ``prt.bounces`` and every ``materials.*`` value (the albedos inside the
+    bounced term); a scene without bounces records exactly the keys it did before.
 
     Parameters
     ----------
@@ -82,6 +84,11 @@ def transfer_depends(scene) -> dict:
             if f is not None and f.kind == "data" and v:
                 out[f"{sec}.{k}@sha256"] = (entry(v).sha256 if is_key(v) else
                                             file_digest(v) if Path(v).is_file() else "missing")
+    nb = int(getattr(scene.prt, "bounces", 0) or 0)
+    if nb:          # an interreflected transfer: its bounce count and the albedos inside it
+        out["prt.bounces"] = nb
+        for k, v in scene.data.get("materials", {}).items():
+            out[f"materials.{k}"] = v
     return json.loads(json.dumps(out, sort_keys=True, default=str))
 
 
@@ -218,7 +225,14 @@ class TransferData:
                 self._full = self.fit.evaluate()
             else:
                 self._full = interpolate_layers(self.transfer, layer_index(self.meta["subset"]), self.K)
+            if self.rgb:
+                self._full = self._full.reshape(self._full.shape[0], self._full.shape[1], 3, -1)
         return self._full
+
+    @property
+    def rgb(self) -> bool:
+        """True for an interreflected transfer (``bounces`` > 0): one transfer per colour channel."""
+        return self.meta.get("colour") == "rgb"
 
     @property
     def nbytes(self) -> int:
@@ -310,7 +324,7 @@ def _meta(scene, g, subset0, settings: dict, t_transfer: float) -> dict:
     meta = {"format": FORMAT_VERSION, "scene": scene.name, "scene_hash": scene.hash(("mesh", "fur")),
             "K": g.K, "heights": g.heights.tolist(), "subset": layer_numbers(subset0), **settings,
             "n_vertices": nV, "rays": int(len(subset0) * nV * samples), "transfer_time_s": round(t_transfer, 4),
-            "uncompressed_bytes": int(g.K * nV * bands * bands * 4), "versions": versions(),
+            "uncompressed_bytes": int(g.K * nV * bands * bands * 4 * (3 if settings.get("colour") == "rgb" else 1)), "versions": versions(),
             "depends": transfer_depends(scene)}
     if g.base.note:
         meta["mesh_note"] = g.base.note         # what loading the mesh dropped (zero-area, back-to-back faces)
@@ -361,7 +375,7 @@ def _load_codec(path, meta, d) -> TransferData:
 def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int | None = None,
                samples: int | None = None, tau: str | None = None, seed: int | None = None,
                alpha: float | None = None, geometry: FurGeometry | None = None, progress: bool = False,
-               compress: str | None = None) -> TransferData:
+               compress: str | None = None, bounces: int | None = None) -> TransferData:
     """Transfer of every base vertex at the subset's layers, then (optionally) the polynomial fit.
 
     Parameters
@@ -388,7 +402,19 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     compress : str, optional
         A spec of :mod:`furprt.method.codecs` (e.g. ``"cpca:32x4"``, ``"poly:3+f16"``): that codec
         is stored instead of the polynomial (``poly_order`` must then be left unset).
+    bounces : int, optional
+        Bounce passes of the interreflected transfer (:mod:`furprt.method.bounce`); default the
+        scene's ``prt.bounces`` (0: the direct transfer, as before). N > 0 stores an RGB
+        transfer ((L, V, 3 * bands^2), channel-major; :meth:`TransferData.layers` gives
+        (K, V, 3, bands^2)); another value than the scene's is recorded as the scene with it.
     """
+    from .bounce import check_bounces
+    nb = check_bounces(scene.prt.bounces if bounces is None else bounces)
+    if nb != scene.prt.bounces:
+        scene = scene.with_overrides({"prt.bounces": nb})
+    if nb and compress is not None:
+        raise ParameterError(f"bounces = {nb} and compress = {compress!r}: an interreflected (RGB) transfer is stored "
+                             f"raw or as the layer polynomial; leave compress unset")
     if compress is not None:
         poly_order = _codec_order(compress, poly_order)
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
@@ -410,14 +436,37 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     t0 = time.perf_counter()
     M = _layer_transfer(g, subset0, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
                         desc=f"transfer {scene.name}" if progress else None)
-    meta = _meta(scene, g, subset0, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
-                                         seed=seed), time.perf_counter() - t0)
+    t_direct = time.perf_counter() - t0
+    if nb:
+        M = _bounced(scene, g, M, subset0, nb, samples=samples, tau=tau, alpha=alpha, seed=seed, progress=progress)
+    settings = dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau, seed=seed)
+    if nb:
+        settings.update(bounces=nb, colour="rgb")
+    meta = _meta(scene, g, subset0, settings, time.perf_counter() - t0)
+    if nb:
+        meta["direct_time_s"] = round(t_direct, 4)
     if compress is not None:
         td = _encoded(meta, M, subset0, g.K, compress, seed)
     else:
         td = fit_transfer(TransferData(meta, M, None), order)
     td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
     return td
+
+
+def _bounced(scene, g, M0, subset0, nb: int, *, samples, tau, alpha, seed, progress) -> np.ndarray:
+    """(L, V, 3 * n) RGB transfer after ``nb`` bounce passes (:func:`furprt.method.bounce.interreflect`)."""
+    from .bounce import interreflect
+    from ..model.optics import albedo_table
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=nb * M0.shape[0] * M0.shape[1], desc=f"bounces {scene.name}", unit="pt", leave=False)
+    T = interreflect(g, M0, list(subset0), nb, samples=samples, tau=tau, alpha=alpha, albedo=albedo_table(scene),
+                     skin_albedo=np.asarray(scene.materials.skin_albedo, np.float64), seed=seed,
+                     progress=(bar.update if bar else None))
+    if bar:
+        bar.close()
+    return T.reshape(T.shape[0], T.shape[1], -1)
 
 
 def _codec_order(spec: str, poly_order) -> int:
@@ -473,6 +522,9 @@ def fit_transfer(td: TransferData, poly_order: int, *, bands: int | None = None)
                              f"{td.meta.get('poly_order')}); compress the uncompressed one")
     bands = td.bands if bands is None else int(bands)
     M = td.transfer if bands == td.bands else td.transfer[:, :, :bands * bands]
+    if td.rgb and bands != td.bands:       # channel-major RGB: each channel's prefix
+        L, V, _ = td.transfer.shape
+        M = td.transfer.reshape(L, V, 3, -1)[:, :, :, :bands * bands].reshape(L, V, -1)
     meta = dict(td.meta, poly_order=int(poly_order), sh_bands=bands)
     if is_polynomial(poly_order):
         t1 = time.perf_counter()

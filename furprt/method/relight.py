@@ -194,7 +194,9 @@ class View:
         Parameters
         ----------
         layers : np.ndarray, optional
-            (K, V, n) transfer of every layer (vertex mode).
+            (K, V, n) transfer of every layer (vertex mode), or (K, V, 3, n) an RGB transfer
+            (interreflected, :mod:`furprt.method.bounce`: channel c of the frame is relit from
+            channel c's transfer).
         alpha : float or mi.Float
             Required: the attenuation coefficient of the compositing weights (and of the
             per-point transfer): a number (made opaque) or an mi.Float (opaque or with
@@ -210,7 +212,8 @@ class View:
             Keep every sub-pixel sample apart (frames are then (H, W, S, 3)), so that the
             renderer's own Monte Carlo variance can be measured.
         record_transfer : np.ndarray or list of mi.Float, optional
-            The transfer per record in ``self.records`` order: (R, n), or n arrays of size R.
+            The transfer per record in ``self.records`` order: (R, n), or n arrays of size R;
+            (R, 3, n) for an RGB transfer.
 
         Returns
         -------
@@ -224,10 +227,15 @@ class View:
         alpha = alpha_dr(alpha)
         covered, cpix = self._covered(per_sample)
         wt = self._weights(alpha, per_sample)
-        Mflat, n = self._record_transfer(layers, alpha=alpha, transfer_at=transfer_at, bands=bands, samples=samples,
-                                         tau=tau, seed=seed, layers_dr=layers_dr, record_transfer=record_transfer)
         names, beta, colours = colour_basis(self.scene)
-        G = self._fold(wt, Mflat, n, mi.UInt32(cpix), len(covered), names=names, beta=beta)
+        parts = _channels(layers, record_transfer)
+        Gs = []
+        for lay, rt in (parts or [(layers, record_transfer)]):
+            Mflat, n = self._record_transfer(lay, alpha=alpha, transfer_at=transfer_at, bands=bands, samples=samples,
+                                             tau=tau, seed=seed, layers_dr=layers_dr, record_transfer=rt)
+            Gs.append(self._fold(wt, Mflat, n, mi.UInt32(cpix), len(covered), names=names, beta=beta))
+        # an RGB transfer (interreflected, furprt.method.bounce): one matrix per basis and channel
+        G = Gs[0] if parts is None else {k: tuple(g[k] for g in Gs) for k in Gs[0]}
         cols = {"skin": np.asarray(self.scene.materials.skin_albedo, np.float64)}
         cols.update({nm: colours[b] for b, nm in enumerate(names)})
         return Baked(self.W, self.H, n, G, cols, time.perf_counter() - t0, S=self.S if per_sample else 1,
@@ -389,8 +397,9 @@ class Baked:
             else:
                 cols[k] = [dr.opaque(mi.Float, float(x), 1) for x in cv]
         out = [0.0, 0.0, 0.0]
-        for k, Gs in self.G.items():
+        for k, Gk in self.G.items():
             for c in range(3):
+                Gs = Gk[c] if isinstance(Gk, tuple) else Gk        # an RGB transfer: channel c's matrix
                 s = Gs[0] * light[c]
                 for i in range(1, self.n):
                     s = dr.fma(Gs[i], light[3 * i + c], s)
@@ -441,6 +450,16 @@ class Baked:
             raise ValueError("relight_stats needs a View.bake(..., per_sample=True)")
         x = self.relight(light, colours).astype(np.float64)
         return x.mean(2), x.var(2, ddof=1) / self.S
+
+
+def _channels(layers, record_transfer):
+    """[(layers_c, record_transfer_c)] for c = R, G, B when the transfer given is RGB (a 4-D
+    layer table or a 3-D numpy record transfer), else None."""
+    if isinstance(layers, np.ndarray) and layers.ndim == 4:
+        return [(layers[:, :, c], None) for c in range(3)]
+    if isinstance(record_transfer, np.ndarray) and record_transfer.ndim == 3:
+        return [(layers, record_transfer[:, c]) for c in range(3)]
+    return None
 
 
 def _interleave(ch, pixels, n_all):

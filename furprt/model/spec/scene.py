@@ -173,6 +173,7 @@ class Scene:
         from ...data import entry, is_key
         from ...io import file_digest
         d = {k: v for k, v in self.data.items() if keys is None or k in keys}
+        d = _hash_neutral(d)
         files = {}
         for sec, fields in SCHEMA.items():
             if keys is not None and sec not in keys:
@@ -190,6 +191,20 @@ class Scene:
     def to_dict(self) -> dict:
         """A deep copy of the scene's data, ``{section: {key: value}}``."""
         return copy.deepcopy(self.data)
+
+
+#: Keys added after scenes were first hashed, left out of :meth:`Scene.hash` at this value (their
+#: default), so that an old scene keeps its hash (and its caches).
+HASH_NEUTRAL = {("prt", "bounces"): 0}
+
+
+def _hash_neutral(d: dict) -> dict:
+    """``d`` without the :data:`HASH_NEUTRAL` keys that hold their neutral value."""
+    out = dict(d)
+    for (sec, k), v in HASH_NEUTRAL.items():
+        if sec in out and k in out[sec] and out[sec][k] == v:
+            out[sec] = {kk: vv for kk, vv in out[sec].items() if kk != k}
+    return out
 
 
 class _Section:

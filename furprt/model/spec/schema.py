@@ -143,5 +143,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "seed": F("int", 0, "seed of the transfer direction samples", lo=0, hi=2**31 - 1),
         "window": F("str", "none", "SH windowing: 'none', 'hanning' or 'lanczos'",
                     choices=("none", "hanning", "lanczos")),
+        "bounces": F("int", 0, "bounce passes of the interreflected transfer (0 = direct transfer only)",
+                     lo=0, hi=64),
     },
 }
