@@ -48,7 +48,8 @@ from ..model.optics import crossing_optical_depth, layer_index_np
 from .march import march
 from .transfer import _sample_rays, alpha_dr, first_layer_above
 
-__all__ = ["bounce_points", "bounce_points_np", "interreflect", "check_bounces", "MAX_BOUNCES"]
+__all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
+           "check_bounces", "MAX_BOUNCES"]
 
 #: The largest bounce count accepted (each pass costs about one direct transfer and more).
 MAX_BOUNCES = 64
@@ -89,17 +90,6 @@ def check_bounces(bounces, source: str = "bounces") -> int:
                          f"interreflected transfer)")
 
 
-def _interp_rows(table, rows, bary, m: int):
-    """m arrays: sum_t bary_t table[rows_t] of the flat (rows x m) table."""
-    out = []
-    for i in range(m):
-        v = mi.Float(0.0)
-        for t in range(3):
-            v = dr.fma(bary[t], dr.gather(mi.Float, table, rows[t] * m + i), v)
-        out.append(v)
-    return out
-
-
 def _skin_rows(g, pi, active):
     """(rows of layer 0, barycentrics, interpolated normal) of a preliminary skin intersection."""
     F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
@@ -112,11 +102,18 @@ def _skin_rows(g, pi, active):
     return rows, bary, nrm
 
 
-def _planar_crossings(g, sp, hp, npt, w, alpha, table, albedo, m: int, acc):
-    """Add every planar crossing's scattered transfer to ``acc`` (3 * n arrays, channel-major);
-    returns the optical depth of all layers above (for the skin term)."""
+def _scatter(W, ch_w, pt, rows, bary, KV: int):
+    """Add weight ch_w[c] * bary_t to W[c][pt, rows_t] (flat N * KV arrays) for each channel c."""
+    for t in range(3):
+        idx = pt * KV + rows[t]
+        for c in range(3):
+            dr.scatter_reduce(dr.ReduceOp.Add, W[c], ch_w[c] * bary[t], idx)
+
+
+def _planar_weights(g, pt, sp, hp, npt, w, alpha, albedo, W, KV: int):
+    """Scatter every planar crossing's weight Tr_j (1 - T_j) a_j onto its skin triangle's rows of
+    layer j; returns the optical depth of all layers above (for the skin term)."""
     V = g.base.n_vertices
-    n = m // 3
     cosn = dr.maximum(dr.dot(w, npt), 1e-4)
     wt = w - dr.dot(w, npt) * npt
     j0 = first_layer_above(hp, g.d, g.K)
@@ -133,49 +130,47 @@ def _planar_crossings(g, sp, hp, npt, w, alpha, table, albedo, m: int, acc):
                                                       active=act & (wgt > 0))
         on = act & pi.is_valid() & (wgt > 0)
         rows, bary, _ = _skin_rows(g, pi, on)
-        rows = [r + j * V for r in rows]
-        val = _interp_rows(table, rows, bary, m)
-        for c in range(3):
-            wc = dr.select(on, wgt * float(albedo[j][c]), 0.0)
-            for i in range(n):
-                acc[c * n + i] = dr.fma(wc, val[c * n + i], acc[c * n + i])
+        wgt = dr.select(on, wgt, 0.0)
+        _scatter(W, [wgt * float(albedo[j][c]) for c in range(3)], pt, [r + j * V for r in rows], bary, KV)
         od_before += od
-        dr.eval(acc, od_before)
+        dr.eval(W, od_before)
     return od_before
 
 
-def _traced_crossings(g, pt, o, w, tmax, alpha: float, table_np, albedo, m: int, N: int):
-    """(N, m) numpy: every marched crossing's scattered transfer, summed per point (not yet / S)."""
+def _traced_weights(g, pt, o, w, tmax, alpha: float, albedo, N: int, KV: int):
+    """Every marched crossing's weight Tr (1 - T) a on its triangle's grid rows: 3 scipy (N, KV)
+    matrices (not yet / S), and the optical depth of each ray."""
+    from scipy.sparse import coo_matrix
     r = march(g, o, w, tmax, records=True)
     c = r.records
-    out = np.zeros((N, m), np.float64)
-    if len(c.lane) == 0:
-        return out, r.tau
     V = g.base.n_vertices
-    n = m // 3
     height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
     a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
     wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = np.asarray(pt)[c.lane]
+    owner = np.repeat(np.asarray(pt)[c.lane], 3)
+    rows = c.gv.ravel()
+    out = []
     for ch in range(3):
-        val = np.einsum("rt,rti->ri", c.bary, table_np[c.gv][:, :, ch * n:(ch + 1) * n])
-        wv = (wgt * a[:, ch])[:, None] * val
-        for i in range(n):
-            out[:, ch * n + i] += np.bincount(owner, wv[:, i], minlength=N)
+        vals = ((wgt * a[:, ch])[:, None] * c.bary).ravel()
+        out.append(coo_matrix((vals, (owner, rows)), shape=(N, KV)).tocsr())
     return out, r.tau
 
 
-def bounce_points(g, skin, h, n, table, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
-                  seed: int = 0, index_offset: int = 0, origin=None) -> np.ndarray:
-    """The bounced term of N points (module text): what one pass adds to their direct transfer.
+def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+                    seed: int = 0, index_offset: int = 0, origin=None) -> list:
+    """The bounce pass of N points as a linear operator on the transfer table (module text).
+
+    The bounced term of point p in colour channel c is ``(W[c] @ table_c)[p]``, with table_c the
+    (K * V, n) transfer of channel c (row = layer * V + vertex): W[c][p, row] sums, over p's S
+    directions and the crossings (and skin hit) each meets, the weight Tr (1 - T) a_c (skin:
+    Tr a_skin,c) times the crossing's barycentric weight on that row, / S. W does not depend on
+    the table, so every pass of :func:`interreflect` reuses it.
 
     Parameters
     ----------
     g : FurGeometry
     skin, h, n : mi.Point3f, mi.Float, mi.Vector3f
         Skin points, heights, unit base normals (as :func:`~furprt.method.transfer.transfer_points`).
-    table : np.ndarray
-        (K, V, 3, n) RGB transfer M^(n) of every layer and base vertex (layer 0: the skin's).
     samples, tau, alpha, seed, index_offset, origin
         As :func:`~furprt.method.transfer.transfer_points` (the same direction sets).
     albedo : array_like
@@ -185,44 +180,41 @@ def bounce_points(g, skin, h, n, table, *, samples: int, tau: str, alpha: float,
 
     Returns
     -------
-    np.ndarray
-        (N, 3, n) float32.
+    list of scipy.sparse.csr_matrix
+        3 matrices (N, K * V), one per colour channel.
 
     Examples
     --------
-    >>> B = bounce_points(g, skin, h, nrm, table, samples=64, tau="planar", alpha=25.0,
-    ...                   albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    >>> W = bounce_operator(g, skin, h, nrm, samples=64, tau="planar", alpha=25.0,
+    ...                     albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    K, V, _, nc = table.shape
-    m = 3 * nc
+    from scipy.sparse import csr_matrix
+    KV = g.K * g.base.n_vertices
     N, S = dr.width(h), int(samples)
     a = alpha_dr(alpha)
-    flat = np.ascontiguousarray(table.reshape(K * V, m), np.float32)
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
     pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     hit = pis.is_valid()
     srows, sbary, snrm = _skin_rows(g, pis, hit)
+    W = [dr.zeros(mi.Float, N * KV) for _ in range(3)]
     if tau == "planar":
-        acc = [dr.zeros(mi.Float, N * S) for _ in range(m)]
-        od_all = _planar_crossings(g, sp, hp, npt, w, a, mi.Float(flat.ravel()), albedo, m, acc)
-        out = np.zeros((N, m), np.float64)
+        od_all = _planar_weights(g, pt, sp, hp, npt, w, a, albedo, W, KV)
+        extra = None
     else:
-        acc = [dr.zeros(mi.Float, N * S) for _ in range(m)]
-        out, od_all = _traced_crossings(g, pt, o, w, dr.select(hit, pis.t, dr.inf), float(alpha), flat,
-                                        albedo, m, N)
+        extra, od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), float(alpha), albedo, N, KV)
     # the skin: seen through every crossing before it, from above its shading normal only
     sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
-    sval = _interp_rows(mi.Float(flat.ravel()), srows, sbary, m)
+    _scatter(W, [sw * float(skin_albedo[c]) for c in range(3)], pt, srows, sbary, KV)
+    dr.eval(W)
+    out = []
     for c in range(3):
-        for i in range(nc):
-            k = c * nc + i
-            acc[k] = dr.fma(sw * float(skin_albedo[c]), sval[k], acc[k])
-    res = np.stack([np.asarray(dr.block_sum(x, S)) for x in acc], 1).astype(np.float64) + out
-    return (res / S).reshape(N, 3, nc).astype(np.float32)
+        m = csr_matrix(np.asarray(W[c], np.float64).reshape(N, KV))
+        out.append((m if extra is None else m + extra[c]) * (1.0 / S))
+    return out
 
 
-def bounce_points_np(g, skin, h, n, table, *, chunk_lanes: int = 1 << 18, progress=None, **kw) -> np.ndarray:
-    """numpy wrapper of :func:`bounce_points`, in chunks of at most ``chunk_lanes`` rays.
+def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 17, progress=None, **kw) -> list:
+    """numpy wrapper of :func:`bounce_operator`, in chunks of at most ``chunk_lanes`` rays.
 
     Parameters
     ----------
@@ -231,8 +223,6 @@ def bounce_points_np(g, skin, h, n, table, *, chunk_lanes: int = 1 << 18, progre
         (N, 3) skin points and unit base normals.
     h : array_like
         (N,) heights.
-    table : np.ndarray
-        (K, V, 3, n) RGB transfer of the previous pass.
     chunk_lanes : int
     progress : callable, optional
         Called with the number of points done after each chunk.
@@ -242,28 +232,53 @@ def bounce_points_np(g, skin, h, n, table, *, chunk_lanes: int = 1 << 18, progre
 
     Returns
     -------
-    np.ndarray
-        (N, 3, n) float32.
+    list of scipy.sparse.csr_matrix
+        3 matrices (N, K * V).
 
     Examples
     --------
-    >>> B = bounce_points_np(g, g.base.V, np.full(V, g.heights[3]), g.base.N, table, samples=64,
-    ...                      tau="planar", alpha=25.0, albedo=alb, skin_albedo=[0.5] * 3)  # doctest: +SKIP
+    >>> W = bounce_operator_np(g, g.base.V, np.full(V, g.heights[3]), g.base.N, samples=64,
+    ...                        tau="planar", alpha=25.0, albedo=alb, skin_albedo=[0.5] * 3)  # doctest: +SKIP
     """
+    from scipy.sparse import vstack
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     origin = kw.pop("origin", None)
     N = len(skin)
-    per = max(1, chunk_lanes // int(kw["samples"]))
-    out = np.zeros((N, 3, table.shape[-1]), np.float32)
+    # points per chunk: at most chunk_lanes rays, and a dense (points x K V) scatter target of <= 8 M floats
+    per = max(1, min(chunk_lanes // int(kw["samples"]), (1 << 23) // (g.K * g.base.n_vertices)))
+    parts = []
     for s in range(0, N, per):
         e = min(N, s + per)
         og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)
-        out[s:e] = bounce_points(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), table,
-                                 index_offset=s, origin=og, **kw)
+        parts.append(bounce_operator(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T),
+                                     index_offset=s, origin=og, **kw))
         if progress is not None:
             progress(e - s)
-    return out
+    return [vstack([p[c] for p in parts]).tocsr() for c in range(3)]
+
+
+def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
+    """The bounced term ``W[c] @ table_c`` of every point: (N, 3, n) float32.
+
+    Parameters
+    ----------
+    W : list of scipy.sparse matrices
+        :func:`bounce_operator`'s.
+    table : np.ndarray
+        (K, V, 3, n) RGB transfer of every layer and vertex.
+
+    Returns
+    -------
+    np.ndarray
+
+    Examples
+    --------
+    >>> B = apply_operator(W, table)   # doctest: +SKIP
+    """
+    K, V, _, nc = table.shape
+    flat = table.reshape(K * V, 3, nc).astype(np.float64)
+    return np.stack([W[c] @ flat[:, c] for c in range(3)], 1).astype(np.float32)
 
 
 def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **kw) -> np.ndarray:
@@ -284,7 +299,7 @@ def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **k
     progress : callable, optional
         Called with points done.
     **kw
-        As :func:`bounce_points` (``samples``, ``tau``, ``alpha``, ``albedo``, ``skin_albedo``, ``seed``).
+        As :func:`bounce_operator` (``samples``, ``tau``, ``alpha``, ``albedo``, ``skin_albedo``, ``seed``).
 
     Returns
     -------
@@ -301,11 +316,11 @@ def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **k
     skin = np.tile(g.base.V, (L, 1))
     nrm = np.tile(g.base.N, (L, 1))
     h = np.repeat(g.heights[list(subset0)], V)
+    W = bounce_operator_np(g, skin, h, nrm, progress=progress, **kw)      # once: every pass reuses it
     T = np.repeat(M0[:, :, None, :], 3, axis=2)
     for _ in range(int(bounces)):
         full = interpolate_layers(T.reshape(L, V, 3 * nc), list(subset0), g.K).reshape(g.K, V, 3, nc)
-        B = bounce_points_np(g, skin, h, nrm, full, progress=progress, **kw)
-        T = M0[:, :, None, :] + B.reshape(L, V, 3, nc)
+        T = M0[:, :, None, :] + apply_operator(W, full).reshape(L, V, 3, nc)
     return T.astype(np.float32)
 
 
@@ -324,7 +339,7 @@ def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alph
     bands, samples, tau, alpha, seed
         The transfer's settings.
     albedo, skin_albedo
-        As :func:`bounce_points`.
+        As :func:`bounce_operator`.
 
     Returns
     -------
@@ -343,6 +358,7 @@ def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alph
     M = transfer_points(g, mi.Point3f(skin.T), mi.Float(hgt), mi.Vector3f(nrm.T), bands=bands, samples=samples,
                         tau=tau, alpha=alpha, seed=seed, origin=mi.Point3f(pt.T))
     M0 = np.stack([np.asarray(m) for m in M], 1)
-    B = bounce_points_np(g, skin, hgt, nrm, table[..., :bands * bands], samples=samples, tau=tau, alpha=alpha,
-                         albedo=albedo, skin_albedo=skin_albedo, seed=seed, origin=pt)
+    W = bounce_operator_np(g, skin, hgt, nrm, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
+                           skin_albedo=skin_albedo, seed=seed, origin=pt)
+    B = apply_operator(W, table[..., :bands * bands])
     return (M0[:, None, :] + B).astype(np.float32)
