@@ -208,8 +208,8 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     dr.eval(W)
     out = []
     for c in range(3):
-        m = csr_matrix(np.asarray(W[c], np.float64).reshape(N, KV))
-        out.append((m if extra is None else m + extra[c]) * (1.0 / S))
+        m = csr_matrix(np.asarray(W[c]).reshape(N, KV))
+        out.append((m if extra is None else m + extra[c].astype(np.float32)) * np.float32(1.0 / S))
     return out
 
 
@@ -311,15 +311,16 @@ def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **k
     >>> T = interreflect(g, M0, [0, 5, 15], 2, samples=64, tau="planar", alpha=25.0, albedo=alb,
     ...                  skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    from .compress import interpolate_layers
     L, V, nc = M0.shape
+    # linear between the computed layers, the nearest beyond them (compress.interpolate_layers) as a (K, L) matrix
+    A = np.stack([np.interp(np.arange(g.K), list(subset0), e) for e in np.eye(L)], 1)
     skin = np.tile(g.base.V, (L, 1))
     nrm = np.tile(g.base.N, (L, 1))
     h = np.repeat(g.heights[list(subset0)], V)
     W = bounce_operator_np(g, skin, h, nrm, progress=progress, **kw)      # once: every pass reuses it
     T = np.repeat(M0[:, :, None, :], 3, axis=2)
     for _ in range(int(bounces)):
-        full = interpolate_layers(T.reshape(L, V, 3 * nc), list(subset0), g.K).reshape(g.K, V, 3, nc)
+        full = (A @ T.reshape(L, -1)).reshape(g.K, V, 3, nc)
         T = M0[:, :, None, :] + apply_operator(W, full).reshape(L, V, 3, nc)
     return T.astype(np.float32)
 
