@@ -180,7 +180,7 @@ def cmd_precompute(args):
     scene = load_scene_args(args)
     td = precompute(scene, subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands,
                     samples=args.samples, tau=args.tau, seed=args.seed, progress=not args.quiet,
-                    compress=args.compress)
+                    compress=args.compress, bounces=args.bounces)
     out = Path(args.output or f"out/{scene.name}.transfer.npz")
     td.save(out)
     m = td.meta
@@ -188,7 +188,8 @@ def cmd_precompute(args):
          "precompute_time_s": m["precompute_time_s"], "transfer_time_s": m["transfer_time_s"],
          "rays": m["rays"], "subset": m["subset"], "poly_order": m["poly_order"], "sh_bands": m["sh_bands"],
          "samples": m["samples"], "tau": m["tau"], "alpha": m["alpha"], "condition": m.get("condition"),
-         "mesh_note": m.get("mesh_note"), "compress": m.get("compress"), "codec": m.get("codec")}
+         "mesh_note": m.get("mesh_note"), "compress": m.get("compress"), "codec": m.get("codec"),
+         "bounces": m.get("bounces", 0), "direct_time_s": m.get("direct_time_s")}
     emit(args, s, f"transfer of {scene.name}: {m['n_vertices']} vertices x {len(m['subset'])} layers x "
                   f"{m['sh_bands'] ** 2} coefficients, {m['samples']} samples, tau {m['tau']}, "
                   f"{m['precompute_time_s']:.2f} s\n  {m['bytes']} bytes (uncompressed all layers: "
@@ -196,7 +197,9 @@ def cmd_precompute(args):
                   + (f"\n  compress {m['compress']}: round trip RMS {m['codec']['error_rms']:.3g} at the computed "
                      f"layers (signal RMS {m['codec']['signal_rms']:.3g}), encode {m['codec']['encode_s']:.3f} s"
                      if m.get("compress") else "")
-                  + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else ""))
+                  + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else "")
+                  + (f"\n  interreflected: {m['bounces']} bounce passes (RGB transfer; direct part "
+                     f"{m['direct_time_s']:.2f} s)" if m.get("bounces") else ""))
 
 
 def cmd_render(args):
@@ -416,6 +419,9 @@ def _add_precompute(sub):
     a.add_argument("--samples", type=int, help="directions per vertex and layer")
     a.add_argument("--tau", choices=TAUS, help="fur attenuation mode")
     a.add_argument("--seed", type=int, help="seed of the direction samples")
+    a.add_argument("--bounces", type=int, metavar="N",
+                   help="bounce passes of the interreflected transfer (light scattered by other fur crossings "
+                        "and the skin; RGB transfer); default the scene's prt.bounces (0)")
     out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
 

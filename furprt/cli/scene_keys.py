@@ -18,7 +18,7 @@ SCENE_COMMANDS = ("gt", "precompute", "render", "study", "tune")
 _IMAGE = ("gt", "render", "study", "tune")
 _SECTION_READERS = {
     "scene": SCENE_COMMANDS, "mesh": SCENE_COMMANDS, "fur": SCENE_COMMANDS,
-    "materials": _IMAGE, "lighting": _IMAGE, "camera": _IMAGE,
+    "materials": _IMAGE + ("precompute",), "lighting": _IMAGE, "camera": _IMAGE,
     "groundtruth": ("gt", "study", "tune"),
     "prt": ("study", "tune"),
 }
@@ -31,6 +31,7 @@ _KEY_READERS = {
     "prt.seed": ("precompute", "render:points", "study", "tune"),
     "prt.subset": ("precompute", "study", "tune"),
     "prt.poly_order": ("precompute", "study", "tune"),
+    "prt.bounces": ("precompute", "render", "study"),
     "prt.transfer_at": ("render", "study", "tune"),
     "prt.pixel_samples": ("render", "study", "tune"),
     "prt.window": ("render", "study", "tune"),
