@@ -49,6 +49,7 @@ from .march import march
 from .transfer import _sample_rays, alpha_dr, first_layer_above
 
 __all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
+           "record_parts",
            "check_bounces", "MAX_BOUNCES"]
 
 #: The largest bounce count accepted (each pass costs about one direct transfer and more).
@@ -325,11 +326,45 @@ def interreflect(g, M0: np.ndarray, subset0, bounces: int, *, progress=None, **k
     return T.astype(np.float32)
 
 
+def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo, seed: int = 0):
+    """(direct transfer (R, bands**2), bounce operator) at every record of a view, computed at the
+    record's point: the interreflected transfer there is ``M0 + apply_operator(W, table)`` for any
+    table (:func:`record_transfer_rgb`); W is computed once for every pass count.
+
+    Parameters
+    ----------
+    view : furprt.method.relight.View
+    bands, samples, tau, alpha, seed
+        The transfer's settings.
+    albedo, skin_albedo
+        As :func:`bounce_operator`.
+
+    Returns
+    -------
+    (np.ndarray, list of scipy.sparse.csr_matrix)
+
+    Examples
+    --------
+    >>> M0, W = record_parts(view, bands=3, samples=64, tau="planar", alpha=25.0, albedo=alb,
+    ...                      skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    from .transfer import transfer_points
+    g, r = view.g, view.records
+    skin, nrm, pt = (x.astype(np.float32) for x in (r.skin, r.normal, r.point))
+    hgt = r.height.astype(np.float32)
+    M = transfer_points(g, mi.Point3f(skin.T), mi.Float(hgt), mi.Vector3f(nrm.T), bands=bands, samples=samples,
+                        tau=tau, alpha=alpha, seed=seed, origin=mi.Point3f(pt.T))
+    M0 = np.stack([np.asarray(m) for m in M], 1)
+    W = bounce_operator_np(g, skin, hgt, nrm, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
+                           skin_albedo=skin_albedo, seed=seed, origin=pt)
+    return M0, W
+
+
 def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo,
                         seed: int = 0) -> np.ndarray:
     """The interreflected transfer at every record of a view, computed at the record's point
     (the approximation-off counterpart of vertex interpolation): its direct transfer
-    (:func:`~furprt.method.transfer.transfer_points_np`) plus one bounced term read from ``table``.
+    (:func:`~furprt.method.transfer.transfer_points`) plus one bounced term read from ``table``.
 
     Parameters
     ----------
@@ -352,14 +387,6 @@ def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alph
     >>> rt = record_transfer_rgb(view, td.layers(), bands=3, samples=64, tau="planar", alpha=25.0,
     ...                          albedo=alb, skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    from .transfer import transfer_points
-    g, r = view.g, view.records
-    skin, nrm, pt = (x.astype(np.float32) for x in (r.skin, r.normal, r.point))
-    hgt = r.height.astype(np.float32)
-    M = transfer_points(g, mi.Point3f(skin.T), mi.Float(hgt), mi.Vector3f(nrm.T), bands=bands, samples=samples,
-                        tau=tau, alpha=alpha, seed=seed, origin=mi.Point3f(pt.T))
-    M0 = np.stack([np.asarray(m) for m in M], 1)
-    W = bounce_operator_np(g, skin, hgt, nrm, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
-                           skin_albedo=skin_albedo, seed=seed, origin=pt)
-    B = apply_operator(W, table[..., :bands * bands])
-    return (M0[:, None, :] + B).astype(np.float32)
+    M0, W = record_parts(view, bands=bands, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
+                         skin_albedo=skin_albedo, seed=seed)
+    return (M0[:, None, :] + apply_operator(W, table[..., :bands * bands])).astype(np.float32)

@@ -1,0 +1,147 @@
+"""Interreflected transfer (issue 21 item 1): ``precompute(bounces=N)`` / ``--bounces N``.
+
+* N = 0 is today's transfer bit for bit, and leaves the scene's hash and its ``depends`` as they were.
+* With every other approximation off (transfer at every shading point, all layers, no
+  polynomial, a band-limited light that 3 SH bands hold exactly), the method converges to the
+  `full` ground truth on the plane: the mean luminance difference D = mean lum(full - method)
+  over the object pixels falls with N (0, 1, 3) and ends within 3 SE of 0; the bounced term scaled by
+  0.9 or 1.1 (or left out) must fail the same test.
+* Bad input: a bounce count below 0 or not an integer, with a codec, a stale transfer.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from furprt.errors import ParameterError, SpecError, StaleInputError
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "studies"))
+
+#: The agreement threshold (standard errors) of the convergence test.
+SIGMAS = 3.0
+#: Known hashes of the shipped scenes before prt.bounces existed (main at f256fa1).
+OLD_HASHES = {"plane-121": ("8c63fbefa62d227d", "3e0dcc06b46d45fb"), "sphere": ("0871095b37a40a2b", "6d72dc990d93339e")}
+
+
+@pytest.mark.parametrize("name", sorted(OLD_HASHES))
+def test_zero_bounces_keeps_the_scene_hash_and_depends(name):
+    from furprt.method.precompute import transfer_depends
+    from furprt.model.spec import load_scene
+    s = load_scene(name)
+    assert (s.hash(), s.hash(("mesh", "fur"))) == OLD_HASHES[name]
+    d = transfer_depends(s)
+    assert not any(k.startswith(("prt.", "materials.")) for k in d)
+    # negative control: a bounce count changes the hash and the depends
+    s1 = s.with_overrides({"prt.bounces": 1})
+    assert s1.hash() != s.hash()
+    d1 = transfer_depends(s1)
+    assert d1["prt.bounces"] == 1 and d1["materials.skin_albedo"] == list(s.materials.skin_albedo)
+
+
+def test_zero_bounces_is_todays_transfer_bit_for_bit():
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    s = load_scene("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"})
+    a = precompute(s, samples=16, poly_order=-1)
+    b = precompute(s, samples=16, poly_order=-1, bounces=0)
+    assert np.array_equal(a.transfer, b.transfer) and a.transfer.ndim == 3
+    assert "bounces" not in b.meta and a.meta["depends"] == b.meta["depends"]
+    c = precompute(s, samples=16, poly_order=-1, bounces=1)
+    assert c.rgb and c.layers().shape == (4,) + a.transfer.shape[1:2] + (3, a.transfer.shape[2])
+    assert not np.array_equal(c.layers()[:, :, 0], a.layers())          # the control: bounces change it
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "2", True, 65])
+def test_bad_bounce_count(bad):
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    with pytest.raises(ParameterError, match="bounces"):
+        precompute(load_scene("sphere", {"mesh.resolution": 4, "fur.layers": 2, "prt.subset": "all", "prt.poly_order": 1}), samples=4, bounces=bad)
+
+
+def test_bad_bounce_count_cli_and_scene(tmp_path):
+    from furprt.cli import main
+    from furprt.model.spec import load_scene
+    assert main(["precompute", "sphere", "--bounces", "-1", "--json", "-o", str(tmp_path / "t.npz")]) == 2
+    assert main(["precompute", "sphere", "--bounces", "x", "--json", "-o", str(tmp_path / "t.npz")]) == 2
+    assert not (tmp_path / "t.npz").exists()
+    with pytest.raises(SpecError, match="prt.bounces"):
+        load_scene("sphere", {"prt.bounces": -1})
+
+
+def test_bounces_with_a_codec_refused():
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    with pytest.raises(ParameterError, match="compress"):
+        precompute(load_scene("sphere", {"mesh.resolution": 4, "fur.layers": 2, "prt.subset": "all", "prt.poly_order": 1}), samples=4, bounces=1, compress="f16")
+
+
+def test_stale_bounced_transfer_refused():
+    from furprt.method.precompute import check_current, precompute
+    from furprt.model.spec import load_scene
+    s = load_scene("sphere", {"mesh.resolution": 4, "fur.layers": 2, "prt.subset": "all", "prt.poly_order": 1})
+    td = precompute(s, samples=4, bounces=1)
+    assert check_current(td.meta, s.with_overrides({"prt.bounces": 1})) == {}
+    with pytest.raises(StaleInputError, match="prt.bounces"):
+        check_current(td.meta, s)
+    with pytest.raises(StaleInputError, match="materials.fur_albedo"):
+        check_current(td.meta, s.with_overrides({"prt.bounces": 1, "materials.fur_albedo": [0.2, 0.2, 0.2]}))
+
+
+# ---------------------------------------------------------------- convergence to `full`
+@pytest.fixture(scope="module")
+def plane(tmp_path_factory):
+    """The plane at 16x16 under a band-limited (order-2) map, 3 bands, per-point transfer; its
+    `full` and `direct` ground truths; the per-point images at N = 0, 1, 3 and the controls."""
+    import interreflection as I
+    from rotation import light_coeffs
+    from furprt.method.bounce import apply_operator, record_parts
+    from furprt.method.precompute import precompute
+    from furprt.model.geometry import build_geometry
+    from furprt.model.lighting import write_bandlimited_envmap
+    from furprt.model.optics import albedo_table
+    env = write_bandlimited_envmap(tmp_path_factory.mktemp("env") / "bl.exr", light_coeffs(), 64, 128)
+    s = I.make_scene("plane-121", 16, {"lighting.kind": "envmap", "lighting.path": str(env), "prt.sh_bands": 3,
+                                       "materials.fur_albedo": [0.6, 0.5, 0.4], "materials.fur_albedo_tip": [0.9, 0.8, 0.7]})
+    g = build_geometry(s)
+    refs = {"full": I.gt_image(s, "full", 512)}
+    vs = I._views(s, g, {"groups": 4, "pixel_samples": 4})
+    p, S = s.prt, 32
+    kw = dict(bands=3, samples=S, tau=p.tau, alpha=s.fur.alpha, albedo=albedo_table(s),
+              skin_albedo=s.materials.skin_albedo, seed=p.seed)
+    parts = {id(v): record_parts(v, **kw) for v in vs.views}             # (M0, W) once per view
+    m0 = {i: np.repeat(M0[:, None], 3, 1) for i, (M0, _) in parts.items()}
+    out = {0: I.error(I.method_image(vs, vs.bake(alpha=s.fur.alpha, record_transfer_fn=lambda v: m0[id(v)])),
+                      refs["full"])}
+    for nb in (1, 3):
+        table = precompute(s, geometry=g, samples=S, bands=3, subset="all", poly_order=-1, bounces=nb - 1).layers()
+        table = table if table.ndim == 4 else np.repeat(table[:, :, None], 3, axis=2)
+        B = {i: apply_operator(W, table) for i, (_, W) in parts.items()}
+        for k in ((0.9, 1.0, 1.1) if nb == 3 else (1.0,)):
+            fn = (lambda v, k=k: (m0[id(v)] + k * B[id(v)]).astype(np.float32))
+            out[(nb, k)] = I.error(I.method_image(vs, vs.bake(alpha=s.fur.alpha, record_transfer_fn=fn)), refs["full"])
+    return out
+
+
+def _z(e):
+    return e["mean_diff"] / e["mean_diff_se"]
+
+
+def test_error_falls_with_bounces_and_converges_to_full(plane):
+
+    D = [plane[0]["mean_diff"]] + [plane[(nb, 1.0)]["mean_diff"] for nb in (1, 3)]
+    assert _z(plane[0]) > 10                                           # N = 0 misses the interreflection
+    assert D[0] > D[1] > D[2]                                          # falls with N
+    assert abs(D[1]) < 0.5 * D[0]                                       # N = 1 removes at least half
+    assert abs(_z(plane[(3, 1.0)])) <= SIGMAS, plane[(3, 1.0)]            # N = 3 agrees with `full`
+
+
+@pytest.mark.parametrize("k", [0.9, 1.1])
+def test_wrong_bounce_weight_fails_convergence(plane, k):
+    # the negative controls: the bounced term x0.9 and x1.1 (opposite signs) must be seen
+    assert abs(_z(plane[(3, k)])) > SIGMAS, plane[(3, k)]
+    assert np.sign(plane[(3, k)]["mean_diff"] - plane[(3, 1.0)]["mean_diff"]) == (1 if k < 1 else -1)
