@@ -203,6 +203,8 @@ _CONFIG = [
     _fixed("seed", "seed of the transfer's direction samples", "1"),
     _fixed("compress", "transfer compression of furprt.method.codecs (e.g. pca-layers:4, cpca:32x4+u8); '' = the "
                        "polynomial of poly_order (rows before compress existed have none)"),
+    _fixed("bounces", "bounce passes of the interreflected transfer (furprt.method.bounce); 0 = the direct "
+                      "transfer (rows before bounces existed have none: 0)", "1"),
 ]
 _PROVENANCE = [
     _fixed("status", "ok, or 'invalid: <reason>' (then only the 'always' columns are present)"),

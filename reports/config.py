@@ -53,6 +53,9 @@ class Config:
         (``poly_order`` is then the codec's order for ``poly:P``, else -1); ``""`` (default) = the
         polynomial of ``poly_order`` as before, and the configuration's key is the one it had
         before this field existed.
+    bounces : bounce passes of the interreflected transfer (:mod:`furprt.method.bounce`, the
+        scene's ``prt.bounces``); 0 (default) = the direct transfer, and the configuration's key
+        is the one it had before this field existed.
     """
     scene: str
     subset: str
@@ -66,6 +69,7 @@ class Config:
     pixel_samples: int = 4
     seed: int = 0
     compress: str = ""
+    bounces: int = 0
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -97,13 +101,14 @@ class Config:
         >>> Config.from_scene(load_scene("sphere"), subset="16,1", poly_order=1).subset
         '1,16'
         """
-        bad = set(values) - set(PRT_KEYS) - {"alpha", "compress"}
+        bad = set(values) - set(PRT_KEYS) - {"alpha", "compress", "bounces"}
         if bad:
             raise ParameterError(f"unknown configuration keys {sorted(bad)}; valid: {', '.join(PRT_KEYS + ('alpha',))}")
         p = scene.data["prt"]
         K = scene.data["fur"]["layers"]
         d = {k: p[k] for k in PRT_KEYS}
         d["alpha"] = scene.data["fur"]["alpha"]
+        d["bounces"] = p.get("bounces", 0)
         for k, v in values.items():
             if v is not None:
                 d[k] = v
@@ -112,7 +117,7 @@ class Config:
             d["poly_order"] = order
         sub = parse_subset(d["subset"], K, where="subset")
         d["subset"] = format_subset(sub)
-        for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed"):
+        for k in ("poly_order", "sh_bands", "samples", "pixel_samples", "seed", "bounces"):
             d[k] = _check_field(k, d[k])
         d["alpha"] = float(_check_field("alpha", d["alpha"], section="fur"))
         for k in ("tau", "transfer_at", "window"):
@@ -141,8 +146,8 @@ class Config:
         True
         """
         try:
-            return cls(**{f.name: row[f.name] if f.name != "compress" else (row.get(f.name) or "")
-                          for f in fields(cls)})
+            return cls(**{f.name: row[f.name] if f.name not in ("compress", "bounces") else
+                          (row.get(f.name) or f.default) for f in fields(cls)})
         except KeyError as e:
             raise ParameterError(f"result row {row.get('key', '?')}: missing configuration field {e}") from None
 
@@ -209,6 +214,8 @@ class Config:
         d = asdict(self)
         if not d["compress"]:
             d.pop("compress")                 # the keys of the configurations before compress existed
+        if not d["bounces"]:
+            d.pop("bounces")                  # ... and before bounces existed
         return self.hash_of(d, list(context))
 
     @staticmethod
@@ -251,11 +258,13 @@ class Config:
         ov = {f"prt.{k}": getattr(self, k) for k in PRT_KEYS}
         ov["prt.subset"] = parse_subset(self.subset, where="subset")
         ov["fur.alpha"] = self.alpha
+        ov["prt.bounces"] = self.bounces
         return base.with_overrides(ov)
 
     def label(self) -> str:
         """A one-line description of the configuration, for tables and plots."""
         return ((f"compress {self.compress}, " if self.compress else "")
+                + (f"{self.bounces} bounces, " if self.bounces else "")
                 + f"subset {self.subset}, order {self.poly_order}, {self.sh_bands} bands, {self.samples} samples, "
                 f"tau {self.tau}, alpha {self.alpha:g}, {self.transfer_at}")
 

@@ -178,8 +178,9 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
         if not hasattr(view, "transfer_cache"):
             view.transfer_cache = {}
         cache = view.transfer_cache
-        return record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=state.alpha,
-                               seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
+        Mr = record_transfer(view, g, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=state.alpha,
+                             seed=cfg.seed, layers0=layers0, poly_order=cfg.poly_order, cache=cache)[:, :n]
+        return Mr if not cfg.bounces else _bounced_records(state, cfg, bands, view, Mr)
     baked = views.bake(record_transfer_fn=fn, alpha=state.alpha)
     info = dict(precompute_s=(time.perf_counter() - t0) / views.groups, bytes=float("nan"),
                 uncompressed_bytes=float("nan"), condition=float("nan"), precompute_bands=bands,
@@ -187,16 +188,40 @@ def _bake_points(state: SceneState, cfg: Config, max_bands: int, views, sub0) ->
     return baked, info
 
 
+def _bounced_records(state: SceneState, cfg: Config, bands: int, view, M):
+    """Per-point rows with bounces: the records' direct transfer ``M`` (R, n) plus one bounce pass
+    computed at each record's point (:func:`furprt.method.bounce.record_parts`), reading the vertex
+    transfer of all layers after ``cfg.bounces - 1`` passes (uncompressed). (R, 3, n)."""
+    from furprt.method.bounce import apply_operator, record_parts
+    from furprt.model.optics import albedo_table
+    sc, n = state.scene, M.shape[1]
+    tk = ("bounce-table", cfg.tau, cfg.samples, cfg.seed, cfg.bounces - 1, bands)
+    if tk not in state.transfers:
+        t = precompute(sc, geometry=state.g, subset="all", poly_order=NO_POLYNOMIAL, bands=bands, samples=cfg.samples,
+                       tau=cfg.tau, seed=cfg.seed, alpha=state.alpha, bounces=cfg.bounces - 1).layers()
+        state.transfers[tk] = t if t.ndim == 4 else np.repeat(t[:, :, None], 3, axis=2)
+    wk = ("bounce-operator", cfg.tau, cfg.samples, cfg.seed, bands)
+    if wk not in view.transfer_cache:
+        view.transfer_cache[wk] = record_parts(view, bands=bands, samples=cfg.samples, tau=cfg.tau, alpha=state.alpha,
+                                               albedo=albedo_table(sc), skin_albedo=sc.materials.skin_albedo,
+                                               seed=cfg.seed)[1]
+    B = apply_operator(view.transfer_cache[wk], state.transfers[tk][..., :n])
+    return (M[:, None, :] + B).astype(np.float32)
+
+
 def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) -> tuple:
     """The bake of ``cfg`` from the vertex transfer (computed once at ``max_bands``, compressed by
     :func:`furprt.method.precompute.fit_transfer`), and its costs, bytes and condition number."""
     g = state.g
-    tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset)
+    if cfg.compress and cfg.bounces:
+        raise ParameterError(f"compress {cfg.compress!r} with {cfg.bounces} bounces: an interreflected (RGB) transfer "
+                             f"is stored raw or as the layer polynomial")
+    tk = (cfg.tau, cfg.samples, cfg.seed, cfg.subset) + ((cfg.bounces,) if cfg.bounces else ())
     if tk not in state.transfers:
         state.transfers[tk] = precompute(state.scene, geometry=g, subset=list(cfg.layer_numbers(g.K)),
                                          poly_order=NO_POLYNOMIAL,
                                          bands=max_bands, samples=cfg.samples, tau=cfg.tau, seed=cfg.seed,
-                                         alpha=state.alpha)
+                                         alpha=state.alpha, bounces=cfg.bounces)
     td = state.transfers[tk]
     info = {}
     t0 = time.perf_counter()
@@ -207,7 +232,7 @@ def _bake_vertices(state: SceneState, cfg: Config, max_bands: int, views, sub0) 
         layers, cond, nbytes = ctd.layers(), float(ctd.meta.get("condition", float("nan"))), ctd.nbytes
     t_fit = time.perf_counter() - t0
     info.update(precompute_s=td.meta["transfer_time_s"] + t_fit, precompute_bands=max_bands, bytes=nbytes,
-                uncompressed_bytes=int(g.K * g.base.n_vertices * cfg.sh_bands ** 2 * 4),
+                uncompressed_bytes=int(g.K * g.base.n_vertices * cfg.sh_bands ** 2 * 4 * (3 if cfg.bounces else 1)),
                 condition=cond, transfer_rays=td.meta["rays"])
     return views.bake(layers, alpha=state.alpha), info
 

@@ -154,6 +154,8 @@ class Study:
     out : the study folder (see :mod:`furprt.reports.layout`); rows already there are kept.
     subsets, poly_orders, sh_bands, samples, alphas, taus, transfer_at, windows, pixel_samples :
         the sweep axes (lists, or text like "1,4,7;all", "0-6", "2,4"); None = the scene's value.
+    bounces : bounce counts of the interreflected transfer to sweep (a list or "0,1,2"; None = the
+        scene's ``prt.bounces``).
     compress : transfer compressions to sweep (:mod:`furprt.method.codecs` specs, a list or
         "poly:3,pca-layers:2,cpca:32x4+u8"); each replaces the polynomial of ``poly_orders``
         (None = the polynomial only, as before). An unknown method is refused at once; a rank the
@@ -212,7 +214,7 @@ class Study:
                  taus=None, transfer_at=None, windows=None, pixel_samples=None, gt_spp=None, resolution=None,
                  groups: int | None = None, modes=MODES, overrides=None, progress=True, frames=5,
                  whole_frame: bool = False, view_seed: int = 0, metrics=None, new: bool = False,
-                 extend: bool = False, seed_replicates: int | None = None, compress=None, client=None,
+                 extend: bool = False, seed_replicates: int | None = None, compress=None, bounces=None, client=None,
                  jit_threads: int | None = None):
         # lazy: furprt.method.estimate imports Dr.Jit (seconds); the study's default is the renderer's
         from furprt.method.estimate import DEFAULT_GROUPS
@@ -223,7 +225,7 @@ class Study:
         self.out = Path(out)
         self.axes = _axes(subset=subsets, poly_order=poly_orders, sh_bands=sh_bands, samples=samples, alpha=alphas,
                           tau=taus, transfer_at=transfer_at, window=windows, pixel_samples=pixel_samples,
-                          compress=compress)
+                          compress=compress, bounces=bounces)
         self.gt_spp = None if gt_spp is None else int(gt_spp)
         if self.gt_spp is not None and self.gt_spp < 1:
             raise ParameterError(f"gt_spp = {gt_spp}: expected at least 1")
@@ -705,7 +707,7 @@ def _axes(**given) -> dict:
     """The sweep axes from their lists or text ("1,4,7;all", "0-6", "2,4"); None = the scene's value."""
     parse = {"subset": parse_subsets, "poly_order": parse_range, "sh_bands": parse_range, "samples": parse_range,
              "alpha": lambda v: parse_range(v, float), "tau": _words, "transfer_at": _words, "window": _words,
-             "pixel_samples": parse_range, "compress": _words}
+             "pixel_samples": parse_range, "compress": _words, "bounces": parse_range}
     return {k: None if given[k] is None else parse[k](given[k]) for k in parse}
 
 

@@ -32,6 +32,7 @@ _KEY_READERS = {
     "prt.subset": ("precompute", "study", "tune"),
     "prt.poly_order": ("precompute", "study", "tune"),
     "prt.bounces": ("precompute", "render", "study"),
+    "prt.bounces": ("precompute", "render", "study"),
     "prt.transfer_at": ("render", "study", "tune"),
     "prt.pixel_samples": ("render", "study", "tune"),
     "prt.window": ("render", "study", "tune"),

@@ -25,7 +25,8 @@ def _study_from_args(args, scenes, **extra):
               gt_spp=args.gt_spp, resolution=_resolution(args.resolution), overrides=overrides_of(args),
               progress=not args.quiet, groups=args.groups, metrics=args.metrics,
               new=getattr(args, "new", False), extend=getattr(args, "extend", False),
-              seed_replicates=getattr(args, "seed_replicates", None), compress=getattr(args, "compress", None))
+              seed_replicates=getattr(args, "seed_replicates", None), compress=getattr(args, "compress", None),
+              bounces=getattr(args, "bounces", None))
     kw.update(extra)
     return Study(scenes, **kw)
 
@@ -430,6 +431,8 @@ def _sweep_args(a, *, defaults: dict):
     a.add_argument("--transfer-at", help="vertices,points (default: the scene's)")
     a.add_argument("--window", help="SH windows, e.g. none,hanning (default: the scene's)")
     a.add_argument("--pixel-samples", help="sub-pixel samples per view group (default: the scene's)")
+    a.add_argument("--bounces", help="bounce passes of the interreflected transfer to sweep, e.g. 0,1,2 "
+                                     "(default: the scene's prt.bounces)")
     a.add_argument("--gt-spp", type=int, help="ground-truth spp (default: the scene's)")
     resolution_arg(a)
     a.add_argument("--groups", type=int, help="independent view groups of the relit image, for its variance (default: 4)")
