@@ -79,6 +79,7 @@ VARIANTS = {
     "prt.transfer_at": ({}, "points"),
     "prt.pixel_samples": ({}, 4),
     "prt.seed": ({}, 5),
+    "prt.bounces": ({}, 1),
     "prt.window": (SUNSKY, "hanning"),
 }
 ALL_KEYS = [f"{s}.{k}" for s, fs in SCHEMA.items() for k in fs]
