@@ -456,7 +456,7 @@ def row_names(row: dict, *, refs=REFS, metrics=None, whole_frame: bool = False) 
     Examples
     --------
     >>> sorted(row_names({"status": "invalid: poly_order = 5 ..."}))[:3]
-    ['alpha', 'commit', 'compress']
+    ['alpha', 'bounces', 'commit']
     """
     return names(refs=refs, metrics=metrics, whole_frame=whole_frame, transfer_at=row.get("transfer_at", "vertices"),
                  ok=row.get("status") == "ok", compress=bool(row.get("compress")))
