@@ -111,7 +111,7 @@ def _scatter(W, ch_w, pt, rows, bary, KV: int):
             dr.scatter_reduce(dr.ReduceOp.Add, W[c], ch_w[c] * bary[t], idx)
 
 
-def _planar_weights(g, pt, sp, hp, npt, w, alpha, albedo, W, KV: int):
+def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, W, KV: int):
     """Scatter every planar crossing's weight Tr_j (1 - T_j) a_j onto its skin triangle's rows of
     layer j; returns the optical depth of all layers above (for the skin term)."""
     V = g.base.n_vertices
@@ -138,7 +138,7 @@ def _planar_weights(g, pt, sp, hp, npt, w, alpha, albedo, W, KV: int):
     return od_before
 
 
-def _traced_weights(g, pt, o, w, tmax, alpha: float, albedo, N: int, KV: int):
+def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, N: int, KV: int):
     """Every marched crossing's weight Tr (1 - T) a on its triangle's grid rows: 3 scipy (N, KV)
     matrices (not yet / S), and the optical depth of each ray."""
     from scipy.sparse import coo_matrix
@@ -199,10 +199,11 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     srows, sbary, snrm = _skin_rows(g, pis, hit)
     W = [dr.zeros(mi.Float, N * KV) for _ in range(3)]
     if tau == "planar":
-        od_all = _planar_weights(g, pt, sp, hp, npt, w, a, albedo, W, KV)
+        od_all = _planar_weights(g, pt, sp, hp, npt, w, alpha=a, albedo=albedo, W=W, KV=KV)
         extra = None
     else:
-        extra, od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), float(alpha), albedo, N, KV)
+        extra, od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
+                                        N=N, KV=KV)
     # the skin: seen through every crossing before it, from above its shading normal only
     sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
     _scatter(W, [sw * float(skin_albedo[c]) for c in range(3)], pt, srows, sbary, KV)

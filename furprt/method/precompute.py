@@ -408,13 +408,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         transfer ((L, V, 3 * bands^2), channel-major; :meth:`TransferData.layers` gives
         (K, V, 3, bands^2)); another value than the scene's is recorded as the scene with it.
     """
-    from .bounce import check_bounces
-    nb = check_bounces(scene.prt.bounces if bounces is None else bounces)
-    if nb != scene.prt.bounces:
-        scene = scene.with_overrides({"prt.bounces": nb})
-    if nb and compress is not None:
-        raise ParameterError(f"bounces = {nb} and compress = {compress!r}: an interreflected (RGB) transfer is stored "
-                             f"raw or as the layer polynomial; leave compress unset")
+    scene, nb = _bounce_scene(scene, bounces, compress)
     if compress is not None:
         poly_order = _codec_order(compress, poly_order)
     if alpha is not None and float(alpha) != float(scene.fur.alpha):
@@ -436,21 +430,39 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
     t0 = time.perf_counter()
     M = _layer_transfer(g, subset0, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
                         desc=f"transfer {scene.name}" if progress else None)
+    return _finish(scene, g, M, subset0, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
+                                              seed=seed), nb=nb, compress=compress, t0=t0, progress=progress)
+
+
+def _finish(scene, g, M, subset0, settings: dict, *, nb: int, compress, t0: float, progress) -> TransferData:
+    """The TransferData of the direct transfer ``M`` (computed from ``t0`` on): its ``nb`` bounce
+    passes, its meta, and its fit or codec."""
     t_direct = time.perf_counter() - t0
     if nb:
-        M = _bounced(scene, g, M, subset0, nb, samples=samples, tau=tau, alpha=alpha, seed=seed, progress=progress)
-    settings = dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau, seed=seed)
-    if nb:
-        settings.update(bounces=nb, colour="rgb")
+        M = _bounced(scene, g, M, subset0, nb, samples=settings["samples"], tau=settings["tau"],
+                     alpha=settings["alpha"], seed=settings["seed"], progress=progress)
+        settings = dict(settings, bounces=nb, colour="rgb")
     meta = _meta(scene, g, subset0, settings, time.perf_counter() - t0)
     if nb:
         meta["direct_time_s"] = round(t_direct, 4)
     if compress is not None:
-        td = _encoded(meta, M, subset0, g.K, compress, seed)
+        td = _encoded(meta, M, subset0, g.K, compress, settings["seed"])
     else:
-        td = fit_transfer(TransferData(meta, M, None), order)
+        td = fit_transfer(TransferData(meta, M, None), settings["poly_order"])
     td.meta["precompute_time_s"] = round(time.perf_counter() - t0, 4)
     return td
+
+
+def _bounce_scene(scene, bounces, compress):
+    """(scene with ``prt.bounces`` = the bounce count, the count): checked, and refused with a codec."""
+    from .bounce import check_bounces
+    nb = check_bounces(scene.prt.bounces if bounces is None else bounces)
+    if nb != scene.prt.bounces:
+        scene = scene.with_overrides({"prt.bounces": nb})
+    if nb and compress is not None:
+        raise ParameterError(f"bounces = {nb} and compress = {compress!r}: an interreflected (RGB) transfer is stored "
+                             f"raw or as the layer polynomial; leave compress unset")
+    return scene, nb
 
 
 def _bounced(scene, g, M0, subset0, nb: int, *, samples, tau, alpha, seed, progress) -> np.ndarray:
