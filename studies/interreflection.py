@@ -16,7 +16,7 @@ truth. Figures:
 * **cost**: the precompute's wall-clock seconds, and its ratio to N = 0 in the same process
   (kernels compiled beforehand by a warm-up precompute).
 
-With ``--points`` also the approximation-off check (the transfer at every shading point, all
+With ``--points SCENES`` also the approximation-off check (the transfer at every shading point, all
 layers, no polynomial, the inner passes read from the vertex table of all layers): its RMSE
 against `full` at each N.
 
@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-SETTINGS = {"resolution": 32, "groups": 8, "pixel_samples": 4, "samples": 128, "spp": 1024, "bounces": [0, 1, 2]}
+SETTINGS = {"resolution": 32, "groups": 8, "pixel_samples": 4, "samples": 128, "spp": 512, "bounces": [0, 1, 2]}
 QUICK = {"resolution": 16, "groups": 4, "pixel_samples": 4, "samples": 64, "spp": 256, "bounces": [0, 1, 2]}
 
 
@@ -145,7 +145,7 @@ def points_rows(scene, g, cfg, refs, progress=False) -> list[dict]:
     return rows
 
 
-def measure(names, cfg=None, progress: bool = False, points: bool = False) -> dict:
+def measure(names, cfg=None, progress: bool = False, points=()) -> dict:
     """Every scene's rows (module text)."""
     from furprt.model.geometry import build_geometry
     cfg = dict(SETTINGS if cfg is None else cfg)
@@ -158,7 +158,7 @@ def measure(names, cfg=None, progress: bool = False, points: bool = False) -> di
         doc = {"scene": name, "tau": s.prt.tau, "subset": list(s.prt.subset or []), "poly_order": s.prt.poly_order,
                "sh_bands": s.prt.sh_bands, "rows": vertex_rows(s, g, cfg, refs, progress),
                "gt_full_over_direct": error(refs["direct"], refs["full"])}
-        if points:
+        if name in points:
             doc["points_rows"] = points_rows(s, g, cfg, refs, progress)
         out.append(doc)
     return {"settings": cfg, "scenes": out, "time_s": round(time.perf_counter() - t0, 1),
@@ -186,6 +186,10 @@ def markdown(doc) -> str:
                          f"{f['mean_diff']:+.4f} ± {f['mean_diff_se']:.4f} | {100 * r['share_removed']:.0f} ± "
                          f"{100 * r['share_removed_se']:.0f} % | {d['rmse']:.4f} ± {d['rmse_se']:.4f} | "
                          f"{r['precompute_s']:.2f} s | {r['cost_ratio']:.2f}x |")
+    lines += ["", "The interreflection itself, D_GT = mean lum(full - direct) over the same pixels: "
+              + "; ".join(f"{sd['scene']} {sd['gt_full_over_direct']['mean_diff']:+.4f} ± "
+                          f"{sd['gt_full_over_direct']['mean_diff_se']:.4f} (of {sd['gt_full_over_direct']['ref_mean']:.4f})"
+                          for sd in doc["scenes"]) + "."]
     pts = [sd for sd in doc["scenes"] if sd.get("points_rows")]
     if pts:
         lines += ["", "Approximation off (transfer at every shading point, all layers, no polynomial):", "",
@@ -207,16 +211,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
     ap.add_argument("--scenes", default="plane-121", help="comma-separated scene names")
-    ap.add_argument("--points", action="store_true", help="also the approximation-off (per-point) rows")
+    ap.add_argument("--points", default="", metavar="SCENES",
+                    help="comma-separated scenes that also get the approximation-off (per-point) rows")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for interreflection.{json,md}")
     ap.add_argument("--readme", help="replace this README's figures:interreflection block with the table")
     a = ap.parse_args(argv)
     from furprt.io import atomic_write_text
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = measure(a.scenes.split(","), QUICK if a.quick else SETTINGS, progress=True, points=a.points)
+    doc = measure(a.scenes.split(","), QUICK if a.quick else SETTINGS, progress=True,
+                  points=[x for x in a.points.split(",") if x])
     doc.update(command="python studies/interreflection.py" + (" --quick" if a.quick else "") +
-               f" --scenes {a.scenes}" + (" --points" if a.points else ""), commit=_git_commit(),
+               f" --scenes {a.scenes}" + (f" --points {a.points}" if a.points else ""), commit=_git_commit(),
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
                        f"{os.getloadavg()[0]:.1f}")
