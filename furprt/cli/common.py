@@ -216,7 +216,9 @@ def check_override_keys(args, ov: dict, scene=None) -> None:
     from .scene_keys import check_overrides_read
     mode = (getattr(args, "transfer_at", None) or ov.get("prt.transfer_at")
             or (scene.prt.transfer_at if scene is not None else "vertices"))
-    check_overrides_read(args.command, ov, transfer_at=mode)
+    nb = getattr(args, "bounces", None)
+    nb = nb if nb is not None else ov.get("prt.bounces", scene.prt.bounces if scene is not None else 0)
+    check_overrides_read(args.command, ov, transfer_at=mode, bounces=int(nb) if isinstance(nb, int) else 0)
 
 
 def warn_data_dir(problem: str | None) -> None:

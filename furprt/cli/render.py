@@ -88,7 +88,8 @@ def cmd_keys(args):
             key = f"{sec}.{k}"
             r = readers(key)
             rows.append({"key": key, "default": f.default, "doc": f.doc, "choices": list(f.choices or []) or None,
-                         "read_by": [x.replace("render:points", "render (points)") for x in r]})
+                         "read_by": [x.replace("render:points", "render (points)")
+                                     .replace("precompute:bounces", "precompute (bounces)") for x in r]})
     if args.markdown:
         lines = ["| key | default | read by | meaning |", "|---|---|---|---|"]
         for r in rows:

@@ -12,13 +12,14 @@ __all__ = ["SCENE_COMMANDS", "readers", "reads", "check_overrides_read"]
 
 
 #: The commands that take a scene, and which of them read each key (as their default; an explicit
-#: flag overrides it). ``render:points`` = only ``render --transfer-at points``. ``--set`` of a key the
+#: flag overrides it). ``render:points`` = only ``render --transfer-at points``; ``precompute:bounces`` =
+#: only ``precompute`` with bounces (``--bounces N`` or ``prt.bounces`` > 0: the albedos inside the bounced term). ``--set`` of a key the
 #: running command does not read is refused (see :func:`check_overrides_read`).
 SCENE_COMMANDS = ("gt", "precompute", "render", "study", "tune")
 _IMAGE = ("gt", "render", "study", "tune")
 _SECTION_READERS = {
     "scene": SCENE_COMMANDS, "mesh": SCENE_COMMANDS, "fur": SCENE_COMMANDS,
-    "materials": _IMAGE + ("precompute",), "lighting": _IMAGE, "camera": _IMAGE,
+    "materials": _IMAGE + ("precompute:bounces",), "lighting": _IMAGE, "camera": _IMAGE,
     "groundtruth": ("gt", "study", "tune"),
     "prt": ("study", "tune"),
 }
@@ -65,7 +66,7 @@ def readers(key: str) -> tuple[str, ...]:
     return _KEY_READERS.get(key, _SECTION_READERS.get(sec, ()))
 
 
-def reads(command: str, key: str, *, transfer_at: str = "vertices") -> bool:
+def reads(command: str, key: str, *, transfer_at: str = "vertices", bounces: int = 0) -> bool:
     """Whether a command reads a scene key.
 
     Parameters
@@ -76,6 +77,8 @@ def reads(command: str, key: str, *, transfer_at: str = "vertices") -> bool:
         ``'section.key'``.
     transfer_at : str
         The render mode (``render`` reads the transfer's keys only in ``'points'``).
+    bounces : int
+        The bounce passes of ``precompute`` (it reads ``materials.*`` only with bounces).
 
     Returns
     -------
@@ -87,10 +90,11 @@ def reads(command: str, key: str, *, transfer_at: str = "vertices") -> bool:
     (False, True)
     """
     r = readers(key)
-    return command in r or (command == "render" and transfer_at == "points" and "render:points" in r)
+    return (command in r or (command == "render" and transfer_at == "points" and "render:points" in r)
+            or (command == "precompute" and bounces > 0 and "precompute:bounces" in r))
 
 
-def check_overrides_read(command: str, keys, *, transfer_at: str = "vertices") -> None:
+def check_overrides_read(command: str, keys, *, transfer_at: str = "vertices", bounces: int = 0) -> None:
     """Refuse overrides of keys a command does not read.
 
     Parameters
@@ -101,6 +105,8 @@ def check_overrides_read(command: str, keys, *, transfer_at: str = "vertices") -
         The overridden ``'section.key'`` names.
     transfer_at : str
         The render mode (see :func:`reads`).
+    bounces : int
+        The bounce passes of ``precompute`` (see :func:`reads`).
 
     Raises
     ------
@@ -116,8 +122,9 @@ def check_overrides_read(command: str, keys, *, transfer_at: str = "vertices") -
     furprt.errors.SpecError: override 'prt.samples': `furprt gt` does not read it; it is read by: precompute, render --transfer-at points, study, tune
     """
     for key in keys:
-        if not reads(command, key, transfer_at=transfer_at):
-            who = ", ".join(r.replace("render:points", "render --transfer-at points") for r in readers(key)) or "none"
+        if not reads(command, key, transfer_at=transfer_at, bounces=bounces):
+            who = ", ".join(r.replace("render:points", "render --transfer-at points")
+                            .replace("precompute:bounces", "precompute --bounces N (N > 0)") for r in readers(key)) or "none"
             why = _NOT_READ_WHY.get(key, "")
             raise SpecError(f"override {key!r}: `furprt {command}` does not read it"
                             + (f" ({why})" if why else "") + f"; it is read by: {who}")
