@@ -222,6 +222,12 @@ def cmd_render(args):
     rot = _object_rotation(args)      # the view from the camera moved by R^-1, the lighting turned by R^-1
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
+    if mode == "points" and p.bounces:
+        from ..errors import ParameterError
+        raise ParameterError(f"prt.bounces = {p.bounces} with --transfer-at points: the per-point transfer of `render` "
+                             "is the direct one; precompute the interreflected transfer (`furprt precompute --bounces "
+                             "N`) and render it with --transfer, or study it (`furprt study --transfer-at points "
+                             "--bounces N`)")
     g = build_geometry(scene)
     td, check, stale = _render_transfer(args, scene, g, mode)
     src, bands, samples, tau, seed = _render_parameters(args, p, mode, td)
