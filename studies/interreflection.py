@@ -114,29 +114,30 @@ def vertex_rows(scene, g, cfg, refs, progress=False) -> list[dict]:
 
 def points_rows(scene, g, cfg, refs, progress=False) -> list[dict]:
     """Approximation off: the transfer at every shading point (all layers, no polynomial), with
-    N bounces (the inner N - 1 passes from the vertex table of all layers)."""
-    from furprt.method.bounce import record_transfer_rgb
+    N bounces (the last pass at the point itself, the inner N - 1 passes from the vertex table of
+    all layers; each view's direct transfer and bounce operator computed once)."""
+    from furprt.method.bounce import apply_operator, record_parts
     from furprt.method.precompute import precompute
     from furprt.model.optics import albedo_table
     p = scene.prt
     vs = _views(scene, g, cfg)
+    kw = dict(bands=p.sh_bands, samples=cfg["samples"], tau=p.tau, alpha=scene.fur.alpha, albedo=albedo_table(scene),
+              skin_albedo=scene.materials.skin_albedo, seed=p.seed)
+    parts = {id(v): record_parts(v, **kw) for v in vs.views}
     rows = []
     for nb in cfg["bounces"]:
         if nb == 0:
-            fn = None
-            bk = vs.bake(transfer_at="points", bands=p.sh_bands, samples=cfg["samples"], tau=p.tau, seed=p.seed,
-                         alpha=scene.fur.alpha)
+            B = {i: 0.0 for i in parts}
         else:
-            td = precompute(scene, geometry=g, samples=cfg["samples"], subset="all", poly_order=-1, bounces=nb - 1)
-            table = td.layers()
+            table = precompute(scene, geometry=g, samples=cfg["samples"], subset="all", poly_order=-1,
+                               bounces=nb - 1).layers()
             table = table if table.ndim == 4 else np.repeat(table[:, :, None], 3, axis=2)
+            B = {i: apply_operator(W, table) for i, (_, W) in parts.items()}
 
-            def fn(view, table=table):
-                return record_transfer_rgb(view, table, bands=p.sh_bands, samples=cfg["samples"], tau=p.tau,
-                                           alpha=scene.fur.alpha, albedo=albedo_table(scene),
-                                           skin_albedo=scene.materials.skin_albedo, seed=p.seed)
-            bk = vs.bake(alpha=scene.fur.alpha, record_transfer_fn=fn)
-        x = method_image(vs, bk)
+        def fn(view, B=B):
+            M0 = parts[id(view)][0][:, None, :]
+            return (M0 + B[id(view)] + np.zeros((1, 3, 1), np.float32)).astype(np.float32)
+        x = method_image(vs, vs.bake(alpha=scene.fur.alpha, record_transfer_fn=fn))
         ef = error(x, refs["full"])
         rows.append({"bounces": nb, "full": ef, "direct": error(x, refs["direct"])})
         if progress:

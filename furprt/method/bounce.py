@@ -25,6 +25,11 @@ as M^(0) (:func:`~furprt.method.transfer.sample_directions`).
   s + (h_j - h) w_t / (w.n)), located on the skin by a ray along -n (none beyond the skin's
   edge: no fur there scatters); a direction that meets the skin sees it through all of them.
 
+A pass is linear in M^(n): the bounced term of the points is a sparse matrix W (points x
+grid rows, one per colour channel) times the table (:func:`bounce_operator`); W depends only
+on the points, directions, alpha and albedos, so :func:`interreflect` computes it once and
+every further pass is one sparse product.
+
 **Colour.** The albedos make the bounced term coloured: a point's transfer is then RGB, three
 transfers (one per colour channel, each the grey M^(0) plus that channel's bounced term); the
 relighting renderer multiplies each channel's transfer by the receiving point's albedo in that
@@ -52,7 +57,7 @@ __all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interrefl
            "record_parts",
            "check_bounces", "MAX_BOUNCES"]
 
-#: The largest bounce count accepted (each pass costs about one direct transfer and more).
+#: The largest bounce count accepted (the scene schema's ``prt.bounces`` range).
 MAX_BOUNCES = 64
 
 
