@@ -13,8 +13,8 @@ truth. Figures:
   standard error (the two images' pixel variances); D_0 is the interreflection the direct
   transfer leaves out (plus the method's own mean bias, measured against `direct` as
   lum(direct) - lum(method_0), reported). **share removed** = 1 - |D_N| / |D_0|.
-* **cost**: the precompute's wall-clock seconds, and its ratio to N = 0 in the same process
-  (kernels compiled beforehand by a warm-up precompute).
+* **cost**: the precompute's wall-clock seconds (median of :data:`REPEATS`), and its ratio to
+  N = 0 in the same process (kernels compiled beforehand by a warm-up precompute).
 
 With ``--points SCENES`` also the approximation-off check (the transfer at every shading point, all
 layers, no polynomial, the inner passes read from the vertex table of all layers): its RMSE
@@ -41,6 +41,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SETTINGS = {"resolution": 32, "groups": 8, "pixel_samples": 4, "samples": 128, "spp": 512, "bounces": [0, 1, 2]}
+#: Precomputes timed per row (their median is the row's cost).
+REPEATS = 3
 QUICK = {"resolution": 16, "groups": 4, "pixel_samples": 4, "samples": 64, "spp": 256, "bounces": [0, 1, 2]}
 
 
@@ -94,9 +96,12 @@ def vertex_rows(scene, g, cfg, refs, progress=False) -> list[dict]:
     precompute(scene, geometry=g, samples=cfg["samples"], bounces=1)        # warm-up: compile the kernels
     rows, base = [], None
     for nb in cfg["bounces"]:
-        t = time.perf_counter()
-        td = precompute(scene, geometry=g, samples=cfg["samples"], bounces=nb)
-        cost = time.perf_counter() - t
+        ts = []
+        for _ in range(REPEATS):           # the median of REPEATS precomputes (wall clock, shared machine)
+            t = time.perf_counter()
+            td = precompute(scene, geometry=g, samples=cfg["samples"], bounces=nb)
+            ts.append(time.perf_counter() - t)
+        cost = float(np.median(ts))
         base = cost if base is None else base
         x = method_image(vs, vs.bake(td.layers(), alpha=scene.fur.alpha))
         ef, ed = error(x, refs["full"]), error(x, refs["direct"])
@@ -186,7 +191,7 @@ def markdown(doc) -> str:
             lines.append(f"| {sd['scene']} ({sd['tau']}) | {r['bounces']} | {f['rmse']:.4f} ± {f['rmse_se']:.4f} | "
                          f"{f['mean_diff']:+.4f} ± {f['mean_diff_se']:.4f} | {100 * r['share_removed']:.0f} ± "
                          f"{100 * r['share_removed_se']:.0f} % | {d['rmse']:.4f} ± {d['rmse_se']:.4f} | "
-                         f"{r['precompute_s']:.2f} s | {r['cost_ratio']:.2f}x |")
+                         f"{r['precompute_s']:.3f} s | {r['cost_ratio']:.2f}x |")
     lines += ["", "The interreflection itself, D_GT = mean lum(full - direct) over the same pixels: "
               + "; ".join(f"{sd['scene']} {sd['gt_full_over_direct']['mean_diff']:+.4f} ± "
                           f"{sd['gt_full_over_direct']['mean_diff_se']:.4f} (of {sd['gt_full_over_direct']['ref_mean']:.4f})"
