@@ -9,6 +9,8 @@ truth. Figures:
 
 * **RMSE** against `full`, noise-corrected (both images' variance removed), with its standard
   error; the same against `direct` for reference.
+* **bounce / D_GT**: (D_0 - D_N) / D_GT, D_GT = mean lum(full - direct): the light the passes
+  add as a share of the ground truth's own interreflection (free of the method's direct error).
 * **missing term** D_N: the mean over the object pixels of lum(full) - lum(method_N), with its
   standard error (the two images' pixel variances); D_0 is the interreflection the direct
   transfer leaves out (plus the method's own mean bias, measured against `direct` as
@@ -181,21 +183,34 @@ def _git_commit() -> str:
         return "?"
 
 
+def bounce_share(sd, r) -> tuple[float, float]:
+    """(the light the N passes add, (D_0 - D_N), as a share of the ground truth's interreflection
+    D_GT = mean lum(full - direct); its SE from the three means, taken as independent)."""
+    f0, fn, gt = sd["rows"][0]["full"], r["full"], sd["gt_full_over_direct"]
+    share = (f0["mean_diff"] - fn["mean_diff"]) / gt["mean_diff"]
+    se = np.hypot(np.hypot(f0["mean_diff_se"], fn["mean_diff_se"]) if r is not sd["rows"][0] else 0.0,
+                  share * gt["mean_diff_se"]) / abs(gt["mean_diff"])
+    return float(share), float(se)
+
+
 def markdown(doc) -> str:
     """The README block: per scene and N, the error against `full`, the share removed, the cost."""
-    lines = ["| scene | N | RMSE vs full | D = mean lum(full - method) | share removed | RMSE vs direct | "
-             "precompute | vs N = 0 |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| scene | N | RMSE vs full | D = mean lum(full - method) | share removed | bounce / D_GT | "
+             "RMSE vs direct | precompute | vs N = 0 |", "|---|---|---|---|---|---|---|---|---|"]
     for sd in doc["scenes"]:
         for r in sd["rows"]:
             f, d = r["full"], r["direct"]
-            lines.append(f"| {sd['scene']} ({sd['tau']}) | {r['bounces']} | {f['rmse']:.4f} ± {f['rmse_se']:.4f} | "
-                         f"{f['mean_diff']:+.4f} ± {f['mean_diff_se']:.4f} | {100 * r['share_removed']:.0f} ± "
-                         f"{100 * r['share_removed_se']:.0f} % | {d['rmse']:.4f} ± {d['rmse_se']:.4f} | "
-                         f"{r['precompute_s']:.3f} s | {r['cost_ratio']:.2f}x |")
+            a, b = bounce_share(sd, r)
+            lines.append(f"| {sd['scene']} ({sd['tau']}) | {r['bounces']} | {f['rmse']:.3g} ± {f['rmse_se']:.2g} | "
+                         f"{f['mean_diff']:+.3g} ± {f['mean_diff_se']:.2g} | {100 * r['share_removed']:.0f} ± "
+                         f"{100 * r['share_removed_se']:.0f} % | {100 * a:.0f} ± {100 * b:.0f} % | "
+                         f"{d['rmse']:.3g} ± {d['rmse_se']:.2g} | {r['precompute_s']:.3f} s | {r['cost_ratio']:.2f}x |")
     lines += ["", "The interreflection itself, D_GT = mean lum(full - direct) over the same pixels: "
-              + "; ".join(f"{sd['scene']} {sd['gt_full_over_direct']['mean_diff']:+.4f} ± "
-                          f"{sd['gt_full_over_direct']['mean_diff_se']:.4f} (of {sd['gt_full_over_direct']['ref_mean']:.4f})"
-                          for sd in doc["scenes"]) + "."]
+              + "; ".join(f"{sd['scene']} {sd['gt_full_over_direct']['mean_diff']:+.3g} ± "
+                          f"{sd['gt_full_over_direct']['mean_diff_se']:.2g} (of a mean {sd['gt_full_over_direct']['ref_mean']:.3g})"
+                          for sd in doc["scenes"]) + ". 'bounce / D_GT' = (D_0 - D_N) / D_GT: the light the passes "
+              "add as a share of the ground truth's interreflection (apart from the method's own error against "
+              "`direct`, which 'share removed' includes)."]
     pts = [sd for sd in doc["scenes"] if sd.get("points_rows")]
     if pts:
         lines += ["", "Approximation off (transfer at every shading point, all layers, no polynomial):", "",
@@ -203,8 +218,8 @@ def markdown(doc) -> str:
         for sd in pts:
             for r in sd["points_rows"]:
                 f = r["full"]
-                lines.append(f"| {sd['scene']} | {r['bounces']} | {f['rmse']:.4f} ± {f['rmse_se']:.4f} | "
-                             f"{f['mean_diff']:+.4f} ± {f['mean_diff_se']:.4f} |")
+                lines.append(f"| {sd['scene']} | {r['bounces']} | {f['rmse']:.3g} ± {f['rmse_se']:.2g} | "
+                             f"{f['mean_diff']:+.3g} ± {f['mean_diff_se']:.2g} |")
     st = doc["settings"]
     lines += ["", f"_{st['resolution']}x{st['resolution']} pixels, {st['groups']} view groups x "
               f"{st['pixel_samples']} sub-pixel samples, {st['samples']} directions per point, ground truth "
