@@ -143,23 +143,22 @@ def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, W, KV: int):
     return od_before
 
 
-def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, N: int, KV: int):
-    """Every marched crossing's weight Tr (1 - T) a on its triangle's grid rows: 3 scipy (N, KV)
-    matrices (not yet / S), and the optical depth of each ray."""
-    from scipy.sparse import coo_matrix
+def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, W, KV: int):
+    """Scatter every marched crossing's weight Tr (1 - T) a onto its triangle's grid rows (``W``,
+    as :func:`_planar_weights`); returns the optical depth of each ray."""
     r = march(g, o, w, tmax, records=True)
     c = r.records
+    if len(c.lane) == 0:
+        return r.tau
     V = g.base.n_vertices
     height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
     a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
     wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = np.repeat(np.asarray(pt)[c.lane], 3)
-    rows = c.gv.ravel()
-    out = []
-    for ch in range(3):
-        vals = ((wgt * a[:, ch])[:, None] * c.bary).ravel()
-        out.append(coo_matrix((vals, (owner, rows)), shape=(N, KV)).tocsr())
-    return out, r.tau
+    owner = mi.UInt32(np.asarray(pt)[c.lane].astype(np.uint32))
+    rows = [mi.UInt32(c.gv[:, t].astype(np.uint32)) for t in range(3)]
+    bary = [mi.Float(c.bary[:, t].astype(np.float32)) for t in range(3)]
+    _scatter(W, [mi.Float((wgt * a[:, ch]).astype(np.float32)) for ch in range(3)], owner, rows, bary, KV)
+    return r.tau
 
 
 def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
@@ -205,10 +204,9 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     W = [dr.zeros(mi.Float, N * KV) for _ in range(3)]
     if tau == "planar":
         od_all = _planar_weights(g, pt, sp, hp, npt, w, alpha=a, albedo=albedo, W=W, KV=KV)
-        extra = None
     else:
-        extra, od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
-                                        N=N, KV=KV)
+        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
+                                 W=W, KV=KV)
     # the skin: seen through every crossing before it, from above its shading normal only
     sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
     _scatter(W, [sw * float(skin_albedo[c]) for c in range(3)], pt, srows, sbary, KV)
@@ -216,7 +214,7 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     out = []
     for c in range(3):
         m = csr_matrix(np.asarray(W[c]).reshape(N, KV))
-        out.append((m if extra is None else m + extra[c].astype(np.float32)) * np.float32(1.0 / S))
+        out.append(m * np.float32(1.0 / S))
     return out
 
 
