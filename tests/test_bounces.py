@@ -145,3 +145,34 @@ def test_wrong_bounce_weight_fails_convergence(plane, k):
     # the negative controls: the bounced term x0.9 and x1.1 (opposite signs) must be seen
     assert abs(_z(plane[(3, k)])) > SIGMAS, plane[(3, k)]
     assert np.sign(plane[(3, k)]["mean_diff"] - plane[(3, 1.0)]["mean_diff"]) == (1 if k < 1 else -1)
+
+
+def test_study_config_bounces_axis():
+    from furprt.reports.config import Config
+    from furprt.reports.study import _axes
+    from furprt.model.spec import load_scene
+    s = load_scene("sphere")
+    c0, c1 = Config.from_scene(s), Config.from_scene(s, bounces=1)
+    # a configuration without bounces keeps the key it had before the field existed (main at f256fa1)
+    assert c0.key("ctx") == "9e8c4984c50bab6b" != c1.key("ctx")
+    assert Config.from_row(c1.as_dict()) == c1 and Config.from_row({k: v for k, v in c0.as_dict().items()
+                                                                    if k != "bounces"}) == c0
+    assert c1.scene_for(s).prt.bounces == 1 and "1 bounces" in c1.label()
+    assert _axes(**{k: None for k in ("subset", "poly_order", "sh_bands", "samples", "alpha", "tau", "transfer_at",
+                                      "window", "pixel_samples", "compress")}, bounces="0,1,2")["bounces"] == [0, 1, 2]
+    with pytest.raises(SpecError, match="bounces"):          # as every configuration field: the schema's range
+        Config.from_scene(s, bounces=-1)
+
+
+def test_precompute_cli_bounces_json(tmp_path, capsys):
+    import json
+    from furprt.cli import main
+    from furprt.method.precompute import load_transfer
+    out = tmp_path / "t.npz"
+    assert main(["precompute", "sphere", "--bounces", "2", "--samples", "4", "--set", "mesh.resolution=4",
+                 "--set", "fur.layers=2", "--set", "prt.subset=all", "--set", "prt.poly_order=1",
+                 "--set", "materials.fur_albedo=[0.5,0.5,0.5]", "--json", "--quiet", "-o", str(out)]) == 0
+    j = json.loads(capsys.readouterr().out)
+    td = load_transfer(out)
+    assert j["bounces"] == 2 and td.rgb and td.meta["depends"]["materials.fur_albedo"] == [0.5, 0.5, 0.5]
+    assert td.layers().ndim == 4
