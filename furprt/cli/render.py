@@ -88,7 +88,8 @@ def cmd_keys(args):
             key = f"{sec}.{k}"
             r = readers(key)
             rows.append({"key": key, "default": f.default, "doc": f.doc, "choices": list(f.choices or []) or None,
-                         "read_by": [x.replace("render:points", "render (points)") for x in r]})
+                         "read_by": [x.replace("render:points", "render (points)")
+                                     .replace("precompute:bounces", "precompute (bounces)") for x in r]})
     if args.markdown:
         lines = ["| key | default | read by | meaning |", "|---|---|---|---|"]
         for r in rows:
@@ -179,13 +180,17 @@ def cmd_precompute(args):
     from ..method.precompute import precompute
     scene = load_scene_args(args)
     if args.fit_box is not None:
+        if args.bounces:
+            from ..errors import ParameterError
+            raise ParameterError(f"--fit-box with --bounces {args.bounces}: a transfer fitted over alpha and length "
+                                 "is a direct transfer (bounces 0)")
         return _precompute_box(args, scene)
     if args.fit_order is not None or args.fit_nodes is not None:
         from ..errors import ParameterError
         raise ParameterError("--fit-order and --fit-nodes need --fit-box alpha=LO:HI,length=LO:HI")
     td = precompute(scene, subset=args.subset, poly_order=args.poly_order, bands=args.sh_bands,
                     samples=args.samples, tau=args.tau, seed=args.seed, progress=not args.quiet,
-                    compress=args.compress)
+                    compress=args.compress, bounces=args.bounces)
     out = Path(args.output or f"out/{scene.name}.transfer.npz")
     td.save(out)
     m = td.meta
@@ -193,7 +198,8 @@ def cmd_precompute(args):
          "precompute_time_s": m["precompute_time_s"], "transfer_time_s": m["transfer_time_s"],
          "rays": m["rays"], "subset": m["subset"], "poly_order": m["poly_order"], "sh_bands": m["sh_bands"],
          "samples": m["samples"], "tau": m["tau"], "alpha": m["alpha"], "condition": m.get("condition"),
-         "mesh_note": m.get("mesh_note"), "compress": m.get("compress"), "codec": m.get("codec")}
+         "mesh_note": m.get("mesh_note"), "compress": m.get("compress"), "codec": m.get("codec"),
+         "bounces": m.get("bounces", 0), "direct_time_s": m.get("direct_time_s")}
     emit(args, s, f"transfer of {scene.name}: {m['n_vertices']} vertices x {len(m['subset'])} layers x "
                   f"{m['sh_bands'] ** 2} coefficients, {m['samples']} samples, tau {m['tau']}, "
                   f"{m['precompute_time_s']:.2f} s\n  {m['bytes']} bytes (uncompressed all layers: "
@@ -201,7 +207,9 @@ def cmd_precompute(args):
                   + (f"\n  compress {m['compress']}: round trip RMS {m['codec']['error_rms']:.3g} at the computed "
                      f"layers (signal RMS {m['codec']['signal_rms']:.3g}), encode {m['codec']['encode_s']:.3f} s"
                      if m.get("compress") else "")
-                  + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else ""))
+                  + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else "")
+                  + (f"\n  interreflected: {m['bounces']} bounce passes (RGB transfer; direct part "
+                     f"{m['direct_time_s']:.2f} s)" if m.get("bounces") else ""))
 
 
 def _precompute_box(args, scene):
@@ -250,6 +258,12 @@ def cmd_render(args):
     rot = _object_rotation(args)      # the view from the camera moved by R^-1, the lighting turned by R^-1
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
+    if mode == "points" and p.bounces:
+        from ..errors import ParameterError
+        raise ParameterError(f"prt.bounces = {p.bounces} with --transfer-at points: the per-point transfer of `render` "
+                             "is the direct one; precompute the interreflected transfer (`furprt precompute --bounces "
+                             "N`) and render it with --transfer, or study it (`furprt study --transfer-at points "
+                             "--bounces N`)")
     g = build_geometry(scene)
     td, check, stale = _render_transfer(args, scene, g, mode)
     src, bands, samples, tau, seed = _render_parameters(args, p, mode, td)
@@ -466,6 +480,9 @@ def _add_precompute(sub):
     a.add_argument("--fit-order", type=int, help="with --fit-box: Legendre order per parameter (default 2)")
     a.add_argument("--fit-nodes", type=int, help="with --fit-box: Chebyshev-Lobatto nodes per parameter "
                                                  "(>= order + 1; default 3)")
+    a.add_argument("--bounces", type=int, metavar="N",
+                   help="bounce passes of the interreflected transfer (light scattered by other fur crossings "
+                        "and the skin; RGB transfer); default the scene's prt.bounces (0)")
     out_arg(a, metavar="FILE", help="transfer file (default: out/SCENE.transfer.npz)", folder=False)
     a.set_defaults(fn=cmd_precompute)
 

@@ -1,0 +1,398 @@
+"""Interreflected transfer: the bounce passes of Sloan et al. 2002 within the fur (issue 21 item 1).
+
+The direct transfer M^(0) (:mod:`furprt.method.transfer`) lights a point only by the
+environment through the fur. The ground truth's ``full`` mode also lights it by the light that
+other fur crossings and the skin scatter towards it. With the shell model of the ground truth
+(``groundtruth/bsdf.py``: a crossing of transmittance T scatters with probability 1 - T, with
+the layer's albedo a, lit from the hemisphere of its base normal and seen alike from both
+sides, f = (1 - T) a / pi [wo . n > 0]; the skin is Mitsuba's one-sided ``diffuse``), the
+radiance a crossing c sends along any direction is (1 - T_c) a_c (M(c) . L), and one bounce
+pass reads
+
+    M^(n+1)(x) = M^(0)(x) + 1/pi Int Y(w) max(w.n, 0) [ sum_j Tr_j (1 - T_j) a_j M^(n)(c_j)
+                                                      + Tr_skin a_skin g_skin M^(n)(skin hit) ] dw
+
+over the crossings c_j the ray (x, w) meets before the skin, Tr_j = exp(-alpha od_before_j)
+their transmittance up to c_j, T_j = exp(-alpha od_j) (the same optical depths as tau),
+g_skin = 1 where the ray meets the skin from above its shading normal (0 below: one-sided),
+and M^(n) interpolated at c_j's layer and position (barycentrically from the vertex table of
+every layer; layer 0 is the skin's). The integral uses the same cosine-weighted direction sets
+as M^(0) (:func:`~furprt.method.transfer.sample_directions`).
+
+* tau ``'traced'``: the crossings are the fur marcher's records (:func:`furprt.method.march.march`,
+  shells and fins, every crossing up to the skin hit), with their grid vertices and barycentrics.
+* tau ``'planar'``: the crossings of planar tau (layer j strictly above x at skin point
+  s + (h_j - h) w_t / (w.n)), located on the skin by a ray along -n (none beyond the skin's
+  edge: no fur there scatters); a direction that meets the skin sees it through all of them.
+
+A pass is linear in M^(n): the bounced term of the points is a sparse matrix W (points x
+grid rows, one per colour channel) times the table (:func:`bounce_operator`); W depends only
+on the points, directions, alpha and albedos, so :func:`interreflect` computes it once and
+every further pass is one sparse product.
+
+**Colour.** The albedos make the bounced term coloured: a point's transfer is then RGB, three
+transfers (one per colour channel, each the grey M^(0) plus that channel's bounced term); the
+relighting renderer multiplies each channel's transfer by the receiving point's albedo in that
+channel as before (:meth:`furprt.method.relight.View.bake` with an RGB table). The albedos
+*inside* the bounced term are the scene's at precompute time, so a transfer with bounces
+depends on ``materials.*`` (recorded in its ``depends``); a relight with other colours
+changes only the receiving albedo.
+
+References
+----------
+Sloan, Kautz, Snyder, "Precomputed Radiance Transfer for Real-Time Rendering in Dynamic,
+Low-Frequency Lighting Environments", SIGGRAPH 2002, section 5 (interreflected transfer).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..jit import dr, mi
+from ..model.hair import density_dr
+from ..model.optics import crossing_optical_depth, layer_index_np
+from .compress import check_layers, take_layers
+from .march import march
+from .transfer import _sample_rays, alpha_dr, first_layer_above
+
+__all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
+           "record_parts",
+           "check_bounces", "MAX_BOUNCES"]
+
+#: The largest bounce count accepted (the scene schema's ``prt.bounces`` range).
+MAX_BOUNCES = 64
+
+
+def check_bounces(bounces, source: str = "bounces") -> int:
+    """``bounces`` as an int >= 0, or a ParameterError naming the value and the valid range.
+
+    Parameters
+    ----------
+    bounces : int
+    source : str
+        What the value is called in the message.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ParameterError
+        Not an integer (a bool, a float with a fraction, a string) or outside 0..MAX_BOUNCES.
+
+    Examples
+    --------
+    >>> check_bounces(2)
+    2
+    >>> check_bounces(-1)
+    Traceback (most recent call last):
+    ...
+    furprt.errors.ParameterError: bounces = -1: expected an integer 0..64 (the bounce passes of the interreflected transfer)
+    """
+    from ..errors import ParameterError
+    ok = isinstance(bounces, (int, np.integer)) and not isinstance(bounces, bool)
+    if ok and 0 <= int(bounces) <= MAX_BOUNCES:
+        return int(bounces)
+    raise ParameterError(f"{source} = {bounces!r}: expected an integer 0..{MAX_BOUNCES} (the bounce passes of the "
+                         f"interreflected transfer)")
+
+
+def _skin_rows(g, pi, active):
+    """(rows of layer 0, barycentrics, interpolated normal) of a preliminary skin intersection."""
+    F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
+    Nb = mi.Float(g.base.N.astype(np.float32).ravel())
+    prim = dr.select(active, pi.prim_index, 0)
+    rows = [dr.gather(mi.UInt32, F, prim * 3 + c) for c in range(3)]
+    b1, b2 = dr.select(active, pi.prim_uv.x, 0.0), dr.select(active, pi.prim_uv.y, 0.0)
+    bary = [1.0 - b1 - b2, b1, b2]                # (a miss: vertex 0 of face 0, weighted 0 by the caller)
+    nrm = dr.normalize(sum(bary[t] * dr.gather(mi.Vector3f, Nb, rows[t]) for t in range(3)))
+    return rows, bary, nrm
+
+
+def _scatter(W, ch_w, pt, rows, bary, KV: int):
+    """Add weight ch_w[c] * bary_t to W[c][pt, rows_t] (flat N * KV arrays) for each channel c."""
+    for t in range(3):
+        idx = pt * KV + rows[t]
+        for c in range(3):
+            dr.scatter_reduce(dr.ReduceOp.Add, W[c], ch_w[c] * bary[t], idx)
+
+
+def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, W, KV: int):
+    """Scatter every planar crossing's weight Tr_j (1 - T_j) a_j onto its skin triangle's rows of
+    layer j; returns the optical depth of all layers above (for the skin term)."""
+    V = g.base.n_vertices
+    cosn = dr.maximum(dr.dot(w, npt), 1e-4)
+    wt = w - dr.dot(w, npt) * npt
+    j0 = first_layer_above(hp, g.d, g.K)
+    od_before = mi.Float(0.0)
+    reach = 4.0 * float(g.H) + 1.0
+    for j in range(1, g.K):
+        hj = float(g.heights[j])
+        act = mi.Int32(j) >= j0
+        q = sp + ((hj - hp) / cosn) * wt
+        od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
+        wgt = dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od))
+        # the skin point under the crossing (none beyond the skin's edge: no fur scatters there)
+        pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False,
+                                                      active=act & (wgt > 0))
+        on = act & pi.is_valid() & (wgt > 0)
+        rows, bary, _ = _skin_rows(g, pi, on)
+        wgt = dr.select(on, wgt, 0.0)
+        _scatter(W, [wgt * float(albedo[j][c]) for c in range(3)], pt, [r + j * V for r in rows], bary, KV)
+        od_before += od
+        dr.eval(W, od_before)
+    return od_before
+
+
+def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, W, KV: int):
+    """Scatter every marched crossing's weight Tr (1 - T) a onto its triangle's grid rows (``W``,
+    as :func:`_planar_weights`); returns the optical depth of each ray."""
+    r = march(g, o, w, tmax, records=True)
+    c = r.records
+    if len(c.lane) == 0:
+        return r.tau
+    V = g.base.n_vertices
+    height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
+    a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
+    wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
+    owner = mi.UInt32(np.asarray(pt)[c.lane].astype(np.uint32))
+    rows = [mi.UInt32(c.gv[:, t].astype(np.uint32)) for t in range(3)]
+    bary = [mi.Float(c.bary[:, t].astype(np.float32)) for t in range(3)]
+    _scatter(W, [mi.Float((wgt * a[:, ch]).astype(np.float32)) for ch in range(3)], owner, rows, bary, KV)
+    return r.tau
+
+
+def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+                    seed: int = 0, index_offset: int = 0, origin=None) -> list:
+    """The bounce pass of N points as a linear operator on the transfer table (module text).
+
+    The bounced term of point p in colour channel c is ``(W[c] @ table_c)[p]``, with table_c the
+    (K * V, n) transfer of channel c (row = layer * V + vertex): W[c][p, row] sums, over p's S
+    directions and the crossings (and skin hit) each meets, the weight Tr (1 - T) a_c (skin:
+    Tr a_skin,c) times the crossing's barycentric weight on that row, / S. W does not depend on
+    the table, so every pass of :func:`interreflect` reuses it.
+
+    Parameters
+    ----------
+    g : FurGeometry
+    skin, h, n : mi.Point3f, mi.Float, mi.Vector3f
+        Skin points, heights, unit base normals (as :func:`~furprt.method.transfer.transfer_points`).
+    samples, tau, alpha, seed, index_offset, origin
+        As :func:`~furprt.method.transfer.transfer_points` (the same direction sets).
+    albedo : array_like
+        (K, 3) albedo of each layer (:func:`furprt.model.optics.albedo_table`).
+    skin_albedo : array_like
+        (3,) the skin's albedo.
+
+    Returns
+    -------
+    list of scipy.sparse.csr_matrix
+        3 matrices (N, K * V), one per colour channel.
+
+    Examples
+    --------
+    >>> W = bounce_operator(g, skin, h, nrm, samples=64, tau="planar", alpha=25.0,
+    ...                     albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    from scipy.sparse import csr_matrix
+    KV = g.K * g.base.n_vertices
+    N, S = dr.width(h), int(samples)
+    a = alpha_dr(alpha)
+    pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
+    pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
+    hit = pis.is_valid()
+    srows, sbary, snrm = _skin_rows(g, pis, hit)
+    W = [dr.zeros(mi.Float, N * KV) for _ in range(3)]
+    if tau == "planar":
+        od_all = _planar_weights(g, pt, sp, hp, npt, w, alpha=a, albedo=albedo, W=W, KV=KV)
+    else:
+        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
+                                 W=W, KV=KV)
+    # the skin: seen through every crossing before it, from above its shading normal only
+    sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
+    _scatter(W, [sw * float(skin_albedo[c]) for c in range(3)], pt, srows, sbary, KV)
+    dr.eval(W)
+    out = []
+    for c in range(3):
+        m = csr_matrix(np.asarray(W[c]).reshape(N, KV))
+        out.append(m * np.float32(1.0 / S))
+    return out
+
+
+def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 17, progress=None, **kw) -> list:
+    """numpy wrapper of :func:`bounce_operator`, in chunks of at most ``chunk_lanes`` rays.
+
+    Parameters
+    ----------
+    g : FurGeometry
+    skin, n : array_like
+        (N, 3) skin points and unit base normals.
+    h : array_like
+        (N,) heights.
+    chunk_lanes : int
+    progress : callable, optional
+        Called with the number of points done after each chunk.
+    **kw
+        ``samples``, ``tau``, ``alpha``, ``albedo``, ``skin_albedo``, ``seed``; ``origin`` (N, 3)
+        optionally.
+
+    Returns
+    -------
+    list of scipy.sparse.csr_matrix
+        3 matrices (N, K * V).
+
+    Examples
+    --------
+    >>> W = bounce_operator_np(g, g.base.V, np.full(V, g.heights[3]), g.base.N, samples=64,
+    ...                        tau="planar", alpha=25.0, albedo=alb, skin_albedo=[0.5] * 3)  # doctest: +SKIP
+    """
+    from scipy.sparse import vstack
+    skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
+    h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
+    origin = kw.pop("origin", None)
+    N = len(skin)
+    # points per chunk: at most chunk_lanes rays, and a dense (points x K V) scatter target of <= 8 M floats
+    per = max(1, min(chunk_lanes // int(kw["samples"]), (1 << 23) // (g.K * g.base.n_vertices)))
+    parts = []
+    for s in range(0, N, per):
+        e = min(N, s + per)
+        og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)
+        parts.append(bounce_operator(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T),
+                                     index_offset=s, origin=og, **kw))
+        if progress is not None:
+            progress(e - s)
+    return [vstack([p[c] for p in parts]).tocsr() for c in range(3)]
+
+
+def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
+    """The bounced term ``W[c] @ table_c`` of every point: (N, 3, n) float32.
+
+    Parameters
+    ----------
+    W : list of scipy.sparse matrices
+        :func:`bounce_operator`'s.
+    table : np.ndarray
+        (K, V, 3, n) RGB transfer of every layer and vertex.
+
+    Returns
+    -------
+    np.ndarray
+
+    Examples
+    --------
+    >>> B = apply_operator(W, table)   # doctest: +SKIP
+    """
+    K, V, _, nc = table.shape
+    flat = table.reshape(K * V, 3, nc).astype(np.float64)
+    return np.stack([W[c] @ flat[:, c] for c in range(3)], 1).astype(np.float32)
+
+
+def interreflect(g, M0: np.ndarray, layers, bounces: int, *, progress=None, **kw) -> np.ndarray:
+    """The transfer after ``bounces`` passes at every base vertex of the 1-based ``layers``.
+
+    Each pass reads the previous pass's transfer of all K layers (linear between the computed
+    layers, as :meth:`~furprt.method.precompute.TransferData.layers` of an uncompressed
+    transfer) and adds its bounced term to the direct transfer M0.
+
+    Parameters
+    ----------
+    g : FurGeometry
+    M0 : np.ndarray
+        (L, V, n) direct transfer of ``layers``.
+    layers : tuple of int
+        The 1-based computed layers, increasing.
+    bounces : int
+        Passes (>= 1).
+    progress : callable, optional
+        Called with points done.
+    **kw
+        As :func:`bounce_operator` (``samples``, ``tau``, ``alpha``, ``albedo``, ``skin_albedo``, ``seed``).
+
+    Returns
+    -------
+    np.ndarray
+        (L, V, 3, n) float32 RGB transfer.
+
+    Examples
+    --------
+    >>> T = interreflect(g, M0, (1, 6, 16), 2, samples=64, tau="planar", alpha=25.0, albedo=alb,
+    ...                  skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    L, V, nc = M0.shape
+    # linear between the computed layers, the nearest beyond them (compress.interpolate_layers) as a (K, L) matrix
+    A = np.stack([np.interp(np.arange(1, g.K + 1), check_layers(layers, g.K), e) for e in np.eye(L)], 1)
+    skin = np.tile(g.base.V, (L, 1))
+    nrm = np.tile(g.base.N, (L, 1))
+    h = np.repeat(take_layers(g.heights, layers, g.K), V)
+    W = bounce_operator_np(g, skin, h, nrm, progress=progress, **kw)      # once: every pass reuses it
+    T = np.repeat(M0[:, :, None, :], 3, axis=2)
+    for _ in range(int(bounces)):
+        full = (A @ T.reshape(L, -1)).reshape(g.K, V, 3, nc)
+        T = M0[:, :, None, :] + apply_operator(W, full).reshape(L, V, 3, nc)
+    return T.astype(np.float32)
+
+
+def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo, seed: int = 0):
+    """(direct transfer (R, bands**2), bounce operator) at every record of a view, computed at the
+    record's point: the interreflected transfer there is ``M0 + apply_operator(W, table)`` for any
+    table (:func:`record_transfer_rgb`); W is computed once for every pass count.
+
+    Parameters
+    ----------
+    view : furprt.method.relight.View
+    bands, samples, tau, alpha, seed
+        The transfer's settings.
+    albedo, skin_albedo
+        As :func:`bounce_operator`.
+
+    Returns
+    -------
+    (np.ndarray, list of scipy.sparse.csr_matrix)
+
+    Examples
+    --------
+    >>> M0, W = record_parts(view, bands=3, samples=64, tau="planar", alpha=25.0, albedo=alb,
+    ...                      skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    from .transfer import transfer_points
+    g, r = view.g, view.records
+    skin, nrm, pt = (x.astype(np.float32) for x in (r.skin, r.normal, r.point))
+    hgt = r.height.astype(np.float32)
+    M = transfer_points(g, mi.Point3f(skin.T), mi.Float(hgt), mi.Vector3f(nrm.T), bands=bands, samples=samples,
+                        tau=tau, alpha=alpha, seed=seed, origin=mi.Point3f(pt.T))
+    M0 = np.stack([np.asarray(m) for m in M], 1)
+    W = bounce_operator_np(g, skin, hgt, nrm, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
+                           skin_albedo=skin_albedo, seed=seed, origin=pt)
+    return M0, W
+
+
+def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+                        seed: int = 0) -> np.ndarray:
+    """The interreflected transfer at every record of a view, computed at the record's point
+    (the approximation-off counterpart of vertex interpolation): its direct transfer
+    (:func:`~furprt.method.transfer.transfer_points`) plus one bounced term read from ``table``.
+
+    Parameters
+    ----------
+    view : furprt.method.relight.View
+    table : np.ndarray
+        (K, V, 3, n) RGB transfer of every layer and vertex after N - 1 passes (the bounced
+        term of the record's point reads it).
+    bands, samples, tau, alpha, seed
+        The transfer's settings.
+    albedo, skin_albedo
+        As :func:`bounce_operator`.
+
+    Returns
+    -------
+    np.ndarray
+        (R, 3, bands**2) float32 (``View.bake``'s RGB ``record_transfer``).
+
+    Examples
+    --------
+    >>> rt = record_transfer_rgb(view, td.layers(), bands=3, samples=64, tau="planar", alpha=25.0,
+    ...                          albedo=alb, skin_albedo=[0.5] * 3)   # doctest: +SKIP
+    """
+    M0, W = record_parts(view, bands=bands, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
+                         skin_albedo=skin_albedo, seed=seed)
+    return (M0[:, None, :] + apply_operator(W, table[..., :bands * bands])).astype(np.float32)
