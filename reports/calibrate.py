@@ -244,30 +244,10 @@ class _Method:
         return out
 
     def _vertex_transfer(self, alpha: float):
-        """The vertex transfer at ``alpha`` and its alpha tangent (forward mode), numpy (n, K*V) pairs, as
-        :func:`furprt.method.derivative`'s (the same points, directions and layer map), with alpha opaque so
-        that the transfer's kernels compile once for every iterate."""
-        from furprt.jit import dr, mi
-        from furprt.method.compress import parse_subset
-        from furprt.method.derivative import layer_map
-        from furprt.method.transfer import transfer_points
-        g, st = self.g, self.st
-        sub0 = parse_subset(st["subset"], g.K)
-        V = g.base.n_vertices
-        R = layer_map(sub0, g.K, int(st["poly_order"]))
-        sk, nn = np.tile(g.base.V, (len(sub0), 1)), np.tile(g.base.N, (len(sub0), 1))
-        hh = np.repeat(np.asarray(g.heights)[sub0], V)
-        a = dr.opaque(mi.Float, alpha)
-        dr.enable_grad(a)
-        M = transfer_points(g, mi.Point3f(sk.T.astype(np.float32)), mi.Float(hh.astype(np.float32)),
-                            mi.Vector3f(nn.T.astype(np.float32)), bands=int(st["sh_bands"]), samples=int(st["samples"]),
-                            tau=st["tau"], alpha=a, seed=int(st["seed"]))
-        dr.set_grad(a, 1.0)
-        dr.forward_to(*M)
-        full = lambda x: np.einsum("kl,nlv->nkv", R, x).reshape(len(M), g.K * V)
-        val = np.stack([np.asarray(m, np.float64).reshape(len(sub0), V) for m in M])
-        tan = np.stack([np.asarray(dr.grad(m), np.float64).reshape(len(sub0), V) for m in M])
-        return full(val), full(tan)
+        """The vertex transfer at ``alpha`` and its alpha tangent, numpy (n, K*V) pairs: the method
+        derivative's own (:func:`furprt.method.derivative.vertex_transfer_tangent`, alpha opaque)."""
+        from furprt.method.derivative import vertex_transfer_tangent
+        return vertex_transfer_tangent(self.g, self.st, alpha)
 
     def _bake(self, view, a, vt):
         from furprt.jit import dr, mi

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from furprt.cli import main
-from furprt.errors import FurprtError, ParameterError
+from furprt.errors import FurprtError, InputError, ParameterError
 
 BOX = "alpha=15:35,length=0.09:0.15"
 KW = {"subset": "1,6,11,16", "poly_order": 2, "bands": 2, "samples": 64, "tau": "planar"}
@@ -103,10 +103,12 @@ def test_planar_transfer_depends_on_alpha_times_length_only_for_the_uniform_patt
 
 
 def test_box_file_round_trip_and_stale_check(box, tmp_path):
-    from furprt.method.paramfit import is_box
+    from furprt.method.paramfit import is_box, load_any
     from furprt.method.precompute import check_current, load_transfer, stale_keys
     p = box.save(tmp_path / "box.npz")
-    bt = load_transfer(p)
+    bt = load_any(p)
+    with pytest.raises(InputError, match='fitted over a box'):
+        load_transfer(p)                # the plain loader refuses it, naming the reader
     assert is_box(bt) and bt.meta["fit_box"] == json.loads(json.dumps(box.meta["fit_box"]))
     assert np.array_equal(bt.at(*OFF).layers(), box.at(*OFF).layers())
     inside = _scene(**{"fur.alpha": 31.0, "fur.length": 0.1})
@@ -171,7 +173,12 @@ def test_paramfit_module_examples_pass(tmp_path, monkeypatch):
     import furprt.method.paramfit as m
     monkeypatch.chdir(tmp_path)
     res = doctest.testmod(m, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    assert res.attempted >= 6 and res.failed == 0, res
+    assert res.attempted >= 5 and res.failed == 0, res
+    from furprt.method import precompute                      # in_box lives with the transfer file's meta
+    runner = doctest.DocTestRunner()
+    for t in doctest.DocTestFinder().find(precompute.in_box, "in_box", globs=vars(precompute)):
+        runner.run(t)
+    assert tuple(runner.summarize(verbose=False)) == (0, 2)   # its two examples ran and passed
 
 
 def test_study_code_path_small(monkeypatch):

@@ -10,6 +10,18 @@ __all__ = ["add_commands"]
 
 
 def cmd_calibrate(args):
+    """``furprt calibrate SCENE --fit KEYS``: fit the method's parameters to a ground truth by gradients.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``furprt calibrate --help``).
+
+    Returns
+    -------
+    int or None
+        The exit status (None: 0); bad input raises a FurprtError (exit 2).
+    """
     from ..errors import InputError
     from ..io import atomic_write_text
     from ..model.spec import load_scene
@@ -41,6 +53,13 @@ def cmd_calibrate(args):
 
 
 def add_commands(sub):
+    """Add ``calibrate`` (its --fit, --against, --reference and the optimiser's settings) to ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers()`` returned.
+    """
     p = sub.add_parser("calibrate", help="fit the method's parameters to the ground truth by gradients",
                        description="Fit the method's parameters (the scene's values are the start) to the scene's "
                                    "own ground truth (--against direct or full) or to a given image (--reference) "

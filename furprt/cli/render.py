@@ -258,18 +258,10 @@ def cmd_render(args):
     rot = _object_rotation(args)      # the view from the camera moved by R^-1, the lighting turned by R^-1
     p = scene.prt
     mode = args.transfer_at or p.transfer_at
-    if mode == "points" and p.bounces:
-        from ..errors import ParameterError
-        raise ParameterError(f"prt.bounces = {p.bounces} with --transfer-at points: the per-point transfer of `render` "
-                             "is the direct one; precompute the interreflected transfer (`furprt precompute --bounces "
-                             "N`) and render it with --transfer, or study it (`furprt study --transfer-at points "
-                             "--bounces N`)")
+    _check_render_request(args, p, mode)
     g = build_geometry(scene)
     td, check, stale = _render_transfer(args, scene, g, mode)
     src, bands, samples, tau, seed = _render_parameters(args, p, mode, td)
-    if args.groups < 1:
-        from ..errors import ParameterError
-        raise ParameterError(f"--groups {args.groups}: expected >= 1")
     views = ViewSet(scene, g, groups=args.groups, pixel_samples=p.pixel_samples, object_rotation=rot)
     view = views.views[0]
     t_march = views.march_s
@@ -303,11 +295,23 @@ def cmd_render(args):
     emit(args, s, "\n".join(lines + [f"  -> {out}"]))
 
 
+def _check_render_request(args, p, mode):
+    """Refuse what ``render`` cannot do before any work: bounces with the per-point transfer, ``--groups`` < 1."""
+    from ..errors import ParameterError
+    if mode == "points" and p.bounces:
+        raise ParameterError(f"prt.bounces = {p.bounces} with --transfer-at points: the per-point transfer of `render` "
+                             "is the direct one; precompute the interreflected transfer (`furprt precompute --bounces "
+                             "N`) and render it with --transfer, or study it (`furprt study --transfer-at points "
+                             "--bounces N`)")
+    if args.groups < 1:
+        raise ParameterError(f"--groups {args.groups}: expected >= 1")
+
+
 def _render_transfer(args, scene, g, mode):
     """``(transfer or None, check, stale keys)`` of ``render``: the ``--transfer FILE``, checked
     against the scene (``check``: 'current', 'stale', 'unchecked' or None without a file)."""
     from ..errors import InputError, ParameterError
-    from ..method.precompute import check_current, load_transfer
+    from ..method.precompute import check_current
     td = None
     stale, check = {}, None
     if args.allow_stale and not args.transfer:
@@ -316,8 +320,8 @@ def _render_transfer(args, scene, g, mode):
         raise ParameterError("--transfer FILE is not used with --transfer-at points (the transfer is computed at "
                              "every shading point from the scene's prt.sh_bands, prt.samples, prt.tau, prt.seed)")
     if args.transfer:
-        td = load_transfer(args.transfer)
-        from ..method.paramfit import is_box
+        from ..method.paramfit import is_box, load_any
+        td = load_any(args.transfer)
         if is_box(td):                    # fitted over (alpha, length): evaluated at the scene's, no recompute
             td = td.at(scene.fur.alpha, scene.fur.length, source=args.transfer)
         # the scene keys the transfer was made from (mesh, fur, alpha) against this scene's

@@ -24,7 +24,7 @@ from ..jit import dr, mi
 from ..model.differentiable import DiffParam, fur_basis_weights, parse_param
 from ..model.spec import format_subset
 
-__all__ = ["derivative", "MethodDerivative", "method_settings", "layer_map"]
+__all__ = ["derivative", "MethodDerivative", "method_settings", "layer_map", "vertex_transfer_tangent"]
 
 _KEYS = ("subset", "poly_order", "sh_bands", "samples", "tau", "transfer_at", "window", "pixel_samples", "seed")
 
@@ -123,8 +123,28 @@ def layer_map(layers, K: int, poly_order: int) -> np.ndarray:
     return interpolate_layers(eye[:, :, None], layers, K)[:, :, 0].astype(np.float64)
 
 
-def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
-    """Vertex transfer (K*V per coefficient) and its alpha tangent, as numpy (n, K*V) pairs."""
+def vertex_transfer_tangent(g, st, alpha: float, alpha_factor: float = 1.0):
+    """The vertex transfer of all K layers and its alpha tangent (forward mode).
+
+    Alpha is an opaque Dr.Jit variable, so the transfer's kernels compile once for every alpha
+    (a calibration calls this at each iterate).
+
+    Parameters
+    ----------
+    g : FurGeometry
+    st : dict
+        The method's settings (``subset``, ``poly_order``, ``sh_bands``, ``samples``, ``tau``, ``seed``).
+    alpha : float
+        The attenuation coefficient.
+    alpha_factor : float
+        Scales alpha inside the transfer only (1: the true derivative; another value is the tests'
+        negative control).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (value, tangent), each (n, K*V): the layer subset reconstructed by :func:`layer_map`.
+    """
     from .compress import subset_layers, take_layers
     from .transfer import transfer_points
     layers = subset_layers(st["subset"], g.K)
@@ -132,7 +152,7 @@ def _vertex_transfer(g, st, alpha: float, alpha_factor: float):
     R = layer_map(layers, g.K, int(st["poly_order"]))               # (K, L)
     sk = np.tile(g.base.V, (len(layers), 1)); nn = np.tile(g.base.N, (len(layers), 1))
     hh = np.repeat(take_layers(g.heights, layers, g.K), V)
-    a = mi.Float(alpha)
+    a = dr.opaque(mi.Float, alpha)
     dr.enable_grad(a)
     # the negative control of the tests: alpha scaled inside the transfer only (alpha_factor != 1)
     M = transfer_points(g, mi.Point3f(sk.T.astype(np.float32)), mi.Float(hh.astype(np.float32)),
@@ -247,7 +267,7 @@ def _run(scene, p: DiffParam, st: dict, *, groups, pixel_samples, resolution, se
     views = ViewSet(scene, g, groups=groups, pixel_samples=int(pixel_samples or st["pixel_samples"]),
                     resolution=resolution, seed=seed)
     light = Lighting.from_scene(scene).sh(int(st["sh_bands"]), st["window"])
-    vt = None if points else _vertex_transfer(g, st, alpha, alpha_factor)
+    vt = None if points else vertex_transfer_tangent(g, st, alpha, alpha_factor)
     x0 = {"alpha": alpha, "scale": float(scene.lighting.scale), "sh": 0.0, "albedo": 0.0}[p.kind]
     vals, tans = [], []
     it = views.views

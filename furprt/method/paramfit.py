@@ -43,8 +43,9 @@ import numpy as np
 from numpy.polynomial import legendre
 
 from ..errors import InputError, ParameterError
+from .precompute import in_box, load_transfer, read_transfer_file
 
-__all__ = ["BOX_KEYS", "BoxTransfer", "parse_fit_box", "box_nodes", "check_box_fit", "precompute_box", "in_box",
+__all__ = ["BOX_KEYS", "BoxTransfer", "parse_fit_box", "box_nodes", "check_box_fit", "precompute_box", "in_box", "load_any",
            "is_box"]
 
 #: The scene keys a fit box spans, by their name in ``--fit-box``.
@@ -173,36 +174,6 @@ def _design(box: dict, a, ln, order: int) -> np.ndarray:
     """(N, (order + 1)^2) tensor Legendre basis at the points (a[i], ln[i]) of ``box``."""
     (alo, ahi), (llo, lhi) = box["fur.alpha"], box["fur.length"]
     return legendre.legvander2d(_t(a, alo, ahi), _t(ln, llo, lhi), [order, order])
-
-
-def in_box(meta: dict, key: str, value) -> bool | None:
-    """Whether ``value`` of scene key ``key`` is inside the fitted range of a box transfer's ``meta``
-    (None: ``key`` is not a fitted parameter, or ``meta`` has no box).
-
-    Parameters
-    ----------
-    meta : dict
-        A transfer's meta.
-    key : str
-        A scene key (``fur.alpha``, ``fur.length``).
-    value : Any
-        The scene's value of ``key``.
-
-    Returns
-    -------
-    bool or None
-
-    Examples
-    --------
-    >>> m = {"fit_box": {"ranges": {"fur.alpha": [10.0, 40.0], "fur.length": [0.05, 0.15]}}}
-    >>> in_box(m, "fur.alpha", 25.0), in_box(m, "fur.length", 0.2), in_box(m, "fur.layers", 16)
-    (True, False, None)
-    """
-    rng = ((meta.get("fit_box") or {}).get("ranges") or {}).get(key)
-    if rng is None or not isinstance(value, (int, float)) or isinstance(value, bool):
-        return None
-    lo, hi = rng
-    return bool(lo <= float(value) <= hi)
 
 
 def is_box(td) -> bool:
@@ -496,3 +467,30 @@ def _box_meta(td, center, rng, pts, nodes, order, fit, elapsed) -> dict:
                        "basis": "tensor Legendre in t = 2 (x - lo) / (hi - lo) - 1",
                        **{k: v for k, v in fit.items() if k != "coeffs"}}
     return meta
+
+
+def load_any(path):
+    """Read any transfer file: a :class:`BoxTransfer` for one fitted over a box (``precompute
+    --fit-box``), else what :func:`furprt.method.precompute.load_transfer` reads.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The ``.npz`` transfer file.
+
+    Returns
+    -------
+    BoxTransfer or TransferData
+
+    Raises
+    ------
+    InputError
+        A damaged file, invalid metadata, another format version, or missing arrays.
+
+    Examples
+    --------
+    >>> td = load_any("plane-box.npz")                 # doctest: +SKIP
+    >>> td.at(30.0, 0.1) if is_box(td) else td          # doctest: +SKIP
+    """
+    meta, d = read_transfer_file(path)
+    return load_box(path, meta, d) if "fit_box" in meta else load_transfer(path)

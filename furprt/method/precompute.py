@@ -34,7 +34,7 @@ from ..model.geometry import FurGeometry, build_geometry
 from ..io import atomic_write_npz, load_npz_checked
 from ..provenance import versions
 
-__all__ = ["TransferData", "precompute", "fit_transfer", "load_transfer", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
+__all__ = ["TransferData", "precompute", "fit_transfer", "load_transfer", "read_transfer_file", "in_box", "FORMAT_VERSION", "DEPENDS_SECTIONS", "transfer_depends",
            "stale_keys", "check_current", "SETTINGS_KEYS"]
 
 FORMAT_VERSION = 1
@@ -118,7 +118,6 @@ def stale_keys(meta: dict, scene) -> dict | None:
     rec = meta.get("depends")
     if not isinstance(rec, dict):
         return None
-    from .paramfit import in_box
     now = transfer_depends(scene)
     # a transfer fitted over a box of alpha and length (furprt.method.paramfit) is current inside it
     return {k: [rec.get(k), now.get(k)] for k in sorted(set(rec) | set(now))
@@ -270,6 +269,65 @@ class TransferData:
         return atomic_write_npz(path, **arrays)
 
 
+def read_transfer_file(path) -> tuple:
+    """The meta and arrays of a transfer file, its integrity and format version checked.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The ``.npz`` file.
+
+    Returns
+    -------
+    tuple
+        (meta dict, the file's arrays).
+
+    Raises
+    ------
+    InputError
+        A damaged file, invalid metadata or another format version.
+    """
+    d = load_npz_checked(path, ("meta",), strict=True)
+    try:
+        meta = json.loads(str(d["meta"]))
+    except ValueError:
+        raise InputError(f"{path}: 'meta' is not valid JSON") from None
+    if meta.get("format") != FORMAT_VERSION:
+        raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
+    return meta, d
+
+
+def in_box(meta: dict, key: str, value) -> bool | None:
+    """Whether ``value`` of scene key ``key`` is inside the fitted range of a box transfer's ``meta``
+    (:mod:`furprt.method.paramfit`)
+    (None: ``key`` is not a fitted parameter, or ``meta`` has no box).
+
+    Parameters
+    ----------
+    meta : dict
+        A transfer's meta.
+    key : str
+        A scene key (``fur.alpha``, ``fur.length``).
+    value : Any
+        The scene's value of ``key``.
+
+    Returns
+    -------
+    bool or None
+
+    Examples
+    --------
+    >>> m = {"fit_box": {"ranges": {"fur.alpha": [10.0, 40.0], "fur.length": [0.05, 0.15]}}}
+    >>> in_box(m, "fur.alpha", 25.0), in_box(m, "fur.length", 0.2), in_box(m, "fur.layers", 16)
+    (True, False, None)
+    """
+    rng = ((meta.get("fit_box") or {}).get("ranges") or {}).get(key)
+    if rng is None or not isinstance(value, (int, float)) or isinstance(value, bool):
+        return None
+    lo, hi = rng
+    return bool(lo <= float(value) <= hi)
+
+
 def load_transfer(path) -> TransferData:
     """Read a transfer file written by :meth:`TransferData.save`.
 
@@ -279,28 +337,23 @@ def load_transfer(path) -> TransferData:
 
     Returns
     -------
-    TransferData, or a :class:`furprt.method.paramfit.BoxTransfer` for a file written with a fit
-    box (``precompute --fit-box``: evaluate it with ``.at(alpha, length)``).
+    TransferData
 
     Raises
     ------
     InputError
-        A damaged file, invalid metadata, another format version, or no transfer arrays.
+        A damaged file, invalid metadata, another format version, or no transfer arrays; a file
+        fitted over a box (``precompute --fit-box``), which :func:`furprt.method.paramfit.load_any` reads.
 
     Examples
     --------
     >>> td = load_transfer("plane.npz")  # doctest: +SKIP
     """
-    d = load_npz_checked(path, ("meta",), strict=True)
-    try:
-        meta = json.loads(str(d["meta"]))
-    except ValueError:
-        raise InputError(f"{path}: 'meta' is not valid JSON") from None
-    if meta.get("format") != FORMAT_VERSION:
-        raise InputError(f"{path}: transfer format {meta.get('format')!r}, expected {FORMAT_VERSION}")
-    if "fit_box" in meta:                      # fitted over (alpha, length): furprt.method.paramfit
-        from .paramfit import load_box
-        return load_box(path, meta, d)
+    meta, d = read_transfer_file(path)
+    if "fit_box" in meta:                      # fitted over (alpha, length): furprt.method.paramfit reads it
+        raise InputError(f"{path}: a transfer fitted over a box of fur.alpha and fur.length (precompute --fit-box): "
+                         f"read it with furprt.method.paramfit.load_any and evaluate it at a point (or `furprt render "
+                         f"--transfer {path} --alpha A --length L`)")
     if "compress" in meta:
         return _load_codec(path, meta, d)
     if "coeffs" in d:
