@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from furprt.errors import FurprtError, InputError, ParameterError
-from furprt.method.codecs import check_spec, encode, interp_layers, parse_compress
+from furprt.method.codecs import check_spec, encode, parse_compress
 from furprt.method.compress import (NO_POLYNOMIAL, check_layers, fit_layers, interpolate_at, interpolate_layers,
                                     take_layers)
 from furprt.method.derivative import layer_map
@@ -95,7 +95,7 @@ def test_byte_counts_are_the_stored_arrays():
 def test_interpolation_matches_numpy_interp():
     rng = np.random.default_rng(2)
     T = rng.normal(size=(len(SUB), 5, 3))
-    got = interp_layers(T, SUB, K)
+    got = interpolate_layers(T, SUB, K)
     want = np.stack([[np.interp(np.arange(1, K + 1), SUB, T[:, v, i]) for i in range(3)] for v in range(5)]).transpose(2, 0, 1)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
 
@@ -105,7 +105,7 @@ _LAYER_APIS = {
     "fit_layers": lambda L, K: fit_layers(np.ones((len(L), 2, 1), np.float32), L, K, 1),
     "PolyFit.evaluate": lambda L, K: fit_layers(np.ones((2, 2, 1), np.float32), (1, K), K, 1).evaluate(L),
     "interpolate_layers": lambda L, K: interpolate_layers(np.ones((len(L), 2, 1), np.float32), L, K),
-    "interp_layers": lambda L, K: interp_layers(np.ones((len(L), 2)), L, K),
+    "interpolate_layers (2-D)": lambda L, K: interpolate_layers(np.ones((len(L), 2)), L, K),
     "encode": lambda L, K: encode(np.ones((len(L), 2, 1), np.float32), L, K, "poly:1"),
     "layer_map": lambda L, K: layer_map(L, K, NO_POLYNOMIAL),
     "take_layers": lambda L, K: take_layers(np.zeros(K), L),
@@ -286,6 +286,7 @@ def test_a_configuration_without_compress_keeps_its_key():
     cfg = Config.from_scene(load_scene("sphere"), poly_order=2)
     d = cfg.as_dict()
     d.pop("compress")
+    d.pop("bounces")                                       # (a field added later still: prt.bounces)
     assert cfg.key("ctx") == Config.hash_of(d, ["ctx"])
     assert Config.from_row(d) == cfg                       # a row written before compress existed
     c2 = Config.from_scene(load_scene("sphere"), compress="POLY:2")

@@ -60,8 +60,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, ParameterError
+from .compress import interpolate_layers
 
-__all__ = ["Encoded", "CODECS", "QUANT", "parse_compress", "check_spec", "encode", "decode_arrays", "interp_layers",
+__all__ = ["Encoded", "CODECS", "QUANT", "parse_compress", "check_spec", "encode", "decode_arrays",
            "uncompressed_bytes", "describe", "from_file_arrays"]
 
 #: The base codecs and the syntax of their parameter.
@@ -165,37 +166,6 @@ def check_spec(spec: str, L: int, V: int, n: int) -> str:
         if not 1 <= r <= L * n:
             raise ParameterError(f"cpca:{C}x{r}: rank must be 1..{L * n} (layers x coefficients of a vertex)")
     return _canonical(name, params, quant)
-
-
-def interp_layers(T: np.ndarray, layers, K: int) -> np.ndarray:
-    """Linear interpolation over the layer axis from the computed ``layers`` to all K layers.
-
-    Parameters
-    ----------
-    T : (L, ...) values at the computed layers.
-    layers : the 1-based computed layers, increasing, len L.
-    K : layers wanted (1 .. K); outside the computed layers' range the end layers are held.
-
-    Returns
-    -------
-    float32 (K, ...).
-
-    Examples
-    --------
-    >>> interp_layers(np.array([[0.0], [3.0]]), (1, 4), 4)[:, 0].tolist()
-    [0.0, 1.0, 2.0, 3.0]
-    """
-    from .compress import check_layers
-    T = np.asarray(T)
-    sub = np.asarray(check_layers(layers, K), np.float64)
-    if len(sub) == K:
-        return T.astype(np.float32)
-    k = np.arange(1, K + 1, dtype=np.float64)
-    j = np.clip(np.searchsorted(sub, k, side="right") - 1, 0, max(len(sub) - 2, 0))
-    if len(sub) == 1:
-        return np.repeat(T[:1].astype(np.float32), K, axis=0)
-    w = np.clip((k - sub[j]) / (sub[j + 1] - sub[j]), 0.0, 1.0).reshape((K,) + (1,) * (T.ndim - 1))
-    return ((1 - w) * T[j] + w * T[j + 1]).astype(np.float32)
 
 
 @dataclass
@@ -528,7 +498,7 @@ def decode_arrays(spec: str, arrays: dict, layers, K: int, shape, *, layers_only
         X = a["means"][lab] + np.einsum("vdr,vr->vd", a["bases"][lab], a["weights"])
         T = X.reshape(V, L, n).transpose(1, 0, 2)
     T = np.ascontiguousarray(T, np.float32)
-    return T if layers_only else interp_layers(T, layers, K)
+    return T if layers_only else interpolate_layers(T, layers, K)
 
 
 def _expected_shapes(name, params, L, V, n) -> dict:

@@ -287,13 +287,14 @@ def interpolate_layers(T: np.ndarray, layers, K: int) -> np.ndarray:
 
     Parameters
     ----------
-    T : (len(layers), V, n) transfer at the computed layers.
+    T : (len(layers), ...) transfer at the computed layers (any trailing shape: (V, n), (V, 3, n), ...).
     layers : the 1-based computed layers of ``T``, increasing.
     K : number of layers.
 
     Returns
     -------
-    float32 (K, V, n); below the first and above the last computed layer, the nearest one.
+    float32 (K, ...); below the first and above the last computed layer, the nearest one. The one
+    linear layer interpolation of the package (the codecs' decode uses it too).
 
     Raises
     ------
@@ -306,15 +307,16 @@ def interpolate_layers(T: np.ndarray, layers, K: int) -> np.ndarray:
     >>> interpolate_layers(T, (1, 4), 4)[:, 0, 0].tolist()
     [0.0, 1.0, 2.0, 3.0]
     """
-    idx = _index(layers, K)
-    if len(idx) == K:
+    T = np.asarray(T)
+    sub = np.asarray(_index(layers, K), np.float64)
+    if len(sub) == K:
         return T.astype(np.float32)
-    k = np.arange(K)
-    out = np.empty((K,) + T.shape[1:], np.float32)
-    for v in range(T.shape[1]):
-        for i in range(T.shape[2]):
-            out[:, v, i] = np.interp(k, idx, T[:, v, i])
-    return out
+    if len(sub) == 1:
+        return np.repeat(T[:1].astype(np.float32), K, axis=0)
+    k = np.arange(K, dtype=np.float64)                 # 0-based rows, as ``sub``
+    j = np.clip(np.searchsorted(sub, k, side="right") - 1, 0, len(sub) - 2)
+    w = np.clip((k - sub[j]) / (sub[j + 1] - sub[j]), 0.0, 1.0).reshape((K,) + (1,) * (T.ndim - 1))
+    return ((1 - w) * T[j] + w * T[j + 1]).astype(np.float32)
 
 
 def interpolate_at(T: np.ndarray, layers, u) -> np.ndarray:
