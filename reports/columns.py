@@ -49,8 +49,12 @@ from furprt.model.params import MODES
 from .metrics import CORRECTED, DETECT_SIGMAS, HIGHER_IS_BETTER, METRICS, MetricValue
 
 
-__all__ = ["Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "seed_fields", "names",
+__all__ = ["SLICE_KEYS", "Column", "COLUMNS", "ROW_FORMAT", "REFS", "WHEN", "OVER", "metric_fields", "seed_fields", "names",
            "row_names", "upgrade_row", "as_table"]
+
+#: The parameters the report's slice selectors filter every chart by (a chart point carries them as
+#: data attributes: the error charts, the Pareto fronts and the compression chart).
+SLICE_KEYS = ("scene_name", "tau", "alpha", "sh_bands", "samples", "subset", "poly_order")
 
 #: The naming of the row's columns (written into every row as ``row_format``).
 ROW_FORMAT = 3

@@ -14,6 +14,7 @@ import io
 import math
 import re
 
+from .columns import SLICE_KEYS
 from .results import certified_rmse
 
 __all__ = ["pareto_front", "method_of", "chart_compression", "compression_rows"]
@@ -116,16 +117,16 @@ def chart_compression(rows) -> str | None:
                "relative RMSE vs the uncompressed-transfer image\n(object px, paired)"))
     families = sorted({method_of(r["compress"])[0] for r in rs})
     colours = {f: plt.cm.tab10(i) for i, f in enumerate(families)}
-    for ax, err, ylabel in panels:
+    for panel, (ax, err, ylabel) in enumerate(panels):
         ax.grid(alpha=0.3)
         for f in families:
             fr = [r for r in rs if method_of(r["compress"])[0] == f]
             pts = [(r["bytes"], _num(err(r)), r) for r in fr]
             for q, mk in _MARKERS.items():
                 sel = [p for p in pts if method_of(p[2]["compress"])[1] == q]
-                if sel:
-                    ax.scatter([p[0] for p in sel], [p[1] for p in sel], marker=mk, color=colours[f], s=22,
-                               label=f"{f}{'+' + q if q else ''}" if ax is axes[0] else None)
+                for n, (x, y, r) in enumerate(sel):       # one SVG group per point: its tooltip and click
+                    ax.plot([x], [y], ls="none", marker=mk, color=colours[f], ms=4.7, gid=f"cpt-{panel}-{r['key']}",
+                            label=f"{f}{'+' + q if q else ''}" if ax is axes[0] and n == 0 else None)
             front = pareto_front(pts)
             if len(front) > 1:
                 ax.step([p[0] for p in front], [p[1] for p in front], where="post", color=colours[f], lw=1.2)
@@ -143,7 +144,23 @@ def chart_compression(rows) -> str | None:
     fig.savefig(buf, format="svg", bbox_inches="tight")
     plt.close(fig)
     s = buf.getvalue()
-    return re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
+    s = re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
+    for panel, (_, err, _) in enumerate(panels):
+        for r in rs:
+            s = _tag_point(s, f"cpt-{panel}-{r['key']}", r, _num(err(r)))
+    return s
+
+
+def _tag_point(svg: str, gid: str, r: dict, e: float) -> str:
+    """The point's SVG group named as the report's chart points are (class ``pt``, its key and
+    :data:`~furprt.reports.columns.SLICE_KEYS` as data attributes, a tooltip with its codec)."""
+    from html import escape
+    attrs = " ".join(f'data-{k}="{escape(str(r.get(k)))}"' for k in SLICE_KEYS)
+    tip = (f"{r.get('scene_name')}: compress {r.get('compress')}, subset {r.get('subset')}, {r.get('sh_bands')} "
+           f"bands, {r.get('samples')} samples, tau {r.get('tau')}, alpha {r.get('alpha')}; {r.get('bytes')} bytes, "
+           f"error {e:.4g}")
+    return svg.replace(f'<g id="{gid}">', f'<g id="{gid}" class="pt" data-key="{escape(str(r["key"]))}" {attrs}>'
+                                          f"<title>{escape(tip)}</title>", 1)
 
 
 def _num(v) -> float:

@@ -344,6 +344,10 @@ def test_pareto_front_and_the_report_chart(compress_study, tmp_path):
     st, rows = compress_study
     svg = chart_compression(list(rows.values()))
     assert svg.startswith("<svg") and "Pareto" in svg
+    for r in rows.values():                 # every codec point is named (tooltip) and opens its images (data-key)
+        if r.get("status") == "ok" and r.get("compress"):
+            assert svg.count(f'class="pt" data-key="{r["key"]}"') == 2, r["key"]       # both panels
+            assert f"compress {r['compress']}, subset {r['subset']}" in svg
     assert chart_compression([dict(r, compress="") for r in rows.values()]) is None      # no codec rows: no chart
     page = write_report(st.out, tmp_path / "rep").read_text()
     assert "compression methods at equal bytes" in page and 'data-col="compress"' in page

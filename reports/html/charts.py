@@ -12,10 +12,12 @@ import numpy as np
 
 from furprt.method.compress import is_polynomial, subset_layers, take_layers
 
+from ..columns import SLICE_KEYS
+from ..pareto import pareto_front
 from ..results import certified_rmse
 
 __all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice", "default_slice",
-           "chart_pareto", "pareto_front", "PARETO_COSTS", "SLICE_KEYS"]
+           "chart_pareto", "PARETO_COSTS", "SLICE_KEYS"]
 
 _err = certified_rmse
 
@@ -333,31 +335,6 @@ def chart_budget(budget):
 #: The costs a Pareto chart plots the error against: row column -> axis label.
 PARETO_COSTS = {"bytes": "stored bytes", "precompute_s": "precompute (s)", "new_view_s": "new view (s)",
                 "relight_ms": "frame (ms)"}
-#: The parameters the slice selectors filter every chart of the parameters by (the Pareto ones too).
-SLICE_KEYS = ("scene_name", "tau", "alpha", "sh_bands", "samples", "subset", "poly_order")
-
-
-def pareto_front(points) -> set:
-    """The indices of the points no other point dominates (lower or equal in both, lower in one).
-
-    Parameters
-    ----------
-    points : list of (cost, error).
-
-    Returns
-    -------
-    set of int.
-
-    Examples
-    --------
-    >>> sorted(pareto_front([(1, 3), (2, 2), (3, 3), (2, 1)]))
-    [0, 3]
-    """
-    out = set()
-    for i, (c, e) in enumerate(points):
-        if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for j, (c2, e2) in enumerate(points) if j != i):
-            out.add(i)
-    return out
 
 
 def chart_pareto(rows, cost: str) -> str:
@@ -384,7 +361,7 @@ def chart_pareto(rows, cost: str) -> str:
            and r[cost] > 0 and _err(r) is not None and _err(r) == _err(r)]
     if not pts:
         return ""
-    front = pareto_front([(c, e) for _, c, e in pts])
+    front = {p[2] for p in pareto_front([(c, e, i) for i, (_, c, e) in enumerate(pts)])}
     fig, ax = _fig(5.4, 3.4)
     for i, (r, c, e) in enumerate(pts):
         ax.plot([c], [e], "o", ms=5, color="C3" if i in front else "0.75", gid=f"pt-{cost}-{r['key']}")
