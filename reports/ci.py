@@ -236,7 +236,7 @@ def _status(result: dict) -> str:
     return s
 
 
-def write_junit(path, results: list[dict]) -> Path:
+def write_junit(path, results: list[dict], report=None) -> Path:
     """Write check results as JUnit XML (one test suite ``furprt check``, one test case per check).
 
     Parameters
@@ -245,6 +245,9 @@ def write_junit(path, results: list[dict]) -> Path:
         The XML file (written atomically; its folder is created).
     results : list of dict
         Check results (this module's schema).
+    report : str or path-like, optional
+        The check's HTML report (``furprt check --out DIR``): recorded as the suite's property
+        ``report`` and named in every failure, so that a CI failure links to it.
 
     Returns
     -------
@@ -270,6 +273,8 @@ def write_junit(path, results: list[dict]) -> Path:
                       errors="0", skipped=str(n_skip), time=f"{total:.3f}")
     suite = ET.SubElement(root, "testsuite", name="furprt check", tests=str(len(results)), failures=str(n_fail),
                           errors="0", skipped=str(n_skip), time=f"{total:.3f}")
+    if report is not None:
+        ET.SubElement(ET.SubElement(suite, "properties"), "property", name="report", value=_x(str(report)))
     for r, st in zip(results, statuses):
         t = float((r.get("meta") or {}).get("time_s") or 0.0)
         case = ET.SubElement(suite, "testcase", name=_x(r.get("check", "")),
@@ -277,7 +282,7 @@ def write_junit(path, results: list[dict]) -> Path:
         if st == "failed":
             msg = _failure_message(r)
             f = ET.SubElement(case, "failure", message=_x(msg), type="BoundExceeded")
-            f.text = _x(msg)
+            f.text = _x(msg + (f"\nthe check's report: {report}" if report is not None else ""))
         elif st == "skipped":
             ET.SubElement(case, "skipped", message=_x(r.get("reason") or "skipped"))
         text = _rows_text(r)
@@ -296,7 +301,7 @@ def _md(text) -> str:
     return " ".join(s.split()).replace("|", "\\|")
 
 
-def append_step_summary(results: list[dict], path=None) -> Path | None:
+def append_step_summary(results: list[dict], path=None, report=None) -> Path | None:
     """Append a Markdown table of check results to the GitHub Actions step summary.
 
     Parameters
@@ -305,6 +310,8 @@ def append_step_summary(results: list[dict], path=None) -> Path | None:
         Check results (this module's schema).
     path : str or path-like, optional
         The summary file; default ``GITHUB_STEP_SUMMARY`` from the environment.
+    report : str or path-like, optional
+        The check's HTML report (``furprt check --out DIR``), named under the table.
 
     Returns
     -------
@@ -343,6 +350,8 @@ def append_step_summary(results: list[dict], path=None) -> Path | None:
             res = "ok" if row.get("ok") else "**EXCEEDED**"
             lines.append(f"| {name} | {_md(row['metric'])} | {_num(row['value'])} | {_num(row['bound'])} | "
                          f"{_num(row['margin'])} | {_num(row.get('noise_floor'))} | {res} |")
+    if report is not None:
+        lines += ["", f"The check's report (every check's images, ordered by regression): `{_md(report)}`"]
     data = ("\n".join(lines) + "\n").encode()
     p.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)   # appended in one write, mode & ~umask

@@ -134,6 +134,9 @@ def test_cli_failing_check_writes_junit_images_and_exits_1(tmp_path):
     # the results folder and its report, which the failure names (the link a CI failure follows)
     assert Path(j["written"]["report"]) == tmp_path / "img" / "report" / "index.html" and Path(j["written"]["report"]).is_file()
     assert json.loads((tmp_path / "img" / "check.json").read_text())["checks"][0]["status"] == "failed"
+    rep = j["written"]["report"]                            # ... and so do the JUnit file and the step summary
+    assert ET.parse(tmp_path / "j.xml").getroot().find(".//properties/property[@name='report']").get("value") == rep
+    assert f"the check's report: {rep}" in fail.text and f"`{rep}`" in (tmp_path / "s.md").read_text()
     # the same thresholds with reachable bounds pass
     p.write_text(p.read_text().replace("direct_rmse = 1e-9", "direct_rmse = 1.0"))
     r = subprocess.run(cli + ["--out", str(tmp_path / "img2")], capture_output=True, text=True, cwd=ROOT)

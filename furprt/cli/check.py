@@ -91,10 +91,10 @@ def cmd_check(args):
         written.update(_write_out(args, th, bl, results, failed))
     if args.junit:
         from ..reports.ci import write_junit
-        written["junit"] = str(write_junit(args.junit, results))
+        written["junit"] = str(write_junit(args.junit, results, report=written.get("report")))
     if os.environ.get("GITHUB_STEP_SUMMARY"):
         from ..reports.ci import append_step_summary
-        append_step_summary(results)
+        append_step_summary(results, report=written.get("report"))
         written["step_summary"] = os.environ["GITHUB_STEP_SUMMARY"]
     ok = not failed and not (args.require_data and any(r["status"] == "skipped" for r in results))
     text = _table(results)
