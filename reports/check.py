@@ -129,7 +129,7 @@ _CHECK_KEYS = {"name", "scene", "set", "gt_spp", "config", "metrics", "margin", 
 #: What a baseline entry's values were made from (its provenance keys compared with the check's definition).
 DEFINITION_KEYS = ("scene_hash", "config", "gt_spp", "gt_seed", "resolution", "groups")
 #: Configuration fields added after baselines were recorded, with the value a baseline without them meant.
-_FIELD_ADDED = {"compress": ""}
+_FIELD_ADDED = {"compress": "", "bounces": 0}
 
 
 def default_thresholds() -> Path:
