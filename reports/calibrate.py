@@ -298,7 +298,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 # long: the numpydoc docstring (every parameter and error) is 55 of its lines; the body is 20
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
-              groups: int = 4, resolution=None, progress: bool = False) -> Calibration:
+              groups: int = 4, resolution=None, progress: bool = False, targets=()) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
     Parameters
@@ -333,6 +333,13 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     resolution : (int, int), optional
     progress : bool
         A progress bar over the steps.
+    targets : sequence of (Scene, (mean, variance) or None), optional
+        More targets fitted at once (e.g. the same object seen from a second camera or under a
+        second light): each a scene variant and its reference (None: that variant's own ground
+        truth ``against``). The loss is the sum of every target's loss (each the mean over its
+        own object pixels), its SE the root sum of squares; the fitted parameters' values in
+        these scenes are ignored (``scene``'s are the start). The result's images are
+        ``scene``'s.
 
     Returns
     -------
@@ -370,14 +377,25 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         from furprt.groundtruth.render import render_groundtruth
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
-    method = _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)
-    c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), decay=float(decay),
+    methods, refs = [_Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)], [ref]
+    for s_i, r_i in targets:
+        st_i = method_settings(s_i, config)
+        params_i = _check_fit(s_i, fit, st_i)
+        r_i = _check_inputs(s_i, against, r_i, steps, lr, resolution)
+        if r_i is None:
+            from furprt.groundtruth.render import render_groundtruth
+            gt = render_groundtruth(s_i, against, spp, seed, resolution=resolution, progress=progress)
+            r_i = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
+        methods.append(_Method(s_i, st_i, groups=groups, resolution=resolution, seed=seed, params=params_i))
+        refs.append(r_i)
+    c = _descend(methods, [p.key for p in params], refs, steps=int(steps), lr=float(lr), decay=float(decay),
                  progress=progress)
     c.against = against if reference is None else "reference"
     c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, max_steps=int(steps), z_stop=Z_STOP,
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
-                            "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution)
+                            "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution,
+                  targets=1 + len(targets))
     return c
 
 
@@ -408,15 +426,23 @@ def method_image(scene, config=None, *, groups: int = 4, resolution=None, seed: 
     return stack.mean(0), stack.var(0, ddof=1) / len(stack), method.views.coverage > 0
 
 
-def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
-    """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it."""
-    from furprt.jit import dr, mi
-    scene = method.scene
-    g, vg = ref
+def _target(method, ref):
+    """One target's fixed parts: its object pixels, loss weights (1 / (pixels x 3)) and image."""
+    from furprt.jit import mi
     mask = method.views.coverage > 0
     n = max(int(mask.sum()) * 3, 1)
     w = mi.Float((np.repeat(mask[:, :, None], 3, 2) / n).astype(np.float32).ravel())
-    gf = mi.Float(g.astype(np.float32).ravel())
+    return mask, w, mi.Float(ref[0].astype(np.float32).ravel())
+
+
+def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
+    """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it.
+    ``method`` and ``ref`` may be lists (several targets): the loss is then the sum of the targets'
+    losses, its SE the root sum of their squared SEs; the images kept are the first target's."""
+    from furprt.jit import dr, mi
+    methods, refs = (list(method), list(ref)) if isinstance(method, (list, tuple)) else ([method], [ref])
+    scene = methods[0].scene
+    fixed = [_target(mt, r) for mt, r in zip(methods, refs)]
     opt = mi.ad.Adam(lr=lr)
     start = {k: _value(scene, k) for k in keys}
     for k in keys:
@@ -429,21 +455,26 @@ def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: 
         bar = tqdm(total=steps, desc=f"calibrate {scene.name}", unit="step", leave=False)
     for step in range(steps + 1):
         vals = {k: _from_opt(k, opt[k]) for k in keys}
-        imgs = method.images(vals)
-        m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
-        stack = np.stack([np.asarray(i, np.float64) for i in imgs])
-        m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
-        L, se = loss_terms(m, vm, g, vg, mask)
+        L, var, obj, first = 0.0, 0.0, 0.0, None
+        for mt, (g, vg), (mask, w, gf) in zip(methods, refs, fixed):
+            imgs = mt.images(vals)
+            m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
+            stack = np.stack([np.asarray(i, np.float64) for i in imgs])
+            m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
+            Li, sei = loss_terms(m, vm, g, vg, mask)
+            L, var, obj = L + Li, var + sei ** 2, obj + dr.sum(w * dr.square(m_dr - gf))
+            first = first or (m, vm)
+        se = math.sqrt(var)
         losses.append(L); ses.append(se)
         traj.append({k: _number(k, dr.detach(v)) for k, v in vals.items()})
-        images.append((m, vm))
+        images.append(first)
         hits = hits + 1 if L <= Z_STOP * se else 0
         if hits >= 2:
             converged = True
             break
         if step == steps:
             break
-        dr.backward(dr.sum(w * dr.square(m_dr - gf)))
+        dr.backward(obj)
         opt.set_learning_rate(lr * decay ** step)
         opt.step()
         if bar is not None:
@@ -451,8 +482,9 @@ def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: 
             bar.set_postfix(loss=f"{L:.3g}", se=f"{se:.2g}")
     if bar is not None:
         bar.close()
+    g, vg = refs[0]
     return Calibration(scene.name, tuple(keys), "", start, traj[-1], losses, ses, traj, converged,
-                       images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, mask, {})
+                       images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, fixed[0][0], {})
 
 
 # -- files and the report ---------------------------------------------------------------------
