@@ -81,6 +81,7 @@ def measure(cfg, progress=False) -> dict:
     row["full_vs_direct"] = rmse(gts["full"].mean, gts["full"].variance, gts["direct"].mean, gts["direct"].variance,
                                  mask)
     out["maps"]["first"] = row
+    out["bounces"] = bounce_rows(cfg, gts["full"], mask)
     out["calibration"] = {"start": c.start, "values": c.values, "converged": c.converged,
                           "steps_run": len(c.loss) - 1, "loss": c.loss, "loss_se": c.loss_se}
     s2, s2c = _scene(cfg, SECOND_MAP), _scene(cfg, SECOND_MAP, c.values)
@@ -99,6 +100,25 @@ def measure(cfg, progress=False) -> dict:
                region="object pixels (method coverage > 0), all channels",
                metric="noise-corrected RMSE, sqrt(mean (m - g)^2 - var_m - var_g), SE by the delta method")
     return out
+
+
+def bounce_rows(cfg, gt_full, mask) -> list[dict]:
+    """The method through the pipeline (``precompute(scene, bounces=N)``, a view set, bake, SH relight) at the
+    scene's values with N = 0 and N = 1 bounce passes, each against ``full`` over ``mask`` (noise-corrected RMSE)."""
+    from furprt.method.estimate import ViewSet
+    from furprt.method.precompute import precompute
+    from furprt.model.geometry import build_geometry
+    from furprt.model.lighting import Lighting
+    s = _scene(cfg, values={"prt.sh_bands": cfg["sh_bands"]})
+    g = build_geometry(s)
+    vs = ViewSet(s, g, groups=max(cfg["groups"], 2))
+    light = Lighting.from_scene(s).sh(s.prt.sh_bands)
+    rows = []
+    for nb in (0, 1):
+        td = precompute(s, geometry=g, samples=cfg["samples"], bounces=nb)
+        mean, var, _ = vs.bake(td.layers(), alpha=s.fur.alpha).relight_stats(light)
+        rows.append({"bounces": nb, "vs_full": rmse(mean, var, gt_full.mean, gt_full.variance, mask)})
+    return rows
 
 
 #: the recovery part: plane-121 at 16x16, ground truth (direct) at alpha 40, 256 spp; the method as the test's
@@ -124,7 +144,86 @@ def recovery(cfg=RECOVERY) -> dict:
                       steps=cfg["steps"], lr=cfg["lr"], config=mcfg, **kw)
         rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
                      "steps_run": len(c.loss) - 1, "converged": c.converged})
-    return {"settings": cfg, "rows": rows, "true_fur_albedo": list(truth.materials.fur_albedo)}
+    rows += two_view_rows(cfg, gt, dark)
+    return {"settings": cfg, "rows": rows, "true_fur_albedo": list(truth.materials.fur_albedo),
+            "grazing_camera": GRAZING}
+
+
+#: the second camera of the two-view fit: grazing (about 12 degrees above the plane), same target
+GRAZING = {"camera.origin": [0.0, 0.45, 2.2]}
+
+
+def two_view_rows(cfg, gt, dark) -> list[dict]:
+    """The issue's joint fit and its control with a second target: the same plane seen by a grazing camera
+    (:data:`GRAZING`), its own ground truth at the true alpha; the loss is the sum of both views' losses."""
+    from furprt.groundtruth.render import render_groundtruth
+    from furprt.reports.calibrate import calibrate, loss_terms, method_image
+    mcfg, kw = {"samples": cfg["samples"]}, dict(groups=cfg["groups"], seed=0)
+    tg = _scene(cfg, values=dict(GRAZING, **{"fur.alpha": cfg["alpha"]}))
+    gg = render_groundtruth(tg, "direct", cfg["spp"], 0)
+    L, var = 0.0, 0.0
+    for s, g in ((_scene(cfg, values={"fur.alpha": cfg["alpha"]}), gt), (tg, gg)):
+        m, v, mask = method_image(s, mcfg, **kw)
+        Li, sei = loss_terms(m, v, g.mean, g.variance, mask)
+        L, var = L + Li, var + sei ** 2
+    rows = [{"case": "two views: at the true values (no fit)", "values": {"fur.alpha": cfg["alpha"]}, "loss": L,
+             "loss_se": math.sqrt(var)}]
+    start = dict({"fur.alpha": 10.0}, **dark)
+    for case, fit in (("two views: alpha + fur albedo, albedo x0.7 (the issue's)", "fur.alpha,materials.fur_albedo"),
+                      ("two views: alpha only, albedo held at x0.7 (the control)", "fur.alpha")):
+        c = calibrate(_scene(cfg, values=start), fit, reference=(gt.mean, gt.variance), steps=cfg["steps"],
+                      lr=cfg["lr"], config=mcfg, targets=[(_scene(cfg, values=dict(GRAZING, **start)),
+                                                           (gg.mean, gg.variance))], **kw)
+        rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
+                     "steps_run": len(c.loss) - 1, "converged": c.converged})
+    return rows
+
+
+#: the loss surface: alpha x (root fur albedo / the true one), one view, the recovery's settings
+SURFACE = {"alpha": [10, 15, 20, 26.6, 33, 40, 50, 60], "albedo_scale": [0.3, 0.4, 0.5, 0.7, 0.85, 1.0, 1.2]}
+
+
+def surface(cfg=RECOVERY, grid=SURFACE, views=(("the scene's camera", {}), ("grazing camera", GRAZING))) -> dict:
+    """The loss (floor 0, with its SE) of the method against the ground truth at alpha 40 over a grid of
+    alpha x root-albedo scale, each view alone: is there a valley (a degenerate direction) and where."""
+    from furprt.groundtruth.render import render_groundtruth
+    from furprt.reports.calibrate import loss_terms, method_image
+    mcfg, kw = {"samples": cfg["samples"]}, dict(groups=cfg["groups"], seed=0)
+    out = {"settings": cfg, "grid": grid, "views": {}}
+    for name, ov in views:
+        truth = _scene(cfg, values=dict(ov, **{"fur.alpha": cfg["alpha"]}))
+        gt = render_groundtruth(truth, "direct", cfg["spp"], 0)
+        alb, mask = np.asarray(truth.materials.fur_albedo), method_image(truth, mcfg, **kw)[2]
+        L = []
+        for a in grid["alpha"]:
+            row = []
+            for k in grid["albedo_scale"]:
+                m, v, _ = method_image(_scene(cfg, values=dict(ov, **{"fur.alpha": a, "materials.fur_albedo":
+                                                                      (alb * k).tolist()})), mcfg, **kw)
+                row.append(list(loss_terms(m, v, gt.mean, gt.variance, mask)))
+            L.append(row)
+        out["views"][name] = L
+    return out
+
+
+def surface_markdown(doc) -> str:
+    """The loss surface as one table per view (loss / its SE; the row minimum in bold)."""
+    g, lines = doc["grid"], []
+    for name, L in doc["views"].items():
+        lines += [f"{name}: loss x 1e5 (floor 0; SE about {np.median([[c[1] for c in r] for r in L]) * 1e5:.1f})", "",
+                  "| alpha \\ root albedo x | " + " | ".join(f"{k:g}" for k in g["albedo_scale"]) + " |",
+                  "|---" * (len(g["albedo_scale"]) + 1) + "|"]
+        for a, r in zip(g["alpha"], L):
+            best = int(np.argmin([c[0] for c in r]))
+            lines.append(f"| {a:g} | " + " | ".join((f"**{c[0] * 1e5:.2f}**" if i == best else f"{c[0] * 1e5:.2f}")
+                                                     for i, c in enumerate(r)) + " |")
+        lines.append("")
+    st = doc["settings"]
+    lines.append(f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g} "
+                 f"with the true albedos, {st['spp']} spp; the method {st['groups']} view groups, {st['samples']} "
+                 f"directions; object pixels (method coverage > 0 at the truth), all channels; `{doc['command']}` — "
+                 f"commit {doc['commit']}, {doc['date']}; {doc['time_s']} s_")
+    return "\n".join(lines)
 
 
 def recovery_markdown(doc) -> str:
@@ -192,10 +291,23 @@ def main(argv=None) -> int:
     ap.add_argument("--readme", help="replace this README's figures:calibration block with the table")
     ap.add_argument("--recovery", action="store_true", help="only the recovery part (calibration-recovery.{json,md}, "
                                                             "README block figures:calibration-recovery)")
+    ap.add_argument("--surface", action="store_true", help="only the loss surface over alpha x albedo "
+                                                           "(calibration-surface.{json,md}, block figures:calibration-surface)")
     a = ap.parse_args(argv)
     from furprt.io import atomic_write_text
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.surface:
+        t0 = time.perf_counter()
+        doc = surface()
+        doc.update(command="python studies/calibration.py --surface", commit=_git_commit(),
+                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time_s=round(time.perf_counter() - t0, 1))
+        atomic_write_text(out / "calibration-surface.json", json.dumps(doc, indent=1))
+        atomic_write_text(out / "calibration-surface.md", surface_markdown(doc) + "\n")
+        print(surface_markdown(doc))
+        if a.readme:
+            readme_block(Path(a.readme), surface_markdown(doc), "calibration-surface")
+        return 0
     if a.recovery:
         t0 = time.perf_counter()
         doc = recovery()
