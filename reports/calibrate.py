@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["calibrate", "method_image", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration", "calibration_page",
-           "load_reference"]
+           "load_reference", "calibration_folders", "calibration_sections", "calibration_report"]
 
 #: The parameters ``calibrate`` fits (the differentiable names of :mod:`furprt.model.differentiable`
 #: less the single SH coefficients).
@@ -379,15 +379,9 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
     methods, refs = [_Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)], [ref]
     for s_i, r_i in targets:
-        st_i = method_settings(s_i, config)
-        params_i = _check_fit(s_i, fit, st_i)
-        r_i = _check_inputs(s_i, against, r_i, steps, lr, resolution)
-        if r_i is None:
-            from furprt.groundtruth.render import render_groundtruth
-            gt = render_groundtruth(s_i, against, spp, seed, resolution=resolution, progress=progress)
-            r_i = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
-        methods.append(_Method(s_i, st_i, groups=groups, resolution=resolution, seed=seed, params=params_i))
-        refs.append(r_i)
+        m_i, r_i = _more_target(s_i, r_i, fit, config=config, against=against, spp=spp, seed=seed, steps=steps, lr=lr,
+                                resolution=resolution, groups=groups, progress=progress)
+        methods.append(m_i); refs.append(r_i)
     c = _descend(methods, [p.key for p in params], refs, steps=int(steps), lr=float(lr), decay=float(decay),
                  progress=progress)
     c.against = against if reference is None else "reference"
@@ -424,6 +418,20 @@ def method_image(scene, config=None, *, groups: int = 4, resolution=None, seed: 
     method = _Method(scene, method_settings(scene, config), groups=groups, resolution=resolution, seed=seed, params=[])
     stack = np.stack([np.asarray(i, np.float64) for i in method.images({})])
     return stack.mean(0), stack.var(0, ddof=1) / len(stack), method.views.coverage > 0
+
+
+def _more_target(scene, ref, fit, *, config, against, spp, seed, steps, lr, resolution, groups, progress):
+    """One of :func:`calibrate`'s ``targets``: its inputs checked, its method and reference (its ground truth
+    ``against`` when ``ref`` is None)."""
+    from furprt.method.derivative import method_settings
+    st = method_settings(scene, config)
+    params = _check_fit(scene, fit, st)
+    ref = _check_inputs(scene, against, ref, steps, lr, resolution)
+    if ref is None:
+        from furprt.groundtruth.render import render_groundtruth
+        gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
+        ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
+    return _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params), ref
 
 
 def _target(method, ref):
@@ -654,3 +662,94 @@ def calibration_page(folder) -> str:
             f'<h3>Loss</h3>{_loss_svg(doc)}<h3>Trajectory</h3><table><tr><th>step</th>'
             + "".join(f"<th>{escape(k)}</th>" for k in doc["fit"]) + f"<th>loss</th></tr>{rows}</table>"
             f'<h3>Images (one exposure: the reference\'s 99th percentile, gamma 2.2)</h3>{figs}</section>')
+
+
+def calibration_folders(folder) -> list:
+    """The ``furprt calibrate`` results folders in ``folder``: itself and its direct subfolders, each holding a
+    ``calibration.json`` of kind 'calibration' (sorted by name).
+
+    Parameters
+    ----------
+    folder : path
+
+    Returns
+    -------
+    list of Path
+
+    Examples
+    --------
+    >>> calibration_folders("/nonexistent")
+    []
+    """
+    import json
+    folder = Path(folder)
+    out = []
+    for p in [folder / "calibration.json"] + sorted(folder.glob("*/calibration.json")):
+        try:
+            if p.is_file() and json.loads(p.read_text()).get("kind") == "calibration":
+                out.append(p.parent)
+        except (OSError, ValueError, AttributeError):
+            continue                      # not a calibration's output: not reported
+    return out
+
+
+def calibration_sections(folder) -> str:
+    """Markup for a study report: one calibration section (:func:`calibration_page`) per folder of
+    :func:`calibration_folders`; '' if none.
+
+    Parameters
+    ----------
+    folder : path
+        A study's results folder (``furprt calibrate -o FOLDER/cal``, say).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> calibration_sections("/nonexistent")
+    ''
+    """
+    parts = calibration_folders(folder)
+    if not parts:
+        return ""
+    return "<h2>Calibration</h2>" + "".join(calibration_page(p) for p in parts)
+
+
+def calibration_report(folder):
+    """The report page of a ``furprt calibrate`` folder, in the study report's common page (its head,
+    ``report.css`` and scripts): the values, the loss chart, the trajectory and the images.
+
+    Parameters
+    ----------
+    folder : path
+        A folder holding ``calibration.json`` (and the EXRs :func:`write_calibration` writes).
+
+    Returns
+    -------
+    furprt.reports.html.sections.Section
+        The page and the assets it needs beside ``index.html``.
+
+    Examples
+    --------
+    >>> calibration_report("/tmp/cal").html.startswith("<!DOCTYPE html>")      # doctest: +SKIP
+    True
+    """
+    import json
+    from html import escape
+    from furprt.reports.html.common import asset
+    from furprt.reports.html.sections import Section
+    doc = json.loads((Path(folder) / "calibration.json").read_text())
+    title = f"furprt calibration: {escape(str(doc.get('scene')))}"
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<link rel="stylesheet" href="report.css"></head><body>
+<h1>{title}</h1>
+{calibration_page(folder)}
+<h2>Provenance</h2><pre>{escape(json.dumps(doc.get("meta"), indent=2, default=str))}</pre>
+<script type="application/json" id="image-data">{{}}</script>
+<script src="report.js"></script>
+</body></html>
+"""
+    return Section(page, {a: asset(a) for a in ("report.js", "report.css")}, [])

@@ -146,11 +146,13 @@ def recovery(cfg=RECOVERY) -> dict:
                      "steps_run": len(c.loss) - 1, "converged": c.converged})
     rows += two_view_rows(cfg, gt, dark)
     return {"settings": cfg, "rows": rows, "true_fur_albedo": list(truth.materials.fur_albedo),
-            "grazing_camera": GRAZING}
+            "grazing_camera": GRAZING, "two_view": TWO_VIEW}
 
 
 #: the second camera of the two-view fit: grazing (about 12 degrees above the plane), same target
 GRAZING = {"camera.origin": [0.0, 0.45, 2.2]}
+#: the two-view fit's steps and rate decay (a longer, slower fit than the one-view rows': two valleys to cross)
+TWO_VIEW = {"steps": 80, "decay": 0.96}
 
 
 def two_view_rows(cfg, gt, dark) -> list[dict]:
@@ -171,8 +173,8 @@ def two_view_rows(cfg, gt, dark) -> list[dict]:
     start = dict({"fur.alpha": 10.0}, **dark)
     for case, fit in (("two views: alpha + fur albedo, albedo x0.7 (the issue's)", "fur.alpha,materials.fur_albedo"),
                       ("two views: alpha only, albedo held at x0.7 (the control)", "fur.alpha")):
-        c = calibrate(_scene(cfg, values=start), fit, reference=(gt.mean, gt.variance), steps=cfg["steps"],
-                      lr=cfg["lr"], config=mcfg, targets=[(_scene(cfg, values=dict(GRAZING, **start)),
+        c = calibrate(_scene(cfg, values=start), fit, reference=(gt.mean, gt.variance), steps=TWO_VIEW["steps"],
+                      lr=cfg["lr"], decay=TWO_VIEW["decay"], config=mcfg, targets=[(_scene(cfg, values=dict(GRAZING, **start)),
                                                            (gg.mean, gg.variance))], **kw)
         rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
                      "steps_run": len(c.loss) - 1, "converged": c.converged})
@@ -237,7 +239,9 @@ def recovery_markdown(doc) -> str:
     st = doc["settings"]
     lines += ["", f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g}, "
               f"{st['spp']} spp, true root albedo {fmt(doc['true_fur_albedo'])}; the method {st['groups']} view groups, "
-              f"{st['samples']} directions; {st['steps']} Adam steps at most, lr {st['lr']} x 0.93^k; "
+              f"{st['samples']} directions; {st['steps']} Adam steps at most, lr {st['lr']} x 0.93^k (two views: "
+              f"{doc.get('two_view', {}).get('steps')} steps, x {doc.get('two_view', {}).get('decay')}^k, the second "
+              f"camera at {doc.get('grazing_camera', {}).get('camera.origin')}); "
               f"`{doc['command']}` — commit {doc['commit']}, {doc['date']}; {doc['time_s']} s_"]
     return "\n".join(lines)
 

@@ -82,6 +82,8 @@ def test_cli_writes_the_results_folder_and_report_shows_it(tmp_path, capsys):
     page = (tmp_path / "rep" / "index.html").read_text()
     assert 'id="calibration"' in page and "<svg" in page and page.count("data:image/png") == 3
     assert "fur.alpha" in page and "Trajectory" in page
+    assert '<link rel="stylesheet" href="report.css">' in page and (tmp_path / "rep" / "report.css").is_file()
+    assert json.loads((tmp_path / "rep" / "report.json").read_text())["kind"] == "calibration"
     # the written target as --reference: the same loss at the start (same views, same image)
     rc = main(["calibrate", "plane-121", "--fit", "fur.alpha", "--resolution", "6x6", "--groups", "2", "--sh-bands",
                "2", "--samples", "8", "--steps", "1", "--json", "--quiet", "--reference", str(out / "reference.exr"),
@@ -200,3 +202,55 @@ def _shift(u, k, i, h):
     v = {a: np.array(b, np.float64, copy=True) for a, b in u.items()}
     v[k] = v[k] + h * (np.arange(v[k].size) == i).reshape(v[k].shape)
     return {a: (float(b) if b.ndim == 0 else b.tolist()) for a, b in v.items()}
+
+
+# -- several targets at once (calibrate(..., targets=...)) --------------------------------------
+
+def test_targets_sum_the_losses_and_a_bad_target_is_refused():
+    """A second target identical to the first doubles the loss (SE x sqrt 2) and leaves Adam's path
+    unchanged (the gradient only doubles); a second, different view adds its own loss; a target
+    whose reference has the wrong size is refused naming both sizes. (A target that were dropped
+    would fail the doubling; one added twice would give x3.)"""
+    from furprt.reports.calibrate import calibrate, method_image
+    needs_data("kerner-parking-lot")
+    cfg = {"samples": 8, "sh_bands": 2}
+    ov = {"camera.resolution": [6, 6]}
+    s = small("plane-121", **dict(ov, **{"fur.alpha": 20.0}))
+    ref = method_image(small("plane-121", **dict(ov, **{"fur.alpha": 30.0})), cfg, groups=2)[:2]
+    kw = dict(reference=ref, steps=2, groups=2, config=cfg)
+    one = calibrate(s, "fur.alpha", **kw)
+    two = calibrate(s, "fur.alpha", targets=[(s, ref)], **kw)
+    assert two.loss[0] == pytest.approx(2 * one.loss[0], rel=1e-6)
+    assert two.loss_se[0] == pytest.approx(math.sqrt(2) * one.loss_se[0], rel=1e-6)
+    assert [t["fur.alpha"] for t in two.trajectory] == pytest.approx([t["fur.alpha"] for t in one.trajectory], rel=1e-3)
+    assert two.meta["targets"] == 2 and one.meta["targets"] == 1
+    graze = small("plane-121", **dict(ov, **{"fur.alpha": 20.0, "camera.origin": [0.0, 0.45, 2.2]}))
+    gref = method_image(small("plane-121", **dict(ov, **{"fur.alpha": 30.0, "camera.origin": [0.0, 0.45, 2.2]})),
+                        cfg, groups=2)[:2]
+    mixed = calibrate(s, "fur.alpha", targets=[(graze, gref)], **dict(kw, steps=1))
+    alone = calibrate(graze, "fur.alpha", **dict(kw, reference=gref, steps=1))
+    assert mixed.loss[0] == pytest.approx(one.loss[0] + alone.loss[0], rel=1e-6) and alone.loss[0] > 0
+    with pytest.raises(InputError, match=r"\(5, 6, 3\).*\(6, 6, 3\)"):
+        calibrate(s, "fur.alpha", targets=[(s, (np.ones((5, 6, 3)), None))], **kw)
+
+
+def test_a_calibration_inside_a_study_folder_is_reported(tmp_path, capsys):
+    """A ``furprt calibrate`` folder inside a study's results folder gets its section in the study's
+    report with no flag; a subfolder whose calibration.json is not a calibration's output does not."""
+    import shutil
+    import furprt
+    from furprt.cli import main
+    from furprt.reports.html import write_report
+    needs_data("kerner-parking-lot")
+    st = furprt.Study(["sphere"], out=tmp_path / "st", subsets="1,4,7,10,13,16", poly_orders=[1], sh_bands=[2],
+                      samples=[16], gt_spp=4, resolution=[8, 8], modes=["direct"], progress=False)
+    st.run()
+    assert 'id="calibration"' not in write_report(st.out, tmp_path / "rep0").read_text()
+    rc = main(["calibrate", "plane-121", "--fit", "fur.alpha", "--resolution", "6x6", "--spp", "4", "--groups", "2",
+               "--sh-bands", "2", "--samples", "8", "--steps", "1", "--quiet", "-o", str(st.out / "cal")])
+    assert rc == 0
+    (st.out / "other").mkdir()
+    (st.out / "other" / "calibration.json").write_text('{"kind": "something else"}')
+    page = write_report(st.out, tmp_path / "rep").read_text()
+    assert page.count('id="calibration"') == 1 and "Calibration of fur.alpha on plane-121" in page
+    assert "furprt accuracy report" in page

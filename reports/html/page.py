@@ -9,6 +9,7 @@ from furprt.io import atomic_write_bytes, atomic_write_text
 from dataclasses import dataclass
 
 from .. import layout
+from ..calibrate import calibration_sections
 from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
@@ -312,6 +313,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 <h2>Error budget</h2>{budget_section(inputs.budget)}
 <h2>Stability</h2>{stab.html}
 {report_sections(inputs.folder)}
+{calibration_sections(inputs.folder)}
 {failed_section(inputs.rows_all)}
 <h2>All configurations</h2>{configs_table(rows)}
 <h2>Provenance</h2>{provenance(meta, rows, inputs.rows_all)}
@@ -376,14 +378,15 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
-    if (Path(folder) / "calibration.json").is_file() and not (Path(folder) / layout.RESULTS).is_file():
-        from ..calibrate import calibration_page       # a `furprt calibrate` folder: its own page
-        out.mkdir(parents=True, exist_ok=True)
-        page = f"<!doctype html><meta charset=utf-8><title>calibration</title>{calibration_page(folder)}"
-        return {"report": atomic_write_text(out / "index.html", page), "warnings": []}
+    calibration = (Path(folder) / "calibration.json").is_file() and not (Path(folder) / layout.RESULTS).is_file()
     from furprt import __version__
     from .checks import check_page, is_check_folder
-    if is_check_folder(folder):                  # a check's output (`furprt check --out`): its own baseline
+    if calibration:                              # a `furprt calibrate` folder: its own page, the common head
+        from ..calibrate import calibration_report
+        section = calibration_report(folder)
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "calibration",
+                                                   "warnings": section.warnings}, indent=2).encode()
+    elif is_check_folder(folder):                # a check's output (`furprt check --out`): its own baseline
         section = check_page(folder)
         if baseline is not None:
             section.warnings.append(f"--baseline {baseline} not used: {folder} is a check's output, compared with "
