@@ -1,8 +1,9 @@
 """Calibration by gradients against the ``full`` ground truth (issue 21 item 2, the measured question).
 
 The method leaves out light scattered more than once in the fur; the ``full`` ground truth has it.
-Does a calibrated alpha and fur albedo absorb the missing interreflection, and do the calibrated
-values carry over to a second environment map?
+Does a calibrated alpha and fur albedo absorb the missing interreflection, do the calibrated
+values carry over to a second environment map, and how does the calibration compare with one
+bounce pass (``precompute(scene, bounces=1)``, :mod:`furprt.method.bounce`) at the scene's values?
 
 1. plane-121 under its own map (kerner-parking-lot): the method at the scene's values against
    ``full`` and against ``direct``; then ``calibrate`` (alpha and the fur albedo, root colour)
@@ -267,6 +268,14 @@ def markdown(doc) -> str:
     for r in doc["maps"].values():
         lines.append(f"| {r['map']} | {f(r['before_vs_direct'])} | {f(r['before_vs_full'])} | {f(r['after_vs_full'])} "
                      f"| {f(r['full_vs_direct'])} | {100 * r['absorbed']:.0f} % |")
+    if doc.get("bounces"):
+        first, b = doc["maps"]["first"], {r["bounces"]: r["vs_full"] for r in doc["bounces"]}
+        lines += ["", "Against `full` under kerner-parking-lot, same pixels and size (the calibration against one bounce "
+                  "pass):", "", "| method | RMSE vs `full` |", "|---|---|",
+                  f"| (a) N = 0, scene values (calibrate's program) | {f(first['before_vs_full'])} |",
+                  f"| (b) N = 0, calibrated alpha + fur albedo | {f(first['after_vs_full'])} |",
+                  f"| (c) N = 1, scene values (`precompute(scene, bounces=1)`, view set, bake, relight) | {f(b[1])} |",
+                  f"| N = 0 through the same pipeline as (c), for comparison | {f(b[0])} |"]
     st = doc["settings"]
     lines += ["", f"_{st['resolution']}x{st['resolution']} pixels, ground truths {st['spp']} spp, the method "
               f"{st['groups']} view groups, {st['samples']} directions, {st['sh_bands']} SH bands; {doc['metric']}; "

@@ -229,7 +229,8 @@ def test_targets_sum_the_losses_and_a_bad_target_is_refused():
                         cfg, groups=2)[:2]
     mixed = calibrate(s, "fur.alpha", targets=[(graze, gref)], **dict(kw, steps=1))
     alone = calibrate(graze, "fur.alpha", **dict(kw, reference=gref, steps=1))
-    assert mixed.loss[0] == pytest.approx(one.loss[0] + alone.loss[0], rel=1e-6) and alone.loss[0] > 0
+    assert mixed.loss[0] == pytest.approx(one.loss[0] + alone.loss[0], rel=1e-6)
+    assert alone.loss[0] != pytest.approx(one.loss[0], rel=1e-3)           # the second view is another target
     with pytest.raises(InputError, match=r"\(5, 6, 3\).*\(6, 6, 3\)"):
         calibrate(s, "fur.alpha", targets=[(s, (np.ones((5, 6, 3)), None))], **kw)
 
