@@ -9,7 +9,7 @@ from furprt.io import atomic_write_bytes, atomic_write_text
 from dataclasses import dataclass
 
 from .. import layout
-from ..calibrate import calibration_sections
+from ..calibrate import calibration_sections, length_alpha_section
 from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
@@ -314,6 +314,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 <h2>Stability</h2>{stab.html}
 {report_sections(inputs.folder)}
 {calibration_sections(inputs.folder)}
+{length_alpha_section(inputs.folder)}
 {failed_section(inputs.rows_all)}
 <h2>All configurations</h2>{configs_table(rows)}
 <h2>Provenance</h2>{provenance(meta, rows, inputs.rows_all)}
