@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["calibrate", "method_image", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration", "calibration_page",
-           "load_reference"]
+           "load_reference", "calibration_folders", "calibration_sections", "calibration_report",
+           "length_alpha_section"]
 
 #: The parameters ``calibrate`` fits (the differentiable names of :mod:`furprt.model.differentiable`
 #: less the single SH coefficients).
@@ -298,7 +299,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 # long: the numpydoc docstring (every parameter and error) is 55 of its lines; the body is 20
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
-              groups: int = 4, resolution=None, progress: bool = False) -> Calibration:
+              groups: int = 4, resolution=None, progress: bool = False, targets=()) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
     Parameters
@@ -333,6 +334,13 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     resolution : (int, int), optional
     progress : bool
         A progress bar over the steps.
+    targets : sequence of (Scene, (mean, variance) or None), optional
+        More targets fitted at once (e.g. the same object seen from a second camera or under a
+        second light): each a scene variant and its reference (None: that variant's own ground
+        truth ``against``). The loss is the sum of every target's loss (each the mean over its
+        own object pixels), its SE the root sum of squares; the fitted parameters' values in
+        these scenes are ignored (``scene``'s are the start). The result's images are
+        ``scene``'s.
 
     Returns
     -------
@@ -370,14 +378,19 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         from furprt.groundtruth.render import render_groundtruth
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
-    method = _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)
-    c = _descend(method, [p.key for p in params], ref, steps=int(steps), lr=float(lr), decay=float(decay),
+    methods, refs = [_Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)], [ref]
+    for s_i, r_i in targets:
+        m_i, r_i = _more_target(s_i, r_i, fit, config=config, against=against, spp=spp, seed=seed, steps=steps, lr=lr,
+                                resolution=resolution, groups=groups, progress=progress)
+        methods.append(m_i); refs.append(r_i)
+    c = _descend(methods, [p.key for p in params], refs, steps=int(steps), lr=float(lr), decay=float(decay),
                  progress=progress)
     c.against = against if reference is None else "reference"
     c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, max_steps=int(steps), z_stop=Z_STOP,
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
-                            "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution)
+                            "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution,
+                  targets=1 + len(targets))
     return c
 
 
@@ -408,15 +421,37 @@ def method_image(scene, config=None, *, groups: int = 4, resolution=None, seed: 
     return stack.mean(0), stack.var(0, ddof=1) / len(stack), method.views.coverage > 0
 
 
-def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
-    """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it."""
-    from furprt.jit import dr, mi
-    scene = method.scene
-    g, vg = ref
+def _more_target(scene, ref, fit, *, config, against, spp, seed, steps, lr, resolution, groups, progress):
+    """One of :func:`calibrate`'s ``targets``: its inputs checked, its method and reference (its ground truth
+    ``against`` when ``ref`` is None)."""
+    from furprt.method.derivative import method_settings
+    st = method_settings(scene, config)
+    params = _check_fit(scene, fit, st)
+    ref = _check_inputs(scene, against, ref, steps, lr, resolution)
+    if ref is None:
+        from furprt.groundtruth.render import render_groundtruth
+        gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
+        ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
+    return _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params), ref
+
+
+def _target(method, ref):
+    """One target's fixed parts: its object pixels, loss weights (1 / (pixels x 3)) and image."""
+    from furprt.jit import mi
     mask = method.views.coverage > 0
     n = max(int(mask.sum()) * 3, 1)
     w = mi.Float((np.repeat(mask[:, :, None], 3, 2) / n).astype(np.float32).ravel())
-    gf = mi.Float(g.astype(np.float32).ravel())
+    return mask, w, mi.Float(ref[0].astype(np.float32).ravel())
+
+
+def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
+    """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it.
+    ``method`` and ``ref`` may be lists (several targets): the loss is then the sum of the targets'
+    losses, its SE the root sum of their squared SEs; the images kept are the first target's."""
+    from furprt.jit import dr, mi
+    methods, refs = (list(method), list(ref)) if isinstance(method, (list, tuple)) else ([method], [ref])
+    scene = methods[0].scene
+    fixed = [_target(mt, r) for mt, r in zip(methods, refs)]
     opt = mi.ad.Adam(lr=lr)
     start = {k: _value(scene, k) for k in keys}
     for k in keys:
@@ -429,21 +464,26 @@ def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: 
         bar = tqdm(total=steps, desc=f"calibrate {scene.name}", unit="step", leave=False)
     for step in range(steps + 1):
         vals = {k: _from_opt(k, opt[k]) for k in keys}
-        imgs = method.images(vals)
-        m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
-        stack = np.stack([np.asarray(i, np.float64) for i in imgs])
-        m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
-        L, se = loss_terms(m, vm, g, vg, mask)
+        L, var, obj, first = 0.0, 0.0, 0.0, None
+        for mt, (g, vg), (mask, w, gf) in zip(methods, refs, fixed):
+            imgs = mt.images(vals)
+            m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
+            stack = np.stack([np.asarray(i, np.float64) for i in imgs])
+            m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
+            Li, sei = loss_terms(m, vm, g, vg, mask)
+            L, var, obj = L + Li, var + sei ** 2, obj + dr.sum(w * dr.square(m_dr - gf))
+            first = first or (m, vm)
+        se = math.sqrt(var)
         losses.append(L); ses.append(se)
         traj.append({k: _number(k, dr.detach(v)) for k, v in vals.items()})
-        images.append((m, vm))
+        images.append(first)
         hits = hits + 1 if L <= Z_STOP * se else 0
         if hits >= 2:
             converged = True
             break
         if step == steps:
             break
-        dr.backward(dr.sum(w * dr.square(m_dr - gf)))
+        dr.backward(obj)
         opt.set_learning_rate(lr * decay ** step)
         opt.step()
         if bar is not None:
@@ -451,8 +491,9 @@ def _descend(method: _Method, keys: list, ref, *, steps: int, lr: float, decay: 
             bar.set_postfix(loss=f"{L:.3g}", se=f"{se:.2g}")
     if bar is not None:
         bar.close()
+    g, vg = refs[0]
     return Calibration(scene.name, tuple(keys), "", start, traj[-1], losses, ses, traj, converged,
-                       images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, mask, {})
+                       images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, fixed[0][0], {})
 
 
 # -- files and the report ---------------------------------------------------------------------
@@ -622,3 +663,145 @@ def calibration_page(folder) -> str:
             f'<h3>Loss</h3>{_loss_svg(doc)}<h3>Trajectory</h3><table><tr><th>step</th>'
             + "".join(f"<th>{escape(k)}</th>" for k in doc["fit"]) + f"<th>loss</th></tr>{rows}</table>"
             f'<h3>Images (one exposure: the reference\'s 99th percentile, gamma 2.2)</h3>{figs}</section>')
+
+
+def calibration_folders(folder) -> list:
+    """The ``furprt calibrate`` results folders in ``folder``: itself and its direct subfolders, each holding a
+    ``calibration.json`` of kind 'calibration' (sorted by name).
+
+    Parameters
+    ----------
+    folder : path
+
+    Returns
+    -------
+    list of Path
+
+    Examples
+    --------
+    >>> calibration_folders("/nonexistent")
+    []
+    """
+    import json
+    folder = Path(folder)
+    out = []
+    for p in [folder / "calibration.json"] + sorted(folder.glob("*/calibration.json")):
+        try:
+            if p.is_file() and json.loads(p.read_text()).get("kind") == "calibration":
+                out.append(p.parent)
+        except (OSError, ValueError, AttributeError):
+            continue                      # not a calibration's output: not reported
+    return out
+
+
+def calibration_sections(folder) -> str:
+    """Markup for a study report: one calibration section (:func:`calibration_page`) per folder of
+    :func:`calibration_folders`; '' if none.
+
+    Parameters
+    ----------
+    folder : path
+        A study's results folder (``furprt calibrate -o FOLDER/cal``, say).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> calibration_sections("/nonexistent")
+    ''
+    """
+    parts = calibration_folders(folder)
+    if not parts:
+        return ""
+    return "<h2>Calibration</h2>" + "".join(calibration_page(p) for p in parts)
+
+
+def calibration_report(folder):
+    """The report page of a ``furprt calibrate`` folder, in the study report's common page (its head,
+    ``report.css`` and scripts): the values, the loss chart, the trajectory and the images.
+
+    Parameters
+    ----------
+    folder : path
+        A folder holding ``calibration.json`` (and the EXRs :func:`write_calibration` writes).
+
+    Returns
+    -------
+    furprt.reports.html.sections.Section
+        The page and the assets it needs beside ``index.html``.
+
+    Examples
+    --------
+    >>> calibration_report("/tmp/cal").html.startswith("<!DOCTYPE html>")      # doctest: +SKIP
+    True
+    """
+    import json
+    from html import escape
+    from furprt.reports.html.common import asset
+    from furprt.reports.html.sections import Section
+    doc = json.loads((Path(folder) / "calibration.json").read_text())
+    title = f"furprt calibration: {escape(str(doc.get('scene')))}"
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<link rel="stylesheet" href="report.css"></head><body>
+<h1>{title}</h1>
+{calibration_page(folder)}
+<h2>Provenance</h2><pre>{escape(json.dumps(doc.get("meta"), indent=2, default=str))}</pre>
+<script type="application/json" id="image-data">{{}}</script>
+<script src="report.js"></script>
+</body></html>
+"""
+    return Section(page, {a: asset(a) for a in ("report.js", "report.css")}, [])
+
+
+def length_alpha_section(folder) -> str:
+    """Markup for a study report: the error against fur length and alpha of the fitted transfer
+    (:mod:`furprt.method.paramfit`) and of a recompute, from ``folder/length_alpha.json``
+    (``python studies/length_alpha.py --out FOLDER``), with its chart ``length_alpha.svg`` inline when
+    present; '' if the folder holds no such JSON.
+
+    Parameters
+    ----------
+    folder : path
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    furprt.errors.InputError
+        ``length_alpha.json`` is present but not the study's output (named, with what was expected).
+
+    Examples
+    --------
+    >>> length_alpha_section("/nonexistent")
+    ''
+    """
+    import json
+    from html import escape
+    from furprt.errors import InputError
+    p = Path(folder) / "length_alpha.json"
+    if not p.is_file():
+        return ""
+    try:
+        doc = json.loads(p.read_text())
+        rows = [(c["scene"], c["tau"], r) for c in doc["configs"] for r in c["rows"]]
+        cells = "".join(f"<tr><td>{escape(str(s))} ({escape(str(t))})</td><td>{r['length']:.4g}</td>"
+                        f"<td>{r['alpha']:.4g}</td><td>{r['fit']['rmse']:.4g} &plusmn; {r['fit']['rmse_se']:.2g}</td>"
+                        f"<td>{r['recompute']['rmse']:.4g} &plusmn; {r['recompute']['rmse_se']:.2g}</td>"
+                        f"<td>{'yes' if r.get('within') else 'no'}</td></tr>" for s, t, r in rows)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise InputError(f"{p}: not the output of studies/length_alpha.py ({e!r}); expected its length_alpha.json "
+                         f"(configs, each with rows of length, alpha, fit and recompute RMSE)") from None
+    svg_p = p.with_suffix(".svg")
+    svg = svg_p.read_text() if svg_p.is_file() else ""
+    svg = svg[svg.find("<svg"):] if "<svg" in svg else ""
+    return (f'<section id="length-alpha"><h2>Fur length and alpha without recompute</h2><p>{escape(str(doc.get("metric", "")))}'
+            f'; {escape(str(doc.get("region", "")))}; against {escape(str(doc.get("reference", "")))}; '
+            f'<code>{escape(str(doc.get("command", "")))}</code>, commit {escape(str(doc.get("commit", "")))}, '
+            f'{escape(str(doc.get("date", "")))}.</p><div class="chart">{svg}</div>'
+            f'<table><tr><th>configuration</th><th>length</th><th>alpha</th><th>fit RMSE</th><th>recompute RMSE</th>'
+            f'<th>within bound</th></tr>{cells}</table></section>')
