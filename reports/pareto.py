@@ -111,33 +111,13 @@ def chart_compression(rows) -> str | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), dpi=100)
-    unc = rs[0].get("uncompressed_bytes")
     panels = ((axes[0], certified_rmse, "RMSE vs direct GT (object px, corrected;\nat the noise floor its upper limit)"),
               (axes[1], lambda r: r.get("compress_vs_uncompressed_relrmse"),
                "relative RMSE vs the uncompressed-transfer image\n(object px, paired)"))
     families = sorted({method_of(r["compress"])[0] for r in rs})
     colours = {f: plt.cm.tab10(i) for i, f in enumerate(families)}
     for panel, (ax, err, ylabel) in enumerate(panels):
-        ax.grid(alpha=0.3)
-        for f in families:
-            fr = [r for r in rs if method_of(r["compress"])[0] == f]
-            pts = [(r["bytes"], _num(err(r)), r) for r in fr]
-            for q, mk in _MARKERS.items():
-                sel = [p for p in pts if method_of(p[2]["compress"])[1] == q]
-                for n, (x, y, r) in enumerate(sel):       # one SVG group per point: its tooltip and click
-                    ax.plot([x], [y], ls="none", marker=mk, color=colours[f], ms=4.7, gid=f"cpt-{panel}-{r['key']}",
-                            label=f"{f}{'+' + q if q else ''}" if ax is axes[0] and n == 0 else None)
-            front = pareto_front(pts)
-            if len(front) > 1:
-                ax.step([p[0] for p in front], [p[1] for p in front], where="post", color=colours[f], lw=1.2)
-        if unc:
-            for frac, ls in ((1 / 4, "--"), (1 / 8, ":")):
-                ax.axvline(unc * frac, color="grey", ls=ls, lw=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("stored bytes (dashed: 1/4, dotted: 1/8 of uncompressed)")
-        ax.set_ylabel(ylabel, fontsize=8)
-        if all(_num(err(r)) > 0 for r in rs if _num(err(r)) == _num(err(r))):
-            ax.set_yscale("log")
+        _compression_panel(ax, rs, err, ylabel, colours, panel=panel, legend=ax is axes[0])
     axes[0].legend(fontsize=7)
     fig.suptitle("compression methods at equal bytes (lines: each method's Pareto front)", fontsize=9)
     buf = io.StringIO()
@@ -149,6 +129,33 @@ def chart_compression(rows) -> str | None:
         for r in rs:
             s = _tag_point(s, f"cpt-{panel}-{r['key']}", r, _num(err(r)))
     return s
+
+
+def _compression_panel(ax, rs, err, ylabel, colours, *, panel: int, legend: bool) -> None:
+    """One panel of :func:`chart_compression`: each codec row's error (``err(row)``) against its bytes,
+    one SVG group per point (``cpt-PANEL-KEY``), each family's Pareto front as a step line."""
+    families = sorted(colours)
+    unc = rs[0].get("uncompressed_bytes")
+    ax.grid(alpha=0.3)
+    for f in families:
+        fr = [r for r in rs if method_of(r["compress"])[0] == f]
+        pts = [(r["bytes"], _num(err(r)), r) for r in fr]
+        for q, mk in _MARKERS.items():
+            sel = [p for p in pts if method_of(p[2]["compress"])[1] == q]
+            for n, (x, y, r) in enumerate(sel):       # one SVG group per point: its tooltip and click
+                ax.plot([x], [y], ls="none", marker=mk, color=colours[f], ms=4.7, gid=f"cpt-{panel}-{r['key']}",
+                        label=f"{f}{'+' + q if q else ''}" if legend and n == 0 else None)
+        front = pareto_front(pts)
+        if len(front) > 1:
+            ax.step([p[0] for p in front], [p[1] for p in front], where="post", color=colours[f], lw=1.2)
+    if unc:
+        for frac, ls in ((1 / 4, "--"), (1 / 8, ":")):
+            ax.axvline(unc * frac, color="grey", ls=ls, lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("stored bytes (dashed: 1/4, dotted: 1/8 of uncompressed)")
+    ax.set_ylabel(ylabel, fontsize=8)
+    if all(_num(err(r)) > 0 for r in rs if _num(err(r)) == _num(err(r))):
+        ax.set_yscale("log")
 
 
 def _tag_point(svg: str, gid: str, r: dict, e: float) -> str:

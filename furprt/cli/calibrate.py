@@ -25,7 +25,8 @@ def cmd_calibrate(args):
     from ..errors import InputError
     from ..io import atomic_write_text
     from ..model.spec import load_scene
-    from ..reports.calibrate import calibrate, calibration_page, load_reference, write_calibration
+    from ..reports.calibrate import calibrate, load_reference, write_calibration
+    from ..reports.html.calibration import calibration_page
     if args.reference_variance and not args.reference:
         raise InputError(f"--reference-variance {args.reference_variance}: given without --reference MEAN.exr")
     scene = load_scene(args.scene, overrides_of(args))

@@ -9,7 +9,7 @@ from furprt.io import atomic_write_bytes, atomic_write_text
 from dataclasses import dataclass
 
 from .. import layout
-from ..calibrate import calibration_sections, length_alpha_section
+from .calibration import calibration_sections, length_alpha_section
 from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
@@ -383,7 +383,7 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     from furprt import __version__
     from .checks import check_page, is_check_folder
     if calibration:                              # a `furprt calibrate` folder: its own page, the common head
-        from ..calibrate import calibration_report
+        from .calibration import calibration_report
         section = calibration_report(folder)
         section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "calibration",
                                                    "warnings": section.warnings}, indent=2).encode()
