@@ -28,9 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -38,6 +35,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import readme_block, run_info  # noqa: E402  (the studies' shared helpers)
 SECOND_MAP = "openexr-orientation"
 #: image size, ground-truth spp, the method's view groups / directions / bands, Adam steps and rate
 SETTINGS = {"resolution": 32, "spp": 128, "groups": 3, "samples": 64, "sh_bands": 4, "steps": 25, "lr": 0.15}
@@ -247,14 +246,6 @@ def recovery_markdown(doc) -> str:
     return "\n".join(lines)
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
 def markdown(doc) -> str:
     """The README block: the errors before and after calibration under both maps."""
     f = lambda p: f"{p[0]:.4f} ± {p[1]:.4f}"
@@ -285,18 +276,6 @@ def markdown(doc) -> str:
     return "\n".join(lines)
 
 
-def readme_block(readme: Path, body: str, name: str = "calibration") -> None:
-    """Replace the README's ``figures:NAME`` block with ``body`` (atomic)."""
-    import re
-    from furprt.io import atomic_write_text
-    pat = re.compile(rf"(<!-- figures:{name} -->\n)(.*?)(<!-- /figures:{name} -->)", re.S)
-    text = readme.read_text()
-    if not pat.search(text):
-        raise SystemExit(f"{readme}: no <!-- figures:{name} --> block")
-    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
-    print(f"updated {readme}", file=sys.stderr)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller images and fewer samples")
@@ -313,8 +292,7 @@ def main(argv=None) -> int:
     if a.surface:
         t0 = time.perf_counter()
         doc = surface()
-        doc.update(command="python studies/calibration.py --surface", commit=_git_commit(),
-                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time_s=round(time.perf_counter() - t0, 1))
+        doc.update(run_info("python studies/calibration.py --surface"), time_s=round(time.perf_counter() - t0, 1))
         atomic_write_text(out / "calibration-surface.json", json.dumps(doc, indent=1))
         atomic_write_text(out / "calibration-surface.md", surface_markdown(doc) + "\n")
         print(surface_markdown(doc))
@@ -324,25 +302,21 @@ def main(argv=None) -> int:
     if a.recovery:
         t0 = time.perf_counter()
         doc = recovery()
-        doc.update(command="python studies/calibration.py --recovery", commit=_git_commit(),
-                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time_s=round(time.perf_counter() - t0, 1))
+        doc.update(run_info("python studies/calibration.py --recovery"), time_s=round(time.perf_counter() - t0, 1))
         atomic_write_text(out / "calibration-recovery.json", json.dumps(doc, indent=1))
         atomic_write_text(out / "calibration-recovery.md", recovery_markdown(doc) + "\n")
         print(recovery_markdown(doc))
         if a.readme:
             readme_block(Path(a.readme), recovery_markdown(doc), "calibration-recovery")
         return 0
-    load = [round(x, 2) for x in os.getloadavg()]
+    info = run_info("python studies/calibration.py" + (" --quick" if a.quick else ""))
     doc = measure(QUICK if a.quick else SETTINGS, progress=True)
-    doc["load_average_at_start"] = load
-    doc.update(command="python studies/calibration.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
-               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    doc.update(info)
     atomic_write_text(out / "calibration.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "calibration.md", markdown(doc) + "\n")
     print(markdown(doc))
     if a.readme:
-        readme_block(Path(a.readme), markdown(doc))
+        readme_block(Path(a.readme), markdown(doc), "calibration")
     return 0
 
 

@@ -30,9 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +37,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import readme_block, run_info  # noqa: E402  (the studies' shared helpers)
 BOX = "alpha=10:60,length=0.05:0.20"
 ORDER, NODES = 2, 3
 #: (scene, tau) configurations.
@@ -165,14 +164,6 @@ def measure(cfg=None, progress=False) -> dict:
             "metric": "RMSE, noise-corrected (both images' variance removed), with its standard error"}
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
 def markdown(doc) -> str:
     """The README block: per configuration and point, fit and recompute RMSE and their ratio."""
     lines = [f"| scene, tau | alpha | length | fit RMSE | recompute RMSE | ratio (<= {doc['ratio']:g}) | "
@@ -251,12 +242,9 @@ def main(argv=None) -> int:
     if a.from_json:
         doc = json.loads(Path(a.from_json).read_text())
     else:
-        load = [round(x, 2) for x in os.getloadavg()]
+        info = run_info("python studies/length_alpha.py" + (" --quick" if a.quick else ""))
         doc = measure(QUICK if a.quick else SETTINGS, progress=True)
-        doc["load_average_at_start"] = load
-        doc.update(command="python studies/length_alpha.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
-                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                   machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+        doc.update(info)
         atomic_write_text(out / "length_alpha.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "length_alpha.md", markdown(doc) + "\n")
     try:
@@ -265,20 +253,8 @@ def main(argv=None) -> int:
         print(f"no chart ({e})", file=sys.stderr)
     print(markdown(doc))
     if a.readme:
-        readme_block(Path(a.readme), markdown(doc))
+        readme_block(Path(a.readme), markdown(doc), "length_alpha")
     return 0
-
-
-def readme_block(readme: Path, body: str) -> None:
-    """Replace the README's ``figures:length_alpha`` block with ``body`` (atomic)."""
-    import re
-    from furprt.io import atomic_write_text
-    pat = re.compile(r"(<!-- figures:length_alpha -->\n)(.*?)(<!-- /figures:length_alpha -->)", re.S)
-    text = readme.read_text()
-    if not pat.search(text):
-        raise SystemExit(f"{readme}: no <!-- figures:length_alpha --> block")
-    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
-    print(f"updated {readme}", file=sys.stderr)
 
 
 if __name__ == "__main__":

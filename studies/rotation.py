@@ -32,8 +32,6 @@ import argparse
 import json
 import math
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -41,6 +39,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import readme_block, run_info  # noqa: E402  (the studies' shared helpers)
 #: The tilted axis (45 degrees off +y: the plane's normal swings by 60 to 90 degrees, towards the
 #: camera at 90 and to grazing, 70 degrees off the view, at 145; it faces the camera at every angle)
 #: and the angles of the issue. An axis near +y would mostly turn the plane in its own plane, which
@@ -238,14 +238,6 @@ def measure(envmap_path, cfg=None, angles=ANGLES, axis=AXIS, progress: bool = Fa
             "metric": "relMSE, noise-corrected (both images' variance removed), with its standard error"}
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
 def markdown(doc) -> str:
     """The README block: each angle's error against the unrotated one, and the controls."""
     ax = ", ".join(f"{a:g}" for a in doc["axis"])
@@ -293,30 +285,15 @@ def main(argv=None) -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"furprt-rotation-{os.getpid()}"
     tmp.mkdir(parents=True, exist_ok=True)
     env = write_bandlimited_envmap(tmp / "bandlimited.exr", light_coeffs(), 128, 256)
-    load = [round(x, 2) for x in os.getloadavg()]
+    info = run_info("python studies/rotation.py" + (" --quick" if a.quick else ""))
     doc = measure(env, QUICK if a.quick else SETTINGS, progress=True, vertex=True)
-    doc["load_average_at_start"] = load
-    doc.update(command="python studies/rotation.py" + (" --quick" if a.quick else ""), commit=_git_commit(),
-               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    doc.update(info)
     atomic_write_text(out / "rotation.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "rotation.md", markdown(doc) + "\n")
     print(markdown(doc))
     if a.readme:
-        readme_block(Path(a.readme), markdown(doc))
+        readme_block(Path(a.readme), markdown(doc), "rotation")
     return 0
-
-
-def readme_block(readme: Path, body: str) -> None:
-    """Replace the README's ``figures:rotation`` block with ``body`` (atomic; as studies/readme_figures.py)."""
-    import re
-    from furprt.io import atomic_write_text
-    pat = re.compile(r"(<!-- figures:rotation -->\n)(.*?)(<!-- /figures:rotation -->)", re.S)
-    text = readme.read_text()
-    if not pat.search(text):
-        raise SystemExit(f"{readme}: no <!-- figures:rotation --> block")
-    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
-    print(f"updated {readme}", file=sys.stderr)
 
 
 if __name__ == "__main__":
