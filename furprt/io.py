@@ -481,16 +481,15 @@ def _exr_pixels(path: str):
     one RGB(A) channel), every failure an InputError naming the file."""
     import OpenEXR
     try:
+        # the header alone first (fast): a deep or implausibly large file is refused before any pixel
+        # is decoded (a damaged deep file's sample tables can take half a minute to fail)
+        with OpenEXR.File(path, header_only=True) as f:
+            _check_exr_header(path, dict(f.header()))
         with OpenEXR.File(path, separate_channels=True) as f:
             header = dict(f.header())
             ch = f.channels()
             names = list(ch.keys())
-            dw = header.get("dataWindow")
-            if dw is not None:
-                (x0, y0), (x1, y1) = np.asarray(dw[0]), np.asarray(dw[1])
-                npx = (int(x1) - int(x0) + 1) * (int(y1) - int(y0) + 1)
-                if npx <= 0 or npx > 1 << 28:
-                    raise InputError(f"{path}: implausible data window {dw}")
+            _check_exr_header(path, header)
             def get(n):
                 return np.asarray(ch[n].pixels, dtype=np.float32)
             if all(n in ch for n in "RGB"):
@@ -506,6 +505,20 @@ def _exr_pixels(path: str):
     except Exception as e:   # OpenEXR raises RuntimeError, ValueError, TypeError on damaged files
         raise InputError(f"{path}: damaged or unreadable EXR ({type(e).__name__}: {e})") from None
     return rgb, header
+
+
+def _check_exr_header(path: str, header: dict) -> None:
+    """Refuse (InputError naming the file) a deep EXR (no flat pixels to read) or a data window of no
+    pixels or more than 2**28."""
+    kind = str(header.get("type", ""))
+    if "deep" in kind.lower():
+        raise InputError(f"{path}: a deep EXR ({kind}); expected a flat scanline or tiled image")
+    dw = header.get("dataWindow")
+    if dw is not None:
+        (x0, y0), (x1, y1) = np.asarray(dw[0]), np.asarray(dw[1])
+        npx = (int(x1) - int(x0) + 1) * (int(y1) - int(y0) + 1)
+        if npx <= 0 or npx > 1 << 28:
+            raise InputError(f"{path}: implausible data window {dw}")
 
 
 def _check_values(path, rgb, allow_nonfinite: bool, allow_negative: bool) -> None:
