@@ -56,7 +56,7 @@ def write_fig3(scene, folder) -> Path:
 
 
 def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bool = True, progress: bool = True,
-              budget_resolution=None, pt_fraction: float = 0.25, client=None) -> dict:
+              budget_resolution=None, pt_fraction: float = 0.25, client=None, budget_options: dict | None = None) -> dict:
     """A study plus, in the same run, the path tracer's time-to-error curve and the honest speed
     comparison, the error budget of the paper's configuration (or the first row), and Fig. 3.
 
@@ -66,6 +66,8 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     speed : measure the path tracer's time-to-error curve (1 spp doubling up to ``pt_fraction``
         of the reference's spp) and the equal-error speedups (:mod:`furprt.reports.speed`).
     budget : the Shapley error budget (:mod:`furprt.reports.budget`) at ``budget_resolution``.
+    budget_options : further keyword arguments of :func:`~furprt.reports.budget.error_budget` (e.g.
+        ``replicates``, ``sh_ladder``); default none (its defaults).
     fig3 : the transfer of one vertex over the layers with its polynomial fits.
     client : a ``distributed.Client`` measuring the sweep (``study.client``; the rest stays here).
 
@@ -105,7 +107,7 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
         atomic_write_json(study.out / layout.SPEED_JSON, doc)
         out["files"].append(layout.SPEED_JSON)
     if budget:
-        out["files"] += _run_budget(study, ok, first, budget_resolution, progress)
+        out["files"] += _run_budget(study, ok, first, budget_resolution, progress, budget_options)
     if fig3:
         write_fig3(study.base_scene(first), study.out)
         out["files"].append(layout.FIG3_JSON)
@@ -113,7 +115,7 @@ def run_study(study: Study, *, speed: bool = True, budget: bool = True, fig3: bo
     return out
 
 
-def _run_budget(study, ok, scene, resolution, progress) -> list[str]:
+def _run_budget(study, ok, scene, resolution, progress, options=None) -> list[str]:
     """The error budget of the headline row of ``scene`` (with its uncompressed twin's comparison and the
     best compressed row's), written to the study folder; the files written."""
     r = budget_row(ok, scene)
@@ -121,7 +123,7 @@ def _run_budget(study, ok, scene, resolution, progress) -> list[str]:
         return []
     cfg = Config.from_row(r)
     b = error_budget(study, cfg, resolution=resolution, progress=progress,
-                     compare=uncompressed_twin(cfg) if is_compressed(cfg) else None)
+                     compare=uncompressed_twin(cfg) if is_compressed(cfg) else None, **(options or {}))
     b["best_comparison"] = best_comparison(study, ok, scene, {"resolution": resolution})
     atomic_write_json(study.out / layout.BUDGET_JSON, b)
     return [layout.BUDGET_JSON]

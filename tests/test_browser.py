@@ -24,9 +24,12 @@ def report(tmp_path_factory):
     scene.write_text(src)
     st = Study([str(scene)], out=out, subsets="1,4,7,10,13,16;all", poly_orders="0-3", sh_bands="2",
                samples="16", gt_spp=16, resolution=[16, 16], progress=False)
-    run_study(st, progress=False, budget_resolution=[6, 6])
-    run_stability(str(scene), out / "stability", gt_spp=16, resolution=[12, 12], progress=False,
-                  only=("alpha", "poly_overfit"))
+    # the browser tests need the budget and stability sections to exist, not their figures: a budget of 2
+    # replicates without the SH ladder, and two stability cases at the study's size and spp (their ground
+    # truth is then the study's, from the cache: "alpha" rendered 6 of its own)
+    run_study(st, progress=False, budget_resolution=[6, 6], budget_options={"replicates": 2, "sh_ladder": False})
+    run_stability(str(scene), out / "stability", gt_spp=16, resolution=[16, 16], progress=False,
+                  only=("few_samples", "poly_overfit"))
     return write_report(out, out / "report")
 
 
