@@ -385,18 +385,24 @@ def test_regression_view_orders_by_regression(report, tmp_path):
     assert 'class="fail"' not in html[html.index('id="regressions"'):html.index("</table>", html.index('id="regressions"'))]
 
 
-def test_report_bad_inputs(report, tmp_path):
+def test_report_bad_inputs(report, tmp_path, capsys):
     """Each bad input of issue 20: the report is written with a warning naming what is missing or not
-    comparable (CLI exit 0), or, with nothing to report, exit 2 naming the folder."""
+    comparable (CLI exit 0), or, with nothing to report, exit 2 naming the folder. The CLI's ``main`` runs
+    in this process (its exit code, stdout and stderr as a child's would be; a child per case cost ~7 s)."""
     import json
-    import subprocess
-    import sys
+    from types import SimpleNamespace
+    from furprt.cli import main
     folder = report.parent.parent
     rows = [r for r in json.loads((folder / "results.json").read_text()) if r["status"] == "ok"]
 
     def cli(*args):
-        return subprocess.run([sys.executable, "-m", "furprt", "report", *map(str, args), "--json"],
-                              capture_output=True, text=True, timeout=600)
+        capsys.readouterr()
+        try:
+            rc = main(["report", *map(str, args), "--json"])
+        except SystemExit as e:                      # argparse's own exits
+            rc = e.code
+        out = capsys.readouterr()
+        return SimpleNamespace(returncode=rc, stdout=out.out, stderr=out.err)
     # a missing image file
     miss = _edited_copy(folder, tmp_path / "miss", {})
     (miss / "images" / f"{rows[0]['key']}.npz").unlink()
