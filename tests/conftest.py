@@ -51,3 +51,17 @@ def small(name, **ov):
     base = {"camera.resolution": [16, 16]}
     base.update(ov)
     return load_scene(name, base)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_memory_between_modules():
+    """After each test module: collect its garbage and hand Dr.Jit's cached allocations back to the
+    system (one pytest process of the whole suite otherwise keeps every module's peak)."""
+    yield
+    import gc
+    import sys
+    gc.collect()
+    dr = sys.modules.get("drjit")
+    if dr is not None:
+        dr.sync_thread()
+        dr.flush_malloc_cache()
