@@ -52,7 +52,7 @@ from ..model.hair import density_dr
 from ..model.optics import crossing_optical_depth, layer_index_np
 from .compress import check_layers, take_layers
 from .march import march
-from .transfer import _sample_rays, alpha_dr, first_layer_above
+from .transfer import _grid_vertices, _sample_rays, alpha_dr, first_layer_above
 
 __all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
            "record_parts",
@@ -109,23 +109,55 @@ def _skin_rows(g, pi, active):
     return rows, bary, nrm
 
 
-def _scatter(W, ch_w, pt, rows, bary, KV: int):
-    """Add weight ch_w[c] * bary_t to W[c][pt, rows_t] (flat N * KV arrays) for each channel c."""
-    for t in range(3):
-        idx = pt * KV + rows[t]
-        for c in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Add, W[c], ch_w[c] * bary[t], idx)
+class _Triplets:
+    """The (point, grid row, weight per colour channel) entries of a bounce operator, gathered as
+    numpy arrays and summed into sparse matrices once (:meth:`matrices`): no dense points x rows
+    scatter target (the cost of the first version, issue 21 item 1)."""
+
+    def __init__(self):
+        self.rows, self.cols, self.vals = [], [], []
+
+    def add(self, pt, rows, bary, wgt, colour):
+        """Entries of the lanes with ``wgt`` > 0: row ``pt``, columns ``rows[t]`` (3 arrays), value
+        ``wgt * bary[t] * colour`` (``colour``: (3,) or (lanes, 3))."""
+        keep = np.flatnonzero(wgt > 0)
+        if len(keep) == 0:
+            return
+        w = wgt[keep].astype(np.float64)
+        col = np.asarray(colour, np.float64)
+        col = col[keep] if col.ndim == 2 else col[None, :]
+        for t in range(3):
+            self.rows.append(pt[keep])
+            self.cols.append(rows[t][keep])
+            self.vals.append((w * bary[t][keep])[:, None] * col)
+
+    def matrices(self, shape, scale: float) -> list:
+        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``."""
+        from scipy.sparse import coo_matrix
+        if not self.rows:
+            return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
+        r = np.concatenate(self.rows).astype(np.int64)
+        c = np.concatenate(self.cols).astype(np.int64)
+        v = np.concatenate(self.vals) * scale
+        return [coo_matrix((v[:, ch].astype(np.float32), (r, c)), shape=shape).tocsr() for ch in range(3)]
 
 
-def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, W, KV: int):
-    """Scatter every planar crossing's weight Tr_j (1 - T_j) a_j onto its skin triangle's rows of
-    layer j; returns the optical depth of all layers above (for the skin term)."""
+def _np(*xs):
+    """numpy copies of Dr.Jit arrays (one evaluation for all)."""
+    dr.eval(*xs)
+    return [np.asarray(x) for x in xs]
+
+
+def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int):
+    """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
+    to ``out``; returns the optical depth of all layers above (for the skin term)."""
     V = g.base.n_vertices
     cosn = dr.maximum(dr.dot(w, npt), 1e-4)
     wt = w - dr.dot(w, npt) * npt
     j0 = first_layer_above(hp, g.d, g.K)
     od_before = mi.Float(0.0)
     reach = 4.0 * float(g.H) + 1.0
+    pt_np = np.asarray(pt).astype(np.int64) + offset
     for j in range(1, g.K):
         hj = float(g.heights[j])
         act = mi.Int32(j) >= j0
@@ -138,16 +170,19 @@ def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, W, KV: int):
         on = act & pi.is_valid() & (wgt > 0)
         rows, bary, _ = _skin_rows(g, pi, on)
         wgt = dr.select(on, wgt, 0.0)
-        _scatter(W, [wgt * float(albedo[j][c]) for c in range(3)], pt, [r + j * V for r in rows], bary, KV)
         od_before += od
-        dr.eval(W, od_before)
+        wn, r0, r1, r2, b0, b1, b2 = _np(wgt, *rows, *bary, od_before)[:7]
+        out.add(pt_np, [r.astype(np.int64) + j * V for r in (r0, r1, r2)], (b0, b1, b2), wn, albedo[j])
     return od_before
 
 
-def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, W, KV: int):
-    """Scatter every marched crossing's weight Tr (1 - T) a onto its triangle's grid rows (``W``,
-    as :func:`_planar_weights`); returns the optical depth of each ray."""
-    r = march(g, o, w, tmax, records=True)
+def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
+    """Add every marched crossing's entries Tr (1 - T) a on its triangle's grid rows to ``out`` (as
+    :func:`_planar_weights`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
+    point when the points are fur-grid vertices (the marcher then starts from that vertex's cells, as
+    the direct transfer's precompute does)."""
+    vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt), "layer": dr.gather(mi.UInt32, grid[1], pt)}
+    r = march(g, o, w, tmax, records=True, **vk)
     c = r.records
     if len(c.lane) == 0:
         return r.tau
@@ -155,11 +190,29 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, W, KV: int):
     height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
     a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
     wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = mi.UInt32(np.asarray(pt)[c.lane].astype(np.uint32))
-    rows = [mi.UInt32(c.gv[:, t].astype(np.uint32)) for t in range(3)]
-    bary = [mi.Float(c.bary[:, t].astype(np.float32)) for t in range(3)]
-    _scatter(W, [mi.Float((wgt * a[:, ch]).astype(np.float32)) for ch in range(3)], owner, rows, bary, KV)
+    owner = np.asarray(pt).astype(np.int64)[c.lane] + offset
+    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt, a)
     return r.tau
+
+
+def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+                    seed: int, index_offset: int, origin, row_offset: int, grid=None):
+    """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`)."""
+    S = int(samples)
+    a = alpha_dr(alpha)
+    pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
+    pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
+    hit = pis.is_valid()
+    srows, sbary, snrm = _skin_rows(g, pis, hit)
+    kw = dict(alpha=a if tau == "planar" else float(alpha), albedo=albedo, out=out, offset=row_offset)
+    if tau == "planar":
+        od_all = _planar_weights(g, pt, sp, hp, npt, w, **kw)
+    else:
+        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), grid=grid, **kw)
+    # the skin: seen through every crossing before it, from above its shading normal only
+    sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
+    sw, p, r0, r1, r2, b0, b1, b2 = _np(sw, pt, *srows, *sbary)
+    out.add(p.astype(np.int64) + row_offset, [r0, r1, r2], (b0, b1, b2), sw, skin_albedo)
 
 
 def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
@@ -170,7 +223,8 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     (K * V, n) transfer of channel c (row = layer * V + vertex): W[c][p, row] sums, over p's S
     directions and the crossings (and skin hit) each meets, the weight Tr (1 - T) a_c (skin:
     Tr a_skin,c) times the crossing's barycentric weight on that row, / S. W does not depend on
-    the table, so every pass of :func:`interreflect` reuses it.
+    the table, so every pass of :func:`interreflect` reuses it. The entries are gathered as
+    (point, row, weight) triplets and summed into sparse matrices once.
 
     Parameters
     ----------
@@ -194,32 +248,13 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     >>> W = bounce_operator(g, skin, h, nrm, samples=64, tau="planar", alpha=25.0,
     ...                     albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    from scipy.sparse import csr_matrix
-    KV = g.K * g.base.n_vertices
-    N, S = dr.width(h), int(samples)
-    a = alpha_dr(alpha)
-    pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
-    pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
-    hit = pis.is_valid()
-    srows, sbary, snrm = _skin_rows(g, pis, hit)
-    W = [dr.zeros(mi.Float, N * KV) for _ in range(3)]
-    if tau == "planar":
-        od_all = _planar_weights(g, pt, sp, hp, npt, w, alpha=a, albedo=albedo, W=W, KV=KV)
-    else:
-        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
-                                 W=W, KV=KV)
-    # the skin: seen through every crossing before it, from above its shading normal only
-    sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
-    _scatter(W, [sw * float(skin_albedo[c]) for c in range(3)], pt, srows, sbary, KV)
-    dr.eval(W)
-    out = []
-    for c in range(3):
-        m = csr_matrix(np.asarray(W[c]).reshape(N, KV))
-        out.append(m * np.float32(1.0 / S))
-    return out
+    out = _Triplets()
+    _operator_chunk(g, skin, h, n, out, samples=samples, tau=tau, alpha=alpha, albedo=albedo, skin_albedo=skin_albedo,
+                    seed=seed, index_offset=index_offset, origin=origin, row_offset=0)
+    return out.matrices((dr.width(h), g.K * g.base.n_vertices), 1.0 / int(samples))
 
 
-def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 17, progress=None, **kw) -> list:
+def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, **kw) -> list:
     """numpy wrapper of :func:`bounce_operator`, in chunks of at most ``chunk_lanes`` rays.
 
     Parameters
@@ -246,22 +281,22 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 17, progress=No
     >>> W = bounce_operator_np(g, g.base.V, np.full(V, g.heights[3]), g.base.N, samples=64,
     ...                        tau="planar", alpha=25.0, albedo=alb, skin_albedo=[0.5] * 3)  # doctest: +SKIP
     """
-    from scipy.sparse import vstack
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     origin = kw.pop("origin", None)
     N = len(skin)
-    # points per chunk: at most chunk_lanes rays, and a dense (points x K V) scatter target of <= 8 M floats
-    per = max(1, min(chunk_lanes // int(kw["samples"]), (1 << 23) // (g.K * g.base.n_vertices)))
-    parts = []
+    per = max(1, chunk_lanes // int(kw["samples"]))      # points per chunk: at most chunk_lanes rays
+    grid = _grid_vertices(g, skin, h, n) if origin is None and kw.get("tau") == "traced" else None
+    out = _Triplets()
     for s in range(0, N, per):
         e = min(N, s + per)
         og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)
-        parts.append(bounce_operator(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T),
-                                     index_offset=s, origin=og, **kw))
+        gk = None if grid is None else (mi.UInt32(grid[0][s:e]), mi.UInt32(grid[1][s:e]))
+        _operator_chunk(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), out,
+                        index_offset=s, origin=og, row_offset=s, grid=gk, **kw)
         if progress is not None:
             progress(e - s)
-    return [vstack([p[c] for p in parts]).tocsr() for c in range(3)]
+    return out.matrices((N, g.K * g.base.n_vertices), 1.0 / int(kw["samples"]))
 
 
 def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
