@@ -59,6 +59,13 @@ that appears only when every approximation of a set is on: pure interactions; a 
 errors that cancel), and into each switched-off approximation's effect alone plus their joint
 interaction. The missing interreflection (``full`` against ``direct`` ground truth) is a
 separate line: it is not an approximation of the method but of the comparison.
+``missing_interreflection`` is what is left of it at the configuration's ``bounces`` N
+(:mod:`furprt.method.bounce`): per pixel m = (full - direct) - (x_N - x_0), the ground truth's
+interreflection less the light the method's N bounce passes add (x_N the configuration's relit
+image, x_0 the same configuration at N = 0: one extra relit image per replicate, none at N = 0),
+so that it does not mix in the method's own error against ``direct``; a budget at N = 0, 1, 2
+shows it shrinking. Its D = mean lum(m) over the object pixels, with its SE (replicates' SD /
+sqrt(R), and both ground truths' noise from their variances, taken as independent).
 """
 from __future__ import annotations
 
@@ -560,7 +567,9 @@ def _budget_doc(run, reps, values, cfg, names, ladder, off_bands, k) -> dict:
             "sh_ladder": ladder,
             "sum_check": float(sum(shapley(values, names).values()) + values[none] - total),
             "evaluations": sum(len(c) for c in run.caches), "combinations": detail,
-            "interreflection": _interreflection(run.states[0], cfg, mask), "time_per_replicate_s": k["t_rep"]}
+            "interreflection": _interreflection(run.states[0], cfg, mask),
+            "missing_interreflection": _missing_interreflection(run, cfg, full, off_bands),
+            "time_per_replicate_s": k["t_rep"]}
 
 
 def _power(tot, R, t_rep, target, res, npx, gt_spp) -> dict:
@@ -656,3 +665,34 @@ def _interreflection(state, cfg, mask) -> dict:
             "mean_full_over_direct": float(f.mean[mask].mean() / max(d.mean[mask].mean(), 1e-30)),
             "note": "multiple scattering of the same shell model (full) minus single scattering (direct); the method "
                     "models single scattering only"}
+
+
+def _missing_interreflection(run, cfg, full: frozenset, off_bands: int) -> dict:
+    """What is left of the missing interreflection at ``cfg.bounces`` N (module docstring): D = mean
+    lum((full - direct) - (x_N - x_0)) over the object pixels, ± its SE, and D_0 = mean lum(full - direct)."""
+    st0 = run.states[0]
+    if "full" not in st0.gt_images:
+        return {}
+    from furprt.imaging import LUMINANCE
+    wl = np.asarray(LUMINANCE, np.float64)
+    m = run.mask
+    f, d = st0.gt_images["full"], st0.gt_images["direct"]
+    gap = (f.mean[m] - d.mean[m]).astype(np.float64)                       # (npx, 3): full - direct
+    var_gt = float(np.sum(f.variance_lum[m] + d.variance_lum[m])) / m.sum() ** 2
+    q = []
+    for r in range(len(run.states)):
+        c = _config_for(run.cfgs[r], full | run.held, off_bands, pixel_samples=run.ps, samples=run.cfgs[r].samples)
+        x_n = run._one(r, c, off_bands)[1]
+        x_0 = run._one(r, c.with_(bounces=0), off_bands)[1] if cfg.bounces else x_n
+        q.append(float(np.mean((gap - (x_n - x_0)) @ wl)))
+    R = len(q)
+    se = math.sqrt(float(np.var(q, ddof=1)) / R + var_gt)
+    d0 = float(np.mean(gap @ wl))
+    return {"bounces": int(cfg.bounces), "mean_lum": float(np.mean(q)), "mean_lum_se": se,
+            "mean_lum_se_method": float(np.std(q, ddof=1)) / math.sqrt(R),
+            "direct_gap_mean_lum": d0, "share_removed": 1.0 - abs(float(np.mean(q))) / max(abs(d0), 1e-30),
+            "replicates": q,
+            "note": f"mean lum((full - direct) - (x_N - x_0)) over the {int(m.sum())} object pixels, N = "
+                    f"{int(cfg.bounces)}: the ground truth's interreflection less what the method's bounce passes "
+                    f"add (x_0: the same configuration at N = 0); SE: replicates' SD / sqrt(R) with both ground "
+                    f"truths' noise"}

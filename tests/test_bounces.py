@@ -176,3 +176,39 @@ def test_precompute_cli_bounces_json(tmp_path, capsys):
     td = load_transfer(out)
     assert j["bounces"] == 2 and td.rgb and td.meta["depends"]["materials.fur_albedo"] == [0.5, 0.5, 0.5]
     assert td.layers().ndim == 4
+
+
+@pytest.fixture(scope="module")
+def budget_missing(tmp_path_factory):
+    """The budget's missing-interreflection term on the plane (16x16) at N = 0, 1, and at N = 1 with the
+    bounced term x0 (the negative control: it must read like N = 0)."""
+    import furprt.method.bounce as B
+    from furprt.reports.budget import error_budget
+    from furprt.reports.study import Study
+    out = {}
+    real = B.apply_operator
+    for key, nb, scale in (("n0", 0, 1.0), ("n1", 1, 1.0), ("n1x0", 1, 0.0)):
+        st = Study(["plane-121"], out=tmp_path_factory.mktemp(key), subsets="all", poly_orders=[-1], sh_bands=[3],
+                   samples=[32], taus=["planar"], gt_spp=64, resolution=[16, 16], progress=False, frames=1,
+                   bounces=[nb])
+        B.apply_operator = lambda W, t, _s=scale: _s * real(W, t)
+        try:
+            b = error_budget(st, st.configs()[0], resolution=[16, 16], replicates=2, groups=2, pixel_samples=1,
+                             sh_ladder=False, approximations=["vertex interpolation"])
+        finally:
+            B.apply_operator = real
+        out[key] = b["missing_interreflection"]
+    return out
+
+
+def test_budget_missing_interreflection_falls_with_bounces(budget_missing):
+    # D_N = mean lum((full - direct) - (x_N - x_0)): the ground truth's gap is the same at every N, so
+    # the fall is judged against the method's (replicate) SE; the smallest fall it can see is 3 of them
+    m0, m1, ctl = budget_missing["n0"], budget_missing["n1"], budget_missing["n1x0"]
+    assert m0["bounces"] == 0 and m1["bounces"] == 1
+    assert m0["mean_lum"] == pytest.approx(m0["direct_gap_mean_lum"], abs=1e-12)   # N = 0: full - direct itself
+    assert m0["mean_lum"] > 3 * m0["mean_lum_se"]                                     # there is a gap to close
+    fell = lambda a, b: abs(b["mean_lum"]) < abs(a["mean_lum"]) - 3 * max(b["mean_lum_se_method"], 1e-12)
+    assert fell(m0, m1) and m1["share_removed"] > 0.3
+    # negative control: N = 1 with the bounced term x0 reads like N = 0 and fails the same test
+    assert not fell(m0, ctl) and ctl["mean_lum"] == pytest.approx(m0["mean_lum"], abs=1e-6)

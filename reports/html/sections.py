@@ -186,6 +186,11 @@ def _budget_notes(budget) -> str:
         extra += (f"<p>Missing interreflection (a separate line, not an approximation of the method): the full "
                  f"(multiple-scattering) ground truth against the direct one, MSE {fmt(ir['mse'])}, RMSE "
                  f"{E(ir['display'])}; full/direct mean ratio {ir['mean_full_over_direct']:.3f}.</p>")
+    mi_ = budget.get("missing_interreflection")
+    if mi_:
+        extra += (f"<p>Left of it at {mi_['bounces']} bounce passes (mean luminance of (full − direct) − (method at "
+                  f"N − method at N = 0) over the object pixels): {fmt(mi_['mean_lum'])} ± {fmt(mi_['mean_lum_se'])} "
+                  f"of {fmt(mi_['direct_gap_mean_lum'])} at N = 0 ({100 * mi_['share_removed']:.0f} % removed).</p>")
     return extra
 
 
