@@ -278,6 +278,11 @@ def budget_block(scene, b):
         lines.append("")
         lines.append(f"Missing interreflection ({ir.get('note')}): RMSE {ir.get('display')}, the `full` image is "
                      f"{_f(ir.get('mean_full_over_direct'))}x the `direct` one on average.")
+    mi = b.get("missing_interreflection") or {}
+    if mi:
+        lines.append(f"Left of it at {mi['bounces']} bounce passes (D = mean lum((full - direct) - (method at N - "
+                     f"method at N = 0)), object pixels): {_f(mi['mean_lum'])} ± {_f(mi['mean_lum_se'])} of "
+                     f"{_f(mi['direct_gap_mean_lum'])} at N = 0 ({100 * mi['share_removed']:.0f} % removed).")
     return "\n".join(lines)
 
 
