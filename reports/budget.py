@@ -681,8 +681,8 @@ def _missing_interreflection(run, cfg, full: frozenset, off_bands: int) -> dict:
     var_gt = float(np.sum(f.variance_lum[m] + d.variance_lum[m])) / m.sum() ** 2
     q = []
     for r in range(len(run.states)):
+        x_n = run.xeff[r][full]                                    # the configuration's image, as measured
         c = _config_for(run.cfgs[r], full | run.held, off_bands, pixel_samples=run.ps, samples=run.cfgs[r].samples)
-        x_n = run._one(r, c, off_bands)[1]
         x_0 = run._one(r, c.with_(bounces=0), off_bands)[1] if cfg.bounces else x_n
         q.append(float(np.mean((gap - (x_n - x_0)) @ wl)))
     R = len(q)

@@ -209,7 +209,8 @@ def cmd_precompute(args):
                      if m.get("compress") else "")
                   + (f"\n  mesh: {m['mesh_note']}" if m.get("mesh_note") else "")
                   + (f"\n  interreflected: {m['bounces']} bounce passes (RGB transfer; direct part "
-                     f"{m['direct_time_s']:.2f} s)" if m.get("bounces") else ""))
+                     + (f"{m['direct_time_s']:.2f} s)" if m.get("direct_time_s") is not None else
+                        "from the bounce pass's own march)") if m.get("bounces") else ""))
 
 
 def _precompute_box(args, scene):

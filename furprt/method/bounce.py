@@ -196,8 +196,11 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
 
 
 def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
-                    seed: int, index_offset: int, origin, row_offset: int, grid=None):
-    """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`)."""
+                    seed: int, index_offset: int, origin, row_offset: int, grid=None, bands=None):
+    """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`); with
+    ``bands`` (traced tau) also return the points' direct transfer (bands**2 numpy arrays) from the same
+    rays and march: the rays that miss the skin, weighted exp(-alpha tau), as
+    :func:`~furprt.method.transfer.transfer_points` computes it."""
     S = int(samples)
     a = alpha_dr(alpha)
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
@@ -213,6 +216,10 @@ def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, al
     sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
     sw, p, r0, r1, r2, b0, b1, b2 = _np(sw, pt, *srows, *sbary)
     out.add(p.astype(np.int64) + row_offset, [r0, r1, r2], (b0, b1, b2), sw, skin_albedo)
+    if bands is not None:
+        from .transfer import _project
+        return [np.asarray(m) for m in _project(w, dr.select(~hit, dr.exp(-a * od_all), 0.0), int(bands), S)]
+    return None
 
 
 def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
@@ -281,10 +288,17 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
     >>> W = bounce_operator_np(g, g.base.V, np.full(V, g.heights[3]), g.base.N, samples=64,
     ...                        tau="planar", alpha=25.0, albedo=alb, skin_albedo=[0.5] * 3)  # doctest: +SKIP
     """
+    return _operator_np(g, skin, h, n, chunk_lanes=chunk_lanes, progress=progress, **kw)[0]
+
+
+def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, bands=None, **kw) -> tuple:
+    """(W, direct transfer (N, bands**2) or None) of :func:`bounce_operator_np`; the direct transfer
+    (``bands`` given, traced tau) from the same march as W."""
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     origin = kw.pop("origin", None)
     N = len(skin)
+    M0 = None if bands is None else np.zeros((N, int(bands) ** 2), np.float32)
     per = max(1, chunk_lanes // int(kw["samples"]))      # points per chunk: at most chunk_lanes rays
     grid = _grid_vertices(g, skin, h, n) if origin is None and kw.get("tau") == "traced" else None
     out = _Triplets()
@@ -292,11 +306,13 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
         e = min(N, s + per)
         og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)
         gk = None if grid is None else (mi.UInt32(grid[0][s:e]), mi.UInt32(grid[1][s:e]))
-        _operator_chunk(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), out,
-                        index_offset=s, origin=og, row_offset=s, grid=gk, **kw)
+        m = _operator_chunk(g, mi.Point3f(skin[s:e].T), mi.Float(h[s:e]), mi.Vector3f(n[s:e].T), out,
+                            index_offset=s, origin=og, row_offset=s, grid=gk, bands=bands, **kw)
+        if m is not None:
+            M0[s:e] = np.stack(m, 1)
         if progress is not None:
             progress(e - s)
-    return out.matrices((N, g.K * g.base.n_vertices), 1.0 / int(kw["samples"]))
+    return out.matrices((N, g.K * g.base.n_vertices), 1.0 / int(kw["samples"])), M0
 
 
 def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
@@ -322,7 +338,7 @@ def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
     return np.stack([W[c] @ flat[:, c] for c in range(3)], 1).astype(np.float32)
 
 
-def interreflect(g, M0: np.ndarray, layers, bounces: int, *, progress=None, **kw) -> np.ndarray:
+def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw) -> np.ndarray:
     """The transfer after ``bounces`` passes at every base vertex of the 1-based ``layers``.
 
     Each pass reads the previous pass's transfer of all K layers (linear between the computed
@@ -332,8 +348,12 @@ def interreflect(g, M0: np.ndarray, layers, bounces: int, *, progress=None, **kw
     Parameters
     ----------
     g : FurGeometry
-    M0 : np.ndarray
-        (L, V, n) direct transfer of ``layers``.
+    M0 : np.ndarray or None
+        (L, V, n) direct transfer of ``layers``; None (traced tau, ``bands`` given): computed from the
+        bounce operator's own rays and march (the same directions and crossings as
+        :func:`~furprt.method.transfer.transfer_points`'), which saves the direct pass's march.
+    bands : int, optional
+        SH bands of the direct transfer when ``M0`` is None.
     layers : tuple of int
         The 1-based computed layers, increasing.
     bounces : int
@@ -353,13 +373,15 @@ def interreflect(g, M0: np.ndarray, layers, bounces: int, *, progress=None, **kw
     >>> T = interreflect(g, M0, (1, 6, 16), 2, samples=64, tau="planar", alpha=25.0, albedo=alb,
     ...                  skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    L, V, nc = M0.shape
+    L, V = len(layers), g.base.n_vertices
     # linear between the computed layers, the nearest beyond them (compress.interpolate_layers) as a (K, L) matrix
     A = np.stack([np.interp(np.arange(1, g.K + 1), check_layers(layers, g.K), e) for e in np.eye(L)], 1)
     skin = np.tile(g.base.V, (L, 1))
     nrm = np.tile(g.base.N, (L, 1))
     h = np.repeat(take_layers(g.heights, layers, g.K), V)
-    W = bounce_operator_np(g, skin, h, nrm, progress=progress, **kw)      # once: every pass reuses it
+    W, M1 = _operator_np(g, skin, h, nrm, progress=progress, bands=bands if M0 is None else None, **kw)  # once
+    M0 = M1.reshape(L, V, -1) if M0 is None else M0
+    nc = M0.shape[2]
     T = np.repeat(M0[:, :, None, :], 3, axis=2)
     for _ in range(int(bounces)):
         full = (A @ T.reshape(L, -1)).reshape(g.K, V, 3, nc)

@@ -488,8 +488,10 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         from .codecs import check_spec
         check_spec(compress, len(layers), g.base.n_vertices, bands * bands)
     t0 = time.perf_counter()
-    M = _layer_transfer(g, layers, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
-                        desc=f"transfer {scene.name}" if progress else None)
+    # traced tau with bounces: the bounce pass's march gives the direct transfer too (bounce.interreflect)
+    M = None if (nb and tau == "traced") else _layer_transfer(
+        g, layers, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
+        desc=f"transfer {scene.name}" if progress else None)
     return _finish(scene, g, M, layers, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
                                               seed=seed), nb=nb, compress=compress, t0=t0, progress=progress)
 
@@ -499,12 +501,15 @@ def _finish(scene, g, M, layers, settings: dict, *, nb: int, compress, t0: float
     passes, its meta, and its fit or codec."""
     t_direct = time.perf_counter() - t0
     if nb:
+        fused = M is None
         M = _bounced(scene, g, M, layers, nb, samples=settings["samples"], tau=settings["tau"],
-                     alpha=settings["alpha"], seed=settings["seed"], progress=progress)
+                     alpha=settings["alpha"], seed=settings["seed"], progress=progress, bands=settings["sh_bands"])
         settings = dict(settings, bounces=nb, colour="rgb")
     meta = _meta(scene, g, layers, settings, time.perf_counter() - t0)
-    if nb:
+    if nb and not fused:
         meta["direct_time_s"] = round(t_direct, 4)
+    elif nb:
+        meta["direct_in_bounce_pass"] = True      # traced: the direct transfer came from the bounce pass's march
     if compress is not None:
         td = _encoded(meta, M, layers, g.K, compress, settings["seed"])
     else:
@@ -525,17 +530,18 @@ def _bounce_scene(scene, bounces, compress):
     return scene, nb
 
 
-def _bounced(scene, g, M0, layers, nb: int, *, samples, tau, alpha, seed, progress) -> np.ndarray:
-    """(L, V, 3 * n) RGB transfer after ``nb`` bounce passes (:func:`furprt.method.bounce.interreflect`)."""
+def _bounced(scene, g, M0, layers, nb: int, *, samples, tau, alpha, seed, progress, bands) -> np.ndarray:
+    """(L, V, 3 * n) RGB transfer after ``nb`` bounce passes (:func:`furprt.method.bounce.interreflect`;
+    ``M0`` None: the direct transfer from the bounce pass's own march)."""
     from .bounce import interreflect
     from ..model.optics import albedo_table
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=nb * M0.shape[0] * M0.shape[1], desc=f"bounces {scene.name}", unit="pt", leave=False)
+        bar = tqdm(total=len(layers) * g.base.n_vertices, desc=f"bounces {scene.name}", unit="pt", leave=False)
     T = interreflect(g, M0, tuple(layers), nb, samples=samples, tau=tau, alpha=alpha, albedo=albedo_table(scene),
                      skin_albedo=np.asarray(scene.materials.skin_albedo, np.float64), seed=seed,
-                     progress=(bar.update if bar else None))
+                     progress=(bar.update if bar else None), bands=bands)
     if bar:
         bar.close()
     return T.reshape(T.shape[0], T.shape[1], -1)
