@@ -1,0 +1,91 @@
+"""Cost of one bounce pass against the direct precompute (issue 21 item 1), and what bounds it.
+
+Per scene: the median wall-clock and process-CPU seconds (all threads; less disturbed by other
+jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`` at N = 0 and
+N = 1 (kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
+same rays of the precompute (its points, directions and vertex start cells) without and with
+per-crossing records: the bounce operator needs the records pass, the direct transfer does not.
+
+    python benchmarks/bench_bounce_cost.py --scenes plane-121,sphere
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+from _common import record, table
+
+
+def _timed(fn, reps: int) -> tuple[float, float]:
+    """(median wall s, median process CPU s) of ``reps`` calls of ``fn``."""
+    w, c = [], []
+    for _ in range(reps):
+        t, p = time.perf_counter(), time.process_time()
+        fn()
+        w.append(time.perf_counter() - t)
+        c.append(time.process_time() - p)
+    return statistics.median(w), statistics.median(c)
+
+
+def _march_split(s, g, S: int, reps: int) -> dict:
+    """CPU seconds of the marcher on the precompute's rays without and with records (traced tau)."""
+    import numpy as np
+    from furprt.jit import dr, mi
+    from furprt.method.compress import take_layers
+    from furprt.method.march import march
+    from furprt.method.compress import subset_layers
+    from furprt.method.transfer import _grid_vertices, _sample_rays
+    layers = subset_layers(s.prt.subset, g.K)
+    V = g.base.n_vertices
+    skin = np.tile(g.base.V, (len(layers), 1)).astype(np.float32)
+    nrm = np.tile(g.base.N, (len(layers), 1)).astype(np.float32)
+    h = np.repeat(take_layers(g.heights, layers, g.K), V).astype(np.float32)
+    gv, gl = _grid_vertices(g, skin, h, nrm)
+    pt, _, _, _, w, o = _sample_rays(g, mi.Point3f(skin.T), mi.Float(h), mi.Vector3f(nrm.T), S, seed=0,
+                                     index_offset=0, origin=None)
+    pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
+    tmax = dr.select(pis.is_valid(), pis.t, dr.inf)
+    vx, ly = dr.gather(mi.UInt32, mi.UInt32(gv), pt), dr.gather(mi.UInt32, mi.UInt32(gl), pt)
+    dr.eval(o, w, tmax, vx, ly)
+    plain = lambda: np.asarray(march(g, o, w, tmax, vertex=vx, layer=ly).tau)
+    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True).records.lane
+    plain(), rec()
+    out = {"rays": dr.width(o), "crossings": int(len(rec()))}
+    out["march_cpu_s"] = round(_timed(plain, reps)[1], 3)
+    out["march_records_cpu_s"] = round(_timed(rec, reps)[1], 3)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenes", default="plane-121,sphere")
+    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--reps", type=int, default=3)
+    args = ap.parse_args()
+    from furprt.method.precompute import precompute
+    from furprt.model.geometry import build_geometry
+    from furprt.model.spec import load_scene
+    rows = []
+    load0 = os.getloadavg()[0]
+    for name in args.scenes.split(","):
+        s = load_scene(name)
+        g = build_geometry(s)
+        precompute(s, geometry=g, samples=args.samples, bounces=1)          # warm: kernels compiled
+        t0 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=0), args.reps)
+        t1 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=1), args.reps)
+        row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 3), "bounce1_wall_s": round(t1[0], 3),
+               "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 3),
+               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2)}
+        if s.prt.tau == "traced":
+            row.update(_march_split(s, g, args.samples, args.reps))
+        rows.append(row)
+        print(row, flush=True)
+    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps,
+                                 "load_avg_1min": f"{load0:.1f} -> {os.getloadavg()[0]:.1f}"})
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
