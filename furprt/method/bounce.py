@@ -181,7 +181,8 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     :func:`_planar_weights`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
     point when the points are fur-grid vertices (the marcher then starts from that vertex's cells, as
     the direct transfer's precompute does)."""
-    vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt), "layer": dr.gather(mi.UInt32, grid[1], pt)}
+    vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt),
+                                  "layer": dr.gather(mi.UInt32, grid[1], pt)}
     r = march(g, o, w, tmax, records=True, **vk)
     c = r.records
     if len(c.lane) == 0:

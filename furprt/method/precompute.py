@@ -394,7 +394,7 @@ def _meta(scene, g, layers, settings: dict, t_transfer: float) -> dict:
 def _layer_transfer(g, layers, *, bands: int, samples: int, tau: str, alpha: float, seed: int,
                     desc: str | None = None) -> np.ndarray:
     """(len(layers), V, bands**2) transfer of every base vertex at the 1-based ``layers``
-    (a progress bar titled ``desc`` unless None)."""
+    (a progress bar titled ``desc`` unless None or empty)."""
     from .transfer import transfer_points_np
     V, N = g.base.V, g.base.N
     nV = len(V)
@@ -402,7 +402,7 @@ def _layer_transfer(g, layers, *, bands: int, samples: int, tau: str, alpha: flo
     nrm = np.tile(N, (len(layers), 1))
     h = np.repeat(take_layers(g.heights, layers, g.K), nV)
     bar = None
-    if desc is not None:
+    if desc:
         from tqdm.auto import tqdm
         bar = tqdm(total=len(h), desc=desc, unit="pt", leave=False)
     M = transfer_points_np(g, skin, h, nrm, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
@@ -488,17 +488,16 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         from .codecs import check_spec
         check_spec(compress, len(layers), g.base.n_vertices, bands * bands)
     t0 = time.perf_counter()
-    # traced tau with bounces: the bounce pass's march gives the direct transfer too (bounce.interreflect)
-    M = None if (nb and tau == "traced") else _layer_transfer(
-        g, layers, bands=bands, samples=samples, tau=tau, alpha=alpha, seed=seed,
-        desc=f"transfer {scene.name}" if progress else None)
+    M = None if nb and tau == "traced" else _layer_transfer(g, layers, bands=bands, samples=samples, tau=tau,
+                                                            alpha=alpha, seed=seed, desc=progress and f"transfer {scene.name}")
     return _finish(scene, g, M, layers, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
                                               seed=seed), nb=nb, compress=compress, t0=t0, progress=progress)
 
 
 def _finish(scene, g, M, layers, settings: dict, *, nb: int, compress, t0: float, progress) -> TransferData:
     """The TransferData of the direct transfer ``M`` (computed from ``t0`` on): its ``nb`` bounce
-    passes, its meta, and its fit or codec."""
+    passes, its meta, and its fit or codec. ``M`` None (traced tau with bounces): the bounce pass's
+    own march gives the direct transfer too (:func:`furprt.method.bounce.interreflect`)."""
     t_direct = time.perf_counter() - t0
     if nb:
         fused = M is None
