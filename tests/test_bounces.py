@@ -212,3 +212,20 @@ def test_budget_missing_interreflection_falls_with_bounces(budget_missing):
     assert fell(m0, m1) and m1["share_removed"] > 0.3
     # negative control: N = 1 with the bounced term x0 reads like N = 0 and fails the same test
     assert not fell(m0, ctl) and ctl["mean_lum"] == pytest.approx(m0["mean_lum"], abs=1e-6)
+
+
+def test_traced_direct_part_from_the_bounce_march_is_the_direct_transfer(monkeypatch):
+    # traced tau with bounces takes the direct transfer from the bounce pass's own march: with the bounced
+    # term x0 every channel must be the direct pass's transfer bit for bit (and x1 must differ: the control)
+    import furprt.method.bounce as B
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    s = load_scene("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"})
+    d = precompute(s, samples=16, poly_order=-1, tau="traced")
+    b1 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    real = B.apply_operator
+    monkeypatch.setattr(B, "apply_operator", lambda W, t: 0 * real(W, t))
+    b0 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    assert b0.meta["direct_in_bounce_pass"] and "direct_time_s" not in b0.meta
+    assert all(np.array_equal(b0.layers()[:, :, c], d.layers()) for c in range(3))
+    assert not np.array_equal(b1.layers()[:, :, 0], d.layers())
