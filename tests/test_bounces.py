@@ -176,3 +176,56 @@ def test_precompute_cli_bounces_json(tmp_path, capsys):
     td = load_transfer(out)
     assert j["bounces"] == 2 and td.rgb and td.meta["depends"]["materials.fur_albedo"] == [0.5, 0.5, 0.5]
     assert td.layers().ndim == 4
+
+
+@pytest.fixture(scope="module")
+def budget_missing(tmp_path_factory):
+    """The budget's missing-interreflection term on the plane (16x16) at N = 0, 1, and at N = 1 with the
+    bounced term x0 (the negative control: it must read like N = 0)."""
+    import furprt.method.bounce as B
+    from furprt.reports.budget import error_budget
+    from furprt.reports.study import Study
+    out = {}
+    real = B.apply_operator
+    for key, nb, scale in (("n0", 0, 1.0), ("n1", 1, 1.0), ("n1x0", 1, 0.0)):
+        st = Study(["plane-121"], out=tmp_path_factory.mktemp(key), subsets="all", poly_orders=[-1], sh_bands=[3],
+                   samples=[32], taus=["planar"], gt_spp=64, resolution=[16, 16], progress=False, frames=1,
+                   bounces=[nb])
+        B.apply_operator = lambda W, t, _s=scale: _s * real(W, t)
+        try:
+            b = error_budget(st, st.configs()[0], resolution=[16, 16], replicates=2, groups=2, pixel_samples=1,
+                             sh_ladder=False, approximations=["vertex interpolation"])
+        finally:
+            B.apply_operator = real
+        out[key] = b["missing_interreflection"]
+    return out
+
+
+def test_budget_missing_interreflection_falls_with_bounces(budget_missing):
+    # D_N = mean lum((full - direct) - (x_N - x_0)): the ground truth's gap is the same at every N, so
+    # the fall is judged against the method's (replicate) SE; the smallest fall it can see is 3 of them
+    m0, m1, ctl = budget_missing["n0"], budget_missing["n1"], budget_missing["n1x0"]
+    assert m0["bounces"] == 0 and m1["bounces"] == 1
+    assert m0["mean_lum"] == pytest.approx(m0["direct_gap_mean_lum"], abs=1e-12)   # N = 0: full - direct itself
+    assert m0["mean_lum"] > 3 * m0["mean_lum_se"]                                     # there is a gap to close
+    fell = lambda a, b: abs(b["mean_lum"]) < abs(a["mean_lum"]) - 3 * max(b["mean_lum_se_method"], 1e-12)
+    assert fell(m0, m1) and m1["share_removed"] > 0.3
+    # negative control: N = 1 with the bounced term x0 reads like N = 0 and fails the same test
+    assert not fell(m0, ctl) and ctl["mean_lum"] == pytest.approx(m0["mean_lum"], abs=1e-6)
+
+
+def test_traced_direct_part_from_the_bounce_march_is_the_direct_transfer(monkeypatch):
+    # traced tau with bounces takes the direct transfer from the bounce pass's own march: with the bounced
+    # term x0 every channel must be the direct pass's transfer bit for bit (and x1 must differ: the control)
+    import furprt.method.bounce as B
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    s = load_scene("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"})
+    d = precompute(s, samples=16, poly_order=-1, tau="traced")
+    b1 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    real = B.apply_operator
+    monkeypatch.setattr(B, "apply_operator", lambda W, t: 0 * real(W, t))
+    b0 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    assert b0.meta["direct_in_bounce_pass"] and "direct_time_s" not in b0.meta
+    assert all(np.array_equal(b0.layers()[:, :, c], d.layers()) for c in range(3))
+    assert not np.array_equal(b1.layers()[:, :, 0], d.layers())
