@@ -33,8 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -42,6 +40,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import readme_block, run_info  # noqa: E402  (the studies' shared helpers)
 SETTINGS = {"resolution": 32, "groups": 8, "pixel_samples": 4, "samples": 128, "spp": 512, "bounces": [0, 1, 2]}
 #: Precomputes timed per row (their median is the row's cost).
 REPEATS = 3
@@ -175,14 +175,6 @@ def measure(names, cfg=None, progress: bool = False, points=()) -> dict:
             "share": "1 - |D_N| / |D_0|, D = mean over the region of lum(full) - lum(method)"}
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
 def bounce_share(sd, r) -> tuple[float, float]:
     """(the light the N passes add, (D_0 - D_N), as a share of the ground truth's interreflection
     D_GT = mean lum(full - direct); its SE from the three means, taken as independent)."""
@@ -242,29 +234,15 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     doc = measure(a.scenes.split(","), QUICK if a.quick else SETTINGS, progress=True,
                   points=[x for x in a.points.split(",") if x])
-    doc.update(command="python studies/interreflection.py" + (" --quick" if a.quick else "") +
-               f" --scenes {a.scenes}" + (f" --points {a.points}" if a.points else ""), commit=_git_commit(),
-               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
-                       f"{os.getloadavg()[0]:.1f}")
+    info = run_info("python studies/interreflection.py" + (" --quick" if a.quick else "") +
+                    f" --scenes {a.scenes}" + (f" --points {a.points}" if a.points else ""))
+    doc.update(info, machine=f"{info['machine']}, load {os.getloadavg()[0]:.1f}")
     atomic_write_text(out / "interreflection.json", json.dumps(doc, indent=1, default=float))
     atomic_write_text(out / "interreflection.md", markdown(doc) + "\n")
     print(markdown(doc))
     if a.readme:
-        readme_block(Path(a.readme), markdown(doc))
+        readme_block(Path(a.readme), markdown(doc), "interreflection")
     return 0
-
-
-def readme_block(readme: Path, body: str) -> None:
-    """Replace the README's ``figures:interreflection`` block with ``body`` (atomic)."""
-    import re
-    from furprt.io import atomic_write_text
-    pat = re.compile(r"(<!-- figures:interreflection -->\n)(.*?)(<!-- /figures:interreflection -->)", re.S)
-    text = readme.read_text()
-    if not pat.search(text):
-        raise SystemExit(f"{readme}: no <!-- figures:interreflection --> block")
-    atomic_write_text(readme, pat.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(3), text))
-    print(f"updated {readme}", file=sys.stderr)
 
 
 if __name__ == "__main__":
