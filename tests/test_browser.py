@@ -274,7 +274,7 @@ def test_report_in_headless_chromium(report):
         assert page.locator("table.heat").count() >= 2
         # a slice selector redraws the Pareto charts: the slice's points shown, the front recomputed on them
         import json
-        from furprt.reports.html.charts import pareto_front
+        from furprt.reports.pareto import pareto_front
         from furprt.reports.results import certified_rmse
         ok = [r for r in json.loads((report.parent.parent / "results.json").read_text()) if r["status"] == "ok"]
         chart = page.locator('.chart.pareto[data-cost="bytes"]')
@@ -291,8 +291,8 @@ def test_report_in_headless_chromium(report):
         shown = state()
         sl = [r for r in ok if r["subset"] == "all"]
         assert sorted(k for k, _ in shown) == sorted(r["key"] for r in sl) and 0 < len(sl) < len(ok)
-        front = pareto_front([(float(r["bytes"]), certified_rmse(r)) for r in sl])
-        assert {k for k, f in shown if f} == {sl[i]["key"] for i in front}
+        front = pareto_front([(float(r["bytes"]), certified_rmse(r), i) for i, r in enumerate(sl)])
+        assert {k for k, f in shown if f} == {sl[p[2]]["key"] for p in front}
         title = chart.locator(f'g.pt[data-key="{sl[0]["key"]}"] title').text_content()
         assert f"subset all, order {sl[0]['poly_order']}" in title
         assert sorted(pts()) == sorted(r["key"] for r in sl) and set(lines()) == {"all"}
