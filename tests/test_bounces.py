@@ -182,6 +182,8 @@ def test_precompute_cli_bounces_json(tmp_path, capsys):
 def budget_missing(tmp_path_factory):
     """The budget's missing-interreflection term on the plane (16x16) at N = 0, 1, and at N = 1 with the
     bounced term x0 (the negative control: it must read like N = 0)."""
+    from conftest import needs_data
+    needs_data("kerner-parking-lot")                            # plane-121's environment map
     import furprt.method.bounce as B
     from furprt.reports.budget import error_budget
     from furprt.reports.study import Study

@@ -21,6 +21,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import needs_data
 from furprt.cli import main
 from furprt.errors import FurprtError, InputError, ParameterError
 
@@ -154,6 +155,7 @@ def test_cli_fit_box_then_render_inside_and_outside(tmp_path, capsys):
     assert main(pre + ["--fit-box", BOX, "-o", t]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["fit_box"]["order"] == 2 and s["fit_box"]["nodes"] == 3
+    needs_data("kerner-parking-lot")                            # the render lights plane-121 by its map
     ren = ["render", "plane-121", "--transfer", t, "--resolution", "8x8", "--json", "--quiet"]
     assert main(ren + ["--alpha", "20", "--length", "0.1", "-o", str(tmp_path / "a.exr")]) == 0
     r = json.loads(capsys.readouterr().out)
@@ -187,6 +189,7 @@ def test_study_code_path_small(monkeypatch):
     view), and the README block renders."""
     import importlib.util
     from conftest import ROOT
+    needs_data("kerner-parking-lot")                            # the study lights plane-121 by its map
     spec = importlib.util.spec_from_file_location("length_alpha_study", ROOT / "studies" / "length_alpha.py")
     st = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(st)
