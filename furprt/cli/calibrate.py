@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import emit, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
 __all__ = ["add_commands"]
 
@@ -85,11 +85,7 @@ def add_commands(sub):
     p.add_argument("--spp", type=int, help="ground-truth samples per pixel (default: the scene's)")
     p.add_argument("--groups", type=int, default=4, help="the method's independent view groups (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of both renderers (default 0)")
-    for k, kind, h in [("sh_bands", int, "SH bands"), ("samples", int, "transfer directions per point"),
-                       ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
-                       ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
-                       ("poly_order", int, "layer polynomial order (-1: none)")]:
-        p.add_argument("--" + k.replace("_", "-"), dest=k, type=kind, help=f"the method's {h} (default: the scene's)")
+    method_settings_args(p)
     resolution_arg(p)
     out_arg(p, metavar="DIR", help="output folder (default out/calibrate)", folder=True, default="out/calibrate")
     p.set_defaults(fn=cmd_calibrate)

@@ -14,7 +14,7 @@ import sys
 
 from ..errors import ParameterError
 
-__all__ = ["command_parser", "scene_args", "common_args", "load_scene_args", "emit", "json_safe", "warn_data_dir", "out_arg", "resolution_arg",
+__all__ = ["command_parser", "method_settings_args", "scene_args", "common_args", "load_scene_args", "emit", "json_safe", "warn_data_dir", "out_arg", "resolution_arg",
            "parse_resolution", "overrides_of", "check_override_keys"]
 
 
@@ -317,3 +317,19 @@ def json_safe(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def method_settings_args(p) -> None:
+    """Add the method's settings (``--sh-bands``, ``--samples``, ``--tau``, ``--transfer-at``, ``--subset``,
+    ``--poly-order``; each defaults to the scene's) to the parser ``p`` of ``gradcheck`` and ``calibrate``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The command's parser.
+    """
+    for k, kind, h in [("sh_bands", int, "SH bands"), ("samples", int, "transfer directions per point"),
+                       ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
+                       ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
+                       ("poly_order", int, "layer polynomial order (-1: none)")]:
+        p.add_argument("--" + k.replace("_", "-"), dest=k, type=kind, help=f"the method's {h} (default: the scene's)")

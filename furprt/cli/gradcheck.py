@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import command_parser, emit, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import command_parser, emit, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
 __all__ = ["add_commands"]
 
@@ -86,11 +86,7 @@ def add_commands(sub):
                                                      "differences with common random numbers)")
     p.add_argument("--step", type=float, help="the crn estimator's step (default 2%% of alpha, 0.02 for albedos)")
     p.add_argument("--seed", type=int, default=0, help="seed of both renderers (default 0)")
-    for k, kind, h in [("sh_bands", int, "SH bands"), ("samples", int, "transfer directions per point"),
-                       ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
-                       ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
-                       ("poly_order", int, "layer polynomial order (-1: none)")]:
-        p.add_argument("--" + k.replace("_", "-"), dest=k, type=kind, help=f"the method's {h} (default: the scene's)")
+    method_settings_args(p)
     p.add_argument("--strict", action="store_true", help="exit 1 when a parameter's derivatives disagree")
     resolution_arg(p)
     out_arg(p, metavar="DIR", help="output folder (default out/gradcheck)", folder=True, default="out/gradcheck")
