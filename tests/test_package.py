@@ -202,7 +202,8 @@ def test_public_api_docstrings_have_sections_and_passing_examples(qual, module, 
     assert failed == 0, f"{qual}: {failed} of {attempted} examples failed (run with -s for the report)"
 
 
-@pytest.mark.parametrize("module", ["furprt", "furprt.data", "furprt.model.spec", "furprt.reports.ci"])
+@pytest.mark.parametrize("module", ["furprt", "furprt.data", "furprt.model.spec", "furprt.reports.ci",
+                                    "furprt.cli.common"])
 def test_module_doctests(module, tmp_path, monkeypatch):
     import importlib
     monkeypatch.chdir(tmp_path)

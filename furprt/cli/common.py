@@ -190,6 +190,7 @@ def overrides_of(args) -> dict:
 
     Examples
     --------
+    >>> from furprt.cli import build_parser
     >>> a = build_parser().parse_args(["gt", "sphere", "--set", "fur.alpha=5", "--resolution", "8x8"])
     >>> overrides_of(a)
     {'fur.alpha': 5, 'camera.resolution': [8, 8]}
@@ -229,6 +230,7 @@ def load_scene_args(args, name=None):
 
     Examples
     --------
+    >>> from furprt.cli import build_parser
     >>> load_scene_args(build_parser().parse_args(["gt", "sphere", "--set", "fur.alpha=5"])).fur.alpha
     5.0
     """
