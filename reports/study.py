@@ -501,7 +501,9 @@ class Study:
                 continue
             if k in _PER_SCENE:
                 a = old[k] if isinstance(old[k], dict) else {}
-                if k == "overrides" and any("." in str(key) for key in a):     # a folder of one study-wide dict
+                # a folder of an older furprt holds one study-wide dict {"section.key": value}; per-scene
+                # overrides are dicts by scene name (a TOML path's name has dots too: tell them by the values)
+                if k == "overrides" and a and not all(isinstance(v, dict) for v in a.values()):
                     a = {n: {x: v for x, v in a.items() if x != "camera.resolution"} for n in self.scenes}
                 diffs += [(f"{k} ({n})", a[n], new[k][n]) for n in self.scenes if n in a and a[n] != new[k][n]]
             elif old[k] != new[k]:

@@ -125,3 +125,24 @@ def test_new_and_extend_exclude_each_other_in_the_api(tmp_path):
     from furprt.reports.study import Study
     with pytest.raises(ParameterError, match="give one of them"):
         Study(["sphere"], out=tmp_path, new=True, extend=True, progress=False)
+
+
+def test_a_study_of_a_toml_path_resumes_and_still_refuses_other_overrides(tmp_path, capsys, monkeypatch):
+    """A scene given as a TOML path (its name has dots) resumes; the old check read its per-scene
+    overrides as an older furprt's study-wide dict and refused every rerun."""
+    import shutil
+    from pathlib import Path
+    monkeypatch.setenv("FURPRT_CACHE", str(tmp_path / "cache"))
+    toml = tmp_path / "my.sphere.toml"
+    shutil.copy(Path(__file__).parents[1] / "scenes" / "sphere.toml", toml)
+    out = tmp_path / "s"
+    args = ["study", str(toml), "--subsets", "all", "--poly-orders", "-1", "--sh-bands", "1", "--samples", "8",
+            "--modes", "direct", "--no-speed", "--no-budget", "--quiet", "--json", "--gt-spp", "4",
+            "--resolution", "8x8", "-o", str(out)]
+    assert main(args) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    assert main(args) == 0, capsys.readouterr()          # the rerun resumes
+    assert json.loads(capsys.readouterr().out)["measured_now"] == 0
+    rc = main([*args, "--set", "fur.alpha=5"])           # negative control: another override is refused
+    err = json.loads(capsys.readouterr().out)
+    assert rc == 2 and "overrides" in err["error"] and "fur.alpha" in err["error"], err
