@@ -40,6 +40,20 @@ def test_constant_environment_exact_at_any_order():
         assert np.all(c[1:] == 0)
 
 
+def test_project_emitter_of_a_constant_emitter_equals_the_closed_form():
+    """A ``constant`` emitter's weight is one value for every direction (a width-1 array): its projection
+    is the constant's, DC only (4 pi L Y00 = 2 sqrt(pi) L), and a wrong radiance does not match."""
+    from furprt.jit import mi
+    from furprt.model.lighting import Lighting
+    L = Lighting("constant", None, np.array([1.0, 0.5, 2.0]), 0.0, 1.0, [0, 1, 0], 3.0)
+    e = mi.load_dict({"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 0.5, 2.0]}})
+    c = project_emitter(e, 3, n=1 << 16)
+    assert np.allclose(c[0], 2 * np.sqrt(np.pi) * np.array([1.0, 0.5, 2.0]), rtol=1e-5)
+    se = np.sqrt(4 * np.pi) * np.array([1.0, 0.5, 2.0]) / np.sqrt(1 << 16)   # SE of a higher band's estimate
+    assert np.all(np.abs(c[1:] - L.sh(3)[1:]) < 5 * se), (c, L.sh(3))
+    assert not np.allclose(c[0], 1.01 * L.sh(3)[0], rtol=2e-3)
+
+
 def test_latlong_orientation_matches_mitsuba_envmap():
     from furprt.model.lighting import Lighting
     rgb = load_envmap(str(data_path("openexr-orientation")))

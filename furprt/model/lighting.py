@@ -310,8 +310,9 @@ def project_emitter(emitter, bands: int, n: int = 1 << 20, seed: int = 0) -> np.
     it = dr.zeros(mi.Interaction3f, n)
     ds, weight = emitter.sample_direction(it, s.next_2d())
     dr.eval(ds.d, weight)
-    d = np.asarray(ds.d, np.float64).T
-    w = np.asarray(weight, np.float64).T
+    # an emitter whose weight is the same in every direction (``constant``) returns a width-1 array
+    d = np.broadcast_to(np.asarray(ds.d, np.float64).T, (n, 3))
+    w = np.array(np.broadcast_to(np.asarray(weight, np.float64).T, (n, 3)))
     w[~np.isfinite(w)] = 0.0
     out = np.zeros((bands * bands, 3))
     chunk = 1 << 16
