@@ -287,7 +287,11 @@ def test_report_in_headless_chromium(report):
         pts = lambda: poly.evaluate("c => Array.from(c.querySelectorAll('g.pt:not(.hidden)')).map(g => g.dataset.key)")
         lines = lambda: poly.evaluate("c => Array.from(c.querySelectorAll('g.series:not(.hidden)')).map(g => g.dataset.subset)")
         assert sorted(pts()) == sorted(r["key"] for r in ok) and set(lines()) == {r["subset"] for r in ok}
+        legend = lambda: poly.evaluate("c => Array.from(new Set(Array.from(c.querySelectorAll("
+                                       "'g.legend-entry:not(.hidden)')).map(g => g.dataset.who)))")
+        assert sorted(legend()) == sorted({f"subset {r['subset']}" for r in ok})     # every series named
         page.select_option('select[data-slice="subset"]', "all")
+        assert legend() == ["subset all"]                  # the legend names only the series the slice shows
         shown = state()
         sl = [r for r in ok if r["subset"] == "all"]
         assert sorted(k for k, _ in shown) == sorted(r["key"] for r in sl) and 0 < len(sl) < len(ok)

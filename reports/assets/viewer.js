@@ -224,6 +224,13 @@
     document.querySelectorAll("select[data-slice]").forEach(function (s) { if (s.value !== "*") want[s.dataset.slice] = s.value; });
     const match = g => Object.keys(want).every(k => !g.hasAttribute("data-" + k) || g.getAttribute("data-" + k) === want[k]);
     document.querySelectorAll(".chart g.pt, .chart g.series").forEach(g => g.classList.toggle("hidden", !match(g)));
+    // a legend entry (g.legend-entry) is hidden when the slice hides every series of its name in its chart
+    document.querySelectorAll(".chart").forEach(function (chart) {
+      chart.querySelectorAll("g.legend-entry").forEach(function (g) {
+        const same = Array.from(chart.querySelectorAll("g.series")).filter(s => s.dataset.who === g.dataset.who);
+        g.classList.toggle("hidden", same.length > 0 && same.every(s => s.classList.contains("hidden")));
+      });
+    });
     let shown = 0;
     document.querySelectorAll(".chart.pareto").forEach(function (chart) {
       const vis = Array.from(chart.querySelectorAll("g.pt:not(.hidden)"));

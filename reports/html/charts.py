@@ -113,11 +113,12 @@ def _tip(r, extra="") -> str:
             f"{r['samples']} samples, tau {r['tau']}, alpha {r.get('alpha')}; RMSE {_err(r):.4g}{extra}")
 
 
-def _tag(svg, gid, cls, r, keys, tip=None) -> str:
+def _tag(svg, gid, cls, r, keys, tip=None, extra=None) -> str:
     """Name the SVG group ``gid`` (matplotlib's ``gid``): its class, the configuration's ``keys`` as data
-    attributes (what the slice selectors filter by) and a tooltip."""
+    attributes (what the slice selectors filter by), the ``extra`` data attributes and a tooltip."""
     from .common import E
-    attrs = " ".join(f'data-{k}="{E(str(r.get(k)))}"' for k in keys)
+    attrs = " ".join([f'data-{k}="{E(str(r.get(k)))}"' for k in keys]
+                     + [f'data-{k}="{E(str(v))}"' for k, v in (extra or {}).items()])
     key = f' data-key="{E(r["key"])}"' if cls.startswith("pt") else ""
     title = f"<title>{E(tip)}</title>" if tip else ""
     return svg.replace(f'<g id="{gid}">', f'<g id="{gid}" class="{cls}"{key} {attrs}>{title}', 1)
@@ -141,7 +142,7 @@ def _series_chart(rows, param, x_of, name_of):
         line = [r for r in rs if x_of(r) is not None]
         ax.plot([x_of(r) for r in line], [_err(r) for r in line], "-", color=c, gid=f"ser-{i}",
                 label=who if first else "_nolegend_")
-        tags.append((f"ser-{i}", "series", rs[0], fixed, None))
+        tags.append((f"ser-{i}", "series", rs[0], fixed, None, {"who": who}))
         for r in rs:
             gid = f"pt-{param}-{r['key']}"
             if x_of(r) is None:                      # no polynomial: a dotted line at its error
@@ -157,6 +158,19 @@ def _series_chart(rows, param, x_of, name_of):
         ax.axhline(float(np.median(se)), color="grey", ls="--", lw=1,
                    label="noise floor of the corrected RMSE (pixels and transfer sampling), median")
     return fig, ax, tags
+
+
+def _legend(ax, tags) -> None:
+    """Draw the legend, each entry of a series name (its line and its text) an SVG group of class
+    ``legend-entry`` with that name (``data-who``): ``viewer.js`` hides an entry whose series the slice
+    selectors hide all of. Entries of no series (the noise floor's) are left as they are."""
+    names = {t[5]["who"] for t in tags if t[1] == "series"}
+    leg = ax.legend(fontsize=7)
+    for j, (line, text) in enumerate(zip(leg.get_lines(), leg.get_texts())):
+        if text.get_text() in names:
+            for part, art in (("line", line), ("text", text)):
+                art.set_gid(f"leg-{j}-{part}")
+                tags.append((f"leg-{j}-{part}", "legend-entry", {}, (), None, {"who": text.get_text()}))
 
 
 def _finish(fig, tags) -> str:
@@ -191,7 +205,7 @@ def chart_poly(rows):
     ax.set_ylabel("RMSE vs direct GT (object px, noise-corrected)")
     ax.set_title(f"error against polynomial order (dotted: no polynomial)\nthe slice chosen above (at first: "
                  f"{rows_slice(rows)[1]})", fontsize=9)
-    ax.legend(fontsize=7)
+    _legend(ax, tags)
     return _finish(fig, tags)
 
 
@@ -220,7 +234,7 @@ def chart_subset(rows, K):
     ax.set_xlabel("layers in the subset")
     ax.set_ylabel("RMSE vs direct GT (object px, corrected)")
     ax.set_title(f"error against subset size\nthe slice chosen above (at first: {rows_slice(rows)[1]})", fontsize=9)
-    ax.legend(fontsize=7)
+    _legend(ax, tags)
     return _finish(fig, tags)
 
 
