@@ -110,36 +110,55 @@ def _skin_rows(g, pi, active):
 
 
 class _Triplets:
-    """The (point, grid row, weight per colour channel) entries of a bounce operator, gathered as
-    numpy arrays and summed into sparse matrices once (:meth:`matrices`): no dense points x rows
-    scatter target (the cost of the first version, issue 21 item 1)."""
+    """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as compact
+    blocks (int32 indices, the float32/float64 factors of each entry) and summed into sparse matrices
+    once (:meth:`matrices`): no dense points x rows scatter target (the cost of the first version,
+    issue 21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the
+    second: on a 2-core VM a fresh 170 MB array cost 2 s)."""
 
     def __init__(self):
-        self.rows, self.cols, self.vals = [], [], []
+        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt float64, (colour index or None, (M, 3) table))
 
-    def add(self, pt, rows, bary, wgt, colour):
+    def add(self, pt, rows, bary, wgt, colour, index=None):
         """Entries of the lanes with ``wgt`` > 0: row ``pt``, columns ``rows[t]`` (3 arrays), value
-        ``wgt * bary[t] * colour`` (``colour``: (3,) or (lanes, 3))."""
-        keep = np.flatnonzero(wgt > 0)
-        if len(keep) == 0:
-            return
-        w = wgt[keep].astype(np.float64)
+        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``)."""
+        keep = wgt > 0
         col = np.asarray(colour, np.float64)
-        col = col[keep] if col.ndim == 2 else col[None, :]
-        for t in range(3):
-            self.rows.append(pt[keep])
-            self.cols.append(rows[t][keep])
-            self.vals.append((w * bary[t][keep])[:, None] * col)
+        if not np.any(keep):
+            return
+        if not np.all(keep):           # (a copy only where some lane drops out)
+            pt, wgt = pt[keep], wgt[keep]
+            rows, bary = [r[keep] for r in rows], [b[keep] for b in bary]
+            index = None if index is None else index[keep]
+        self.blocks.append((pt.astype(np.int32, copy=False), [r.astype(np.int32, copy=False) for r in rows],
+                            list(bary), wgt.astype(np.float64, copy=False), (index, np.atleast_2d(col))))
+
+    def _cat(self, fn):
+        """The concatenation over blocks and t = 0, 1, 2 (the order of the first version's triplets)."""
+        return np.concatenate([fn(b, t) for b in self.blocks for t in range(3)])
 
     def matrices(self, shape, scale: float) -> list:
-        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``."""
+        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``:
+        each entry's value computed as ``((wgt * bary) * colour) * scale`` in float64 then rounded
+        to float32, in the same order as the first version (so the same matrices)."""
         from scipy.sparse import coo_matrix
-        if not self.rows:
+        if not self.blocks:
             return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
-        r = np.concatenate(self.rows).astype(np.int64)
-        c = np.concatenate(self.cols).astype(np.int64)
-        v = np.concatenate(self.vals) * scale
-        return [coo_matrix((v[:, ch].astype(np.float32), (r, c)), shape=shape).tocsr() for ch in range(3)]
+        r = self._cat(lambda b, t: b[0])
+        c = self._cat(lambda b, t: b[1][t])
+        wb = self._cat(lambda b, t: b[3] * b[2][t])
+        out = []
+        for ch in range(3):
+            col = self._cat(lambda b, t: _channel(b[4], ch, len(b[3])))
+            v = ((wb * col) * scale).astype(np.float32)
+            out.append(coo_matrix((v, (r, c)), shape=shape).tocsr())
+        return out
+
+
+def _channel(colour, ch: int, n: int) -> np.ndarray:
+    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for its ``n`` lanes."""
+    index, table = colour
+    return np.broadcast_to(table[0, ch], (n,)) if index is None else table[:, ch][index]
 
 
 def _np(*xs):
@@ -176,6 +195,22 @@ def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, off
     return od_before
 
 
+def _crossing_layers(g, c) -> np.ndarray:
+    """The layer of each marched crossing (its albedo's), as ``layer_index_np`` of its barycentric
+    height: a crossing whose three grid vertices lie on one layer (every shell crossing) takes that
+    layer's index directly (the same value: its height is the layer's, times barycentrics summing to
+    1), the others (fins) the height interpolated in float64 as before."""
+    V = g.base.n_vertices
+    H = np.asarray(g.heights, np.float64)
+    lay = c.gv // V                                          # (R, 3) the vertices' layers
+    out = layer_index_np(H, g.d, g.K)[lay[:, 0]]
+    mixed = np.flatnonzero((lay[:, 0] != lay[:, 1]) | (lay[:, 0] != lay[:, 2]))
+    if len(mixed):
+        height = np.einsum("ri,ri->r", c.bary[mixed], H[lay[mixed]])
+        out[mixed] = layer_index_np(height, g.d, g.K)
+    return out
+
+
 def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
     """Add every marched crossing's entries Tr (1 - T) a on its triangle's grid rows to ``out`` (as
     :func:`_planar_weights`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
@@ -187,12 +222,10 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     c = r.records
     if len(c.lane) == 0:
         return r.tau
-    V = g.base.n_vertices
-    height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
-    a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
     wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = np.asarray(pt).astype(np.int64)[c.lane] + offset
-    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt, a)
+    owner = np.asarray(pt)[c.lane].astype(np.int32) + np.int32(offset)
+    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt,
+            np.asarray(albedo, np.float64), index=_crossing_layers(g, c))
     return r.tau
 
 
