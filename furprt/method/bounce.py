@@ -169,30 +169,60 @@ def _np(*xs):
 
 def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int):
     """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
-    to ``out``; returns the optical depth of all layers above (for the skin term)."""
-    V = g.base.n_vertices
-    cosn = dr.maximum(dr.dot(w, npt), 1e-4)
-    wt = w - dr.dot(w, npt) * npt
+    to ``out``; returns the optical depth of all layers above (for the skin term).
+
+    The weights of every layer come from one evaluation; the skin point under a crossing is then
+    located (a ray along -n) only for the crossings of weight > 0, all layers in one query
+    (:func:`_planar_skin_rows`): a lane's layers below its point weigh 0 and cast no ray."""
+    cosn, wt = _planar_frame(w, npt)
     j0 = first_layer_above(hp, g.d, g.K)
     od_before = mi.Float(0.0)
-    reach = 4.0 * float(g.H) + 1.0
-    pt_np = np.asarray(pt).astype(np.int64) + offset
+    wgts = []
     for j in range(1, g.K):
         hj = float(g.heights[j])
         act = mi.Int32(j) >= j0
         q = sp + ((hj - hp) / cosn) * wt
         od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
-        wgt = dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od))
-        # the skin point under the crossing (none beyond the skin's edge: no fur scatters there)
-        pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False,
-                                                      active=act & (wgt > 0))
-        on = act & pi.is_valid() & (wgt > 0)
-        rows, bary, _ = _skin_rows(g, pi, on)
-        wgt = dr.select(on, wgt, 0.0)
-        od_before += od
-        wn, r0, r1, r2, b0, b1, b2 = _np(wgt, *rows, *bary, od_before)[:7]
-        out.add(pt_np, [r.astype(np.int64) + j * V for r in (r0, r1, r2)], (b0, b1, b2), wn, albedo[j])
+        wgts.append(dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od)))      # 0 where not above
+        od_before = od_before + od
+    W = np.stack(_np(od_before, *wgts)[1:])                                           # (K - 1, lanes)
+    n = W.shape[1]
+    cand = np.flatnonzero(W.ravel() > 0)                  # layer-major, lanes ascending within a layer
+    if len(cand) == 0:
+        return od_before
+    jj, lane = np.divmod(cand, n)
+    wn, rows, bary = _planar_skin_rows(g, mi.UInt32(lane.astype(np.uint32)), mi.UInt32((jj + 1).astype(np.uint32)),
+                                       sp, hp, npt, w, W.ravel()[cand])
+    pt_np = np.asarray(pt)[lane].astype(np.int32) + np.int32(offset)
+    V = g.base.n_vertices
+    cut = np.searchsorted(jj, np.arange(g.K))             # each layer's slice (the first version's blocks)
+    for j in range(1, g.K):
+        s_ = slice(cut[j - 1], cut[j])
+        if s_.start < s_.stop:
+            out.add(pt_np[s_], [r[s_] + np.int32(j * V) for r in rows], [b[s_] for b in bary], wn[s_], albedo[j])
     return od_before
+
+
+def _planar_frame(w, npt):
+    """(max(w.n, 1e-4), the tangential part of w) of planar tau's crossing points."""
+    return dr.maximum(dr.dot(w, npt), 1e-4), w - dr.dot(w, npt) * npt
+
+
+def _planar_skin_rows(g, lane, layer, sp, hp, npt, w, wgt):
+    """(weight, rows of layer 0, barycentrics) numpy arrays of candidate crossings (``lane``, 1-based
+    ``layer``, ``wgt`` > 0): the skin triangle under each (a ray along -n from above it; weight 0
+    beyond the skin's edge: no fur scatters there). The crossing point is the one of
+    :func:`_planar_weights`, recomputed from the lane's ray."""
+    sp, hp, npt, w = (dr.gather(type(x), x, lane) for x in (sp, hp, npt, w))
+    cosn, wt = _planar_frame(w, npt)
+    hj = dr.gather(mi.Float, mi.Float(np.asarray(g.heights, np.float32)), layer)
+    q = sp + ((hj - hp) / cosn) * wt
+    reach = 4.0 * float(g.H) + 1.0
+    pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False)
+    on = pi.is_valid()
+    rows, bary, _ = _skin_rows(g, pi, on)
+    out = _np(dr.select(on, mi.Float(wgt), 0.0), *rows, *bary)
+    return out[0], [r.astype(np.int32) for r in out[1:4]], out[4:7]
 
 
 def _crossing_layers(g, c) -> np.ndarray:
