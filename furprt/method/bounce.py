@@ -232,11 +232,11 @@ def _crossing_layers(g, c) -> np.ndarray:
     1), the others (fins) the height interpolated in float64 as before."""
     V = g.base.n_vertices
     H = np.asarray(g.heights, np.float64)
-    lay = c.gv // V                                          # (R, 3) the vertices' layers
-    out = layer_index_np(H, g.d, g.K)[lay[:, 0]]
-    mixed = np.flatnonzero((lay[:, 0] != lay[:, 1]) | (lay[:, 0] != lay[:, 2]))
+    l0 = c.gv[:, 0] // V                                     # the vertices' layers
+    mixed = np.flatnonzero((c.gv[:, 1] // V != l0) | (c.gv[:, 2] // V != l0))
+    out = layer_index_np(H, g.d, g.K)[l0]
     if len(mixed):
-        height = np.einsum("ri,ri->r", c.bary[mixed], H[lay[mixed]])
+        height = np.einsum("ri,ri->r", c.bary[mixed], H[c.gv[mixed] // V])
         out[mixed] = layer_index_np(height, g.d, g.K)
     return out
 
@@ -248,7 +248,7 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     the direct transfer's precompute does)."""
     vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt),
                                   "layer": dr.gather(mi.UInt32, grid[1], pt)}
-    r = march(g, o, w, tmax, records=True, **vk)
+    r = march(g, o, w, tmax, records=True, index_dtype=np.uint32, **vk)
     c = r.records
     if len(c.lane) == 0:
         return r.tau
@@ -262,9 +262,9 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
 def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
                     seed: int, index_offset: int, origin, row_offset: int, grid=None, bands=None):
     """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`); with
-    ``bands`` (traced tau) also return the points' direct transfer (bands**2 numpy arrays) from the same
-    rays and march: the rays that miss the skin, weighted exp(-alpha tau), as
-    :func:`~furprt.method.transfer.transfer_points` computes it."""
+    ``bands`` also return the points' direct transfer (bands**2 numpy arrays) from the same rays and
+    tau (the march, traced; the layers' optical depths, planar): the rays that miss the skin, weighted
+    exp(-alpha tau), as :func:`~furprt.method.transfer.transfer_points` computes it."""
     S = int(samples)
     a = alpha_dr(alpha)
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
@@ -357,7 +357,7 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
 
 def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, bands=None, **kw) -> tuple:
     """(W, direct transfer (N, bands**2) or None) of :func:`bounce_operator_np`; the direct transfer
-    (``bands`` given, traced tau) from the same march as W."""
+    (``bands`` given) from the same rays and tau as W."""
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     origin = kw.pop("origin", None)
@@ -413,9 +413,10 @@ def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw
     ----------
     g : FurGeometry
     M0 : np.ndarray or None
-        (L, V, n) direct transfer of ``layers``; None (traced tau, ``bands`` given): computed from the
-        bounce operator's own rays and march (the same directions and crossings as
-        :func:`~furprt.method.transfer.transfer_points`'), which saves the direct pass's march.
+        (L, V, n) direct transfer of ``layers``; None (``bands`` given): computed from the bounce
+        operator's own rays and tau (the same directions and crossings as
+        :func:`~furprt.method.transfer.transfer_points`'), which saves the direct pass (its march,
+        traced; its layer loop, planar).
     bands : int, optional
         SH bands of the direct transfer when ``M0`` is None.
     layers : tuple of int

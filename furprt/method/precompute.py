@@ -488,7 +488,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
         from .codecs import check_spec
         check_spec(compress, len(layers), g.base.n_vertices, bands * bands)
     t0 = time.perf_counter()
-    M = None if nb and tau == "traced" else _layer_transfer(g, layers, bands=bands, samples=samples, tau=tau,
+    M = None if nb else _layer_transfer(g, layers, bands=bands, samples=samples, tau=tau,
                                                             alpha=alpha, seed=seed, desc=progress and f"transfer {scene.name}")
     return _finish(scene, g, M, layers, dict(poly_order=order, sh_bands=bands, samples=samples, alpha=alpha, tau=tau,
                                               seed=seed), nb=nb, compress=compress, t0=t0, progress=progress)
@@ -496,7 +496,7 @@ def precompute(scene, *, subset=None, poly_order: int | None = None, bands: int 
 
 def _finish(scene, g, M, layers, settings: dict, *, nb: int, compress, t0: float, progress) -> TransferData:
     """The TransferData of the direct transfer ``M`` (computed from ``t0`` on): its ``nb`` bounce
-    passes, its meta, and its fit or codec. ``M`` None (traced tau with bounces): the bounce pass's
+    passes, its meta, and its fit or codec. ``M`` None (with bounces, either tau): the bounce pass's
     own march gives the direct transfer too (:func:`furprt.method.bounce.interreflect`)."""
     t_direct = time.perf_counter() - t0
     if nb:
@@ -508,7 +508,7 @@ def _finish(scene, g, M, layers, settings: dict, *, nb: int, compress, t0: float
     if nb and not fused:
         meta["direct_time_s"] = round(t_direct, 4)
     elif nb:
-        meta["direct_in_bounce_pass"] = True      # traced: the direct transfer came from the bounce pass's march
+        meta["direct_in_bounce_pass"] = True      # the direct transfer came from the bounce pass's rays (and march)
     if compress is not None:
         td = _encoded(meta, M, layers, g.K, compress, settings["seed"])
     else:

@@ -86,7 +86,7 @@ class MarchResult:
 
 
 def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: bool = False,
-          max_crossings: int | None = None, max_steps: int = 1 << 16) -> MarchResult:
+          max_crossings: int | None = None, max_steps: int = 1 << 16, index_dtype=np.int64) -> MarchResult:
     """Every fur crossing along rays (o, w) up to tmax.
 
     Parameters
@@ -110,6 +110,10 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     max_steps : int
         Cell steps after which a lane continues with Embree queries (not a cap: counted in
         ``stats['walk_budget']``).
+    index_dtype : numpy dtype
+        dtype of the records' ``lane`` and ``gv``: int64 (default), or ``np.uint32`` for views of
+        the marcher's own buffers without a copy (the bounce pass: two fewer arrays the size of
+        the records).
 
     Returns
     -------
@@ -143,11 +147,11 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     rays = (o, w, tmax, active, vertex, layer)
     limits = (max_crossings, max_steps)
     tau, count = _run(g, c, rays, eps=eps, rec=None, limits=limits, stats=stats)
-    recs = _records_pass(g, c, rays, count, eps=eps, limits=limits, stats=stats) if records else None
+    recs = _records_pass(g, c, rays, count, eps=eps, limits=limits, stats=stats, dtype=index_dtype) if records else None
     return MarchResult(tau, count, recs, stats)
 
 
-def _records_pass(g, c, rays, count, *, eps, limits, stats) -> Crossings:
+def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> Crossings:
     """The crossings again, written at offsets from the counting pass's ``count``."""
     n_all = dr.width(rays[0])
     total = int(dr.sum(count)[0]) if n_all else 0
@@ -155,7 +159,8 @@ def _records_pass(g, c, rays, count, *, eps, limits, stats) -> Crossings:
     _, count2 = _run(g, c, rays, eps=eps, rec=R, limits=limits, stats=dict(stats))
     if not dr.all(count2 == count):
         raise RuntimeError("fur marcher: the records pass found other crossings than the counting pass")
-    return Crossings(np.asarray(R.lane).astype(np.int64), np.asarray(R.gv).reshape(-1, 3).astype(np.int64),
+    return Crossings(np.asarray(R.lane).astype(dtype, copy=False),
+                     np.asarray(R.gv).reshape(-1, 3).astype(dtype, copy=False),
                      np.asarray(R.bary).reshape(-1, 3), np.asarray(R.t), np.asarray(R.od_before),
                      np.asarray(R.od), np.asarray(R.fin))
 

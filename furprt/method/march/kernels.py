@@ -72,7 +72,8 @@ class Records:
         >>> R = Records.empty(dr.prefix_sum(count), int(dr.sum(count)[0]))  # doctest: +SKIP
         """
         z = dr.zeros
-        return Records(offset=offset, capacity=mi.UInt32(total), lane=z(mi.UInt32, total), gv=z(mi.UInt32, 3 * total),
+        # capacity opaque: a literal would bake each run's crossing count into the records pass's kernels
+        return Records(offset=offset, capacity=dr.opaque(mi.UInt32, total), lane=z(mi.UInt32, total), gv=z(mi.UInt32, 3 * total),
                        bary=z(mi.Float, 3 * total), t=z(mi.Float, total), od_before=z(mi.Float, total),
                        od=z(mi.Float, total), fin=z(mi.Bool, total))
 
