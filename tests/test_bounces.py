@@ -216,18 +216,130 @@ def test_budget_missing_interreflection_falls_with_bounces(budget_missing):
     assert not fell(m0, ctl) and ctl["mean_lum"] == pytest.approx(m0["mean_lum"], abs=1e-6)
 
 
-def test_traced_direct_part_from_the_bounce_march_is_the_direct_transfer(monkeypatch):
-    # traced tau with bounces takes the direct transfer from the bounce pass's own march: with the bounced
-    # term x0 every channel must be the direct pass's transfer bit for bit (and x1 must differ: the control)
+@pytest.mark.parametrize("tau", ["traced", "planar"])
+def test_traced_direct_part_from_the_bounce_march_is_the_direct_transfer(monkeypatch, tau):
+    # with bounces the direct transfer comes from the bounce pass's own rays and tau (traced: its march;
+    # planar: its layer loop): with the bounced term x0 every channel must be the direct pass's transfer
+    # bit for bit (and x1 must differ: the control)
     import furprt.method.bounce as B
     from furprt.method.precompute import precompute
     from furprt.model.spec import load_scene
     s = load_scene("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"})
-    d = precompute(s, samples=16, poly_order=-1, tau="traced")
-    b1 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    d = precompute(s, samples=16, poly_order=-1, tau=tau)
+    b1 = precompute(s, samples=16, poly_order=-1, tau=tau, bounces=1)
     real = B.apply_operator
     monkeypatch.setattr(B, "apply_operator", lambda W, t: 0 * real(W, t))
-    b0 = precompute(s, samples=16, poly_order=-1, tau="traced", bounces=1)
+    b0 = precompute(s, samples=16, poly_order=-1, tau=tau, bounces=1)
     assert b0.meta["direct_in_bounce_pass"] and "direct_time_s" not in b0.meta
     assert all(np.array_equal(b0.layers()[:, :, c], d.layers()) for c in range(3))
     assert not np.array_equal(b1.layers()[:, :, 0], d.layers())
+
+
+# ----------------------------------------------------------------------------- the cheaper pass computes the same
+def _first_version_operator(g, skin, h, n, *, samples, tau, alpha, albedo, skin_albedo, seed, origin=None):
+    """The bounce operator (3 csr matrices) as the first version built it (main at 7fde438): one
+    evaluation and skin ray per planar layer for every lane, the traced crossings' albedo from their
+    float64 barycentric height, (entries, 3) float64 triplets. The reference of the cost work of
+    issue 21 item 1 (one chunk: the small scenes here fit in one)."""
+    from scipy.sparse import coo_matrix
+    from furprt.jit import dr, mi
+    import furprt.method.bounce as B
+    from furprt.method.march import march
+    from furprt.method.transfer import _grid_vertices, _sample_rays, alpha_dr, first_layer_above
+    from furprt.model.hair import density_dr
+    from furprt.model.optics import crossing_optical_depth, layer_index_np
+    S, V, a = int(samples), g.base.n_vertices, alpha_dr(alpha)
+    rows, cols, vals = [], [], []
+
+    def add(p, rws, bary, wgt, colour):
+        keep = np.flatnonzero(wgt > 0)
+        col = np.asarray(colour, np.float64)
+        col = col[keep] if col.ndim == 2 else col[None, :]
+        for t in range(3):
+            rows.append(p[keep]); cols.append(rws[t][keep])
+            vals.append((wgt[keep].astype(np.float64) * bary[t][keep])[:, None] * col)
+    pt, sp, hp, npt, w, o = _sample_rays(g, mi.Point3f(skin.T), mi.Float(h), mi.Vector3f(n.T), S, seed=seed,
+                                         index_offset=0, origin=None if origin is None else mi.Point3f(origin.T))
+    pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
+    hit = pis.is_valid()
+    pt_np = np.asarray(pt).astype(np.int64)
+    if tau == "planar":
+        cosn = dr.maximum(dr.dot(w, npt), 1e-4)
+        wt = w - dr.dot(w, npt) * npt
+        j0, od_all = first_layer_above(hp, g.d, g.K), mi.Float(0.0)
+        for j in range(1, g.K):
+            hj = float(g.heights[j])
+            act = mi.Int32(j) >= j0
+            q = sp + ((hj - hp) / cosn) * wt
+            od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
+            wgt = dr.exp(-a * od_all) * (1.0 - dr.exp(-a * od))
+            reach = 4.0 * float(g.H) + 1.0
+            pj = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False,
+                                                          active=act & (wgt > 0))
+            on = act & pj.is_valid() & (wgt > 0)
+            r_, b_, _ = B._skin_rows(g, pj, on)
+            od_all += od
+            wn, *rb = B._np(dr.select(on, wgt, 0.0), *r_, *b_, od_all)[:7]
+            add(pt_np, [r.astype(np.int64) + j * V for r in rb[:3]], rb[3:6], wn, albedo[j])
+    else:
+        grid = _grid_vertices(g, skin, h, n) if origin is None else None
+        vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, mi.UInt32(grid[0]), pt),
+                                      "layer": dr.gather(mi.UInt32, mi.UInt32(grid[1]), pt)}
+        r = march(g, o, w, dr.select(hit, pis.t, dr.inf), records=True, **vk)
+        c, od_all = r.records, r.tau
+        height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
+        alb = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]
+        wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
+        add(pt_np[c.lane], [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt, alb)
+    sr, sb, snrm = B._skin_rows(g, pis, hit)
+    sw, *rb = B._np(dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0), *sr, *sb)
+    add(pt_np, rb[:3], rb[3:], sw, skin_albedo)
+    r_, c_, v_ = (np.concatenate(x) for x in (rows, cols, vals))
+    v_ = v_ * (1.0 / S)
+    return [coo_matrix((v_[:, ch].astype(np.float32), (r_.astype(np.int64), c_.astype(np.int64))),
+                       shape=(len(h), g.K * V)).tocsr() for ch in range(3)]
+
+
+#: Relative agreement (of the largest entry) asked of the cheaper bounce pass against the first version.
+SAME_RTOL = 1e-5
+
+
+def _agree(new, ref, rtol=SAME_RTOL) -> bool:
+    """max |new - ref| <= rtol max |ref| (and the same shape)."""
+    new, ref = np.asarray(new, np.float64), np.asarray(ref, np.float64)
+    return new.shape == ref.shape and np.abs(new - ref).max() <= rtol * np.abs(ref).max()
+
+
+#: Small versions of the three scenes of bench_bounce_cost.py.
+SMALL = {"plane-121": ({"fur.layers": 4, "prt.subset": "all"},),
+         "sphere": ({"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"},),
+         "bunny-1000": ({"fur.layers": 4, "prt.subset": "all"},)}
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+@pytest.mark.parametrize("tau", ["planar", "traced"])
+def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, monkeypatch):
+    # precompute(bounces=1) with the cheaper pass against the same call with the first version's operator and
+    # today's direct transfer (transfer_points_np) patched in: the layers within SAME_RTOL of the largest (in
+    # fact bit-identical); controls: the reference scaled by 1 +- 3e-5 or given zero-mean +-3e-5 noise must fail
+    import furprt.method.bounce as B
+    from furprt.method.precompute import precompute
+    from furprt.method.transfer import transfer_points_np
+    from furprt.model.spec import load_scene
+    if name == "bunny-1000":
+        from conftest import needs_data
+        needs_data("stanford-bunny")
+    s = load_scene(name, SMALL[name][0])
+    new = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
+
+    def first(g, skin, h, n, *, chunk_lanes=1 << 20, progress=None, bands=None, **kw):
+        skin, h, n = (np.asarray(x, np.float32) for x in (skin, h, n))
+        W = _first_version_operator(g, skin, h, n, **kw)
+        M0 = None if bands is None else transfer_points_np(g, skin, h, n, bands=int(bands), samples=kw["samples"],
+                                                           tau=kw["tau"], alpha=kw["alpha"], seed=kw["seed"])
+        return W, M0
+    monkeypatch.setattr(B, "_operator_np", first)
+    ref = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
+    assert _agree(new, ref), f"{name} {tau}: max rel {np.abs(new - ref).max() / np.abs(ref).max():.2e}"
+    noise = np.where(np.random.default_rng(0).random(ref.shape) < 0.5, -1.0, 1.0) * 3e-5 * np.abs(ref).max()
+    assert not _agree(ref * (1 + 3e-5), ref) and not _agree(ref * (1 - 3e-5), ref) and not _agree(ref + noise, ref)
