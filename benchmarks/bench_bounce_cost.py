@@ -2,17 +2,22 @@
 
 Per scene: the median wall-clock and process-CPU seconds (all threads; less disturbed by other
 jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`` at N = 0 and
-N = 1 (kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
+N = 1 (warm: kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
 per-crossing records: the bounce operator needs the records pass, the direct transfer does not.
+Cold (``--cold``): the first call of each in a fresh process (geometry built beforehand, not
+timed; Dr.Jit's on-disk kernel cache as earlier runs left it), one call each.
 
     python benchmarks/bench_bounce_cost.py --scenes plane-121,sphere
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 
 from _common import record, table
@@ -58,11 +63,24 @@ def _march_split(s, g, S: int, reps: int) -> dict:
     return out
 
 
+def _cold(name: str, S: int, nb: int) -> tuple[float, float]:
+    """(wall s, process CPU s) of the first ``precompute(bounces=nb)`` in a fresh process."""
+    code = ("import json, time; from furprt.method.precompute import precompute; "
+            "from furprt.model.geometry import build_geometry; from furprt.model.spec import load_scene; "
+            f"s = load_scene({name!r}); g = build_geometry(s); t, p = time.perf_counter(), time.process_time(); "
+            f"precompute(s, geometry=g, samples={S}, bounces={nb}); "
+            "print(json.dumps([time.perf_counter() - t, time.process_time() - p]))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    return tuple(json.loads(out.strip().splitlines()[-1]))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", default="plane-121,sphere")
     ap.add_argument("--samples", type=int, default=128)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--cold", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the first call of each in a fresh process (default on)")
     args = ap.parse_args()
     from furprt.method.precompute import precompute
     from furprt.model.geometry import build_geometry
@@ -78,11 +96,15 @@ def main():
         row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 3), "bounce1_wall_s": round(t1[0], 3),
                "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 3),
                "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2)}
+        if args.cold:
+            c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
+            row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),
+                       cold_cpu_ratio=round(c1[1] / c0[1], 2), cold_wall_ratio=round(c1[0] / c0[0], 2))
         if s.prt.tau == "traced":
             row.update(_march_split(s, g, args.samples, args.reps))
         rows.append(row)
         print(row, flush=True)
-    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps,
+    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps, "cold": args.cold,
                                  "load_avg_1min": f"{load0:.1f} -> {os.getloadavg()[0]:.1f}"})
     print(table(rows))
 

@@ -251,6 +251,15 @@ def crossing_od(ctx: Context, hit: FaceHit, active):
     return crossing_optical_depth(rho, thick, dr.abs(dr.dot(ctx.w, hit.ng)), g.opacity)
 
 
+def _eval_before_record(ctx: Context, *xs):
+    """In the records pass and outside a symbolic loop, evaluate what a step's records are written
+    from: else Dr.Jit splits the step into several kernels around the scatters, each recomputing the
+    step (measured on the sphere: locate 284 -> 154 ms, one trace round 115 -> 47 ms); nothing changes
+    in what is computed. The counting pass (no records) is left as it was."""
+    if ctx.rec is not None and not dr.flag(dr.JitFlag.SymbolicScope):
+        dr.eval(*xs)
+
+
 def record(ctx: Context, st: Lane, lane, hit: FaceHit, od, ok):
     """Count (and in the records pass write) a crossing of lanes ``ok``.
 
@@ -522,7 +531,9 @@ def trace(ctx: Context, lane, st: Lane):
     P = [dr.gather(mi.Point3f, c.grid, x, q.hit) for x in face.gv]
     face.ng = dr.normalize(dr.cross(P[1] - P[0], P[2] - P[0]))
     rec = q.hit & (~face.fin | c.fins) & ctx.not_start(face.gv)
-    record(ctx, st, lane, face, crossing_od(ctx, face, rec), rec)
+    od = crossing_od(ctx, face, rec)
+    _eval_before_record(ctx, face.gv, face.bary, face.t, face.fin, face.ng, rec, od, q, P)
+    record(ctx, st, lane, face, od, rec)
     # 3. The cell beyond the face
     mode_n, nf_, ns_, out = _cell_beyond(ctx, q, P)
     # 4. The lane's new state: walk on, query again (an unsafe face seen from outside: from the
@@ -675,6 +686,7 @@ def locate(ctx: Context, lane, st: Lane, *, vertex, layer, active):
     z = lambda tp: dr.zeros(tp, n)
     _, best, f, s = dr.while_loop((z(mi.UInt32), CellExit.none(n), z(mi.UInt32), z(mi.UInt32)),
                                   lambda j, *_: j < cnt, body, label="furprt-locate")
+    _eval_before_record(ctx, best, f, s)
     # Nothing found: a ray from the top layer has left the fur; any other asks Embree
     lost = dr.select(mi.UInt32(layer) == K - 1, mi.UInt32(OUTSIDE), mi.UInt32(QUERY))
     leave_cell(ctx, st, lane, best, f=f, s=s, active=active, lost=lost)
