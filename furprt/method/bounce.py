@@ -149,9 +149,11 @@ class _Triplets:
         wb = self._cat(lambda b, t: b[3] * b[2][t])
         out = []
         for ch in range(3):
-            col = self._cat(lambda b, t: _channel(b[4], ch, len(b[3])))
-            v = ((wb * col) * scale).astype(np.float32)
-            out.append(coo_matrix((v, (r, c)), shape=shape).tocsr())
+            v = self._cat(lambda b, t: _channel(b[4], ch, len(b[3])))
+            v *= wb                              # in place: ((wgt * bary) * colour) * scale, as before
+            v *= scale
+            out.append(coo_matrix((v.astype(np.float32), (r, c)), shape=shape).tocsr())
+            del v
         return out
 
 
@@ -241,6 +243,21 @@ def _crossing_layers(g, c) -> np.ndarray:
     return out
 
 
+def _crossing_weights(od_before, od, alpha: float) -> np.ndarray:
+    """Tr (1 - T) = exp(-alpha od_before) (1 - exp(-alpha od)) in float64, in place (two arrays the
+    size of the records rather than eight: a fresh large array costs page faults, seconds on the
+    shared VM); the same operations and values as the one-line expression."""
+    x = od_before.astype(np.float64)
+    x *= -alpha
+    np.exp(x, out=x)
+    y = od.astype(np.float64)
+    y *= -alpha
+    np.exp(y, out=y)
+    np.subtract(1.0, y, out=y)
+    x *= y
+    return x
+
+
 def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
     """Add every marched crossing's entries Tr (1 - T) a on its triangle's grid rows to ``out`` (as
     :func:`_planar_weights`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
@@ -252,8 +269,9 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     c = r.records
     if len(c.lane) == 0:
         return r.tau
-    wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = np.asarray(pt)[c.lane].astype(np.int32) + np.int32(offset)
+    wgt = _crossing_weights(c.od_before, c.od, float(alpha))
+    owner = np.asarray(pt).astype(np.int32)[c.lane]
+    owner += np.int32(offset)
     out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt,
             np.asarray(albedo, np.float64), index=_crossing_layers(g, c))
     return r.tau
