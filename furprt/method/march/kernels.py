@@ -254,7 +254,8 @@ def crossing_od(ctx: Context, hit: FaceHit, active):
 def _eval_before_record(ctx: Context, *xs):
     """In the records pass and outside a symbolic loop, evaluate what a step's records are written
     from: else Dr.Jit splits the step into several kernels around the scatters, each recomputing the
-    step (measured on the sphere: locate 284 -> 154 ms, one trace round 115 -> 47 ms); nothing changes
+    step (measured on the sphere: locate 284 -> 154 ms, one trace round 115 -> 47 ms; bunny-1000: the
+    records pass 2.4-3.0 -> 1.5 CPU s against a 1.2-1.4 s counting pass); nothing changes
     in what is computed. The counting pass (no records) is left as it was."""
     if ctx.rec is not None and not dr.flag(dr.JitFlag.SymbolicScope):
         dr.eval(*xs)
@@ -380,7 +381,9 @@ def leave_cell(ctx: Context, st: Lane, lane, ex: CellExit, *, f, s, active, lost
     hit.ng = dr.normalize(hit.ng)
     # Record it if real (not a virtual wall, not the skin) and past the last crossing + eps
     rec = inside & real & (hit.t > st.t_last + ctx.eps) & ctx.not_start(hit.gv)
-    record(ctx, st, lane, hit, crossing_od(ctx, hit, rec), rec)
+    od = crossing_od(ctx, hit, rec)
+    _eval_before_record(ctx, hit.gv, hit.bary, hit.t, hit.fin, hit.ng, rec, od, st)
+    record(ctx, st, lane, hit, od, rec)
     # The next cell (a lane that crossed a triangle inside the cell stays in it)
     mode, nf_, ns_ = _next_cell(ctx, ex, f, s, inside, ih)
     if intruder is not None:
