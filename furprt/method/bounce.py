@@ -110,18 +110,19 @@ def _skin_rows(g, pi, active):
 
 
 class _Triplets:
-    """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as compact
-    blocks (int32 indices, the float32/float64 factors of each entry) and summed into sparse matrices
-    once (:meth:`matrices`): no dense points x rows scatter target (the cost of the first version,
-    issue 21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the
-    second: on a 2-core VM a fresh 170 MB array cost 2 s)."""
+    """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as blocks
+    of the factors of each entry (as given: views, no copies) and summed into sparse matrices once
+    (:meth:`matrices`): no dense points x rows scatter target (the cost of the first version, issue
+    21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the second:
+    on the shared 2-core VM a fresh 160 MB array has cost 2-3 s)."""
 
     def __init__(self):
-        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt float64, (colour index or None, (M, 3) table))
+        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt, (colour index or None, (M, 3) table))
 
     def add(self, pt, rows, bary, wgt, colour, index=None):
         """Entries of the lanes with ``wgt`` > 0: row ``pt``, columns ``rows[t]`` (3 arrays), value
-        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``)."""
+        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``).
+        The arrays are kept as given (views, no copies) until :meth:`matrices`."""
         keep = wgt > 0
         col = np.asarray(colour, np.float64)
         if not np.any(keep):
@@ -130,37 +131,50 @@ class _Triplets:
             pt, wgt = pt[keep], wgt[keep]
             rows, bary = [r[keep] for r in rows], [b[keep] for b in bary]
             index = None if index is None else index[keep]
-        self.blocks.append((pt.astype(np.int32, copy=False), [r.astype(np.int32, copy=False) for r in rows],
-                            list(bary), wgt.astype(np.float64, copy=False), (index, np.atleast_2d(col))))
+        self.blocks.append((pt, list(rows), list(bary), wgt, (index, np.atleast_2d(col))))
 
-    def _cat(self, fn):
-        """The concatenation over blocks and t = 0, 1, 2 (the order of the first version's triplets)."""
-        return np.concatenate([fn(b, t) for b in self.blocks for t in range(3)])
+    def _pieces(self):
+        """(block, t, first entry) of every block and t = 0, 1, 2 (the first version's triplet order)."""
+        pos = 0
+        for b in self.blocks:
+            for t in range(3):
+                yield b, t, pos
+                pos += len(b[3])
 
     def matrices(self, shape, scale: float) -> list:
         """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``:
         each entry's value computed as ``((wgt * bary) * colour) * scale`` in float64 then rounded
-        to float32, in the same order as the first version (so the same matrices)."""
+        to float32, in the same order as the first version (so the same matrices). The values are
+        written into one float32 buffer in slices of ``_SLICE`` entries: float64 temporaries small
+        enough for the allocator to reuse (a fresh large array costs page faults: seconds per GB
+        on the shared VM)."""
         from scipy.sparse import coo_matrix
         if not self.blocks:
             return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
-        r = self._cat(lambda b, t: b[0])
-        c = self._cat(lambda b, t: b[1][t])
-        wb = self._cat(lambda b, t: b[3] * b[2][t])
+        nnz = 3 * sum(len(b[3]) for b in self.blocks)
+        r, c, v = np.empty(nnz, np.int32), np.empty(nnz, np.int32), np.empty(nnz, np.float32)
+        for b, t, p in self._pieces():
+            r[p:p + len(b[3])] = b[0]
+            c[p:p + len(b[3])] = b[1][t]
         out = []
         for ch in range(3):
-            v = self._cat(lambda b, t: _channel(b[4], ch, len(b[3])))
-            v *= wb                              # in place: ((wgt * bary) * colour) * scale, as before
-            v *= scale
-            out.append(coo_matrix((v.astype(np.float32), (r, c)), shape=shape).tocsr())
-            del v
+            for b, t, p in self._pieces():
+                for s0 in range(0, len(b[3]), _SLICE):
+                    s1 = min(len(b[3]), s0 + _SLICE)
+                    wb = np.multiply(b[3][s0:s1], b[2][t][s0:s1], dtype=np.float64)
+                    v[p + s0:p + s1] = (wb * _channel(b[4], ch, s0, s1)) * scale
+            out.append(coo_matrix((v, (r, c)), shape=shape).tocsr())
         return out
 
 
-def _channel(colour, ch: int, n: int) -> np.ndarray:
-    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for its ``n`` lanes."""
+#: Entries per slice of the sparse values' float64 arithmetic (:meth:`_Triplets.matrices`).
+_SLICE = 1 << 20
+
+
+def _channel(colour, ch: int, s0: int, s1: int):
+    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for its lanes s0..s1."""
     index, table = colour
-    return np.broadcast_to(table[0, ch], (n,)) if index is None else table[:, ch][index]
+    return table[0, ch] if index is None else table[:, ch][index[s0:s1]]
 
 
 def _np(*xs):
@@ -231,31 +245,33 @@ def _crossing_layers(g, c) -> np.ndarray:
     """The layer of each marched crossing (its albedo's), as ``layer_index_np`` of its barycentric
     height: a crossing whose three grid vertices lie on one layer (every shell crossing) takes that
     layer's index directly (the same value: its height is the layer's, times barycentrics summing to
-    1), the others (fins) the height interpolated in float64 as before."""
+    1), the others (fins) the height interpolated in float64 as before. In slices of ``_SLICE``."""
     V = g.base.n_vertices
     H = np.asarray(g.heights, np.float64)
-    l0 = c.gv[:, 0] // V                                     # the vertices' layers
-    mixed = np.flatnonzero((c.gv[:, 1] // V != l0) | (c.gv[:, 2] // V != l0))
-    out = layer_index_np(H, g.d, g.K)[l0]
-    if len(mixed):
-        height = np.einsum("ri,ri->r", c.bary[mixed], H[c.gv[mixed] // V])
-        out[mixed] = layer_index_np(height, g.d, g.K)
+    table = layer_index_np(H, g.d, g.K).astype(np.int32)
+    out = np.empty(len(c.gv), np.int32)
+    for s0 in range(0, len(out), _SLICE):
+        gv = c.gv[s0:s0 + _SLICE]
+        lay = gv // V                                        # (n, 3) the vertices' layers
+        o = table[lay[:, 0]]
+        mixed = np.flatnonzero((lay[:, 0] != lay[:, 1]) | (lay[:, 0] != lay[:, 2]))
+        if len(mixed):
+            height = np.einsum("ri,ri->r", c.bary[s0:s0 + _SLICE][mixed], H[lay[mixed]])
+            o[mixed] = layer_index_np(height, g.d, g.K)
+        out[s0:s0 + len(o)] = o
     return out
 
 
 def _crossing_weights(od_before, od, alpha: float) -> np.ndarray:
-    """Tr (1 - T) = exp(-alpha od_before) (1 - exp(-alpha od)) in float64, in place (two arrays the
-    size of the records rather than eight: a fresh large array costs page faults, seconds on the
-    shared VM); the same operations and values as the one-line expression."""
-    x = od_before.astype(np.float64)
-    x *= -alpha
-    np.exp(x, out=x)
-    y = od.astype(np.float64)
-    y *= -alpha
-    np.exp(y, out=y)
-    np.subtract(1.0, y, out=y)
-    x *= y
-    return x
+    """Tr (1 - T) = exp(-alpha od_before) (1 - exp(-alpha od)) in float64, in slices of ``_SLICE``
+    (one array the size of the records rather than eight: a fresh large array costs page faults,
+    seconds on the shared VM); the same operations and values as the one-line expression."""
+    out = np.empty(len(od), np.float64)
+    for s0 in range(0, len(od), _SLICE):
+        s1 = min(len(od), s0 + _SLICE)
+        out[s0:s1] = np.exp(-alpha * od_before[s0:s1].astype(np.float64)) * \
+            (1.0 - np.exp(-alpha * od[s0:s1].astype(np.float64)))
+    return out
 
 
 def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
