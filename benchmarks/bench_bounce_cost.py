@@ -4,7 +4,8 @@ Per scene: the median wall-clock and process-CPU seconds (all threads; less dist
 jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`` at N = 0 and
 N = 1 (warm: kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
-per-crossing records: the bounce operator needs the records pass, the direct transfer does not.
+per-crossing records (as the bounce pass asks for them: uint32 indices): the bounce operator needs
+the records pass, the direct transfer does not.
 Cold (``--cold``): the first call of each in a fresh process (geometry built beforehand, not
 timed; Dr.Jit's on-disk kernel cache as earlier runs left it), one call each.
 
@@ -23,15 +24,17 @@ import time
 from _common import record, table
 
 
-def _timed(fn, reps: int) -> tuple[float, float]:
-    """(median wall s, median process CPU s) of ``reps`` calls of ``fn``."""
-    w, c = [], []
+def _timed(fn, reps: int) -> tuple[float, float, float]:
+    """(median wall s, median process CPU s, median system CPU s) of ``reps`` calls of ``fn`` (the
+    system part: mostly page faults of fresh memory, which the shared VM makes costly)."""
+    w, c, k = [], [], []
     for _ in range(reps):
-        t, p = time.perf_counter(), time.process_time()
+        t, p, o = time.perf_counter(), time.process_time(), os.times()
         fn()
         w.append(time.perf_counter() - t)
         c.append(time.process_time() - p)
-    return statistics.median(w), statistics.median(c)
+        k.append(os.times().system - o.system)
+    return statistics.median(w), statistics.median(c), statistics.median(k)
 
 
 def _march_split(s, g, S: int, reps: int) -> dict:
@@ -55,7 +58,7 @@ def _march_split(s, g, S: int, reps: int) -> dict:
     vx, ly = dr.gather(mi.UInt32, mi.UInt32(gv), pt), dr.gather(mi.UInt32, mi.UInt32(gl), pt)
     dr.eval(o, w, tmax, vx, ly)
     plain = lambda: np.asarray(march(g, o, w, tmax, vertex=vx, layer=ly).tau)
-    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True).records.lane
+    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True, index_dtype=np.uint32).records.lane
     plain(), rec()
     out = {"rays": dr.width(o), "crossings": int(len(rec()))}
     out["march_cpu_s"] = round(_timed(plain, reps)[1], 3)
@@ -95,7 +98,9 @@ def main():
         t1 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=1), args.reps)
         row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 3), "bounce1_wall_s": round(t1[0], 3),
                "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 3),
-               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2)}
+               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2),
+               "direct_sys_s": round(t0[2], 3), "bounce1_sys_s": round(t1[2], 3),
+               "user_ratio": round((t1[1] - t1[2]) / max(t0[1] - t0[2], 1e-9), 2)}
         if args.cold:
             c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
             row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),
