@@ -330,6 +330,7 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
         from conftest import needs_data
         needs_data("stanford-bunny")
     s = load_scene(name, SMALL[name][0])
+    monkeypatch.setattr(B, "_SLICE", 97)           # several slices per block, as the full-size scenes have
     new = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
 
     def first(g, skin, h, n, *, chunk_lanes=1 << 20, progress=None, bands=None, **kw):
