@@ -152,7 +152,7 @@ class _Triplets:
         if not self.blocks:
             return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
         nnz = 3 * sum(len(b[3]) for b in self.blocks)
-        r, c, v = np.empty(nnz, np.int32), np.empty(nnz, np.int32), np.empty(nnz, np.float32)
+        r, c, v = _buffer(nnz, np.int32), _buffer(nnz, np.int32), _buffer(nnz, np.float32)
         for b, t, p in self._pieces():
             r[p:p + len(b[3])] = b[0]
             c[p:p + len(b[3])] = b[1][t]
@@ -169,6 +169,15 @@ class _Triplets:
 
 #: Entries per slice of the sparse values' float64 arithmetic (:meth:`_Triplets.matrices`).
 _SLICE = 1 << 20
+
+_DR_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float", np.dtype(np.int32): "Int32"}
+
+
+def _buffer(n: int, dtype) -> np.ndarray:
+    """An uninitialised numpy array of ``n`` entries in memory from Dr.Jit's allocator (a view that
+    keeps it alive): Dr.Jit keeps freed blocks for reuse, where numpy hands large arrays back to the
+    system at once and faults fresh pages in at the next call (0.2-3 s per pass on the shared VM)."""
+    return np.asarray(dr.empty(getattr(mi, _DR_TYPES[np.dtype(dtype)]), int(n))) if n else np.empty(0, dtype)
 
 
 def _channel(colour, ch: int, s0: int, s1: int):
@@ -249,7 +258,7 @@ def _crossing_layers(g, c) -> np.ndarray:
     V = g.base.n_vertices
     H = np.asarray(g.heights, np.float64)
     table = layer_index_np(H, g.d, g.K).astype(np.int32)
-    out = np.empty(len(c.gv), np.int32)
+    out = _buffer(len(c.gv), np.int32)
     for s0 in range(0, len(out), _SLICE):
         gv = c.gv[s0:s0 + _SLICE]
         lay = gv // V                                        # (n, 3) the vertices' layers
@@ -266,7 +275,7 @@ def _crossing_weights(od_before, od, alpha: float) -> np.ndarray:
     """Tr (1 - T) = exp(-alpha od_before) (1 - exp(-alpha od)) in float64, in slices of ``_SLICE``
     (one array the size of the records rather than eight: a fresh large array costs page faults,
     seconds on the shared VM); the same operations and values as the one-line expression."""
-    out = np.empty(len(od), np.float64)
+    out = _buffer(len(od), np.float64)
     for s0 in range(0, len(od), _SLICE):
         s1 = min(len(od), s0 + _SLICE)
         out[s0:s1] = np.exp(-alpha * od_before[s0:s1].astype(np.float64)) * \
