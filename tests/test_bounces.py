@@ -236,6 +236,16 @@ def test_traced_direct_part_from_the_bounce_march_is_the_direct_transfer(monkeyp
 
 
 # ----------------------------------------------------------------------------- the cheaper pass computes the same
+def _first_version_add(out, p, rws, bary, wgt, colour):
+    """The first version's triplets of the lanes with weight > 0 (``out``: rows, cols, vals lists)."""
+    keep = np.flatnonzero(wgt > 0)
+    col = np.asarray(colour, np.float64)
+    col = col[keep] if col.ndim == 2 else col[None, :]
+    for t in range(3):
+        out[0].append(p[keep]); out[1].append(rws[t][keep])
+        out[2].append((wgt[keep].astype(np.float64) * bary[t][keep])[:, None] * col)
+
+
 def _first_version_operator(g, skin, h, n, *, samples, tau, alpha, albedo, skin_albedo, seed, origin=None):
     """The bounce operator (3 csr matrices) as the first version built it (main at 7fde438): one
     evaluation and skin ray per planar layer for every lane, the traced crossings' albedo from their
@@ -250,14 +260,7 @@ def _first_version_operator(g, skin, h, n, *, samples, tau, alpha, albedo, skin_
     from furprt.model.optics import crossing_optical_depth, layer_index_np
     S, V, a = int(samples), g.base.n_vertices, alpha_dr(alpha)
     rows, cols, vals = [], [], []
-
-    def add(p, rws, bary, wgt, colour):
-        keep = np.flatnonzero(wgt > 0)
-        col = np.asarray(colour, np.float64)
-        col = col[keep] if col.ndim == 2 else col[None, :]
-        for t in range(3):
-            rows.append(p[keep]); cols.append(rws[t][keep])
-            vals.append((wgt[keep].astype(np.float64) * bary[t][keep])[:, None] * col)
+    add = lambda *a: _first_version_add((rows, cols, vals), *a)
     pt, sp, hp, npt, w, o = _sample_rays(g, mi.Point3f(skin.T), mi.Float(h), mi.Vector3f(n.T), S, seed=seed,
                                          index_offset=0, origin=None if origin is None else mi.Point3f(origin.T))
     pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
@@ -310,10 +313,12 @@ def _agree(new, ref, rtol=SAME_RTOL) -> bool:
     return new.shape == ref.shape and np.abs(new - ref).max() <= rtol * np.abs(ref).max()
 
 
-#: Small versions of the three scenes of bench_bounce_cost.py.
-SMALL = {"plane-121": ({"fur.layers": 4, "prt.subset": "all"},),
-         "sphere": ({"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"},),
-         "bunny-1000": ({"fur.layers": 4, "prt.subset": "all"},)}
+#: Small versions of the three scenes of bench_bounce_cost.py, and the sphere with fins (crossings on
+#: two layers: their albedo from the interpolated height).
+SMALL = {"plane-121": ("plane-121", {"fur.layers": 4, "prt.subset": "all"}),
+         "sphere": ("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"}),
+         "sphere+fins": ("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all", "fur.fins": True}),
+         "bunny-1000": ("bunny-1000", {"fur.layers": 4, "prt.subset": "all"})}
 
 
 @pytest.mark.parametrize("name", sorted(SMALL))
@@ -329,7 +334,7 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
     if name == "bunny-1000":
         from conftest import needs_data
         needs_data("stanford-bunny")
-    s = load_scene(name, SMALL[name][0])
+    s = load_scene(*SMALL[name])
     monkeypatch.setattr(B, "_SLICE", 97)           # several slices per block, as the full-size scenes have
     new = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
 
@@ -344,3 +349,23 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
     assert _agree(new, ref), f"{name} {tau}: max rel {np.abs(new - ref).max() / np.abs(ref).max():.2e}"
     noise = np.where(np.random.default_rng(0).random(ref.shape) < 0.5, -1.0, 1.0) * 3e-5 * np.abs(ref).max()
     assert not _agree(ref * (1 + 3e-5), ref) and not _agree(ref * (1 - 3e-5), ref) and not _agree(ref + noise, ref)
+
+
+def test_crossing_layers_follow_the_barycentric_height_rule(monkeypatch):
+    # the albedo layer of every marched crossing (the shell shortcut, the fins' interpolated height; in
+    # slices) equals the first version's rint(bary . heights / d) on a sphere with fins; control: the
+    # first vertex's layer alone (the shortcut applied to fins too) differs on the fin crossings
+    import furprt.method.bounce as B
+    from furprt.method.precompute import precompute
+    from furprt.model.optics import layer_index_np
+    from furprt.model.spec import load_scene
+    seen, real = [], B._crossing_layers
+    monkeypatch.setattr(B, "_crossing_layers", lambda g, c: seen.append((g, c, real(g, c))) or seen[-1][2])
+    monkeypatch.setattr(B, "_SLICE", 101)
+    precompute(load_scene(*SMALL["sphere+fins"]), samples=64, poly_order=-1, tau="traced", bounces=1, seed=3)
+    g, c, got = seen[0]
+    V = g.base.n_vertices
+    want = layer_index_np(np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V]), g.d, g.K)
+    assert np.array_equal(got, want)
+    first_vertex = layer_index_np(np.asarray(g.heights)[c.gv[:, 0] // V], g.d, g.K)
+    assert c.fin.any() and not np.array_equal(first_vertex, want)
