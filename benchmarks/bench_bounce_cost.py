@@ -2,31 +2,39 @@
 
 Per scene: the median wall-clock and process-CPU seconds (all threads; less disturbed by other
 jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`` at N = 0 and
-N = 1 (kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
+N = 1 (warm: kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
-per-crossing records: the bounce operator needs the records pass, the direct transfer does not.
+per-crossing records (as the bounce pass asks for them: uint32 indices): the bounce operator needs
+the records pass, the direct transfer does not.
+Cold (``--cold``): the first call of each in a fresh process (geometry built beforehand, not
+timed; Dr.Jit's on-disk kernel cache as earlier runs left it), one call each.
 
     python benchmarks/bench_bounce_cost.py --scenes plane-121,sphere
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 
 from _common import record, table
 
 
-def _timed(fn, reps: int) -> tuple[float, float]:
-    """(median wall s, median process CPU s) of ``reps`` calls of ``fn``."""
-    w, c = [], []
+def _timed(fn, reps: int) -> tuple[float, float, float]:
+    """(median wall s, median process CPU s, median system CPU s) of ``reps`` calls of ``fn`` (the
+    system part: mostly page faults of fresh memory, which the shared VM makes costly)."""
+    w, c, k = [], [], []
     for _ in range(reps):
-        t, p = time.perf_counter(), time.process_time()
+        t, p, o = time.perf_counter(), time.process_time(), os.times()
         fn()
         w.append(time.perf_counter() - t)
         c.append(time.process_time() - p)
-    return statistics.median(w), statistics.median(c)
+        k.append(os.times().system - o.system)
+    return statistics.median(w), statistics.median(c), statistics.median(k)
 
 
 def _march_split(s, g, S: int, reps: int) -> dict:
@@ -50,7 +58,7 @@ def _march_split(s, g, S: int, reps: int) -> dict:
     vx, ly = dr.gather(mi.UInt32, mi.UInt32(gv), pt), dr.gather(mi.UInt32, mi.UInt32(gl), pt)
     dr.eval(o, w, tmax, vx, ly)
     plain = lambda: np.asarray(march(g, o, w, tmax, vertex=vx, layer=ly).tau)
-    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True).records.lane
+    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True, index_dtype=np.uint32).records.lane
     plain(), rec()
     out = {"rays": dr.width(o), "crossings": int(len(rec()))}
     out["march_cpu_s"] = round(_timed(plain, reps)[1], 3)
@@ -58,11 +66,24 @@ def _march_split(s, g, S: int, reps: int) -> dict:
     return out
 
 
+def _cold(name: str, S: int, nb: int) -> tuple[float, float]:
+    """(wall s, process CPU s) of the first ``precompute(bounces=nb)`` in a fresh process."""
+    code = ("import json, time; from furprt.method.precompute import precompute; "
+            "from furprt.model.geometry import build_geometry; from furprt.model.spec import load_scene; "
+            f"s = load_scene({name!r}); g = build_geometry(s); t, p = time.perf_counter(), time.process_time(); "
+            f"precompute(s, geometry=g, samples={S}, bounces={nb}); "
+            "print(json.dumps([time.perf_counter() - t, time.process_time() - p]))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    return tuple(json.loads(out.strip().splitlines()[-1]))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", default="plane-121,sphere")
     ap.add_argument("--samples", type=int, default=128)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--cold", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the first call of each in a fresh process (default on)")
     args = ap.parse_args()
     from furprt.method.precompute import precompute
     from furprt.model.geometry import build_geometry
@@ -77,12 +98,18 @@ def main():
         t1 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=1), args.reps)
         row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 3), "bounce1_wall_s": round(t1[0], 3),
                "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 3),
-               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2)}
+               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2),
+               "direct_sys_s": round(t0[2], 3), "bounce1_sys_s": round(t1[2], 3),
+               "user_ratio": round((t1[1] - t1[2]) / max(t0[1] - t0[2], 1e-9), 2)}
+        if args.cold:
+            c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
+            row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),
+                       cold_cpu_ratio=round(c1[1] / c0[1], 2), cold_wall_ratio=round(c1[0] / c0[0], 2))
         if s.prt.tau == "traced":
             row.update(_march_split(s, g, args.samples, args.reps))
         rows.append(row)
         print(row, flush=True)
-    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps,
+    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps, "cold": args.cold,
                                  "load_avg_1min": f"{load0:.1f} -> {os.getloadavg()[0]:.1f}"})
     print(table(rows))
 

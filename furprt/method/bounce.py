@@ -110,36 +110,80 @@ def _skin_rows(g, pi, active):
 
 
 class _Triplets:
-    """The (point, grid row, weight per colour channel) entries of a bounce operator, gathered as
-    numpy arrays and summed into sparse matrices once (:meth:`matrices`): no dense points x rows
-    scatter target (the cost of the first version, issue 21 item 1)."""
+    """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as blocks
+    of the factors of each entry (as given: views, no copies) and summed into sparse matrices once
+    (:meth:`matrices`): no dense points x rows scatter target (the cost of the first version, issue
+    21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the second:
+    on the shared 2-core VM a fresh 160 MB array has cost 2-3 s)."""
 
     def __init__(self):
-        self.rows, self.cols, self.vals = [], [], []
+        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt, (colour index or None, (M, 3) table))
 
-    def add(self, pt, rows, bary, wgt, colour):
+    def add(self, pt, rows, bary, wgt, colour, index=None):
         """Entries of the lanes with ``wgt`` > 0: row ``pt``, columns ``rows[t]`` (3 arrays), value
-        ``wgt * bary[t] * colour`` (``colour``: (3,) or (lanes, 3))."""
-        keep = np.flatnonzero(wgt > 0)
-        if len(keep) == 0:
-            return
-        w = wgt[keep].astype(np.float64)
+        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``).
+        The arrays are kept as given (views, no copies) until :meth:`matrices`."""
+        keep = wgt > 0
         col = np.asarray(colour, np.float64)
-        col = col[keep] if col.ndim == 2 else col[None, :]
-        for t in range(3):
-            self.rows.append(pt[keep])
-            self.cols.append(rows[t][keep])
-            self.vals.append((w * bary[t][keep])[:, None] * col)
+        if not np.any(keep):
+            return
+        if not np.all(keep):           # (a copy only where some lane drops out)
+            pt, wgt = pt[keep], wgt[keep]
+            rows, bary = [r[keep] for r in rows], [b[keep] for b in bary]
+            index = None if index is None else index[keep]
+        self.blocks.append((pt, list(rows), list(bary), wgt, (index, np.atleast_2d(col))))
+
+    def _pieces(self):
+        """(block, t, first entry) of every block and t = 0, 1, 2 (the first version's triplet order)."""
+        pos = 0
+        for b in self.blocks:
+            for t in range(3):
+                yield b, t, pos
+                pos += len(b[3])
 
     def matrices(self, shape, scale: float) -> list:
-        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``."""
+        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``:
+        each entry's value computed as ``((wgt * bary) * colour) * scale`` in float64 then rounded
+        to float32, in the same order as the first version (so the same matrices). The values are
+        written into one float32 buffer in slices of ``_SLICE`` entries: float64 temporaries small
+        enough for the allocator to reuse (a fresh large array costs page faults: seconds per GB
+        on the shared VM)."""
         from scipy.sparse import coo_matrix
-        if not self.rows:
+        if not self.blocks:
             return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
-        r = np.concatenate(self.rows).astype(np.int64)
-        c = np.concatenate(self.cols).astype(np.int64)
-        v = np.concatenate(self.vals) * scale
-        return [coo_matrix((v[:, ch].astype(np.float32), (r, c)), shape=shape).tocsr() for ch in range(3)]
+        nnz = 3 * sum(len(b[3]) for b in self.blocks)
+        r, c, v = _buffer(nnz, np.int32), _buffer(nnz, np.int32), _buffer(nnz, np.float32)
+        for b, t, p in self._pieces():
+            r[p:p + len(b[3])] = b[0]
+            c[p:p + len(b[3])] = b[1][t]
+        out = []
+        for ch in range(3):
+            for b, t, p in self._pieces():
+                for s0 in range(0, len(b[3]), _SLICE):
+                    s1 = min(len(b[3]), s0 + _SLICE)
+                    wb = np.multiply(b[3][s0:s1], b[2][t][s0:s1], dtype=np.float64)
+                    v[p + s0:p + s1] = (wb * _channel(b[4], ch, s0, s1)) * scale
+            out.append(coo_matrix((v, (r, c)), shape=shape).tocsr())
+        return out
+
+
+#: Entries per slice of the sparse values' float64 arithmetic (:meth:`_Triplets.matrices`).
+_SLICE = 1 << 20
+
+_DR_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float", np.dtype(np.int32): "Int32"}
+
+
+def _buffer(n: int, dtype) -> np.ndarray:
+    """An uninitialised numpy array of ``n`` entries in memory from Dr.Jit's allocator (a view that
+    keeps it alive): Dr.Jit keeps freed blocks for reuse, where numpy hands large arrays back to the
+    system at once and faults fresh pages in at the next call (0.2-3 s per pass on the shared VM)."""
+    return np.asarray(dr.empty(getattr(mi, _DR_TYPES[np.dtype(dtype)]), int(n))) if n else np.empty(0, dtype)
+
+
+def _channel(colour, ch: int, s0: int, s1: int):
+    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for its lanes s0..s1."""
+    index, table = colour
+    return table[0, ch] if index is None else table[:, ch][index[s0:s1]]
 
 
 def _np(*xs):
@@ -150,30 +194,93 @@ def _np(*xs):
 
 def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int):
     """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
-    to ``out``; returns the optical depth of all layers above (for the skin term)."""
-    V = g.base.n_vertices
-    cosn = dr.maximum(dr.dot(w, npt), 1e-4)
-    wt = w - dr.dot(w, npt) * npt
+    to ``out``; returns the optical depth of all layers above (for the skin term).
+
+    The weights of every layer come from one evaluation; the skin point under a crossing is then
+    located (a ray along -n) only for the crossings of weight > 0, all layers in one query
+    (:func:`_planar_skin_rows`): a lane's layers below its point weigh 0 and cast no ray."""
+    cosn, wt = _planar_frame(w, npt)
     j0 = first_layer_above(hp, g.d, g.K)
     od_before = mi.Float(0.0)
-    reach = 4.0 * float(g.H) + 1.0
-    pt_np = np.asarray(pt).astype(np.int64) + offset
+    wgts = []
     for j in range(1, g.K):
         hj = float(g.heights[j])
         act = mi.Int32(j) >= j0
         q = sp + ((hj - hp) / cosn) * wt
         od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
-        wgt = dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od))
-        # the skin point under the crossing (none beyond the skin's edge: no fur scatters there)
-        pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False,
-                                                      active=act & (wgt > 0))
-        on = act & pi.is_valid() & (wgt > 0)
-        rows, bary, _ = _skin_rows(g, pi, on)
-        wgt = dr.select(on, wgt, 0.0)
-        od_before += od
-        wn, r0, r1, r2, b0, b1, b2 = _np(wgt, *rows, *bary, od_before)[:7]
-        out.add(pt_np, [r.astype(np.int64) + j * V for r in (r0, r1, r2)], (b0, b1, b2), wn, albedo[j])
+        wgts.append(dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od)))      # 0 where not above
+        od_before = od_before + od
+    W = np.stack(_np(od_before, *wgts)[1:])                                           # (K - 1, lanes)
+    n = W.shape[1]
+    cand = np.flatnonzero(W.ravel() > 0)                  # layer-major, lanes ascending within a layer
+    if len(cand) == 0:
+        return od_before
+    jj, lane = np.divmod(cand, n)
+    wn, rows, bary = _planar_skin_rows(g, mi.UInt32(lane.astype(np.uint32)), mi.UInt32((jj + 1).astype(np.uint32)),
+                                       sp, hp, npt, w, W.ravel()[cand])
+    pt_np = np.asarray(pt)[lane].astype(np.int32) + np.int32(offset)
+    V = g.base.n_vertices
+    cut = np.searchsorted(jj, np.arange(g.K))             # each layer's slice (the first version's blocks)
+    for j in range(1, g.K):
+        s_ = slice(cut[j - 1], cut[j])
+        if s_.start < s_.stop:
+            out.add(pt_np[s_], [r[s_] + np.int32(j * V) for r in rows], [b[s_] for b in bary], wn[s_], albedo[j])
     return od_before
+
+
+def _planar_frame(w, npt):
+    """(max(w.n, 1e-4), the tangential part of w) of planar tau's crossing points."""
+    return dr.maximum(dr.dot(w, npt), 1e-4), w - dr.dot(w, npt) * npt
+
+
+def _planar_skin_rows(g, lane, layer, sp, hp, npt, w, wgt):
+    """(weight, rows of layer 0, barycentrics) numpy arrays of candidate crossings (``lane``, 1-based
+    ``layer``, ``wgt`` > 0): the skin triangle under each (a ray along -n from above it; weight 0
+    beyond the skin's edge: no fur scatters there). The crossing point is the one of
+    :func:`_planar_weights`, recomputed from the lane's ray."""
+    sp, hp, npt, w = (dr.gather(type(x), x, lane) for x in (sp, hp, npt, w))
+    cosn, wt = _planar_frame(w, npt)
+    hj = dr.gather(mi.Float, mi.Float(np.asarray(g.heights, np.float32)), layer)
+    q = sp + ((hj - hp) / cosn) * wt
+    reach = 4.0 * float(g.H) + 1.0
+    pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False)
+    on = pi.is_valid()
+    rows, bary, _ = _skin_rows(g, pi, on)
+    out = _np(dr.select(on, mi.Float(wgt), 0.0), *rows, *bary)
+    return out[0], [r.astype(np.int32) for r in out[1:4]], out[4:7]
+
+
+def _crossing_layers(g, c) -> np.ndarray:
+    """The layer of each marched crossing (its albedo's), as ``layer_index_np`` of its barycentric
+    height: a crossing whose three grid vertices lie on one layer (every shell crossing) takes that
+    layer's index directly (the same value: its height is the layer's, times barycentrics summing to
+    1), the others (fins) the height interpolated in float64 as before. In slices of ``_SLICE``."""
+    V = g.base.n_vertices
+    H = np.asarray(g.heights, np.float64)
+    table = layer_index_np(H, g.d, g.K).astype(np.int32)
+    out = _buffer(len(c.gv), np.int32)
+    for s0 in range(0, len(out), _SLICE):
+        gv = c.gv[s0:s0 + _SLICE]
+        lay = gv // V                                        # (n, 3) the vertices' layers
+        o = table[lay[:, 0]]
+        mixed = np.flatnonzero((lay[:, 0] != lay[:, 1]) | (lay[:, 0] != lay[:, 2]))
+        if len(mixed):
+            height = np.einsum("ri,ri->r", c.bary[s0:s0 + _SLICE][mixed], H[lay[mixed]])
+            o[mixed] = layer_index_np(height, g.d, g.K)
+        out[s0:s0 + len(o)] = o
+    return out
+
+
+def _crossing_weights(od_before, od, alpha: float) -> np.ndarray:
+    """Tr (1 - T) = exp(-alpha od_before) (1 - exp(-alpha od)) in float64, in slices of ``_SLICE``
+    (one array the size of the records rather than eight: a fresh large array costs page faults,
+    seconds on the shared VM); the same operations and values as the one-line expression."""
+    out = _buffer(len(od), np.float64)
+    for s0 in range(0, len(od), _SLICE):
+        s1 = min(len(od), s0 + _SLICE)
+        out[s0:s1] = np.exp(-alpha * od_before[s0:s1].astype(np.float64)) * \
+            (1.0 - np.exp(-alpha * od[s0:s1].astype(np.float64)))
+    return out
 
 
 def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
@@ -183,25 +290,24 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     the direct transfer's precompute does)."""
     vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt),
                                   "layer": dr.gather(mi.UInt32, grid[1], pt)}
-    r = march(g, o, w, tmax, records=True, **vk)
+    r = march(g, o, w, tmax, records=True, index_dtype=np.uint32, **vk)
     c = r.records
     if len(c.lane) == 0:
         return r.tau
-    V = g.base.n_vertices
-    height = np.einsum("ri,ri->r", c.bary, np.asarray(g.heights)[c.gv // V])
-    a = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]            # (R, 3)
-    wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
-    owner = np.asarray(pt).astype(np.int64)[c.lane] + offset
-    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt, a)
+    wgt = _crossing_weights(c.od_before, c.od, float(alpha))
+    owner = np.asarray(pt).astype(np.int32)[c.lane]
+    owner += np.int32(offset)
+    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt,
+            np.asarray(albedo, np.float64), index=_crossing_layers(g, c))
     return r.tau
 
 
 def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
                     seed: int, index_offset: int, origin, row_offset: int, grid=None, bands=None):
     """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`); with
-    ``bands`` (traced tau) also return the points' direct transfer (bands**2 numpy arrays) from the same
-    rays and march: the rays that miss the skin, weighted exp(-alpha tau), as
-    :func:`~furprt.method.transfer.transfer_points` computes it."""
+    ``bands`` also return the points' direct transfer (bands**2 numpy arrays) from the same rays and
+    tau (the march, traced; the layers' optical depths, planar): the rays that miss the skin, weighted
+    exp(-alpha tau), as :func:`~furprt.method.transfer.transfer_points` computes it."""
     S = int(samples)
     a = alpha_dr(alpha)
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
@@ -294,7 +400,7 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
 
 def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, bands=None, **kw) -> tuple:
     """(W, direct transfer (N, bands**2) or None) of :func:`bounce_operator_np`; the direct transfer
-    (``bands`` given, traced tau) from the same march as W."""
+    (``bands`` given) from the same rays and tau as W."""
     skin = np.asarray(skin, np.float32); n = np.asarray(n, np.float32)
     h = np.broadcast_to(np.asarray(h, np.float32), (len(skin),))
     origin = kw.pop("origin", None)
@@ -350,9 +456,10 @@ def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw
     ----------
     g : FurGeometry
     M0 : np.ndarray or None
-        (L, V, n) direct transfer of ``layers``; None (traced tau, ``bands`` given): computed from the
-        bounce operator's own rays and march (the same directions and crossings as
-        :func:`~furprt.method.transfer.transfer_points`'), which saves the direct pass's march.
+        (L, V, n) direct transfer of ``layers``; None (``bands`` given): computed from the bounce
+        operator's own rays and tau (the same directions and crossings as
+        :func:`~furprt.method.transfer.transfer_points`'), which saves the direct pass (its march,
+        traced; its layer loop, planar).
     bands : int, optional
         SH bands of the direct transfer when ``M0`` is None.
     layers : tuple of int

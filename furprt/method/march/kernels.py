@@ -72,7 +72,8 @@ class Records:
         >>> R = Records.empty(dr.prefix_sum(count), int(dr.sum(count)[0]))  # doctest: +SKIP
         """
         z = dr.zeros
-        return Records(offset=offset, capacity=mi.UInt32(total), lane=z(mi.UInt32, total), gv=z(mi.UInt32, 3 * total),
+        # capacity opaque: a literal would bake each run's crossing count into the records pass's kernels
+        return Records(offset=offset, capacity=dr.opaque(mi.UInt32, total), lane=z(mi.UInt32, total), gv=z(mi.UInt32, 3 * total),
                        bary=z(mi.Float, 3 * total), t=z(mi.Float, total), od_before=z(mi.Float, total),
                        od=z(mi.Float, total), fin=z(mi.Bool, total))
 
@@ -250,6 +251,16 @@ def crossing_od(ctx: Context, hit: FaceHit, active):
     return crossing_optical_depth(rho, thick, dr.abs(dr.dot(ctx.w, hit.ng)), g.opacity)
 
 
+def _eval_before_record(ctx: Context, *xs):
+    """In the records pass and outside a symbolic loop, evaluate what a step's records are written
+    from: else Dr.Jit splits the step into several kernels around the scatters, each recomputing the
+    step (measured on the sphere: locate 284 -> 154 ms, one trace round 115 -> 47 ms; bunny-1000: the
+    records pass 2.4-3.0 -> 1.5 CPU s against a 1.2-1.4 s counting pass); nothing changes
+    in what is computed. The counting pass (no records) is left as it was."""
+    if ctx.rec is not None and not dr.flag(dr.JitFlag.SymbolicScope):
+        dr.eval(*xs)
+
+
 def record(ctx: Context, st: Lane, lane, hit: FaceHit, od, ok):
     """Count (and in the records pass write) a crossing of lanes ``ok``.
 
@@ -370,7 +381,9 @@ def leave_cell(ctx: Context, st: Lane, lane, ex: CellExit, *, f, s, active, lost
     hit.ng = dr.normalize(hit.ng)
     # Record it if real (not a virtual wall, not the skin) and past the last crossing + eps
     rec = inside & real & (hit.t > st.t_last + ctx.eps) & ctx.not_start(hit.gv)
-    record(ctx, st, lane, hit, crossing_od(ctx, hit, rec), rec)
+    od = crossing_od(ctx, hit, rec)
+    _eval_before_record(ctx, hit.gv, hit.bary, hit.t, hit.fin, hit.ng, rec, od, st)
+    record(ctx, st, lane, hit, od, rec)
     # The next cell (a lane that crossed a triangle inside the cell stays in it)
     mode, nf_, ns_ = _next_cell(ctx, ex, f, s, inside, ih)
     if intruder is not None:
@@ -521,7 +534,9 @@ def trace(ctx: Context, lane, st: Lane):
     P = [dr.gather(mi.Point3f, c.grid, x, q.hit) for x in face.gv]
     face.ng = dr.normalize(dr.cross(P[1] - P[0], P[2] - P[0]))
     rec = q.hit & (~face.fin | c.fins) & ctx.not_start(face.gv)
-    record(ctx, st, lane, face, crossing_od(ctx, face, rec), rec)
+    od = crossing_od(ctx, face, rec)
+    _eval_before_record(ctx, face.gv, face.bary, face.t, face.fin, face.ng, rec, od, q, P)
+    record(ctx, st, lane, face, od, rec)
     # 3. The cell beyond the face
     mode_n, nf_, ns_, out = _cell_beyond(ctx, q, P)
     # 4. The lane's new state: walk on, query again (an unsafe face seen from outside: from the
@@ -674,6 +689,7 @@ def locate(ctx: Context, lane, st: Lane, *, vertex, layer, active):
     z = lambda tp: dr.zeros(tp, n)
     _, best, f, s = dr.while_loop((z(mi.UInt32), CellExit.none(n), z(mi.UInt32), z(mi.UInt32)),
                                   lambda j, *_: j < cnt, body, label="furprt-locate")
+    _eval_before_record(ctx, best, f, s)
     # Nothing found: a ray from the top layer has left the fur; any other asks Embree
     lost = dr.select(mi.UInt32(layer) == K - 1, mi.UInt32(OUTSIDE), mi.UInt32(QUERY))
     leave_cell(ctx, st, lane, best, f=f, s=s, active=active, lost=lost)
