@@ -133,17 +133,13 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     >>> int(dr.sum(r.count)[0]) == len(r.records.lane)                     # doctest: +SKIP
     True
     """
-    c = fur_cells(g)
-    n_all = dr.width(o)
-    if tmax is None:
-        tmax = dr.full(mi.Float, dr.inf, n_all)
-    if active is None:
-        active = dr.full(mi.Bool, True, n_all)
+    c, n_all = fur_cells(g), dr.width(o)
+    tmax = dr.full(mi.Float, dr.inf, n_all) if tmax is None else tmax
+    active = dr.full(mi.Bool, True, n_all) if active is None else active
     eps = float(RAY_EPS * g.d)
     stats = dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
                  fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, unsafe_walked=c.n_walk_unsafe,
-                 walk_budget=0,
-                 time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
+                 walk_budget=0, time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
     rays = (o, w, tmax, active, vertex, layer)
     limits = (max_crossings, max_steps)
     tau, count = _run(g, c, rays, eps=eps, rec=None, limits=limits, stats=stats)
