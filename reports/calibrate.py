@@ -38,14 +38,16 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["calibrate", "method_image", "Calibration", "FITTABLE", "Z_STOP", "loss_terms", "write_calibration",
-           "load_reference"]
+__all__ = ["calibrate", "method_image", "Calibration", "FITTABLE", "Z_STOP", "SCHEDULES", "loss_terms",
+           "write_calibration", "load_reference"]
 
 #: The parameters ``calibrate`` fits (the differentiable names of :mod:`furprt.model.differentiable`
 #: less the single SH coefficients).
 FITTABLE = ("fur.alpha", "materials.skin_albedo", "materials.fur_albedo", "materials.fur_albedo_tip", "lighting.scale")
 #: Convergence: the loss within Z_STOP standard errors of its floor (0).
 Z_STOP = 1.0
+#: The learning-rate schedules of :func:`calibrate`.
+SCHEDULES = ("exponential", "cosine")
 _EPS = 1e-4                     # albedos are kept in [EPS, 1 - EPS] at the start (logit finite)
 
 
@@ -226,6 +228,7 @@ class _Method:
         self.points = st["transfer_at"] == "points"
         self.basis = {p.key: ("skin" if p.key == "materials.skin_albedo" else fur_basis_weights(scene, p)[0])
                       for p in params if p.kind == "albedo"}
+        self._ray_cache = {}            # per-point transfer: each view's rays, traced once (:meth:`_rays`)
 
     def images(self, vals: dict) -> list:
         """One relit image per view group (TensorXf (H, W, 3)) at ``vals`` (key -> Dr.Jit value)."""
@@ -243,6 +246,30 @@ class _Method:
             out.append(self._bake(view, a, vt).relight_dr(lt, cols or None))
         return out
 
+    def _rays(self, view):
+        """The per-point transfer's rays of ``view``'s records: (direction, optical depth per unit alpha,
+        visible), traced once and kept. They do not depend on alpha (only exp(-alpha tau) does), so each
+        step's per-point transfer is :func:`furprt.method.transfer.transfer_points`'s at that alpha, bit
+        for bit, without marching the fur again (``tests/test_calibrate.py`` checks the two agree). The
+        transfer module's own ray sampler and marcher are used (its private helpers), so the directions
+        and optical depths are the ones it draws."""
+        from furprt.jit import dr, mi
+        from furprt.method.transfer import _sample_rays, _tau_planar, _tau_traced
+        key = id(view)
+        if key not in self._ray_cache:
+            st, g, r = self.st, self.g, view.records
+            f32 = lambda x: x.astype(np.float32).T
+            skin, h, n = mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)), mi.Vector3f(f32(r.normal))
+            _, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, int(st["samples"]), seed=int(st["seed"]), index_offset=0,
+                                                origin=mi.Point3f(f32(r.point)))
+            si = g.skin_scene().ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
+            visible = ~si.is_valid()
+            t = (_tau_planar(g, sp, hp, npt, w) if st["tau"] == "planar"
+                 else _tau_traced(g, o, w, dr.select(visible, dr.inf, si.t), visible))
+            dr.eval(w, t, visible)
+            self._ray_cache[key] = (w, t, visible)
+        return self._ray_cache[key]
+
     def _vertex_transfer(self, alpha: float):
         """The vertex transfer at ``alpha`` and its alpha tangent, numpy (n, K*V) pairs: the method
         derivative's own (:func:`furprt.method.derivative.vertex_transfer_tangent`, alpha opaque)."""
@@ -253,12 +280,9 @@ class _Method:
         from furprt.jit import dr, mi
         st = self.st
         if vt is None:
-            from furprt.method.transfer import transfer_points
-            r = view.records
-            f32 = lambda x: x.astype(np.float32).T
-            M = transfer_points(self.g, mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)),
-                                mi.Vector3f(f32(r.normal)), bands=int(st["sh_bands"]), samples=int(st["samples"]),
-                                tau=st["tau"], alpha=a, seed=int(st["seed"]), origin=mi.Point3f(f32(r.point)))
+            from furprt.method.transfer import _project
+            w, t, visible = self._rays(view)
+            M = _project(w, dr.select(visible, dr.exp(-a * t), 0.0), int(st["sh_bands"]), int(st["samples"]))
             return view.bake(record_transfer=M, alpha=a)
         val, tan = vt
         da = a - dr.detach(a)           # first order around the current alpha: exact value and derivative there
@@ -298,7 +322,8 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 # long: the numpydoc docstring (every parameter and error) is 55 of its lines; the body is 20
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
-              groups: int = 4, resolution=None, progress: bool = False, targets=()) -> Calibration:
+              groups: int = 4, resolution=None, progress: bool = False, targets=(), schedule: str = "exponential",
+              solve_albedos: bool = False) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
     Parameters
@@ -333,6 +358,27 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     resolution : (int, int), optional
     progress : bool
         A progress bar over the steps.
+    schedule : {'exponential', 'cosine'}
+        The learning rate of step k of ``steps``: 'exponential', ``lr * decay**k``, the fit stopping
+        once the loss is within ``Z_STOP`` SE of 0 at two steps (module docstring); 'cosine',
+        ``lr * (1 + cos(pi k / steps)) / 2`` (``decay`` unused), every step run: where the loss is
+        flat within its noise along a valley of the parameters (alpha against the fur albedo) it
+        reaches its floor long before the values settle, so that stop would end the fit early
+        (measured on the plane: at alpha 26 of 40), and the exponential rate's total motion,
+        ``lr / (1 - decay)``, may run out before the far end of the valley; the cosine rate moves
+        up to about ``lr * steps / 2`` in all and anneals to 0 at the last step. ``converged``
+        then says whether the final loss is within ``Z_STOP`` SE of 0.
+    solve_albedos : bool
+        Variable projection (Golub and Pereyra): the fitted albedos are not moved by Adam but solved
+        at every iterate, by linear least squares, for the current values of the other parameters
+        (the image is affine in each albedo), and Adam moves the others (e.g. alpha) on the loss at
+        the solved albedos (its gradient is the partial one there). Measured on the plane: alpha and
+        the fur albedo form a narrow, curved valley of the loss along which Adam moving both crawls
+        (alpha 10 -> about 27 of 40 in 60 steps, whatever the rate or schedule), while the solved fit
+        follows the valley's floor. Iterate 0 is the start as given; the albedos are solved from
+        iterate 1, and each iterate costs 1 + (fitted albedos) more relit images per target. Not with
+        ``lighting.scale`` (its product with an albedo is not affine), and at least one parameter
+        that is not an albedo must be fitted.
     targets : sequence of (Scene, (mean, variance) or None), optional
         More targets fitted at once (e.g. the same object seen from a second camera or under a
         second light): each a scene variant and its reference (None: that variant's own ground
@@ -356,6 +402,8 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     References
     ----------
     Kingma, Ba, "Adam: A Method for Stochastic Optimization", ICLR 2015 (as ``mi.ad.Adam``).
+    Golub, Pereyra, "The Differentiation of Pseudo-Inverses and Nonlinear Least Squares Problems
+    Whose Variables Separate", SIAM J. Numer. Anal. 10(2), 1973 (``solve_albedos``).
 
     Examples
     --------
@@ -373,6 +421,13 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         raise ParameterError(f"groups = {groups}: expected >= 2 (the method's pixel variance needs two groups)")
     if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
         raise ParameterError(f"decay = {decay!r}: expected a number in (0, 1]")
+    if solve_albedos and ("lighting.scale" in [p.key for p in params]
+                          or all(p.key.startswith("materials.") for p in params)):
+        raise ParameterError(f"solve_albedos with fit = {', '.join(p.key for p in params)}: expected at least one "
+                             f"parameter that is not an albedo (for Adam) and not lighting.scale (its product with "
+                             f"an albedo is not affine)")
+    if schedule not in SCHEDULES:
+        raise ParameterError(f"schedule = {schedule!r}: expected one of {', '.join(SCHEDULES)}")
     if ref is None:
         from furprt.groundtruth.render import render_groundtruth
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
@@ -383,9 +438,11 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
                                 resolution=resolution, groups=groups, progress=progress)
         methods.append(m_i); refs.append(r_i)
     c = _descend(methods, [p.key for p in params], refs, steps=int(steps), lr=float(lr), decay=float(decay),
-                 progress=progress)
+                 progress=progress, schedule=schedule, solve_albedos=bool(solve_albedos))
     c.against = against if reference is None else "reference"
-    c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, max_steps=int(steps), z_stop=Z_STOP,
+    c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, schedule=schedule, max_steps=int(steps),
+                  solve_albedos=bool(solve_albedos),
+                  z_stop=Z_STOP,
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
                             "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution,
@@ -443,17 +500,29 @@ def _target(method, ref):
     return mask, w, mi.Float(ref[0].astype(np.float32).ravel())
 
 
-def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool) -> Calibration:
+def _rate(schedule: str, lr: float, decay: float, step: int, steps: int) -> float:
+    """The learning rate of ``step`` (0-based) of ``steps`` (see :func:`calibrate`'s ``schedule``)."""
+    if schedule == "cosine":
+        return lr * 0.5 * (1.0 + math.cos(math.pi * step / steps))
+    return lr * decay ** step
+
+
+def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool,
+             schedule: str = "exponential", solve_albedos: bool = False) -> Calibration:
     """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it.
     ``method`` and ``ref`` may be lists (several targets): the loss is then the sum of the targets'
-    losses, its SE the root sum of their squared SEs; the images kept are the first target's."""
+    losses, its SE the root sum of their squared SEs; the images kept are the first target's.
+    ``solve_albedos``: the albedos in ``keys`` are solved at each iterate (:func:`_solve_albedos`) and
+    Adam moves the others; iterate 0 is then the start as given (no step from it)."""
     from furprt.jit import dr, mi
     methods, refs = (list(method), list(ref)) if isinstance(method, (list, tuple)) else ([method], [ref])
     scene = methods[0].scene
     fixed = [_target(mt, r) for mt, r in zip(methods, refs)]
+    lin = [k for k in keys if solve_albedos and k.startswith("materials.")]
+    moved = [k for k in keys if k not in lin]
     opt = mi.ad.Adam(lr=lr)
     start = {k: _value(scene, k) for k in keys}
-    for k in keys:
+    for k in moved:
         opt[k] = _to_opt(k, start[k])
     losses, ses, traj, images = [], [], [], []
     converged, hits = False, 0
@@ -462,28 +531,27 @@ def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, pr
         from tqdm.auto import tqdm
         bar = tqdm(total=steps, desc=f"calibrate {scene.name}", unit="step", leave=False)
     for step in range(steps + 1):
-        vals = {k: _from_opt(k, opt[k]) for k in keys}
-        L, var, obj, first = 0.0, 0.0, 0.0, None
-        for mt, (g, vg), (mask, w, gf) in zip(methods, refs, fixed):
-            imgs = mt.images(vals)
-            m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
-            stack = np.stack([np.asarray(i, np.float64) for i in imgs])
-            m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
-            Li, sei = loss_terms(m, vm, g, vg, mask)
-            L, var, obj = L + Li, var + sei ** 2, obj + dr.sum(w * dr.square(m_dr - gf))
-            first = first or (m, vm)
-        se = math.sqrt(var)
+        vals = {k: _from_opt(k, opt[k]) for k in moved}
+        if lin and step == 0:
+            vals.update({k: mi.Color3f(*start[k]) for k in lin})
+        elif lin:
+            x = _solve_albedos(methods, refs, fixed, lin, {k: dr.detach(v) for k, v in vals.items()})
+            vals.update({k: mi.Color3f(*x[k]) for k in lin})
+        L, se, obj, first = _evaluate(methods, refs, fixed, vals)
         losses.append(L); ses.append(se)
-        traj.append({k: _number(k, dr.detach(v)) for k, v in vals.items()})
+        traj.append({k: _number(k, dr.detach(vals[k])) for k in keys})
         images.append(first)
         hits = hits + 1 if L <= Z_STOP * se else 0
-        if hits >= 2:
+        if hits >= 2 and schedule == "exponential" and not (lin and step < 2):
             converged = True
             break
         if step == steps:
+            converged = schedule == "cosine" and hits >= 1
             break
+        if lin and step == 0:
+            continue                    # the start as given: the albedos are solved from the next iterate on
         dr.backward(obj)
-        opt.set_learning_rate(lr * decay ** step)
+        opt.set_learning_rate(_rate(schedule, lr, decay, step, steps))
         opt.step()
         if bar is not None:
             bar.update(1)
@@ -493,6 +561,43 @@ def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, pr
     g, vg = refs[0]
     return Calibration(scene.name, tuple(keys), "", start, traj[-1], losses, ses, traj, converged,
                        images[0][0], images[0][1], images[-1][0], images[-1][1], g, vg, fixed[0][0], {})
+
+
+def _evaluate(methods, refs, fixed, vals) -> tuple:
+    """The loss (the sum over targets), its SE, the taped objective and the first target's (mean, variance)."""
+    from furprt.jit import dr
+    L, var, obj, first = 0.0, 0.0, 0.0, None
+    for mt, (g, vg), (mask, w, gf) in zip(methods, refs, fixed):
+        imgs = mt.images(vals)
+        m_dr = sum(i.array for i in imgs) * (1.0 / len(imgs))
+        stack = np.stack([np.asarray(i, np.float64) for i in imgs])
+        m, vm = stack.mean(0), stack.var(0, ddof=1) / len(imgs)
+        Li, sei = loss_terms(m, vm, g, vg, mask)
+        L, var, obj = L + Li, var + sei ** 2, obj + dr.sum(w * dr.square(m_dr - gf))
+        first = first or (m, vm)
+    return L, math.sqrt(var), obj, first
+
+
+def _solve_albedos(methods, refs, fixed, lin: list, vals: dict) -> dict:
+    """The albedos ``lin`` that minimise the objective (the sum over targets of the mean squared
+    difference over object pixels) at the other values ``vals``: the method's image is affine in
+    each albedo, channel by channel (m_c = A_c + sum_j x_jc B_jc), so each channel is a small
+    linear least-squares problem; A and B_j are the images at every solved albedo 0 and at albedo j
+    = 1. Clipped to [EPS, 1 - EPS] (Golub and Pereyra's variable projection)."""
+    from furprt.jit import mi
+    J = len(lin)
+    Mt, rt = np.zeros((3, J, J)), np.zeros((3, J))
+    for mt, (g, _), (mask, _, _) in zip(methods, refs, fixed):
+        img = lambda one: np.mean([np.asarray(i, np.float64) for i in mt.images(dict(vals, **{
+            k: mi.Color3f(*([1.0] * 3 if k == one else [0.0] * 3)) for k in lin}))], axis=0)[mask]
+        A = img(None)
+        B = np.stack([img(k) - A for k in lin])                # (J, P, 3)
+        wgt = 1.0 / max(int(mask.sum()) * 3, 1)
+        Mt += wgt * np.einsum("jpc,kpc->cjk", B, B)
+        rt += wgt * np.einsum("jpc,pc->cj", B, g[mask] - A)
+    x = np.stack([np.linalg.lstsq(Mt[c], rt[c], rcond=None)[0] for c in range(3)], 1)   # (J, 3)
+    x = np.clip(x, _EPS, 1 - _EPS)
+    return {k: [float(v) for v in x[j]] for j, k in enumerate(lin)}
 
 
 # -- files and the report ---------------------------------------------------------------------
