@@ -249,18 +249,22 @@ class _Method:
     def _rays(self, view):
         """The per-point transfer's rays of ``view``'s records: (direction, optical depth per unit alpha,
         visible), traced once and kept. They do not depend on alpha (only exp(-alpha tau) does), so each
-        step's per-point transfer is :func:`furprt.method.transfer.transfer_points`'s at that alpha, bit
-        for bit, without marching the fur again (``tests/test_calibrate.py`` checks the two agree). The
+        step's per-point transfer is :func:`furprt.method.transfer.transfer_points`'s at that alpha (seed
+        ``seed * 1000 + group``), bit for bit, without marching the fur again. The
         transfer module's own ray sampler and marcher are used (its private helpers), so the directions
         and optical depths are the ones it draws."""
         from furprt.jit import dr, mi
         from furprt.method.transfer import _sample_rays, _tau_planar, _tau_traced
         key = id(view)
         if key not in self._ray_cache:
+            # each view group its own direction set (seed * 1000 + group, as the groups' own seeds), so the
+            # groups' spread holds the transfer's noise too (one seed for all: records of the same index would
+            # share their directions, and the loss's noise correction would miss that part)
+            i = next(j for j, v in enumerate(self.views.views) if v is view)
             st, g, r = self.st, self.g, view.records
             f32 = lambda x: x.astype(np.float32).T
             skin, h, n = mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)), mi.Vector3f(f32(r.normal))
-            _, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, int(st["samples"]), seed=int(st["seed"]), index_offset=0,
+            _, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, int(st["samples"]), seed=int(st["seed"]) * 1000 + i, index_offset=0,
                                                 origin=mi.Point3f(f32(r.point)))
             si = g.skin_scene().ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
             visible = ~si.is_valid()
@@ -323,7 +327,7 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
               groups: int = 4, resolution=None, progress: bool = False, targets=(), schedule: str = "exponential",
-              solve_albedos: bool = False) -> Calibration:
+              solve_albedos: bool = False, betas=(0.9, 0.999)) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
     Parameters
@@ -379,6 +383,15 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         iterate 1, and each iterate costs 1 + (fitted albedos) more relit images per target. Not with
         ``lighting.scale`` (its product with an albedo is not affine), and at least one parameter
         that is not an albedo must be fitted.
+    betas : (float, float)
+        Adam's ``beta_1`` (momentum) and ``beta_2`` (its gradient-size memory), each in [0, 1); default
+        Adam's own (0.9, 0.999). With ``solve_albedos`` the fit is one-dimensional in alpha, and its
+        gradient falls by orders of magnitude on the way in: with beta_2 = 0.999 the memory of the
+        first gradients shrinks the later steps (measured: alpha 10 -> 26 in 24 cosine steps at lr
+        0.15, beta_1 0.5), and beta_1 = 0.9 carries alpha past the minimum (10 -> 43 at lr 0.15,
+        53 at lr 0.2, 30 steps; beta_2 0.9: 10 -> 31 in 24 steps); a short memory, (0.5, 0.5), makes
+        each step about the rate, so the cosine rate sets the path (16x16: 10 -> 36 by step 10, then
+        within 0.5 % of where it ends).
     targets : sequence of (Scene, (mean, variance) or None), optional
         More targets fitted at once (e.g. the same object seen from a second camera or under a
         second light): each a scene variant and its reference (None: that variant's own ground
@@ -426,6 +439,8 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         raise ParameterError(f"solve_albedos with fit = {', '.join(p.key for p in params)}: expected at least one "
                              f"parameter that is not an albedo (for Adam) and not lighting.scale (its product with "
                              f"an albedo is not affine)")
+    if not (len(betas) == 2 and all(isinstance(b, (int, float)) and 0 <= b < 1 for b in betas)):
+        raise ParameterError(f"betas = {betas!r}: expected two numbers in [0, 1)")
     if schedule not in SCHEDULES:
         raise ParameterError(f"schedule = {schedule!r}: expected one of {', '.join(SCHEDULES)}")
     if ref is None:
@@ -438,10 +453,11 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
                                 resolution=resolution, groups=groups, progress=progress)
         methods.append(m_i); refs.append(r_i)
     c = _descend(methods, [p.key for p in params], refs, steps=int(steps), lr=float(lr), decay=float(decay),
-                 progress=progress, schedule=schedule, solve_albedos=bool(solve_albedos))
+                 progress=progress, schedule=schedule, solve_albedos=bool(solve_albedos),
+                 betas=tuple(float(b) for b in betas))
     c.against = against if reference is None else "reference"
     c.meta.update(settings=st, groups=groups, seed=seed, lr=lr, decay=decay, schedule=schedule, max_steps=int(steps),
-                  solve_albedos=bool(solve_albedos),
+                  solve_albedos=bool(solve_albedos), betas=list(betas),
                   z_stop=Z_STOP,
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
@@ -508,7 +524,7 @@ def _rate(schedule: str, lr: float, decay: float, step: int, steps: int) -> floa
 
 
 def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, progress: bool,
-             schedule: str = "exponential", solve_albedos: bool = False) -> Calibration:
+             schedule: str = "exponential", solve_albedos: bool = False, betas=(0.9, 0.999)) -> Calibration:
     """The Adam loop: the loss and its noise at each iterate, one reverse pass and one step after it.
     ``method`` and ``ref`` may be lists (several targets): the loss is then the sum of the targets'
     losses, its SE the root sum of their squared SEs; the images kept are the first target's.
@@ -520,7 +536,7 @@ def _descend(method, keys: list, ref, *, steps: int, lr: float, decay: float, pr
     fixed = [_target(mt, r) for mt, r in zip(methods, refs)]
     lin = [k for k in keys if solve_albedos and k.startswith("materials.")]
     moved = [k for k in keys if k not in lin]
-    opt = mi.ad.Adam(lr=lr)
+    opt = mi.ad.Adam(lr=lr, beta_1=betas[0], beta_2=betas[1])
     start = {k: _value(scene, k) for k in keys}
     for k in moved:
         opt[k] = _to_opt(k, start[k])

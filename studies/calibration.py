@@ -121,6 +121,134 @@ def bounce_rows(cfg, gt_full, mask) -> list[dict]:
     return rows
 
 
+#: The well-posed recovery (issue 21 item 2): the method configured so that its image converges to the ground
+#: truth (tests/test_convergence.py's configuration: per-point transfer, every layer, no layer polynomial, a light
+#: the SH bands hold exactly, planar tau on a plane large enough that no open boundary is in view, where planar
+#: tau is exact), so the loss's minimum is at the true values; 32x32, ground truth 2048 spp, 4 view groups of 16
+#: sub-pixel samples (the sub-pixel sampling of the hairs is the method's main noise; 8 transfer directions
+#: suffice), two cameras (the scene's and one from above) whose valleys of alpha against the albedo differ.
+WELL_POSED = {"resolution": 32, "spp": 4096, "groups": 4, "pixel_samples": 16, "samples": 16, "sh_bands": 3,
+              "steps": 24, "lr": 0.2, "betas": [0.5, 0.5], "alpha": 40.0, "start_alpha": 10.0, "start_albedo_scale": 0.7}
+#: the well-posed recovery's scene changes: plane-121 made large (size 8, the same 0.2 cell) under a band-limited light
+BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}
+#: its two cameras: the scene's, and one from above
+WELL_POSED_VIEWS = (("the scene's camera", {}), ("camera from above", {"camera.origin": [0.0, 2.2, 0.3]}))
+
+
+def light_polynomial(d: np.ndarray) -> np.ndarray:
+    """A positive quadratic radiance (n, 3) of unit directions (tests/test_convergence.py's): degree-2
+    polynomials of a unit vector are exactly SH bands 0..2, so 3 bands hold this light exactly."""
+    x, y, z = d.T
+    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
+    return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
+
+
+def bandlimited_light(folder=None) -> Path:
+    """Write :func:`light_polynomial` as a 128 x 256 lat-long map under ``folder`` (default the furprt cache's
+    ``studies`` folder: one path, so the ground truths' cache entries, keyed by the path and the file's bytes,
+    are found again), its SH coefficients by least squares on 4000 directions, in the span of 3 bands; the path."""
+    from furprt.cache import cache_root
+    from furprt.model.lighting import write_bandlimited_envmap
+    from furprt.model.sh import sh_eval_np
+    folder = Path(cache_root()) / "studies" if folder is None else folder
+    d = np.random.default_rng(0).normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c, *_ = np.linalg.lstsq(sh_eval_np(d, 3), light_polynomial(d), rcond=None)
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    return Path(write_bandlimited_envmap(Path(folder) / "bandlimited-order2.exr", c, 128, 256))
+
+
+def well_posed_config(cfg=WELL_POSED) -> dict:
+    """The method's settings of the well-posed recovery (every approximation off)."""
+    return {"transfer_at": "points", "subset": "all", "tau": "planar", "sh_bands": cfg["sh_bands"],
+            "samples": cfg["samples"], "pixel_samples": cfg["pixel_samples"]}
+
+
+def well_posed_scene(cfg, light, view: dict, values=None):
+    """plane-121, large, under the band-limited map ``light``, seen by ``view``, at ``values``."""
+    from furprt.model.spec import load_scene
+    ov = dict(BIG_PLANE, **{"camera.resolution": [cfg["resolution"]] * 2, "lighting.kind": "envmap",
+                            "lighting.path": str(light), "fur.alpha": cfg["alpha"]})
+    ov.update(view)
+    ov.update(values or {})
+    return load_scene("plane-121", ov)
+
+
+def well_posed_fit(cfg, light, gts, fit="fur.alpha,materials.fur_albedo", start=None, scale=1.0, **kw):
+    """``calibrate`` over both cameras of :data:`WELL_POSED_VIEWS` against their ground truths ``gts``
+    (each times ``scale``), from ``start`` (default alpha 10, root fur albedo x 0.7), albedos solved
+    (variable projection), Adam on alpha with the cosine rate."""
+    from furprt.reports.calibrate import calibrate
+    true = well_posed_scene(cfg, light, {})
+    if start is None:
+        start = {"fur.alpha": cfg["start_alpha"],
+                 "materials.fur_albedo": [cfg["start_albedo_scale"] * x for x in true.materials.fur_albedo]}
+    refs = [(scale * g.mean, scale * scale * g.variance) for g in gts]
+    scenes = [well_posed_scene(cfg, light, v, start) for _, v in WELL_POSED_VIEWS]
+    args = dict(dict(steps=cfg["steps"], lr=cfg["lr"], betas=tuple(cfg["betas"]), schedule="cosine", solve_albedos=True,
+                     groups=cfg["groups"],
+                     seed=0, config=well_posed_config(cfg)), **kw)
+    return calibrate(scenes[0], fit, reference=refs[0], targets=list(zip(scenes[1:], refs[1:])), **args)
+
+
+def well_posed_ground_truths(cfg, light) -> list:
+    """The ground truths (direct) of both cameras at the true values."""
+    from furprt.groundtruth.render import render_groundtruth
+    return [render_groundtruth(well_posed_scene(cfg, light, v), "direct", cfg["spp"], 0) for _, v in WELL_POSED_VIEWS]
+
+
+def well_posed_recovery(cfg, light) -> list[dict]:
+    """The issue's joint fit in the well-posed configuration, its loss at the true values and its controls
+    (alpha alone with the albedo held at x0.7; a reference 3 % brighter, started at the true values)."""
+    from furprt.reports.calibrate import loss_terms, method_image
+    gts = well_posed_ground_truths(cfg, light)
+    L, var = 0.0, 0.0
+    for (_, v), g in zip(WELL_POSED_VIEWS, gts):
+        m, vm, mask = method_image(well_posed_scene(cfg, light, v), well_posed_config(cfg), groups=cfg["groups"])
+        Li, sei = loss_terms(m, vm, g.mean, g.variance, mask)
+        L, var = L + Li, var + sei ** 2
+    rows = [{"case": "well posed, two cameras: at the true values (no fit)", "values": {"fur.alpha": cfg["alpha"]},
+             "loss": L, "loss_se": math.sqrt(var)}]
+    for case, kw in (("well posed: alpha + fur albedo from alpha 10, albedo x0.7 (the issue's)", {}),
+                     ("well posed: alpha only, albedo held at x0.7 (control)", {"fit": "fur.alpha"}),
+                     ("well posed: alpha + fur albedo against the ground truth x1.03, from the true values, "
+                      "8 steps (control)", {"scale": 1.03, "start": {"fur.alpha": cfg["alpha"]}, "steps": 8})):
+        t0 = time.perf_counter()
+        c = well_posed_fit(cfg, light, gts, **kw)
+        rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
+                     "steps_run": len(c.loss) - 1, "converged": c.converged, "loss_curve": c.loss,
+                     "alpha_curve": [t["fur.alpha"] for t in c.trajectory], "time_s": round(time.perf_counter() - t0, 1)})
+    return rows
+
+
+#: the well-posed loss surface: alpha x (root fur albedo / the true one), each camera alone
+WELL_POSED_SURFACE = {"alpha": [26.6, 33, 36, 38, 40, 42, 44, 50], "albedo_scale": [0.7, 0.85, 0.95, 1.0, 1.05, 1.2]}
+
+
+def well_posed_surface(cfg, light, grid=WELL_POSED_SURFACE) -> dict:
+    """The loss (floor 0, with its SE) over alpha x root-albedo scale in the well-posed configuration, each
+    camera alone: one method (views built once) relit at every grid point."""
+    from furprt.jit import mi
+    from furprt.method.derivative import method_settings
+    from furprt.reports.calibrate import _check_fit, _Method, loss_terms
+    out = {"grid": grid, "views": {}}
+    for (name, v), g in zip(WELL_POSED_VIEWS, well_posed_ground_truths(cfg, light)):
+        s = well_posed_scene(cfg, light, v)
+        st = method_settings(s, well_posed_config(cfg))
+        mt = _Method(s, st, groups=cfg["groups"], resolution=None, seed=0, params=_check_fit(s, "materials.fur_albedo", st))
+        mask, alb = mt.views.coverage > 0, np.asarray(s.materials.fur_albedo)
+        L = []
+        for a in grid["alpha"]:
+            row = []
+            for k in grid["albedo_scale"]:
+                ims = np.stack([np.asarray(i, np.float64) for i in mt.images(
+                    {"fur.alpha": mi.Float(float(a)), "materials.fur_albedo": mi.Color3f(*[float(x) for x in alb * k])})])
+                row.append(list(loss_terms(ims.mean(0), ims.var(0, ddof=1) / len(ims), g.mean, g.variance, mask)))
+            L.append(row)
+        out["views"][name] = L
+    return out
+
+
 #: the recovery part: plane-121 at 16x16, ground truth (direct) at alpha 40, 256 spp; the method as the test's
 RECOVERY = {"resolution": 16, "spp": 256, "groups": 2, "samples": 64, "steps": 40, "lr": 0.15, "alpha": 40.0}
 
@@ -144,9 +272,11 @@ def recovery(cfg=RECOVERY) -> dict:
                       steps=cfg["steps"], lr=cfg["lr"], config=mcfg, **kw)
         rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
                      "steps_run": len(c.loss) - 1, "converged": c.converged})
-    rows += two_view_rows(cfg, gt, dark)
-    return {"settings": cfg, "rows": rows, "true_fur_albedo": list(truth.materials.fur_albedo),
-            "grazing_camera": GRAZING, "two_view": TWO_VIEW}
+    for r in rows:
+        r["config"] = "paper"
+    well = [dict(r, config="well posed") for r in well_posed_recovery(WELL_POSED, bandlimited_light())]
+    return {"settings": cfg, "rows": rows + well, "true_fur_albedo": list(truth.materials.fur_albedo),
+            "well_posed": WELL_POSED, "well_posed_views": dict(WELL_POSED_VIEWS), "big_plane": BIG_PLANE}
 
 
 #: the second camera of the two-view fit: grazing (about 12 degrees above the plane), same target
@@ -209,7 +339,22 @@ def surface(cfg=RECOVERY, grid=SURFACE, views=(("the scene's camera", {}), ("gra
 
 
 def surface_markdown(doc) -> str:
-    """The loss surface as one table per view (loss / its SE; the row minimum in bold)."""
+    """The loss surface as one table per view (loss / its SE; the row minimum in bold): the well-posed
+    configuration's first (when measured), then the paper configuration's."""
+    lines = []
+    if doc.get("well_posed"):
+        wp, w = doc["well_posed"], doc["well_posed"]["settings"]
+        lines += ["Well posed (every approximation off):", ""] + _surface_tables(wp) + [
+            f"_plane-121 made large (size {BIG_PLANE['mesh.size']:g}) at {w['resolution']}x{w['resolution']} under a "
+            f"light 3 SH bands hold exactly, ground truth (direct) at alpha {w['alpha']:g} with the true albedos, "
+            f"{w['spp']} spp; the method with per-point transfer, every layer, planar tau, {w['groups']} view groups of "
+            f"{w['pixel_samples']} sub-pixel samples, {w['samples']} directions; object pixels, all channels_", "",
+            "Paper configuration (the scene's settings, for contrast):", ""]
+    return "\n".join(lines + _surface_tables(doc) + [_surface_caption(doc)])
+
+
+def _surface_tables(doc) -> list:
+    """One markdown table per view of a surface document."""
     g, lines = doc["grid"], []
     for name, L in doc["views"].items():
         lines += [f"{name}: loss x 1e5 (floor 0; SE about {np.median([[c[1] for c in r] for r in L]) * 1e5:.1f})", "",
@@ -220,28 +365,40 @@ def surface_markdown(doc) -> str:
             lines.append(f"| {a:g} | " + " | ".join((f"**{c[0] * 1e5:.2f}**" if i == best else f"{c[0] * 1e5:.2f}")
                                                      for i, c in enumerate(r)) + " |")
         lines.append("")
+    return lines
+
+
+def _surface_caption(doc) -> str:
     st = doc["settings"]
-    lines.append(f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g} "
+    return (f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g} "
                  f"with the true albedos, {st['spp']} spp; the method {st['groups']} view groups, {st['samples']} "
                  f"directions; object pixels (method coverage > 0 at the truth), all channels; `{doc['command']}` — "
                  f"commit {doc['commit']}, {doc['date']}; {doc['time_s']} s_")
-    return "\n".join(lines)
 
 
 def recovery_markdown(doc) -> str:
     """The recovery table (values reached, loss against the method's floor at the true values)."""
     fmt = lambda v: "(" + ", ".join(f"{x:.3f}" for x in v) + ")" if isinstance(v, list) else f"{v:.2f}"
-    lines = ["| start: alpha 10 | alpha reached | fur albedo (root) reached | loss ± SE (floor 0) |", "|---|---|---|---|"]
+    lines = ["| method | start: alpha 10 | alpha reached | fur albedo (root) reached | max abs albedo error | "
+             "loss ± SE (floor 0) |", "|---|---|---|---|---|---|"]
     for r in doc["rows"]:
         alb = r["values"].get("materials.fur_albedo")
-        lines.append(f"| {r['case']} | {fmt(r['values']['fur.alpha'])} | {fmt(alb) if alb else 'as held'} "
-                     f"| {r['loss']:.3g} ± {r['loss_se']:.2g} |")
-    st = doc["settings"]
-    lines += ["", f"_plane-121 at {st['resolution']}x{st['resolution']}, ground truth (direct) at alpha {st['alpha']:g}, "
-              f"{st['spp']} spp, true root albedo {fmt(doc['true_fur_albedo'])}; the method {st['groups']} view groups, "
-              f"{st['samples']} directions; {st['steps']} Adam steps at most, lr {st['lr']} x 0.93^k (two views: "
-              f"{doc.get('two_view', {}).get('steps')} steps, x {doc.get('two_view', {}).get('decay')}^k, the second "
-              f"camera at {doc.get('grazing_camera', {}).get('camera.origin')}); "
+        err = f"{np.abs(np.subtract(alb, doc['true_fur_albedo'])).max():.4f}" if alb else "-"
+        lines.append(f"| {r.get('config', 'paper')} | {r['case'].replace('well posed: ', '').replace('well posed, ', '')} "
+                     f"| {fmt(r['values']['fur.alpha'])} | {fmt(alb) if alb else 'as held'} | {err} "
+                     f"| {r['loss']:.3g} ± {r['loss_se']:.2g} ({r['loss'] / r['loss_se']:.1f} SE) |")
+    st, w = doc["settings"], doc["well_posed"]
+    lines += ["", f"_Paper rows: plane-121 at {st['resolution']}x{st['resolution']}, its map, ground truth (direct) at "
+              f"alpha {st['alpha']:g}, {st['spp']} spp; the method at the scene's settings (vertex transfer, 6 layers, "
+              f"polynomial, 4 SH bands) with {st['groups']} view groups, {st['samples']} directions; {st['steps']} Adam "
+              f"steps at most, lr {st['lr']} x 0.93^k, both parameters moved by Adam. Well-posed rows: plane-121 made "
+              f"large (size {doc['big_plane']['mesh.size']:g}) at {w['resolution']}x{w['resolution']} under a light "
+              f"3 SH bands hold exactly, ground truth (direct) at alpha {w['alpha']:g}, {w['spp']} spp, both cameras "
+              f"({', '.join(doc['well_posed_views'])}; losses summed, SEs in quadrature); the method with per-point "
+              f"transfer, every layer, planar tau (exact there), {w['groups']} view groups of {w['pixel_samples']} "
+              f"sub-pixel samples, {w['samples']} directions; albedos solved at each iterate, Adam on alpha, "
+              f"{w['steps']} steps, lr {w['lr']} cosine. True root albedo {fmt(doc['true_fur_albedo'])}; loss over "
+              f"object pixels (method coverage > 0), all channels, floor 0; "
               f"`{doc['command']}` — commit {doc['commit']}, {doc['date']}; {doc['time_s']} s_"]
     return "\n".join(lines)
 
@@ -292,6 +449,7 @@ def main(argv=None) -> int:
     if a.surface:
         t0 = time.perf_counter()
         doc = surface()
+        doc["well_posed"] = dict(well_posed_surface(WELL_POSED, bandlimited_light()), settings=WELL_POSED)
         doc.update(run_info("python studies/calibration.py --surface"), time_s=round(time.perf_counter() - t0, 1))
         atomic_write_text(out / "calibration-surface.json", json.dumps(doc, indent=1))
         atomic_write_text(out / "calibration-surface.md", surface_markdown(doc) + "\n")

@@ -267,3 +267,79 @@ def test_a_calibration_inside_a_study_folder_is_reported(tmp_path, capsys):
     (st.out / "length_alpha.json").write_text('{"configs": [{"rows": [{}]}]}')
     with pytest.raises(InputError, match="length_alpha.json: not the output of studies/length_alpha.py"):
         write_report(st.out, tmp_path / "rep4")
+
+
+# -- the issue's joint recovery, well posed (alpha + fur albedo from alpha 10, albedo x 0.7) -----
+# The method configured so that its image converges to the ground truth (studies/calibration.py's
+# WELL_POSED: per-point transfer, every layer, a light 3 SH bands hold exactly, planar tau on the plane made
+# large, where it is exact), so the loss's minimum is at the true values; two cameras; 32x32, 2048 spp.
+# The albedos are solved at each iterate (calibrate(..., solve_albedos=True)) and Adam moves alpha
+# (cosine rate): Adam moving both crawls along the valley of alpha against the albedo (measured:
+# alpha 10 -> about 27 in 60 steps at every rate tried). Measured figures: studies/calibration.py --recovery.
+ALBEDO_TOL = 0.01           # the issue's bound on the fur albedo (each channel, absolute)
+
+
+def _study():
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "studies"))
+    import calibration
+    return calibration
+
+
+@pytest.fixture(scope="module")
+def well_posed():
+    """(study module, its config, the band-limited map, the ground truths of both cameras at the true values)."""
+    from furprt.groundtruth.render import render_groundtruth
+    S = _study()
+    cfg = dict(S.WELL_POSED)
+    light = S.bandlimited_light()                                  # in the cache: its ground truths are cached
+    gts = [render_groundtruth(S.well_posed_scene(cfg, light, v), "direct", cfg["spp"], 0) for _, v in S.WELL_POSED_VIEWS]
+    return S, cfg, light, gts
+
+
+@pytest.fixture(scope="module")
+def joint_fit(well_posed):
+    S, cfg, light, gts = well_posed
+    return S.well_posed_fit(cfg, light, gts)
+
+
+def _misses(c, true_albedo, alpha=40.0) -> list:
+    """The issue's tolerances that fit ``c`` misses (empty: recovered)."""
+    out = []
+    if abs(c.values["fur.alpha"] / alpha - 1) > ALPHA_TOL:
+        out.append(f"alpha {c.values['fur.alpha']:.2f}")
+    err = np.abs(np.subtract(c.values.get("materials.fur_albedo", true_albedo), true_albedo)).max()
+    if err > ALBEDO_TOL:
+        out.append(f"albedo off by {err:.4f}")
+    return out
+
+
+def test_joint_recovery_of_alpha_and_albedo_meets_the_issue_tolerances(joint_fit, well_posed):
+    """From alpha 10 and the root fur albedo x0.7: alpha within 3 %, each albedo channel within 0.01 and the
+    final loss within 2 SE of its floor (0), from a start more than 100 SE above it."""
+    S, cfg, light, _ = well_posed
+    c = joint_fit
+    true = list(S.well_posed_scene(cfg, light, {}).materials.fur_albedo)
+    assert c.trajectory[0]["fur.alpha"] == pytest.approx(10.0)
+    assert c.trajectory[0]["materials.fur_albedo"] == pytest.approx([0.7 * x for x in true])
+    assert c.loss[0] > 100 * c.loss_se[0]
+    assert not _misses(c, true), _misses(c, true)
+    assert c.loss[-1] <= 2 * c.loss_se[-1]
+    print(f"alpha {c.values['fur.alpha']:.3f}, albedo {np.round(c.values['materials.fur_albedo'], 4)} (true {true}); "
+          f"loss {c.loss[-1]:.3g} +- {c.loss_se[-1]:.2g}; {len(c.loss) - 1} steps")
+
+
+def test_controls_alpha_alone_and_a_brighter_reference_are_not_recovered(joint_fit, well_posed):
+    """Negative controls of the joint recovery: (a) the same fit with the albedo held at x0.7 (alpha alone)
+    ends far above the floor (> 10 SE); (b) against the ground truth x1.03 (a 3 % brighter target, started at
+    the true values) the fit does not land within the issue's tolerances of the true values."""
+    S, cfg, light, gts = well_posed
+    true = list(S.well_posed_scene(cfg, light, {}).materials.fur_albedo)
+    held = S.well_posed_fit(cfg, light, gts, fit="fur.alpha")
+    assert held.loss[-1] > 10 * held.loss_se[-1], (held.loss[-1], held.loss_se[-1])
+    bright = S.well_posed_fit(cfg, light, gts, scale=1.03, start={"fur.alpha": cfg["alpha"]}, steps=8)
+    assert _misses(bright, true), bright.values
+    assert not _misses(joint_fit, true)                       # the same check passes the real fit
+    print(f"held x0.7: alpha {held.values['fur.alpha']:.2f}, loss {held.loss[-1]:.3g} +- {held.loss_se[-1]:.2g}; "
+          f"x1.03: {bright.values}")
