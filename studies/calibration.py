@@ -127,7 +127,7 @@ def bounce_rows(cfg, gt_full, mask) -> list[dict]:
 #: tau is exact), so the loss's minimum is at the true values; 32x32, ground truth 2048 spp, 4 view groups of 16
 #: sub-pixel samples (the sub-pixel sampling of the hairs is the method's main noise; 8 transfer directions
 #: suffice), two cameras (the scene's and one from above) whose valleys of alpha against the albedo differ.
-WELL_POSED = {"resolution": 32, "spp": 4096, "groups": 4, "pixel_samples": 16, "samples": 16, "sh_bands": 3,
+WELL_POSED = {"resolution": 32, "spp": 4096, "groups": 6, "pixel_samples": 16, "samples": 16, "sh_bands": 3,
               "steps": 24, "lr": 0.2, "betas": [0.5, 0.5], "alpha": 40.0, "start_alpha": 10.0, "start_albedo_scale": 0.7}
 #: the well-posed recovery's scene changes: plane-121 made large (size 8, the same 0.2 cell) under a band-limited light
 BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}

@@ -324,9 +324,10 @@ def test_joint_recovery_of_alpha_and_albedo_meets_the_issue_tolerances(joint_fit
     assert c.trajectory[0]["fur.alpha"] == pytest.approx(10.0)
     assert c.trajectory[0]["materials.fur_albedo"] == pytest.approx([0.7 * x for x in true])
     assert c.loss[0] > 100 * c.loss_se[0]
+    print(f"[joint] {c.values}, loss {c.loss[-1]:.3g} +- {c.loss_se[-1]:.2g}")
     assert not _misses(c, true), _misses(c, true)
     assert c.loss[-1] <= 2 * c.loss_se[-1]
-    print(f"alpha {c.values['fur.alpha']:.3f}, albedo {np.round(c.values['materials.fur_albedo'], 4)} (true {true}); "
+    print(f"[joint] alpha {c.values['fur.alpha']:.3f}, albedo {np.round(c.values['materials.fur_albedo'], 4)} (true {true}); "
           f"loss {c.loss[-1]:.3g} +- {c.loss_se[-1]:.2g}; {len(c.loss) - 1} steps")
 
 
