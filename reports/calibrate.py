@@ -24,7 +24,10 @@ groups). Its expectation is the mean squared bias of the method against the targ
 **noise floor is 0**; its standard error ``loss_se`` is the SD over pixels of the per-pixel
 term / sqrt(P). The gradient is that of the first term (the variances are held constant).
 Convergence: ``L <= Z_STOP * loss_se`` (the loss within its noise of the floor) at two
-consecutive steps, else ``steps`` steps.
+consecutive steps, else ``steps`` steps (the 'exponential' rate); with the 'cosine' rate every step
+is run and ``converged`` says whether the last loss is within ``Z_STOP`` SE of 0. With
+``solve_albedos`` the albedos are solved by linear least squares at every iterate (variable
+projection) and Adam moves the other parameters (see :func:`calibrate`).
 
 Constraints: each parameter is optimised in a space where every value is valid: log alpha
 (alpha > 0), logit albedo (each channel in (0, 1)), log lighting scale (> 0); Adam's learning

@@ -17,7 +17,13 @@ channels): sqrt(mean (m - g)^2 - var_m - var_g), both images' noise removed
 (:func:`furprt.reports.calibrate.loss_terms`), with its SE by the delta method; "absorbed" is the
 share of the mean squared error against ``full`` that the fit removes, 1 - MSE_after / MSE_before.
 
-    python studies/calibration.py [--quick] [--out benchmarks/results] [--readme README.md]
+``--recovery`` (the issue's recovery test: ground truth at alpha 40, start alpha 10 and the root fur
+albedo x 0.7) and ``--surface`` (the loss over alpha x albedo) measure it twice: in the paper
+configuration (the scene's settings, 16x16) and in the well-posed one (:data:`WELL_POSED`: every
+approximation off, so the method converges to the ground truth; two cameras; albedos solved by least
+squares at each iterate, Adam on alpha), with the controls (albedo held at x 0.7; a reference x 1.03).
+
+    python studies/calibration.py [--quick] [--recovery | --surface] [--out benchmarks/results] [--readme README.md]
 
 writes ``calibration.json`` and ``calibration.md`` there (machine, command, commit) and, with
 ``--readme``, replaces the README's block between ``<!-- figures:calibration -->`` and
@@ -281,36 +287,6 @@ def recovery(cfg=RECOVERY) -> dict:
 
 #: the second camera of the two-view fit: grazing (about 12 degrees above the plane), same target
 GRAZING = {"camera.origin": [0.0, 0.45, 2.2]}
-#: the two-view fit's steps and rate decay (a longer, slower fit than the one-view rows': two valleys to cross)
-TWO_VIEW = {"steps": 80, "decay": 0.96}
-
-
-def two_view_rows(cfg, gt, dark) -> list[dict]:
-    """The issue's joint fit and its control with a second target: the same plane seen by a grazing camera
-    (:data:`GRAZING`), its own ground truth at the true alpha; the loss is the sum of both views' losses."""
-    from furprt.groundtruth.render import render_groundtruth
-    from furprt.reports.calibrate import calibrate, loss_terms, method_image
-    mcfg, kw = {"samples": cfg["samples"]}, dict(groups=cfg["groups"], seed=0)
-    tg = _scene(cfg, values=dict(GRAZING, **{"fur.alpha": cfg["alpha"]}))
-    gg = render_groundtruth(tg, "direct", cfg["spp"], 0)
-    L, var = 0.0, 0.0
-    for s, g in ((_scene(cfg, values={"fur.alpha": cfg["alpha"]}), gt), (tg, gg)):
-        m, v, mask = method_image(s, mcfg, **kw)
-        Li, sei = loss_terms(m, v, g.mean, g.variance, mask)
-        L, var = L + Li, var + sei ** 2
-    rows = [{"case": "two views: at the true values (no fit)", "values": {"fur.alpha": cfg["alpha"]}, "loss": L,
-             "loss_se": math.sqrt(var)}]
-    start = dict({"fur.alpha": 10.0}, **dark)
-    for case, fit in (("two views: alpha + fur albedo, albedo x0.7 (the issue's)", "fur.alpha,materials.fur_albedo"),
-                      ("two views: alpha only, albedo held at x0.7 (the control)", "fur.alpha")):
-        c = calibrate(_scene(cfg, values=start), fit, reference=(gt.mean, gt.variance), steps=TWO_VIEW["steps"],
-                      lr=cfg["lr"], decay=TWO_VIEW["decay"], config=mcfg, targets=[(_scene(cfg, values=dict(GRAZING, **start)),
-                                                           (gg.mean, gg.variance))], **kw)
-        rows.append({"case": case, "values": c.values, "loss": c.loss[-1], "loss_se": c.loss_se[-1],
-                     "steps_run": len(c.loss) - 1, "converged": c.converged})
-    return rows
-
-
 #: the loss surface: alpha x (root fur albedo / the true one), one view, the recovery's settings
 SURFACE = {"alpha": [10, 15, 20, 26.6, 33, 40, 50, 60], "albedo_scale": [0.3, 0.4, 0.5, 0.7, 0.85, 1.0, 1.2]}
 

@@ -344,3 +344,29 @@ def test_controls_alpha_alone_and_a_brighter_reference_are_not_recovered(joint_f
     assert not _misses(joint_fit, true)                       # the same check passes the real fit
     print(f"held x0.7: alpha {held.values['fur.alpha']:.2f}, loss {held.loss[-1]:.3g} +- {held.loss_se[-1]:.2g}; "
           f"x1.03: {bright.values}")
+
+
+def test_per_point_rays_traced_once_give_transfer_points_transfer_bit_for_bit():
+    """The per-point transfer that calibrate rebuilds each step from its kept rays (direction, optical depth,
+    visible) equals :func:`transfer_points` at that alpha with the group's seed (seed * 1000 + group), bit for
+    bit; with the seed shared by all groups (the old direction sets) it differs."""
+    import furprt.reports.calibrate as C
+    from furprt.jit import dr, mi
+    from furprt.method.derivative import method_settings
+    from furprt.method.transfer import _project, transfer_points
+    s = small("plane-121", **{"camera.resolution": [6, 6], "lighting.kind": "constant"})
+    st = method_settings(s, {"transfer_at": "points", "subset": "all", "samples": 8, "sh_bands": 2, "tau": "traced"})
+    m = C._Method(s, st, groups=2, resolution=None, seed=0, params=[])
+    f32 = lambda x: x.astype(np.float32).T
+    a = mi.Float(31.0)
+    for i, view in enumerate(m.views.views):
+        r = view.records
+        args = (m.g, mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)), mi.Vector3f(f32(r.normal)))
+        kw = dict(bands=2, samples=8, tau="traced", alpha=a, origin=mi.Point3f(f32(r.point)))
+        w, t, vis = m._rays(view)
+        got = [np.asarray(x) for x in _project(w, dr.select(vis, dr.exp(-a * t), 0.0), 2, 8)]
+        want = [np.asarray(x) for x in transfer_points(*args, seed=int(st["seed"]) * 1000 + i, **kw)]
+        assert all(np.array_equal(g, w_) for g, w_ in zip(got, want)), i
+        if i == 1:
+            shared = [np.asarray(x) for x in transfer_points(*args, seed=int(st["seed"]), **kw)]
+            assert not all(np.array_equal(g, w_) for g, w_ in zip(got, shared))
