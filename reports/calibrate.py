@@ -442,7 +442,8 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         raise ParameterError(f"solve_albedos with fit = {', '.join(p.key for p in params)}: expected at least one "
                              f"parameter that is not an albedo (for Adam) and not lighting.scale (its product with "
                              f"an albedo is not affine)")
-    if not (len(betas) == 2 and all(isinstance(b, (int, float)) and 0 <= b < 1 for b in betas)):
+    if not (isinstance(betas, (list, tuple)) and len(betas) == 2
+            and all(isinstance(b, (int, float)) and 0 <= b < 1 for b in betas)):
         raise ParameterError(f"betas = {betas!r}: expected two numbers in [0, 1)")
     if schedule not in SCHEDULES:
         raise ParameterError(f"schedule = {schedule!r}: expected one of {', '.join(SCHEDULES)}")

@@ -370,3 +370,21 @@ def test_per_point_rays_traced_once_give_transfer_points_transfer_bit_for_bit():
         if i == 1:
             shared = [np.asarray(x) for x in transfer_points(*args, seed=int(st["seed"]), **kw)]
             assert not all(np.array_equal(g, w_) for g, w_ in zip(got, shared))
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"schedule": "linear"}, "schedule = 'linear': expected one of exponential, cosine"),
+    ({"betas": (1.0, 0.5)}, r"betas = \(1.0, 0.5\): expected two numbers in \[0, 1\)"),
+    ({"betas": (0.5,)}, "expected two numbers"),
+    ({"solve_albedos": True, "fit": "materials.fur_albedo"}, "at least one parameter that is not an albedo"),
+    ({"solve_albedos": True, "fit": "fur.alpha,materials.fur_albedo,lighting.scale"}, "not lighting.scale"),
+])
+def test_bad_schedule_betas_and_solve_albedos_are_refused_before_rendering(kw, match, monkeypatch):
+    import furprt.reports.calibrate as C
+    import furprt.groundtruth.render as R
+    monkeypatch.setattr(C, "_Method", None)
+    monkeypatch.setattr(R, "render_groundtruth", None)
+    kw = dict(kw)
+    fit = kw.pop("fit", "fur.alpha")
+    with pytest.raises(ParameterError, match=match):
+        C.calibrate(small("plane-121", **{"camera.resolution": [4, 4]}), fit, **kw)
