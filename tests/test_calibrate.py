@@ -315,6 +315,7 @@ def _misses(c, true_albedo, alpha=40.0) -> list:
     return out
 
 
+@pytest.mark.slow
 def test_joint_recovery_of_alpha_and_albedo_meets_the_issue_tolerances(joint_fit, well_posed):
     """From alpha 10 and the root fur albedo x0.7: alpha within 3 %, each albedo channel within 0.01 and the
     final loss within 2 SE of its floor (0), from a start more than 100 SE above it."""
@@ -331,6 +332,7 @@ def test_joint_recovery_of_alpha_and_albedo_meets_the_issue_tolerances(joint_fit
           f"loss {c.loss[-1]:.3g} +- {c.loss_se[-1]:.2g}; {len(c.loss) - 1} steps")
 
 
+@pytest.mark.slow
 def test_controls_alpha_alone_and_a_brighter_reference_are_not_recovered(joint_fit, well_posed):
     """Negative controls of the joint recovery: (a) the same fit with the albedo held at x0.7 (alpha alone)
     ends far above the floor (> 10 SE); (b) against the ground truth x1.03 (a 3 % brighter target, started at

@@ -139,6 +139,7 @@ def test_a_turned_light_leaves_a_zonal_plane_unchanged(name, memo):
     assert abs(thick["baseline_image"]["ratio"] / base["baseline_image"]["ratio"] - 1) > 5 * abs(paired)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_check_passes_five_new_seeds(name, memo):
     for s in NEW_SEEDS:

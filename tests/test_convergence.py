@@ -37,6 +37,8 @@ from furprt.model.lighting import (Lighting, bandlimited_latlong, latlong_direct
                                    write_bandlimited_envmap)
 from furprt.model.sh import rotate_coeffs, rotation_matrix_x, rotation_matrix_y, sh_eval_np, sh_rotation
 
+pytestmark = pytest.mark.slow        # minutes: CI runs it in its own step (pyproject.toml)
+
 #: At least this fraction of object pixels must have |z| below Z_LIMIT (a normal z gives 99.73 %).
 PASS_FRACTION = 0.99
 Z_LIMIT = 3.0

@@ -142,6 +142,7 @@ def test_gt_ad_derivative_matches_independent_central_differences():
     assert crn.variance.sum() > 2 * ad.variance.sum()                      # AD is the more efficient
 
 
+@pytest.mark.slow
 def test_variance_estimates_match_spread_across_seeds():
     from furprt.groundtruth.derivative import gt_derivative
     from furprt.method.derivative import derivative
