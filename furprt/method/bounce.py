@@ -148,7 +148,7 @@ class _Triplets:
         written into one float32 buffer in slices of ``_SLICE`` entries: float64 temporaries small
         enough for the allocator to reuse (a fresh large array costs page faults: seconds per GB
         on the shared VM)."""
-        from scipy.sparse import coo_matrix
+        from scipy.sparse import coo_matrix, csr_matrix
         if not self.blocks:
             return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
         nnz = 3 * sum(len(b[3]) for b in self.blocks)
@@ -156,6 +156,7 @@ class _Triplets:
         for b, t, p in self._pieces():
             r[p:p + len(b[3])] = b[0]
             c[p:p + len(b[3])] = b[1][t]
+        order = _sorted_structure(r, c, shape)        # the channels share it: one sort, not three
         out = []
         for ch in range(3):
             for b, t, p in self._pieces():
@@ -163,8 +164,27 @@ class _Triplets:
                     s1 = min(len(b[3]), s0 + _SLICE)
                     wb = np.multiply(b[3][s0:s1], b[2][t][s0:s1], dtype=np.float64)
                     v[p + s0:p + s1] = (wb * _channel(b[4], ch, s0, s1)) * scale
-            out.append(coo_matrix((v, (r, c)), shape=shape).tocsr())
+            m = csr_matrix((v[order.data], order.indices.copy(), order.indptr.copy()), shape=shape)
+            m.has_sorted_indices = True               # (sorted by the shared order: only the sums remain)
+            m.sum_duplicates()
+            out.append(m)
         return out
+
+
+def _sorted_structure(r, c, shape):
+    """The csr matrix of the entries (rows ``r``, columns ``c``) with duplicates kept, columns sorted
+    within each row, and as values each entry's index into ``r``: scipy's own ``coo -> csr`` order
+    (a stable sort by row, then its per-row sort by column, whose permutation depends only on the
+    columns), so that ``v[order.data]`` with the structure, duplicates then summed in that order,
+    is bit for bit ``coo_matrix((v, (r, c))).tocsr()`` for any values ``v``: the three colour
+    channels share one sort (issue 21 item 1)."""
+    from scipy.sparse import coo_matrix
+    idx = np.arange(len(r), dtype=np.int32 if len(r) < 2 ** 31 else np.int64)
+    m = coo_matrix((idx, (r, c)), shape=shape)
+    m.has_canonical_format = True                     # (not so: keeps the duplicates, which tocsr would sum)
+    m = m.tocsr()
+    m.sort_indices()
+    return m
 
 
 #: Entries per slice of the sparse values' float64 arithmetic (:meth:`_Triplets.matrices`).
