@@ -369,3 +369,39 @@ def test_crossing_layers_follow_the_barycentric_height_rule(monkeypatch):
     assert np.array_equal(got, want)
     first_vertex = layer_index_np(np.asarray(g.heights)[c.gv[:, 0] // V], g.d, g.K)
     assert c.fin.any() and not np.array_equal(first_vertex, want)
+
+
+def test_shared_sparse_order_is_scipys_coo_to_csr_bit_for_bit():
+    # the three channels' matrices from one shared sort (_Triplets.matrices) equal scipy's coo -> csr of each
+    # channel's values bit for bit (indptr, indices, float32 sums), on blocks with many duplicate (row, column)
+    # entries, a per-lane colour table and a constant colour; control: the same values with each row's
+    # duplicates summed in another order (a stable lexsort instead of scipy's per-row sort) differ in some bits
+    from scipy.sparse import coo_matrix, csr_matrix
+    import furprt.method.bounce as B
+    rng = np.random.default_rng(5)
+    shape, t = (40, 60), B._Triplets()
+    for n, tab in ((3000, rng.random((7, 3))), (2000, None)):
+        pt = rng.integers(0, 40, n).astype(np.int32)
+        rows = [rng.integers(0, 12, n).astype(np.int32) * 5 for _ in range(3)]
+        bary = [rng.random(n).astype(np.float32) for _ in range(3)]
+        if tab is None:
+            t.add(pt, rows, bary, rng.random(n), [0.2, 0.5, 0.7])
+        else:
+            t.add(pt, rows, bary, rng.random(n), tab, index=rng.integers(0, 7, n).astype(np.int32))
+    got = t.matrices(shape, 1.0 / 8)
+    r = np.concatenate([b[0] for b, _, _ in t._pieces()])
+    c = np.concatenate([b[1][k] for b, k, _ in t._pieces()])
+    differs = False
+    for ch in range(3):
+        v = np.concatenate([((np.multiply(b[3], b[2][k], dtype=np.float64) * B._channel(b[4], ch, 0, len(b[3])))
+                             / 8).astype(np.float32) for b, k, _ in t._pieces()])
+        ref = coo_matrix((v, (r, c)), shape=shape).tocsr()
+        assert np.array_equal(got[ch].indptr, ref.indptr) and np.array_equal(got[ch].indices, ref.indices)
+        assert np.array_equal(got[ch].data.view(np.uint32), ref.data.view(np.uint32)), ch
+        o = np.lexsort((c, r))
+        alt = csr_matrix((v[o], c[o], np.searchsorted(r[o], np.arange(shape[0] + 1)).astype(np.int32)), shape=shape)
+        alt.has_sorted_indices = True
+        alt.sum_duplicates()
+        assert np.array_equal(alt.indices, ref.indices)
+        differs |= not np.array_equal(alt.data.view(np.uint32), ref.data.view(np.uint32))
+    assert differs
