@@ -315,11 +315,22 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     if len(c.lane) == 0:
         return r.tau
     wgt = _crossing_weights(c.od_before, c.od, float(alpha))
+    keep = np.flatnonzero(wgt > 0)                 # (the bunny's at 128 samples: 546017 of 7173851)
+    if len(keep) == 0:
+        return r.tau
+    if len(keep) < len(wgt):                       # the rest weigh 0: no layers, owners or entries for them
+        c, wgt = _take(c, keep), wgt[keep]
     owner = np.asarray(pt).astype(np.int32)[c.lane]
     owner += np.int32(offset)
     out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt,
             np.asarray(albedo, np.float64), index=_crossing_layers(g, c))
     return r.tau
+
+
+def _take(c, keep):
+    """The crossings ``keep`` (indices, increasing) of a marcher's records, in their order."""
+    import dataclasses
+    return type(c)(**{f.name: getattr(c, f.name)[keep] for f in dataclasses.fields(c)})
 
 
 def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
