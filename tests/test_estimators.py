@@ -101,6 +101,7 @@ def _agreement(ys, ses):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["direct", "full"])
 def test_the_four_estimators_agree(mode):
     """select-mix, select-nee, all and analog read the same value: the furry sphere under its own

@@ -71,6 +71,7 @@ def test_method_derivative_matches_gt_under_bandlimited_light(param, bandlimited
     assert not flip["agree"], flip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("light", ["constant", "bandlimited"])
 def test_alpha_controls_fail_gradcheck(light, bandlimited):
     """alpha scaled inside the transfer only (x1.3, x0.7: both signs) and a checkerboard sign
@@ -106,6 +107,7 @@ def test_alpha_derivative_matches_gt_with_approximations_off():
     assert not flip["agree"], flip
 
 
+@pytest.mark.slow
 def test_channel_covariance_matters():
     """The SE of the GT's image-summed d/d alpha: the spread over 8 seeds (256 spp) matches the SE
     from the channel covariance, and is 1.4x or more the SE of independent channels (the
@@ -121,6 +123,7 @@ def test_channel_covariance_matters():
     assert 0.55 < spread / se_cov < 1.6 and spread / se_ind > 1.2, (spread, se_cov, se_ind)
 
 
+@pytest.mark.slow
 def test_gt_ad_derivative_matches_independent_central_differences():
     """Forward AD (and CRN differences) of the GT against (I(a+h) - I(a-h)) / 2h of two
     independent 1024-spp renders, summed over the image (h = 10 % of alpha: curvature bias

@@ -90,6 +90,7 @@ def _scene(name):
     return small(name, **{"fur.alpha": 0.0, "lighting.kind": "constant", "camera.resolution": [RES, RES]})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sphere", "bunny-1000"])
 def test_transparent_fur_changes_nothing(name):
     if name == "bunny-1000":
