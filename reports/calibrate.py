@@ -250,31 +250,25 @@ class _Method:
         return out
 
     def _rays(self, view):
-        """The per-point transfer's rays of ``view``'s records: (direction, optical depth per unit alpha,
-        visible), traced once and kept. They do not depend on alpha (only exp(-alpha tau) does), so each
-        step's per-point transfer is :func:`furprt.method.transfer.transfer_points`'s at that alpha (seed
-        ``seed * 1000 + group``), bit for bit, without marching the fur again. The
-        transfer module's own ray sampler and marcher are used (its private helpers), so the directions
-        and optical depths are the ones it draws."""
+        """The per-point transfer's rays of ``view``'s records (:func:`furprt.method.transfer.point_rays`),
+        traced once and kept: they do not depend on alpha, so each step's per-point transfer is
+        :func:`~furprt.method.transfer.transfer_points`' at that alpha (seed ``seed * 1000 + group``), bit for
+        bit, without marching the fur again."""
         from furprt.jit import dr, mi
-        from furprt.method.transfer import _sample_rays, _tau_planar, _tau_traced
+        from furprt.method.transfer import point_rays
         key = id(view)
         if key not in self._ray_cache:
             # each view group its own direction set (seed * 1000 + group, as the groups' own seeds), so the
             # groups' spread holds the transfer's noise too (one seed for all: records of the same index would
             # share their directions, and the loss's noise correction would miss that part)
             i = next(j for j, v in enumerate(self.views.views) if v is view)
-            st, g, r = self.st, self.g, view.records
+            r = view.records
             f32 = lambda x: x.astype(np.float32).T
-            skin, h, n = mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)), mi.Vector3f(f32(r.normal))
-            _, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, int(st["samples"]), seed=int(st["seed"]) * 1000 + i, index_offset=0,
-                                                origin=mi.Point3f(f32(r.point)))
-            si = g.skin_scene().ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
-            visible = ~si.is_valid()
-            t = (_tau_planar(g, sp, hp, npt, w) if st["tau"] == "planar"
-                 else _tau_traced(g, o, w, dr.select(visible, dr.inf, si.t), visible))
-            dr.eval(w, t, visible)
-            self._ray_cache[key] = (w, t, visible)
+            rays = point_rays(self.g, mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)),
+                              mi.Vector3f(f32(r.normal)), samples=int(self.st["samples"]), tau=self.st["tau"],
+                              seed=int(self.st["seed"]) * 1000 + i, origin=mi.Point3f(f32(r.point)))
+            dr.eval(rays.w, rays.tau, rays.visible)
+            self._ray_cache[key] = rays
         return self._ray_cache[key]
 
     def _vertex_transfer(self, alpha: float):
@@ -287,9 +281,8 @@ class _Method:
         from furprt.jit import dr, mi
         st = self.st
         if vt is None:
-            from furprt.method.transfer import _project
-            w, t, visible = self._rays(view)
-            M = _project(w, dr.select(visible, dr.exp(-a * t), 0.0), int(st["sh_bands"]), int(st["samples"]))
+            from furprt.method.transfer import project_rays
+            M = project_rays(self._rays(view), a, int(st["sh_bands"]))
             return view.bake(record_transfer=M, alpha=a)
         val, tan = vt
         da = a - dr.detach(a)           # first order around the current alpha: exact value and derivative there

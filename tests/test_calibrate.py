@@ -353,9 +353,9 @@ def test_per_point_rays_traced_once_give_transfer_points_transfer_bit_for_bit():
     visible) equals :func:`transfer_points` at that alpha with the group's seed (seed * 1000 + group), bit for
     bit; with the seed shared by all groups (the old direction sets) it differs."""
     import furprt.reports.calibrate as C
-    from furprt.jit import dr, mi
+    from furprt.jit import mi
     from furprt.method.derivative import method_settings
-    from furprt.method.transfer import _project, transfer_points
+    from furprt.method.transfer import project_rays, transfer_points
     s = small("plane-121", **{"camera.resolution": [6, 6], "lighting.kind": "constant"})
     st = method_settings(s, {"transfer_at": "points", "subset": "all", "samples": 8, "sh_bands": 2, "tau": "traced"})
     m = C._Method(s, st, groups=2, resolution=None, seed=0, params=[])
@@ -365,8 +365,7 @@ def test_per_point_rays_traced_once_give_transfer_points_transfer_bit_for_bit():
         r = view.records
         args = (m.g, mi.Point3f(f32(r.skin)), mi.Float(r.height.astype(np.float32)), mi.Vector3f(f32(r.normal)))
         kw = dict(bands=2, samples=8, tau="traced", alpha=a, origin=mi.Point3f(f32(r.point)))
-        w, t, vis = m._rays(view)
-        got = [np.asarray(x) for x in _project(w, dr.select(vis, dr.exp(-a * t), 0.0), 2, 8)]
+        got = [np.asarray(x) for x in project_rays(m._rays(view), a, 2)]
         want = [np.asarray(x) for x in transfer_points(*args, seed=int(st["seed"]) * 1000 + i, **kw)]
         assert all(np.array_equal(g, w_) for g, w_ in zip(got, want)), i
         if i == 1:

@@ -24,6 +24,8 @@ kernels are reused across calls that change it.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..jit import dr, mi
@@ -35,7 +37,7 @@ from ..model.sh import sh_eval_dr
 from ..model.spec import coerce_value
 from .march import RAY_EPS, fur_hit_attributes, march
 
-__all__ = ["transfer_points", "transfer_points_np", "sample_directions", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
+__all__ = ["transfer_points", "point_rays", "project_rays", "PointRays", "transfer_points_np", "sample_directions", "alpha_dr", "TAU_MODES", "RAY_EPS", "STATS", "fur_hit_attributes"]
 
 #: Counts of the calls since the caller last reset them: 'visibility_rays' (skin queries),
 #: 'crossing_rays' (Embree queries of the fur marcher: envelope and fur mesh), 'walk_steps'
@@ -244,12 +246,62 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha,
     --------
     >>> M = transfer_points(g, skin, h, n, bands=4, samples=200, tau="traced", alpha=25.0)  # doctest: +SKIP
     """
+    rays = point_rays(g, skin, h, n, samples=samples, tau=tau, seed=seed, max_crossings=max_crossings,
+                      origin=origin, index_offset=index_offset, vertex=vertex, layer=layer)
+    return project_rays(rays, alpha, bands)
+
+
+class PointRays(NamedTuple):
+    """The rays of :func:`transfer_points` before alpha enters (:func:`point_rays`).
+
+    Parameters
+    ----------
+    w : mi.Vector3f
+        The directions, N * S, point-major.
+    tau : mi.Float
+        Each ray's optical depth per unit alpha.
+    visible : mi.Bool
+        The ray leaves the skin's side (it does not hit the skin).
+    samples : int
+        S, the directions per point.
+
+    Examples
+    --------
+    >>> PointRays(w=None, tau=None, visible=None, samples=8).samples
+    8
+    """
+    w: object
+    tau: object
+    visible: object
+    samples: int
+
+
+def point_rays(g, skin, h, n, *, samples: int, tau: str, seed: int = 0, max_crossings: int | None = None,
+               origin=None, index_offset: int = 0, vertex=None, layer=None) -> PointRays:
+    """The first half of :func:`transfer_points` (its arguments but ``bands`` and ``alpha``): each point's
+    directions, their skin visibility and optical depth. They do not depend on alpha, so a caller that
+    relights at many alphas (``calibrate``) traces them once and calls :func:`project_rays` per alpha.
+
+    Parameters
+    ----------
+    g, skin, h, n, samples, tau, seed, max_crossings, origin, index_offset, vertex, layer
+        As :func:`transfer_points`'.
+
+    Returns
+    -------
+    PointRays
+
+    Examples
+    --------
+    >>> r = point_rays(g, skin, h, n, samples=200, tau="traced")             # doctest: +SKIP
+    >>> project_rays(r, 25.0, 4) == transfer_points(g, skin, h, n, bands=4, samples=200, tau="traced",
+    ...                                             alpha=25.0)             # doctest: +SKIP
+    """
     if tau not in TAU_MODES:
         from ..errors import ParameterError
         raise ParameterError(f"tau {tau!r}: expected one of {', '.join(TAU_MODES)}")
     N = dr.width(h)
     S = int(samples)
-    alpha = alpha_dr(alpha)
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
     si_skin = g.skin_scene().ray_intersect(mi.Ray3f(o, w), mi.RayFlags.Minimal, coherent=False)
     STATS["visibility_rays"] += N * S
@@ -261,7 +313,32 @@ def transfer_points(g, skin, h, n, *, bands: int, samples: int, tau: str, alpha,
         if vertex is not None:
             vx, ly = dr.gather(mi.UInt32, vertex, pt), dr.gather(mi.UInt32, layer, pt)
         t = _tau_traced(g, o, w, dr.select(visible, dr.inf, si_skin.t), visible, vx, ly, max_crossings)
-    return _project(w, dr.select(visible, dr.exp(-alpha * t), 0.0), bands, S)
+    return PointRays(w, t, visible, S)
+
+
+def project_rays(rays: PointRays, alpha, bands: int) -> list:
+    """The second half of :func:`transfer_points`: the transfer vectors of ``rays`` at ``alpha``.
+
+    Parameters
+    ----------
+    rays : PointRays
+        From :func:`point_rays`.
+    alpha : float or mi.Float
+        As :func:`transfer_points`' (a number is made opaque; a Dr.Jit value may carry gradients).
+    bands : int
+        SH bands (bands**2 coefficients).
+
+    Returns
+    -------
+    list of mi.Float
+        bands**2 arrays of size N.
+
+    Examples
+    --------
+    >>> M = project_rays(point_rays(g, skin, h, n, samples=64, tau="planar"), 25.0, 3)   # doctest: +SKIP
+    """
+    alpha = alpha_dr(alpha)
+    return _project(rays.w, dr.select(rays.visible, dr.exp(-alpha * rays.tau), 0.0), bands, rays.samples)
 
 
 def _project(w, weight, bands: int, S: int) -> list:
