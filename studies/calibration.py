@@ -141,27 +141,16 @@ BIG_PLANE = {"mesh.size": 8.0, "mesh.resolution": 41}
 WELL_POSED_VIEWS = (("the scene's camera", {}), ("camera from above", {"camera.origin": [0.0, 2.2, 0.3]}))
 
 
-def light_polynomial(d: np.ndarray) -> np.ndarray:
-    """A positive quadratic radiance (n, 3) of unit directions (tests/test_convergence.py's): degree-2
-    polynomials of a unit vector are exactly SH bands 0..2, so 3 bands hold this light exactly."""
-    x, y, z = d.T
-    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
-    return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
-
-
 def bandlimited_light(folder=None) -> Path:
-    """Write :func:`light_polynomial` as a 128 x 256 lat-long map under ``folder`` (default the furprt cache's
-    ``studies`` folder: one path, so the ground truths' cache entries, keyed by the path and the file's bytes,
-    are found again), its SH coefficients by least squares on 4000 directions, in the span of 3 bands; the path."""
+    """Write the validations' band-limited light (:func:`furprt.model.lighting.quadratic_light_sh`, 3 SH
+    bands hold it exactly) as a 128 x 256 lat-long map under ``folder`` (default the furprt cache's
+    ``studies`` folder: one path, so the ground truths' cache entries, keyed by the path and the file's
+    bytes, are found again); the path."""
     from furprt.cache import cache_root
-    from furprt.model.lighting import write_bandlimited_envmap
-    from furprt.model.sh import sh_eval_np
+    from furprt.model.lighting import quadratic_light_sh, write_bandlimited_envmap
     folder = Path(cache_root()) / "studies" if folder is None else folder
-    d = np.random.default_rng(0).normal(size=(4000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    c, *_ = np.linalg.lstsq(sh_eval_np(d, 3), light_polynomial(d), rcond=None)
     Path(folder).mkdir(parents=True, exist_ok=True)
-    return Path(write_bandlimited_envmap(Path(folder) / "bandlimited-order2.exr", c, 128, 256))
+    return Path(write_bandlimited_envmap(Path(folder) / "bandlimited-order2.exr", quadratic_light_sh(), 128, 256))
 
 
 def well_posed_config(cfg=WELL_POSED) -> dict:

@@ -57,15 +57,10 @@ SIGMAS = 3.0
 
 
 def light_coeffs() -> np.ndarray:
-    """SH coefficients (9, 3) of a positive order-2 radiance (0.35 .. 1.9, brighter above and towards +x)."""
-    from furprt.model.sh import sh_eval_np
-    d = np.random.default_rng(0).normal(size=(4000, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    x, y, z = d.T
-    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
-    L = np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
-    c, *_ = np.linalg.lstsq(sh_eval_np(d, 3), L, rcond=None)
-    return c
+    """SH coefficients (9, 3) of the validations' positive order-2 radiance
+    (:func:`furprt.model.lighting.quadratic_light_sh`)."""
+    from furprt.model.lighting import quadratic_light_sh
+    return quadratic_light_sh()
 
 
 def make_scene(envmap_path, resolution: int):

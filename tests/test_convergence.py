@@ -34,7 +34,7 @@ from furprt.method.precompute import precompute
 from furprt.method.relight import View
 from furprt.model.geometry import build_geometry
 from furprt.model.lighting import (Lighting, bandlimited_latlong, latlong_directions, lighting_to_world,
-                                   write_bandlimited_envmap)
+                                   quadratic_light, quadratic_light_sh, write_bandlimited_envmap)
 from furprt.model.sh import rotate_coeffs, rotation_matrix_x, rotation_matrix_y, sh_eval_np, sh_rotation
 
 pytestmark = pytest.mark.slow        # minutes: CI runs it in its own step (pyproject.toml)
@@ -218,13 +218,7 @@ def _report(name, st: ZStats, t0):
 
 
 # ----------------------------------------------------------------- band-limited light
-def _light_polynomial(d: np.ndarray) -> np.ndarray:
-    """A positive quadratic radiance (n, 3) of unit directions: brighter above (+y) and towards
-    +x, a saddle in x^2 - z^2 and an x y term, warmer towards +x: order 2 (degree-2 polynomials
-    of a unit vector are exactly the SH bands 0..2). Radiance 0.35 .. 1.9."""
-    x, y, z = d.T
-    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
-    return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
+_light_polynomial = quadratic_light        # the validations' light (furprt.model.lighting): 3 bands hold it
 
 
 def _unit(n, seed):
@@ -236,7 +230,7 @@ def light_coeffs() -> np.ndarray:
     """SH coefficients (9, 3) of ``_light_polynomial`` (exact: least squares on a span that holds it)."""
     d = _unit(4000, 0)
     Y = sh_eval_np(d, 3)
-    c, *_ = np.linalg.lstsq(Y, _light_polynomial(d), rcond=None)
+    c = quadratic_light_sh()
     assert np.abs(Y @ c - _light_polynomial(d)).max() < 1e-5      # the polynomial is in the span
     return c
 

@@ -20,7 +20,7 @@ from ..io import read_radiance_image, write_exr
 from .sh import rotation_matrix_x, rotation_matrix_y, sh_eval_np, window
 
 __all__ = ["Lighting", "lighting_to_world", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
-           "bandlimited_latlong", "write_bandlimited_envmap"]
+           "bandlimited_latlong", "write_bandlimited_envmap", "quadratic_light", "quadratic_light_sh"]
 
 
 def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
@@ -170,6 +170,53 @@ def _check_bandlimited(coeffs, height, width) -> tuple[np.ndarray, int]:
     if int(height) < 2 or int(width) < 2:
         raise ParameterError(f"bandlimited_latlong: a lat-long map needs at least 2 x 2 texels, got {width} x {height}")
     return c, bands
+
+
+def quadratic_light(d: np.ndarray) -> np.ndarray:
+    """The validations' band-limited light: a positive quadratic radiance of unit directions, brighter
+    above (+y) and towards +x, a saddle in x^2 - z^2 and an x y term, warmer towards +x (radiance
+    0.35 .. 1.9). Degree-2 polynomials of a unit vector are exactly the SH bands 0..2, so 3 bands
+    hold it exactly (:func:`quadratic_light_sh`): under it SH truncation is no approximation.
+
+    Parameters
+    ----------
+    d : numpy.ndarray, shape (n, 3)
+        Unit directions.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+        RGB radiance.
+
+    Examples
+    --------
+    >>> quadratic_light(np.array([[0.0, 1.0, 0.0]])).round(3).tolist()
+    [[1.45, 1.45, 1.55]]
+    """
+    x, y, z = np.asarray(d, np.float64).T
+    base = 1.0 + 0.45 * y + 0.25 * x - 0.15 * z + 0.3 * (x * x - z * z) + 0.2 * x * y
+    return np.stack([base + 0.15 * x, base, base - 0.15 * x + 0.1 * y], 1)
+
+
+def quadratic_light_sh() -> np.ndarray:
+    """SH coefficients (9, 3) of :func:`quadratic_light`: least squares on 4000 random unit directions
+    (seed 0), exact to rounding since the light lies in the span of 3 bands.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9, 3)
+
+    Examples
+    --------
+    >>> c = quadratic_light_sh()
+    >>> d = latlong_directions(8, 16)[0]
+    >>> bool(np.abs(sh_eval_np(d, 3) @ c - quadratic_light(d)).max() < 1e-5)
+    True
+    """
+    d = np.random.default_rng(0).normal(size=(4000, 3))
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    c, *_ = np.linalg.lstsq(sh_eval_np(d, 3), quadratic_light(d), rcond=None)
+    return c
 
 
 def write_bandlimited_envmap(path, coeffs: np.ndarray, height: int = 128, width: int = 256):
