@@ -2,7 +2,10 @@
 
 Per scene: the median wall-clock and process-CPU seconds (all threads; less disturbed by other
 jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`` at N = 0 and
-N = 1 (warm: kernels compiled beforehand), their ratios, and for traced tau the fur marcher on the
+N = 1 (warm: kernels compiled beforehand; N as the scene's ``prt.bounces``, as a scene file or a
+study sets it), their ratios, the CPU ratio of N = 1 asked for by ``precompute(scene, bounces=1)``
+on the scene at N = 0 instead (``arg_cpu_ratio``: that call first makes and re-validates the scene
+with ``prt.bounces`` = 1, about 1.5 ms, which is a fifth of the plane's whole direct pass), and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
 per-crossing records (as the bounce pass asks for them: uint32 indices): the bounce operator needs
 the records pass, the direct transfer does not.
@@ -22,6 +25,16 @@ import sys
 import time
 
 from _common import record, table
+
+
+def _timed_together(fns, reps: int, min_time: float) -> list:
+    """:func:`_timed` of each of ``fns``, the calls alternated (one of each per round, so a change of
+    the machine's load falls on all alike), for at least ``reps`` rounds and ``min_time`` seconds
+    (at most 200 rounds): the plane's passes take milliseconds."""
+    rounds, t0 = [], time.perf_counter()
+    while len(rounds) < 200 and (len(rounds) < reps or time.perf_counter() - t0 < min_time):
+        rounds.append([_timed(f, 1) for f in fns])
+    return [tuple(statistics.median(r[i][k] for r in rounds) for k in range(3)) for i in range(len(fns))]
 
 
 def _timed(fn, reps: int) -> tuple[float, float, float]:
@@ -81,7 +94,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", default="plane-121,sphere")
     ap.add_argument("--samples", type=int, default=128)
-    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--reps", type=int, default=3, help="the fewest rounds of the warm calls (default 3)")
+    ap.add_argument("--min-time", type=float, default=2.0,
+                    help="warm rounds go on until this many seconds have passed (default 2; at most 200 rounds)")
     ap.add_argument("--cold", action=argparse.BooleanOptionalAction, default=True,
                     help="also time the first call of each in a fresh process (default on)")
     args = ap.parse_args()
@@ -92,15 +107,19 @@ def main():
     load0 = os.getloadavg()[0]
     for name in args.scenes.split(","):
         s = load_scene(name)
+        s1 = s.with_overrides({"prt.bounces": 1})
         g = build_geometry(s)
-        precompute(s, geometry=g, samples=args.samples, bounces=1)          # warm: kernels compiled
-        t0 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=0), args.reps)
-        t1 = _timed(lambda: precompute(s, geometry=g, samples=args.samples, bounces=1), args.reps)
-        row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 3), "bounce1_wall_s": round(t1[0], 3),
-               "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 3),
-               "bounce1_cpu_s": round(t1[1], 3), "cpu_ratio": round(t1[1] / t0[1], 2),
+        precompute(s1, geometry=g, samples=args.samples)                     # warm: kernels compiled
+        t0, t1, ta = _timed_together([lambda: precompute(s, geometry=g, samples=args.samples),
+                                      lambda: precompute(s1, geometry=g, samples=args.samples),
+                                      lambda: precompute(s, geometry=g, samples=args.samples, bounces=1)],
+                                     args.reps, args.min_time)
+        row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 4), "bounce1_wall_s": round(t1[0], 4),
+               "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 4),
+               "bounce1_cpu_s": round(t1[1], 4), "cpu_ratio": round(t1[1] / t0[1], 2),
                "direct_sys_s": round(t0[2], 3), "bounce1_sys_s": round(t1[2], 3),
-               "user_ratio": round((t1[1] - t1[2]) / max(t0[1] - t0[2], 1e-9), 2)}
+               "user_ratio": round((t1[1] - t1[2]) / max(t0[1] - t0[2], 1e-9), 2),
+               "arg_cpu_ratio": round(ta[1] / t0[1], 2)}
         if args.cold:
             c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
             row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),
@@ -109,7 +128,8 @@ def main():
             row.update(_march_split(s, g, args.samples, args.reps))
         rows.append(row)
         print(row, flush=True)
-    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps, "cold": args.cold,
+    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps, "min_time_s": args.min_time,
+                                 "cold": args.cold,
                                  "load_avg_1min": f"{load0:.1f} -> {os.getloadavg()[0]:.1f}"})
     print(table(rows))
 

@@ -373,12 +373,14 @@ def test_crossing_layers_follow_the_barycentric_height_rule(monkeypatch):
     assert c.fin.any() and not np.array_equal(first_vertex, want)
 
 
-def test_shared_sparse_order_is_scipys_coo_to_csr_bit_for_bit():
-    # the three channels' matrices from one shared sort (_Triplets.matrices) equal scipy's coo -> csr of each
-    # channel's values bit for bit (indptr, indices, float32 sums), on blocks with many duplicate (row, column)
-    # entries, a per-lane colour table and a constant colour; control: the same values with each row's
-    # duplicates summed in another order (a stable lexsort instead of scipy's per-row sort) differ in some bits
-    from scipy.sparse import coo_matrix, csr_matrix
+def test_operator_matrices_hold_every_entry_once_per_channel():
+    # the three channels' coordinate matrices (_Triplets.matrices: duplicates kept, summed by a product) equal,
+    # as operators, scipy's csr of each channel's triplets computed here (dense and as a product with a random
+    # table, within 1e-12 of the largest), on blocks with many duplicate (row, column) entries, a per-lane colour
+    # table and a constant colour; every entry is kept (nnz = entries) and the channels share the index arrays;
+    # controls: the largest entry changed by 1e-9 of itself, another channel's values, or each duplicate counted
+    # once must fail
+    from scipy.sparse import coo_matrix
     import furprt.method.bounce as B
     rng = np.random.default_rng(5)
     shape, t = (40, 60), B._Triplets()
@@ -393,17 +395,22 @@ def test_shared_sparse_order_is_scipys_coo_to_csr_bit_for_bit():
     got = t.matrices(shape, 1.0 / 8)
     r = np.concatenate([b[0] for b, _, _ in t._pieces()])
     c = np.concatenate([b[1][k] for b, k, _ in t._pieces()])
-    differs = False
-    for ch in range(3):
-        v = np.concatenate([((np.multiply(b[3], b[2][k], dtype=np.float64) * B._channel(b[4], ch, 0, len(b[3])))
-                             / 8).astype(np.float32) for b, k, _ in t._pieces()])
+    X = rng.random((shape[1], 5))
+
+    def agree(m, v):
         ref = coo_matrix((v, (r, c)), shape=shape).tocsr()
-        assert np.array_equal(got[ch].indptr, ref.indptr) and np.array_equal(got[ch].indices, ref.indices)
-        assert np.array_equal(got[ch].data.view(np.uint32), ref.data.view(np.uint32)), ch
-        o = np.lexsort((c, r))
-        alt = csr_matrix((v[o], c[o], np.searchsorted(r[o], np.arange(shape[0] + 1)).astype(np.int32)), shape=shape)
-        alt.has_sorted_indices = True
-        alt.sum_duplicates()
-        assert np.array_equal(alt.indices, ref.indices)
-        differs |= not np.array_equal(alt.data.view(np.uint32), ref.data.view(np.uint32))
-    assert differs
+        d, top = ref.toarray(), np.abs(ref.toarray()).max()
+        return np.abs(m.toarray() - d).max() <= 1e-12 * top and np.abs(m @ X - ref @ X).max() <= 1e-12 * np.abs(ref @ X).max()
+    vals = [np.concatenate([np.multiply(b[3], b[2][k], dtype=np.float64) * B._channel(b[4], ch) / 8
+                            for b, k, _ in t._pieces()]) for ch in range(3)]
+    for ch in range(3):
+        assert agree(got[ch], vals[ch]), ch
+        assert got[ch].nnz == len(r) and np.shares_memory(got[ch].row, got[0].row)
+        v = vals[ch].copy()
+        v[np.argmax(v)] *= 1 + 1e-9
+        assert not agree(got[ch], v)
+        assert not agree(got[ch], vals[(ch + 1) % 3])
+    _, first = np.unique(r.astype(np.int64) * shape[1] + c, return_index=True)
+    once = np.zeros_like(vals[0])
+    once[first] = vals[0][first]
+    assert len(first) < len(r) and not agree(got[0], once)

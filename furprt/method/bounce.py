@@ -142,52 +142,40 @@ class _Triplets:
                 pos += len(b[3])
 
     def matrices(self, shape, scale: float) -> list:
-        """The 3 csr matrices (one per channel) of the entries, duplicates summed, times ``scale``:
-        each entry's value computed as ``((wgt * bary) * colour) * scale`` in float64 then rounded
-        to float32, in the same order as the first version (so the same matrices). The values are
-        written into one float32 buffer in slices of ``_SLICE`` entries: float64 temporaries small
-        enough for the allocator to reuse (a fresh large array costs page faults: seconds per GB
-        on the shared VM)."""
-        from scipy.sparse import coo_matrix, csr_matrix
+        """The 3 sparse matrices (one per channel) of the entries, times ``scale``, in coordinate form
+        (``scipy.sparse.coo_matrix``, float64, the row and column arrays shared by the channels):
+        each entry's value ``((wgt * bary) * colour) * scale``. The entries are kept as added,
+        duplicates (the same point and row, from several directions) included: a product with the
+        matrix sums them in one pass over the entries, where building a compressed (csr) matrix
+        sorts every row first, which cost more than the products of every pass together (the
+        largest part of building the plane's operator, issue 21 item 1). The values are float64
+        because scipy's product of float32 entries with a float64 table converts the entries at
+        every call (5x the product's own time). The index arrays come from Dr.Jit's allocator
+        (:func:`_buffer`: a fresh large numpy array costs page faults, seconds per GB on the
+        shared VM)."""
+        from scipy.sparse import coo_matrix
         if not self.blocks:
-            return [coo_matrix(shape, dtype=np.float32).tocsr() for _ in range(3)]
+            return [coo_matrix(shape, dtype=np.float64) for _ in range(3)]
         nnz = 3 * sum(len(b[3]) for b in self.blocks)
-        r, c, v = _buffer(nnz, np.int32), _buffer(nnz, np.int32), _buffer(nnz, np.float32)
+        r, c = _buffer(nnz, np.int32), _buffer(nnz, np.int32)
         for b, t, p in self._pieces():
-            r[p:p + len(b[3])] = b[0]
-            c[p:p + len(b[3])] = b[1][t]
-        order = _sorted_structure(r, c, shape)        # the channels share it: one sort, not three
+            r[p:p + len(b[3])], c[p:p + len(b[3])] = b[0], b[1][t]
         out = []
         for ch in range(3):
+            v = _buffer(nnz, np.float64)
+            colour = {}
             for b, t, p in self._pieces():
-                for s0 in range(0, len(b[3]), _SLICE):
-                    s1 = min(len(b[3]), s0 + _SLICE)
-                    wb = np.multiply(b[3][s0:s1], b[2][t][s0:s1], dtype=np.float64)
-                    v[p + s0:p + s1] = (wb * _channel(b[4], ch, s0, s1)) * scale
-            m = csr_matrix((v[order.data], order.indices.copy(), order.indptr.copy()), shape=shape)
-            m.has_sorted_indices = True               # (sorted by the shared order: only the sums remain)
-            m.sum_duplicates()
-            out.append(m)
+                e = p + len(b[3])
+                np.multiply(b[3], b[2][t], out=v[p:e], dtype=np.float64)
+                if id(b) not in colour:                  # (once per block: its three pieces share it)
+                    colour[id(b)] = _channel(b[4], ch)
+                v[p:e] *= colour[id(b)]
+            v *= scale
+            out.append(coo_matrix((v, (r, c)), shape=shape))
         return out
 
 
-def _sorted_structure(r, c, shape):
-    """The csr matrix of the entries (rows ``r``, columns ``c``) with duplicates kept, columns sorted
-    within each row, and as values each entry's index into ``r``: scipy's own ``coo -> csr`` order
-    (a stable sort by row, then its per-row sort by column, whose permutation depends only on the
-    columns), so that ``v[order.data]`` with the structure, duplicates then summed in that order,
-    is bit for bit ``coo_matrix((v, (r, c))).tocsr()`` for any values ``v``: the three colour
-    channels share one sort (issue 21 item 1)."""
-    from scipy.sparse import coo_matrix
-    idx = np.arange(len(r), dtype=np.int32 if len(r) < 2 ** 31 else np.int64)
-    m = coo_matrix((idx, (r, c)), shape=shape)
-    m.has_canonical_format = True                     # (not so: keeps the duplicates, which tocsr would sum)
-    m = m.tocsr()
-    m.sort_indices()
-    return m
-
-
-#: Entries per slice of the sparse values' float64 arithmetic (:meth:`_Triplets.matrices`).
+#: Entries per slice of the per-crossing float64 arithmetic (:func:`_crossing_layers`, :func:`_crossing_weights`).
 _SLICE = 1 << 20
 
 _DR_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float", np.dtype(np.int32): "Int32"}
@@ -200,10 +188,10 @@ def _buffer(n: int, dtype) -> np.ndarray:
     return np.asarray(dr.empty(getattr(mi, _DR_TYPES[np.dtype(dtype)]), int(n))) if n else np.empty(0, dtype)
 
 
-def _channel(colour, ch: int, s0: int, s1: int):
-    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for its lanes s0..s1."""
+def _channel(colour, ch: int):
+    """Channel ``ch`` of a block's colour (index or None, (M, 3) table) for each of its lanes."""
     index, table = colour
-    return table[0, ch] if index is None else table[:, ch][index[s0:s1]]
+    return table[0, ch] if index is None else table[:, ch][index]
 
 
 def _np(*xs):
@@ -212,13 +200,15 @@ def _np(*xs):
     return [np.asarray(x) for x in xs]
 
 
-def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int):
+def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int, also=()):
     """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
     to ``out``; returns the optical depth of all layers above (for the skin term).
 
-    The weights of every layer come from one evaluation; the skin point under a crossing is then
-    located (a ray along -n) only for the crossings of weight > 0, all layers in one query
-    (:func:`_planar_skin_rows`): a lane's layers below its point weigh 0 and cast no ray."""
+    The weights of every layer come from one evaluation (with the rays' points and directions,
+    which the skin rays below gather, and the caller's ``also``: the skin hits of the rays); the skin point under a crossing is then located (a ray
+    along -n) only for the crossings of weight > 0, all layers in one query
+    (:func:`_planar_skin_rows`): a lane's layers below its point weigh 0 and cast no ray. The
+    entries are one block, each crossing's albedo read from the (K, 3) table at its layer."""
     cosn, wt = _planar_frame(w, npt)
     j0 = first_layer_above(hp, g.d, g.K)
     od_before = mi.Float(0.0)
@@ -230,21 +220,15 @@ def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, off
         od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
         wgts.append(dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od)))      # 0 where not above
         od_before = od_before + od
-    W = np.stack(_np(od_before, *wgts)[1:])                                           # (K - 1, lanes)
-    n = W.shape[1]
-    cand = np.flatnonzero(W.ravel() > 0)                  # layer-major, lanes ascending within a layer
-    if len(cand) == 0:
+    flat = dr.concat(wgts)                                   # (K - 1) x lanes, layer-major
+    dr.eval(od_before, pt, sp, hp, npt, w, flat, *also)      # one kernel
+    idx = dr.compress(flat > 0)                              # per layer, lanes ascending
+    if dr.width(idx) == 0:
         return od_before
-    jj, lane = np.divmod(cand, n)
-    wn, rows, bary = _planar_skin_rows(g, mi.UInt32(lane.astype(np.uint32)), mi.UInt32((jj + 1).astype(np.uint32)),
-                                       sp, hp, npt, w, W.ravel()[cand])
-    pt_np = np.asarray(pt)[lane].astype(np.int32) + np.int32(offset)
-    V = g.base.n_vertices
-    cut = np.searchsorted(jj, np.arange(g.K))             # each layer's slice (the first version's blocks)
-    for j in range(1, g.K):
-        s_ = slice(cut[j - 1], cut[j])
-        if s_.start < s_.stop:
-            out.add(pt_np[s_], [r[s_] + np.int32(j * V) for r in rows], [b[s_] for b in bary], wn[s_], albedo[j])
+    n = dr.opaque(mi.UInt32, dr.width(w))
+    wn, owner, layer, rows, bary = _planar_skin_rows(g, idx % n, idx // n + 1, (pt, sp, hp, npt, w),
+                                                     dr.gather(mi.Float, flat, idx))
+    out.add(owner + np.int32(offset), rows, bary, wn, np.asarray(albedo, np.float64), index=layer)
     return od_before
 
 
@@ -253,12 +237,13 @@ def _planar_frame(w, npt):
     return dr.maximum(dr.dot(w, npt), 1e-4), w - dr.dot(w, npt) * npt
 
 
-def _planar_skin_rows(g, lane, layer, sp, hp, npt, w, wgt):
-    """(weight, rows of layer 0, barycentrics) numpy arrays of candidate crossings (``lane``, 1-based
-    ``layer``, ``wgt`` > 0): the skin triangle under each (a ray along -n from above it; weight 0
-    beyond the skin's edge: no fur scatters there). The crossing point is the one of
-    :func:`_planar_weights`, recomputed from the lane's ray."""
-    sp, hp, npt, w = (dr.gather(type(x), x, lane) for x in (sp, hp, npt, w))
+def _planar_skin_rows(g, lane, layer, rays, wgt):
+    """(weight, owner point, layer, rows, barycentrics) numpy arrays of candidate crossings (``lane``,
+    1-based ``layer``, ``wgt`` > 0) of the ``rays`` (point index, skin point, height, normal and
+    direction of each lane): the skin triangle under each (a ray along -n from above it;
+    weight 0 beyond the skin's edge: no fur scatters there), its rows those of the crossing's layer.
+    The crossing point is the one of :func:`_planar_weights`, recomputed from the lane's ray."""
+    pt, sp, hp, npt, w = (dr.gather(type(x), x, lane) for x in rays)
     cosn, wt = _planar_frame(w, npt)
     hj = dr.gather(mi.Float, mi.Float(np.asarray(g.heights, np.float32)), layer)
     q = sp + ((hj - hp) / cosn) * wt
@@ -266,8 +251,9 @@ def _planar_skin_rows(g, lane, layer, sp, hp, npt, w, wgt):
     pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False)
     on = pi.is_valid()
     rows, bary, _ = _skin_rows(g, pi, on)
-    out = _np(dr.select(on, mi.Float(wgt), 0.0), *rows, *bary)
-    return out[0], [r.astype(np.int32) for r in out[1:4]], out[4:7]
+    row0 = layer * dr.opaque(mi.UInt32, g.base.n_vertices)
+    out = _np(dr.select(on, wgt, 0.0), pt, layer, *(r + row0 for r in rows), *bary)
+    return out[0], out[1].view(np.int32), out[2].view(np.int32), [r.view(np.int32) for r in out[3:6]], out[6:9]
 
 
 def _crossing_layers(g, c) -> np.ndarray:
@@ -345,13 +331,14 @@ def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, al
     pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     hit = pis.is_valid()
     srows, sbary, snrm = _skin_rows(g, pis, hit)
+    front = hit & (dr.dot(w, snrm) < 0)               # the skin is seen from above its shading normal only
     kw = dict(alpha=a if tau == "planar" else float(alpha), albedo=albedo, out=out, offset=row_offset)
     if tau == "planar":
-        od_all = _planar_weights(g, pt, sp, hp, npt, w, **kw)
+        od_all = _planar_weights(g, pt, sp, hp, npt, w, also=(hit, front, *srows, *sbary), **kw)
     else:
         od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), grid=grid, **kw)
-    # the skin: seen through every crossing before it, from above its shading normal only
-    sw = dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0)
+    # the skin: seen through every crossing before it
+    sw = dr.select(front, dr.exp(-a * od_all), 0.0)
     sw, p, r0, r1, r2, b0, b1, b2 = _np(sw, pt, *srows, *sbary)
     out.add(p.astype(np.int64) + row_offset, [r0, r1, r2], (b0, b1, b2), sw, skin_albedo)
     if bands is not None:
@@ -385,7 +372,7 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
 
     Returns
     -------
-    list of scipy.sparse.csr_matrix
+    list of scipy.sparse.coo_matrix
         3 matrices (N, K * V), one per colour channel.
 
     Examples
@@ -418,7 +405,7 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
 
     Returns
     -------
-    list of scipy.sparse.csr_matrix
+    list of scipy.sparse.coo_matrix
         3 matrices (N, K * V).
 
     Examples
@@ -472,8 +459,8 @@ def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
     >>> B = apply_operator(W, table)   # doctest: +SKIP
     """
     K, V, _, nc = table.shape
-    flat = table.reshape(K * V, 3, nc).astype(np.float64)
-    return np.stack([W[c] @ flat[:, c] for c in range(3)], 1).astype(np.float32)
+    flat = np.ascontiguousarray(table.reshape(K * V, 3, nc).transpose(1, 0, 2), dtype=np.float64)
+    return np.stack([W[c] @ flat[c] for c in range(3)], 1).astype(np.float32)
 
 
 def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw) -> np.ndarray:
@@ -523,7 +510,8 @@ def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw
     nc = M0.shape[2]
     T = np.repeat(M0[:, :, None, :], 3, axis=2)
     for _ in range(int(bounces)):
-        full = (A @ T.reshape(L, -1)).reshape(g.K, V, 3, nc)
+        full = np.einsum("kl,lx->kx", A, T.reshape(L, -1)).reshape(g.K, V, 3, nc)   # (not A @ T: numpy's
+        # matmul of float64 by float32 takes a slow loop, and BLAS threads on a (K, L) matrix cost more than the work)
         T = M0[:, :, None, :] + apply_operator(W, full).reshape(L, V, 3, nc)
     return T.astype(np.float32)
 
@@ -543,7 +531,7 @@ def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albe
 
     Returns
     -------
-    (np.ndarray, list of scipy.sparse.csr_matrix)
+    (np.ndarray, list of scipy.sparse.coo_matrix)
 
     Examples
     --------
