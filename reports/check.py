@@ -441,7 +441,7 @@ def _sq_value(mv: dict, name: str) -> float:
 
 def _bound_row(key, mv_now: dict, base: dict | None, margin: float) -> dict:
     name = key.split("_", 1)[1]
-    val, se = mv_now["corrected"], mv_now["se_sq"]
+    val = mv_now["corrected"]
     row = {"metric": key, "value": val, "display": mv_now["display"], "noise_floor": mv_now["noise_floor"],
            "kind": "baseline"}
     if base is None:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from furprt.errors import InputError
-from furprt.imaging import LUMINANCE, false_colour, luminance, save_png, to_srgb8
+from furprt.imaging import false_colour, luminance, save_png, to_srgb8
 from furprt.io import atomic_write_bytes, write_exr
 
 from .metrics import Image, z_map as _z

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
@@ -195,7 +194,6 @@ def _close(a, b, rtol=1e-9):
 def test_report_in_headless_chromium(report):
     """Each interaction of the viewer in Chromium at 1280 px, a screenshot of each state in SHOTS."""
     from playwright.sync_api import sync_playwright
-    import numpy as np
     SHOTS.mkdir(parents=True, exist_ok=True)
     errors, requests = [], []
     data = viewer_index(report)

@@ -8,7 +8,7 @@ import pytest
 
 from furprt.errors import InputError
 from furprt.imaging import LUMINANCE
-from furprt.io import read_exr, read_exr_header
+from furprt.io import read_exr
 from furprt.reports.ci import append_step_summary, safe_name, write_failure_images, write_junit, z_map
 
 

@@ -104,7 +104,6 @@ def test_marcher_matches_old_loop_on_the_bunny(bunny):
     assert r.stats["unsafe_walked"] > 0         # folded cells are walked with their entering triangles
     tau_old, rec_old = _old_march(g, o, w, tmax, vis)
     tau_new = np.asarray(r.tau)
-    c_old = _by_lane(rec_old[:, 0], n)
     c_new = np.asarray(r.count)
     assert np.array_equal(_by_lane(r.records.lane, n), c_new)
     # the cap the old traced tau had (2K + 4 + 2K with fins) is exceeded on this concave mesh
@@ -180,8 +179,6 @@ def test_marcher_matches_old_loop_for_camera_rays(bunny):
     """Camera rays (no start vertex: Embree finds the first crossing) with the skin as tmax, fins on."""
     from furprt.method.march import march
     s, g = bunny
-    from furprt.method.relight import View
-    v = View.__new__(View)
     rng = np.random.default_rng(3)
     tgt = g.base.V[rng.integers(0, g.base.n_vertices, 3000)] + rng.normal(scale=0.05, size=(3000, 3))
     cam = np.array(s.camera.origin, np.float64)

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, needs_data, small
+from conftest import ROOT, small
 from furprt.method.compress import fit_layers
 from furprt.errors import InputError, ParameterError
 from furprt.model.geometry import build_geometry

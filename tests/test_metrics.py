@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from scipy.stats import t as student_t
 
-from conftest import small
 from furprt.errors import ParameterError
 from furprt.reports import metrics as M
 

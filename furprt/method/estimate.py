@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from ..imaging import luminance
-from ..jit import dr, mi
+from ..jit import mi
 from .compress import NO_POLYNOMIAL, check_layers, fit_layers, interpolate_at, is_polynomial, take_layers
 from .relight import View
 from .transfer import alpha_dr, transfer_points

@@ -86,7 +86,6 @@ def _load_check(folder: Path, e: dict, missing: list) -> dict | None:
 def _files(e, chans, scales) -> tuple[dict, dict]:
     """The viewer's files of one check and its index entry; ``scales`` gathers the error maps' magnitudes."""
     from ..metrics import flip_exposure, flip_map
-    key = e["check"]
     a = "baseline" if "baseline" in chans else "gt"
     t, r = chans["test"], chans[a]
     mask = t.get("mask", np.ones_like(t["R"])) > 0.5
