@@ -323,13 +323,13 @@ def _check_inputs(scene, against, reference, steps, lr, resolution):
 def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str = "direct", reference=None,
               steps: int = 40, lr: float = 0.15, decay: float = 0.93, seed: int = 0, config=None, spp: int | None = None,
               groups: int = 4, resolution=None, progress: bool = False, targets=(), schedule: str = "exponential",
-              solve_albedos: bool = False, betas=(0.9, 0.999)) -> Calibration:
+              solve_albedos: bool = False, betas=(0.9, 0.999), start=None) -> Calibration:
     """Fit the method's parameters ``fit`` to a target image by gradient descent (``mi.ad.Adam``).
 
     Parameters
     ----------
     scene : furprt.model.spec.Scene
-        Its values are the starting point.
+        Its values are the starting point (unless ``start`` gives them) and its ground truth the target.
     fit : sequence of str or str
         Parameters among :data:`FITTABLE` (a comma-separated string works too).
     against : {'direct', 'full'}
@@ -395,6 +395,11 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         own object pixels), its SE the root sum of squares; the fitted parameters' values in
         these scenes are ignored (``scene``'s are the start). The result's images are
         ``scene``'s.
+    start : mapping, optional
+        Start values of fitted parameters (key -> value, as ``--set`` writes them), in place of
+        ``scene``'s: the method starts from ``scene`` with them, while the ground truth (when
+        ``reference`` is None) is still ``scene``'s, so a fit can start away from the values its
+        target was rendered at (the recovery test: ground truth at alpha 40, ``start={"fur.alpha": 10}``).
 
     Returns
     -------
@@ -404,7 +409,10 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     ------
     furprt.errors.ParameterError
         An empty fit list, a parameter that is not differentiable, not in the scene or not
-        fitted; ``against`` not a mode; ``steps`` < 1; ``lr`` not > 0; ``groups`` < 2.
+        fitted; ``against`` not a mode; ``steps`` < 1; ``lr`` not > 0; ``groups`` < 2; the
+        settings' ``pixel_samples`` < 1; a ``start`` key that is not fitted.
+    furprt.errors.SpecError
+        A ``start`` value out of its range.
     furprt.errors.InputError
         A reference of the wrong size or with non-finite values.
 
@@ -426,6 +434,11 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     st = method_settings(scene, config)
     params = _check_fit(scene, fit, st)
     ref = _check_inputs(scene, against, reference, steps, lr, resolution)
+    truth, scene = scene, _start_scene(scene, start, params)
+    if isinstance(st["pixel_samples"], bool) or not isinstance(st["pixel_samples"], (int, np.integer)) \
+            or st["pixel_samples"] < 1:
+        raise ParameterError(f"pixel_samples = {st['pixel_samples']!r}: expected an integer >= 1 (the method's "
+                             f"sub-pixel samples per view)")
     if groups < 2:
         raise ParameterError(f"groups = {groups}: expected >= 2 (the method's pixel variance needs two groups)")
     if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
@@ -442,7 +455,7 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
         raise ParameterError(f"schedule = {schedule!r}: expected one of {', '.join(SCHEDULES)}")
     if ref is None:
         from furprt.groundtruth.render import render_groundtruth
-        gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
+        gt = render_groundtruth(truth, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
     methods, refs = [_Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params)], [ref]
     for s_i, r_i in targets:
@@ -459,7 +472,9 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
                   reference="given" if reference is not None else f"ground truth {against}, spp {spp or 'scene'}",
                   gradients="reverse mode through bake and relight; vertex transfer to first order in alpha "
                             "by forward mode at each iterate", optimiser="mi.ad.Adam", resolution=resolution,
-                  targets=1 + len(targets))
+                  targets=1 + len(targets), start_given=dict(start) if start else None,
+                  target_values=None if reference is not None else {p.key: _value(truth, p.key) for p in params},
+                  target_overrides=[{}] + [_differences(truth, s_i, c.fit) for s_i, _ in targets])
     return c
 
 
@@ -502,6 +517,26 @@ def _more_target(scene, ref, fit, *, config, against, spp, seed, steps, lr, reso
         gt = render_groundtruth(scene, against, spp, seed, resolution=resolution, progress=progress)
         ref = (np.asarray(gt.mean, np.float64), np.asarray(gt.variance, np.float64))
     return _Method(scene, st, groups=groups, resolution=resolution, seed=seed, params=params), ref
+
+
+def _start_scene(scene, start, params):
+    """``scene`` with the ``start`` values of fitted parameters (:func:`calibrate`'s ``start``), or ``scene``."""
+    from furprt.errors import ParameterError
+    if not start:
+        return scene
+    keys = [p.key for p in params]
+    for k in start:
+        if k not in keys:
+            raise ParameterError(f"start {k!r}: not a fitted parameter; expected one of {', '.join(keys)}")
+    return scene.with_overrides(dict(start))
+
+
+def _differences(base, other, skip=()) -> dict:
+    """The values (``'section.key'`` -> value) in which scene ``other`` differs from ``base``, ``skip`` left out:
+    what a target of :func:`calibrate` changes (another camera, another light)."""
+    a, b = base.to_dict(), other.to_dict()
+    return {f"{sec}.{k}": v for sec in b for k, v in b[sec].items()
+            if a.get(sec, {}).get(k) != v and f"{sec}.{k}" not in skip}
 
 
 def _target(method, ref):

@@ -142,15 +142,12 @@ WELL_POSED_VIEWS = (("the scene's camera", {}), ("camera from above", {"camera.o
 
 
 def bandlimited_light(folder=None) -> Path:
-    """Write the validations' band-limited light (:func:`furprt.model.lighting.quadratic_light_sh`, 3 SH
-    bands hold it exactly) as a 128 x 256 lat-long map under ``folder`` (default the furprt cache's
+    """Write the validations' band-limited light (:func:`furprt.model.lighting.write_quadratic_light`, as
+    ``furprt data bandlimited`` does) as a 128 x 256 lat-long map under ``folder`` (default the furprt cache's
     ``studies`` folder: one path, so the ground truths' cache entries, keyed by the path and the file's
     bytes, are found again); the path."""
-    from furprt.cache import cache_root
-    from furprt.model.lighting import quadratic_light_sh, write_bandlimited_envmap
-    folder = Path(cache_root()) / "studies" if folder is None else folder
-    Path(folder).mkdir(parents=True, exist_ok=True)
-    return Path(write_bandlimited_envmap(Path(folder) / "bandlimited-order2.exr", quadratic_light_sh(), 128, 256))
+    from furprt.model.lighting import QUADRATIC_LIGHT_FILE, write_quadratic_light
+    return write_quadratic_light(None if folder is None else Path(folder) / QUADRATIC_LIGHT_FILE)
 
 
 def well_posed_config(cfg=WELL_POSED) -> dict:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import emit, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import emit, method_config, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
-__all__ = ["add_commands"]
+__all__ = ["add_commands", "parse_betas", "parse_start", "view_scenes"]
 
 
 def cmd_calibrate(args):
@@ -29,14 +29,19 @@ def cmd_calibrate(args):
     from ..reports.html.calibration import calibration_page
     if args.reference_variance and not args.reference:
         raise InputError(f"--reference-variance {args.reference_variance}: given without --reference MEAN.exr")
+    if args.view and args.reference:
+        raise InputError(f"--view {args.view[0]!r} with --reference {args.reference}: a view is fitted to its own "
+                         f"ground truth (--against), which a given image is not; give one or the other")
     scene = load_scene(args.scene, overrides_of(args))
     res = parse_resolution(args.resolution)
+    betas, start = parse_betas(args.betas), parse_start(args.start)
+    targets = [(s, None) for s in view_scenes(scene, args.view, args.fit)]
     ref = load_reference(args.reference, args.reference_variance) if args.reference else None
-    config = {k: getattr(args, k) for k in ("sh_bands", "samples", "tau", "transfer_at", "subset", "poly_order")
-              if getattr(args, k) is not None}
     c = calibrate(scene, args.fit, against=args.against, reference=ref, steps=args.steps, lr=args.lr, decay=args.decay,
-                  seed=args.seed,
-                  config=config, spp=args.spp, groups=args.groups, resolution=res, progress=not args.quiet)
+                  seed=args.seed, config=method_config(args), spp=args.spp, groups=args.groups, resolution=res,
+                  progress=not args.quiet, targets=targets, schedule=args.schedule, solve_albedos=args.solve_albedos,
+                  betas=betas, start=start)
+    c.meta["views"] = list(args.view)
     out = Path(args.output or "out/calibrate")
     written = write_calibration(out, c)
     written["html"] = str(atomic_write_text(out / "calibration.html", "<!doctype html><meta charset=utf-8><title>"
@@ -45,12 +50,135 @@ def cmd_calibrate(args):
     fmt = lambda v: ", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}"
     text = "\n".join([f"{k}: {fmt(c.start[k])} -> {fmt(c.values[k])}" for k in c.fit] +
                      [f"loss {s['loss_start']:.3g} -> {s['loss_final']:.3g} +- {s['loss_final_se']:.2g} (floor 0; "
-                      f"{s['n_pixels']} object pixels) after {s['steps_run']} steps, "
+                      f"{s['n_pixels']} object pixels, {1 + len(targets)} target(s)) after {s['steps_run']} steps, "
                       f"{'converged' if c.converged else 'not converged'}; written to {out}"])
     emit(args, {"scene": scene.name, "fit": list(c.fit), "values": c.values, "start": c.start,
                 "loss_final": s["loss_final"], "loss_final_se": s["loss_final_se"], "converged": c.converged,
-                "steps_run": s["steps_run"], "written": written}, text)
+                "steps_run": s["steps_run"], "targets": 1 + len(targets), "written": written}, text)
     return 0
+
+
+def parse_betas(text: str) -> tuple:
+    """``--betas B1,B2``: Adam's two betas, each in [0, 1).
+
+    Parameters
+    ----------
+    text : str
+        ``'0.5,0.5'``.
+
+    Returns
+    -------
+    (float, float)
+
+    Raises
+    ------
+    ParameterError
+        Not two comma-separated numbers, or one outside [0, 1) (exit 2).
+
+    Examples
+    --------
+    >>> parse_betas("0.5,0.5")
+    (0.5, 0.5)
+    """
+    from ..errors import ParameterError
+    try:
+        b = tuple(float(x) for x in str(text).split(","))
+    except ValueError:
+        b = ()
+    if len(b) != 2:
+        raise ParameterError(f"--betas {text!r}: expected two numbers B1,B2, each in [0, 1), e.g. 0.5,0.5")
+    for x in b:
+        if not 0 <= x < 1:
+            raise ParameterError(f"--betas {text!r}: {x:g} is outside [0, 1) (each of Adam's betas is in [0, 1))")
+    return b
+
+
+def parse_start(items) -> dict:
+    """``--start KEY=VALUE`` (repeatable): the fit's start values, ``--set``'s syntax (VALUE is TOML).
+
+    Parameters
+    ----------
+    items : list of str
+
+    Returns
+    -------
+    dict
+        Parameter -> value (checked against the fitted parameters and their ranges by ``calibrate``).
+
+    Raises
+    ------
+    SpecError
+        An item without ``=``, or a key named twice (exit 2).
+
+    Examples
+    --------
+    >>> parse_start(["fur.alpha=10", "materials.fur_albedo=[0.3, 0.2, 0.1]"])
+    {'fur.alpha': 10, 'materials.fur_albedo': [0.3, 0.2, 0.1]}
+    """
+    from ..errors import SpecError
+    from ..model.spec import parse_override
+    out = {}
+    for t in items or ():
+        k, v = parse_override(t)
+        if k in out:
+            raise SpecError(f"--start {t!r}: {k} named twice")
+        out[k] = v
+    return out
+
+
+def view_scenes(scene, views, fit) -> list:
+    """``--view 'SECTION.KEY=VALUE[;...]'`` (repeatable): each a variant of ``scene`` (another camera, another
+    light) fitted together with it, to its own ground truth: calibrate's ``targets``.
+
+    Parameters
+    ----------
+    scene : furprt.model.spec.Scene
+        The scene with ``--set`` applied (the ground truth's values; ``--start`` is calibrate's).
+    views : list of str
+        The ``--view`` arguments.
+    fit : str
+        ``--fit`` (a view may not set a fitted parameter: its value there would be ignored).
+
+    Returns
+    -------
+    list of furprt.model.spec.Scene
+
+    Raises
+    ------
+    SpecError
+        An empty view, an item without ``=``, a key that is not a scene key, a value out of range (exit 2).
+    ParameterError
+        A fitted parameter set in a view (exit 2).
+
+    Examples
+    --------
+    >>> from furprt.model.spec import load_scene
+    >>> [s.camera.origin for s in view_scenes(load_scene("plane-121"), ["camera.origin=[0.0,2.2,0.3]"], "fur.alpha")]
+    [[0.0, 2.2, 0.3]]
+    """
+    from ..errors import ParameterError, SpecError
+    from ..model.spec import SCHEMA, parse_override
+    fitted = {k.strip() for k in str(fit).split(",")}
+    out = []
+    for text in views or ():
+        items = [t for t in text.split(";") if t.strip()]
+        if not items:
+            raise SpecError(f"--view {text!r}: empty; expected SECTION.KEY=VALUE[;SECTION.KEY=VALUE...]")
+        ov = dict(parse_override(t) for t in items)
+        for k in ov:
+            sec, _, key = k.partition(".")
+            if key not in SCHEMA.get(sec, {}):
+                valid = f"valid keys in [{sec}]: {', '.join(SCHEMA[sec])}" if sec in SCHEMA else \
+                    f"valid sections: {', '.join(SCHEMA)}"
+                raise SpecError(f"--view {text!r}: {k!r} is not a scene key; {valid}")
+            if k in fitted:
+                raise ParameterError(f"--view {text!r}: {k} is fitted (--fit), so its value in a view would be "
+                                     f"ignored; set its start with --start, its true value with --set")
+        try:
+            out.append(scene.with_overrides(ov))
+        except SpecError as e:
+            raise SpecError(f"--view {text!r}: {e}") from None
+    return out
 
 
 def add_commands(sub):
@@ -62,12 +190,14 @@ def add_commands(sub):
         What ``ArgumentParser.add_subparsers()`` returned.
     """
     p = sub.add_parser("calibrate", help="fit the method's parameters to the ground truth by gradients",
-                       description="Fit the method's parameters (the scene's values are the start) to the scene's "
-                                   "own ground truth (--against direct or full) or to a given image (--reference) "
+                       description="Fit the method's parameters (the scene's values are the start, unless --start "
+                                   "gives them) to the scene's own ground truth (--against direct or full; with "
+                                   "--view, several variants' ground truths at once) or to a given image (--reference) "
                                    "by Adam (mi.ad.Adam) on gradients taken in reverse mode through the method's "
                                    "bake and relight. The loss is the mean over the object pixels (method coverage "
                                    "> 0) and channels of (m - g)^2 - var_m - var_g (noise floor 0); the fit stops "
-                                   "when it is within 1 SE of 0 at two steps, or after --steps. Writes "
+                                   "when it is within 1 SE of 0 at two steps, or after --steps (--schedule cosine: "
+                                   "every step run). Writes "
                                    "calibration.json (values, loss curve, trajectory), before/after/reference EXRs "
                                    "and calibration.html; `furprt report DIR` shows the folder.")
     scene_args(p)
@@ -85,6 +215,25 @@ def add_commands(sub):
     p.add_argument("--spp", type=int, help="ground-truth samples per pixel (default: the scene's)")
     p.add_argument("--groups", type=int, default=4, help="the method's independent view groups (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of both renderers (default 0)")
+    p.add_argument("--schedule", choices=("exponential", "cosine"), default="exponential",
+                   help="the learning rate of step k of --steps: exponential, lr * decay^k, stopping once the loss "
+                        "is within 1 SE of 0 at two steps (default); cosine, lr * (1 + cos(pi k / steps)) / 2, every "
+                        "step run (--decay unused)")
+    p.add_argument("--solve-albedos", action="store_true",
+                   help="solve the fitted albedos by linear least squares at every iterate (variable projection) "
+                        "and let Adam move the other fitted parameters (at least one, not lighting.scale)")
+    p.add_argument("--betas", default="0.9,0.999", metavar="B1,B2",
+                   help="Adam's beta_1 (momentum) and beta_2 (gradient-size memory), each in [0, 1) "
+                        "(default 0.9,0.999; the well-posed recovery: 0.5,0.5)")
+    p.add_argument("--start", action="append", default=[], metavar="KEY=VALUE",
+                   help="start a fitted parameter here instead of at the scene's value (repeatable; VALUE is TOML, "
+                        "as for --set); the ground truth stays at the scene's values (--set), so "
+                        "--set fur.alpha=40 --start fur.alpha=10 fits from 10 to a ground truth at 40")
+    p.add_argument("--view", action="append", default=[], metavar="SECTION.KEY=VALUE[;...]",
+                   help="one more target fitted together with the scene (repeatable): the scene with these "
+                        "overrides (e.g. 'camera.origin=[0.0,2.2,0.3]' or 'lighting.path=other.exr'), against its "
+                        "own ground truth (--against); the losses are summed, their SEs in quadrature; not with "
+                        "--reference, and not setting a fitted parameter")
     method_settings_args(p)
     resolution_arg(p)
     out_arg(p, metavar="DIR", help="output folder (default out/calibrate)", folder=True, default="out/calibrate")

@@ -14,7 +14,7 @@ import sys
 
 from ..errors import ParameterError
 
-__all__ = ["command_parser", "method_settings_args", "scene_args", "common_args", "load_scene_args", "emit", "json_safe", "warn_data_dir", "out_arg", "resolution_arg",
+__all__ = ["command_parser", "method_settings_args", "method_config", "scene_args", "common_args", "load_scene_args", "emit", "json_safe", "warn_data_dir", "out_arg", "resolution_arg",
            "parse_resolution", "overrides_of", "check_override_keys"]
 
 
@@ -321,17 +321,54 @@ def json_safe(value):
     return value
 
 
+#: The method's settings of :func:`method_settings_args` (``method_settings``' names), with their type and help.
+_METHOD_SETTINGS = (("sh_bands", int, "SH bands"), ("samples", int, "transfer directions per point"),
+                    ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
+                    ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
+                    ("poly_order", int, "layer polynomial order (-1: none)"),
+                    ("pixel_samples", int, "sub-pixel samples per view, prt.pixel_samples (>= 1)"))
+
+
 def method_settings_args(p) -> None:
     """Add the method's settings (``--sh-bands``, ``--samples``, ``--tau``, ``--transfer-at``, ``--subset``,
-    ``--poly-order``; each defaults to the scene's) to the parser ``p`` of ``gradcheck`` and ``calibrate``.
+    ``--poly-order``, ``--pixel-samples``; each defaults to the scene's) to the parser ``p`` of ``gradcheck``
+    and ``calibrate``; :func:`method_config` reads them back.
 
     Parameters
     ----------
     p : argparse.ArgumentParser
         The command's parser.
     """
-    for k, kind, h in [("sh_bands", int, "SH bands"), ("samples", int, "transfer directions per point"),
-                       ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
-                       ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
-                       ("poly_order", int, "layer polynomial order (-1: none)")]:
+    for k, kind, h in _METHOD_SETTINGS:
         p.add_argument("--" + k.replace("_", "-"), dest=k, type=kind, help=f"the method's {h} (default: the scene's)")
+
+
+def method_config(args) -> dict:
+    """The method's settings given on the command line (:func:`method_settings_args`), as the ``config``
+    of :func:`furprt.method.derivative.method_settings` (those not given are left to the scene).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed by a parser with :func:`method_settings_args`.
+
+    Returns
+    -------
+    dict
+        Setting -> value, e.g. ``{'sh_bands': 3, 'pixel_samples': 16}``.
+
+    Raises
+    ------
+    ParameterError
+        ``--pixel-samples`` < 1 (exit 2).
+
+    Examples
+    --------
+    >>> method_config(argparse.Namespace(sh_bands=3, samples=None, tau=None, transfer_at=None, subset=None,
+    ...                                  poly_order=None, pixel_samples=16))
+    {'sh_bands': 3, 'pixel_samples': 16}
+    """
+    ps = getattr(args, "pixel_samples", None)
+    if ps is not None and ps < 1:
+        raise ParameterError(f"--pixel-samples {ps}: expected an integer >= 1 (the method's sub-pixel samples per view)")
+    return {k: getattr(args, k) for k, _, _ in _METHOD_SETTINGS if getattr(args, k, None) is not None}

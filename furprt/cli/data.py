@@ -1,9 +1,9 @@
-"""``furprt data [fetch]`` and ``furprt cache info|clear``: the data registry and the cache."""
+"""``furprt data [fetch|bandlimited]`` and ``furprt cache info|clear``: the data registry and the cache."""
 from __future__ import annotations
 
 import shutil
 
-from .common import common_args, emit
+from .common import common_args, emit, out_arg
 
 __all__ = ["add_commands"]
 
@@ -29,6 +29,11 @@ def cmd_data(args):
         The exit status (None: 0); bad input raises a FurprtError (exit 2).
     """
     from ..data import entry, fetch, status
+    if args.action == "bandlimited":
+        return _bandlimited(args)
+    if args.output:
+        from ..errors import ParameterError
+        raise ParameterError(f"-o/--out {args.output}: only `furprt data bandlimited` writes a file")
     if args.action == "fetch":
         keys = args.keys or [r["key"] for r in status()]
         for k in keys:
@@ -50,6 +55,18 @@ def cmd_data(args):
     emit(args, rows, _table(rows))
     if args.action == "list" and args.check and any(r["where"] in ("missing", "invalid") for r in rows):
         return 1
+
+
+def _bandlimited(args):
+    """``furprt data bandlimited [-o FILE.exr]``: write the validations' band-limited light."""
+    from ..errors import ParameterError
+    from ..model.lighting import write_quadratic_light
+    if args.keys:
+        raise ParameterError(f"furprt data bandlimited {' '.join(args.keys)}: takes no registry keys "
+                             f"(it writes one generated map; -o FILE.exr names it)")
+    path = write_quadratic_light(args.output)
+    emit(args, {"written": str(path), "height": 128, "width": 256, "sh_bands": 3},
+         f"wrote {path} (128 x 256 lat-long; 3 SH bands hold it exactly): use it as --envmap {path}")
 
 
 def _size(p):
@@ -94,12 +111,22 @@ def add_commands(sub):
     ----------
     sub : the subparsers of ``furprt``'s parser.
     """
-    a = sub.add_parser("data", help="list the registry's data files and where each was found; `data fetch` fetches")
-    a.add_argument("action", nargs="?", choices=("list", "fetch"), default="list")
+    a = sub.add_parser("data", help="list the registry's data files and where each was found; `data fetch` fetches",
+                       description="list (default): the registry's data files and where each was found; fetch: "
+                                   "fetch (and verify) them; bandlimited: write the validations' band-limited light "
+                                   "(furprt.model.lighting.quadratic_light: a quadratic radiance that 3 SH bands hold "
+                                   "exactly, so SH truncation is no approximation under it) as a 128 x 256 lat-long "
+                                   "EXR, for --envmap (the well-posed calibration's light, README 'Calibration by "
+                                   "gradients').")
+    a.add_argument("action", nargs="?", choices=("list", "fetch", "bandlimited"), default="list")
     a.add_argument("keys", nargs="*", help="registry keys (default: all)")
     a.add_argument("--check", action="store_true", help="exit 1 when a file is missing or invalid")
     common_args(a)
-    a.set_defaults(fn=cmd_data)
+    out_arg(a, metavar="FILE.exr", folder=False,
+            help="bandlimited: the EXR written (default: bandlimited-order2.exr in the cache's studies folder, "
+                 "the studies' own, whose ground truths the cache then finds again)")
+    a.set_defaults(fn=cmd_data, writes=lambda args: [(args.output, False, "-o/--out")]
+                   if args.action == "bandlimited" and args.output else [])
 
     a = sub.add_parser("cache", help="the cache folder (FURPRT_CACHE or the user's cache folder): info or clear")
     a.add_argument("action", choices=("info", "clear"))

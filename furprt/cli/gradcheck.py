@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import command_parser, emit, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
+from .common import command_parser, emit, method_config, method_settings_args, out_arg, overrides_of, parse_resolution, resolution_arg, scene_args
 
 __all__ = ["add_commands"]
 
@@ -37,8 +37,7 @@ def cmd_gradcheck(args):
     scene = load_scene(args.scene, overrides_of(args))
     res = parse_resolution(args.resolution)
     out = Path(args.output or "out/gradcheck")
-    config = {k: getattr(args, k) for k in ("sh_bands", "samples", "tau", "transfer_at", "subset", "poly_order")
-              if getattr(args, k) is not None}
+    config = method_config(args)
     results, text = [], []
     for prm in args.param:
         r, md, gd = gradcheck(scene, prm, config, mode=args.mode, spp=args.spp, groups=args.groups,

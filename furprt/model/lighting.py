@@ -20,7 +20,11 @@ from ..io import read_radiance_image, write_exr
 from .sh import rotation_matrix_x, rotation_matrix_y, sh_eval_np, window
 
 __all__ = ["Lighting", "lighting_to_world", "latlong_directions", "project_latlong", "project_emitter", "load_envmap",
-           "bandlimited_latlong", "write_bandlimited_envmap", "quadratic_light", "quadratic_light_sh"]
+           "bandlimited_latlong", "write_bandlimited_envmap", "quadratic_light", "quadratic_light_sh",
+           "write_quadratic_light", "QUADRATIC_LIGHT_FILE"]
+
+#: The file name of :func:`write_quadratic_light`'s map in its default folder (the cache's ``studies``).
+QUADRATIC_LIGHT_FILE = "bandlimited-order2.exr"
 
 
 def load_envmap(path: str, clamp: bool = False) -> np.ndarray:
@@ -498,3 +502,37 @@ class Lighting:
         else:
             c = project_emitter(self.emitter(), bands, n_quadrature)
         return c * window(bands, window_kind)[:, None]
+
+
+def write_quadratic_light(path=None, height: int = 128, width: int = 256):
+    """Write the validations' band-limited light (:func:`quadratic_light`, its 3 SH bands
+    :func:`quadratic_light_sh`) as a lat-long EXR (:func:`write_bandlimited_envmap`) for a scene's
+    ``lighting.path``: the light under which 3 SH bands are no approximation (the well-posed
+    calibration of ``studies/calibration.py``, ``furprt data bandlimited``).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        The EXR file to write; default :data:`QUADRATIC_LIGHT_FILE` in the furprt cache's ``studies``
+        folder (one path, so the ground truths cached under it, keyed by the path and the file's
+        bytes, are found again).
+    height, width : int
+        Map size (default 128 x 256, as the studies').
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> write_quadratic_light(os.path.join(tempfile.mkdtemp(), "q.exr"), 4, 8).name
+    'q.exr'
+    """
+    from pathlib import Path
+    if path is None:
+        from ..cache import cache_root
+        path = Path(cache_root()) / "studies" / QUADRATIC_LIGHT_FILE
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return Path(write_bandlimited_envmap(path, quadratic_light_sh(), height, width))
