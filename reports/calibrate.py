@@ -528,7 +528,11 @@ def _start_scene(scene, start, params):
     for k in start:
         if k not in keys:
             raise ParameterError(f"start {k!r}: not a fitted parameter; expected one of {', '.join(keys)}")
-    return scene.with_overrides(dict(start))
+    from furprt.errors import SpecError
+    try:
+        return scene.with_overrides(dict(start))
+    except SpecError as e:
+        raise SpecError(f"start {dict(start)}: {e}") from None
 
 
 def _differences(base, other, skip=()) -> dict:

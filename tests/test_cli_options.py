@@ -16,6 +16,7 @@ from furprt.cli import main
 from furprt.cli import render as cli_render
 from furprt.cli import study as cli_study
 from furprt.cli import check as cli_check
+from furprt.cli import data as cli_data
 from furprt.errors import ParameterError
 
 #: command line -> the cmd_* function that does its work
@@ -28,8 +29,9 @@ WRITERS = {
     "report": (["report", "results"], cli_study, "cmd_report"),
     "demo": (["demo"], cli_study, "cmd_demo"),
     "check": (["check"], cli_check, "cmd_check"),
+    "data": (["data", "bandlimited"], cli_data, "cmd_data"),
 }
-FILE_OUTPUT = {"precompute", "render"}        # -o names a file (else a folder)
+FILE_OUTPUT = {"precompute", "render", "data"}        # -o names a file (else a folder)
 
 
 def _spy(monkeypatch, name):

@@ -119,6 +119,8 @@ def parse_start(items) -> dict:
     from ..model.spec import parse_override
     out = {}
     for t in items or ():
+        if "=" not in t:
+            raise SpecError(f"--start {t!r}: expected KEY=VALUE, e.g. --start fur.alpha=10")
         k, v = parse_override(t)
         if k in out:
             raise SpecError(f"--start {t!r}: {k} named twice")
