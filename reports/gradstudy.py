@@ -47,7 +47,11 @@ CONFIGS = [
 PARAMS = ["fur.alpha", "materials.fur_albedo_tip", "lighting.sh[6]"]
 
 
-__all__ = ["run", "table", "write", "CONFIGS", "PARAMS"]
+#: The band-limit isolation (:func:`band_limit_rows`): the alpha derivative at alpha 10, every approximation off,
+#: under the plane's map at 4, 6 and 8 SH bands and under the band-limited light at 3 (SH truncation no approximation).
+BAND_LIMIT_CASES = [("plane's map", 4), ("plane's map", 6), ("plane's map", 8), ("band-limited light", 3)]
+
+__all__ = ["run", "table", "write", "band_limit_rows", "CONFIGS", "PARAMS", "BAND_LIMIT_CASES"]
 
 
 def _commit() -> str:
@@ -142,3 +146,50 @@ def write(doc: dict, folder, quick: bool = False) -> list:
                                              f"{doc['gt_spp']} spp, method {doc['groups']} view groups, "
                                              f"{doc['samples']} transfer directions.\n\n{table(doc)}\n")
     return [a, b]
+
+
+def band_limit_rows(alpha: float = 10.0, progress: bool = False, cases=BAND_LIMIT_CASES) -> list[dict]:
+    """Where the alpha derivative's disagreement at low alpha comes from: the study's first configuration
+    (every approximation of the transfer off) at ``alpha``, under the plane's map with more and more SH
+    bands and under the validations' band-limited light (:func:`furprt.model.lighting.write_quadratic_light`,
+    which 3 bands hold exactly), each against the ground truth's derivative under the same light (the
+    study's sizes: 12 x 12, 256 spp, 8 view groups, 64 directions).
+
+    Parameters
+    ----------
+    alpha : float
+    progress : bool
+        One line per case on stderr.
+    cases : sequence of (light, bands)
+        ``light`` "plane's map" or "band-limited light".
+
+    Returns
+    -------
+    list of dict
+        Per case: light, bands and :func:`~furprt.reports.gradcheck.compare_derivatives`' figures.
+
+    Examples
+    --------
+    >>> rows = band_limit_rows()          # doctest: +SKIP
+    """
+    from furprt.groundtruth.derivative import gt_derivative
+    from furprt.method.derivative import derivative
+    from furprt.model.lighting import write_quadratic_light
+    from furprt.model.spec import load_scene
+    lights = {"plane's map": {}, "band-limited light": {"lighting.kind": "envmap",
+                                                        "lighting.path": str(write_quadratic_light())}}
+    cfg = dict(CONFIGS[0][1], samples=64)
+    rows, gts = [], {}
+    for light, bands in cases:
+        s = load_scene(SCENE, dict(BASE, **{"camera.resolution": [12, 12], "fur.alpha": alpha}, **lights[light]))
+        if light not in gts:
+            gts[light] = gt_derivative(s, "fur.alpha", spp=256, seed=1, progress=False)
+        gd = gts[light]
+        md = derivative(s, "fur.alpha", dict(cfg, sh_bands=bands), groups=8, seed=2)
+        r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, md.coverage > 0,
+                                cm=md.covariance, cg=gd.covariance)
+        rows.append(dict({"light": light, "bands": bands, "alpha": alpha}, **r))
+        if progress:
+            print(f"alpha {alpha:g} {light} {bands} bands: agree={r['agree']} z_mean {r['z_mean']:+.2f} "
+                  f"z_l2 {r['z_l2']:+.2f}", file=sys.stderr)
+    return rows
