@@ -42,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import readme_block, run_info  # noqa: E402  (the studies' shared helpers)
+from furprt.reports.html.studies import bounce_share  # noqa: E402  (defined once, beside the report's section)
 SETTINGS = {"resolution": 32, "groups": 8, "pixel_samples": 4, "samples": 128, "spp": 512, "bounces": [0, 1, 2]}
 #: Precomputes timed per row (their median is the row's cost).
 REPEATS = 3
@@ -173,16 +174,6 @@ def measure(names, cfg=None, progress: bool = False, points=()) -> dict:
             "region": "object pixels of both images (reports/metrics.py object_mask)",
             "reference": "full ground truth (furprt integrator, multiple scattering of the shell model)",
             "share": "1 - |D_N| / |D_0|, D = mean over the region of lum(full) - lum(method)"}
-
-
-def bounce_share(sd, r) -> tuple[float, float]:
-    """(the light the N passes add, (D_0 - D_N), as a share of the ground truth's interreflection
-    D_GT = mean lum(full - direct); its SE from the three means, taken as independent)."""
-    f0, fn, gt = sd["rows"][0]["full"], r["full"], sd["gt_full_over_direct"]
-    share = (f0["mean_diff"] - fn["mean_diff"]) / gt["mean_diff"]
-    se = np.hypot(np.hypot(f0["mean_diff_se"], fn["mean_diff_se"]) if r is not sd["rows"][0] else 0.0,
-                  share * gt["mean_diff_se"]) / abs(gt["mean_diff"])
-    return float(share), float(se)
 
 
 def markdown(doc) -> str:

@@ -238,7 +238,8 @@ def test_targets_sum_the_losses_and_a_bad_target_is_refused():
 def test_a_calibration_inside_a_study_folder_is_reported(tmp_path, capsys):
     """A ``furprt calibrate`` folder inside a study's results folder gets its section in the study's
     report with no flag; a subfolder whose calibration.json is not a calibration's output does not.
-    The length x alpha study's JSON and chart in the folder get theirs; a damaged JSON is a named error."""
+    The length x alpha, rotation and interreflection studies' JSONs in the folder get theirs (one chart each);
+    a damaged JSON is a named error."""
     import shutil
     import furprt
     from furprt.cli import main
@@ -256,14 +257,18 @@ def test_a_calibration_inside_a_study_folder_is_reported(tmp_path, capsys):
     page = write_report(st.out, tmp_path / "rep").read_text()
     assert page.count('id="calibration"') == 1 and "Calibration of fur.alpha on plane-121" in page
     assert "furprt accuracy report" in page
-    # the length x alpha study's JSON (and chart) in the folder: its section; a damaged one: a named error
+    # the studies' JSONs (and the length x alpha chart) in the folder: their sections; a damaged one: a named error
     import pathlib
     res = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "results"
-    for n in ("length_alpha.json", "length_alpha.svg"):
+    for n in ("length_alpha.json", "length_alpha.svg", "rotation.json", "interreflection.json"):
         shutil.copy(res / n, st.out / n)
-    assert 'id="length-alpha"' not in page
+    assert 'id="length-alpha"' not in page and 'id="rotation"' not in page and 'id="interreflection"' not in page
     page2 = write_report(st.out, tmp_path / "rep2").read_text()
-    assert 'id="length-alpha"' in page2 and page2.count("<svg") == page.count("<svg") + 1
+    assert 'id="length-alpha"' in page2 and page2.count("<svg") == page.count("<svg") + 3
+    assert 'id="rotation"' in page2 and 'id="interreflection"' in page2 and "furprt accuracy report" in page2
+    (st.out / "rotation.json").write_text('{"rows": []}')
+    with pytest.raises(InputError, match="rotation.json: not the output of studies/rotation.py"):
+        write_report(st.out, tmp_path / "rep3")
     (st.out / "length_alpha.json").write_text('{"configs": [{"rows": [{}]}]}')
     with pytest.raises(InputError, match="length_alpha.json: not the output of studies/length_alpha.py"):
         write_report(st.out, tmp_path / "rep4")

@@ -523,8 +523,10 @@ def _add_tune(sub):
 def _add_report(sub):
     """``furprt report``'s options."""
     a = sub.add_parser("report", help="write the HTML accuracy report of a study folder")
-    a.add_argument("results", help="study folder (holding results.jsonl), or a stability study's folder (holding "
-                   "stability.json)")
+    a.add_argument("results", help="study folder (holding results.jsonl), a stability study's folder (holding "
+                   "stability.json), a calibration's or a check's output, or a folder of the studies' outputs "
+                   "(length_alpha.json, rotation.json, interreflection.json: python studies/NAME.py --out DIR); a "
+                   "study folder holding those too gets their sections")
     out_arg(a, metavar="DIR", help="report folder (default: RESULTS/report)", folder=True,
             default=lambda args: Path(args.results) / "report")
     a.add_argument("--stability", metavar="FILE", help="stability.json (default: RESULTS/stability/stability.json)")

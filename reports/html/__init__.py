@@ -11,7 +11,8 @@ cannot resolve is shown as "at the noise floor (< X)". Every "± x" is the total
 :mod:`furprt.reports.study`), and the noise floor marked is the total one, where the rows have
 them (rows of one seed say "transfer seed not sampled"). Every user-provided string is escaped.
 
-The package: :mod:`.charts` (SVG charts), :mod:`.sections` (markup, no files written),
+The package: :mod:`.charts` (SVG charts), :mod:`.sections` (markup, no files written), :mod:`.studies`
+(the sections of the studies' JSONs: length x alpha, rotation, interreflection),
 :mod:`.page` (load -> pick -> render -> write), :mod:`.common` (escaping, formats, assets); the
 rows singled out come from :mod:`furprt.reports.picks`.
 """

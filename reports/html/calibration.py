@@ -1,6 +1,6 @@
 """The report of a ``furprt calibrate`` folder (:mod:`furprt.reports.calibrate`): its own page in the
-report's common head, its section inside a study report, and the length x alpha section
-(:mod:`furprt.method.paramfit`, ``studies/length_alpha.py``).
+report's common head and its section inside a study report (the length x alpha section of
+``studies/length_alpha.py`` is in :mod:`.studies`).
 """
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["calibration_page", "calibration_folders", "calibration_sections", "calibration_report",
-           "length_alpha_section"]
+__all__ = ["calibration_page", "calibration_folders", "calibration_sections", "calibration_report"]
 
 
 def _loss_svg(doc: dict) -> str:
@@ -181,53 +180,3 @@ def calibration_report(folder):
 """
     return Section(page, {a: asset(a) for a in ("report.js", "report.css")}, [])
 
-
-def length_alpha_section(folder) -> str:
-    """Markup for a study report: the error against fur length and alpha of the fitted transfer
-    (:mod:`furprt.method.paramfit`) and of a recompute, from ``folder/length_alpha.json``
-    (``python studies/length_alpha.py --out FOLDER``), with its chart ``length_alpha.svg`` inline when
-    present; '' if the folder holds no such JSON.
-
-    Parameters
-    ----------
-    folder : path
-
-    Returns
-    -------
-    str
-
-    Raises
-    ------
-    furprt.errors.InputError
-        ``length_alpha.json`` is present but not the study's output (named, with what was expected).
-
-    Examples
-    --------
-    >>> length_alpha_section("/nonexistent")
-    ''
-    """
-    import json
-    from html import escape
-    from furprt.errors import InputError
-    p = Path(folder) / "length_alpha.json"
-    if not p.is_file():
-        return ""
-    try:
-        doc = json.loads(p.read_text())
-        rows = [(c["scene"], c["tau"], r) for c in doc["configs"] for r in c["rows"]]
-        cells = "".join(f"<tr><td>{escape(str(s))} ({escape(str(t))})</td><td>{r['length']:.4g}</td>"
-                        f"<td>{r['alpha']:.4g}</td><td>{r['fit']['rmse']:.4g} &plusmn; {r['fit']['rmse_se']:.2g}</td>"
-                        f"<td>{r['recompute']['rmse']:.4g} &plusmn; {r['recompute']['rmse_se']:.2g}</td>"
-                        f"<td>{'yes' if r.get('within') else 'no'}</td></tr>" for s, t, r in rows)
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise InputError(f"{p}: not the output of studies/length_alpha.py ({e!r}); expected its length_alpha.json "
-                         f"(configs, each with rows of length, alpha, fit and recompute RMSE)") from None
-    svg_p = p.with_suffix(".svg")
-    svg = svg_p.read_text() if svg_p.is_file() else ""
-    svg = svg[svg.find("<svg"):] if "<svg" in svg else ""
-    return (f'<section id="length-alpha"><h2>Fur length and alpha without recompute</h2><p>{escape(str(doc.get("metric", "")))}'
-            f'; {escape(str(doc.get("region", "")))}; against {escape(str(doc.get("reference", "")))}; '
-            f'<code>{escape(str(doc.get("command", "")))}</code>, commit {escape(str(doc.get("commit", "")))}, '
-            f'{escape(str(doc.get("date", "")))}.</p><div class="chart">{svg}</div>'
-            f'<table><tr><th>configuration</th><th>length</th><th>alpha</th><th>fit RMSE</th><th>recompute RMSE</th>'
-            f'<th>within bound</th></tr>{cells}</table></section>')

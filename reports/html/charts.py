@@ -17,7 +17,7 @@ from ..pareto import pareto_front
 from ..results import certified_rmse
 
 __all__ = ["chart_poly", "chart_subset", "chart_speed", "chart_fig3", "chart_budget", "rows_slice", "default_slice",
-           "chart_pareto", "PARETO_COSTS", "SLICE_KEYS"]
+           "chart_pareto", "PARETO_COSTS", "SLICE_KEYS", "chart_rotation", "chart_interreflection"]
 
 _err = certified_rmse
 
@@ -31,12 +31,14 @@ def _svg(fig) -> str:
     return re.sub(r"<metadata>.*?</metadata>", "", s[s.find("<svg"):], flags=re.S)
 
 
-def _fig(w=5.4, h=3.4):
+def _fig(w=5.4, h=3.4, ncols=1):
+    """A figure of ``ncols`` axes side by side (one axes, or an array of them), each with its grid."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(w, h), dpi=100)
-    ax.grid(alpha=0.3)
+    fig, ax = plt.subplots(1, ncols, figsize=(w, h), dpi=100)
+    for a in np.atleast_1d(ax):
+        a.grid(alpha=0.3)
     return fig, ax
 
 
@@ -394,3 +396,96 @@ def chart_pareto(rows, cost: str) -> str:
                           f'data-key="{E(r["key"])}" data-cost="{c!r}" data-err="{e!r}" {attrs}>'
                           f"<title>{E(tip)}</title>", 1)
     return svg
+
+
+def _unrotated(rows):
+    """The row at 0 degrees (the study's first)."""
+    return next((r for r in rows if r["degrees"] == 0), rows[0])
+
+
+def chart_rotation(doc) -> str:
+    """The rotation study's (``studies/rotation.py``) relMSE (± 1 SE) against the angle, the unrotated level as
+    a dashed line; beside it, where the study has them, the paper's vertex-transfer rows the same way.
+
+    Parameters
+    ----------
+    doc : dict
+        ``rotation.json``: ``rows`` (and ``vertex_rows``) of ``degrees``, ``relmse``, ``relmse_se``.
+
+    Returns
+    -------
+    str (SVG).
+
+    Examples
+    --------
+    >>> r = lambda d, v: {"degrees": d, "relmse": v, "relmse_se": 1e-4}
+    >>> "<svg" in chart_rotation({"rows": [r(0.0, 1e-4), r(30.0, 2e-4)], "axis": [1, 1, 0]})
+    True
+    """
+    panels = [("rows", "per-point transfer (approximations off)", "C0")]
+    if doc.get("vertex_rows"):
+        panels.append(("vertex_rows", "paper's vertex transfer (reported)", "C1"))
+    fig, axes = _fig(5.4 * len(panels), 3.4, ncols=len(panels))
+    for ax, (key, what, c) in zip(np.atleast_1d(axes), panels):
+        rs = sorted(doc[key], key=lambda r: r["degrees"])
+        ax.errorbar([r["degrees"] for r in rs], [r["relmse"] for r in rs], yerr=[r["relmse_se"] for r in rs],
+                    fmt="o-", color=c, capsize=3, label="relMSE vs rotated GT, ± 1 SE")
+        ax.axhline(_unrotated(rs)["relmse"], color="k", ls="--", lw=1, label="unrotated level (0 deg)")
+        ax.set_xticks([r["degrees"] for r in rs])
+        ax.set_xlabel(f"rotation about ({', '.join(f'{a:g}' for a in doc['axis'])}) (degrees)")
+        ax.set_ylabel("relMSE, noise-corrected")
+        ax.set_title(what, fontsize=9)
+        ax.legend(fontsize=7)
+    return _svg(fig)
+
+
+def chart_interreflection(doc) -> str:
+    """The interreflection study's (``studies/interreflection.py``) RMSE against `full` (± 1 SE) against the
+    number of bounce passes N, one line per scene (dashed: the approximation-off rows), and beside it the
+    share of the missing interreflection removed (± 1 SE).
+
+    Parameters
+    ----------
+    doc : dict
+        ``interreflection.json``: ``scenes``, each with ``rows`` of ``bounces``, ``full`` (``rmse``,
+        ``rmse_se``), ``share_removed`` and ``share_removed_se`` (and ``points_rows``).
+
+    Returns
+    -------
+    str (SVG).
+
+    Examples
+    --------
+    >>> r = lambda n, e, s: {"bounces": n, "full": {"rmse": e, "rmse_se": 1e-4}, "share_removed": s,
+    ...                      "share_removed_se": 0.01}
+    >>> "<svg" in chart_interreflection({"scenes": [{"scene": "s", "rows": [r(0, 0.01, 0.0), r(1, 0.004, 0.7)]}]})
+    True
+    """
+    fig, (ax, bx) = _fig(10.8, 3.4, ncols=2)
+    ns, errs = set(), []
+    for i, sd in enumerate(doc["scenes"]):
+        c = f"C{i % 10}"
+        for key, ls, what in (("rows", "-", ""), ("points_rows", "--", ", approximation off")):
+            rs = sorted(sd.get(key) or [], key=lambda r: r["bounces"])
+            if not rs:
+                continue
+            n = [r["bounces"] for r in rs]
+            ns.update(n)
+            e = [r["full"]["rmse"] for r in rs]
+            errs += e
+            se = [r["full"]["rmse_se"] if r["full"]["rmse_se"] == r["full"]["rmse_se"] else 0.0 for r in rs]
+            ax.errorbar(n, e, yerr=se, fmt="o" + ls, color=c, capsize=3, label=f"{sd['scene']}{what}")
+            if key == "rows":
+                bx.errorbar(n, [100 * r["share_removed"] for r in rs], yerr=[100 * r["share_removed_se"] for r in rs],
+                            fmt="o-", color=c, capsize=3, label=sd["scene"])
+    if errs and min(errs) > 0:
+        ax.set_yscale("log")
+    for a in (ax, bx):
+        a.set_xticks(sorted(ns))
+        a.set_xlabel("bounce passes N")
+        a.legend(fontsize=7)
+    ax.set_ylabel("RMSE vs full GT, noise-corrected")
+    ax.set_title("error against the full ground truth (± 1 SE)", fontsize=9)
+    bx.set_ylabel("share removed (%)")
+    bx.set_title("share of the missing interreflection removed, 1 - |D_N| / |D_0| (± 1 SE)", fontsize=9)
+    return _svg(fig)

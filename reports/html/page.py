@@ -9,7 +9,7 @@ from furprt.io import atomic_write_bytes, atomic_write_text
 from dataclasses import dataclass
 
 from .. import layout
-from .calibration import calibration_sections, length_alpha_section
+from .calibration import calibration_sections
 from ..gradcheck import report_sections
 from ..pareto import chart_compression
 from ..picks import paper_target, report_picks
@@ -19,6 +19,7 @@ from .charts import (PARETO_COSTS, SLICE_KEYS, chart_fig3, chart_pareto, chart_p
 from .common import E, asset
 from .baseline import baseline_section, comparability, regressions
 from .images import baseline_files, colour_maps, image_files, shared_scales
+from .studies import is_studies_folder, study_sections
 from .sections import (Section, budget_section, configs_table, failed_section, provenance, slice_selectors, speed_section,
                        stability_section, summary_table, viewer_section)
 
@@ -314,7 +315,7 @@ def render(inputs: Inputs, picks: list, base: Inputs | None = None) -> Section:
 <h2>Stability</h2>{stab.html}
 {report_sections(inputs.folder)}
 {calibration_sections(inputs.folder)}
-{length_alpha_section(inputs.folder)}
+{study_sections(inputs.folder)}
 {failed_section(inputs.rows_all)}
 <h2>All configurations</h2>{configs_table(rows)}
 <h2>Provenance</h2>{provenance(meta, rows, inputs.rows_all)}
@@ -386,6 +387,12 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
         from .calibration import calibration_report
         section = calibration_report(folder)
         section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "calibration",
+                                                   "warnings": section.warnings}, indent=2).encode()
+    elif is_studies_folder(folder):              # only the studies' JSONs (`python studies/rotation.py --out DIR`)
+        from .studies import studies_report
+        section = studies_report(folder)
+        section.warnings += [f"--baseline {baseline} not used: {folder} holds only studies' outputs"] if baseline else []
+        section.files["report.json"] = json.dumps({"furprt": __version__, "folder": str(folder), "kind": "studies",
                                                    "warnings": section.warnings}, indent=2).encode()
     elif is_check_folder(folder):                # a check's output (`furprt check --out`): its own baseline
         section = check_page(folder)
