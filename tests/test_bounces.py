@@ -326,7 +326,7 @@ SMALL = {"plane-121": ("plane-121", {"fur.layers": 4, "prt.subset": "all"}),
 def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, monkeypatch):
     # precompute(bounces=1) with the cheaper pass against the same call with the first version's operator and
     # today's direct transfer (transfer_points_np) patched in: the layers within SAME_RTOL of the largest (in
-    # fact bit-identical); controls: the reference scaled by 1 +- 3e-5 or given zero-mean +-3e-5 noise must fail
+    # fact within one float32 rounding); controls: the reference scaled by 1 +- 3e-5 or given zero-mean +-3e-5 noise must fail
     import furprt.method.bounce as B
     from furprt.method.precompute import precompute
     from furprt.method.transfer import transfer_points_np
@@ -335,7 +335,7 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
         from conftest import needs_data
         needs_data("stanford-bunny")
     s = load_scene(*SMALL[name])
-    monkeypatch.setattr(B, "_SLICE", 97)           # several slices per block, as the full-size scenes have
+    monkeypatch.setattr(B, "_SLICE", 97)           # several slices of the marched crossings (traced), as full size has
     new = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
 
     def first(g, skin, h, n, *, chunk_lanes=1 << 20, progress=None, bands=None, **kw):
@@ -375,11 +375,11 @@ def test_crossing_layers_follow_the_barycentric_height_rule(monkeypatch):
 
 def test_operator_matrices_hold_every_entry_once_per_channel():
     # the three channels' coordinate matrices (_Triplets.matrices: duplicates kept, summed by a product) equal,
-    # as operators, scipy's csr of each channel's triplets computed here (dense and as a product with a random
-    # table, within 1e-12 of the largest), on blocks with many duplicate (row, column) entries, a per-lane colour
-    # table and a constant colour; every entry is kept (nnz = entries) and the channels share the index arrays;
-    # controls: the largest entry changed by 1e-9 of itself, another channel's values, or each duplicate counted
-    # once must fail
+    # as operators, scipy's csr of each channel's triplets computed here (float64, rounded to float32; dense and
+    # as a product with a random table, within 1e-6 of the largest: float32 sums in another order), on blocks with
+    # many duplicate (row, column) entries, a per-lane colour table and a constant colour; every entry is kept
+    # (nnz = entries) and the channels share the index arrays; controls: the largest entry changed by 1e-4 of
+    # itself, another channel's values, or each duplicate counted once must fail
     from scipy.sparse import coo_matrix
     import furprt.method.bounce as B
     rng = np.random.default_rng(5)
@@ -400,17 +400,56 @@ def test_operator_matrices_hold_every_entry_once_per_channel():
     def agree(m, v):
         ref = coo_matrix((v, (r, c)), shape=shape).tocsr()
         d, top = ref.toarray(), np.abs(ref.toarray()).max()
-        return np.abs(m.toarray() - d).max() <= 1e-12 * top and np.abs(m @ X - ref @ X).max() <= 1e-12 * np.abs(ref @ X).max()
+        return np.abs(m.toarray() - d).max() <= 1e-6 * top and np.abs(m @ X - ref @ X).max() <= 1e-6 * np.abs(ref @ X).max()
     vals = [np.concatenate([np.multiply(b[3], b[2][k], dtype=np.float64) * B._channel(b[4], ch) / 8
-                            for b, k, _ in t._pieces()]) for ch in range(3)]
+                            for b, k, _ in t._pieces()]).astype(np.float32) for ch in range(3)]
     for ch in range(3):
         assert agree(got[ch], vals[ch]), ch
         assert got[ch].nnz == len(r) and np.shares_memory(got[ch].row, got[0].row)
         v = vals[ch].copy()
-        v[np.argmax(v)] *= 1 + 1e-9
+        v[np.argmax(v)] *= 1 + 1e-4
         assert not agree(got[ch], v)
         assert not agree(got[ch], vals[(ch + 1) % 3])
     _, first = np.unique(r.astype(np.int64) * shape[1] + c, return_index=True)
     once = np.zeros_like(vals[0])
     once[first] = vals[0][first]
     assert len(first) < len(r) and not agree(got[0], once)
+
+
+def test_summed_operator_gives_the_coordinate_forms_transfer(monkeypatch):
+    # interreflect sums the operator's duplicates (csr) from SUM_FROM_PASSES passes on: the same layers as the
+    # coordinate form within SAME_RTOL (float32 sums); control: the reference x(1 + 3e-5) must fail
+    import furprt.method.bounce as B
+    from furprt.method.precompute import precompute
+    from furprt.model.spec import load_scene
+    s = load_scene(*SMALL["plane-121"])
+    monkeypatch.setattr(B, "SUM_FROM_PASSES", 99)
+    coo = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
+    monkeypatch.setattr(B, "SUM_FROM_PASSES", 1)
+    csr = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
+    assert _agree(csr, coo) and not _agree(coo * (1 + 3e-5), coo)
+    assert B.summed(B.bounce_operator_np(*_top_points(s), samples=8, tau="planar", alpha=25.0,
+                                         albedo=np.full((s.fur.layers, 3), 0.5), skin_albedo=[0.5] * 3, seed=0))[0].format == "csr"
+
+
+def _top_points(s):
+    """(geometry, skin points, heights, normals) of every base vertex on the top layer."""
+    from furprt.model.geometry import build_geometry
+    g = build_geometry(s)
+    return g, g.base.V, np.full(g.base.n_vertices, g.heights[-1]), g.base.N
+
+
+@pytest.mark.parametrize("tau", ["planar", "traced"])
+def test_points_whose_rays_meet_no_fur_give_an_empty_operator(tau):
+    # points on the top layer: their directions (the hemisphere above the base normal) meet no crossing and no
+    # skin, so the operator is empty (traced tau once crashed there: the marcher's records pass scattered into an
+    # empty buffer); control: the same points on layer 1 give entries
+    from furprt.method.bounce import bounce_operator_np
+    from furprt.model.spec import load_scene
+    s = load_scene(*SMALL["plane-121"])
+    g, skin, h, n = _top_points(s)
+    kw = dict(samples=8, tau=tau, alpha=25.0, albedo=np.full((g.K, 3), 0.5), skin_albedo=[0.5] * 3, seed=0)
+    W = bounce_operator_np(g, skin, h, n, **kw)
+    assert [w.shape for w in W] == [(g.base.n_vertices, g.K * g.base.n_vertices)] * 3
+    assert all(w.nnz == 0 or not np.any(w.toarray()) for w in W)
+    assert all(np.any(w.toarray()) for w in bounce_operator_np(g, skin, np.full(len(h), g.heights[0]), n, **kw))

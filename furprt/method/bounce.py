@@ -55,7 +55,7 @@ from .march import march
 from .transfer import _grid_vertices, _sample_rays, alpha_dr, first_layer_above
 
 __all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
-           "record_parts",
+           "record_parts", "summed", "SUM_FROM_PASSES",
            "check_bounces", "MAX_BOUNCES"]
 
 #: The largest bounce count accepted (the scene schema's ``prt.bounces`` range).
@@ -111,8 +111,9 @@ def _skin_rows(g, pi, active):
 
 class _Triplets:
     """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as blocks
-    of the factors of each entry (as given: views, no copies) and summed into sparse matrices once
-    (:meth:`matrices`): no dense points x rows scatter target (the cost of the first version, issue
+    of the factors of each entry (as given: views, no copies) and made sparse matrices once
+    (:meth:`matrices`, coordinate form, duplicates kept; :func:`summed` sums them for an operator
+    applied many times): no dense points x rows scatter target (the cost of the first version, issue
     21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the second:
     on the shared 2-core VM a fresh 160 MB array has cost 2-3 s)."""
 
@@ -143,26 +144,24 @@ class _Triplets:
 
     def matrices(self, shape, scale: float) -> list:
         """The 3 sparse matrices (one per channel) of the entries, times ``scale``, in coordinate form
-        (``scipy.sparse.coo_matrix``, float64, the row and column arrays shared by the channels):
-        each entry's value ``((wgt * bary) * colour) * scale``. The entries are kept as added,
-        duplicates (the same point and row, from several directions) included: a product with the
-        matrix sums them in one pass over the entries, where building a compressed (csr) matrix
-        sorts every row first, which cost more than the products of every pass together (the
-        largest part of building the plane's operator, issue 21 item 1). The values are float64
-        because scipy's product of float32 entries with a float64 table converts the entries at
-        every call (5x the product's own time). The index arrays come from Dr.Jit's allocator
-        (:func:`_buffer`: a fresh large numpy array costs page faults, seconds per GB on the
-        shared VM)."""
+        (``scipy.sparse.coo_matrix``, the row and column arrays shared by the channels): each entry's
+        value ``((wgt * bary) * colour) * scale`` computed in float64 and rounded to float32. The
+        entries are kept as added, duplicates (the same point and row, from several directions)
+        included: a product with the matrix sums them in one pass over the entries, where building
+        a compressed (csr) matrix sorts every row first, which costs as much as about 7-13 products
+        (the largest part of building the plane's operator, issue 21 item 1; :func:`summed` does it
+        where the operator is applied more often, its products then 3-5x cheaper). The index arrays
+        come from Dr.Jit's allocator (:func:`_buffer`: a fresh large numpy array costs page faults,
+        seconds per GB on the shared VM)."""
         from scipy.sparse import coo_matrix
         if not self.blocks:
-            return [coo_matrix(shape, dtype=np.float64) for _ in range(3)]
+            return [coo_matrix(shape, dtype=np.float32) for _ in range(3)]
         nnz = 3 * sum(len(b[3]) for b in self.blocks)
         r, c = _buffer(nnz, np.int32), _buffer(nnz, np.int32)
         for b, t, p in self._pieces():
             r[p:p + len(b[3])], c[p:p + len(b[3])] = b[0], b[1][t]
-        out = []
+        out, v = [], _buffer(nnz, np.float64)
         for ch in range(3):
-            v = _buffer(nnz, np.float64)
             colour = {}
             for b, t, p in self._pieces():
                 e = p + len(b[3])
@@ -171,7 +170,7 @@ class _Triplets:
                     colour[id(b)] = _channel(b[4], ch)
                 v[p:e] *= colour[id(b)]
             v *= scale
-            out.append(coo_matrix((v, (r, c)), shape=shape))
+            out.append(coo_matrix((v.astype(np.float32), (r, c)), shape=shape))
         return out
 
 
@@ -356,7 +355,8 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     directions and the crossings (and skin hit) each meets, the weight Tr (1 - T) a_c (skin:
     Tr a_skin,c) times the crossing's barycentric weight on that row, / S. W does not depend on
     the table, so every pass of :func:`interreflect` reuses it. The entries are gathered as
-    (point, row, weight) triplets and summed into sparse matrices once.
+    (point, row, weight) triplets and kept in coordinate form, duplicates included (a product sums
+    them; :func:`summed` makes the compressed matrices for an operator applied many times).
 
     Parameters
     ----------
@@ -463,6 +463,37 @@ def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
     return np.stack([W[c] @ flat[c] for c in range(3)], 1).astype(np.float32)
 
 
+#: Passes from which :func:`interreflect` sums the operator's duplicates first (:func:`summed`): each entry
+#: appears 3-5 times (the same point and row from several directions), so a product of the coordinate form
+#: costs 3-5x one of the summed matrices, while their sort costs about 7 (plane-121) to 13 (sphere,
+#: bunny-1000) coordinate-form products (measured at 128 samples).
+SUM_FROM_PASSES = 8
+
+
+def summed(W: list) -> list:
+    """The operator's matrices with their duplicate entries summed (compressed rows, ``tocsr``):
+    the form for an operator applied many times (its products 3-5x cheaper, its memory 3-5x
+    smaller), at the cost of one sort of the entries.
+
+    Parameters
+    ----------
+    W : list of scipy.sparse matrices
+        :func:`bounce_operator`'s.
+
+    Returns
+    -------
+    list of scipy.sparse.csr_matrix
+
+    Examples
+    --------
+    >>> from scipy.sparse import coo_matrix
+    >>> w = coo_matrix(([1.0, 2.0], ([0, 0], [1, 1])), shape=(1, 2))
+    >>> summed([w])[0].toarray().tolist()
+    [[0.0, 3.0]]
+    """
+    return [w.tocsr() for w in W]
+
+
 def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw) -> np.ndarray:
     """The transfer after ``bounces`` passes at every base vertex of the 1-based ``layers``.
 
@@ -507,6 +538,7 @@ def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw
     h = np.repeat(take_layers(g.heights, layers, g.K), V)
     W, M1 = _operator_np(g, skin, h, nrm, progress=progress, bands=bands if M0 is None else None, **kw)  # once
     M0 = M1.reshape(L, V, -1) if M0 is None else M0
+    W = summed(W) if int(bounces) >= SUM_FROM_PASSES else W
     nc = M0.shape[2]
     T = np.repeat(M0[:, :, None, :], 3, axis=2)
     for _ in range(int(bounces)):
@@ -547,7 +579,7 @@ def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albe
     M0 = np.stack([np.asarray(m) for m in M], 1)
     W = bounce_operator_np(g, skin, hgt, nrm, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
                            skin_albedo=skin_albedo, seed=seed, origin=pt)
-    return M0, W
+    return M0, summed(W)                 # (kept by the caller and applied at every relight)
 
 
 def record_transfer_rgb(view, table, *, bands: int, samples: int, tau: str, alpha: float, albedo, skin_albedo,

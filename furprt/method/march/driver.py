@@ -151,6 +151,10 @@ def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> C
     """The crossings again, written at offsets from the counting pass's ``count``."""
     n_all = dr.width(rays[0])
     total = int(dr.sum(count)[0]) if n_all else 0
+    if total == 0:          # (no crossing to write: Dr.Jit refuses a scatter into an empty buffer)
+        f = np.zeros(0, np.float32)
+        return Crossings(np.zeros(0, dtype), np.zeros((0, 3), dtype), np.zeros((0, 3), np.float32), f, f.copy(),
+                         f.copy(), np.zeros(0, bool))
     R = Records.empty(dr.prefix_sum(count) if n_all else count, total)
     _, count2 = _run(g, c, rays, eps=eps, rec=R, limits=limits, stats=dict(stats))
     if not dr.all(count2 == count):
