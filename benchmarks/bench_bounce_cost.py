@@ -5,7 +5,7 @@ jobs on a shared machine than the wall clock) of ``precompute(scene, samples=S)`
 N = 1 (warm: kernels compiled beforehand; N as the scene's ``prt.bounces``, as a scene file or a
 study sets it), their ratios, the CPU ratio of N = 1 asked for by ``precompute(scene, bounces=1)``
 on the scene at N = 0 instead (``arg_cpu_ratio``: that call first makes and re-validates the scene
-with ``prt.bounces`` = 1, about 1.5 ms, which is a fifth of the plane's whole direct pass), and for traced tau the fur marcher on the
+with ``prt.bounces`` = 1, whose wall-clock time is ``revalidate_ms``), and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
 per-crossing records (as the bounce pass asks for them: uint32 indices): the bounce operator needs
 the records pass, the direct transfer does not.
@@ -119,7 +119,9 @@ def main():
                "bounce1_cpu_s": round(t1[1], 4), "cpu_ratio": round(t1[1] / t0[1], 2),
                "direct_sys_s": round(t0[2], 3), "bounce1_sys_s": round(t1[2], 3),
                "user_ratio": round((t1[1] - t1[2]) / max(t0[1] - t0[2], 1e-9), 2),
-               "arg_cpu_ratio": round(ta[1] / t0[1], 2)}
+               "arg_cpu_ratio": round(ta[1] / t0[1], 2),
+               "revalidate_ms": round(1e3 * _timed_together([lambda: s.with_overrides({"prt.bounces": 1})], 20,
+                                                            0.5)[0][0], 2)}
         if args.cold:
             c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
             row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),

@@ -435,14 +435,19 @@ def calibrate(scene, fit=("fur.alpha", "materials.fur_albedo"), *, against: str 
     params = _check_fit(scene, fit, st)
     ref = _check_inputs(scene, against, reference, steps, lr, resolution)
     truth, scene = scene, _start_scene(scene, start, params)
+    from furprt.model.spec.schema import SCHEMA
+    hi = SCHEMA["prt"]["pixel_samples"].hi                   # (one range: the scene key's)
     if isinstance(st["pixel_samples"], bool) or not isinstance(st["pixel_samples"], (int, np.integer)) \
-            or st["pixel_samples"] < 1:
-        raise ParameterError(f"pixel_samples = {st['pixel_samples']!r}: expected an integer >= 1 (the method's "
-                             f"sub-pixel samples per view)")
+            or not 1 <= st["pixel_samples"] <= hi:
+        raise ParameterError(f"pixel_samples = {st['pixel_samples']!r}: expected an integer 1..{hi} (the method's "
+                             f"sub-pixel samples per view, prt.pixel_samples)")
     if groups < 2:
         raise ParameterError(f"groups = {groups}: expected >= 2 (the method's pixel variance needs two groups)")
     if not (isinstance(decay, (int, float)) and 0 < decay <= 1):
         raise ParameterError(f"decay = {decay!r}: expected a number in (0, 1]")
+    if solve_albedos and not any(p.key.startswith("materials.") for p in params):
+        raise ParameterError(f"solve_albedos with fit = {', '.join(p.key for p in params)}: no albedo is fitted, so "
+                             f"there is nothing to solve; fit a materials.* albedo too, or leave solve_albedos off")
     if solve_albedos and ("lighting.scale" in [p.key for p in params]
                           or all(p.key.startswith("materials.") for p in params)):
         raise ParameterError(f"solve_albedos with fit = {', '.join(p.key for p in params)}: expected at least one "

@@ -148,7 +148,8 @@ def write(doc: dict, folder, quick: bool = False) -> list:
     return [a, b]
 
 
-def band_limit_rows(alpha: float = 10.0, progress: bool = False, cases=BAND_LIMIT_CASES) -> list[dict]:
+def band_limit_rows(alpha: float = 10.0, progress: bool = False, cases=BAND_LIMIT_CASES,
+                    derivatives: dict | None = None) -> list[dict]:
     """Where the alpha derivative's disagreement at low alpha comes from: the study's first configuration
     (every approximation of the transfer off) at ``alpha``, under the plane's map with more and more SH
     bands and under the validations' band-limited light (:func:`furprt.model.lighting.write_quadratic_light`,
@@ -162,6 +163,8 @@ def band_limit_rows(alpha: float = 10.0, progress: bool = False, cases=BAND_LIMI
         One line per case on stderr.
     cases : sequence of (light, bands)
         ``light`` "plane's map" or "band-limited light".
+    derivatives : dict, optional
+        Filled with ``(light, bands) -> (method derivative, GT derivative, mask)`` (for controls).
 
     Returns
     -------
@@ -189,6 +192,8 @@ def band_limit_rows(alpha: float = 10.0, progress: bool = False, cases=BAND_LIMI
         r = compare_derivatives(md.mean, md.variance, gd.mean, gd.variance, md.coverage > 0,
                                 cm=md.covariance, cg=gd.covariance)
         rows.append(dict({"light": light, "bands": bands, "alpha": alpha}, **r))
+        if derivatives is not None:
+            derivatives[(light, bands)] = (md, gd, md.coverage > 0)
         if progress:
             print(f"alpha {alpha:g} {light} {bands} bands: agree={r['agree']} z_mean {r['z_mean']:+.2f} "
                   f"z_l2 {r['z_l2']:+.2f}", file=sys.stderr)

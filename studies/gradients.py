@@ -25,7 +25,8 @@ def band_limit_markdown(doc: dict) -> str:
     for r in doc["rows"]:
         lines.append(f"| {r['light']} | {r['bands']} | {'yes' if r['agree'] else '**no**'} | {r['z_mean']:+.1f} | "
                      f"{r['z_l2']:+.1f} | {r['rel_l2']:.3g} ± {r['rel_l2_se']:.2g} | {r['cosine']:.4f} ± {r['cosine_se']:.1g} |")
-    lines.append(f"\n_`fur.alpha` at alpha 10, every approximation of the transfer off (points, all layers, traced tau); "
+    alpha = ", ".join(sorted({f"{r['alpha']:g}" for r in doc["rows"]}))
+    lines.append(f"\n_`fur.alpha` at alpha {alpha}, every approximation of the transfer off (points, all layers, traced tau); "
                  f"plane-121 made large (size 8) at 12 x 12, ground-truth derivative 256 spp under the same light, "
                  f"method 8 view groups, 64 directions; object pixels, all channels; `{doc['command']}` — commit "
                  f"{doc['commit']}, {doc['date']}, {doc['machine']}; {doc['time_s']} s_")
@@ -63,6 +64,8 @@ def main(argv=None) -> int:
     ap.add_argument("--readme", help="with --band-limit: replace this README's figures:gradients-band-limit block")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     a = ap.parse_args(argv)
+    if a.readme and not a.band_limit:
+        ap.error("--readme is for --band-limit (the study's own block is written by studies/readme_figures.py)")
     if a.band_limit:
         return _band_limit(a)
     doc = run(a.quick)

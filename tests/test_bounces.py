@@ -425,8 +425,11 @@ def test_summed_operator_gives_the_coordinate_forms_transfer(monkeypatch):
     s = load_scene(*SMALL["plane-121"])
     monkeypatch.setattr(B, "SUM_FROM_PASSES", 99)
     coo = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
+    calls, real = [], B.summed
+    monkeypatch.setattr(B, "summed", lambda W: calls.append(len(W)) or real(W))
     monkeypatch.setattr(B, "SUM_FROM_PASSES", 1)
     csr = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
+    assert calls == [3]                                   # the summed form did run
     assert _agree(csr, coo) and not _agree(coo * (1 + 3e-5), coo)
     assert B.summed(B.bounce_operator_np(*_top_points(s), samples=8, tau="planar", alpha=25.0,
                                          albedo=np.full((s.fur.layers, 3), 0.5), skin_albedo=[0.5] * 3, seed=0))[0].format == "csr"

@@ -394,3 +394,23 @@ def test_bad_schedule_betas_and_solve_albedos_are_refused_before_rendering(kw, m
     fit = kw.pop("fit", "fur.alpha")
     with pytest.raises(ParameterError, match=match):
         C.calibrate(small("plane-121", **{"camera.resolution": [4, 4]}), fit, **kw)
+
+
+def test_a_folder_with_the_calibration_studys_json_is_not_taken_for_a_calibration(tmp_path, capsys):
+    # benchmarks/results holds studies/calibration.py's calibration.json (not a `furprt calibrate` output) beside the
+    # rotation and interreflection studies' JSONs: `furprt report` gives the studies' page (once: internal error,
+    # KeyError 'start'); a calibration.json that claims to be calibrate's but lacks its keys is a named error, exit 2
+    import shutil
+    from furprt.cli import main
+    from conftest import ROOT
+    for name in ("calibration.json", "rotation.json", "interreflection.json"):
+        shutil.copy(ROOT / "benchmarks" / "results" / name, tmp_path)
+    assert main(["report", str(tmp_path), "-o", str(tmp_path / "r"), "--quiet"]) == 0
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert 'id="rotation"' in page and 'id="interreflection"' in page
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "calibration.json").write_text('{"kind": "calibration", "fit": ["fur.alpha"]}')
+    assert main(["report", str(bad), "-o", str(tmp_path / "r2"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad / 'calibration.json'}: not the output of `furprt calibrate`" in err and "start" in err

@@ -36,11 +36,12 @@ def light(tmp_path_factory):
 
 
 def _argv(light, out, *extra, betas="0.5,0.5", view=True):
-    """The well-posed recovery's command at 10x10, 16 spp, 2 view groups of 4 sub-pixel samples, 3 steps."""
+    """The well-posed recovery's command at 10x10, 16 spp, 2 view groups of 2 sub-pixel samples (not the
+    scene's 4: the flag must be read), 3 steps."""
     return (["calibrate", "plane-121", "--fit", "fur.alpha,materials.fur_albedo", "--set", "mesh.size=8.0",
              "--set", "mesh.resolution=41", "--envmap", str(light), "--set", "fur.alpha=40", "--resolution", "10x10",
              "--start", "fur.alpha=10", "--start", f"materials.fur_albedo={START['materials.fur_albedo']}",
-             "--spp", "16", "--groups", "2", "--pixel-samples", "4", "--samples", "4", "--sh-bands", "3",
+             "--spp", "16", "--groups", "2", "--pixel-samples", "2", "--samples", "4", "--sh-bands", "3",
              "--transfer-at", "points", "--subset", "all", "--tau", "planar", "--solve-albedos",
              "--schedule", "cosine", "--betas", betas, "--steps", "3", "--lr", "0.2", "--quiet", "-o", str(out)]
             + (["--view", "camera.origin=[0.0,2.2,0.3]"] if view else []) + list(extra))
@@ -68,7 +69,7 @@ def test_cli_fit_is_the_library_fit_bit_for_bit_and_other_flags_change_it(cli_fi
     from furprt.reports.calibrate import calibrate
     truth = load_scene("plane-121", {"mesh.size": 8.0, "mesh.resolution": 41, "lighting.kind": "envmap",
                                      "lighting.path": str(light), "fur.alpha": 40.0})
-    cfg = {"transfer_at": "points", "subset": "all", "tau": "planar", "sh_bands": 3, "samples": 4, "pixel_samples": 4}
+    cfg = {"transfer_at": "points", "subset": "all", "tau": "planar", "sh_bands": 3, "samples": 4, "pixel_samples": 2}
     kw = dict(spp=16, groups=2, resolution=[10, 10], steps=3, lr=0.2, schedule="cosine", betas=(0.5, 0.5),
               solve_albedos=True, config=cfg, seed=0)
     fit = "fur.alpha,materials.fur_albedo"
@@ -89,7 +90,7 @@ def test_cli_fit_is_the_library_fit_bit_for_bit_and_other_flags_change_it(cli_fi
 def test_calibration_json_records_the_new_settings(cli_fit):
     m = cli_fit["meta"]
     assert m["schedule"] == "cosine" and m["betas"] == [0.5, 0.5] and m["solve_albedos"] is True
-    assert m["settings"]["pixel_samples"] == 4 and m["settings"]["transfer_at"] == "points"
+    assert m["settings"]["pixel_samples"] == 2 and m["settings"]["transfer_at"] == "points"
     assert m["targets"] == 2 and m["views"] == ["camera.origin=[0.0,2.2,0.3]"]
     assert m["target_overrides"] == [{}, ABOVE]
     assert _close(m["start_given"], START) and _close(m["target_values"], {"fur.alpha": 40.0,
@@ -111,10 +112,13 @@ def test_defaults_are_the_library_defaults():
     (["--betas", "a,b"], "--betas 'a,b'"),
     (["--betas", "1.0,0.5"], "1 is outside [0, 1)"),
     (["--betas", "0.5,-0.1"], "-0.1 is outside [0, 1)"),
-    (["--pixel-samples", "0"], "--pixel-samples 0: expected an integer >= 1"),
+    (["--pixel-samples", "0"], "--pixel-samples 0: expected an integer 1..4096"),
+    (["--pixel-samples", "5000"], "--pixel-samples 5000: expected an integer 1..4096"),
+    (["--fit", "fur.alpha"], "solve_albedos with fit = fur.alpha: no albedo is fitted"),
     (["--view", "camera.orign=[0.0,2.2,0.3]"], "'camera.orign' is not a scene key; valid keys in [camera]"),
     (["--view", "nope.x=1"], "'nope.x' is not a scene key; valid sections"),
     (["--view", ";"], "--view ';': empty"),
+    (["--view", "camera.fov=30;camera.fov=40"], "camera.fov named twice"),
     (["--view", "camera.fov=-3"], "--view 'camera.fov=-3'"),
     (["--view", "fur.alpha=20"], "fur.alpha is fitted"),
     (["--view", "camera.fov=30", "--reference", "m.exr"], "--view 'camera.fov=30' with --reference m.exr"),
@@ -163,7 +167,8 @@ def test_data_bandlimited_writes_the_studies_light(light, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["written"] == str(tmp_path / "q.exr")
     assert (tmp_path / "q.exr").read_bytes() == light.read_bytes()
     for argv, names in ((["data", "bandlimited", "stanford-bunny", "-o", str(tmp_path / "x.exr")], "stanford-bunny"),
-                        (["data", "list", "-o", str(tmp_path / "x.exr")], "x.exr")):
+                        (["data", "list", "-o", str(tmp_path / "x.exr")], "x.exr"),
+                        (["data", "bandlimited", "-o", str(tmp_path / "x.png")], "x.png: expected a file name ending in .exr")):
         assert main(argv + ["--json"]) == 2
         assert names in json.loads(capsys.readouterr().out.strip().splitlines()[-1])["error"]
-        assert not (tmp_path / "x.exr").exists()
+        assert not (tmp_path / "x.exr").exists() and not (tmp_path / "x.png").exists()

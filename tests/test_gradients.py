@@ -242,32 +242,24 @@ def test_study_gradients_flag_runs_the_gradient_study_and_writes_its_results(tmp
 def test_alpha_derivative_at_alpha_10_fails_by_the_sh_band_limit_alone():
     """The gradient study's one disagreement with every approximation of the transfer off (the alpha
     derivative at alpha 10, the plane's own hair pattern and map, traced tau) is the relit image's SH
-    band limit: under a light that 3 bands hold exactly the same check agrees, while under the plane's
-    map at 4 bands it does not (reports/gradstudy.py band_limit_rows, the README's isolation table);
-    controls under the band-limited light: the method's derivative x1.1 and x0.9 (both signs) and a
-    checkerboard sign flip (zero-mean) must fail. Smallest mean change seen: ``detectable_mean_rel``,
-    5.9 % when written (z of the mean +0.5 at x1, -4.5 at x1.1, +5.5 at x0.9)."""
-    from furprt.groundtruth.derivative import gt_derivative
-    from furprt.method.derivative import derivative
-    from furprt.model.lighting import write_quadratic_light
-    from furprt.model.spec import load_scene
+    band limit (reports/gradstudy.py band_limit_rows, the README's isolation table, its own code here):
+    under the plane's map the check fails at 4 bands and the z of the mean falls as bands are added
+    (4, 6, 8), and under a light that 3 bands hold exactly it agrees. Controls under the band-limited
+    light: the method's derivative x1.1 and x0.9 (both signs) and a checkerboard sign flip (zero-mean)
+    must fail. Smallest mean change seen: ``detectable_mean_rel``, 5.9 % when written (z of the mean
+    +0.5 at x1, -4.5 at x1.1, +5.5 at x0.9)."""
     from furprt.reports.gradcheck import compare_derivatives
-    from furprt.reports.gradstudy import BASE, CONFIGS, SCENE
+    from furprt.reports.gradstudy import BAND_LIMIT_CASES, band_limit_rows
     needs_data("kerner-parking-lot")
-    cfg = dict(CONFIGS[0][1], samples=64)
-    out = {}
-    for light, ov, bands in (("map", {}, 4), ("bandlimited", {"lighting.kind": "envmap",
-                                                              "lighting.path": str(write_quadratic_light())}, 3)):
-        s = load_scene(SCENE, dict(BASE, **{"camera.resolution": [12, 12], "fur.alpha": 10.0}, **ov))
-        gd = gt_derivative(s, "fur.alpha", spp=256, seed=1)
-        md = derivative(s, "fur.alpha", dict(cfg, sh_bands=bands), groups=8, seed=2)
-        out[light] = (md, gd, md.coverage > 0)
-    cmp = lambda md, gd, mask, m=None: compare_derivatives(md.mean if m is None else m, md.variance, gd.mean,
-                                                           gd.variance, mask, cm=md.covariance, cg=gd.covariance)
-    r_map, r_bl = cmp(*out["map"]), cmp(*out["bandlimited"])
-    assert r_bl["agree"] and not r_map["agree"], (r_bl, r_map)
-    md, gd, mask = out["bandlimited"]
+    d = {}
+    rows = {(r["light"], r["bands"]): r for r in band_limit_rows(derivatives=d)}
+    assert set(rows) == set(BAND_LIMIT_CASES)
+    z = [rows[("plane's map", b)]["z_mean"] for b in (4, 6, 8)]
+    bl = rows[("band-limited light", 3)]
+    assert not rows[("plane's map", 4)]["agree"] and bl["agree"] and z[0] > z[1] > z[2] > abs(bl["z_mean"]), rows
+    md, gd, mask = d[("band-limited light", 3)]
+    cmp = lambda m: compare_derivatives(m, md.variance, gd.mean, gd.variance, mask, cm=md.covariance, cg=gd.covariance)
     for f in (1.1, 0.9):
-        assert not cmp(md, gd, mask, md.mean * f)["agree"], f
-    assert not cmp(md, gd, mask, md.mean * _checker(md.mean.shape))["agree"]
-    assert r_bl["detectable_mean_rel"] < 0.1, r_bl
+        assert not cmp(md.mean * f)["agree"], f
+    assert not cmp(md.mean * _checker(md.mean.shape))["agree"]
+    assert bl["detectable_mean_rel"] < 0.1, bl

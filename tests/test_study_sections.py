@@ -95,7 +95,10 @@ def missing_rows(markup: str, md: str) -> list:
             and not (i + 1 < len(lines) and lines[i + 1].startswith("|---"))]
     want = [[c.strip().replace(" ± nan", "") for c in x.strip().strip("|").split("|")] for x in rows]
     assert len(want) >= 4, "the study's Markdown has no table rows to compare"
-    return [w for w in want if not any(all(c in r for c in w) for r in ours)]
+    def in_order(w, r):                  # every cell of w in r, in w's order (r may have more columns)
+        it = iter(r)
+        return all(any(c == x for x in it) for c in w)
+    return [w for w in want if not any(in_order(w, r) for r in ours)]
 
 
 def _write(folder, name, doc):
@@ -139,6 +142,10 @@ def test_interreflection_section_holds_the_studys_table_and_chart(tmp_path):
         bad = copy.deepcopy(doc)
         change(bad)
         assert missing_rows(interreflection_section(_write(tmp_path / "b", "interreflection.json", bad)), md)
+    # control: two columns of the section swapped in every row (RMSE vs full and vs direct) must miss rows
+    swapped = re.sub(r"(<tr>(?:<td>.*?</td>){2})(<td>.*?</td>)((?:<td>.*?</td>){4})(<td>.*?</td>)",
+                     lambda m: m.group(1) + m.group(4) + m.group(3) + m.group(2), page)
+    assert swapped != page and missing_rows(swapped, md)
 
 
 @pytest.mark.parametrize("name, section", [("rotation", rotation_section), ("interreflection", interreflection_section)])

@@ -148,7 +148,8 @@ def view_scenes(scene, views, fit) -> list:
     Raises
     ------
     SpecError
-        An empty view, an item without ``=``, a key that is not a scene key, a value out of range (exit 2).
+        An empty view, an item without ``=``, a key that is not a scene key or named twice, a value out of
+        range (exit 2).
     ParameterError
         A fitted parameter set in a view (exit 2).
 
@@ -166,7 +167,11 @@ def view_scenes(scene, views, fit) -> list:
         items = [t for t in text.split(";") if t.strip()]
         if not items:
             raise SpecError(f"--view {text!r}: empty; expected SECTION.KEY=VALUE[;SECTION.KEY=VALUE...]")
-        ov = dict(parse_override(t) for t in items)
+        pairs = [parse_override(t) for t in items]
+        ov = dict(pairs)
+        if len(ov) < len(pairs):
+            twice = sorted({k for k, _ in pairs if [q for q, _ in pairs].count(k) > 1})
+            raise SpecError(f"--view {text!r}: {', '.join(twice)} named twice; expected each key once per view")
         for k in ov:
             sec, _, key = k.partition(".")
             if key not in SCHEMA.get(sec, {}):

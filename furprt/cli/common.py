@@ -326,7 +326,7 @@ _METHOD_SETTINGS = (("sh_bands", int, "SH bands"), ("samples", int, "transfer di
                     ("tau", str, "traced or planar"), ("transfer_at", str, "vertices or points"),
                     ("subset", str, "layer subset, e.g. 1,4,7,10,13,16 or all"),
                     ("poly_order", int, "layer polynomial order (-1: none)"),
-                    ("pixel_samples", int, "sub-pixel samples per view, prt.pixel_samples (>= 1)"))
+                    ("pixel_samples", int, "sub-pixel samples per view, prt.pixel_samples (1..4096)"))
 
 
 def method_settings_args(p) -> None:
@@ -368,7 +368,9 @@ def method_config(args) -> dict:
     ...                                  poly_order=None, pixel_samples=16))
     {'sh_bands': 3, 'pixel_samples': 16}
     """
-    ps = getattr(args, "pixel_samples", None)
-    if ps is not None and ps < 1:
-        raise ParameterError(f"--pixel-samples {ps}: expected an integer >= 1 (the method's sub-pixel samples per view)")
+    from ..model.spec.schema import SCHEMA
+    ps, hi = getattr(args, "pixel_samples", None), SCHEMA["prt"]["pixel_samples"].hi   # (the scene key's range)
+    if ps is not None and not 1 <= ps <= hi:
+        raise ParameterError(f"--pixel-samples {ps}: expected an integer 1..{hi} (the method's sub-pixel samples per "
+                             f"view, prt.pixel_samples)")
     return {k: getattr(args, k) for k, _, _ in _METHOD_SETTINGS if getattr(args, k, None) is not None}

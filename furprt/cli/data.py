@@ -64,6 +64,9 @@ def _bandlimited(args):
     if args.keys:
         raise ParameterError(f"furprt data bandlimited {' '.join(args.keys)}: takes no registry keys "
                              f"(it writes one generated map; -o FILE.exr names it)")
+    if args.output and not str(args.output).lower().endswith(".exr"):
+        raise ParameterError(f"-o/--out {args.output}: expected a file name ending in .exr (the map is an OpenEXR "
+                             f"lat-long image)")
     path = write_quadratic_light(args.output)
     emit(args, {"written": str(path), "height": 128, "width": 256, "sh_bands": 3},
          f"wrote {path} (128 x 256 lat-long; 3 SH bands hold it exactly): use it as --envmap {path}")

@@ -563,7 +563,9 @@ def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albe
 
     Returns
     -------
-    (np.ndarray, list of scipy.sparse.coo_matrix)
+    (np.ndarray, list of scipy.sparse.csr_matrix)
+        The direct transfer and the operator, its duplicates summed (:func:`summed`: the caller keeps it
+        and applies it at every relight).
 
     Examples
     --------

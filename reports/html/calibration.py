@@ -65,8 +65,19 @@ def calibration_page(folder) -> str:
     import json
     from html import escape
     from furprt.io import read_exr
+    from furprt.errors import InputError
     folder = Path(folder)
-    doc = json.loads((folder / "calibration.json").read_text())
+    p = folder / "calibration.json"
+    try:
+        doc = json.loads(p.read_text())
+        missing = [k for k in ("fit", "start", "values", "trajectory", "loss", "loss_se", "scene", "meta")
+                   if k not in doc]
+    except (OSError, ValueError, TypeError) as e:
+        raise InputError(f"{p}: not readable as a calibration's output ({e}); expected the calibration.json "
+                         f"`furprt calibrate` writes") from None
+    if missing:
+        raise InputError(f"{p}: not the output of `furprt calibrate` (no {', '.join(missing)}); expected the "
+                         f"calibration.json it writes (values, loss curve, trajectory)")
     f = lambda v: escape(", ".join(f"{x:.4g}" for x in v) if isinstance(v, list) else f"{v:.4g}")
     vals = "".join(f"<tr><th>{escape(k)}</th><td>{f(doc['start'][k])}</td><td>{f(doc['values'][k])}</td></tr>"
                    for k in doc["fit"])
@@ -117,6 +128,35 @@ def calibration_folders(folder) -> list:
         except (OSError, ValueError, AttributeError):
             continue                      # not a calibration's output: not reported
     return out
+
+
+def is_calibration_folder(folder) -> bool:
+    """Whether ``folder`` is a ``furprt calibrate`` output: its ``calibration.json`` says ``kind``
+    ``'calibration'`` (:func:`write_calibration`), or cannot be read (then :func:`calibration_page`
+    names the file). A ``calibration.json`` of another kind (``studies/calibration.py``'s figures) is not.
+
+    Parameters
+    ----------
+    folder : path
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> is_calibration_folder("/nonexistent")
+    False
+    """
+    import json
+    p = Path(folder) / "calibration.json"
+    if not p.is_file():
+        return False
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return True
+    return not isinstance(doc, dict) or doc.get("kind") == "calibration"
 
 
 def calibration_sections(folder) -> str:

@@ -380,7 +380,8 @@ def build_report(folder, out, *, stability=None, baseline=None) -> dict:
     ('index.html', [])
     """
     out = Path(out)
-    calibration = (Path(folder) / "calibration.json").is_file() and not (Path(folder) / layout.RESULTS).is_file()
+    from .calibration import is_calibration_folder
+    calibration = is_calibration_folder(folder) and not (Path(folder) / layout.RESULTS).is_file()
     from furprt import __version__
     from .checks import check_page, is_check_folder
     if calibration:                              # a `furprt calibrate` folder: its own page, the common head

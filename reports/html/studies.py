@@ -317,9 +317,11 @@ def is_studies_folder(folder) -> bool:
     False
     """
     from .. import layout
+    from .calibration import is_calibration_folder
     f = Path(folder)
-    own = (layout.RESULTS, "stability.json", "calibration.json", "check.json")
-    return any((f / n).is_file() for n in STUDY_FILES) and not any((f / n).is_file() for n in own)
+    own = (layout.RESULTS, "stability.json", "check.json")
+    return (any((f / n).is_file() for n in STUDY_FILES) and not any((f / n).is_file() for n in own)
+            and not is_calibration_folder(f))
 
 
 def studies_report(folder):
