@@ -405,12 +405,12 @@ def test_a_folder_with_the_calibration_studys_json_is_not_taken_for_a_calibratio
     from conftest import ROOT
     for name in ("calibration.json", "rotation.json", "interreflection.json"):
         shutil.copy(ROOT / "benchmarks" / "results" / name, tmp_path)
-    assert main(["report", str(tmp_path), "-o", str(tmp_path / "r"), "--quiet"]) == 0
+    assert main(["report", str(tmp_path), "-o", str(tmp_path / "r")]) == 0
     page = (tmp_path / "r" / "index.html").read_text()
     assert 'id="rotation"' in page and 'id="interreflection"' in page
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "calibration.json").write_text('{"kind": "calibration", "fit": ["fur.alpha"]}')
-    assert main(["report", str(bad), "-o", str(tmp_path / "r2"), "--quiet"]) == 2
+    assert main(["report", str(bad), "-o", str(tmp_path / "r2")]) == 2
     err = capsys.readouterr().err
     assert f"{bad / 'calibration.json'}: not the output of `furprt calibrate`" in err and "start" in err

@@ -114,7 +114,7 @@ def test_defaults_are_the_library_defaults():
     (["--betas", "0.5,-0.1"], "-0.1 is outside [0, 1)"),
     (["--pixel-samples", "0"], "--pixel-samples 0: expected an integer 1..4096"),
     (["--pixel-samples", "5000"], "--pixel-samples 5000: expected an integer 1..4096"),
-    (["--fit", "fur.alpha"], "solve_albedos with fit = fur.alpha: no albedo is fitted"),
+    (["--solve-albedos", "--fit", "fur.alpha"], "solve_albedos with fit = fur.alpha: no albedo is fitted"),
     (["--view", "camera.orign=[0.0,2.2,0.3]"], "'camera.orign' is not a scene key; valid keys in [camera]"),
     (["--view", "nope.x=1"], "'nope.x' is not a scene key; valid sections"),
     (["--view", ";"], "--view ';': empty"),
