@@ -93,7 +93,8 @@ def _cold(name: str, S: int, nb: int) -> tuple[float, float]:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", default="plane-121,sphere")
-    ap.add_argument("--samples", type=int, default=128)
+    ap.add_argument("--samples", type=int, default=None,
+                    help="transfer directions per point (default: each scene's own prt.samples)")
     ap.add_argument("--reps", type=int, default=3, help="the fewest rounds of the warm calls (default 3)")
     ap.add_argument("--min-time", type=float, default=2.0,
                     help="warm rounds go on until this many seconds have passed (default 2; at most 200 rounds)")
@@ -109,12 +110,13 @@ def main():
         s = load_scene(name)
         s1 = s.with_overrides({"prt.bounces": 1})
         g = build_geometry(s)
-        precompute(s1, geometry=g, samples=args.samples)                     # warm: kernels compiled
-        t0, t1, ta = _timed_together([lambda: precompute(s, geometry=g, samples=args.samples),
-                                      lambda: precompute(s1, geometry=g, samples=args.samples),
-                                      lambda: precompute(s, geometry=g, samples=args.samples, bounces=1)],
+        S = args.samples or s.prt.samples                # the scene's own directions unless given
+        precompute(s1, geometry=g, samples=S)                     # warm: kernels compiled
+        t0, t1, ta = _timed_together([lambda: precompute(s, geometry=g, samples=S),
+                                      lambda: precompute(s1, geometry=g, samples=S),
+                                      lambda: precompute(s, geometry=g, samples=S, bounces=1)],
                                      args.reps, args.min_time)
-        row = {"scene": name, "tau": s.prt.tau, "direct_wall_s": round(t0[0], 4), "bounce1_wall_s": round(t1[0], 4),
+        row = {"scene": name, "tau": s.prt.tau, "samples": S, "direct_wall_s": round(t0[0], 4), "bounce1_wall_s": round(t1[0], 4),
                "wall_ratio": round(t1[0] / t0[0], 2), "direct_cpu_s": round(t0[1], 4),
                "bounce1_cpu_s": round(t1[1], 4), "cpu_ratio": round(t1[1] / t0[1], 2),
                "direct_sys_s": round(t0[2], 3), "bounce1_sys_s": round(t1[2], 3),
@@ -123,14 +125,14 @@ def main():
                "revalidate_ms": round(1e3 * _timed_together([lambda: s.with_overrides({"prt.bounces": 1})], 20,
                                                             0.5)[0][0], 2)}
         if args.cold:
-            c0, c1 = _cold(name, args.samples, 0), _cold(name, args.samples, 1)
+            c0, c1 = _cold(name, S, 0), _cold(name, S, 1)
             row.update(cold_direct_cpu_s=round(c0[1], 3), cold_bounce1_cpu_s=round(c1[1], 3),
                        cold_cpu_ratio=round(c1[1] / c0[1], 2), cold_wall_ratio=round(c1[0] / c0[0], 2))
         if s.prt.tau == "traced":
-            row.update(_march_split(s, g, args.samples, args.reps))
+            row.update(_march_split(s, g, S, args.reps))
         rows.append(row)
         print(row, flush=True)
-    record("bounce_cost", rows, {"samples": args.samples, "reps": args.reps, "min_time_s": args.min_time,
+    record("bounce_cost", rows, {"samples": args.samples or "each scene's prt.samples", "reps": args.reps, "min_time_s": args.min_time,
                                  "cold": args.cold,
                                  "load_avg_1min": f"{load0:.1f} -> {os.getloadavg()[0]:.1f}"})
     print(table(rows))
