@@ -168,8 +168,8 @@ def well_posed_scene(cfg, light, view: dict, values=None):
 
 def well_posed_fit(cfg, light, gts, fit="fur.alpha,materials.fur_albedo", start=None, scale=1.0, **kw):
     """``calibrate`` over both cameras of :data:`WELL_POSED_VIEWS` against their ground truths ``gts``
-    (each times ``scale``), from ``start`` (default alpha 10, root fur albedo x 0.7), albedos solved
-    (variable projection), Adam on alpha with the cosine rate."""
+    (each times ``scale``), from ``start`` (default alpha 10, root fur albedo x 0.7), the fitted albedos
+    solved (variable projection), Adam on alpha with the cosine rate."""
     from furprt.reports.calibrate import calibrate
     true = well_posed_scene(cfg, light, {})
     if start is None:
@@ -177,7 +177,8 @@ def well_posed_fit(cfg, light, gts, fit="fur.alpha,materials.fur_albedo", start=
                  "materials.fur_albedo": [cfg["start_albedo_scale"] * x for x in true.materials.fur_albedo]}
     refs = [(scale * g.mean, scale * scale * g.variance) for g in gts]
     scenes = [well_posed_scene(cfg, light, v, start) for _, v in WELL_POSED_VIEWS]
-    args = dict(dict(steps=cfg["steps"], lr=cfg["lr"], betas=tuple(cfg["betas"]), schedule="cosine", solve_albedos=True,
+    solve = any(k.strip().startswith("materials.") for k in fit.split(","))      # (no albedo fitted: none to solve)
+    args = dict(dict(steps=cfg["steps"], lr=cfg["lr"], betas=tuple(cfg["betas"]), schedule="cosine", solve_albedos=solve,
                      groups=cfg["groups"],
                      seed=0, config=well_posed_config(cfg)), **kw)
     return calibrate(scenes[0], fit, reference=refs[0], targets=list(zip(scenes[1:], refs[1:])), **args)
