@@ -118,16 +118,22 @@ def calibration_folders(folder) -> list:
     >>> calibration_folders("/nonexistent")
     []
     """
-    import json
     folder = Path(folder)
-    out = []
-    for p in [folder / "calibration.json"] + sorted(folder.glob("*/calibration.json")):
-        try:
-            if p.is_file() and json.loads(p.read_text()).get("kind") == "calibration":
-                out.append(p.parent)
-        except (OSError, ValueError, AttributeError):
-            continue                      # not a calibration's output: not reported
-    return out
+    return [p.parent for p in [folder / "calibration.json"] + sorted(folder.glob("*/calibration.json"))
+            if _calibration_kind(p) is True]      # (an unreadable one is not a calibration's output: not reported)
+
+
+def _calibration_kind(p):
+    """Whether the file ``p`` is a ``furprt calibrate`` output's ``calibration.json`` (kind 'calibration'):
+    True, False (absent, or another JSON object), or None (present but not a readable JSON object)."""
+    import json
+    if not p.is_file():
+        return False
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return doc.get("kind") == "calibration" if isinstance(doc, dict) else None
 
 
 def is_calibration_folder(folder) -> bool:
@@ -148,15 +154,7 @@ def is_calibration_folder(folder) -> bool:
     >>> is_calibration_folder("/nonexistent")
     False
     """
-    import json
-    p = Path(folder) / "calibration.json"
-    if not p.is_file():
-        return False
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return True
-    return not isinstance(doc, dict) or doc.get("kind") == "calibration"
+    return _calibration_kind(Path(folder) / "calibration.json") is not False
 
 
 def calibration_sections(folder) -> str:
