@@ -318,6 +318,9 @@ def _agree(new, ref, rtol=SAME_RTOL) -> bool:
 SMALL = {"plane-121": ("plane-121", {"fur.layers": 4, "prt.subset": "all"}),
          "sphere": ("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all"}),
          "sphere+fins": ("sphere", {"mesh.resolution": 6, "fur.layers": 4, "prt.subset": "all", "fur.fins": True}),
+         # (fin crossings of weight > 0 at 8 samples, traced: their colour their own, not their columns')
+         "sphere+weighted-fins": ("sphere", {"mesh.resolution": 12, "fur.layers": 8, "prt.subset": "all",
+                                             "fur.fins": True, "fur.alpha": 100.0}),
          "bunny-1000": ("bunny-1000", {"fur.layers": 4, "prt.subset": "all"})}
 
 
@@ -340,7 +343,8 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
 
     def first(g, skin, h, n, *, chunk_lanes=1 << 20, progress=None, bands=None, **kw):
         skin, h, n = (np.asarray(x, np.float32) for x in (skin, h, n))
-        W = _first_version_operator(g, skin, h, n, **kw)
+        W = _first_version_operator(g, skin, h, n, **kw)          # (its own colour in each channel's matrix)
+        W = B.BounceOperator(W[0].shape, g.base.n_vertices, None, None, W)
         M0 = None if bands is None else transfer_points_np(g, skin, h, n, bands=int(bands), samples=kw["samples"],
                                                            tau=kw["tau"], alpha=kw["alpha"], seed=kw["seed"])
         return W, M0
@@ -416,6 +420,56 @@ def test_operator_matrices_hold_every_entry_once_per_channel():
     assert len(first) < len(r) and not agree(got[0], once)
 
 
+def test_bounce_operator_of_column_coloured_entries_equals_the_per_channel_matrices():
+    # the operator's one colour-free matrix (entries whose colour is their column's layer's: blocks without a
+    # colour and entries made elsewhere) plus its per-channel matrices of own-coloured blocks, applied to a random
+    # RGB table, equals the three channels' matrices (_Triplets.matrices: each entry's own colour) applied channel by
+    # channel (float64), within 1e-6 of the largest (the colour-free product sums in float32); BounceOperator.matrices
+    # gives those matrices back; summed() the same product. Controls: the column colours' channels swapped, the skin's
+    # (layer 0) colour changed by 1 %, or one own-coloured block's colour taken as its columns' must fail
+    import furprt.method.bounce as B
+    rng = np.random.default_rng(7)
+    K, V, N, nc = 4, 5, 30, 6
+    colour = rng.uniform(0.2, 0.9, (K, 3))
+
+    def build(col, own_as_columns=False):
+        t = B._Triplets(col, V)
+        for lay in range(K):                                  # a block per layer, its columns on that layer
+            n = 400
+            rows = [rng.integers(0, V, n).astype(np.int32) + lay * V for _ in range(3)]
+            t.add(rng.integers(0, N, n).astype(np.int32), rows, [rng.random(n).astype(np.float32) for _ in range(3)],
+                  rng.random(n))
+        m = 300                                               # entries made elsewhere (the planar kernel's)
+        t.add_entries(rng.integers(0, N, m).astype(np.int32), rng.integers(0, K * V, m).astype(np.int32),
+                      rng.random(m).astype(np.float32))
+        n = 200                                               # own colour (a fin's: its interpolated height's)
+        rows = [rng.integers(0, K * V, n).astype(np.int32) for _ in range(3)]
+        idx = rng.integers(0, K, n).astype(np.int32)
+        args = (rng.integers(0, N, n).astype(np.int32), rows, [rng.random(n).astype(np.float32) for _ in range(3)],
+                rng.random(n))
+        t.add(*args) if own_as_columns else t.add(*args, rng.uniform(0.1, 0.9, (K, 3)), index=idx)
+        return t
+    state = rng.bit_generator.state
+    t = build(colour)
+    W, ref_m = t.operator((N, K * V), 1.0 / 8), t.matrices((N, K * V), 1.0 / 8)
+    table = rng.random((K, V, 3, nc)).astype(np.float32)
+    flat = table.reshape(K * V, 3, nc).astype(np.float64)
+    ref = np.stack([ref_m[c] @ flat[:, c] for c in range(3)], 1)
+
+    def agree(got):
+        return np.abs(got - ref).max() <= 1e-6 * np.abs(ref).max()
+    assert W.base.nnz + W.rest[0].nnz == ref_m[0].nnz == 3 * (4 * 400 + 200) + 300 and W.rest[0].nnz == 3 * 200
+    assert agree(W.apply(table)) and agree(B.apply_operator(B.summed(W), table))
+    back = W.matrices()
+    assert all(np.abs(back[c].toarray() - ref_m[c].toarray()).max() <= 1e-6 * np.abs(ref_m[c].toarray()).max()
+               for c in range(3))
+    for col in (colour[:, ::-1], np.vstack([colour[:1] * 1.01, colour[1:]])):
+        rng.bit_generator.state = state
+        assert not agree(build(col).operator((N, K * V), 1.0 / 8).apply(table))
+    rng.bit_generator.state = state
+    assert not agree(build(colour, own_as_columns=True).operator((N, K * V), 1.0 / 8).apply(table))
+
+
 def test_summed_operator_gives_the_coordinate_forms_transfer(monkeypatch):
     # interreflect sums the operator's duplicates (csr) from SUM_FROM_PASSES passes on: the same layers as the
     # coordinate form within SAME_RTOL (float32 sums); control: the reference x(1 + 3e-5) must fail
@@ -426,13 +480,15 @@ def test_summed_operator_gives_the_coordinate_forms_transfer(monkeypatch):
     monkeypatch.setattr(B, "SUM_FROM_PASSES", 99)
     coo = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
     calls, real = [], B.summed
-    monkeypatch.setattr(B, "summed", lambda W: calls.append(len(W)) or real(W))
+    monkeypatch.setattr(B, "summed", lambda W: calls.append(W.nnz) or real(W))
     monkeypatch.setattr(B, "SUM_FROM_PASSES", 1)
     csr = precompute(s, samples=8, poly_order=-1, tau="planar", bounces=2, seed=3).layers()
-    assert calls == [3]                                   # the summed form did run
+    assert len(calls) == 1 and calls[0] > 0                # the summed form did run
     assert _agree(csr, coo) and not _agree(coo * (1 + 3e-5), coo)
-    assert B.summed(B.bounce_operator_np(*_top_points(s), samples=8, tau="planar", alpha=25.0,
-                                         albedo=np.full((s.fur.layers, 3), 0.5), skin_albedo=[0.5] * 3, seed=0))[0].format == "csr"
+    g, skin, h, n = _top_points(s)
+    W = B.summed(B.bounce_operator_np(g, skin, np.full(len(h), g.heights[0]), n, samples=8, tau="planar", alpha=25.0,
+                                      albedo=np.full((s.fur.layers, 3), 0.5), skin_albedo=[0.5] * 3, seed=0))
+    assert W.base.format == "csr" and W.rest is None       # (planar: every entry takes its column's colour)
 
 
 def _top_points(s):
@@ -452,7 +508,7 @@ def test_points_whose_rays_meet_no_fur_give_an_empty_operator(tau):
     s = load_scene(*SMALL["plane-121"])
     g, skin, h, n = _top_points(s)
     kw = dict(samples=8, tau=tau, alpha=25.0, albedo=np.full((g.K, 3), 0.5), skin_albedo=[0.5] * 3, seed=0)
-    W = bounce_operator_np(g, skin, h, n, **kw)
+    W = bounce_operator_np(g, skin, h, n, **kw).matrices()
     assert [w.shape for w in W] == [(g.base.n_vertices, g.K * g.base.n_vertices)] * 3
     assert all(w.nnz == 0 or not np.any(w.toarray()) for w in W)
-    assert all(np.any(w.toarray()) for w in bounce_operator_np(g, skin, np.full(len(h), g.heights[0]), n, **kw))
+    assert all(np.any(w.toarray()) for w in bounce_operator_np(g, skin, np.full(len(h), g.heights[0]), n, **kw).matrices())

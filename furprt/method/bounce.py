@@ -54,8 +54,8 @@ from .compress import check_layers, take_layers
 from .march import march
 from .transfer import _grid_vertices, _sample_rays, alpha_dr, first_layer_above
 
-__all__ = ["bounce_operator", "bounce_operator_np", "apply_operator", "interreflect", "record_transfer_rgb",
-           "record_parts", "summed", "SUM_FROM_PASSES",
+__all__ = ["BounceOperator", "bounce_operator", "bounce_operator_np", "apply_operator", "interreflect",
+           "record_transfer_rgb", "record_parts", "summed", "SUM_FROM_PASSES",
            "check_bounces", "MAX_BOUNCES"]
 
 #: The largest bounce count accepted (the scene schema's ``prt.bounces`` range).
@@ -112,35 +112,100 @@ def _skin_rows(g, pi, active):
 class _Triplets:
     """The (point, grid row, weight per colour channel) entries of a bounce operator, kept as blocks
     of the factors of each entry (as given: views, no copies) and made sparse matrices once
-    (:meth:`matrices`, coordinate form, duplicates kept; :func:`summed` sums them for an operator
+    (:meth:`operator`, coordinate form, duplicates kept; :func:`summed` sums them for an operator
     applied many times): no dense points x rows scatter target (the cost of the first version, issue
     21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the second:
-    on the shared 2-core VM a fresh 160 MB array has cost 2-3 s)."""
+    on the shared 2-core VM a fresh 160 MB array has cost 2-3 s).
 
-    def __init__(self):
-        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt, (colour index or None, (M, 3) table))
+    A block added without a colour takes its columns' colour (``column_colour[row // V]``: the skin's
+    for layer 0, the layer's albedo above it): every planar crossing, every traced crossing whose
+    three grid vertices lie on one layer above the skin, and the skin hits. Their entries need no
+    colour of their own, so one matrix holds them for all three channels (:class:`BounceOperator`)."""
 
-    def add(self, pt, rows, bary, wgt, colour, index=None):
+    def __init__(self, column_colour=None, V: int = 0):
+        self.column_colour = None if column_colour is None else np.asarray(column_colour, np.float64)
+        self.V = int(V)
+        self.blocks = []   # (pt, rows (3 arrays), bary (3 arrays), wgt, (colour index or None, (M, 3) table) or None)
+        self.entries = []  # (row, column, value) arrays of entries made elsewhere, their columns' colour
+
+    def add_entries(self, row, col, val):
+        """Entries made elsewhere (:func:`_planar_skin_rows`: in the kernel that locates them): rows,
+        columns and values (``wgt * bary``, 0 for an entry to drop), each entry's colour its column's."""
+        if self.column_colour is None:
+            raise ValueError("entries without a colour need the column colours (_Triplets(column_colour, V))")
+        if len(val):
+            self.entries.append((row, col, val))
+
+    def add(self, pt, rows, bary, wgt, colour=None, index=None):
         """Entries of the lanes with ``wgt`` > 0: row ``pt``, columns ``rows[t]`` (3 arrays), value
-        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``).
-        The arrays are kept as given (views, no copies) until :meth:`matrices`."""
+        ``wgt * bary[t] * colour`` (``colour``: (3,), or a (M, 3) table read at each lane's ``index``;
+        None: the colour of the entry's column, ``column_colour[rows[t] // V]``).
+        The arrays are kept as given (views, no copies) until :meth:`operator`."""
+        if colour is None and self.column_colour is None:
+            raise ValueError("a block without a colour needs the column colours (_Triplets(column_colour, V))")
         keep = wgt > 0
-        col = np.asarray(colour, np.float64)
         if not np.any(keep):
             return
         if not np.all(keep):           # (a copy only where some lane drops out)
             pt, wgt = pt[keep], wgt[keep]
             rows, bary = [r[keep] for r in rows], [b[keep] for b in bary]
             index = None if index is None else index[keep]
-        self.blocks.append((pt, list(rows), list(bary), wgt, (index, np.atleast_2d(col))))
+        col = None if colour is None else (index, np.atleast_2d(np.asarray(colour, np.float64)))
+        self.blocks.append((pt, list(rows), list(bary), wgt, col))
 
-    def _pieces(self):
+    def _pieces(self, blocks=None):
         """(block, t, first entry) of every block and t = 0, 1, 2 (the first version's triplet order)."""
         pos = 0
-        for b in self.blocks:
+        for b in self.blocks if blocks is None else blocks:
             for t in range(3):
                 yield b, t, pos
                 pos += len(b[3])
+
+    def _colour(self, b, t, ch: int):
+        """Channel ``ch`` of the colour of block ``b``'s entries of vertex ``t``."""
+        if b[4] is not None:
+            return _channel(b[4], ch)
+        return self.column_colour[:, ch][b[1][t] // self.V]
+
+    def _coo(self, blocks, shape, scale: float, channels, entries=()):
+        """Coordinate matrices of ``blocks``' entries (and the ``entries`` after them): one per item of
+        ``channels`` (a channel, whose colour each value carries, or None: no colour), sharing the
+        row and column arrays."""
+        from scipy.sparse import coo_matrix
+        n3 = 3 * sum(len(b[3]) for b in blocks)
+        nnz = n3 + sum(len(e[2]) for e in entries)
+        if not nnz:
+            return [coo_matrix(shape, dtype=np.float32) for _ in channels]
+        r, c = _buffer(nnz, np.int32), _buffer(nnz, np.int32)
+        for b, t, p in self._pieces(blocks):
+            r[p:p + len(b[3])], c[p:p + len(b[3])] = b[0], b[1][t]
+        p = n3
+        for e in entries:
+            r[p:p + len(e[2])], c[p:p + len(e[2])] = e[0], e[1]
+            p += len(e[2])
+        out, v = [], _buffer(nnz, np.float64)
+        for ch in channels:
+            p = n3
+            for e in entries:
+                v[p:p + len(e[2])] = e[2]
+                if ch is not None:
+                    v[p:p + len(e[2])] *= self.column_colour[:, ch][e[1] // self.V]
+                p += len(e[2])
+            colour = {}
+            for b, t, p in self._pieces(blocks):
+                e = p + len(b[3])
+                np.multiply(b[3], b[2][t], out=v[p:e], dtype=np.float64)
+                if ch is None:
+                    continue
+                if b[4] is None:
+                    v[p:e] *= self._colour(b, t, ch)
+                    continue
+                if id(b) not in colour:                  # (once per block: its three pieces share it)
+                    colour[id(b)] = _channel(b[4], ch)
+                v[p:e] *= colour[id(b)]
+            v *= scale
+            out.append(coo_matrix((v.astype(np.float32), (r, c)), shape=shape))
+        return out
 
     def matrices(self, shape, scale: float) -> list:
         """The 3 sparse matrices (one per channel) of the entries, times ``scale``, in coordinate form
@@ -153,24 +218,93 @@ class _Triplets:
         where the operator is applied more often, its products then 3-5x cheaper). The index arrays
         come from Dr.Jit's allocator (:func:`_buffer`: a fresh large numpy array costs page faults,
         seconds per GB on the shared VM)."""
+        return self._coo(self.blocks, shape, scale, (0, 1, 2), self.entries)
+
+    def operator(self, shape, scale: float) -> "BounceOperator":
+        """The entries as a :class:`BounceOperator`: the blocks without a colour of their own in one
+        matrix (values ``(wgt * bary) * scale``) whose product reads the table times its columns'
+        colours, the others in one matrix per channel (as :meth:`matrices`)."""
+        plain = [b for b in self.blocks if b[4] is None]
+        own = [b for b in self.blocks if b[4] is not None]
+        base = self._coo(plain, shape, scale, (None,), self.entries)[0] if plain or self.entries else None
+        rest = self._coo(own, shape, scale, (0, 1, 2)) if own else None
+        return BounceOperator(shape, self.V, self.column_colour, base, rest)
+
+
+class BounceOperator:
+    """A bounce pass as a linear operator on the RGB transfer table (:func:`bounce_operator`):
+    channel c's bounced term is ``W_c @ table_c``, with
+
+        W_c = base @ diag(colour_c of each column) + rest_c
+
+    ``base`` holds every entry whose colour is its column's (the layer's albedo; the skin's on
+    layer 0), once for the three channels, so one product on the colour-scaled table gives all
+    three (a third of the index reads and of the values to build: the plane's bounce pass, issue
+    21 item 1); ``rest`` (None where there is none) the entries of their own colour, one matrix
+    per channel (a fin crossing's albedo is that of its interpolated height).
+
+    Parameters
+    ----------
+    shape : (int, int)
+        (points, K * V).
+    V : int
+        Base vertices (a column's layer is ``column // V``).
+    column_colour : np.ndarray or None
+        (K, 3) colour of the columns of each layer.
+    base : scipy.sparse matrix or None
+    rest : list of 3 scipy.sparse matrices or None
+
+    Examples
+    --------
+    >>> from scipy.sparse import coo_matrix
+    >>> b = coo_matrix(([0.5], ([0], [1])), shape=(1, 2))
+    >>> W = BounceOperator((1, 2), 1, np.array([[1.0, 1, 1], [0.2, 0.4, 0.6]]), b, None)
+    >>> W.apply(np.ones((2, 1, 3, 1), np.float32))[0, :, 0].tolist()
+    [0.10000000149011612, 0.20000000298023224, 0.30000001192092896]
+    """
+
+    def __init__(self, shape, V: int, column_colour, base, rest):
+        self.shape, self.V, self.column_colour, self.base, self.rest = tuple(shape), int(V), column_colour, base, rest
+
+    @property
+    def nnz(self) -> int:
+        """Values stored: the colour-free matrix's and each channel's own (duplicates kept until :meth:`summed`)."""
+        return (0 if self.base is None else self.base.nnz) + (0 if self.rest is None else sum(w.nnz for w in self.rest))
+
+    def apply(self, table: np.ndarray) -> np.ndarray:
+        """The bounced term of every point, (N, 3, n) float32, from the (K, V, 3, n) RGB table."""
+        K, V, _, nc = table.shape
+        out = np.zeros((self.shape[0], 3, nc), np.float32)
+        if self.base is not None:        # (float32: each product sums a few hundred entries; twice as fast as float64)
+            X = np.asarray(table, np.float32) * self.column_colour[:K, None, :, None].astype(np.float32)
+            out = (self.base @ X.reshape(K * V, 3 * nc)).reshape(-1, 3, nc)
+        if self.rest is not None:
+            flat = np.ascontiguousarray(table.reshape(K * V, 3, nc).transpose(1, 0, 2), dtype=np.float64)
+            out = out + np.stack([self.rest[c] @ flat[c] for c in range(3)], 1)
+        return out.astype(np.float32, copy=False)
+
+    def summed(self) -> "BounceOperator":
+        """The same operator with its duplicate entries summed (compressed rows)."""
+        return BounceOperator(self.shape, self.V, self.column_colour, None if self.base is None else self.base.tocsr(),
+                              None if self.rest is None else [w.tocsr() for w in self.rest])
+
+    def matrices(self) -> list:
+        """The 3 per-channel matrices W_c (coordinate form; duplicates as stored)."""
         from scipy.sparse import coo_matrix
-        if not self.blocks:
-            return [coo_matrix(shape, dtype=np.float32) for _ in range(3)]
-        nnz = 3 * sum(len(b[3]) for b in self.blocks)
-        r, c = _buffer(nnz, np.int32), _buffer(nnz, np.int32)
-        for b, t, p in self._pieces():
-            r[p:p + len(b[3])], c[p:p + len(b[3])] = b[0], b[1][t]
-        out, v = [], _buffer(nnz, np.float64)
-        for ch in range(3):
-            colour = {}
-            for b, t, p in self._pieces():
-                e = p + len(b[3])
-                np.multiply(b[3], b[2][t], out=v[p:e], dtype=np.float64)
-                if id(b) not in colour:                  # (once per block: its three pieces share it)
-                    colour[id(b)] = _channel(b[4], ch)
-                v[p:e] *= colour[id(b)]
-            v *= scale
-            out.append(coo_matrix((v.astype(np.float32), (r, c)), shape=shape))
+        out = []
+        for c in range(3):
+            parts = []
+            if self.base is not None:
+                b = self.base.tocoo()
+                parts.append((b.data.astype(np.float64) * self.column_colour[:, c][b.col // self.V], b.row, b.col))
+            if self.rest is not None:
+                r = self.rest[c].tocoo()
+                parts.append((r.data.astype(np.float64), r.row, r.col))
+            if not parts:
+                out.append(coo_matrix(self.shape, dtype=np.float32))
+                continue
+            v, r, k = (np.concatenate([p[i] for p in parts]) for i in range(3))
+            out.append(coo_matrix((v.astype(np.float32), (r, k)), shape=self.shape))
         return out
 
 
@@ -199,15 +333,10 @@ def _np(*xs):
     return [np.asarray(x) for x in xs]
 
 
-def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, offset: int, also=()):
-    """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
-    to ``out``; returns the optical depth of all layers above (for the skin term).
-
-    The weights of every layer come from one evaluation (with the rays' points and directions,
-    which the skin rays below gather, and the caller's ``also``: the skin hits of the rays); the skin point under a crossing is then located (a ray
-    along -n) only for the crossings of weight > 0, all layers in one query
-    (:func:`_planar_skin_rows`): a lane's layers below its point weigh 0 and cast no ray. The
-    entries are one block, each crossing's albedo read from the (K, 3) table at its layer."""
+def _planar_layer_weights(g, sp, hp, npt, w, alpha):
+    """(weights Tr_j (1 - T_j) of layers 1..K-1 as one array, layer-major; optical depth of all the
+    layers above each lane's point), both lazy: the caller evaluates them in one kernel with the
+    rest of its rays' values (:func:`_operator_chunk`). A layer not above the point weighs 0."""
     cosn, wt = _planar_frame(w, npt)
     j0 = first_layer_above(hp, g.d, g.K)
     od_before = mi.Float(0.0)
@@ -217,18 +346,26 @@ def _planar_weights(g, pt, sp, hp, npt, w, *, alpha, albedo, out: _Triplets, off
         act = mi.Int32(j) >= j0
         q = sp + ((hj - hp) / cosn) * wt
         od = dr.select(act, crossing_optical_depth(density_dr(q, mi.Float(hj), g.hair), g.d, cosn, g.opacity), 0.0)
-        wgts.append(dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od)))      # 0 where not above
+        wgts.append(dr.exp(-alpha * od_before) * (1.0 - dr.exp(-alpha * od)))
         od_before = od_before + od
-    flat = dr.concat(wgts)                                   # (K - 1) x lanes, layer-major
-    dr.eval(od_before, pt, sp, hp, npt, w, flat, *also)      # one kernel
+    return dr.concat(wgts), od_before
+
+
+def _planar_entries(g, flat, points, w, S: int, out: _Triplets, offset: int):
+    """Add every planar crossing's entries Tr_j (1 - T_j) a_j on its skin triangle's rows of layer j
+    to ``out``, from the evaluated ``flat`` weights (:func:`_planar_layer_weights`) of the rays of
+    the ``points`` (skin point, height and normal of each point) in the directions ``w`` (S per
+    point, point-major, evaluated).
+
+    The skin point under a crossing is located (a ray along -n) only for the crossings of weight
+    > 0, all layers in one query (:func:`_planar_skin_rows`, which also makes their entries): a
+    lane's layers below its point weigh 0 and cast no ray. Each crossing's colour is its
+    layer's, the colour of its columns."""
     idx = dr.compress(flat > 0)                              # per layer, lanes ascending
     if dr.width(idx) == 0:
-        return od_before
+        return
     n = dr.opaque(mi.UInt32, dr.width(w))
-    wn, owner, layer, rows, bary = _planar_skin_rows(g, idx % n, idx // n + 1, (pt, sp, hp, npt, w),
-                                                     dr.gather(mi.Float, flat, idx))
-    out.add(owner + np.int32(offset), rows, bary, wn, np.asarray(albedo, np.float64), index=layer)
-    return od_before
+    out.add_entries(*_planar_skin_rows(g, idx % n, idx // n + 1, points, w, S, dr.gather(mi.Float, flat, idx), offset))
 
 
 def _planar_frame(w, npt):
@@ -236,23 +373,29 @@ def _planar_frame(w, npt):
     return dr.maximum(dr.dot(w, npt), 1e-4), w - dr.dot(w, npt) * npt
 
 
-def _planar_skin_rows(g, lane, layer, rays, wgt):
-    """(weight, owner point, layer, rows, barycentrics) numpy arrays of candidate crossings (``lane``,
-    1-based ``layer``, ``wgt`` > 0) of the ``rays`` (point index, skin point, height, normal and
-    direction of each lane): the skin triangle under each (a ray along -n from above it;
-    weight 0 beyond the skin's edge: no fur scatters there), its rows those of the crossing's layer.
-    The crossing point is the one of :func:`_planar_weights`, recomputed from the lane's ray."""
-    pt, sp, hp, npt, w = (dr.gather(type(x), x, lane) for x in rays)
+def _planar_skin_rows(g, lane, layer, points, w, S: int, wgt, offset: int = 0):
+    """(row, column, value) numpy arrays of the entries of candidate crossings (``lane``, 1-based
+    ``layer``, ``wgt`` > 0) of the rays of the ``points`` (skin point, height, normal of each) in
+    the directions ``w`` (S per point), made in one kernel: the skin triangle under each crossing (a ray along -n from
+    above it), the crossing's owner point (+ ``offset``) as row, the triangle's vertices on the
+    crossing's layer as columns, ``wgt`` times their barycentric weights as values (0 beyond the
+    skin's edge: no fur scatters there); vertex t's entries of every crossing, then t + 1's.
+    The crossing point is the one of :func:`_planar_layer_weights`, recomputed from the lane's ray."""
+    pt = lane // dr.opaque(mi.UInt32, S)
+    sp, hp, npt = (dr.gather(type(x), x, pt) for x in points)      # (from the points: cached, unlike the lanes')
+    w = dr.gather(type(w), w, lane)
     cosn, wt = _planar_frame(w, npt)
     hj = dr.gather(mi.Float, mi.Float(np.asarray(g.heights, np.float32)), layer)
     q = sp + ((hj - hp) / cosn) * wt
     reach = 4.0 * float(g.H) + 1.0
-    pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False)
-    on = pi.is_valid()
+    pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=True)   # (sorted by
+    on = pi.is_valid()                        # layer and lane: neighbouring rays start close; a fifth faster)
     rows, bary, _ = _skin_rows(g, pi, on)
     row0 = layer * dr.opaque(mi.UInt32, g.base.n_vertices)
-    out = _np(dr.select(on, wgt, 0.0), pt, layer, *(r + row0 for r in rows), *bary)
-    return out[0], out[1].view(np.int32), out[2].view(np.int32), [r.view(np.int32) for r in out[3:6]], out[6:9]
+    wn = dr.select(on, wgt, 0.0)
+    owner = pt + dr.opaque(mi.UInt32, offset)
+    r, c, v = _np(dr.concat([owner] * 3), dr.concat([x + row0 for x in rows]), dr.concat([wn * b for b in bary]))
+    return r.view(np.int32), c.view(np.int32), v
 
 
 def _crossing_layers(g, c) -> np.ndarray:
@@ -290,7 +433,7 @@ def _crossing_weights(od_before, od, alpha: float) -> np.ndarray:
 
 def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, offset: int, grid=None):
     """Add every marched crossing's entries Tr (1 - T) a on its triangle's grid rows to ``out`` (as
-    :func:`_planar_weights`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
+    :func:`_planar_entries`); returns the optical depth of each ray. ``grid``: (vertex, layer) of each
     point when the points are fur-grid vertices (the marcher then starts from that vertex's cells, as
     the direct transfer's precompute does)."""
     vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt),
@@ -307,8 +450,16 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
         c, wgt = _take(c, keep), wgt[keep]
     owner = np.asarray(pt).astype(np.int32)[c.lane]
     owner += np.int32(offset)
-    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt,
-            np.asarray(albedo, np.float64), index=_crossing_layers(g, c))
+    layer = _crossing_layers(g, c)
+    V = g.base.n_vertices
+    own = np.flatnonzero((layer == 0) | np.any(c.gv // V != layer[:, None], axis=1))   # colour not its columns'
+    if len(own):                                    # (fins across layers; a crossing on the skin's layer)
+        plain = np.ones(len(wgt), bool)
+        plain[own] = False
+        out.add(owner[own], [c.gv[own, t] for t in range(3)], [c.bary[own, t] for t in range(3)], wgt[own],
+                np.asarray(albedo, np.float64), index=layer[own])
+        wgt = np.where(plain, wgt, 0.0)             # (add keeps the lanes of weight > 0)
+    out.add(owner, [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt)
     return r.tau
 
 
@@ -316,6 +467,31 @@ def _take(c, keep):
     """The crossings ``keep`` (indices, increasing) of a marcher's records, in their order."""
     import dataclasses
     return type(c)(**{f.name: getattr(c, f.name)[keep] for f in dataclasses.fields(c)})
+
+
+def _triplets(g, albedo, skin_albedo) -> _Triplets:
+    """An empty :class:`_Triplets` whose columns take their layer's colour: the skin's on layer 0, the
+    layer's albedo above it."""
+    colour = np.array(albedo, np.float64, copy=True).reshape(g.K, 3)
+    colour[0] = np.asarray(skin_albedo, np.float64)
+    return _Triplets(colour, g.base.n_vertices)
+
+
+def _skin_entries(g, sw, pt, prim, uv, out: _Triplets, offset: int):
+    """Add the entries of the rays that see the skin (weight ``sw`` > 0: Tr, the skin seen from
+    above) on the skin triangle's rows (``prim``, barycentrics ``uv`` of the hit) to ``out``, their
+    colour the skin's (layer 0's columns); only those rays are gathered (none for a plane's points)."""
+    idx = dr.compress(sw > 0)
+    if dr.width(idx) == 0:
+        return
+    F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
+    p3 = dr.gather(mi.UInt32, prim, idx) * 3
+    u, v = (dr.gather(mi.Float, x, idx) for x in (uv.x, uv.y))
+    rows = [dr.gather(mi.UInt32, F, p3 + c) for c in range(3)]
+    wgt = dr.gather(mi.Float, sw, idx)
+    r, c, val = _np(dr.concat([dr.gather(mi.UInt32, pt, idx) + dr.opaque(mi.UInt32, offset)] * 3), dr.concat(rows),
+                    dr.concat([wgt * b for b in (1.0 - u - v, u, v)]))
+    out.add_entries(r.view(np.int32), c.view(np.int32), val)
 
 
 def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
@@ -329,34 +505,39 @@ def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, al
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
     pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     hit = pis.is_valid()
-    srows, sbary, snrm = _skin_rows(g, pis, hit)
+    _, _, snrm = _skin_rows(g, pis, hit)
     front = hit & (dr.dot(w, snrm) < 0)               # the skin is seen from above its shading normal only
-    kw = dict(alpha=a if tau == "planar" else float(alpha), albedo=albedo, out=out, offset=row_offset)
+    prim, uv = dr.select(hit, pis.prim_index, 0), dr.select(hit, pis.prim_uv, 0.0)
     if tau == "planar":
-        od_all = _planar_weights(g, pt, sp, hp, npt, w, also=(hit, front, *srows, *sbary), **kw)
+        flat, od_all = _planar_layer_weights(g, sp, hp, npt, w, a)
     else:
-        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), grid=grid, **kw)
-    # the skin: seen through every crossing before it
-    sw = dr.select(front, dr.exp(-a * od_all), 0.0)
-    sw, p, r0, r1, r2, b0, b1, b2 = _np(sw, pt, *srows, *sbary)
-    out.add(p.astype(np.int64) + row_offset, [r0, r1, r2], (b0, b1, b2), sw, skin_albedo)
+        od_all = _traced_weights(g, pt, o, w, dr.select(hit, pis.t, dr.inf), alpha=float(alpha), albedo=albedo,
+                                 out=out, offset=row_offset, grid=grid)
+    sw = dr.select(front, dr.exp(-a * od_all), 0.0)       # the skin: seen through every crossing before it
+    seen = dr.select(~hit, dr.exp(-a * od_all), 0.0)      # the environment (the direct transfer)
+    if tau == "planar":                                   # the layers' weights and every ray's values: one kernel
+        dr.eval(flat, sw, seen, pt, w, prim, uv)
+        _planar_entries(g, flat, (skin, h, n), w, S, out, row_offset)
+    _skin_entries(g, sw, pt, prim, uv, out, row_offset)
     if bands is not None:
         from .transfer import _project
-        return [np.asarray(m) for m in _project(w, dr.select(~hit, dr.exp(-a * od_all), 0.0), int(bands), S)]
+        return [np.asarray(m) for m in _project(w, seen, int(bands), S)]
     return None
 
 
 def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
-                    seed: int = 0, index_offset: int = 0, origin=None) -> list:
+                    seed: int = 0, index_offset: int = 0, origin=None) -> BounceOperator:
     """The bounce pass of N points as a linear operator on the transfer table (module text).
 
-    The bounced term of point p in colour channel c is ``(W[c] @ table_c)[p]``, with table_c the
-    (K * V, n) transfer of channel c (row = layer * V + vertex): W[c][p, row] sums, over p's S
+    The bounced term of point p in colour channel c is ``(W_c @ table_c)[p]``, with table_c the
+    (K * V, n) transfer of channel c (row = layer * V + vertex): W_c[p, row] sums, over p's S
     directions and the crossings (and skin hit) each meets, the weight Tr (1 - T) a_c (skin:
     Tr a_skin,c) times the crossing's barycentric weight on that row, / S. W does not depend on
     the table, so every pass of :func:`interreflect` reuses it. The entries are gathered as
     (point, row, weight) triplets and kept in coordinate form, duplicates included (a product sums
-    them; :func:`summed` makes the compressed matrices for an operator applied many times).
+    them; :func:`summed` makes the compressed matrices for an operator applied many times), the
+    entries whose colour is their row's layer's (every one but a fin crossing's) in one matrix
+    for the three channels (:class:`BounceOperator`).
 
     Parameters
     ----------
@@ -372,21 +553,21 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
 
     Returns
     -------
-    list of scipy.sparse.coo_matrix
-        3 matrices (N, K * V), one per colour channel.
+    BounceOperator
+        Shape (N, K * V); :meth:`BounceOperator.matrices` gives the three channels' matrices.
 
     Examples
     --------
     >>> W = bounce_operator(g, skin, h, nrm, samples=64, tau="planar", alpha=25.0,
     ...                     albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
-    out = _Triplets()
+    out = _triplets(g, albedo, skin_albedo)
     _operator_chunk(g, skin, h, n, out, samples=samples, tau=tau, alpha=alpha, albedo=albedo, skin_albedo=skin_albedo,
                     seed=seed, index_offset=index_offset, origin=origin, row_offset=0)
-    return out.matrices((dr.width(h), g.K * g.base.n_vertices), 1.0 / int(samples))
+    return out.operator((dr.width(h), g.K * g.base.n_vertices), 1.0 / int(samples))
 
 
-def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, **kw) -> list:
+def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, **kw) -> BounceOperator:
     """numpy wrapper of :func:`bounce_operator`, in chunks of at most ``chunk_lanes`` rays.
 
     Parameters
@@ -405,8 +586,8 @@ def bounce_operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=No
 
     Returns
     -------
-    list of scipy.sparse.coo_matrix
-        3 matrices (N, K * V).
+    BounceOperator
+        Shape (N, K * V).
 
     Examples
     --------
@@ -426,7 +607,7 @@ def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, ba
     M0 = None if bands is None else np.zeros((N, int(bands) ** 2), np.float32)
     per = max(1, chunk_lanes // int(kw["samples"]))      # points per chunk: at most chunk_lanes rays
     grid = _grid_vertices(g, skin, h, n) if origin is None and kw.get("tau") == "traced" else None
-    out = _Triplets()
+    out = _triplets(g, kw["albedo"], kw["skin_albedo"])
     for s in range(0, N, per):
         e = min(N, s + per)
         og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)
@@ -437,15 +618,15 @@ def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, ba
             M0[s:e] = np.stack(m, 1)
         if progress is not None:
             progress(e - s)
-    return out.matrices((N, g.K * g.base.n_vertices), 1.0 / int(kw["samples"])), M0
+    return out.operator((N, g.K * g.base.n_vertices), 1.0 / int(kw["samples"])), M0
 
 
-def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
-    """The bounced term ``W[c] @ table_c`` of every point: (N, 3, n) float32.
+def apply_operator(W: "BounceOperator", table: np.ndarray) -> np.ndarray:
+    """The bounced term ``W_c @ table_c`` of every point: (N, 3, n) float32 (:meth:`BounceOperator.apply`).
 
     Parameters
     ----------
-    W : list of scipy.sparse matrices
+    W : BounceOperator
         :func:`bounce_operator`'s.
     table : np.ndarray
         (K, V, 3, n) RGB transfer of every layer and vertex.
@@ -458,9 +639,7 @@ def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
     --------
     >>> B = apply_operator(W, table)   # doctest: +SKIP
     """
-    K, V, _, nc = table.shape
-    flat = np.ascontiguousarray(table.reshape(K * V, 3, nc).transpose(1, 0, 2), dtype=np.float64)
-    return np.stack([W[c] @ flat[c] for c in range(3)], 1).astype(np.float32)
+    return W.apply(table)
 
 
 #: Passes from which :func:`interreflect` sums the operator's duplicates first (:func:`summed`): each entry
@@ -470,28 +649,28 @@ def apply_operator(W: list, table: np.ndarray) -> np.ndarray:
 SUM_FROM_PASSES = 8
 
 
-def summed(W: list) -> list:
-    """The operator's matrices with their duplicate entries summed (compressed rows, ``tocsr``):
-    the form for an operator applied many times (its products 3-5x cheaper, its memory 3-5x
-    smaller), at the cost of one sort of the entries.
+def summed(W: "BounceOperator") -> "BounceOperator":
+    """The operator with its duplicate entries summed (compressed rows, ``tocsr``): the form for an
+    operator applied many times (its products 3-5x cheaper, its memory 3-5x smaller), at the cost
+    of one sort of the entries (:meth:`BounceOperator.summed`).
 
     Parameters
     ----------
-    W : list of scipy.sparse matrices
+    W : BounceOperator
         :func:`bounce_operator`'s.
 
     Returns
     -------
-    list of scipy.sparse.csr_matrix
+    BounceOperator
 
     Examples
     --------
     >>> from scipy.sparse import coo_matrix
     >>> w = coo_matrix(([1.0, 2.0], ([0, 0], [1, 1])), shape=(1, 2))
-    >>> summed([w])[0].toarray().tolist()
+    >>> summed(BounceOperator((1, 2), 1, np.ones((2, 3)), w, None)).base.toarray().tolist()
     [[0.0, 3.0]]
     """
-    return [w.tocsr() for w in W]
+    return W.summed()
 
 
 def interreflect(g, M0, layers, bounces: int, *, progress=None, bands=None, **kw) -> np.ndarray:
@@ -563,7 +742,7 @@ def record_parts(view, *, bands: int, samples: int, tau: str, alpha: float, albe
 
     Returns
     -------
-    (np.ndarray, list of scipy.sparse.csr_matrix)
+    (np.ndarray, BounceOperator)
         The direct transfer and the operator, its duplicates summed (:func:`summed`: the caller keeps it
         and applies it at every relight).
 
