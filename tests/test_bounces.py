@@ -363,11 +363,11 @@ def test_crossing_layers_follow_the_barycentric_height_rule(monkeypatch):
     from furprt.method.precompute import precompute
     from furprt.model.optics import layer_index_np
     from furprt.model.spec import load_scene
-    # (on all the pass's marched crossings: the pass itself asks only for those of weight > 0, no fin's here)
+    # (on the pass's marched crossings: those of optical depth > 0, fins among them on this sphere)
     seen, real = [], B.march
     monkeypatch.setattr(B, "march", lambda g, *a, **k: seen.append((g, real(g, *a, **k))) or seen[-1][1])
     monkeypatch.setattr(B, "_SLICE", 101)
-    precompute(load_scene(*SMALL["sphere+fins"]), samples=64, poly_order=-1, tau="traced", bounces=1, seed=3)
+    precompute(load_scene(*SMALL["sphere+weighted-fins"]), samples=64, poly_order=-1, tau="traced", bounces=1, seed=3)
     g, c = seen[0][0], seen[0][1].records
     got = B._crossing_layers(g, c)
     V = g.base.n_vertices

@@ -137,6 +137,35 @@ def test_marcher_matches_old_loop_on_the_bunny(bunny):
     assert np.mean(np.isclose(r.records.od[rn], ro[:, 2], rtol=1e-3, atol=1e-6)) > 0.9995
 
 
+def test_dense_only_records_are_the_crossings_of_optical_depth_above_zero(bunny):
+    """march(dense_only=True), as the bounce pass asks for it: tau bit for bit the full march's, and
+    the records (and counts) exactly the full records of od > 0, in the same order, every field
+    equal; a tenth or so of all crossings. Controls: the full records themselves (od = 0 ones kept),
+    or those of od > 0 without the last of one lane, differ; dense_only with a cap is refused."""
+    import dataclasses
+    from furprt.method.march import march
+    _, g = bunny
+    o, w, tmax, vis, vx, ly = _vertex_rays(g)
+    full = march(g, o, w, tmax, vis, vertex=vx, layer=ly, records=True, index_dtype=np.uint32)
+    dense = march(g, o, w, tmax, vis, vertex=vx, layer=ly, records=True, index_dtype=np.uint32, dense_only=True)
+    assert np.array_equal(np.asarray(dense.tau), np.asarray(full.tau))
+    k = full.records.od > 0
+    assert 0 < k.sum() < 0.5 * len(k) and np.array_equal(np.asarray(dense.count), _by_lane(full.records.lane[k],
+                                                                                          dr.width(o)))
+
+    def same(a, b):
+        return all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
+
+    def take(c, m):
+        return type(c)(**{f.name: getattr(c, f.name)[m] for f in dataclasses.fields(c)})
+    assert same(dense.records, take(full.records, k))
+    drop = k.copy()
+    drop[np.flatnonzero(k)[-1]] = False
+    assert not same(dense.records, take(full.records, drop)) and not same(dense.records, full.records)
+    with pytest.raises(ValueError, match="dense_only"):
+        march(g, o, w, tmax, vis, records=True, dense_only=True, max_crossings=8)
+
+
 def test_intruder_lists_hold_every_triangle_entering_a_walked_cell(bunny):
     """Brute force (every fur triangle whose box meets the cell's, the same separating-axis test)
     on a sample of the unsafe cells that are walked: the lists miss at most 1 pair in 1000."""

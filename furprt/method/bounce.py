@@ -438,13 +438,13 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
     the direct transfer's precompute does)."""
     vk = {} if grid is None else {"vertex": dr.gather(mi.UInt32, grid[0], pt),
                                   "layer": dr.gather(mi.UInt32, grid[1], pt)}
-    r = march(g, o, w, tmax, records=True, index_dtype=np.uint32, **vk)
+    r = march(g, o, w, tmax, records=True, index_dtype=np.uint32, dense_only=True, **vk)   # (od = 0 weighs 0)
     c = r.records
     if len(c.lane) == 0:
         return r.tau
     wgt = _crossing_weights(c.od_before, c.od, float(alpha))
-    keep = np.flatnonzero(wgt > 0)                 # (the bunny's at 128 samples: 546017 of 7173851)
-    if len(keep) == 0:
+    keep = np.flatnonzero(wgt > 0)                 # (the march records only od > 0: Tr (1 - T) > 0 but where Tr
+    if len(keep) == 0:                             # underflows; of all the bunny's crossings, 546017 of 7173851)
         return r.tau
     if len(keep) < len(wgt):                       # the rest weigh 0: no layers, owners or entries for them
         c, wgt = _take(c, keep), wgt[keep]

@@ -67,7 +67,7 @@ class MarchResult:
     tau : mi.Float
         Total optical depth (without alpha) per ray, 0 where inactive.
     count : mi.UInt32
-        Crossings per ray.
+        Crossings per ray (those of optical depth > 0, with ``dense_only``).
     records : Crossings or None
         The crossings, with ``records=True``.
     stats : dict
@@ -86,7 +86,8 @@ class MarchResult:
 
 
 def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: bool = False,
-          max_crossings: int | None = None, max_steps: int = 1 << 16, index_dtype=np.int64) -> MarchResult:
+          max_crossings: int | None = None, max_steps: int = 1 << 16, index_dtype=np.int64,
+          dense_only: bool = False) -> MarchResult:
     """Every fur crossing along rays (o, w) up to tmax.
 
     Parameters
@@ -114,6 +115,11 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
         dtype of the records' ``lane`` and ``gv``: int64 (default), or ``np.uint32`` for views of
         the marcher's own buffers without a copy (the bounce pass: two fewer arrays the size of
         the records).
+    dense_only : bool
+        Count and record only the crossings of optical depth > 0 (``count`` then counts those):
+        the others add nothing to tau and weigh nothing in the bounce pass, which asks for
+        these (most crossings pass between the hairs: a tenth are left on the bunny). Not with
+        ``max_crossings``, which caps every crossing.
 
     Returns
     -------
@@ -126,6 +132,8 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     ------
     RuntimeError
         The records pass found other crossings than the counting pass (a marcher bug).
+    ValueError
+        ``dense_only`` with ``max_crossings``.
 
     Examples
     --------
@@ -133,6 +141,9 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     >>> int(dr.sum(r.count)[0]) == len(r.records.lane)                     # doctest: +SKIP
     True
     """
+    if dense_only and max_crossings is not None:
+        raise ValueError(f"march: dense_only counts only crossings of optical depth > 0; max_crossings = "
+                         f"{max_crossings} caps every crossing: give one of them")
     c, n_all = fur_cells(g), dr.width(o)
     tmax = dr.full(mi.Float, dr.inf, n_all) if tmax is None else tmax
     active = dr.full(mi.Bool, True, n_all) if active is None else active
@@ -140,7 +151,7 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     stats = dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
                  fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, unsafe_walked=c.n_walk_unsafe,
                  walk_budget=0, time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
-    rays = (o, w, tmax, active, vertex, layer)
+    rays = (o, w, tmax, active, vertex, layer, bool(dense_only))
     limits = (max_crossings, max_steps)
     tau, count = _run(g, c, rays, eps=eps, rec=None, limits=limits, stats=stats)
     recs = _records_pass(g, c, rays, count, eps=eps, limits=limits, stats=stats, dtype=index_dtype) if records else None
@@ -148,7 +159,9 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
 
 
 def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> Crossings:
-    """The crossings again, written at offsets from the counting pass's ``count``."""
+    """The crossings again, written at offsets from the counting pass's ``count``, marched only on the
+    lanes that have some (the same records: most of a bounce pass's rays have no crossing of
+    optical depth > 0)."""
     n_all = dr.width(rays[0])
     total = int(dr.sum(count)[0]) if n_all else 0
     if total == 0:          # (no crossing to write: Dr.Jit refuses a scatter into an empty buffer)
@@ -156,7 +169,9 @@ def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> C
         return Crossings(np.zeros(0, dtype), np.zeros((0, 3), dtype), np.zeros((0, 3), np.float32), f, f.copy(),
                          f.copy(), np.zeros(0, bool))
     R = Records.empty(dr.prefix_sum(count) if n_all else count, total)
-    _, count2 = _run(g, c, rays, eps=eps, rec=R, limits=limits, stats=dict(stats))
+    o, w, tmax, active, vertex, layer, dense_only = rays
+    some = (o, w, tmax, mi.Bool(active) & (count > 0), vertex, layer, dense_only)   # (a lane of none writes none)
+    _, count2 = _run(g, c, some, eps=eps, rec=R, limits=limits, stats=dict(stats))
     if not dr.all(count2 == count):
         raise RuntimeError("fur marcher: the records pass found other crossings than the counting pass")
     return Crossings(np.asarray(R.lane).astype(dtype, copy=False),
@@ -168,7 +183,7 @@ def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> C
 def _start(g, c, rays, eps, rec, stats):
     """(ctx, lane, st) of the active rays (None if there are none): the first mode of each lane,
     and (rays from grid vertices) the first cell found around the vertex."""
-    o, w, tmax, active, vertex, layer = rays
+    o, w, tmax, active, vertex, layer, dense_only = rays
     n_all = dr.width(o)
     lane = dr.compress(mi.Bool(active) | dr.zeros(mi.Bool, n_all))
     if dr.width(lane) == 0:
@@ -177,7 +192,7 @@ def _start(g, c, rays, eps, rec, stats):
     if vertex is not None:
         sgv = dr.gather(mi.UInt32, layer, lane) * c.nV + dr.gather(mi.UInt32, vertex, lane)
     ctx = Context(g, c, mi.Point3f(dr.gather(type(o), o, lane)), mi.Vector3f(dr.gather(type(w), w, lane)),
-                  dr.gather(mi.Float, tmax, lane), eps, rec=rec, start_gv=sgv)
+                  dr.gather(mi.Float, tmax, lane), eps, rec=rec, start_gv=sgv, dense_only=dense_only)
     # a ray from outside the fur's box enters it through the envelope; any other asks the fur mesh
     out_box = dr.any((ctx.o < c.box_lo) | (ctx.o > c.box_hi))
     st = Lane.start(dr.select(out_box, mi.UInt32(OUTSIDE), mi.UInt32(QUERY)), eps)

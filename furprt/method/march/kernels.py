@@ -95,14 +95,17 @@ class Context:
         The records pass's buffers.
     start_gv : mi.UInt32, optional
         The grid vertex each ray starts at (NONE: none).
+    dense_only : bool
+        Count (and record) only the crossings of optical depth > 0 (:func:`record`).
 
     Examples
     --------
     >>> ctx = Context(g, c, o, w, tmax, eps)  # doctest: +SKIP
     """
 
-    def __init__(self, g, c, o, w, tmax, eps, *, rec=None, start_gv=None):
+    def __init__(self, g, c, o, w, tmax, eps, *, rec=None, start_gv=None, dense_only: bool = False):
         self.g, self.c, self.o, self.w, self.tmax, self.eps, self.rec = g, c, o, w, tmax, eps, rec
+        self.dense_only = bool(dense_only)
         #: the cell faces' vertex triples as a Dr.Jit table (slot * 3 + j)
         self.tab = mi.UInt32(np.array(cell_table().faces, np.uint32).ravel())
         # the grid vertex a ray starts at (NONE if none): a triangle through it is no crossing
@@ -125,7 +128,7 @@ class Context:
         """
         return Context(self.g, self.c, dr.gather(mi.Point3f, self.o, keep), dr.gather(mi.Vector3f, self.w, keep),
                        dr.gather(mi.Float, self.tmax, keep), self.eps, rec=self.rec,
-                       start_gv=dr.gather(mi.UInt32, self.start_gv, keep))
+                       start_gv=dr.gather(mi.UInt32, self.start_gv, keep), dense_only=self.dense_only)
 
     def not_start(self, gv):
         """False where the triangle (grid vertices gv) passes through the ray's start vertex: a
@@ -262,7 +265,10 @@ def _eval_before_record(ctx: Context, *xs):
 
 
 def record(ctx: Context, st: Lane, lane, hit: FaceHit, od, ok):
-    """Count (and in the records pass write) a crossing of lanes ``ok``.
+    """Count (and in the records pass write) a crossing of lanes ``ok``: every one, or with
+    ``ctx.dense_only`` those of optical depth > 0 (a crossing of none adds nothing to tau and
+    scatters nothing: the bounce pass's records are a tenth of all crossings). Either way the
+    crossing is passed (``t_last``), so what is found next is the same.
 
     Parameters
     ----------
@@ -279,10 +285,11 @@ def record(ctx: Context, st: Lane, lane, hit: FaceHit, od, ok):
     --------
     >>> record(ctx, st, lane, hit, od, rec)  # doctest: +SKIP
     """
+    counted = ok & (od > 0) if ctx.dense_only else ok
     if ctx.rec is not None:
         R = ctx.rec
-        idx = dr.gather(mi.UInt32, R.offset, lane, ok) + st.n
-        ok2 = ok & (idx < R.capacity)
+        idx = dr.gather(mi.UInt32, R.offset, lane, counted) + st.n
+        ok2 = counted & (idx < R.capacity)
         dr.scatter(R.lane, lane, idx, ok2)
         for j in range(3):
             dr.scatter(R.gv, hit.gv[j], idx * 3 + j, ok2)
@@ -292,7 +299,7 @@ def record(ctx: Context, st: Lane, lane, hit: FaceHit, od, ok):
         dr.scatter(R.od, od, idx, ok2)
         dr.scatter(R.fin, hit.fin, idx, ok2)
     st.tau = dr.select(ok, st.tau + od, st.tau)
-    st.n = dr.select(ok, st.n + 1, st.n)
+    st.n = dr.select(counted, st.n + 1, st.n)
     st.t_last = dr.select(ok, hit.t, st.t_last)
 
 
