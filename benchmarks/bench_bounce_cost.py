@@ -7,8 +7,9 @@ study sets it), their ratios, the CPU ratio of N = 1 asked for by ``precompute(s
 on the scene at N = 0 instead (``arg_cpu_ratio``: that call first makes and re-validates the scene
 with ``prt.bounces`` = 1, whose wall-clock time is ``revalidate_ms``), and for traced tau the fur marcher on the
 same rays of the precompute (its points, directions and vertex start cells) without and with
-per-crossing records (as the bounce pass asks for them: uint32 indices): the bounce operator needs
-the records pass, the direct transfer does not.
+per-crossing records (as the bounce pass asks for them: uint32 indices, only the crossings of
+optical depth > 0, ``dense_only``): the bounce operator needs the records pass, the direct
+transfer does not.
 Cold (``--cold``): the first call of each in a fresh process (geometry built beforehand, not
 timed; Dr.Jit's on-disk kernel cache as earlier runs left it), one call each.
 
@@ -71,9 +72,11 @@ def _march_split(s, g, S: int, reps: int) -> dict:
     vx, ly = dr.gather(mi.UInt32, mi.UInt32(gv), pt), dr.gather(mi.UInt32, mi.UInt32(gl), pt)
     dr.eval(o, w, tmax, vx, ly)
     plain = lambda: np.asarray(march(g, o, w, tmax, vertex=vx, layer=ly).tau)
-    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True, index_dtype=np.uint32).records.lane
+    rec = lambda: march(g, o, w, tmax, vertex=vx, layer=ly, records=True, index_dtype=np.uint32,
+                        dense_only=True).records.lane
     plain(), rec()
-    out = {"rays": dr.width(o), "crossings": int(len(rec()))}
+    out = {"rays": dr.width(o), "crossings": int(dr.sum(march(g, o, w, tmax, vertex=vx, layer=ly).count)[0]),
+           "recorded": int(len(rec()))}                     # (all crossings; those of od > 0, recorded)
     out["march_cpu_s"] = round(_timed(plain, reps)[1], 3)
     out["march_records_cpu_s"] = round(_timed(rec, reps)[1], 3)
     return out
