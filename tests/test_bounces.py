@@ -339,7 +339,11 @@ def test_cheaper_bounce_pass_computes_the_first_versions_transfer(name, tau, mon
         needs_data("stanford-bunny")
     s = load_scene(*SMALL[name])
     monkeypatch.setattr(B, "_SLICE", 97)           # several slices of the marched crossings (traced), as full size has
+    made, real_op = [], B._Triplets.operator
+    monkeypatch.setattr(B._Triplets, "operator", lambda self, *a: made.append(real_op(self, *a)) or made[-1])
     new = precompute(s, samples=8, poly_order=-1, tau=tau, bounces=1, seed=3).layers()
+    own = made[-1].rest is not None                 # entries of their own colour (fin crossings of weight > 0)
+    assert own == (name == "sphere+weighted-fins" and tau == "traced"), (name, tau, own)
 
     def first(g, skin, h, n, *, chunk_lanes=1 << 20, progress=None, bands=None, **kw):
         skin, h, n = (np.asarray(x, np.float32) for x in (skin, h, n))
@@ -512,3 +516,28 @@ def test_points_whose_rays_meet_no_fur_give_an_empty_operator(tau):
     assert [w.shape for w in W] == [(g.base.n_vertices, g.K * g.base.n_vertices)] * 3
     assert all(w.nnz == 0 or not np.any(w.toarray()) for w in W)
     assert all(np.any(w.toarray()) for w in bounce_operator_np(g, skin, np.full(len(h), g.heights[0]), n, **kw).matrices())
+
+
+@pytest.mark.parametrize("tau", ["planar", "traced"])
+def test_operator_in_chunks_equals_the_operator_in_one(tau, monkeypatch):
+    # bounce_operator_np in chunks of 7 points (each chunk's rows, directions and entries at its offset) gives the
+    # same operator as one chunk: the same product with a random table within 1e-6 of the largest (in fact exactly:
+    # each point's entries come from one chunk, in the same order); control: the chunks' rows all written at
+    # offset 0 (the entries of every chunk on the first chunk's points) must differ by more than 10 %
+    import furprt.method.bounce as B
+    from furprt.model.geometry import build_geometry
+    from furprt.model.optics import albedo_table
+    from furprt.model.spec import load_scene
+    s = load_scene(*SMALL["sphere"])
+    g = build_geometry(s)
+    V = g.base.n_vertices
+    skin, n = np.tile(g.base.V, (2, 1)), np.tile(g.base.N, (2, 1))
+    h = np.repeat([g.heights[0], g.heights[1]], V)
+    kw = dict(samples=16, tau=tau, alpha=25.0, albedo=albedo_table(s), skin_albedo=[0.5, 0.4, 0.3], seed=2)
+    table = np.random.default_rng(0).random((g.K, V, 3, 9)).astype(np.float32)
+    one = B.bounce_operator_np(g, skin, h, n, **kw).apply(table)
+    assert np.abs(one).max() > 0
+    assert _agree(B.bounce_operator_np(g, skin, h, n, chunk_lanes=16 * 7, **kw).apply(table), one, 1e-6)
+    real = B._operator_chunk
+    monkeypatch.setattr(B, "_operator_chunk", lambda *a, **k: real(*a, **dict(k, row_offset=0)))
+    assert not _agree(B.bounce_operator_np(g, skin, h, n, chunk_lanes=16 * 7, **kw).apply(table), one, 0.1)

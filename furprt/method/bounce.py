@@ -117,10 +117,12 @@ class _Triplets:
     21 item 1), and no (entries, 3) float64 copies per block (the page-touching cost of the second:
     on the shared 2-core VM a fresh 160 MB array has cost 2-3 s).
 
-    A block added without a colour takes its columns' colour (``column_colour[row // V]``: the skin's
-    for layer 0, the layer's albedo above it): every planar crossing, every traced crossing whose
-    three grid vertices lie on one layer above the skin, and the skin hits. Their entries need no
-    colour of their own, so one matrix holds them for all three channels (:class:`BounceOperator`)."""
+    A block added without a colour, and the entries made elsewhere (:meth:`add_entries`: the planar
+    crossings' and the skin hits', made in the kernels that find them), take their columns' colour
+    (``column_colour[column // V]``: the skin's for layer 0, the layer's albedo above it), as does
+    every traced crossing whose three grid vertices lie on one layer above the skin. Their entries
+    need no colour of their own, so one matrix holds them for all three channels
+    (:class:`BounceOperator`)."""
 
     def __init__(self, column_colour=None, V: int = 0):
         self.column_colour = None if column_colour is None else np.asarray(column_colour, np.float64)
@@ -129,8 +131,10 @@ class _Triplets:
         self.entries = []  # (row, column, value) arrays of entries made elsewhere, their columns' colour
 
     def add_entries(self, row, col, val):
-        """Entries made elsewhere (:func:`_planar_skin_rows`: in the kernel that locates them): rows,
-        columns and values (``wgt * bary``, 0 for an entry to drop), each entry's colour its column's."""
+        """Entries made elsewhere (:func:`_planar_skin_rows`, :func:`_skin_entries`: in the kernel that
+        locates them): rows, columns and values (``wgt * bary``), each entry's colour its column's.
+        They are kept as given, an entry of value 0 included (a planar crossing beyond the skin's
+        edge: 19 % of the plane's entries at 200 directions; it adds 0 to every product)."""
         if self.column_colour is None:
             raise ValueError("entries without a colour need the column colours (_Triplets(column_colour, V))")
         if len(val):
@@ -264,6 +268,8 @@ class BounceOperator:
     """
 
     def __init__(self, shape, V: int, column_colour, base, rest):
+        if base is not None and column_colour is None:
+            raise ValueError("BounceOperator: a colour-free matrix needs the column colours")
         self.shape, self.V, self.column_colour, self.base, self.rest = tuple(shape), int(V), column_colour, base, rest
 
     @property
@@ -272,10 +278,28 @@ class BounceOperator:
         return (0 if self.base is None else self.base.nnz) + (0 if self.rest is None else sum(w.nnz for w in self.rest))
 
     def apply(self, table: np.ndarray) -> np.ndarray:
-        """The bounced term of every point, (N, 3, n) float32, from the (K, V, 3, n) RGB table."""
+        """The bounced term of every point from an RGB transfer table.
+
+        The colour-free matrix's product is taken in float32 on the colour-scaled table (twice as
+        fast as float64): a row sums up to thousands of entries at the scenes' own directions, and
+        the product differs from a float64 one by 1.1e-6 of the largest value on plane-121 (200
+        directions, up to 1482 entries a row), 1.4e-6 on the sphere (256, 2487) and 2.6e-6 on
+        bunny-1000 (800, 14181), far below the transfer's sampling noise; the per-channel
+        matrices' products are float64.
+
+        Parameters
+        ----------
+        table : np.ndarray
+            (K, V, 3, n) RGB transfer of every layer and vertex.
+
+        Returns
+        -------
+        np.ndarray
+            (N, 3, n) float32.
+        """
         K, V, _, nc = table.shape
         out = np.zeros((self.shape[0], 3, nc), np.float32)
-        if self.base is not None:        # (float32: each product sums a few hundred entries; twice as fast as float64)
+        if self.base is not None:        # (float32: twice as fast as float64; the method text says how close)
             X = np.asarray(table, np.float32) * self.column_colour[:K, None, :, None].astype(np.float32)
             out = (self.base @ X.reshape(K * V, 3 * nc)).reshape(-1, 3, nc)
         if self.rest is not None:
@@ -284,12 +308,23 @@ class BounceOperator:
         return out.astype(np.float32, copy=False)
 
     def summed(self) -> "BounceOperator":
-        """The same operator with its duplicate entries summed (compressed rows)."""
+        """The same operator with its duplicate entries summed (compressed rows).
+
+        Returns
+        -------
+        BounceOperator
+        """
         return BounceOperator(self.shape, self.V, self.column_colour, None if self.base is None else self.base.tocsr(),
                               None if self.rest is None else [w.tocsr() for w in self.rest])
 
     def matrices(self) -> list:
-        """The 3 per-channel matrices W_c (coordinate form; duplicates as stored)."""
+        """The 3 per-channel matrices W_c (coordinate form; duplicates as stored).
+
+        Returns
+        -------
+        list of scipy.sparse.coo_matrix
+            (N, K * V) each, float32.
+        """
         from scipy.sparse import coo_matrix
         out = []
         for c in range(3):
@@ -373,7 +408,7 @@ def _planar_frame(w, npt):
     return dr.maximum(dr.dot(w, npt), 1e-4), w - dr.dot(w, npt) * npt
 
 
-def _planar_skin_rows(g, lane, layer, points, w, S: int, wgt, offset: int = 0):
+def _planar_skin_rows(g, lane, layer, points, w, S: int, wgt, offset: int):
     """(row, column, value) numpy arrays of the entries of candidate crossings (``lane``, 1-based
     ``layer``, ``wgt`` > 0) of the rays of the ``points`` (skin point, height, normal of each) in
     the directions ``w`` (S per point), made in one kernel: the skin triangle under each crossing (a ray along -n from
@@ -444,7 +479,7 @@ def _traced_weights(g, pt, o, w, tmax, *, alpha: float, albedo, out: _Triplets, 
         return r.tau
     wgt = _crossing_weights(c.od_before, c.od, float(alpha))
     keep = np.flatnonzero(wgt > 0)                 # (the march records only od > 0: Tr (1 - T) > 0 but where Tr
-    if len(keep) == 0:                             # underflows; of all the bunny's crossings, 546017 of 7173851)
+    if len(keep) == 0:                             # underflows)
         return r.tau
     if len(keep) < len(wgt):                       # the rest weigh 0: no layers, owners or entries for them
         c, wgt = _take(c, keep), wgt[keep]
@@ -494,7 +529,7 @@ def _skin_entries(g, sw, pt, prim, uv, out: _Triplets, offset: int):
     out.add_entries(r.view(np.int32), c.view(np.int32), val)
 
 
-def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo, skin_albedo,
+def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, alpha: float, albedo,
                     seed: int, index_offset: int, origin, row_offset: int, grid=None, bands=None):
     """Add the entries of N points (rows ``row_offset``...) to ``out`` (:func:`bounce_operator`); with
     ``bands`` also return the points' direct transfer (bands**2 numpy arrays) from the same rays and
@@ -536,7 +571,7 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     the table, so every pass of :func:`interreflect` reuses it. The entries are gathered as
     (point, row, weight) triplets and kept in coordinate form, duplicates included (a product sums
     them; :func:`summed` makes the compressed matrices for an operator applied many times), the
-    entries whose colour is their row's layer's (every one but a fin crossing's) in one matrix
+    entries whose colour is their column's layer's (every one but a fin crossing's) in one matrix
     for the three channels (:class:`BounceOperator`).
 
     Parameters
@@ -562,7 +597,7 @@ def bounce_operator(g, skin, h, n, *, samples: int, tau: str, alpha: float, albe
     ...                     albedo=albedo_table(scene), skin_albedo=[0.5] * 3)   # doctest: +SKIP
     """
     out = _triplets(g, albedo, skin_albedo)
-    _operator_chunk(g, skin, h, n, out, samples=samples, tau=tau, alpha=alpha, albedo=albedo, skin_albedo=skin_albedo,
+    _operator_chunk(g, skin, h, n, out, samples=samples, tau=tau, alpha=alpha, albedo=albedo,
                     seed=seed, index_offset=index_offset, origin=origin, row_offset=0)
     return out.operator((dr.width(h), g.K * g.base.n_vertices), 1.0 / int(samples))
 
@@ -607,7 +642,7 @@ def _operator_np(g, skin, h, n, *, chunk_lanes: int = 1 << 20, progress=None, ba
     M0 = None if bands is None else np.zeros((N, int(bands) ** 2), np.float32)
     per = max(1, chunk_lanes // int(kw["samples"]))      # points per chunk: at most chunk_lanes rays
     grid = _grid_vertices(g, skin, h, n) if origin is None and kw.get("tau") == "traced" else None
-    out = _triplets(g, kw["albedo"], kw["skin_albedo"])
+    out = _triplets(g, kw["albedo"], kw.pop("skin_albedo"))      # (the skin's colour: layer 0's columns')
     for s in range(0, N, per):
         e = min(N, s + per)
         og = None if origin is None else mi.Point3f(np.asarray(origin, np.float32)[s:e].T)

@@ -101,8 +101,7 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
         Lanes to march (others get tau 0, no records).
     vertex, layer : mi.UInt32, optional
         When every ray starts at fur-grid vertex (layer, vertex) (offset along w by at most
-        ``RAY_EPS * d``), its first cell is found among the cells around that vertex instead of
-        by an Embree query.
+        ``RAY_EPS * d``): its first cell is found among that vertex's cells, not by Embree.
     records : bool
         Also return every crossing (:class:`Crossings`).
     max_crossings : int, optional
@@ -113,20 +112,16 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
         ``stats['walk_budget']``).
     index_dtype : numpy dtype
         dtype of the records' ``lane`` and ``gv``: int64 (default), or ``np.uint32`` for views of
-        the marcher's own buffers without a copy (the bounce pass: two fewer arrays the size of
-        the records).
+        the marcher's own buffers without a copy (the bounce pass: two fewer record-size arrays).
     dense_only : bool
-        Count and record only the crossings of optical depth > 0 (``count`` then counts those):
-        the others add nothing to tau and weigh nothing in the bounce pass, which asks for
-        these (most crossings pass between the hairs: a tenth are left on the bunny). Not with
-        ``max_crossings``, which caps every crossing.
+        Count and record only crossings of optical depth > 0, which the bounce pass asks for (the
+        others add nothing to tau; a tenth are left on the bunny). Not with ``max_crossings``.
 
     Returns
     -------
     MarchResult
         ``tau`` (optical depth without alpha), ``count`` (crossings per lane), ``records`` and
-        ``stats`` (walk steps, locate candidates, envelope and fur-mesh queries, rounds,
-        truncated rays).
+        ``stats`` (walk steps, locate candidates, envelope and fur-mesh queries, rounds, truncated).
 
     Raises
     ------
@@ -141,21 +136,29 @@ def march(g, o, w, tmax=None, active=None, *, vertex=None, layer=None, records: 
     >>> int(dr.sum(r.count)[0]) == len(r.records.lane)                     # doctest: +SKIP
     True
     """
-    if dense_only and max_crossings is not None:
-        raise ValueError(f"march: dense_only counts only crossings of optical depth > 0; max_crossings = "
-                         f"{max_crossings} caps every crossing: give one of them")
+    _check_dense(dense_only, max_crossings)
     c, n_all = fur_cells(g), dr.width(o)
     tmax = dr.full(mi.Float, dr.inf, n_all) if tmax is None else tmax
     active = dr.full(mi.Bool, True, n_all) if active is None else active
-    eps = float(RAY_EPS * g.d)
-    stats = dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
-                 fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, unsafe_walked=c.n_walk_unsafe,
-                 walk_budget=0, time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
-    rays = (o, w, tmax, active, vertex, layer, bool(dense_only))
-    limits = (max_crossings, max_steps)
+    eps, stats = float(RAY_EPS * g.d), _stats(c, active)
+    rays, limits = (o, w, tmax, active, vertex, layer, bool(dense_only)), (max_crossings, max_steps)
     tau, count = _run(g, c, rays, eps=eps, rec=None, limits=limits, stats=stats)
     recs = _records_pass(g, c, rays, count, eps=eps, limits=limits, stats=stats, dtype=index_dtype) if records else None
     return MarchResult(tau, count, recs, stats)
+
+
+def _stats(c, active) -> dict:
+    """The march's counters, zero, and what the cell complex tells."""
+    return dict(rays=int(dr.count(active)[0]), walk_steps=0, locate_candidates=0, envelope_queries=0,
+                fur_queries=0, rounds=0, truncated=0, unsafe_cells=c.n_unsafe, unsafe_walked=c.n_walk_unsafe,
+                walk_budget=0, time_locate_s=0.0, time_walk_s=0.0, time_trace_s=0.0, time_tail_s=0.0)
+
+
+def _check_dense(dense_only: bool, max_crossings):
+    """Refuse ``dense_only`` (a count of the crossings of od > 0) with ``max_crossings`` (a cap on all)."""
+    if dense_only and max_crossings is not None:
+        raise ValueError(f"march: dense_only counts only crossings of optical depth > 0; max_crossings = "
+                         f"{max_crossings} caps every crossing: give one of them")
 
 
 def _records_pass(g, c, rays, count, *, eps, limits, stats, dtype=np.int64) -> Crossings:
