@@ -280,7 +280,7 @@ def _first_version_operator(g, skin, h, n, *, samples, tau, alpha, albedo, skin_
             pj = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=False,
                                                           active=act & (wgt > 0))
             on = act & pj.is_valid() & (wgt > 0)
-            r_, b_, _ = B._skin_rows(g, pj, on)
+            r_, b_, _ = B._skin_rows(g, pj.prim_index, pj.prim_uv, on)
             od_all += od
             wn, *rb = B._np(dr.select(on, wgt, 0.0), *r_, *b_, od_all)[:7]
             add(pt_np, [r.astype(np.int64) + j * V for r in rb[:3]], rb[3:6], wn, albedo[j])
@@ -294,7 +294,7 @@ def _first_version_operator(g, skin, h, n, *, samples, tau, alpha, albedo, skin_
         alb = np.asarray(albedo, np.float64)[layer_index_np(height, g.d, g.K)]
         wgt = np.exp(-alpha * c.od_before.astype(np.float64)) * (1.0 - np.exp(-alpha * c.od.astype(np.float64)))
         add(pt_np[c.lane], [c.gv[:, t] for t in range(3)], [c.bary[:, t] for t in range(3)], wgt, alb)
-    sr, sb, snrm = B._skin_rows(g, pis, hit)
+    sr, sb, snrm = B._skin_rows(g, pis.prim_index, pis.prim_uv, hit)
     sw, *rb = B._np(dr.select(hit & (dr.dot(w, snrm) < 0), dr.exp(-a * od_all), 0.0), *sr, *sb)
     add(pt_np, rb[:3], rb[3:], sw, skin_albedo)
     r_, c_, v_ = (np.concatenate(x) for x in (rows, cols, vals))

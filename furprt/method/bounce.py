@@ -97,13 +97,16 @@ def check_bounces(bounces, source: str = "bounces") -> int:
                          f"interreflected transfer)")
 
 
-def _skin_rows(g, pi, active):
-    """(rows of layer 0, barycentrics, interpolated normal) of a preliminary skin intersection."""
+def _skin_rows(g, prim, uv, active=None):
+    """(rows of layer 0, barycentrics, interpolated normal) of skin hits: triangle ``prim`` at
+    barycentrics ``uv`` (a preliminary intersection's ``prim_index`` and ``prim_uv``), the lanes
+    not ``active`` (None: all are) read as vertex 0 of face 0."""
     F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
     Nb = mi.Float(g.base.N.astype(np.float32).ravel())
-    prim = dr.select(active, pi.prim_index, 0)
+    b1, b2 = uv[0], uv[1]
+    if active is not None:
+        prim, b1, b2 = dr.select(active, prim, 0), dr.select(active, b1, 0.0), dr.select(active, b2, 0.0)
     rows = [dr.gather(mi.UInt32, F, prim * 3 + c) for c in range(3)]
-    b1, b2 = dr.select(active, pi.prim_uv.x, 0.0), dr.select(active, pi.prim_uv.y, 0.0)
     bary = [1.0 - b1 - b2, b1, b2]                # (a miss: vertex 0 of face 0, weighted 0 by the caller)
     nrm = dr.normalize(sum(bary[t] * dr.gather(mi.Vector3f, Nb, rows[t]) for t in range(3)))
     return rows, bary, nrm
@@ -165,11 +168,9 @@ class _Triplets:
                 yield b, t, pos
                 pos += len(b[3])
 
-    def _colour(self, b, t, ch: int):
-        """Channel ``ch`` of the colour of block ``b``'s entries of vertex ``t``."""
-        if b[4] is not None:
-            return _channel(b[4], ch)
-        return self.column_colour[:, ch][b[1][t] // self.V]
+    def _column(self, cols, ch: int):
+        """Channel ``ch`` of the colour of columns ``cols``."""
+        return self.column_colour[:, ch][cols // self.V]
 
     def _coo(self, blocks, shape, scale: float, channels, entries=()):
         """Coordinate matrices of ``blocks``' entries (and the ``entries`` after them): one per item of
@@ -193,7 +194,7 @@ class _Triplets:
             for e in entries:
                 v[p:p + len(e[2])] = e[2]
                 if ch is not None:
-                    v[p:p + len(e[2])] *= self.column_colour[:, ch][e[1] // self.V]
+                    v[p:p + len(e[2])] *= self._column(e[1], ch)
                 p += len(e[2])
             colour = {}
             for b, t, p in self._pieces(blocks):
@@ -202,7 +203,7 @@ class _Triplets:
                 if ch is None:
                     continue
                 if b[4] is None:
-                    v[p:e] *= self._colour(b, t, ch)
+                    v[p:e] *= self._column(b[1][t], ch)
                     continue
                 if id(b) not in colour:                  # (once per block: its three pieces share it)
                     colour[id(b)] = _channel(b[4], ch)
@@ -425,7 +426,7 @@ def _planar_skin_rows(g, lane, layer, points, w, S: int, wgt, offset: int):
     reach = 4.0 * float(g.H) + 1.0
     pi = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(q + npt * reach, -npt), coherent=True)   # (sorted by
     on = pi.is_valid()                        # layer and lane: neighbouring rays start close; a fifth faster)
-    rows, bary, _ = _skin_rows(g, pi, on)
+    rows, bary, _ = _skin_rows(g, pi.prim_index, pi.prim_uv, on)
     row0 = layer * dr.opaque(mi.UInt32, g.base.n_vertices)
     wn = dr.select(on, wgt, 0.0)
     owner = pt + dr.opaque(mi.UInt32, offset)
@@ -519,13 +520,10 @@ def _skin_entries(g, sw, pt, prim, uv, out: _Triplets, offset: int):
     idx = dr.compress(sw > 0)
     if dr.width(idx) == 0:
         return
-    F = mi.UInt32(g.base.F.astype(np.uint32).ravel())
-    p3 = dr.gather(mi.UInt32, prim, idx) * 3
-    u, v = (dr.gather(mi.Float, x, idx) for x in (uv.x, uv.y))
-    rows = [dr.gather(mi.UInt32, F, p3 + c) for c in range(3)]
+    rows, bary, _ = _skin_rows(g, dr.gather(mi.UInt32, prim, idx), [dr.gather(mi.Float, x, idx) for x in (uv.x, uv.y)])
     wgt = dr.gather(mi.Float, sw, idx)
     r, c, val = _np(dr.concat([dr.gather(mi.UInt32, pt, idx) + dr.opaque(mi.UInt32, offset)] * 3), dr.concat(rows),
-                    dr.concat([wgt * b for b in (1.0 - u - v, u, v)]))
+                    dr.concat([wgt * b for b in bary]))
     out.add_entries(r.view(np.int32), c.view(np.int32), val)
 
 
@@ -540,7 +538,7 @@ def _operator_chunk(g, skin, h, n, out: _Triplets, *, samples: int, tau: str, al
     pt, sp, hp, npt, w, o = _sample_rays(g, skin, h, n, S, seed=seed, index_offset=index_offset, origin=origin)
     pis = g.skin_scene().ray_intersect_preliminary(mi.Ray3f(o, w), coherent=False)
     hit = pis.is_valid()
-    _, _, snrm = _skin_rows(g, pis, hit)
+    _, _, snrm = _skin_rows(g, pis.prim_index, pis.prim_uv, hit)
     front = hit & (dr.dot(w, snrm) < 0)               # the skin is seen from above its shading normal only
     prim, uv = dr.select(hit, pis.prim_index, 0), dr.select(hit, pis.prim_uv, 0.0)
     if tau == "planar":
